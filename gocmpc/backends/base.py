@@ -1,0 +1,102 @@
+"""The one small protocol every world implements: kinematic, PyBullet, real UR5e arms.
+
+The controller speaks only in end-effector space: it reads an :class:`Observation` and sends
+one :class:`AgentCommand` per agent each cycle. A backend turns commands into motion (IK,
+servoing) and keypoint observations (camera, tracker stream, ground truth).
+
+Frames and units: world frame, z up, metres, seconds, radians (roll, pitch, yaw, URDF
+convention R = Rz Ry Rx). Angles are relative to the agent's *neutral* tool orientation
+(gripper pointing down).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+from gocmpc.ir.scene import Scene
+
+
+@dataclass(frozen=True)
+class AgentState:
+    """Measured state of one agent: ``position``/``velocity`` (3,), ``angles`` rpy (3,)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    angles: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gripper_closed: bool = False
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the controller sees at ``time`` (s since start).
+
+    ``keypoints`` maps ``object.keypoint`` to a world position (3,); a keypoint missing from
+    the map was not seen this cycle (the controller keeps its last estimate).
+    ``extraction_time`` is the wall time spent producing the keypoints (camera, parsing), s.
+    """
+
+    time: float
+    agents: dict[str, AgentState]
+    keypoints: dict[str, np.ndarray]
+    extraction_time: float = 0.0
+    attached: dict[str, str] = field(default_factory=dict)  # keypoint key -> agent (sim truth)
+
+
+@dataclass(frozen=True)
+class AgentCommand:
+    """A short-horizon plan for one agent.
+
+    ``positions``/``velocities`` are (H, 3): targets at times ``dt * (1..H)`` after the
+    observation; ``angles`` (H, 3) rpy. ``gripper`` asks to open or close now (None: keep).
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    angles: np.ndarray
+    dt: float
+    gripper: Literal["open", "close"] | None = None
+
+
+@dataclass(frozen=True)
+class DisturbanceAction:
+    """A scripted disturbance to apply now (simulation only)."""
+
+    kind: Literal["push", "move", "knock", "disable"]
+    target: str
+    delta: np.ndarray | None = None
+    to: np.ndarray | None = None
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """A world the controller can run against."""
+
+    name: str
+
+    def start(self, scene: Scene) -> Observation:
+        """Set up (or connect to) the world for ``scene`` and return the first observation."""
+        ...
+
+    def observe(self) -> Observation:
+        """The current observation."""
+        ...
+
+    def command(self, commands: dict[str, AgentCommand]) -> None:
+        """Send this cycle's plan; agents not in ``commands`` hold still."""
+        ...
+
+    def advance(self, duration: float) -> None:
+        """Let ``duration`` seconds pass (integrate a simulator, or pace a real robot)."""
+        ...
+
+    def disturb(self, action: DisturbanceAction) -> None:
+        """Apply a disturbance; real-robot backends raise BackendError."""
+        ...
+
+    def close(self) -> None:
+        """Stop every agent and release resources; safe to call twice."""
+        ...

@@ -1,0 +1,69 @@
+"""The exception hierarchy: one root, a few subclasses, each carrying structured context.
+
+Spec errors keep their source span as a field (not pasted into the message) so that later
+passes and the CLI can point at the source with a caret.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from gocmpc.spec.span import Span
+
+
+class GocmpcError(Exception):
+    """Root of every error gocmpc raises on purpose."""
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """One problem found in a spec: a message and where it is."""
+
+    message: str
+    span: Span | None = None
+    hint: str | None = None
+
+    def render(self, source: str | None = None) -> str:
+        """``file:line:col: error: message`` plus the offending line and a caret."""
+        where = self.span.location() if self.span else "<spec>"
+        text = f"{where}: error: {self.message}"
+        if self.span is not None and source is not None:
+            snippet = self.span.snippet(source)
+            if snippet:
+                text += "\n" + snippet
+        if self.hint:
+            text += f"\n  hint: {self.hint}"
+        return text
+
+
+class SpecError(GocmpcError):
+    """A spec (YAML or .goc) is malformed or inconsistent; holds every diagnostic found."""
+
+    def __init__(self, diagnostics: Iterable[Diagnostic], sources: dict[str, str] | None = None):
+        self.diagnostics: tuple[Diagnostic, ...] = tuple(diagnostics)
+        self.sources: dict[str, str] = dict(sources or {})
+        super().__init__(self.render())
+
+    @property
+    def first(self) -> Diagnostic:
+        return self.diagnostics[0]
+
+    def render(self) -> str:
+        parts = []
+        for d in self.diagnostics:
+            src = self.sources.get(d.span.file) if d.span else None
+            parts.append(d.render(src))
+        return "\n".join(parts)
+
+
+class SolverError(GocmpcError):
+    """A solver could not be built or returned something unusable."""
+
+
+class BackendError(GocmpcError):
+    """A simulator or robot backend failed (connection, protective stop, bad command)."""
+
+
+class SafetyError(BackendError):
+    """A command was refused by the safety layer, or a robot reported a safety stop."""

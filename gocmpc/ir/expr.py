@@ -1,0 +1,359 @@
+"""The symbolic expression IR of constraints: typed, shaped, hashable, evaluable.
+
+The compiler lowers every named relation (``above``, ``offset``, ``align``...) into these few
+operations, so later stages need only one evaluator. :func:`evaluate` runs an expression
+with a *math namespace*: :data:`NUMPY` for checks against observations, or the CasADi one in
+:mod:`gocmpc.problem.symbolic` for building solvers. User text is never ``eval``-ed.
+
+Shapes are ``()`` for scalars and ``(n,)`` for vectors (keypoints and end-effectors are
+``(3,)``, in metres, world frame).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from gocmpc.spec.span import Span
+
+Shape = tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class AgentRef:
+    """Who a constraint is about: a named agent, or an assignable subtask's slot."""
+
+    name: str  # agent name, or subtask id when ``slot`` is true
+    slot: bool = False
+
+    def __str__(self) -> str:
+        return f"<{self.name}>" if self.slot else self.name
+
+    def resolve(self, assignment: Mapping[str, str]) -> str:
+        """The concrete agent under ``assignment`` (subtask id -> agent name)."""
+        return assignment[self.name] if self.slot else self.name
+
+
+@dataclass(frozen=True)
+class Expr:
+    shape: Shape
+
+    def children(self) -> tuple[Expr, ...]:
+        return ()
+
+    def walk(self) -> Iterator[Expr]:
+        yield self
+        for c in self.children():
+            yield from c.walk()
+
+
+@dataclass(frozen=True)
+class Const(Expr):
+    value: tuple[float, ...]  # flattened; () shape -> one element
+
+
+@dataclass(frozen=True)
+class KeypointPos(Expr):
+    """World position of ``object.keypoint`` at the time the constraint is evaluated."""
+
+    object: str
+    keypoint: str
+
+    @property
+    def key(self) -> str:
+        return f"{self.object}.{self.keypoint}"
+
+
+@dataclass(frozen=True)
+class AgentPos(Expr):
+    """End-effector position of an agent, (3,)."""
+
+    agent: AgentRef
+
+
+@dataclass(frozen=True)
+class AgentAngle(Expr):
+    """End-effector roll, pitch or yaw, rad (only those the agent's ``dof`` controls vary)."""
+
+    agent: AgentRef
+    axis: Literal["roll", "pitch", "yaw"]
+
+
+@dataclass(frozen=True)
+class Op(Expr):
+    """An operation from :data:`OPS` applied to arguments."""
+
+    name: str
+    args: tuple[Expr, ...]
+    index: int | None = None  # for "index"
+
+    def children(self) -> tuple[Expr, ...]:
+        return self.args
+
+
+ConstraintKind = Literal["le", "eq", "holding", "gripper"]
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A relation lowered to ``residual <= 0`` (``le``) or ``|residual| <= tol`` (``eq``).
+
+    ``holding`` constraints say ``agent`` keeps ``keypoints`` rigidly attached (checked from
+    observations against the grasp offset; structural in the waypoint problem). ``gripper``
+    constraints say the agent's gripper is ``closed`` (``tol`` 1) or open (``tol`` 0).
+    """
+
+    kind: ConstraintKind
+    label: str
+    span: Span | None = field(compare=False, repr=False)
+    residual: Expr | None = None
+    tol: float = 0.0
+    agent: AgentRef | None = None
+    keypoints: tuple[str, ...] = ()
+
+    def symbols(self) -> Iterator[Expr]:
+        if self.residual is not None:
+            for e in self.residual.walk():
+                if isinstance(e, (KeypointPos, AgentPos, AgentAngle)):
+                    yield e
+
+    def agents(self) -> set[AgentRef]:
+        out = {e.agent for e in self.symbols() if isinstance(e, (AgentPos, AgentAngle))}
+        if self.agent is not None:
+            out.add(self.agent)
+        return out
+
+    def keypoint_keys(self) -> set[str]:
+        out = {e.key for e in self.symbols() if isinstance(e, KeypointPos)}
+        out.update(self.keypoints)
+        return out
+
+
+# ----------------------------------------------------------------------------- operations
+
+def _same(a: Shape, b: Shape) -> Shape:
+    if a == b or b == ():
+        return a
+    if a == ():
+        return b
+    raise ValueError(f"shapes {a} and {b} do not match")
+
+
+def _vec(shape: Shape, what: str) -> None:
+    if len(shape) != 1:
+        raise ValueError(f"{what} needs a vector, got a scalar")
+
+
+def _shape_of(name: str, shapes: list[Shape], index: int | None) -> Shape:
+    """Result shape of an operation, or ValueError naming the mismatch."""
+    if name in ("add", "sub", "mul", "div", "min", "max"):
+        return _same(shapes[0], shapes[1])
+    if name in ("neg", "abs", "sqrt", "arccos", "cos", "sin", "square"):
+        return shapes[0]
+    if name == "clip":
+        for s in shapes[1:]:
+            if s != ():
+                raise ValueError("clip bounds must be scalars")
+        return shapes[0]
+    if name == "norm":
+        _vec(shapes[0], "norm")
+        return ()
+    if name == "dot":
+        _vec(shapes[0], "dot")
+        if shapes[0] != shapes[1]:
+            raise ValueError(f"dot of shapes {shapes[0]} and {shapes[1]}")
+        return ()
+    if name == "cross":
+        if shapes[0] != (3,) or shapes[1] != (3,):
+            raise ValueError("cross needs two 3-vectors")
+        return (3,)
+    if name == "mean":
+        first = shapes[0]
+        for s in shapes[1:]:
+            if s != first:
+                raise ValueError("mean of values with different shapes")
+        return first
+    if name == "stack":
+        for s in shapes:
+            if s != ():
+                raise ValueError("a vector literal holds scalars")
+        return (len(shapes),)
+    if name == "index":
+        _vec(shapes[0], "indexing")
+        if index is None or not 0 <= index < shapes[0][0]:
+            raise ValueError(f"index {index} out of range for a {shapes[0][0]}-vector")
+        return ()
+    if name in ("sum", "sumsq"):
+        return ()
+    raise ValueError(f"unknown operation {name}")
+
+
+def op(name: str, *args: Expr, index: int | None = None) -> Op:
+    """Build an operation, checking shapes (ValueError on mismatch)."""
+    shape = _shape_of(name, [a.shape for a in args], index)
+    return Op(shape, name, tuple(args), index)
+
+
+def const(value: Any) -> Const:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1:
+        raise ValueError("constants are scalars or vectors")
+    return Const(tuple(arr.shape), tuple(float(x) for x in arr.ravel()))
+
+
+def keypoint(obj: str, kp: str) -> KeypointPos:
+    return KeypointPos((3,), obj, kp)
+
+
+def agent_pos(agent: AgentRef) -> AgentPos:
+    return AgentPos((3,), agent)
+
+
+def agent_angle(agent: AgentRef, axis: Literal["roll", "pitch", "yaw"]) -> AgentAngle:
+    return AgentAngle((), agent, axis)
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+@dataclass(frozen=True)
+class MathNamespace:
+    """The primitive functions an evaluator needs; NumPy and CasADi each provide one."""
+
+    const: Callable[[Const], Any]
+    norm: Callable[[Any], Any]
+    dot: Callable[[Any, Any], Any]
+    cross: Callable[[Any, Any], Any]
+    minimum: Callable[[Any, Any], Any]
+    maximum: Callable[[Any, Any], Any]
+    stack: Callable[[list[Any]], Any]
+    index: Callable[[Any, int], Any]
+    sum: Callable[[Any], Any]
+    abs: Callable[[Any], Any]
+    sqrt: Callable[[Any], Any]
+    arccos: Callable[[Any], Any]
+    cos: Callable[[Any], Any]
+    sin: Callable[[Any], Any]
+
+
+def _np_const(c: Const) -> Any:
+    return np.array(c.value, dtype=float).reshape(c.shape) if c.shape else c.value[0]
+
+
+NUMPY = MathNamespace(
+    const=_np_const,
+    norm=lambda x: float(np.linalg.norm(x)),
+    dot=lambda a, b: float(np.dot(a, b)),
+    cross=lambda a, b: np.cross(a, b),
+    minimum=np.minimum,
+    maximum=np.maximum,
+    stack=lambda xs: np.array([float(x) for x in xs]),
+    index=lambda x, i: x[i],
+    sum=lambda x: float(np.sum(x)),
+    abs=np.abs,
+    sqrt=np.sqrt,
+    arccos=lambda x: np.arccos(np.clip(x, -1.0, 1.0)),
+    cos=np.cos,
+    sin=np.sin,
+)
+
+
+def evaluate(expr: Expr, lookup: Callable[[Expr], Any], m: MathNamespace = NUMPY) -> Any:
+    """Evaluate ``expr``; ``lookup`` gives the value of each symbol (keypoint, agent pose)."""
+    cache: dict[int, Any] = {}
+
+    def ev(e: Expr) -> Any:
+        k = id(e)
+        if k in cache:
+            return cache[k]
+        if isinstance(e, Const):
+            r = m.const(e)
+        elif isinstance(e, (KeypointPos, AgentPos, AgentAngle)):
+            r = lookup(e)
+        elif isinstance(e, Op):
+            a = [ev(x) for x in e.args]
+            r = _apply(e, a, m)
+        else:  # pragma: no cover - closed hierarchy
+            raise TypeError(e)
+        cache[k] = r
+        return r
+
+    return ev(expr)
+
+
+def _apply(e: Op, a: list[Any], m: MathNamespace) -> Any:
+    n = e.name
+    if n == "add":
+        return a[0] + a[1]
+    if n == "sub":
+        return a[0] - a[1]
+    if n == "mul":
+        return a[0] * a[1]
+    if n == "div":
+        return a[0] / a[1]
+    if n == "neg":
+        return -a[0]
+    if n == "square":
+        return a[0] * a[0]
+    if n == "norm":
+        return m.norm(a[0])
+    if n == "dot":
+        return m.dot(a[0], a[1])
+    if n == "cross":
+        return m.cross(a[0], a[1])
+    if n == "min":
+        return m.minimum(a[0], a[1])
+    if n == "max":
+        return m.maximum(a[0], a[1])
+    if n == "clip":
+        return m.minimum(m.maximum(a[0], a[1]), a[2])
+    if n == "mean":
+        total = a[0]
+        for x in a[1:]:
+            total = total + x
+        return total / len(a)
+    if n == "stack":
+        return m.stack(a)
+    if n == "index":
+        return m.index(a[0], e.index)
+    if n == "sum":
+        return m.sum(a[0])
+    if n == "sumsq":
+        return m.dot(a[0], a[0]) if e.args[0].shape else a[0] * a[0]
+    if n == "abs":
+        return m.abs(a[0])
+    if n == "sqrt":
+        return m.sqrt(a[0])
+    if n == "arccos":
+        return m.arccos(a[0])
+    if n == "cos":
+        return m.cos(a[0])
+    if n == "sin":
+        return m.sin(a[0])
+    raise ValueError(f"unknown operation {n}")  # pragma: no cover - op() checks names
+
+
+def to_text(expr: Expr) -> str:
+    """A readable rendering of an IR expression (for graphs and logs)."""
+    if isinstance(expr, Const):
+        vals = [f"{v:g}" for v in expr.value]
+        return vals[0] if not expr.shape else "[" + ", ".join(vals) + "]"
+    if isinstance(expr, KeypointPos):
+        return expr.key
+    if isinstance(expr, AgentPos):
+        return f"{expr.agent}.ee"
+    if isinstance(expr, AgentAngle):
+        return f"{expr.agent}.{expr.axis}"
+    assert isinstance(expr, Op)
+    infix = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
+    if expr.name in infix:
+        return f"({to_text(expr.args[0])} {infix[expr.name]} {to_text(expr.args[1])})"
+    if expr.name == "neg":
+        return f"-{to_text(expr.args[0])}"
+    if expr.name == "index":
+        return f"{to_text(expr.args[0])}[{expr.index}]"
+    if expr.name == "stack":
+        return "[" + ", ".join(to_text(a) for a in expr.args) + "]"
+    return f"{expr.name}({', '.join(to_text(a) for a in expr.args)})"

@@ -1,0 +1,143 @@
+"""The physical set-up of a task: agents and objects, as plain frozen data.
+
+:class:`AgentInfo` and :class:`ObjectInfo` are what the compiler keeps of the spec's
+declarations; :func:`sample_scene` draws one concrete :class:`Scene` (every ranged coordinate
+fixed) from a seed, the same way for every backend, so a seed names one trial.
+Units: metres and radians, world frame (z up, table top at z = 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+Axis = Literal["roll", "pitch", "yaw"]
+
+#: which end-effector angles each ``dof`` setting lets the planner change
+DOF_ANGLES: dict[str, tuple[Axis, ...]] = {
+    "xyz": (),
+    "xyz_yaw": ("yaw",),
+    "xyz_tilt": ("roll",),
+    "pose": ("roll", "pitch", "yaw"),
+}
+
+
+@dataclass(frozen=True)
+class AgentInfo:
+    """An agent: a UR5e arm or a free point end-effector.
+
+    ``base`` is ``(6,)`` [x, y, z, roll, pitch, yaw]; ``start`` the initial end-effector
+    position ``(3,)``; limits in m/s and m/s^2; ``reach`` in m around the base.
+    """
+
+    name: str
+    kind: str
+    base: tuple[float, ...]
+    dof: str
+    start: tuple[float, float, float]
+    max_speed: float
+    max_accel: float
+    reach: float
+    gripper: str = "parallel"
+
+    @property
+    def angles(self) -> tuple[Axis, ...]:
+        return DOF_ANGLES[self.dof]
+
+    @property
+    def base_position(self) -> np.ndarray:
+        return np.array(self.base[:3], dtype=float)
+
+
+@dataclass(frozen=True)
+class ObjectInfo:
+    """A tracked object. ``position`` entries are floats or ``(low, high)`` ranges.
+
+    ``keypoints`` are in the object frame. ``deformable`` objects (cloth) move each keypoint
+    on its own: grasping one keypoint does not carry the others.
+    """
+
+    name: str
+    shape: str
+    size: tuple[float, ...]
+    position: tuple[float | tuple[float, float], ...]
+    orientation: tuple[float, float, float]
+    keypoints: dict[str, tuple[float, float, float]] = field(hash=False)
+    mass: float = 0.1
+    color: str | None = None
+    fixed: bool = False
+
+    @property
+    def deformable(self) -> bool:
+        return self.shape == "cloth"
+
+    def keypoint_keys(self) -> list[str]:
+        return [f"{self.name}.{k}" for k in self.keypoints]
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """One object placed in a concrete scene: ``position`` (3,), ``orientation`` rpy (3,)."""
+
+    info: ObjectInfo
+    position: np.ndarray = field(hash=False, compare=False)
+    orientation: np.ndarray = field(hash=False, compare=False)
+
+    @property
+    def name(self) -> str:
+        return self.info.name
+
+    def rotation(self) -> np.ndarray:
+        return rotation_matrix(self.orientation)
+
+    def keypoint_world(self) -> dict[str, np.ndarray]:
+        """World positions of every keypoint, keyed ``object.keypoint``."""
+        r = self.rotation()
+        return {f"{self.name}.{k}": self.position + r @ np.asarray(v, dtype=float)
+                for k, v in self.info.keypoints.items()}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A concrete trial: agents, placed objects, and the seed that drew them."""
+
+    agents: tuple[AgentInfo, ...]
+    objects: tuple[SceneObject, ...]
+    seed: int
+
+    def keypoints(self) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        for o in self.objects:
+            out.update(o.keypoint_world())
+        return out
+
+    def object(self, name: str) -> SceneObject:
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise KeyError(name)
+
+
+def sample_scene(agents: tuple[AgentInfo, ...], objects: tuple[ObjectInfo, ...],
+                 seed: int) -> Scene:
+    """Draw every ranged coordinate uniformly with ``numpy.random.default_rng(seed)``."""
+    rng = np.random.default_rng(seed)
+    placed = []
+    for o in objects:
+        pos = np.array([rng.uniform(c[0], c[1]) if isinstance(c, tuple) else float(c)
+                        for c in o.position])
+        placed.append(SceneObject(o, pos, np.array(o.orientation, dtype=float)))
+    return Scene(tuple(agents), tuple(placed), seed)
+
+
+def rotation_matrix(rpy: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention; returns (3, 3)."""
+    r, p, y = (float(a) for a in rpy)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])

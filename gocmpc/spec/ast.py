@@ -1,0 +1,228 @@
+"""The task-spec AST: pydantic models shared by the YAML and the ``.goc`` syntaxes.
+
+Both front-ends build the same plain-data document (dicts, lists, strings, numbers) and
+validate it with :func:`TaskSpec.model_validate`; expressions stay source text here and are
+parsed by :mod:`gocmpc.spec.expr` with their position. Every model carries a ``span`` that
+the loader fills in after validation (it is not part of the YAML format or its JSON Schema).
+
+Units: metres, seconds, radians. Poses are ``[x, y, z]`` or ``[x, y, z, roll, pitch, yaw]``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
+from pydantic.json_schema import SkipJsonSchema
+
+from gocmpc.spec.span import Span
+
+AgentKind = Literal["ur5e", "point"]
+Dof = Literal["xyz", "xyz_yaw", "xyz_tilt", "pose"]
+ShapeKind = Literal["box", "cylinder", "sphere", "cup", "cloth", "point"]
+ParamType = Literal["agent", "object", "keypoint", "vector", "number"]
+Planner = Literal["goc", "sequence"]
+
+#: A coordinate that is either fixed or drawn uniformly from ``[low, high]`` by the scene seed.
+Coordinate = float | Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class Node(BaseModel):
+    """Base of every AST model: strict (unknown keys are errors), immutable, with a span."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    span: SkipJsonSchema[Span | None] = Field(default=None, exclude=True, repr=False)
+    #: spans of individual fields (e.g. the ``after`` entries), keyed by field name / index
+    _field_spans: dict[Any, Span] = PrivateAttr(default_factory=dict)
+
+    def field_span(self, key: Any) -> Span | None:
+        """Span of one field or list entry, falling back to the node's own span."""
+        return self._field_spans.get(key, self.span)
+
+
+class AgentDecl(Node):
+    """A robot (or free end-effector) that can be assigned subtasks."""
+
+    kind: AgentKind = "point"
+    base: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0],
+                              description="base pose in the world: [x,y,z] or [x,y,z,r,p,y]")
+    dof: Dof = Field("xyz", description="end-effector degrees of freedom the planner controls")
+    start: list[float] | None = Field(
+        None, description="initial end-effector position [x,y,z] (default: above the base)")
+    max_speed: float = Field(0.5, gt=0, description="end-effector speed limit, m/s")
+    max_accel: float = Field(2.0, gt=0, description="end-effector acceleration limit, m/s^2")
+    reach: float = Field(0.85, gt=0, description="radius around the base the end-effector reaches, m")
+    gripper: Literal["parallel", "suction", "none"] = "parallel"
+
+    @field_validator("base")
+    @classmethod
+    def _pose_len(cls, v: list[float]) -> list[float]:
+        if len(v) not in (3, 6):
+            raise ValueError("a pose has 3 ([x,y,z]) or 6 ([x,y,z,roll,pitch,yaw]) numbers")
+        return v
+
+    @field_validator("start")
+    @classmethod
+    def _start_len(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None and len(v) != 3:
+            raise ValueError("start is an [x, y, z] position")
+        return v
+
+
+class ObjectDecl(Node):
+    """A tracked object: a shape, an initial pose (possibly ranges) and named keypoints."""
+
+    shape: ShapeKind = "box"
+    size: list[float] = Field(default_factory=lambda: [0.05, 0.05, 0.05],
+                              description="box: [x,y,z]; cylinder/cup: [radius, height]; "
+                                          "sphere: [radius]; cloth: [x, y]")
+    position: list[Coordinate] = Field(
+        default_factory=lambda: [0.0, 0.0, 0.0],
+        description="[x,y,z]; any coordinate may be a [low, high] range drawn by the seed")
+    orientation: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0],
+                                     description="[roll, pitch, yaw], rad")
+    keypoints: dict[str, list[float]] = Field(
+        default_factory=lambda: {"center": [0.0, 0.0, 0.0]},
+        description="named points in the object frame, m")
+    mass: float = Field(0.1, gt=0)
+    color: str | None = None
+    fixed: bool = Field(False, description="a fixture (table spot, bin): never grasped")
+
+    @field_validator("position")
+    @classmethod
+    def _position(cls, v: list[Any]) -> list[Any]:
+        if len(v) != 3:
+            raise ValueError("position is [x, y, z]")
+        for c in v:
+            if isinstance(c, list) and c[0] > c[1]:
+                raise ValueError(f"range [{c[0]}, {c[1]}] has low > high")
+        return v
+
+    @field_validator("orientation")
+    @classmethod
+    def _orientation(cls, v: list[float]) -> list[float]:
+        if len(v) != 3:
+            raise ValueError("orientation is [roll, pitch, yaw]")
+        return v
+
+    @field_validator("keypoints")
+    @classmethod
+    def _keypoints(cls, v: dict[str, list[float]]) -> dict[str, list[float]]:
+        if not v:
+            raise ValueError("an object needs at least one keypoint")
+        for name, p in v.items():
+            if len(p) != 3:
+                raise ValueError(f"keypoint '{name}' must be [x, y, z]")
+        return v
+
+
+class Param(Node):
+    """A parameter of an action schema. Agent parameters are written ``?a``."""
+
+    name: str
+    type: ParamType
+
+
+class StageDecl(Node):
+    """One stage of an action: a node of the graph.
+
+    ``waypoint`` relations must hold when the stage is reached; ``path`` relations must hold on
+    the way to it. ``agents`` lists who does it (parameter names like ``?a``, or agent names);
+    several agents make a synchronised stage. ``grasp``/``release`` name objects (``o``) or
+    single keypoints (``cloth.corner``) attached to / detached from the stage's agent.
+    """
+
+    name: str
+    agents: list[str] = Field(default_factory=list)
+    waypoint: list[str] = Field(default_factory=list)
+    path: list[str] = Field(default_factory=list)
+    grasp: list[str] = Field(default_factory=list)
+    release: list[str] = Field(default_factory=list)
+
+
+class ActionSchema(Node):
+    """A parameterised action (pick, place, pour, fold, handover, ...)."""
+
+    name: str
+    params: list[Param] = Field(default_factory=list)
+    stages: list[StageDecl] = Field(min_length=1)
+    doc: str | None = None
+
+
+class PlanStep(Node):
+    """An action instance in the plan.
+
+    ``args`` bind the schema's parameters by name (or by position when a list). An agent
+    parameter bound to ``?x`` is a plan variable: every step using ``?x`` gets the same
+    (optimiser-chosen) agent; left unbound it gets a fresh variable. ``after`` lists step ids
+    (``id``) or stages (``id.stage``) that must be done before this step starts.
+    """
+
+    id: str
+    action: str
+    args: dict[str, Any] | list[Any] = Field(default_factory=dict)
+    after: list[str] = Field(default_factory=list)
+    agents: list[str] | None = Field(
+        None, description="restrict which agents may be assigned to this step's variables")
+
+
+class Disturbance(Node):
+    """A scripted disturbance for simulation."""
+
+    kind: Literal["push", "move", "knock", "disable"]
+    target: str = Field(description="an object (push/move/knock) or an agent (disable)")
+    at: float | None = Field(None, ge=0, description="time, s")
+    on: str | None = Field(None, description="event, e.g. 'grasp red' or 'complete stack_red.place'")
+    delta: list[float] | None = Field(None, description="push: displacement [dx,dy,dz], m")
+    to: list[float] | None = Field(None, description="move: new position [x,y,z], m")
+    delay: float = Field(0.0, ge=0, description="seconds after the event")
+
+
+class Weights(Node):
+    """Cost weights of the three subproblems."""
+
+    path_length: float = Field(1.0, ge=0)
+    time: float = Field(1.0, ge=0)
+    acceleration: float = Field(0.01, ge=0)
+    tracking: float = Field(1.0, ge=0)
+    smoothness: float = Field(0.01, ge=0)
+
+
+class Settings(Node):
+    """Controller settings; the defaults suit table-top manipulation."""
+
+    planner: Planner = "goc"
+    tau: float = Field(0.2, ge=0, description="progression cutoff: time-to-node below this, s")
+    epsilon: float = Field(0.02, gt=0, description="constraint tolerance, in constraint units")
+    hold_tolerance: float = Field(0.03, gt=0, description="how far a held keypoint may drift "
+                                                          "from its grasp offset, m")
+    horizon: int = Field(10, ge=2, le=200, description="short-horizon steps")
+    dt: float = Field(0.05, gt=0, le=1.0, description="control period and horizon step, s")
+    min_agent_distance: float = Field(0.12, ge=0, description="end-effector separation, m")
+    candidates: int = Field(3, ge=1, le=64, description="assignments solved per cycle")
+    hysteresis: float = Field(0.1, ge=0, description="relative improvement a new assignment "
+                                                     "needs before it replaces the incumbent")
+    time_limit: float = Field(120.0, gt=0, description="simulated seconds before giving up")
+    weights: Weights = Field(default_factory=Weights)
+
+
+class TaskSpec(Node):
+    """A whole task: agents, objects, action schemas, the plan and its success test."""
+
+    task: str
+    description: str | None = None
+    uses: list[str] = Field(default_factory=lambda: ["std"],
+                            description="libraries of action schemas ('std' ships with gocmpc)")
+    agents: dict[str, AgentDecl] = Field(min_length=1)
+    objects: dict[str, ObjectDecl] = Field(default_factory=dict)
+    actions: list[ActionSchema] = Field(default_factory=list)
+    plan: list[PlanStep] = Field(min_length=1)
+    order: list[str] = Field(default_factory=list,
+                             description="extra stage orderings: 'a.stage < b.stage'")
+    success: list[str] = Field(default_factory=list)
+    disturbances: list[Disturbance] = Field(default_factory=list)
+    settings: Settings = Field(default_factory=Settings)
+
+
+#: models whose dict keys are names (so the key's span names them)
+NAMED_MAPS = {"agents": AgentDecl, "objects": ObjectDecl}

@@ -1,0 +1,227 @@
+"""Parsing of constraint expressions into a small syntax tree with source spans.
+
+Expressions are the same language in YAML (a string per constraint) and in ``.goc`` files.
+The grammar is ``grammars/expr.lark``; this module turns lark's tree into frozen dataclasses
+that the compiler (:mod:`gocmpc.ir.compile`) resolves and type-checks. Nothing here ever
+evaluates user text.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+
+from lark import Lark, Token, Transformer, v_args
+from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+
+from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.spec.span import Span
+
+
+@dataclass(frozen=True)
+class ExprNode:
+    span: Span = field(compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class Num(ExprNode):
+    value: float
+
+
+@dataclass(frozen=True)
+class Vec(ExprNode):
+    items: tuple[ExprNode, ...]
+
+
+@dataclass(frozen=True)
+class Ref(ExprNode):
+    """A dotted name: ``red.center``, ``?a.ee``, ``left.ee``, ``o`` (parts[0] may be ``?x``)."""
+
+    parts: tuple[str, ...]
+
+    @property
+    def text(self) -> str:
+        return ".".join(self.parts)
+
+
+@dataclass(frozen=True)
+class Call(ExprNode):
+    name: str
+    args: tuple[ExprNode, ...]
+    kwargs: tuple[tuple[str, ExprNode], ...] = ()
+
+
+@dataclass(frozen=True)
+class BinOp(ExprNode):
+    op: str  # + - * /
+    left: ExprNode
+    right: ExprNode
+
+
+@dataclass(frozen=True)
+class Neg(ExprNode):
+    arg: ExprNode
+
+
+@dataclass(frozen=True)
+class Index(ExprNode):
+    base: ExprNode
+    index: ExprNode
+
+
+@dataclass(frozen=True)
+class Compare(ExprNode):
+    op: str  # <= >= == < >
+    left: ExprNode
+    right: ExprNode
+
+
+def to_text(node: ExprNode) -> str:
+    """Canonical source text of an expression (used by the formatters and labels)."""
+    match node:
+        case Num(value=v):
+            return _num(v)
+        case Vec(items=items):
+            return "[" + ", ".join(to_text(i) for i in items) + "]"
+        case Ref():
+            return node.text
+        case Call(name=name, args=args, kwargs=kwargs):
+            parts = [to_text(a) for a in args] + [f"{k}={to_text(v)}" for k, v in kwargs]
+            return f"{name}({', '.join(parts)})"
+        case BinOp(op=op, left=left, right=right):
+            return f"{_wrap(left, op, False)} {op} {_wrap(right, op, True)}"
+        case Neg(arg=arg):
+            inner = to_text(arg)
+            return f"-({inner})" if isinstance(arg, BinOp) else f"-{inner}"
+        case Index(base=base, index=index):
+            b = to_text(base)
+            if isinstance(base, (BinOp, Neg, Compare)):
+                b = f"({b})"
+            return f"{b}[{to_text(index)}]"
+        case Compare(op=op, left=left, right=right):
+            return f"{to_text(left)} {op} {to_text(right)}"
+    raise TypeError(f"not an expression node: {node!r}")
+
+
+_PRECEDENCE = {"+": 1, "-": 1, "*": 2, "/": 2}
+
+
+def _wrap(node: ExprNode, parent_op: str, right: bool) -> str:
+    text = to_text(node)
+    if isinstance(node, BinOp):
+        p, c = _PRECEDENCE[parent_op], _PRECEDENCE[node.op]
+        if c < p or (right and c == p and parent_op in "-/"):
+            return f"({text})"
+    return text
+
+
+def _num(v: float) -> str:
+    if float(v).is_integer() and abs(v) < 1e15:
+        return str(int(v))
+    return repr(float(v))
+
+
+@lru_cache(maxsize=1)
+def _parser() -> Lark:
+    grammar = resources.files("gocmpc.grammars").joinpath("expr.lark").read_text()
+    return Lark(grammar, start="relation", parser="lalr", propagate_positions=True,
+                maybe_placeholders=False)
+
+
+class _Build(Transformer):
+    """Lark tree -> ExprNode, with spans relative to the expression text."""
+
+    def __init__(self, base: Span):
+        super().__init__()
+        self.base = base
+
+    def _span(self, meta_or_tok) -> Span:
+        m = meta_or_tok
+        if isinstance(m, Token):
+            return self.base.shifted(m.line, m.column, m.end_line, m.end_column)
+        if getattr(m, "empty", False):
+            return self.base
+        return self.base.shifted(m.line, m.column, m.end_line, m.end_column)
+
+    @v_args(meta=True)
+    def compare(self, meta, children):
+        left, op, right = children
+        return Compare(self._span(meta), str(op), left, right)
+
+    @v_args(meta=True)
+    def binop(self, meta, children):
+        left, op, right = children
+        return BinOp(self._span(meta), str(op), left, right)
+
+    @v_args(meta=True)
+    def neg(self, meta, children):
+        (arg,) = children
+        if isinstance(arg, Num):
+            return Num(self._span(meta), -arg.value)
+        return Neg(self._span(meta), arg)
+
+    @v_args(meta=True)
+    def index(self, meta, children):
+        base, idx = children
+        return Index(self._span(meta), base, idx)
+
+    @v_args(meta=True)
+    def number(self, meta, children):
+        (tok,) = children
+        return Num(self._span(tok), float(tok))
+
+    @v_args(meta=True)
+    def vector(self, meta, children):
+        return Vec(self._span(meta), tuple(c for c in children if c is not None))
+
+    @v_args(meta=True)
+    def call(self, meta, children):
+        name, *rest = children
+        args, kwargs = [], []
+        for r in rest:
+            if r is None:
+                continue
+            if isinstance(r, tuple):
+                kwargs.append(r)
+            else:
+                args.append(r)
+        return Call(self._span(meta), str(name), tuple(args), tuple(kwargs))
+
+    def kwarg(self, children):
+        name, value = children
+        return (str(name), value)
+
+    @v_args(meta=True)
+    def ref(self, meta, children):
+        return Ref(self._span(meta), tuple(str(c) for c in children))
+
+
+def parse_expression(text: str, span: Span) -> ExprNode:
+    """Parse one relation or expression; ``span`` is where ``text`` starts in its file.
+
+    Raises :class:`SpecError` with the exact position of a syntax error.
+    """
+    try:
+        tree = _parser().parse(text)
+    except UnexpectedInput as e:
+        raise SpecError([_syntax_diagnostic(e, text, span)]) from None
+    return _Build(span).transform(tree)
+
+
+def _syntax_diagnostic(e: UnexpectedInput, text: str, span: Span) -> Diagnostic:
+    line = getattr(e, "line", 1) or 1
+    col = getattr(e, "column", 1) or 1
+    if isinstance(e, UnexpectedEOF) or line < 1:
+        lines = text.splitlines() or [""]
+        line, col = len(lines), len(lines[-1]) + 1
+        msg = "expression ends too early"
+    elif isinstance(e, UnexpectedCharacters):
+        msg = f"unexpected character {text.splitlines()[line - 1][col - 1]!r} in expression"
+    elif isinstance(e, UnexpectedToken):
+        tok = e.token
+        shown = "end of expression" if tok.type == "$END" else repr(str(tok))
+        msg = f"unexpected {shown} in expression"
+    else:  # pragma: no cover - lark has no other UnexpectedInput kinds today
+        msg = "syntax error in expression"
+    return Diagnostic(msg, span.shifted(line, col))
