@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 from pydantic.json_schema import SkipJsonSchema
 
 from gocmpc.spec.span import Span
@@ -117,10 +117,33 @@ class ObjectDecl(Node):
 
 
 class Param(Node):
-    """A parameter of an action schema. Agent parameters are written ``?a``."""
+    """A parameter of an action schema. Agent parameters are written ``?a``.
+
+    In YAML a parameter may be written as one string: ``"?a: agent"``,
+    ``"height: number = 0.05"``.
+    """
 
     name: str
     type: ParamType
+    default: float | list[float] | str | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _shorthand(cls, v: Any) -> Any:
+        if not isinstance(v, str):
+            return v
+        head, _, default = v.partition("=")
+        name, sep, typ = head.partition(":")
+        if not sep:
+            raise ValueError("a parameter is written 'name: type' or 'name: type = default'")
+        out: dict[str, Any] = {"name": name.strip(), "type": typ.strip()}
+        if default.strip():
+            d = default.strip()
+            try:
+                out["default"] = float(d)
+            except ValueError:
+                out["default"] = d
+        return out
 
 
 class StageDecl(Node):

@@ -51,9 +51,9 @@ def validate_document(doc: Document) -> TaskSpec:
     try:
         spec = TaskSpec.model_validate(doc.data)
     except ValidationError as e:
-        diags = [_diagnostic(doc, err) for err in e.errors()]
+        diags = [pydantic_diagnostic(doc, err) for err in e.errors()]
         raise SpecError(_dedupe(diags), {doc.file: doc.source}) from None
-    _stamp(spec, (), doc)
+    stamp_spans(spec, (), doc)
     return spec
 
 
@@ -73,7 +73,7 @@ def _loc_to_path(loc: tuple[Any, ...]) -> tuple[Any, ...]:
         "float", "int", "str", "bool", "constrained-float"})))
 
 
-def _diagnostic(doc: Document, err: dict[str, Any]) -> Diagnostic:
+def pydantic_diagnostic(doc: Document, err: dict[str, Any]) -> Diagnostic:
     path = _loc_to_path(tuple(err["loc"]))
     kind = err["type"]
     where = ".".join(str(p) for p in path[:-1]) or "the spec"
@@ -132,7 +132,7 @@ def _inner_model(annotation: Any, typing: Any) -> Any:
     return None
 
 
-def _stamp(value: Any, path: Path, doc: Document) -> None:
+def stamp_spans(value: Any, path: Path, doc: Document) -> None:
     """Write spans from the document into every AST node reached from ``value``."""
     if isinstance(value, Node):
         object.__setattr__(value, "span", doc.span_at(path))
@@ -140,14 +140,14 @@ def _stamp(value: Any, path: Path, doc: Document) -> None:
             if name == "span":
                 continue
             child = getattr(value, name)
-            _stamp(child, path + (name,), doc)
+            stamp_spans(child, path + (name,), doc)
             _record_field_spans(value, name, child, path + (name,), doc)
     elif isinstance(value, dict):
         for k, v in value.items():
-            _stamp(v, path + (k,), doc)
+            stamp_spans(v, path + (k,), doc)
     elif isinstance(value, list):
         for i, v in enumerate(value):
-            _stamp(v, path + (i,), doc)
+            stamp_spans(v, path + (i,), doc)
 
 
 def _record_field_spans(node: Node, name: str, child: Any, path: Path, doc: Document) -> None:

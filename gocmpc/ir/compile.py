@@ -1,0 +1,688 @@
+"""The compiler: a validated :class:`TaskSpec` AST -> a :class:`Goc`.
+
+One pass does every name, arity, type, shape and consistency check and collects *all* the
+problems it finds (with spans) into one :class:`SpecError`; the solvers downstream assume a
+valid graph. Steps:
+
+1. collect action schemas (the spec's own, then the libraries it ``uses``);
+2. bind each plan step's arguments; agent parameters become assignable subtasks (one per plan
+   variable ``?x``; an unbound agent parameter gets a fresh variable);
+3. one node per stage, edges along each step's stages, from ``after`` and from ``order``;
+4. lower every waypoint/path/success relation to the expression IR;
+5. pair grasps with releases into grasp intervals and derive, for every node, where each
+   keypoint is (the transition model), rejecting races and impossible hand-offs.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Any
+
+import networkx as nx
+
+from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.ir.expr import AgentRef, Constraint
+from gocmpc.ir.goc import (
+    Disturbance,
+    EdgeInfo,
+    Effect,
+    Goc,
+    KeypointState,
+    Manipulation,
+    NodeInfo,
+    Subtask,
+)
+from gocmpc.ir.lower import Binding, LoweringError, Scope, lower_relation, target_keypoints
+from gocmpc.ir.scene import AgentInfo, ObjectInfo
+from gocmpc.spec import expr as sx
+from gocmpc.spec.ast import ActionSchema, PlanStep, StageDecl, TaskSpec
+from gocmpc.spec.span import Span
+
+DEFAULT_START_HEIGHT = 0.35  # m above the base, when an agent declares no start position
+
+
+@dataclass
+class _Step:
+    step: PlanStep
+    schema: ActionSchema
+    bindings: dict[str, Binding]
+    nodes: list[str]
+
+
+class _Compiler:
+    def __init__(self, spec: TaskSpec, library: list[ActionSchema], sources: dict[str, str]):
+        self.spec = spec
+        self.library = library
+        self.sources = sources
+        self.diags: list[Diagnostic] = []
+
+    # ------------------------------------------------------------------ helpers
+    def error(self, message: str, span: Span | None, hint: str | None = None) -> None:
+        self.diags.append(Diagnostic(message, span, hint))
+
+    def parse(self, text: str, span: Span | None) -> sx.ExprNode | None:
+        try:
+            return sx.parse_expression(text, span or Span("<spec>", 1, 1))
+        except SpecError as e:
+            self.diags.extend(e.diagnostics)
+            return None
+
+    def relation(self, text: str, span: Span | None, scope: Scope) -> Constraint | None:
+        node = self.parse(text, span)
+        if node is None:
+            return None
+        try:
+            return lower_relation(node, scope, sx.to_text(node))
+        except LoweringError as e:
+            self.diags.append(e.diagnostic)
+            return None
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> Goc:
+        spec = self.spec
+        self.agents = self._agents()
+        self.objects = self._objects()
+        self.object_kps = {o.name: dict(o.keypoints) for o in self.objects}
+        self.schemas = self._schemas()
+        steps = self._bind_steps()
+        graph, node_path = self._graph(steps)
+        subtasks, distinct = self._subtasks(steps)
+        if self.diags:
+            raise SpecError(self.diags, self.sources)
+        manipulations, states = self._motion(graph, steps, node_path)
+        start_path = {n: tuple(node_path[n]) for n in graph.nodes if graph.in_degree(n) == 0}
+        success = self._success()
+        disturbances = self._disturbances(graph)
+        if self.diags:
+            raise SpecError(self.diags, self.sources)
+        nx.freeze(graph)
+        return Goc(
+            name=spec.task, agents=self.agents, objects=self.objects, graph=graph,
+            subtasks=subtasks, distinct=distinct, manipulations=manipulations,
+            keypoint_states=states, start_path=start_path, success=success,
+            disturbances=disturbances, settings=spec.settings,
+            files=tuple(sorted(self.sources)),
+        )
+
+    # ------------------------------------------------------------------ declarations
+    def _agents(self) -> tuple[AgentInfo, ...]:
+        out = []
+        for name, a in self.spec.agents.items():
+            base = list(a.base) + [0.0] * (6 - len(a.base))
+            start = a.start or [base[0], base[1], base[2] + DEFAULT_START_HEIGHT]
+            out.append(AgentInfo(name, a.kind, tuple(base), a.dof, tuple(start), a.max_speed,
+                                 a.max_accel, a.reach, a.gripper))
+            if name.startswith("?"):
+                self.error(f"agent name '{name}' may not start with '?'",
+                           self.spec.field_span(("agents", name, "key")))
+        return tuple(out)
+
+    def _objects(self) -> tuple[ObjectInfo, ...]:
+        out = []
+        for name, o in self.spec.objects.items():
+            if name in self.spec.agents:
+                self.error(f"'{name}' names both an agent and an object",
+                           self.spec.field_span(("objects", name, "key")))
+            pos = tuple(tuple(c) if isinstance(c, list) else float(c) for c in o.position)
+            out.append(ObjectInfo(name, o.shape, tuple(o.size), pos, tuple(o.orientation),
+                                  {k: tuple(v) for k, v in o.keypoints.items()}, o.mass,
+                                  o.color, o.fixed))
+        return tuple(out)
+
+    def _schemas(self) -> dict[str, ActionSchema]:
+        out: dict[str, ActionSchema] = {s.name: s for s in self.library}
+        seen: dict[str, ActionSchema] = {}
+        for s in self.spec.actions:
+            if s.name in seen:
+                self.error(f"action '{s.name}' is defined twice", s.span)
+            seen[s.name] = s
+            out[s.name] = s  # a spec's own schema overrides the library's
+            self._check_schema(s)
+        return out
+
+    def _check_schema(self, s: ActionSchema) -> None:
+        names = set()
+        for p in s.params:
+            if p.name in names:
+                self.error(f"parameter '{p.name}' appears twice in {s.name}()", p.span)
+            names.add(p.name)
+            if (p.type == "agent") != p.name.startswith("?"):
+                self.error(f"parameter '{p.name}': agent parameters, and only they, are "
+                           "written with '?'", p.span,
+                           hint=f"?{p.name}: agent" if p.type == "agent" else None)
+        stage_names = set()
+        for st in s.stages:
+            if st.name in stage_names:
+                self.error(f"stage '{st.name}' appears twice in {s.name}()", st.span)
+            stage_names.add(st.name)
+            if not st.agents:
+                self.error(f"stage '{st.name}' of {s.name}() names no agent", st.span,
+                           hint="add `agents ?a` (YAML: agents: ['?a'])")
+
+    # ------------------------------------------------------------------ plan
+    def _bind_steps(self) -> list[_Step]:
+        steps = []
+        ids: set[str] = set()
+        for ps in self.spec.plan:
+            if ps.id in ids:
+                self.error(f"duplicate step id '{ps.id}'", ps.field_span("id"))
+                continue
+            if "." in ps.id:
+                self.error(f"step id '{ps.id}' may not contain '.'", ps.field_span("id"))
+            ids.add(ps.id)
+            schema = self.schemas.get(ps.action)
+            if schema is None:
+                self.error(f"unknown action '{ps.action}'", ps.field_span("action"),
+                           hint="actions: " + ", ".join(sorted(self.schemas)))
+                continue
+            bindings = self._bind(ps, schema)
+            if bindings is not None:
+                steps.append(_Step(ps, schema, bindings, []))
+        return steps
+
+    def _bind(self, ps: PlanStep, schema: ActionSchema) -> dict[str, Binding] | None:
+        params = schema.params
+        given: dict[str, tuple[Any, Span | None]] = {}
+        ok = True
+        if isinstance(ps.args, list):
+            if len(ps.args) > len(params):
+                self.error(f"{schema.name}() takes {len(params)} arguments, got {len(ps.args)}",
+                           ps.field_span("args"), hint=_signature(schema))
+                return None
+            for p, (i, v) in zip(params, enumerate(ps.args), strict=False):
+                given[p.name] = (v, ps.field_span(("args", i)))
+        else:
+            names = {p.name for p in params}
+            for k, v in ps.args.items():
+                key = k if k in names else (f"?{k}" if f"?{k}" in names else k)
+                if key not in names:
+                    self.error(f"{schema.name}() has no parameter '{k}'",
+                               ps.field_span(("args", k, "key")), hint=_signature(schema))
+                    ok = False
+                    continue
+                given[key] = (v, ps.field_span(("args", k)))
+        out: dict[str, Binding] = {}
+        for p in params:
+            if p.name in given:
+                value, span = given[p.name]
+            elif p.type == "agent":
+                value, span = None, ps.span  # fresh variable
+            elif p.default is not None:
+                value, span = p.default, p.span
+            else:
+                self.error(f"{schema.name}() is missing argument '{p.name}' ({p.type})",
+                           ps.field_span("args"), hint=_signature(schema))
+                ok = False
+                continue
+            b = self._binding(ps, p.name, p.type, value, span)
+            if b is None:
+                ok = False
+            else:
+                out[p.name] = b
+        return out if ok else None
+
+    def _binding(self, ps: PlanStep, pname: str, ptype: str, value: Any,
+                 span: Span | None) -> Binding | None:
+        if ptype == "agent":
+            if value is None:
+                return Binding("agent", agent=AgentRef(f"{ps.id}.{pname}", slot=True))
+            if isinstance(value, str) and value.startswith("?"):
+                return Binding("agent", agent=AgentRef(value, slot=True))
+            if isinstance(value, str) and value in self.spec.agents:
+                return Binding("agent", agent=AgentRef(value))
+            self.error(f"'{value}' is not an agent (parameter {pname})", span,
+                       hint="agents: " + ", ".join(self.spec.agents) + ", or a variable ?x")
+            return None
+        if ptype == "object":
+            if isinstance(value, str) and value in self.object_kps:
+                return Binding("object", object=value)
+            self.error(f"'{value}' is not an object (parameter {pname})", span,
+                       hint="objects: " + ", ".join(self.object_kps) if self.object_kps else None)
+            return None
+        if ptype == "keypoint":
+            if isinstance(value, str) and "." in value:
+                obj, kp = value.split(".", 1)
+                if obj in self.object_kps and kp in self.object_kps[obj]:
+                    return Binding("keypoint", keypoint=value)
+            self.error(f"'{value}' is not a keypoint like object.name (parameter {pname})", span)
+            return None
+        if ptype == "vector":
+            if isinstance(value, list) and len(value) == 3 and all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
+                return Binding("vector", value=tuple(float(x) for x in value))
+            self.error(f"parameter {pname} takes a vector [x, y, z], got {value!r}", span)
+            return None
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return Binding("number", value=(float(value),))
+        self.error(f"parameter {pname} takes a number, got {value!r}", span)
+        return None
+
+    def _scope(self, bindings: dict[str, Binding]) -> Scope:
+        return Scope(bindings, self.spec.agents, self.object_kps)
+
+    # ------------------------------------------------------------------ graph
+    def _graph(self, steps: list[_Step]) -> tuple[nx.DiGraph, dict[str, list[Constraint]]]:
+        g = nx.DiGraph()
+        node_path: dict[str, list[Constraint]] = {}
+        by_id = {s.step.id: s for s in steps}
+        for s in steps:
+            scope = self._scope(s.bindings)
+            prev = None
+            for st in s.schema.stages:
+                nid = f"{s.step.id}.{st.name}"
+                info = self._node(s, st, nid, scope)
+                g.add_node(nid, info=info)
+                node_path[nid] = [c for c in (self.relation(t, st.field_span(("path", i)), scope)
+                                              for i, t in enumerate(st.path)) if c is not None]
+                if prev is not None:
+                    g.add_edge(prev, nid, kind="stage")
+                prev = nid
+                s.nodes.append(nid)
+        for s in steps:
+            for i, ref in enumerate(s.step.after):
+                src = self._stage_ref(ref, by_id, s.step.field_span(("after", i)), last=True)
+                if src is not None:
+                    if src in s.nodes:
+                        self.error(f"step '{s.step.id}' cannot come after itself",
+                                   s.step.field_span(("after", i)))
+                        continue
+                    g.add_edge(src, s.nodes[0], kind="after", span=s.step.field_span(("after", i)))
+        for i, text in enumerate(self.spec.order):
+            span = self.spec.field_span(("order", i))
+            parts = [p.strip() for p in text.split("<")]
+            if len(parts) < 2 or not all(parts):
+                self.error("an ordering is written 'step.stage < step.stage'", span)
+                continue
+            refs = [self._stage_ref(p, by_id, span, last=False) for p in parts]
+            if None in refs:
+                continue
+            for a, b in zip(refs, refs[1:], strict=False):
+                g.add_edge(a, b, kind="order", span=span)
+        try:
+            cycle = nx.find_cycle(g)
+        except nx.NetworkXNoCycle:
+            cycle = None
+        if cycle:
+            names = " -> ".join([a for a, _ in cycle] + [cycle[0][0]])
+            span = next((g.edges[a, b].get("span") for a, b in cycle if g.edges[a, b].get("span")),
+                        None)
+            self.error(f"the plan has a cycle: {names}", span,
+                       hint="remove one of the 'after' or 'order' entries on this cycle")
+        for a, b in list(g.edges):
+            data = dict(g.edges[a, b])
+            g.edges[a, b].clear()
+            g.edges[a, b]["info"] = EdgeInfo(a, b, data["kind"], tuple(node_path[b]))
+        return g, node_path
+
+    def _stage_ref(self, ref: str, by_id: dict[str, _Step], span: Span | None,
+                   last: bool) -> str | None:
+        step_id, _, stage = ref.partition(".")
+        s = by_id.get(step_id)
+        if s is None:
+            self.error(f"unknown step '{step_id}'", span,
+                       hint="steps: " + ", ".join(by_id) if by_id else None)
+            return None
+        if not stage:
+            return s.nodes[-1] if last else s.nodes[0]
+        nid = f"{step_id}.{stage}"
+        if nid not in s.nodes:
+            self.error(f"step '{step_id}' ({s.schema.name}) has no stage '{stage}'", span,
+                       hint="stages: " + ", ".join(st.name for st in s.schema.stages))
+            return None
+        return nid
+
+    def _node(self, s: _Step, st: StageDecl, nid: str, scope: Scope) -> NodeInfo:
+        agents: list[AgentRef] = []
+        for i, a in enumerate(st.agents):
+            b = s.bindings.get(a)
+            span = st.field_span(("agents", i))
+            if b is not None and b.kind == "agent":
+                ref = b.agent
+            elif a in self.spec.agents:
+                ref = AgentRef(a)
+            else:
+                self.error(f"'{a}' in stage {st.name} of {s.schema.name}() is not an agent "
+                           "parameter or agent", span)
+                continue
+            if ref in agents:
+                self.error(f"agent {a} listed twice in stage {st.name}", span)
+                continue
+            agents.append(ref)
+        waypoint = [c for c in (self.relation(t, st.field_span(("waypoint", i)), scope)
+                                for i, t in enumerate(st.waypoint)) if c is not None]
+        effects: list[Effect] = []
+        for kind, items in (("grasp", st.grasp), ("release", st.release)):
+            for i, item in enumerate(items):
+                span = st.field_span((kind, i))
+                eff = self._effect(kind, item, agents, st, scope, span, i, len(items))
+                if eff is not None:
+                    effects.append(eff)
+        return NodeInfo(nid, s.step.id, st.name, s.schema.name, tuple(agents), tuple(waypoint),
+                        tuple(effects), st.span)
+
+    def _effect(self, kind: str, item: str, agents: list[AgentRef], st: StageDecl, scope: Scope,
+                span: Span | None, index: int, count: int) -> Effect | None:
+        who, sep, target = item.partition(":")
+        if sep:
+            who, target = who.strip(), target.strip()
+            b = scope.params.get(who)
+            ref = b.agent if b is not None and b.kind == "agent" else (
+                AgentRef(who) if who in self.spec.agents else None)
+            if ref is None or ref not in agents:
+                self.error(f"{kind} by '{who}': not an agent of stage {st.name}", span)
+                return None
+        else:
+            target = item.strip()
+            if len(agents) == 1:
+                ref = agents[0]
+            elif len(agents) == count:
+                ref = agents[index]  # several agents: the i-th grasps the i-th item
+            else:
+                if agents:
+                    self.error(f"stage {st.name} has {len(agents)} agents; say who does the "
+                               f"{kind}", span, hint=f"{kind}: ['?a: {target}']")
+                return None
+        node = self.parse(target, span)
+        if node is None:
+            return None
+        try:
+            keys = target_keypoints(node, scope)
+        except LoweringError as e:
+            self.diags.append(e.diagnostic)
+            return None
+        for k in keys:
+            obj = k.split(".")[0]
+            info = next(o for o in self.objects if o.name == obj)
+            if info.fixed and kind == "grasp":
+                self.error(f"'{obj}' is a fixture and cannot be grasped", span)
+                return None
+            if info.deformable and len(keys) > 1:
+                self.error(f"'{obj}' is a cloth: grasp one of its keypoints", span,
+                           hint="e.g. " + keys[0])
+                return None
+        whole = len(keys) > 1 or not (isinstance(node, sx.Ref) and (len(node.parts) > 1 or (
+            node.parts[0] in scope.params and scope.params[node.parts[0]].kind == "keypoint")))
+        return Effect(kind, ref, keys, keys[0].split(".")[0] if whole else keys[0], span)
+
+    # ------------------------------------------------------------------ subtasks
+    def _subtasks(self, steps: list[_Step]) -> tuple[tuple[Subtask, ...], tuple[tuple[str, str], ...]]:
+        users: dict[str, list[_Step]] = defaultdict(list)
+        spans: dict[str, Span | None] = {}
+        distinct: set[tuple[str, str]] = set()
+        for s in steps:
+            slots = []
+            for p in s.schema.params:
+                b = s.bindings.get(p.name)
+                if b is not None and b.kind == "agent" and b.agent.slot:
+                    users[b.agent.name].append(s)
+                    spans.setdefault(b.agent.name, s.step.span)
+                    slots.append(b.agent.name)
+            for i, a in enumerate(slots):
+                for b in slots[i + 1:]:
+                    if a != b:
+                        distinct.add(tuple(sorted((a, b))))
+            fixed = [b.agent.name for b in s.bindings.values()
+                     if b.kind == "agent" and not b.agent.slot]
+            if len(fixed) != len(set(fixed)):
+                self.error(f"step '{s.step.id}' binds one agent to two agent parameters",
+                           s.step.field_span("args"))
+        all_agents = tuple(self.spec.agents)
+        out = []
+        for sid, ss in users.items():
+            eligible = set(all_agents)
+            for s in ss:
+                if s.step.agents is not None:
+                    for i, a in enumerate(s.step.agents):
+                        if a not in self.spec.agents:
+                            self.error(f"unknown agent '{a}'", s.step.field_span(("agents", i)),
+                                       hint="agents: " + ", ".join(all_agents))
+                    eligible &= set(s.step.agents)
+            elig = tuple(a for a in all_agents if a in eligible)
+            if not elig:
+                self.error(f"no agent is eligible for {sid}", spans[sid])
+            out.append(Subtask(sid, tuple(dict.fromkeys(s.step.id for s in ss)), elig, spans[sid]))
+        return tuple(out), tuple(sorted(distinct))
+
+    # ------------------------------------------------------------------ transition model
+    def _motion(self, g: nx.DiGraph, steps: list[_Step], node_path: dict[str, list[Constraint]]):
+        order = list(nx.lexicographical_topological_sort(g))
+        anc = {n: nx.ancestors(g, n) for n in g.nodes}
+
+        def before(a: str, b: str) -> bool:  # a strictly precedes b
+            return a in anc[b]
+
+        def ordered(a: str, b: str) -> bool:
+            return a == b or before(a, b) or before(b, a)
+
+        # events per keypoint, in topological order of their nodes
+        events: dict[str, list[tuple[str, Effect]]] = defaultdict(list)
+        for n in order:
+            for e in g.nodes[n]["info"].effects:
+                for k in e.keypoints:
+                    events[k].append((n, e))
+        by_key: dict[str, list[Manipulation]] = defaultdict(list)
+        for k, evs in events.items():
+            for (n1, e1), (n2, e2) in zip(evs, evs[1:], strict=False):
+                if not ordered(n1, n2):
+                    self.error(f"{e1.kind} of {k} at {n1} and {e2.kind} at {n2} are not "
+                               "ordered: two agents could act on it at once", e2.span,
+                               hint=f"add `after: [{n1}]` to step {n2.split('.')[0]}")
+            open_grasp: tuple[str, list[Effect]] | None = None
+            for n, e in evs:
+                if e.kind == "grasp":
+                    if open_grasp is not None and open_grasp[0] != n:
+                        self.error(f"{k} is grasped at {n} while still held since "
+                                   f"{open_grasp[0]}", e.span)
+                        continue
+                    if open_grasp is None:
+                        open_grasp = (n, [e])
+                    else:
+                        open_grasp[1].append(e)
+                else:
+                    if open_grasp is None:
+                        self.error(f"release of {k} at {n}, but nobody holds it then", e.span)
+                        continue
+                    holders = [x.agent for x in open_grasp[1]]
+                    if e.agent not in holders:
+                        self.error(f"{k} is released by {e.agent} at {n} but held by "
+                                   f"{', '.join(map(str, holders))}", e.span,
+                                   hint="the same agent variable must grasp and release")
+                    by_key[k].append(self._manip(k, open_grasp, n))
+                    open_grasp = None
+            if open_grasp is not None:
+                by_key[k].append(self._manip(k, open_grasp, None))
+        # merge keypoints of one object grasped together into one manipulation
+        merged: dict[tuple, Manipulation] = {}
+        for k, ms in by_key.items():
+            for m in ms:
+                key = (m.agents, m.grasp, m.release)
+                if key in merged:
+                    old = merged[key]
+                    merged[key] = Manipulation(old.id, old.agents, old.keypoints + (k,),
+                                               old.grasp, old.release)
+                else:
+                    merged[key] = Manipulation("", m.agents, (k,), m.grasp, m.release)
+        manipulations = []
+        for i, m in enumerate(sorted(merged.values(), key=lambda m: (order.index(m.grasp),
+                                                                      m.keypoints))):
+            mid = f"m{i}"
+            manipulations.append(Manipulation(mid, m.agents, m.keypoints, m.grasp, m.release))
+        for m in manipulations:
+            info = g.nodes[m.grasp]["info"]
+            if len(m.agents) > 1 and not info.synchronised:  # pragma: no cover - one node
+                self.error(f"{m.keypoints[0]} is held by several agents", info.span)
+        key_manips: dict[str, list[Manipulation]] = defaultdict(list)
+        for m in manipulations:
+            for k in m.keypoints:
+                key_manips[k].append(m)
+        # two different grasps of the same rigid object overlapping in time
+        self._check_joint_holds(manipulations, before, ordered)
+        states: dict[str, dict[str, KeypointState]] = {}
+        for n in order:
+            info: NodeInfo = g.nodes[n]["info"]
+            referenced = set()
+            for c in info.waypoint:
+                referenced |= c.keypoint_keys()
+            for c in node_path[n]:
+                referenced |= c.keypoint_keys()
+            for p in g.predecessors(n):
+                for c in node_path.get(p, []):
+                    referenced |= c.keypoint_keys()
+            for e in info.effects:
+                referenced |= set(e.keypoints)
+            st: dict[str, KeypointState] = {}
+            for k in sorted(set(self._all_keys()) ):
+                s = self._state(n, k, key_manips[k], before)
+                if s is None:
+                    if k in referenced:
+                        ms = key_manips[k]
+                        culprit = next((m for m in ms if not (ordered(m.grasp, n))), ms[0])
+                        self.error(f"{n} uses {k}, which {culprit.agent} may be moving at that "
+                                   f"time (grasped at {culprit.grasp})", info.span,
+                                   hint=f"order the steps: add `after: [{culprit.grasp.split('.')[0]}]`"
+                                        f" to step {info.step}, or the reverse")
+                    continue
+                st[k] = s
+            states[n] = st
+        for n in order:
+            info = g.nodes[n]["info"]
+            for k, s in states[n].items():
+                if s.kind == "held":
+                    m = next(x for x in manipulations if x.id == s.manipulation)
+                    if m.grasp != n and not set(m.agents) & set(info.agents) and \
+                            k in self._referenced(info, node_path[n]):
+                        self.error(f"{n} constrains {k}, which {m.agent} is carrying, but "
+                                   f"{m.agent} is not an agent of this stage", info.span)
+        return tuple(manipulations), states
+
+    def _referenced(self, info: NodeInfo, path: list[Constraint]) -> set[str]:
+        out: set[str] = set()
+        for c in list(info.waypoint) + list(path):
+            out |= c.keypoint_keys()
+        return out
+
+    def _check_joint_holds(self, manipulations, before, ordered) -> None:
+        objs: dict[str, list[Manipulation]] = defaultdict(list)
+        for m in manipulations:
+            for k in m.keypoints:
+                obj = k.split(".")[0]
+                info = next(o for o in self.objects if o.name == obj)
+                if not info.deformable and m not in objs[obj]:
+                    objs[obj].append(m)
+        for obj, ms in objs.items():
+            for i, a in enumerate(ms):
+                for b in ms[i + 1:]:
+                    if a.agents == b.agents:
+                        continue
+                    a_end = a.release
+                    b_end = b.release
+                    a_before_b = a_end is not None and (a_end == b.grasp or before(a_end, b.grasp))
+                    b_before_a = b_end is not None and (b_end == a.grasp or before(b_end, a.grasp))
+                    if not (a_before_b or b_before_a):
+                        node = self.spec.span
+                        self.error(f"'{obj}' would be held by {a.agent} (from {a.grasp}) and "
+                                   f"{b.agent} (from {b.grasp}) at once; a rigid object held by "
+                                   "two agents needs one synchronised stage where both grasp it",
+                                   node)
+
+    def _all_keys(self) -> list[str]:
+        return [k for o in self.objects for k in o.keypoint_keys()]
+
+    @staticmethod
+    def _manip(k: str, grasp: tuple[str, list[Effect]], release: str | None) -> Manipulation:
+        return Manipulation("", tuple(e.agent for e in grasp[1]), (k,), grasp[0], release)
+
+    @staticmethod
+    def _state(n: str, k: str, ms: list[Manipulation], before) -> KeypointState | None:
+        """Where keypoint k is when node n is reached; None if that depends on timing."""
+        state = KeypointState("initial")
+        for m in ms:  # manipulations of one keypoint are totally ordered (checked above)
+            if m.grasp == n:
+                return state  # grasped on completion of n: still where it was
+            if before(n, m.grasp):
+                return state
+            if not before(m.grasp, n):
+                return None  # concurrent with the grasp
+            if m.release is None:
+                return KeypointState("held", m.id)
+            if m.release == n or before(n, m.release):
+                return KeypointState("held", m.id)
+            if not before(m.release, n):
+                return None  # concurrent with the release
+            state = KeypointState("placed", m.id)
+        return state
+
+    # ------------------------------------------------------------------ success, disturbances
+    def _success(self) -> tuple[Constraint, ...]:
+        scope = self._scope({})
+        out = []
+        for i, text in enumerate(self.spec.success):
+            c = self.relation(text, self.spec.field_span(("success", i)), scope)
+            if c is not None:
+                out.append(c)
+        return tuple(out)
+
+    def _disturbances(self, g: nx.DiGraph) -> tuple[Disturbance, ...]:
+        out = []
+        for d in self.spec.disturbances:
+            span = d.span
+            if d.kind == "disable":
+                if d.target not in self.spec.agents:
+                    self.error(f"disable: '{d.target}' is not an agent", d.field_span("target"))
+                    continue
+            elif d.target not in self.object_kps:
+                self.error(f"{d.kind}: '{d.target}' is not an object", d.field_span("target"))
+                continue
+            if (d.at is None) == (d.on is None):
+                self.error("a disturbance happens either 'at' a time or 'on' an event", span)
+                continue
+            if d.kind == "push" and d.delta is None:
+                self.error("push needs 'delta' [dx, dy, dz]", span)
+                continue
+            if d.kind == "move" and d.to is None:
+                self.error("move needs 'to' [x, y, z]", span)
+                continue
+            for field_name in ("delta", "to"):
+                v = getattr(d, field_name)
+                if v is not None and len(v) != 3:
+                    self.error(f"'{field_name}' is [x, y, z]", d.field_span(field_name))
+            on = None
+            if d.on is not None:
+                kind, _, name = d.on.partition(" ")
+                name = name.strip()
+                if kind in ("grasp", "release"):
+                    if name not in self.object_kps and name not in set(self._all_keys()):
+                        self.error(f"event '{d.on}': '{name}' is not an object", d.field_span("on"))
+                        continue
+                elif kind == "complete":
+                    if name not in g.nodes:
+                        self.error(f"event '{d.on}': no node '{name}'", d.field_span("on"),
+                                   hint="nodes are step.stage")
+                        continue
+                else:
+                    self.error(f"unknown event '{d.on}'", d.field_span("on"),
+                               hint="events: 'grasp OBJ', 'release OBJ', 'complete STEP.STAGE'")
+                    continue
+                on = (kind, name)
+            out.append(Disturbance(d.kind, d.target, d.at, on, d.delay,
+                                   tuple(d.delta) if d.delta else None,
+                                   tuple(d.to) if d.to else None))
+        return tuple(out)
+
+
+def _signature(schema: ActionSchema) -> str:
+    return f"{schema.name}(" + ", ".join(f"{p.name}: {p.type}" for p in schema.params) + ")"
+
+
+def compile_spec(spec: TaskSpec, library: list[ActionSchema] | None = None,
+                 sources: dict[str, str] | None = None) -> Goc:
+    """Compile a validated spec into a GoC; raises :class:`SpecError` listing every problem.
+
+    ``library`` defaults to the schemas of the libraries named in ``spec.uses``.
+    """
+    if library is None:
+        from gocmpc.spec.library import load_libraries
+
+        library = load_libraries(spec)
+    return _Compiler(spec, library, sources or {}).run()
