@@ -14,6 +14,7 @@ at the right place for both syntaxes. Mapping:
 ``[0.3..0.45, 0, 0]``                       ``[[0.3, 0.45], 0, 0]`` (a coordinate range)
 ``action n(?a: agent, h: number = 1) {}``   ``actions: [{name: n, params: [{name, type, default}]}]``
 ``stage s { agents ?a  waypoint r  ... }``  ``stages: [{name: s, agents: [?a], waypoint: [r]}]``
+``grasp o, ?b: p`` (who grasps, optional)   ``grasp: [o, "?b: p"]``
 ``plan { id: act(x, k=v) after a.s }``      ``plan: [{id, action, args, after}]``
 ``order r`` / ``success { r ... }``          ``order: [r]`` / ``success: [r, ...]``
 ``disturbance push o at 1 delta [...]``     ``disturbances: [{kind: push, target: o, ...}]``
@@ -185,6 +186,9 @@ class _Reader:
             return str(node.children[0])
         if kind == "dotted":
             return ".".join(str(c) for c in node.children)
+        if kind == "qualified":  # `?b: o`, kept as written
+            m = node.meta
+            return self.doc.source[m.start_pos:m.end_pos]
         if kind == "vector":
             return [self.value(c, path + (i,)) for i, c in enumerate(node.children)]
         raise AssertionError(f"unhandled rule {kind}")  # pragma: no cover - grammar bug

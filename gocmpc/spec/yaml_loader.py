@@ -2,7 +2,8 @@
 
 PyYAML's composer gives nodes with marks; we convert them to plain data ourselves so that
 every value keeps its line and column, and so that duplicate keys (which PyYAML silently
-overwrites) are reported.
+overwrites) are reported. Mapping keys are taken as written: ``on:`` is the key ``"on"``, not
+YAML 1.1's boolean ``true``.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def read_yaml(source: str, file: str) -> Document:
     if root is None:
         raise SpecError([Diagnostic("the file is empty", Span(file, 1, 1))], {file: source})
     diags: list[Diagnostic] = []
-    doc.data = _convert(root, (), doc, diags)
+    doc.data = _convert(root, (), doc, diags, set())
     if diags:
         raise SpecError(diags, {file: source})
     return doc
@@ -46,31 +47,45 @@ def _span(node: yaml.Node, file: str) -> Span:
     return Span(file, line, col, e.line + 1, e.column + 1)
 
 
-def _convert(node: yaml.Node, path: Path, doc: Document, diags: list[Diagnostic]) -> Any:
+def _convert(node: yaml.Node, path: Path, doc: Document, diags: list[Diagnostic],
+             open_nodes: set[int]) -> Any:
     doc.positions[path] = _span(node, doc.file)
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        # an alias may point back at an enclosing node (`a: &x [*x]`)
+        if id(node) in open_nodes:
+            diags.append(Diagnostic("a YAML alias refers to a value that contains it",
+                                    _span(node, doc.file)))
+            return None
+        open_nodes = open_nodes | {id(node)}
     if isinstance(node, yaml.MappingNode):
         out: dict[Any, Any] = {}
         for key_node, value_node in node.value:
-            key = _scalar(key_node) if isinstance(key_node, yaml.ScalarNode) else None
-            if not isinstance(key, (str, int, float)) or isinstance(key, bool):
+            # keys are names: take the text as written (YAML 1.1 would read `on` as true)
+            if not isinstance(key_node, yaml.ScalarNode):
                 diags.append(Diagnostic("mapping keys must be plain names",
                                         _span(key_node, doc.file)))
                 continue
-            key = str(key)
+            key = str(key_node.value)
             if key in out:
                 diags.append(Diagnostic(f"duplicate key '{key}'", _span(key_node, doc.file)))
                 continue
             doc.key_positions[path + (key,)] = _span(key_node, doc.file)
-            out[key] = _convert(value_node, path + (key,), doc, diags)
+            out[key] = _convert(value_node, path + (key,), doc, diags, open_nodes)
         return out
     if isinstance(node, yaml.SequenceNode):
-        return [_convert(v, path + (i,), doc, diags) for i, v in enumerate(node.value)]
+        return [_convert(v, path + (i,), doc, diags, open_nodes)
+                for i, v in enumerate(node.value)]
     return _scalar(node)
 
 
 def _scalar(node: yaml.ScalarNode) -> Any:
-    # SafeConstructor resolves only ints, floats, bools, nulls, timestamps and strings.
-    value = yaml.constructor.SafeConstructor().construct_object(node)
+    # SafeConstructor resolves only ints, floats, bools, nulls, timestamps and strings; an
+    # unknown tag (`!foo x`), a bad explicit one (`!!int abc`) or an impossible date
+    # (`2001-13-45`) raise, and then the text is kept as a string for the validator to judge.
+    try:
+        value = yaml.constructor.SafeConstructor().construct_object(node)
+    except (yaml.YAMLError, ValueError, TypeError, OverflowError):
+        return str(node.value)
     if not isinstance(value, (str, int, float, bool, type(None))):
         return str(node.value)
     return value
