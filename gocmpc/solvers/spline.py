@@ -118,24 +118,47 @@ class CubicHermiteSpline:
     def segment_max_speed(self) -> np.ndarray:
         """Exact maximum speed (Euclidean norm over all d axes) of each segment, (n,)."""
         n = self._h.size
-        out = np.zeros(n)
-        for k in range(n):
-            b = self.velocities[k]
-            bb = 2.0 * self._c[k]
-            cc = 3.0 * self._e[k]
-            h = self._h[k]
-            # d/dtau |v|^2 / 2 = v . v' is a cubic in tau; its real roots in (0, h) and the
-            # segment ends are the only candidates for the maximum of |v|.
-            coeffs = [2.0 * cc @ cc, 3.0 * bb @ cc, bb @ bb + 2.0 * b @ cc, b @ bb]
-            cand = [0.0, h]
-            if np.any(np.abs(coeffs) > 0.0):
-                roots = np.roots(np.trim_zeros(np.asarray(coeffs), "f"))
-                real = roots[np.abs(roots.imag) <= 1e-9 * max(1.0, h)].real
-                cand.extend(r for r in real if 0.0 < r < h)
-            taus = np.asarray(cand)[:, None]
-            vel = b + taus * (bb + taus * cc)
-            out[k] = float(np.max(np.linalg.norm(vel, axis=1)))
-        return out
+        if n == 0:
+            return np.zeros(0)
+        b = self.velocities[:-1]
+        bb = 2.0 * self._c
+        cc = 3.0 * self._e
+        h = self._h
+        # d/dtau |v|^2 / 2 = v . v' is a cubic in tau; its real roots in (0, h) and the
+        # segment ends are the only candidates for the maximum of |v|.
+        c3 = 2.0 * np.sum(cc * cc, axis=1)
+        c2 = 3.0 * np.sum(bb * cc, axis=1)
+        c1 = np.sum(bb * bb, axis=1) + 2.0 * np.sum(b * cc, axis=1)
+        c0 = np.sum(b * bb, axis=1)
+        cand = np.full((n, 5), np.nan)
+        cand[:, 0] = 0.0
+        cand[:, 1] = h
+        scale = np.abs(c0) + np.abs(c1) * h + np.abs(c2) * h**2 + np.abs(c3) * h**3
+        cubic = np.abs(c3) * h**3 > 1e-12 * scale
+        if np.any(cubic):
+            # Batched companion matrices of the monic cubics.
+            comp = np.zeros((int(np.sum(cubic)), 3, 3))
+            comp[:, 0, 0] = -c2[cubic] / c3[cubic]
+            comp[:, 0, 1] = -c1[cubic] / c3[cubic]
+            comp[:, 0, 2] = -c0[cubic] / c3[cubic]
+            comp[:, 1, 0] = 1.0
+            comp[:, 2, 1] = 1.0
+            roots = np.linalg.eigvals(comp)
+            real = np.where(
+                np.abs(roots.imag) <= 1e-9 * np.maximum(1.0, h[cubic, None]), roots.real, np.nan
+            )
+            cand[cubic, 2:5] = real
+        for k in np.flatnonzero(~cubic):
+            # Lower degree (for instance a constant-acceleration segment): few and rare.
+            coeffs = np.trim_zeros(np.array([c2[k], c1[k], c0[k]]), "f")
+            if coeffs.size > 1:
+                roots = np.roots(coeffs)
+                real = roots[np.abs(roots.imag) <= 1e-12].real
+                cand[k, 2 : 2 + real.size] = real
+        inside = (cand >= 0.0) & (cand <= h[:, None])
+        taus = np.where(inside, cand, 0.0)[:, :, None]  # (n, 5, 1)
+        vel = b[:, None] + taus * (bb[:, None] + taus * cc[:, None])
+        return np.max(np.linalg.norm(vel, axis=2), axis=1)
 
     def segment_max_accel(self) -> np.ndarray:
         """Exact maximum acceleration norm of each segment, (n,): it is linear, so at an end."""

@@ -1,0 +1,202 @@
+"""TimingSolver: bounds, limits, synchronisation, ordering, warm starts, infeasibility."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gocmpc.errors import SolverError
+from gocmpc.solvers.status import SolveStatus
+from gocmpc.solvers.timing import (
+    AgentPath,
+    TimingConstraint,
+    TimingResult,
+    TimingSettings,
+    TimingSolver,
+)
+
+ZERO = np.zeros(3)
+LIMIT_SLACK = 1.0 + 2e-3  # limit_tolerance plus rounding
+
+
+def _path(name, start, waypoints, vmax=1.0, amax=2.0, velocity=ZERO) -> AgentPath:
+    return AgentPath(
+        name, np.asarray(start, float), np.asarray(velocity, float),
+        np.asarray(waypoints, float).reshape(-1, 3), vmax, amax,
+    )  # fmt: skip
+
+
+def _assert_finite(result: TimingResult) -> None:
+    for table in (result.deltas, result.velocities, result.arrival):
+        for value in table.values():
+            assert np.all(np.isfinite(value))
+    for spline in result.splines.values():
+        assert np.all(np.isfinite(spline.sample(np.linspace(0.0, spline.duration + 1.0, 50))))
+
+
+def _assert_limits(result: TimingResult, paths: list[AgentPath]) -> None:
+    for p in paths:
+        spline = result.splines[p.agent]
+        assert spline.max_speed() <= p.max_speed * LIMIT_SLACK
+        assert spline.max_accel() <= p.max_accel * LIMIT_SLACK
+
+
+def test_rest_to_rest_single_waypoint_respects_bounds_and_limits():
+    vmax, amax, dist = 1.0, 2.0, 1.0
+    paths = [_path("a", ZERO, [[dist, 0.0, 0.0]], vmax, amax)]
+    result = TimingSolver().solve(paths, [])
+    assert result.status is SolveStatus.SOLVED
+    delta = result.deltas["a"][0]
+    assert delta >= dist / vmax
+    assert delta >= math.sqrt(2.0 * dist / amax)
+    # A rest-to-rest cubic peaks at 1.5 d/h and 6 d/h^2, so the limits force h >= sqrt(3).
+    assert delta >= math.sqrt(6.0 * dist / amax) - 1e-6
+    _assert_limits(result, paths)
+    spline = result.splines["a"]
+    np.testing.assert_allclose(spline.evaluate(0.0)[0], ZERO, atol=1e-12)
+    np.testing.assert_allclose(spline.evaluate(delta)[0], [dist, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(result.velocities["a"], np.zeros((1, 3)))
+    np.testing.assert_allclose(result.arrival["a"], [delta])
+
+
+def test_unconstrained_segment_matches_closed_form_optimum():
+    # With loose limits the optimum of w_t h + w_a 12 d^2 / h^3 is h = (36 w_a d^2 / w_t)^(1/4).
+    paths = [_path("a", ZERO, [[0.5, 0.0, 0.0]], vmax=100.0, amax=100.0)]
+    settings = TimingSettings(time_weight=1.0, accel_weight=0.01)
+    result = TimingSolver(settings).solve(paths, [])
+    assert result.deltas["a"][0] == pytest.approx((36 * 0.01 * 0.25) ** 0.25, rel=1e-4)
+
+
+def test_start_velocity_and_multi_waypoint_spline():
+    v0 = np.array([0.3, -0.1, 0.0])
+    paths = [_path("a", ZERO, [[0.5, 0, 0], [0.5, 0.5, 0], [0, 0.5, 0.2]], velocity=v0)]
+    result = TimingSolver().solve(paths, [])
+    assert result.status is SolveStatus.SOLVED
+    spline = result.splines["a"]
+    _, vel, _ = spline.evaluate(0.0)
+    np.testing.assert_allclose(vel, v0, atol=1e-12)
+    for i, t in enumerate(result.arrival["a"]):
+        np.testing.assert_allclose(spline.evaluate(t)[0], paths[0].waypoints[i], atol=1e-9)
+    np.testing.assert_allclose(result.velocities["a"][-1], 0.0)
+    assert result.velocities["a"].shape == (3, 3)
+    _assert_limits(result, paths)
+
+
+def test_eq_constraint_synchronises_arrivals():
+    paths = [
+        _path("near", ZERO, [[0.2, 0.0, 0.0]]),
+        _path("far", [0.0, 1.0, 0.0], [[3.0, 1.0, 0.0]]),
+    ]
+    con = [TimingConstraint("eq", "near", 0, "far", 0)]
+    result = TimingSolver().solve(paths, con)
+    assert result.status is SolveStatus.SOLVED
+    assert abs(result.arrival["near"][0] - result.arrival["far"][0]) < 1e-3
+    alone = TimingSolver().solve(paths[:1], [])
+    assert result.arrival["near"][0] > alone.arrival["near"][0] + 1.0
+    _assert_limits(result, paths)
+
+
+def test_eq_constraint_on_later_waypoints():
+    paths = [
+        _path("a", ZERO, [[0.2, 0, 0], [0.3, 0.2, 0]]),
+        _path("b", [0, 1.0, 0], [[2.0, 1.0, 0], [3.0, 1.0, 0.5]]),
+    ]
+    result = TimingSolver().solve(paths, [TimingConstraint("eq", "a", 1, "b", 1)])
+    assert result.status is SolveStatus.SOLVED
+    assert abs(result.arrival["a"][1] - result.arrival["b"][1]) < 1e-3
+    _assert_limits(result, paths)
+
+
+def test_le_constraint_makes_nearer_agent_wait():
+    paths = [
+        _path("near", ZERO, [[0.2, 0.0, 0.0]]),
+        _path("far", [0.0, 1.0, 0.0], [[2.0, 1.0, 0.0]]),
+    ]
+    free = TimingSolver().solve(paths, [])
+    assert free.arrival["near"][0] < free.arrival["far"][0]  # the premise of the test
+    result = TimingSolver().solve(paths, [TimingConstraint("le", "far", 0, "near", 0)])
+    assert result.status is SolveStatus.SOLVED
+    assert result.arrival["near"][0] >= result.arrival["far"][0] - 1e-6
+    np.testing.assert_allclose(result.deltas["far"], free.deltas["far"], rtol=1e-4)
+
+
+def test_warm_solve_gives_the_same_answer():
+    # Loose limits: nothing is stretched, so cold and warm solve the same smooth problem.
+    paths = [
+        _path("a", ZERO, [[0.4, 0, 0], [0.4, 0.4, 0], [0.0, 0.4, 0.0]], 10.0, 20.0),
+        _path("b", [1.0, 0, 0], [[1.5, 0.5, 0], [1.0, 1.0, 0.3]], 10.0, 20.0),
+    ]
+    cons = [TimingConstraint("le", "a", 0, "b", 0), TimingConstraint("eq", "a", 2, "b", 1)]
+    solver = TimingSolver()
+    cold = solver.solve(paths, cons)
+    warm = solver.solve(paths, cons, warm=cold)
+    assert cold.status is SolveStatus.SOLVED and warm.status is SolveStatus.SOLVED
+    for name in ("a", "b"):
+        np.testing.assert_allclose(warm.deltas[name], cold.deltas[name], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(warm.velocities[name], cold.velocities[name], atol=1e-4)
+    assert abs(warm.arrival["a"][2] - warm.arrival["b"][1]) < 1e-3
+
+
+def test_warm_solve_with_binding_limits_stays_close_and_within_limits():
+    paths = [_path("a", ZERO, [[1, 0, 0], [1, 1, 0], [0, 1, 0]]), _path("b", ZERO, [[0, 0, 1]])]
+    cons = [TimingConstraint("eq", "a", 1, "b", 0)]
+    solver = TimingSolver()
+    cold = solver.solve(paths, cons)
+    warm = solver.solve(paths, cons, warm=cold)
+    assert warm.status is SolveStatus.SOLVED
+    np.testing.assert_allclose(warm.arrival["a"], cold.arrival["a"], rtol=1e-2)
+    _assert_limits(warm, paths)
+
+
+def test_agent_without_waypoints_brakes_to_a_stop():
+    v0 = np.array([0.5, 0.0, 0.0])
+    paths = [
+        _path("idle", ZERO, np.zeros((0, 3)), amax=2.0, velocity=v0),
+        _path("a", ZERO, [[1, 0, 0]]),
+    ]
+    result = TimingSolver().solve(paths, [])
+    assert result.deltas["idle"].shape == (0,)
+    assert result.velocities["idle"].shape == (0, 3)
+    spline = result.splines["idle"]
+    np.testing.assert_allclose(spline.evaluate(0.0)[1], v0)
+    assert spline.max_accel() <= 2.0 + 1e-9
+    np.testing.assert_allclose(spline.evaluate(spline.duration + 1.0)[1], 0.0)
+    np.testing.assert_allclose(spline.evaluate(spline.duration)[0], [0.0625, 0, 0], atol=1e-12)
+
+
+def test_conflicting_eq_constraints_are_infeasible_but_finite():
+    # b's waypoints 0 and 1 cannot be reached at the same time (delta >= min_delta > 0).
+    paths = [
+        _path("a", ZERO, [[0.2, 0, 0], [0.3, 0.2, 0]]),
+        _path("b", [0, 1.0, 0], [[2.0, 1.0, 0], [3.0, 1.0, 0.5]]),
+    ]
+    cons = [TimingConstraint("eq", "a", 1, "b", 1), TimingConstraint("eq", "a", 1, "b", 0)]
+    result = TimingSolver().solve(paths, cons)
+    assert result.status is SolveStatus.INFEASIBLE
+    _assert_finite(result)
+    _assert_limits(result, paths)
+
+
+def test_eq_conflicting_with_max_delta_is_infeasible():
+    settings = TimingSettings(max_delta=2.0)
+    paths = [_path("slow", ZERO, [[10.0, 0, 0]]), _path("quick", [0, 1.0, 0], [[0.1, 1.0, 0]])]
+    cons = [TimingConstraint("eq", "slow", 0, "quick", 0)]
+    result = TimingSolver(settings).solve(paths, cons)
+    assert result.status is not SolveStatus.SOLVED
+    _assert_finite(result)
+
+
+def test_bad_input_raises_solver_error():
+    paths = [_path("a", ZERO, [[1, 0, 0]])]
+    with pytest.raises(SolverError):
+        TimingSolver().solve(paths, [TimingConstraint("eq", "a", 0, "ghost", 0)])
+    with pytest.raises(SolverError):
+        TimingSolver().solve(paths, [TimingConstraint("le", "a", 0, "a", 3)])
+    with pytest.raises(SolverError):
+        TimingSolver().solve(paths + paths, [])
+    with pytest.raises(SolverError):
+        TimingSolver().solve([_path("a", ZERO, [[1, 0, 0]], vmax=0.0)], [])
+    with pytest.raises(SolverError):
+        TimingSettings(min_delta=1.0, max_delta=0.5)
