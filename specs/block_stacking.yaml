@@ -22,7 +22,7 @@ objects:
   green:
     shape: box
     size: [0.05, 0.05, 0.05]
-    position: [[0.55, 0.65], [-0.10, 0.10], 0.025]
+    position: [[0.50, 0.60], [-0.05, 0.05], 0.025]
     color: green
 
 plan:

@@ -312,7 +312,10 @@ class _Compiler:
         for a, b in list(g.edges):
             data = dict(g.edges[a, b])
             g.edges[a, b].clear()
-            g.edges[a, b]["info"] = EdgeInfo(a, b, data["kind"], tuple(node_path[b]))
+            # an `order` edge only sequences two stages of different steps: the target's path
+            # constraints belong to the way from its own step's previous stage
+            path = () if data["kind"] == "order" else tuple(node_path[b])
+            g.edges[a, b]["info"] = EdgeInfo(a, b, data["kind"], path)
         return g, node_path
 
     def _stage_ref(self, ref: str, by_id: dict[str, _Step], span: Span | None,
@@ -521,14 +524,11 @@ class _Compiler:
         states: dict[str, dict[str, KeypointState]] = {}
         for n in order:
             info: NodeInfo = g.nodes[n]["info"]
-            referenced = set()
-            for c in info.waypoint:
-                referenced |= c.keypoint_keys()
-            for c in node_path[n]:
-                referenced |= c.keypoint_keys()
-            for p in g.predecessors(n):
-                for c in node_path.get(p, []):
-                    referenced |= c.keypoint_keys()
+            referenced = self._referenced(info, node_path[n])
+            for succ in g.successors(n):  # a path constraint also holds where its edge starts
+                for c in g.edges[n, succ]["info"].path:
+                    if c.residual is not None:
+                        referenced |= c.keypoint_keys()
             for e in info.effects:
                 referenced |= set(e.keypoints)
             st: dict[str, KeypointState] = {}
@@ -557,9 +557,12 @@ class _Compiler:
         return tuple(manipulations), states
 
     def _referenced(self, info: NodeInfo, path: list[Constraint]) -> set[str]:
+        """Keypoints whose position the waypoint problem needs at this node (holding and
+        gripper relations are checked from observations instead)."""
         out: set[str] = set()
         for c in list(info.waypoint) + list(path):
-            out |= c.keypoint_keys()
+            if c.residual is not None:
+                out |= c.keypoint_keys()
         return out
 
     def _check_joint_holds(self, manipulations, before, ordered) -> None:

@@ -1,0 +1,50 @@
+"""CasADi side of the expression IR: a math namespace and rigid-body helpers on SX."""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from gocmpc.ir.expr import Const, MathNamespace
+
+
+def _const(c: Const) -> ca.SX:
+    return ca.SX(ca.DM(list(c.value))) if c.shape else ca.SX(c.value[0])
+
+
+def _stack(xs: list) -> ca.SX:
+    return ca.vertcat(*xs)
+
+
+CASADI = MathNamespace(
+    const=_const,
+    norm=lambda x: ca.sqrt(ca.sumsqr(x)),
+    dot=ca.dot,
+    cross=ca.cross,
+    minimum=ca.fmin,
+    maximum=ca.fmax,
+    stack=_stack,
+    index=lambda x, i: x[i],
+    sum=ca.sum1,
+    abs=ca.fabs,
+    sqrt=ca.sqrt,
+    # clipped: the derivative of arccos is unbounded at +-1
+    arccos=lambda x: ca.acos(ca.fmin(ca.fmax(x, -1.0 + 1e-9), 1.0 - 1e-9)),
+    cos=ca.cos,
+    sin=ca.sin,
+)
+
+
+def rotation(rpy: ca.SX) -> ca.SX:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) as a 3x3 SX, from a 3-vector of angles."""
+    r, p, y = rpy[0], rpy[1], rpy[2]
+    cr, sr, cp, sp, cy, sy = ca.cos(r), ca.sin(r), ca.cos(p), ca.sin(p), ca.cos(y), ca.sin(y)
+    return ca.vertcat(
+        ca.horzcat(cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        ca.horzcat(sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        ca.horzcat(-sp, cp * sr, cp * cr),
+    )
+
+
+def smooth_norm(v: ca.SX, eps: float = 1e-6) -> ca.SX:
+    """|v| with a finite gradient at zero (sqrt(|v|^2 + eps^2) - eps)."""
+    return ca.sqrt(ca.sumsqr(v) + eps * eps) - eps

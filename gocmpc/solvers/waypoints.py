@@ -1,0 +1,153 @@
+"""Solving the waypoint problem: a cache of built NLPs, warm starts, and typed results.
+
+:class:`WaypointSolver` keeps one built :class:`WaypointProblem` per (remaining nodes,
+assignment) and, for each, the last primal/dual solution to warm-start IPOPT from. A problem
+seen for the first time is initialised from the last solution of *any* problem for the same
+(node, agent) slots, else from a geometric guess (the first keypoint the node's constraints
+mention, or the agent's current position).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import OrderedDict
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gocmpc.ir.goc import Goc
+from gocmpc.problem.waypoints import WaypointProblem, build_waypoint_problem
+from gocmpc.solvers.status import SolveStatus
+
+log = logging.getLogger(__name__)
+
+_IPOPT_STATUS = {
+    "Solve_Succeeded": SolveStatus.SOLVED,
+    "Solved_To_Acceptable_Level": SolveStatus.SOLVED_INACCURATE,
+    "Infeasible_Problem_Detected": SolveStatus.INFEASIBLE,
+    "Maximum_Iterations_Exceeded": SolveStatus.MAX_ITER,
+    "Maximum_CpuTime_Exceeded": SolveStatus.MAX_ITER,
+}
+
+FEASIBILITY_TOL = 1e-3  # constraint violation (m or rad) a result may have and count as solved
+
+
+@dataclass(frozen=True)
+class WaypointResult:
+    """Waypoints for every (node, agent) slot: configuration (d,) = [x, y, z, angles...]."""
+
+    status: SolveStatus
+    cost: float
+    waypoints: dict[tuple[str, str], np.ndarray]
+    sequences: dict[str, list[str]]
+    assignment: dict[str, str]
+    violation: float
+    iterations: int
+    solve_time: float
+    build_time: float = 0.0
+    worst: str = field(default="")
+
+
+class WaypointSolver:
+    """Solves waypoint problems for one GoC, caching built NLPs (LRU, ``max_problems``)."""
+
+    def __init__(self, goc: Goc, max_problems: int = 256):
+        self.goc = goc
+        self.max_problems = max_problems
+        self._problems: OrderedDict[tuple, WaypointProblem] = OrderedDict()
+        self._warm: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._last_slot: dict[tuple[str, str], np.ndarray] = {}
+        self.builds = 0
+
+    def problem(self, remaining: frozenset[str], assignment: Mapping[str, str]) -> WaypointProblem:
+        key = (remaining, tuple(sorted(assignment.items())))
+        prob = self._problems.get(key)
+        if prob is None:
+            prob = build_waypoint_problem(self.goc, remaining, assignment)
+            self.builds += 1
+            self._problems[key] = prob
+            if len(self._problems) > self.max_problems:
+                old, _ = self._problems.popitem(last=False)
+                self._warm.pop(old, None)
+        else:
+            self._problems.move_to_end(key)
+        return prob
+
+    def solve(self, remaining: frozenset[str], assignment: Mapping[str, str], q0: np.ndarray,
+              p0: np.ndarray) -> WaypointResult:
+        """Solve for ``remaining`` under ``assignment``; q0 (M, 6) agents, p0 (K, 3) keypoints."""
+        key = (remaining, tuple(sorted(assignment.items())))
+        t_build = time.perf_counter()
+        built = key not in self._problems
+        prob = self.problem(remaining, assignment)
+        build_time = time.perf_counter() - t_build if built else 0.0
+        params = prob.parameters(q0, p0)
+        x0, lam_g, lam_x = self._initial(key, prob, q0, p0)
+        t0 = time.perf_counter()
+        try:
+            sol = prob.solver(x0=x0, p=params, lbx=prob.lbx, ubx=prob.ubx, lbg=prob.lbg,
+                              ubg=prob.ubg, lam_g0=lam_g, lam_x0=lam_x)
+            stats = prob.solver.stats()
+        except RuntimeError as e:  # CasADi raises on evaluation errors (e.g. NaN in input)
+            log.warning("waypoint solve raised: %s", e)
+            return self._failed(prob, assignment, time.perf_counter() - t0, build_time)
+        elapsed = time.perf_counter() - t0
+        x = np.asarray(sol["x"], float).ravel()
+        gval = np.asarray(sol["g"], float).ravel()
+        cost = float(sol["f"])
+        if not (np.all(np.isfinite(x)) and np.isfinite(cost)):
+            return self._failed(prob, assignment, elapsed, build_time)
+        viol_lo = np.maximum(prob.lbg - gval, 0.0) if gval.size else np.zeros(0)
+        viol_hi = np.maximum(gval - prob.ubg, 0.0) if gval.size else np.zeros(0)
+        viol = np.maximum(viol_lo, viol_hi)
+        violation = float(viol.max()) if viol.size else 0.0
+        worst = prob.constraint_labels[int(np.argmax(viol))] if viol.size and violation > 0 else ""
+        status = _IPOPT_STATUS.get(stats.get("return_status", ""), SolveStatus.FAILED)
+        if violation <= FEASIBILITY_TOL and status in (SolveStatus.MAX_ITER, SolveStatus.FAILED):
+            status = SolveStatus.SOLVED_INACCURATE
+        if violation > FEASIBILITY_TOL and status.usable:
+            status = SolveStatus.INFEASIBLE
+        if status.usable:
+            self._warm[key] = (x, np.asarray(sol["lam_g"], float).ravel(),
+                               np.asarray(sol["lam_x"], float).ravel())
+            for slot, sl in prob.slots.items():
+                self._last_slot[slot] = x[sl]
+        waypoints = {slot: x[sl].copy() for slot, sl in prob.slots.items()}
+        return WaypointResult(status, cost, waypoints, prob.sequences, dict(assignment),
+                              violation, int(stats.get("iter_count", 0)), elapsed, build_time,
+                              worst)
+
+    def _failed(self, prob: WaypointProblem, assignment: Mapping[str, str], elapsed: float,
+                build_time: float) -> WaypointResult:
+        return WaypointResult(SolveStatus.FAILED, float("inf"), {}, prob.sequences,
+                              dict(assignment), float("inf"), 0, elapsed, build_time)
+
+    def _initial(self, key: tuple, prob: WaypointProblem, q0: np.ndarray, p0: np.ndarray):
+        warm = self._warm.get(key)
+        if warm is not None:
+            return warm
+        x0 = np.zeros(prob.n_x)
+        for (v, a), sl in prob.slots.items():
+            last = self._last_slot.get((v, a))
+            if last is not None and last.size == sl.stop - sl.start:
+                x0[sl] = last
+                continue
+            guess = self._guess(v, a, q0, p0, prob)
+            x0[sl] = guess[: sl.stop - sl.start]
+        # fresh multipliers: zero is IPOPT's own default
+        return x0, np.zeros(prob.lbg.size), np.zeros(prob.n_x)
+
+    def _guess(self, node: str, agent: str, q0: np.ndarray, p0: np.ndarray,
+               prob: WaypointProblem) -> np.ndarray:
+        j = prob.agent_index[agent]
+        out = np.zeros(prob.dims[agent])
+        out[:3] = q0[j, :3]
+        info = self.goc.node(node)
+        for c in info.waypoint:
+            keys = sorted(c.keypoint_keys())
+            if keys:
+                out[:3] = p0[prob.keypoint_index[keys[0]]] + np.array([0.0, 0.0, 0.05])
+                break
+        return out
