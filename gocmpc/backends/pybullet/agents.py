@@ -1,0 +1,265 @@
+"""Simulated agents: a UR5e arm driven through closed-form IK, and a floating point gripper.
+
+Both turn an :class:`~gocmpc.backends.base.AgentCommand` into a *plan*: knots at times
+``dt * (0..H)`` after the command (knot 0 is where the agent is now) that are linearly
+interpolated while the simulation steps. The UR5e plans in joint space (IK at every knot,
+each solution the one closest to the previous knot) and tracks it with PyBullet's
+POSITION_CONTROL motors, velocity-limited to UR's joint speed. The point gripper is a free
+body pulled along its Cartesian plan by a fixed constraint to the world.
+
+A knot the arm cannot reach (no IK solution within the joint limits, or one that would need a
+jump of more than ``MAX_KNOT_JUMP`` in some joint, i.e. a configuration flip) ends the plan:
+the arm holds the last reachable knot and the command is reported as unreachable.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from importlib import resources
+
+import numpy as np
+
+from gocmpc.backends.base import AgentCommand, AgentState
+from gocmpc.backends.pybullet.kinematics import (
+    JOINT_SPEED,
+    NEUTRAL,
+    TCP_OFFSET,
+    UR5eKinematics,
+    matrix_to_rpy,
+    relative_angles,
+    tool_rotation,
+)
+from gocmpc.errors import BackendError
+from gocmpc.ir.scene import AgentInfo
+
+log = logging.getLogger(__name__)
+
+#: largest joint change between two successive plan knots accepted as continuous motion, rad
+MAX_KNOT_JUMP = 1.0
+#: finger joint positions (m): each inner finger face sits this far from the tool axis
+FINGER_OPEN = 0.045
+FINGER_CLOSED = 0.0
+FINGER_FORCE = 20.0  # N; small, so closed fingers rest on a held object without crushing it
+FINGER_SPEED = 0.2  # m/s
+#: UR5e joint torque limits, N m
+JOINT_EFFORT = (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)
+#: POSITION_CONTROL gains: error = kp * (q* - q) + kd * (v* - v), solved as a velocity motor
+POSITION_GAIN = 1.0
+VELOCITY_GAIN = 1.0
+#: force of the constraint that carries a point gripper, N
+POINT_FORCE = 500.0
+
+
+def data_path(name: str) -> str:
+    """Filesystem path of a file shipped in ``gocmpc/data/ur5e``."""
+    return str(resources.files("gocmpc") / "data" / "ur5e" / name)
+
+
+def _matrix_to_quat(pb, r: np.ndarray) -> tuple[float, ...]:
+    return pb.getQuaternionFromEuler(matrix_to_rpy(r).tolist())
+
+
+class SimAgent:
+    """What the backend needs of every simulated agent (see the two subclasses)."""
+
+    def __init__(self, pb, info: AgentInfo):
+        self.pb = pb
+        self.info = info
+        self.enabled = True
+        self.gripper_closed = False
+        self.body = -1
+        self.tcp_link = -1
+        self.fingers: tuple[int, ...] = ()
+
+    def _find_joints(self) -> None:
+        names = {self.pb.getJointInfo(self.body, j)[1].decode(): j
+                 for j in range(self.pb.getNumJoints(self.body))}
+        self.tcp_link = names["tcp_joint"]
+        self.fingers = (names["finger_left"], names["finger_right"])
+        self.joint_names = names
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and rotation (3, 3) of the tool centre point."""
+        ls = self.pb.getLinkState(self.body, self.tcp_link, computeForwardKinematics=True)
+        return np.array(ls[4]), np.array(self.pb.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+
+    def state(self) -> AgentState:
+        ls = self.pb.getLinkState(self.body, self.tcp_link, computeLinkVelocity=1,
+                                  computeForwardKinematics=True)
+        rot = np.array(self.pb.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+        return AgentState(position=np.array(ls[4]), velocity=np.array(ls[6]),
+                          angles=relative_angles(rot), gripper_closed=self.gripper_closed,
+                          enabled=self.enabled)
+
+    def set_gripper(self, closed: bool) -> None:
+        self.gripper_closed = closed
+        target = FINGER_CLOSED if closed else FINGER_OPEN
+        for j in self.fingers:
+            self.pb.setJointMotorControl2(self.body, j, self.pb.POSITION_CONTROL,
+                                          targetPosition=target, force=FINGER_FORCE,
+                                          maxVelocity=FINGER_SPEED)
+
+    def open_fingers_now(self) -> None:
+        """Open the fingers instantly (a disturbance took the object out of the hand)."""
+        for j in self.fingers:
+            self.pb.resetJointState(self.body, j, FINGER_OPEN)
+        self.set_gripper(False)
+
+    # subclasses
+    def plan(self, command: AgentCommand, now: float) -> bool:
+        """Adopt a command issued at sim time ``now``; False if part of it is unreachable."""
+        raise NotImplementedError
+
+    def hold(self, now: float) -> None:
+        """Stay where the agent is now."""
+        raise NotImplementedError
+
+    def apply(self, now: float) -> None:
+        """Set motor / constraint targets for sim time ``now`` (before a simulation step)."""
+        raise NotImplementedError
+
+
+def _check_command(name: str, c: AgentCommand) -> tuple[np.ndarray, np.ndarray]:
+    pos = np.asarray(c.positions, dtype=float)
+    ang = np.asarray(c.angles, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 1:
+        raise BackendError(f"agent {name!r}: positions must be (H, 3), got {pos.shape}")
+    if ang.shape != pos.shape:
+        raise BackendError(f"agent {name!r}: angles must be (H, 3) like positions, "
+                           f"got {ang.shape}")
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(ang))):
+        raise BackendError(f"agent {name!r}: command contains non-finite values")
+    if not (math.isfinite(c.dt) and c.dt > 0):
+        raise BackendError(f"agent {name!r}: command dt must be positive, got {c.dt}")
+    return pos, ang
+
+
+def _interpolate(times: np.ndarray, knots: np.ndarray, tau: float) -> tuple[np.ndarray,
+                                                                             np.ndarray]:
+    """Piecewise-linear value (n,) and slope (n,) of ``knots`` (K, n) at ``tau``."""
+    if tau >= times[-1]:
+        return knots[-1], np.zeros(knots.shape[1])
+    k = int(np.searchsorted(times, tau, side="right")) - 1
+    k = max(k, 0)
+    span = times[k + 1] - times[k]
+    w = (tau - times[k]) / span
+    return knots[k] + w * (knots[k + 1] - knots[k]), (knots[k + 1] - knots[k]) / span
+
+
+class UR5eAgent(SimAgent):
+    """A UR5e with the parallel gripper, base at ``info.base``, TCP starting at ``info.start``."""
+
+    def __init__(self, pb, info: AgentInfo):
+        super().__init__(pb, info)
+        self.kin = UR5eKinematics(info.base)
+        base = np.zeros(6)
+        base[: len(info.base)] = info.base
+        self.body = pb.loadURDF(data_path("ur5e.urdf"), base[:3].tolist(),
+                                pb.getQuaternionFromEuler(base[3:].tolist()),
+                                useFixedBase=True)
+        self._find_joints()
+        self.arm = tuple(self.joint_names[n] for n in (
+            "shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"))
+        start = np.asarray(info.start, dtype=float)
+        q0 = self.kin.inverse(start, NEUTRAL, self.kin.home_seed(start))
+        if q0 is None:
+            raise BackendError(f"agent {info.name!r}: start {start.tolist()} is out of the "
+                               f"UR5e's reach from its base {list(info.base)}")
+        for j, v in zip(self.arm, q0, strict=True):
+            pb.resetJointState(self.body, j, float(v))
+        self.open_fingers_now()
+        self._times = np.array([0.0])
+        self._knots = q0[None, :]
+        self._t0 = 0.0
+
+    def joints(self) -> np.ndarray:
+        """Measured joint positions (6,), rad."""
+        return np.array([s[0] for s in self.pb.getJointStates(self.body, self.arm)])
+
+    def plan(self, command: AgentCommand, now: float) -> bool:
+        pos, ang = _check_command(self.info.name, command)
+        q = self.joints()
+        knots = [q]
+        reachable = True
+        for p, a in zip(pos, ang, strict=True):
+            sol = self.kin.inverse(p, tool_rotation(a), knots[-1])
+            if sol is None or np.max(np.abs(sol - knots[-1])) > MAX_KNOT_JUMP:
+                reachable = False
+                break
+            knots.append(sol)
+        self._t0 = now
+        self._times = command.dt * np.arange(len(knots))
+        self._knots = np.array(knots)
+        return reachable
+
+    def hold(self, now: float) -> None:
+        self._t0 = now
+        self._times = np.array([0.0])
+        self._knots = self.joints()[None, :]
+
+    def apply(self, now: float) -> None:
+        q, v = _interpolate(self._times, self._knots, now - self._t0)
+        for i, j in enumerate(self.arm):
+            self.pb.setJointMotorControl2(
+                self.body, j, self.pb.POSITION_CONTROL, targetPosition=float(q[i]),
+                targetVelocity=float(np.clip(v[i], -JOINT_SPEED, JOINT_SPEED)),
+                force=JOINT_EFFORT[i], positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
+                maxVelocity=JOINT_SPEED)
+
+
+class PointAgent(SimAgent):
+    """A free-floating parallel gripper whose TCP follows the plan through a constraint."""
+
+    def __init__(self, pb, info: AgentInfo):
+        super().__init__(pb, info)
+        start = np.asarray(info.start, dtype=float)
+        flange = start - NEUTRAL[:, 2] * TCP_OFFSET  # the flange sits above the TCP
+        self.body = pb.loadURDF(data_path("point_gripper.urdf"), flange.tolist(),
+                                _matrix_to_quat(pb, NEUTRAL))
+        self._find_joints()
+        # the base's frame for constraints is its centre of mass, not its URDF link frame
+        com = np.array(pb.getDynamicsInfo(self.body, -1)[3])
+        pivot = np.array([0.0, 0.0, TCP_OFFSET]) - com
+        self.constraint = pb.createConstraint(
+            self.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], pivot.tolist(), start.tolist(),
+            childFrameOrientation=_matrix_to_quat(pb, NEUTRAL))
+        pb.changeConstraint(self.constraint, maxForce=POINT_FORCE)
+        self.open_fingers_now()
+        self._t0 = 0.0
+        self._times = np.array([0.0])
+        self._knots = np.concatenate([start, np.zeros(3)])[None, :]
+
+    def plan(self, command: AgentCommand, now: float) -> bool:
+        pos, ang = _check_command(self.info.name, command)
+        p, r = self.tcp_pose()
+        first = np.concatenate([p, relative_angles(r)])
+        # unwrap the commanded angles next to the current ones so interpolation is short
+        ang = first[3:] + np.unwrap(np.vstack([np.zeros(3), ang - first[3:]]), axis=0)[1:]
+        self._t0 = now
+        self._times = command.dt * np.arange(len(pos) + 1)
+        self._knots = np.vstack([first, np.hstack([pos, ang])])
+        return True
+
+    def hold(self, now: float) -> None:
+        p, r = self.tcp_pose()
+        self._t0 = now
+        self._times = np.array([0.0])
+        self._knots = np.concatenate([p, relative_angles(r)])[None, :]
+
+    def apply(self, now: float) -> None:
+        x, _ = _interpolate(self._times, self._knots, now - self._t0)
+        self.pb.changeConstraint(self.constraint, jointChildPivot=x[:3].tolist(),
+                                 jointChildFrameOrientation=_matrix_to_quat(
+                                     self.pb, tool_rotation(x[3:])),
+                                 maxForce=POINT_FORCE)
+
+
+def make_agent(pb, info: AgentInfo) -> SimAgent:
+    """The simulated agent for ``info.kind`` (``ur5e`` or ``point``)."""
+    if info.kind == "ur5e":
+        return UR5eAgent(pb, info)
+    if info.kind == "point":
+        return PointAgent(pb, info)
+    raise BackendError(f"agent {info.name!r}: kind {info.kind!r} is not simulated "
+                       f"(expected 'ur5e' or 'point')")

@@ -1,0 +1,418 @@
+"""The PyBullet backend: simulated UR5e arms and point grippers, grasping, keypoints, cloth.
+
+One :class:`PyBulletBackend` owns one physics client (DIRECT by default, GUI on request). The
+world is a table top at z = 0, the scene's agents (:mod:`.agents`), rigid objects
+(:mod:`.objects`) and cloth (:mod:`.cloth`, which switches the world to PyBullet's
+deformable mode).
+
+Grasping is a simulation shortcut, as in the paper's experiments: on "close" the fingers close
+and the object nearest the tool centre point, if within ``grasp_tolerance`` of it, is welded
+to the TCP by a fixed constraint (a cloth: its nearest node is anchored); "open" removes the
+weld and physics takes over.
+
+Keypoints come from ground truth (``camera=False``) or from depth + segmentation images
+(:mod:`.camera`), then optionally get Gaussian noise (``noise_std``, m) and dropout (a dropped
+keypoint is absent from the map this cycle).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from gocmpc.backends.base import AgentCommand, DisturbanceAction, Observation
+from gocmpc.backends.pybullet.agents import SimAgent, make_agent
+from gocmpc.backends.pybullet.cloth import Cloth, load_cloth
+from gocmpc.backends.pybullet.kinematics import matrix_to_rpy
+from gocmpc.backends.pybullet.objects import Geometry, body_pose, create_rigid, geometry
+from gocmpc.backends.pybullet.objects import keypoints_world as rigid_keypoints
+from gocmpc.errors import BackendError
+from gocmpc.ir.scene import ObjectInfo, Scene
+
+log = logging.getLogger(__name__)
+
+GRAVITY = 9.81
+#: most force a grasp weld may apply, N (enough for any object we simulate)
+GRASP_FORCE = 200.0
+#: knock speed when the disturbance gives no velocity, m/s
+KNOCK_SPEED = 0.6
+TABLE_HALF = (1.5, 1.5, 0.02)
+
+
+@dataclass
+class SimObject:
+    """One object in the simulation: rigid (``geometry`` set) or cloth (``cloth`` set)."""
+
+    info: ObjectInfo
+    body: int
+    geometry: Geometry | None = None
+    cloth: Cloth | None = None
+
+    @property
+    def name(self) -> str:
+        return self.info.name
+
+
+@dataclass
+class Grasp:
+    """What an agent holds: an object (a rigid weld or a cloth anchor) and its keypoints."""
+
+    object: str
+    constraint: int
+    keys: tuple[str, ...]
+
+
+class PyBulletBackend:
+    """A PyBullet world implementing :class:`gocmpc.backends.base.Backend`.
+
+    ``unreachable_count[agent]`` counts the commands whose horizon held a pose the agent could
+    not reach (the agent then held its last reachable pose instead).
+    """
+
+    name = "pybullet"
+
+    def __init__(self, gui: bool = False, camera: bool = False, time_step: float = 1 / 240,
+                 noise_std: float = 0.0, dropout: float = 0.0, seed: int = 0,
+                 grasp_tolerance: float = 0.03):
+        if not (math.isfinite(time_step) and time_step > 0):
+            raise BackendError(f"time_step must be a positive number of seconds, got {time_step}")
+        if not (math.isfinite(noise_std) and noise_std >= 0):
+            raise BackendError(f"noise_std must be >= 0 m, got {noise_std}")
+        if not (0.0 <= dropout <= 1.0):
+            raise BackendError(f"dropout must be a probability in [0, 1], got {dropout}")
+        if not (math.isfinite(grasp_tolerance) and grasp_tolerance > 0):
+            raise BackendError(f"grasp_tolerance must be > 0 m, got {grasp_tolerance}")
+        self.gui = gui
+        self.use_camera = camera
+        self.time_step = float(time_step)
+        self.noise_std = float(noise_std)
+        self.dropout = float(dropout)
+        self.seed = seed
+        self.grasp_tolerance = float(grasp_tolerance)
+        self.unreachable_count: dict[str, int] = {}
+        self._pb: bullet_client.BulletClient | None = None
+        self._rng = np.random.default_rng(seed)
+        self._agents: dict[str, SimAgent] = {}
+        self._objects: dict[str, SimObject] = {}
+        self._grasps: dict[str, Grasp] = {}
+        self._camera = None
+        self._time = 0.0
+
+    # --- Backend protocol -------------------------------------------------------------------
+
+    def start(self, scene: Scene) -> Observation:
+        if self._pb is None:
+            mode = pybullet.GUI if self.gui else pybullet.DIRECT
+            self._pb = bullet_client.BulletClient(connection_mode=mode)
+        pb = self._pb
+        deformable = any(o.info.shape == "cloth" for o in scene.objects)
+        pb.resetSimulation(pb.RESET_USE_DEFORMABLE_WORLD if deformable else 0)
+        pb.setGravity(0, 0, -GRAVITY)
+        pb.setTimeStep(self.time_step)
+        self._rng = np.random.default_rng(self.seed)
+        self._time = 0.0
+        self._grasps = {}
+        self._table = self._make_table(pb)
+        self._agents = {}
+        for info in scene.agents:
+            if info.name in self._agents:
+                raise BackendError(f"two agents are named {info.name!r}")
+            self._agents[info.name] = make_agent(pb, info)
+        self.unreachable_count = {name: 0 for name in self._agents}
+        self._objects = {}
+        for obj in scene.objects:
+            if obj.name in self._objects:
+                raise BackendError(f"two objects are named {obj.name!r}")
+            if obj.info.shape == "cloth":
+                cloth = load_cloth(pb, obj)
+                self._objects[obj.name] = SimObject(obj.info, cloth.body, cloth=cloth)
+            else:
+                self._objects[obj.name] = SimObject(obj.info, create_rigid(pb, obj),
+                                                    geometry=geometry(obj.info))
+        self._camera = None
+        if self.use_camera:
+            from gocmpc.backends.pybullet.camera import CameraTracker
+
+            self._camera = CameraTracker(pb, scene, self._rigid_bodies(), self._cloth_bodies())
+        return self.observe()
+
+    def observe(self) -> Observation:
+        self._require()
+        t0 = time.perf_counter()
+        if self._camera is not None:
+            keypoints = self._camera.keypoints()
+        else:
+            keypoints = self.true_keypoints()
+        keypoints = self._corrupt(keypoints)
+        extraction = time.perf_counter() - t0
+        agents = {name: a.state() for name, a in self._agents.items()}
+        attached = {k: agent for agent, g in self._grasps.items() for k in g.keys}
+        return Observation(time=self._time, agents=agents, keypoints=keypoints,
+                           extraction_time=extraction, attached=attached)
+
+    def command(self, commands: dict[str, AgentCommand]) -> None:
+        self._require()
+        unknown = set(commands) - set(self._agents)
+        if unknown:
+            raise BackendError(f"commands for unknown agents: {sorted(unknown)}")
+        for name, agent in self._agents.items():
+            cmd = commands.get(name)
+            if not agent.enabled:
+                continue
+            if cmd is None:
+                agent.hold(self._time)
+                continue
+            if not agent.plan(cmd, self._time):
+                self.unreachable_count[name] += 1
+                log.warning("agent %s: commanded pose unreachable at t=%.3f s; holding the "
+                            "last reachable pose", name, self._time)
+            if cmd.gripper == "close" and not agent.gripper_closed:
+                self._close_gripper(name)
+            elif cmd.gripper == "open" and agent.gripper_closed:
+                self._open_gripper(name)
+
+    def advance(self, duration: float) -> None:
+        pb = self._require()
+        if not (math.isfinite(duration) and duration >= 0):
+            raise BackendError(f"advance needs a duration >= 0 s, got {duration}")
+        for _ in range(int(round(duration / self.time_step))):
+            target_time = self._time + self.time_step
+            for agent in self._agents.values():
+                agent.apply(target_time)
+            pb.stepSimulation()
+            self._time = target_time
+
+    def disturb(self, action: DisturbanceAction) -> None:
+        pb = self._require()
+        if action.kind == "disable":
+            agent = self._agents.get(action.target)
+            if agent is None:
+                raise BackendError(f"disable: no agent named {action.target!r}")
+            agent.enabled = False
+            agent.hold(self._time)
+            return
+        name = action.target.split(".", 1)[0]
+        obj = self._objects.get(name)
+        if obj is None:
+            raise BackendError(f"{action.kind}: no object named {name!r}")
+        if obj.info.fixed:
+            raise BackendError(f"{action.kind}: object {name!r} is fixed")
+        holder = self.holder(name)
+        if holder is not None:
+            # the object leaves the hand: the weld goes and the fingers spring open, or
+            # friction between closed fingers would keep holding it
+            self._release(holder)
+            self._agents[holder].open_fingers_now()
+        if action.kind == "knock":
+            self._knock(obj, holder, action.delta)
+            return
+        if action.kind == "push":
+            if action.delta is None:
+                raise BackendError("push needs a displacement `delta` (3,), m")
+            shift = np.asarray(action.delta, dtype=float)
+        elif action.kind == "move":
+            if action.to is None:
+                raise BackendError("move needs a target position `to` (3,), m")
+            shift = np.asarray(action.to, dtype=float) - self._object_position(obj)
+        else:
+            raise BackendError(f"unknown disturbance kind {action.kind!r}")
+        if shift.shape != (3,) or not np.all(np.isfinite(shift)):
+            raise BackendError(f"{action.kind}: expected a finite (3,) vector, got {shift}")
+        self._translate(pb, obj, shift)
+
+    def close(self) -> None:
+        if self._pb is not None:
+            try:
+                self._pb.disconnect()
+            except pybullet.error:
+                pass
+            self._pb = None
+
+    # --- simulation truth, for tests and logging ----------------------------------------------
+
+    def true_keypoints(self) -> dict[str, np.ndarray]:
+        """Exact world keypoints of every object, keyed ``object.keypoint``."""
+        pb = self._require()
+        out: dict[str, np.ndarray] = {}
+        for obj in self._objects.values():
+            if obj.cloth is not None:
+                out.update(obj.cloth.keypoints())
+            else:
+                out.update(rigid_keypoints(obj.info, *body_pose(pb, obj.body)))
+        return out
+
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and rotation (3, 3) of a rigid object (simulation truth)."""
+        obj = self._objects.get(name)
+        if obj is None or obj.cloth is not None:
+            raise BackendError(f"no rigid object named {name!r}")
+        return body_pose(self._require(), obj.body)
+
+    def holder(self, name: str) -> str | None:
+        """The agent holding object ``name``, if any."""
+        for agent, g in self._grasps.items():
+            if g.object == name:
+                return agent
+        return None
+
+    def joint_positions(self, agent: str) -> np.ndarray:
+        """Measured joint positions (6,) of a UR5e agent, rad."""
+        a = self._agents.get(agent)
+        if a is None or not hasattr(a, "joints"):
+            raise BackendError(f"no UR5e agent named {agent!r}")
+        return a.joints()
+
+    @property
+    def client(self) -> bullet_client.BulletClient:
+        """The PyBullet client (for tests and debugging)."""
+        return self._require()
+
+    @property
+    def time(self) -> float:
+        """Simulated time since start, s."""
+        return self._time
+
+    # --- internals ------------------------------------------------------------------------
+
+    def _require(self) -> bullet_client.BulletClient:
+        if self._pb is None:
+            raise BackendError("the PyBullet backend is not started (call start(scene))")
+        return self._pb
+
+    def _make_table(self, pb) -> int:
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=TABLE_HALF)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=TABLE_HALF,
+                                   rgbaColor=(0.75, 0.65, 0.5, 1.0))
+        body = pb.createMultiBody(0, col, vis, basePosition=[0, 0, -TABLE_HALF[2]])
+        pb.changeDynamics(body, -1, lateralFriction=0.8)
+        return body
+
+    def _rigid_bodies(self) -> dict[str, tuple[int, ObjectInfo, Geometry]]:
+        return {n: (o.body, o.info, o.geometry) for n, o in self._objects.items()
+                if o.geometry is not None}
+
+    def _cloth_bodies(self) -> dict[str, Cloth]:
+        return {n: o.cloth for n, o in self._objects.items() if o.cloth is not None}
+
+    def _corrupt(self, keypoints: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        out = {}
+        for k, v in keypoints.items():
+            if self.dropout > 0 and self._rng.random() < self.dropout:
+                continue
+            if self.noise_std > 0:
+                v = v + self._rng.normal(0.0, self.noise_std, 3)
+            out[k] = np.asarray(v, dtype=float)
+        return out
+
+    def _object_position(self, obj: SimObject) -> np.ndarray:
+        if obj.cloth is not None:
+            return obj.cloth.nodes().mean(axis=0)
+        return body_pose(self._require(), obj.body)[0]
+
+    def _close_gripper(self, name: str) -> None:
+        agent = self._agents[name]
+        agent.set_gripper(True)
+        if agent.info.gripper == "none":
+            return
+        tcp, rot = agent.tcp_pose()
+        best: tuple[float, SimObject, int] | None = None
+        for obj in self._objects.values():
+            if obj.info.fixed or self.holder(obj.name) is not None:
+                continue
+            if obj.cloth is not None:
+                node, dist = obj.cloth.nearest_node(tcp)
+            else:
+                pos, r = body_pose(self._pb, obj.body)
+                node, dist = -1, obj.geometry.surface_distance(r.T @ (tcp - pos))
+            if dist <= self.grasp_tolerance and (best is None or dist < best[0]):
+                best = (dist, obj, node)
+        if best is None:
+            log.info("agent %s closed its gripper on nothing", name)
+            return
+        _, obj, node = best
+        pb = self._pb
+        if obj.cloth is not None:
+            cid = pb.createSoftBodyAnchor(obj.body, node, agent.body, agent.tcp_link)
+            keys = obj.cloth.keys_near_node(node, self.grasp_tolerance)
+        else:
+            pos, r = body_pose(pb, obj.body)
+            rel_pos = rot.T @ (pos - tcp)
+            rel_rot = rot.T @ r
+            cid = pb.createConstraint(
+                agent.body, agent.tcp_link, obj.body, -1, pb.JOINT_FIXED, [0, 0, 0],
+                rel_pos.tolist(), [0, 0, 0],
+                parentFrameOrientation=_quat(pb, rel_rot))
+            pb.changeConstraint(cid, maxForce=GRASP_FORCE)
+            keys = tuple(obj.info.keypoint_keys())
+        self._grasps[name] = Grasp(obj.name, cid, keys)
+        log.info("agent %s grasped %s (%s)", name, obj.name, ", ".join(keys) or "no keypoint")
+
+    def _open_gripper(self, name: str) -> None:
+        self._agents[name].set_gripper(False)
+        self._release(name)
+
+    def _release(self, name: str) -> None:
+        grasp = self._grasps.pop(name, None)
+        if grasp is not None:
+            self._pb.removeConstraint(grasp.constraint)
+
+    def _knock(self, obj: SimObject, holder: str | None, velocity: np.ndarray | None) -> None:
+        pb = self._pb
+        pos = self._object_position(obj)
+        if velocity is not None:
+            v = np.asarray(velocity, dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise BackendError(f"knock: expected a finite (3,) velocity, got {v}")
+        else:
+            v = KNOCK_SPEED * self._away(pos, holder) + np.array([0.0, 0.0, 0.2])
+        if obj.cloth is not None:
+            obj.cloth.set_velocity(v)
+        else:
+            pb.resetBaseVelocity(obj.body, linearVelocity=v.tolist())
+
+    def _away(self, pos: np.ndarray, holder: str | None) -> np.ndarray:
+        """A horizontal unit vector (3,) along which a knock sends an object at ``pos``.
+
+        A held object leaves through the open side of the gripper (along the tool x axis,
+        the fingers close along tool y), on the side away from the agent's base; a free
+        object is sent away from the nearest agent's TCP.
+        """
+        if holder is not None:
+            agent = self._agents[holder]
+            d = agent.tcp_pose()[1][:, 0].copy()
+            d[2] = 0.0
+            outward = pos - agent.info.base_position
+            if float(d @ outward) < 0:
+                d = -d
+        elif self._agents:
+            tcp = min((a.tcp_pose()[0] for a in self._agents.values()),
+                      key=lambda p: float(np.linalg.norm(p - pos)))
+            d = pos - tcp
+            d[2] = 0.0
+        else:
+            d = np.zeros(3)
+        if np.linalg.norm(d) < 1e-6:
+            return np.array([1.0, 0.0, 0.0])
+        return d / np.linalg.norm(d)
+
+    def _translate(self, pb, obj: SimObject, shift: np.ndarray) -> None:
+        if obj.cloth is not None:
+            obj.cloth.translate(shift)
+            return
+        pos, quat = pb.getBasePositionAndOrientation(obj.body)
+        new = np.asarray(pos) + shift
+        # never push a rigid object into the table
+        lowest = (np.abs(body_pose(pb, obj.body)[1]) @ obj.geometry.half_extents)[2]
+        new[2] = max(new[2], float(lowest))
+        pb.resetBasePositionAndOrientation(obj.body, new.tolist(), quat)
+        pb.resetBaseVelocity(obj.body, [0, 0, 0], [0, 0, 0])
+
+
+def _quat(pb, r: np.ndarray) -> tuple[float, ...]:
+    return pb.getQuaternionFromEuler(matrix_to_rpy(r).tolist())
