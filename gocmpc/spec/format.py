@@ -1,0 +1,494 @@
+"""Canonical writers: a :class:`TaskSpec` as YAML text or as ``.goc`` text.
+
+Both writers list fields in the AST's order (an action's ``doc`` comes before its stages),
+leave out fields that equal their defaults so files stay short, print integral numbers
+without ``.0`` and short lists of scalars in flow style (``[0, -0.6, 0]``). Relations are
+written verbatim (only surrounding whitespace is dropped in ``.goc``), so for every spec
+``S`` the syntax can express, loading ``to_yaml(S)`` or ``to_goc(S)`` gives back ``S``.
+
+A few specs cannot be written in ``.goc`` (an empty ``uses`` list, an empty plan-step
+``agents`` list, ``null`` or mapping values inside plan arguments, names that are not
+identifiers where the syntax needs one); :func:`to_goc` raises :class:`SpecError` for them
+rather than write a file that reads back differently.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from typing import Any
+
+import yaml
+from pydantic import BaseModel
+from pydantic.fields import FieldInfo
+
+from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.spec.ast import (
+    ActionSchema,
+    Disturbance,
+    Node,
+    ObjectDecl,
+    Param,
+    PlanStep,
+    StageDecl,
+    TaskSpec,
+)
+from gocmpc.spec.dsl import KEYWORDS
+from gocmpc.spec.expr import parse_expression
+from gocmpc.spec.span import Span
+
+_IDENT = r"[A-Za-z_][A-Za-z0-9_]*"
+_NAME = re.compile(_IDENT)
+_DOTTED = re.compile(rf"\??{_IDENT}(\.{_IDENT})*")
+_QUALIFIED = re.compile(rf"{_DOTTED.pattern}[ \t]*:[ \t]*{_DOTTED.pattern}")
+_YAML_SIMPLE = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-]*")
+_YAML_INDICATORS = set("-?:,[]{}#&*!|>'\"%@`")
+_WIDTH = 96
+
+#: fields whose entries are relations: always one per line
+_RELATION_FIELDS = {(StageDecl, "waypoint"), (StageDecl, "path"), (TaskSpec, "order"),
+                    (TaskSpec, "success")}
+_STR_TAG = "tag:yaml.org,2002:str"
+
+
+# ---- shared ----------------------------------------------------------------------------
+
+def _is_default(info: FieldInfo, value: Any) -> bool:
+    if info.is_required():
+        return False
+    default = info.get_default(call_default_factory=True)
+    return _dump(value) == _dump(default)
+
+
+def _dump(v: Any) -> Any:
+    return v.model_dump() if isinstance(v, BaseModel) else v
+
+
+def _fields(node: Node) -> list[tuple[str, Any]]:
+    """``(name, value)`` of the fields that differ from their defaults, in writing order."""
+    names = [n for n in type(node).model_fields if n != "span"]
+    if isinstance(node, ActionSchema):  # the doc reads best before the stages
+        names.remove("doc")
+        names.insert(names.index("stages"), "doc")
+    fields = type(node).model_fields
+    return [(n, getattr(node, n)) for n in names if not _is_default(fields[n], getattr(node, n))]
+
+
+def _number(v: int | float, yaml_style: bool) -> str:
+    if isinstance(v, bool):  # pragma: no cover - callers handle bools first
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if not math.isfinite(v):
+        if not yaml_style:
+            raise _unwritable(f"the number {v} cannot be written in .goc")
+        return ".nan" if math.isnan(v) else (".inf" if v > 0 else "-.inf")
+    if v.is_integer() and abs(v) < 1e15:
+        return str(int(v))
+    text = repr(v)
+    if yaml_style and "e" in text and "." not in text:
+        mantissa, exponent = text.split("e")
+        text = f"{mantissa}.0e{exponent}"  # YAML 1.1 reads 1e-05 as a string
+    return text
+
+
+def _unwritable(message: str, node: Node | None = None) -> SpecError:
+    span = node.span if node is not None and node.span is not None else None
+    return SpecError([Diagnostic(message, span)])
+
+
+# ---- YAML ------------------------------------------------------------------------------
+
+class _Block(list):
+    """A list always written one entry per line."""
+
+
+class _Flow(dict):
+    """A mapping written on one line: ``{name: "?a", type: agent}``."""
+
+
+def to_yaml(spec: TaskSpec) -> str:
+    """The spec as canonical YAML text."""
+    lines: list[str] = []
+    data = _yaml_data(spec)
+    first = True
+    for key, value in data.items():
+        if not first and not _is_scalar(value):
+            lines.append("")
+        first = False
+        _yaml_entry(key, value, 0, lines)
+    return "\n".join(lines) + "\n"
+
+
+def _yaml_data(node: Node) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, value in _fields(node):
+        if isinstance(node, ActionSchema) and name == "params":
+            out[name] = [_param_yaml(p) for p in value]
+        elif (type(node), name) in _RELATION_FIELDS:
+            out[name] = _Block(value)
+        else:
+            out[name] = _yaml_value(value)
+    return out
+
+
+def _yaml_value(value: Any) -> Any:
+    if isinstance(value, Node):
+        return _yaml_data(value)
+    if isinstance(value, list):
+        return [_yaml_value(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _yaml_value(v) for k, v in value.items()}
+    return value
+
+
+def _param_yaml(p: Param) -> Any:
+    """``"name: type = default"`` when that reads back the same, else a flow mapping."""
+    name_ok = p.name == p.name.strip() and p.name and not set(p.name) & set(":=")
+    d = p.default
+    if name_ok and d is None:
+        return f"{p.name}: {p.type}"
+    if name_ok and isinstance(d, float) and math.isfinite(d):
+        return f"{p.name}: {p.type} = {_number(d, True)}"
+    if name_ok and isinstance(d, str) and d and d == d.strip() and not _parses_as_float(d):
+        return f"{p.name}: {p.type} = {d}"
+    out = _Flow(name=p.name, type=p.type)
+    if d is not None:
+        out["default"] = d
+    return out
+
+
+def _parses_as_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _is_scalar(v: Any) -> bool:
+    return not isinstance(v, (list, dict))
+
+
+def _yaml_entry(key: str, value: Any, indent: int, lines: list[str]) -> None:
+    pad = " " * indent
+    k = _yaml_key(key)
+    if _is_scalar(value):
+        lines.append(f"{pad}{k}: {_yaml_scalar(value, flow=False)}")
+    elif isinstance(value, _Flow) or (isinstance(value, dict) and not value):
+        lines.append(f"{pad}{k}: {_yaml_flow(value)}")
+    elif isinstance(value, dict):
+        lines.append(f"{pad}{k}:")
+        for kk, vv in value.items():
+            _yaml_entry(kk, vv, indent + 2, lines)
+    else:
+        flow = _yaml_flow_list(value, len(pad) + len(k) + 2)
+        if flow is not None:
+            lines.append(f"{pad}{k}: {flow}")
+        else:
+            lines.append(f"{pad}{k}:")
+            _yaml_items(value, indent + 2, lines)
+
+
+def _yaml_items(items: list[Any], indent: int, lines: list[str]) -> None:
+    pad = " " * indent
+    for item in items:
+        if _is_scalar(item):
+            lines.append(f"{pad}- {_yaml_scalar(item, flow=False)}")
+        elif isinstance(item, _Flow) or not item:
+            lines.append(f"{pad}- {_yaml_flow(item)}")
+        elif isinstance(item, dict):
+            start = len(lines)
+            for kk, vv in item.items():
+                _yaml_entry(kk, vv, indent + 2, lines)
+            lines[start] = f"{pad}- {lines[start][indent + 2:]}"
+        else:
+            flow = _yaml_flow_list(item, indent + 2)
+            if flow is not None:
+                lines.append(f"{pad}- {flow}")
+            else:
+                lines.append(f"{pad}-")
+                _yaml_items(item, indent + 2, lines)
+
+
+def _yaml_flow_list(items: list[Any], used: int) -> str | None:
+    """A list as ``[a, b]`` if it is short and holds only scalars and such lists."""
+    if isinstance(items, _Block) and items:
+        return None
+    try:
+        text = _yaml_flow(items)
+    except ValueError:
+        return None
+    return text if used + len(text) <= _WIDTH else None
+
+
+def _yaml_flow(value: Any) -> str:
+    if isinstance(value, list):
+        return "[" + ", ".join(_yaml_flow(v) for v in value) + "]"
+    if isinstance(value, dict):
+        if value and not isinstance(value, _Flow):
+            raise ValueError("mappings inside lists are written in block style")
+        return "{" + ", ".join(f"{_yaml_key(k)}: {_yaml_flow(v)}" for k, v in value.items()) + "}"
+    return _yaml_scalar(value, flow=True)
+
+
+def _yaml_key(key: Any) -> str:
+    key = str(key)
+    return key if _YAML_SIMPLE.fullmatch(key) else _yaml_quote(key)
+
+
+def _yaml_scalar(v: Any, flow: bool) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return _number(v, True)
+    s = str(v)
+    if _yaml_plain_ok(s, flow):
+        return s
+    return _yaml_quote(s)
+
+
+def _yaml_plain_ok(s: str, flow: bool) -> bool:
+    if not s or yaml.resolver.Resolver().resolve(yaml.ScalarNode, s, (True, False)) != _STR_TAG:
+        return False
+    if _YAML_SIMPLE.fullmatch(s):
+        return True
+    if flow or s != s.strip() or s[0] in _YAML_INDICATORS or ": " in s or " #" in s \
+            or s.endswith(":") or not s.isprintable() or not s.isascii():
+        return False
+    try:  # the last word goes to the YAML reader itself
+        return yaml.safe_load(f"k: {s}") == {"k": s}
+    except yaml.YAMLError:
+        return False
+
+
+def _yaml_quote(s: str) -> str:
+    out = ['"']
+    for ch in s:
+        o = ord(ch)
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif 0x20 <= o < 0x7F:
+            out.append(ch)
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch == "\t":
+            out.append("\\t")
+        elif o < 0x100:
+            out.append(f"\\x{o:02x}")
+        elif o < 0x10000:
+            out.append(f"\\u{o:04x}")
+        else:
+            out.append(f"\\U{o:08x}")
+    out.append('"')
+    return "".join(out)
+
+
+# ---- .goc ------------------------------------------------------------------------------
+
+def to_goc(spec: TaskSpec) -> str:
+    """The spec as canonical ``.goc`` text; :class:`SpecError` if it cannot be written."""
+    w = _GocWriter()
+    w.spec(spec)
+    return "\n".join(w.lines) + "\n"
+
+
+class _GocWriter:
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def line(self, indent: int, text: str) -> None:
+        self.lines.append("  " * indent + text)
+
+    def gap(self) -> None:
+        if self.lines and self.lines[-1]:
+            self.lines.append("")
+
+    def spec(self, spec: TaskSpec) -> None:
+        fields = dict(_fields(spec))
+        self.line(0, f"task {_goc_word(spec.task)}")
+        if "description" in fields:
+            self.line(0, f"description {_goc_string(spec.description or '')}")
+        if "uses" in fields:
+            if not spec.uses:
+                raise _unwritable("an empty 'uses' list cannot be written in .goc", spec)
+            self.line(0, "use " + ", ".join(_goc_name_item(u) for u in spec.uses))
+        for name, agent in spec.agents.items():
+            self.gap()
+            self.block(0, f"agent {_goc_word(name)}", agent)
+        for name, obj in spec.objects.items():
+            self.gap()
+            self.block(0, f"object {_goc_word(name)}", obj)
+        for action in spec.actions:
+            self.gap()
+            self.action(action)
+        self.gap()
+        self.line(0, "plan {")
+        for step in spec.plan:
+            self.line(1, self.step(step))
+        self.line(0, "}")
+        if spec.order:
+            self.gap()
+        for rel in spec.order:
+            self.line(0, f"order {_goc_relation(rel, spec)}")
+        if spec.success:
+            self.gap()
+            self.line(0, "success {")
+            self.relations(1, spec.success, spec)
+            self.line(0, "}")
+        if spec.disturbances:
+            self.gap()
+        for d in spec.disturbances:
+            self.line(0, self.disturbance(d))
+        if "settings" in fields:
+            self.gap()
+            self.block(0, "settings", spec.settings)
+
+    def relations(self, indent: int, relations: list[str], node: Node) -> None:
+        texts = [_goc_relation(r, node) for r in relations]
+        for i, text in enumerate(texts):
+            # a relation starting with '-', '(' or '[' would continue the one before it
+            sep = "," if i + 1 < len(texts) and texts[i + 1][0] in "-([" else ""
+            self.line(indent, text + sep)
+
+    def block(self, indent: int, head: str, node: Node) -> None:
+        self.line(indent, head + " {")
+        for name, value in _fields(node):
+            self.field(indent + 1, node, name, value)
+        self.line(indent, "}")
+
+    def field(self, indent: int, node: Node, name: str, value: Any) -> None:
+        if isinstance(node, ObjectDecl) and name == "keypoints":
+            for kp, point in value.items():
+                self.line(indent, f"keypoint {_goc_word(kp)} {_goc_literal(point)}")
+        elif isinstance(node, ObjectDecl) and name == "position":
+            coords = [f"{_number(c[0], False)}..{_number(c[1], False)}"
+                      if isinstance(c, list) else _number(c, False) for c in value]
+            self.line(indent, f"position [{', '.join(coords)}]")
+        elif isinstance(node, StageDecl) and name in ("waypoint", "path"):
+            for rel in value:
+                self.line(indent, f"{name} {_goc_relation(rel, node)}")
+        elif isinstance(node, StageDecl) and name in ("agents", "grasp", "release"):
+            self.line(indent, f"{name} " + ", ".join(_goc_name_item(v) for v in value))
+        elif isinstance(value, Node):
+            self.block(indent, _goc_key(name, node), value)
+        elif isinstance(node, ActionSchema) and name == "doc":
+            self.line(indent, f"doc {_goc_string(value)}")
+        else:
+            self.line(indent, f"{_goc_key(name, node)} {_goc_literal(value, node)}")
+
+    def action(self, action: ActionSchema) -> None:
+        head = f"action {_goc_name(action.name, action)}"
+        if action.params:
+            head += "(" + ", ".join(_goc_param(p) for p in action.params) + ")"
+        self.line(0, head + " {")
+        for name, value in _fields(action):
+            if name == "stages":
+                for stage in value:
+                    self.stage(stage)
+            elif name not in ("name", "params"):
+                self.field(1, action, name, value)
+        self.line(0, "}")
+
+    def stage(self, stage: StageDecl) -> None:
+        self.line(1, f"stage {_goc_name(stage.name, stage)} {{")
+        for name, value in _fields(stage):
+            if name != "name":
+                self.field(2, stage, name, value)
+        self.line(1, "}")
+
+    def step(self, step: PlanStep) -> str:
+        if step.id in KEYWORDS:
+            raise _unwritable(f"a plan step cannot be called '{step.id}' in .goc", step)
+        text = f"{_goc_name(step.id, step)}: {_goc_name(step.action, step)}"
+        if isinstance(step.args, list):
+            text += "(" + ", ".join(_goc_literal(a, step) for a in step.args) + ")"
+        elif step.args:
+            text += "(" + ", ".join(f"{_goc_name(k, step)}={_goc_literal(v, step)}"
+                                    for k, v in step.args.items()) + ")"
+        if step.after:
+            text += " after " + ", ".join(_goc_name_item(a) for a in step.after)
+        if step.agents is not None:
+            if not step.agents:
+                raise _unwritable("an empty 'agents' list of a plan step cannot be written "
+                                  "in .goc", step)
+            text += " agents " + ", ".join(_goc_name_item(a) for a in step.agents)
+        return text
+
+    def disturbance(self, d: Disturbance) -> str:
+        text = f"disturbance {d.kind} {_goc_literal(d.target, d)}"
+        for name, value in _fields(d):
+            if name not in ("kind", "target"):
+                text += f" {name} {_goc_literal(value, d)}"
+        return text
+
+
+def _goc_key(name: str, node: Node) -> str:
+    if name in KEYWORDS:  # pragma: no cover - no AST field is a keyword of a generic block
+        raise _unwritable(f"field '{name}' cannot be written in .goc", node)
+    return name
+
+
+def _goc_name(name: str, node: Node) -> str:
+    if not _NAME.fullmatch(name):
+        raise _unwritable(f"'{name}' is not a name (letters, digits, '_') and cannot be "
+                          "written in .goc", node)
+    return name
+
+
+def _goc_param(p: Param) -> str:
+    if not (_NAME.fullmatch(p.name) or (p.name.startswith("?") and _NAME.fullmatch(p.name[1:]))):
+        raise _unwritable(f"parameter '{p.name}' is not a name and cannot be written in .goc", p)
+    text = f"{p.name}: {p.type}"
+    if p.default is not None:
+        text += f" = {_goc_literal(p.default, p)}"
+    return text
+
+
+def _bare_ok(s: str) -> bool:
+    return bool(_DOTTED.fullmatch(s)) and not any(part.lstrip("?") in KEYWORDS
+                                                  for part in s.split("."))
+
+
+def _goc_word(s: str) -> str:
+    """A declaration name: bare if it is a plain name, else a string."""
+    return s if _NAME.fullmatch(s) and s not in KEYWORDS else _goc_string(s)
+
+
+def _goc_name_item(s: str) -> str:
+    if _bare_ok(s):
+        return s
+    if _QUALIFIED.fullmatch(s) and all(_bare_ok(p.strip()) for p in s.split(":")):
+        return s
+    return _goc_string(s)
+
+
+def _goc_string(s: str) -> str:
+    return json.dumps(s, ensure_ascii=False)
+
+
+def _goc_literal(v: Any, node: Node | None = None) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return _number(v, False)
+    if isinstance(v, str):
+        return v if _bare_ok(v) else _goc_string(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_goc_literal(x, node) for x in v) + "]"
+    what = "null" if v is None else type(v).__name__
+    raise _unwritable(f"a {what} value cannot be written in .goc", node)
+
+
+def _goc_relation(text: str, node: Node) -> str:
+    text = text.strip()
+    try:
+        parse_expression(text, node.span or Span("<spec>", 1, 1))
+    except SpecError as e:
+        raise SpecError([Diagnostic(f"'{text}' is not a relation and cannot be written in "
+                                    f".goc: {e.first.message}", node.span)]) from None
+    return text
+
