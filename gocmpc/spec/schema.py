@@ -1,0 +1,41 @@
+"""JSON Schema of the YAML spec format, for editors and external tools.
+
+It is the AST's own schema (:meth:`TaskSpec.model_json_schema`) with the parts pydantic
+cannot see added: the one-string parameter form ``"height: number = 0.05"`` that
+:class:`~gocmpc.spec.ast.Param` also accepts. Source spans are not part of the format and
+do not appear (the AST marks them ``SkipJsonSchema``).
+"""
+
+from __future__ import annotations
+
+import copy
+import typing
+from functools import lru_cache
+from typing import Any
+
+from gocmpc.spec.ast import ParamType, TaskSpec
+
+SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+
+@lru_cache(maxsize=1)
+def _schema() -> dict[str, Any]:
+    schema = TaskSpec.model_json_schema(mode="validation")
+    types = "|".join(typing.get_args(ParamType))
+    param = schema["$defs"]["Param"]
+    schema["$defs"]["Param"] = {
+        "title": param.get("title", "Param"),
+        "description": param.get("description", ""),
+        "anyOf": [
+            {k: v for k, v in param.items() if k not in ("title", "description")},
+            {"type": "string", "pattern": rf"^[^:=]*:\s*({types})\s*(=.*)?$",
+             "description": "'name: type' or 'name: type = default'"},
+        ],
+    }
+    schema.pop("title", None)
+    return {"$schema": SCHEMA_DIALECT, "title": "gocmpc task spec", **schema}
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a YAML task spec; a fresh copy on every call."""
+    return copy.deepcopy(_schema())
