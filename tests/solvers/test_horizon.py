@@ -1,0 +1,204 @@
+"""HorizonProblem: tracking, limits, pair distances, inactive agents, relaxation, fallbacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gocmpc.errors import SolverError
+from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonResult, HorizonWeights
+from gocmpc.solvers.status import SolveStatus
+
+H, DT = 10, 0.05
+
+
+def _limits(m: int, vmax=1.0, amax=5.0, dmin=0.0, box=2.0, **kw) -> HorizonLimits:
+    return HorizonLimits(
+        max_speed=np.full(m, vmax),
+        max_accel=np.full(m, amax),
+        lower=np.full((m, 3), -box),
+        upper=np.full((m, 3), box),
+        min_distance=dmin,
+        **kw,
+    )
+
+
+def _step(result: HorizonResult) -> tuple[np.ndarray, np.ndarray]:
+    """Execute the first step of the plan."""
+    return result.positions[:, 0].copy(), result.velocities[:, 0].copy()
+
+
+def _assert_finite(result: HorizonResult, m: int, d: int) -> None:
+    assert result.positions.shape == (m, H, d) and result.velocities.shape == (m, H, d)
+    assert np.all(np.isfinite(result.positions)) and np.all(np.isfinite(result.velocities))
+
+
+def test_tracking_a_reachable_reference_converges():
+    problem = HorizonProblem(2, 3, H, DT)
+    x, v = np.array([[0.0, 0, 0], [1.0, 0, 0]]), np.zeros((2, 3))
+    target = np.array([[0.3, 0.2, 0.1], [1.2, 0.3, 0.0]])
+    ref = np.repeat(target[:, None], H, axis=1)
+    for _ in range(60):
+        result = problem.solve(x, v, ref, _limits(2))
+        assert result.status is SolveStatus.SOLVED
+        x, v = _step(result)
+    np.testing.assert_allclose(x, target, atol=1e-4)
+    np.testing.assert_allclose(v, 0.0, atol=1e-3)
+
+
+def test_plan_starts_from_x0_and_velocities_are_differences():
+    problem = HorizonProblem(1, 3, H, DT)
+    x0, v0 = np.array([[0.1, 0.0, 0.0]]), np.array([[0.2, 0.0, 0.0]])
+    ref = np.tile([0.5, 0.0, 0.0], (1, H, 1))
+    result = problem.solve(x0, v0, ref, _limits(1))
+    full = np.concatenate([x0[:, None], result.positions], axis=1)
+    np.testing.assert_allclose(result.velocities, np.diff(full, axis=1) / DT, atol=1e-12)
+
+
+def test_speed_and_accel_limits_hold_on_the_output():
+    vmax, amax = 0.5, 4.0
+    problem = HorizonProblem(1, 3, H, DT)
+    x, v = np.zeros((1, 3)), np.zeros((1, 3))
+    far = np.tile([3.0, 3.0, 3.0], (1, H, 1))  # outside the box too: clipped
+    for _ in range(15):
+        result = problem.solve(x, v, far, _limits(1, vmax=vmax, amax=amax))
+        assert result.status is SolveStatus.SOLVED
+        speeds = np.linalg.norm(result.velocities, axis=2)
+        assert speeds.max() <= vmax + 1e-5
+        vel = np.concatenate([v[:, None], result.velocities], axis=1)
+        accel = np.linalg.norm(np.diff(vel, axis=1) / DT, axis=2)
+        assert accel.max() <= amax + 1e-3
+        assert np.all(result.positions <= 2.0 + 1e-6)
+        x, v = _step(result)
+    assert speeds.max() > 0.9 * vmax / np.sqrt(3.0)  # it did move at its (per-axis) limit
+
+
+def test_fast_start_brakes_without_infeasibility():
+    # Faster than the limit at the start: the plan must decelerate, not fail.
+    problem = HorizonProblem(1, 3, H, DT)
+    x0, v0 = np.zeros((1, 3)), np.array([[1.5, 0.0, 0.0]])
+    result = problem.solve(x0, v0, np.zeros((1, H, 3)), _limits(1, vmax=1.0, amax=5.0))
+    assert result.status is SolveStatus.SOLVED
+    speeds = np.linalg.norm(result.velocities, axis=2)[0]
+    assert speeds[-1] <= 1.0 + 1e-6
+    assert np.all(np.diff(speeds[: int(0.5 / (5.0 / np.sqrt(3) * DT))]) <= 1e-9)
+
+
+def test_crossing_references_keep_min_distance():
+    dmin = 0.3
+    problem = HorizonProblem(2, 3, H, DT)
+    x, v = np.array([[-0.5, 0.01, 0.0], [0.5, -0.01, 0.0]]), np.zeros((2, 3))
+    t, closest = 0.0, np.inf
+    for _ in range(70):
+        s = np.clip(-0.5 + 0.5 * (t + DT * np.arange(1, H + 1)), -0.5, 0.5)
+        ref = np.zeros((2, H, 3))
+        ref[0, :, 0], ref[1, :, 0] = s, -s  # straight through each other
+        ref[0, :, 1], ref[1, :, 1] = 0.01, -0.01
+        result = problem.solve(x, v, ref, _limits(2, dmin=dmin))
+        assert result.status is SolveStatus.SOLVED
+        gaps = np.linalg.norm(result.positions[0] - result.positions[1], axis=1)
+        closest = min(closest, gaps.min())
+        x, v = _step(result)
+        t += DT
+    assert closest >= dmin - 1e-4
+    assert x[0, 0] > 0.4 and x[1, 0] < -0.4  # and they did get past each other
+
+
+def test_reach_ball_is_respected_along_the_reference_direction():
+    problem = HorizonProblem(1, 3, H, DT)
+    limits = _limits(1, reach_centres=np.zeros((1, 3)), reach_radii=np.array([0.5]))
+    x, v = np.array([[0.4, 0.0, 0.0]]), np.zeros((1, 3))
+    ref = np.tile([1.0, 0.0, 0.0], (1, H, 1))
+    for _ in range(30):
+        result = problem.solve(x, v, ref, limits)
+        assert result.status is SolveStatus.SOLVED
+        assert np.linalg.norm(result.positions[0], axis=1).max() <= 0.5 + 1e-5
+        x, v = _step(result)
+    assert x[0, 0] == pytest.approx(0.5, abs=1e-3)
+
+
+def test_inactive_agent_is_held_still_and_avoided():
+    problem = HorizonProblem(2, 4, H, DT)
+    x = np.array([[0.0, 0.0, 0.0, 0.3], [0.25, 0.0, 0.0, -0.2]])
+    ref = np.zeros((2, H, 4))
+    ref[0, :, 0] = 0.5  # agent 0 wants to go through agent 1
+    ref[1, :, 0] = -1.0  # ignored: agent 1 is inactive
+    result = problem.solve(
+        x, np.zeros((2, 4)), ref, _limits(2, dmin=0.2), active=np.array([True, False])
+    )
+    assert result.status is SolveStatus.SOLVED
+    np.testing.assert_allclose(result.positions[1], np.repeat(x[1:], H, axis=0))
+    np.testing.assert_allclose(result.velocities[1], 0.0)
+    gaps = np.linalg.norm(result.positions[0, :, :3] - x[1, :3], axis=1)
+    assert gaps.min() >= 0.2 - 1e-5
+
+
+def test_angle_axes_track_and_respect_angular_limits():
+    problem = HorizonProblem(1, 4, H, DT)
+    limits = _limits(1, max_angular_speed=np.array([1.0]), max_angular_accel=np.array([10.0]))
+    ref = np.zeros((1, H, 4))
+    ref[0, :, 3] = 2.0
+    result = problem.solve(np.zeros((1, 4)), np.zeros((1, 4)), ref, limits)
+    assert result.status is SolveStatus.SOLVED
+    assert np.abs(result.velocities[0, :, 3]).max() <= 1.0 + 1e-5
+    assert result.positions[0, -1, 3] > 0.2
+
+
+def test_start_outside_box_still_returns_a_finite_relaxed_plan():
+    problem = HorizonProblem(2, 3, H, DT)
+    x = np.array([[2.5, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    result = problem.solve(x, np.zeros((2, 3)), np.zeros((2, H, 3)), _limits(2, vmax=1.0))
+    assert result.status is SolveStatus.SOLVED_INACCURATE
+    _assert_finite(result, 2, 3)
+    assert result.max_violation > 0.0
+    # It heads back into the box at its speed limit.
+    assert np.all(np.diff(result.positions[0, :, 0]) < 0.0)
+    assert np.linalg.norm(result.velocities, axis=2).max() <= 1.0 + 1e-4
+
+
+def test_agents_starting_too_close_are_pushed_apart():
+    problem = HorizonProblem(2, 3, H, DT)
+    x = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0]])
+    result = problem.solve(x, np.zeros((2, 3)), np.repeat(x[:, None], H, 1), _limits(2, dmin=0.3))
+    assert result.status is SolveStatus.SOLVED_INACCURATE
+    _assert_finite(result, 2, 3)
+    gaps = np.linalg.norm(result.positions[0] - result.positions[1], axis=1)
+    assert gaps[-1] > gaps[0] > 0.05
+
+
+def test_braking_plan_when_proxsuite_fails(monkeypatch):
+    problem = HorizonProblem(1, 3, H, DT)
+    monkeypatch.setattr(problem, "_solve_hard", lambda *a: (None, 0))
+    monkeypatch.setattr(problem, "_solve_relaxed", lambda *a: (None, 0))
+    v0 = np.array([[0.5, 0.0, 0.0]])
+    result = problem.solve(np.zeros((1, 3)), v0, np.zeros((1, H, 3)), _limits(1, amax=5.0))
+    assert result.status is SolveStatus.FAILED
+    _assert_finite(result, 1, 3)
+    speeds = result.velocities[0, :, 0]
+    np.testing.assert_allclose(speeds[:3], [0.25, 0.0, 0.0], atol=1e-12)
+
+
+def test_warm_start_reproduces_the_steady_plan():
+    problem = HorizonProblem(1, 3, H, DT)
+    ref = np.tile([0.2, 0.0, 0.0], (1, H, 1))
+    first = problem.solve(np.zeros((1, 3)), np.zeros((1, 3)), ref, _limits(1))
+    again = problem.solve(np.zeros((1, 3)), np.zeros((1, 3)), ref, _limits(1))
+    np.testing.assert_allclose(again.positions, first.positions, atol=1e-5)
+    problem.reset()
+    cold = problem.solve(np.zeros((1, 3)), np.zeros((1, 3)), ref, _limits(1))
+    np.testing.assert_allclose(cold.positions, first.positions, atol=1e-5)
+
+
+def test_bad_input_raises_solver_error():
+    problem = HorizonProblem(2, 3, H, DT)
+    with pytest.raises(SolverError):
+        problem.solve(np.zeros((3, 3)), np.zeros((2, 3)), np.zeros((2, H, 3)), _limits(2))
+    with pytest.raises(SolverError):
+        problem.solve(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, H - 1, 3)), _limits(2))
+    with pytest.raises(SolverError):
+        problem.solve(
+            np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, H, 3)), _limits(2),
+            HorizonWeights(tracking=0.0),
+        )  # fmt: skip
+    with pytest.raises(SolverError):
+        HorizonProblem(1, 2, H, DT)
