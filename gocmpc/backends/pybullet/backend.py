@@ -7,8 +7,12 @@ deformable mode).
 
 Grasping is a simulation shortcut, as in the paper's experiments: on "close" the fingers close
 and the object nearest the tool centre point, if within ``grasp_tolerance`` of it, is welded
-to the TCP by a fixed constraint (a cloth: its nearest node is anchored); "open" removes the
-weld and physics takes over.
+to the TCP by a fixed constraint (a cloth: its nearest node is anchored; agents and cloth do
+not collide, as PyBullet's cloth crumples when pinched); "open" removes the weld and physics
+takes over. Disturbances on a held object take it out of the hand (weld removed, fingers
+snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
+``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
+gripper; ``disable`` freezes an agent, which then ignores commands.
 
 Keypoints come from ground truth (``camera=False``) or from depth + segmentation images
 (:mod:`.camera`), then optionally get Gaussian noise (``noise_std``, m) and dropout (a dropped
@@ -135,6 +139,7 @@ class PyBulletBackend:
             else:
                 self._objects[obj.name] = SimObject(obj.info, create_rigid(pb, obj),
                                                     geometry=geometry(obj.info))
+        self._separate_cloth_from_agents(pb)
         self._camera = None
         if self.use_camera:
             from gocmpc.backends.pybullet.camera import CameraTracker
@@ -254,6 +259,13 @@ class PyBulletBackend:
             raise BackendError(f"no rigid object named {name!r}")
         return body_pose(self._require(), obj.body)
 
+    def cloth_nodes(self, name: str) -> np.ndarray:
+        """World positions (N, 3) of every node of cloth ``name`` (simulation truth)."""
+        obj = self._objects.get(name)
+        if obj is None or obj.cloth is None:
+            raise BackendError(f"no cloth named {name!r}")
+        return obj.cloth.nodes()
+
     def holder(self, name: str) -> str | None:
         """The agent holding object ``name``, if any."""
         for agent, g in self._grasps.items():
@@ -292,6 +304,19 @@ class PyBulletBackend:
         body = pb.createMultiBody(0, col, vis, basePosition=[0, 0, -TABLE_HALF[2]])
         pb.changeDynamics(body, -1, lateralFriction=0.8)
         return body
+
+    def _separate_cloth_from_agents(self, pb) -> None:
+        """No contact between cloth and agents: cloth is handled by anchors only.
+
+        PyBullet's cloth crumples or blows up when fingers pinch it against the table, so
+        agents pass through cloth and grasp it by anchoring a node (see the module doc).
+        """
+        for obj in self._objects.values():
+            if obj.cloth is None:
+                continue
+            for agent in self._agents.values():
+                for link in range(-1, pb.getNumJoints(agent.body)):
+                    pb.setCollisionFilterPair(obj.body, agent.body, -1, link, 0)
 
     def _rigid_bodies(self) -> dict[str, tuple[int, ObjectInfo, Geometry]]:
         return {n: (o.body, o.info, o.geometry) for n, o in self._objects.items()
@@ -372,9 +397,8 @@ class PyBulletBackend:
         else:
             v = KNOCK_SPEED * self._away(pos, holder) + np.array([0.0, 0.0, 0.2])
         if obj.cloth is not None:
-            obj.cloth.set_velocity(v)
-        else:
-            pb.resetBaseVelocity(obj.body, linearVelocity=v.tolist())
+            return  # node velocities cannot be set: a knocked cloth is just let go
+        pb.resetBaseVelocity(obj.body, linearVelocity=v.tolist())
 
     def _away(self, pos: np.ndarray, holder: str | None) -> np.ndarray:
         """A horizontal unit vector (3,) along which a knock sends an object at ``pos``.

@@ -15,8 +15,12 @@ pose is estimated from those points alone:
   points are always visible from above), z is the top height minus half the height; the
   yaw of a rotationally symmetric object cannot be seen and stays the scene's.
 * sphere, point: a least-squares sphere of the known radius through the points.
-* cloth: each keypoint is the cloth point farthest in that keypoint's direction from the
-  cloth centre (directions fixed from the initial flat layout, e.g. the corners).
+* cloth: each keypoint is the visible cloth point farthest from the cloth's centroid in the
+  keypoint's horizontal direction in the initial flat layout (for corners: the diagonals).
+  This is right for a cloth lying open, shifted or slightly turned; it is *not* a cloth
+  tracker: once a corner is lifted and carried or the cloth folded, the extreme points are
+  no longer the corners (tracking each corner by its last estimate was tried and lets
+  keypoints collapse onto one point). Use ground truth (``camera=False``) for folding.
 
 Keypoints are the estimated pose applied to the known object-frame offsets. An object seen
 too little (fewer points, or a smaller top face, than ``VISIBLE_FRACTION`` of what the camera
@@ -99,7 +103,7 @@ class CameraTracker:
         self.pb = pb
         self.rigid = rigid
         self.cloths = cloths
-        xy = np.array([o.position[:2] for o in scene.objects]) if scene.objects else np.zeros((1, 2))
+        xy = np.array([o.position[:2] for o in scene.objects] or [[0.0, 0.0]])
         centre = (xy.min(axis=0) + xy.max(axis=0)) / 2
         half = max(float(np.max(np.abs(xy - centre))) + MARGIN, 0.3)
         # the narrower (vertical) field of view must hold the workspace

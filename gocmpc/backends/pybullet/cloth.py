@@ -76,12 +76,7 @@ class Cloth:
     def translate(self, shift: np.ndarray) -> None:
         """Move every node by ``shift`` (3,), m."""
         moved = self.nodes() + np.asarray(shift, dtype=float)
-        self.pb.resetMeshData(self.body, flags=self.pb.MESH_DATA_SIMULATION_MESH,
-                              vertices=moved.tolist())
-
-    def set_velocity(self, velocity: np.ndarray) -> None:
-        """PyBullet cannot set node velocities: a knocked cloth is shifted instead."""
-        self.translate(0.05 * np.asarray(velocity, dtype=float))
+        self.pb.resetMeshData(self.body, vertices=moved.tolist())
 
 
 def load_cloth(pb, obj: SceneObject) -> Cloth:
@@ -98,7 +93,9 @@ def load_cloth(pb, obj: SceneObject) -> Cloth:
             baseOrientation=pb.getQuaternionFromEuler(obj.orientation.tolist()),
             scale=1.0, mass=float(info.mass), useNeoHookean=0, useMassSpring=1,
             useBendingSprings=1, springElasticStiffness=SPRING_STIFFNESS,
-            springDampingStiffness=SPRING_DAMPING, springDampingAllDirections=1,
+            springDampingStiffness=SPRING_DAMPING,
+            # damping in all directions also damps free fall: a dropped corner would float
+            springDampingAllDirections=0,
             springBendingStiffness=BENDING_STIFFNESS, useSelfCollision=0,
             frictionCoeff=FRICTION, useFaceContact=1, collisionMargin=MARGIN)
     if body < 0:
