@@ -281,3 +281,13 @@ def test_invalid_settings_and_commands_raise(backend):
         backend.start(Scene((agent("ur5e", start=(0.0, 3.0, 0.2)),), (), 0))
     backend.close()
     backend.close()  # safe twice
+
+
+def test_start_again_rebuilds_the_world(backend):
+    backend.start(Scene((agent("ur5e"),), (block(),), 0))
+    move(backend, "a", [0.1, 0.1, 0.3], 0.5)
+    obs = backend.start(Scene((agent("point", start=(0.2, 0.2, 0.2)),),
+                              (block("b9", (0.3, 0.0, 0.025)),), 1))
+    assert set(obs.keypoints) == {"b9.top", "b9.corner"}
+    assert obs.time == 0.0
+    assert np.linalg.norm(obs.agents["a"].position - [0.2, 0.2, 0.2]) < 1e-3

@@ -5,7 +5,7 @@ world is a table top at z = 0, the scene's agents (:mod:`.agents`), rigid object
 (:mod:`.objects`) and cloth (:mod:`.cloth`, which switches the world to PyBullet's
 deformable mode).
 
-Grasping is a simulation shortcut, as in the paper's experiments: on "close" the fingers close
+Grasping is a simulation shortcut (no friction grasp is simulated): on "close" the fingers close
 and the object nearest the tool centre point, if within ``grasp_tolerance`` of it, is welded
 to the TCP by a fixed constraint (a cloth: its nearest node is anchored; agents and cloth do
 not collide, as PyBullet's cloth crumples when pinched); "open" removes the weld and physics
@@ -32,6 +32,7 @@ from pybullet_utils import bullet_client
 
 from gocmpc.backends.base import AgentCommand, DisturbanceAction, Observation
 from gocmpc.backends.pybullet.agents import SimAgent, make_agent
+from gocmpc.backends.pybullet.camera import CameraTracker
 from gocmpc.backends.pybullet.cloth import Cloth, load_cloth
 from gocmpc.backends.pybullet.kinematics import matrix_to_rpy
 from gocmpc.backends.pybullet.objects import Geometry, body_pose, create_rigid, geometry
@@ -105,7 +106,7 @@ class PyBulletBackend:
         self._agents: dict[str, SimAgent] = {}
         self._objects: dict[str, SimObject] = {}
         self._grasps: dict[str, Grasp] = {}
-        self._camera = None
+        self._camera: CameraTracker | None = None
         self._time = 0.0
 
     # --- Backend protocol -------------------------------------------------------------------
@@ -142,8 +143,6 @@ class PyBulletBackend:
         self._separate_cloth_from_agents(pb)
         self._camera = None
         if self.use_camera:
-            from gocmpc.backends.pybullet.camera import CameraTracker
-
             self._camera = CameraTracker(pb, scene, self._rigid_bodies(), self._cloth_bodies())
         return self.observe()
 
