@@ -34,9 +34,10 @@ def syntax_of(path: str | Path) -> Syntax:
 
 
 def read_text(path: str | Path) -> str:
-    """The file's text as UTF-8; read errors become :class:`SpecError` naming the file."""
+    """The file's text as UTF-8 (a leading byte-order mark is dropped); read errors become
+    :class:`SpecError` naming the file."""
     try:
-        return Path(path).read_text(encoding="utf-8")
+        return Path(path).read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as e:
         raise SpecError([Diagnostic(f"'{path}' is not UTF-8 text ({e.reason})",
                                     Span(str(path), 1, 1))]) from None

@@ -234,6 +234,12 @@ def test_loader_errors_name_the_file(tmp_path, name):
     assert info.value.first.span.file == str(path)
 
 
+def test_loader_drops_a_byte_order_mark(tmp_path):
+    path = tmp_path / "bom.goc"
+    path.write_bytes(b"\xef\xbb\xbf" + MINIMAL.encode())
+    assert load_spec(path).task == "t"
+
+
 def test_loader_rejects_non_utf8(tmp_path):
     path = tmp_path / "bad.goc"
     path.write_bytes(b"task \xff\xfe\n")
