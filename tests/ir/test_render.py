@@ -1,0 +1,229 @@
+"""Rendering a compiled GoC: DOT and Mermaid text, and images through dot or matplotlib."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from gocmpc.errors import GocmpcError
+from gocmpc.ir import render
+from gocmpc.ir.compile import compile_spec
+from gocmpc.ir.goc import Goc
+from gocmpc.spec.loader import load_spec, parse_spec_text
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _compile(name: str) -> Goc:
+    return compile_spec(load_spec(SPECS / f"{name}.yaml"))
+
+
+@pytest.fixture(scope="module")
+def stacking() -> Goc:
+    return _compile("block_stacking")
+
+
+@pytest.fixture(scope="module")
+def cloth() -> Goc:
+    return _compile("cloth_folding")
+
+
+@pytest.fixture(scope="module")
+def fixed_red() -> Goc:
+    """Block stacking with the red block given to ``left`` (a fixed agent, no subtask)."""
+    text = (SPECS / "block_stacking.yaml").read_text().replace("'?r', red", "left, red")
+    return compile_spec(parse_spec_text(text, "fixed.yaml", "yaml"))
+
+
+def _dot_nodes(dot: str) -> dict[str, str]:
+    """node id -> attribute text, for the graph's own (non-legend) node statements."""
+    out = {}
+    for m in re.finditer(r'^  "([^"]+)" \[(.*)\];$', dot, re.M):
+        out[m.group(1)] = m.group(2)
+    return out
+
+
+def test_dot_has_every_node_and_edge(stacking: Goc) -> None:
+    dot = render.to_dot(stacking)
+    nodes = _dot_nodes(dot)
+    assert set(nodes) == set(stacking.graph.nodes)
+    for a, b in stacking.graph.edges:
+        assert f'"{a}" -> "{b}"' in dot
+    assert 'label="blue_to_spot.grasp\\naction: pick_place\\lagents: <?b>\\l' in dot
+    assert "grasp blue by <?b>" in nodes["blue_to_spot.grasp"]
+    assert "release red by <?r>" in nodes["red_on_blue.put"]
+    assert "at(?a.ee, o.center)" in nodes["blue_to_spot.grasp"]  # waypoint source text
+
+
+def test_dot_edges_carry_path_labels_and_dash_order_edges(stacking: Goc) -> None:
+    dot = render.to_dot(stacking)
+    assert '"red_on_blue.grasp" -> "red_on_blue.carry" [label="holding(?a, o)"];' in dot
+    kinds = {(a, b): stacking.edge(a, b).kind for a, b in stacking.graph.edges}
+    assert "order" in kinds.values() and "stage" in kinds.values()
+    for (a, b), kind in kinds.items():
+        line = re.search(rf'^  "{re.escape(a)}" -> "{re.escape(b)}"(.*);$', dot, re.M)
+        assert line, (a, b)
+        assert ("style=dashed" in line.group(1)) == (kind != "stage")
+
+
+def test_dot_colours_one_per_subtask_with_legend(stacking: Goc) -> None:
+    dot = render.to_dot(stacking)
+    nodes = _dot_nodes(dot)
+    fill = {n: re.search(r'fillcolor="(#[0-9a-f]{6})"', a).group(1) for n, a in nodes.items()}
+    by_step: dict[str, set[str]] = {}
+    for n, colour in fill.items():
+        by_step.setdefault(n.split(".")[0], set()).add(colour)
+    assert all(len(c) == 1 for c in by_step.values())  # one colour per subtask
+    assert len({next(iter(c)) for c in by_step.values()}) == 3  # three different ones
+    assert "cluster_legend" in dot
+    for sub, step in (("?b", "blue_to_spot"), ("?r", "red_on_blue"), ("?g", "green_on_red")):
+        legend = re.search(rf'"legend:\{sub}" \[label="<\{sub}>: subtask, any of left, right", '
+                           rf'fillcolor="(#[0-9a-f]{{6}})"\]', dot)
+        assert legend, sub
+        assert legend.group(1) == next(iter(by_step[step]))
+    assert "legend:fixed" not in dot  # every node belongs to a subtask here
+
+
+def test_dot_marks_synchronised_nodes(cloth: Goc, stacking: Goc) -> None:
+    nodes = _dot_nodes(render.to_dot(cloth))
+    assert set(nodes) == {"fold.grasp", "fold.lift", "fold.lay"}
+    for attrs in nodes.values():
+        assert "peripheries=2" in attrs and "penwidth=2" in attrs
+        assert "striped" in attrs  # two subtasks (?a, ?b) meet in every cloth node
+        assert 'fillcolor="#a6cee3:#b2df8a"' in attrs
+    assert not any("peripheries" in a for a in _dot_nodes(render.to_dot(stacking)).values())
+
+
+def test_fixed_agents_are_plain_names_and_white(fixed_red: Goc) -> None:
+    dot = render.to_dot(fixed_red)
+    nodes = _dot_nodes(dot)
+    assert "agents: left\\l" in nodes["red_on_blue.carry"]
+    assert f'fillcolor="{render.FIXED_FILL}"' in nodes["red_on_blue.carry"]
+    assert "legend:fixed" in dot
+    assert "legend:?r" not in dot
+
+
+def test_dot_is_stable(stacking: Goc) -> None:
+    again = _compile("block_stacking")
+    assert render.to_dot(stacking) == render.to_dot(again)
+    assert render.to_mermaid(stacking) == render.to_mermaid(again)
+
+
+def test_dot_escapes_quotes_and_backslashes() -> None:
+    assert render._dot_str('a "b" \\N') == '"a \\"b\\" \\\\N"'
+    label = render._dot_label('t"', ['x\\y'])
+    assert label == '"t\\"\\nx\\\\y\\l"'
+
+
+def test_mermaid_flowchart(stacking: Goc, cloth: Goc) -> None:
+    mmd = render.to_mermaid(stacking)
+    assert mmd.startswith("flowchart TD\n")
+    assert "n_red_on_blue_grasp -->|\"holding(?a, o)\"| n_red_on_blue_carry" in mmd
+    for a, b in stacking.graph.edges:
+        arrow = "-->" if stacking.edge(a, b).kind == "stage" else "-.->"  # order dashed
+        source, target = (f"n_{x.replace('.', '_')}" for x in (a, b))
+        assert re.search(rf"^  {source} {re.escape(arrow)}(\|[^|]*\|)? {target}$", mmd, re.M)
+    assert "#lt;?b#gt;" in mmd and "<?b>" not in mmd  # slots escaped, not read as HTML
+    assert "classDef subtask2 fill:#fb9a99" in mmd
+    node_lines = [ln for ln in mmd.splitlines() if re.match(r"  n_\w+\[", ln)]
+    assert len(node_lines) == stacking.graph.number_of_nodes()
+    sync = render.to_mermaid(cloth)
+    assert 'n_fold_lift[["<b>fold.lift</b>' in sync  # double-sided shape
+    assert "class n_fold_grasp,n_fold_lift,n_fold_lay,legend_sync sync" in sync
+
+
+def test_mermaid_ids_are_safe_and_unique() -> None:
+    ids = render._mmd_ids(["end", "a.b", "a_b", "a-b"])
+    assert ids["end"] == "n_end"
+    assert len(set(ids.values())) == 4
+    assert all(re.fullmatch(r"\w+", v) for v in ids.values())
+
+
+def test_layers_keep_lead_in_chains_beside_their_join(stacking: Goc) -> None:
+    layer = render.layers(stacking.graph)
+    for a, b in stacking.graph.edges:
+        assert layer[a] < layer[b]
+    # red is approached and grasped just before it is carried, not at the top of the page
+    assert layer["red_on_blue.grasp"] == layer["red_on_blue.carry"] - 1
+    assert layer["red_on_blue.approach"] == layer["red_on_blue.carry"] - 2
+
+
+@pytest.mark.parametrize("name", ["block_stacking", "pick_and_pour", "cloth_folding"])
+def test_fallback_png_is_a_png(name: str, tmp_path: Path) -> None:
+    out = tmp_path / f"{name}.png"
+    used = render.render_image(_compile(name), out, engine="matplotlib")
+    assert used == "matplotlib"
+    data = out.read_bytes()
+    assert data.startswith(PNG_MAGIC)
+    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    assert width > 300 and height > 300
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]  # no temp file left behind
+
+
+def test_fallback_svg_parses_and_shows_the_text(stacking: Goc, tmp_path: Path) -> None:
+    out = tmp_path / "g.svg"
+    render.render_image(stacking, out, engine="matplotlib")
+    root = ET.parse(out).getroot()
+    assert root.tag.endswith("svg")
+    text = " ".join(t.text or "" for t in root.iter() if t.tag.endswith("text"))
+    for n in stacking.graph.nodes:
+        assert n in text
+    assert "holding(?a, o)" in text
+    assert "&lt;?r&gt;: subtask, any of left, right" in out.read_text()
+
+
+def test_auto_engine_without_dot_uses_matplotlib(stacking: Goc, tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    assert not render.dot_available()
+    assert render.render_image(stacking, tmp_path / "g.png") == "matplotlib"
+    with pytest.raises(render.RenderError, match="not on PATH"):
+        render.render_image(stacking, tmp_path / "h.png", engine="graphviz")
+    assert not (tmp_path / "h.png").exists()
+
+
+@pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz 'dot' is not installed")
+def test_graphviz_renders_png_and_svg(cloth: Goc, tmp_path: Path) -> None:
+    assert render.render_image(cloth, tmp_path / "g.png", engine="graphviz") == "graphviz"
+    assert (tmp_path / "g.png").read_bytes().startswith(PNG_MAGIC)
+    render.render_image(cloth, tmp_path / "g.svg", engine="graphviz")
+    root = ET.parse(tmp_path / "g.svg").getroot()
+    assert "fold.lift" in " ".join(t.text or "" for t in root.iter())
+
+
+def test_failed_render_leaves_no_file(stacking: Goc, tmp_path: Path,
+                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "g.png"
+    out.write_bytes(b"old")
+
+    def boom(*args: object) -> bytes:
+        raise render.RenderError("drawing failed")
+
+    monkeypatch.setattr(render, "_draw_matplotlib", boom)
+    with pytest.raises(render.RenderError):
+        render.render_image(stacking, out, engine="matplotlib")
+    assert out.read_bytes() == b"old"  # the previous file is untouched
+    assert [p.name for p in tmp_path.iterdir()] == ["g.png"]
+
+
+def test_write_graph_picks_format_from_suffix(stacking: Goc, tmp_path: Path) -> None:
+    assert render.write_graph(stacking, tmp_path / "g.dot") == "dot"
+    assert (tmp_path / "g.dot").read_text() == render.to_dot(stacking)
+    assert render.write_graph(stacking, tmp_path / "g.mmd") == "mermaid"
+    assert (tmp_path / "g.mmd").read_text().startswith("flowchart")
+    assert render.write_graph(stacking, tmp_path / "g.txt", fmt="dot") == "dot"
+    with pytest.raises(render.RenderError, match="cannot tell the graph format") as e:
+        render.write_graph(stacking, tmp_path / "g.jpeg")
+    assert isinstance(e.value, GocmpcError)
+    assert not (tmp_path / "g.jpeg").exists()
+
+
+def test_many_subtasks_get_distinct_colours() -> None:
+    colours = [render.subtask_colour(i) for i in range(30)]
+    assert len(set(colours)) == 30
+    assert all(re.fullmatch(r"#[0-9a-f]{6}", c) for c in colours)
