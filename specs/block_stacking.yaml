@@ -37,8 +37,8 @@ plan:
     args: ['?g', green, red]
 
 order:
-  - blue_to_spot.put < red_on_blue.carry
-  - red_on_blue.put < green_on_red.carry
+  - blue_to_spot.retreat < red_on_blue.carry
+  - red_on_blue.retreat < green_on_red.carry
 
 success:
   - near(blue.center, [0.45, 0.0, 0.025], 0.02)

@@ -48,6 +48,14 @@ class WaypointResult:
     solve_time: float
     build_time: float = 0.0
     worst: str = field(default="")
+    lengths: dict[str, float] = field(default_factory=dict)  # agent -> polyline length, m
+
+    def score(self, makespan_weight: float) -> float:
+        """Total path length plus ``makespan_weight`` times the longest agent's: comparable
+        across assignments, and it prefers spreading work over the agents."""
+        if not self.lengths:
+            return self.cost
+        return sum(self.lengths.values()) + makespan_weight * max(self.lengths.values())
 
 
 class WaypointSolver:
@@ -115,9 +123,14 @@ class WaypointSolver:
             for slot, sl in prob.slots.items():
                 self._last_slot[slot] = x[sl]
         waypoints = {slot: x[sl].copy() for slot, sl in prob.slots.items()}
+        lengths = {}
+        for a, seq in prob.sequences.items():
+            pts = [q0[prob.agent_index[a], :3]] + [waypoints[(v, a)][:3] for v in seq]
+            lengths[a] = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))) \
+                if len(pts) > 1 else 0.0
         return WaypointResult(status, cost, waypoints, prob.sequences, dict(assignment),
                               violation, int(stats.get("iter_count", 0)), elapsed, build_time,
-                              worst)
+                              worst, lengths)
 
     def _failed(self, prob: WaypointProblem, assignment: Mapping[str, str], elapsed: float,
                 build_time: float) -> WaypointResult:

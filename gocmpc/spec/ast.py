@@ -207,8 +207,8 @@ class Weights(Node):
     path_length: float = Field(1.0, ge=0)
     time: float = Field(1.0, ge=0)
     acceleration: float = Field(0.01, ge=0)
-    tracking: float = Field(1.0, ge=0)
-    smoothness: float = Field(0.01, ge=0)
+    tracking: float = Field(1.0, ge=0, description="short horizon: |x - ref|^2, 1/m^2")
+    smoothness: float = Field(1e-6, ge=0, description="short horizon: |accel|^2, s^4/m^2")
 
 
 class Settings(Node):

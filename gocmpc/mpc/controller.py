@@ -1,0 +1,496 @@
+"""The GoC-MPC cycle (paper, Algorithm 1), made reactive and safe.
+
+Each call to :meth:`Controller.step` takes one :class:`Observation` and:
+
+1. **backtracks** - for every cut edge (done node -> remaining node) it evaluates the edge's
+   path constraints on the observation (a held keypoint that drifted from its grasp offset
+   breaks ``holding``); a broken edge re-opens its source, repeatedly, so only the agent whose
+   work was undone goes back;
+2. **assigns and places waypoints** - ranks assignments with a cheap bound
+   (:mod:`gocmpc.mpc.assignment`), solves the waypoint NLP for the incumbent every cycle and
+   for challengers when something changed, and switches only for a clear improvement
+   (hysteresis);
+3. **times** every agent's spline through its waypoints with ``<=``/``=`` arrival constraints;
+4. **progresses** - an agent whose next node is less than ``tau`` s away and whose constraints
+   hold within ``epsilon`` on the observation is ready; a node completes when all its agents
+   are ready, and its grasp/release effects are commanded;
+5. **tracks** the splines over a short horizon with a QP (limits, separation, reach).
+
+A failed solve never reaches the robot as NaN: the controller keeps the last feasible plan
+(re-timed from now) or brakes, and reports the failure as an event.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+
+from gocmpc.backends.base import AgentCommand, Observation
+from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
+from gocmpc.ir.goc import Goc
+from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
+from gocmpc.mpc.assignment import MAKESPAN_WEIGHT, AssignmentProblem, candidates
+from gocmpc.problem.paths import arrival_constraints
+from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
+from gocmpc.solvers.status import SolveStatus
+from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingSettings, TimingSolver
+from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
+
+log = logging.getLogger(__name__)
+
+AXES = ("roll", "pitch", "yaw")
+REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
+ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
+ANGULAR_ACCEL = 8.0  # rad/s^2
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something the controller did or saw: ``kind`` in complete, reopen, grasp, release,
+    assign, disabled, solver_failure, done."""
+
+    time: float
+    kind: str
+    node: str | None = None
+    agent: str | None = None
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class CycleResult:
+    """The outcome of one cycle: commands to send and what happened."""
+
+    commands: dict[str, AgentCommand]
+    events: list[Event]
+    times: dict[str, float]  # seconds per subproblem: waypoints, timing, horizon, total
+    remaining: frozenset[str]
+    assignment: dict[str, str]
+    waypoint_status: SolveStatus | None
+    timing_status: SolveStatus | None
+    horizon_status: SolveStatus | None
+    iterations: dict[str, int] = field(default_factory=dict)
+    done: bool = False
+
+
+@dataclass
+class _Hold:
+    agent: str
+    local: np.ndarray  # (3,) keypoint in the agent's tool frame at grasp time
+
+
+def linearise(goc: Goc) -> Goc:
+    """The sequence baseline's graph: the GoC forced into one total (topological) order."""
+    g = nx.DiGraph(goc.graph)
+    order = goc.nodes
+    from gocmpc.ir.goc import EdgeInfo
+
+    for a, b in zip(order, order[1:], strict=False):
+        if not g.has_edge(a, b):
+            g.add_edge(a, b, info=EdgeInfo(a, b, "order", ()))
+    nx.freeze(g)
+    return dataclasses.replace(goc, graph=g)
+
+
+class Controller:
+    """GoC-MPC (``planner="goc"``) or the sequence baseline (``planner="sequence"``)."""
+
+    def __init__(self, goc: Goc, planner: str | None = None):
+        self.planner = planner or goc.settings.planner
+        self.goc = linearise(goc) if self.planner == "sequence" else goc
+        self.settings = goc.settings
+        s = self.settings
+        self.remaining: set[str] = set(self.goc.graph.nodes)
+        self.assignment: dict[str, str] = {}
+        self.locked: set[str] = set()
+        self.disabled: set[str] = set()
+        self.holds: dict[str, _Hold] = {}
+        self.gripper: dict[str, bool] = {a: False for a in self.goc.agent_names}
+        self.keypoints: dict[str, np.ndarray] = {}
+        self.waypoints = WaypointSolver(self.goc)
+        self.timing = TimingSolver(TimingSettings(time_weight=s.weights.time,
+                                                  accel_weight=max(s.weights.acceleration, 1e-6)))
+        self.horizon = HorizonProblem(len(self.goc.agents), 6, s.horizon, s.dt)
+        self._last_wp: WaypointResult | None = None
+        self._last_timing = None
+        self._last_horizon = None
+        self._changed = True
+        self._cycle = 0
+        self._slot_of_node = self._slots_by_node()
+        self._knot_of: dict[str, dict[int, int]] = {}
+
+    # ------------------------------------------------------------------ public
+    @property
+    def done(self) -> bool:
+        return not self.remaining
+
+    def step(self, obs: Observation) -> CycleResult:
+        t_start = time.perf_counter()
+        self._cycle += 1
+        events: list[Event] = []
+        for k, v in obs.keypoints.items():
+            if np.all(np.isfinite(v)):
+                self.keypoints[k] = np.asarray(v, float)
+        self._check_agents(obs, events)
+        self._backtrack(obs, events)
+        times = {"waypoints": 0.0, "timing": 0.0, "horizon": 0.0}
+        iters: dict[str, int] = {}
+        if not self.remaining:
+            commands = self._hold_still(obs)
+            times["total"] = time.perf_counter() - t_start
+            return CycleResult(commands, events, times, frozenset(), dict(self.assignment),
+                               None, None, None, iters, True)
+        q0, p0 = self._parameters(obs)
+        t0 = time.perf_counter()
+        wp = self._waypoints(q0, p0, obs, events)
+        times["waypoints"] = time.perf_counter() - t0
+        iters["waypoints"] = wp.iterations if wp else 0
+        t0 = time.perf_counter()
+        timing = self._timing(wp, obs) if wp is not None else None
+        times["timing"] = time.perf_counter() - t0
+        if timing is not None:
+            iters["timing"] = timing.iterations
+            self._progress(wp, timing, obs, events)
+        t0 = time.perf_counter()
+        commands, hstatus, hiter = self._track(timing, obs)
+        times["horizon"] = time.perf_counter() - t0
+        iters["horizon"] = hiter
+        times["total"] = time.perf_counter() - t_start
+        if not self.remaining:
+            events.append(Event(obs.time, "done"))
+        return CycleResult(commands, events, times, frozenset(self.remaining),
+                           dict(self.assignment), wp.status if wp else SolveStatus.FAILED,
+                           timing.status if timing else None, hstatus, iters,
+                           not self.remaining)
+
+    # ------------------------------------------------------------------ evaluation
+    def _lookup(self, obs: Observation):
+        def lookup(sym: Expr):
+            if isinstance(sym, KeypointPos):
+                return self.keypoints[sym.key]
+            agent = sym.agent.resolve(self.assignment) if sym.agent.slot else sym.agent.name
+            st = obs.agents[agent]
+            if isinstance(sym, AgentPos):
+                return np.asarray(st.position, float)
+            assert isinstance(sym, AgentAngle)
+            return float(st.angles[AXES.index(sym.axis)])
+        return lookup
+
+    def violation(self, c: Constraint, obs: Observation) -> float:
+        """How far the observation is from satisfying ``c`` (<= 0: satisfied), in its units."""
+        if c.kind == "holding":
+            agent = c.agent.resolve(self.assignment) if c.agent.slot else c.agent.name
+            worst = -1.0
+            st = obs.agents[agent]
+            for k in c.keypoints:
+                h = self.holds.get(k)
+                if h is None or h.agent != agent or not self.gripper[agent]:
+                    return 1.0
+                expected = st.position + rotation_matrix(st.angles) @ h.local
+                drift = float(np.linalg.norm(self.keypoints[k] - expected))
+                worst = max(worst, drift - self.settings.hold_tolerance)
+            return worst
+        if c.kind == "gripper":
+            agent = c.agent.resolve(self.assignment) if c.agent.slot else c.agent.name
+            want = c.tol > 0.5
+            return 0.0 if obs.agents[agent].gripper_closed == want else 1.0
+        try:
+            r = np.atleast_1d(np.asarray(evaluate(c.residual, self._lookup(obs)), float))
+        except KeyError:
+            return float("inf")  # a keypoint never seen: cannot be satisfied yet
+        if not np.all(np.isfinite(r)):
+            return float("inf")
+        if c.kind == "le":
+            return float(r.max()) - self.settings.epsilon
+        return float(np.abs(r).max()) - c.tol - self.settings.epsilon
+
+    def satisfied(self, constraints, obs: Observation) -> bool:
+        return all(self.violation(c, obs) <= 0.0 for c in constraints)
+
+    # ------------------------------------------------------------------ steps 1 and 4
+    def _check_agents(self, obs: Observation, events: list[Event]) -> None:
+        for name, st in obs.agents.items():
+            if not st.enabled and name not in self.disabled:
+                self.disabled.add(name)
+                events.append(Event(obs.time, "disabled", agent=name))
+                for sid, a in list(self.assignment.items()):
+                    if a == name:
+                        self.locked.discard(sid)
+                        self._reopen_subtask(sid, obs, events)
+                        del self.assignment[sid]
+                for k in [k for k, h in self.holds.items() if h.agent == name]:
+                    del self.holds[k]
+                self._changed = True
+
+    def _reopen_subtask(self, sid: str, obs: Observation, events: list[Event]) -> None:
+        """A subtask changes hands: every node of its unfinished steps is to be done again."""
+        sub = self.goc.subtask(sid)
+        for step in sub.steps:
+            nodes = [n for n in self.goc.nodes if self.goc.node(n).step == step]
+            if all(n not in self.remaining for n in nodes):
+                continue
+            for n in nodes:
+                if n not in self.remaining:
+                    self.remaining.add(n)
+                    events.append(Event(obs.time, "reopen", n, detail="reassigned"))
+
+    def _backtrack(self, obs: Observation, events: list[Event]) -> None:
+        for _ in range(len(self.goc.graph) + 1):
+            reopened = False
+            for a, b in self.goc.graph.edges:
+                if a in self.remaining or b not in self.remaining:
+                    continue
+                broken = [c for c in self.goc.edge(a, b).path if self.violation(c, obs) > 0.0]
+                if broken:
+                    self.remaining.add(a)
+                    self._undo_effects(a, obs, events)
+                    events.append(Event(obs.time, "reopen", a,
+                                        detail=f"edge {a}->{b}: {broken[0].label}"))
+                    reopened = True
+            if not reopened:
+                return
+            self._changed = True
+
+    def _undo_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
+        for e in self.goc.node(node).grasps:
+            agent = e.agent.resolve(self.assignment) if e.agent.slot else e.agent.name
+            for k in e.keypoints:
+                self.holds.pop(k, None)
+            if self.gripper.get(agent):
+                self.gripper[agent] = False
+                events.append(Event(obs.time, "release", node, agent, "re-grasp"))
+
+    def _progress(self, wp: WaypointResult, timing, obs: Observation,
+                  events: list[Event]) -> None:
+        ready: dict[str, set[str]] = {}
+        for agent, seq in wp.sequences.items():
+            if not seq or agent in self.disabled:
+                continue
+            arrival = timing.arrival.get(agent)
+            k = self._knot_of.get(agent, {}).get(0, 0)
+            if arrival is None or len(arrival) <= k or arrival[k] > self.settings.tau:
+                continue
+            ready.setdefault(seq[0], set()).add(agent)
+        for node, agents in ready.items():
+            needed = {a.resolve(self.assignment) for a in self.goc.node(node).agents}
+            if agents != needed:
+                continue
+            if any(p in self.remaining for p in self.goc.graph.predecessors(node)):
+                continue
+            info = self.goc.node(node)
+            path = [c for p in self.goc.graph.predecessors(node)
+                    for c in self.goc.edge(p, node).path]
+            if not self.satisfied(list(info.waypoint) + path, obs):
+                continue
+            self.remaining.discard(node)
+            self._changed = True
+            for sid in self._slot_of_node.get(node, ()):
+                self.locked.add(sid)
+            events.append(Event(obs.time, "complete", node, ",".join(sorted(needed))))
+            self._apply_effects(node, obs, events)
+
+    def _apply_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
+        info = self.goc.node(node)
+        for e in info.releases:
+            agent = e.agent.resolve(self.assignment) if e.agent.slot else e.agent.name
+            for k in e.keypoints:
+                self.holds.pop(k, None)
+            self.gripper[agent] = any(h.agent == agent for h in self.holds.values())
+            events.append(Event(obs.time, "release", node, agent, e.target))
+        for e in info.grasps:
+            agent = e.agent.resolve(self.assignment) if e.agent.slot else e.agent.name
+            st = obs.agents[agent]
+            r = rotation_matrix(st.angles)
+            for k in e.keypoints:
+                if k in self.keypoints:
+                    self.holds[k] = _Hold(agent, r.T @ (self.keypoints[k] - st.position))
+            self.gripper[agent] = True
+            events.append(Event(obs.time, "grasp", node, agent, e.target))
+
+    # ------------------------------------------------------------------ step 2
+    def _slots_by_node(self) -> dict[str, tuple[str, ...]]:
+        out: dict[str, tuple[str, ...]] = {}
+        for n in self.goc.graph.nodes:
+            out[n] = tuple(a.name for a in self.goc.node(n).agents if a.slot)
+        return out
+
+    def _parameters(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        q0 = np.array([np.concatenate([obs.agents[a].position, obs.agents[a].angles])
+                       for a in self.goc.agent_names], float)
+        keys = self.goc.keypoint_keys()
+        p0 = np.array([self.keypoints.get(k, np.zeros(3)) for k in keys], float)
+        return q0, p0
+
+    def _eligible(self) -> dict[str, tuple[str, ...]]:
+        out = {}
+        for s in self.goc.subtasks:
+            elig = tuple(a for a in s.eligible if a not in self.disabled)
+            out[s.id] = elig or s.eligible
+        return out
+
+    def _anchors(self, q0: np.ndarray) -> dict[str, np.ndarray]:
+        anchors: dict[str, np.ndarray] = {}
+        last = self._last_wp.waypoints if self._last_wp else {}
+        for n in self.remaining:
+            found = [v[:3] for (node, _), v in last.items() if node == n]
+            if found:
+                anchors[n] = found[0]
+                continue
+            keys: set[str] = set()
+            for c in self.goc.node(n).waypoint:
+                keys |= c.keypoint_keys()
+            pts = [self.keypoints[k] for k in sorted(keys) if k in self.keypoints]
+            anchors[n] = np.mean(pts, axis=0) if pts else q0[0, :3]
+        return anchors
+
+    def _waypoints(self, q0: np.ndarray, p0: np.ndarray, obs: Observation,
+                   events: list[Event]) -> WaypointResult | None:
+        remaining = frozenset(self.remaining)
+        needed = {a.name for n in remaining for a in self.goc.node(n).agents if a.slot}
+        eligible = self._eligible()
+        static = self.planner == "sequence" and bool(self.assignment)
+        free = tuple(s for s in (x.id for x in self.goc.subtasks)
+                     if s in needed and s not in self.locked and not static)
+        fixed = {s: a for s, a in self.assignment.items() if s not in free}
+        positions = {a: q0[i, :3] for i, a in enumerate(self.goc.agent_names)}
+        incumbent = {s: self.assignment[s] for s in needed if s in self.assignment}
+        reassess = self._changed or self._cycle % REASSESS_EVERY == 1 or \
+            len(incumbent) < len(needed)
+        count = self.settings.candidates if reassess else 1
+        problem = AssignmentProblem(self.goc, remaining, free, fixed, eligible,
+                                    self._anchors(q0) if free else {}, positions)
+        cands = candidates(problem, incumbent if len(incumbent) == len(needed) else None, count)
+        self._changed = False
+        best: WaypointResult | None = None
+        inc_result: WaypointResult | None = None
+        for cand in cands:
+            asg = {s: cand[s] for s in needed}
+            r = self.waypoints.solve(remaining, asg, q0, p0)
+            if asg == incumbent:
+                inc_result = r
+            if r.status.usable and (best is None or r.score(MAKESPAN_WEIGHT) <
+                                    best.score(MAKESPAN_WEIGHT)):
+                best = r
+        if best is None:
+            events.append(Event(obs.time, "solver_failure",
+                                detail="waypoint problem: no feasible assignment"))
+            self._changed = True
+            return self._last_wp if self._last_wp and \
+                self._last_wp.waypoints and set(n for n, _ in self._last_wp.waypoints) >= \
+                remaining else None
+        if inc_result is not None and inc_result.status.usable and best is not inc_result and \
+                best.score(MAKESPAN_WEIGHT) > inc_result.score(MAKESPAN_WEIGHT) * (
+                    1.0 - self.settings.hysteresis):
+            best = inc_result  # not clearly better: keep the incumbent
+        new = {s: best.assignment[s] for s in needed}
+        if new != incumbent:
+            for s, a in sorted(new.items()):
+                if incumbent.get(s) != a:
+                    events.append(Event(obs.time, "assign", agent=a, detail=s))
+        self.assignment.update(new)
+        self._last_wp = best
+        return best
+
+    # ------------------------------------------------------------------ step 3
+    def _agent_dims(self, agent: str) -> list[int]:
+        """Indices into [x, y, z, roll, pitch, yaw] of the agent's planned coordinates."""
+        return [0, 1, 2] + [3 + AXES.index(a) for a in DOF_ANGLES[self.goc.agent(agent).dof]]
+
+    def _timing(self, wp: WaypointResult, obs: Observation):
+        """Per-agent splines. Before a node that waits for another agent (a ``<=`` edge from
+        a remaining node of someone else) a *wait knot* repeats the previous point: the agent
+        dwells where it is and then moves at full speed, instead of creeping towards a spot
+        the other agent is still using."""
+        paths = []
+        seqs = {a: (s if a not in self.disabled else []) for a, s in wp.sequences.items()}
+        knot_of: dict[str, dict[int, int]] = {}
+        for a in self.goc.agent_names:
+            info = self.goc.agent(a)
+            dims = self._agent_dims(a)
+            st = obs.agents[a]
+            full = np.concatenate([st.position, st.angles])
+            vel = np.concatenate([st.velocity, np.zeros(3)])
+            prev = full[dims]
+            knots: list[np.ndarray] = []
+            index: dict[int, int] = {}
+            for i, n in enumerate(seqs[a]):
+                point = np.asarray(wp.waypoints[(n, a)], float)
+                if self._waits(n, a):
+                    knots.append(prev)
+                index[i] = len(knots)
+                knots.append(point)
+                prev = point
+            knot_of[a] = index
+            pts = np.array(knots, float).reshape(-1, len(dims))
+            paths.append(AgentPath(a, full[dims], vel[dims], pts, info.max_speed,
+                                   info.max_accel))
+        arrivals = arrival_constraints(self.goc, frozenset(self.remaining), self.assignment, seqs)
+        cons = [TimingConstraint(c.kind, c.agent_a, knot_of[c.agent_a][c.index_a], c.agent_b,
+                                 knot_of[c.agent_b][c.index_b]) for c in arrivals]
+        result = self.timing.solve(paths, cons, self._last_timing)
+        if result.status.usable or self._last_timing is None:
+            self._last_timing = result
+        self._knot_of = knot_of
+        return result
+
+    def _waits(self, node: str, agent: str) -> bool:
+        for p in self.goc.graph.predecessors(node):
+            if p in self.remaining and agent not in {
+                    a.resolve(self.assignment) for a in self.goc.node(p).agents}:
+                return True
+        return False
+
+    # ------------------------------------------------------------------ step 5
+    def _track(self, timing, obs: Observation):
+        s = self.settings
+        agents = self.goc.agent_names
+        M, H = len(agents), s.horizon
+        x0 = np.zeros((M, 6))
+        v0 = np.zeros((M, 6))
+        ref = np.zeros((M, H, 6))
+        ts = s.dt * np.arange(1, H + 1)
+        for i, a in enumerate(agents):
+            st = obs.agents[a]
+            x0[i] = np.concatenate([st.position, st.angles])
+            v0[i, :3] = st.velocity
+            ref[i] = x0[i]
+            if timing is not None and a in timing.splines and a not in self.disabled:
+                dims = self._agent_dims(a)
+                ref[i][:, dims] = timing.splines[a].sample(ts)
+        speed = np.array([self.goc.agent(a).max_speed for a in agents])
+        accel = np.array([self.goc.agent(a).max_accel for a in agents])
+        centres = np.array([self.goc.agent(a).base_position for a in agents])
+        radii = np.array([self.goc.agent(a).reach for a in agents])
+        lower = centres - radii[:, None]
+        upper = centres + radii[:, None]
+        lower[:, 2] = 0.0
+        active = np.array([a not in self.disabled for a in agents])
+        limits = HorizonLimits(max_speed=speed, max_accel=accel, lower=lower, upper=upper,
+                               reach_centres=centres, reach_radii=radii,
+                               min_distance=s.min_agent_distance,
+                               max_angular_speed=np.full(M, ANGULAR_SPEED),
+                               max_angular_accel=np.full(M, ANGULAR_ACCEL))
+        weights = HorizonWeights(tracking=s.weights.tracking, smoothness=s.weights.smoothness)
+        result = self.horizon.solve(x0, v0, ref, limits, weights, active)
+        commands = {}
+        for i, a in enumerate(agents):
+            pos = result.positions[i]
+            vel = result.velocities[i]
+            commands[a] = AgentCommand(pos[:, :3].copy(), vel[:, :3].copy(), pos[:, 3:].copy(),
+                                       s.dt, "close" if self.gripper[a] else "open")
+        return commands, result.status, result.iterations
+
+    def _hold_still(self, obs: Observation) -> dict[str, AgentCommand]:
+        H, dt = self.settings.horizon, self.settings.dt
+        out = {}
+        for a in self.goc.agent_names:
+            st = obs.agents[a]
+            out[a] = AgentCommand(np.tile(st.position, (H, 1)), np.zeros((H, 3)),
+                                  np.tile(st.angles, (H, 1)), dt,
+                                  "close" if self.gripper[a] else "open")
+        return out
+

@@ -1,0 +1,156 @@
+"""Running a task: the closed loop of observe -> controller cycle -> command -> advance.
+
+:func:`run_episode` drives any Backend at the controller's rate, fires the spec's scripted
+disturbances (at a time, or a delay after an event such as ``grasp red``), and measures what
+the paper's tables report: success, cycle times (mean, max, per subproblem), total
+end-effector path length and completion time. ``on_cycle`` receives every cycle's record so
+a caller can log it as it happens (the CLI flushes a JSON-lines log).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gocmpc.backends.base import DisturbanceAction, Observation
+from gocmpc.ir.goc import Disturbance, Goc
+from gocmpc.mpc.controller import Controller, CycleResult, Event
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of one run; times in seconds, lengths in metres."""
+
+    task: str
+    planner: str
+    world: str
+    seed: int
+    success: bool
+    reason: str
+    cycles: int
+    cycle_times: list[float]
+    subproblem_times: dict[str, list[float]]
+    path_length: float
+    completion_time: float
+    events: list[Event] = field(default_factory=list)
+
+    @property
+    def cycle_mean(self) -> float:
+        return float(np.mean(self.cycle_times)) if self.cycle_times else 0.0
+
+    @property
+    def cycle_max(self) -> float:
+        return float(np.max(self.cycle_times)) if self.cycle_times else 0.0
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "spec": self.task, "planner": self.planner, "world": self.world, "seed": self.seed,
+            "success": self.success, "reason": self.reason, "cycles": self.cycles,
+            "cycle_mean_s": self.cycle_mean, "cycle_max_s": self.cycle_max,
+            "path_length_m": self.path_length, "completion_time_s": self.completion_time,
+            **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
+               for k, v in self.subproblem_times.items()},
+        }
+
+
+def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
+    """One cycle as plain JSON-able data (for logs)."""
+    return {
+        "t": obs.time,
+        "times": result.times,
+        "remaining": sorted(result.remaining),
+        "assignment": result.assignment,
+        "status": {"waypoints": _s(result.waypoint_status), "timing": _s(result.timing_status),
+                   "horizon": _s(result.horizon_status)},
+        "events": [{"kind": e.kind, "node": e.node, "agent": e.agent, "detail": e.detail}
+                   for e in result.events],
+        "measured": {a: st.position.tolist() for a, st in obs.agents.items()},
+        "commanded": {a: c.positions[0].tolist() for a, c in result.commands.items()},
+        "keypoint_time": obs.extraction_time,
+    }
+
+
+def _s(status) -> str | None:
+    return status.value if status is not None else None
+
+
+def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
+                time_limit: float | None = None,
+                on_cycle: Callable[[Observation, CycleResult], None] | None = None,
+                extra_disturbances: tuple[Disturbance, ...] = ()) -> EpisodeResult:
+    """Run ``goc`` on ``backend`` until the graph is done and its success test holds, or
+    ``time_limit`` simulated seconds pass. Always closes the backend."""
+    controller = Controller(goc, planner)
+    settings = goc.settings
+    limit = time_limit if time_limit is not None else settings.time_limit
+    scene = goc.sample_scene(seed)
+    pending = list(goc.disturbances) + list(extra_disturbances)
+    fired_events: list[tuple[float, str, str]] = []  # (time, kind, name)
+    cycle_times: list[float] = []
+    sub: dict[str, list[float]] = {"waypoints": [], "timing": [], "horizon": []}
+    events: list[Event] = []
+    path = 0.0
+    reason = "time limit reached"
+    success = False
+    completion = limit
+    try:
+        obs = backend.start(scene)
+        last_pos = {a: st.position.copy() for a, st in obs.agents.items()}
+        cycles = 0
+        while obs.time <= limit:
+            result = controller.step(obs)
+            cycles += 1
+            cycle_times.append(result.times["total"])
+            for k in sub:
+                sub[k].append(result.times.get(k, 0.0))
+            events.extend(result.events)
+            for e in result.events:
+                if e.kind in ("grasp", "release"):
+                    fired_events.append((obs.time, e.kind, e.detail))
+                if e.kind == "complete":
+                    fired_events.append((obs.time, "complete", e.node))
+            if on_cycle is not None:
+                on_cycle(obs, result)
+            if result.done:
+                completion = obs.time
+                success = controller.satisfied(goc.success, obs)
+                reason = "success" if success else "graph done but the success test fails"
+                break
+            backend.command(result.commands)
+            pending = _fire(backend, pending, obs.time, fired_events)
+            backend.advance(settings.dt)
+            obs = backend.observe()
+            for a, st in obs.agents.items():
+                path += float(np.linalg.norm(st.position - last_pos[a]))
+                last_pos[a] = st.position.copy()
+    finally:
+        backend.close()
+    return EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
+                         success, reason, len(cycle_times), cycle_times, sub, path,
+                         completion, events)
+
+
+def _fire(backend, pending: list[Disturbance], now: float,
+          fired: list[tuple[float, str, str]]) -> list[Disturbance]:
+    left = []
+    for d in pending:
+        due = d.at is not None and now >= d.at
+        if d.on is not None:
+            kind, name = d.on
+            hits = [t for t, k, n in fired if k == kind and (n == name or
+                                                              n.split(".")[0] == name)]
+            due = bool(hits) and now >= hits[0] + d.delay
+        if due:
+            log.info("disturbance %s %s at %.2f s", d.kind, d.target, now)
+            backend.disturb(DisturbanceAction(
+                d.kind, d.target, np.array(d.delta) if d.delta else None,
+                np.array(d.to) if d.to else None))
+        else:
+            left.append(d)
+    return left

@@ -1,0 +1,171 @@
+"""A simulator-free world: point end-effectors and rigid keypoint groups.
+
+Agents follow their commanded horizon exactly, within their speed limit; a closing gripper
+attaches every object whose keypoints are within ``grasp_radius`` of the end-effector (the
+nearest keypoint only, for cloth), and attached keypoints move rigidly with the agent
+(rotation included). Released objects stay where they are released. Disturbances move
+objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
+seconds; everything is deterministic given the scene.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gocmpc.backends.base import AgentCommand, AgentState, DisturbanceAction, Observation
+from gocmpc.errors import BackendError
+from gocmpc.ir.scene import Scene, rotation_matrix
+
+
+@dataclass
+class _Agent:
+    position: np.ndarray
+    velocity: np.ndarray
+    angles: np.ndarray
+    max_speed: float
+    closed: bool = False
+    enabled: bool = True
+    command: AgentCommand | None = None
+    command_time: float = 0.0
+
+
+class KinematicWorld:
+    """The Backend protocol over an ideal kinematic model (tests and benchmarks)."""
+
+    name = "kinematic"
+
+    def __init__(self, grasp_radius: float = 0.03, substep: float = 0.01,
+                 noise_std: float = 0.0, seed: int = 0):
+        self.grasp_radius = grasp_radius
+        self.substep = substep
+        self.noise_std = noise_std
+        self.rng = np.random.default_rng(seed)
+        self.time = 0.0
+        self.agents: dict[str, _Agent] = {}
+        self.keypoints: dict[str, np.ndarray] = {}
+        self.groups: dict[str, list[str]] = {}  # object -> keypoint keys
+        self.deformable: set[str] = set()
+        self.attached: dict[str, tuple[str, np.ndarray]] = {}  # key -> (agent, local offset)
+        self.rest_height: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ protocol
+    def start(self, scene: Scene) -> Observation:
+        self.time = 0.0
+        self.agents = {a.name: _Agent(np.array(a.start, float), np.zeros(3), np.zeros(3),
+                                      a.max_speed) for a in scene.agents}
+        self.keypoints = {k: v.copy() for k, v in scene.keypoints().items()}
+        self.groups = {o.name: o.info.keypoint_keys() for o in scene.objects}
+        self.deformable = {o.name for o in scene.objects if o.info.deformable}
+        self.rest_height = {o.name: float(o.position[2]) for o in scene.objects}
+        self.attached.clear()
+        return self.observe()
+
+    def observe(self) -> Observation:
+        agents = {n: AgentState(a.position.copy(), a.velocity.copy(), a.angles.copy(),
+                                a.closed, a.enabled) for n, a in self.agents.items()}
+        kps = {k: v + (self.rng.normal(0.0, self.noise_std, 3) if self.noise_std else 0.0)
+               for k, v in self.keypoints.items()}
+        return Observation(self.time, agents, kps,
+                           attached={k: a for k, (a, _) in self.attached.items()})
+
+    def command(self, commands: dict[str, AgentCommand]) -> None:
+        for name, cmd in commands.items():
+            a = self.agents.get(name)
+            if a is None:
+                raise BackendError(f"command for unknown agent '{name}'")
+            if not (np.all(np.isfinite(cmd.positions)) and np.all(np.isfinite(cmd.angles))):
+                raise BackendError(f"non-finite command for agent '{name}'")
+            if not a.enabled:
+                continue
+            a.command, a.command_time = cmd, self.time
+            if cmd.gripper == "close" and not a.closed:
+                a.closed = True
+                self._grasp(name)
+            elif cmd.gripper == "open" and a.closed:
+                a.closed = False
+                self._release(name)
+
+    def advance(self, duration: float) -> None:
+        steps = max(1, int(round(duration / self.substep)))
+        h = duration / steps
+        for _ in range(steps):
+            self.time += h
+            for name, a in self.agents.items():
+                self._move(name, a, h)
+
+    def disturb(self, action: DisturbanceAction) -> None:
+        if action.kind == "disable":
+            a = self.agents[action.target]
+            a.enabled = False
+            a.velocity = np.zeros(3)
+            a.command = None
+            if a.closed:
+                a.closed = False
+                self._release(action.target)
+            return
+        keys = self.groups[action.target]
+        for k in keys:
+            self.attached.pop(k, None)
+        if action.kind == "push":
+            shift = np.asarray(action.delta, float)
+        elif action.kind == "move":
+            shift = np.asarray(action.to, float) - self._centre(action.target)
+        else:  # knock: out of the hand, onto the table beside where it was
+            c = self._centre(action.target)
+            shift = np.array([0.06, 0.06, self.rest_height[action.target] - c[2]])
+        for k in keys:
+            self.keypoints[k] = self.keypoints[k] + shift
+
+    def close(self) -> None:
+        for a in self.agents.values():
+            a.command = None
+            a.velocity = np.zeros(3)
+
+    # ------------------------------------------------------------------ internals
+    def _centre(self, obj: str) -> np.ndarray:
+        key = f"{obj}.center"
+        if key in self.keypoints:
+            return self.keypoints[key]
+        return np.mean([self.keypoints[k] for k in self.groups[obj]], axis=0)
+
+    def _grasp(self, agent: str) -> None:
+        a = self.agents[agent]
+        r = rotation_matrix(a.angles)
+        for obj, keys in self.groups.items():
+            free = [k for k in keys if k not in self.attached]
+            if not free:
+                continue
+            dists = [float(np.linalg.norm(self.keypoints[k] - a.position)) for k in free]
+            if min(dists) > self.grasp_radius:
+                continue
+            chosen = [free[int(np.argmin(dists))]] if obj in self.deformable else keys
+            for k in chosen:
+                self.attached[k] = (agent, r.T @ (self.keypoints[k] - a.position))
+
+    def _release(self, agent: str) -> None:
+        for k in [k for k, (ag, _) in self.attached.items() if ag == agent]:
+            del self.attached[k]
+
+    def _move(self, name: str, a: _Agent, h: float) -> None:
+        cmd = a.command
+        if cmd is None or not a.enabled:
+            a.velocity = np.zeros(3)
+            return
+        tau = self.time - a.command_time
+        times = cmd.dt * np.arange(1, len(cmd.positions) + 1)
+        target = np.array([np.interp(tau, times, cmd.positions[:, i]) for i in range(3)])
+        angles = np.array([np.interp(tau, times, cmd.angles[:, i]) for i in range(3)])
+        step = target - a.position
+        dist = float(np.linalg.norm(step))
+        limit = a.max_speed * h * 1.001
+        if dist > limit:
+            step *= limit / dist
+        a.position = a.position + step
+        a.velocity = step / h
+        a.angles = angles
+        r = rotation_matrix(a.angles)
+        for k, (ag, local) in self.attached.items():
+            if ag == name:
+                self.keypoints[k] = a.position + r @ local
