@@ -1,0 +1,208 @@
+"""Commands about spec files: ``validate``, ``fmt``, ``schema`` and ``compile``."""
+
+from __future__ import annotations
+
+import json
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+from rich.text import Text
+
+from gocmpc.errors import SpecError
+from gocmpc.ir.goc import Goc
+from gocmpc.spec.format import to_goc, to_yaml
+from gocmpc.spec.loader import syntax_of
+from gocmpc.spec.schema import json_schema
+
+from .common import (
+    Debug,
+    ExitCode,
+    console,
+    emit,
+    err_console,
+    handle_errors,
+    load,
+    load_goc,
+    print_spec_error,
+)
+
+
+class SyntaxChoice(StrEnum):
+    yaml = "yaml"
+    goc = "goc"
+
+
+Output = Annotated[Path | None, typer.Option(
+    "--output", "-o", help="Write here (atomically) instead of to stdout.", dir_okay=False)]
+
+
+# ---------------------------------------------------------------------- validate
+def summary(goc: Goc) -> dict[str, Any]:
+    """What ``validate`` reports about a compiled spec (also its ``--json`` form)."""
+    kinds: dict[str, int] = {}
+    for a, b in goc.graph.edges:
+        kinds[goc.edge(a, b).kind] = kinds.get(goc.edge(a, b).kind, 0) + 1
+    return {
+        "task": goc.name,
+        "agents": [{"name": a.name, "kind": a.kind} for a in goc.agents],
+        "objects": [o.name for o in goc.objects],
+        "nodes": goc.graph.number_of_nodes(),
+        "edges": goc.graph.number_of_edges(),
+        "edge_kinds": dict(sorted(kinds.items())),
+        "subtasks": [{"id": s.id, "steps": list(s.steps), "eligible": list(s.eligible)}
+                     for s in goc.subtasks],
+        "distinct": [list(p) for p in goc.distinct],
+        "synchronised": [n for n in goc.nodes if goc.node(n).synchronised],
+        "grasp_intervals": [{"id": m.id, "agents": [str(a) for a in m.agents],
+                             "keypoints": list(m.keypoints), "grasp": m.grasp,
+                             "release": m.release} for m in goc.manipulations],
+    }
+
+
+def _diagnostics(error: SpecError) -> list[dict[str, Any]]:
+    out = []
+    for d in error.diagnostics:
+        where = {}
+        if d.span is not None:
+            where = {"file": d.span.file, "line": d.span.line, "column": d.span.column,
+                     "end_line": d.span.end_line, "end_column": d.span.end_column}
+        out.append({"message": d.message, **where, "hint": d.hint})
+    return out
+
+
+def _summary_table(path: Path, info: dict[str, Any]) -> Table:
+    table = Table(title=Text(f"{path}: {info['task']} is valid", style="bold green"),
+                  show_header=False, title_justify="left", expand=False)
+    table.add_column(style="bold")
+    table.add_column()
+
+    def row(name: str, value: str) -> None:
+        table.add_row(name, Text(value))  # Text: spec names are never read as markup
+
+    row("agents", ", ".join(f"{a['name']} ({a['kind']})" for a in info["agents"]))
+    row("objects", ", ".join(info["objects"]) or "none")
+    row("nodes", str(info["nodes"]))
+    kinds = ", ".join(f"{n} {k}" for k, n in info["edge_kinds"].items())
+    row("edges", f"{info['edges']}" + (f" ({kinds})" if kinds else ""))
+    subtasks = [f"<{s['id']}> -> {' | '.join(s['eligible'])}   ({', '.join(s['steps'])})"
+                for s in info["subtasks"]]
+    if info["distinct"]:
+        subtasks.append("distinct: " + ", ".join(" != ".join(p) for p in info["distinct"]))
+    row("assignable subtasks", "\n".join(subtasks) or "none")
+    row("synchronised nodes", ", ".join(info["synchronised"]) or "none")
+    intervals = [f"{m['id']}: {', '.join(m['agents'])} holds {', '.join(m['keypoints'])}: "
+                 f"{m['grasp']} -> {m['release'] or 'end'}" for m in info["grasp_intervals"]]
+    row("grasp intervals", "\n".join(intervals) or "none")
+    return table
+
+
+@handle_errors
+def validate(
+    specs: Annotated[list[Path], typer.Argument(
+        metavar="SPEC...", help="Spec files (.yaml, .yml or .goc).", dir_okay=False)],
+    as_json: Annotated[bool, typer.Option("--json", help="Print a machine-readable result.")]
+    = False,
+    debug: Debug = False,
+) -> None:
+    """Compile each spec and report what it contains, or every problem found in it."""
+    results: list[dict[str, Any]] = []
+    failed = 0
+    for path in specs:
+        try:
+            _, goc = load_goc(path)
+        except SpecError as e:
+            failed += 1
+            if as_json:
+                results.append({"file": str(path), "ok": False,
+                                "diagnostics": _diagnostics(e)})
+            else:
+                print_spec_error(e)
+            continue
+        info = summary(goc)
+        if as_json:
+            results.append({"file": str(path), "ok": True, **info})
+        else:
+            console.print(_summary_table(path, info))
+    if as_json:
+        emit(json.dumps({"ok": not failed, "results": results}, indent=2) + "\n", None)
+    elif failed and len(specs) > 1:
+        err_console.print(Text(f"{failed} of {len(specs)} specs have errors", style="bold red"),
+                          soft_wrap=True)
+    if failed:
+        raise typer.Exit(int(ExitCode.SPEC))
+
+
+# ---------------------------------------------------------------------- fmt
+@handle_errors
+def fmt(
+    spec: Annotated[Path, typer.Argument(metavar="SPEC", help="A spec file.", dir_okay=False)],
+    to: Annotated[SyntaxChoice | None, typer.Option(
+        "--to", help="Syntax to write (default: that of --output, else of SPEC).")] = None,
+    output: Output = None,
+    check: Annotated[bool, typer.Option(
+        "--check", help="Only check: exit 1 if SPEC is not in canonical form.")] = False,
+    debug: Debug = False,
+) -> None:
+    """Print a spec in canonical form, or convert it between YAML and .goc."""
+    source = syntax_of(spec)
+    target = to.value if to is not None else (syntax_of(output) if output else source)
+    if output is not None and to is not None:
+        try:
+            implied = syntax_of(output)
+        except SpecError:
+            implied = target  # an unusual suffix: --to says what to write
+        if implied != target:
+            raise typer.BadParameter(f"--to {target} but '{output}' names a {implied} file",
+                                     param_hint="--to")
+    if check and (output is not None or target != source):
+        raise typer.BadParameter("--check compares SPEC with its canonical form in its own "
+                                 "syntax; it takes neither --to another syntax nor --output",
+                                 param_hint="--check")
+    parsed, text = load(spec)
+    canonical = to_yaml(parsed) if target == "yaml" else to_goc(parsed)
+    if check:
+        if text != canonical:
+            err_console.print(Text(f"{spec}: not in canonical form "
+                                   f"(run 'gocmpc fmt {spec} -o {spec}')"), soft_wrap=True)
+            raise typer.Exit(int(ExitCode.SPEC))
+        console.print(Text(f"{spec}: canonical"), soft_wrap=True)
+        return
+    emit(canonical, output)
+
+
+# ---------------------------------------------------------------------- schema, compile
+@handle_errors
+def schema(output: Output = None, debug: Debug = False) -> None:
+    """Print the JSON Schema of the YAML spec format (for editors and other tools)."""
+    emit(json.dumps(json_schema(), indent=2) + "\n", output)
+
+
+@handle_errors
+def compile_command(
+    spec: Annotated[Path, typer.Argument(metavar="SPEC", help="A spec file.", dir_okay=False)],
+    emit_ir: Annotated[bool, typer.Option(
+        "--emit-ir", help="Print the compiled graph (Goc.to_dict()) as JSON.")] = False,
+    output: Output = None,
+    debug: Debug = False,
+) -> None:
+    """Compile a spec; with --emit-ir, show what the compiler made."""
+    if output is not None and not emit_ir:
+        raise typer.BadParameter("--output needs --emit-ir", param_hint="--output")
+    _, goc = load_goc(spec)
+    if emit_ir:
+        emit(json.dumps(goc.to_dict(), indent=2) + "\n", output)
+        return
+    console.print(Text(f"{spec}: compiled {goc.name}: {goc.graph.number_of_nodes()} nodes, "
+                       f"{goc.graph.number_of_edges()} edges, structure {goc.structure_hash()}"),
+                  soft_wrap=True)
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to the top-level app."""
+    app.command("validate")(validate)
+    app.command("fmt")(fmt)
+    app.command("schema")(schema)
+    app.command("compile")(compile_command)
