@@ -95,27 +95,32 @@ def handle_errors(fn: Callable[P, R]) -> Callable[P, R]:
             return fn(*args, **kwargs)
         except (typer.Exit, typer.Abort, typer.TyperException):
             raise  # typer's own exits and usage errors (exit 2) pass through
-        except SpecError as e:
-            print_spec_error(e)
-            code = ExitCode.SPEC
-        except CliError as e:
-            print_error(e.message, e.hint)
-            code = e.code
-        except (SolverError, BackendError) as e:
-            print_error(f"{type(e).__name__}: {e}")
-            code = ExitCode.FAILURE
-        except GocmpcError as e:
-            print_error(str(e))
-            code = ExitCode.FAILURE
         except Exception as e:  # noqa: BLE001 - the last line of defence: no raw tracebacks
-            print_error(f"internal error: {type(e).__name__}: {e}",
-                        None if debug else "rerun with --debug to see the traceback")
-            code = ExitCode.FAILURE
-        if debug:
-            traceback.print_exc(file=sys.stderr)
-        raise typer.Exit(int(code))
+            code = report(e, debug)
+            if debug:
+                traceback.print_exception(e, file=sys.stderr)
+            raise typer.Exit(int(code)) from None
 
     return wrapper
+
+
+def report(error: Exception, debug: bool = False) -> ExitCode:
+    """Print ``error`` for a user and return the exit code it means."""
+    if isinstance(error, SpecError):
+        print_spec_error(error)
+        return ExitCode.SPEC
+    if isinstance(error, CliError):
+        print_error(error.message, error.hint)
+        return error.code
+    if isinstance(error, (SolverError, BackendError)):
+        print_error(f"{type(error).__name__}: {error}")
+        return ExitCode.FAILURE
+    if isinstance(error, GocmpcError):
+        print_error(str(error))
+        return ExitCode.FAILURE
+    print_error(f"internal error: {type(error).__name__}: {error}",
+                None if debug else "rerun with --debug to see the traceback")
+    return ExitCode.FAILURE
 
 
 # ---------------------------------------------------------------------- specs
