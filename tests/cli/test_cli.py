@@ -294,8 +294,12 @@ def test_schema(tmp_path: Path) -> None:
     schema = json.loads(result.stdout)
     assert schema["$schema"].startswith("https://json-schema.org/")
     out = tmp_path / "schema.json"
+    out.write_text("old")
+    out.chmod(0o640)
     assert run("schema", "-o", out).exit_code == 0
     assert json.loads(out.read_text()) == schema
+    assert out.stat().st_mode & 0o777 == 0o640  # replacing a file keeps its mode
+    assert [p.name for p in tmp_path.iterdir()] == ["schema.json"]
 
 
 def test_compile_emit_ir(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import xml.etree.ElementTree as ET
@@ -214,6 +215,9 @@ def test_failed_render_leaves_no_file(stacking: Goc, tmp_path: Path,
 def test_write_graph_picks_format_from_suffix(stacking: Goc, tmp_path: Path) -> None:
     assert render.write_graph(stacking, tmp_path / "g.dot") == "dot"
     assert (tmp_path / "g.dot").read_text() == render.to_dot(stacking)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "g.dot").stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
     assert render.write_graph(stacking, tmp_path / "g.mmd") == "mermaid"
     assert (tmp_path / "g.mmd").read_text().startswith("flowchart")
     assert render.write_graph(stacking, tmp_path / "g.txt", fmt="dot") == "dot"
