@@ -56,16 +56,44 @@ class _Compiler:
         self.library = library
         self.sources = sources
         self.diags: list[Diagnostic] = []
+        own = spec.span.file if spec.span is not None else None
+        self.library_files = {s.span.file for s in library if s.span is not None} - {own}
+        #: the plan step being compiled, so problems found inside a library action are
+        #: reported where the spec uses it
+        self.current: PlanStep | None = None
+        self.step_of: dict[str, PlanStep] = {}
 
     # ------------------------------------------------------------------ helpers
     def error(self, message: str, span: Span | None, hint: str | None = None) -> None:
+        self.diags.append(self._local(Diagnostic(message, span, hint)))
+
+    def _local(self, d: Diagnostic, step: PlanStep | None = None) -> Diagnostic:
+        """Move a diagnostic that points into a library (``<std>``) to the plan step using
+        the library action: the spec's author cannot edit the library, and its line means
+        nothing next to their file."""
+        step = step or self.current
+        if step is None or d.span is None or d.span.file not in self.library_files:
+            return d
+        span = step.field_span("args") if "args" in step.model_fields_set else step.span
+        return Diagnostic(f"{d.message} (in {step.action}() at {d.span.location()})", span, d.hint)
+
+    def _effect_error(self, message: str, effect: Effect, node: str,
+                      hint: str | None = None) -> None:
+        """An error about one grasp/release: at the effect, or at the step if in a library."""
+        d = Diagnostic(message, effect.span, hint)
+        self.diags.append(self._local(d, self.step_of.get(node.split(".")[0])))
+
+    def _step_error(self, message: str, node: str, hint: str | None = None) -> None:
+        """An error about the plan (ordering, who holds what) at a node: shown at its step."""
+        step = self.step_of.get(node.split(".")[0])
+        span = step.field_span("id") if step is not None else None
         self.diags.append(Diagnostic(message, span, hint))
 
     def parse(self, text: str, span: Span | None) -> sx.ExprNode | None:
         try:
             return sx.parse_expression(text, span or Span("<spec>", 1, 1))
         except SpecError as e:
-            self.diags.extend(e.diagnostics)
+            self.diags.extend(self._local(d) for d in e.diagnostics)
             return None
 
     def relation(self, text: str, span: Span | None, scope: Scope) -> Constraint | None:
@@ -75,7 +103,7 @@ class _Compiler:
         try:
             return lower_relation(node, scope, sx.to_text(node))
         except LoweringError as e:
-            self.diags.append(e.diagnostic)
+            self.diags.append(self._local(e.diagnostic))
             return None
 
     # ------------------------------------------------------------------ run
@@ -267,6 +295,9 @@ class _Compiler:
         node_path: dict[str, list[Constraint]] = {}
         by_id = {s.step.id: s for s in steps}
         for s in steps:
+            self.step_of[s.step.id] = s.step
+        for s in steps:
+            self.current = s.step
             scope = self._scope(s.bindings)
             prev = None
             for st in s.schema.stages:
@@ -279,6 +310,7 @@ class _Compiler:
                     g.add_edge(prev, nid, kind="stage")
                 prev = nid
                 s.nodes.append(nid)
+        self.current = None
         for s in steps:
             for i, ref in enumerate(s.step.after):
                 src = self._stage_ref(ref, by_id, s.step.field_span(("after", i)), last=True)
@@ -392,7 +424,7 @@ class _Compiler:
         try:
             keys = target_keypoints(node, scope)
         except LoweringError as e:
-            self.diags.append(e.diagnostic)
+            self.diags.append(self._local(e.diagnostic))
             return None
         for k in keys:
             obj = k.split(".")[0]
@@ -468,15 +500,15 @@ class _Compiler:
         for k, evs in events.items():
             for (n1, e1), (n2, e2) in zip(evs, evs[1:], strict=False):
                 if not ordered(n1, n2):
-                    self.error(f"{e1.kind} of {k} at {n1} and {e2.kind} at {n2} are not "
-                               "ordered: two agents could act on it at once", e2.span,
-                               hint=f"add `after: [{n1}]` to step {n2.split('.')[0]}")
+                    self._step_error(f"{e1.kind} of {k} at {n1} and {e2.kind} at {n2} are not "
+                                     "ordered: two agents could act on it at once", n2,
+                                     hint=f"add `after: [{n1}]` to step {n2.split('.')[0]}")
             open_grasp: tuple[str, list[Effect]] | None = None
             for n, e in evs:
                 if e.kind == "grasp":
                     if open_grasp is not None and open_grasp[0] != n:
-                        self.error(f"{k} is grasped at {n} while still held since "
-                                   f"{open_grasp[0]}", e.span)
+                        self._effect_error(f"{k} is grasped at {n} while still held since "
+                                           f"{open_grasp[0]}", e, n)
                         continue
                     if open_grasp is None:
                         open_grasp = (n, [e])
@@ -484,13 +516,14 @@ class _Compiler:
                         open_grasp[1].append(e)
                 else:
                     if open_grasp is None:
-                        self.error(f"release of {k} at {n}, but nobody holds it then", e.span)
+                        self._effect_error(f"release of {k} at {n}, but nobody holds it then",
+                                           e, n)
                         continue
                     holders = [x.agent for x in open_grasp[1]]
                     if e.agent not in holders:
-                        self.error(f"{k} is released by {e.agent} at {n} but held by "
-                                   f"{', '.join(map(str, holders))}", e.span,
-                                   hint="the same agent variable must grasp and release")
+                        self._effect_error(f"{k} is released by {e.agent} at {n} but held by "
+                                           f"{', '.join(map(str, holders))}", e, n,
+                                           hint="the same agent variable must grasp and release")
                     by_key[k].append(self._manip(k, open_grasp, n))
                     open_grasp = None
             if open_grasp is not None:
@@ -538,8 +571,8 @@ class _Compiler:
                     if k in referenced:
                         ms = key_manips[k]
                         culprit = next((m for m in ms if not (ordered(m.grasp, n))), ms[0])
-                        self.error(f"{n} uses {k}, which {culprit.agent} may be moving at that "
-                                   f"time (grasped at {culprit.grasp})", info.span,
+                        self._step_error(f"{n} uses {k}, which {culprit.agent} may be moving at "
+                                         f"that time (grasped at {culprit.grasp})", n,
                                    hint=f"order the steps: add `after: [{culprit.grasp.split('.')[0]}]`"
                                         f" to step {info.step}, or the reverse")
                     continue
@@ -552,8 +585,8 @@ class _Compiler:
                     m = next(x for x in manipulations if x.id == s.manipulation)
                     if m.grasp != n and not set(m.agents) & set(info.agents) and \
                             k in self._referenced(info, node_path[n]):
-                        self.error(f"{n} constrains {k}, which {m.agent} is carrying, but "
-                                   f"{m.agent} is not an agent of this stage", info.span)
+                        self._step_error(f"{n} constrains {k}, which {m.agent} is carrying, but "
+                                         f"{m.agent} is not an agent of this stage", n)
         return tuple(manipulations), states
 
     def _referenced(self, info: NodeInfo, path: list[Constraint]) -> set[str]:
@@ -583,11 +616,10 @@ class _Compiler:
                     a_before_b = a_end is not None and (a_end == b.grasp or before(a_end, b.grasp))
                     b_before_a = b_end is not None and (b_end == a.grasp or before(b_end, a.grasp))
                     if not (a_before_b or b_before_a):
-                        node = self.spec.span
-                        self.error(f"'{obj}' would be held by {a.agent} (from {a.grasp}) and "
-                                   f"{b.agent} (from {b.grasp}) at once; a rigid object held by "
-                                   "two agents needs one synchronised stage where both grasp it",
-                                   node)
+                        self._step_error(f"'{obj}' would be held by {a.agent} (from {a.grasp}) and "
+                                         f"{b.agent} (from {b.grasp}) at once; a rigid object held "
+                                         "by two agents needs one synchronised stage where both "
+                                         "grasp it", b.grasp)
 
     def _all_keys(self) -> list[str]:
         return [k for o in self.objects for k in o.keypoint_keys()]
@@ -687,5 +719,8 @@ def compile_spec(spec: TaskSpec, library: list[ActionSchema] | None = None,
     if library is None:
         from gocmpc.spec.library import load_libraries
 
-        library = load_libraries(spec)
+        try:
+            library = load_libraries(spec)
+        except SpecError as e:  # keep the sources so the error shows the `uses` line
+            raise SpecError(e.diagnostics, {**(sources or {}), **e.sources}) from None
     return _Compiler(spec, library, sources or {}).run()
