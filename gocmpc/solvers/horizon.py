@@ -108,6 +108,10 @@ class HorizonProblem:
 
     The proxsuite workspaces (hard and relaxed) are allocated here; every ``solve`` only
     updates vectors and the linearised rows, and warm-starts from the previous plan.
+    ``slack_weight`` (1/m^2) prices the relaxed QP's slacks: 1e4 keeps proxsuite well
+    conditioned (1e6 often failed to converge) while a 1 cm violation still costs as much
+    as 1 m of tracking error. ``max_iter`` caps the hard QP (an infeasible one that the
+    start screen misses runs to the cap before the relaxed QP is tried).
     """
 
     def __init__(
@@ -117,8 +121,9 @@ class HorizonProblem:
         steps: int,
         dt: float,
         *,
-        slack_weight: float = 1e6,
-        max_iter: int = 400,
+        slack_weight: float = 1e4,
+        max_iter: int = 200,
+        relaxed_max_iter: int = 1000,
         eps_abs: float = 1e-7,
     ):
         if n_agents < 1 or dim < 3 or steps < 1 or not dt > 0.0:
@@ -144,10 +149,10 @@ class HorizonProblem:
         self._hard = _PROXQP.dense.QP(self.n_z, 0, n_rows, True)
         n_relaxed = self.n_z + self.n_box + self.n_reach + self.n_pair
         self._relaxed = _PROXQP.dense.QP(n_relaxed, 0, n_rows + self.n_box, True)
-        for qp in (self._hard, self._relaxed):
+        for qp, cap in ((self._hard, max_iter), (self._relaxed, relaxed_max_iter)):
             qp.settings.eps_abs = eps_abs
             qp.settings.eps_rel = 0.0
-            qp.settings.max_iter = max_iter
+            qp.settings.max_iter = cap
             qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START
             qp.settings.verbose = False
         self._initialised = {"hard": False, "relaxed": False}
@@ -343,7 +348,9 @@ class HorizonProblem:
         c_hi = np.concatenate([speed - v_off, accel - a_off, reach_u, np.full(self.n_pair, np.inf)])
 
         warm = self._warm_start(x0)
-        start_ok = self._start_feasible(x0, lower, upper, active, reach, reach_u, pair, pair_l)
+        start_ok = self._start_feasible(
+            x0, v0, limits, lower, upper, active, reach, reach_u, pair, pair_l
+        )
         status, z, iters, message = SolveStatus.FAILED, None, 0, ""
         if start_ok:
             z, iters = self._solve_hard(hess, grad, c_rows, c_lo, c_hi, box_lo, box_hi, warm)
@@ -384,12 +391,25 @@ class HorizonProblem:
         shifted = np.concatenate([self._previous[:, 1:], self._previous[:, -1:]], axis=1)
         return shifted.reshape(-1)
 
-    def _start_feasible(self, x0, lower, upper, active, reach, reach_u, pair, pair_l) -> bool:
-        """Cheap screen for the common infeasible cases, which would burn max_iter."""
+    def _start_feasible(
+        self, x0, v0, limits, lower, upper, active, reach, reach_u, pair, pair_l
+    ) -> bool:
+        """Cheap screen for the common infeasible cases, which would burn the iteration cap.
+
+        The box test is exact: box, speed and acceleration bounds separate per axis, and
+        braking each axis at its full per-axis deceleration minimises its excursion, so if
+        that brake leaves the box within the horizon nothing stays inside.
+        """
         held = np.repeat(x0[:, None], self.steps, 1).reshape(-1)
         first = slice(0, None, self.steps)  # rows of step 1 of each agent / pair
         pos = x0[:, :3]
-        if np.any((active[:, None]) & ((pos < lower - 1e-9) | (pos > upper + 1e-9))):
+        k = np.arange(1, self.steps + 1)[None, :, None]
+        decel = (np.asarray(limits.max_accel, dtype=float) / _SQRT3)[:, None, None]
+        speed = np.maximum(0.0, np.abs(v0[:, None, :3]) - k * self.dt * decel)
+        brake = pos[:, None] + np.sign(v0[:, None, :3]) * np.cumsum(speed, axis=1) * self.dt
+        reach_pts = np.concatenate([pos[:, None], brake], axis=1)
+        outside = (reach_pts < lower[:, None] - 1e-9) | (reach_pts > upper[:, None] + 1e-9)
+        if np.any(active[:, None, None] & outside):
             return False
         if np.any(reach[first] @ held > reach_u[first] + 1e-9):
             return False
