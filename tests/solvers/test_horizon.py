@@ -202,3 +202,15 @@ def test_bad_input_raises_solver_error():
         )  # fmt: skip
     with pytest.raises(SolverError):
         HorizonProblem(1, 2, H, DT)
+
+
+def test_start_that_cannot_brake_inside_the_box_is_relaxed_not_failed():
+    # 3 m/s towards a wall 0.1 m away: no plan stays in the box, the relaxed QP still plans.
+    problem = HorizonProblem(1, 3, H, DT)
+    x0, v0 = np.array([[1.9, 0.0, 0.0]]), np.array([[3.0, 0.0, 0.0]])
+    result = problem.solve(x0, v0, np.zeros((1, H, 3)), _limits(1, vmax=3.0, amax=5.0))
+    assert result.status is SolveStatus.SOLVED_INACCURATE
+    _assert_finite(result, 1, 3)
+    vel = np.concatenate([v0[:, None], result.velocities], axis=1)
+    assert np.abs(np.diff(vel, axis=1) / DT).max() <= 5.0 / np.sqrt(3.0) + 1e-3
+    assert result.velocities[0, -1, 0] < result.velocities[0, 0, 0]  # it is braking
