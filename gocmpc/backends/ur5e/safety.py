@@ -1,0 +1,230 @@
+"""The safety layer between the controller's plans and the arms.
+
+Three checks, each with one job:
+
+* :func:`check_plan` runs once per MPC cycle on every :class:`AgentCommand`: the plan must be
+  finite and well-shaped (else it is refused with :class:`SafetyError`); points outside the
+  arm's workspace box are clamped onto it or refused (``on_workspace_violation``); tilt is
+  clamped to ``max_tilt``; planned velocities are scaled down to ``max_speed``.
+* :class:`MotionLimiter` runs at the servo rate on the interpolated target: it limits the
+  step (speed), the change of step (acceleration, with braking distance so it does not
+  overshoot) and the angular speed, and clamps into the box again; it is what actually
+  reaches ``servoL``, so no plan can ask for more than the limits.
+* :class:`Watchdog` says whether an arm may move: no fresh plan within ``plan_deadline`` or a
+  watched keypoint older than ``max_age`` -> stop (decelerate) until both are fresh again.
+
+Every intervention is a :class:`SafetyEvent`, logged and kept in an :class:`EventLog`.
+Units: m, s, rad, world frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from gocmpc.backends.base import AgentCommand
+from gocmpc.backends.ur5e.robots import ArmConfig, SafetyConfig
+from gocmpc.errors import SafetyError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SafetyEvent:
+    """One intervention: ``kind`` in refused, clamped_workspace, clamped_tilt, clamped_speed,
+    limited_motion, stopped_stale_plan, stopped_stale_keypoints, stopped_workspace, resumed,
+    fault."""
+
+    arm: str
+    kind: str
+    detail: str
+    time: float
+
+
+class EventLog:
+    """Thread-safe record of safety events; repeated kinds per arm are logged once a second."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._events: list[SafetyEvent] = []
+        self._last_logged: dict[tuple[str, str], float] = {}
+
+    def add(self, arm: str, kind: str, detail: str, level: int = logging.WARNING) -> SafetyEvent:
+        now = time.time()
+        ev = SafetyEvent(arm, kind, detail, now)
+        with self._lock:
+            self._events.append(ev)
+            last = self._last_logged.get((arm, kind), -np.inf)
+            loud = now - last >= 1.0
+            if loud:
+                self._last_logged[(arm, kind)] = now
+        if loud:
+            log.log(level, "safety: arm '%s' %s: %s", arm, kind, detail)
+        return ev
+
+    def events(self, arm: str | None = None, kind: str | None = None) -> list[SafetyEvent]:
+        with self._lock:
+            return [e for e in self._events
+                    if (arm is None or e.arm == arm) and (kind is None or e.kind == kind)]
+
+
+def check_plan(arm_name: str, cmd: AgentCommand, arm: ArmConfig, safety: SafetyConfig,
+               events: EventLog) -> AgentCommand:
+    """Validate one plan; returns the (possibly clamped) plan or raises :class:`SafetyError`.
+
+    ``cmd.positions``/``velocities``/``angles`` must be (H, 3) with H >= 1 and ``dt`` > 0.
+    """
+    pos = np.asarray(cmd.positions, dtype=float)
+    vel = np.asarray(cmd.velocities, dtype=float)
+    ang = np.asarray(cmd.angles, dtype=float)
+
+    def refuse(why: str) -> SafetyError:
+        events.add(arm_name, "refused", why, logging.ERROR)
+        return SafetyError(f"arm '{arm_name}': plan refused: {why}")
+
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 1:
+        raise refuse(f"positions must be (H, 3), got {pos.shape}")
+    if vel.shape != pos.shape or ang.shape != pos.shape:
+        raise refuse(f"positions {pos.shape}, velocities {vel.shape} and angles {ang.shape} "
+                     "must have the same shape")
+    if not (np.isfinite(cmd.dt) and cmd.dt > 0.0):
+        raise refuse(f"dt must be a positive finite number, got {cmd.dt}")
+    for label, a in (("positions", pos), ("velocities", vel), ("angles", ang)):
+        if not np.all(np.isfinite(a)):
+            row = int(np.argwhere(~np.isfinite(a))[0, 0])
+            raise refuse(f"{label} has a non-finite value at step {row}")
+
+    lower = np.asarray(arm.workspace.lower)
+    upper = np.asarray(arm.workspace.upper)
+    outside = np.any((pos < lower) | (pos > upper), axis=1)
+    if np.any(outside):
+        k = int(np.argmax(outside))
+        where = f"step {k} at {np.round(pos[k], 3).tolist()} is outside the workspace box " \
+                f"{list(arm.workspace.lower)}..{list(arm.workspace.upper)}"
+        if safety.on_workspace_violation == "stop":
+            events.add(arm_name, "stopped_workspace", where, logging.ERROR)
+            raise SafetyError(f"arm '{arm_name}': plan refused: {where}")
+        events.add(arm_name, "clamped_workspace", where)
+        pos = np.clip(pos, lower, upper)
+
+    tilt = np.abs(ang[:, :2]) > arm.max_tilt
+    if np.any(tilt):
+        events.add(arm_name, "clamped_tilt", f"roll/pitch beyond max_tilt {arm.max_tilt} rad")
+        ang = ang.copy()
+        ang[:, :2] = np.clip(ang[:, :2], -arm.max_tilt, arm.max_tilt)
+
+    speed = np.linalg.norm(vel, axis=1)
+    if np.any(speed > arm.max_speed):
+        events.add(arm_name, "clamped_speed",
+                   f"planned speed {speed.max():.3f} m/s above max_speed {arm.max_speed}")
+        scale = np.minimum(1.0, arm.max_speed / np.maximum(speed, 1e-12))
+        vel = vel * scale[:, None]
+    return replace(cmd, positions=pos, velocities=vel, angles=ang)
+
+
+class MotionLimiter:
+    """Servo-rate limiter: position (3,) and angles (3,) follow targets within the limits.
+
+    Speed is capped at ``max_speed``; the change of velocity per tick at ``max_accel *
+    period``; the correction towards a target that jumped away is shaped so the arm can brake
+    at it (no overshoot). Angles move at most ``max_angular_speed`` per axis.
+    """
+
+    def __init__(self, arm_name: str, arm: ArmConfig, events: EventLog):
+        self.arm_name = arm_name
+        self.max_speed = arm.max_speed
+        self.max_accel = arm.max_accel
+        self.max_angular_speed = arm.max_angular_speed
+        self.lower = np.asarray(arm.workspace.lower, dtype=float)
+        self.upper = np.asarray(arm.workspace.upper, dtype=float)
+        self.events = events
+        self.position = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self.angles = np.zeros(3)
+        self.limited_ticks = 0
+        self._last_target: np.ndarray | None = None
+
+    def reset(self, position: np.ndarray, angles: np.ndarray) -> None:
+        """Start from rest at a measured pose (after a stop, or at start-up)."""
+        # no clamping here: a pose outside the box is left at limited speed, never jumped from
+        self.position = np.asarray(position, dtype=float).copy()
+        self.velocity = np.zeros(3)
+        self.angles = np.asarray(angles, dtype=float).copy()
+        self._last_target = None
+
+    def step(self, target: np.ndarray, target_angles: np.ndarray,
+             period: float) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one tick of ``period`` s towards the target; returns (position, angles).
+
+        The wanted velocity is the target's own velocity (feed-forward, from consecutive
+        targets) plus a correction towards it that is capped so ``max_accel`` can still brake
+        at the target; the sum is then limited in speed and acceleration.
+        """
+        target = np.clip(np.asarray(target, dtype=float), self.lower, self.upper)
+        feed = np.zeros(3) if self._last_target is None else (target - self._last_target) / period
+        self._last_target = target
+        error = target - self.position
+        dist = float(np.linalg.norm(error))
+        correction = np.zeros(3)
+        if dist > 1e-12:
+            correction = error / dist * min(dist / (4.0 * period),
+                                            float(np.sqrt(2.0 * self.max_accel * dist)))
+        wanted = feed + correction
+        limited = False
+        speed = float(np.linalg.norm(wanted))
+        if speed > self.max_speed:
+            wanted *= self.max_speed / speed
+            limited = True
+        # never head for a wall of the box faster than max_accel can stop before it
+        brake_up = np.sqrt(2.0 * self.max_accel * np.maximum(self.upper - self.position, 0.0))
+        brake_low = np.sqrt(2.0 * self.max_accel * np.maximum(self.position - self.lower, 0.0))
+        walled = np.clip(wanted, -brake_low, brake_up)
+        if np.any(walled != wanted):
+            wanted = walled
+            limited = True
+        dv = wanted - self.velocity
+        dv_max = self.max_accel * period
+        dv_norm = float(np.linalg.norm(dv))
+        if dv_norm > dv_max:
+            dv *= dv_max / dv_norm
+            limited = True
+        self.velocity = self.velocity + dv
+        moved = self.position + self.velocity * period
+        # last resort, for a pose that started inside: never step out of the box
+        inside = (self.position >= self.lower) & (self.position <= self.upper)
+        self.position = np.where(inside, np.clip(moved, self.lower, self.upper), moved)
+        da = np.asarray(target_angles, dtype=float) - self.angles
+        da = (da + np.pi) % (2.0 * np.pi) - np.pi  # the short way round
+        da_max = self.max_angular_speed * period
+        if np.any(np.abs(da) > da_max):
+            da = np.clip(da, -da_max, da_max)
+            limited = True
+        self.angles = self.angles + da
+        if limited:
+            self.limited_ticks += 1
+        return self.position.copy(), self.angles.copy()
+
+
+class Watchdog:
+    """Decides whether motion may continue; ``reason`` is None when all inputs are fresh."""
+
+    def __init__(self, safety: SafetyConfig, keypoint_max_age: float):
+        self.plan_deadline = safety.plan_deadline
+        self.keypoint_max_age = keypoint_max_age
+
+    def reason(self, now: float, plan_time: float | None,
+               keypoint_ages: dict[str, float]) -> str | None:
+        """``now``/``plan_time`` on one monotonic clock (s); ages in s (inf: never seen)."""
+        if plan_time is None:
+            return "no plan yet"
+        if now - plan_time > self.plan_deadline:
+            return f"stale plan: none for {now - plan_time:.3f} s (deadline {self.plan_deadline} s)"
+        stale = sorted(k for k, age in keypoint_ages.items() if age > self.keypoint_max_age)
+        if stale:
+            shown = ", ".join(stale[:4]) + (" ..." if len(stale) > 4 else "")
+            return f"stale keypoints: {shown} older than {self.keypoint_max_age} s"
+        return None

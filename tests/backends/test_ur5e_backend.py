@@ -1,0 +1,463 @@
+"""UR5eBackend against the fake arms, with keypoints over a real UDP socket on 127.0.0.1."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gocmpc.backends.base import AgentCommand, Backend, DisturbanceAction
+from gocmpc.backends.ur5e import FAKE_ENV, UR5eBackend, check_robots, parse_robots
+from gocmpc.backends.ur5e.backend import RealRTDEFactory, default_factory
+from gocmpc.backends.ur5e.fake import FakeLab, FakeRTDEFactory
+from gocmpc.backends.ur5e.stream import KeypointPublisher
+from gocmpc.errors import BackendError, SafetyError
+from gocmpc.ir.scene import AgentInfo, ObjectInfo, sample_scene
+
+LAB = """
+agents:
+  left:
+    ip: 10.0.0.1
+    base: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    gripper: {{kind: digital_output, close_pins: [0], open_pins: [1]}}
+    max_speed: 0.25
+    max_accel: 2.0
+    workspace: {{lower: [0.3, -0.2, 0.05], upper: [0.6, 0.2, 0.4]}}
+    servo: {{frequency: 500}}
+  right:
+    ip: 10.0.0.2
+    base: [1.0, 0.0, 0.0, 0.0, 0.0, 3.14159265358979]
+    gripper: {{kind: robotiq}}
+    max_speed: 0.25
+    max_accel: 2.0
+    workspace: {{lower: [0.4, -0.2, 0.05], upper: [0.7, 0.2, 0.4]}}
+    servo: {{frequency: 125}}
+keypoints: {{host: 127.0.0.1, port: 0, max_age: {max_age}, startup_timeout: 1.0}}
+safety: {{plan_deadline: {deadline}, on_workspace_violation: {violation}, max_servo_gap: 0.2}}
+"""
+
+KEY = "red.center"
+
+
+def make_config(max_age: float = 0.3, deadline: float = 0.3, violation: str = "clamp"):
+    return parse_robots(LAB.format(max_age=max_age, deadline=deadline, violation=violation),
+                        "lab.yaml")
+
+
+def make_scene(agents=("left", "right")):
+    infos = {"left": AgentInfo("left", "ur5e", (0, 0, 0, 0, 0, 0), "xyz", (0.45, 0, 0.2),
+                               0.25, 1.0, 0.85),
+             "right": AgentInfo("right", "ur5e", (1, 0, 0, 0, 0, np.pi), "xyz", (0.55, 0, 0.2),
+                                0.25, 1.0, 0.85)}
+    red = ObjectInfo("red", "box", (0.04, 0.04, 0.04), (0.5, 0.1, 0.02), (0, 0, 0),
+                     {"center": (0.0, 0.0, 0.0)})
+    return sample_scene(tuple(infos[a] for a in agents), (red,), seed=0)
+
+
+class Publisher:
+    """Sends red.center at 100 Hz over UDP until paused or stopped."""
+
+    def __init__(self, port: int):
+        self.pub = KeypointPublisher("127.0.0.1", port)
+        self.running = threading.Event()
+        self.running.set()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while not self.stop.wait(0.01):
+            if self.running.is_set():
+                self.pub.send({KEY: [0.5, 0.1, 0.02]})
+
+    def close(self):
+        self.stop.set()
+        self.thread.join()
+        self.pub.close()
+
+
+class Rig:
+    def __init__(self, agents=("left", "right"), dry_run=False, **cfg):
+        self.config = make_config(**cfg)
+        self.lab = FakeLab.for_config(self.config)
+        self.backend = UR5eBackend(self.config, factory=FakeRTDEFactory(self.lab), dry_run=dry_run)
+        self.backend.receiver.start()  # bind the ephemeral port so the publisher knows it
+        self.publisher = Publisher(self.backend.keypoint_port)
+        self.scene = make_scene(agents)
+
+    def arm(self, name):
+        return self.lab.arms[self.config.agents[name].ip]
+
+    def close(self):
+        self.backend.close()
+        self.publisher.close()
+
+
+@pytest.fixture
+def rig():
+    made = []
+
+    def make(**kw):
+        r = Rig(**kw)
+        made.append(r)
+        return r
+
+    yield make
+    for r in made:
+        r.close()
+
+
+def line_plan(start, goal, speed=0.2, horizon=10, dt=0.05, gripper=None, accel=1.0, v0=0.0):
+    """A straight line from ``start`` to ``goal``: a trapezoidal speed profile (limits
+    ``speed``, ``accel``) from initial speed ``v0``, sampled at dt * (1..H); (H, 3) arrays."""
+    start, goal = np.asarray(start, float), np.asarray(goal, float)
+    d = goal - start
+    dist = float(np.linalg.norm(d))
+    u = d / dist if dist > 1e-9 else np.zeros(3)
+    s, v, sub = 0.0, float(v0), dt / 50
+    pos, vel = [], []
+    for _ in range(horizon):
+        for _ in range(50):
+            v = min(speed, v + accel * sub, float(np.sqrt(2.0 * accel * max(dist - s, 0.0))))
+            s = min(s + v * sub, dist)
+        pos.append(start + s * u)
+        vel.append(v * u)
+    return AgentCommand(np.array(pos), np.array(vel), np.zeros((horizon, 3)), dt, gripper)
+
+
+def run_loop(backend, goals, seconds, speed=0.2, gripper=None):
+    obs = None
+    for _ in range(int(seconds / 0.05)):
+        obs = backend.observe()
+        plans = {}
+        for n, g in goals.items():
+            a = obs.agents[n]
+            d = g - a.position
+            v0 = float(a.velocity @ d / max(np.linalg.norm(d), 1e-9))
+            plans[n] = line_plan(a.position, g, speed, gripper=gripper, v0=max(v0, 0.0))
+        backend.command(plans)
+        backend.advance(0.05)
+    return obs
+
+
+def run_until(backend, goals, tol=2e-3, timeout=5.0):
+    """Run cycles until every agent is within ``tol`` of its goal (or ``timeout`` s pass);
+    a bounded wait, so a loaded machine makes the test slower, not red."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        obs = run_loop(backend, goals, 0.1)
+        if all(np.linalg.norm(obs.agents[n].position - g) < tol for n, g in goals.items()):
+            break
+    run_loop(backend, goals, 0.1)
+    return backend.observe()
+
+
+def wait_for(predicate, timeout=1.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+def test_backend_satisfies_protocol(rig):
+    assert isinstance(rig().backend, Backend)
+
+
+def test_straight_line_motion_reaches_goal_with_udp_keypoints(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    assert KEY in obs.keypoints
+    np.testing.assert_allclose(obs.keypoints[KEY], [0.5, 0.1, 0.02])
+    np.testing.assert_allclose(obs.agents["left"].position, [0.45, 0.0, 0.225], atol=1e-9)
+    np.testing.assert_allclose(obs.agents["right"].position, [0.55, 0.0, 0.225], atol=1e-9)
+    goals = {"left": np.array([0.5, 0.08, 0.15]), "right": np.array([0.6, -0.05, 0.3])}
+    obs = run_until(r.backend, goals)
+    for name, goal in goals.items():
+        np.testing.assert_allclose(obs.agents[name].position, goal, atol=3e-3)
+        np.testing.assert_allclose(obs.agents[name].angles, 0.0, atol=1e-6)
+    # the right arm's base is turned by pi and shifted: its base-frame pose is not the world one
+    right_base = np.array(r.arm("right").pose()[:3])
+    np.testing.assert_allclose(right_base, [1.0 - 0.6, 0.05, 0.3], atol=3e-3)
+    # the fake TCP never moved faster than the limit (small slack for timer jitter)
+    for name in goals:
+        assert r.arm(name).max_commanded_speed <= 0.25 * 1.05
+    assert not r.backend.events.events(kind="fault")
+
+
+def test_angles_are_applied_tool_down(rig):
+    r = rig(agents=("left",))
+    r.backend.start(r.scene)
+    for _ in range(16):
+        obs = r.backend.observe()
+        p = obs.agents["left"].position
+        cmd = AgentCommand(np.tile(p, (5, 1)), np.zeros((5, 3)),
+                           np.tile([0.0, 0.0, 0.3], (5, 1)), 0.05)
+        r.backend.command({"left": cmd})
+        r.backend.advance(0.05)
+    obs = r.backend.observe()
+    np.testing.assert_allclose(obs.agents["left"].angles, [0.0, 0.0, 0.3], atol=2e-3)
+    # tool z still points straight down in the world
+    from gocmpc.backends.ur5e.frames import rotvec_to_matrix
+    rot = rotvec_to_matrix(np.array(r.arm("left").pose()[3:]))
+    np.testing.assert_allclose(rot[:, 2], [0, 0, -1], atol=1e-6)
+
+
+def test_gripper_uses_digital_outputs(rig):
+    r = rig(agents=("left",))
+    r.backend.start(r.scene)
+    obs = r.backend.observe()
+    r.backend.command({"left": line_plan(obs.agents["left"].position, obs.agents["left"].position,
+                                         gripper="close")})
+    assert r.arm("left").digital_out == {("standard", 0): True, ("standard", 1): False}
+    assert r.backend.observe().agents["left"].gripper_closed
+    r.backend.command({"left": line_plan(obs.agents["left"].position, obs.agents["left"].position,
+                                         gripper="open")})
+    assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
+
+
+def test_robotiq_gripper(rig):
+    r = rig(agents=("right",))
+    r.backend.start(r.scene)
+    p = r.backend.observe().agents["right"].position
+    r.backend.command({"right": line_plan(p, p, gripper="close")})
+    assert r.arm("right").gripper_position == 255
+    assert "robotiq.activate" in r.arm("right").call_names()
+    r.backend.command({"right": line_plan(p, p, gripper="open")})
+    assert r.arm("right").gripper_position == 0
+
+
+def test_non_finite_command_is_refused_and_arms_stop(rig):
+    r = rig(agents=("left",))
+    r.backend.start(r.scene)
+    p = r.backend.observe().agents["left"].position
+    cmd = line_plan(p, p + [0.05, 0, 0])
+    bad = AgentCommand(cmd.positions.copy(), cmd.velocities, cmd.angles, cmd.dt)
+    bad.positions[3, 1] = np.nan
+    with pytest.raises(SafetyError, match="arm 'left'.*non-finite value at step 3"):
+        r.backend.command({"left": bad})
+    assert r.backend.events.events("left", "refused")
+    sent = [a[0] for n, a in r.arm("left").calls if n == "servoL"]
+    assert all(np.all(np.isfinite(pose)) for pose in sent)
+    with pytest.raises(SafetyError):  # the run stays halted
+        r.backend.observe()
+
+
+def test_out_of_box_plan_is_clamped(rig):
+    r = rig(agents=("left",))
+    r.backend.start(r.scene)
+    obs = r.backend.observe()
+    goal = np.array([0.45, 0.0, -0.2])  # through the table: only the box floor is reachable
+    deadline = time.monotonic() + 5.0
+    while obs.agents["left"].position[2] > 0.0505 and time.monotonic() < deadline:
+        obs = run_loop(r.backend, {"left": goal}, 0.1)
+    run_loop(r.backend, {"left": goal}, 0.2)
+    z = r.backend.observe().agents["left"].position[2]
+    assert z == pytest.approx(0.05, abs=1e-3)
+    assert r.backend.events.events("left", "clamped_workspace")
+    assert min(args[0][2] for n, args in r.arm("left").calls if n == "servoL") >= 0.05 - 1e-9
+
+
+def test_out_of_box_plan_stops_when_configured(rig):
+    r = rig(agents=("left",), violation="stop")
+    r.backend.start(r.scene)
+    p = r.backend.observe().agents["left"].position
+    with pytest.raises(SafetyError, match="arm 'left'.*outside the workspace box"):
+        r.backend.command({"left": line_plan(p, [0.45, 0.0, -0.2], speed=5.0, accel=100.0)})
+    assert "servoStop" in r.arm("left").call_names()
+
+
+def test_speed_is_clamped(rig):
+    r = rig(agents=("left",))
+    r.backend.start(r.scene)
+    run_loop(r.backend, {"left": np.array([0.55, 0.15, 0.3])}, 0.5, speed=3.0)
+    assert r.backend.events.events("left", "clamped_speed")
+    # target-to-target speed sent to the controller (the fake's velocity also shows timer jitter)
+    assert r.arm("left").max_commanded_speed <= 0.25 + 1e-9
+
+
+def test_stale_plan_calls_servo_stop_then_resumes(rig):
+    r = rig(agents=("left",), deadline=0.15)
+    r.backend.start(r.scene)
+    run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.2)
+    arm = r.arm("left")
+    assert wait_for(lambda: "servoStop" in arm.call_names(), 1.0)  # controller went quiet
+    assert r.backend.events.events("left", "stopped_stale_plan")
+    n_servo = arm.call_names().count("servoL")
+    time.sleep(0.05)
+    assert arm.call_names().count("servoL") == n_servo  # no motion while stale
+    run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.15)
+    assert arm.call_names().count("servoL") > n_servo
+    assert r.backend.events.events("left", "resumed")
+
+
+def test_stale_keypoints_stop_the_arm_until_they_return(rig):
+    r = rig(agents=("left",), max_age=0.1)
+    r.backend.start(r.scene)
+    run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.1)
+    r.publisher.running.clear()
+    arm = r.arm("left")
+    obs = run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.3)
+    assert KEY not in obs.keypoints  # stale values are not reported as seen
+    assert "servoStop" in arm.call_names()
+    assert r.backend.events.events("left", "stopped_stale_keypoints")
+    n_servo = arm.call_names().count("servoL")
+    run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.1)
+    assert arm.call_names().count("servoL") == n_servo  # still stopped while plans keep coming
+    r.publisher.running.set()
+    obs = run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.2)
+    assert KEY in obs.keypoints
+    assert arm.call_names().count("servoL") > n_servo
+
+
+@pytest.mark.parametrize("fault, message", [
+    ("protective_stop", "arm 'right': protective stop"),
+    ("emergency_stop", "arm 'right': emergency stop"),
+    ("disconnect", "arm 'right': lost connection"),
+])
+def test_robot_faults_halt_the_run_naming_the_arm(rig, fault, message):
+    r = rig()
+    r.backend.start(r.scene)
+    goals = {"left": np.array([0.55, 0.1, 0.2]), "right": np.array([0.6, 0.1, 0.2])}
+    run_loop(r.backend, goals, 0.15)
+    getattr(r.arm("right"), fault)()
+    with pytest.raises(BackendError, match=message):
+        run_loop(r.backend, goals, 0.5)
+    # the healthy arm was stopped too, and nothing retried motion on either arm
+    left = r.arm("left").call_names()
+    assert "servoStop" in left
+    for name in ("left", "right"):
+        calls = r.arm(name).call_names()
+        stops = max(i for i, c in enumerate(calls) if c == "servoStop")
+        assert "servoL" not in calls[stops + 1:]
+    with pytest.raises(BackendError, match=message):
+        r.backend.observe()
+
+
+def test_late_replies_halt_the_run(rig):
+    r = rig(agents=("left",))
+    r.backend.start(r.scene)
+    run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.1)
+    r.arm("left").latency = 0.05
+    with pytest.raises(BackendError, match="arm 'left': late replies"):
+        run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 1.0)
+    r.arm("left").latency = 0.0
+
+
+def test_close_twice_stops_arms(rig):
+    r = rig()
+    r.backend.start(r.scene)
+    run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.1)
+    r.backend.close()
+    r.backend.close()
+    for name in ("left", "right"):
+        calls = r.arm(name).call_names()
+        assert calls.count("stopScript") == 1
+        assert "servoStop" in calls
+        assert calls.index("servoStop") < calls.index("stopScript")
+    with pytest.raises(BackendError, match="closed"):
+        r.backend.observe()
+
+
+def test_keyboard_interrupt_stops_all_arms(rig):
+    r = rig()
+    with pytest.raises(KeyboardInterrupt):
+        with r.backend as backend:
+            backend.start(r.scene)
+            run_loop(backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.1)
+            raise KeyboardInterrupt
+    for name in ("left", "right"):
+        calls = r.arm(name).call_names()
+        assert "servoStop" in calls and "stopScript" in calls
+        stop = calls.index("servoStop")
+        assert "servoL" not in calls[stop + 1:]
+
+
+def test_emergency_stop_all_is_callable_from_another_thread(rig):
+    r = rig(agents=("left",))
+    r.backend.start(r.scene)
+    run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.1)
+    t = threading.Thread(target=r.backend.emergency_stop_all)
+    t.start()
+    t.join()
+    calls = r.arm("left").call_names()
+    assert "stopScript" in calls
+    assert "servoL" not in calls[calls.index("servoStop") + 1:]
+
+
+def test_dry_run_sends_no_motion(rig):
+    r = rig(dry_run=True)
+    obs = r.backend.start(r.scene)
+    start = obs.agents["left"].position.copy()
+    run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2]), "right": np.array([0.6, 0, 0.3])},
+             0.3, gripper="close")
+    r.backend.close()
+    for name in ("left", "right"):
+        assert r.arm(name).motion_calls() == []
+        assert r.arm(name).control_count == 0  # the control script was never uploaded
+    np.testing.assert_allclose(r.arm("left").pose()[:3], start, atol=1e-12)
+    would = np.array(r.backend.arms["left"].would_send)  # what it logged instead
+    assert len(would) > 10 and np.all(np.isfinite(would))
+
+
+def test_disturb_raises(rig):
+    r = rig(agents=("left",))
+    with pytest.raises(BackendError, match="by hand"):
+        r.backend.disturb(DisturbanceAction("push", "red", np.array([0.1, 0, 0])))
+
+
+def test_missing_keypoints_at_start_is_an_error(rig):
+    r = rig(agents=("left",))
+    r.publisher.running.clear()
+    time.sleep(0.35)
+    with pytest.raises(BackendError, match=r"no fresh keypoints.*red\.center"):
+        r.backend.start(r.scene)
+    assert "stopScript" in r.arm("left").call_names()  # cleaned up what it had connected
+
+
+def test_unknown_agent_and_unreachable_arm(rig):
+    r = rig(agents=("left",))
+    scene = sample_scene((AgentInfo("third", "ur5e", (0,) * 6, "xyz", (0.4, 0, 0.2), 0.2, 1, 1),),
+                         (), seed=0)
+    with pytest.raises(BackendError, match=r"agents \['third'\] are not in lab.yaml"):
+        r.backend.start(scene)
+    config = make_config()
+    backend = UR5eBackend(config, factory=FakeRTDEFactory(FakeLab()))
+    with pytest.raises(BackendError, match="arm 'left' at 10.0.0.1: cannot connect"):
+        backend.start(make_scene(("left",)))
+
+
+def test_arm_outside_its_box_refuses_to_start(rig):
+    r = rig(agents=("left",))
+    r.lab.add("10.0.0.1", [0.45, 0.0, 0.5, np.pi, 0.0, 0.0])  # above the box
+    with pytest.raises(BackendError, match="outside its workspace box"):
+        r.backend.start(r.scene)
+
+
+def test_check_robots_rows():
+    config = make_config()
+    lab = FakeLab.for_config(config)
+    del lab.arms["10.0.0.2"]
+    rows = check_robots(config, FakeRTDEFactory(lab))
+    assert [row.name for row in rows] == ["left", "right"]
+    left, right = rows
+    assert left.connected and left.ready and left.safety_mode == "normal"
+    np.testing.assert_allclose(left.tcp_world, [0.45, 0.0, 0.225], atol=1e-9)
+    assert not right.connected and "cannot connect" in right.error and not right.ready
+    lab.arms["10.0.0.1"].protective_stop()
+    assert not check_robots(config, FakeRTDEFactory(lab))[0].ready
+    assert lab.arms["10.0.0.1"].motion_calls() == []
+
+
+def test_factory_selection(monkeypatch):
+    config = make_config()
+    monkeypatch.setenv(FAKE_ENV, "1")
+    assert isinstance(default_factory(config), FakeRTDEFactory)
+    monkeypatch.delenv(FAKE_ENV)
+    factory = default_factory(config)
+    assert isinstance(factory, RealRTDEFactory)
+    with pytest.raises(RuntimeError):  # ur_rtde refuses at once when no robot answers
+        factory.receive("127.0.0.1")
