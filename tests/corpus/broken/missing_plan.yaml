@@ -1,0 +1,7 @@
+task: t
+agents:
+  left: {kind: ur5e}
+objects:
+  red: {position: [0.4, 0, 0.025]}
+success:
+  - near(red.center, [0.5, 0.1, 0.025])

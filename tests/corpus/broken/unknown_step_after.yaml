@@ -1,0 +1,9 @@
+task: t
+agents:
+  left: {kind: ur5e}
+objects:
+  red: {position: [0.4, 0, 0.025]}
+  blue: {position: [0.5, 0.1, 0.025]}
+plan:
+  - {id: one, action: pick_place, args: ['?a', red, [0.3, 0.1, 0.025]]}
+  - {id: two, action: pick_place, args: ['?a', blue, [0.3, -0.1, 0.025]], after: [won]}
