@@ -1,0 +1,152 @@
+"""Golden tests: the paper specs compile to the GoCs stored in tests/golden/*.json.
+
+Each spec is compiled from both its ``.yaml`` and its ``.goc`` twin, and both must give the
+stored ``Goc.to_dict()``. Regenerate with ``pytest tests/test_golden.py --update-golden``
+(then read the diff). The explicit assertions below state the key facts of each graph in
+words, so a golden-file change that breaks one of them is caught even if someone updates
+the goldens without looking.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from gocmpc.ir.compile import compile_spec
+from gocmpc.ir.expr import AgentRef
+from gocmpc.ir.goc import Goc
+from gocmpc.spec.loader import load_spec
+
+ROOT = Path(__file__).parent.parent
+SPECS = ROOT / "specs"
+GOLDEN = Path(__file__).parent / "golden"
+TASKS = ["block_stacking", "pick_and_pour", "cloth_folding"]
+
+
+def _compile(task: str, suffix: str) -> Goc:
+    path = SPECS / f"{task}{suffix}"
+    return compile_spec(load_spec(path), sources={str(path): path.read_text()})
+
+
+@pytest.fixture(scope="module", params=TASKS)
+def task(request: pytest.FixtureRequest) -> str:
+    return request.param
+
+
+@pytest.mark.parametrize("suffix", [".yaml", ".goc"])
+def test_spec_compiles_to_the_golden_goc(task: str, suffix: str, update_golden: bool) -> None:
+    actual = _compile(task, suffix).to_dict()
+    golden = GOLDEN / f"{task}.json"
+    if update_golden:  # always from the YAML, so the .goc twin is still checked against it
+        golden.write_text(json.dumps(_compile(task, ".yaml").to_dict(), indent=2) + "\n")
+    assert golden.exists(), f"no golden file {golden}; run pytest --update-golden"
+    assert actual == json.loads(golden.read_text())
+
+
+def test_yaml_and_goc_twins_compile_to_the_same_goc(task: str) -> None:
+    a, b = _compile(task, ".yaml"), _compile(task, ".goc")
+    assert a.to_dict() == b.to_dict()
+    assert a.structure_hash() == b.structure_hash()
+
+
+# ------------------------------------------------------------------ block stacking
+
+@pytest.fixture(scope="module")
+def stacking() -> Goc:
+    return _compile("block_stacking", ".yaml")
+
+
+def test_block_stacking_has_five_stages_per_block(stacking: Goc) -> None:
+    assert len(stacking.nodes) == 15
+    assert {stacking.node(n).step for n in stacking.nodes} == {
+        "blue_to_spot", "red_on_blue", "green_on_red"}
+    assert not any(stacking.node(n).synchronised for n in stacking.nodes)
+
+
+def test_block_stacking_every_block_is_an_open_assignment(stacking: Goc) -> None:
+    assert [(s.id, s.steps, s.eligible) for s in stacking.subtasks] == [
+        ("?b", ("blue_to_spot",), ("left", "right")),
+        ("?r", ("red_on_blue",), ("left", "right")),
+        ("?g", ("green_on_red",), ("left", "right")),
+    ]
+    assert stacking.distinct == ()  # one arm may move every block
+
+
+def test_block_stacking_red_is_carried_by_its_subtask_agent(stacking: Goc) -> None:
+    moves = stacking.edge_motion("red_on_blue.grasp", "red_on_blue.carry")
+    assert moves == {"red.center": AgentRef("?r", slot=True)}
+    # blue is already placed on the way to red's carry (the order edge guarantees it)
+    assert stacking.keypoint_states["red_on_blue.carry"]["blue.center"].kind == "placed"
+
+
+def test_block_stacking_orders_towers_with_order_edges(stacking: Goc) -> None:
+    order = sorted((a, b) for a, b in stacking.graph.edges
+                   if stacking.edge(a, b).kind == "order")
+    assert order == [("blue_to_spot.retreat", "red_on_blue.carry"),
+                     ("red_on_blue.retreat", "green_on_red.carry")]
+    # order edges only sequence: their target's path constraints live on the stage edge
+    assert all(stacking.edge(a, b).path == () for a, b in order)
+    assert stacking.edge("red_on_blue.grasp", "red_on_blue.carry").path
+
+
+def test_block_stacking_picks_may_run_in_parallel(stacking: Goc) -> None:
+    starts = sorted(n for n in stacking.graph.nodes if stacking.graph.in_degree(n) == 0)
+    assert starts == ["blue_to_spot.approach", "green_on_red.approach", "red_on_blue.approach"]
+
+
+# ------------------------------------------------------------------ pick and pour
+
+@pytest.fixture(scope="module")
+def pouring() -> Goc:
+    return _compile("pick_and_pour", ".yaml")
+
+
+def test_pick_and_pour_needs_two_different_arms(pouring: Goc) -> None:
+    assert len(pouring.nodes) == 13
+    assert pouring.distinct == (("?a", "?b"),)
+    assert {s.id: s.steps for s in pouring.subtasks} == {
+        "?a": ("fetch_cup", "pour", "set_cup"),
+        "?b": ("fetch_target", "pour", "set_target"),
+    }
+    assert all(s.eligible == ("left", "right") for s in pouring.subtasks)
+
+
+def test_pick_and_pour_meets_in_synchronised_stages(pouring: Goc) -> None:
+    synced = [n for n in pouring.nodes if pouring.node(n).synchronised]
+    assert synced == ["pour.meet", "pour.tip"]
+    assert pouring.node("pour.meet").agents == (AgentRef("?a", slot=True),
+                                               AgentRef("?b", slot=True))
+    after = sorted((a, b) for a, b in pouring.graph.edges if pouring.edge(a, b).kind == "after")
+    assert ("fetch_cup.grasp", "pour.meet") in after
+    assert ("fetch_target.grasp", "pour.meet") in after
+
+
+def test_pick_and_pour_each_cup_stays_with_one_arm(pouring: Goc) -> None:
+    assert [(m.agents, m.grasp, m.release) for m in pouring.manipulations] == [
+        ((AgentRef("?a", slot=True),), "fetch_cup.grasp", "set_cup.put"),
+        ((AgentRef("?b", slot=True),), "fetch_target.grasp", "set_target.put"),
+    ]
+    assert set(pouring.manipulations[0].keypoints) == {"cup.base", "cup.center", "cup.rim"}
+
+
+# ------------------------------------------------------------------ cloth folding
+
+@pytest.fixture(scope="module")
+def folding() -> Goc:
+    return _compile("cloth_folding", ".yaml")
+
+
+def test_cloth_folding_is_one_synchronised_fold(folding: Goc) -> None:
+    assert folding.nodes == ["fold.grasp", "fold.lift", "fold.lay"]
+    assert all(folding.node(n).synchronised for n in folding.nodes)
+    assert folding.distinct == (("?a", "?b"),)
+    assert [s.id for s in folding.subtasks] == ["?a", "?b"]
+
+
+def test_cloth_folding_moves_corners_not_the_cloth(folding: Goc) -> None:
+    assert folding.edge_motion("fold.lift", "fold.lay") == {
+        "cloth.c1": AgentRef("?a", slot=True), "cloth.c2": AgentRef("?b", slot=True)}
+    lay = folding.keypoint_states["fold.lay"]
+    assert lay["cloth.c3"].kind == "initial" and lay["cloth.c4"].kind == "initial"
