@@ -146,11 +146,11 @@ def run_until(backend, goals, tol=2e-3, timeout=5.0):
     """Run cycles until every agent is within ``tol`` of its goal (or ``timeout`` s pass);
     a bounded wait, so a loaded machine makes the test slower, not red."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    settled = 0
+    while time.monotonic() < deadline and settled < 3:  # settled: 3 windows in a row
         obs = run_loop(backend, goals, 0.1)
-        if all(np.linalg.norm(obs.agents[n].position - g) < tol for n, g in goals.items()):
-            break
-    run_loop(backend, goals, 0.1)
+        near = all(np.linalg.norm(obs.agents[n].position - g) < tol for n, g in goals.items())
+        settled = settled + 1 if near else 0
     return backend.observe()
 
 
