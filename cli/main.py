@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from . import spec_commands
+from . import run_commands, spec_commands
 from .graph_commands import graph_app
 
 app = typer.Typer(
@@ -47,6 +47,7 @@ def main(
 
 
 spec_commands.register(app)
+run_commands.register(app)
 app.add_typer(graph_app, name="graph")
 
 

@@ -360,9 +360,18 @@ def _align(node: sx.Call, scope: Scope, label: str) -> Constraint:
 
 def _tilt(node: sx.Call, scope: Scope, label: str) -> Constraint:
     v, angle, tol = _args(node, scope, ["v", "angle", "tol"], {"tol": 0.1})
-    a = _angle_between(v, ir.const([0.0, 0.0, 1.0]), node.span)
+    theta = _const_arg(angle, "angle", node.span)
     t = _const_arg(tol, "tol", node.span)
-    return Constraint("eq", label, node.span, _op("sub", [a, angle], node.span), t)
+    if v.shape != (3,):
+        raise _fail("tilt() takes a 3-vector", node.span)
+    # In cosines, not angles: arccos has an infinite slope at 0 and pi, which stalls IPOPT.
+    # cos(theta + tol) <= cos(phi) <= cos(theta - tol), phi the angle of v from vertical.
+    nv = ir.op("sqrt", ir.op("add", ir.op("sumsq", v), ir.const(1e-12)))
+    c = ir.op("div", ir.op("index", v, index=2), nv)
+    hi = math.cos(max(theta - t, 0.0))
+    lo = math.cos(min(theta + t, math.pi))
+    return Constraint("le", label, node.span, ir.op("stack", ir.op("sub", c, ir.const(hi)),
+                                                    ir.op("sub", ir.const(lo), c)))
 
 
 def _inside(node: sx.Call, scope: Scope, label: str) -> Constraint:

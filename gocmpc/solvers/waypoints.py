@@ -31,6 +31,7 @@ _IPOPT_STATUS = {
     "Maximum_CpuTime_Exceeded": SolveStatus.MAX_ITER,
 }
 
+ANGLE_GUESS = 0.05  # rad
 FEASIBILITY_TOL = 1e-3  # constraint violation (m or rad) a result may have and count as solved
 
 
@@ -157,6 +158,8 @@ class WaypointSolver:
         j = prob.agent_index[agent]
         out = np.zeros(prob.dims[agent])
         out[:3] = q0[j, :3]
+        # angles start slightly off zero: tilt constraints have zero slope at exactly upright
+        out[3:] = ANGLE_GUESS
         info = self.goc.node(node)
         for c in info.waypoint:
             keys = sorted(c.keypoint_keys())

@@ -1,0 +1,160 @@
+"""``gocmpc run`` (one episode with a log) and ``gocmpc bench`` (seeds x planners x specs)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from gocmpc.errors import GocmpcError
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.runner import EpisodeResult, record, run_episode
+
+from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
+
+WORLDS = ("kinematic", "pybullet")
+
+
+def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0):
+    if world == "kinematic":
+        from gocmpc.world.kinematic import KinematicWorld
+
+        return KinematicWorld(seed=seed)
+    if world == "pybullet":
+        from gocmpc.backends.pybullet.backend import PyBulletBackend
+
+        return PyBulletBackend(gui=gui, camera=camera, seed=seed)
+    raise CliError(f"unknown world '{world}'", hint="worlds: " + ", ".join(WORLDS),
+                   code=ExitCode.USAGE)
+
+
+def _seeds(text: str) -> list[int]:
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            out.extend(range(int(lo), int(hi) + 1) if hi else [int(lo)])
+    except ValueError:
+        raise CliError(f"bad seed list '{text}'", hint="e.g. 0-9 or 0,3,5",
+                       code=ExitCode.USAGE) from None
+    return out
+
+
+def _summary_table(results: list[EpisodeResult]) -> Table:
+    t = Table(title="gocmpc results")
+    for col in ("spec", "planner", "world", "seed", "success", "cycles", "mean cycle (ms)",
+                "max cycle (ms)", "path (m)", "completion (s)"):
+        t.add_column(col)
+    for r in results:
+        t.add_row(r.task, r.planner, r.world, str(r.seed), "yes" if r.success else "no",
+                  str(r.cycles), f"{r.cycle_mean * 1e3:.1f}", f"{r.cycle_max * 1e3:.1f}",
+                  f"{r.path_length:.2f}", f"{r.completion_time:.1f}")
+    return t
+
+
+@handle_errors
+def run(
+    spec: Annotated[Path, typer.Argument(help="Task spec (.yaml or .goc).")],
+    world: Annotated[str, typer.Option("--world", "--backend",
+                                       help="kinematic or pybullet.")] = "pybullet",
+    planner: Annotated[str | None, typer.Option(help="goc or sequence (default: spec's).")]
+    = None,
+    seed: Annotated[int, typer.Option(help="Scene seed.")] = 0,
+    time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
+    gui: Annotated[bool, typer.Option(help="Show the PyBullet window.")] = False,
+    camera: Annotated[bool, typer.Option(help="Keypoints from the simulated camera.")] = False,
+    quiet: Annotated[bool, typer.Option(help="Only the exit code.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    debug: Debug = False,
+) -> None:
+    """Run a task to completion and write a run directory (log.jsonl, summary.json)."""
+    _, goc = load_goc(spec)
+    if planner not in (None, "goc", "sequence"):
+        raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
+                       code=ExitCode.USAGE)
+    backend = _backend(world, gui, camera, seed)
+    run_dir = out or Path("runs") / f"{goc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / f"spec{spec.suffix}").write_text(spec.read_text())
+    with (run_dir / "log.jsonl").open("w") as log:
+        def on_cycle(obs, result) -> None:
+            log.write(json.dumps(record(obs, result)) + "\n")
+            log.flush()  # a crash loses nothing
+            if not quiet and not as_json:
+                for e in result.events:
+                    if e.kind in ("complete", "reopen", "assign", "disabled", "solver_failure"):
+                        console.print(f"[dim]{obs.time:7.2f}s[/] {e.kind:<14} "
+                                      f"{e.node or ''} {e.agent or ''} {e.detail}")
+
+        result = run_episode(goc, backend, seed=seed, planner=planner, time_limit=time_limit,
+                             on_cycle=on_cycle)
+    summary = result.summary()
+    write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if as_json:
+        console.print_json(json.dumps(summary))
+    elif not quiet:
+        console.print(_summary_table([result]))
+        console.print(f"run directory: {run_dir}")
+    if not result.success:
+        if not quiet:
+            console.print(f"[red]task failed:[/] {result.reason}")
+        raise typer.Exit(int(ExitCode.FAILURE))
+
+
+@handle_errors
+def bench(
+    specs: Annotated[list[str], typer.Argument(
+        help="Spec files, or a family name (stacking) with --set.")],
+    planner: Annotated[list[str], typer.Option(help="goc and/or sequence.")] = None,
+    world: Annotated[str, typer.Option(help="kinematic or pybullet.")] = "kinematic",
+    seeds: Annotated[str, typer.Option(help="e.g. 0-9.")] = "0-9",
+    set_: Annotated[list[str], typer.Option("--set", help="family parameter k=v.")] = None,
+    time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write trial records.")]
+    = None,
+    debug: Debug = False,
+) -> None:
+    """Benchmark specs over seeds and planners; prints the paper's columns."""
+    planners = planner or ["goc"]
+    params = {}
+    for item in set_ or []:
+        k, sep, v = item.partition("=")
+        if not sep or not v.strip().isdigit():
+            raise CliError(f"bad --set '{item}'", hint="e.g. --set blocks=11",
+                           code=ExitCode.USAGE)
+        params[k.strip()] = int(v)
+    gocs = []
+    for s in specs:
+        path = Path(s)
+        if path.exists():
+            gocs.append(load_goc(path)[1])
+        else:
+            from gocmpc.spec.families import family_spec
+
+            try:
+                gocs.append(compile_spec(family_spec(s, params)))
+            except (KeyError, ValueError, GocmpcError) as e:
+                raise CliError(f"'{s}' is neither a spec file nor a family: {e}") from None
+    results = []
+    for goc in gocs:
+        for p in planners:
+            for seed in _seeds(seeds):
+                r = run_episode(goc, _backend(world, seed=seed), seed=seed, planner=p,
+                                time_limit=time_limit)
+                results.append(r)
+                console.print(f"{goc.name} {p} seed {seed}: "
+                              f"{'ok' if r.success else 'FAIL'} mean "
+                              f"{r.cycle_mean * 1e3:.1f} ms max {r.cycle_max * 1e3:.1f} ms")
+    console.print(_summary_table(results))
+    if json_out is not None:
+        write_output(json_out, json.dumps([r.summary() for r in results], indent=2) + "\n")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run)
+    app.command("bench")(bench)
