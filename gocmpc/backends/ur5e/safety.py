@@ -156,6 +156,12 @@ class MotionLimiter:
         self.angles = np.asarray(angles, dtype=float).copy()
         self._last_target = None
 
+    def _braking_speed(self, distance, period: float):
+        """Highest speed from which braking by ``max_accel * period`` per tick stops within
+        ``distance`` (the discrete-time form of sqrt(2 a d), which would overshoot a little)."""
+        a_t = self.max_accel * period
+        return a_t * (np.sqrt(0.25 + 2.0 * np.asarray(distance) / (a_t * period)) - 0.5)
+
     def step(self, target: np.ndarray, target_angles: np.ndarray,
              period: float) -> tuple[np.ndarray, np.ndarray]:
         """Advance one tick of ``period`` s towards the target; returns (position, angles).
@@ -172,7 +178,7 @@ class MotionLimiter:
         correction = np.zeros(3)
         if dist > 1e-12:
             correction = error / dist * min(dist / (4.0 * period),
-                                            float(np.sqrt(2.0 * self.max_accel * dist)))
+                                            self._braking_speed(dist, period))
         wanted = feed + correction
         limited = False
         speed = float(np.linalg.norm(wanted))
@@ -180,8 +186,8 @@ class MotionLimiter:
             wanted *= self.max_speed / speed
             limited = True
         # never head for a wall of the box faster than max_accel can stop before it
-        brake_up = np.sqrt(2.0 * self.max_accel * np.maximum(self.upper - self.position, 0.0))
-        brake_low = np.sqrt(2.0 * self.max_accel * np.maximum(self.position - self.lower, 0.0))
+        brake_up = self._braking_speed(np.maximum(self.upper - self.position, 0.0), period)
+        brake_low = self._braking_speed(np.maximum(self.position - self.lower, 0.0), period)
         walled = np.clip(wanted, -brake_low, brake_up)
         if np.any(walled != wanted):
             wanted = walled
