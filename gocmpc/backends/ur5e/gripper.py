@@ -113,7 +113,9 @@ class RobotiqDriver:
     def set_closed(self, closed: bool) -> None:
         try:
             self.client.move(255 if closed else 0, self.config.speed, self.config.force)
-        except (RuntimeError, OSError) as e:
+        except RuntimeError as e:  # the client's messages already say "robotiq gripper"
+            raise BackendError(f"arm '{self.arm}': {e}") from None
+        except OSError as e:
             raise BackendError(f"arm '{self.arm}': robotiq gripper: {e}") from None
 
     def close(self) -> None:

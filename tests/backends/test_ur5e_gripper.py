@@ -1,0 +1,99 @@
+"""Gripper drivers: the Robotiq socket client against a loopback stand-in, digital outputs."""
+
+from __future__ import annotations
+
+import socket
+import threading
+
+import pytest
+
+from gocmpc.backends.ur5e.fake import FakeLab, FakeRTDEFactory
+from gocmpc.backends.ur5e.gripper import DigitalOutputDriver, RobotiqClient, RobotiqDriver
+from gocmpc.backends.ur5e.robots import DigitalOutputGripper, RobotiqGripper
+from gocmpc.errors import BackendError
+
+
+class StandIn:
+    """Answers the Robotiq URCap text protocol on 127.0.0.1: SET -> ack, GET VAR -> VAR n."""
+
+    def __init__(self, refuse: str | None = None):
+        self.values = {"STA": 0, "POS": 0}
+        self.lines: list[str] = []
+        self.refuse = refuse
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = self.server.getsockname()[1]
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self):
+        conn, _ = self.server.accept()
+        buf = b""
+        with conn:
+            while True:
+                data = conn.recv(1024)
+                if not data:
+                    return
+                buf += data
+                while b"\n" in buf:
+                    line, buf = buf.split(b"\n", 1)
+                    conn.sendall(self._answer(line.decode()).encode() + b"\n")
+
+    def _answer(self, line: str) -> str:
+        self.lines.append(line)
+        verb, var, *value = line.split()
+        if verb == "GET":
+            return f"{var} {self.values.get(var, 0)}"
+        if var == self.refuse:
+            return "?"
+        self.values[var] = int(value[0])
+        if var == "ACT":
+            self.values["STA"] = 3
+        return "ack"
+
+    def close(self):
+        self.server.close()
+
+
+def test_robotiq_client_activates_and_moves():
+    s = StandIn()
+    client = RobotiqClient("127.0.0.1", s.port)
+    client.activate()
+    driver = RobotiqDriver("right", client, RobotiqGripper(kind="robotiq", speed=100, force=50))
+    driver.set_closed(True)
+    assert s.values["POS"] == 255 and s.values["GTO"] == 1 and s.values["SPE"] == 100
+    driver.set_closed(False)
+    assert s.values["POS"] == 0
+    assert s.lines[:2] == ["GET STA", "SET ACT 1"]
+    driver.close()
+    s.close()
+
+
+def test_robotiq_refusal_is_a_backend_error_naming_the_arm():
+    s = StandIn(refuse="POS")
+    client = RobotiqClient("127.0.0.1", s.port)
+    driver = RobotiqDriver("right", client, RobotiqGripper(kind="robotiq"))
+    with pytest.raises(BackendError, match="arm 'right': robotiq gripper refused SET POS"):
+        driver.set_closed(True)
+    driver.close()
+    s.close()
+
+
+def test_robotiq_unreachable_raises_runtime_error():
+    probe = socket.create_server(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    with pytest.raises(RuntimeError, match="robotiq gripper at 127.0.0.1"):
+        RobotiqClient("127.0.0.1", port, timeout=0.5)
+
+
+def test_digital_output_active_low_on_tool_outputs():
+    lab = FakeLab()
+    arm = lab.add("10.0.0.3", [0.4, 0, 0.3, 3.14159, 0, 0])
+    io = FakeRTDEFactory(lab).io("10.0.0.3")
+    cfg = DigitalOutputGripper(kind="digital_output", bank="tool", close_pins=(0,),
+                               open_pins=(1,), active="low")
+    DigitalOutputDriver("left", io, cfg).set_closed(True)
+    assert arm.digital_out == {("tool", 0): False, ("tool", 1): True}
+    arm.disconnect()
+    with pytest.raises(BackendError, match="arm 'left': gripper output 0"):
+        DigitalOutputDriver("left", io, cfg).set_closed(False)
