@@ -1,0 +1,162 @@
+"""Behaviour of the GoC-MPC cycle in the kinematic world, and of the assignment search."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gocmpc.backends.base import Observation
+from gocmpc.ir.compile import compile_spec
+from gocmpc.ir.goc import Disturbance
+from gocmpc.mpc.assignment import AssignmentProblem, candidates
+from gocmpc.mpc.controller import Controller
+from gocmpc.mpc.runner import run_episode
+from gocmpc.spec.loader import load_spec
+from gocmpc.world.kinematic import KinematicWorld
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+
+
+@pytest.fixture(scope="module")
+def stacking():
+    return compile_spec(load_spec(SPECS / "block_stacking.yaml"))
+
+
+@pytest.fixture(scope="module")
+def cloth():
+    return compile_spec(load_spec(SPECS / "cloth_folding.yaml"))
+
+
+def test_block_stacking_succeeds_with_both_arms(stacking):
+    r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=60)
+    assert r.success, r.reason
+    done = [e for e in r.events if e.kind == "complete"]
+    assert len(done) == len(stacking.graph)
+    assert {e.agent for e in done} == {"left", "right"}  # the work is shared
+    assert all(np.isfinite(r.cycle_times))
+
+
+def test_cloth_fold_nodes_complete_for_both_agents_at_once(cloth):
+    r = run_episode(cloth, KinematicWorld(), seed=1, time_limit=40)
+    assert r.success, r.reason
+    done = [e for e in r.events if e.kind == "complete"]
+    assert [e.node for e in done] == ["fold.grasp", "fold.lift", "fold.lay"]
+    assert all(e.agent == "left,right" for e in done)
+
+
+def test_knocked_block_reopens_only_that_arms_grasp(stacking):
+    knock = Disturbance("knock", "red", None, ("grasp", "red"), 0.5, None, None)
+    r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=80,
+                    extra_disturbances=(knock,))
+    assert r.success, r.reason
+    reopened = [e for e in r.events if e.kind == "reopen"]
+    assert reopened and all(e.node == "red_on_blue.grasp" for e in reopened)
+    grasps = [e for e in r.events if e.kind == "grasp" and e.detail == "red"]
+    assert len(grasps) >= 2  # grasped, knocked out, grasped again
+    # the other arm was not sent back: none of its nodes re-opened, and it went on working
+    holder = grasps[0].agent
+    after = [e for e in r.events if e.kind == "complete" and e.time >= reopened[0].time
+             and e.agent != holder]
+    assert after
+
+
+def test_disabled_agent_work_is_taken_over(stacking):
+    disable = Disturbance("disable", "right", 1.0, None, 0.0, None, None)
+    r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=60,
+                    extra_disturbances=(disable,))
+    assert any(e.kind == "disabled" and e.agent == "right" for e in r.events)
+    first = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time < 1.0}
+    taken = [s for s, a in first.items() if a == "right"]
+    assert taken  # right had work when it was disabled
+    later = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time >= 1.0}
+    assert all(later.get(s) == "left" for s in taken)
+    late = [e for e in r.events if e.kind == "complete" and e.time > 1.5]
+    assert late and all(e.agent == "left" for e in late)
+
+
+ONE_BLOCK = """
+task: one_block
+agents:
+  left:  {kind: point, base: [0.0, -0.5, 0.0], start: [0.3, -0.35, 0.3]}
+  right: {kind: point, base: [0.0, 0.5, 0.0], start: [0.3, 0.35, 0.3]}
+objects:
+  red: {position: [0.4, -0.3, 0.025]}
+plan:
+  - {id: move, action: pick_place, args: ['?x', red, [0.4, 0.0, 0.025]]}
+"""
+
+
+def test_assignment_flips_when_the_object_moves_to_the_other_side():
+    from gocmpc.spec.loader import parse_spec_text
+
+    goc = compile_spec(parse_spec_text(ONE_BLOCK, "one_block.yaml", "yaml"))
+    w = KinematicWorld()
+    obs = w.start(goc.sample_scene(0))
+    c = Controller(goc)
+    assert c.step(obs).assignment == {"?x": "left"}
+    moved = {k: v + np.array([0.0, 0.6, 0.0]) for k, v in obs.keypoints.items()}
+    seen = [c.step(Observation(obs.time, obs.agents, moved)).assignment for _ in range(12)]
+    assert seen[-1] == {"?x": "right"}
+
+
+def test_candidates_respect_distinct_agents(cloth):
+    nodes = frozenset(cloth.nodes)
+    problem = AssignmentProblem(
+        cloth, nodes, ("?a", "?b"), {}, {s.id: s.eligible for s in cloth.subtasks},
+        {n: np.array([0.45, 0.0, 0.0]) for n in nodes},
+        {"left": np.array([0.3, -0.35, 0.3]), "right": np.array([0.3, 0.35, 0.3])})
+    cands = candidates(problem, None, 4)
+    assert cands and all(a["?a"] != a["?b"] for a in cands)
+
+
+def test_hysteresis_keeps_incumbent_on_tiny_change(stacking):
+    w = KinematicWorld()
+    obs = w.start(stacking.sample_scene(0))
+    c = Controller(stacking)
+    first = c.step(obs).assignment
+    nudged = Observation(obs.time, obs.agents,
+                         {k: v + 1e-4 for k, v in obs.keypoints.items()})
+    for _ in range(12):  # crosses a reassessment period
+        assert c.step(nudged).assignment == first
+
+
+def test_infeasible_cycle_sends_finite_commands(stacking):
+    w = KinematicWorld()
+    obs = w.start(stacking.sample_scene(0))
+    c = Controller(stacking)
+    c.step(obs)
+    far = {k: v + np.array([5.0, 0.0, 0.0]) for k, v in obs.keypoints.items()}  # out of reach
+    bad = Observation(obs.time + 0.05, obs.agents, far)
+    r = c.step(bad)
+    assert any(e.kind == "solver_failure" for e in r.events)
+    for cmd in r.commands.values():
+        assert np.all(np.isfinite(cmd.positions)) and np.all(np.isfinite(cmd.angles))
+    back = c.step(Observation(obs.time + 0.1, obs.agents, obs.keypoints))
+    assert back.waypoint_status is not None and back.waypoint_status.usable
+
+
+def test_violation_of_holding_uses_grasp_offset(stacking):
+    w = KinematicWorld()
+    obs = w.start(stacking.sample_scene(0))
+    c = Controller(stacking)
+    c.step(obs)
+    agent = "left"
+    st = obs.agents[agent]
+    c.gripper[agent] = True
+    from gocmpc.mpc.controller import _Hold
+
+    c.holds["red.center"] = _Hold(agent, np.array([0.0, 0.0, -0.01]))
+    hold = next(cn for e in stacking.graph.edges for cn in stacking.edge(*e).path
+                if cn.kind == "holding" and "red.center" in cn.keypoints)
+    c.assignment[hold.agent.name] = agent
+    kp = dict(obs.keypoints)
+    kp["red.center"] = st.position + np.array([0.0, 0.0, -0.01])
+    ok = Observation(obs.time, obs.agents, kp)
+    c.keypoints.update(kp)
+    assert c.violation(hold, ok) <= 0.0
+    moved = dict(kp)
+    moved["red.center"] = st.position + np.array([0.1, 0.0, -0.01])
+    c.keypoints.update(moved)
+    assert c.violation(hold, Observation(obs.time, obs.agents, moved)) > 0.0
