@@ -17,6 +17,9 @@ from unittest import mock
 
 import numpy as np
 import pytest
+import rtde_control  # ur_rtde is in the test extra: a missing install must fail, not skip
+import rtde_io
+import rtde_receive
 
 from gocmpc.backends.ur5e.fake import (
     SAFETY_PROTECTIVE_STOP,
@@ -26,10 +29,6 @@ from gocmpc.backends.ur5e.fake import (
     FakeRTDEIOInterface,
     FakeRTDEReceiveInterface,
 )
-
-rtde_control = pytest.importorskip("rtde_control", reason="ur_rtde is in the test extra")
-rtde_receive = pytest.importorskip("rtde_receive")
-rtde_io = pytest.importorskip("rtde_io")
 
 PAIRS = [
     (FakeRTDEReceiveInterface, rtde_receive.RTDEReceiveInterface),
