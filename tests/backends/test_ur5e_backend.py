@@ -35,7 +35,8 @@ agents:
     workspace: {{lower: [0.4, -0.2, 0.05], upper: [0.7, 0.2, 0.4]}}
     servo: {{frequency: 125}}
 keypoints: {{host: 127.0.0.1, port: 0, max_age: {max_age}, startup_timeout: 1.0}}
-safety: {{plan_deadline: {deadline}, on_workspace_violation: {violation}, max_servo_gap: 0.2}}
+safety: {{plan_deadline: {deadline}, on_workspace_violation: {violation}, max_servo_gap: 0.2,
+         watchdog_frequency: 2.0}}
 """
 
 KEY = "red.center"
