@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from . import run_commands, spec_commands
+from . import robot_commands, run_commands, spec_commands
 from .graph_commands import graph_app
 
 app = typer.Typer(
@@ -48,6 +48,7 @@ def main(
 
 spec_commands.register(app)
 run_commands.register(app)
+robot_commands.register(app)
 app.add_typer(graph_app, name="graph")
 
 

@@ -1,0 +1,41 @@
+"""``gocmpc check-robots`` against the fake arms, and ``gocmpc run`` in the kinematic world."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from gocmpc_cli.main import app
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_check_robots_reads_fake_arms(monkeypatch):
+    monkeypatch.setenv("GOCMPC_FAKE_RTDE", "1")
+    r = CliRunner().invoke(app, ["check-robots", str(ROOT / "robots" / "lab.yaml")])
+    assert r.exit_code == 0, r.output
+    assert "left" in r.output and "right" in r.output
+
+
+def test_run_writes_a_complete_run_directory(tmp_path):
+    out = tmp_path / "run"
+    r = CliRunner().invoke(app, ["run", str(ROOT / "specs" / "cloth_folding.yaml"), "--world",
+                                 "kinematic", "--out", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] is True and summary["cycles"] > 0
+    lines = (out / "log.jsonl").read_text().splitlines()
+    assert len(lines) == summary["cycles"]
+    first = json.loads(lines[0])
+    assert {"t", "times", "remaining", "assignment", "events", "measured", "commanded"} <= set(first)
+
+
+def test_run_of_a_broken_spec_exits_1_without_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("task: x\nagents: {a: {kind: ur10}}\nplan: [{id: s, action: pick}]\n")
+    r = CliRunner().invoke(app, ["run", str(bad), "--world", "kinematic", "--out",
+                                 str(tmp_path / "r")])
+    assert r.exit_code == 1
+    assert "Traceback" not in r.output
