@@ -9,12 +9,12 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-from gocmpc_cli import spec_commands
-from gocmpc_cli.main import app
 from typer.testing import CliRunner
 
 from gocmpc.ir.compile import compile_spec
 from gocmpc.spec.loader import load_spec
+from gocmpc_cli import spec_commands
+from gocmpc_cli.main import app
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 NAMES = ["block_stacking", "pick_and_pour", "cloth_folding"]
