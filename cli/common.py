@@ -17,9 +17,7 @@ code   meaning
 from __future__ import annotations
 
 import functools
-import os
 import sys
-import tempfile
 import traceback
 from collections.abc import Callable
 from enum import IntEnum
@@ -31,6 +29,7 @@ from rich.console import Console
 from rich.text import Text
 
 from gocmpc.errors import BackendError, GocmpcError, SolverError, SpecError
+from gocmpc.io import atomic_write
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Goc
 from gocmpc.spec.ast import TaskSpec
@@ -153,32 +152,12 @@ def load_goc(path: Path) -> tuple[TaskSpec, Goc]:
 
 # ---------------------------------------------------------------------- output
 def write_output(path: Path, data: str | bytes) -> None:
-    """Write a file atomically: a temporary file beside it, then a rename."""
+    """Write a file atomically (a temporary file beside it, then a rename)."""
     raw = data.encode() if isinstance(data, str) else data
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        atomic_write(path, raw)
     except OSError as e:
         raise CliError(f"cannot write '{path}': {e.strerror or e}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-        os.chmod(tmp, _file_mode(path))  # mkstemp makes 0600; give what open() would
-        os.replace(tmp, path)
-    except BaseException as e:
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(e, OSError):
-            raise CliError(f"cannot write '{path}': {e.strerror or e}") from None
-        raise
-
-
-def _file_mode(path: Path) -> int:
-    """The mode a new file gets (0666 less the umask), or the one ``path`` already has."""
-    try:
-        return path.stat().st_mode & 0o7777
-    except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
 
 
 def emit(text: str, output: Path | None) -> None:

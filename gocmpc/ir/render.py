@@ -20,10 +20,8 @@ from __future__ import annotations
 
 import colorsys
 import logging
-import os
 import shutil
 import subprocess
-import tempfile
 import textwrap
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -33,6 +31,7 @@ from typing import Literal
 import networkx as nx
 
 from gocmpc.errors import GocmpcError
+from gocmpc.io import atomic_write
 from gocmpc.ir.expr import Constraint, to_text
 from gocmpc.ir.goc import Goc
 
@@ -313,29 +312,6 @@ def to_mermaid(goc: Goc) -> str:
 
 
 # ---------------------------------------------------------------------- files
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, _file_mode(path))  # mkstemp makes 0600; give what open() would
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _file_mode(path: Path) -> int:
-    """The mode a new file gets (0666 less the umask), or the one ``path`` already has."""
-    try:
-        return path.stat().st_mode & 0o7777
-    except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
-
-
 def format_for_path(path: str | Path) -> GraphFormat:
     """The output format a file name implies; :class:`RenderError` for an unknown suffix."""
     suffix = Path(path).suffix.lower()
@@ -366,10 +342,10 @@ def render_image(goc: Goc, path: str | Path, fmt: ImageFormat | None = None,
         engine = "graphviz" if dot_available() else "matplotlib"
         log.debug("rendering %s with %s", path, engine)
     if engine == "graphviz":
-        _atomic_write(path, _run_dot(to_dot(goc), fmt))
+        atomic_write(path, _run_dot(to_dot(goc), fmt))
         return "graphviz"
     if engine == "matplotlib":
-        _atomic_write(path, _draw_matplotlib(graph_view(goc), layers(goc.graph), fmt))
+        atomic_write(path, _draw_matplotlib(graph_view(goc), layers(goc.graph), fmt))
         return "matplotlib"
     raise RenderError(f"unknown render engine '{engine}' (auto, graphviz or matplotlib)")
 
@@ -398,10 +374,10 @@ def write_graph(goc: Goc, path: str | Path, fmt: GraphFormat | None = None,
     path = Path(path)
     fmt = fmt or format_for_path(path)
     if fmt == "dot":
-        _atomic_write(path, to_dot(goc).encode())
+        atomic_write(path, to_dot(goc).encode())
         return "dot"
     if fmt == "mmd":
-        _atomic_write(path, to_mermaid(goc).encode())
+        atomic_write(path, to_mermaid(goc).encode())
         return "mermaid"
     if fmt in ("svg", "png"):
         return render_image(goc, path, fmt, engine)
