@@ -176,6 +176,7 @@ class _Arm:
         self.angles = np.zeros(3)
         self.last_tick = time.monotonic()
         self.thread: threading.Thread | None = None
+        self.last_step: float | None = None  # monotonic time of the last servo step
         self.sent = 0
         self.would_send: list[list[float]] = []  # dry run: the last poses it would have sent
 
@@ -346,15 +347,22 @@ class _Arm:
             with self.lock:
                 self.limiter.reset(self.position, self.angles)
                 self.state = "servo"
+                self.last_step = None
         if plan is None:  # unreachable: the watchdog refuses a missing plan
             return
-        target, target_angles = plan.sample(now + self.period)
+        # A late tick (a busy Python process) steps by the time that really passed, so the
+        # arm keeps to the plan's clock instead of falling behind and then being hurried by
+        # the limiter's correction; bounded so one long stall is never one big step.
+        step = self.period if self.last_step is None else \
+            min(max(now - self.last_step, self.period), 4.0 * self.period)
+        self.last_step = now
+        target, target_angles = plan.sample(now + step)
         with self.lock:
-            position, angles = self.limiter.step(target, target_angles, self.period)
+            position, angles = self.limiter.step(target, target_angles, step)
         pose = self.frame.world_to_base_pose(position, angles)
-        self._send(pose)
+        self._send(pose, step)
 
-    def _send(self, pose: list[float]) -> None:
+    def _send(self, pose: list[float], step: float) -> None:
         servo = self.config.servo
         if self.control is None:
             self.would_send = (self.would_send + [pose])[-100:]
@@ -367,7 +375,7 @@ class _Arm:
             if self.halted:
                 return
             ok = self.control.servoL(pose, self.config.max_speed, self.config.max_accel,
-                                     self.period, servo.lookahead, servo.gain)
+                                     step, servo.lookahead, servo.gain)
         self.sent += 1
         if ok is False:
             raise BackendError("servoL was refused by the controller")
@@ -584,6 +592,8 @@ class UR5eBackend:
             arm.halt()
         for arm in self.arms.values():
             arm.halt(stop_script=True)
+            self.events.add(arm.name, "emergency_stop", "servoStop and stopScript sent",
+                            logging.ERROR)
         log.warning("emergency stop: all arms stopped")
 
     def __enter__(self) -> UR5eBackend:

@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 class SafetyEvent:
     """One intervention: ``kind`` in refused, clamped_workspace, clamped_tilt, clamped_speed,
     limited_motion, stopped_stale_plan, stopped_stale_keypoints, stopped_workspace, resumed,
-    fault."""
+    fault, emergency_stop."""
 
     arm: str
     kind: str
