@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from pathlib import Path
@@ -16,10 +17,17 @@ from gocmpc.mpc.runner import EpisodeResult, record, run_episode
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
 
-WORLDS = ("kinematic", "pybullet")
+WORLDS = ("kinematic", "pybullet", "ur5e")
 
 
-def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0):
+def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
+             robots: Path | None = None, dry_run: bool = False):
+    if world != "ur5e" and (robots is not None or dry_run):
+        raise CliError("--robots and --dry-run are for --backend ur5e", code=ExitCode.USAGE)
+    if world == "ur5e":
+        from .robot_run import ur5e_backend
+
+        return ur5e_backend(robots, dry_run)
     if world == "kinematic":
         from gocmpc.world.kinematic import KinematicWorld
 
@@ -60,9 +68,13 @@ def _summary_table(results: list[EpisodeResult]) -> Table:
 def run(
     spec: Annotated[Path, typer.Argument(help="Task spec (.yaml or .goc).")],
     world: Annotated[str, typer.Option("--world", "--backend",
-                                       help="kinematic or pybullet.")] = "pybullet",
+                                       help="kinematic, pybullet or ur5e.")] = "pybullet",
     planner: Annotated[str | None, typer.Option(help="goc or sequence (default: spec's).")]
     = None,
+    robots: Annotated[Path | None, typer.Option(
+        help="Lab file for --backend ur5e (GOCMPC_FAKE_RTDE=1: fake arms).")] = None,
+    dry_run: Annotated[bool, typer.Option(
+        help="ur5e: connect, read, plan and log the commands; move nothing.")] = False,
     seed: Annotated[int, typer.Option(help="Scene seed.")] = 0,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
     out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
@@ -77,12 +89,15 @@ def run(
     if planner not in (None, "goc", "sequence"):
         raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
                        code=ExitCode.USAGE)
-    backend = _backend(world, gui, camera, seed)
+    backend = _backend(world, gui, camera, seed, robots, dry_run)
     run_dir = out or Path("runs") / f"{goc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / f"spec{spec.suffix}").write_text(spec.read_text())
     with (run_dir / "log.jsonl").open("w") as log:
+        cycles = [0]
+
         def on_cycle(obs, result) -> None:
+            cycles[0] += 1
             log.write(json.dumps(record(obs, result)) + "\n")
             log.flush()  # a crash loses nothing
             if not quiet and not as_json:
@@ -91,15 +106,26 @@ def run(
                         console.print(f"[dim]{obs.time:7.2f}s[/] {e.kind:<14} "
                                       f"{e.node or ''} {e.agent or ''} {e.detail}")
 
-        result = run_episode(goc, backend, seed=seed, planner=planner, time_limit=time_limit,
-                             on_cycle=on_cycle)
-    summary = result.summary()
+        guard = contextlib.nullcontext()
+        if world == "ur5e":
+            from .robot_run import robot_session
+
+            guard = robot_session(backend, run_dir, {"spec": goc.name, "world": world,
+                                                     "seed": seed, "dry_run": dry_run}, cycles)
+        with guard:
+            result = run_episode(goc, backend, seed=seed, planner=planner,
+                                 time_limit=time_limit, on_cycle=on_cycle)
+    summary = result.summary() | ({"dry_run": True} if dry_run else {})
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     if as_json:
         console.print_json(json.dumps(summary))
     elif not quiet:
         console.print(_summary_table([result]))
         console.print(f"run directory: {run_dir}")
+    if dry_run and not result.success:  # nothing moved, so the task cannot progress
+        if not quiet:
+            console.print(f"dry run: nothing was moved; {result.reason}")
+        return
     if not result.success:
         if not quiet:
             console.print(f"[red]task failed:[/] {result.reason}")

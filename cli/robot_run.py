@@ -1,0 +1,141 @@
+"""``gocmpc run --backend ur5e``: the lab file, dry runs, Ctrl-C and robot failures.
+
+Kept apart from :mod:`gocmpc_cli.run_commands` so the simulated worlds' command stays small.
+:func:`ur5e_backend` builds the backend from ``--robots`` (fake arms with
+``GOCMPC_FAKE_RTDE=1``); :func:`robot_session` wraps the episode:
+
+* Ctrl-C stops every arm at once, from a watcher thread woken by the signal itself (a wakeup
+  fd), so a long solver call in the main thread cannot delay the stop; then the episode
+  unwinds, the run log is completed and the command exits with code 3;
+* a robot failure (protective stop, lost connection...) still writes ``summary.json`` with
+  the arm and the reason before the error reaches the user (exit code 3);
+* the backend's safety events go to ``safety.jsonl`` in the run directory.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import socket
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from gocmpc.errors import BackendError
+
+from .common import CliError, ExitCode, write_output
+
+log = logging.getLogger(__name__)
+
+
+def ur5e_backend(robots: Path | None, dry_run: bool) -> Any:
+    """The UR5e backend for the lab file ``robots``; a usage error without one."""
+    if robots is None:
+        raise CliError("--backend ur5e needs --robots FILE (the lab file)",
+                       hint="e.g. --robots robots/lab.yaml; see docs/real-robot.md",
+                       code=ExitCode.USAGE)
+    from gocmpc.backends.ur5e import UR5eBackend, load_robots
+
+    return UR5eBackend(load_robots(robots), dry_run=dry_run)
+
+
+class _InterruptWatcher:
+    """Calls ``stop()`` from a thread as soon as SIGINT arrives (``signal.set_wakeup_fd``).
+
+    Python runs signal handlers only in the main thread between bytecodes, so a solver call
+    that holds the interpreter would delay a plain KeyboardInterrupt handler; the wakeup fd
+    is written by the C-level handler immediately. The usual KeyboardInterrupt still follows
+    in the main thread. Outside the main thread (no signals there) this does nothing.
+    """
+
+    def __init__(self, stop: Any):
+        self._stop = stop
+        self.fired = threading.Event()
+        self._old_fd: int | None = None
+        self._pair: tuple[socket.socket, socket.socket] | None = None
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> _InterruptWatcher:
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        rd, wr = socket.socketpair()
+        wr.setblocking(False)
+        try:
+            self._old_fd = signal.set_wakeup_fd(wr.fileno(), warn_on_full_buffer=False)
+        except ValueError:
+            rd.close()
+            wr.close()
+            return self
+        self._pair = (rd, wr)
+        self._thread = threading.Thread(target=self._watch, args=(rd,),
+                                        name="gocmpc-interrupt", daemon=True)
+        self._thread.start()
+        return self
+
+    def _watch(self, rd: socket.socket) -> None:
+        while True:
+            try:
+                data = rd.recv(64)
+            except OSError:
+                return
+            if not data:
+                return
+            if signal.SIGINT in data:
+                self.fired.set()
+                try:
+                    self._stop()
+                except Exception as e:  # noqa: BLE001 - the main thread still unwinds and closes
+                    log.error("emergency stop failed: %s", e)
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._pair is None:
+            return
+        signal.set_wakeup_fd(self._old_fd if self._old_fd is not None else -1)
+        rd, wr = self._pair
+        wr.close()
+        rd.shutdown(socket.SHUT_RDWR)
+        rd.close()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+
+
+def _write_events(backend: Any, run_dir: Path) -> None:
+    events = backend.events.events()
+    lines = [json.dumps({"arm": e.arm, "kind": e.kind, "detail": e.detail, "time": e.time})
+             for e in events]
+    write_output(run_dir / "safety.jsonl", "".join(line + "\n" for line in lines))
+
+
+def _write_stopped(run_dir: Path, base: dict[str, Any], reason: str, cycles: int) -> None:
+    summary = {**base, "success": False, "reason": reason, "cycles": cycles}
+    write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+
+
+@contextmanager
+def robot_session(backend: Any, run_dir: Path, base: dict[str, Any],
+                  cycles: list[int]) -> Iterator[None]:
+    """Guard one episode on real (or fake) arms; see the module docstring.
+
+    ``base`` is the start of the summary (spec, world, seed); ``cycles`` a one-item list the
+    caller keeps counting logged cycles in, for the summary of an interrupted run.
+    """
+    watcher = _InterruptWatcher(backend.emergency_stop_all)
+    try:
+        with watcher:
+            yield
+    except KeyboardInterrupt:
+        backend.emergency_stop_all()  # already done by the watcher when it ran; idempotent
+        backend.close()
+        reason = "interrupted (Ctrl-C): every arm was stopped"
+        _write_stopped(run_dir, base, reason, cycles[0])
+        _write_events(backend, run_dir)
+        raise CliError(reason, hint=f"run log: {run_dir / 'log.jsonl'}",
+                       code=ExitCode.FAILURE) from None
+    except BackendError as e:
+        _write_stopped(run_dir, base, f"robot failure: {e}", cycles[0])
+        _write_events(backend, run_dir)
+        raise
+    _write_events(backend, run_dir)
