@@ -1,0 +1,170 @@
+"""The controller through the UR5e backend against a simulated lab (fake arms + FakeScene).
+
+Objects follow the fake grippers (:class:`~gocmpc.backends.ur5e.fake_scene.FakeScene`) and
+their keypoints reach the backend over the real UDP stream on 127.0.0.1, in the lab file's
+``camera`` frame, as a user's tracker would send them.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gocmpc.backends.ur5e import UR5eBackend, parse_robots
+from gocmpc.backends.ur5e.fake import FakeLab, FakeRTDEFactory
+from gocmpc.backends.ur5e.fake_scene import FakeScene, gripper_closed
+from gocmpc.backends.ur5e.frames import BaseFrame
+from gocmpc.backends.ur5e.stream import KeypointReceiver
+from gocmpc.errors import BackendError
+from gocmpc.ir.scene import AgentInfo, ObjectInfo, sample_scene
+from gocmpc.mpc.runner import run_episode
+from gocmpc_cli.common import load_goc
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# block_stacking.yaml's agents' bases; one gripper of each kind. The workspace boxes are the
+# controller's own (reach 0.85 m around the base, z >= 0): the controller does not know the
+# lab's boxes, and a smaller box clamps its plans, which it then chases round the walls
+# (docs/real-robot.md, known limitations). Servo watchdogs loose enough for a loaded 2-core
+# CI machine (the controller shares the interpreter with the servo threads).
+LAB = """
+agents:
+  left:
+    ip: 10.0.0.1
+    base: [0.0, -0.5, 0.0, 0.0, 0.0, 0.0]
+    gripper: {kind: digital_output, close_pins: [0], open_pins: [1]}
+    max_speed: 0.5
+    max_accel: 2.0
+    workspace: {lower: [-0.85, -1.35, 0.0], upper: [0.85, 0.35, 0.85]}
+    servo: {frequency: 125}
+  right:
+    ip: 10.0.0.2
+    base: [0.0, 0.5, 0.0, 0.0, 0.0, 0.0]
+    gripper: {kind: robotiq}
+    max_speed: 0.5
+    max_accel: 2.0
+    workspace: {lower: [-0.85, -0.35, 0.0], upper: [0.85, 1.35, 0.85]}
+    servo: {frequency: 125}
+keypoints:
+  host: 127.0.0.1
+  port: 0
+  max_age: 0.5
+  startup_timeout: 3.0
+  frames: {camera: [0.6, 0.0, 0.9, 3.14159265, 0.0, 1.5708]}
+safety: {plan_deadline: 0.5, max_servo_gap: 0.5, watchdog_frequency: 2.0}
+"""
+
+
+def make_lab(config, scene) -> FakeLab:
+    """Fake arms with their TCPs at the scene's start positions, tool down."""
+    lab = FakeLab()
+    for agent in scene.agents:
+        cfg = config.agents[agent.name]
+        frame = BaseFrame.from_pose(cfg.base, cfg.neutral)
+        lab.add(cfg.ip, frame.world_to_base_pose(np.array(agent.start), np.zeros(3)))
+    return lab
+
+
+def test_fake_scene_carries_a_block_and_publishes_it_in_the_camera_frame():
+    config = parse_robots(LAB, "lab.yaml")
+    agent = AgentInfo("left", "ur5e", (0.0, -0.5, 0, 0, 0, 0), "xyz", (0.4, -0.2, 0.05),
+                      0.5, 2.0, 0.85)
+    red = ObjectInfo("red", "box", (0.05,) * 3, (0.4, -0.2, 0.03), (0, 0, 0),
+                     {"center": (0, 0, 0), "top": (0, 0, 0.025)})
+    scene = sample_scene((agent,), (red,), seed=0)
+    lab = make_lab(config, scene)
+    factory = FakeRTDEFactory(lab)
+    control, io = factory.control("10.0.0.1", 125.0), factory.io("10.0.0.1")
+    frame = BaseFrame.from_pose(config.agents["left"].base)
+    receiver = KeypointReceiver(config.keypoints)
+    receiver.start()
+    world = FakeScene(lab, config, scene, receiver.port, frame="camera")
+    try:
+        world.update()
+        assert world.attached == {}
+        io.setStandardDigitalOut(0, True)  # close, 2 cm from the centre: grasped
+        io.setStandardDigitalOut(1, False)
+        assert gripper_closed(lab.arms["10.0.0.1"], config.agents["left"])
+        world.update()
+        assert set(world.attached) == {"red.center", "red.top"}
+        goal = np.array([0.5, 0.0, 0.2])
+        control.servoL(frame.world_to_base_pose(goal, [0.0, 0.0, 0.5]), 0.5, 1.0, 1e-4, 0.1, 300)
+        time.sleep(0.01)  # the fake's servo segment is over
+        world.update()
+        np.testing.assert_allclose(world.snapshot()["red.center"], goal + [0, 0, -0.02],
+                                   atol=1e-9)  # rigid, including the tool's yaw
+        io.setStandardDigitalOut(0, False)
+        world.update()
+        assert world.attached == {}
+        control.servoL(frame.world_to_base_pose(goal + [0, 0, 0.1], np.zeros(3)), 0.5, 1.0, 1e-4,
+                       0.1, 300)
+        time.sleep(0.01)
+        world.update()
+        world.publish()
+        assert receiver.wait_for(["red.center", "red.top"], 2.0) == []
+        got = receiver.fresh()
+        np.testing.assert_allclose(got["red.center"], goal + [0, 0, -0.02], atol=1e-6)
+        np.testing.assert_allclose(got["red.top"], goal + [0, 0, 0.005], atol=1e-6)
+        assert world.grasps == [("left", "red")]
+    finally:
+        world.stop()
+        receiver.stop()
+
+
+def block_stacking_rig():
+    config = parse_robots(LAB, "lab.yaml")
+    _, goc = load_goc(ROOT / "specs" / "block_stacking.yaml")
+    scene = goc.sample_scene(0)
+    lab = make_lab(config, scene)
+    backend = UR5eBackend(config, factory=FakeRTDEFactory(lab))
+    backend.receiver.start()  # bind the ephemeral port so the fake tracker knows it
+    world = FakeScene(lab, config, scene, backend.keypoint_port, frame="camera")
+    return config, goc, lab, backend, world
+
+
+def test_protective_stop_mid_run_halts_block_stacking_naming_the_arm():
+    config, goc, lab, backend, world = block_stacking_rig()
+    left, right = lab.arms["10.0.0.1"], lab.arms["10.0.0.2"]
+    start = np.array(left.pose()[:3])
+    cycles = []
+
+    def on_cycle(obs, result):
+        cycles.append(obs)
+        if len(cycles) == 30:  # 1.5 s into the run, both arms under way
+            right.protective_stop()
+
+    with world:
+        with pytest.raises(BackendError, match="arm 'right': protective stop"):
+            run_episode(goc, backend, seed=0, on_cycle=on_cycle, time_limit=30.0)
+    assert len(cycles) >= 30
+    assert set(cycles[-1].keypoints) == {"blue.center", "green.center", "red.center"}
+    assert backend.receiver.received > 10  # the keypoints came over the UDP stream
+    assert np.linalg.norm(np.array(left.pose()[:3]) - start) > 0.02  # the arms had moved
+    assert backend.events.events("right", "fault")
+    for arm in (left, right):  # both stopped; nothing retried motion
+        calls = arm.call_names()
+        assert "stopScript" in calls
+        last_stop = max(i for i, c in enumerate(calls) if c in ("servoStop", "stopScript"))
+        assert "servoL" not in calls[last_stop + 1:]
+    assert "servoStop" in left.call_names()
+
+
+def test_block_stacking_succeeds_through_the_ur5e_backend():
+    config, goc, lab, backend, world = block_stacking_rig()
+    with world:
+        result = run_episode(goc, backend, seed=0, time_limit=50.0)
+    assert result.success, result.reason
+    assert {obj for _, obj in world.grasps} == {"blue", "red", "green"}
+    truth = world.snapshot()  # where the fake scene really has the blocks
+    np.testing.assert_allclose(truth["blue.center"][:2], [0.45, 0.0], atol=0.02)
+    for lower, upper in (("blue", "red"), ("red", "green")):
+        np.testing.assert_allclose(truth[f"{upper}.center"],
+                                   truth[f"{lower}.center"] + [0, 0, 0.05], atol=0.02)
+    assert world.attached == {}  # every block released
+    assert backend.receiver.received > 100  # keypoints arrived over the UDP stream
+    assert not backend.events.events(kind="fault")
+    for arm in lab.arms.values():
+        assert arm.call_names().count("stopScript") == 1  # closed cleanly at the end
