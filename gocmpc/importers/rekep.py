@@ -1,0 +1,556 @@
+"""Import a ReKep constraint program (a ``vlm_query/<task>/`` directory) as a gocmpc spec.
+
+A ReKep task directory holds ``metadata.json`` (``init_keypoint_positions`` (K, 3) in m,
+``num_keypoints``, ``num_stages``, ``grasp_keypoints`` and ``release_keypoints``: one entry
+per stage, -1 for none) and, per stage N, ``stageN_subgoal_constraints.txt`` and
+``stageN_path_constraints.txt`` with Python cost functions. The functions are translated by
+:mod:`gocmpc.importers.rekep_python` (parsed, never run). The result is an ordinary
+:class:`TaskSpec` (docs/rekep.md):
+
+* **scene**: keypoint i is object ``kp<i>`` (a ``point`` at its metadata position) unless a
+  scene file (``--scene``) declares an object with a keypoint named ``kp<i>``, or the
+  grasp/release lists imply that two keypoints are one rigid object (a stage releases a
+  keypoint other than the one its arm holds);
+* **stages** become nodes: stage N of segment ``move_x`` is node ``move_x.stageN``; a stage
+  with ``grasp_keypoints[N-1] = i`` grasps i's object on completion, likewise for release;
+  subgoal costs are waypoint relations ``<cost> <= 0`` and path costs path relations, the
+  grasping helper ``holding(?a, obj)``;
+* **segments**: the stages from one grasp to the next grasp form an action schema, one plan
+  step each. With one agent the steps run in program order by one agent variable; with
+  several, segments that share no keypoint one moves and the other reads are independent
+  chains, each with its own assignable agent, run in parallel.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import ValidationError
+
+from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.importers.rekep_python import Context, TranslatedFunction, translate_file
+from gocmpc.spec.ast import Dof, ObjectDecl, TaskSpec
+from gocmpc.spec.document import pydantic_diagnostic
+from gocmpc.spec.span import Span
+from gocmpc.spec.yaml_loader import read_yaml
+
+Robot = Literal["point", "ur5e"]
+CONSTRAINT_KINDS = ("subgoal", "path")
+#: a generated keypoint object: a 1 cm point
+POINT_SIZE = [0.01]
+#: point agents: start this high above the highest keypoint, this far apart in y (m)
+START_CLEARANCE = 0.15
+POINT_SPACING = 0.35
+#: UR5e arms: bases this far behind (-x) the keypoints' centroid, this far apart in y (m)
+UR5E_SETBACK = 0.5
+UR5E_SPACING = 0.7
+#: a cost c becomes `c <= DEFAULT_TOLERANCE` (see gocmpc.importers.rekep_python)
+DEFAULT_TOLERANCE = 0.01
+
+
+@dataclass(frozen=True)
+class Metadata:
+    """The parsed ``metadata.json``; keypoint positions in m, stage lists 0-based by stage."""
+
+    positions: tuple[tuple[float, float, float], ...]
+    num_stages: int
+    grasp: tuple[int, ...]
+    release: tuple[int, ...]
+    file: str
+
+    @property
+    def num_keypoints(self) -> int:
+        return len(self.positions)
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """A scene object and the ReKep keypoints it carries (index -> keypoint name)."""
+
+    name: str
+    decl: dict[str, Any]
+    keypoints: dict[int, str]
+
+    def ref(self, i: int) -> tuple[str, ...]:
+        """Spec reference of keypoint ``i``: the object alone for a generated point."""
+        name = self.keypoints[i]
+        return (self.name,) if name == "center" else (self.name, name)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Consecutive stages (1-based numbers) from one grasp up to the next grasp.
+
+    ``moves`` are the keypoint indices of the object grasped (all of them, they move
+    together); ``touches`` every keypoint its constraints read, plus ``moves``.
+    """
+
+    index: int
+    stages: tuple[int, ...]
+    carries: str | None
+    moves: frozenset[int]
+    touches: frozenset[int]
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """The emitted spec and what the importer decided on the way (for reports and tests)."""
+
+    spec: TaskSpec
+    metadata: Metadata
+    functions: tuple[TranslatedFunction, ...]
+    objects: tuple[SceneObject, ...]
+    segments: tuple[Segment, ...]
+    chains: tuple[tuple[int, ...], ...]  # segment indices per chain, in program order
+    notes: tuple[str, ...] = field(default_factory=tuple)
+    sources: dict[str, str] = field(default_factory=dict)
+
+    def step_of_stage(self, stage: int) -> str:
+        """The plan step (segment name) holding ReKep stage ``stage`` (1-based)."""
+        for s in self.segments:
+            if stage in s.stages:
+                return s.name
+        raise KeyError(stage)
+
+
+# ----------------------------------------------------------------------------- reading
+
+def _locate(text: str, needle: str) -> tuple[int, int]:
+    """1-based line and column of ``needle`` in ``text`` (1, 1 when absent)."""
+    at = text.find(needle)
+    if at < 0:
+        return 1, 1
+    line = text.count("\n", 0, at) + 1
+    return line, at - (text.rfind("\n", 0, at) + 1) + 1
+
+
+def read_metadata(path: Path) -> tuple[Metadata, str]:
+    """Parse and check ``metadata.json``; every problem is a :class:`SpecError` there."""
+    file = str(path)
+    text = _read(path)
+
+    def fail(message: str, key: str | None = None, hint: str | None = None) -> SpecError:
+        line, col = _locate(text, f'"{key}"') if key else (1, 1)
+        return SpecError([Diagnostic(message, Span(file, line, col), hint)], {file: text})
+
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise SpecError([Diagnostic(f"JSON syntax error: {e.msg}", Span(file, e.lineno, e.colno))],
+                        {file: text}) from None
+    if not isinstance(data, dict):
+        raise fail("metadata.json must be a JSON object")
+    for key in ("init_keypoint_positions", "num_stages", "grasp_keypoints",
+                "release_keypoints"):
+        if key not in data:
+            raise fail(f"metadata.json has no '{key}'")
+    raw = data["init_keypoint_positions"]
+    if not (isinstance(raw, list) and raw and all(
+            isinstance(p, list) and len(p) == 3 and all(_is_number(c) for c in p) for p in raw)):
+        raise fail("init_keypoint_positions must be a non-empty list of [x, y, z]",
+                   "init_keypoint_positions")
+    positions = tuple((float(p[0]), float(p[1]), float(p[2])) for p in raw)
+    if not all(math.isfinite(c) for p in positions for c in p):
+        raise fail("init_keypoint_positions holds a non-finite number", "init_keypoint_positions")
+    k = len(positions)
+    if "num_keypoints" in data and data["num_keypoints"] != k:
+        raise fail(f"num_keypoints is {data['num_keypoints']} but init_keypoint_positions "
+                   f"has {k} entries", "num_keypoints")
+    n = data["num_stages"]
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise fail("num_stages must be a positive whole number", "num_stages")
+    lists = {}
+    for key in ("grasp_keypoints", "release_keypoints"):
+        v = data[key]
+        if not (isinstance(v, list) and all(isinstance(i, int) and not isinstance(i, bool)
+                                            for i in v)):
+            raise fail(f"{key} must be a list of keypoint indices (-1 for none)", key)
+        if len(v) != n:
+            raise fail(f"{key} has {len(v)} entries but num_stages is {n}", key,
+                       "one entry per stage, -1 where the stage grasps/releases nothing")
+        for i in v:
+            if i != -1 and not 0 <= i < k:
+                raise fail(f"{key} names keypoint {i}, but there are {k} keypoints (0..{k - 1})",
+                           key)
+        lists[key] = tuple(v)
+    for s, (g, r) in enumerate(zip(lists["grasp_keypoints"], lists["release_keypoints"],
+                                   strict=True), start=1):
+        if g != -1 and r != -1:
+            raise fail(f"stage {s} both grasps and releases; ReKep grasps in a stage of its own",
+                       "release_keypoints")
+    return Metadata(positions, n, lists["grasp_keypoints"], lists["release_keypoints"],
+                    file), text
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _read(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except OSError as e:
+        raise SpecError([Diagnostic(f"cannot read '{path}': {e.strerror or type(e).__name__}",
+                                    Span(str(path), 1, 1))]) from None
+    except UnicodeDecodeError as e:
+        raise SpecError([Diagnostic(f"'{path}' is not UTF-8 text ({e.reason})",
+                                    Span(str(path), 1, 1))]) from None
+
+
+def read_scene(path: Path, num_keypoints: int) -> tuple[list[SceneObject], str]:
+    """Objects of a ``--scene`` YAML (``objects:`` in the spec format). A keypoint named
+    ``kp<i>`` stands for ReKep keypoint i; the scene's positions replace the metadata's."""
+    file = str(path)
+    text = _read(path)
+    doc = read_yaml(text, file)
+    if not isinstance(doc.data, dict) or set(doc.data) != {"objects"} or not isinstance(
+            doc.data["objects"], dict):
+        raise SpecError([Diagnostic("a scene file is a mapping with one key, 'objects' "
+                                    "(name -> object, as in a spec)", doc.span_at(()))],
+                        {file: text})
+    out, seen, diags = [], {}, []
+    for name, raw in doc.data["objects"].items():
+        try:
+            decl = ObjectDecl.model_validate(raw)
+        except ValidationError as e:
+            for err in e.errors():
+                err = {**err, "loc": ("objects", name, *err["loc"])}
+                diags.append(pydantic_diagnostic(doc, err))
+            continue
+        kps: dict[int, str] = {}
+        for kp in decl.keypoints:
+            if kp.startswith("kp") and kp[2:].isdigit():
+                i = int(kp[2:])
+                where = doc.key_span_at(("objects", name, "keypoints", kp))
+                if i >= num_keypoints:
+                    diags.append(Diagnostic(f"keypoint '{kp}': the program has only "
+                                            f"{num_keypoints} keypoints", where))
+                elif i in seen:
+                    diags.append(Diagnostic(f"keypoint {i} is in both '{seen[i]}' and "
+                                            f"'{name}'", where))
+                else:
+                    seen[i] = name
+                    kps[i] = kp
+        out.append(SceneObject(name, decl.model_dump(exclude_defaults=True), kps))
+    if diags:
+        raise SpecError(diags, {file: text})
+    return out, text
+
+
+# ----------------------------------------------------------------------------- scene
+
+def _groups(meta: Metadata, placed: dict[int, str]) -> tuple[list[set[int]], list[str]]:
+    """Rigid groups of keypoints that are not in the scene file, and notes on inferences.
+
+    The grasp/release lists imply one rigid object when a stage releases keypoint j while
+    the arm holds keypoint g != j (ReKep may only release what it grasped)."""
+    parent = list(range(meta.num_keypoints))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    notes, held = [], -1
+    for s in range(meta.num_stages):
+        g, r = meta.grasp[s], meta.release[s]
+        if g != -1:
+            if held != -1:
+                raise _meta_error(meta, f"stage {s + 1} grasps keypoint {g} while keypoint "
+                                        f"{held} is still held (ReKep grasps one object at "
+                                        "a time)", "grasp_keypoints")
+            held = g
+        if r != -1:
+            if held == -1:
+                raise _meta_error(meta, f"stage {s + 1} releases keypoint {r}, but nothing is "
+                                        "held then", "release_keypoints")
+            if r != held and find(r) != find(held):
+                if r in placed or held in placed:
+                    if placed.get(r) != placed.get(held):
+                        raise _meta_error(meta, f"stage {s + 1} releases keypoint {r} while "
+                                                f"the arm holds keypoint {held}, and the scene "
+                                                "puts them in different objects",
+                                          "release_keypoints")
+                else:
+                    parent[find(r)] = find(held)
+                    notes.append(f"keypoints {held} and {r} are one rigid object: stage "
+                                 f"{s + 1} releases {r} while holding {held}")
+            held = -1
+    groups: dict[int, set[int]] = {}
+    for i in range(meta.num_keypoints):
+        if i not in placed:
+            groups.setdefault(find(i), set()).add(i)
+    return sorted(groups.values(), key=min), notes
+
+
+def _meta_error(meta: Metadata, message: str, key: str) -> SpecError:
+    text = Path(meta.file).read_text(encoding="utf-8-sig") if Path(meta.file).exists() else ""
+    line, col = _locate(text, f'"{key}"')
+    return SpecError([Diagnostic(message, Span(meta.file, line, col))], {meta.file: text})
+
+
+def build_objects(meta: Metadata, scene: Sequence[SceneObject]) -> tuple[list[SceneObject],
+                                                                         list[str]]:
+    """The scene objects: the scene file's, then generated points / rigid groups."""
+    placed = {i: o.name for o in scene for i in o.keypoints}
+    groups, notes = _groups(meta, placed)
+    out = list(scene)
+    for g in groups:
+        first = min(g)
+        origin = meta.positions[first]
+        if len(g) == 1:
+            name, kps = f"kp{first}", {first: "center"}
+            decl: dict[str, Any] = {"shape": "point", "size": POINT_SIZE,
+                                    "position": _round(origin)}
+        else:
+            name = "rigid_" + "_".join(f"kp{i}" for i in sorted(g))
+            kps = {i: f"kp{i}" for i in sorted(g)}
+            decl = {"shape": "point", "size": POINT_SIZE, "position": _round(origin),
+                    "keypoints": {f"kp{i}": _round([meta.positions[i][c] - origin[c]
+                                                    for c in range(3)]) for i in sorted(g)}}
+        out.append(SceneObject(name, decl, kps))
+    return out, notes
+
+
+def _round(v: Sequence[float]) -> list[float]:
+    # metadata positions come from a depth camera: sub-micrometre digits are noise, and
+    # short numbers keep the spec readable
+    return [round(float(c), 6) + 0.0 for c in v]
+
+
+# ----------------------------------------------------------------------------- program
+
+def read_program(directory: Path, meta: Metadata, objects: Sequence[SceneObject],
+                 tolerance: float = 0.0) -> tuple[list[TranslatedFunction], dict[str, str]]:
+    """Translate every stage's constraint files (a missing file means no constraints)."""
+    owner = {i: o for o in objects for i in o.keypoints}
+    ctx = Context(num_keypoints=meta.num_keypoints, keypoint=lambda i: owner[i].ref(i),
+                  holder=lambda i: owner[i].name, tolerance=tolerance)
+    functions, sources = [], {}
+    for stage in range(1, meta.num_stages + 1):
+        for kind in CONSTRAINT_KINDS:
+            path = directory / f"stage{stage}_{kind}_constraints.txt"
+            if not path.exists():
+                continue
+            text = _read(path)
+            sources[str(path)] = text
+            functions.extend(translate_file(text, str(path), stage, kind, ctx))
+    extra = sorted(p.name for p in directory.glob("stage*_constraints.txt")
+                   if not any(p.name == f"stage{s}_{k}_constraints.txt"
+                              for s in range(1, meta.num_stages + 1) for k in CONSTRAINT_KINDS))
+    if extra:
+        raise SpecError([Diagnostic(f"'{extra[0]}' is not a stage of this program "
+                                    f"(num_stages is {meta.num_stages})",
+                                    Span(str(directory / extra[0]), 1, 1))])
+    return functions, sources
+
+
+def segment_stages(meta: Metadata, functions: Sequence[TranslatedFunction],
+                   objects: Sequence[SceneObject]) -> list[Segment]:
+    """Split the stages at every grasp after the first (module docstring)."""
+    owner = {i: o for o in objects for i in o.keypoints}
+    bounds: list[list[int]] = []
+    for s in range(1, meta.num_stages + 1):
+        grasps = meta.grasp[s - 1] != -1
+        if not bounds or (grasps and any(meta.grasp[t - 1] != -1 for t in bounds[-1])):
+            bounds.append([s])
+        else:
+            bounds[-1].append(s)
+    out = []
+    for k, stages in enumerate(bounds, start=1):
+        grasped = [meta.grasp[s - 1] for s in stages if meta.grasp[s - 1] != -1]
+        carries = owner[grasped[0]].name if grasped else None
+        moves = frozenset(i for i, o in owner.items() if o.name == carries) if carries \
+            else frozenset()
+        reads = {i for f in functions if f.stage in stages for i in f.keypoints}
+        out.append(Segment(k, tuple(stages), carries, moves, frozenset(reads) | moves))
+    names: dict[str, int] = {}
+    named = []
+    for seg in out:
+        base = f"move_{seg.carries}" if seg.carries else \
+            f"stages_{seg.stages[0]}_{seg.stages[-1]}" if len(seg.stages) > 1 else \
+            f"stage_{seg.stages[0]}"
+        names[base] = names.get(base, 0) + 1
+        name = base if names[base] == 1 else f"{base}_{names[base]}"
+        named.append(Segment(seg.index, seg.stages, seg.carries, seg.moves, seg.touches, name))
+    return named
+
+
+def depends(a: Segment, b: Segment) -> bool:
+    """Whether ``b`` must wait for ``a``: one moves a keypoint the other reads or moves."""
+    return bool(a.moves & b.touches) or bool(b.moves & a.touches)
+
+
+def chains(segments: Sequence[Segment], agents: int) -> list[tuple[int, ...]]:
+    """Chains of dependent segments (connected components of :func:`depends`), each in
+    program order; one chain of everything when there is one agent."""
+    if agents <= 1:
+        return [tuple(s.index for s in segments)]
+    parent = {s.index: s.index for s in segments}
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i, a in enumerate(segments):
+        for b in segments[i + 1:]:
+            if depends(a, b):
+                parent[find(b.index)] = find(a.index)
+    comps: dict[int, list[int]] = {}
+    for s in segments:
+        comps.setdefault(find(s.index), []).append(s.index)
+    return sorted((tuple(c) for c in comps.values()), key=lambda c: c[0])
+
+
+# ----------------------------------------------------------------------------- agents
+
+def _agents(meta: Metadata, n: int, robot: Robot, dof: Dof) -> dict[str, dict[str, Any]]:
+    pts = meta.positions
+    cx = sum(p[0] for p in pts) / len(pts)
+    cy = sum(p[1] for p in pts) / len(pts)
+    zmin = min(p[2] for p in pts)
+    zmax = max(p[2] for p in pts)
+    out: dict[str, dict[str, Any]] = {}
+    for i in range(n):
+        name = f"arm{i + 1}" if n > 1 else "arm"
+        if robot == "point":
+            y = cy + POINT_SPACING * (i - (n - 1) / 2)
+            start = [cx, y, zmax + START_CLEARANCE]
+            decl = {"kind": "point", "base": _round([cx, y, zmin]), "start": _round(start)}
+        else:
+            y = cy + UR5E_SPACING * (i - (n - 1) / 2)
+            base = [cx - UR5E_SETBACK, y, zmin]
+            decl = {"kind": "ur5e", "base": _round(base),
+                    "start": _round([cx - UR5E_SETBACK / 2, y, zmax + START_CLEARANCE])}
+        if dof != "xyz":
+            decl["dof"] = dof
+        out[name] = decl
+    return out
+
+
+# ----------------------------------------------------------------------------- spec
+
+def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
+                 scene: str | Path | None = None, dof: Dof | None = None,
+                 task: str | None = None, tolerance: float = DEFAULT_TOLERANCE
+                 ) -> ImportResult:
+    """Translate the ReKep program in ``directory`` into a spec (module docstring).
+
+    ``agents`` point or UR5e arms (``robot``) are declared; ``scene`` is an optional YAML of
+    objects overriding the generated ones; ``dof`` defaults to ``pose`` when a grasped
+    object has several keypoints (so the arm can turn it) and to ``xyz`` otherwise. Each
+    cost ``c`` becomes the relation ``c <= tolerance``.
+    Raises :class:`SpecError` with file, line and column for anything it cannot translate.
+    """
+    directory = Path(directory)
+    if agents < 1:
+        raise SpecError([Diagnostic("--agents must be at least 1", None)])
+    if not (math.isfinite(tolerance) and tolerance >= 0):
+        raise SpecError([Diagnostic("--tolerance must be a finite number >= 0", None)])
+    if not directory.is_dir():
+        raise SpecError([Diagnostic(f"'{directory}' is not a directory",
+                                    Span(str(directory), 1, 1),
+                                    "give a ReKep task directory with metadata.json")])
+    meta, meta_text = read_metadata(directory / "metadata.json")
+    sources = {meta.file: meta_text}
+    scene_objects: list[SceneObject] = []
+    if scene is not None:
+        scene_objects, scene_text = read_scene(Path(scene), meta.num_keypoints)
+        sources[str(scene)] = scene_text
+    objects, notes = build_objects(meta, scene_objects)
+    functions, texts = read_program(directory, meta, objects, tolerance)
+    sources.update(texts)
+    segments = segment_stages(meta, functions, objects)
+    groups = chains(segments, agents)
+    owner = {i: o for o in objects for i in o.keypoints}
+    if dof is None:
+        rigid = any(len([i for i in owner if owner[i].name == s.carries]) > 1
+                    for s in segments if s.carries)
+        dof = "pose" if rigid else "xyz"
+    for o in scene_objects:
+        if not o.keypoints:
+            notes.append(f"scene object '{o.name}' holds no ReKep keypoint (kp<i>); it is "
+                         "kept as scenery")
+
+    by_index = {s.index: s for s in segments}
+    actions, plan = [], []
+    variable = {}
+    for c, chain in enumerate(groups, start=1):
+        for k in chain:
+            variable[k] = "?a" if len(groups) == 1 else f"?a{c}"
+    for chain in groups:
+        previous = None
+        for k in chain:
+            seg = by_index[k]
+            actions.append(_action(seg, meta, functions, owner))
+            step: dict[str, Any] = {"id": seg.name, "action": seg.name,
+                                    "args": [variable[k]]}
+            if previous is not None:
+                step["after"] = [previous]
+            plan.append(step)
+            previous = seg.name
+    success = []
+    for seg in segments:
+        last = seg.stages[-1]
+        success.extend(f.relation for f in functions
+                       if f.stage == last and f.kind == "subgoal" and not f.uses_end_effector)
+    name = task or _task_name(directory)
+    data: dict[str, Any] = {
+        "task": name,
+        "description": f"Imported from the ReKep program {directory.name} "
+                       f"({meta.num_stages} stages, {meta.num_keypoints} keypoints).",
+        "agents": _agents(meta, agents, robot, dof),
+        "objects": {o.name: o.decl for o in objects},
+        "actions": actions,
+        "plan": plan,
+        "success": success,
+    }
+    try:
+        spec = TaskSpec.model_validate(data)
+    except ValidationError as e:  # the scene or metadata gave something the spec rejects
+        raise SpecError([Diagnostic(f"the imported spec is invalid: {err['msg']} at "
+                                    f"{'.'.join(str(p) for p in err['loc'])}", None)
+                         for err in e.errors()]) from None
+    return ImportResult(spec, meta, tuple(functions), tuple(objects), tuple(segments),
+                        tuple(groups), tuple(notes), sources)
+
+
+def _task_name(directory: Path) -> str:
+    raw = directory.resolve().name
+    name = "".join(c if c.isalnum() or c == "_" else "_" for c in raw).strip("_") or "task"
+    return f"rekep_{name}"
+
+
+def _action(seg: Segment, meta: Metadata, functions: Sequence[TranslatedFunction],
+            owner: dict[int, SceneObject]) -> dict[str, Any]:
+    stages = []
+    docs = []
+    for s in seg.stages:
+        mine = [f for f in functions if f.stage == s]
+        stage: dict[str, Any] = {
+            "name": f"stage{s}",
+            "agents": ["?a"],
+            "waypoint": [f.relation for f in mine if f.kind == "subgoal"],
+            "path": [f.relation for f in mine if f.kind == "path"],
+        }
+        if meta.grasp[s - 1] != -1:
+            stage["grasp"] = [owner[meta.grasp[s - 1]].name]
+        if meta.release[s - 1] != -1:
+            stage["release"] = [owner[meta.release[s - 1]].name]
+        stages.append({k: v for k, v in stage.items() if v})
+        said = [f.doc for f in mine if f.doc and f.kind == "subgoal"]
+        if said:
+            docs.append(f"stage {s}: " + " ".join(said))
+    head = (f"ReKep stages {seg.stages[0]}-{seg.stages[-1]}" if len(seg.stages) > 1
+            else f"ReKep stage {seg.stages[0]}")
+    if seg.carries:
+        head += f", carrying {seg.carries}"
+    return {"name": seg.name, "params": ["?a: agent"], "stages": stages,
+            "doc": head + (". " + " ".join(docs) if docs else ".")}
