@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -45,6 +46,7 @@ log = logging.getLogger(__name__)
 
 AXES = ("roll", "pitch", "yaw")
 REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
+HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
 
@@ -83,6 +85,49 @@ class _Hold:
     local: np.ndarray  # (3,) keypoint in the agent's tool frame at grasp time
 
 
+class _PlanOrderedGoc(Goc):
+    """A Goc whose topological order breaks ties by plan order (the order the compiler
+    inserted the nodes) instead of by node name, so an agent with several steps finishes
+    one before it starts the next ("red_on_blue" before "green_on_red", not alphabetical)."""
+
+    @property
+    def nodes(self) -> list[str]:
+        index = {n: i for i, n in enumerate(self.graph.nodes)}
+        return list(nx.lexicographical_topological_sort(self.graph, key=index.__getitem__))
+
+
+def plan_ordered(goc: Goc) -> Goc:
+    """``goc`` with its node order following the plan (see :class:`_PlanOrderedGoc`)."""
+    return _PlanOrderedGoc(**{f.name: getattr(goc, f.name) for f in dataclasses.fields(goc)})
+
+
+def one_in_hand(goc: Goc, remaining: frozenset[str], assignment: dict[str, str]) -> bool:
+    """Whether no agent holds two objects at once under ``assignment``: along every agent's
+    node order (done nodes first), each grasp interval closes before its next one opens."""
+    order = [n for n in goc.nodes if n in remaining]
+    for agent in goc.agent_names:
+        position = {}
+        for n in order:
+            if agent in {assignment.get(r.name) if r.slot else r.name
+                         for r in goc.node(n).agents}:
+                position[n] = len(position)
+        spans = []
+        for m in goc.manipulations:
+            if m.grasp not in remaining and m.release is not None and \
+                    m.release not in remaining:
+                continue  # finished
+            if agent not in {assignment.get(r.name) if r.slot else r.name for r in m.agents}:
+                continue
+            start = position.get(m.grasp, -1) if m.grasp in remaining else -1
+            end = math.inf if m.release is None or m.release not in position else \
+                position[m.release]
+            spans.append((start, end))
+        spans.sort()
+        if any(b[0] < a[1] for a, b in zip(spans, spans[1:], strict=False)):
+            return False
+    return True
+
+
 def linearise(goc: Goc) -> Goc:
     """The sequence baseline's graph: the GoC forced into one total (topological) order."""
     g = nx.DiGraph(goc.graph)
@@ -101,6 +146,7 @@ class Controller:
 
     def __init__(self, goc: Goc, planner: str | None = None):
         self.planner = planner or goc.settings.planner
+        goc = plan_ordered(goc)
         self.goc = linearise(goc) if self.planner == "sequence" else goc
         self.settings = goc.settings
         s = self.settings
@@ -363,7 +409,11 @@ class Controller:
         count = self.settings.candidates if reassess else 1
         problem = AssignmentProblem(self.goc, remaining, free, fixed, eligible,
                                     self._anchors(q0) if free else {}, positions)
-        cands = candidates(problem, incumbent if len(incumbent) == len(needed) else None, count)
+        cands = candidates(problem, incumbent if len(incumbent) == len(needed) else None,
+                           max(count, HAND_SEARCH) if reassess else count)
+        # one object in hand at a time: drop assignments whose agent sequence grasps again
+        # before releasing (kept only if nothing else is left)
+        cands = ([c for c in cands if one_in_hand(self.goc, remaining, c)] or cands)[:count]
         self._changed = False
         best: WaypointResult | None = None
         inc_result: WaypointResult | None = None
@@ -424,6 +474,9 @@ class Controller:
                 index[i] = len(knots)
                 knots.append(point)
                 prev = point
+            if not knots and a not in self.disabled:
+                # an agent without work goes back to its start, out of the others' way
+                knots.append(np.concatenate([info.start, np.zeros(3)])[dims])
             knot_of[a] = index
             pts = np.array(knots, float).reshape(-1, len(dims))
             paths.append(AgentPath(a, full[dims], vel[dims], pts, info.max_speed,
