@@ -47,8 +47,9 @@ POINT_SIZE = [0.01]
 START_CLEARANCE = 0.15
 POINT_SPACING = 0.35
 #: UR5e arms: bases this far behind (-x) the keypoints' centroid, this far apart in y (m)
-UR5E_SETBACK = 0.5
-UR5E_SPACING = 0.7
+UR5E_SETBACK = 0.4
+UR5E_SPACING = 0.5
+UR5E_REACH = 0.85  # the spec's default reach, m
 #: a cost c becomes `c <= DEFAULT_TOLERANCE` (see gocmpc.importers.rekep_python)
 DEFAULT_TOLERANCE = 0.01
 
@@ -411,7 +412,8 @@ def chains(segments: Sequence[Segment], agents: int) -> list[tuple[int, ...]]:
 
 # ----------------------------------------------------------------------------- agents
 
-def _agents(meta: Metadata, n: int, robot: Robot, dof: Dof) -> dict[str, dict[str, Any]]:
+def _agents(meta: Metadata, n: int, robot: Robot, dof: Dof
+            ) -> tuple[dict[str, dict[str, Any]], list[str]]:
     pts = meta.positions
     cx = sum(p[0] for p in pts) / len(pts)
     cy = sum(p[1] for p in pts) / len(pts)
@@ -432,7 +434,15 @@ def _agents(meta: Metadata, n: int, robot: Robot, dof: Dof) -> dict[str, dict[st
         if dof != "xyz":
             decl["dof"] = dof
         out[name] = decl
-    return out
+    notes = []
+    if robot == "ur5e":
+        for name, decl in out.items():
+            far = [i for i, p in enumerate(pts)
+                   if math.dist(p, decl["base"]) > UR5E_REACH]
+            if far:
+                notes.append(f"{name} cannot reach keypoint(s) {far}; move its base in the "
+                             "spec")
+    return out, notes
 
 
 # ----------------------------------------------------------------------------- spec
@@ -502,11 +512,13 @@ def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
         success.extend(f.relation for f in functions
                        if f.stage == last and f.kind == "subgoal" and not f.uses_end_effector)
     name = task or _task_name(directory)
+    arms, reach_notes = _agents(meta, agents, robot, dof)
+    notes.extend(reach_notes)
     data: dict[str, Any] = {
         "task": name,
         "description": f"Imported from the ReKep program {directory.name} "
                        f"({meta.num_stages} stages, {meta.num_keypoints} keypoints).",
-        "agents": _agents(meta, agents, robot, dof),
+        "agents": arms,
         "objects": {o.name: o.decl for o in objects},
         "actions": actions,
         "plan": plan,

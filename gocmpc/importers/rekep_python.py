@@ -394,13 +394,12 @@ class _Translator:
         e = b.node.value
         if e == 0.5:
             return Value(a.shape, _call("sqrt", a.node))
-        if e.is_integer() and 1 <= e <= 4:
-            out = a.node
-            for _ in range(int(e) - 1):
-                out = _bin("*", out, a.node)
-            return Value(a.shape, out)
+        if e == 1:
+            return a
+        if e == 2:
+            return Value(a.shape, _bin("*", a.node, a.node))
         raise _Refuse(f"exponent {b.node.value:g} is not supported", node,
-                      "supported exponents: 0.5, 1, 2, 3, 4")
+                      "supported exponents: 0.5, 1, 2")
 
     def dot(self, a: Value, b: Value, node: ast.AST) -> Value:
         if a.shape == () or b.shape == ():
@@ -655,5 +654,5 @@ _CALLS: dict[str, Callable] = {
 }
 _ARITY: dict[str, set[int]] = {name: {1} for name in _CALLS}
 _ARITY.update({"np.dot": {2}, "np.cross": {2}, "np.clip": {3}, "np.maximum": {2},
-               "np.minimum": {2}, "max": {1, 2, 3}, "min": {1, 2, 3}})
+               "np.minimum": {2}, "max": set(range(1, 9)), "min": set(range(1, 9))})
 _KWARGS: dict[str, set[str]] = {"np.mean": {"axis"}}
