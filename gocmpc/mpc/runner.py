@@ -119,8 +119,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 on_cycle(obs, result)
             if result.done:
                 completion = obs.time
-                success = controller.satisfied(goc.success, obs)
-                reason = "success" if success else "graph done but the success test fails"
+                success, reason = _judge(controller, goc, backend, obs)
                 break
             backend.command(result.commands)
             pending = _fire(backend, pending, obs.time, fired_events)
@@ -134,6 +133,22 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     return EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
                          success, reason, len(cycle_times), cycle_times, sub, path,
                          completion, events)
+
+
+def _judge(controller: Controller, goc: Goc, backend, obs: Observation) -> tuple[bool, str]:
+    """Success and its reason once the graph is done. A simulator with ``settle`` (PyBullet)
+    first lets physics run on and is judged on its ground truth, and must be ``at_rest``:
+    a tower must still stand, not only have stood while the controller looked."""
+    settle = getattr(backend, "settle", None)
+    if settle is not None:
+        obs = settle()
+        controller.keypoints.update(obs.keypoints)
+    if not controller.satisfied(goc.success, obs):
+        return False, "graph done but the success test fails"
+    at_rest = getattr(backend, "at_rest", None)
+    if at_rest is not None and not at_rest():
+        return False, "objects still moving after the run settled"
+    return True, "success"
 
 
 def _fire(backend, pending: list[Disturbance], now: float,
