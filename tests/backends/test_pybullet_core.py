@@ -148,7 +148,8 @@ def test_agent_follows_straight_line(backend, kind):
 
 
 def test_ur5e_follows_yaw_command(backend):
-    backend.start(Scene((agent("ur5e", start=(0.0, 0.0, 0.25)),), (), 0))
+    info = AgentInfo("a", "ur5e", ARM_BASE, "xyz_yaw", (0.0, 0.0, 0.25), 0.5, 2.0, 0.85)
+    backend.start(Scene((info,), (), 0))
     start = backend.observe().agents["a"].position
     n = 10
     angles = np.zeros((n, 3))

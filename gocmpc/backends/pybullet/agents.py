@@ -10,6 +10,16 @@ body pulled along its Cartesian plan by a fixed constraint to the world.
 A knot the arm cannot reach (no IK solution within the joint limits, or one that would need a
 jump of more than ``MAX_KNOT_JUMP`` in some joint, i.e. a configuration flip) ends the plan:
 the arm holds the last reachable knot and the command is reported as unreachable.
+
+Two things are enforced on every command before planning, as a real arm's driver would:
+
+* angles the agent's ``dof`` does not control are held at neutral (gripper down, yaw 0). The
+  controller sends back the measured angles for those axes, so without this every tracking
+  error would be re-commanded and the tool orientation would drift without bound;
+* the tool never goes below ``floor``, the lowest TCP height at which nothing the agent
+  carries (its finger tips, a held object) is pushed into the table top (z = 0). The backend
+  sets ``floor`` on grasp and release; a command that needed it is counted in
+  ``floor_clamps``.
 """
 
 from __future__ import annotations
@@ -49,6 +59,10 @@ POSITION_GAIN = 1.0
 VELOCITY_GAIN = 1.0
 #: force of the constraint that carries a point gripper, N
 POINT_FORCE = 500.0
+#: how far the finger tips reach below the TCP, m (URDF: fingers end 0.02 m past the TCP)
+FINGER_TIP_DEPTH = 0.02
+#: clearance kept between whatever the tool carries and the table top, m
+TABLE_CLEARANCE = 0.001
 
 
 def data_path(name: str) -> str:
@@ -71,6 +85,22 @@ class SimAgent:
         self.body = -1
         self.tcp_link = -1
         self.fingers: tuple[int, ...] = ()
+        self.floor = FINGER_TIP_DEPTH + TABLE_CLEARANCE
+        self.floor_clamps = 0
+        free = [i for i, axis in enumerate(("roll", "pitch", "yaw")) if axis not in info.angles]
+        self._fixed_axes = np.array(free, dtype=int)
+
+    def _sanitise(self, command: AgentCommand) -> tuple[np.ndarray, np.ndarray]:
+        """Checked (H, 3) positions and angles with the uncontrolled angles held at neutral
+        and the TCP kept at or above ``floor`` (see the module docstring)."""
+        pos, ang = _check_command(self.info.name, command)
+        ang = ang.copy()
+        ang[:, self._fixed_axes] = 0.0
+        if np.any(pos[:, 2] < self.floor):
+            pos = pos.copy()
+            pos[:, 2] = np.maximum(pos[:, 2], self.floor)
+            self.floor_clamps += 1
+        return pos, ang
 
     def _find_joints(self) -> None:
         names = {self.pb.getJointInfo(self.body, j)[1].decode(): j
@@ -178,7 +208,7 @@ class UR5eAgent(SimAgent):
         return np.array([s[0] for s in self.pb.getJointStates(self.body, self.arm)])
 
     def plan(self, command: AgentCommand, now: float) -> bool:
-        pos, ang = _check_command(self.info.name, command)
+        pos, ang = self._sanitise(command)
         q = self.joints()
         knots = [q]
         reachable = True
@@ -231,7 +261,7 @@ class PointAgent(SimAgent):
         self._knots = np.concatenate([start, np.zeros(3)])[None, :]
 
     def plan(self, command: AgentCommand, now: float) -> bool:
-        pos, ang = _check_command(self.info.name, command)
+        pos, ang = self._sanitise(command)
         p, r = self.tcp_pose()
         first = np.concatenate([p, relative_angles(r)])
         # unwrap the commanded angles next to the current ones so interpolation is short

@@ -14,6 +14,12 @@ snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at 
 ``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
 gripper; ``disable`` freezes an agent, which then ignores commands.
 
+Agents do not collide with each other unless ``agent_collisions=True``: the controller keeps
+only the end-effectors ``min_agent_distance`` apart, so two arms reaching for neighbouring
+blocks can clip each other's wrists, and a jammed arm would stall the run. Arm-object and
+arm-table contact is simulated. ``agent_overlap_cycles`` counts the ``advance`` calls after
+which two agents' links interpenetrated, so a run reports how often the shortcut mattered.
+
 Keypoints come from ground truth (``camera=False``) or from depth + segmentation images
 (:mod:`.camera`), then optionally get Gaussian noise (``noise_std``, m) and dropout (a dropped
 keypoint is absent from the map this cycle).
@@ -21,6 +27,7 @@ keypoint is absent from the map this cycle).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -31,7 +38,12 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from gocmpc.backends.base import AgentCommand, DisturbanceAction, Observation
-from gocmpc.backends.pybullet.agents import SimAgent, make_agent
+from gocmpc.backends.pybullet.agents import (
+    FINGER_TIP_DEPTH,
+    TABLE_CLEARANCE,
+    SimAgent,
+    make_agent,
+)
 from gocmpc.backends.pybullet.camera import CameraTracker
 from gocmpc.backends.pybullet.cloth import Cloth, load_cloth
 from gocmpc.backends.pybullet.kinematics import matrix_to_rpy
@@ -48,6 +60,10 @@ GRASP_FORCE = 200.0
 #: knock speed when the disturbance gives no velocity, m/s
 KNOCK_SPEED = 0.6
 TABLE_HALF = (1.5, 1.5, 0.02)
+#: how long a finished run is left to settle before it is judged, s
+SETTLE_TIME = 1.0
+#: an object slower than this is at rest, m/s
+REST_SPEED = 0.01
 
 
 @dataclass
@@ -84,7 +100,7 @@ class PyBulletBackend:
 
     def __init__(self, gui: bool = False, camera: bool = False, time_step: float = 1 / 240,
                  noise_std: float = 0.0, dropout: float = 0.0, seed: int = 0,
-                 grasp_tolerance: float = 0.03):
+                 grasp_tolerance: float = 0.03, agent_collisions: bool = False):
         if not (math.isfinite(time_step) and time_step > 0):
             raise BackendError(f"time_step must be a positive number of seconds, got {time_step}")
         if not (math.isfinite(noise_std) and noise_std >= 0):
@@ -100,6 +116,8 @@ class PyBulletBackend:
         self.dropout = float(dropout)
         self.seed = seed
         self.grasp_tolerance = float(grasp_tolerance)
+        self.agent_collisions = bool(agent_collisions)
+        self.agent_overlap_cycles = 0
         self.unreachable_count: dict[str, int] = {}
         self._pb: bullet_client.BulletClient | None = None
         self._rng = np.random.default_rng(seed)
@@ -130,6 +148,9 @@ class PyBulletBackend:
                 raise BackendError(f"two agents are named {info.name!r}")
             self._agents[info.name] = make_agent(pb, info)
         self.unreachable_count = {name: 0 for name in self._agents}
+        self.agent_overlap_cycles = 0
+        if not self.agent_collisions:
+            self._separate_agents(pb)
         self._objects = {}
         for obj in scene.objects:
             if obj.name in self._objects:
@@ -191,6 +212,8 @@ class PyBulletBackend:
                 agent.apply(target_time)
             pb.stepSimulation()
             self._time = target_time
+        if not self.agent_collisions and self._agents_overlap(pb):
+            self.agent_overlap_cycles += 1
 
     def disturb(self, action: DisturbanceAction) -> None:
         pb = self._require()
@@ -238,6 +261,28 @@ class PyBulletBackend:
                 pass
             self._pb = None
 
+    # --- judging a run -----------------------------------------------------------------------
+
+    def settle(self, duration: float = SETTLE_TIME) -> Observation:
+        """Let physics run ``duration`` s with every agent holding still, then observe the
+        ground truth (no camera, noise or dropout): what a run is judged on, so a tower that
+        only stood while the controller looked at it fails."""
+        for agent in self._agents.values():
+            agent.hold(self._time)
+        self.advance(duration)
+        obs = self.observe()
+        return dataclasses.replace(obs, keypoints=self.true_keypoints())
+
+    def at_rest(self, speed: float = REST_SPEED) -> bool:
+        """Whether every free rigid object moves slower than ``speed`` m/s."""
+        pb = self._require()
+        for obj in self._objects.values():
+            if obj.geometry is None or obj.info.fixed:
+                continue
+            if float(np.linalg.norm(pb.getBaseVelocity(obj.body)[0])) > speed:
+                return False
+        return True
+
     # --- simulation truth, for tests and logging ----------------------------------------------
 
     def true_keypoints(self) -> dict[str, np.ndarray]:
@@ -264,6 +309,11 @@ class PyBulletBackend:
         if obj is None or obj.cloth is None:
             raise BackendError(f"no cloth named {name!r}")
         return obj.cloth.nodes()
+
+    @property
+    def floor_clamps(self) -> dict[str, int]:
+        """Per agent, how many commands went below the table floor and were raised to it."""
+        return {name: a.floor_clamps for name, a in self._agents.items()}
 
     def holder(self, name: str) -> str | None:
         """The agent holding object ``name``, if any."""
@@ -303,6 +353,20 @@ class PyBulletBackend:
         body = pb.createMultiBody(0, col, vis, basePosition=[0, 0, -TABLE_HALF[2]])
         pb.changeDynamics(body, -1, lateralFriction=0.8)
         return body
+
+    def _separate_agents(self, pb) -> None:
+        """No contact between the links of different agents (see the module doc)."""
+        agents = list(self._agents.values())
+        for i, a in enumerate(agents):
+            for b in agents[i + 1:]:
+                for la in range(-1, pb.getNumJoints(a.body)):
+                    for lb in range(-1, pb.getNumJoints(b.body)):
+                        pb.setCollisionFilterPair(a.body, b.body, la, lb, 0)
+
+    def _agents_overlap(self, pb) -> bool:
+        agents = list(self._agents.values())
+        return any(pb.getClosestPoints(a.body, b.body, 0.0)
+                   for i, a in enumerate(agents) for b in agents[i + 1:])
 
     def _separate_cloth_from_agents(self, pb) -> None:
         """No contact between cloth and agents: cloth is handled by anchors only.
@@ -374,6 +438,9 @@ class PyBulletBackend:
                 parentFrameOrientation=_quat(pb, rel_rot))
             pb.changeConstraint(cid, maxForce=GRASP_FORCE)
             keys = tuple(obj.info.keypoint_keys())
+            # the tool may not go lower than would press the held object into the table
+            lowest = pos[2] - float((np.abs(r) @ obj.geometry.half_extents)[2])
+            agent.floor = max(FINGER_TIP_DEPTH, tcp[2] - lowest) + TABLE_CLEARANCE
         self._grasps[name] = Grasp(obj.name, cid, keys)
         log.info("agent %s grasped %s (%s)", name, obj.name, ", ".join(keys) or "no keypoint")
 
@@ -382,6 +449,7 @@ class PyBulletBackend:
         self._release(name)
 
     def _release(self, name: str) -> None:
+        self._agents[name].floor = FINGER_TIP_DEPTH + TABLE_CLEARANCE
         grasp = self._grasps.pop(name, None)
         if grasp is not None:
             self._pb.removeConstraint(grasp.constraint)
