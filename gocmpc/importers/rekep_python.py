@@ -330,7 +330,7 @@ class _Translator:
             case ast.UnaryOp(op=ast.UAdd(), operand=operand):
                 return self.array(operand)
             case ast.BinOp(left=left, op=op, right=right):
-                return self.binop(op, self.value(left), self.value(right), node)
+                return self.binop(op, self.array(left), self.array(right), node)
             case ast.List(elts=elts) | ast.Tuple(elts=elts):
                 return self.sequence(elts, node)
             case ast.Subscript():
