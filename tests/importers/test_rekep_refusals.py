@@ -53,7 +53,7 @@ CASES = [
      "would change the keypoints (or end_effector) array in place", 3, 5),
     (HEAD + "    a, b = 1.0, 2.0\n    return a\n", "only `name = expression`", 2, 5),
     (HEAD + "    return keypoints[0] - keypoints[[1, 2]]\n", "set of 2 points cannot be used",
-     2, 12),
+     2, 27),
     (HEAD + "    return np.dot(keypoints[0], [1.0, 2.0])\n", "dot of a 3-vector and a 2-vector",
      2, 12),
     (HEAD + "    return 'cost'\n", "constant 'cost' is not supported", 2, 12),
