@@ -14,11 +14,13 @@ snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at 
 ``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
 gripper; ``disable`` freezes an agent, which then ignores commands.
 
-Agents do not collide with each other unless ``agent_collisions=True``: the controller keeps
-only the end-effectors ``min_agent_distance`` apart, so two arms reaching for neighbouring
-blocks can clip each other's wrists, and a jammed arm would stall the run. Arm-object and
-arm-table contact is simulated. ``agent_overlap_cycles`` counts the ``advance`` calls after
-which two agents' links interpenetrated, so a run reports how often the shortcut mattered.
+Agents, and the objects they hold, do not collide with other agents unless
+``agent_collisions=True``: the controller keeps only the end-effectors ``min_agent_distance``
+apart, so two arms reaching for neighbouring blocks can clip each other's wrists, a carried
+block can brush the other arm's elbow, and a jammed arm would stall the run. Contact of
+agents with free objects and the table is simulated. ``agent_overlap_cycles`` counts the
+``advance`` calls after which an agent (or what it holds) interpenetrated another agent, so
+a run reports how often the shortcut mattered.
 
 Keypoints come from ground truth (``camera=False``) or from depth + segmentation images
 (:mod:`.camera`), then optionally get Gaussian noise (``noise_std``, m) and dropout (a dropped
@@ -365,8 +367,23 @@ class PyBulletBackend:
 
     def _agents_overlap(self, pb) -> bool:
         agents = list(self._agents.values())
-        return any(pb.getClosestPoints(a.body, b.body, 0.0)
-                   for i, a in enumerate(agents) for b in agents[i + 1:])
+        if any(pb.getClosestPoints(a.body, b.body, 0.0)
+               for i, a in enumerate(agents) for b in agents[i + 1:]):
+            return True
+        return any(pb.getClosestPoints(self._objects[g.object].body, a.body, 0.0)
+                   for holder, g in self._grasps.items() for name, a in self._agents.items()
+                   if name != holder and self._objects[g.object].cloth is None)
+
+    def _collide_with_other_agents(self, obj: SimObject, holder: str, enable: bool) -> None:
+        """Switch contact between a held rigid object and every agent but its holder."""
+        if self.agent_collisions or obj.cloth is not None:
+            return
+        pb = self._pb
+        for name, agent in self._agents.items():
+            if name == holder:
+                continue
+            for link in range(-1, pb.getNumJoints(agent.body)):
+                pb.setCollisionFilterPair(obj.body, agent.body, -1, link, int(enable))
 
     def _separate_cloth_from_agents(self, pb) -> None:
         """No contact between cloth and agents: cloth is handled by anchors only.
@@ -442,6 +459,7 @@ class PyBulletBackend:
             lowest = pos[2] - float((np.abs(r) @ obj.geometry.half_extents)[2])
             agent.floor = max(FINGER_TIP_DEPTH, tcp[2] - lowest) + TABLE_CLEARANCE
         self._grasps[name] = Grasp(obj.name, cid, keys)
+        self._collide_with_other_agents(obj, name, False)
         log.info("agent %s grasped %s (%s)", name, obj.name, ", ".join(keys) or "no keypoint")
 
     def _open_gripper(self, name: str) -> None:
@@ -453,6 +471,7 @@ class PyBulletBackend:
         grasp = self._grasps.pop(name, None)
         if grasp is not None:
             self._pb.removeConstraint(grasp.constraint)
+            self._collide_with_other_agents(self._objects[grasp.object], name, True)
 
     def _knock(self, obj: SimObject, holder: str | None, velocity: np.ndarray | None) -> None:
         pb = self._pb
