@@ -27,11 +27,33 @@ crossing references flip their normal at the crossing, which would demand that t
 swap sides within one step; the plan's geometry is always consistent with the state, and
 ``n . (x_i - x_j) >= d`` implies ``|x_i - x_j| >= d`` (the pair constraint is conservative).
 
-If the hard QP is infeasible (a start outside the box, agents already too close), a second
-QP with heavily penalised slacks on the position-type constraints (box, reach, pairs) is
-solved and reported as SOLVED_INACCURATE; if that fails too, a braking plan is returned with
-status FAILED. Inactive agents are held at x0 exactly (their limits are not imposed; other
-agents still keep their distance from them). Results are always finite.
+Decomposition (``decompose=True``, the default). The cost is a sum over *columns* (one agent,
+one axis, all H steps) with the same H x H Hessian ``Q`` for every column, and every
+constraint except reach (the three position axes of one agent) and pairs (two agents) acts on
+one column. So the QP splits exactly into blocks: each agent's angle axes, and the position
+axes of each group of agents joined by pair rows. Solving it:
+
+1. the unconstrained optimum of every column is one product with the precomputed ``Q^-1``;
+   a block whose unconstrained optimum satisfies all its rows *is* its constrained optimum;
+2. a pair enters the QP only if it is close: its linearised separation is below
+   ``min_distance + pair_margin`` at the current positions, on the warm start or on the
+   unconstrained optimum. Close pairs of active agents merge their agents into one block;
+   a pair with an inactive (pinned) agent becomes a half-space of the active one;
+3. the remaining blocks are small proxsuite QPs (dense, or sparse above ``dense_max``
+   variables), warm-started from the shifted previous plan and from the block's previous
+   duals shifted by one step;
+4. every left-out pair row is checked on the combined plan; a violated one is added (its
+   blocks merge) and only the changed blocks are solved again. The final plan is optimal
+   for a relaxation (fewer pair rows) and feasible for the full QP, hence optimal for it.
+
+``decompose=False`` solves the whole QP as one block (the reference for the decomposed path).
+
+If a block's hard QP is infeasible (a start outside the box, agents already too close), a
+second QP with heavily penalised slacks on that block's position-type constraints (box,
+reach, pairs) is solved and the plan is reported as SOLVED_INACCURATE; if that fails too, a
+braking plan is returned with status FAILED. Inactive agents are held at x0 exactly (their
+limits are not imposed; other agents still keep their distance from them). Results are
+always finite.
 """
 
 from __future__ import annotations
@@ -43,6 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import proxsuite
+import scipy.sparse as sparse
 
 from gocmpc.errors import SolverError
 from gocmpc.solvers.status import SolveStatus, from_proxqp
@@ -51,6 +74,13 @@ log = logging.getLogger(__name__)
 
 _PROXQP = proxsuite.proxqp
 _SQRT3 = math.sqrt(3.0)
+# A closed-form (unconstrained) block is accepted when no row is off by more than this.
+_FREE_TOL = 1e-9
+# A left-out pair row counts as violated (and is added to the QP) beyond this, m.
+_PAIR_TOL = 1e-6
+# A QP answer is accepted when no row or bound is off by more than this.
+_ACCEPT_TOL = 1e-6  # rows are scaled to position differences (see _build)
+_MAX_WORKSPACES = 256
 
 
 @dataclass(frozen=True)
@@ -87,7 +117,8 @@ class HorizonWeights:
 class HorizonResult:
     """Plan for steps 1..H: positions (M, H, d) at t = k dt and velocities (M, H, d) over
     ``[(k-1) dt, k dt]``; ``max_violation`` is the largest position-type constraint
-    violation of the plan (m, > 0 only when relaxed or failed)."""
+    violation of the plan (m, > 0 only when relaxed or failed). ``qp_solves`` counts the
+    proxsuite QPs solved (blocks whose unconstrained optimum was feasible need none)."""
 
     status: SolveStatus
     positions: np.ndarray
@@ -96,6 +127,78 @@ class HorizonResult:
     iterations: int
     max_violation: float = 0.0
     message: str = ""
+    qp_solves: int = 0
+
+
+@dataclass
+class _Data:
+    """Everything one solve needs, as arrays over (agent, step, axis); solver-internal.
+
+    Shapes: x0, v0 (M, d); reference, grad, free, speed, accel, v_off, a_off, warm (M, H, d);
+    lower, upper (M, 3); reach_normal (M, H, 3), reach_upper (M, H), reach_on (M, H);
+    pair_normal (P, H, 3), pair_on (P,).
+    """
+
+    x0: np.ndarray
+    v0: np.ndarray
+    reference: np.ndarray
+    active: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    max_accel: np.ndarray
+    grad: np.ndarray
+    free: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    v_off: np.ndarray
+    a_off: np.ndarray
+    warm: np.ndarray
+    reach_normal: np.ndarray
+    reach_upper: np.ndarray
+    reach_on: np.ndarray
+    pair_normal: np.ndarray
+    pair_on: np.ndarray
+    min_distance: float
+    free_columns: np.ndarray | None = None  # (M, d) column rows hold on the free optimum
+    free_reach: np.ndarray | None = None  # (M,) reach rows hold on the free optimum
+
+
+@dataclass(frozen=True)
+class _Block:
+    """A separable part of the QP: ``agents`` x ``axes`` columns, the pair rows among the
+    agents (``pairs``) and half-spaces from pairs with a pinned agent (``obstacles``)."""
+
+    agents: tuple[int, ...]
+    axes: tuple[int, ...]
+    pairs: tuple[int, ...] = ()
+    obstacles: tuple[int, ...] = ()
+
+    @property
+    def has_positions(self) -> bool:
+        return self.axes[:3] == (0, 1, 2)
+
+
+@dataclass
+class _Built:
+    """One block's QP data (rows ordered speed, accel, reach, pairs); solver-internal.
+
+    ``var`` (n,) are the block's entries of the flat z; ``position`` (n,) marks the active
+    agents' position variables (the ones the relaxed QP may push outside the box).
+    """
+
+    key: tuple
+    var: np.ndarray
+    hess: np.ndarray | sparse.csc_matrix
+    grad: np.ndarray
+    rows: np.ndarray | sparse.csc_matrix
+    lo: np.ndarray
+    hi: np.ndarray
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    n_reach: int
+    n_pair: int
+    position: np.ndarray
+    is_sparse: bool
 
 
 def _difference_matrix(steps: int) -> np.ndarray:
@@ -103,15 +206,42 @@ def _difference_matrix(steps: int) -> np.ndarray:
     return np.eye(steps) - np.eye(steps, k=-1)
 
 
+@dataclass
+class _Workspace:
+    """A proxsuite QP kept between solves of the same block (sizes (n, n_in))."""
+
+    qp: object
+    sizes: tuple[int, int]
+    initialised: bool = False
+
+
+class _UnionFind:
+    def __init__(self, n: int):
+        self.parent = list(range(n))
+
+    def find(self, i: int) -> int:
+        while self.parent[i] != i:
+            self.parent[i] = self.parent[self.parent[i]]
+            i = self.parent[i]
+        return i
+
+    def union(self, i: int, j: int) -> None:
+        self.parent[self.find(i)] = self.find(j)
+
+
 class HorizonProblem:
     """The horizon QP for a fixed number of agents, axes, steps and dt; build once.
 
-    The proxsuite workspaces (hard and relaxed) are allocated here; every ``solve`` only
-    updates vectors and the linearised rows, and warm-starts from the previous plan.
+    Matrices that depend only on the sizes (difference operators, block Hessians, the
+    speed/acceleration rows) are built once and cached; proxsuite workspaces are cached per
+    block, so consecutive cycles with the same blocks only update vectors and the linearised
+    rows and warm-start from the previous primal-dual solution.
     ``slack_weight`` (1/m^2) prices the relaxed QP's slacks: 1e4 keeps proxsuite well
     conditioned (1e6 often failed to converge) while a 1 cm violation still costs as much
     as 1 m of tracking error. ``max_iter`` caps the hard QP (an infeasible one that the
-    start screen misses runs to the cap before the relaxed QP is tried).
+    start screen misses runs to the cap before the relaxed QP is tried). ``decompose``,
+    ``pair_margin`` (m) and ``dense_max`` (variables) control the decomposition (module
+    docstring).
     """
 
     def __init__(
@@ -124,41 +254,38 @@ class HorizonProblem:
         slack_weight: float = 1e4,
         max_iter: int = 200,
         relaxed_max_iter: int = 1000,
-        eps_abs: float = 1e-7,
+        eps_abs: float = 1e-8,
+        decompose: bool = True,
+        pair_margin: float = 0.05,
+        dense_max: int = 90,
     ):
         if n_agents < 1 or dim < 3 or steps < 1 or not dt > 0.0:
             raise SolverError(
                 f"horizon needs n_agents >= 1, dim >= 3, steps >= 1, dt > 0; got "
                 f"{n_agents}, {dim}, {steps}, {dt}"
             )
+        if not pair_margin >= 0.0 or dense_max < 0:
+            raise SolverError("horizon needs pair_margin >= 0 and dense_max >= 0")
         self.n_agents, self.dim, self.steps, self.dt = n_agents, dim, steps, float(dt)
         self.slack_weight = float(slack_weight)
+        self.max_iter, self.relaxed_max_iter = int(max_iter), int(relaxed_max_iter)
+        self.eps_abs = float(eps_abs)
+        self.decompose, self.pair_margin, self.dense_max = decompose, pair_margin, dense_max
         m, h, d = n_agents, steps, dim
         self.n_z = m * h * d
         self.pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
-        self.n_reach = m * h
-        self.n_pair = len(self.pairs) * h
-        self.n_box = m * h * 3
+        self._pair_i = np.array([p[0] for p in self.pairs], dtype=int)
+        self._pair_j = np.array([p[1] for p in self.pairs], dtype=int)
         diff = _difference_matrix(h)
-        # Velocity and acceleration as linear maps of z (plus offsets from x0, v0).
-        self._vel = np.kron(np.eye(m), np.kron(diff, np.eye(d))) / self.dt
-        self._acc = np.kron(np.eye(m), np.kron(diff @ diff, np.eye(d))) / self.dt**2
-        idx = np.arange(self.n_z).reshape(m, h, d)
-        self._pos_index = idx[:, :, :3].reshape(-1)  # z entries that are Cartesian positions
-        n_rows = 2 * self.n_z + self.n_reach + self.n_pair
-        self._hard = _PROXQP.dense.QP(self.n_z, 0, n_rows, True)
-        n_relaxed = self.n_z + self.n_box + self.n_reach + self.n_pair
-        self._relaxed = _PROXQP.dense.QP(n_relaxed, 0, n_rows + self.n_box, True)
-        for qp, cap in ((self._hard, max_iter), (self._relaxed, relaxed_max_iter)):
-            qp.settings.eps_abs = eps_abs
-            qp.settings.eps_rel = 0.0
-            qp.settings.max_iter = cap
-            qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START
-            qp.settings.verbose = False
-        self._initialised = {"hard": False, "relaxed": False}
+        self._dv = diff / self.dt  # per-column velocity map (H, H)
+        self._da = diff @ diff / self.dt**2  # per-column acceleration map (H, H)
+        self._index = np.arange(self.n_z).reshape(m, h, d)
         self._previous: np.ndarray | None = None  # (M, H, d) last plan
         self._weights: HorizonWeights | None = None
-        self._hess: np.ndarray | None = None
+        self._q: np.ndarray | None = None  # (H, H) per-column Hessian
+        self._q_inv: np.ndarray | None = None
+        self._cache: dict[tuple, object] = {}  # size-only matrices
+        self._workspaces: dict[tuple, _Workspace] = {}
 
     def reset(self) -> None:
         """Forget the previous plan (next solve is cold)."""
@@ -173,25 +300,16 @@ class HorizonProblem:
             raise SolverError(f"horizon {name} contains NaN")
         return arr
 
-    # ------------------------------------------------------------------ building blocks
-    def _hessian(self, weights: HorizonWeights) -> np.ndarray:
-        if self._hess is None or weights != self._weights:
-            self._hess = 2.0 * weights.tracking * np.eye(self.n_z) + 2.0 * (
-                weights.smoothness * (self._acc.T @ self._acc)
+    # ------------------------------------------------------------------ per-solve data
+    def _set_weights(self, weights: HorizonWeights) -> None:
+        if self._q is None or weights != self._weights:
+            h = self.steps
+            self._q = 2.0 * weights.tracking * np.eye(h) + 2.0 * weights.smoothness * (
+                self._da.T @ self._da
             )
+            self._q_inv = np.linalg.inv(self._q)
             self._weights = weights
-        return self._hess
-
-    def _offsets(self, x0: np.ndarray, v0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Constant parts of velocity and acceleration (both (n_z,)) from x0 and v0."""
-        m, h, d = self.n_agents, self.steps, self.dim
-        v_off = np.zeros((m, h, d))
-        v_off[:, 0] = -x0 / self.dt
-        a_off = np.zeros((m, h, d))
-        a_off[:, 0] = -x0 / self.dt**2 - v0 / self.dt
-        if h > 1:
-            a_off[:, 1] = x0 / self.dt**2
-        return v_off.reshape(-1), a_off.reshape(-1)
+            self._cache = {k: v for k, v in self._cache.items() if k[0] != "hess"}
 
     def _axis_limits(
         self, limits: HorizonLimits, v0: np.ndarray, active: np.ndarray
@@ -226,59 +344,88 @@ class HorizonProblem:
         fb = np.where(fb_norm > 1e-9, fallback / np.maximum(fb_norm, 1e-300), 0.0)
         return np.where(norm > 1e-9, vectors / np.maximum(norm, 1e-300), fb)
 
-    def _linear_rows(
-        self,
-        x0: np.ndarray,
-        reference: np.ndarray,
-        limits: HorizonLimits,
-        active: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Reach rows (n_reach, n_z) with upper bounds, pair rows (n_pair, n_z) with lower
-        bounds, and the per-row flags saying which rows are in force."""
-        m, h, d = self.n_agents, self.steps, self.dim
+    def _normals(self, x0, reference, limits, active):
+        """Reach normals (M, H, 3), bounds (M, H), flags (M, H); pair normals (P, H, 3)."""
+        m, h = self.n_agents, self.steps
         plan = self._previous if self._previous is not None else np.repeat(x0[:, None], h, 1)
         plan_pos = plan[:, :, :3]
         ref_pos = reference[:, :, :3]
-        idx = np.arange(self.n_z).reshape(m, h, d)
-
-        reach = np.zeros((self.n_reach, self.n_z))
-        reach_u = np.full(self.n_reach, np.inf)
-        reach_on = np.zeros(self.n_reach, dtype=bool)
+        reach_n = np.zeros((m, h, 3))
+        reach_u = np.full((m, h), np.inf)
+        reach_on = np.zeros((m, h), dtype=bool)
         if limits.reach_centres is not None and limits.reach_radii is not None:
             centres = self._check("reach_centres", limits.reach_centres, (m, 3))
             radii = self._check("reach_radii", limits.reach_radii, (m,))
             normal = self._unit(ref_pos - centres[:, None], plan_pos - centres[:, None])
-            for i in range(m):
-                if not active[i] or not math.isfinite(radii[i]):
-                    continue
-                for k in range(h):
-                    nk = normal[i, k]
-                    if not np.any(nk):
-                        continue
-                    row = i * h + k
-                    reach[row, idx[i, k, :3]] = nk
-                    reach_u[row] = radii[i] + nk @ centres[i]
-                    reach_on[row] = True
+            reach_on = (active & np.isfinite(radii))[:, None] & np.any(normal != 0.0, axis=2)
+            reach_n = np.where(reach_on[:, :, None], normal, 0.0)
+            bound = radii[:, None] + np.einsum("mhc,mc->mh", reach_n, centres)
+            reach_u = np.where(reach_on, bound, np.inf)
+        pi, pj = self._pair_i, self._pair_j
+        pair_on = (active[pi] | active[pj]) if len(self.pairs) else np.zeros(0, dtype=bool)
+        pair_on = pair_on & (float(limits.min_distance) > 0.0)
+        sep = plan_pos[pi] - plan_pos[pj]
+        fallback = np.broadcast_to((x0[pi, :3] - x0[pj, :3])[:, None], sep.shape)
+        normal = self._unit(sep, self._unit(ref_pos[pi] - ref_pos[pj], fallback))
+        normal = np.where(np.any(normal != 0.0, axis=2, keepdims=True), normal, [1.0, 0, 0])
+        return reach_n, reach_u, reach_on, normal, pair_on
 
-        pair = np.zeros((self.n_pair, self.n_z))
-        pair_l = np.full(self.n_pair, -np.inf)
-        pair_on = np.zeros(self.n_pair, dtype=bool)
-        dmin = float(limits.min_distance)
-        if dmin > 0.0:
-            for p, (i, j) in enumerate(self.pairs):
-                if not (active[i] or active[j]):
-                    continue
-                sep = plan_pos[i] - plan_pos[j]
-                fallback = np.broadcast_to(x0[i, :3] - x0[j, :3], sep.shape)
-                normal = self._unit(sep, self._unit(ref_pos[i] - ref_pos[j], fallback))
-                normal = np.where(np.any(normal, axis=1, keepdims=True), normal, [1.0, 0, 0])
-                for k in range(h):
-                    row = p * h + k
-                    pair[row, idx[i, k, :3]] = normal[k]
-                    pair[row, idx[j, k, :3]] = -normal[k]
-                    pair_l[row] = dmin
-                    pair_on[row] = True
-        return reach, reach_u, reach_on, pair, pair_l, pair_on
+    def _prepare(self, x0, v0, reference, limits, weights, active) -> _Data:
+        m, h, d = self.n_agents, self.steps, self.dim
+        lower = self._check("lower", limits.lower, (m, 3))
+        upper = self._check("upper", limits.upper, (m, 3))
+        if np.any(lower > upper):
+            raise SolverError("horizon workspace box has lower > upper")
+        # Inactive agents track and are pinned to their start.
+        reference = np.where(active[:, None, None], reference, x0[:, None, :])
+        if self._previous is not None and not np.all(np.isfinite(self._previous)):
+            self._previous = None
+        self._set_weights(weights)
+        v_off = np.zeros((m, h, d))
+        v_off[:, 0] = -x0 / self.dt
+        a_off = np.zeros((m, h, d))
+        a_off[:, 0] = -x0 / self.dt**2 - v0 / self.dt
+        if h > 1:
+            a_off[:, 1] = x0 / self.dt**2
+        grad = -2.0 * weights.tracking * reference + 2.0 * weights.smoothness * np.einsum(
+            "lk,mld->mkd", self._da, a_off
+        )
+        free = -np.einsum("kl,mld->mkd", self._q_inv, grad)
+        speed, accel = self._axis_limits(limits, v0, active)
+        if self._previous is None:
+            warm = np.repeat(x0[:, None], h, 1)
+        else:
+            warm = np.concatenate([self._previous[:, 1:], self._previous[:, -1:]], axis=1)
+        reach_n, reach_u, reach_on, pair_n, pair_on = self._normals(x0, reference, limits, active)
+        return _Data(
+            x0=x0, v0=v0, reference=reference, active=active, lower=lower, upper=upper,
+            max_accel=np.asarray(limits.max_accel, dtype=float), grad=grad, free=free,
+            speed=speed, accel=accel, v_off=v_off, a_off=a_off, warm=warm,
+            reach_normal=reach_n, reach_upper=reach_u, reach_on=reach_on,
+            pair_normal=pair_n, pair_on=pair_on, min_distance=float(limits.min_distance),
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ feasibility on arrays
+    def _column_ok(self, data: _Data, z: np.ndarray) -> np.ndarray:
+        """(M, d): speed, acceleration and box rows of each column hold for plan z (M, H, d)."""
+        vel = np.diff(np.concatenate([data.x0[:, None], z], axis=1), axis=1) / self.dt
+        acc = np.diff(np.concatenate([data.v0[:, None], vel], axis=1), axis=1) / self.dt
+        ok = (np.abs(vel) <= data.speed + _FREE_TOL) & (np.abs(acc) <= data.accel + _FREE_TOL)
+        pos = z[:, :, :3]
+        ok[:, :, :3] &= (pos >= data.lower[:, None] - _FREE_TOL) & (
+            pos <= data.upper[:, None] + _FREE_TOL
+        )
+        return np.all(ok, axis=1)
+
+    def _reach_ok(self, data: _Data, z: np.ndarray) -> np.ndarray:
+        """(M,): the agent's reach rows hold for plan z."""
+        value = np.einsum("mhc,mhc->mh", data.reach_normal, z[:, :, :3])
+        return np.all(value <= data.reach_upper + _FREE_TOL, axis=1)
+
+    def _pair_values(self, data: _Data, z: np.ndarray) -> np.ndarray:
+        """(P, H) linearised separations n . (x_i - x_j) of plan z."""
+        sep = z[self._pair_i, :, :3] - z[self._pair_j, :, :3]
+        return np.einsum("phc,phc->ph", data.pair_normal, sep)
 
     # ------------------------------------------------------------------ solve
     def solve(
@@ -310,184 +457,450 @@ class HorizonProblem:
         active = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         if active.shape != (m,):
             raise SolverError(f"horizon active has shape {active.shape}, expected ({m},)")
-        lower = self._check("lower", limits.lower, (m, 3))
-        upper = self._check("upper", limits.upper, (m, 3))
-        if np.any(lower > upper):
-            raise SolverError("horizon workspace box has lower > upper")
+        data = self._prepare(x0, v0, reference, limits, weights, active)
 
-        # Inactive agents track and are pinned to their start.
-        reference = np.where(active[:, None, None], reference, x0[:, None, :])
-        if self._previous is not None and not np.all(np.isfinite(self._previous)):
-            self._previous = None
-
-        hess = self._hessian(weights)
-        v_off, a_off = self._offsets(x0, v0)
-        grad = -2.0 * weights.tracking * reference.reshape(-1) + 2.0 * weights.smoothness * (
-            self._acc.T @ a_off
-        )
-        speed, accel = self._axis_limits(limits, v0, active)
-        speed, accel = speed.reshape(-1), accel.reshape(-1)
-        reach, reach_u, reach_on, pair, pair_l, pair_on = self._linear_rows(
-            x0, reference, limits, active
-        )
-
-        # Box on z: workspace for active positions, x0 for inactive agents, free angles.
-        box_lo = np.full((m, h, d), -np.inf)
-        box_hi = np.full((m, h, d), np.inf)
-        box_lo[:, :, :3] = lower[:, None]
-        box_hi[:, :, :3] = upper[:, None]
-        pinned = np.broadcast_to(x0[:, None, :], (m, h, d))
-        box_lo[~active] = pinned[~active]
-        box_hi[~active] = pinned[~active]
-        box_lo, box_hi = box_lo.reshape(-1), box_hi.reshape(-1)
-
-        c_rows = np.vstack([self._vel, self._acc, reach, pair])
-        c_lo = np.concatenate(
-            [-speed - v_off, -accel - a_off, np.full(self.n_reach, -np.inf), pair_l]
-        )
-        c_hi = np.concatenate([speed - v_off, accel - a_off, reach_u, np.full(self.n_pair, np.inf)])
-
-        warm = self._warm_start(x0)
-        start_ok = self._start_feasible(
-            x0, v0, limits, lower, upper, active, reach, reach_u, pair, pair_l
-        )
-        status, z, iters, message = SolveStatus.FAILED, None, 0, ""
-        if start_ok:
-            z, iters = self._solve_hard(hess, grad, c_rows, c_lo, c_hi, box_lo, box_hi, warm)
-            if z is not None:
-                status = SolveStatus.SOLVED
-        if z is None:
-            z, more = self._solve_relaxed(
-                hess, grad, c_rows, c_lo, c_hi, box_lo, box_hi, active, warm
+        if self.decompose:
+            z, status, iters, solves = self._solve_decomposed(data)
+        else:
+            block = _Block(
+                tuple(range(m)), tuple(range(d)), tuple(np.flatnonzero(data.pair_on).tolist())
             )
-            iters += more
-            if z is not None:
-                status = SolveStatus.SOLVED_INACCURATE
-                message = "position-type constraints relaxed with slack"
-        if z is None:
+            z = data.free.copy()
+            status, iters, solves = self._solve_block(data, block, z, use_free=False)
+        message = ""
+        if status is SolveStatus.FAILED:
             log.warning("horizon QP failed; returning a braking plan")
             positions, velocities = self._braking_plan(x0, v0, limits, active)
             self._previous = None
-            status, message = SolveStatus.FAILED, "QP failed; braking plan"
+            message = "QP failed; braking plan"
         else:
-            positions = z.reshape(m, h, d)
-            positions = np.where(active[:, None, None], positions, x0[:, None, :])
+            positions = np.where(active[:, None, None], z, x0[:, None, :])
             velocities = self._velocities(x0, positions)
             self._previous = positions.copy()
-        violation = self._violation(positions, lower, upper, active, reach, reach_u, pair, pair_l)
+            if status is SolveStatus.SOLVED_INACCURATE:
+                message = "position-type constraints relaxed with slack"
         return HorizonResult(
             status=status,
             positions=positions,
             velocities=velocities,
             solve_time=time.perf_counter() - t_start,
             iterations=iters,
-            max_violation=violation,
+            max_violation=self._violation(data, positions),
             message=message,
+            qp_solves=solves,
         )
 
-    def _warm_start(self, x0: np.ndarray) -> np.ndarray:
-        if self._previous is None:
-            return np.repeat(x0[:, None], self.steps, 1).reshape(-1)
-        shifted = np.concatenate([self._previous[:, 1:], self._previous[:, -1:]], axis=1)
-        return shifted.reshape(-1)
+    def _solve_decomposed(self, data: _Data) -> tuple[np.ndarray, SolveStatus, int, int]:
+        """Blocks as in the module docstring; returns the plan (M, H, d), status, QP
+        iterations and QP count. FAILED as soon as any block fails."""
+        active = data.active
+        z = np.where(active[:, None, None], data.free, data.x0[:, None, :])
+        data.free_columns = self._column_ok(data, data.free)
+        data.free_reach = self._reach_ok(data, data.free)
+        iters = solves = 0
+        outcome: dict[_Block, SolveStatus] = {}
 
-    def _start_feasible(
-        self, x0, v0, limits, lower, upper, active, reach, reach_u, pair, pair_l
-    ) -> bool:
+        def run(block: _Block) -> bool:
+            nonlocal iters, solves
+            status, used, count = self._solve_block(data, block, z, use_free=True)
+            iters, solves = iters + used, solves + count
+            outcome[block] = status
+            return status is not SolveStatus.FAILED
+
+        # Every column on its own first: speed, acceleration and (positions) the box.
+        broken = ~data.free_columns & active[:, None]
+        columns = [_Block((int(i),), (int(a),)) for i, a in np.argwhere(broken)]
+        for block in columns:
+            if not run(block):
+                return z, SolveStatus.FAILED, iters, solves
+        # Then three-axis blocks for agents whose reach rows fail and for groups joined by
+        # close pairs, adding violated left-out rows until there are none.
+        included = self._close_pairs(data)
+        coupled = np.zeros(self.n_agents, dtype=bool)
+        blocks: list[_Block] = []
+        for _ in range(len(self.pairs) + self.n_agents + 1):
+            coupled |= active & ~self._reach_ok(data, z)
+            blocks = self._position_blocks(data, included, coupled)
+            for block in blocks:
+                if block not in outcome and not run(block):
+                    return z, SolveStatus.FAILED, iters, solves
+            values = self._pair_values(data, z)
+            violated = (
+                data.pair_on & ~included & np.any(values < data.min_distance - _PAIR_TOL, axis=1)
+            )
+            reach_broken = active & ~coupled & ~self._reach_ok(data, z)
+            if not (np.any(violated) or np.any(reach_broken)):
+                break
+            included |= violated
+        in_blocks = {i for b in blocks for i in b.agents}
+        final = blocks + [b for b in columns if b.axes[0] >= 3 or b.agents[0] not in in_blocks]
+        relaxed = any(outcome[b] is SolveStatus.SOLVED_INACCURATE for b in final)
+        return z, SolveStatus.SOLVED_INACCURATE if relaxed else SolveStatus.SOLVED, iters, solves
+
+    def _close_pairs(self, data: _Data) -> np.ndarray:
+        """(P,) pairs whose linearised separation is within min_distance + pair_margin at
+        the start, on the warm start or on the unconstrained optimum."""
+        if not np.any(data.pair_on):
+            return np.zeros(len(self.pairs), dtype=bool)
+        held = np.repeat(data.x0[:, None], self.steps, 1)
+        limit = data.min_distance + self.pair_margin
+        close = np.zeros(len(self.pairs), dtype=bool)
+        for plan in (held, data.warm, data.free):
+            close |= np.any(self._pair_values(data, plan) < limit, axis=1)
+        return close & data.pair_on
+
+    def _position_blocks(
+        self, data: _Data, included: np.ndarray, coupled: np.ndarray
+    ) -> list[_Block]:
+        """Three-axis blocks: groups of active agents joined by included pairs, with the
+        included pairs to pinned agents as obstacles; a lone agent gets one only if it has
+        obstacles or is ``coupled`` (its reach rows are needed)."""
+        active = data.active
+        groups = _UnionFind(self.n_agents)
+        chosen = [(int(p), *self.pairs[p]) for p in np.flatnonzero(included)]
+        for _, i, j in chosen:
+            if active[i] and active[j]:
+                groups.union(i, j)
+        members: dict[int, list[int]] = {}
+        for i in np.flatnonzero(active):
+            members.setdefault(groups.find(int(i)), []).append(int(i))
+        blocks = []
+        for agents in members.values():
+            inside = set(agents)
+            pairs = tuple(p for p, i, j in chosen if i in inside and j in inside)
+            obstacles = tuple(
+                p for p, i, j in chosen if (i in inside) != (j in inside)
+            )  # the other agent is pinned: active pairs share a group
+            if pairs or obstacles or np.any(coupled[agents]):
+                blocks.append(_Block(tuple(agents), (0, 1, 2), pairs, obstacles))
+        return blocks
+
+    # ------------------------------------------------------------------ one block
+    def _solve_block(
+        self, data: _Data, block: _Block, z: np.ndarray, *, use_free: bool
+    ) -> tuple[SolveStatus, int, int]:
+        """Solve one block and write its plan into z (M, H, d); returns status, QP
+        iterations and the number of QPs solved."""
+        agents, axes = list(block.agents), list(block.axes)
+        if use_free and self._free_feasible(data, block):
+            z[np.ix_(agents, range(self.steps), axes)] = data.free[
+                np.ix_(agents, range(self.steps), axes)
+            ]
+            return SolveStatus.SOLVED, 0, 0
+        built = self._build(data, block)
+        warm = data.warm.reshape(-1)[built.var]
+        status, iters, solves, x = SolveStatus.FAILED, 0, 0, None
+        if self._start_feasible(data, block, built):
+            x, iters = self._solve_hard(built, warm)
+            solves += 1
+            if x is not None:
+                status = SolveStatus.SOLVED
+        if x is None:
+            x, more = self._solve_relaxed(built, warm)
+            iters, solves = iters + more, solves + 1
+            if x is not None:
+                status = SolveStatus.SOLVED_INACCURATE
+        if x is not None:
+            z.reshape(-1)[built.var] = x
+        return status, iters, solves
+
+    def _free_feasible(self, data: _Data, block: _Block) -> bool:
+        agents = list(block.agents)
+        free = data.free
+        if data.free_columns is None:
+            data.free_columns = self._column_ok(data, free)
+            data.free_reach = self._reach_ok(data, free)
+        if not np.all(data.free_columns[np.ix_(agents, block.axes)]):
+            return False
+        if not block.has_positions:
+            return True
+        if not np.all(data.free_reach[agents]):
+            return False
+        rows = list(block.pairs) + list(block.obstacles)
+        if not rows:
+            return True
+        plan = np.where(data.active[:, None, None], free, data.x0[:, None, :])
+        values = self._pair_values(data, plan)[rows]
+        return bool(np.all(values >= data.min_distance - _FREE_TOL))
+
+    def _start_feasible(self, data: _Data, block: _Block, built: _Built) -> bool:
         """Cheap screen for the common infeasible cases, which would burn the iteration cap.
 
         The box test is exact: box, speed and acceleration bounds separate per axis, and
         braking each axis at its full per-axis deceleration minimises its excursion, so if
-        that brake leaves the box within the horizon nothing stays inside.
+        that brake leaves the box within the horizon nothing stays inside. Reach and pair
+        rows are tested at the first step with the agents held at x0.
         """
-        held = np.repeat(x0[:, None], self.steps, 1).reshape(-1)
-        first = slice(0, None, self.steps)  # rows of step 1 of each agent / pair
-        pos = x0[:, :3]
+        axes = [a for a in block.axes if a < 3]
+        if not axes:
+            return True
+        agents = [i for i in block.agents if data.active[i]]
+        sel = np.ix_(agents, axes)
+        pos, v0 = data.x0[sel], data.v0[sel]
         k = np.arange(1, self.steps + 1)[None, :, None]
-        decel = (np.asarray(limits.max_accel, dtype=float) / _SQRT3)[:, None, None]
-        speed = np.maximum(0.0, np.abs(v0[:, None, :3]) - k * self.dt * decel)
-        brake = pos[:, None] + np.sign(v0[:, None, :3]) * np.cumsum(speed, axis=1) * self.dt
-        reach_pts = np.concatenate([pos[:, None], brake], axis=1)
-        outside = (reach_pts < lower[:, None] - 1e-9) | (reach_pts > upper[:, None] + 1e-9)
-        if np.any(active[:, None, None] & outside):
+        decel = (data.max_accel[agents] / _SQRT3)[:, None, None]
+        speed = np.maximum(0.0, np.abs(v0[:, None]) - k * self.dt * decel)
+        brake = pos[:, None] + np.sign(v0[:, None]) * np.cumsum(speed, axis=1) * self.dt
+        points = np.concatenate([pos[:, None], brake], axis=1)
+        lower, upper = data.lower[sel][:, None], data.upper[sel][:, None]
+        if np.any((points < lower - 1e-9) | (points > upper + 1e-9)):
             return False
-        if np.any(reach[first] @ held > reach_u[first] + 1e-9):
+        if not block.has_positions:
+            return True
+        pos = data.x0[agents, :3]
+        reach = np.einsum("mc,mc->m", data.reach_normal[agents, 0], pos)
+        if np.any(reach > data.reach_upper[agents, 0] + 1e-9):
             return False
-        return not np.any(pair[first] @ held < pair_l[first] - 1e-9)
+        rows = list(block.pairs) + list(block.obstacles)
+        if not rows:
+            return True
+        held = np.repeat(data.x0[:, None, :], self.steps, 1)
+        values = self._pair_values(data, held)[rows, 0]
+        return not np.any(values < data.min_distance - 1e-9)
 
-    def _accept(self, qp, c_rows, c_lo, c_hi, box_lo, box_hi, n_z) -> np.ndarray | None:
-        status = from_proxqp(qp.results.info.status)
+    # ------------------------------------------------------------------ block matrices
+    def _sizes(self, n_agents: int, n_axes: int, is_sparse: bool):
+        """Block Hessian (n, n) and speed+accel rows (2n, n) for a block shape (cached)."""
+        key = ("hess", n_agents, n_axes, is_sparse)
+        cached = self._cache.get(key)
+        if cached is None:
+            eye_a, eye_x = np.eye(n_agents), np.eye(n_axes)
+            hess = np.kron(eye_a, np.kron(self._q, eye_x))
+            ops = (self._dv * self.dt, self._da * self.dt**2)  # differences, see _build
+            chain = np.vstack([np.kron(eye_a, np.kron(op, eye_x)) for op in ops])
+            if is_sparse:
+                hess, chain = sparse.csc_matrix(np.triu(hess)), sparse.csr_matrix(chain)
+            h = self.steps
+            n = n_agents * h * n_axes
+            local = np.arange(n).reshape(n_agents, h, n_axes)
+            cached = (hess, chain, local)
+            self._cache[key] = cached
+        return cached
+
+    def _build(self, data: _Data, block: _Block) -> _Built:
+        h = self.steps
+        agents, axes = list(block.agents), list(block.axes)
+        n_a, n_x = len(agents), len(axes)
+        n = n_a * h * n_x
+        is_sparse = n > self.dense_max
+        hess, chain, local = self._sizes(n_a, n_x, is_sparse)
+        sel = np.ix_(agents, range(h), axes)
+        var = self._index[sel].reshape(-1)
+        # Speed rows are scaled by dt and acceleration rows by dt^2 (differences of
+        # positions with O(1) coefficients): unscaled, proxsuite needed up to ~600 iterations
+        # on blocks that take ~15 once scaled.
+        speed, accel = data.speed[sel].reshape(-1), data.accel[sel].reshape(-1)
+        v_off, a_off = data.v_off[sel].reshape(-1), data.a_off[sel].reshape(-1)
+        dt, dt2 = self.dt, self.dt**2
+        lo = [(-speed - v_off) * dt, (-accel - a_off) * dt2]
+        hi = [(speed - v_off) * dt, (accel - a_off) * dt2]
+        r_rows, r_cols, r_vals = [], [], []
+        n_reach = n_pair = 0
+        base = 2 * n
+        active = data.active
+        if block.has_positions:
+            # Reach: one row per agent and step on that agent's three position variables.
+            rows = base + np.arange(n_a * h).reshape(n_a, h)
+            on = data.reach_on[agents]
+            cols = local[:, :, :3]
+            r_rows.append(np.broadcast_to(rows[:, :, None], cols.shape)[on])
+            r_cols.append(cols[on])
+            r_vals.append(data.reach_normal[agents][on])
+            lo.append(np.full(n_a * h, -np.inf))
+            hi.append(data.reach_upper[agents].reshape(-1))
+            n_reach = n_a * h
+            base += n_reach
+            slot = {a: s for s, a in enumerate(agents)}
+            for p in list(block.pairs) + list(block.obstacles):
+                i, j = self.pairs[p]
+                normal = data.pair_normal[p]  # (H, 3)
+                rows = base + np.arange(h)
+                bound = np.full(h, data.min_distance)
+                for agent, sign in ((i, 1.0), (j, -1.0)):
+                    if agent in slot:
+                        r_rows.append(np.repeat(rows, 3))
+                        r_cols.append(local[slot[agent], :, :3].reshape(-1))
+                        r_vals.append(sign * normal.reshape(-1))
+                    else:  # pinned agent: its part of the row is a constant
+                        bound = bound - sign * normal @ data.x0[agent, :3]
+                lo.append(bound)
+                hi.append(np.full(h, np.inf))
+                base += h
+                n_pair += h
+        lo, hi = np.concatenate(lo), np.concatenate(hi)
+        if r_rows:
+            rr = np.concatenate([np.reshape(r, -1) for r in r_rows])
+            cc = np.concatenate([np.reshape(c, -1) for c in r_cols])
+            vv = np.concatenate([np.reshape(v, -1) for v in r_vals])
+        else:
+            rr = cc = np.zeros(0, dtype=int)
+            vv = np.zeros(0)
+        n_lin = base - 2 * n
+        if is_sparse:
+            linear = sparse.csr_matrix((vv, (rr - 2 * n, cc)), shape=(n_lin, n))
+            rows_mat = sparse.vstack([chain, linear], format="csc")
+        else:
+            rows_mat = np.zeros((base, n))
+            rows_mat[: 2 * n] = chain
+            rows_mat[rr, cc] = vv
+        box_lo = np.full((n_a, h, n_x), -np.inf)
+        box_hi = np.full((n_a, h, n_x), np.inf)
+        position = np.zeros((n_a, h, n_x), dtype=bool)
+        slots = [x for x, a in enumerate(axes) if a < 3]
+        if slots:
+            cart = [axes[x] for x in slots]
+            box_lo[:, :, slots] = data.lower[np.ix_(agents, cart)][:, None]
+            box_hi[:, :, slots] = data.upper[np.ix_(agents, cart)][:, None]
+            position[:, :, slots] = active[agents, None, None]
+        pinned = ~active[agents]
+        box_lo[pinned] = data.x0[np.ix_(np.array(agents)[pinned], axes)][:, None]
+        box_hi[pinned] = box_lo[pinned]
+        key = (block, is_sparse)
+        return _Built(
+            key=key, var=var, hess=hess, grad=data.grad.reshape(-1)[var], rows=rows_mat,
+            lo=lo, hi=hi, box_lo=box_lo.reshape(-1), box_hi=box_hi.reshape(-1),
+            n_reach=n_reach, n_pair=n_pair, position=position.reshape(-1),
+            is_sparse=is_sparse,
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ proxsuite
+    def _workspace(self, key: tuple, n: int, n_in: int, is_sparse: bool, cap: int) -> _Workspace:
+        ws = self._workspaces.get(key)
+        if ws is None or ws.sizes != (n, n_in):
+            if len(self._workspaces) >= _MAX_WORKSPACES:
+                self._workspaces.clear()
+            if is_sparse:
+                qp = _PROXQP.sparse.QP(n, 0, n_in)
+            else:
+                qp = _PROXQP.dense.QP(n, 0, n_in, True)
+            qp.settings.eps_abs = self.eps_abs
+            qp.settings.eps_rel = 0.0
+            # Without the gap test proxsuite stopped on small residuals up to ~1e-3 m from
+            # the optimum; with it the plan is within ~1e-5 m at eps 1e-8.
+            qp.settings.check_duality_gap = True
+            qp.settings.eps_duality_gap_abs = self.eps_abs
+            qp.settings.eps_duality_gap_rel = 0.0
+            # The default (1e-4) declared feasible scaled blocks infeasible after ~10 steps.
+            qp.settings.eps_primal_inf = 1e-8
+            qp.settings.max_iter = cap
+            qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START
+            qp.settings.verbose = False
+            ws = _Workspace(qp, (n, n_in))
+            self._workspaces[key] = ws
+        return ws
+
+    def _run_qp(
+        self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap
+    ) -> tuple[np.ndarray | None, int]:
+        """Solve min 0.5 x'Hx + g'x, lo <= rows x <= hi, box_lo <= x <= box_hi from the
+        primal guess ``start``; None unless solved and within tolerance.
+
+        Only the primal is warm-started: passing the previous (or step-shifted) duals made
+        proxsuite slower on recorded closed-loop blocks, and with its dense box constraints
+        it sometimes diverged.
+        """
+        n = grad.size
+        if is_sparse:
+            # proxsuite's sparse backend has no separate box: finite bounds become rows.
+            boxed = np.flatnonzero(np.isfinite(box_lo) | np.isfinite(box_hi))
+            if boxed.size:
+                pick = sparse.csc_matrix(
+                    (np.ones(boxed.size), (np.arange(boxed.size), boxed)), shape=(boxed.size, n)
+                )
+                rows = sparse.vstack([rows, pick], format="csc")
+                lo = np.concatenate([lo, box_lo[boxed]])
+                hi = np.concatenate([hi, box_hi[boxed]])
+        ws = self._workspace(key, n, lo.size, is_sparse, cap)
+        qp = ws.qp
+        if is_sparse:
+            qp.init(hess, grad, None, None, rows, lo, hi)
+        elif not ws.initialised:
+            qp.init(hess, grad, None, None, rows, lo, hi, box_lo, box_hi)
+            ws.initialised = True
+        else:
+            qp.update(hess, grad, None, None, rows, lo, hi, box_lo, box_hi)
+        qp.solve(start, None, None)
+        iters = int(qp.results.info.iter)
         x = np.asarray(qp.results.x, dtype=float)
-        if status is not SolveStatus.SOLVED or not np.all(np.isfinite(x)):
-            return None
-        cx = c_rows @ x
-        tol = 1e-5
-        if np.any(cx < c_lo - tol) or np.any(cx > c_hi + tol):
-            return None
-        if np.any(x < box_lo - tol) or np.any(x > box_hi + tol):
-            return None
-        return x[:n_z].copy()
+        if from_proxqp(qp.results.info.status) is not SolveStatus.SOLVED:
+            return None, iters
+        if not np.all(np.isfinite(x)):
+            return None, iters
+        cx = rows @ x
+        if np.any(cx < lo - _ACCEPT_TOL) or np.any(cx > hi + _ACCEPT_TOL):
+            return None, iters
+        if np.any(x < box_lo - _ACCEPT_TOL) or np.any(x > box_hi + _ACCEPT_TOL):
+            return None, iters
+        return x.copy(), iters
 
-    def _solve_hard(self, hess, grad, c_rows, c_lo, c_hi, box_lo, box_hi, warm):
-        qp = self._hard
-        if not self._initialised["hard"]:
-            qp.init(hess, grad, None, None, c_rows, c_lo, c_hi, box_lo, box_hi)
-            self._initialised["hard"] = True
-        else:
-            qp.update(hess, grad, None, None, c_rows, c_lo, c_hi, box_lo, box_hi)
-        qp.solve(warm, None, None)
-        z = self._accept(qp, c_rows, c_lo, c_hi, box_lo, box_hi, self.n_z)
-        return z, int(qp.results.info.iter)
+    def _solve_hard(self, built: _Built, warm: np.ndarray) -> tuple[np.ndarray | None, int]:
+        return self._run_qp(
+            ("hard",) + built.key, built.hess, built.grad, built.rows, built.lo, built.hi,
+            built.box_lo, built.box_hi, warm, built.is_sparse, self.max_iter,
+        )  # fmt: skip
 
-    def _solve_relaxed(self, hess, grad, c_rows, c_lo, c_hi, box_lo, box_hi, active, warm):
-        n_z, n_box, n_r, n_p = self.n_z, self.n_box, self.n_reach, self.n_pair
+    def _solve_relaxed(self, built: _Built, warm: np.ndarray) -> tuple[np.ndarray | None, int]:
+        """Slacks on the box of the active positions and on the reach and pair rows."""
+        n = built.var.size
+        box_idx = np.flatnonzero(built.position)
+        n_box, n_r, n_p = box_idx.size, built.n_reach, built.n_pair
         n_s = n_box + n_r + n_p
-        n = n_z + n_s
-        big_h = np.zeros((n, n))
-        big_h[:n_z, :n_z] = hess
-        big_h[n_z:, n_z:] = self.slack_weight * np.eye(n_s)
-        big_g = np.concatenate([grad, np.zeros(n_s)])
-        n_vel = 2 * n_z
-        # Rows: speed and accel (hard), reach + s, pair + s, workspace box + s.
-        rows = np.zeros((n_vel + n_r + n_p + n_box, n))
-        rows[: n_vel + n_r + n_p, :n_z] = c_rows
-        rows[n_vel : n_vel + n_r, n_z + n_box : n_z + n_box + n_r] = np.eye(n_r)
-        rows[n_vel + n_r : n_vel + n_r + n_p, n_z + n_box + n_r :] = np.eye(n_p)
-        box_rows = rows[n_vel + n_r + n_p :]
-        box_rows[np.arange(n_box), self._pos_index] = 1.0
-        box_rows[:, n_z : n_z + n_box] = np.eye(n_box)
-        pos_lo, pos_hi = box_lo[self._pos_index], box_hi[self._pos_index]
-        moving = np.repeat(active, self.steps * 3)
-        lo = np.concatenate([c_lo, np.where(moving, pos_lo, -np.inf)])
-        hi = np.concatenate([c_hi, np.where(moving, pos_hi, np.inf)])
-        # Box on variables: the active agents' positions moved into rows above; what is left
-        # is the pinned inactive agents (kept exact) and free angles and slacks.
-        relaxed = np.zeros(n_z, dtype=bool)
-        relaxed[self._pos_index] = True
-        relaxed &= np.repeat(active, self.steps * self.dim)
-        v_lo = np.concatenate([np.where(relaxed, -np.inf, box_lo), np.full(n_s, -np.inf)])
-        v_hi = np.concatenate([np.where(relaxed, np.inf, box_hi), np.full(n_s, np.inf)])
-        qp = self._relaxed
-        if not self._initialised["relaxed"]:
-            qp.init(big_h, big_g, None, None, rows, lo, hi, v_lo, v_hi)
-            self._initialised["relaxed"] = True
+        n_vel = 2 * n
+        n_rows = built.lo.size
+        rows_idx = np.arange(n_rows)
+        # Rows: speed and accel (hard), reach + s, pair + s, then workspace box + s.
+        s_rows = np.concatenate([rows_idx[n_vel : n_vel + n_r], rows_idx[n_vel + n_r :]])
+        s_cols = n + n_box + np.arange(n_r + n_p)
+        box_rows = n_rows + np.arange(n_box)
+        slack = sparse.csc_matrix(
+            (
+                np.ones(n_r + n_p + 2 * n_box),
+                (
+                    np.concatenate([s_rows, box_rows, box_rows]),
+                    np.concatenate([s_cols, box_idx, n + np.arange(n_box)]),
+                ),
+            ),
+            shape=(n_rows + n_box, n + n_s),
+        )
+        hess = sparse.block_diag(
+            [sparse.csc_matrix(built.hess), self.slack_weight * sparse.eye(n_s)], format="csc"
+        )
+        padded = sparse.hstack([sparse.csc_matrix(built.rows), sparse.csc_matrix((n_rows, n_s))])
+        rows = sparse.vstack([padded, sparse.csc_matrix((n_box, n + n_s))], format="csc") + slack
+        lo = np.concatenate([built.lo, built.box_lo[box_idx]])
+        hi = np.concatenate([built.hi, built.box_hi[box_idx]])
+        v_lo = np.concatenate(
+            [np.where(built.position, -np.inf, built.box_lo), np.full(n_s, -np.inf)]
+        )
+        v_hi = np.concatenate(
+            [np.where(built.position, np.inf, built.box_hi), np.full(n_s, np.inf)]
+        )
+        grad = np.concatenate([built.grad, np.zeros(n_s)])
+        start = np.concatenate([warm, np.zeros(n_s)])
+        if not built.is_sparse:
+            hess, rows = hess.toarray(), rows.toarray()
         else:
-            qp.update(big_h, big_g, None, None, rows, lo, hi, v_lo, v_hi)
-        qp.solve(np.concatenate([warm, np.zeros(n_s)]), None, None)
-        z = self._accept(qp, rows, lo, hi, v_lo, v_hi, n_z)
-        return z, int(qp.results.info.iter)
+            hess = sparse.csc_matrix(sparse.triu(hess))
+        key = ("relaxed",) + built.key
+        x, iters = self._run_qp(
+            key, hess, grad, rows, lo, hi, v_lo, v_hi, start, built.is_sparse,
+            self.relaxed_max_iter,
+        )  # fmt: skip
+        return (None if x is None else x[:n]), iters
 
+    # ------------------------------------------------------------------ outputs
     def _velocities(self, x0: np.ndarray, positions: np.ndarray) -> np.ndarray:
         full = np.concatenate([x0[:, None], positions], axis=1)
         return np.diff(full, axis=1) / self.dt
 
-    def _violation(self, positions, lower, upper, active, reach, reach_u, pair, pair_l) -> float:
-        z = positions.reshape(-1)
+    def _violation(self, data: _Data, positions: np.ndarray) -> float:
         pos = positions[:, :, :3]
-        box = np.maximum(lower[:, None] - pos, pos - upper[:, None]).max(axis=2)
-        worst = float(np.max(np.where(active[:, None], box, 0.0), initial=0.0))
-        worst = max(worst, float(np.max(reach @ z - reach_u, initial=0.0)))
-        worst = max(worst, float(np.max(pair_l - pair @ z, initial=0.0)))
+        box = np.maximum(data.lower[:, None] - pos, pos - data.upper[:, None]).max(axis=2)
+        worst = float(np.max(np.where(data.active[:, None], box, 0.0), initial=0.0))
+        reach = np.einsum("mhc,mhc->mh", data.reach_normal, pos) - data.reach_upper
+        worst = max(worst, float(np.max(reach[data.reach_on], initial=0.0)))
+        gap = data.min_distance - self._pair_values(data, positions)
+        worst = max(worst, float(np.max(gap[data.pair_on], initial=0.0)))
         return max(worst, 0.0)
 
     def _braking_plan(

@@ -214,3 +214,109 @@ def test_start_that_cannot_brake_inside_the_box_is_relaxed_not_failed():
     vel = np.concatenate([v0[:, None], result.velocities], axis=1)
     assert np.abs(np.diff(vel, axis=1) / DT).max() <= 5.0 / np.sqrt(3.0) + 1e-3
     assert result.velocities[0, -1, 0] < result.velocities[0, 0, 0]  # it is braking
+
+
+# ---------------------------------------------------------------- decomposition (differential)
+def _both(m, d, **kw) -> tuple[HorizonProblem, HorizonProblem]:
+    return HorizonProblem(m, d, H, DT, **kw), HorizonProblem(m, d, H, DT, decompose=False)
+
+
+def _assert_same(a: HorizonResult, b: HorizonResult, atol=1e-4) -> None:
+    assert a.status is b.status
+    np.testing.assert_allclose(a.positions, b.positions, atol=atol)
+
+
+def test_unconstrained_plan_needs_no_qp_and_equals_the_coupled_qp():
+    fast, full = _both(2, 6)
+    x = np.array([[0.0, 0, 0, 0, 0, 0], [1.0, 0, 0, 0, 0, 0]])
+    ref = np.repeat(x[:, None], H, axis=1) + 0.001 * np.arange(1, H + 1)[None, :, None]
+    limits = _limits(2, dmin=0.2, max_angular_speed=np.full(2, 2.0))
+    a = fast.solve(x, np.zeros((2, 6)), ref, limits)
+    b = full.solve(x, np.zeros((2, 6)), ref, limits)
+    assert a.qp_solves == 0 and b.qp_solves == 1
+    _assert_same(a, b)
+
+
+def test_decomposed_equals_coupled_over_a_closed_loop():
+    # Two agents, 6 axes, far apart: speed, accel, angular and reach limits all bind at times.
+    fast, full = _both(2, 6)
+    limits = _limits(
+        2, vmax=0.8, amax=3.0, dmin=0.12, reach_centres=np.array([[0.0, 0, 0], [2.0, 0, 0]]),
+        reach_radii=np.array([0.6, 0.6]), max_angular_speed=np.full(2, 1.0),
+        max_angular_accel=np.full(2, 6.0),
+    )  # fmt: skip
+    x = np.array([[0.0, 0, 0.2, 0, 0, 0], [2.0, 0, 0.2, 0, 0, 0]])
+    v = np.zeros((2, 6))
+    goal = np.array([[0.9, 0.4, 0.2, 1.0, -0.5, 2.0], [1.5, -0.3, 0.5, -1.0, 0.3, 0.0]])
+    for _ in range(25):
+        ref = np.repeat(goal[:, None], H, axis=1)
+        a = fast.solve(x, v, ref, limits)
+        b = full.solve(x, v, ref, limits)
+        _assert_same(a, b)
+        assert a.status is SolveStatus.SOLVED
+        x, v = _step(b)
+    direction = goal[0, :3] / np.linalg.norm(goal[0, :3])
+    assert x[0, :3] @ direction == pytest.approx(0.6, abs=1e-4)  # the reach half-space bound
+
+
+def test_pair_missed_by_the_screen_is_added_and_kept():
+    # Agent 1 comes in too fast to stop; the unconstrained plan stops it in time, so the pair
+    # is not screened in, but the speed/accel-limited plan would come too close: the pair
+    # rows are added after the fact and agent 0 has to make room.
+    fast, full = _both(2, 3, pair_margin=0.0)
+    limits = _limits(2, vmax=1.0, amax=2.0, dmin=0.3)
+    x = np.array([[0.0, 0, 0], [0.5, 0, 0]])
+    v = np.array([[0.0, 0, 0], [-0.8, 0, 0]])
+    ref = np.repeat(x[:, None], H, axis=1)
+    a = fast.solve(x, v, ref, limits)
+    b = full.solve(x, v, ref, limits)
+    _assert_same(a, b)
+    assert a.status is SolveStatus.SOLVED
+    gaps = np.linalg.norm(a.positions[0] - a.positions[1], axis=1)
+    assert gaps.min() >= 0.3 - 1e-5
+    assert a.positions[0, -1, 0] < -0.01  # agent 0 moved away
+
+
+def test_decomposed_equals_coupled_with_crossing_agents_and_an_inactive_one():
+    fast, full = _both(3, 4)
+    limits = _limits(3, dmin=0.25)
+    x = np.array([[-0.5, 0.01, 0, 0], [0.5, -0.01, 0, 0], [0.0, 0.3, 0, 0.5]])
+    v = np.zeros((3, 4))
+    active = np.array([True, True, False])
+    t = 0.0
+    for _ in range(30):
+        s = np.clip(-0.5 + 0.5 * (t + DT * np.arange(1, H + 1)), -0.5, 0.5)
+        ref = np.zeros((3, H, 4))
+        ref[0, :, 0], ref[1, :, 0] = s, -s
+        ref[0, :, 1], ref[1, :, 1] = 0.01, 0.15  # agent 1 passes near the parked agent 2
+        ref[:, :, 3] = 1.0
+        a = fast.solve(x, v, ref, limits, active=active)
+        b = full.solve(x, v, ref, limits, active=active)
+        _assert_same(a, b)
+        pos = a.positions[:, :, :3]
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            assert np.linalg.norm(pos[i] - pos[j], axis=1).min() >= 0.25 - 1e-5
+        x, v, t = a.positions[:, 0].copy(), a.velocities[:, 0].copy(), t + DT
+    np.testing.assert_allclose(x[2], [0.0, 0.3, 0, 0.5])
+
+
+def test_sparse_blocks_match_dense_blocks():
+    dense, sparse_ = HorizonProblem(2, 3, H, DT), HorizonProblem(2, 3, H, DT, dense_max=0)
+    limits = _limits(2, dmin=0.3)
+    x = np.array([[-0.3, 0.0, 0.0], [0.3, 0.02, 0.0]])
+    ref = np.repeat(x[::-1, None], H, axis=1)  # swap places: the pair binds
+    a = dense.solve(x, np.zeros((2, 3)), ref, limits)
+    b = sparse_.solve(x, np.zeros((2, 3)), ref, limits)
+    _assert_same(a, b)
+
+
+def test_relaxation_stays_inside_the_block_that_needs_it():
+    # Agent 0 starts outside the box; agent 1, far away, is planned exactly as if alone.
+    problem = HorizonProblem(2, 3, H, DT)
+    alone = HorizonProblem(1, 3, H, DT)
+    x = np.array([[2.5, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    ref = np.repeat(np.array([[2.5, 0, 0], [-0.5, 0.2, 0]])[:, None], H, axis=1)
+    result = problem.solve(x, np.zeros((2, 3)), ref, _limits(2, dmin=0.2))
+    single = alone.solve(x[1:], np.zeros((1, 3)), ref[1:], _limits(1))
+    assert result.status is SolveStatus.SOLVED_INACCURATE
+    np.testing.assert_allclose(result.positions[1], single.positions[0], atol=1e-6)
