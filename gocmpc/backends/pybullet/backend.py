@@ -173,7 +173,9 @@ class PyBulletBackend:
         self._require()
         t0 = time.perf_counter()
         if self._camera is not None:
-            keypoints = self._camera.keypoints()
+            held = {g.object: self._agents[agent].tcp_pose() for agent, g in self._grasps.items()
+                    if self._objects[g.object].cloth is None}
+            keypoints = self._camera.keypoints(held)
         else:
             keypoints = self.true_keypoints()
         keypoints = self._corrupt(keypoints)
@@ -460,6 +462,8 @@ class PyBulletBackend:
             agent.floor = max(FINGER_TIP_DEPTH, tcp[2] - lowest) + TABLE_CLEARANCE
         self._grasps[name] = Grasp(obj.name, cid, keys)
         self._collide_with_other_agents(obj, name, False)
+        if self._camera is not None and obj.cloth is None:
+            self._camera.start_hold(obj.name, tcp, rot)
         log.info("agent %s grasped %s (%s)", name, obj.name, ", ".join(keys) or "no keypoint")
 
     def _open_gripper(self, name: str) -> None:

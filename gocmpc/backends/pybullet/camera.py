@@ -25,7 +25,16 @@ pose is estimated from those points alone:
 Keypoints are the estimated pose applied to the known object-frame offsets. An object seen
 too little (fewer points, or a smaller top face, than ``VISIBLE_FRACTION`` of what the camera
 should see, e.g. hidden under a gripper) keeps its last estimate, which starts as the
-scene's initial pose. Poses of tilted objects (a cup being poured) are therefore not tracked.
+scene's initial pose.
+
+A held object is hidden under the gripper's palm for the whole carry, so its last estimate
+would stay where it was picked up. Instead, while the backend reports that an agent holds it
+(the gripper closed on it, which a real gripper senses too), its pose is carried along with
+the holder's tool centre point: the last camera estimate is fixed in the tool frame when the
+hold starts and moved with the tool's measured pose (forward kinematics) until the hold
+ends, after which the camera takes over again as soon as it sees the object. A knocked-out
+object is released by the backend at once, so the camera, not the hand, reports where it
+fell. Poses of tilted objects (a cup being poured) are tracked only this way, while held.
 """
 
 from __future__ import annotations
@@ -125,6 +134,8 @@ class CameraTracker:
             self.rpy[obj.name] = np.array(obj.orientation, dtype=float)
             self.pose[obj.name] = (np.array(obj.position, dtype=float), float(obj.orientation[2]))
             self.last.update(obj.keypoint_world())
+        # held objects: pose (local centre (3,), rotation (3, 3)) in the holder's tool frame
+        self.in_hand: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.directions: dict[str, dict[str, np.ndarray]] = {}
         for name, cloth in cloths.items():
             kps = cloth.keypoints()
@@ -154,10 +165,21 @@ class CameraTracker:
         world = ndc @ self.unproject.T
         return world[..., :3] / world[..., 3:4], body
 
-    def keypoints(self) -> dict[str, np.ndarray]:
-        """Estimated keypoints ``object.keypoint`` -> world position (3,)."""
+    def keypoints(self, held: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+                  ) -> dict[str, np.ndarray]:
+        """Estimated keypoints ``object.keypoint`` -> world position (3,).
+
+        ``held`` maps each rigid object an agent holds to its holder's tool pose (position
+        (3,), rotation (3, 3)); those objects follow the tool (see the module docstring).
+        """
+        held = held or {}
+        for name in [n for n in self.in_hand if n not in held]:
+            del self.in_hand[name]
         points, body = self.render()
         for name, (bid, info, geo) in self.rigid.items():
+            if name in held:
+                self._follow_tool(name, *held[name])
+                continue
             pts = points[body == bid]
             est = self._estimate_rigid(name, info, geo, pts)
             if est is None:
@@ -166,9 +188,7 @@ class CameraTracker:
             self.pose[name] = (centre, yaw)
             rpy = self.rpy[name].copy()
             rpy[2] = yaw
-            r = rotation_matrix(rpy)
-            for k, off in info.keypoints.items():
-                self.last[f"{name}.{k}"] = centre + r @ np.asarray(off, dtype=float)
+            self._set_keypoints(name, centre, rotation_matrix(rpy))
         for name, cloth in self.cloths.items():
             pts = points[body == cloth.body]
             if len(pts) < MIN_POINTS:
@@ -177,6 +197,27 @@ class CameraTracker:
             for k, d in self.directions[name].items():
                 self.last[k] = pts[int(np.argmax((pts - centre) @ d))].copy()
         return {k: v.copy() for k, v in self.last.items()}
+
+    def _set_keypoints(self, name: str, centre: np.ndarray, rotation: np.ndarray) -> None:
+        for k, off in self.rigid[name][1].keypoints.items():
+            self.last[f"{name}.{k}"] = centre + rotation @ np.asarray(off, dtype=float)
+
+    def start_hold(self, name: str, tcp: np.ndarray, tool: np.ndarray) -> None:
+        """An agent whose tool is at ``tcp`` (3,), ``tool`` (3, 3) just grasped ``name``: fix
+        the object's last estimate in the tool frame."""
+        centre, yaw = self.pose[name]
+        rpy = self.rpy[name].copy()
+        rpy[2] = yaw
+        self.in_hand[name] = (tool.T @ (centre - tcp), tool.T @ rotation_matrix(rpy))
+
+    def _follow_tool(self, name: str, tcp: np.ndarray, tool: np.ndarray) -> None:
+        """Move a held object's estimate rigidly with its holder's tool pose."""
+        if name not in self.in_hand:
+            self.start_hold(name, tcp, tool)
+        local, rel = self.in_hand[name]
+        centre, rotation = tcp + tool @ local, tool @ rel
+        self.pose[name] = (centre, math.atan2(rotation[1, 0], rotation[0, 0]))
+        self._set_keypoints(name, centre, rotation)
 
     def _expected_pixels(self, area: float, height: float) -> float:
         depth = max(self.eye[2] - height, NEAR)
