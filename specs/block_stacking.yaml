@@ -28,7 +28,7 @@ objects:
 plan:
   - id: blue_to_spot
     action: pick_place
-    args: ['?b', blue, [0.45, 0.0, 0.025]]
+    args: ['?b', blue, [0.33, 0.0, 0.025]]
   - id: red_on_blue
     action: stack
     args: ['?r', red, blue]
@@ -41,6 +41,6 @@ order:
   - red_on_blue.retreat < green_on_red.carry
 
 success:
-  - near(blue.center, [0.45, 0.0, 0.025], 0.02)
+  - near(blue.center, [0.33, 0.0, 0.025], 0.02)
   - near(red.center, blue.center + [0, 0, 0.05], 0.015)
   - near(green.center, red.center + [0, 0, 0.05], 0.015)

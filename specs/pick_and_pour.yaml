@@ -31,7 +31,7 @@ actions:
         agents: ['?a', '?b']
         path: ['holding(?a, cup)', 'holding(?b, into)']
         waypoint:
-          - offset(cup.rim, into.rim, [0, 0, 0.10])
+          - offset(cup.rim, into.rim, [0, 0, 0.15])
           - tilt(cup.rim - cup.base, 0, 0.1)
           - tilt(into.rim - into.base, 0, 0.1)
           - height(into.base) >= 0.15

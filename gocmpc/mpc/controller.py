@@ -168,6 +168,9 @@ class Controller:
         self._cycle = 0
         self._slot_of_node = self._slots_by_node()
         self._knot_of: dict[str, dict[int, int]] = {}
+        self._angle_rates: dict[str, np.ndarray] = {}
+        self._timing_structure: tuple = ()
+        self._last_angles: tuple[float, dict[str, np.ndarray]] | None = None
 
     # ------------------------------------------------------------------ public
     @property
@@ -181,6 +184,7 @@ class Controller:
         for k, v in obs.keypoints.items():
             if np.all(np.isfinite(v)):
                 self.keypoints[k] = np.asarray(v, float)
+        self._estimate_angle_rates(obs)
         self._check_agents(obs, events)
         self._backtrack(obs, events)
         times = {"waypoints": 0.0, "timing": 0.0, "horizon": 0.0}
@@ -213,6 +217,18 @@ class Controller:
                            timing.status if timing else None, hstatus, iters,
                            not self.remaining)
 
+    def _estimate_angle_rates(self, obs: Observation) -> None:
+        """Angular rates by finite differences between cycles (observations carry only the
+        linear velocity); without them every re-timed spline would start a rotation from rest
+        and never speed up."""
+        last = self._last_angles
+        if last is not None and obs.time > last[0]:
+            h = obs.time - last[0]
+            self._angle_rates = {a: (obs.agents[a].angles - last[1][a]) / h
+                                 for a in obs.agents if a in last[1]}
+        self._last_angles = (obs.time, {a: np.array(st.angles, float)
+                                        for a, st in obs.agents.items()})
+
     # ------------------------------------------------------------------ evaluation
     def _lookup(self, obs: Observation):
         def lookup(sym: Expr):
@@ -226,13 +242,16 @@ class Controller:
             return float(st.angles[AXES.index(sym.axis)])
         return lookup
 
-    def violation(self, c: Constraint, obs: Observation) -> float:
-        """How far the observation is from satisfying ``c`` (<= 0: satisfied), in its units."""
+    def violation(self, c: Constraint, obs: Observation,
+                  keypoints: tuple[str, ...] | None = None) -> float:
+        """How far the observation is from satisfying ``c`` (<= 0: satisfied), in its units.
+
+        For ``holding``, ``keypoints`` restricts the check to some of the held keypoints."""
         if c.kind == "holding":
             agent = c.agent.resolve(self.assignment) if c.agent.slot else c.agent.name
             worst = -1.0
             st = obs.agents[agent]
-            for k in c.keypoints:
+            for k in keypoints or c.keypoints:
                 h = self.holds.get(k)
                 if h is None or h.agent != agent or not self.gripper[agent]:
                     return 1.0
@@ -285,20 +304,35 @@ class Controller:
                     events.append(Event(obs.time, "reopen", n, detail="reassigned"))
 
     def _backtrack(self, obs: Observation, events: list[Event]) -> None:
+        """Re-open the node whose work a broken edge constraint undid.
+
+        A numeric path constraint on a cut edge (a, b) re-opens a (the paper's rule). A broken
+        ``holding`` re-opens the grasp that established the hold, which is a unless the edge
+        joins another agent's branch; a hold whose grasp is not done yet is not checked."""
         for _ in range(len(self.goc.graph) + 1):
-            reopened = False
+            reopen: dict[str, str] = {}
             for a, b in self.goc.graph.edges:
                 if a in self.remaining or b not in self.remaining:
                     continue
-                broken = [c for c in self.goc.edge(a, b).path if self.violation(c, obs) > 0.0]
-                if broken:
-                    self.remaining.add(a)
-                    self._undo_effects(a, obs, events)
-                    events.append(Event(obs.time, "reopen", a,
-                                        detail=f"edge {a}->{b}: {broken[0].label}"))
-                    reopened = True
-            if not reopened:
+                for c in self.goc.edge(a, b).path:
+                    if c.kind != "holding":
+                        if self.violation(c, obs) > 0.0:
+                            reopen.setdefault(a, f"edge {a}->{b}: {c.label}")
+                        continue
+                    for k in c.keypoints:
+                        state = self.goc.keypoint_states.get(b, {}).get(k)
+                        grasp = self.goc.manipulation(state.manipulation).grasp \
+                            if state is not None and state.manipulation else a
+                        if grasp in self.remaining:
+                            continue  # that hold is not established yet
+                        if self.violation(c, obs, (k,)) > 0.0:
+                            reopen.setdefault(grasp, f"edge {a}->{b}: {c.label} ({k})")
+            if not reopen:
                 return
+            for node, why in reopen.items():
+                self.remaining.add(node)
+                self._undo_effects(node, obs, events)
+                events.append(Event(obs.time, "reopen", node, detail=why))
             self._changed = True
 
     def _undo_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
@@ -322,6 +356,8 @@ class Controller:
                 continue
             ready.setdefault(seq[0], set()).add(agent)
         for node, agents in ready.items():
+            if node not in self.remaining:
+                continue  # a stale plan (kept after a failed solve) may still list it
             needed = {a.resolve(self.assignment) for a in self.goc.node(node).agents}
             if agents != needed:
                 continue
@@ -456,14 +492,14 @@ class Controller:
         dwells where it is and then moves at full speed, instead of creeping towards a spot
         the other agent is still using."""
         paths = []
-        seqs = {a: (s if a not in self.disabled else []) for a, s in wp.sequences.items()}
+        seqs = self._planned(wp)
         knot_of: dict[str, dict[int, int]] = {}
         for a in self.goc.agent_names:
             info = self.goc.agent(a)
             dims = self._agent_dims(a)
             st = obs.agents[a]
             full = np.concatenate([st.position, st.angles])
-            vel = np.concatenate([st.velocity, np.zeros(3)])
+            vel = np.concatenate([st.velocity, self._angle_rates.get(a, np.zeros(3))])
             prev = full[dims]
             knots: list[np.ndarray] = []
             index: dict[int, int] = {}
@@ -484,11 +520,52 @@ class Controller:
         arrivals = arrival_constraints(self.goc, frozenset(self.remaining), self.assignment, seqs)
         cons = [TimingConstraint(c.kind, c.agent_a, knot_of[c.agent_a][c.index_a], c.agent_b,
                                  knot_of[c.agent_b][c.index_b]) for c in arrivals]
-        result = self.timing.solve(paths, cons, self._last_timing)
+        # Warm-start only while the knot structure is unchanged, and without the previous
+        # solve's segment stretch factors: they hold segments long after the motion that
+        # needed them is done (an agent then creeps towards a node it should reach).
+        structure = tuple((a, tuple(seqs[a]), tuple(knot_of[a].values()))
+                          for a in self.goc.agent_names)
+        warm = self._last_timing if structure == self._timing_structure else None
+        if warm is not None:
+            warm = dataclasses.replace(warm, stretch={})
+        result = self.timing.solve(paths, cons, warm)
+        self._timing_structure = structure
         if result.status.usable or self._last_timing is None:
             self._last_timing = result
         self._knot_of = knot_of
         return result
+
+    def _planned(self, wp: WaypointResult) -> dict[str, list[str]]:
+        """Each agent's nodes to time now: up to its next grasp or release, and stopping
+        before a node that waits for another agent's node beyond that agent's own plan (it
+        then waits at rest where it is, out of the way)."""
+        seqs = {a: (self._until_effect(s) if a not in self.disabled else [])
+                for a, s in wp.sequences.items()}
+        changed = True
+        while changed:
+            changed = False
+            planned = {(a, n) for a, s in seqs.items() for n in s}
+            for a, seq in seqs.items():
+                for i, n in enumerate(seq):
+                    blocked = any(
+                        p in self.remaining and (j, p) not in planned
+                        for p in self.goc.graph.predecessors(n)
+                        for j in {r.resolve(self.assignment) for r in self.goc.node(p).agents}
+                        if j != a)
+                    if blocked:
+                        seqs[a] = seq[:i]
+                        changed = True
+                        break
+        return seqs
+
+    def _until_effect(self, seq: list[str]) -> list[str]:
+        """The agent's nodes up to and including its next grasp or release: the spline ends
+        at rest there, as a gripper should (a spline free to pass through a grasp starts
+        with almost no acceleration, and re-planning from that start creeps forever)."""
+        for i, n in enumerate(seq):
+            if self.goc.node(n).effects:
+                return seq[: i + 1]
+        return seq
 
     def _waits(self, node: str, agent: str) -> bool:
         for p in self.goc.graph.predecessors(node):
@@ -510,6 +587,7 @@ class Controller:
             st = obs.agents[a]
             x0[i] = np.concatenate([st.position, st.angles])
             v0[i, :3] = st.velocity
+            v0[i, 3:] = self._angle_rates.get(a, np.zeros(3))
             ref[i] = x0[i]
             if timing is not None and a in timing.splines and a not in self.disabled:
                 dims = self._agent_dims(a)

@@ -9,9 +9,13 @@ arrive together).
 
 from __future__ import annotations
 
+from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
+import networkx as nx
+
+from gocmpc.errors import SolverError
 from gocmpc.ir.goc import Goc
 
 
@@ -37,11 +41,47 @@ def remaining_order(goc: Goc, remaining: Iterable[str]) -> list[str]:
     return [n for n in goc.nodes if n in rem]
 
 
+def ordering_graph(goc: Goc, remaining: Iterable[str], assignment: Mapping[str, str]
+                   ) -> nx.DiGraph:
+    """The remaining subgraph plus the orderings one gripper per agent implies.
+
+    An agent holds one thing at a time, so two of its grasp intervals that the graph leaves
+    unordered must not interleave: one is released before the other is grasped. The order
+    chosen is the one that keeps the graph acyclic (an interval already under way goes first).
+    Raises :class:`SolverError` when neither order is possible: the assignment is infeasible.
+    """
+    rem = set(remaining)
+    g = nx.DiGraph(goc.graph.subgraph(rem))
+    by_agent: dict[str, list] = defaultdict(list)
+    for m in goc.manipulations:
+        if m.release is not None and m.release in rem:
+            by_agent[m.agent.resolve(assignment)].append(m)
+    for agent, ms in by_agent.items():
+        for i, m1 in enumerate(ms):
+            for m2 in ms[i + 1:]:
+                if _precedes(g, m1.release, m2.grasp) or _precedes(g, m2.release, m1.grasp):
+                    continue
+                for first, second in ((m1, m2), (m2, m1)):
+                    if second.grasp in rem and not nx.has_path(g, second.grasp, first.release):
+                        g.add_edge(first.release, second.grasp)
+                        break
+                else:
+                    raise SolverError(f"{agent} would hold {m1.keypoints[0]} and "
+                                      f"{m2.keypoints[0]} at once")
+    return g
+
+
+def _precedes(g: nx.DiGraph, a: str, b: str) -> bool:
+    return a in g and b in g and (a == b or nx.has_path(g, a, b))
+
+
 def agent_sequences(goc: Goc, remaining: Iterable[str], assignment: Mapping[str, str]
                     ) -> dict[str, list[str]]:
-    """For every agent, the remaining nodes it visits, in order."""
+    """For every agent, the remaining nodes it visits, in a topological order of
+    :func:`ordering_graph` (so it never needs two grippers)."""
     seqs: dict[str, list[str]] = {a: [] for a in goc.agent_names}
-    for n in remaining_order(goc, remaining):
+    g = ordering_graph(goc, remaining, assignment)
+    for n in nx.lexicographical_topological_sort(g):
         for a in node_agents(goc, n, assignment):
             seqs[a].append(n)
     return seqs
@@ -49,7 +89,10 @@ def agent_sequences(goc: Goc, remaining: Iterable[str], assignment: Mapping[str,
 
 def arrival_constraints(goc: Goc, remaining: Iterable[str], assignment: Mapping[str, str],
                         sequences: Mapping[str, list[str]]) -> list[ArrivalConstraint]:
-    """The ``<=`` and ``=`` timing constraints among the agents' waypoints."""
+    """The ``<=`` and ``=`` timing constraints among the agents' waypoints.
+
+    ``sequences`` may be shorter than the agents' full paths (a plan up to the next grasp);
+    constraints on nodes outside them are left out."""
     rem = set(remaining)
     index = {(a, n): i for a, seq in sequences.items() for i, n in enumerate(seq)}
     out: list[ArrivalConstraint] = []
@@ -59,10 +102,10 @@ def arrival_constraints(goc: Goc, remaining: Iterable[str], assignment: Mapping[
     for a, b in sub.edges:
         for ja in node_agents(goc, a, assignment):
             for jb in node_agents(goc, b, assignment):
-                if ja != jb:
+                if ja != jb and (ja, a) in index and (jb, b) in index:
                     out.append(ArrivalConstraint("le", ja, index[ja, a], jb, index[jb, b]))
-    for n in rem:
-        agents = node_agents(goc, n, assignment)
+    for n in sorted(rem):
+        agents = [j for j in node_agents(goc, n, assignment) if (j, n) in index]
         for j in agents[1:]:
             out.append(ArrivalConstraint("eq", agents[0], index[agents[0], n], j, index[j, n]))
     return _dedupe(out)

@@ -45,6 +45,6 @@ def rotation(rpy: ca.SX) -> ca.SX:
     )
 
 
-def smooth_norm(v: ca.SX, eps: float = 1e-6) -> ca.SX:
+def smooth_norm(v: ca.SX, eps: float = 1e-3) -> ca.SX:
     """|v| with a finite gradient at zero (sqrt(|v|^2 + eps^2) - eps)."""
     return ca.sqrt(ca.sumsqr(v) + eps * eps) - eps

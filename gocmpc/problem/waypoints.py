@@ -57,6 +57,16 @@ class WaypointProblem:
     keypoint_index: dict[str, int]
     build_time: float
     constraint_labels: list[str] = field(default_factory=list)
+    nlp: dict | None = field(default=None, repr=False)
+    cold_options: dict | None = field(default=None, repr=False)
+    _cold: ca.Function | None = field(default=None, repr=False)
+
+    def cold_solver(self) -> ca.Function:
+        """IPOPT set up for a start without multipliers (default barrier, no warm init),
+        built on first use: the warm-start settings make cold solves fail or crawl."""
+        if self._cold is None:
+            self._cold = ca.nlpsol("waypoints_cold", "ipopt", self.nlp, self.cold_options)
+        return self._cold
 
     def parameters(self, q0: np.ndarray, p0: np.ndarray) -> np.ndarray:
         """Pack Q0 (M, 6) and P0 (K, 3) into the parameter vector.
@@ -171,9 +181,19 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
             ubg.extend([c.tol] * n)
         labels.extend([f"{where}: {c.label}"] * n)
 
+    separation = goc.settings.min_agent_distance
     for v in order:
-        for j in node_agents(goc, v, assignment):
+        together = node_agents(goc, v, assignment)
+        for j in together:
             cfg(v, j)
+        # agents that meet at a node must stay as far apart as the horizon QP will keep them,
+        # or the waypoint is one the tracking can never reach
+        for i, a in enumerate(together):
+            for b in together[i + 1:]:
+                g.append(separation ** 2 - ca.sumsqr(cfg(v, a)[0:3] - cfg(v, b)[0:3]))
+                lbg.append(-np.inf)
+                ubg.append(0.0)
+                labels.append(f"{v}: separation of {a} and {b}")
         info = goc.node(v)
         for c in info.waypoint:
             add(c, v, v)
@@ -211,9 +231,13 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
             lbg.append(-np.inf)
             ubg.append(0.0)
             labels.append(f"{v}: reach of {a}")
+        # Grasps happen in the neutral tool orientation (gripper down): this pins the frame in
+        # which a carried object's rotation is measured, which is otherwise free (a gauge
+        # freedom that stalls IPOPT and would tilt the gripper for no reason).
+        grasping = any(e.agent.resolve(assignment) == a for e in goc.node(v).grasps)
         for i in range(3, sl.stop - sl.start):
-            lbx[sl.start + i] = -np.pi
-            ubx[sl.start + i] = np.pi
+            lbx[sl.start + i] = 0.0 if grasping else -np.pi
+            ubx[sl.start + i] = 0.0 if grasping else np.pi
 
     x = ca.vertcat(*xs) if xs else ca.SX.zeros(0)
     p = ca.vertcat(ca.vec(Q0), ca.vec(P0))
@@ -234,11 +258,14 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
         "ipopt.mu_init": 1e-3,
     }
     opts.update(ipopt_options or {})
+    cold = {k: v for k, v in opts.items() if not k.startswith("ipopt.warm_start")
+            and k != "ipopt.mu_init"}
+    cold["ipopt.max_iter"] = max(int(opts["ipopt.max_iter"]), 300)
     solver = ca.nlpsol("waypoints", "ipopt", nlp, opts)
     return WaypointProblem(
         remaining=frozenset(remaining), assignment=tuple(sorted(assignment.items())),
         slots=slots, dims=dims, n_x=offset, lbx=lbx, ubx=ubx, lbg=np.array(lbg),
         ubg=np.array(ubg), solver=solver, sequences=sequences, agent_index=agent_index,
         keypoint_index=keypoint_index, build_time=time.perf_counter() - t0,
-        constraint_labels=labels)
+        constraint_labels=labels, nlp=nlp, cold_options=cold)
 

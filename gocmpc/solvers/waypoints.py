@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gocmpc.errors import SolverError
 from gocmpc.ir.goc import Goc
 from gocmpc.problem.waypoints import WaypointProblem, build_waypoint_problem
 from gocmpc.solvers.status import SolveStatus
@@ -90,15 +91,22 @@ class WaypointSolver:
         key = (remaining, tuple(sorted(assignment.items())))
         t_build = time.perf_counter()
         built = key not in self._problems
-        prob = self.problem(remaining, assignment)
+        try:
+            prob = self.problem(remaining, assignment)
+        except SolverError as e:  # the assignment itself is impossible (one gripper)
+            log.debug("assignment %s rejected: %s", dict(assignment), e)
+            return WaypointResult(SolveStatus.INFEASIBLE, float("inf"), {}, {},
+                                  dict(assignment), float("inf"), 0, 0.0, 0.0, str(e))
         build_time = time.perf_counter() - t_build if built else 0.0
         params = prob.parameters(q0, p0)
+        warm = key in self._warm
         x0, lam_g, lam_x = self._initial(key, prob, q0, p0)
+        solver = prob.solver if warm else prob.cold_solver()
         t0 = time.perf_counter()
         try:
-            sol = prob.solver(x0=x0, p=params, lbx=prob.lbx, ubx=prob.ubx, lbg=prob.lbg,
-                              ubg=prob.ubg, lam_g0=lam_g, lam_x0=lam_x)
-            stats = prob.solver.stats()
+            sol = solver(x0=x0, p=params, lbx=prob.lbx, ubx=prob.ubx, lbg=prob.lbg,
+                         ubg=prob.ubg, lam_g0=lam_g, lam_x0=lam_x)
+            stats = solver.stats()
         except RuntimeError as e:  # CasADi raises on evaluation errors (e.g. NaN in input)
             log.warning("waypoint solve raised: %s", e)
             return self._failed(prob, assignment, time.perf_counter() - t0, build_time)

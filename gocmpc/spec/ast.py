@@ -215,7 +215,7 @@ class Settings(Node):
     """Controller settings; the defaults suit table-top manipulation."""
 
     planner: Planner = "goc"
-    tau: float = Field(0.2, ge=0, description="progression cutoff: time-to-node below this, s")
+    tau: float = Field(0.4, ge=0, description="progression cutoff: time-to-node below this, s")
     epsilon: float = Field(0.02, gt=0, description="constraint tolerance, in constraint units")
     hold_tolerance: float = Field(0.03, gt=0, description="how far a held keypoint may drift "
                                                           "from its grasp offset, m")

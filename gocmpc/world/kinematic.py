@@ -29,6 +29,7 @@ class _Agent:
     enabled: bool = True
     command: AgentCommand | None = None
     command_time: float = 0.0
+    command_start: tuple[np.ndarray, np.ndarray] | None = None
 
 
 class KinematicWorld:
@@ -80,6 +81,8 @@ class KinematicWorld:
             if not a.enabled:
                 continue
             a.command, a.command_time = cmd, self.time
+            # the plan starts where the agent is now: interpolate from here to the first knot
+            a.command_start = (a.position.copy(), a.angles.copy())
             if cmd.gripper == "close" and not a.closed:
                 a.closed = True
                 self._grasp(name)
@@ -154,9 +157,12 @@ class KinematicWorld:
             a.velocity = np.zeros(3)
             return
         tau = self.time - a.command_time
-        times = cmd.dt * np.arange(1, len(cmd.positions) + 1)
-        target = np.array([np.interp(tau, times, cmd.positions[:, i]) for i in range(3)])
-        angles = np.array([np.interp(tau, times, cmd.angles[:, i]) for i in range(3)])
+        times = cmd.dt * np.arange(0, len(cmd.positions) + 1)
+        p0, r0 = a.command_start
+        positions = np.vstack([p0, cmd.positions])
+        rotations = np.vstack([r0, cmd.angles])
+        target = np.array([np.interp(tau, times, positions[:, i]) for i in range(3)])
+        angles = np.array([np.interp(tau, times, rotations[:, i]) for i in range(3)])
         step = target - a.position
         dist = float(np.linalg.norm(step))
         limit = a.max_speed * h * 1.001

@@ -159,7 +159,7 @@ def test_block_stacking_succeeds_through_the_ur5e_backend():
     assert result.success, result.reason
     assert {obj for _, obj in world.grasps} == {"blue", "red", "green"}
     truth = world.snapshot()  # where the fake scene really has the blocks
-    np.testing.assert_allclose(truth["blue.center"][:2], [0.45, 0.0], atol=0.02)
+    np.testing.assert_allclose(truth["blue.center"][:2], [0.33, 0.0], atol=0.02)
     for lower, upper in (("blue", "red"), ("red", "green")):
         np.testing.assert_allclose(truth[f"{upper}.center"],
                                    truth[f"{lower}.center"] + [0, 0, 0.05], atol=0.02)
