@@ -13,11 +13,13 @@ from rich.table import Table
 
 from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
+FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
 
 
 def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
@@ -80,6 +82,9 @@ def run(
     out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
     gui: Annotated[bool, typer.Option(help="Show the PyBullet window.")] = False,
     camera: Annotated[bool, typer.Option(help="Keypoints from the simulated camera.")] = False,
+    record_video: Annotated[Path | None, typer.Option(
+        "--record", help="PyBullet: save frames as a video (.mp4, or a GIF without ffmpeg); "
+                         "a relative path goes into the run directory.")] = None,
     quiet: Annotated[bool, typer.Option(help="Only the exit code.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     debug: Debug = False,
@@ -90,17 +95,34 @@ def run(
         raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
                        code=ExitCode.USAGE)
     backend = _backend(world, gui, camera, seed, robots, dry_run)
+    if record_video is not None and not hasattr(backend, "render_frame"):
+        raise CliError("--record needs a simulator that renders", hint="--world pybullet",
+                       code=ExitCode.USAGE)
     run_dir = out or Path("runs") / f"{goc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / f"spec{spec.suffix}").write_text(spec.read_text())
-    with (run_dir / "log.jsonl").open("w") as log:
+    frames: list = []
+    frame_every = max(1, round(FRAME_PERIOD / goc.settings.dt))
+    live = None
+    if not quiet and not as_json and console.is_terminal:
+        from rich.live import Live
+
+        from .live_view import LiveView
+
+        view = LiveView(goc, world)
+        live = Live(view, console=console, refresh_per_second=8)
+    with (run_dir / "log.jsonl").open("w") as log, live or contextlib.nullcontext():
         cycles = [0]
 
         def on_cycle(obs, result) -> None:
             cycles[0] += 1
             log.write(json.dumps(record(obs, result)) + "\n")
             log.flush()  # a crash loses nothing
-            if not quiet and not as_json:
+            if record_video is not None and cycles[0] % frame_every == 1 % frame_every:
+                frames.append(backend.render_frame())
+            if live is not None:
+                view.update(obs, result)
+            elif not quiet and not as_json:
                 for e in result.events:
                     if e.kind in ("complete", "reopen", "assign", "disabled", "solver_failure"):
                         console.print(f"[dim]{obs.time:7.2f}s[/] {e.kind:<14} "
@@ -117,6 +139,8 @@ def run(
                                  time_limit=time_limit, on_cycle=on_cycle)
     summary = result.summary() | ({"dry_run": True} if dry_run else {})
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    _run_outputs(run_dir, frames, record_video, frame_every * goc.settings.dt,
+                 quiet or as_json)
     if as_json:
         console.print_json(json.dumps(summary))
     elif not quiet:
@@ -130,6 +154,24 @@ def run(
         if not quiet:
             console.print(f"[red]task failed:[/] {result.reason}")
         raise typer.Exit(int(ExitCode.FAILURE))
+
+
+def _run_outputs(run_dir: Path, frames: list, video: Path | None, frame_period: float,
+                 silent: bool) -> None:
+    """Plots from the log and the recorded video; a failure here is reported, not fatal."""
+    written = []
+    try:
+        written += write_report(run_dir / "log.jsonl", run_dir)
+        if video is not None and frames:
+            target = video if video.is_absolute() else run_dir / video
+            written.append(save_frames(frames, target, fps=1.0 / frame_period))
+            if written[-1] != target and not silent:
+                console.print(f"[yellow]no video encoder: saved {written[-1]} instead[/]")
+    except ReportError as e:
+        if not silent:
+            console.print(f"[yellow]run outputs incomplete:[/] {e}")
+    if not silent and written:
+        console.print("plots: " + ", ".join(p.name for p in written))
 
 
 @handle_errors

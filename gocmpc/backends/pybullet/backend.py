@@ -62,6 +62,8 @@ GRASP_FORCE = 200.0
 #: knock speed when the disturbance gives no velocity, m/s
 KNOCK_SPEED = 0.6
 TABLE_HALF = (1.5, 1.5, 0.02)
+#: viewpoint of :meth:`PyBulletBackend.render_frame`: distance (m), yaw and pitch (deg)
+FRAME_DISTANCE, FRAME_YAW, FRAME_PITCH = 1.5, 90.0, -35.0
 #: how long a finished run is left to settle before it is judged, s
 SETTLE_TIME = 1.0
 #: an object slower than this is at rest, m/s
@@ -264,6 +266,23 @@ class PyBulletBackend:
             except pybullet.error:
                 pass
             self._pb = None
+
+    # --- pictures ----------------------------------------------------------------------------
+
+    def render_frame(self, width: int = 480, height: int = 360) -> np.ndarray:
+        """An RGB picture (height, width, 3) uint8 of the scene from an oblique viewpoint in
+        front of the agents (for recordings; keypoints come from :mod:`.camera`)."""
+        pb = self._require()
+        points = [a.info.base_position for a in self._agents.values()]
+        points += [self._object_position(o) for o in self._objects.values()]
+        centre = np.mean(points, axis=0) if points else np.zeros(3)
+        centre[2] = 0.1
+        view = pb.computeViewMatrixFromYawPitchRoll(centre.tolist(), FRAME_DISTANCE,
+                                                    FRAME_YAW, FRAME_PITCH, 0.0, 2)
+        projection = pb.computeProjectionMatrixFOV(50.0, width / height, 0.05, 5.0)
+        _, _, rgba, _, _ = pb.getCameraImage(width, height, view, projection,
+                                             renderer=pb.ER_TINY_RENDERER)
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy()
 
     # --- judging a run -----------------------------------------------------------------------
 
