@@ -41,12 +41,8 @@ class CubicHermiteSpline:
         self.times = t
         self.positions = p
         self.velocities = v
-        h = np.diff(t)[:, None]  # (n, 1)
-        dp = p[1:] - p[:-1]
-        v0, v1 = v[:-1], v[1:]
-        self._h = h[:, 0]
-        self._c = (3.0 * dp / h - 2.0 * v0 - v1) / h  # (n, d)
-        self._e = (-2.0 * dp / h + v0 + v1) / h**2  # (n, d)
+        self._h = np.diff(t)  # (n,)
+        self._c, self._e = hermite_coefficients(p[1:] - p[:-1], v[:-1], v[1:], self._h)
 
     @property
     def dim(self) -> int:
@@ -117,56 +113,11 @@ class CubicHermiteSpline:
 
     def segment_max_speed(self) -> np.ndarray:
         """Exact maximum speed (Euclidean norm over all d axes) of each segment, (n,)."""
-        n = self._h.size
-        if n == 0:
-            return np.zeros(0)
-        b = self.velocities[:-1]
-        bb = 2.0 * self._c
-        cc = 3.0 * self._e
-        h = self._h
-        # d/dtau |v|^2 / 2 = v . v' is a cubic in tau; its real roots in (0, h) and the
-        # segment ends are the only candidates for the maximum of |v|.
-        c3 = 2.0 * np.sum(cc * cc, axis=1)
-        c2 = 3.0 * np.sum(bb * cc, axis=1)
-        c1 = np.sum(bb * bb, axis=1) + 2.0 * np.sum(b * cc, axis=1)
-        c0 = np.sum(b * bb, axis=1)
-        cand = np.full((n, 5), np.nan)
-        cand[:, 0] = 0.0
-        cand[:, 1] = h
-        scale = np.abs(c0) + np.abs(c1) * h + np.abs(c2) * h**2 + np.abs(c3) * h**3
-        cubic = np.abs(c3) * h**3 > 1e-12 * scale
-        if np.any(cubic):
-            # Batched companion matrices of the monic cubics.
-            comp = np.zeros((int(np.sum(cubic)), 3, 3))
-            comp[:, 0, 0] = -c2[cubic] / c3[cubic]
-            comp[:, 0, 1] = -c1[cubic] / c3[cubic]
-            comp[:, 0, 2] = -c0[cubic] / c3[cubic]
-            comp[:, 1, 0] = 1.0
-            comp[:, 2, 1] = 1.0
-            roots = np.linalg.eigvals(comp)
-            real = np.where(
-                np.abs(roots.imag) <= 1e-9 * np.maximum(1.0, h[cubic, None]), roots.real, np.nan
-            )
-            cand[cubic, 2:5] = real
-        for k in np.flatnonzero(~cubic):
-            # Lower degree (for instance a constant-acceleration segment): few and rare.
-            coeffs = np.trim_zeros(np.array([c2[k], c1[k], c0[k]]), "f")
-            if coeffs.size > 1:
-                roots = np.roots(coeffs)
-                real = roots[np.abs(roots.imag) <= 1e-12].real
-                cand[k, 2 : 2 + real.size] = real
-        inside = (cand >= 0.0) & (cand <= h[:, None])
-        taus = np.where(inside, cand, 0.0)[:, :, None]  # (n, 5, 1)
-        vel = b[:, None] + taus * (bb[:, None] + taus * cc[:, None])
-        return np.max(np.linalg.norm(vel, axis=2), axis=1)
+        return segment_max_speed(self.velocities[:-1], self._c, self._e, self._h)
 
     def segment_max_accel(self) -> np.ndarray:
         """Exact maximum acceleration norm of each segment, (n,): it is linear, so at an end."""
-        if self._h.size == 0:
-            return np.zeros(0)
-        a_start = np.linalg.norm(2.0 * self._c, axis=1)
-        a_end = np.linalg.norm(2.0 * self._c + 6.0 * self._e * self._h[:, None], axis=1)
-        return np.maximum(a_start, a_end)
+        return segment_max_accel(self._c, self._e, self._h)
 
     def max_speed(self) -> float:
         """Maximum speed over the whole spline (0 for a constant spline)."""
@@ -177,3 +128,69 @@ class CubicHermiteSpline:
         """Maximum acceleration norm over the whole spline (0 for a constant spline)."""
         a = self.segment_max_accel()
         return float(a.max()) if a.size else 0.0
+
+
+def hermite_coefficients(
+    dp: np.ndarray, v0: np.ndarray, v1: np.ndarray, h: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Quadratic and cubic coefficients ``c, e`` (n, d) of segments with position change dp
+    (n, d), end velocities v0, v1 (n, d) and durations h (n,) (module docstring)."""
+    hh = h[:, None]
+    return (3.0 * dp / hh - 2.0 * v0 - v1) / hh, (-2.0 * dp / hh + v0 + v1) / hh**2
+
+
+def segment_max_speed(b: np.ndarray, c: np.ndarray, e: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Exact maximum of ``|b + 2 c tau + 3 e tau^2|`` over ``tau in [0, h]`` per segment.
+
+    b, c, e: (n, d) start velocity and the coefficients above; h: (n,) durations. Works on
+    any set of segments (several splines at once); returns (n,).
+    """
+    n = h.size
+    if n == 0:
+        return np.zeros(0)
+    bb = 2.0 * c
+    cc = 3.0 * e
+    # d/dtau |v|^2 / 2 = v . v' is a cubic in tau; its real roots in (0, h) and the
+    # segment ends are the only candidates for the maximum of |v|.
+    c3 = 2.0 * np.sum(cc * cc, axis=1)
+    c2 = 3.0 * np.sum(bb * cc, axis=1)
+    c1 = np.sum(bb * bb, axis=1) + 2.0 * np.sum(b * cc, axis=1)
+    c0 = np.sum(b * bb, axis=1)
+    cand = np.full((n, 5), np.nan)
+    cand[:, 0] = 0.0
+    cand[:, 1] = h
+    scale = np.abs(c0) + np.abs(c1) * h + np.abs(c2) * h**2 + np.abs(c3) * h**3
+    cubic = np.abs(c3) * h**3 > 1e-12 * scale
+    if np.any(cubic):
+        # Batched companion matrices of the monic cubics.
+        comp = np.zeros((int(np.sum(cubic)), 3, 3))
+        comp[:, 0, 0] = -c2[cubic] / c3[cubic]
+        comp[:, 0, 1] = -c1[cubic] / c3[cubic]
+        comp[:, 0, 2] = -c0[cubic] / c3[cubic]
+        comp[:, 1, 0] = 1.0
+        comp[:, 2, 1] = 1.0
+        roots = np.linalg.eigvals(comp)
+        real = np.where(
+            np.abs(roots.imag) <= 1e-9 * np.maximum(1.0, h[cubic, None]), roots.real, np.nan
+        )
+        cand[cubic, 2:5] = real
+    for k in np.flatnonzero(~cubic):
+        # Lower degree (for instance a constant-acceleration segment): few and rare.
+        coeffs = np.trim_zeros(np.array([c2[k], c1[k], c0[k]]), "f")
+        if coeffs.size > 1:
+            roots = np.roots(coeffs)
+            real = roots[np.abs(roots.imag) <= 1e-12].real
+            cand[k, 2 : 2 + real.size] = real
+    inside = (cand >= 0.0) & (cand <= h[:, None])
+    taus = np.where(inside, cand, 0.0)[:, :, None]  # (n, 5, 1)
+    vel = b[:, None] + taus * (bb[:, None] + taus * cc[:, None])
+    return np.max(np.linalg.norm(vel, axis=2), axis=1)
+
+
+def segment_max_accel(c: np.ndarray, e: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Exact maximum of ``|2 c + 6 e tau|`` over ``tau in [0, h]`` per segment, (n,)."""
+    if h.size == 0:
+        return np.zeros(0)
+    a_start = np.linalg.norm(2.0 * c, axis=1)
+    a_end = np.linalg.norm(2.0 * c + 6.0 * e * h[:, None], axis=1)
+    return np.maximum(a_start, a_end)
