@@ -41,9 +41,15 @@ from typing import Literal
 
 import numpy as np
 import proxsuite
+import scipy.sparse
 
 from gocmpc.errors import SolverError
-from gocmpc.solvers.spline import CubicHermiteSpline
+from gocmpc.solvers.spline import (
+    CubicHermiteSpline,
+    hermite_coefficients,
+    segment_max_accel,
+    segment_max_speed,
+)
 from gocmpc.solvers.status import SolveStatus
 
 log = logging.getLogger(__name__)
@@ -88,7 +94,7 @@ class TimingSettings:
     usually takes one or two rounds while a cold one needs about five to converge (hence 8,
     not 3). ``limit_passes`` bounds how often violated speed or acceleration limits trigger a
     re-solve with longer segments; a limit counts as met within ``limit_tolerance``
-    (relative).
+    (relative). QPs with more than ``sparse_above`` deltas use proxsuite's sparse backend.
     """
 
     time_weight: float = 1.0
@@ -100,6 +106,7 @@ class TimingSettings:
     limit_passes: int = 4
     limit_tolerance: float = 1e-3
     qp_max_iter: int = 2000
+    sparse_above: int = 80
 
     def __post_init__(self) -> None:
         if not (0.0 < self.min_delta < self.max_delta) or not math.isfinite(self.max_delta):
@@ -186,41 +193,114 @@ def _velocities(ag: _Agent, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | Non
     return vel, system
 
 
-def _segment_terms(ag: _Agent, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    a, b = vel[:-1], vel[1:]
-    s1 = np.sum(a * a + a * b + b * b, axis=1)
-    s2 = np.sum((a + b) * ag.dp, axis=1)
-    s3 = np.sum(ag.dp * ag.dp, axis=1)
-    return s1, s2, s3
+class _Batch:
+    """All agents' segments padded to a common count N and dimension D, for vectorised work.
 
+    Padding segments have dp = 0, h = 1 and zero knot velocities, so they add nothing to the
+    cost or its derivatives; padding knots get identity rows in the velocity system.
+    ``valid`` (M, N) marks real segments, ``free`` (M, N - 1) real free knots V_1..V_{n-1};
+    ``rows, cols = np.nonzero(valid)`` map the stacked delta vector (agent-major, as the
+    agents' offsets) to padded positions.
+    """
 
-def _accel_cost(ag: _Agent, h: np.ndarray, vel: np.ndarray) -> float:
-    s1, s2, s3 = _segment_terms(ag, vel)
-    return float(np.sum(4.0 * s1 / h - 12.0 * s2 / h**2 + 12.0 * s3 / h**3))
+    def __init__(self, agents: list[_Agent]):
+        m = len(agents)
+        self.counts = np.array([ag.n for ag in agents], dtype=int)
+        n = int(self.counts.max(initial=0))
+        d = max((ag.dp.shape[1] for ag in agents), default=0)
+        self.size = (m, n, d)
+        self.valid = np.arange(n)[None, :] < self.counts[:, None]
+        self.free = np.arange(max(n - 1, 0))[None, :] < (self.counts - 1)[:, None]
+        self.dp = np.zeros((m, n, d))
+        self.v0 = np.zeros((m, d))
+        for j, ag in enumerate(agents):
+            self.dp[j, : ag.n, : ag.dp.shape[1]] = ag.dp
+            self.v0[j, : ag.v0.size] = ag.v0
+        self.rows, self.cols = np.nonzero(self.valid)
+        self.offsets = np.concatenate([[0], np.cumsum(self.counts)[:-1]]).astype(int)
+        self.s3 = np.sum(self.dp * self.dp, axis=2)  # (M, N)
+        self.vmax = np.array([max(ag.vmax, float(np.linalg.norm(ag.v0))) for ag in agents])
+        self.amax = np.array([ag.amax for ag in agents])
 
+    def pad(self, h: np.ndarray) -> np.ndarray:
+        """Stacked deltas (S,) -> (M, N), padding 1."""
+        out = np.ones(self.valid.shape)
+        out[self.rows, self.cols] = h
+        return out
 
-def _reduced_derivatives(
-    ag: _Agent, h: np.ndarray, vel: np.ndarray, system: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Gradient (n,) and Hessian (n, n) in h of ``min_V accel_cost(h, V)``."""
-    s1, s2, s3 = _segment_terms(ag, vel)
-    grad = -4.0 * s1 / h**2 + 24.0 * s2 / h**3 - 36.0 * s3 / h**4
-    hess = np.diag(8.0 * s1 / h**3 - 72.0 * s2 / h**4 + 144.0 * s3 / h**5)
-    n = ag.n
-    if system is not None:
-        a, b = vel[:-1], vel[1:]
-        h2, h3 = (h**2)[:, None], (h**3)[:, None]
-        f_ha = -4.0 * (2.0 * a + b) / h2 + 24.0 * ag.dp / h3  # d2/dh_k dV_k
-        f_hb = -4.0 * (a + 2.0 * b) / h2 + 24.0 * ag.dp / h3  # d2/dh_k dV_{k+1}
-        cross = np.zeros((n, n - 1, ag.dp.shape[1]))
-        k = np.arange(1, n)
-        cross[k, k - 1] = f_ha[1:]
-        k = np.arange(0, n - 1)
-        cross[k, k] = f_hb[:-1]
-        # The velocity Hessian is T (x) I_d, so its inverse acts per axis with T^-1.
-        tinv = np.linalg.inv(system)
-        hess = hess - np.einsum("kia,ij,lja->kl", cross, tinv, cross)
-    return grad, hess
+    def velocities(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Knot velocities (M, N + 1, D) for padded durations h (M, N), and the systems T
+        (M, N - 1, N - 1) (None when no agent has a free knot); see ``_velocities``."""
+        m, n, d = self.size
+        vel = np.zeros((m, n + 1, d))
+        vel[:, 0] = self.v0
+        if n < 2 or not np.any(self.free):
+            return vel, None
+        inv = 1.0 / h
+        free = self.free
+        diag = np.where(free, 8.0 * (inv[:, :-1] + inv[:, 1:]), 1.0)
+        off = np.where(free[:, :-1] & free[:, 1:], 4.0 * inv[:, 1:-1], 0.0)
+        system = np.zeros((m, n - 1, n - 1))
+        k = np.arange(n - 1)
+        system[:, k, k] = diag
+        system[:, k[:-1], k[1:]] = off
+        system[:, k[1:], k[:-1]] = off
+        rhs = 12.0 * (
+            self.dp[:, :-1] * inv[:, :-1, None] ** 2 + self.dp[:, 1:] * inv[:, 1:, None] ** 2
+        )
+        rhs[:, 0] -= 4.0 * inv[:, :1] * self.v0
+        rhs = np.where(free[:, :, None], rhs, 0.0)
+        vel[:, 1:n] = np.linalg.solve(system, rhs)
+        return vel, system
+
+    def _terms(self, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a, b = vel[:, :-1], vel[:, 1:]
+        s1 = np.sum(a * a + a * b + b * b, axis=2)
+        s2 = np.sum((a + b) * self.dp, axis=2)
+        return s1, s2
+
+    def cost(self, h: np.ndarray, vel: np.ndarray) -> float:
+        """Sum over agents of the integral of |accel|^2 (padded h (M, N))."""
+        s1, s2 = self._terms(vel)
+        return float(np.sum(4.0 * s1 / h - 12.0 * s2 / h**2 + 12.0 * self.s3 / h**3))
+
+    def derivatives(
+        self, h: np.ndarray, vel: np.ndarray, system: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient (M, N) and per-agent Hessians (M, N, N) in h of ``min_V cost``."""
+        m, n, d = self.size
+        s1, s2 = self._terms(vel)
+        s3 = self.s3
+        grad = -4.0 * s1 / h**2 + 24.0 * s2 / h**3 - 36.0 * s3 / h**4
+        hess = np.zeros((m, n, n))
+        k = np.arange(n)
+        hess[:, k, k] = 8.0 * s1 / h**3 - 72.0 * s2 / h**4 + 144.0 * s3 / h**5
+        if system is not None:
+            a, b = vel[:, :-1], vel[:, 1:]
+            h2, h3 = (h**2)[:, :, None], (h**3)[:, :, None]
+            f_ha = -4.0 * (2.0 * a + b) / h2 + 24.0 * self.dp / h3  # d2/dh_k dV_k
+            f_hb = -4.0 * (a + 2.0 * b) / h2 + 24.0 * self.dp / h3  # d2/dh_k dV_{k+1}
+            cross = np.zeros((m, n, n - 1, d))
+            k = np.arange(1, n)
+            cross[:, k, k - 1] = np.where(self.free[:, :, None], f_ha[:, 1:], 0.0)
+            k = np.arange(0, n - 1)
+            cross[:, k, k] = np.where(self.free[:, :, None], f_hb[:, :-1], 0.0)
+            # The velocity Hessian is T (x) I_d, so its inverse acts per axis with T^-1.
+            solved = np.linalg.solve(system, cross.transpose(0, 2, 1, 3).reshape(m, n - 1, -1))
+            solved = solved.reshape(m, n - 1, n, d)
+            hess = hess - np.einsum("mkia,mila->mkl", cross, solved)
+        return grad, hess
+
+    def limit_ratios(self, h: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """Per real segment (S,), the factor by which its exact peak speed or acceleration
+        exceeds the agent's limit (a start faster than the limit is not chased)."""
+        r, c = self.rows, self.cols
+        hv = h[r, c]
+        b0, b1 = vel[r, c], vel[r, c + 1]
+        quad, cubic = hermite_coefficients(self.dp[r, c], b0, b1, hv)
+        r_speed = segment_max_speed(b0, quad, cubic, hv) / self.vmax[r]
+        r_accel = np.sqrt(segment_max_accel(quad, cubic, hv) / self.amax[r])
+        return np.maximum(r_speed, r_accel)
 
 
 def _stop_spline(ag: _Agent, min_delta: float) -> CubicHermiteSpline:
@@ -249,6 +329,7 @@ class TimingSolver:
         self._qps: dict[tuple[int, int, int], _PROXQP.dense.QP] = {}
         self._duals: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._initialised: set[tuple[int, int, int]] = set()
+        self._row_cache: list | None = None
 
     # ----------------------------------------------------------------- input handling
     def _prepare(self, paths: Sequence[AgentPath]) -> list[_Agent]:
@@ -307,8 +388,9 @@ class TimingSolver:
                     )
                 row[ag.offset : ag.offset + index + 1] += sign
             (eq_rows if con.kind == "eq" else le_rows).append(row)
-        eq = np.array(eq_rows).reshape(-1, total)
-        le = np.array(le_rows).reshape(-1, total)
+        # (np.array([]).reshape(-1, 0) raises: agents without waypoints give total = 0.)
+        eq = np.array(eq_rows).reshape(len(eq_rows), total)
+        le = np.array(le_rows).reshape(len(le_rows), total)
         return eq, le
 
     def _lower_bounds(self, agents: list[_Agent]) -> np.ndarray:
@@ -347,13 +429,37 @@ class TimingSolver:
         qp = self._qps.get(key)
         if qp is None:
             qp = _PROXQP.dense.QP(total, n_eq, n_in)
-            qp.settings.eps_abs = 1e-9
-            qp.settings.eps_rel = 0.0
-            qp.settings.max_iter = self.settings.qp_max_iter
-            qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START
-            qp.settings.verbose = False
+            self._configure(qp)
             self._qps[key] = qp
         return qp
+
+    def _configure(self, qp) -> None:
+        qp.settings.eps_abs = 1e-9
+        qp.settings.eps_rel = 0.0
+        qp.settings.max_iter = self.settings.qp_max_iter
+        qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START
+        qp.settings.verbose = False
+
+    def _rows(self, eq: np.ndarray, le: np.ndarray, sparse_rows: bool) -> tuple:
+        """The inequality matrix [le; I] (and sparse copies) for this constraint structure,
+        rebuilt only when the structure changes (it is the same for every QP of a solve and
+        usually across cycles)."""
+        cached = self._row_cache
+        if (
+            cached is None
+            or cached[0].shape != eq.shape
+            or cached[1].shape != le.shape
+            or not np.array_equal(cached[0], eq)
+            or not np.array_equal(cached[1], le)
+        ):
+            total = le.shape[1]
+            cmat = np.vstack([le, np.eye(total)])
+            cached = [eq.copy(), le.copy(), cmat, None, None]
+            self._row_cache = cached
+        if sparse_rows and cached[3] is None:
+            cached[3] = scipy.sparse.csc_matrix(cached[2])
+            cached[4] = scipy.sparse.csc_matrix(cached[0]) if eq.shape[0] else None
+        return cached[2], cached[3], cached[4]
 
     def _solve_qp(
         self,
@@ -365,21 +471,32 @@ class TimingSolver:
         hi: np.ndarray,
         start: np.ndarray,
     ) -> np.ndarray | None:
-        """min 0.5 x'Hx + g'x s.t. eq x = 0, le x <= 0, lo <= x <= hi; None if unusable."""
+        """min 0.5 x'Hx + g'x s.t. eq x = 0, le x <= 0, lo <= x <= hi; None if unusable.
+
+        Above ``sparse_above`` deltas proxsuite's sparse backend is used: the Hessian is
+        block diagonal per agent, and at 120 deltas a dense solve took ~16 ms against ~3 ms.
+        """
         total = grad.size
         n_eq, n_le = eq.shape[0], le.shape[0]
         key = (total, n_eq, n_le + total)
-        qp = self._qp(*key)
-        cmat = np.vstack([le, np.eye(total)])
+        use_sparse = total > self.settings.sparse_above
+        cmat, cmat_sparse, eq_sparse = self._rows(eq, le, use_sparse)
         lower = np.concatenate([np.full(n_le, -np.inf), lo])
         upper = np.concatenate([np.zeros(n_le), hi])
-        amat = eq if n_eq else None
         bvec = np.zeros(n_eq) if n_eq else None
-        if key not in self._initialised:
-            qp.init(hess, grad, amat, bvec, cmat, lower, upper)
-            self._initialised.add(key)
+        if use_sparse:
+            qp = _PROXQP.sparse.QP(*key)
+            self._configure(qp)
+            hess_sparse = scipy.sparse.csc_matrix(np.triu(hess))
+            qp.init(hess_sparse, grad, eq_sparse, bvec, cmat_sparse, lower, upper)
         else:
-            qp.update(hess, grad, amat, bvec, cmat, lower, upper)
+            qp = self._qp(*key)
+            amat = eq if n_eq else None
+            if key not in self._initialised:
+                qp.init(hess, grad, amat, bvec, cmat, lower, upper)
+                self._initialised.add(key)
+            else:
+                qp.update(hess, grad, amat, bvec, cmat, lower, upper)
         y, z = self._duals.get(key, (np.zeros(n_eq), np.zeros(n_le + total)))
         qp.solve(start, y, z)
         x = np.asarray(qp.results.x, dtype=float).copy()
@@ -395,37 +512,34 @@ class TimingSolver:
         return x
 
     # ----------------------------------------------------------------- main loop
-    def _objective(self, agents: list[_Agent], h: np.ndarray) -> float:
+    def _objective(self, batch: _Batch, h: np.ndarray) -> float:
         s = self.settings
-        total = s.time_weight * float(np.sum(h))
-        for ag in agents:
-            if ag.n:
-                hj = h[ag.slice]
-                vel, _ = _velocities(ag, hj)
-                total += s.accel_weight * _accel_cost(ag, hj, vel)
-        return total
+        padded = batch.pad(h)
+        vel, _ = batch.velocities(padded)
+        return s.time_weight * float(np.sum(h)) + s.accel_weight * batch.cost(padded, vel)
 
-    def _model(self, agents: list[_Agent], h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _model(self, batch: _Batch, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.settings
-        grad = np.full(h.size, s.time_weight)
-        hess = np.zeros((h.size, h.size))
-        for ag in agents:
-            if ag.n:
-                hj = h[ag.slice]
-                vel, system = _velocities(ag, hj)
-                g, hm = _reduced_derivatives(ag, hj, vel, system)
-                grad[ag.slice] += s.accel_weight * g
-                hess[ag.slice, ag.slice] = s.accel_weight * hm
-        # g(delta) need not be convex; clip the model's curvature to stay a convex QP.
-        hess = 0.5 * (hess + hess.T)
-        evals, evecs = np.linalg.eigh(hess)
+        padded = batch.pad(h)
+        vel, system = batch.velocities(padded)
+        g, hm = batch.derivatives(padded, vel, system)
+        grad = s.time_weight + s.accel_weight * g[batch.rows, batch.cols]
+        # g(delta) need not be convex; clip the model's curvature to stay a convex QP. The
+        # Hessian is block diagonal per agent, so this is one batched eigh of (M, N, N).
+        hm = s.accel_weight * 0.5 * (hm + hm.transpose(0, 2, 1))
+        hm[~batch.valid] = 0.0
+        hm.transpose(0, 2, 1)[~batch.valid] = 0.0
+        evals, evecs = np.linalg.eigh(hm)
         floor = max(1e-9, 1e-6 * float(np.max(np.abs(evals), initial=0.0)))
-        hess = (evecs * np.maximum(evals, floor)) @ evecs.T
+        hm = (evecs * np.maximum(evals, floor)[:, None, :]) @ evecs.transpose(0, 2, 1)
+        hess = np.zeros((h.size, h.size))
+        for j, (lo, n) in enumerate(zip(batch.offsets, batch.counts, strict=True)):
+            hess[lo : lo + n, lo : lo + n] = hm[j, :n, :n]
         return grad, 0.5 * (hess + hess.T)
 
     def _optimise(
         self,
-        agents: list[_Agent],
+        batch: _Batch,
         eq: np.ndarray,
         le: np.ndarray,
         lb: np.ndarray,
@@ -434,11 +548,11 @@ class TimingSolver:
         """SQP rounds from a feasible h; returns the final h and the rounds used."""
         s = self.settings
         ub = np.full(h.size, s.max_delta)
-        value = self._objective(agents, h)
+        value = self._objective(batch, h)
         rounds = 0
         for _ in range(s.iterations):
             rounds += 1
-            grad, hess = self._model(agents, h)
+            grad, hess = self._model(batch, h)
             lo = np.maximum(lb, 0.5 * h)
             hi = np.minimum(ub, 2.0 * h)
             cand = self._solve_qp(hess, grad - hess @ h, eq, le, lo, hi, h)
@@ -452,7 +566,7 @@ class TimingSolver:
             accepted = False
             for _ in range(8):
                 trial = h + step
-                trial_value = self._objective(agents, trial)
+                trial_value = self._objective(batch, trial)
                 if trial_value <= value + 1e-12 * max(1.0, abs(value)):
                     accepted = True
                     break
@@ -464,19 +578,12 @@ class TimingSolver:
                 break
         return h, rounds
 
-    def _limit_ratios(self, agents: list[_Agent], h: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _limit_ratios(batch: _Batch, h: np.ndarray) -> np.ndarray:
         """Per segment, the factor by which its speed or acceleration exceeds the limits."""
-        ratio = np.zeros(h.size)
-        for ag in agents:
-            if not ag.n:
-                continue
-            spline = self._spline(ag, h[ag.slice])
-            # A start faster than the limit cannot be undone; do not chase it.
-            vmax = max(ag.vmax, float(np.linalg.norm(ag.v0)))
-            r_speed = spline.segment_max_speed() / vmax
-            r_accel = np.sqrt(spline.segment_max_accel() / ag.amax)
-            ratio[ag.slice] = np.maximum(r_speed, r_accel)
-        return ratio
+        padded = batch.pad(h)
+        vel, _ = batch.velocities(padded)
+        return batch.limit_ratios(padded, vel)
 
     @staticmethod
     def _spline(ag: _Agent, h: np.ndarray) -> CubicHermiteSpline:
@@ -493,6 +600,7 @@ class TimingSolver:
     ) -> tuple[np.ndarray | None, int, bool, np.ndarray]:
         """Feasible, optimised deltas (or None if infeasible), rounds, limits met, stretch."""
         s = self.settings
+        batch = _Batch(agents)
         base = self._lower_bounds(agents)
         ub = np.full(base.size, s.max_delta)
         lb = np.minimum(ub, base * self._warm_stretch(agents, warm))
@@ -508,9 +616,9 @@ class TimingSolver:
             proj = self._solve_qp(np.diag(scale), -scale * guess, eq, le, lb, ub, start)
             if proj is None:
                 return h, rounds, False, lb / base
-            h, used = self._optimise(agents, eq, le, lb, proj)
+            h, used = self._optimise(batch, eq, le, lb, proj)
             rounds += used
-            ratio = self._limit_ratios(agents, h)
+            ratio = self._limit_ratios(batch, h)
             if np.all(ratio <= 1.0 + s.limit_tolerance):
                 limits_ok = True
                 break
@@ -561,7 +669,7 @@ class TimingSolver:
                 spline = _stop_spline(ag, self.settings.min_delta)
                 velocities[ag.name] = np.zeros((0, ag.points.shape[1]))
             splines[ag.name] = spline
-        cost = self._objective(agents, h) if h.size else 0.0
+        cost = self._objective(_Batch(agents), h) if h.size else 0.0
         return TimingResult(
             status=status,
             deltas=deltas,

@@ -200,3 +200,81 @@ def test_bad_input_raises_solver_error():
         TimingSolver().solve([_path("a", ZERO, [[1, 0, 0]], vmax=0.0)], [])
     with pytest.raises(SolverError):
         TimingSettings(min_delta=1.0, max_delta=0.5)
+
+
+# ---------------------------------------------------------------- batched and sparse paths
+def _mixed_paths() -> list[AgentPath]:
+    """Agents of different waypoint counts and dimensions (padding in both)."""
+    four = AgentPath(
+        "wrist", np.zeros(4), np.array([0.1, 0.0, 0.0, 0.2]),
+        np.array([[0.3, 0.1, 0.0, 0.5], [0.5, 0.4, 0.1, 0.0], [0.2, 0.6, 0.2, -0.4],
+                  [0.0, 0.3, 0.1, 0.3]]), 1.0, 2.0,
+    )  # fmt: skip
+    return [
+        _path("one", ZERO, [[0.4, 0.0, 0.0]]),
+        four,
+        _path("two", [1.0, 0, 0], [[1.2, 0.3, 0], [0.9, 0.5, 0.2]], velocity=[0.0, 0.2, 0.0]),
+        _path("idle", [0.0, 1.0, 0.0], np.zeros((0, 3))),
+    ]
+
+
+def test_independent_agents_are_timed_as_if_alone():
+    paths = _mixed_paths()
+    together = TimingSolver().solve(paths, [])
+    assert together.status is SolveStatus.SOLVED
+    for path in paths:
+        alone = TimingSolver().solve([path], [])
+        np.testing.assert_allclose(
+            together.deltas[path.agent], alone.deltas[path.agent], rtol=1e-4, atol=1e-7
+        )
+
+
+def test_sparse_qp_backend_matches_dense():
+    paths = _mixed_paths()
+    cons = [
+        TimingConstraint("le", "one", 0, "wrist", 1),
+        TimingConstraint("eq", "two", 1, "wrist", 3),
+    ]
+    dense = TimingSolver().solve(paths, cons)
+    sparse_ = TimingSolver(TimingSettings(sparse_above=0)).solve(paths, cons)
+    assert dense.status is SolveStatus.SOLVED and sparse_.status is SolveStatus.SOLVED
+    for path in paths:
+        np.testing.assert_allclose(
+            sparse_.deltas[path.agent], dense.deltas[path.agent], rtol=1e-5, atol=1e-7
+        )
+    assert abs(sparse_.arrival["two"][1] - sparse_.arrival["wrist"][3]) < 1e-6
+
+
+def test_reduced_gradient_and_hessian_match_finite_differences():
+    from gocmpc.solvers.timing import _Batch
+
+    solver = TimingSolver(TimingSettings(time_weight=0.0, accel_weight=1.0))
+    batch = _Batch(solver._prepare(_mixed_paths()))
+    rng = np.random.default_rng(3)
+    h = rng.uniform(0.5, 1.5, int(batch.counts.sum()))
+    grad, hess = solver._model(batch, h)
+    eps = 1e-6
+    for k in range(h.size):
+        step = np.zeros(h.size)
+        step[k] = eps
+        numeric = (solver._objective(batch, h + step) - solver._objective(batch, h - step)) / (
+            2 * eps
+        )
+        assert grad[k] == pytest.approx(numeric, rel=1e-5, abs=1e-7)
+    # The model Hessian is the exact one wherever that is positive definite.
+    exact = np.zeros((h.size, h.size))
+    for k in range(h.size):
+        step = np.zeros(h.size)
+        step[k] = eps
+        exact[:, k] = (solver._model(batch, h + step)[0] - solver._model(batch, h - step)[0]) / (
+            2 * eps
+        )
+    if np.all(np.linalg.eigvalsh(0.5 * (exact + exact.T)) > 0):
+        np.testing.assert_allclose(hess, exact, rtol=1e-4, atol=1e-5)
+
+
+def test_only_agents_without_waypoints_is_not_an_error():
+    paths = [_path("idle", ZERO, np.zeros((0, 3)), velocity=[0.2, 0.0, 0.0])]
+    result = TimingSolver().solve(paths, [])
+    assert result.status is SolveStatus.SOLVED
+    _assert_finite(result)
