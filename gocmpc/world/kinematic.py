@@ -104,9 +104,13 @@ class KinematicWorld:
             a.enabled = False
             a.velocity = np.zeros(3)
             a.command = None
-            if a.closed:
+            if a.closed:  # a dead arm's gripper lets go: what it held drops beside it
                 a.closed = False
+                held = {k.split(".")[0] for k, (ag, _) in self.attached.items()
+                        if ag == action.target}
                 self._release(action.target)
+                for obj in held:
+                    self.disturb(DisturbanceAction("knock", obj))
             return
         keys = self.groups[action.target]
         for k in keys:

@@ -66,6 +66,7 @@ def test_disabled_agent_work_is_taken_over(stacking):
     disable = Disturbance("disable", "right", 1.0, None, 0.0, None, None)
     r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=60,
                     extra_disturbances=(disable,))
+    assert r.success, r.reason  # every block is within the left arm's reach in seed 0
     assert any(e.kind == "disabled" and e.agent == "right" for e in r.events)
     first = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time < 1.0}
     taken = [s for s, a in first.items() if a == "right"]
