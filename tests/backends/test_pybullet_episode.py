@@ -4,6 +4,7 @@ knocked-out block is grasped again, and the command clean-up the arm driver does
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,9 @@ from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Disturbance
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, SceneObject
 from gocmpc.mpc.runner import run_episode
-from gocmpc.spec.loader import parse_spec_text
+from gocmpc.spec.loader import load_spec, parse_spec_text
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
 
 TARGET = np.array([0.35, 0.0, 0.025])
 
@@ -122,3 +125,11 @@ def test_camera_follows_the_held_block_and_sees_it_fall():
         assert math.isfinite(float(seen[2]))
     finally:
         b.close()
+
+
+def test_two_arms_fold_the_cloth_together():
+    goc = compile_spec(load_spec(SPECS / "cloth_folding.yaml"))
+    r = run_episode(goc, PyBulletBackend(), time_limit=15.0)
+    grasped = {e.agent for e in r.events if e.kind == "grasp"}
+    assert grasped == {"left", "right"}  # both arms pin their corner of the one cloth
+    assert r.success, r.reason  # corners within 3 cm after settling

@@ -449,10 +449,18 @@ class PyBulletBackend:
         tcp, rot = agent.tcp_pose()
         best: tuple[float, SimObject, int] | None = None
         for obj in self._objects.values():
-            if obj.info.fixed or self.holder(obj.name) is not None:
+            # a cloth can be held by several agents at once (each pins its own node)
+            if obj.info.fixed or (obj.cloth is None and self.holder(obj.name) is not None):
                 continue
             if obj.cloth is not None:
                 node, dist = obj.cloth.nearest_node(tcp)
+                # a keypoint's own node within reach is the one to pin: pinning a neighbour
+                # leaves the keypoint dangling, and the hold looks broken at once
+                nodes = obj.cloth.nodes()
+                near = [(float(np.linalg.norm(nodes[i] - tcp)), i)
+                        for i in obj.cloth.keypoint_nodes.values()]
+                if near and min(near)[0] <= self.grasp_tolerance:
+                    dist, node = min(near)
             else:
                 pos, r = body_pose(self._pb, obj.body)
                 node, dist = -1, obj.geometry.surface_distance(r.T @ (tcp - pos))
