@@ -12,15 +12,15 @@ objects:
   cup:
     shape: cup
     size: [0.035, 0.10]
-    position: [[0.35, 0.55], [-0.35, -0.20], 0.0]
+    position: [[0.35, 0.55], [-0.35, -0.20], 0.05]
     color: orange
-    keypoints: {base: [0, 0, 0], center: [0, 0, 0.05], rim: [0, 0, 0.10]}
+    keypoints: {base: [0, 0, -0.05], center: [0, 0, 0], rim: [0, 0, 0.05]}
   target:
     shape: cup
     size: [0.045, 0.10]
-    position: [[0.35, 0.55], [0.20, 0.35], 0.0]
+    position: [[0.35, 0.55], [0.20, 0.35], 0.05]
     color: white
-    keypoints: {base: [0, 0, 0], center: [0, 0, 0.05], rim: [0, 0, 0.10]}
+    keypoints: {base: [0, 0, -0.05], center: [0, 0, 0], rim: [0, 0, 0.05]}
 
 actions:
   - name: pour_held
@@ -68,3 +68,7 @@ plan:
 success:
   - near(target.base, [0.45, 0.12, 0.0], 0.02)
   - near(cup.base, [0.45, -0.15, 0.0], 0.02)
+
+settings:
+  # the arms meet to pour: let their tool points come closer than the default 0.12 m
+  min_agent_distance: 0.10

@@ -83,7 +83,7 @@ class ObjectDecl(Node):
                                      description="[roll, pitch, yaw], rad")
     keypoints: dict[str, list[float]] = Field(
         default_factory=lambda: {"center": [0.0, 0.0, 0.0]},
-        description="named points in the object frame, m")
+        description="named points in the object frame (origin at the shape's centre), m")
     mass: float = Field(0.1, gt=0)
     color: str | None = None
     fixed: bool = Field(False, description="a fixture (table spot, bin): never grasped")

@@ -1,0 +1,36 @@
+"""Every task family runs to success in the kinematic world for seeds 0-9 (issue acceptance)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.runner import run_episode
+from gocmpc.spec.families import family_spec
+from gocmpc.spec.loader import load_spec
+from gocmpc.world.kinematic import KinematicWorld
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+SEEDS = range(10)
+_GOCS: dict[str, object] = {}
+
+
+def _goc(name: str):
+    if name not in _GOCS:
+        if name == "stacking_4x2":
+            _GOCS[name] = compile_spec(family_spec("stacking", {"blocks": 4, "arms": 2}))
+        else:
+            _GOCS[name] = compile_spec(load_spec(SPECS / f"{name}.yaml"))
+    return _GOCS[name]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("task", ["block_stacking", "pick_and_pour", "cloth_folding",
+                                  "stacking_4x2"])
+def test_task_succeeds(task: str, seed: int):
+    goc = _goc(task)
+    r = run_episode(goc, KinematicWorld(), seed=seed, time_limit=40)
+    assert r.success, f"{task} seed {seed}: {r.reason}"
+    assert sum(e.kind == "complete" for e in r.events) >= len(goc.graph)
