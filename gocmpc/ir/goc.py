@@ -155,8 +155,11 @@ class Goc:
 
     @property
     def nodes(self) -> list[str]:
-        """Node ids in a deterministic topological order."""
-        return list(nx.lexicographical_topological_sort(self.graph))
+        """Node ids in a deterministic topological order; ties follow the plan (the order
+        the compiler added the nodes), so an agent with several steps finishes one before
+        it starts the next."""
+        index = {n: i for i, n in enumerate(self.graph.nodes)}
+        return list(nx.lexicographical_topological_sort(self.graph, key=index.__getitem__))
 
     def agent(self, name: str) -> AgentInfo:
         for a in self.agents:

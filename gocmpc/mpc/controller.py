@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -36,7 +35,7 @@ from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, 
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
 from gocmpc.mpc.assignment import MAKESPAN_WEIGHT, AssignmentProblem, candidates
-from gocmpc.problem.paths import arrival_constraints
+from gocmpc.problem.paths import arrival_constraints, one_gripper_feasible
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingSettings, TimingSolver
@@ -85,49 +84,6 @@ class _Hold:
     local: np.ndarray  # (3,) keypoint in the agent's tool frame at grasp time
 
 
-class _PlanOrderedGoc(Goc):
-    """A Goc whose topological order breaks ties by plan order (the order the compiler
-    inserted the nodes) instead of by node name, so an agent with several steps finishes
-    one before it starts the next ("red_on_blue" before "green_on_red", not alphabetical)."""
-
-    @property
-    def nodes(self) -> list[str]:
-        index = {n: i for i, n in enumerate(self.graph.nodes)}
-        return list(nx.lexicographical_topological_sort(self.graph, key=index.__getitem__))
-
-
-def plan_ordered(goc: Goc) -> Goc:
-    """``goc`` with its node order following the plan (see :class:`_PlanOrderedGoc`)."""
-    return _PlanOrderedGoc(**{f.name: getattr(goc, f.name) for f in dataclasses.fields(goc)})
-
-
-def one_in_hand(goc: Goc, remaining: frozenset[str], assignment: dict[str, str]) -> bool:
-    """Whether no agent holds two objects at once under ``assignment``: along every agent's
-    node order (done nodes first), each grasp interval closes before its next one opens."""
-    order = [n for n in goc.nodes if n in remaining]
-    for agent in goc.agent_names:
-        position = {}
-        for n in order:
-            if agent in {assignment.get(r.name) if r.slot else r.name
-                         for r in goc.node(n).agents}:
-                position[n] = len(position)
-        spans = []
-        for m in goc.manipulations:
-            if m.grasp not in remaining and m.release is not None and \
-                    m.release not in remaining:
-                continue  # finished
-            if agent not in {assignment.get(r.name) if r.slot else r.name for r in m.agents}:
-                continue
-            start = position.get(m.grasp, -1) if m.grasp in remaining else -1
-            end = math.inf if m.release is None or m.release not in position else \
-                position[m.release]
-            spans.append((start, end))
-        spans.sort()
-        if any(b[0] < a[1] for a, b in zip(spans, spans[1:], strict=False)):
-            return False
-    return True
-
-
 def linearise(goc: Goc) -> Goc:
     """The sequence baseline's graph: the GoC forced into one total (topological) order."""
     g = nx.DiGraph(goc.graph)
@@ -146,7 +102,6 @@ class Controller:
 
     def __init__(self, goc: Goc, planner: str | None = None):
         self.planner = planner or goc.settings.planner
-        goc = plan_ordered(goc)
         self.goc = linearise(goc) if self.planner == "sequence" else goc
         self.settings = goc.settings
         s = self.settings
@@ -447,9 +402,10 @@ class Controller:
                                     self._anchors(q0) if free else {}, positions)
         cands = candidates(problem, incumbent if len(incumbent) == len(needed) else None,
                            max(count, HAND_SEARCH) if reassess else count)
-        # one object in hand at a time: drop assignments whose agent sequence grasps again
-        # before releasing (kept only if nothing else is left)
-        cands = ([c for c in cands if one_in_hand(self.goc, remaining, c)] or cands)[:count]
+        # one object in hand at a time: drop assignments no agent order can serve with one
+        # gripper (kept only if nothing else is left)
+        cands = ([c for c in cands if one_gripper_feasible(self.goc, remaining, c)]
+                 or cands)[:count]
         self._changed = False
         best: WaypointResult | None = None
         inc_result: WaypointResult | None = None

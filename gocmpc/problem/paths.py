@@ -71,6 +71,16 @@ def ordering_graph(goc: Goc, remaining: Iterable[str], assignment: Mapping[str, 
     return g
 
 
+def one_gripper_feasible(goc: Goc, remaining: Iterable[str],
+                         assignment: Mapping[str, str]) -> bool:
+    """Whether every agent can do its grasp intervals one at a time (see ordering_graph)."""
+    try:
+        ordering_graph(goc, remaining, assignment)
+    except SolverError:
+        return False
+    return True
+
+
 def _precedes(g: nx.DiGraph, a: str, b: str) -> bool:
     return a in g and b in g and (a == b or nx.has_path(g, a, b))
 
@@ -81,7 +91,8 @@ def agent_sequences(goc: Goc, remaining: Iterable[str], assignment: Mapping[str,
     :func:`ordering_graph` (so it never needs two grippers)."""
     seqs: dict[str, list[str]] = {a: [] for a in goc.agent_names}
     g = ordering_graph(goc, remaining, assignment)
-    for n in nx.lexicographical_topological_sort(g):
+    index = {n: i for i, n in enumerate(goc.graph.nodes)}  # ties follow the plan
+    for n in nx.lexicographical_topological_sort(g, key=index.__getitem__):
         for a in node_agents(goc, n, assignment):
             seqs[a].append(n)
     return seqs
