@@ -51,6 +51,7 @@ from gocmpc.backends.pybullet.cloth import Cloth, load_cloth
 from gocmpc.backends.pybullet.kinematics import matrix_to_rpy
 from gocmpc.backends.pybullet.objects import Geometry, body_pose, create_rigid, geometry
 from gocmpc.backends.pybullet.objects import keypoints_world as rigid_keypoints
+from gocmpc.backends.pybullet.quiet import quiet_stdout
 from gocmpc.errors import BackendError
 from gocmpc.ir.scene import ObjectInfo, Scene
 
@@ -136,7 +137,8 @@ class PyBulletBackend:
     def start(self, scene: Scene) -> Observation:
         if self._pb is None:
             mode = pybullet.GUI if self.gui else pybullet.DIRECT
-            self._pb = bullet_client.BulletClient(connection_mode=mode)
+            with quiet_stdout():  # connecting prints "argv[0]=" on fd 1
+                self._pb = bullet_client.BulletClient(connection_mode=mode)
         pb = self._pb
         deformable = any(o.info.shape == "cloth" for o in scene.objects)
         pb.resetSimulation(pb.RESET_USE_DEFORMABLE_WORLD if deformable else 0)
