@@ -202,11 +202,11 @@ class Disturbance(Node):
 
 
 class Weights(Node):
-    """Cost weights of the three subproblems."""
+    """Cost weights of the timing and short-horizon subproblems (the waypoint problem's
+    cost is the path length itself)."""
 
-    path_length: float = Field(1.0, ge=0)
-    time: float = Field(1.0, ge=0)
-    acceleration: float = Field(0.01, ge=0)
+    time: float = Field(1.0, ge=0, description="spline timing: total time, 1/s")
+    acceleration: float = Field(0.01, ge=0, description="spline timing: integrated |accel|^2")
     tracking: float = Field(1.0, ge=0, description="short horizon: |x - ref|^2, 1/m^2")
     smoothness: float = Field(1e-6, ge=0, description="short horizon: |accel|^2, s^4/m^2")
 
