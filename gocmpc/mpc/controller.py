@@ -45,6 +45,7 @@ log = logging.getLogger(__name__)
 
 AXES = ("roll", "pitch", "yaw")
 REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
+COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
@@ -409,8 +410,16 @@ class Controller:
         self._changed = False
         best: WaypointResult | None = None
         inc_result: WaypointResult | None = None
+        cold = 0
         for cand in cands:
             asg = {s: cand[s] for s in needed}
+            if asg != incumbent and not self.waypoints.has_problem(remaining, asg):
+                # Building and cold-solving an NLP is the expensive part of a cycle: at most
+                # one new challenger per cycle, the rest on the following cycles.
+                if cold >= COLD_CHALLENGERS and best is not None:
+                    self._changed = True
+                    continue
+                cold += 1
             r = self.waypoints.solve(remaining, asg, q0, p0)
             if asg == incumbent:
                 inc_result = r

@@ -71,6 +71,10 @@ class WaypointSolver:
         self._last_slot: dict[tuple[str, str], np.ndarray] = {}
         self.builds = 0
 
+    def has_problem(self, remaining: frozenset[str], assignment: Mapping[str, str]) -> bool:
+        """Whether the NLP for this structure is already built (a solve would be cheap)."""
+        return (remaining, tuple(sorted(assignment.items()))) in self._problems
+
     def problem(self, remaining: frozenset[str], assignment: Mapping[str, str]) -> WaypointProblem:
         key = (remaining, tuple(sorted(assignment.items())))
         prob = self._problems.get(key)

@@ -63,17 +63,19 @@ def test_knocked_block_reopens_only_that_arms_grasp(stacking):
 
 
 def test_disabled_agent_work_is_taken_over(stacking):
-    disable = Disturbance("disable", "right", 1.0, None, 0.0, None, None)
+    # Disabled on its way to red. (Disabled at 1.0 s it has just stopped over red, and no
+    # other arm may come within min_agent_distance of it: red is then out of reach.)
+    disable = Disturbance("disable", "right", 0.5, None, 0.0, None, None)
     r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=60,
                     extra_disturbances=(disable,))
     assert r.success, r.reason  # every block is within the left arm's reach in seed 0
     assert any(e.kind == "disabled" and e.agent == "right" for e in r.events)
-    first = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time < 1.0}
+    first = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time < 0.5}
     taken = [s for s, a in first.items() if a == "right"]
     assert taken  # right had work when it was disabled
-    later = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time >= 1.0}
+    later = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time >= 0.5}
     assert all(later.get(s) == "left" for s in taken)
-    late = [e for e in r.events if e.kind == "complete" and e.time > 1.5]
+    late = [e for e in r.events if e.kind == "complete" and e.time > 1.0]
     assert late and all(e.agent == "left" for e in late)
 
 
