@@ -1,10 +1,5 @@
 """PyBullet simulation backend: UR5e arms and point grippers, grasping, camera keypoints, cloth."""
 
-from gocmpc.backends.pybullet.quiet import quiet_stdout
-
-with quiet_stdout():  # the first import of pybullet prints its build time on fd 1
-    import pybullet  # noqa: F401
-
-from gocmpc.backends.pybullet.backend import PyBulletBackend  # noqa: E402
+from gocmpc.backends.pybullet.backend import PyBulletBackend
 
 __all__ = ["PyBulletBackend"]

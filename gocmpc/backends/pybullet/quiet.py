@@ -1,15 +1,26 @@
-"""Keep PyBullet's C-level banners ("pybullet build time", "argv[0]=") off our stdout.
+"""Keep PyBullet's native "argv[0]=" banner (printed when connecting) off our stdout.
 
-They are printed with printf on file descriptor 1, so Python's sys.stdout cannot catch them;
-they would break ``--json`` output and clutter the live view.
+It is printed with printf on file descriptor 1, so Python's sys.stdout cannot catch it; it
+would break ``--json`` output and clutter the live view. (The "pybullet build time" line goes
+to stderr at exit and is left alone.)
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+
+
+def _flush_c_stdout() -> None:
+    # printf output sits in C's stdio buffer; flush it while fd 1 still points at /dev/null,
+    # or it reaches the terminal at exit
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C runtime to ask (not on this platform)
+        pass
 
 
 @contextmanager
@@ -27,6 +38,8 @@ def quiet_stdout() -> Iterator[None]:
             try:
                 yield
             finally:
+                _flush_c_stdout()
                 os.dup2(saved, 1)
     finally:
         os.close(saved)
+
