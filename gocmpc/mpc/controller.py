@@ -32,7 +32,7 @@ import numpy as np
 
 from gocmpc.backends.base import AgentCommand, Observation
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
-from gocmpc.ir.goc import Goc
+from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
 from gocmpc.mpc.assignment import MAKESPAN_WEIGHT, AssignmentProblem, candidates
 from gocmpc.problem.paths import arrival_constraints, one_gripper_feasible
@@ -89,8 +89,6 @@ def linearise(goc: Goc) -> Goc:
     """The sequence baseline's graph: the GoC forced into one total (topological) order."""
     g = nx.DiGraph(goc.graph)
     order = goc.nodes
-    from gocmpc.ir.goc import EdgeInfo
-
     for a, b in zip(order, order[1:], strict=False):
         if not g.has_edge(a, b):
             g.add_edge(a, b, info=EdgeInfo(a, b, "order", ()))
@@ -190,7 +188,7 @@ class Controller:
         def lookup(sym: Expr):
             if isinstance(sym, KeypointPos):
                 return self.keypoints[sym.key]
-            agent = sym.agent.resolve(self.assignment) if sym.agent.slot else sym.agent.name
+            agent = sym.agent.resolve(self.assignment)
             st = obs.agents[agent]
             if isinstance(sym, AgentPos):
                 return np.asarray(st.position, float)
@@ -204,7 +202,7 @@ class Controller:
 
         For ``holding``, ``keypoints`` restricts the check to some of the held keypoints."""
         if c.kind == "holding":
-            agent = c.agent.resolve(self.assignment) if c.agent.slot else c.agent.name
+            agent = c.agent.resolve(self.assignment)
             worst = -1.0
             st = obs.agents[agent]
             for k in keypoints or c.keypoints:
@@ -216,7 +214,7 @@ class Controller:
                 worst = max(worst, drift - self.settings.hold_tolerance)
             return worst
         if c.kind == "gripper":
-            agent = c.agent.resolve(self.assignment) if c.agent.slot else c.agent.name
+            agent = c.agent.resolve(self.assignment)
             want = c.tol > 0.5
             return 0.0 if obs.agents[agent].gripper_closed == want else 1.0
         try:
@@ -293,7 +291,7 @@ class Controller:
 
     def _undo_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
         for e in self.goc.node(node).grasps:
-            agent = e.agent.resolve(self.assignment) if e.agent.slot else e.agent.name
+            agent = e.agent.resolve(self.assignment)
             for k in e.keypoints:
                 self.holds.pop(k, None)
             if self.gripper.get(agent):
@@ -334,13 +332,13 @@ class Controller:
     def _apply_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
         info = self.goc.node(node)
         for e in info.releases:
-            agent = e.agent.resolve(self.assignment) if e.agent.slot else e.agent.name
+            agent = e.agent.resolve(self.assignment)
             for k in e.keypoints:
                 self.holds.pop(k, None)
             self.gripper[agent] = any(h.agent == agent for h in self.holds.values())
             events.append(Event(obs.time, "release", node, agent, e.target))
         for e in info.grasps:
-            agent = e.agent.resolve(self.assignment) if e.agent.slot else e.agent.name
+            agent = e.agent.resolve(self.assignment)
             st = obs.agents[agent]
             r = rotation_matrix(st.angles)
             for k in e.keypoints:
