@@ -35,7 +35,7 @@ from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, 
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
 from gocmpc.mpc.assignment import MAKESPAN_WEIGHT, AssignmentProblem, candidates
-from gocmpc.problem.paths import arrival_constraints, one_gripper_feasible
+from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingSettings, TimingSolver
@@ -312,7 +312,7 @@ class Controller:
         for node, agents in ready.items():
             if node not in self.remaining:
                 continue  # a stale plan (kept after a failed solve) may still list it
-            needed = {a.resolve(self.assignment) for a in self.goc.node(node).agents}
+            needed = set(node_agents(self.goc, node, self.assignment))
             if agents != needed:
                 continue
             if any(p in self.remaining for p in self.goc.graph.predecessors(node)):
@@ -513,7 +513,7 @@ class Controller:
                     blocked = any(
                         p in self.remaining and (j, p) not in planned
                         for p in self.goc.graph.predecessors(n)
-                        for j in {r.resolve(self.assignment) for r in self.goc.node(p).agents}
+                        for j in node_agents(self.goc, p, self.assignment)
                         if j != a)
                     if blocked:
                         seqs[a] = seq[:i]
@@ -532,8 +532,7 @@ class Controller:
 
     def _waits(self, node: str, agent: str) -> bool:
         for p in self.goc.graph.predecessors(node):
-            if p in self.remaining and agent not in {
-                    a.resolve(self.assignment) for a in self.goc.node(p).agents}:
+            if p in self.remaining and agent not in node_agents(self.goc, p, self.assignment):
                 return True
         return False
 
