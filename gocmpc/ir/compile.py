@@ -259,6 +259,12 @@ class _Compiler:
                 return Binding("agent", agent=AgentRef(value, slot=True))
             if isinstance(value, str) and value in self.spec.agents:
                 return Binding("agent", agent=AgentRef(value))
+            if isinstance(value, dict) and len(value) == 1 and None in value.values():
+                # YAML reads an unquoted ?a inside [...] as a "complex key" mapping
+                var = next(iter(value))
+                self.error(f"'?{var}' was read by YAML as a mapping (parameter {pname})", span,
+                           hint=f"quote it: '?{var}'")
+                return None
             self.error(f"'{value}' is not an agent (parameter {pname})", span,
                        hint="agents: " + ", ".join(self.spec.agents) + ", or a variable ?x")
             return None

@@ -243,3 +243,8 @@
   line: 4
   column: 1
   message: "YAML syntax error"
+- file: unquoted_agent_variable.yaml
+  covers: "unquoted ?a inside a YAML flow list (read as a mapping)"
+  line: 7
+  column: 34
+  message: "was read by YAML as a mapping"
