@@ -15,6 +15,7 @@ import hashlib
 import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Literal
 
 import networkx as nx
@@ -157,9 +158,19 @@ class Goc:
     def nodes(self) -> list[str]:
         """Node ids in a deterministic topological order; ties follow the plan (the order
         the compiler added the nodes), so an agent with several steps finishes one before
-        it starts the next."""
+        it starts the next. (A copy: callers may change it.)"""
+        return list(self._topological)
+
+    @cached_property
+    def _topological(self) -> tuple[str, ...]:
+        # the graph is frozen, so the order is computed once (it is asked for every cycle)
         index = {n: i for i, n in enumerate(self.graph.nodes)}
-        return list(nx.lexicographical_topological_sort(self.graph, key=index.__getitem__))
+        return tuple(nx.lexicographical_topological_sort(self.graph, key=index.__getitem__))
+
+    @cached_property
+    def node_index(self) -> dict[str, int]:
+        """Node id -> position in :attr:`nodes`."""
+        return {n: i for i, n in enumerate(self._topological)}
 
     def agent(self, name: str) -> AgentInfo:
         for a in self.agents:
