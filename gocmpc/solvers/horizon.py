@@ -238,8 +238,12 @@ class HorizonProblem:
     rows and warm-start from the previous primal-dual solution.
     ``slack_weight`` (1/m^2) prices the relaxed QP's slacks: 1e4 keeps proxsuite well
     conditioned (1e6 often failed to converge) while a 1 cm violation still costs as much
-    as 1 m of tracking error. ``max_iter`` caps the hard QP (an infeasible one that the
-    start screen misses runs to the cap before the relaxed QP is tried). ``decompose``,
+    as 1 m of tracking error. ``max_iter`` caps the hard QP's outer iterations (an
+    infeasible one that the start screen misses runs to the cap before the relaxed QP is
+    tried) and ``max_iter_in`` each outer iteration's inner ones, which bounds the worst
+    cycle. ``eps_abs`` (m): at 1e-8 proxsuite stalled for 18 000 inner iterations (0.35 s)
+    on a recorded 10-variable block whose primal residual floor was 1.8e-8; at 1e-7 it
+    solved it in 12 with the same plan to 2e-9 m. ``decompose``,
     ``pair_margin`` (m) and ``dense_max`` (variables) control the decomposition (module
     docstring).
     """
@@ -254,7 +258,8 @@ class HorizonProblem:
         slack_weight: float = 1e4,
         max_iter: int = 200,
         relaxed_max_iter: int = 1000,
-        eps_abs: float = 1e-8,
+        max_iter_in: int = 1500,
+        eps_abs: float = 1e-7,
         decompose: bool = True,
         pair_margin: float = 0.05,
         dense_max: int = 90,
@@ -270,6 +275,7 @@ class HorizonProblem:
         self.slack_weight = float(slack_weight)
         self.max_iter, self.relaxed_max_iter = int(max_iter), int(relaxed_max_iter)
         self.eps_abs = float(eps_abs)
+        self.max_iter_in = int(max_iter_in)
         self.decompose, self.pair_margin, self.dense_max = decompose, pair_margin, dense_max
         m, h, d = n_agents, steps, dim
         self.n_z = m * h * d
@@ -629,7 +635,9 @@ class HorizonProblem:
         The box test is exact: box, speed and acceleration bounds separate per axis, and
         braking each axis at its full per-axis deceleration minimises its excursion, so if
         that brake leaves the box within the horizon nothing stays inside. Reach and pair
-        rows are tested at the first step with the agents held at x0.
+        rows are tested at the first step with the agents held at x0. The tolerance is the
+        one a solved plan may have (``_ACCEPT_TOL``): a start that the last accepted plan put
+        on a bound is not infeasible.
         """
         axes = [a for a in block.axes if a < 3]
         if not axes:
@@ -643,20 +651,20 @@ class HorizonProblem:
         brake = pos[:, None] + np.sign(v0[:, None]) * np.cumsum(speed, axis=1) * self.dt
         points = np.concatenate([pos[:, None], brake], axis=1)
         lower, upper = data.lower[sel][:, None], data.upper[sel][:, None]
-        if np.any((points < lower - 1e-9) | (points > upper + 1e-9)):
+        if np.any((points < lower - _ACCEPT_TOL) | (points > upper + _ACCEPT_TOL)):
             return False
         if not block.has_positions:
             return True
         pos = data.x0[agents, :3]
         reach = np.einsum("mc,mc->m", data.reach_normal[agents, 0], pos)
-        if np.any(reach > data.reach_upper[agents, 0] + 1e-9):
+        if np.any(reach > data.reach_upper[agents, 0] + _ACCEPT_TOL):
             return False
         rows = list(block.pairs) + list(block.obstacles)
         if not rows:
             return True
         held = np.repeat(data.x0[:, None, :], self.steps, 1)
         values = self._pair_values(data, held)[rows, 0]
-        return not np.any(values < data.min_distance - 1e-9)
+        return not np.any(values < data.min_distance - _ACCEPT_TOL)
 
     # ------------------------------------------------------------------ block matrices
     def _sizes(self, n_agents: int, n_axes: int, is_sparse: bool):
@@ -783,6 +791,7 @@ class HorizonProblem:
             # The default (1e-4) declared feasible scaled blocks infeasible after ~10 steps.
             qp.settings.eps_primal_inf = 1e-8
             qp.settings.max_iter = cap
+            qp.settings.max_iter_in = self.max_iter_in
             qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START
             qp.settings.verbose = False
             ws = _Workspace(qp, (n, n_in))
