@@ -411,14 +411,17 @@ class Controller:
         cold = 0
         for cand in cands:
             asg = {s: cand[s] for s in needed}
-            if asg != incumbent and not self.waypoints.has_problem(remaining, asg):
+            # finished subtasks stay in the NLP's assignment: its key then survives their
+            # completion, and one built problem serves the rest of the task
+            whole = {**self.assignment, **cand}
+            if asg != incumbent and not self.waypoints.has_problem(remaining, whole):
                 # Building and cold-solving an NLP is the expensive part of a cycle: at most
                 # one new challenger per cycle, the rest on the following cycles.
                 if cold >= COLD_CHALLENGERS and best is not None:
                     self._changed = True
                     continue
                 cold += 1
-            r = self.waypoints.solve(remaining, asg, q0, p0)
+            r = self.waypoints.solve(remaining, whole, q0, p0)
             if asg == incumbent:
                 inc_result = r
             if r.status.usable and (best is None or r.score(MAKESPAN_WEIGHT) <

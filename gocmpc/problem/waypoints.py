@@ -1,21 +1,29 @@
-"""The waypoint problem: one configuration per remaining node, for a fixed assignment.
+"""The waypoint problem: one configuration per node, for a fixed assignment.
 
-Decision variables: for every remaining node v and every agent j that visits it, the
-configuration ``q[v, j] = [x, y, z, angles...]`` (position in m, then the angles the agent's
-``dof`` controls, rad). Parameters (new every cycle): the observed configuration of every
-agent ``Q0`` (M, 6) = [x, y, z, roll, pitch, yaw] and every keypoint ``P0`` (K, 3).
+Decision variables: for every node v in the problem's scope and every agent j that visits
+it, the configuration ``q[v, j] = [x, y, z, angles...]`` (position in m, then the angles the
+agent's ``dof`` controls, rad). Parameters (new every cycle): the observed configuration of
+every agent ``Q0`` (M, 6) = [x, y, z, roll, pitch, yaw], every keypoint ``P0`` (K, 3), and
+which nodes remain ``R`` (N,) in {0, 1} (N = all nodes of the graph, in ``Goc.nodes`` order).
 
 Cost (the paper's surrogate path length): for every agent, the length of the polyline from its
-current position through its waypoints in order, plus ``ANGLE_WEIGHT`` m/rad of rotation.
+current position through its *remaining* waypoints in order, plus ``ANGLE_WEIGHT`` m/rad of
+rotation. A finished node drops out of the polyline through ``R`` (a running "last visited
+point" that a finished node leaves unchanged), so one NLP serves every remaining set that keeps
+the agents' order.
 
 Constraints: waypoint constraints at v; path constraints of edge (a, v) at both W(a) and W(v);
-reach of each arm. The transition model (paper: h-bar) is built into the expressions: a
-keypoint is where it is observed unless the graph says an agent carries it, in which case it
-is rigidly attached to that agent's configuration from the grasp node on, and a released
-keypoint stays where its release node put it.
+reach of each arm. A constraint row is active while its nodes remain; the others get infinite
+bounds, and a finished node's variables are fixed (IPOPT then drops them). The transition model
+(paper: h-bar) is built into the expressions: a keypoint is where it is observed unless the
+graph says an agent carries it, in which case it is rigidly attached to that agent's
+configuration from the grasp node on (from its current pose once the grasp is done), and a
+released keypoint stays where its release node put it. Whether the grasp/release is done is
+again read from ``R``.
 
-A problem is built once per (remaining nodes, assignment) and solved many times with new
-parameters and a warm start (:class:`gocmpc.solvers.waypoints.WaypointSolver`).
+A problem is built once per (assignment, agent orders) and solved many times with new
+parameters and a warm start (:class:`gocmpc.solvers.waypoints.WaypointSolver`): completing a
+node changes parameters and bounds, never the NLP.
 """
 
 from __future__ import annotations
@@ -31,28 +39,35 @@ from gocmpc.errors import SolverError
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import DOF_ANGLES
-from gocmpc.problem.paths import agent_sequences, node_agents, remaining_order
+from gocmpc.problem.paths import node_agents
 from gocmpc.problem.symbolic import CASADI, rotation, smooth_norm
 
 ANGLE_WEIGHT = 0.1  # m of path per rad of rotation in the surrogate cost
 AXES = ("roll", "pitch", "yaw")
+NO_NODE = -1
 
 
 @dataclass
 class WaypointProblem:
-    """A built NLP with its variable layout. ``solver`` is a CasADi ``nlpsol`` (IPOPT)."""
+    """A built NLP with its variable layout. ``solver`` is a CasADi ``nlpsol`` (IPOPT).
 
-    remaining: frozenset[str]
+    ``orders`` is, per agent, the node sequence the cost's polylines follow; the problem serves
+    any remaining set whose agent sequences are these orders restricted to it (``serves``)."""
+
     assignment: tuple[tuple[str, str], ...]
+    orders: dict[str, tuple[str, ...]]
+    scope: frozenset[str]
     slots: dict[tuple[str, str], slice]  # (node, agent) -> slice of x
     dims: dict[str, int]  # agent -> configuration size
     n_x: int
-    lbx: np.ndarray
+    lbx: np.ndarray  # (n_x,) bounds while the slot's node remains
     ubx: np.ndarray
-    lbg: np.ndarray
+    lbg: np.ndarray  # (n_g,) bounds while the row's nodes remain
     ubg: np.ndarray
+    row_nodes: np.ndarray  # (n_g, 2) node indices a row needs remaining (NO_NODE: none)
+    slot_nodes: np.ndarray  # (n_x,) node index of each variable
+    node_index: dict[str, int]
     solver: ca.Function
-    sequences: dict[str, list[str]]
     agent_index: dict[str, int]
     keypoint_index: dict[str, int]
     build_time: float
@@ -68,28 +83,66 @@ class WaypointProblem:
             self._cold = ca.nlpsol("waypoints_cold", "ipopt", self.nlp, self.cold_options)
         return self._cold
 
-    def parameters(self, q0: np.ndarray, p0: np.ndarray) -> np.ndarray:
-        """Pack Q0 (M, 6) and P0 (K, 3) into the parameter vector.
+    def serves(self, remaining: frozenset[str], sequences: Mapping[str, list[str]]) -> bool:
+        """Whether this NLP is the problem for ``remaining`` with these agent sequences."""
+        if not remaining <= self.scope:
+            return False
+        return all([n for n in self.orders.get(a, ()) if n in remaining] == list(seq)
+                   for a, seq in sequences.items())
+
+    def active(self, remaining: frozenset[str]) -> np.ndarray:
+        """(N,) 1.0 for the remaining nodes of the graph, else 0.0."""
+        r = np.zeros(len(self.node_index))
+        for n in remaining:
+            r[self.node_index[n]] = 1.0
+        return r
+
+    def parameters(self, q0: np.ndarray, p0: np.ndarray, remaining: frozenset[str]
+                   ) -> np.ndarray:
+        """Pack Q0 (M, 6), P0 (K, 3) and R (N,) into the parameter vector.
 
         CasADi's ``vec`` of the (6, M) and (3, K) symbols is column-major, i.e. agent by agent
         and keypoint by keypoint, which is NumPy's row-major order of (M, 6) and (K, 3)."""
-        return np.concatenate([np.asarray(q0, float).ravel(), np.asarray(p0, float).ravel()])
+        return np.concatenate([np.asarray(q0, float).ravel(), np.asarray(p0, float).ravel(),
+                               self.active(remaining)])
+
+    def bounds(self, remaining: frozenset[str], x_fixed: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(lbx, ubx, lbg, ubg) for ``remaining``: a finished node's variables are fixed at
+        ``x_fixed`` (n_x,) and its rows are unbounded."""
+        r = np.append(self.active(remaining), 1.0)  # index NO_NODE (-1) reads the 1.0
+        live_x = r[self.slot_nodes] > 0.5
+        fixed = np.clip(x_fixed, self.lbx, self.ubx)
+        lbx = np.where(live_x, self.lbx, fixed)
+        ubx = np.where(live_x, self.ubx, fixed)
+        live_g = (r[self.row_nodes[:, 0]] > 0.5) & (r[self.row_nodes[:, 1]] > 0.5) \
+            if self.row_nodes.size else np.zeros(0, bool)
+        lbg = np.where(live_g, self.lbg, -np.inf)
+        ubg = np.where(live_g, self.ubg, np.inf)
+        return lbx, ubx, lbg, ubg
+
+    def remaining_slots(self, remaining: frozenset[str]) -> list[tuple[str, str]]:
+        return [slot for slot in self.slots if slot[0] in remaining]
 
 
-def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapping[str, str],
+def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
+                           orders: Mapping[str, list[str] | tuple[str, ...]],
                            ipopt_options: Mapping[str, object] | None = None) -> WaypointProblem:
-    """Build the NLP for ``remaining`` nodes under ``assignment`` (subtask id -> agent)."""
+    """Build the NLP under ``assignment`` (subtask id -> agent) whose scope is the nodes of
+    ``orders`` (agent -> node sequence, as :func:`gocmpc.problem.paths.agent_sequences`)."""
     t0 = time.perf_counter()
     agents = goc.agent_names
     agent_index = {a: i for i, a in enumerate(agents)}
     keys = goc.keypoint_keys()
     keypoint_index = {k: i for i, k in enumerate(keys)}
-    M, K = len(agents), len(keys)
+    node_index = goc.node_index
+    M, K, N = len(agents), len(keys), len(node_index)
     Q0 = ca.SX.sym("Q0", 6, M)  # columns: agents
     P0 = ca.SX.sym("P0", 3, K)
+    R = ca.SX.sym("R", N)
     dims = {a: 3 + len(DOF_ANGLES[goc.agent(a).dof]) for a in agents}
-    order = remaining_order(goc, remaining)
-    rem = set(remaining)
+    scope = {n for seq in orders.values() for n in seq}
+    order = [n for n in goc.nodes if n in scope]
 
     xs: list[ca.SX] = []
     slots: dict[tuple[str, str], slice] = {}
@@ -118,6 +171,16 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
                for i, ax in enumerate(AXES)]
         return q[0:3], ca.vertcat(*rpy)
 
+    def pending(node: str | None) -> ca.SX | None:
+        """1 while ``node`` remains, 0 once done; None: outside the scope (done for good)."""
+        return R[node_index[node]] if node is not None and node in scope else None
+
+    def blend(flag: ca.SX | None, if_pending, if_done):
+        # flag is exactly 0 or 1, so the blend is exact
+        if flag is None:
+            return if_done()
+        return flag * if_pending() + (1 - flag) * if_done()
+
     kp_memo: dict[tuple[str, str], ca.SX] = {}
 
     def keypoint(key: str, node: str) -> ca.SX:
@@ -128,23 +191,24 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
         state = goc.keypoint_states.get(node, {}).get(key)
         if state is None:
             raise SolverError(f"no transition model for {key} at {node}")
+        observed = P0[:, keypoint_index[key]]
         if state.kind == "initial":
-            out = P0[:, keypoint_index[key]]
+            out = observed
         elif state.kind == "placed":
             m = goc.manipulation(state.manipulation)
-            out = keypoint(key, m.release) if m.release in rem else P0[:, keypoint_index[key]]
+            out = blend(pending(m.release), lambda: keypoint(key, m.release), lambda: observed)
         else:
             m = goc.manipulation(state.manipulation)
             holder = m.agent.resolve(assignment)
-            if m.grasp in rem:
-                base = keypoint(key, m.grasp)
-                ee_g, rpy_g = pose(m.grasp, holder)
-            else:  # already held: attached where it is now
-                base = P0[:, keypoint_index[key]]
-                ee_g, rpy_g = pose(None, holder)
             ee_v, rpy_v = pose(node, holder)
+            now_p, now_r = pose(None, holder)
+            flag = pending(m.grasp)
+            # before the grasp: carried from where the grasp node finds it; after: from now
+            base = blend(flag, lambda: keypoint(key, m.grasp), lambda: observed)
+            ee_g = blend(flag, lambda: pose(m.grasp, holder)[0], lambda: now_p)
             rel = base - ee_g
             if DOF_ANGLES[goc.agent(holder).dof]:
+                rpy_g = blend(flag, lambda: pose(m.grasp, holder)[1], lambda: now_r)
                 rel = rotation(rpy_v) @ (rotation(rpy_g).T @ rel)
             out = ee_v + rel
         kp_memo[memo] = out
@@ -166,20 +230,25 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
     lbg: list[float] = []
     ubg: list[float] = []
     labels: list[str] = []
+    rows: list[tuple[int, int]] = []
 
-    def add(c: Constraint, node: str, where: str) -> None:
+    def row(expr: ca.SX, lo: float, hi: float, label: str, nodes: tuple[str, ...]) -> None:
+        n = expr.numel()
+        g.append(expr)
+        lbg.extend([lo] * n)
+        ubg.extend([hi] * n)
+        labels.extend([label] * n)
+        ids = [node_index[v] for v in nodes] + [NO_NODE] * (2 - len(nodes))
+        rows.extend([tuple(ids)] * n)
+
+    def add(c: Constraint, node: str, where: str, nodes: tuple[str, ...]) -> None:
         if c.residual is None:
             return  # holding/gripper: structural here, checked from observations by the MPC
         r = ca.vec(evaluate(c.residual, lookup_at(node), CASADI))
-        n = r.numel()
-        g.append(r)
         if c.kind == "le":
-            lbg.extend([-np.inf] * n)
-            ubg.extend([0.0] * n)
+            row(r, -np.inf, 0.0, f"{where}: {c.label}", nodes)
         else:
-            lbg.extend([-c.tol] * n)
-            ubg.extend([c.tol] * n)
-        labels.extend([f"{where}: {c.label}"] * n)
+            row(r, -c.tol, c.tol, f"{where}: {c.label}", nodes)
 
     separation = goc.settings.min_agent_distance
     for v in order:
@@ -190,36 +259,39 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
         # or the waypoint is one the tracking can never reach
         for i, a in enumerate(together):
             for b in together[i + 1:]:
-                g.append(separation ** 2 - ca.sumsqr(cfg(v, a)[0:3] - cfg(v, b)[0:3]))
-                lbg.append(-np.inf)
-                ubg.append(0.0)
-                labels.append(f"{v}: separation of {a} and {b}")
+                row(separation ** 2 - ca.sumsqr(cfg(v, a)[0:3] - cfg(v, b)[0:3]), -np.inf, 0.0,
+                    f"{v}: separation of {a} and {b}", (v,))
         info = goc.node(v)
         for c in info.waypoint:
-            add(c, v, v)
+            add(c, v, v, (v,))
         for u in goc.graph.predecessors(v):
             path = goc.edge(u, v).path
             for c in path:
-                add(c, v, f"{u}->{v}")
-                if u in rem:
-                    add(c, u, f"{u}->{v} (start)")
+                add(c, v, f"{u}->{v}", (v,))
+                if u in scope:
+                    add(c, u, f"{u}->{v} (start)", (u, v))
 
-    sequences = agent_sequences(goc, remaining, assignment)
     cost = ca.SX(0)
-    for a, seq in sequences.items():
+    for a, seq in orders.items():
+        # the last point the agent visits before the next node: its current pose, then each
+        # remaining node in turn (a finished node leaves it unchanged)
         prev_p, prev_r = pose(None, a)
         controlled = DOF_ANGLES[goc.agent(a).dof]
         for v in seq:
+            w = R[node_index[v]]
             p, r = pose(v, a)
-            cost += smooth_norm(p - prev_p)
+            cost += w * smooth_norm(p - prev_p)
             if controlled:
-                cost += ANGLE_WEIGHT * smooth_norm(r - prev_r)
-            prev_p, prev_r = p, r
+                cost += w * ANGLE_WEIGHT * smooth_norm(r - prev_r)
+            prev_p = w * p + (1 - w) * prev_p
+            prev_r = w * r + (1 - w) * prev_r
 
     # reach of each arm, and nothing below the table
     lbx = np.full(offset, -np.inf)
     ubx = np.full(offset, np.inf)
+    slot_nodes = np.zeros(offset, dtype=int)
     for (v, a), sl in slots.items():
+        slot_nodes[sl] = node_index[v]
         info = goc.agent(a)
         base = np.asarray(info.base[:3])
         lbx[sl.start:sl.start + 3] = base - info.reach
@@ -227,10 +299,8 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
         lbx[sl.start + 2] = max(0.0, base[2] - info.reach)
         q = syms[v, a]
         if info.kind == "ur5e":
-            g.append(ca.sumsqr(q[0:3] - ca.DM(base)) - info.reach ** 2)
-            lbg.append(-np.inf)
-            ubg.append(0.0)
-            labels.append(f"{v}: reach of {a}")
+            row(ca.sumsqr(q[0:3] - ca.DM(base)) - info.reach ** 2, -np.inf, 0.0,
+                f"{v}: reach of {a}", (v,))
         # Grasps happen in the neutral tool orientation (gripper down): this pins the frame in
         # which a carried object's rotation is measured, which is otherwise free (a gauge
         # freedom that stalls IPOPT and would tilt the gripper for no reason).
@@ -240,7 +310,7 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
             ubx[sl.start + i] = 0.0 if grasping else np.pi
 
     x = ca.vertcat(*xs) if xs else ca.SX.zeros(0)
-    p = ca.vertcat(ca.vec(Q0), ca.vec(P0))
+    p = ca.vertcat(ca.vec(Q0), ca.vec(P0), R)
     nlp = {"x": x, "p": p, "f": cost, "g": ca.vertcat(*g) if g else ca.SX.zeros(0)}
     opts = {
         "expand": True,
@@ -263,9 +333,11 @@ def build_waypoint_problem(goc: Goc, remaining: frozenset[str], assignment: Mapp
     cold["ipopt.max_iter"] = max(int(opts["ipopt.max_iter"]), 300)
     solver = ca.nlpsol("waypoints", "ipopt", nlp, opts)
     return WaypointProblem(
-        remaining=frozenset(remaining), assignment=tuple(sorted(assignment.items())),
+        assignment=tuple(sorted(assignment.items())),
+        orders={a: tuple(seq) for a, seq in orders.items()}, scope=frozenset(scope),
         slots=slots, dims=dims, n_x=offset, lbx=lbx, ubx=ubx, lbg=np.array(lbg),
-        ubg=np.array(ubg), solver=solver, sequences=sequences, agent_index=agent_index,
-        keypoint_index=keypoint_index, build_time=time.perf_counter() - t0,
-        constraint_labels=labels, nlp=nlp, cold_options=cold)
-
+        ubg=np.array(ubg), row_nodes=np.array(rows, dtype=int).reshape(-1, 2),
+        slot_nodes=slot_nodes, node_index=dict(node_index), solver=solver,
+        agent_index=agent_index, keypoint_index=keypoint_index,
+        build_time=time.perf_counter() - t0, constraint_labels=labels, nlp=nlp,
+        cold_options=cold)

@@ -1,10 +1,11 @@
 """Solving the waypoint problem: a cache of built NLPs, warm starts, and typed results.
 
-:class:`WaypointSolver` keeps one built :class:`WaypointProblem` per (remaining nodes,
-assignment) and, for each, the last primal/dual solution to warm-start IPOPT from. A problem
-seen for the first time is initialised from the last solution of *any* problem for the same
-(node, agent) slots, else from a geometric guess (the first keypoint the node's constraints
-mention, or the agent's current position).
+:class:`WaypointSolver` keeps built :class:`WaypointProblem` s per assignment - normally one,
+whose agent orders are those of the whole graph, so that completing (or re-opening) nodes only
+changes its parameters - and, for each, the last primal/dual solution to warm-start IPOPT
+from. A problem seen for the first time is initialised from the last solution of *any*
+problem for the same (node, agent) slots, else from a geometric guess (the first keypoint the
+node's constraints mention, or the agent's current position).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 
 from gocmpc.errors import SolverError
 from gocmpc.ir.goc import Goc
+from gocmpc.problem.paths import agent_sequences
 from gocmpc.problem.waypoints import WaypointProblem, build_waypoint_problem
 from gocmpc.solvers.status import SolveStatus
 
@@ -67,61 +69,100 @@ class WaypointSolver:
         self.goc = goc
         self.max_problems = max_problems
         self._problems: OrderedDict[tuple, WaypointProblem] = OrderedDict()
+        self._by_assignment: dict[tuple, list[tuple]] = {}
+        self._full_orders: dict[tuple, dict[str, list[str]] | None] = {}
         self._warm: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._last_slot: dict[tuple[str, str], np.ndarray] = {}
         self.builds = 0
 
+    def _find(self, remaining: frozenset[str], assignment: Mapping[str, str],
+              sequences: Mapping[str, list[str]]) -> tuple | None:
+        for key in self._by_assignment.get(tuple(sorted(assignment.items())), ()):
+            if self._problems[key].serves(remaining, sequences):
+                return key
+        return None
+
     def has_problem(self, remaining: frozenset[str], assignment: Mapping[str, str]) -> bool:
         """Whether the NLP for this structure is already built (a solve would be cheap)."""
-        return (remaining, tuple(sorted(assignment.items()))) in self._problems
+        try:
+            sequences = agent_sequences(self.goc, remaining, assignment)
+        except SolverError:
+            return True  # rejected without building anything
+        return self._find(remaining, assignment, sequences) is not None
 
-    def problem(self, remaining: frozenset[str], assignment: Mapping[str, str]) -> WaypointProblem:
-        key = (remaining, tuple(sorted(assignment.items())))
-        prob = self._problems.get(key)
-        if prob is None:
-            prob = build_waypoint_problem(self.goc, remaining, assignment)
-            self.builds += 1
-            self._problems[key] = prob
-            if len(self._problems) > self.max_problems:
-                old, _ = self._problems.popitem(last=False)
-                self._warm.pop(old, None)
-        else:
+    def problem(self, remaining: frozenset[str], assignment: Mapping[str, str]
+                ) -> tuple[tuple, WaypointProblem, dict[str, list[str]]]:
+        """(cache key, problem, agent sequences over ``remaining``); raises SolverError when
+        the assignment is impossible (one gripper)."""
+        sequences = agent_sequences(self.goc, remaining, assignment)
+        key = self._find(remaining, assignment, sequences)
+        if key is not None:
             self._problems.move_to_end(key)
-        return prob
+            return key, self._problems[key], sequences
+        asg = tuple(sorted(assignment.items()))
+        # Prefer the orders of the whole graph: that NLP serves every later remaining set.
+        # They differ only when the agents took their intervals in another order (a hand-over
+        # of work or a re-grasp); then the orders of this remaining set.
+        if asg not in self._full_orders:
+            self._full_orders[asg] = None
+            if all(s.id in assignment for s in self.goc.subtasks):
+                try:
+                    self._full_orders[asg] = agent_sequences(self.goc, self.goc.nodes,
+                                                             assignment)
+                except SolverError:
+                    pass  # no one-gripper order over the whole graph: this remaining set's
+        full = self._full_orders[asg]
+        orders = sequences
+        if full is not None and all([n for n in full[a] if n in remaining] == seq
+                                    for a, seq in sequences.items()):
+            orders = full
+        prob = build_waypoint_problem(self.goc, assignment, orders)
+        self.builds += 1
+        key = (asg, tuple((a, prob.orders[a]) for a in sorted(prob.orders)))
+        self._problems[key] = prob
+        self._by_assignment.setdefault(asg, []).append(key)
+        if len(self._problems) > self.max_problems:
+            old, gone = self._problems.popitem(last=False)
+            self._warm.pop(old, None)
+            self._by_assignment[gone.assignment].remove(old)
+        return key, prob, sequences
 
     def solve(self, remaining: frozenset[str], assignment: Mapping[str, str], q0: np.ndarray,
               p0: np.ndarray) -> WaypointResult:
         """Solve for ``remaining`` under ``assignment``; q0 (M, 6) agents, p0 (K, 3) keypoints."""
-        key = (remaining, tuple(sorted(assignment.items())))
         t_build = time.perf_counter()
-        built = key not in self._problems
+        builds = self.builds
         try:
-            prob = self.problem(remaining, assignment)
+            key, prob, sequences = self.problem(remaining, assignment)
         except SolverError as e:  # the assignment itself is impossible (one gripper)
             log.debug("assignment %s rejected: %s", dict(assignment), e)
             return WaypointResult(SolveStatus.INFEASIBLE, float("inf"), {}, {},
                                   dict(assignment), float("inf"), 0, 0.0, 0.0, str(e))
-        build_time = time.perf_counter() - t_build if built else 0.0
-        params = prob.parameters(q0, p0)
+        build_time = time.perf_counter() - t_build if self.builds > builds else 0.0
+        params = prob.parameters(q0, p0, remaining)
         warm = key in self._warm
         x0, lam_g, lam_x = self._initial(key, prob, q0, p0)
+        lbx, ubx, lbg, ubg = prob.bounds(remaining, x0)
+        # multipliers of rows and variables that are off now carry no information
+        lam_g = np.where(np.isfinite(lbg) | np.isfinite(ubg), lam_g, 0.0)
+        lam_x = np.where(lbx == ubx, 0.0, lam_x)
         solver = prob.solver if warm else prob.cold_solver()
         t0 = time.perf_counter()
         try:
-            sol = solver(x0=x0, p=params, lbx=prob.lbx, ubx=prob.ubx, lbg=prob.lbg,
-                         ubg=prob.ubg, lam_g0=lam_g, lam_x0=lam_x)
+            sol = solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_g0=lam_g,
+                         lam_x0=lam_x)
             stats = solver.stats()
         except RuntimeError as e:  # CasADi raises on evaluation errors (e.g. NaN in input)
             log.warning("waypoint solve raised: %s", e)
-            return self._failed(prob, assignment, time.perf_counter() - t0, build_time)
+            return self._failed(sequences, assignment, time.perf_counter() - t0, build_time)
         elapsed = time.perf_counter() - t0
         x = np.asarray(sol["x"], float).ravel()
         gval = np.asarray(sol["g"], float).ravel()
         cost = float(sol["f"])
         if not (np.all(np.isfinite(x)) and np.isfinite(cost)):
-            return self._failed(prob, assignment, elapsed, build_time)
-        viol_lo = np.maximum(prob.lbg - gval, 0.0) if gval.size else np.zeros(0)
-        viol_hi = np.maximum(gval - prob.ubg, 0.0) if gval.size else np.zeros(0)
+            return self._failed(sequences, assignment, elapsed, build_time)
+        viol_lo = np.maximum(lbg - gval, 0.0) if gval.size else np.zeros(0)
+        viol_hi = np.maximum(gval - ubg, 0.0) if gval.size else np.zeros(0)
         viol = np.maximum(viol_lo, viol_hi)
         violation = float(viol.max()) if viol.size else 0.0
         worst = prob.constraint_labels[int(np.argmax(viol))] if viol.size and violation > 0 else ""
@@ -130,24 +171,25 @@ class WaypointSolver:
             status = SolveStatus.SOLVED_INACCURATE
         if violation > FEASIBILITY_TOL and status.usable:
             status = SolveStatus.INFEASIBLE
+        live = prob.remaining_slots(remaining)
         if status.usable:
             self._warm[key] = (x, np.asarray(sol["lam_g"], float).ravel(),
                                np.asarray(sol["lam_x"], float).ravel())
-            for slot, sl in prob.slots.items():
-                self._last_slot[slot] = x[sl]
-        waypoints = {slot: x[sl].copy() for slot, sl in prob.slots.items()}
+            for slot in live:
+                self._last_slot[slot] = x[prob.slots[slot]]
+        waypoints = {slot: x[prob.slots[slot]].copy() for slot in live}
         lengths = {}
-        for a, seq in prob.sequences.items():
+        for a, seq in sequences.items():
             pts = [q0[prob.agent_index[a], :3]] + [waypoints[(v, a)][:3] for v in seq]
             lengths[a] = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))) \
                 if len(pts) > 1 else 0.0
-        return WaypointResult(status, cost, waypoints, prob.sequences, dict(assignment),
+        return WaypointResult(status, cost, waypoints, sequences, dict(assignment),
                               violation, int(stats.get("iter_count", 0)), elapsed, build_time,
                               worst, lengths)
 
-    def _failed(self, prob: WaypointProblem, assignment: Mapping[str, str], elapsed: float,
-                build_time: float) -> WaypointResult:
-        return WaypointResult(SolveStatus.FAILED, float("inf"), {}, prob.sequences,
+    def _failed(self, sequences: dict[str, list[str]], assignment: Mapping[str, str],
+                elapsed: float, build_time: float) -> WaypointResult:
+        return WaypointResult(SolveStatus.FAILED, float("inf"), {}, sequences,
                               dict(assignment), float("inf"), 0, elapsed, build_time)
 
     def _initial(self, key: tuple, prob: WaypointProblem, q0: np.ndarray, p0: np.ndarray):
