@@ -68,6 +68,9 @@ def rekep(
         "--tolerance", min=0.0, help="A cost c becomes the relation `c <= tolerance`.")] =
     DEFAULT_TOLERANCE,
     task: Annotated[str | None, typer.Option("--task", help="Task name.")] = None,
+    literal_norms: Annotated[bool, typer.Option(
+        "--literal-norms", help="Write norm costs as `norm(v) <= T` instead of the smooth "
+                                "squared form `dot(v, v) / 2T <= T / 2`.")] = False,
     debug: Debug = False,
 ) -> None:
     """Translate a ReKep constraint program into a gocmpc spec (YAML or .goc)."""
@@ -75,7 +78,7 @@ def rekep(
         "goc" if output is not None and output.suffix.lower() == ".goc" else "yaml")
     result = import_rekep(directory, agents=agents, robot=robot.value, scene=scene,
                           dof=dof.value if dof is not None else None, task=task,
-                          tolerance=tolerance)
+                          tolerance=tolerance, squared_norms=not literal_norms)
     try:
         compile_spec(result.spec)
     except SpecError as e:  # the importer's checks should make this unreachable

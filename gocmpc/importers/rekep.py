@@ -13,8 +13,8 @@ per stage, -1 for none) and, per stage N, ``stageN_subgoal_constraints.txt`` and
   keypoint other than the one its arm holds);
 * **stages** become nodes: stage N of segment ``move_x`` is node ``move_x.stageN``; a stage
   with ``grasp_keypoints[N-1] = i`` grasps i's object on completion, likewise for release;
-  subgoal costs are waypoint relations ``<cost> <= 0`` and path costs path relations, the
-  grasping helper ``holding(?a, obj)``;
+  subgoal costs are waypoint relations ``<cost> <= T`` (a norm-ball cost in a smooth
+  squared form) and path costs path relations, the grasping helper ``holding(?a, obj)``;
 * **segments**: the stages from one grasp to the next grasp form an action schema, one plan
   step each. With one agent the steps run in program order by one agent variable; with
   several, segments that share no keypoint one moves and the other reads are independent
@@ -328,11 +328,12 @@ def _round(v: Sequence[float]) -> list[float]:
 # ----------------------------------------------------------------------------- program
 
 def read_program(directory: Path, meta: Metadata, objects: Sequence[SceneObject],
-                 tolerance: float = 0.0) -> tuple[list[TranslatedFunction], dict[str, str]]:
+                 tolerance: float = 0.0, squared: bool = True
+                 ) -> tuple[list[TranslatedFunction], dict[str, str]]:
     """Translate every stage's constraint files (a missing file means no constraints)."""
     owner = {i: o for o in objects for i in o.keypoints}
     ctx = Context(num_keypoints=meta.num_keypoints, keypoint=lambda i: owner[i].ref(i),
-                  holder=lambda i: owner[i].name, tolerance=tolerance)
+                  holder=lambda i: owner[i].name, tolerance=tolerance, squared=squared)
     functions, sources = [], {}
     for stage in range(1, meta.num_stages + 1):
         for kind in CONSTRAINT_KINDS:
@@ -449,14 +450,16 @@ def _agents(meta: Metadata, n: int, robot: Robot, dof: Dof
 
 def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
                  scene: str | Path | None = None, dof: Dof | None = None,
-                 task: str | None = None, tolerance: float = DEFAULT_TOLERANCE
-                 ) -> ImportResult:
+                 task: str | None = None, tolerance: float = DEFAULT_TOLERANCE,
+                 squared_norms: bool = True) -> ImportResult:
     """Translate the ReKep program in ``directory`` into a spec (module docstring).
 
     ``agents`` point or UR5e arms (``robot``) are declared; ``scene`` is an optional YAML of
     objects overriding the generated ones; ``dof`` defaults to ``pose`` when a grasped
     object has several keypoints (so the arm can turn it) and to ``xyz`` otherwise. Each
-    cost ``c`` becomes the relation ``c <= tolerance``.
+    cost ``c`` becomes the relation ``c <= tolerance``; with ``squared_norms`` a ball cost
+    (``norm(v) - k``, ``sqrt(e)``, ``abs(x)``) in its smooth squared form
+    ``dot(v, v) / 2R <= R / 2``, ``R = tolerance + k`` (:mod:`gocmpc.importers.rekep_python`).
     Raises :class:`SpecError` with file, line and column for anything it cannot translate.
     """
     directory = Path(directory)
@@ -475,7 +478,7 @@ def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
         scene_objects, scene_text = read_scene(Path(scene), meta.num_keypoints)
         sources[str(scene)] = scene_text
     objects, notes = build_objects(meta, scene_objects)
-    functions, texts = read_program(directory, meta, objects, tolerance)
+    functions, texts = read_program(directory, meta, objects, tolerance, squared_norms)
     sources.update(texts)
     segments = segment_stages(meta, functions, objects)
     groups = chains(segments, agents)

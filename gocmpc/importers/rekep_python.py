@@ -7,11 +7,19 @@ into the spec expression tree of :mod:`gocmpc.spec.expr`, whose text is what the
 holds. Anything outside the subset is refused with a :class:`SpecError` pointing at the
 construct (file, line, column).
 
-The mapping of a cost ``c`` is ``<c> <= T`` with the import's tolerance ``T`` (default
-0.01, in the cost's units; 0 gives ReKep's literal ``c <= 0``): the compiler lowers
-``a <= b`` to an ``le`` constraint with residual ``a - b``, so the residual is exactly
-``c - T``. (A strictly zero bound on a norm makes the feasible set one point, where the norm
-has no gradient; the waypoint NLP then stalls a few millimetres short.)
+The mapping of a cost ``c`` is ``c <= T`` with the import's tolerance ``T`` (default
+0.01, in the cost's units; 0 gives ReKep's literal ``c <= 0``). Written literally
+(``Context.squared = False``) the relation is ``<c> <= T``, whose compiled residual is
+exactly ``c - T``. By default a cost that is a *ball* - ``c = r + k`` where ``r`` is
+``norm(v)``, ``sqrt(e)``, ``abs(x)`` or a ``max`` of them, and ``k`` a number
+(``np.linalg.norm(a - b) - 0.02``) - is written in the equivalent squared form ``r^2 / 2R <= R / 2`` with ``R = T - k > 0``
+(``dot(v, v)``, ``e`` or ``x * x`` for ``r^2``): the residual ``(r^2 - R^2) / 2R`` has the
+sign of ``r - R`` and equals it to first order at the boundary. Why: an interior-point
+solver keeps its iterates strictly inside the ball, drawn towards its centre, and at the
+centre a norm has no gradient and an unbounded Hessian; the waypoint NLP (IPOPT) then
+wanders around the centre until its iteration limit. The squared form is smooth
+everywhere. ``TranslatedFunction.ball`` records ``(k, 2R, R/2)`` as written, so the residual
+is ``(c - k)^2 / 2R - R/2`` exactly.
 The grasping helper ``return get_grasping_cost_by_keypoint_idx(i)`` becomes
 ``holding(?a, <object of keypoint i>)``.
 
@@ -70,8 +78,11 @@ class Value:
 class TranslatedFunction:
     """One constraint function, translated.
 
-    ``relation`` is spec relation text: ``<cost> <= 0`` or ``holding(?a, obj)`` (then
-    ``holding`` is the keypoint index). ``keypoints`` lists the ReKep keypoint indices the
+    ``relation`` is spec relation text: ``<cost> <= T``, its squared form (``ball`` is then
+    ``(k, 2R, R/2)``: the compiled residual is ``(cost - k)^2 / 2R - R/2``; module
+    docstring) or
+    ``holding(?a, obj)`` (then ``holding`` is the keypoint index). ``cost`` is the text of
+    the translated cost expression itself. ``keypoints`` lists the ReKep keypoint indices the
     cost reads; ``uses_end_effector`` says whether it reads ``end_effector``.
     """
 
@@ -85,6 +96,8 @@ class TranslatedFunction:
     holding: int | None
     doc: str | None
     span: Span = field(compare=False)
+    cost: str = ""
+    ball: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -94,7 +107,8 @@ class Context:
     ``keypoint`` gives the spec reference (e.g. ``('kp3',)`` or ``('pen', 'kp0')``) of a
     ReKep keypoint index; ``holder`` the object name that contains it (for ``holding``);
     ``end_effector`` is the spec reference of the stage agent's end-effector; a cost ``c``
-    becomes ``c <= tolerance`` (residual ``c - tolerance``).
+    becomes ``c <= tolerance``, a ball cost in its squared form unless ``squared`` is False
+    (module docstring).
     """
 
     num_keypoints: int
@@ -103,6 +117,7 @@ class Context:
     end_effector: tuple[str, ...] = ("?a", "ee")
     agent: str = "?a"
     tolerance: float = 0.0
+    squared: bool = True
 
 
 class _Refuse(Exception):
@@ -224,9 +239,69 @@ def _function(fn: ast.FunctionDef, file: str, stage: int, kind: str, ctx: Contex
     if result.points is not None or result.shape != ():
         raise _Refuse(f"a cost must be a number; this returns a {result.kind}", ret.value,
                       "reduce it, e.g. np.linalg.norm(...)")
-    text = sx.to_text(sx.Compare(_NOWHERE, "<=", result.node, _num(ctx.tolerance)))
-    return TranslatedFunction(relation=text, keypoints=frozenset(tr.keypoints_used),
+    ball = _ball(result.node, ctx.tolerance) if ctx.squared else None
+    if ball is None:
+        relation: sx.ExprNode = sx.Compare(_NOWHERE, "<=", result.node, _num(ctx.tolerance))
+        form = None
+    else:
+        relation, form = ball
+    return TranslatedFunction(relation=sx.to_text(relation), cost=sx.to_text(result.node),
+                              ball=form, keypoints=frozenset(tr.keypoints_used),
                               uses_end_effector=tr.uses_end_effector, holding=None, **base)
+
+
+def _ball(cost: sx.ExprNode, tolerance: float
+          ) -> tuple[sx.ExprNode, tuple[float, float, float]] | None:
+    """The squared form of ``cost <= tolerance`` for a ball cost ``r + k`` (module
+    docstring): (relation, (k, 2R, R/2)); None when the cost is no ball or ``R <= 0`` (one
+    point or nothing: squaring would not help).
+
+    ``max(r1, r2, ...) + k`` of balls becomes one row per ball, ``[r1^2 / 2R, ...] <= R/2``:
+    the max of the residuals is still ``(c - k)^2 / 2R - R/2`` (the square is increasing for
+    ``r >= 0``), and no row has the max's kink."""
+    k = 0.0
+    if isinstance(cost, sx.BinOp) and cost.op in "+-" and isinstance(cost.right, sx.Num):
+        k = cost.right.value if cost.op == "+" else -cost.right.value
+        cost = cost.left
+    elif isinstance(cost, sx.BinOp) and cost.op == "+" and isinstance(cost.left, sx.Num):
+        k, cost = cost.left.value, cost.right
+    radii = _maxima(cost)
+    squares = [_square(r) for r in radii]
+    if any(s is None for s in squares):
+        return None
+    # 12 significant digits: 0.01 + 0.02 is written 0.03 (the residual moves by ~1e-18)
+    radius = float(f"{tolerance - k:.12g}")
+    if not (radius > 0 and math.isfinite(radius)):
+        return None
+    # divided by 2R, the residual is r - R to first order at the boundary: still metres
+    # there, so the controller's completion tolerance keeps its meaning
+    two_r, half_r = float(f"{2 * radius:.12g}"), float(f"{radius / 2:.12g}")
+    rows = [_bin("/", s, _num(two_r)) for s in squares]
+    left = rows[0] if len(rows) == 1 else sx.Vec(_NOWHERE, tuple(rows))
+    return sx.Compare(_NOWHERE, "<=", left, _num(half_r)), (k, two_r, half_r)
+
+
+def _maxima(node: sx.ExprNode) -> list[sx.ExprNode]:
+    """The arguments of a (nested) scalar ``max``, or ``[node]``."""
+    if isinstance(node, sx.Call) and node.name == "max" and len(node.args) == 2 \
+            and not node.kwargs:
+        return _maxima(node.args[0]) + _maxima(node.args[1])
+    return [node]
+
+
+def _square(r: sx.ExprNode) -> sx.ExprNode | None:
+    """``r^2`` for ``r`` = ``norm(v)``, ``sqrt(e)`` or ``abs(x)``: ``dot(v, v)``, ``e``,
+    ``x * x``; None for anything else."""
+    if not (isinstance(r, sx.Call) and len(r.args) == 1 and not r.kwargs):
+        return None
+    (arg,) = r.args
+    if r.name == "norm":
+        return _call("dot", arg, arg)
+    if r.name == "sqrt":
+        return arg
+    if r.name == "abs":
+        return _bin("*", arg, arg)
+    return None
 
 
 def _is_grasp_call(node: ast.AST) -> bool:

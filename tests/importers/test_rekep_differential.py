@@ -1,7 +1,10 @@
 """Differential test of the ReKep translation: for every constraint function of the test
 programs, the original Python (run with NumPy, on our own files only) and the compiled IR
 constraint (evaluated with gocmpc.ir.expr.evaluate) give the same number on random
-keypoints and end-effectors: residual == cost - tolerance, within 1e-9.
+keypoints and end-effectors, within 1e-9: imported literally (``squared_norms=False``),
+residual == cost - tolerance; in the default squared form of a ball cost ``c = r + k``,
+max(residual) == (c - k)^2 / 2R - R/2 with R = tolerance - k (and the same sign as
+c - tolerance, i.e. the same feasible set).
 
 Also checks that the programs together use every construct the translator supports."""
 
@@ -46,16 +49,17 @@ def _constraint(goc, result, f):
     return found[0]
 
 
+@pytest.mark.parametrize("squared", [False, True], ids=["literal", "squared"])
 @pytest.mark.parametrize("name", sorted(SCENES))
-def test_translated_constraints_compute_the_python_cost(name):
+def test_translated_constraints_compute_the_python_cost(name, squared):
     directory = PROGRAMS / name
     scene = directory / SCENES[name] if SCENES[name] else None
-    result = import_rekep(directory, scene=scene, tolerance=TOLERANCE)
+    result = import_rekep(directory, scene=scene, tolerance=TOLERANCE, squared_norms=squared)
     goc = compile_spec(result.spec)
     python = _python_functions(directory)
     key_of = {i: f"{o.name}.{kp}" for o in result.objects for i, kp in o.keypoints.items()}
     rng = np.random.default_rng(abs(hash(name)) % 2**32)
-    checked = 0
+    checked = balls = 0
     for f in result.functions:
         c = _constraint(goc, result, f)
         if f.holding is not None:
@@ -76,10 +80,22 @@ def test_translated_constraints_compute_the_python_cost(name):
                 assert isinstance(sym, AgentPos)
                 return ee
 
-            residual = float(evaluate(c.residual, lookup))
-            assert residual == pytest.approx(cost - TOLERANCE, abs=1e-9), f.name
+            residual = np.atleast_1d(np.asarray(evaluate(c.residual, lookup), float))
+            if f.ball is None:
+                assert residual.shape == (1,)
+                assert residual[0] == pytest.approx(cost - TOLERANCE, abs=1e-9), f.name
+            else:
+                k, two_r, half_r = f.ball
+                assert two_r == pytest.approx(2 * (TOLERANCE - k), abs=1e-12)
+                expected = (cost - k) ** 2 / two_r - half_r
+                assert residual.max() == pytest.approx(expected, abs=1e-9), f.name
+                if abs(cost - TOLERANCE) > 1e-9:
+                    assert (residual.max() <= 0) == (cost <= TOLERANCE), f.name
         checked += 1
+        balls += f.ball is not None
     assert checked >= 3
+    # the literal import has no squared forms; every program has some
+    assert (balls > 0) == squared
 
 
 def _constructs(directory: Path) -> tuple[set[str], set[str]]:

@@ -56,7 +56,7 @@ def test_stages_map_to_nodes_effects_and_paths():
                          "move_kp2.stage4"]
     first = goc.node("move_kp0.stage1")
     assert [(e.kind, e.target) for e in first.effects] == [("grasp", "kp0")]
-    assert [c.label for c in first.waypoint] == ["norm(?a.ee - kp0) <= 0.01"]
+    assert [c.label for c in first.waypoint] == ["dot(?a.ee - kp0, ?a.ee - kp0) / 0.02 <= 0.005"]
     second = goc.node("move_kp0.stage2")
     assert [(e.kind, e.target) for e in second.effects] == [("release", "kp0")]
     path = goc.edge("move_kp0.stage1", "move_kp0.stage2").path
@@ -70,12 +70,33 @@ def test_stages_map_to_nodes_effects_and_paths():
 
 
 def test_success_is_each_segment_final_subgoals_without_the_end_effector():
-    result = imported("stacking")
+    result = imported("stacking", squared_norms=False)
     assert result.spec.success == [
         "norm(kp0 - (kp1 + [0, 0, 0.05])) <= 0.01",
         "norm(kp2 - (kp0 + [0, 0, 0.05])) <= 0.01",
         "max(norm([kp0[0], kp0[1]] - [kp1[0], kp1[1]]), norm([kp2[0], kp2[1]] - "
         "[kp1[0], kp1[1]])) - 0.01 <= 0.01"]
+
+
+def test_ball_costs_are_written_squared_and_a_max_of_balls_as_rows():
+    result = imported("stacking")
+    u = "[kp0[0], kp0[1]] - [kp1[0], kp1[1]]"
+    w = "[kp2[0], kp2[1]] - [kp1[0], kp1[1]]"
+    assert result.spec.success == [
+        "dot(kp0 - (kp1 + [0, 0, 0.05]), kp0 - (kp1 + [0, 0, 0.05])) / 0.02 <= 0.005",
+        "dot(kp2 - (kp0 + [0, 0, 0.05]), kp2 - (kp0 + [0, 0, 0.05])) / 0.02 <= 0.005",
+        # max(norm(u), norm(w)) - 0.01 <= 0.01: R = 0.02, one row per norm
+        f"[dot({u}, {u}) / 0.04, dot({w}, {w}) / 0.04] <= 0.01"]
+    sway = next(f for f in result.functions if f.name == "stage4_subgoal_constraint2")
+    assert sway.ball == (-0.01, 0.04, 0.01)
+    assert sway.cost.startswith("max(norm(")
+    # not a ball: a lower bound, a max with a non-norm, a norm that must be below zero
+    carry = next(f for f in result.functions if f.name == "stage2_path_constraint2")
+    assert carry.ball is None and carry.relation == "0.02 - kp0[2] <= 0.01"
+    sorting = imported("sorting")
+    keep_out = next(f for f in sorting.functions if f.name == "stage4_path_constraint2")
+    assert keep_out.ball is None and keep_out.relation.startswith("max(kp1[2] - 0.4, ")
+    assert imported("stacking", tolerance=0.0).functions[0].ball is None
 
 
 def test_dependent_segments_stay_one_chain_with_two_agents():
@@ -206,3 +227,15 @@ def test_imported_sorting_runs_to_success_with_two_arms_in_the_kinematic_world()
     assert set(done) == set(goc.nodes)
     # the two independent chains are done by different arms
     assert done["move_kp0.stage2"] != done["move_kp1.stage4"]
+
+
+@pytest.mark.parametrize("name", ["sorting", "stacking"])
+def test_imported_program_runs_to_success_with_one_arm_in_the_kinematic_world(name):
+    # one arm does every stage in program order (the squared ball costs let the waypoint
+    # NLP converge; written literally, IPOPT stalled near the balls' centres)
+    goc = compile_spec(imported(name, agents=1).spec)
+    result = run_episode(goc, KinematicWorld(), seed=0, time_limit=20.0)
+    assert result.success, result.reason
+    done = [e.node for e in result.events if e.kind == "complete"]
+    assert done == goc.nodes  # each stage once, in order: no re-grasp
+    assert not [e for e in result.events if e.kind == "solver_failure"]
