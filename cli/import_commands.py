@@ -15,7 +15,7 @@ import typer
 from rich.text import Text
 
 from gocmpc.errors import SpecError
-from gocmpc.importers.rekep import DEFAULT_TOLERANCE, import_rekep
+from gocmpc.importers.rekep import DEFAULT_CLEARANCE, DEFAULT_TOLERANCE, import_rekep
 from gocmpc.ir.compile import compile_spec
 from gocmpc.spec.format import to_goc, to_yaml
 
@@ -67,6 +67,10 @@ def rekep(
     tolerance: Annotated[float, typer.Option(
         "--tolerance", min=0.0, help="A cost c becomes the relation `c <= tolerance`.")] =
     DEFAULT_TOLERANCE,
+    clearance: Annotated[float, typer.Option(
+        "--clearance", min=0.0, help="Add approach, hover and retreat stages this high (m) "
+                                     "above each grasp and release; 0: none.")] =
+    DEFAULT_CLEARANCE,
     task: Annotated[str | None, typer.Option("--task", help="Task name.")] = None,
     literal_norms: Annotated[bool, typer.Option(
         "--literal-norms", help="Write norm costs as `norm(v) <= T` instead of the smooth "
@@ -78,7 +82,8 @@ def rekep(
         "goc" if output is not None and output.suffix.lower() == ".goc" else "yaml")
     result = import_rekep(directory, agents=agents, robot=robot.value, scene=scene,
                           dof=dof.value if dof is not None else None, task=task,
-                          tolerance=tolerance, squared_norms=not literal_norms)
+                          tolerance=tolerance, squared_norms=not literal_norms,
+                          clearance=clearance)
     try:
         compile_spec(result.spec)
     except SpecError as e:  # the importer's checks should make this unreachable

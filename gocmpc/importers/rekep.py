@@ -7,10 +7,11 @@ per stage, -1 for none) and, per stage N, ``stageN_subgoal_constraints.txt`` and
 :mod:`gocmpc.importers.rekep_python` (parsed, never run). The result is an ordinary
 :class:`TaskSpec` (docs/rekep.md):
 
-* **scene**: keypoint i is object ``kp<i>`` (a ``point`` at its metadata position) unless a
-  scene file (``--scene``) declares an object with a keypoint named ``kp<i>``, or the
-  grasp/release lists imply that two keypoints are one rigid object (a stage releases a
-  keypoint other than the one its arm holds);
+* **scene**: keypoint i is object ``kp<i>`` (a block at its metadata position, fixed if no
+  stage grasps it; :func:`build_objects`) unless a scene file (``--scene``) declares an
+  object with a keypoint named ``kp<i>``, or the grasp/release lists imply that two
+  keypoints are one rigid object (a stage releases a keypoint other than the one its arm
+  holds);
 * **stages** become nodes: stage N of segment ``move_x`` is node ``move_x.stageN``; a stage
   with ``grasp_keypoints[N-1] = i`` grasps i's object on completion, likewise for release;
   subgoal costs are waypoint relations ``<cost> <= T`` (a norm-ball cost in a smooth
@@ -26,7 +27,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -34,6 +35,7 @@ from pydantic import ValidationError
 
 from gocmpc.errors import Diagnostic, SpecError
 from gocmpc.importers.rekep_python import Context, TranslatedFunction, translate_file
+from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import Dof, ObjectDecl, TaskSpec
 from gocmpc.spec.document import pydantic_diagnostic
 from gocmpc.spec.span import Span
@@ -41,10 +43,20 @@ from gocmpc.spec.yaml_loader import read_yaml
 
 Robot = Literal["point", "ur5e"]
 CONSTRAINT_KINDS = ("subgoal", "path")
-#: a generated keypoint object: a 1 cm point
-POINT_SIZE = [0.01]
-#: point agents: start this high above the highest keypoint, this far apart in y (m)
+#: generated keypoint objects (``build_objects``): blocks this wide around their keypoints
+#: (graspable by the UR5e gripper), standing on the table up to this height, at least this
+#: tall when some stage grasps them, else fixed markers at least this thick (m)
+BLOCK_WIDTH = 0.04
+BLOCK_MAX_HEIGHT = 0.1
+BLOCK_MIN_HEIGHT = 0.02
+MARKER_MIN_HEIGHT = 0.002
+#: colours of the generated blocks, in keypoint order; markers are grey
+BLOCK_COLORS = ("red", "blue", "green", "yellow", "orange", "purple", "pink", "brown")
+#: agents start this high above the highest keypoint and this far behind (-x) the
+#: keypoints' centroid - out of the way of the other arms' work; point agents this far
+#: apart in y (m)
 START_CLEARANCE = 0.15
+START_SETBACK = 0.2
 POINT_SPACING = 0.35
 #: UR5e arms: bases this far behind (-x) the keypoints' centroid, this far apart in y (m)
 UR5E_SETBACK = 0.4
@@ -52,6 +64,9 @@ UR5E_SPACING = 0.5
 UR5E_REACH = 0.85  # the spec's default reach, m
 #: a cost c becomes `c <= DEFAULT_TOLERANCE` (see gocmpc.importers.rekep_python)
 DEFAULT_TOLERANCE = 0.01
+#: approach, hover and retreat stages this high above grasps and releases (m), as the
+#: standard library's pick_place; 0: none
+DEFAULT_CLEARANCE = 0.08
 
 
 @dataclass(frozen=True)
@@ -298,25 +313,60 @@ def _meta_error(meta: Metadata, message: str, key: str) -> SpecError:
 
 def build_objects(meta: Metadata, scene: Sequence[SceneObject]) -> tuple[list[SceneObject],
                                                                          list[str]]:
-    """The scene objects: the scene file's, then generated points / rigid groups."""
+    """The scene objects: the scene file's, then generated blocks (docs/rekep.md).
+
+    A keypoint (or rigid group) that some stage grasps becomes a box ``BLOCK_WIDTH`` wide
+    around it, standing on the table with the keypoint at its centre height (so it neither
+    falls nor rolls in a physics backend); one that no stage grasps, a ``fixed`` marker
+    (a bin mark, a tower's base) of the same footprint. Generated objects are named
+    ``kp<i>`` (``rigid_kp<i>_kp<j>`` for a group); a keypoint that is not the block's centre
+    is the block's keypoint ``kp<i>``."""
     placed = {i: o.name for o in scene for i in o.keypoints}
     groups, notes = _groups(meta, placed)
+    grasped = {i for g in groups if set(meta.grasp) & g for i in g}
     out = list(scene)
+    colors = iter(BLOCK_COLORS * (1 + meta.num_keypoints // len(BLOCK_COLORS)))
     for g in groups:
         first = min(g)
-        origin = meta.positions[first]
-        if len(g) == 1:
-            name, kps = f"kp{first}", {first: "center"}
-            decl: dict[str, Any] = {"shape": "point", "size": POINT_SIZE,
-                                    "position": _round(origin)}
+        name = f"kp{first}" if len(g) == 1 else "rigid_" + "_".join(f"kp{i}" for i in sorted(g))
+        moved = first in grasped
+        decl, centre = _block([meta.positions[i] for i in sorted(g)], moved)
+        decl["color"] = next(colors) if moved else "grey"
+        if len(g) == 1 and max(abs(meta.positions[first][c] - centre[c]) for c in range(3)) \
+                < 1e-9:
+            kps = {first: "center"}
         else:
-            name = "rigid_" + "_".join(f"kp{i}" for i in sorted(g))
             kps = {i: f"kp{i}" for i in sorted(g)}
-            decl = {"shape": "point", "size": POINT_SIZE, "position": _round(origin),
-                    "keypoints": {f"kp{i}": _round([meta.positions[i][c] - origin[c]
-                                                    for c in range(3)]) for i in sorted(g)}}
+            decl["keypoints"] = {f"kp{i}": _round([meta.positions[i][c] - centre[c]
+                                                   for c in range(3)]) for i in sorted(g)}
+        if moved and decl["position"][2] - decl["size"][2] / 2 > 1e-6:
+            notes.append(f"keypoint(s) {sorted(g)} are more than {BLOCK_MAX_HEIGHT / 2:g} m "
+                         f"above the table: the generated block '{name}' will fall in a "
+                         "physics backend (give a --scene)")
         out.append(SceneObject(name, decl, kps))
     return out, notes
+
+
+def _block(points: Sequence[Sequence[float]], grasped: bool
+           ) -> tuple[dict[str, Any], list[float]]:
+    """A box declaration around ``points`` (k, 3) and its centre (3,), m."""
+    lo = [min(p[c] for p in points) for c in range(3)]
+    hi = [max(p[c] for p in points) for c in range(3)]
+    centre = [(lo[c] + hi[c]) / 2 for c in range(3)]
+    size = [hi[0] - lo[0] + BLOCK_WIDTH, hi[1] - lo[1] + BLOCK_WIDTH, 0.0]
+    if not grasped:
+        # a fixture may reach into the table (it is static): its keypoints stay exact
+        size[2] = max(lo[2] + hi[2], hi[2] - lo[2] + MARKER_MIN_HEIGHT, MARKER_MIN_HEIGHT)
+    elif lo[2] + hi[2] <= BLOCK_MAX_HEIGHT:
+        # standing on the table (bottom at z = 0), at least BLOCK_MIN_HEIGHT tall
+        size[2] = max(lo[2] + hi[2], BLOCK_MIN_HEIGHT, hi[2] - lo[2] + MARKER_MIN_HEIGHT)
+        centre[2] = size[2] / 2
+    else:  # too high to stand on the table: a block around the keypoints
+        size[2] = hi[2] - lo[2] + BLOCK_MIN_HEIGHT
+    decl: dict[str, Any] = {"shape": "box", "size": _round(size), "position": _round(centre)}
+    if not grasped:
+        decl["fixed"] = True
+    return decl, [float(v) for v in decl["position"]]
 
 
 def _round(v: Sequence[float]) -> list[float]:
@@ -425,13 +475,13 @@ def _agents(meta: Metadata, n: int, robot: Robot, dof: Dof
         name = f"arm{i + 1}" if n > 1 else "arm"
         if robot == "point":
             y = cy + POINT_SPACING * (i - (n - 1) / 2)
-            start = [cx, y, zmax + START_CLEARANCE]
+            start = [cx - START_SETBACK, y, zmax + START_CLEARANCE]
             decl = {"kind": "point", "base": _round([cx, y, zmin]), "start": _round(start)}
         else:
             y = cy + UR5E_SPACING * (i - (n - 1) / 2)
             base = [cx - UR5E_SETBACK, y, zmin]
             decl = {"kind": "ur5e", "base": _round(base),
-                    "start": _round([cx - UR5E_SETBACK / 2, y, zmax + START_CLEARANCE])}
+                    "start": _round([cx - START_SETBACK, y, zmax + START_CLEARANCE])}
         if dof != "xyz":
             decl["dof"] = dof
         out[name] = decl
@@ -451,7 +501,8 @@ def _agents(meta: Metadata, n: int, robot: Robot, dof: Dof
 def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
                  scene: str | Path | None = None, dof: Dof | None = None,
                  task: str | None = None, tolerance: float = DEFAULT_TOLERANCE,
-                 squared_norms: bool = True) -> ImportResult:
+                 squared_norms: bool = True, clearance: float = DEFAULT_CLEARANCE
+                 ) -> ImportResult:
     """Translate the ReKep program in ``directory`` into a spec (module docstring).
 
     ``agents`` point or UR5e arms (``robot``) are declared; ``scene`` is an optional YAML of
@@ -467,6 +518,8 @@ def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
         raise SpecError([Diagnostic("--agents must be at least 1", None)])
     if not (math.isfinite(tolerance) and tolerance >= 0):
         raise SpecError([Diagnostic("--tolerance must be a finite number >= 0", None)])
+    if not (math.isfinite(clearance) and clearance >= 0):
+        raise SpecError([Diagnostic("--clearance must be a finite number >= 0", None)])
     if not directory.is_dir():
         raise SpecError([Diagnostic(f"'{directory}' is not a directory",
                                     Span(str(directory), 1, 1),
@@ -502,7 +555,7 @@ def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
         previous = None
         for k in chain:
             seg = by_index[k]
-            actions.append(_action(seg, meta, functions, owner))
+            actions.append(_action(seg, meta, functions, owner, clearance))
             step: dict[str, Any] = {"id": seg.name, "action": seg.name,
                                     "args": [variable[k]]}
             if previous is not None:
@@ -544,22 +597,35 @@ def _task_name(directory: Path) -> str:
 
 
 def _action(seg: Segment, meta: Metadata, functions: Sequence[TranslatedFunction],
-            owner: dict[int, SceneObject]) -> dict[str, Any]:
-    stages = []
+            owner: dict[int, SceneObject], clearance: float = 0.0) -> dict[str, Any]:
+    stages: list[dict[str, Any]] = []
     docs = []
     for s in seg.stages:
         mine = [f for f in functions if f.stage == s]
-        stage: dict[str, Any] = {
-            "name": f"stage{s}",
-            "agents": ["?a"],
-            "waypoint": [f.relation for f in mine if f.kind == "subgoal"],
-            "path": [f.relation for f in mine if f.kind == "path"],
-        }
-        if meta.grasp[s - 1] != -1:
-            stage["grasp"] = [owner[meta.grasp[s - 1]].name]
-        if meta.release[s - 1] != -1:
-            stage["release"] = [owner[meta.release[s - 1]].name]
+        subgoals = [f.relation for f in mine if f.kind == "subgoal"]
+        paths = [f.relation for f in mine if f.kind == "path"]
+        stage: dict[str, Any] = {"name": f"stage{s}", "agents": ["?a"], "waypoint": subgoals,
+                                 "path": paths}
+        grasp, release = meta.grasp[s - 1], meta.release[s - 1]
+        if grasp != -1:
+            stage["grasp"] = [owner[grasp].name]
+            if clearance > 0:
+                # come down on the grasp: the stage's end-effector subgoals, C higher
+                above = [_raised(r, {END_EFFECTOR}, clearance) for r in subgoals
+                         if _mentions(r, {END_EFFECTOR})]
+                stages.append(_transit(f"approach{s}", above or [
+                    f"offset(?a.ee, {_ref(owner, grasp)}, [0, 0, {_text(clearance)}])"], paths))
+        if release != -1:
+            stage["release"] = [owner[release].name]
+            if clearance > 0 and subgoals:
+                # arrive above the place: the stage's subgoals with what is carried C higher
+                carried = {(owner[release].name,), END_EFFECTOR}
+                stages.append(_transit(f"hover{s}", [_raised(r, carried, clearance)
+                                                     for r in subgoals], paths))
         stages.append({k: v for k, v in stage.items() if v})
+        if release != -1 and clearance > 0:
+            stages.append(_transit(f"retreat{s}", [
+                f"offset(?a.ee, {_ref(owner, release)}, [0, 0, {_text(clearance)}])"], []))
         said = [f.doc for f in mine if f.doc and f.kind == "subgoal"]
         if said:
             docs.append(f"stage {s}: " + " ".join(said))
@@ -569,3 +635,65 @@ def _action(seg: Segment, meta: Metadata, functions: Sequence[TranslatedFunction
         head += f", carrying {seg.carries}"
     return {"name": seg.name, "params": ["?a: agent"], "stages": stages,
             "doc": head + (". " + " ".join(docs) if docs else ".")}
+
+
+END_EFFECTOR = ("?a", "ee")
+
+
+def _transit(name: str, waypoint: list[str], path: list[str]) -> dict[str, Any]:
+    stage: dict[str, Any] = {"name": name, "agents": ["?a"], "waypoint": waypoint,
+                             "path": path}
+    return {k: v for k, v in stage.items() if v}
+
+
+def _ref(owner: dict[int, SceneObject], i: int) -> str:
+    return ".".join(owner[i].ref(i))
+
+
+def _text(v: float) -> str:
+    return sx.to_text(sx.Num(_SPAN, float(v)))
+
+
+_SPAN = Span("<rekep>", 1, 1)
+
+
+def _refs(node: sx.ExprNode):
+    if isinstance(node, sx.Ref):
+        yield node
+    for child in vars(node).values():
+        for c in child if isinstance(child, tuple) else (child,):
+            if isinstance(c, sx.ExprNode):
+                yield from _refs(c)
+            elif isinstance(c, tuple):  # keyword arguments: (name, node)
+                yield from (x for x in c if isinstance(x, sx.ExprNode))
+
+
+def _matches(ref: sx.Ref, prefixes: set[tuple[str, ...]]) -> bool:
+    return any(ref.parts[:len(p)] == p for p in prefixes)
+
+
+def _mentions(relation: str, prefixes: set[tuple[str, ...]]) -> bool:
+    return any(_matches(r, prefixes) for r in _refs(sx.parse_expression(relation, _SPAN)))
+
+
+def _raised(relation: str, prefixes: set[tuple[str, ...]], height: float) -> str:
+    """``relation`` holding for the references under ``prefixes`` ``height`` m higher: each
+    such reference ``p`` becomes ``(p - [0, 0, height])``."""
+    lift = sx.Vec(_SPAN, (sx.Num(_SPAN, 0.0), sx.Num(_SPAN, 0.0), sx.Num(_SPAN, height)))
+
+    def walk(node: sx.ExprNode) -> sx.ExprNode:
+        if isinstance(node, sx.Ref):
+            return sx.BinOp(_SPAN, "-", node, lift) if _matches(node, prefixes) else node
+        changes = {}
+        for key, value in vars(node).items():
+            if key == "span":
+                continue
+            if isinstance(value, sx.ExprNode):
+                changes[key] = walk(value)
+            elif isinstance(value, tuple):
+                changes[key] = tuple(
+                    walk(v) if isinstance(v, sx.ExprNode) else
+                    (v[0], walk(v[1])) if isinstance(v, tuple) else v for v in value)
+        return replace(node, **changes)
+
+    return sx.to_text(walk(sx.parse_expression(relation, _SPAN)))

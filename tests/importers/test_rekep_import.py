@@ -40,7 +40,12 @@ def test_program_translates_compiles_and_round_trips(name, agents):
     result = imported(name, agents=agents)
     goc = compile_spec(result.spec)
     meta = json.loads((PROGRAMS / name / "metadata.json").read_text())
-    assert len(goc.graph) == meta["num_stages"]
+    stages = [n for n in goc.nodes if n.split(".")[1].startswith("stage")]
+    assert len(stages) == meta["num_stages"]
+    transit = [n.split(".")[1].rstrip("0123456789") for n in goc.nodes if n not in stages]
+    assert set(transit) <= {"approach", "hover", "retreat"}
+    assert len(compile_spec(imported(name, agents=agents, clearance=0).spec).graph) == \
+        meta["num_stages"]
     assert len(goc.agents) == agents
     for syntax, write in (("yaml", to_yaml), ("goc", to_goc)):
         text = write(result.spec)
@@ -50,7 +55,7 @@ def test_program_translates_compiles_and_round_trips(name, agents):
 
 
 def test_stages_map_to_nodes_effects_and_paths():
-    result = imported("stacking")
+    result = imported("stacking", clearance=0)
     goc = compile_spec(result.spec)
     assert goc.nodes == ["move_kp0.stage1", "move_kp0.stage2", "move_kp2.stage3",
                          "move_kp2.stage4"]
@@ -78,6 +83,54 @@ def test_success_is_each_segment_final_subgoals_without_the_end_effector():
         "[kp1[0], kp1[1]])) - 0.01 <= 0.01"]
 
 
+def test_clearance_adds_approach_hover_and_retreat_around_grasps_and_releases():
+    result = imported("stacking")
+    first = result.spec.actions[0]
+    assert [s.name for s in first.stages] == ["approach1", "stage1", "hover2", "stage2",
+                                              "retreat2"]
+    approach, _, hover, put, retreat = first.stages
+    # the grasp stage's end-effector subgoal, 8 cm higher
+    assert approach.waypoint == [
+        "dot(?a.ee - [0, 0, 0.08] - kp0, ?a.ee - [0, 0, 0.08] - kp0) / 0.02 <= 0.005"]
+    # the release stage's subgoals with the carried block 8 cm higher, and its path
+    assert hover.waypoint == ["dot(kp0 - [0, 0, 0.08] - (kp1 + [0, 0, 0.05]), kp0 - "
+                              "[0, 0, 0.08] - (kp1 + [0, 0, 0.05])) / 0.02 <= 0.005"]
+    assert hover.path == put.path == ["holding(?a, kp0)", "0.02 - kp0[2] <= 0.01"]
+    assert retreat.waypoint == ["offset(?a.ee, kp0, [0, 0, 0.08])"]
+    goc = compile_spec(result.spec)
+    assert goc.graph.has_edge("move_kp0.retreat2", "move_kp2.approach3")
+    assert "move_kp2.hover4" in goc.nodes
+    # a grasp stage without an end-effector subgoal comes down on the grasped keypoint
+    wiping = [s.name for a in imported("wiping").spec.actions for s in a.stages]
+    assert not [n for n in wiping if not n.startswith("stage")]  # wiping grasps nothing
+
+
+def test_generated_scene_blocks_stand_on_the_table_and_markers_are_fixed():
+    objects = imported("stacking").spec.objects
+    # grasped keypoints at 2.5 cm: 5 cm blocks standing on the table, centred on them
+    for name in ("kp0", "kp2"):
+        assert objects[name].size == [0.04, 0.04, 0.05]
+        assert objects[name].position == [*objects[name].position[:2], 0.025]
+        assert not objects[name].fixed and objects[name].keypoints == {"center": [0, 0, 0]}
+    assert objects["kp1"].fixed  # the tower's base is never grasped
+    sorting = imported("sorting").spec.objects
+    assert sorting["kp2"].fixed and sorting["kp2"].position[2] == 0  # a bin mark
+    assert sorting["kp0"].size == [0.04, 0.04, 0.04]
+
+
+def test_keypoint_on_the_table_gets_a_block_with_the_keypoint_off_centre(tmp_path):
+    d = copy_program(tmp_path, "sorting")
+    meta = json.loads((d / "metadata.json").read_text())
+    meta["init_keypoint_positions"][0][2] = 0.0  # a grasp point at table height
+    (d / "metadata.json").write_text(json.dumps(meta))
+    result = import_rekep(d)
+    block = result.spec.objects["kp0"]
+    assert block.size == [0.04, 0.04, 0.02] and block.position[2] == 0.01
+    assert block.keypoints == {"kp0": [0, 0, -0.01]}
+    assert "norm" not in result.spec.actions[0].stages[1].waypoint[0]
+    assert "kp0.kp0" in result.spec.actions[0].stages[1].waypoint[0]
+
+
 def test_ball_costs_are_written_squared_and_a_max_of_balls_as_rows():
     result = imported("stacking")
     u = "[kp0[0], kp0[1]] - [kp1[0], kp1[1]]"
@@ -101,7 +154,7 @@ def test_ball_costs_are_written_squared_and_a_max_of_balls_as_rows():
 
 def test_dependent_segments_stay_one_chain_with_two_agents():
     # green goes on red: the second segment reads the keypoint the first one moves
-    result = imported("stacking", agents=2)
+    result = imported("stacking", agents=2, clearance=0)
     assert result.chains == ((1, 2),)
     goc = compile_spec(result.spec)
     assert [s.id for s in goc.subtasks] == ["?a"]
@@ -109,9 +162,9 @@ def test_dependent_segments_stay_one_chain_with_two_agents():
 
 
 def test_independent_segments_become_parallel_branches_with_two_agents():
-    one = compile_spec(imported("sorting", agents=1).spec)
+    one = compile_spec(imported("sorting", agents=1, clearance=0).spec)
     assert one.graph.has_edge("move_kp0.stage2", "move_kp1.stage3")
-    result = imported("sorting", agents=2)
+    result = imported("sorting", agents=2, clearance=0)
     assert result.chains == ((1,), (2,))
     goc = compile_spec(result.spec)
     assert not goc.graph.has_edge("move_kp0.stage2", "move_kp1.stage3")
@@ -154,7 +207,7 @@ def test_ur5e_arms_are_placed_within_reach():
 
 
 def test_tolerance_zero_is_the_literal_rekep_bound():
-    result = imported("stacking", tolerance=0.0)
+    result = imported("stacking", tolerance=0.0, clearance=0)
     assert result.spec.actions[0].stages[0].waypoint == ["norm(?a.ee - kp0) <= 0"]
 
 

@@ -1,0 +1,41 @@
+"""Imported ReKep programs run to success in PyBullet with UR5e arms: the generated scene
+(blocks standing on the table at the metadata positions, fixed markers for keypoints no
+stage grasps) is graspable and reachable, and the approach/hover/retreat stages keep the
+gripper from sweeping blocks off the table. Success is judged by the runner on PyBullet's
+ground truth after the objects settle."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gocmpc.backends.pybullet.backend import PyBulletBackend
+from gocmpc.importers.rekep import import_rekep
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.runner import run_episode
+
+PROGRAMS = Path(__file__).resolve().parent / "programs"
+
+
+@pytest.mark.parametrize(("name", "agents"), [("sorting", 2), ("sorting", 1), ("stacking", 1)])
+def test_imported_program_runs_to_success_in_pybullet(name, agents):
+    result = import_rekep(PROGRAMS / name, agents=agents, robot="ur5e")
+    assert not [n for n in result.notes if "cannot reach" in n]
+    goc = compile_spec(result.spec)
+    backend = PyBulletBackend()
+    final = {}
+    episode = run_episode(goc, backend, seed=0, time_limit=20.0,
+                          on_cycle=lambda obs, _: final.update(obs.keypoints))
+    assert episode.success, episode.reason
+    done = {e.node: e.agent for e in episode.events if e.kind == "complete"}
+    assert set(done) == set(goc.nodes)
+    assert not [e for e in episode.events if e.kind == "reopen"]  # no block was dropped
+    if name == "sorting":
+        # each block ended on its bin mark (2 cm above it: the block's centre height)
+        for block, mark in (("kp0.center", "kp2.center"), ("kp1.center", "kp3.center")):
+            target = final[mark] + np.array([0.0, 0.0, 0.02])
+            assert np.linalg.norm(final[block] - target) < 0.03
+        if agents == 2:
+            assert done["move_kp0.stage2"] != done["move_kp1.stage4"]
