@@ -318,7 +318,8 @@ def build_objects(meta: Metadata, scene: Sequence[SceneObject]) -> tuple[list[Sc
     A keypoint (or rigid group) that some stage grasps becomes a box ``BLOCK_WIDTH`` wide
     around it, standing on the table with the keypoint at its centre height (so it neither
     falls nor rolls in a physics backend); one that no stage grasps, a ``fixed`` marker
-    (a bin mark, a tower's base) of the same footprint. Generated objects are named
+    of the same footprint (a bin mark, a tower's base; above ``BLOCK_MAX_HEIGHT / 2``, a
+    thin plate: a holder's rim). Generated objects are named
     ``kp<i>`` (``rigid_kp<i>_kp<j>`` for a group); a keypoint that is not the block's centre
     is the block's keypoint ``kp<i>``."""
     placed = {i: o.name for o in scene for i in o.keypoints}
@@ -355,8 +356,13 @@ def _block(points: Sequence[Sequence[float]], grasped: bool
     centre = [(lo[c] + hi[c]) / 2 for c in range(3)]
     size = [hi[0] - lo[0] + BLOCK_WIDTH, hi[1] - lo[1] + BLOCK_WIDTH, 0.0]
     if not grasped:
-        # a fixture may reach into the table (it is static): its keypoints stay exact
-        size[2] = max(lo[2] + hi[2], hi[2] - lo[2] + MARKER_MIN_HEIGHT, MARKER_MIN_HEIGHT)
+        # a fixture may reach into the table (it is static): its keypoints stay exact. One
+        # standing on the table, like a block, up to BLOCK_MAX_HEIGHT (a tower's base);
+        # higher, a plate (a holder's rim: a column up to twice its height would be in
+        # the way of what goes into the holder)
+        size[2] = hi[2] - lo[2] + MARKER_MIN_HEIGHT
+        if lo[2] + hi[2] <= BLOCK_MAX_HEIGHT:
+            size[2] = max(lo[2] + hi[2], size[2])
     elif lo[2] + hi[2] <= BLOCK_MAX_HEIGHT:
         # standing on the table (bottom at z = 0), at least BLOCK_MIN_HEIGHT tall
         size[2] = max(lo[2] + hi[2], BLOCK_MIN_HEIGHT, hi[2] - lo[2] + MARKER_MIN_HEIGHT)
