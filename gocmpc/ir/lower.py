@@ -323,9 +323,15 @@ def _offset(node: sx.Call, scope: Scope, label: str) -> Constraint:
 def _near(node: sx.Call, scope: Scope, label: str) -> Constraint:
     p, q, tol = _args(node, scope, ["p", "q", "tol"], {"tol": 0.01})
     d = _op("sub", [p, q], node.span)
-    # squared form: smooth at zero distance, unlike the norm
     t = _const_arg(tol, "tol", node.span)
-    return Constraint("le", label, node.span, ir.op("sub", ir.op("sumsq", d), ir.const(t * t)))
+    if not t > 0.0:
+        raise _fail(f"near() needs a tolerance > 0, got {t:g}", node.span,
+                    hint="at(p, q) asks for equality")
+    # (|d|^2 - t^2) / (2 t): smooth at zero distance, unlike the norm, and equal to |d| - t
+    # to first order at the boundary, so the residual is in metres like every other (the
+    # MPC's epsilon is added to it; a plain |d|^2 - t^2 in m^2 let 14 cm pass for 1.5 cm)
+    r = ir.op("sub", ir.op("sumsq", d), ir.const(t * t))
+    return Constraint("le", label, node.span, ir.op("div", r, ir.const(2.0 * t)))
 
 
 def _vertical(sign: float) -> Callable[[sx.Call, Scope, str], Constraint]:
