@@ -6,7 +6,14 @@ Golden files (tests/golden/*.json) are regenerated only through this flag, never
 
 from __future__ import annotations
 
-import pytest
+import os
+
+# single-threaded BLAS, as the CLI runs it (gocmpc_cli/__init__.py): closed-loop runs are
+# then bit-for-bit reproducible
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
