@@ -34,7 +34,7 @@ from gocmpc.backends.base import AgentCommand, Observation
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
-from gocmpc.mpc.assignment import MAKESPAN_WEIGHT, AssignmentProblem, candidates
+from gocmpc.mpc.assignment import MAKESPAN_WEIGHT, AssignmentProblem, candidates, score
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
 from gocmpc.solvers.status import SolveStatus
@@ -116,6 +116,7 @@ class Controller:
                                                   accel_weight=max(s.weights.acceleration, 1e-6)))
         self.horizon = HorizonProblem(len(self.goc.agents), 6, s.horizon, s.dt)
         self._last_wp: WaypointResult | None = None
+        self._unreached: dict[tuple[str, str], np.ndarray] = {}  # waypoints without reach
         self._last_timing = None
         self._last_horizon = None
         self._changed = True
@@ -370,7 +371,7 @@ class Controller:
 
     def _anchors(self, q0: np.ndarray) -> dict[str, np.ndarray]:
         anchors: dict[str, np.ndarray] = {}
-        last = self._last_wp.waypoints if self._last_wp else {}
+        last = self._last_wp.waypoints if self._last_wp else self._unreached
         for n in self.remaining:
             found = [v[:3] for (node, _), v in last.items() if node == n]
             if found:
@@ -397,6 +398,8 @@ class Controller:
         reassess = self._changed or self._cycle % REASSESS_EVERY == 1 or \
             len(incumbent) < len(needed)
         count = self.settings.candidates if reassess else 1
+        if free and self._last_wp is None and not self._unreached:
+            self._place_without_reach(remaining, free, fixed, eligible, positions, q0, p0)
         problem = AssignmentProblem(self.goc, remaining, free, fixed, eligible,
                                     self._anchors(q0) if free else {}, positions)
         cands = candidates(problem, incumbent if len(incumbent) == len(needed) else None,
@@ -409,14 +412,19 @@ class Controller:
         best: WaypointResult | None = None
         inc_result: WaypointResult | None = None
         cold = 0
+        complete = len(incumbent) == len(needed)
+        inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
         for cand in cands:
             asg = {s: cand[s] for s in needed}
             # finished subtasks stay in the NLP's assignment: its key then survives their
             # completion, and one built problem serves the rest of the task
             whole = {**self.assignment, **cand}
             if asg != incumbent and not self.waypoints.has_problem(remaining, whole):
-                # Building and cold-solving an NLP is the expensive part of a cycle: at most
-                # one new challenger per cycle, the rest on the following cycles.
+                # Building and cold-solving an NLP is the expensive part of a cycle: not for
+                # a challenger whose bound is not clearly better than the incumbent's (it
+                # would not be taken: hysteresis), and at most one per cycle.
+                if score(problem, cand) > inc_bound * (1.0 - self.settings.hysteresis):
+                    continue
                 if cold >= COLD_CHALLENGERS and best is not None:
                     self._changed = True
                     continue
@@ -447,10 +455,32 @@ class Controller:
         self._last_wp = best
         return best
 
+    def _place_without_reach(self, remaining, free, fixed, eligible, positions, q0, p0) -> None:
+        """Before any plan exists, find where the task puts things, whoever does it (the
+        waypoint NLP without the arms' reach), so the assignment bound can see which arms
+        reach those places: the keypoints a node mentions are where things are now, not
+        where a tower goes, and a bound on those chose arms that could not reach the tower."""
+        first = candidates(AssignmentProblem(self.goc, remaining, free, fixed, eligible,
+                                             self._anchors(q0), positions), None, 1)[0]
+        r = self.waypoints.solve(remaining, {**self.assignment, **first}, q0, p0,
+                                 relax_reach=True)
+        if r.status.usable:
+            self._unreached = dict(r.waypoints)
+
     # ------------------------------------------------------------------ step 3
     def _agent_dims(self, agent: str) -> list[int]:
         """Indices into [x, y, z, roll, pitch, yaw] of the agent's planned coordinates."""
         return [0, 1, 2] + [3 + AXES.index(a) for a in DOF_ANGLES[self.goc.agent(agent).dof]]
+
+    def _timing_scale(self, agent: str) -> np.ndarray:
+        """Per planned coordinate, the factor into the timing problem's units (m per m, m
+        per rad). The timing solver limits the norm of the whole velocity by one speed; with
+        angles in rad a 2 rad tilt at 0.5 m/s took 4 s. Scaled so that the angular limits of
+        the horizon QP correspond to the linear ones, rotation is timed at its own speed."""
+        info = self.goc.agent(agent)
+        k = min(info.max_speed / ANGULAR_SPEED, info.max_accel / ANGULAR_ACCEL)
+        dims = self._agent_dims(agent)
+        return np.array([1.0 if d < 3 else k for d in dims])
 
     def _timing(self, wp: WaypointResult, obs: Observation):
         """Per-agent splines. Before a node that waits for another agent (a ``<=`` edge from
@@ -466,11 +496,12 @@ class Controller:
             st = obs.agents[a]
             full = np.concatenate([st.position, st.angles])
             vel = np.concatenate([st.velocity, self._angle_rates.get(a, np.zeros(3))])
-            prev = full[dims]
+            scale = self._timing_scale(a)
+            prev = full[dims] * scale
             knots: list[np.ndarray] = []
             index: dict[int, int] = {}
             for i, n in enumerate(seqs[a]):
-                point = np.asarray(wp.waypoints[(n, a)], float)
+                point = np.asarray(wp.waypoints[(n, a)], float) * scale
                 if self._waits(n, a):
                     knots.append(prev)
                 index[i] = len(knots)
@@ -478,10 +509,10 @@ class Controller:
                 prev = point
             if not knots and a not in self.disabled:
                 # an agent without work goes back to its start, out of the others' way
-                knots.append(np.concatenate([info.start, np.zeros(3)])[dims])
+                knots.append(np.concatenate([info.start, np.zeros(3)])[dims] * scale)
             knot_of[a] = index
             pts = np.array(knots, float).reshape(-1, len(dims))
-            paths.append(AgentPath(a, full[dims], vel[dims], pts, info.max_speed,
+            paths.append(AgentPath(a, full[dims] * scale, vel[dims] * scale, pts, info.max_speed,
                                    info.max_accel))
         arrivals = arrival_constraints(self.goc, frozenset(self.remaining), self.assignment, seqs)
         cons = [TimingConstraint(c.kind, c.agent_a, knot_of[c.agent_a][c.index_a], c.agent_b,
@@ -556,7 +587,7 @@ class Controller:
             ref[i] = x0[i]
             if timing is not None and a in timing.splines and a not in self.disabled:
                 dims = self._agent_dims(a)
-                ref[i][:, dims] = timing.splines[a].sample(ts)
+                ref[i][:, dims] = timing.splines[a].sample(ts) / self._timing_scale(a)
         speed = np.array([self.goc.agent(a).max_speed for a in agents])
         accel = np.array([self.goc.agent(a).max_accel for a in agents])
         centres = np.array([self.goc.agent(a).base_position for a in agents])
