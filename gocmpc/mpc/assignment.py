@@ -5,8 +5,8 @@ and 4 arms. Here every candidate is first scored by a cheap bound - the per-agen
 through *anchor points* of its nodes (last solved waypoints, else the keypoints the node's
 constraints mention), plus a makespan term so work spreads over the arms, plus a penalty for
 anchors out of an arm's reach - and only the few best are solved as NLPs. Small problems are
-enumerated exactly; large ones use a greedy construction followed by local search over
-single reassignments and pairwise swaps.
+enumerated exactly; large ones use a greedy construction followed by a first-improvement
+descent over single reassignments and pairwise swaps.
 """
 
 from __future__ import annotations
@@ -22,7 +22,12 @@ from gocmpc.problem.paths import remaining_order
 
 ENUMERATION_LIMIT = 512
 UNREACHABLE_PENALTY = 10.0  # m of surrogate path for an anchor out of reach
+# m: an anchor closer than this to the edge of an arm's reach counts as out of it. Anchors
+# are node positions up to the grasp offset and the tolerances; an arm chosen for a tower
+# 1.5 cm inside its reach could not carry its block there (1 cm short) once it held it.
+REACH_MARGIN = 0.03
 MAKESPAN_WEIGHT = 1.0
+LOCAL_SEARCH_EVALUATIONS = 3000  # bound evaluations per search, at most
 
 
 @dataclass(frozen=True)
@@ -51,7 +56,7 @@ def score(problem: AssignmentProblem, assignment: Mapping[str, str]) -> float:
             lengths[a] += float(np.linalg.norm(anchor - last[a]))
             last[a] = anchor
             info = goc.agent(a)
-            if np.linalg.norm(anchor - info.base_position) > info.reach:
+            if np.linalg.norm(anchor - info.base_position) > info.reach - REACH_MARGIN:
                 penalty += UNREACHABLE_PENALTY
     return sum(lengths.values()) + MAKESPAN_WEIGHT * max(lengths.values()) + penalty
 
@@ -108,7 +113,11 @@ def _greedy(problem: AssignmentProblem) -> dict[str, str]:
 
 
 def _local_search(problem: AssignmentProblem, incumbent: Mapping[str, str] | None,
-                  count: int, rounds: int = 4) -> list[dict[str, str]]:
+                  count: int, max_evaluations: int = LOCAL_SEARCH_EVALUATIONS
+                  ) -> list[dict[str, str]]:
+    """First-improvement descent over single reassignments and pairwise swaps, from the
+    greedy assignment and from the incumbent, until no neighbour is better (or the budget of
+    bound evaluations is spent); the ``count`` best assignments seen are returned."""
     starts = [_greedy(problem)]
     if incumbent is not None and all(s in incumbent for s in problem.free):
         inc = dict(problem.fixed)
@@ -119,22 +128,28 @@ def _local_search(problem: AssignmentProblem, incumbent: Mapping[str, str] | Non
     def key(a: Mapping[str, str]) -> tuple:
         return tuple(a[s] for s in problem.free)
 
+    def evaluate(a: Mapping[str, str]) -> float:
+        k = key(a)
+        if k not in seen:
+            seen[k] = score(problem, a) if _valid(problem.goc, a) else np.inf
+        return seen[k]
+
     for start in starts:
         current = dict(start)
-        current_score = score(problem, current) if _valid(problem.goc, current) else np.inf
-        seen[key(current)] = current_score
-        for _ in range(rounds):
+        current_score = evaluate(current)
+        improved = True
+        while improved and len(seen) < max_evaluations:
             improved = False
             for trial in _neighbours(problem, current):
-                k = key(trial)
-                if k in seen:
+                if key(trial) in seen:
                     continue
-                sc = score(problem, trial) if _valid(problem.goc, trial) else np.inf
-                seen[k] = sc
+                sc = evaluate(trial)
                 if sc < current_score - 1e-9:
+                    # move, and scan the new point's neighbours (the old list is stale)
                     current, current_score, improved = trial, sc, True
-            if not improved:
-                break
+                    break
+                if len(seen) >= max_evaluations:
+                    break
     ranked = sorted(seen.items(), key=lambda kv: kv[1])[:count]
     out = []
     for k, sc in ranked:

@@ -66,6 +66,8 @@ class WaypointProblem:
     ubg: np.ndarray
     row_nodes: np.ndarray  # (n_g, 2) node indices a row needs remaining (NO_NODE: none)
     slot_nodes: np.ndarray  # (n_x,) node index of each variable
+    reach_rows: np.ndarray  # (n_g,) bool: the row is an arm's reach
+    position_vars: np.ndarray  # (n_x,) 0, 1, 2 for x, y, z of a configuration, else -1
     node_index: dict[str, int]
     solver: ca.Function
     agent_index: dict[str, int]
@@ -106,17 +108,26 @@ class WaypointProblem:
         return np.concatenate([np.asarray(q0, float).ravel(), np.asarray(p0, float).ravel(),
                                self.active(remaining)])
 
-    def bounds(self, remaining: frozenset[str], x_fixed: np.ndarray
+    def bounds(self, remaining: frozenset[str], x_fixed: np.ndarray, relax_reach: bool = False
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(lbx, ubx, lbg, ubg) for ``remaining``: a finished node's variables are fixed at
-        ``x_fixed`` (n_x,) and its rows are unbounded."""
+        ``x_fixed`` (n_x,) and its rows are unbounded. ``relax_reach`` drops the arms' reach
+        (only the table stays): where the task wants things, whoever does it."""
+        base_lo, base_hi = self.lbx, self.ubx
+        if relax_reach:
+            pos = self.position_vars >= 0
+            base_lo = np.where(pos, -np.inf, base_lo)
+            base_lo = np.where(self.position_vars == 2, 0.0, base_lo)
+            base_hi = np.where(pos, np.inf, base_hi)
         r = np.append(self.active(remaining), 1.0)  # index NO_NODE (-1) reads the 1.0
         live_x = r[self.slot_nodes] > 0.5
-        fixed = np.clip(x_fixed, self.lbx, self.ubx)
-        lbx = np.where(live_x, self.lbx, fixed)
-        ubx = np.where(live_x, self.ubx, fixed)
+        fixed = np.clip(x_fixed, base_lo, base_hi)
+        lbx = np.where(live_x, base_lo, fixed)
+        ubx = np.where(live_x, base_hi, fixed)
         live_g = (r[self.row_nodes[:, 0]] > 0.5) & (r[self.row_nodes[:, 1]] > 0.5) \
             if self.row_nodes.size else np.zeros(0, bool)
+        if relax_reach:
+            live_g &= ~self.reach_rows
         lbg = np.where(live_g, self.lbg, -np.inf)
         ubg = np.where(live_g, self.ubg, np.inf)
         return lbx, ubx, lbg, ubg
@@ -231,9 +242,12 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
     ubg: list[float] = []
     labels: list[str] = []
     rows: list[tuple[int, int]] = []
+    is_reach: list[bool] = []
 
-    def row(expr: ca.SX, lo: float, hi: float, label: str, nodes: tuple[str, ...]) -> None:
+    def row(expr: ca.SX, lo: float, hi: float, label: str, nodes: tuple[str, ...],
+            reach: bool = False) -> None:
         n = expr.numel()
+        is_reach.extend([reach] * n)
         g.append(expr)
         lbg.extend([lo] * n)
         ubg.extend([hi] * n)
@@ -290,8 +304,10 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
     lbx = np.full(offset, -np.inf)
     ubx = np.full(offset, np.inf)
     slot_nodes = np.zeros(offset, dtype=int)
+    position_vars = np.full(offset, -1, dtype=int)
     for (v, a), sl in slots.items():
         slot_nodes[sl] = node_index[v]
+        position_vars[sl.start:sl.start + 3] = (0, 1, 2)
         info = goc.agent(a)
         base = np.asarray(info.base[:3])
         lbx[sl.start:sl.start + 3] = base - info.reach
@@ -300,7 +316,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         q = syms[v, a]
         if info.kind == "ur5e":
             row(ca.sumsqr(q[0:3] - ca.DM(base)) - info.reach ** 2, -np.inf, 0.0,
-                f"{v}: reach of {a}", (v,))
+                f"{v}: reach of {a}", (v,), reach=True)
         # Grasps happen in the neutral tool orientation (gripper down): this pins the frame in
         # which a carried object's rotation is measured, which is otherwise free (a gauge
         # freedom that stalls IPOPT and would tilt the gripper for no reason).
@@ -337,7 +353,8 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         orders={a: tuple(seq) for a, seq in orders.items()}, scope=frozenset(scope),
         slots=slots, dims=dims, n_x=offset, lbx=lbx, ubx=ubx, lbg=np.array(lbg),
         ubg=np.array(ubg), row_nodes=np.array(rows, dtype=int).reshape(-1, 2),
-        slot_nodes=slot_nodes, node_index=dict(node_index), solver=solver,
+        slot_nodes=slot_nodes, reach_rows=np.array(is_reach, dtype=bool),
+        position_vars=position_vars, node_index=dict(node_index), solver=solver,
         agent_index=agent_index, keypoint_index=keypoint_index,
         build_time=time.perf_counter() - t0, constraint_labels=labels, nlp=nlp,
         cold_options=cold)

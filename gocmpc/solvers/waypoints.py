@@ -128,8 +128,11 @@ class WaypointSolver:
         return key, prob, sequences
 
     def solve(self, remaining: frozenset[str], assignment: Mapping[str, str], q0: np.ndarray,
-              p0: np.ndarray) -> WaypointResult:
-        """Solve for ``remaining`` under ``assignment``; q0 (M, 6) agents, p0 (K, 3) keypoints."""
+              p0: np.ndarray, relax_reach: bool = False) -> WaypointResult:
+        """Solve for ``remaining`` under ``assignment``; q0 (M, 6) agents, p0 (K, 3) keypoints.
+
+        ``relax_reach`` solves without the arms' reach, from a cold start and without
+        touching the warm starts: the places the task asks for, to rank assignments by."""
         t_build = time.perf_counter()
         builds = self.builds
         try:
@@ -140,9 +143,9 @@ class WaypointSolver:
                                   dict(assignment), float("inf"), 0, 0.0, 0.0, str(e))
         build_time = time.perf_counter() - t_build if self.builds > builds else 0.0
         params = prob.parameters(q0, p0, remaining)
-        warm = key in self._warm
-        x0, lam_g, lam_x = self._initial(key, prob, q0, p0)
-        lbx, ubx, lbg, ubg = prob.bounds(remaining, x0)
+        warm = key in self._warm and not relax_reach
+        x0, lam_g, lam_x = self._initial(key if warm else None, prob, q0, p0)
+        lbx, ubx, lbg, ubg = prob.bounds(remaining, x0, relax_reach)
         # multipliers of rows and variables that are off now carry no information
         lam_g = np.where(np.isfinite(lbg) | np.isfinite(ubg), lam_g, 0.0)
         lam_x = np.where(lbx == ubx, 0.0, lam_x)
@@ -172,7 +175,7 @@ class WaypointSolver:
         if violation > FEASIBILITY_TOL and status.usable:
             status = SolveStatus.INFEASIBLE
         live = prob.remaining_slots(remaining)
-        if status.usable:
+        if status.usable and not relax_reach:
             self._warm[key] = (x, np.asarray(sol["lam_g"], float).ravel(),
                                np.asarray(sol["lam_x"], float).ravel())
             for slot in live:
@@ -192,7 +195,8 @@ class WaypointSolver:
         return WaypointResult(SolveStatus.FAILED, float("inf"), {}, sequences,
                               dict(assignment), float("inf"), 0, elapsed, build_time)
 
-    def _initial(self, key: tuple, prob: WaypointProblem, q0: np.ndarray, p0: np.ndarray):
+    def _initial(self, key: tuple | None, prob: WaypointProblem, q0: np.ndarray,
+                 p0: np.ndarray):
         warm = self._warm.get(key)
         if warm is not None:
             return warm
