@@ -101,6 +101,17 @@ def _check_layout(spec: TaskSpec) -> None:
             assert reached >= min(2, arms), step.id
             for o in spec.objects.values():
                 assert all(_dist(spot, c) > BLOCK for c in _corners(o.position))
+    # one arm can do each block alone: it reaches the block and the block's tower (no task
+    # that needs a hand-over the plan does not have)
+    on = {p.args[1]: p.args[2] for p in spec.plan if p.action == "stack"}
+    spot_of = {p.args[1]: p.args[2] for p in spec.plan if p.action == "pick_place"}
+    for name, o in spec.objects.items():
+        base = name
+        while base in on:
+            base = on[base]
+        spot = spot_of[base]
+        assert any(all(_dist(c, b, BLOCK / 2 + CLEARANCE) < reach for c in _corners(o.position))
+                   and _dist(spot, b, top) < reach for b in arms_xy), name
 
 
 @pytest.mark.parametrize(("blocks", "arms"), SIZES)

@@ -28,6 +28,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import networkx as nx
+
 from gocmpc.errors import Diagnostic, SpecError
 from gocmpc.spec.ast import TaskSpec
 
@@ -149,6 +151,12 @@ def stacking_spec(blocks: int, arms: int, seed_ranges: bool = True) -> TaskSpec:
                     f"reach ({len(spots)} spots with {arms} arms)",
                     hint=f"at most {len(spots) * TOWER_HEIGHT} blocks, or add arms")
 
+    dealt = _deal_to_towers(positions, spots, bases, top, arms)
+    if dealt is None:
+        raise _fail(f"stacking: with {arms} arms, {blocks} blocks cannot all go to a tower "
+                    "that the arm in front of them reaches", hint="change blocks or arms")
+    positions = dealt
+
     agents: dict[str, Any] = {}
     for i, (x, y, yaw) in enumerate(bases):
         ux, uy = math.cos(yaw), math.sin(yaw)  # the arm faces the centre along yaw
@@ -200,6 +208,33 @@ def stacking_spec(blocks: int, arms: int, seed_ranges: bool = True) -> TaskSpec:
         "success": success,
     }
     return TaskSpec.model_validate(data)
+
+
+def _deal_to_towers(positions: list[tuple[float, float]], spots: list[tuple[float, float]],
+                    bases: list[tuple[float, float, float]], top: float, arms: int
+                    ) -> list[tuple[float, float]] | None:
+    """Block positions reordered so that blocks ``3t .. 3t+2`` (tower ``t``) lie in front of
+    arms that reach tower ``t``'s spot, or None if no such order exists. Block ``k`` is laid
+    out in front of arm ``k % arms``; with three or more arms a block in front of one arm
+    could otherwise go to a tower only the far side reaches (a task that needs a hand-over
+    the plan does not have). A bipartite matching of blocks to tower places; where blocks
+    already fit, their order is kept."""
+    blocks = len(positions)
+    places = [(t, j) for t in range(len(spots)) for j in range(TOWER_HEIGHT)
+              if t * TOWER_HEIGHT + j < blocks]
+    fits = {(k, p) for k in range(blocks) for p in places
+            if _reaching(spots[p[0]], top, [bases[k % arms]])}
+    if all((k, places[k]) in fits for k in range(blocks)):
+        return list(positions)
+    g = nx.Graph()
+    g.add_nodes_from(range(blocks), bipartite=0)
+    g.add_nodes_from(places, bipartite=1)
+    g.add_edges_from(fits)
+    match = nx.bipartite.maximum_matching(g, top_nodes=range(blocks))
+    if any(k not in match for k in range(blocks)):
+        return None
+    by_place = {match[k]: k for k in range(blocks)}
+    return [positions[by_place[p]] for p in places]
 
 
 def _vector(v: list[float]) -> str:
