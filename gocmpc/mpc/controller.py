@@ -116,6 +116,7 @@ class Controller:
                                                   accel_weight=max(s.weights.acceleration, 1e-6)))
         self.horizon = HorizonProblem(len(self.goc.agents), 6, s.horizon, s.dt)
         self._last_wp: WaypointResult | None = None
+        self._pending: list[Event] = []  # events of prepare(), reported by the first cycle
         self._unreached: dict[tuple[str, str], np.ndarray] = {}  # waypoints without reach
         self._last_timing = None
         self._last_horizon = None
@@ -132,13 +133,30 @@ class Controller:
     def done(self) -> bool:
         return not self.remaining
 
-    def step(self, obs: Observation) -> CycleResult:
-        t_start = time.perf_counter()
-        self._cycle += 1
-        events: list[Event] = []
+    def prepare(self, obs: Observation) -> float:
+        """Set up before the control loop starts (returns the seconds it took): find where
+        the task puts things, then build and cold-solve the waypoint NLPs of the best
+        candidate assignments, so that cycles warm-solve built problems from the first one
+        on (build once, solve many). Optional: without it the first cycles do this work,
+        one new NLP per cycle."""
+        t0 = time.perf_counter()
+        self._observe_keypoints(obs)
+        if self.remaining:
+            q0, p0 = self._parameters(obs)
+            self._waypoints(q0, p0, obs, self._pending, cold_budget=self.settings.candidates)
+            self._changed = True  # the first cycle weighs the candidates again
+        return time.perf_counter() - t0
+
+    def _observe_keypoints(self, obs: Observation) -> None:
         for k, v in obs.keypoints.items():
             if np.all(np.isfinite(v)):
                 self.keypoints[k] = np.asarray(v, float)
+
+    def step(self, obs: Observation) -> CycleResult:
+        t_start = time.perf_counter()
+        self._cycle += 1
+        events, self._pending = self._pending, []
+        self._observe_keypoints(obs)
         self._estimate_angle_rates(obs)
         self._check_agents(obs, events)
         self._backtrack(obs, events)
@@ -385,7 +403,8 @@ class Controller:
         return anchors
 
     def _waypoints(self, q0: np.ndarray, p0: np.ndarray, obs: Observation,
-                   events: list[Event]) -> WaypointResult | None:
+                   events: list[Event], cold_budget: int = COLD_CHALLENGERS
+                   ) -> WaypointResult | None:
         remaining = frozenset(self.remaining)
         needed = {a.name for n in remaining for a in self.goc.node(n).agents if a.slot}
         eligible = self._eligible()
@@ -425,7 +444,7 @@ class Controller:
                 # would not be taken: hysteresis), and at most one per cycle.
                 if score(problem, cand) > inc_bound * (1.0 - self.settings.hysteresis):
                     continue
-                if cold >= COLD_CHALLENGERS and best is not None:
+                if cold >= cold_budget and best is not None:
                     self._changed = True
                     continue
                 cold += 1

@@ -39,6 +39,7 @@ class EpisodeResult:
     path_length: float
     completion_time: float
     events: list[Event] = field(default_factory=list)
+    setup_time: float = 0.0  # s, Controller.prepare before the first cycle
 
     @property
     def cycle_mean(self) -> float:
@@ -54,6 +55,7 @@ class EpisodeResult:
             "success": self.success, "reason": self.reason, "cycles": self.cycles,
             "cycle_mean_s": self.cycle_mean, "cycle_max_s": self.cycle_max,
             "path_length_m": self.path_length, "completion_time_s": self.completion_time,
+            "setup_s": self.setup_time,
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
         }
@@ -99,8 +101,10 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     reason = "time limit reached"
     success = False
     completion = limit
+    setup = 0.0
     try:
         obs = backend.start(scene)
+        setup = controller.prepare(obs)
         last_pos = {a: st.position.copy() for a, st in obs.agents.items()}
         cycles = 0
         while obs.time <= limit:
@@ -132,7 +136,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         backend.close()
     return EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
                          success, reason, len(cycle_times), cycle_times, sub, path,
-                         completion, events)
+                         completion, events, setup)
 
 
 def _judge(controller: Controller, goc: Goc, backend, obs: Observation) -> tuple[bool, str]:
