@@ -142,7 +142,9 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
 def _judge(controller: Controller, goc: Goc, backend, obs: Observation) -> tuple[bool, str]:
     """Success and its reason once the graph is done. A simulator with ``settle`` (PyBullet)
     first lets physics run on and is judged on its ground truth, and must be ``at_rest``:
-    a tower must still stand, not only have stood while the controller looked."""
+    a tower must still stand, not only have stood while the controller looked. A simulator
+    with ``physical_failure`` also judges what keypoints cannot show (where poured liquid
+    went): it returns the reason the run failed, or None."""
     settle = getattr(backend, "settle", None)
     if settle is not None:
         obs = settle()
@@ -152,6 +154,10 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation) -> tuple
     at_rest = getattr(backend, "at_rest", None)
     if at_rest is not None and not at_rest():
         return False, "objects still moving after the run settled"
+    physical_failure = getattr(backend, "physical_failure", None)
+    failure = physical_failure() if physical_failure is not None else None
+    if failure is not None:
+        return False, failure
     return True, "success"
 
 

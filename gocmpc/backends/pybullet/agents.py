@@ -3,8 +3,13 @@
 Both turn an :class:`~gocmpc.backends.base.AgentCommand` into a *plan*: knots at times
 ``dt * (0..H)`` after the command (knot 0 is where the agent is now) that are linearly
 interpolated while the simulation steps. The UR5e plans in joint space (IK at every knot,
-each solution the one closest to the previous knot) and tracks it with PyBullet's
-POSITION_CONTROL motors, velocity-limited to UR's joint speed. The point gripper is a free
+each solution the one closest to the previous knot) and tracks it with velocity motors that
+reach the plan's joint target at the end of every simulation step (dead-beat, within UR's joint
+speed and torque limits), as a stiff industrial position servo does. PyBullet's
+POSITION_CONTROL was used first: its joints lagged the plan unequally, which left the tool
+rotation 7 % *ahead* of a commanded roll ramp; the controller, which starts every cycle from
+the measured angular rate, then sped the roll up cycle after cycle (a pour overshot by a
+radian). The point gripper is a free
 body pulled along its Cartesian plan by a fixed constraint to the world.
 
 A knot the arm cannot reach (no IK solution within the joint limits, or one that would need a
@@ -54,9 +59,6 @@ FINGER_FORCE = 20.0  # N; small, so closed fingers rest on a held object without
 FINGER_SPEED = 0.2  # m/s
 #: UR5e joint torque limits, N m
 JOINT_EFFORT = (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)
-#: POSITION_CONTROL gains: error = kp * (q* - q) + kd * (v* - v), solved as a velocity motor
-POSITION_GAIN = 1.0
-VELOCITY_GAIN = 1.0
 #: force of the constraint that carries a point gripper, N
 POINT_FORCE = 500.0
 #: how far the finger tips reach below the TCP, m (URDF: fingers end 0.02 m past the TCP)
@@ -180,8 +182,9 @@ def _interpolate(times: np.ndarray, knots: np.ndarray, tau: float) -> tuple[np.n
 class UR5eAgent(SimAgent):
     """A UR5e with the parallel gripper, base at ``info.base``, TCP starting at ``info.start``."""
 
-    def __init__(self, pb, info: AgentInfo):
+    def __init__(self, pb, info: AgentInfo, time_step: float = 1 / 240):
         super().__init__(pb, info)
+        self.time_step = time_step
         self.kin = UR5eKinematics(info.base)
         base = np.zeros(6)
         base[: len(info.base)] = info.base
@@ -229,13 +232,13 @@ class UR5eAgent(SimAgent):
         self._knots = self.joints()[None, :]
 
     def apply(self, now: float) -> None:
-        q, v = _interpolate(self._times, self._knots, now - self._t0)
+        q, _ = _interpolate(self._times, self._knots, now - self._t0)
+        # the velocity that lands on the target at the end of this step (``now``)
+        velocity = np.clip((q - self.joints()) / self.time_step, -JOINT_SPEED, JOINT_SPEED)
         for i, j in enumerate(self.arm):
-            self.pb.setJointMotorControl2(
-                self.body, j, self.pb.POSITION_CONTROL, targetPosition=float(q[i]),
-                targetVelocity=float(np.clip(v[i], -JOINT_SPEED, JOINT_SPEED)),
-                force=JOINT_EFFORT[i], positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
-                maxVelocity=JOINT_SPEED)
+            self.pb.setJointMotorControl2(self.body, j, self.pb.VELOCITY_CONTROL,
+                                          targetVelocity=float(velocity[i]),
+                                          force=JOINT_EFFORT[i])
 
 
 class PointAgent(SimAgent):
@@ -285,10 +288,11 @@ class PointAgent(SimAgent):
                                  maxForce=POINT_FORCE)
 
 
-def make_agent(pb, info: AgentInfo) -> SimAgent:
-    """The simulated agent for ``info.kind`` (``ur5e`` or ``point``)."""
+def make_agent(pb, info: AgentInfo, time_step: float = 1 / 240) -> SimAgent:
+    """The simulated agent for ``info.kind`` (``ur5e`` or ``point``); ``time_step`` is the
+    simulation step (s) the arm's servo works at."""
     if info.kind == "ur5e":
-        return UR5eAgent(pb, info)
+        return UR5eAgent(pb, info, time_step)
     if info.kind == "point":
         return PointAgent(pb, info)
     raise BackendError(f"agent {info.name!r}: kind {info.kind!r} is not simulated "

@@ -7,17 +7,20 @@ deformable mode).
 
 Grasping is a simulation shortcut (no friction grasp is simulated): on "close" the fingers close
 and the object nearest the tool centre point, if within ``grasp_tolerance`` of it, is welded
-to the TCP by a fixed constraint (a cloth: its nearest node is anchored; agents and cloth do
-not collide, as PyBullet's cloth crumples when pinched); "open" removes the weld and physics
-takes over. Disturbances on a held object take it out of the hand (weld removed, fingers
+to the TCP by a fixed constraint, which keeps the object's orientation in the tool frame, so
+a tilted tool tilts a held cup (a cloth: its nearest node is anchored; agents and cloth do
+not collide, as PyBullet's cloth crumples when pinched; nor do agents and cups, grasped at
+their centre from above, where open fingers would land on the rim); "open" removes the weld
+and physics takes over. Disturbances on a held object take it out of the hand (weld removed, fingers
 snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
 ``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
 gripper; ``disable`` freezes an agent, which then ignores commands.
 
-Agents, and the objects they hold, do not collide with other agents unless
-``agent_collisions=True``: the controller keeps only the end-effectors ``min_agent_distance``
-apart, so two arms reaching for neighbouring blocks can clip each other's wrists, a carried
-block can brush the other arm's elbow, and a jammed arm would stall the run. Contact of
+Agents, and the objects they hold, do not collide with other agents or with what other
+agents hold unless ``agent_collisions=True``: the controller keeps only the end-effectors
+``min_agent_distance`` apart, so two arms reaching for neighbouring blocks can clip each
+other's wrists, a carried block can brush the other arm's elbow, a cup tipped over the cup
+the other arm holds out can graze it, and a jammed arm would stall the run. Contact of
 agents with free objects and the table is simulated. ``agent_overlap_cycles`` counts the
 ``advance`` calls after which an agent (or what it holds) interpenetrated another agent, so
 a run reports how often the shortcut mattered.
@@ -25,6 +28,14 @@ a run reports how often the shortcut mattered.
 Keypoints come from ground truth (``camera=False``) or from depth + segmentation images
 (:mod:`.camera`), then optionally get Gaussian noise (``noise_std``, m) and dropout (a dropped
 keypoint is absent from the map this cycle).
+
+Pouring: a scene with a source and a target cup gets ``particles`` small spheres of radius
+``particle_radius`` (m) in the source cup (:mod:`.liquid`). ``pour=(source, target)`` names
+the cups; by default, a scene with exactly two cups pours from the smaller one (the first
+declared if both are the same size) into the other; ``particles=0`` means no liquid. A run is
+then judged physically as well (:meth:`PyBulletBackend.physical_failure`): at least
+``pour_fraction`` of the particles must end in the target cup. Particles are not moved by
+``push``/``move`` disturbances of their cup.
 """
 
 from __future__ import annotations
@@ -49,6 +60,14 @@ from gocmpc.backends.pybullet.agents import (
 from gocmpc.backends.pybullet.camera import CameraTracker
 from gocmpc.backends.pybullet.cloth import Cloth, load_cloth
 from gocmpc.backends.pybullet.kinematics import matrix_to_rpy
+from gocmpc.backends.pybullet.liquid import (
+    PARTICLE_RADIUS,
+    PARTICLES,
+    POUR_FRACTION,
+    PourCount,
+)
+from gocmpc.backends.pybullet.liquid import inside as inside_cup
+from gocmpc.backends.pybullet.liquid import spawn as spawn_particles
 from gocmpc.backends.pybullet.objects import Geometry, body_pose, create_rigid, geometry
 from gocmpc.backends.pybullet.objects import keypoints_world as rigid_keypoints
 from gocmpc.backends.pybullet.quiet import quiet_stdout
@@ -98,14 +117,18 @@ class PyBulletBackend:
     """A PyBullet world implementing :class:`gocmpc.backends.base.Backend`.
 
     ``unreachable_count[agent]`` counts the commands whose horizon held a pose the agent could
-    not reach (the agent then held its last reachable pose instead).
+    not reach (the agent then held its last reachable pose instead). ``last_pour`` keeps the
+    particle count of the last :meth:`physical_failure` check (it outlives :meth:`close`).
     """
 
     name = "pybullet"
 
     def __init__(self, gui: bool = False, camera: bool = False, time_step: float = 1 / 240,
                  noise_std: float = 0.0, dropout: float = 0.0, seed: int = 0,
-                 grasp_tolerance: float = 0.03, agent_collisions: bool = False):
+                 grasp_tolerance: float = 0.03, agent_collisions: bool = False,
+                 pour: tuple[str, str] | None = None, particles: int = PARTICLES,
+                 particle_radius: float = PARTICLE_RADIUS,
+                 pour_fraction: float = POUR_FRACTION):
         if not (math.isfinite(time_step) and time_step > 0):
             raise BackendError(f"time_step must be a positive number of seconds, got {time_step}")
         if not (math.isfinite(noise_std) and noise_std >= 0):
@@ -114,6 +137,14 @@ class PyBulletBackend:
             raise BackendError(f"dropout must be a probability in [0, 1], got {dropout}")
         if not (math.isfinite(grasp_tolerance) and grasp_tolerance > 0):
             raise BackendError(f"grasp_tolerance must be > 0 m, got {grasp_tolerance}")
+        if isinstance(particles, bool) or not isinstance(particles, int) or particles < 0:
+            raise BackendError(f"particles must be a whole number >= 0, got {particles!r}")
+        if not (math.isfinite(particle_radius) and particle_radius > 0):
+            raise BackendError(f"particle_radius must be > 0 m, got {particle_radius}")
+        if not (0.0 <= pour_fraction <= 1.0):
+            raise BackendError(f"pour_fraction must be in [0, 1], got {pour_fraction}")
+        if pour is not None and (len(pour) != 2 or pour[0] == pour[1]):
+            raise BackendError(f"pour names two different cups (source, target), got {pour!r}")
         self.gui = gui
         self.use_camera = camera
         self.time_step = float(time_step)
@@ -124,6 +155,13 @@ class PyBulletBackend:
         self.agent_collisions = bool(agent_collisions)
         self.agent_overlap_cycles = 0
         self.unreachable_count: dict[str, int] = {}
+        self.pour = tuple(pour) if pour is not None else None
+        self.particles = particles
+        self.particle_radius = float(particle_radius)
+        self.pour_fraction = float(pour_fraction)
+        self.last_pour: PourCount | None = None
+        self._pour_cups: tuple[str, str] | None = None
+        self._particles: list[int] = []
         self._pb: bullet_client.BulletClient | None = None
         self._rng = np.random.default_rng(seed)
         self._agents: dict[str, SimAgent] = {}
@@ -152,7 +190,7 @@ class PyBulletBackend:
         for info in scene.agents:
             if info.name in self._agents:
                 raise BackendError(f"two agents are named {info.name!r}")
-            self._agents[info.name] = make_agent(pb, info)
+            self._agents[info.name] = make_agent(pb, info, self.time_step)
         self.unreachable_count = {name: 0 for name in self._agents}
         self.agent_overlap_cycles = 0
         if not self.agent_collisions:
@@ -167,7 +205,8 @@ class PyBulletBackend:
             else:
                 self._objects[obj.name] = SimObject(obj.info, create_rigid(pb, obj),
                                                     geometry=geometry(obj.info))
-        self._separate_cloth_from_agents(pb)
+        self._separate_held_only_from_agents(pb)
+        self._fill_source_cup(pb)
         self._camera = None
         if self.use_camera:
             self._camera = CameraTracker(pb, scene, self._rigid_bodies(), self._cloth_bodies())
@@ -308,6 +347,28 @@ class PyBulletBackend:
                 return False
         return True
 
+    def pour_count(self) -> PourCount | None:
+        """How many particles are in the target cup now; None if the scene has no liquid."""
+        if self._pour_cups is None:
+            return None
+        source, target = self._pour_cups
+        obj = self._objects[target]
+        inside = inside_cup(self.particle_positions(), *self.object_pose(target), obj.geometry)
+        return PourCount(source, target, int(np.count_nonzero(inside)), len(self._particles))
+
+    def physical_failure(self) -> str | None:
+        """Why a settled run fails what the task's success test cannot see, or None: fewer
+        than ``pour_fraction`` of the particles in the target cup. Run after :meth:`settle`."""
+        count = self.pour_count()
+        self.last_pour = count
+        if count is None:
+            return None
+        log.info("pour: %d/%d particles in %s", count.inside, count.total, count.target)
+        if count.fraction + 1e-9 < self.pour_fraction:
+            return (f"only {count.inside}/{count.total} particles ({count.fraction:.0%}) ended "
+                    f"in {count.target}; the pour needs {self.pour_fraction:.0%}")
+        return None
+
     # --- simulation truth, for tests and logging ----------------------------------------------
 
     def true_keypoints(self) -> dict[str, np.ndarray]:
@@ -327,6 +388,19 @@ class PyBulletBackend:
         if obj is None or obj.cloth is not None:
             raise BackendError(f"no rigid object named {name!r}")
         return body_pose(self._require(), obj.body)
+
+    def particle_positions(self) -> np.ndarray:
+        """World positions (N, 3) of the liquid's particles (simulation truth; (0, 3) if
+        there is no liquid)."""
+        pb = self._require()
+        if not self._particles:
+            return np.zeros((0, 3))
+        return np.array([pb.getBasePositionAndOrientation(b)[0] for b in self._particles])
+
+    @property
+    def particle_bodies(self) -> tuple[int, ...]:
+        """PyBullet body ids of the liquid's particles (for tests and debugging)."""
+        return tuple(self._particles)
 
     def cloth_nodes(self, name: str) -> np.ndarray:
         """World positions (N, 3) of every node of cloth ``name`` (simulation truth)."""
@@ -393,29 +467,77 @@ class PyBulletBackend:
         if any(pb.getClosestPoints(a.body, b.body, 0.0)
                for i, a in enumerate(agents) for b in agents[i + 1:]):
             return True
-        return any(pb.getClosestPoints(self._objects[g.object].body, a.body, 0.0)
-                   for holder, g in self._grasps.items() for name, a in self._agents.items()
-                   if name != holder and self._objects[g.object].cloth is None)
+        held = [(h, self._objects[g.object]) for h, g in self._grasps.items()
+                if self._objects[g.object].cloth is None]
+        if any(pb.getClosestPoints(o.body, a.body, 0.0)
+               for holder, o in held for name, a in self._agents.items() if name != holder):
+            return True
+        return any(pb.getClosestPoints(o.body, p.body, 0.0)
+                   for i, (_, o) in enumerate(held) for _, p in held[i + 1:])
 
     def _collide_with_other_agents(self, obj: SimObject, holder: str, enable: bool) -> None:
-        """Switch contact between a held rigid object and every agent but its holder."""
+        """Switch contact between a held rigid object and every agent but its holder, and
+        every rigid object another agent holds (the controller keeps end-effectors apart,
+        not what they carry: two cups held for a pour would otherwise jam; module doc)."""
         if self.agent_collisions or obj.cloth is not None:
             return
         pb = self._pb
         for name, agent in self._agents.items():
             if name == holder:
                 continue
-            for link in range(-1, pb.getNumJoints(agent.body)):
-                pb.setCollisionFilterPair(obj.body, agent.body, -1, link, int(enable))
+            if _touches_agents(obj):
+                for link in range(-1, pb.getNumJoints(agent.body)):
+                    pb.setCollisionFilterPair(obj.body, agent.body, -1, link, int(enable))
+            grasp = self._grasps.get(name)
+            other = self._objects[grasp.object] if grasp is not None else None
+            if other is not None and other.cloth is None and other is not obj:
+                pb.setCollisionFilterPair(obj.body, other.body, -1, -1, int(enable))
 
-    def _separate_cloth_from_agents(self, pb) -> None:
-        """No contact between cloth and agents: cloth is handled by anchors only.
+    def _pour_pair(self) -> tuple[str, str] | None:
+        """(source, target) cups of the scene's liquid, or None (see the module doc)."""
+        if self.particles == 0:
+            return None
+        if self.pour is not None:
+            for name in self.pour:
+                obj = self._objects.get(name)
+                if obj is None or obj.info.shape != "cup":
+                    raise BackendError(f"pour: {name!r} is not a cup of the scene")
+            return self.pour[0], self.pour[1]
+        cups = [o for o in self._objects.values() if o.info.shape == "cup"]
+        if len(cups) != 2:
+            return None
+        # stable sort: the first declared wins a tie
+        small, large = sorted(cups, key=lambda o: float(o.geometry.half_extents[0]))
+        return small.name, large.name
+
+    def _fill_source_cup(self, pb) -> None:
+        """Spawn the liquid in the source cup; particles do not touch agents (module doc)."""
+        self._particles = []
+        self._pour_cups = self._pour_pair()
+        if self._pour_cups is None:
+            return
+        source = self._objects[self._pour_cups[0]]
+        # its own generator, so the liquid does not shift the noise and dropout draws
+        rng = np.random.default_rng([self.seed, 1])
+        self._particles = spawn_particles(pb, *body_pose(pb, source.body), source.geometry,
+                                          self.particles, self.particle_radius, rng)
+        for body in self._particles:
+            for agent in self._agents.values():
+                for link in range(-1, pb.getNumJoints(agent.body)):
+                    pb.setCollisionFilterPair(body, agent.body, -1, link, 0)
+        log.info("liquid: %d particles of radius %.3f m in %s (target %s)",
+                 len(self._particles), self.particle_radius, *self._pour_cups)
+
+    def _separate_held_only_from_agents(self, pb) -> None:
+        """No contact between agents and cloth or cups: both are held by the shortcut only.
 
         PyBullet's cloth crumples or blows up when fingers pinch it against the table, so
-        agents pass through cloth and grasp it by anchoring a node (see the module doc).
+        agents pass through cloth and grasp it by anchoring a node (see the module doc). A
+        cup is grasped at its centre from above, where the open fingers would land on its
+        rim and tip it over; the weld holds it.
         """
         for obj in self._objects.values():
-            if obj.cloth is None:
+            if _touches_agents(obj):
                 continue
             for agent in self._agents.values():
                 for link in range(-1, pb.getNumJoints(agent.body)):
@@ -555,6 +677,11 @@ class PyBulletBackend:
         new[2] = max(new[2], float(lowest))
         pb.resetBasePositionAndOrientation(obj.body, new.tolist(), quat)
         pb.resetBaseVelocity(obj.body, [0, 0, 0], [0, 0, 0])
+
+
+def _touches_agents(obj: SimObject) -> bool:
+    """Whether agents collide with this object when nobody holds it (not cloth or cups)."""
+    return obj.cloth is None and obj.info.shape != "cup"
 
 
 def _quat(pb, r: np.ndarray) -> tuple[float, ...]:
