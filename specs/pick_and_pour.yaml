@@ -1,12 +1,14 @@
 # Pick-and-pour (the paper's second task): one arm fetches the target cup and holds it out,
 # the other fetches the full cup and pours into it where they meet; then both set down.
 # The meeting point is not given: the waypoint problem chooses it for both arms at once.
+# Only the pouring arm tilts; the holder keeps the target level (dof xyz) and stays under
+# the cup until the pourer has stood it up again, so nothing poured late misses.
 task: pick_and_pour
 description: Two arms meet to pour from one cup into another.
 
 agents:
   left:  {kind: ur5e, base: [0.0, -0.5, 0.0], dof: xyz_tilt, start: [0.30, -0.35, 0.30]}
-  right: {kind: ur5e, base: [0.0, 0.5, 0.0], dof: xyz_tilt, start: [0.30, 0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], dof: xyz, start: [0.30, 0.35, 0.30]}
 
 objects:
   cup:
@@ -25,26 +27,32 @@ objects:
 actions:
   - name: pour_held
     doc: ?a tips cup into the cup that ?b holds out; both arrive together.
-    params: ['?a: agent', '?b: agent', 'cup: object', 'into: object', 'angle: number = 2.0']
+    # lean: the tilt at the meeting, short of spilling (the particles leave at ~1.65 rad);
+    # angle: the pour, past it, so that they leave near the end of the short tip motion.
+    # The spout point rim + 0.33 (rim - base) lies on the axis 3.3 cm past the rim: held
+    # over the target's rim it puts the rim ~3 cm back from where the stream, leaving
+    # sideways over the low lip, comes down.
+    params: ['?a: agent', '?b: agent', 'cup: object', 'into: object', 'angle: number = 1.95',
+             'lean: number = 1.0']
     stages:
       - name: meet
         agents: ['?a', '?b']
         path: ['holding(?a, cup)', 'holding(?b, into)']
         waypoint:
-          - offset(cup.rim, into.rim, [0, 0, 0.15])
-          - tilt(cup.rim - cup.base, 0, 0.1)
+          - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.07], 0.01)
+          - tilt(cup.rim - cup.base, lean, 0.15)
           - tilt(into.rim - into.base, 0, 0.1)
           - height(into.base) >= 0.15
       - name: tip
         agents: ['?a', '?b']
         path: ['holding(?a, cup)', 'holding(?b, into)']
         waypoint:
-          - offset(cup.rim, into.rim, [0, 0, 0.05], 0.01)
-          - tilt(cup.rim - cup.base, angle, 0.15)
+          - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.05], 0.01)
+          - tilt(cup.rim - cup.base, angle, 0.1)
           - tilt(into.rim - into.base, 0, 0.1)
       - name: upright
-        agents: ['?a']
-        path: ['holding(?a, cup)']
+        agents: ['?a', '?b']
+        path: ['holding(?a, cup)', 'holding(?b, into)']
         waypoint:
           - tilt(cup.rim - cup.base, 0, 0.1)
           - height(cup.base) >= 0.15
@@ -59,7 +67,7 @@ plan:
   - id: set_target
     action: place
     args: ['?b', target, [0.45, 0.12, 0.05]]
-    after: [pour.tip]
+    after: [pour.upright]
   - id: set_cup
     action: place
     args: ['?a', cup, [0.45, -0.15, 0.05]]
