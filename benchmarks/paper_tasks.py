@@ -2,11 +2,18 @@
 
     python benchmarks/paper_tasks.py --world kinematic --seeds 0-9 --json results.json
     python benchmarks/paper_tasks.py --family 11x4 --seeds 0-4 --planner goc
+    python benchmarks/paper_tasks.py --world pybullet --disturbed --seeds 0-9
 
 Prints a markdown table in the paper's columns (success, max and mean cycle time, total
 end-effector path length) plus completion time and per-subproblem means; the numbers in
 docs/benchmarks.md come from this script. Cycle times are wall-clock controller time only
-(simulation excluded).
+(simulation excluded). In PyBullet, pick-and-pour is judged on its liquid as well (at least
+80 % of the particles in the target cup); the table's last column gives the mean share that
+got there.
+
+``--disturbed`` adds ``block_stacking_disturbed``: block stacking with red knocked out of
+the gripper 0.5 s after it is grasped, and green pushed 5 cm aside at 2.0 s (wherever it is
+then: on the table, or in a gripper, which then loses it).
 """
 
 from __future__ import annotations
@@ -20,12 +27,18 @@ from pathlib import Path
 import numpy as np
 
 from gocmpc.ir.compile import compile_spec
+from gocmpc.ir.goc import Disturbance
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.families import family_spec
 from gocmpc.spec.loader import load_spec
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 PAPER = ("block_stacking", "pick_and_pour", "cloth_folding")
+#: the disturbances of ``block_stacking_disturbed`` (see the module docstring)
+DISTURBANCES = (
+    Disturbance("knock", "red", None, ("grasp", "red"), 0.5, None, None),
+    Disturbance("push", "green", 2.0, None, 0.0, (0.04, -0.03, 0.0), None),
+)
 
 
 def _world(name: str, seed: int):
@@ -50,34 +63,45 @@ def main() -> None:
     ap.add_argument("--planner", action="append", choices=["goc", "sequence"])
     ap.add_argument("--spec", action="append", help="spec name in specs/ (default: the three)")
     ap.add_argument("--family", action="append", help="stacking family BxA, e.g. 11x4")
+    ap.add_argument("--disturbed", action="store_true",
+                    help="also block stacking with a knock and a push (module docstring)")
     ap.add_argument("--time-limit", type=float, default=60.0)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     tasks = []
     for name in args.spec or ([] if args.family else PAPER):
-        tasks.append((name, compile_spec(load_spec(SPECS / f"{name}.yaml"))))
+        tasks.append((name, compile_spec(load_spec(SPECS / f"{name}.yaml")), ()))
+    if args.disturbed:
+        tasks.append(("block_stacking_disturbed",
+                      compile_spec(load_spec(SPECS / "block_stacking.yaml")), DISTURBANCES))
     for fam in args.family or []:
         b, a = (int(x) for x in fam.split("x"))
         tasks.append((f"stacking_{b}x{a}",
-                      compile_spec(family_spec("stacking", {"blocks": b, "arms": a}))))
+                      compile_spec(family_spec("stacking", {"blocks": b, "arms": a})), ()))
     planners = args.planner or ["goc", "sequence"]
     records = []
-    for name, goc in tasks:
+    for name, goc, disturbances in tasks:
         for planner in planners:
             for seed in _seeds(args.seeds):
                 t0 = time.perf_counter()
-                r = run_episode(goc, _world(args.world, seed), seed=seed, planner=planner,
-                                time_limit=args.time_limit)
+                world = _world(args.world, seed)
+                r = run_episode(goc, world, seed=seed, planner=planner,
+                                time_limit=args.time_limit, extra_disturbances=disturbances)
                 rec = r.summary() | {"spec": name, "wall_s": time.perf_counter() - t0}
+                poured = getattr(world, "last_pour", None)
+                if poured is not None:
+                    rec["poured_fraction"] = poured.fraction
                 records.append(rec)
+                note = f", poured {poured.inside}/{poured.total}" if poured is not None else ""
                 print(f"{name} {planner} seed {seed}: {'ok' if r.success else 'FAIL'} "
-                      f"mean {r.cycle_mean * 1e3:.1f} ms", flush=True)
+                      f"({r.reason}{note}) mean {r.cycle_mean * 1e3:.1f} ms, "
+                      f"wall {rec['wall_s']:.0f} s", flush=True)
     print(f"\nmachine: {platform.processor() or platform.machine()}, "
           f"{__import__('os').cpu_count()} cores, python {platform.python_version()}\n")
     print("| task | planner | success | max cycle (s) | mean cycle (s) | total length (m) "
-          "| completion (s) | waypoints / timing / horizon (ms) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for name, _ in tasks:
+          "| completion (s) | waypoints / timing / horizon (ms) | poured |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, _, _ in tasks:
         for planner in planners:
             rs = [r for r in records if r["spec"] == name and r["planner"] == planner]
             ok = [r for r in rs if r["success"]]
@@ -88,13 +112,15 @@ def main() -> None:
             length = (f"{np.mean([r['path_length_m'] for r in ok]):.2f} ± "
                       f"{np.std([r['path_length_m'] for r in ok]):.2f}") if ok else "-"
             done = f"{np.mean([r['completion_time_s'] for r in ok]):.1f}" if ok else "-"
+            shares = [r["poured_fraction"] for r in rs if "poured_fraction" in r]
+            poured = f"{100 * np.mean(shares):.0f} %" if shares else "-"
             print(f"| {name} | {planner} | {len(ok)}/{len(rs)} | "
                   f"{np.mean([r['cycle_max_s'] for r in rs]):.3f} ± "
                   f"{np.std([r['cycle_max_s'] for r in rs]):.3f} | "
                   f"{np.mean([r['cycle_mean_s'] for r in rs]):.3f} ± "
                   f"{np.std([r['cycle_mean_s'] for r in rs]):.3f} | {length} | {done} | "
                   f"{ms('waypoints_mean_s'):.1f} / {ms('timing_mean_s'):.1f} / "
-                  f"{ms('horizon_mean_s'):.1f} |")
+                  f"{ms('horizon_mean_s'):.1f} | {poured} |")
     if args.json:
         args.json.write_text(json.dumps(records, indent=2) + "\n")
 
