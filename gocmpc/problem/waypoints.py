@@ -342,10 +342,16 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         "ipopt.warm_start_bound_push": 1e-6,
         "ipopt.warm_start_mult_bound_push": 1e-6,
         "ipopt.mu_init": 1e-3,
+        # Mehrotra-style probing of the barrier parameter for warm starts: on 165 recorded
+        # pick-and-pour solves it took 8 iterations where the monotone default took 24.
+        # Cold solves keep the monotone default, which found seed 4's first plan (probing
+        # did not).
+        "ipopt.mu_strategy": "adaptive",
+        "ipopt.mu_oracle": "probing",
     }
     opts.update(ipopt_options or {})
     cold = {k: v for k, v in opts.items() if not k.startswith("ipopt.warm_start")
-            and k != "ipopt.mu_init"}
+            and k not in ("ipopt.mu_init", "ipopt.mu_strategy", "ipopt.mu_oracle")}
     cold["ipopt.max_iter"] = max(int(opts["ipopt.max_iter"]), 300)
     solver = ca.nlpsol("waypoints", "ipopt", nlp, opts)
     return WaypointProblem(

@@ -73,6 +73,7 @@ class WaypointSolver:
         self._full_orders: dict[tuple, dict[str, list[str]] | None] = {}
         self._warm: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._last_slot: dict[tuple[str, str], np.ndarray] = {}
+        self._retry: dict[tuple, np.ndarray] = {}  # where a failed cold solve stopped
         self.builds = 0
 
     def _find(self, remaining: frozenset[str], assignment: Mapping[str, str],
@@ -124,6 +125,7 @@ class WaypointSolver:
         if len(self._problems) > self.max_problems:
             old, gone = self._problems.popitem(last=False)
             self._warm.pop(old, None)
+            self._retry.pop(old, None)
             self._by_assignment[gone.assignment].remove(old)
         return key, prob, sequences
 
@@ -180,6 +182,11 @@ class WaypointSolver:
                                np.asarray(sol["lam_x"], float).ravel())
             for slot in live:
                 self._last_slot[slot] = x[prob.slots[slot]]
+            self._retry.pop(key, None)
+        elif not relax_reach and key not in self._warm:
+            # a failed cold solve restarts from where it stopped next time, not from the same
+            # guess (which would fail the same way every cycle)
+            self._retry[key] = x.copy()
         waypoints = {slot: x[prob.slots[slot]].copy() for slot in live}
         lengths = {}
         for a, seq in sequences.items():
@@ -200,6 +207,9 @@ class WaypointSolver:
         warm = self._warm.get(key)
         if warm is not None:
             return warm
+        retry = self._retry.get(key)
+        if retry is not None:
+            return retry, np.zeros(prob.lbg.size), np.zeros(prob.n_x)
         x0 = np.zeros(prob.n_x)
         for (v, a), sl in prob.slots.items():
             last = self._last_slot.get((v, a))
