@@ -18,6 +18,11 @@ Each call to :meth:`Controller.step` takes one :class:`Observation` and:
 
 A failed solve never reaches the robot as NaN: the controller keeps the last feasible plan
 (re-timed from now) or brakes, and reports the failure as an event.
+
+Before the loop, :meth:`Controller.prepare` does the one-off work (placing the nodes without
+reach to rank assignments, building and cold-solving the candidates' NLPs), so that cycles
+warm-solve problems that already exist; a new NLP is built mid-run only for a challenger
+assignment whose bound is clearly better than the incumbent's, at most one per cycle.
 """
 
 from __future__ import annotations
