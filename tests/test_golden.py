@@ -115,7 +115,7 @@ def test_pick_and_pour_needs_two_different_arms(pouring: Goc) -> None:
 
 def test_pick_and_pour_meets_in_synchronised_stages(pouring: Goc) -> None:
     synced = [n for n in pouring.nodes if pouring.node(n).synchronised]
-    assert synced == ["pour.meet", "pour.tip"]
+    assert synced == ["pour.meet", "pour.tip", "pour.upright"]
     assert pouring.node("pour.meet").agents == (AgentRef("?a", slot=True),
                                                AgentRef("?b", slot=True))
     after = sorted((a, b) for a, b in pouring.graph.edges if pouring.edge(a, b).kind == "after")

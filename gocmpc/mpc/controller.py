@@ -202,10 +202,25 @@ class Controller:
         last = self._last_angles
         if last is not None and obs.time > last[0]:
             h = obs.time - last[0]
-            self._angle_rates = {a: (obs.agents[a].angles - last[1][a]) / h
-                                 for a in obs.agents if a in last[1]}
+            # wrapped: a backend reporting angles in (-pi, pi] jumps by 2 pi at the seam
+            self._angle_rates = {
+                a: (np.mod(obs.agents[a].angles - last[1][a] + np.pi, 2 * np.pi) - np.pi) / h
+                for a in obs.agents if a in last[1]}
         self._last_angles = (obs.time, {a: np.array(st.angles, float)
                                         for a, st in obs.agents.items()})
+
+    def _start_velocity(self, agent: str, obs: Observation) -> np.ndarray:
+        """(6,) measured linear velocity and angular rates of ``agent``, within its limits.
+
+        Plans start from it; unclamped, a backend whose tracking runs a little ahead of the
+        command made each cycle's plan start faster than the last, and the lead grew."""
+        v = np.array(obs.agents[agent].velocity, float)
+        speed = float(np.linalg.norm(v))
+        limit = self.goc.agent(agent).max_speed
+        if speed > limit:
+            v *= limit / speed
+        w = np.clip(self._angle_rates.get(agent, np.zeros(3)), -ANGULAR_SPEED, ANGULAR_SPEED)
+        return np.concatenate([v, w])
 
     # ------------------------------------------------------------------ evaluation
     def _lookup(self, obs: Observation):
@@ -519,7 +534,7 @@ class Controller:
             dims = self._agent_dims(a)
             st = obs.agents[a]
             full = np.concatenate([st.position, st.angles])
-            vel = np.concatenate([st.velocity, self._angle_rates.get(a, np.zeros(3))])
+            vel = self._start_velocity(a, obs)
             scale = self._timing_scale(a)
             prev = full[dims] * scale
             knots: list[np.ndarray] = []
@@ -606,8 +621,7 @@ class Controller:
         for i, a in enumerate(agents):
             st = obs.agents[a]
             x0[i] = np.concatenate([st.position, st.angles])
-            v0[i, :3] = st.velocity
-            v0[i, 3:] = self._angle_rates.get(a, np.zeros(3))
+            v0[i] = self._start_velocity(a, obs)
             ref[i] = x0[i]
             if timing is not None and a in timing.splines and a not in self.disabled:
                 dims = self._agent_dims(a)

@@ -183,9 +183,12 @@ class WaypointSolver:
             for slot in live:
                 self._last_slot[slot] = x[prob.slots[slot]]
             self._retry.pop(key, None)
-        elif not relax_reach and key not in self._warm:
-            # a failed cold solve restarts from where it stopped next time, not from the same
-            # guess (which would fail the same way every cycle)
+        elif not relax_reach:
+            # The next solve is a cold one from where this one stopped: retrying the same
+            # start fails the same way every cycle (a warm start with stale multipliers that
+            # ran out of iterations did so for 100 s), and the cold settings are the robust
+            # ones.
+            self._warm.pop(key, None)
             self._retry[key] = x.copy()
         waypoints = {slot: x[prob.slots[slot]].copy() for slot in live}
         lengths = {}
