@@ -20,17 +20,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
 
-import numpy as np
+# single-threaded BLAS, as the CLI runs it (see gocmpc_cli/__init__.py): reproducible runs
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from gocmpc.ir.compile import compile_spec
-from gocmpc.ir.goc import Disturbance
-from gocmpc.mpc.runner import run_episode
-from gocmpc.spec.families import family_spec
-from gocmpc.spec.loader import load_spec
+import numpy as np  # noqa: E402
+
+from gocmpc.ir.compile import compile_spec  # noqa: E402
+from gocmpc.ir.goc import Disturbance  # noqa: E402
+from gocmpc.mpc.runner import run_episode  # noqa: E402
+from gocmpc.spec.families import family_spec  # noqa: E402
+from gocmpc.spec.loader import load_spec  # noqa: E402
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 PAPER = ("block_stacking", "pick_and_pour", "cloth_folding")
