@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from gocmpc.backends.base import DisturbanceAction, Observation
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
+from gocmpc.mpc.interface import DisturbanceAction, Observation
 
 log = logging.getLogger(__name__)
 

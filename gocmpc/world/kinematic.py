@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gocmpc.backends.base import AgentCommand, AgentState, DisturbanceAction, Observation
 from gocmpc.errors import BackendError
 from gocmpc.ir.scene import Scene, rotation_matrix
+from gocmpc.mpc.interface import AgentCommand, AgentState, DisturbanceAction, Observation
 
 
 @dataclass

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from gocmpc.backends.base import AgentCommand, DisturbanceAction
 from gocmpc.backends.pybullet import PyBulletBackend
 from gocmpc.backends.pybullet.camera import fit_sphere, min_area_rectangle
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, SceneObject
+from gocmpc.mpc.interface import AgentCommand, DisturbanceAction
 
 PARK = AgentInfo("a", "point", (0.0, 0.0, 0.0), "xyz", (0.6, 0.6, 0.5), 0.5, 2.0, 1.0)
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gocmpc.backends.base import AgentCommand, DisturbanceAction
 from gocmpc.backends.pybullet import PyBulletBackend
 from gocmpc.backends.pybullet.cloth import NODES, grid_obj
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, SceneObject
+from gocmpc.mpc.interface import AgentCommand, DisturbanceAction
 
 HALF = 0.15
 CORNERS = {"c1": (-HALF, -HALF, 0.0), "c2": (HALF, -HALF, 0.0), "c3": (HALF, HALF, 0.0),

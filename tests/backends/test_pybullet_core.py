@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import ur_analytic_ik
 
-from gocmpc.backends.base import AgentCommand, Backend, DisturbanceAction
 from gocmpc.backends.pybullet import PyBulletBackend
 from gocmpc.backends.pybullet.agents import data_path
 from gocmpc.backends.pybullet.kinematics import (
@@ -20,6 +19,7 @@ from gocmpc.backends.pybullet.kinematics import (
 )
 from gocmpc.errors import BackendError
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, SceneObject, rotation_matrix
+from gocmpc.mpc.interface import AgentCommand, Backend, DisturbanceAction
 
 ARM_BASE = (0.0, -0.5, 0.0, 0.0, 0.0, math.pi / 2)
 

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gocmpc.backends.base import AgentCommand, DisturbanceAction
 from gocmpc.backends.pybullet import PyBulletBackend
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Disturbance
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, SceneObject
+from gocmpc.mpc.interface import AgentCommand, DisturbanceAction
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import load_spec, parse_spec_text
 

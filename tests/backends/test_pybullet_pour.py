@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gocmpc.backends.base import AgentCommand
 from gocmpc.backends.pybullet import PyBulletBackend
 from gocmpc.backends.pybullet.liquid import inside, layout
 from gocmpc.backends.pybullet.objects import Geometry
 from gocmpc.errors import BackendError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, SceneObject, rotation_matrix
+from gocmpc.mpc.interface import AgentCommand
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import load_spec
 

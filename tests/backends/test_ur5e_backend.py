@@ -8,13 +8,13 @@ import time
 import numpy as np
 import pytest
 
-from gocmpc.backends.base import AgentCommand, Backend, DisturbanceAction
 from gocmpc.backends.ur5e import FAKE_ENV, UR5eBackend, check_robots, parse_robots
 from gocmpc.backends.ur5e.backend import RealRTDEFactory, default_factory
 from gocmpc.backends.ur5e.fake import FakeLab, FakeRTDEFactory
 from gocmpc.backends.ur5e.stream import KeypointPublisher
 from gocmpc.errors import BackendError, SafetyError
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, sample_scene
+from gocmpc.mpc.interface import AgentCommand, Backend, DisturbanceAction
 
 LAB = """
 agents:

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gocmpc.backends.base import AgentCommand
 from gocmpc.backends.ur5e.robots import parse_robots
 from gocmpc.backends.ur5e.safety import EventLog, MotionLimiter, Watchdog, check_plan
 from gocmpc.errors import SafetyError
+from gocmpc.mpc.interface import AgentCommand
 
 LAB = """agents:
   left:

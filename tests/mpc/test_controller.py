@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gocmpc.backends.base import Observation
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Disturbance
 from gocmpc.mpc.assignment import AssignmentProblem, candidates
 from gocmpc.mpc.controller import Controller
+from gocmpc.mpc.interface import Observation
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import load_spec
 from gocmpc.world.kinematic import KinematicWorld

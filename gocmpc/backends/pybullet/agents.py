@@ -1,6 +1,6 @@
 """Simulated agents: a UR5e arm driven through closed-form IK, and a floating point gripper.
 
-Both turn an :class:`~gocmpc.backends.base.AgentCommand` into a *plan*: knots at times
+Both turn an :class:`~gocmpc.mpc.interface.AgentCommand` into a *plan*: knots at times
 ``dt * (0..H)`` after the command (knot 0 is where the agent is now) that are linearly
 interpolated while the simulation steps. The UR5e plans in joint space (IK at every knot,
 each solution the one closest to the previous knot) and tracks it with velocity motors that
@@ -35,7 +35,6 @@ from importlib import resources
 
 import numpy as np
 
-from gocmpc.backends.base import AgentCommand, AgentState
 from gocmpc.backends.pybullet.kinematics import (
     JOINT_SPEED,
     NEUTRAL,
@@ -47,6 +46,7 @@ from gocmpc.backends.pybullet.kinematics import (
 )
 from gocmpc.errors import BackendError
 from gocmpc.ir.scene import AgentInfo
+from gocmpc.mpc.interface import AgentCommand, AgentState
 
 log = logging.getLogger(__name__)
 

@@ -50,7 +50,6 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from gocmpc.backends.base import AgentCommand, DisturbanceAction, Observation
 from gocmpc.backends.pybullet.agents import (
     FINGER_TIP_DEPTH,
     TABLE_CLEARANCE,
@@ -73,6 +72,7 @@ from gocmpc.backends.pybullet.objects import keypoints_world as rigid_keypoints
 from gocmpc.backends.pybullet.quiet import quiet_stdout
 from gocmpc.errors import BackendError
 from gocmpc.ir.scene import ObjectInfo, Scene
+from gocmpc.mpc.interface import AgentCommand, DisturbanceAction, Observation
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +114,7 @@ class Grasp:
 
 
 class PyBulletBackend:
-    """A PyBullet world implementing :class:`gocmpc.backends.base.Backend`.
+    """A PyBullet world implementing :class:`gocmpc.mpc.interface.Backend`.
 
     ``unreachable_count[agent]`` counts the commands whose horizon held a pose the agent could
     not reach (the agent then held its last reachable pose instead). ``last_pour`` keeps the

@@ -29,7 +29,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from gocmpc.backends.base import AgentCommand, AgentState, DisturbanceAction, Observation
 from gocmpc.backends.ur5e.fake import FakeLab, FakeRTDEFactory
 from gocmpc.backends.ur5e.frames import BaseFrame
 from gocmpc.backends.ur5e.gripper import (
@@ -44,6 +43,7 @@ from gocmpc.backends.ur5e.safety import EventLog, MotionLimiter, Watchdog, check
 from gocmpc.backends.ur5e.stream import KeypointReceiver
 from gocmpc.errors import BackendError, SafetyError
 from gocmpc.ir.scene import Scene
+from gocmpc.mpc.interface import AgentCommand, AgentState, DisturbanceAction, Observation
 
 log = logging.getLogger(__name__)
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gocmpc.backends.base import AgentCommand
 from gocmpc.backends.ur5e.robots import ArmConfig, SafetyConfig
 from gocmpc.errors import SafetyError
+from gocmpc.mpc.interface import AgentCommand
 
 log = logging.getLogger(__name__)
 

@@ -1,5 +1,8 @@
 """The one small protocol every world implements: kinematic, PyBullet, real UR5e arms.
 
+It lives with the controller that consumes it, so that layers only import downwards: the
+backends (and the kinematic world) import it from here.
+
 The controller speaks only in end-effector space: it reads an :class:`Observation` and sends
 one :class:`AgentCommand` per agent each cycle. A backend turns commands into motion (IK,
 servoing) and keypoint observations (camera, tracker stream, ground truth).
