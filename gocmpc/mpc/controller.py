@@ -52,7 +52,6 @@ AXES = ("roll", "pitch", "yaw")
 REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
 COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
-IN_THE_WAY = 2.5  # min_agent_distance multiples: an idle agent this close to work moves off
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
 
@@ -547,9 +546,8 @@ class Controller:
                 index[i] = len(knots)
                 knots.append(point)
                 prev = point
-            if not knots and a not in self.disabled and self._in_the_way(a, st.position, wp):
-                # an agent without work goes back to its start, out of the others' way (and
-                # otherwise stays: a trip home it does not need is path for nothing)
+            if not knots and a not in self.disabled:
+                # an agent without work goes back to its start, out of the others' way
                 knots.append(np.concatenate([info.start, np.zeros(3)])[dims] * scale)
             knot_of[a] = index
             pts = np.array(knots, float).reshape(-1, len(dims))
@@ -572,13 +570,6 @@ class Controller:
             self._last_timing = result
         self._knot_of = knot_of
         return result
-
-    def _in_the_way(self, agent: str, position: np.ndarray, wp: WaypointResult) -> bool:
-        """Whether an idle ``agent`` at ``position`` is within ``IN_THE_WAY`` separations of
-        a waypoint another agent has still to reach."""
-        reach = IN_THE_WAY * self.settings.min_agent_distance
-        return any(np.linalg.norm(np.asarray(q[:3]) - position) < reach
-                   for (_, b), q in wp.waypoints.items() if b != agent)
 
     def _planned(self, wp: WaypointResult) -> dict[str, list[str]]:
         """Each agent's nodes to time now: up to its next grasp or release, and stopping
