@@ -3,7 +3,8 @@
 The paper enumerates all M^K assignments and solves an NLP for each; that is 4^11 at 11 blocks
 and 4 arms. Here every candidate is first scored by a cheap bound - the per-agent polyline
 through *anchor points* of its nodes (last solved waypoints, else the keypoints the node's
-constraints mention), plus a makespan term so work spreads over the arms, plus a penalty for
+constraints mention), plus ``weights.makespan`` times the longest one (0 by default, the
+paper's total path length; more spreads work over the arms), plus a penalty for
 anchors out of an arm's reach - and only the few best are solved as NLPs. Small problems are
 enumerated exactly; large ones use a greedy construction followed by a first-improvement
 descent over single reassignments and pairwise swaps.
@@ -26,7 +27,6 @@ UNREACHABLE_PENALTY = 10.0  # m of surrogate path for an anchor out of reach
 # are node positions up to the grasp offset and the tolerances; an arm chosen for a tower
 # 1.5 cm inside its reach could not carry its block there (1 cm short) once it held it.
 REACH_MARGIN = 0.03
-MAKESPAN_WEIGHT = 1.0
 LOCAL_SEARCH_EVALUATIONS = 3000  # bound evaluations per search, at most
 
 
@@ -58,7 +58,8 @@ def score(problem: AssignmentProblem, assignment: Mapping[str, str]) -> float:
             info = goc.agent(a)
             if np.linalg.norm(anchor - info.base_position) > info.reach - REACH_MARGIN:
                 penalty += UNREACHABLE_PENALTY
-    return sum(lengths.values()) + MAKESPAN_WEIGHT * max(lengths.values()) + penalty
+    makespan = goc.settings.weights.makespan
+    return sum(lengths.values()) + makespan * max(lengths.values()) + penalty
 
 
 def _valid(goc: Goc, assignment: Mapping[str, str]) -> bool:

@@ -38,7 +38,7 @@ import numpy as np
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
-from gocmpc.mpc.assignment import MAKESPAN_WEIGHT, AssignmentProblem, candidates, score
+from gocmpc.mpc.assignment import AssignmentProblem, candidates, score
 from gocmpc.mpc.interface import AgentCommand, Observation
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
@@ -450,6 +450,7 @@ class Controller:
         self._changed = False
         best: WaypointResult | None = None
         inc_result: WaypointResult | None = None
+        makespan = self.settings.weights.makespan
         cold = 0
         complete = len(incumbent) == len(needed)
         inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
@@ -471,8 +472,8 @@ class Controller:
             r = self.waypoints.solve(remaining, whole, q0, p0)
             if asg == incumbent:
                 inc_result = r
-            if r.status.usable and (best is None or r.score(MAKESPAN_WEIGHT) <
-                                    best.score(MAKESPAN_WEIGHT)):
+            if r.status.usable and (best is None or r.score(makespan) <
+                                    best.score(makespan)):
                 best = r
         if best is None:
             events.append(Event(obs.time, "solver_failure",
@@ -482,7 +483,7 @@ class Controller:
                 self._last_wp.waypoints and set(n for n, _ in self._last_wp.waypoints) >= \
                 remaining else None
         if inc_result is not None and inc_result.status.usable and best is not inc_result and \
-                best.score(MAKESPAN_WEIGHT) > inc_result.score(MAKESPAN_WEIGHT) * (
+                best.score(makespan) > inc_result.score(makespan) * (
                     1.0 - self.settings.hysteresis):
             best = inc_result  # not clearly better: keep the incumbent
         new = {s: best.assignment[s] for s in needed}

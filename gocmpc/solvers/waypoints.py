@@ -56,7 +56,7 @@ class WaypointResult:
 
     def score(self, makespan_weight: float) -> float:
         """Total path length plus ``makespan_weight`` times the longest agent's: comparable
-        across assignments, and it prefers spreading work over the agents."""
+        across assignments (a positive weight prefers spreading work over the agents)."""
         if not self.lengths:
             return self.cost
         return sum(self.lengths.values()) + makespan_weight * max(self.lengths.values())

@@ -203,8 +203,11 @@ class Disturbance(Node):
 
 class Weights(Node):
     """Cost weights of the timing and short-horizon subproblems (the waypoint problem's
-    cost is the path length itself)."""
+    cost is the path length itself), and of the assignment's makespan."""
 
+    makespan: float = Field(0.0, ge=0, description=(
+        "assignment: the longest agent path, added to the total path length this many "
+        "times (0: the paper's total path length alone; > 0 spreads work over agents)"))
     time: float = Field(1.0, ge=0, description="spline timing: total time, 1/s")
     acceleration: float = Field(0.01, ge=0, description="spline timing: integrated |accel|^2")
     tracking: float = Field(1.0, ge=0, description="short horizon: |x - ref|^2, 1/m^2")

@@ -206,6 +206,8 @@ def stacking_spec(blocks: int, arms: int, seed_ranges: bool = True) -> TaskSpec:
         "plan": plan,
         "order": order,
         "success": success,
+        # with many arms, the total path alone piles the blocks on the nearest arms
+        "settings": {"weights": {"makespan": 1.0}},
     }
     return TaskSpec.model_validate(data)
 

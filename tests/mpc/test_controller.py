@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -25,17 +26,31 @@ def stacking():
 
 
 @pytest.fixture(scope="module")
+def shared(stacking):
+    """Block stacking with a makespan weight: seed 0 then gives blocks to both arms (the
+    behaviour tests below need two arms at work)."""
+    weights = stacking.settings.weights.model_copy(update={"makespan": 1.0})
+    return dataclasses.replace(
+        stacking, settings=stacking.settings.model_copy(update={"weights": weights}))
+
+
+@pytest.fixture(scope="module")
 def cloth():
     return compile_spec(load_spec(SPECS / "cloth_folding.yaml"))
 
 
-def test_block_stacking_succeeds_with_both_arms(stacking):
+def test_block_stacking_succeeds_and_a_makespan_weight_shares_the_work(stacking, shared):
+    # seed 0: the shortest total path gives all three blocks to the left arm
     r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=60)
     assert r.success, r.reason
     done = [e for e in r.events if e.kind == "complete"]
     assert len(done) == len(stacking.graph)
-    assert {e.agent for e in done} == {"left", "right"}  # the work is shared
     assert all(np.isfinite(r.cycle_times))
+    s = run_episode(shared, KinematicWorld(), seed=0, time_limit=60)
+    assert s.success, s.reason
+    assert {e.agent for e in s.events if e.kind == "complete"} == {"left", "right"}
+    assert s.completion_time < r.completion_time  # sharing finishes sooner
+    assert s.path_length > r.path_length  # and walks more
 
 
 def test_cloth_fold_nodes_complete_for_both_agents_at_once(cloth):
@@ -46,9 +61,9 @@ def test_cloth_fold_nodes_complete_for_both_agents_at_once(cloth):
     assert all(e.agent == "left,right" for e in done)
 
 
-def test_knocked_block_reopens_only_that_arms_grasp(stacking):
+def test_knocked_block_reopens_only_that_arms_grasp(shared):
     knock = Disturbance("knock", "red", None, ("grasp", "red"), 0.5, None, None)
-    r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=80,
+    r = run_episode(shared, KinematicWorld(), seed=0, time_limit=80,
                     extra_disturbances=(knock,))
     assert r.success, r.reason
     reopened = [e for e in r.events if e.kind == "reopen"]
@@ -62,11 +77,11 @@ def test_knocked_block_reopens_only_that_arms_grasp(stacking):
     assert after
 
 
-def test_disabled_agent_work_is_taken_over(stacking):
+def test_disabled_agent_work_is_taken_over(shared):
     # Disabled on its way to red. (Disabled at 1.0 s it has just stopped over red, and no
     # other arm may come within min_agent_distance of it: red is then out of reach.)
     disable = Disturbance("disable", "right", 0.5, None, 0.0, None, None)
-    r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=60,
+    r = run_episode(shared, KinematicWorld(), seed=0, time_limit=60,
                     extra_disturbances=(disable,))
     assert r.success, r.reason  # every block is within the left arm's reach in seed 0
     assert any(e.kind == "disabled" and e.agent == "right" for e in r.events)
