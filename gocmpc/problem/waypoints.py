@@ -29,7 +29,7 @@ node changes parameters and bounds, never the NLP.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -87,10 +87,7 @@ class WaypointProblem:
 
     def serves(self, remaining: frozenset[str], sequences: Mapping[str, list[str]]) -> bool:
         """Whether this NLP is the problem for ``remaining`` with these agent sequences."""
-        if not remaining <= self.scope:
-            return False
-        return all([n for n in self.orders.get(a, ()) if n in remaining] == list(seq)
-                   for a, seq in sequences.items())
+        return remaining <= self.scope and restricts(self.orders, remaining, sequences)
 
     def active(self, remaining: frozenset[str]) -> np.ndarray:
         """(N,) 1.0 for the remaining nodes of the graph, else 0.0."""
@@ -134,6 +131,14 @@ class WaypointProblem:
 
     def remaining_slots(self, remaining: frozenset[str]) -> list[tuple[str, str]]:
         return [slot for slot in self.slots if slot[0] in remaining]
+
+
+def restricts(orders: Mapping[str, Sequence[str]], remaining: frozenset[str],
+              sequences: Mapping[str, Sequence[str]]) -> bool:
+    """Whether every agent's ``sequences`` entry is its ``orders`` entry restricted to
+    ``remaining`` (agent -> node sequences, as :func:`gocmpc.problem.paths.agent_sequences`)."""
+    return all([n for n in orders.get(a, ()) if n in remaining] == list(seq)
+               for a, seq in sequences.items())
 
 
 def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],

@@ -21,7 +21,7 @@ import numpy as np
 from gocmpc.errors import SolverError
 from gocmpc.ir.goc import Goc
 from gocmpc.problem.paths import agent_sequences
-from gocmpc.problem.waypoints import WaypointProblem, build_waypoint_problem
+from gocmpc.problem.waypoints import WaypointProblem, build_waypoint_problem, restricts
 from gocmpc.solvers.status import SolveStatus
 
 log = logging.getLogger(__name__)
@@ -74,6 +74,8 @@ class WaypointSolver:
         self._warm: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._last_slot: dict[tuple[str, str], np.ndarray] = {}
         self._retry: dict[tuple, np.ndarray] = {}  # where a failed cold solve stopped
+        self._memo_remaining: frozenset[str] | None = None
+        self._memo: dict[tuple, dict[str, list[str]] | SolverError] = {}
         self.builds = 0
 
     def _find(self, remaining: frozenset[str], assignment: Mapping[str, str],
@@ -83,10 +85,28 @@ class WaypointSolver:
                 return key
         return None
 
+    def _sequences(self, remaining: frozenset[str], assignment: Mapping[str, str]
+                   ) -> dict[str, list[str]]:
+        """agent_sequences for ``remaining``, memoised while the remaining set stays the same:
+        the controller asks ``has_problem`` and then ``solve`` for one challenger (2 ms each
+        at 100 nodes). Raises SolverError like agent_sequences."""
+        if self._memo_remaining != remaining:
+            self._memo_remaining, self._memo = remaining, {}
+        asg = tuple(sorted(assignment.items()))
+        if asg not in self._memo:
+            try:
+                self._memo[asg] = agent_sequences(self.goc, remaining, assignment)
+            except SolverError as e:
+                self._memo[asg] = e
+        out = self._memo[asg]
+        if isinstance(out, SolverError):
+            raise out
+        return out
+
     def has_problem(self, remaining: frozenset[str], assignment: Mapping[str, str]) -> bool:
         """Whether the NLP for this structure is already built (a solve would be cheap)."""
         try:
-            sequences = agent_sequences(self.goc, remaining, assignment)
+            sequences = self._sequences(remaining, assignment)
         except SolverError:
             return True  # rejected without building anything
         return self._find(remaining, assignment, sequences) is not None
@@ -95,7 +115,7 @@ class WaypointSolver:
                 ) -> tuple[tuple, WaypointProblem, dict[str, list[str]]]:
         """(cache key, problem, agent sequences over ``remaining``); raises SolverError when
         the assignment is impossible (one gripper)."""
-        sequences = agent_sequences(self.goc, remaining, assignment)
+        sequences = self._sequences(remaining, assignment)
         key = self._find(remaining, assignment, sequences)
         if key is not None:
             self._problems.move_to_end(key)
@@ -114,8 +134,7 @@ class WaypointSolver:
                     pass  # no one-gripper order over the whole graph: this remaining set's
         full = self._full_orders[asg]
         orders = sequences
-        if full is not None and all([n for n in full[a] if n in remaining] == seq
-                                    for a, seq in sequences.items()):
+        if full is not None and restricts(full, remaining, sequences):
             orders = full
         prob = build_waypoint_problem(self.goc, assignment, orders)
         self.builds += 1
