@@ -24,13 +24,18 @@ from gocmpc.ir.scene import Scene
 
 @dataclass(frozen=True)
 class AgentState:
-    """Measured state of one agent: ``position``/``velocity`` (3,), ``angles`` rpy (3,)."""
+    """Measured state of one agent: ``position``/``velocity`` (3,), ``angles`` rpy (3,).
+
+    ``joints`` (6,) rad: the measured joint positions of an articulated agent (a UR5e), which
+    the controller's body model needs for whole-arm collision checks; None for point agents
+    and for worlds that do not know them."""
 
     position: np.ndarray
     velocity: np.ndarray
     angles: np.ndarray = field(default_factory=lambda: np.zeros(3))
     gripper_closed: bool = False
     enabled: bool = True
+    joints: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
