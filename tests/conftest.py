@@ -15,6 +15,25 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import pytest  # noqa: E402
 
+# Closed-loop episodes and PyBullet runs: most of the suite's time. `-m "not slow"` leaves
+# them out for a fast development loop; CI (the README's command) runs everything. A test
+# elsewhere that runs an episode carries @pytest.mark.slow itself.
+SLOW_MODULES = {
+    "test_task_families.py", "test_pybullet_episode.py", "test_pybullet_pour.py",
+    "test_pybullet_cloth.py", "test_ur5e_lab_run.py", "test_rekep_pybullet.py",
+}
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "slow: closed-loop episodes and PyBullet runs "
+                                       "(deselect with -m 'not slow')")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--update-golden", action="store_true", default=False,

@@ -12,6 +12,7 @@ accelerations ``a_k = (v_k - v_{k-1}) / dt``. The QP is
          |a_{i,k}[a]| <= max_accel_i / sqrt(3),  a < 3           (per-axis accel box)
          n_{i,k} . (x_{i,k}[:3] - c_i) <= r_i                    (reach, linearised)
          n_{ij,k} . (x_{i,k}[:3] - x_{j,k}[:3]) >= min_distance   (pairs, linearised)
+         g_{r,k} . x_{i,k}[:3] + h_{r,k} . x_{j,k}[:3] >= l_{r,k}  (separation rows)
 
 Speed and acceleration: boxes of ``limit / sqrt(3)`` per position axis, which guarantees the
 Euclidean norm stays within the limit (conservative by up to sqrt(3) along a diagonal).
@@ -26,6 +27,12 @@ plan shifted by one step (the current positions on a cold start), not from the r
 crossing references flip their normal at the crossing, which would demand that the agents
 swap sides within one step; the plan's geometry is always consistent with the state, and
 ``n . (x_i - x_j) >= d`` implies ``|x_i - x_j| >= d`` (the pair constraint is conservative).
+
+Separation rows (:class:`SeparationRows`) are linearised signed-distance constraints that a
+caller builds (whole-arm collision avoidance, :mod:`gocmpc.problem.collision`): row r couples
+agent i with agent j (two agents, like a pair) or with nothing (``j = -1``: a static obstacle,
+like a pinned agent). Internally the end-effector pairs are rows of the same kind (g = n,
+h = -n, l = min_distance), so the decomposition below treats both alike.
 
 Decomposition (``decompose=True``, the default). The cost is a sum over *columns* (one agent,
 one axis, all H steps) with the same H x H Hessian ``Q`` for every column, and every
@@ -103,6 +110,37 @@ class HorizonLimits:
     min_distance: float = 0.0
     max_angular_speed: np.ndarray | None = None
     max_angular_accel: np.ndarray | None = None
+    separation: SeparationRows | None = None
+
+
+@dataclass(frozen=True)
+class SeparationRows:
+    """R linear rows ``coef_i[r, k] . x_{agent_i[r], k} + coef_j[r, k] . x_{agent_j[r], k}
+    >= lower[r, k]`` on the position axes at every step k = 1..H (m).
+
+    agent_i, agent_j: (R,) int agent indices; ``agent_j[r] = -1`` for a row on one agent (an
+    obstacle). coef_i, coef_j: (R, H, 3) (coef_j ignored where agent_j = -1). lower: (R, H),
+    -inf where a row does not apply at a step.
+    """
+
+    agent_i: np.ndarray
+    agent_j: np.ndarray
+    coef_i: np.ndarray
+    coef_j: np.ndarray
+    lower: np.ndarray
+
+    @staticmethod
+    def empty(steps: int) -> SeparationRows:
+        return SeparationRows(np.zeros(0, int), np.zeros(0, int), np.zeros((0, steps, 3)),
+                              np.zeros((0, steps, 3)), np.zeros((0, steps)))
+
+    @staticmethod
+    def concatenate(parts: list[SeparationRows], steps: int) -> SeparationRows:
+        parts = [p for p in parts if p is not None and len(p.agent_i)]
+        if not parts:
+            return SeparationRows.empty(steps)
+        return SeparationRows(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                                ("agent_i", "agent_j", "coef_i", "coef_j", "lower")))
 
 
 @dataclass(frozen=True)
@@ -136,7 +174,8 @@ class _Data:
 
     Shapes: x0, v0 (M, d); reference, grad, free, speed, accel, v_off, a_off, warm (M, H, d);
     lower, upper (M, 3); reach_normal (M, H, 3), reach_upper (M, H), reach_on (M, H);
-    pair_normal (P, H, 3), pair_on (P,).
+    separation rows (R of them, the end-effector pairs first): row_i, row_j (R,) agents
+    (row_j = -1: one-agent row), coef_i, coef_j (R, H, 3), row_lower (R, H), row_on (R,).
     """
 
     x0: np.ndarray
@@ -156,17 +195,21 @@ class _Data:
     reach_normal: np.ndarray
     reach_upper: np.ndarray
     reach_on: np.ndarray
-    pair_normal: np.ndarray
-    pair_on: np.ndarray
-    min_distance: float
+    row_i: np.ndarray
+    row_j: np.ndarray
+    coef_i: np.ndarray
+    coef_j: np.ndarray
+    row_lower: np.ndarray
+    row_on: np.ndarray
     free_columns: np.ndarray | None = None  # (M, d) column rows hold on the free optimum
     free_reach: np.ndarray | None = None  # (M,) reach rows hold on the free optimum
 
 
 @dataclass(frozen=True)
 class _Block:
-    """A separable part of the QP: ``agents`` x ``axes`` columns, the pair rows among the
-    agents (``pairs``) and half-spaces from pairs with a pinned agent (``obstacles``)."""
+    """A separable part of the QP: ``agents`` x ``axes`` columns, the separation rows among
+    the agents (``pairs``) and rows whose other side is a pinned agent or nothing
+    (``obstacles``)."""
 
     agents: tuple[int, ...]
     axes: tuple[int, ...]
@@ -403,13 +446,46 @@ class HorizonProblem:
         else:
             warm = np.concatenate([self._previous[:, 1:], self._previous[:, -1:]], axis=1)
         reach_n, reach_u, reach_on, pair_n, pair_on = self._normals(x0, reference, limits, active)
+        pairs = SeparationRows(self._pair_i, self._pair_j, pair_n, -pair_n,
+                               np.full((len(self.pairs), h), float(limits.min_distance)))
+        rows = SeparationRows.concatenate([pairs, self._check_rows(limits.separation)], h)
+        row_on = np.concatenate([pair_on, self._rows_on(rows, active)[len(self.pairs):]])
         return _Data(
             x0=x0, v0=v0, reference=reference, active=active, lower=lower, upper=upper,
             max_accel=np.asarray(limits.max_accel, dtype=float), grad=grad, free=free,
             speed=speed, accel=accel, v_off=v_off, a_off=a_off, warm=warm,
             reach_normal=reach_n, reach_upper=reach_u, reach_on=reach_on,
-            pair_normal=pair_n, pair_on=pair_on, min_distance=float(limits.min_distance),
+            row_i=rows.agent_i, row_j=rows.agent_j, coef_i=rows.coef_i, coef_j=rows.coef_j,
+            row_lower=rows.lower, row_on=row_on,
         )  # fmt: skip
+
+    def _check_rows(self, rows: SeparationRows | None) -> SeparationRows | None:
+        if rows is None:
+            return None
+        r, h, m = len(rows.agent_i), self.steps, self.n_agents
+        agent_i = np.asarray(rows.agent_i, dtype=int).reshape(-1)
+        agent_j = np.asarray(rows.agent_j, dtype=int).reshape(-1)
+        if agent_i.shape != (r,) or agent_j.shape != (r,):
+            raise SolverError("horizon separation rows: agent_i and agent_j must be (R,)")
+        if np.any((agent_i < 0) | (agent_i >= m) | (agent_j < -1) | (agent_j >= m)) or \
+                np.any(agent_i == agent_j):
+            raise SolverError("horizon separation rows name agents out of range or twice")
+        coef_i = self._check("separation coef_i", rows.coef_i, (r, h, 3))
+        coef_j = self._check("separation coef_j", rows.coef_j, (r, h, 3))
+        lower = np.asarray(rows.lower, dtype=float)
+        if lower.shape != (r, h) or np.any(np.isnan(lower)) or np.any(lower == np.inf):
+            raise SolverError("horizon separation lower must be (R, H), finite or -inf")
+        if not (np.all(np.isfinite(coef_i)) and np.all(np.isfinite(coef_j))):
+            raise SolverError("horizon separation coefficients must be finite")
+        coef_j = np.where((agent_j >= 0)[:, None, None], coef_j, 0.0)
+        return SeparationRows(agent_i, agent_j, coef_i, coef_j, lower)
+
+    @staticmethod
+    def _rows_on(rows: SeparationRows, active: np.ndarray) -> np.ndarray:
+        """(R,) rows that constrain something: one of their agents is active, some step
+        has a bound."""
+        j_active = np.where(rows.agent_j >= 0, active[np.maximum(rows.agent_j, 0)], False)
+        return (active[rows.agent_i] | j_active) & np.any(np.isfinite(rows.lower), axis=1)
 
     # ------------------------------------------------------------------ feasibility on arrays
     def _column_ok(self, data: _Data, z: np.ndarray) -> np.ndarray:
@@ -429,9 +505,11 @@ class HorizonProblem:
         return np.all(value <= data.reach_upper + _FREE_TOL, axis=1)
 
     def _pair_values(self, data: _Data, z: np.ndarray) -> np.ndarray:
-        """(P, H) linearised separations n . (x_i - x_j) of plan z."""
-        sep = z[self._pair_i, :, :3] - z[self._pair_j, :, :3]
-        return np.einsum("phc,phc->ph", data.pair_normal, sep)
+        """(R, H) left-hand sides of the separation rows for plan z, minus their lower
+        bound (>= 0: the row holds; a row's steps without a bound give +inf)."""
+        value = np.einsum("rhc,rhc->rh", data.coef_i, z[data.row_i, :, :3])
+        value += np.einsum("rhc,rhc->rh", data.coef_j, z[np.maximum(data.row_j, 0), :, :3])
+        return value - data.row_lower
 
     # ------------------------------------------------------------------ solve
     def solve(
@@ -468,8 +546,11 @@ class HorizonProblem:
         if self.decompose:
             z, status, iters, solves = self._solve_decomposed(data)
         else:
+            on = data.row_on
             block = _Block(
-                tuple(range(m)), tuple(range(d)), tuple(np.flatnonzero(data.pair_on).tolist())
+                tuple(range(m)), tuple(range(d)),
+                tuple(np.flatnonzero(on & (data.row_j >= 0)).tolist()),
+                tuple(np.flatnonzero(on & (data.row_j < 0)).tolist()),
             )
             z = data.free.copy()
             status, iters, solves = self._solve_block(data, block, z, use_free=False)
@@ -524,16 +605,14 @@ class HorizonProblem:
         included = self._close_pairs(data)
         coupled = np.zeros(self.n_agents, dtype=bool)
         blocks: list[_Block] = []
-        for _ in range(len(self.pairs) + self.n_agents + 1):
+        for _ in range(len(data.row_i) + self.n_agents + 1):
             coupled |= active & ~self._reach_ok(data, z)
             blocks = self._position_blocks(data, included, coupled)
             for block in blocks:
                 if block not in outcome and not run(block):
                     return z, SolveStatus.FAILED, iters, solves
             values = self._pair_values(data, z)
-            violated = (
-                data.pair_on & ~included & np.any(values < data.min_distance - _PAIR_TOL, axis=1)
-            )
+            violated = data.row_on & ~included & np.any(values < -_PAIR_TOL, axis=1)
             reach_broken = active & ~coupled & ~self._reach_ok(data, z)
             if not (np.any(violated) or np.any(reach_broken)):
                 break
@@ -544,16 +623,15 @@ class HorizonProblem:
         return z, SolveStatus.SOLVED_INACCURATE if relaxed else SolveStatus.SOLVED, iters, solves
 
     def _close_pairs(self, data: _Data) -> np.ndarray:
-        """(P,) pairs whose linearised separation is within min_distance + pair_margin at
-        the start, on the warm start or on the unconstrained optimum."""
-        if not np.any(data.pair_on):
-            return np.zeros(len(self.pairs), dtype=bool)
+        """(R,) rows within ``pair_margin`` of their bound at the start, on the warm start or
+        on the unconstrained optimum."""
+        if not np.any(data.row_on):
+            return np.zeros(len(data.row_i), dtype=bool)
         held = np.repeat(data.x0[:, None], self.steps, 1)
-        limit = data.min_distance + self.pair_margin
-        close = np.zeros(len(self.pairs), dtype=bool)
+        close = np.zeros(len(data.row_i), dtype=bool)
         for plan in (held, data.warm, data.free):
-            close |= np.any(self._pair_values(data, plan) < limit, axis=1)
-        return close & data.pair_on
+            close |= np.any(self._pair_values(data, plan) < self.pair_margin, axis=1)
+        return close & data.row_on
 
     def _position_blocks(
         self, data: _Data, included: np.ndarray, coupled: np.ndarray
@@ -563,9 +641,10 @@ class HorizonProblem:
         obstacles or is ``coupled`` (its reach rows are needed)."""
         active = data.active
         groups = _UnionFind(self.n_agents)
-        chosen = [(int(p), *self.pairs[p]) for p in np.flatnonzero(included)]
+        chosen = [(int(p), int(data.row_i[p]), int(data.row_j[p]))
+                  for p in np.flatnonzero(included)]
         for _, i, j in chosen:
-            if active[i] and active[j]:
+            if j >= 0 and active[i] and active[j]:
                 groups.union(i, j)
         members: dict[int, list[int]] = {}
         for i in np.flatnonzero(active):
@@ -627,7 +706,7 @@ class HorizonProblem:
             return True
         plan = np.where(data.active[:, None, None], free, data.x0[:, None, :])
         values = self._pair_values(data, plan)[rows]
-        return bool(np.all(values >= data.min_distance - _FREE_TOL))
+        return bool(np.all(values >= -_FREE_TOL))
 
     def _start_feasible(self, data: _Data, block: _Block, built: _Built) -> bool:
         """Cheap screen for the common infeasible cases, which would burn the iteration cap.
@@ -664,7 +743,7 @@ class HorizonProblem:
             return True
         held = np.repeat(data.x0[:, None, :], self.steps, 1)
         values = self._pair_values(data, held)[rows, 0]
-        return not np.any(values < data.min_distance - _ACCEPT_TOL)
+        return not np.any(values < -_ACCEPT_TOL)
 
     # ------------------------------------------------------------------ block matrices
     def _sizes(self, n_agents: int, n_axes: int, is_sparse: bool):
@@ -720,17 +799,18 @@ class HorizonProblem:
             base += n_reach
             slot = {a: s for s, a in enumerate(agents)}
             for p in list(block.pairs) + list(block.obstacles):
-                i, j = self.pairs[p]
-                normal = data.pair_normal[p]  # (H, 3)
                 rows = base + np.arange(h)
-                bound = np.full(h, data.min_distance)
-                for agent, sign in ((i, 1.0), (j, -1.0)):
+                bound = data.row_lower[p].copy()
+                for agent, coef in ((data.row_i[p], data.coef_i[p]),
+                                    (data.row_j[p], data.coef_j[p])):  # coef (H, 3)
+                    if agent < 0:
+                        continue
                     if agent in slot:
                         r_rows.append(np.repeat(rows, 3))
                         r_cols.append(local[slot[agent], :, :3].reshape(-1))
-                        r_vals.append(sign * normal.reshape(-1))
+                        r_vals.append(coef.reshape(-1))
                     else:  # pinned agent: its part of the row is a constant
-                        bound = bound - sign * normal @ data.x0[agent, :3]
+                        bound = bound - coef @ data.x0[agent, :3]
                 lo.append(bound)
                 hi.append(np.full(h, np.inf))
                 base += h
@@ -908,8 +988,8 @@ class HorizonProblem:
         worst = float(np.max(np.where(data.active[:, None], box, 0.0), initial=0.0))
         reach = np.einsum("mhc,mhc->mh", data.reach_normal, pos) - data.reach_upper
         worst = max(worst, float(np.max(reach[data.reach_on], initial=0.0)))
-        gap = data.min_distance - self._pair_values(data, positions)
-        worst = max(worst, float(np.max(gap[data.pair_on], initial=0.0)))
+        gap = -self._pair_values(data, positions)
+        worst = max(worst, float(np.max(gap[data.row_on], initial=0.0)))
         return max(worst, 0.0)
 
     def _braking_plan(
