@@ -1,0 +1,460 @@
+"""The body model of an agent: a set of capsules moving with its joints or its tool.
+
+An agent is a few capsules (segment + radius) in the world: :class:`UR5eBody` for a UR5e with
+the parallel gripper, :class:`PointBody` for the floating gripper of a ``kind: point`` agent,
+plus whatever it holds (:func:`with_held`). Every capsule *contains* the collision primitive of
+the shipped URDF it stands for (``gocmpc/data/ur5e/ur5e.urdf``), so a positive capsule distance
+proves the simulated bodies apart; the over-approximation of each capsule is stated where it is
+built. Capsule geometry is listed in docs/collisions.md ("The body model").
+
+Shapes: N configurations, K capsules; endpoints ``(N, K, 3)``, radii ``(K,)``. A configuration
+that has no joint solution is a row of NaN (joints, endpoints and Jacobians alike), so the
+caller sees it and no NaN is silently turned into a command.
+
+The Jacobians are those the horizon QP needs: the derivative of each capsule endpoint with
+respect to the commanded TCP *position* (x, y, z), with the tool orientation held at the
+commanded angles. For an arm that is ``dq = J^+ [dp; 0]`` through the TCP's geometric Jacobian
+``J`` (6, 6); everything rigidly attached to the tool then moves exactly by ``dp`` (identity
+Jacobian), the links behind the wrist do not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import ur_analytic_ik
+
+from gocmpc.errors import GocmpcError
+from gocmpc.geometry.ur5e import (
+    TCP_OFFSET,
+    UR5eKinematics,
+    frames_jacobian,
+    nearest_solution,
+    pose_matrices,
+    tool_rotations,
+)
+from gocmpc.ir.scene import AgentInfo, ObjectInfo
+
+
+class GeometryError(GocmpcError):
+    """A body model cannot be built: an unknown agent kind or object shape, a bad size."""
+
+
+#: finger joint travel of the shipped gripper URDF (m): each finger's inner face sits this far
+#: from the tool axis when open (the joint's upper limit)
+FINGER_OPEN = 0.045
+#: below this smallest singular value of the TCP Jacobian the inverse is damped (rad/s or m/s
+#: per rad/s: the Jacobian mixes units; UR5e's values are O(0.1 .. 1) away from singularities)
+SINGULAR_EPS = 0.04
+#: the largest damping factor lambda (same units), reached at an exact singularity
+MAX_DAMPING = 0.04
+#: radius of a ``point`` object without a size, m (as backends/pybullet/objects.py)
+POINT_RADIUS = 0.01
+
+
+@dataclass(frozen=True)
+class Capsules:
+    """K capsules of one agent in N configurations.
+
+    ``a``, ``b`` (..., K, 3) world endpoints; ``radius`` (K,) m; ``names`` (K,) link names such
+    as ``"upper_arm"``, ``"wrist_2"``, ``"gripper"``, ``"held:red"``.
+    """
+
+    a: np.ndarray = field(compare=False)
+    b: np.ndarray = field(compare=False)
+    radius: np.ndarray = field(compare=False)
+    names: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        """Position of the capsule called ``name``; KeyError naming the known ones."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"no capsule {name!r} (have {', '.join(self.names)})") from None
+
+    def select(self, keep: np.ndarray | list[int]) -> Capsules:
+        """The capsules at indices ``keep``."""
+        keep = list(np.asarray(keep, dtype=int).ravel())
+        return Capsules(self.a[..., keep, :], self.b[..., keep, :], self.radius[keep],
+                        tuple(self.names[k] for k in keep))
+
+    def concat(self, other: Capsules) -> Capsules:
+        """These capsules followed by ``other``'s (same leading shape)."""
+        return Capsules(np.concatenate([self.a, other.a], axis=-2),
+                        np.concatenate([self.b, other.b], axis=-2),
+                        np.concatenate([self.radius, other.radius]),
+                        self.names + other.names)
+
+
+# --- capsules around primitives ------------------------------------------------------------
+
+def box_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """A capsule containing a box |x| <= h centred at the origin: endpoints (3,), (3,), radius.
+
+    The segment runs along the box's longest axis. With ``c`` the half-diagonal of the cross
+    section and ``L`` the half length, the segment stops ``e = min(L, c/2)`` short of each end
+    face and the radius is ``sqrt(c^2 + e^2)`` (so the end-face corners lie on the capsule).
+    The capsule reaches ``r - e`` past the end faces and ``r - c`` past the cross-section's
+    corners (0.12 c and 0.62 c at e = c/2); a cube becomes its circumscribed sphere.
+    """
+    h = np.asarray(half_extents, dtype=float)
+    axis = int(np.argmax(h))
+    rest = [i for i in range(3) if i != axis]
+    c = float(math.hypot(h[rest[0]], h[rest[1]]))
+    length = float(h[axis])
+    e = min(length, c / 2)
+    end = np.zeros(3)
+    end[axis] = length - e
+    return -end, end, math.hypot(c, e)
+
+
+def cylinder_capsule(radius: float, half_height: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """A capsule containing an upright cylinder (axis z, centred): endpoints (3,), radius.
+
+    Flat cylinders (``half_height < radius``) are treated as their bounding box's capsule would
+    be on the axis: the segment stays on z. The same ``e = min(half_height, radius/2)`` rule as
+    :func:`box_capsule` with ``c = radius``: the capsule reaches 0.12 r past the wall and
+    0.62 r past the rim/bottom.
+    """
+    e = min(half_height, radius / 2)
+    end = np.array([0.0, 0.0, half_height - e])
+    return -end, end, math.hypot(radius, e)
+
+
+def shape_capsule(shape: str, size: tuple[float, ...] | list[float],
+                  what: str = "object") -> tuple[np.ndarray, np.ndarray, float]:
+    """The capsule (object-frame endpoints (3,), (3,), radius) containing an object's shape.
+
+    Shapes and sizes as in the spec and backends/pybullet/objects.py (the object frame is its
+    geometric centre): box [x, y, z] full sizes, cylinder/cup [radius, height], sphere
+    [radius], point [radius] (default ``POINT_RADIUS``). A cup is treated as solid.
+    """
+    need = {"box": 3, "cylinder": 2, "cup": 2, "sphere": 1, "point": 0}
+    if shape not in need:
+        raise GeometryError(f"{what}: shape {shape!r} has no rigid body model "
+                            f"(expected one of {', '.join(need)})")
+    s = [float(v) for v in size]
+    if len(s) < need[shape] or any(v <= 0 for v in s[: need[shape]]):
+        raise GeometryError(f"{what}: a {shape} needs {need[shape]} positive size values, "
+                            f"got {s}")
+    if shape == "box":
+        return box_capsule(np.array(s[:3]) / 2)
+    if shape in ("cylinder", "cup"):
+        return cylinder_capsule(s[0], s[1] / 2)
+    r = s[0] if s else POINT_RADIUS
+    return np.zeros(3), np.zeros(3), r
+
+
+def _gripper_local(opening: float) -> tuple[list[str], np.ndarray, np.ndarray, list[float]]:
+    """Palm and finger capsules in the flange frame (tool along +z): names, a (K,3), b, r.
+
+    URDF: palm box 0.05 x 0.16 x 0.04 centred 0.02 along the flange z; each finger a box
+    0.02 x 0.012 x 0.07 centred at y = +-(opening + 0.006), z = 0.075.
+    """
+    names, aa, bb, rr = [], [], [], []
+    pa, pb_, pr = box_capsule(np.array([0.025, 0.08, 0.02]))
+    centre = np.array([0.0, 0.0, 0.02])
+    names.append("gripper")
+    aa.append(centre + pa)
+    bb.append(centre + pb_)
+    rr.append(pr)
+    fa, fb, fr = box_capsule(np.array([0.01, 0.006, 0.035]))
+    for side, sign in (("finger_left", 1.0), ("finger_right", -1.0)):
+        centre = np.array([0.0, sign * (opening + 0.006), 0.075])
+        names.append(side)
+        aa.append(centre + fa)
+        bb.append(centre + fb)
+        rr.append(fr)
+    return names, np.array(aa), np.array(bb), rr
+
+
+def _transform(frames: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Points ``local`` (K, 3) in frames (N, K, 4, 4) -> world (N, K, 3)."""
+    return np.einsum("nkij,kj->nki", frames[..., :3, :3], local) + frames[..., :3, 3]
+
+
+def _identity_jacobians(n: int, k: int) -> np.ndarray:
+    return np.broadcast_to(np.eye(3), (n, k, 3, 3)).copy()
+
+
+# --- the UR5e --------------------------------------------------------------------------------
+
+#: the arm's capsules: name, (DH frame, local point) of a and of b, radius (m). A link from DH
+#: origin i to DH origin i+1 is URDF link i+1's cylinder; the radius is the larger of that
+#: cylinder's and the joint sphere's at its start, so the capsule contains both.
+_ARM = (
+    ("base", (0, (0.0, 0.0, 0.0)), (0, (0.0, 0.0, 0.08)), 0.075),
+    ("shoulder", (0, (0.0, 0.0, 0.0)), (0, (0.0, 0.0, 0.1625)), 0.06),
+    ("upper_arm", (1, (0.0, 0.0, 0.0)), (2, (0.0, 0.0, 0.0)), 0.0567),
+    ("forearm", (2, (0.0, 0.0, 0.0)), (3, (0.0, 0.0, 0.0)), 0.04725),
+    ("wrist_1", (3, (0.0, 0.0, 0.0)), (4, (0.0, 0.0, 0.0)), 0.042),
+    ("wrist_2", (4, (0.0, 0.0, 0.0)), (5, (0.0, 0.0, 0.0)), 0.042),
+    ("wrist_3", (5, (0.0, 0.0, 0.0)), (6, (0.0, 0.0, 0.0)), 0.0399),
+)
+
+
+class UR5eBody:
+    """Capsules of a UR5e with the parallel gripper, base at ``info.base``.
+
+    Capsules (name: from -> to, radius; all contain the URDF's collision primitives):
+
+    * ``base``: base cylinder r 0.075 h 0.08 -> capsule r 0.075 on its axis (reaches 7.5 cm
+      below the mount and above the cylinder's top);
+    * ``shoulder``: cylinder r 0.06 from the base to the shoulder-lift axis (0.1625 m);
+    * ``upper_arm``, ``forearm``, ``wrist_1``, ``wrist_2``, ``wrist_3``: each DH origin to the
+      next, radius max(link cylinder, joint sphere): 0.0567, 0.04725, 0.042, 0.042, 0.0399;
+    * ``gripper``: the palm box by :func:`box_capsule`; ``finger_left``/``finger_right``: each
+      finger box at the given ``opening`` (default fully open, ``FINGER_OPEN``).
+
+    The URDF is UR's DH chain with no lateral link offsets; the real UR5e's upper arm and
+    forearm sit 0.138 m / 0.131 m beside that line (see docs/collisions.md).
+    """
+
+    articulated = True
+
+    def __init__(self, info: AgentInfo, opening: float = FINGER_OPEN,
+                 tcp_offset: float = TCP_OFFSET):
+        self.name = info.name
+        self.kinematics = UR5eKinematics(info.base, tcp_offset)
+        self.tcp_offset = tcp_offset
+        names = [c[0] for c in _ARM]
+        fa = [c[1][0] for c in _ARM]
+        fb = [c[2][0] for c in _ARM]
+        la = [c[1][1] for c in _ARM]
+        lb = [c[2][1] for c in _ARM]
+        radius = [c[3] for c in _ARM]
+        gnames, ga, gb, gr = _gripper_local(opening)
+        names += gnames
+        fa += [6] * len(gnames)
+        fb += [6] * len(gnames)
+        la += list(ga)
+        lb += list(gb)
+        radius += gr
+        self.names: tuple[str, ...] = tuple(names)
+        self.radius = np.array(radius)
+        self._frame_a = np.array(fa)
+        self._frame_b = np.array(fb)
+        self._local_a = np.array(la, dtype=float)
+        self._local_b = np.array(lb, dtype=float)
+        flange_to_tcp = np.eye(4)
+        flange_to_tcp[2, 3] = tcp_offset
+        self._tcp_to_flange = np.linalg.inv(flange_to_tcp)
+
+    # -- forward --------------------------------------------------------------------------
+
+    def _capsules(self, frames: np.ndarray) -> Capsules:
+        a = _transform(frames[:, self._frame_a], self._local_a)
+        b = _transform(frames[:, self._frame_b], self._local_b)
+        return Capsules(a, b, self.radius, self.names)
+
+    def at_joints(self, q: np.ndarray) -> Capsules:
+        """Capsules for joints q (N, 6) rad: endpoints (N, K, 3); a NaN row of q gives a NaN
+        row of every capsule (the fixed base too, so nothing of it looks valid)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        caps = self._capsules(self.kinematics.joint_frames(q))
+        bad = ~np.all(np.isfinite(q), axis=1)
+        if bad.any():
+            caps.a[bad] = np.nan
+            caps.b[bad] = np.nan
+        return caps
+
+    def tool_poses(self, q: np.ndarray) -> np.ndarray:
+        """World TCP poses (N, 4, 4) for joints q (N, 6)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        flange = self.kinematics.joint_frames(q)[:, 6]
+        t = flange.copy()
+        t[:, :3, 3] += self.tcp_offset * flange[:, :3, 2]
+        return t
+
+    # -- inverse --------------------------------------------------------------------------
+
+    def joints_for(self, positions: np.ndarray, angles: np.ndarray,
+                   seed: np.ndarray) -> np.ndarray:
+        """Joints (N, 6) placing the TCP at ``positions`` (N, 3) with tool ``angles`` (N, 3).
+
+        Closed-form IK; each row's solution is the one nearest the previous row's (row 0 nearest
+        ``seed`` (6,)), as the PyBullet arm plans its knots. An unreachable row is NaN and the
+        chain continues from the last reachable one. The loop over rows is inherent (each row
+        depends on the previous) and costs one C call plus a (<= 8, 6) choice per row.
+        """
+        positions = np.atleast_2d(np.asarray(positions, dtype=float))
+        angles = np.atleast_2d(np.asarray(angles, dtype=float))
+        n = positions.shape[0]
+        world = pose_matrices(positions, tool_rotations(np.broadcast_to(angles, (n, 3))))
+        targets = self.kinematics.base_inv @ world @ self._tcp_to_flange
+        out = np.full((n, 6), np.nan)
+        near = np.asarray(seed, dtype=float).reshape(6)
+        ik = ur_analytic_ik.ur5e.inverse_kinematics
+        for i in range(n):
+            if not np.all(np.isfinite(targets[i])):
+                continue
+            sols = ik(np.ascontiguousarray(targets[i]))
+            if not sols:
+                continue
+            best = nearest_solution(np.array(sols), near)
+            if best is not None:
+                out[i] = best
+                near = best
+        return out
+
+    def at_pose(self, positions: np.ndarray, angles: np.ndarray,
+                seed: np.ndarray | None = None) -> tuple[Capsules, np.ndarray]:
+        """Capsules and joints (N, 6) for TCP poses: :meth:`joints_for` then :meth:`at_joints`.
+
+        ``seed`` None: the home posture turned towards the first position.
+        """
+        positions = np.atleast_2d(np.asarray(positions, dtype=float))
+        if seed is None:
+            seed = self.kinematics.home_seed(positions[0])
+        q = self.joints_for(positions, angles, seed)
+        return self.at_joints(q), q
+
+    # -- derivatives ----------------------------------------------------------------------
+
+    def tool_rate_map(self, q: np.ndarray) -> np.ndarray:
+        """dq/dp (N, 6, 3): joint rates per unit TCP velocity at fixed orientation.
+
+        The first three columns of a damped least-squares inverse of the TCP Jacobian J:
+        ``J^+ = V diag(s_i / (s_i^2 + lambda^2)) U^T`` with ``lambda^2 = 0`` while the smallest
+        singular value ``s_min >= SINGULAR_EPS`` and ``lambda^2 = MAX_DAMPING^2 (1 -
+        (s_min / SINGULAR_EPS)^2)`` below it (Nakamura & Hanafusa's schedule): exact away from
+        singularities, bounded joint rates at them.
+        """
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        jac = self.kinematics.tcp_jacobian(np.nan_to_num(q))
+        u, s, vt = np.linalg.svd(jac)
+        s_min = s[:, -1:]
+        lam2 = np.where(s_min < SINGULAR_EPS,
+                        MAX_DAMPING ** 2 * (1.0 - (s_min / SINGULAR_EPS) ** 2), 0.0)
+        inv_s = s / (s * s + lam2)
+        # J^+ = V diag(inv_s) U^T; only the linear-velocity columns of U^T are needed
+        rate = np.einsum("nji,nj,nkj->nik", vt, inv_s, u[:, :3, :])
+        rate[~np.all(np.isfinite(q), axis=1)] = np.nan
+        return rate
+
+    def endpoint_jacobians(self, q: np.ndarray,
+                           angles: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """d(endpoint)/d(TCP position) at fixed tool orientation: ``(da, db)``, each (N, K, 3, 3).
+
+        ``da[n, k]`` is the 3x3 derivative of capsule k's endpoint a at configuration n. ``q``
+        (N, 6) fixes the orientation already; ``angles`` (N, 3) is accepted for symmetry with
+        :class:`PointBody` and not needed. Tool-attached capsules give the identity (up to the
+        damping near a singularity), the base and shoulder zero.
+        """
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        frames = self.kinematics.joint_frames(np.nan_to_num(q))
+        caps = self._capsules(frames)
+        rate = self.tool_rate_map(q)  # (N, 6, 3)
+        ja = frames_jacobian(frames, caps.a, self._frame_a)  # (N, K, 3, 6)
+        jb = frames_jacobian(frames, caps.b, self._frame_b)
+        return ja @ rate[:, None], jb @ rate[:, None]
+
+
+# --- the floating gripper -----------------------------------------------------------------
+
+class PointBody:
+    """Capsules of a ``kind: point`` agent: the floating gripper (point_gripper.urdf).
+
+    The gripper's base link frame is the flange, ``TCP_OFFSET`` behind the TCP along the tool
+    axis; palm and fingers as in :class:`UR5eBody`. Everything is rigid with the TCP, so every
+    endpoint Jacobian wrt the TCP position is the identity.
+    """
+
+    articulated = False
+
+    def __init__(self, info: AgentInfo, opening: float = FINGER_OPEN,
+                 tcp_offset: float = TCP_OFFSET):
+        self.name = info.name
+        self.tcp_offset = tcp_offset
+        names, la, lb, radius = _gripper_local(opening)
+        self.names: tuple[str, ...] = tuple(names)
+        self.radius = np.array(radius)
+        # into the TCP frame: the flange sits tcp_offset back along the tool z
+        shift = np.array([0.0, 0.0, -tcp_offset])
+        self._local_a = la + shift
+        self._local_b = lb + shift
+
+    def tool_poses(self, positions: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """World TCP poses (N, 4, 4) for positions (N, 3) and angles (N, 3)."""
+        positions = np.atleast_2d(np.asarray(positions, dtype=float))
+        angles = np.broadcast_to(np.atleast_2d(np.asarray(angles, dtype=float)),
+                                 positions.shape)
+        return pose_matrices(positions, tool_rotations(angles))
+
+    def at_pose(self, positions: np.ndarray, angles: np.ndarray,
+                seed: np.ndarray | None = None) -> tuple[Capsules, None]:
+        """Capsules (endpoints (N, K, 3)) for TCP poses; no joints (second value None)."""
+        tool = self.tool_poses(positions, angles)
+        k = len(self.names)
+        frames = np.broadcast_to(tool[:, None], (tool.shape[0], k, 4, 4))
+        return Capsules(_transform(frames, self._local_a), _transform(frames, self._local_b),
+                        self.radius, self.names), None
+
+    def endpoint_jacobians(self, positions: np.ndarray,
+                           angles: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Identity blocks ``(da, db)`` (N, K, 3, 3): the gripper translates with its TCP."""
+        n = np.atleast_2d(np.asarray(positions, dtype=float)).shape[0]
+        eye = _identity_jacobians(n, len(self.names))
+        return eye, eye.copy()
+
+
+Body = UR5eBody | PointBody
+
+
+def make_body(info: AgentInfo, opening: float = FINGER_OPEN) -> Body:
+    """The body model for ``info.kind`` (``ur5e`` or ``point``)."""
+    if info.kind == "ur5e":
+        return UR5eBody(info, opening)
+    if info.kind == "point":
+        return PointBody(info, opening)
+    raise GeometryError(f"agent {info.name!r}: kind {info.kind!r} has no body model "
+                        f"(expected 'ur5e' or 'point')")
+
+
+# --- held objects -----------------------------------------------------------------------------
+
+def with_held(capsules: Capsules, tool_pose: np.ndarray, shape: str,
+              size: tuple[float, ...] | list[float], pose_in_tool: np.ndarray,
+              name: str = "object") -> Capsules:
+    """``capsules`` plus one capsule ``held:<name>`` for an object held in the tool.
+
+    ``tool_pose`` (N, 4, 4) (or (4, 4)) world TCP poses matching the capsules' N;
+    ``pose_in_tool`` (4, 4) the object centre's pose in the TCP frame, fixed at the grasp.
+    The object's capsule comes from :func:`shape_capsule` (a cup or cylinder: along its axis;
+    a box: along its longest axis, radius covering the cross-section; a sphere exactly). Its
+    endpoints are rigid with the tool, so their Jacobian wrt the TCP position at fixed
+    orientation is the identity (:func:`held_jacobians`).
+    """
+    la, lb, r = shape_capsule(shape, size, f"held object {name!r}")
+    tool = np.asarray(tool_pose, dtype=float)
+    if tool.ndim == 2:
+        tool = np.broadcast_to(tool, capsules.a.shape[:-2] + (4, 4))
+    obj = tool @ np.asarray(pose_in_tool, dtype=float)
+    a = np.einsum("...ij,j->...i", obj[..., :3, :3], la) + obj[..., :3, 3]
+    b = np.einsum("...ij,j->...i", obj[..., :3, :3], lb) + obj[..., :3, 3]
+    extra = Capsules(a[..., None, :], b[..., None, :], np.array([r]), (f"held:{name}",))
+    return capsules.concat(extra)
+
+
+def with_held_object(capsules: Capsules, tool_pose: np.ndarray, info: ObjectInfo,
+                     pose_in_tool: np.ndarray) -> Capsules:
+    """:func:`with_held` for a spec object (its ``shape``, ``size`` and ``name``)."""
+    return with_held(capsules, tool_pose, info.shape, info.size, pose_in_tool, info.name)
+
+
+def held_jacobians(da: np.ndarray, db: np.ndarray,
+                   count: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Endpoint Jacobians (N, K, 3, 3) extended by ``count`` tool-rigid capsules (identity)."""
+    eye = _identity_jacobians(da.shape[0], count)
+    return np.concatenate([da, eye], axis=1), np.concatenate([db, eye], axis=1)
+
+
+def grasp_pose_in_tool(tool_pose: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
+    """The object's pose (4, 4) in the tool frame from world poses (4, 4) at the grasp."""
+    return np.linalg.inv(np.asarray(tool_pose, dtype=float)) @ np.asarray(object_pose,
+                                                                          dtype=float)

@@ -1,0 +1,238 @@
+"""UR5e kinematics and tool-orientation conventions, shared by every backend and the body model.
+
+Forward and inverse kinematics are UR's closed form (the ``ur_analytic_ik`` package, standard
+DH frames). The shipped URDF (``gocmpc/data/ur5e/ur5e.urdf``) uses the same DH frames, so the
+URDF's ``flange`` link equals :func:`ur_analytic_ik.ur5e.forward_kinematics`.
+:func:`joint_frames` and :func:`tcp_jacobian` are the same chain in NumPy, vectorised over many
+configurations (``ur_analytic_ik`` takes one configuration per call).
+
+DH convention (UR's): ``T_i = Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``, frame 0 the base, frame 6
+the flange. The URDF link ``i`` (shoulder = 1 ... wrist_3 = 6) is ``F_{i-1} Rz(q_i)``: its
+origin is DH frame ``i-1``'s origin.
+
+Tool orientation convention (every agent kind): the *neutral* tool frame points the tool z
+axis straight down with the tool x axis along world x, ``NEUTRAL = diag(1, -1, -1)``. A
+commanded or measured ``angles`` triple (roll, pitch, yaw) is a rotation *in the world frame*
+applied to the neutral frame: ``R_tool = rotation_matrix(angles) @ NEUTRAL``. So yaw turns the
+gripper about the vertical, roll tilts it about world x (pouring), whatever the arm's base yaw.
+The gripper's fingers close along the tool y axis (world -y at neutral).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import ur_analytic_ik
+
+from gocmpc.ir.scene import rotation_matrix
+
+#: neutral tool rotation in the world: tool z down, tool x along world x
+NEUTRAL = np.diag([1.0, -1.0, -1.0])
+#: flange -> tool centre point (between the finger tips), m along the flange z axis
+TCP_OFFSET = 0.09
+#: joint position limits, rad (the elbow is kept within +-pi, as in UR's own descriptions)
+JOINT_LOWER = np.array([-2 * math.pi, -2 * math.pi, -math.pi, -2 * math.pi, -2 * math.pi,
+                        -2 * math.pi])
+JOINT_UPPER = -JOINT_LOWER
+#: joint speed limit, rad/s (UR5e: 180 deg/s on every joint)
+JOINT_SPEED = math.pi
+#: a home posture: elbow up, wrist down, used to seed the first IK solution
+HOME = np.array([0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0])
+#: UR5e DH parameters (m, rad), UR's published values; ur_analytic_ik uses the same
+DH_D = np.array([0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996])
+DH_A = np.array([0.0, -0.425, -0.3922, 0.0, 0.0, 0.0])
+DH_ALPHA = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
+
+
+def tool_rotation(angles: np.ndarray) -> np.ndarray:
+    """World rotation (3, 3) of the tool for ``angles`` rpy (3,) relative to neutral."""
+    return rotation_matrix(np.asarray(angles, dtype=float)) @ NEUTRAL
+
+
+def matrix_to_rpy(r: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`gocmpc.ir.scene.rotation_matrix` (R = Rz Ry Rx): rpy (3,)."""
+    pitch = math.asin(max(-1.0, min(1.0, -float(r[2, 0]))))
+    if abs(math.cos(pitch)) > 1e-9:
+        roll = math.atan2(r[2, 1], r[2, 2])
+        yaw = math.atan2(r[1, 0], r[0, 0])
+    else:  # gimbal lock: put everything into yaw
+        roll = 0.0
+        yaw = math.atan2(-r[0, 1], r[1, 1])
+    return np.array([roll, pitch, yaw])
+
+
+def relative_angles(r_tool: np.ndarray) -> np.ndarray:
+    """The ``angles`` rpy (3,) of a world tool rotation (3, 3), relative to neutral."""
+    return matrix_to_rpy(r_tool @ NEUTRAL.T)
+
+
+def rotation_matrices(rpy: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`gocmpc.ir.scene.rotation_matrix`: rpy (..., 3) -> (..., 3, 3)."""
+    rpy = np.asarray(rpy, dtype=float)
+    cr, cp, cy = (np.cos(rpy[..., i]) for i in range(3))
+    sr, sp, sy = (np.sin(rpy[..., i]) for i in range(3))
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
+        np.stack([-sp, cp * sr, cp * cr], axis=-1),
+    ], axis=-2)
+
+
+def tool_rotations(angles: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`tool_rotation`: angles rpy (..., 3) -> world tool rotations (..., 3, 3)."""
+    return rotation_matrices(angles) @ NEUTRAL
+
+
+def pose_matrices(positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`pose_matrix`: positions (..., 3), rotations (..., 3, 3) -> (..., 4, 4)."""
+    positions = np.asarray(positions, dtype=float)
+    rotations = np.asarray(rotations, dtype=float)
+    shape = np.broadcast_shapes(positions.shape[:-1], rotations.shape[:-2])
+    t = np.zeros(shape + (4, 4))
+    t[..., :3, :3] = rotations
+    t[..., :3, 3] = positions
+    t[..., 3, 3] = 1.0
+    return t
+
+
+def joint_frames(q: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
+    """World transforms of DH frames 0..6 for joints q (N, 6): returns (N, 7, 4, 4).
+
+    Frame 0 is ``base`` (4, 4) (identity if None), frame k the frame after joint k, frame 6 the
+    flange. The loop runs over the 6 joints, each step vectorised over the N configurations.
+    """
+    q = np.asarray(q, dtype=float)
+    n = q.shape[0]
+    out = np.empty((n, 7, 4, 4))
+    out[:, 0] = np.eye(4) if base is None else np.asarray(base, dtype=float)
+    ct, st = np.cos(q), np.sin(q)
+    ca, sa = np.cos(DH_ALPHA), np.sin(DH_ALPHA)
+    local = np.zeros((n, 6, 4, 4))
+    local[..., 0, 0] = ct
+    local[..., 0, 1] = -st * ca
+    local[..., 0, 2] = st * sa
+    local[..., 0, 3] = DH_A * ct
+    local[..., 1, 0] = st
+    local[..., 1, 1] = ct * ca
+    local[..., 1, 2] = -ct * sa
+    local[..., 1, 3] = DH_A * st
+    local[..., 2, 1] = sa
+    local[..., 2, 2] = ca
+    local[..., 2, 3] = DH_D
+    local[..., 3, 3] = 1.0
+    for k in range(6):
+        out[:, k + 1] = out[:, k] @ local[:, k]
+    return out
+
+
+def frames_jacobian(frames: np.ndarray, points: np.ndarray, links: np.ndarray) -> np.ndarray:
+    """Linear Jacobians (N, K, 3, 6) of world points (N, K, 3) wrt the joints.
+
+    ``frames`` (N, 7, 4, 4) from :func:`joint_frames`; point k is rigidly attached to DH frame
+    ``links[k]`` (K,) (0 = base ... 6 = flange), so joint i (1-based) moves it iff
+    ``i <= links[k]``, with column ``z_{i-1} x (p - o_{i-1})``.
+    """
+    z = frames[:, :6, :3, 2]  # (N, 6, 3): joint i turns about z of frame i-1
+    o = frames[:, :6, :3, 3]
+    lever = points[:, :, None, :] - o[:, None, :, :]  # (N, K, 6, 3)
+    cols = np.cross(np.broadcast_to(z[:, None], lever.shape), lever)
+    moves = np.arange(1, 7)[None, :] <= np.asarray(links)[:, None]  # (K, 6)
+    cols = cols * moves[None, :, :, None]
+    return np.swapaxes(cols, -1, -2)
+
+
+def tcp_jacobian(q: np.ndarray, base: np.ndarray | None = None,
+                 tcp_offset: float = TCP_OFFSET) -> np.ndarray:
+    """Geometric Jacobian (N, 6, 6) of the TCP for joints q (N, 6).
+
+    Rows: [linear velocity of the TCP; angular velocity], both in the world frame (the base's
+    frame if ``base`` is None); columns: joint rates.
+    """
+    frames = joint_frames(q, base)
+    flange = frames[:, 6]
+    tcp = flange[:, :3, 3] + tcp_offset * flange[:, :3, 2]
+    jac = np.empty((q.shape[0], 6, 6))
+    jac[:, :3] = frames_jacobian(frames, tcp[:, None, :], np.array([6]))[:, 0]
+    jac[:, 3:] = np.swapaxes(frames[:, :6, :3, 2], -1, -2)
+    return jac
+
+
+def nearest_solution(solutions: np.ndarray, near: np.ndarray) -> np.ndarray | None:
+    """Of joint solutions (S, 6) for one pose, the one nearest ``near`` (6,), or None.
+
+    Each joint is unwrapped by 2*pi towards ``near`` (the same pose is reached with any joint
+    shifted by 2*pi), then folded back into the joint limits; solutions with a NaN or outside
+    the limits are dropped; the cost is the largest single-joint change.
+    """
+    s = np.asarray(solutions, dtype=float).reshape(-1, 6)
+    if s.shape[0] == 0:
+        return None
+    s = s + 2 * math.pi * np.round((near - s) / (2 * math.pi))
+    s = np.where(s < JOINT_LOWER, s + 2 * math.pi, s)
+    s = np.where(s > JOINT_UPPER, s - 2 * math.pi, s)
+    ok = np.all(np.isfinite(s), axis=1) & np.all((s >= JOINT_LOWER) & (s <= JOINT_UPPER), axis=1)
+    if not ok.any():
+        return None
+    cost = np.where(ok, np.max(np.abs(s - near), axis=1), np.inf)
+    return s[int(np.argmin(cost))]
+
+
+def pose_matrix(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """Homogeneous (4, 4) transform from a position (3,) and a rotation (3, 3)."""
+    t = np.eye(4)
+    t[:3, :3] = rotation
+    t[:3, 3] = position
+    return t
+
+
+class UR5eKinematics:
+    """Closed-form FK/IK of one UR5e whose DH base frame sits at ``base`` [x,y,z,r,p,y] (6,)."""
+
+    def __init__(self, base: tuple[float, ...] | np.ndarray, tcp_offset: float = TCP_OFFSET):
+        b = np.zeros(6)
+        b[: len(base)] = np.asarray(base, dtype=float)
+        self.base = pose_matrix(b[:3], rotation_matrix(b[3:]))
+        self.base_inv = np.linalg.inv(self.base)
+        self.flange_to_tcp = np.eye(4)
+        self.flange_to_tcp[2, 3] = tcp_offset
+        self.tcp_to_flange = np.linalg.inv(self.flange_to_tcp)
+
+    def flange(self, q: np.ndarray) -> np.ndarray:
+        """World pose (4, 4) of the flange for joints ``q`` (6,)."""
+        return self.base @ ur_analytic_ik.ur5e.forward_kinematics(*(float(v) for v in q))
+
+    def tcp(self, q: np.ndarray) -> np.ndarray:
+        """World pose (4, 4) of the tool centre point for joints ``q`` (6,)."""
+        return self.flange(q) @ self.flange_to_tcp
+
+    def solutions(self, position: np.ndarray, rotation: np.ndarray) -> list[np.ndarray]:
+        """Every closed-form joint solution (6,) placing the TCP at a world pose (<= 8)."""
+        target = self.base_inv @ pose_matrix(position, rotation) @ self.tcp_to_flange
+        return [np.asarray(s, dtype=float)
+                for s in ur_analytic_ik.ur5e.inverse_kinematics(np.ascontiguousarray(target))]
+
+    def inverse(self, position: np.ndarray, rotation: np.ndarray,
+                near: np.ndarray) -> np.ndarray | None:
+        """The solution closest to ``near`` (6,), each joint unwrapped by 2*pi towards it.
+
+        Returns None if the pose is out of reach or no solution respects the joint limits.
+        """
+        return nearest_solution(np.array(self.solutions(position, rotation)).reshape(-1, 6),
+                                np.asarray(near, dtype=float))
+
+    def joint_frames(self, q: np.ndarray) -> np.ndarray:
+        """World transforms (N, 7, 4, 4) of DH frames 0..6 for joints q (N, 6)."""
+        return joint_frames(q, self.base)
+
+    def tcp_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """World geometric Jacobian (N, 6, 6) of this arm's TCP, see :func:`tcp_jacobian`."""
+        return tcp_jacobian(q, self.base, self.flange_to_tcp[2, 3])
+
+    def home_seed(self, position: np.ndarray) -> np.ndarray:
+        """A home posture (6,) with the shoulder turned towards a world ``position`` (3,)."""
+        local = self.base_inv @ np.append(np.asarray(position, dtype=float), 1.0)
+        seed = HOME.copy()
+        # at q1 = 0 the DH arm stretches along the base's -x axis
+        seed[0] = math.atan2(-local[1], -local[0])
+        return seed

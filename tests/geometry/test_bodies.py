@@ -1,0 +1,320 @@
+"""The capsule body model: contains the URDF's collision primitives (placed by PyBullet),
+Jacobians match finite differences of IK + FK, held objects move with the tool."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from gocmpc.geometry.bodies import (
+    FINGER_OPEN,
+    GeometryError,
+    PointBody,
+    UR5eBody,
+    grasp_pose_in_tool,
+    held_jacobians,
+    make_body,
+    shape_capsule,
+    with_held,
+)
+from gocmpc.geometry.distance import segment_closest
+from gocmpc.geometry.ur5e import pose_matrix, relative_angles, tool_rotation
+from gocmpc.ir.scene import AgentInfo, rotation_matrix
+
+BASE = (0.1, -0.45, 0.0, 0.0, 0.0, 0.6)
+ARM_INFO = AgentInfo("left", "ur5e", BASE, "pose", (0.4, -0.1, 0.2), 0.5, 1.0, 0.85)
+POINT_INFO = AgentInfo("p", "point", (0.0, 0.0, 0.0), "pose", (0.0, 0.0, 0.3), 0.5, 1.0, 1.0)
+ARM = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+#: which capsule must contain each URDF link's collision primitives
+LINK_CAPSULE = {"base_link": "base", "shoulder_link": "shoulder", "upper_arm_link": "upper_arm",
+                "forearm_link": "forearm", "wrist_1_link": "wrist_1",
+                "wrist_2_link": "wrist_2", "wrist_3_link": "wrist_3",
+                "gripper_palm": "gripper", "finger_left_link": "finger_left",
+                "finger_right_link": "finger_right"}
+
+
+def _urdf_primitives(name: str) -> dict[str, list[tuple[str, np.ndarray, np.ndarray]]]:
+    """Collision primitives per link of a shipped URDF: (kind, dims, link-frame pose (4, 4))."""
+    path = resources.files("gocmpc") / "data" / "ur5e" / name
+    root = ET.fromstring(path.read_text())
+    out: dict[str, list] = {}
+    for link in root.iter("link"):
+        for col in link.iter("collision"):
+            org = col.find("origin")
+            xyz = np.array([float(v) for v in org.get("xyz").split()])
+            rpy = np.array([float(v) for v in org.get("rpy").split()])
+            geo = col.find("geometry")[0]
+            if geo.tag == "cylinder":
+                dims = np.array([float(geo.get("radius")), float(geo.get("length"))])
+            elif geo.tag == "sphere":
+                dims = np.array([float(geo.get("radius"))])
+            else:
+                dims = np.array([float(v) for v in geo.get("size").split()])
+            out.setdefault(link.get("name"), []).append(
+                (geo.tag, dims, pose_matrix(xyz, rotation_matrix(rpy))))
+    return out
+
+
+def _surface_points(kind: str, dims: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Points (M, 3) on the surface of a primitive in its own frame, corners and rims included."""
+    if kind == "sphere":
+        v = rng.normal(size=(400, 3))
+        return dims[0] * v / np.linalg.norm(v, axis=1, keepdims=True)
+    if kind == "cylinder":
+        r, length = dims
+        ang = rng.uniform(0, 2 * np.pi, 400)
+        z = np.concatenate([rng.uniform(-length / 2, length / 2, 200),
+                            np.full(100, length / 2), np.full(100, -length / 2)])
+        return np.stack([r * np.cos(ang), r * np.sin(ang), z], axis=1)
+    h = dims / 2
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+    pts = rng.uniform(-h, h, (400, 3))
+    face = rng.integers(0, 3, 400)
+    pts[np.arange(400), face] = h[face] * rng.choice([-1, 1], 400)
+    return np.vstack([corners, pts])
+
+
+def _inside(points: np.ndarray, a: np.ndarray, b: np.ndarray, r: float) -> np.ndarray:
+    d = segment_closest(points, points, a, b).distance
+    return d <= r + 1e-6  # PyBullet works in float32
+
+
+@pytest.fixture(scope="module")
+def bullet():
+    pybullet = pytest.importorskip("pybullet")
+    client = pybullet.connect(pybullet.DIRECT)
+    yield pybullet, client
+    pybullet.disconnect(client)
+
+
+def _load(pybullet, client, name: str, pos, orn) -> tuple[int, dict[str, int], dict[str, int]]:
+    path = str(resources.files("gocmpc") / "data" / "ur5e" / name)
+    body = pybullet.loadURDF(path, pos, orn, useFixedBase=True, physicsClientId=client)
+    n = pybullet.getNumJoints(body, physicsClientId=client)
+    info = [pybullet.getJointInfo(body, j, physicsClientId=client) for j in range(n)]
+    return body, {i[1].decode(): i[0] for i in info}, {i[12].decode(): i[0] for i in info}
+
+
+def _link_pose(pybullet, client, body: int, index: int) -> np.ndarray:
+    if index < 0:
+        # PyBullet reports the base's inertial frame: undo the URDF's inertial origin
+        pos, orn = pybullet.getBasePositionAndOrientation(body, physicsClientId=client)
+        dyn = pybullet.getDynamicsInfo(body, -1, physicsClientId=client)
+        inv_pos, inv_orn = pybullet.invertTransform(dyn[3], dyn[4])
+        pos, orn = pybullet.multiplyTransforms(pos, orn, inv_pos, inv_orn)
+    else:
+        st = pybullet.getLinkState(body, index, computeForwardKinematics=True,
+                                   physicsClientId=client)
+        pos, orn = st[4], st[5]
+    rot = np.array(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)
+    return pose_matrix(np.array(pos), rot)
+
+
+def test_ur5e_capsules_contain_urdf_collision_primitives(bullet):
+    pybullet, client = bullet
+    body, joints, links = _load(pybullet, client, "ur5e.urdf", BASE[:3],
+                                pybullet.getQuaternionFromEuler(BASE[3:]))
+    rng = np.random.default_rng(0)
+    prims = _urdf_primitives("ur5e.urdf")
+    assert set(prims) == set(LINK_CAPSULE)
+    for opening in (FINGER_OPEN, 0.02, 0.0):
+        model = UR5eBody(ARM_INFO, opening=opening)
+        for _ in range(6):
+            q = rng.uniform(-np.pi, np.pi, 6)
+            for name, v in zip(ARM, q, strict=True):
+                pybullet.resetJointState(body, joints[name], float(v), physicsClientId=client)
+            for finger in ("finger_left", "finger_right"):
+                pybullet.resetJointState(body, joints[finger], opening, physicsClientId=client)
+            caps = model.at_joints(q[None])
+            for link, shapes in prims.items():
+                frame = _link_pose(pybullet, client, body, links.get(link, -1))
+                k = caps.index(LINK_CAPSULE[link])
+                for kind, dims, local in shapes:
+                    pts = _surface_points(kind, dims, rng)
+                    world = (frame @ local @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
+                    inside = _inside(world, caps.a[0, k], caps.b[0, k], caps.radius[k])
+                    assert inside.all(), f"{link} {kind} sticks out of capsule {caps.names[k]}"
+
+
+def test_capsules_are_not_needlessly_fat():
+    # each capsule's radius is within 40 % of the largest primitive half-thickness it covers
+    model = UR5eBody(ARM_INFO)
+    r = dict(zip(model.names, model.radius, strict=True))
+    assert r["upper_arm"] == pytest.approx(0.0567)
+    assert r["wrist_3"] == pytest.approx(0.0399)
+    assert r["gripper"] < 1.2 * np.hypot(0.025, 0.02)
+    assert r["finger_left"] < 1.2 * np.hypot(0.01, 0.006)
+
+
+def test_point_body_contains_point_gripper_primitives(bullet):
+    pybullet, client = bullet
+    pos = np.array([0.3, 0.1, 0.25])
+    angles = np.array([0.4, -0.2, 1.1])
+    rot = tool_rotation(angles)
+    flange = pos - 0.09 * rot[:, 2]
+    quat = pybullet.getQuaternionFromMatrix(rot.flatten().tolist()) if hasattr(
+        pybullet, "getQuaternionFromMatrix") else _quat(rot)
+    body, joints, links = _load(pybullet, client, "point_gripper.urdf", flange.tolist(), quat)
+    for finger in ("finger_left", "finger_right"):
+        pybullet.resetJointState(body, joints[finger], FINGER_OPEN, physicsClientId=client)
+    caps, q = PointBody(POINT_INFO).at_pose(pos[None], angles[None])
+    assert q is None
+    rng = np.random.default_rng(1)
+    for link, shapes in _urdf_primitives("point_gripper.urdf").items():
+        frame = _link_pose(pybullet, client, body, links.get(link, -1))
+        k = caps.index(LINK_CAPSULE[link])
+        for kind, dims, local in shapes:
+            pts = _surface_points(kind, dims, rng)
+            world = (frame @ local @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
+            assert _inside(world, caps.a[0, k], caps.b[0, k], caps.radius[k]).all(), link
+
+
+def _quat(r: np.ndarray) -> tuple[float, float, float, float]:
+    """Rotation matrix -> quaternion (x, y, z, w) (trace >= 0 branch suffices for the test)."""
+    w = np.sqrt(max(1e-12, 1 + np.trace(r))) / 2
+    return ((r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w),
+            (r[1, 0] - r[0, 1]) / (4 * w), w)
+
+
+def test_point_body_matches_arm_gripper_at_same_tcp():
+    arm = UR5eBody(ARM_INFO)
+    rng = np.random.default_rng(2)
+    q = rng.uniform(-2, 2, (5, 6))
+    tool = arm.tool_poses(q)
+    arm_caps = arm.at_joints(q)
+    angles = np.array([relative_angles(t[:3, :3]) for t in tool])
+    point_caps, _ = PointBody(POINT_INFO).at_pose(tool[:, :3, 3], angles)
+    for name in ("gripper", "finger_left", "finger_right"):
+        i, j = arm_caps.index(name), point_caps.index(name)
+        np.testing.assert_allclose(point_caps.a[:, j], arm_caps.a[:, i], atol=1e-12)
+        np.testing.assert_allclose(point_caps.b[:, j], arm_caps.b[:, i], atol=1e-12)
+
+
+def _reachable_path(body: UR5eBody, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    positions = np.array([0.45, -0.15, 0.25]) + np.linspace(0, 1, n)[:, None] * [0.1, 0.2, -0.1]
+    angles = np.zeros((n, 3)) + np.linspace(0, 1, n)[:, None] * [0.6, 0.0, 0.4]
+    seed = body.kinematics.home_seed(positions[0])
+    return positions, angles, body.joints_for(positions, angles, seed)
+
+
+def test_joints_for_reaches_the_poses_and_chains_nearest():
+    body = UR5eBody(ARM_INFO)
+    positions, angles, q = _reachable_path(body, 10)
+    assert np.all(np.isfinite(q))
+    tool = body.tool_poses(q)
+    np.testing.assert_allclose(tool[:, :3, 3], positions, atol=1e-9)
+    for i in range(10):
+        np.testing.assert_allclose(tool[i, :3, :3], tool_rotation(angles[i]), atol=1e-9)
+    # the same as the PyBullet arm's planner: each knot nearest the previous one
+    near = body.kinematics.home_seed(positions[0])
+    for i in range(10):
+        want = body.kinematics.inverse(positions[i], tool_rotation(angles[i]), near)
+        np.testing.assert_allclose(q[i], want, atol=1e-12)
+        near = want
+    assert np.max(np.abs(np.diff(q, axis=0))) < 0.3
+
+
+def test_joints_for_marks_unreachable_rows_nan_and_continues():
+    body = UR5eBody(ARM_INFO)
+    positions = np.array([[0.45, -0.15, 0.25], [5.0, 0.0, 0.2], [0.46, -0.14, 0.25]])
+    q = body.joints_for(positions, np.zeros((3, 3)), body.kinematics.home_seed(positions[0]))
+    assert np.all(np.isfinite(q[0])) and np.all(np.isnan(q[1])) and np.all(np.isfinite(q[2]))
+    assert np.max(np.abs(q[2] - q[0])) < 0.1
+    caps = body.at_joints(q)
+    assert np.all(np.isnan(caps.a[1])) and np.all(np.isfinite(caps.a[[0, 2]]))
+    da, db = body.endpoint_jacobians(q, np.zeros((3, 3)))
+    assert np.all(np.isnan(da[1])) and np.all(np.isfinite(da[[0, 2]]))
+
+
+def test_endpoint_jacobians_match_finite_differences_of_ik_and_fk():
+    body = UR5eBody(ARM_INFO)
+    positions, angles, q = _reachable_path(body, 6)
+    da, db = body.endpoint_jacobians(q, angles)
+    k = len(body.names)
+    assert da.shape == (6, k, 3, 3)
+    eps = 1e-6
+    for axis in range(3):
+        step = np.zeros(3)
+        step[axis] = eps
+        plus = body.at_joints(np.array([body.joints_for(positions[i:i + 1] + step,
+                                                        angles[i:i + 1], q[i])[0]
+                                        for i in range(6)]))
+        minus = body.at_joints(np.array([body.joints_for(positions[i:i + 1] - step,
+                                                         angles[i:i + 1], q[i])[0]
+                                         for i in range(6)]))
+        np.testing.assert_allclose(da[..., axis], (plus.a - minus.a) / (2 * eps), atol=1e-6)
+        np.testing.assert_allclose(db[..., axis], (plus.b - minus.b) / (2 * eps), atol=1e-6)
+    # tool-rigid capsules translate with the TCP; the fixed base does not move
+    g = body.names.index("gripper")
+    np.testing.assert_allclose(da[:, g], np.broadcast_to(np.eye(3), (6, 3, 3)), atol=1e-9)
+    np.testing.assert_allclose(da[:, body.names.index("base")], 0.0, atol=1e-12)
+    # the elbow moves with the TCP
+    assert np.abs(db[:, body.names.index("upper_arm")]).max() > 0.3
+
+
+def test_endpoint_jacobians_stay_bounded_at_a_singularity():
+    body = UR5eBody(ARM_INFO)
+    # wrist singularity: q5 = 0 aligns the wrist_1 and wrist_3 axes
+    q = np.array([[0.3, -1.2, 1.4, -1.5, 0.0, 0.2]])
+    da, db = body.endpoint_jacobians(q)
+    assert np.all(np.isfinite(da)) and np.abs(da).max() < 50
+    rate = body.tool_rate_map(q)
+    assert np.abs(rate).max() <= 1.0 / 0.04 + 1e-9  # at most s / (s^2 + lambda^2) <= 1/(2 lambda)
+
+
+def test_held_object_moves_with_the_tool():
+    body = UR5eBody(ARM_INFO)
+    positions, angles, q = _reachable_path(body, 5)
+    tool = body.tool_poses(q)
+    # a cup grasped with its axis along the tool's -z, 3 cm below the TCP
+    obj0 = tool[0] @ pose_matrix(np.array([0.0, 0.0, 0.03]), np.diag([1.0, -1.0, -1.0]))
+    in_tool = grasp_pose_in_tool(tool[0], obj0)
+    caps = with_held(body.at_joints(q), tool, "cup", (0.04, 0.1), in_tool, "cup1")
+    k = caps.index("held:cup1")
+    assert len(caps) == len(body.names) + 1
+    la, lb, r = shape_capsule("cup", (0.04, 0.1))
+    assert caps.radius[k] == pytest.approx(r)
+    for i in range(5):
+        obj = tool[i] @ in_tool
+        np.testing.assert_allclose(caps.a[i, k], obj[:3, :3] @ la + obj[:3, 3], atol=1e-12)
+        np.testing.assert_allclose(caps.b[i, k], obj[:3, :3] @ lb + obj[:3, 3], atol=1e-12)
+        # the capsule's axis is the cup's axis, which stays parallel to the tool's z
+        axis = caps.b[i, k] - caps.a[i, k]
+        assert abs(abs(axis @ tool[i, :3, 2]) - np.linalg.norm(axis)) < 1e-9
+    # moving the tool by d moves the held capsule by d (orientation held)
+    moved = tool.copy()
+    moved[:, :3, 3] += [0.01, -0.02, 0.03]
+    caps2 = with_held(body.at_joints(q), moved, "cup", (0.04, 0.1), in_tool, "cup1")
+    np.testing.assert_allclose(caps2.a[:, k] - caps.a[:, k],
+                               np.broadcast_to([0.01, -0.02, 0.03], (5, 3)), atol=1e-12)
+    da, db = held_jacobians(*body.endpoint_jacobians(q, angles))
+    np.testing.assert_allclose(da[:, -1], np.broadcast_to(np.eye(3), (5, 3, 3)))
+
+
+def test_held_capsules_contain_their_shapes():
+    rng = np.random.default_rng(3)
+    for shape, size, kind, dims in (("box", (0.05, 0.05, 0.05), "box", np.array([0.05] * 3)),
+                                    ("box", (0.2, 0.04, 0.03), "box", np.array([0.2, 0.04, 0.03])),
+                                    ("cup", (0.04, 0.1), "cylinder", np.array([0.04, 0.1])),
+                                    ("cylinder", (0.05, 0.02), "cylinder", np.array([0.05, 0.02])),
+                                    ("sphere", (0.03,), "sphere", np.array([0.03]))):
+        a, b, r = shape_capsule(shape, size)
+        pts = _surface_points(kind, dims, rng)
+        assert _inside(pts, a, b, r).all(), shape
+        # and not much bigger: its farthest reach is under 1.25x the shape's half diagonal
+        reach = max(np.linalg.norm(a), np.linalg.norm(b)) + r
+        assert reach <= 1.25 * np.linalg.norm(pts, axis=1).max(), shape
+
+
+def test_bad_kinds_and_shapes_are_named():
+    with pytest.raises(GeometryError, match="kind 'crane'"):
+        make_body(AgentInfo("c", "crane", (0,) * 6, "xyz", (0, 0, 0), 1, 1, 1))
+    with pytest.raises(GeometryError, match="cloth"):
+        shape_capsule("cloth", (0.1, 0.1))
+    with pytest.raises(GeometryError, match="positive"):
+        shape_capsule("box", (0.1, 0.0, 0.1))
+    assert isinstance(make_body(ARM_INFO), UR5eBody)
+    assert isinstance(make_body(POINT_INFO), PointBody)
