@@ -14,7 +14,8 @@ Each call to :meth:`Controller.step` takes one :class:`Observation` and:
 4. **progresses** - an agent whose next node is less than ``tau`` s away and whose constraints
    hold within ``epsilon`` on the observation is ready; a node completes when all its agents
    are ready, and its grasp/release effects are commanded;
-5. **tracks** the splines over a short horizon with a QP (limits, separation, reach).
+5. **tracks** the splines over a short horizon with a QP (limits, separation, reach, and
+   whole-body collision rows: :mod:`gocmpc.problem.collision`).
 
 A failed solve never reaches the robot as NaN: the controller keeps the last feasible plan
 (re-timed from now) or brakes, and reports the failure as an event.
@@ -40,7 +41,16 @@ from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
 from gocmpc.mpc.assignment import AssignmentProblem, candidates, score
 from gocmpc.mpc.interface import AgentCommand, Observation
+from gocmpc.problem.collision import (
+    BodySamples,
+    Clearance,
+    CollisionModel,
+    CollisionSettings,
+    object_capsule,
+    object_pose,
+)
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
+from gocmpc.problem.waypoints import CUTS
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingSettings, TimingSolver
@@ -54,6 +64,8 @@ COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
+YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
+YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
 
 
 @dataclass(frozen=True)
@@ -132,6 +144,14 @@ class Controller:
         self._angle_rates: dict[str, np.ndarray] = {}
         self._timing_structure: tuple = ()
         self._last_angles: tuple[float, dict[str, np.ndarray]] | None = None
+        self.collisions = CollisionModel(
+            self.goc.agents, self.goc.objects,
+            CollisionSettings(margin=s.collision_margin)) if s.collision_avoidance else None
+        self.clearance = Clearance()  # what the last cycle's collision rows saw
+        self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
+        self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
+        # agent giving way -> (the agent it lets pass, that agent's node, since when)
+        self._yielding: dict[str, tuple[str, str | None, float]] = {}
 
     # ------------------------------------------------------------------ public
     @property
@@ -374,6 +394,7 @@ class Controller:
             agent = e.agent.resolve(self.assignment)
             for k in e.keypoints:
                 self.holds.pop(k, None)
+                self._released.setdefault(agent, set()).add(k.split(".")[0])
             self.gripper[agent] = any(h.agent == agent for h in self.holds.values())
             events.append(Event(obs.time, "release", node, agent, e.target))
         for e in info.grasps:
@@ -454,6 +475,7 @@ class Controller:
         cold = 0
         complete = len(incumbent) == len(needed)
         inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
+        cuts = self._body_cuts(obs)
         for cand in cands:
             asg = {s: cand[s] for s in needed}
             # finished subtasks stay in the NLP's assignment: its key then survives their
@@ -469,7 +491,7 @@ class Controller:
                     self._changed = True
                     continue
                 cold += 1
-            r = self.waypoints.solve(remaining, whole, q0, p0)
+            r = self.waypoints.solve(remaining, whole, q0, p0, cuts=cuts)
             if asg == incumbent:
                 inc_result = r
             if r.status.usable and (best is None or r.score(makespan) <
@@ -635,11 +657,16 @@ class Controller:
         upper = centres + radii[:, None]
         lower[:, 2] = 0.0
         active = np.array([a not in self.disabled for a in agents])
+        separation = None
+        if self.collisions:
+            self._give_way(obs, x0, ref)
+            separation = self._collision_rows(obs, x0, active)
         limits = HorizonLimits(max_speed=speed, max_accel=accel, lower=lower, upper=upper,
                                reach_centres=centres, reach_radii=radii,
                                min_distance=s.min_agent_distance,
                                max_angular_speed=np.full(M, ANGULAR_SPEED),
-                               max_angular_accel=np.full(M, ANGULAR_ACCEL))
+                               max_angular_accel=np.full(M, ANGULAR_ACCEL),
+                               separation=separation)
         weights = HorizonWeights(tracking=s.weights.tracking, smoothness=s.weights.smoothness)
         result = self.horizon.solve(x0, v0, ref, limits, weights, active)
         commands = {}
@@ -649,6 +676,168 @@ class Controller:
             commands[a] = AgentCommand(pos[:, :3].copy(), vel[:, :3].copy(), pos[:, 3:].copy(),
                                        s.dt, "close" if self.gripper[a] else "open")
         return commands, result.status, result.iterations
+
+    def _give_way(self, obs: Observation, x0: np.ndarray, ref: np.ndarray) -> None:
+        """Resolve a deadlock between two agents whose bodies block each other.
+
+        Each agent's reference runs through the other, the separation rows hold both, and
+        neither moves: after ``YIELD_AFTER`` such cycles the agent of lower priority (whose
+        next node comes later in the graph's order) gives way - its reference becomes its
+        start pose, out of the work area - until the other has done the node it was heading
+        for (or ``YIELD_FOR`` s pass). ``ref`` (M, H, 6) is changed in place."""
+        agents = self.goc.agent_names
+        for a, (other, node, since) in list(self._yielding.items()):
+            if node is None or node not in self.remaining or other in self.disabled or \
+                    obs.time - since > YIELD_FOR:
+                del self._yielding[a]
+        near = self.settings.collision_margin + 0.01
+        for (i, j), d in self.clearance.pairs.items():
+            stuck = d < near and all(
+                np.linalg.norm(obs.agents[agents[k]].velocity) < 0.03 and
+                np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > 0.03 for k in (i, j))
+            count = self._blocked.get((i, j), 0) + 1 if stuck else 0
+            self._blocked[(i, j)] = count
+            a, b = agents[i], agents[j]
+            if count < YIELD_AFTER or a in self._yielding or b in self._yielding:
+                continue
+            first, second = sorted((a, b), key=self._priority)
+            self._yielding[second] = (first, self._next_node(first), obs.time)
+            self._blocked[(i, j)] = 0
+            self._pending.append(Event(obs.time, "yield", self._next_node(first), second,
+                                       f"gives way to {first}"))
+        for a in self._yielding:
+            i = agents.index(a)
+            ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
+
+    def _body_cuts(self, obs: Observation) -> dict[tuple[str, str, str], list]:
+        """Body cuts for the waypoint problem (:mod:`gocmpc.problem.waypoints`): for every
+        open node where agents meet, the capsule models of the meeting agents at the last
+        solution's waypoints (holding what the graph says they hold there), linearised."""
+        wp, model = self._last_wp, self.collisions
+        if wp is None or model is None:
+            return {}
+        held_now = self._held_objects(obs)
+        exempt = self._exempt([], [None] * len(self.goc.agents), released=False)
+        out: dict[tuple[str, str, str], list] = {}
+        assignment = {**wp.assignment, **self.assignment}
+        for v in sorted(self.remaining):
+            try:
+                together = node_agents(self.goc, v, assignment)
+            except KeyError:  # a subtask taken from a disabled agent, not yet reassigned
+                continue
+            if len(together) < 2 or any((v, a) not in wp.waypoints for a in together):
+                continue
+            bodies, positions = {}, {}
+            for a in together:
+                config = np.asarray(wp.waypoints[(v, a)], float)
+                angles = np.array(obs.agents[a].angles, float)
+                for k, axis in enumerate(DOF_ANGLES[self.goc.agent(a).dof]):
+                    angles[AXES.index(axis)] = config[3 + k]
+                now = dict(held_now.get(a, []))
+                held = [(name, now.get(name, np.zeros(3)))
+                        for name in self._held_at(v, a, assignment)]
+                positions[a] = config[:3]
+                bodies[a] = model.samples(a, config[None, :3], angles[None],
+                                          obs.agents[a].joints, held)
+            for i, a in enumerate(together):
+                for b in together[i + 1:]:
+                    found = model.cuts(a, b, bodies[a], bodies[b], positions[a], positions[b],
+                                       exempt, CUTS)
+                    if found:
+                        out[(v, a, b)] = found
+        return out
+
+    def _held_at(self, node: str, agent: str, assignment: dict[str, str]) -> list[str]:
+        """The objects the graph says ``agent`` holds when ``node`` is reached."""
+        names = set()
+        for key, state in self.goc.keypoint_states.get(node, {}).items():
+            if state.kind != "held" or state.manipulation is None:
+                continue
+            holder = self.goc.manipulation(state.manipulation).agent
+            if holder.resolve(assignment) == agent:
+                names.add(key.split(".")[0])
+        return sorted(names)
+
+    def _next_node(self, agent: str) -> str | None:
+        seq = self._last_wp.sequences.get(agent, []) if self._last_wp is not None else []
+        return next((n for n in seq if n in self.remaining), None)
+
+    def _priority(self, agent: str) -> tuple[int, int]:
+        """Sort key: an agent whose next node comes earlier in the graph's order goes first
+        (one with nothing left to do last), ties by the agents' order."""
+        node = self._next_node(agent)
+        rank = self.goc.node_index[node] if node is not None else len(self.goc.graph)
+        return rank, self.goc.agent_names.index(agent)
+
+    def _collision_rows(self, obs: Observation, x0: np.ndarray, active: np.ndarray):
+        """Linearised body-separation rows at the horizon's linearisation plan (the previous
+        plan shifted; the current pose on a cold start)."""
+        model = self.collisions
+        plan = self.horizon.linearisation(x0)
+        held = self._held_objects(obs)
+        bodies: list[BodySamples | None] = []
+        for i, a in enumerate(self.goc.agent_names):
+            bodies.append(model.samples(a, plan[i, :, :3], plan[i, :, 3:6],
+                                        obs.agents[a].joints, held.get(a, [])))
+        carried = {name for items in held.values() for name, _ in items}
+        obstacles = []
+        for name, info in model.objects.items():
+            pose = object_pose(info, self.keypoints) if name not in carried else None
+            if pose is not None:
+                obstacles.append(object_capsule(info, *pose))
+        rows, self.clearance = model.rows(plan, bodies, obstacles,
+                                          self._exempt(obstacles, bodies), active)
+        return rows
+
+    def _held_objects(self, obs: Observation) -> dict[str, list[tuple[str, np.ndarray]]]:
+        """Per agent, the rigid objects it holds with their centres in its tool frame."""
+        out: dict[str, list[tuple[str, np.ndarray]]] = {}
+        by_object: dict[str, str] = {}
+        for k, h in sorted(self.holds.items()):
+            if self.gripper.get(h.agent):
+                by_object.setdefault(k.split(".")[0], h.agent)
+        for name, agent in by_object.items():
+            info = self.collisions.objects.get(name)
+            pose = object_pose(info, self.keypoints) if info is not None else None
+            if pose is None:
+                continue
+            st = obs.agents[agent]
+            local = rotation_matrix(st.angles).T @ (pose[0] - st.position)
+            out.setdefault(agent, []).append((name, local))
+        return out
+
+    def _exempt(self, obstacles, bodies: list[BodySamples | None],
+                released: bool = True) -> set[tuple[str, str]]:
+        """(agent, object) contacts that are the task: the object of the agent's next grasp,
+        the objects its next release puts the held one on (those its release node's
+        constraints name), and an object it has just let go of until it is clear of it."""
+        out: set[tuple[str, str]] = set()
+        seqs = self._last_wp.sequences if self._last_wp is not None else {}
+        # a subtask taken from a disabled agent is unassigned until the next solve
+        wp_assignment = self._last_wp.assignment if self._last_wp is not None else {}
+        for agent, seq in seqs.items():
+            for n in seq:
+                info = self.goc.node(n)
+                mine = [e for e in info.effects
+                        if e.agent.resolve({**wp_assignment, **self.assignment}) == agent]
+                for e in mine:
+                    if e.kind == "grasp":
+                        out |= {(agent, k.split(".")[0]) for k in e.keypoints}
+                    else:
+                        for c in info.waypoint:
+                            out |= {(agent, k.split(".")[0]) for k in c.keypoint_keys()}
+                if mine:
+                    break
+        by_name = {ob.name: ob for ob in obstacles}
+        for agent, names in self._released.items() if released else ():
+            body = bodies[self.goc.agent_names.index(agent)]
+            for name in sorted(names):
+                ob = by_name.get(name)
+                if ob is None or self.collisions.gripper_clear_of(body, ob):
+                    names.discard(name)
+                else:
+                    out.add((agent, name))
+        return out
 
     def _hold_still(self, obs: Observation) -> dict[str, AgentCommand]:
         H, dt = self.settings.horizon, self.settings.dt

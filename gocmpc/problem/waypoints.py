@@ -13,7 +13,12 @@ point" that a finished node leaves unchanged), so one NLP serves every remaining
 the agents' order.
 
 Constraints: waypoint constraints at v; path constraints of edge (a, v) at both W(a) and W(v);
-reach of each arm. A constraint row is active while its nodes remain; the others get infinite
+reach of each arm; and, for every pair of agents that meet at a node, ``CUTS`` linear *body
+cuts* ``g_a . x_a + g_b . x_b >= c`` whose coefficients are parameters ``C`` and whose bound
+the caller sets each solve (off: -inf). The controller fills them from the agents' capsule
+models at the last solution (:mod:`gocmpc.problem.collision`): a linearised signed distance
+between the arms' links and what they hold, so that agents meeting at a node do not meet
+inside each other; re-linearised every cycle, like the horizon's rows. A constraint row is active while its nodes remain; the others get infinite
 bounds, and a finished node's variables are fixed (IPOPT then drops them). The transition model
 (paper: h-bar) is built into the expressions: a keypoint is where it is observed unless the
 graph says an agent carries it, in which case it is rigidly attached to that agent's
@@ -43,8 +48,19 @@ from gocmpc.problem.paths import node_agents
 from gocmpc.problem.symbolic import CASADI, rotation, smooth_norm
 
 ANGLE_WEIGHT = 0.1  # m of path per rad of rotation in the surrogate cost
+CUTS = 2  # body cuts per pair of agents meeting at a node
 AXES = ("roll", "pitch", "yaw")
 NO_NODE = -1
+
+
+@dataclass(frozen=True)
+class Cut:
+    """A body cut ``coef_a . x_a + coef_b . x_b >= lower`` on two agents' positions at one
+    node: coef_a, coef_b (3,), lower in m."""
+
+    coef_a: np.ndarray
+    coef_b: np.ndarray
+    lower: float
 
 
 @dataclass
@@ -74,6 +90,11 @@ class WaypointProblem:
     keypoint_index: dict[str, int]
     build_time: float
     constraint_labels: list[str] = field(default_factory=list)
+    #: (node, agent a, agent b) -> the indices of its CUTS rows in g and of their 6 CUTS
+    #: coefficients (g_a, g_b per cut) in C
+    cut_rows: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = \
+        field(default_factory=dict)
+    n_cut_params: int = 0
     nlp: dict | None = field(default=None, repr=False)
     cold_options: dict | None = field(default=None, repr=False)
     _cold: ca.Function | None = field(default=None, repr=False)
@@ -96,20 +117,30 @@ class WaypointProblem:
             r[self.node_index[n]] = 1.0
         return r
 
-    def parameters(self, q0: np.ndarray, p0: np.ndarray, remaining: frozenset[str]
+    def parameters(self, q0: np.ndarray, p0: np.ndarray, remaining: frozenset[str],
+                   cuts: Mapping[tuple[str, str, str], Sequence[Cut]] | None = None
                    ) -> np.ndarray:
-        """Pack Q0 (M, 6), P0 (K, 3) and R (N,) into the parameter vector.
+        """Pack Q0 (M, 6), P0 (K, 3), R (N,) and the cut coefficients C into the parameter
+        vector.
 
         CasADi's ``vec`` of the (6, M) and (3, K) symbols is column-major, i.e. agent by agent
         and keypoint by keypoint, which is NumPy's row-major order of (M, 6) and (K, 3)."""
+        c = np.zeros(self.n_cut_params)
+        for key, given in (cuts or {}).items():
+            if key in self.cut_rows:
+                _, params = self.cut_rows[key]
+                for k, cut in enumerate(given[:CUTS]):
+                    c[params[6 * k:6 * k + 6]] = np.concatenate([cut.coef_a, cut.coef_b])
         return np.concatenate([np.asarray(q0, float).ravel(), np.asarray(p0, float).ravel(),
-                               self.active(remaining)])
+                               self.active(remaining), c])
 
-    def bounds(self, remaining: frozenset[str], x_fixed: np.ndarray, relax_reach: bool = False
+    def bounds(self, remaining: frozenset[str], x_fixed: np.ndarray, relax_reach: bool = False,
+               cuts: Mapping[tuple[str, str, str], Sequence[Cut]] | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(lbx, ubx, lbg, ubg) for ``remaining``: a finished node's variables are fixed at
         ``x_fixed`` (n_x,) and its rows are unbounded. ``relax_reach`` drops the arms' reach
-        (only the table stays): where the task wants things, whoever does it."""
+        (only the table stays): where the task wants things, whoever does it. ``cuts`` bound
+        the body cuts of nodes still open (the others stay off)."""
         base_lo, base_hi = self.lbx, self.ubx
         if relax_reach:
             pos = self.position_vars >= 0
@@ -127,6 +158,12 @@ class WaypointProblem:
             live_g &= ~self.reach_rows
         lbg = np.where(live_g, self.lbg, -np.inf)
         ubg = np.where(live_g, self.ubg, np.inf)
+        for key, given in (cuts or {}).items():
+            if key in self.cut_rows and not relax_reach:
+                rows, _ = self.cut_rows[key]
+                for k, cut in enumerate(given[:CUTS]):
+                    if live_g[rows[k]]:
+                        lbg[rows[k]] = cut.lower
         return lbx, ubx, lbg, ubg
 
     def remaining_slots(self, remaining: frozenset[str]) -> list[tuple[str, str]]:
@@ -156,6 +193,8 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
     Q0 = ca.SX.sym("Q0", 6, M)  # columns: agents
     P0 = ca.SX.sym("P0", 3, K)
     R = ca.SX.sym("R", N)
+    cut_syms: list[ca.SX] = []
+    cut_rows: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = {}
     dims = {a: 3 + len(DOF_ANGLES[goc.agent(a).dof]) for a in agents}
     scope = {n for seq in orders.values() for n in seq}
     order = [n for n in goc.nodes if n in scope]
@@ -280,6 +319,14 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
             for b in together[i + 1:]:
                 row(separation ** 2 - ca.sumsqr(cfg(v, a)[0:3] - cfg(v, b)[0:3]), -np.inf, 0.0,
                     f"{v}: separation of {a} and {b}", (v,))
+                first_row, first_param = len(lbg), 6 * len(cut_syms)
+                for k in range(CUTS):
+                    c = ca.SX.sym(f"C_{v}_{a}_{b}_{k}", 6)
+                    cut_syms.append(c)
+                    row(ca.dot(c[0:3], cfg(v, a)[0:3]) + ca.dot(c[3:6], cfg(v, b)[0:3]),
+                        -np.inf, np.inf, f"{v}: bodies of {a} and {b} apart", (v,))
+                cut_rows[(v, a, b)] = (np.arange(first_row, first_row + CUTS),
+                                       np.arange(first_param, first_param + 6 * CUTS))
         info = goc.node(v)
         for c in info.waypoint:
             add(c, v, v, (v,))
@@ -331,7 +378,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
             ubx[sl.start + i] = 0.0 if grasping else np.pi
 
     x = ca.vertcat(*xs) if xs else ca.SX.zeros(0)
-    p = ca.vertcat(ca.vec(Q0), ca.vec(P0), R)
+    p = ca.vertcat(ca.vec(Q0), ca.vec(P0), R, *cut_syms)
     nlp = {"x": x, "p": p, "f": cost, "g": ca.vertcat(*g) if g else ca.SX.zeros(0)}
     opts = {
         "expand": True,
@@ -368,4 +415,4 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         position_vars=position_vars, node_index=dict(node_index), solver=solver,
         agent_index=agent_index, keypoint_index=keypoint_index,
         build_time=time.perf_counter() - t0, constraint_labels=labels, nlp=nlp,
-        cold_options=cold)
+        cold_options=cold, cut_rows=cut_rows, n_cut_params=6 * len(cut_syms))

@@ -340,6 +340,14 @@ class HorizonProblem:
         """Forget the previous plan (next solve is cold)."""
         self._previous = None
 
+    def linearisation(self, x0: np.ndarray) -> np.ndarray:
+        """(M, H, d) the plan the next solve linearises about: the previous plan shifted by
+        one step (its last step repeated), or x0 (M, d) held on a cold start."""
+        x0 = np.asarray(x0, dtype=float)
+        if self._previous is None or not np.all(np.isfinite(self._previous)):
+            return np.repeat(x0[:, None], self.steps, 1)
+        return np.concatenate([self._previous[:, 1:], self._previous[:, -1:]], axis=1)
+
     # ------------------------------------------------------------------ checks
     def _check(self, name: str, value: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
         arr = np.asarray(value, dtype=float)
@@ -441,10 +449,7 @@ class HorizonProblem:
         )
         free = -np.einsum("kl,mld->mkd", self._q_inv, grad)
         speed, accel = self._axis_limits(limits, v0, active)
-        if self._previous is None:
-            warm = np.repeat(x0[:, None], h, 1)
-        else:
-            warm = np.concatenate([self._previous[:, 1:], self._previous[:, -1:]], axis=1)
+        warm = self.linearisation(x0)
         reach_n, reach_u, reach_on, pair_n, pair_on = self._normals(x0, reference, limits, active)
         pairs = SeparationRows(self._pair_i, self._pair_j, pair_n, -pair_n,
                                np.full((len(self.pairs), h), float(limits.min_distance)))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,7 +21,7 @@ import numpy as np
 from gocmpc.errors import SolverError
 from gocmpc.ir.goc import Goc
 from gocmpc.problem.paths import agent_sequences
-from gocmpc.problem.waypoints import WaypointProblem, build_waypoint_problem, restricts
+from gocmpc.problem.waypoints import Cut, WaypointProblem, build_waypoint_problem, restricts
 from gocmpc.solvers.status import SolveStatus
 
 log = logging.getLogger(__name__)
@@ -149,11 +149,14 @@ class WaypointSolver:
         return key, prob, sequences
 
     def solve(self, remaining: frozenset[str], assignment: Mapping[str, str], q0: np.ndarray,
-              p0: np.ndarray, relax_reach: bool = False) -> WaypointResult:
+              p0: np.ndarray, relax_reach: bool = False,
+              cuts: Mapping[tuple[str, str, str], Sequence[Cut]] | None = None
+              ) -> WaypointResult:
         """Solve for ``remaining`` under ``assignment``; q0 (M, 6) agents, p0 (K, 3) keypoints.
 
         ``relax_reach`` solves without the arms' reach, from a cold start and without
-        touching the warm starts: the places the task asks for, to rank assignments by."""
+        touching the warm starts: the places the task asks for, to rank assignments by.
+        ``cuts``: body cuts per (node, agent, agent) (see :mod:`gocmpc.problem.waypoints`)."""
         t_build = time.perf_counter()
         builds = self.builds
         try:
@@ -163,10 +166,10 @@ class WaypointSolver:
             return WaypointResult(SolveStatus.INFEASIBLE, float("inf"), {}, {},
                                   dict(assignment), float("inf"), 0, 0.0, 0.0, str(e))
         build_time = time.perf_counter() - t_build if self.builds > builds else 0.0
-        params = prob.parameters(q0, p0, remaining)
+        params = prob.parameters(q0, p0, remaining, cuts)
         warm = key in self._warm and not relax_reach
         x0, lam_g, lam_x = self._initial(key if warm else None, prob, q0, p0)
-        lbx, ubx, lbg, ubg = prob.bounds(remaining, x0, relax_reach)
+        lbx, ubx, lbg, ubg = prob.bounds(remaining, x0, relax_reach, cuts)
         # multipliers of rows and variables that are off now carry no information
         lam_g = np.where(np.isfinite(lbg) | np.isfinite(ubg), lam_g, 0.0)
         lam_x = np.where(lbx == ubx, 0.0, lam_x)

@@ -225,6 +225,14 @@ class Settings(Node):
     horizon: int = Field(10, ge=2, le=200, description="short-horizon steps")
     dt: float = Field(0.05, gt=0, le=1.0, description="control period and horizon step, s")
     min_agent_distance: float = Field(0.12, ge=0, description="end-effector separation, m")
+    collision_avoidance: bool = Field(True, description="keep the bodies of the agents, what "
+                                                        "they hold and the objects apart in "
+                                                        "the short-horizon QP (off: only "
+                                                        "min_agent_distance, for debugging)")
+    collision_margin: float = Field(0.03, ge=0, le=0.5,
+                                    description="clearance the horizon keeps between the "
+                                                "bodies of different agents, and between "
+                                                "agents and objects they do not handle, m")
     candidates: int = Field(3, ge=1, le=64, description="assignments solved per cycle")
     hysteresis: float = Field(0.1, ge=0, description="relative improvement a new assignment "
                                                      "needs before it replaces the incumbent")

@@ -1,0 +1,352 @@
+"""Whole-arm collision avoidance for the horizon QP: linearised signed-distance rows.
+
+Every agent is a set of capsules (:mod:`gocmpc.geometry.bodies`: a UR5e's links and gripper,
+a point agent's gripper) plus a capsule for each object it holds, attached to the tool from the
+grasp on. Objects that nobody holds are capsules standing where their keypoints are; the table
+is the plane ``z = table_height``. At the horizon's linearisation points (the previous plan
+shifted by one step: positions ``xbar_{i,k}`` and angles) each capsule pair's signed distance
+``d`` and its gradient with respect to the agents' tool positions give one row per step,
+
+    d_k + g_i,k . (x_i,k - xbar_i,k) + g_j,k . (x_j,k - xbar_j,k) >= margin,
+
+a :class:`~gocmpc.solvers.horizon.SeparationRows` row between two agents, or on one agent for
+an object or the table. The gradient of a capsule endpoint with respect to the tool position
+(orientation held) comes from the arm's Jacobian; a held object's capsule moves with the tool
+one to one. Only pairs closer than ``margin + band`` at some step enter (the broad phase); the
+QP's decomposition then adds a row to its block only when the plan comes near it.
+
+Exempt, because touching them is the task: the agent and the object it is about to grasp or
+has just released, and the object a held one is being put on (a hand-over: the taker and the
+object the giver holds); a held object and the table; the gripper and the table (the backends
+keep the finger tips above it), and the links mounted on it. The exemption is per (agent,
+object): the gripper passing a neighbouring block is still kept ``margin`` away from it. What is not modelled: self-collision of one arm (its IK keeps to one
+branch), the cloth (deformable), and an object's exact shape (a capsule around it).
+
+Units: metres; rows are in the horizon's position coordinates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gocmpc.geometry.bodies import PointBody, make_body, shape_capsule
+from gocmpc.geometry.distance import capsule_distance, capsule_plane_distance
+from gocmpc.ir.scene import AgentInfo, ObjectInfo, rotation_matrix
+from gocmpc.problem.waypoints import Cut
+from gocmpc.solvers.horizon import SeparationRows
+
+#: capsule groups: a link of the arm, the gripper, an object held by the agent
+ARM, GRIPPER, HELD = 0, 1, 2
+#: links mounted on the table, which the table plane does not constrain
+FIXED_LINKS = ("base", "shoulder")
+
+
+@dataclass(frozen=True)
+class CollisionSettings:
+    """``margin`` (m): the clearance rows demand; ``band`` (m): how much farther than the
+    margin a pair may be and still enter the QP; ``table_height`` (m)."""
+
+    margin: float = 0.03
+    band: float = 0.08
+    table_height: float = 0.0
+
+
+@dataclass(frozen=True)
+class ObjectCapsule:
+    """An object as a capsule ``a -> b`` (3,) of ``radius`` (m), world frame."""
+
+    name: str
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
+class BodySamples:
+    """One agent's capsules at the H linearisation points.
+
+    a, b: (H, K, 3) endpoints; radius (K,); group (K,) ARM/GRIPPER/HELD; owner (K,) the
+    held object's name ("" for the agent's own links); da, db: (H, K, 3, 3) derivatives of
+    the endpoints with respect to the tool position; names (K,) for reports.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    radius: np.ndarray
+    group: np.ndarray
+    owner: tuple[str, ...]
+    da: np.ndarray
+    db: np.ndarray
+    names: tuple[str, ...]
+    joints: np.ndarray | None = None  # (H, 6) the IK solutions used, for the next seed
+
+
+@dataclass
+class Clearance:
+    """The smallest signed distance the rows saw at the first step (m) and between what."""
+
+    distance: float = np.inf
+    between: str = ""
+    rows: int = 0
+    pairs: dict[tuple[int, int], float] = field(default_factory=dict)  # agents (i, j) -> m
+
+
+def object_capsule(info: ObjectInfo, centre: np.ndarray, rotation: np.ndarray) -> ObjectCapsule:
+    """The capsule containing a rigid object (:func:`gocmpc.geometry.bodies.shape_capsule`)
+    whose frame is at ``centre`` (3,) rotated by ``rotation`` (3, 3)."""
+    a, b, radius = shape_capsule(info.shape, info.size, f"object {info.name!r}")
+    return ObjectCapsule(info.name, centre + rotation @ a, centre + rotation @ b, float(radius))
+
+
+def object_pose(info: ObjectInfo, keypoints: dict[str, np.ndarray]
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The object's centre (3,) and rotation (3, 3) from its observed keypoints (Kabsch on
+    the keypoints it declares; one keypoint or collinear ones leave the rotation about their
+    line as identity would); None if none is observed."""
+    local, world = [], []
+    for k, v in info.keypoints.items():
+        key = f"{info.name}.{k}"
+        if key in keypoints:
+            local.append(np.asarray(v, float))
+            world.append(np.asarray(keypoints[key], float))
+    if not world:
+        return None
+    local_a, world_a = np.array(local), np.array(world)
+    lc, wc = local_a.mean(axis=0), world_a.mean(axis=0)
+    rot = np.eye(3)
+    if len(world) >= 2:
+        u, _, vt = np.linalg.svd((local_a - lc).T @ (world_a - wc))
+        d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+        candidate = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        if np.all(np.isfinite(candidate)):
+            rot = candidate
+    return wc - rot @ lc, rot
+
+
+class CollisionModel:
+    """Bodies of every agent and the rows they give; build once per task."""
+
+    def __init__(self, agents: tuple[AgentInfo, ...], objects: tuple[ObjectInfo, ...],
+                 settings: CollisionSettings):
+        self.agents = agents
+        self.index = {a.name: i for i, a in enumerate(agents)}
+        self.bodies = [make_body(a) for a in agents]
+        self.objects = {o.name: o for o in objects if not o.deformable}
+        self.settings = settings
+        self._seeds: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ bodies
+    def samples(self, agent: str, positions: np.ndarray, angles: np.ndarray,
+                joints: np.ndarray | None, held: list[tuple[str, np.ndarray]]) -> BodySamples:
+        """Capsules of ``agent`` at tool ``positions``/``angles`` (H, 3) with ``held`` objects
+        (name, centre in the tool frame (3,)), the arm's IK seeded by ``joints`` (6,)."""
+        body = self.bodies[self.index[agent]]
+        h = len(positions)
+        if body.articulated:
+            seed = joints if joints is not None else self._seeds.get(agent)
+            if seed is None:
+                seed = body.kinematics.home_seed(positions[0])
+            q = body.joints_for(positions, angles, seed)
+            bad = ~np.all(np.isfinite(q), axis=1)
+            if np.all(bad):
+                q = None
+            else:
+                # an unreachable step borrows the nearest reachable one (the plan's geometry
+                # there is the backend's problem; the rows stay finite)
+                good = np.flatnonzero(~bad)
+                q = q[good[np.abs(np.arange(h)[:, None] - good[None]).argmin(axis=1)]]
+                self._seeds[agent] = q[0]
+        else:
+            q = None
+        if q is not None:
+            caps = body.at_joints(q)
+            da, db = body.endpoint_jacobians(q, angles)
+        else:  # a point agent (or an arm with no reachable step: modelled rigid)
+            gripper = body if not body.articulated else PointBody(self.agents[self.index[agent]])
+            caps, _ = gripper.at_pose(positions, angles)
+            da, db = gripper.endpoint_jacobians(positions)
+        names = tuple(caps.names)
+        group = np.array([GRIPPER if ("gripper" in n or "finger" in n) else ARM for n in names])
+        a, b, radius = np.asarray(caps.a, float), np.asarray(caps.b, float), \
+            np.asarray(caps.radius, float)
+        owner = [""] * len(names)
+        extra_a, extra_b, extra_r = [], [], []
+        for name, local in held:
+            info = self.objects.get(name)
+            if info is None:
+                continue
+            rots = np.array([rotation_matrix(ang) for ang in angles])  # (H, 3, 3)
+            centres = positions + np.einsum("hij,j->hi", rots, local)
+            ends = [object_capsule(info, c, np.eye(3)) for c in centres]
+            extra_a.append(np.array([e.a for e in ends]))
+            extra_b.append(np.array([e.b for e in ends]))
+            extra_r.append(ends[0].radius)
+            names = names + (f"held:{name}",)
+            owner.append(name)
+        if extra_a:
+            k = len(extra_a)
+            a = np.concatenate([a, np.stack(extra_a, axis=1)], axis=1)
+            b = np.concatenate([b, np.stack(extra_b, axis=1)], axis=1)
+            radius = np.concatenate([radius, extra_r])
+            group = np.concatenate([group, np.full(k, HELD)])
+            eye = np.broadcast_to(np.eye(3), (h, k, 3, 3))
+            da = np.concatenate([da, eye], axis=1)
+            db = np.concatenate([db, eye], axis=1)
+        return BodySamples(a, b, radius, group, tuple(owner), da, db, names,
+                           None if q is None else q)
+
+    # ------------------------------------------------------------------ rows
+    def rows(self, plan: np.ndarray, bodies: list[BodySamples | None],
+             obstacles: list[ObjectCapsule], exempt: set[tuple[str, str]],
+             active: np.ndarray, scene: bool = True) -> tuple[SeparationRows, Clearance]:
+        """Rows for the horizon from the linearisation ``plan`` (M, H, >=3) and every
+        agent's ``bodies`` (None: the agent is not modelled); ``exempt`` holds (agent,
+        object) pairs whose contact is the task (module docstring); ``scene`` False leaves
+        out the table (agent pairs and ``obstacles`` only)."""
+        s = self.settings
+        h = plan.shape[1]
+        limit = s.margin + s.band
+        parts_i, parts_j, coef_i, coef_j, lower = [], [], [], [], []
+        report = Clearance()
+        m = len(bodies)
+        for i in range(m):
+            bi = bodies[i]
+            if bi is None:
+                continue
+            name_i = self.agents[i].name
+            for j in range(i + 1, m):
+                bj = bodies[j]
+                if bj is None or not (active[i] or active[j]):
+                    continue
+                name_j = self.agents[j].name
+                d = capsule_distance(bi.a[:, :, None], bi.b[:, :, None], bi.radius[:, None],
+                                     bj.a[:, None], bj.b[:, None], bj.radius[None])
+                keep = self._pair_mask(bi, bj, name_i, name_j, exempt)
+                dist = np.where(keep[None], d.distance, np.inf)  # (H, Ki, Kj)
+                self._note(report, dist[0], bi.names, bj.names, name_i, name_j)
+                report.pairs[(i, j)] = float(np.min(dist[0], initial=np.inf))
+                close = np.argwhere(np.any(dist < limit, axis=0))
+                for ki, kj in close:
+                    n = d.normal[:, ki, kj]  # (H, 3) from j to i
+                    si, tj = d.s[:, ki, kj], d.t[:, ki, kj]
+                    gi = _gradient(bi, ki, si, n)
+                    gj = _gradient(bj, kj, tj, -n)
+                    rhs = s.margin - dist[:, ki, kj] + np.einsum("hc,hc->h", gi, plan[i, :, :3]) \
+                        + np.einsum("hc,hc->h", gj, plan[j, :, :3])
+                    parts_i.append(i)
+                    parts_j.append(j)
+                    coef_i.append(gi)
+                    coef_j.append(gj)
+                    lower.append(np.where(dist[:, ki, kj] < limit, rhs, -np.inf))
+            if not active[i]:
+                continue
+            # objects nobody holds, and the table
+            for ob in obstacles:
+                if (name_i, ob.name) in exempt:
+                    continue
+                mask = np.array([o != ob.name for o in bi.owner])
+                d = capsule_distance(bi.a, bi.b, bi.radius[None], ob.a, ob.b, ob.radius)
+                dist = np.where(mask[None], d.distance, np.inf)  # (H, K)
+                self._note(report, dist[0][:, None], bi.names, (ob.name,), name_i, "")
+                for k in np.flatnonzero(np.any(dist < limit, axis=0)):
+                    gi = _gradient(bi, k, d.s[:, k], d.normal[:, k])
+                    rhs = s.margin - dist[:, k] + np.einsum("hc,hc->h", gi, plan[i, :, :3])
+                    parts_i.append(i)
+                    parts_j.append(-1)
+                    coef_i.append(gi)
+                    coef_j.append(np.zeros((h, 3)))
+                    lower.append(np.where(dist[:, k] < limit, rhs, -np.inf))
+            # the links that move (the base and the shoulder stand on the table)
+            arm = (bi.group == ARM) & ~np.isin(np.array(bi.names), FIXED_LINKS)
+            if scene and np.any(arm):
+                d = capsule_plane_distance(bi.a, bi.b, bi.radius[None], s.table_height)
+                dist = np.where(arm[None], d.distance, np.inf)
+                self._note(report, dist[0][:, None], bi.names, ("table",), name_i, "")
+                for k in np.flatnonzero(np.any(dist < limit, axis=0)):
+                    gi = _gradient(bi, k, d.s[:, k], d.normal[:, k])
+                    rhs = s.margin - dist[:, k] + np.einsum("hc,hc->h", gi, plan[i, :, :3])
+                    parts_i.append(i)
+                    parts_j.append(-1)
+                    coef_i.append(gi)
+                    coef_j.append(np.zeros((h, 3)))
+                    lower.append(np.where(dist[:, k] < limit, rhs, -np.inf))
+        report.rows = len(parts_i)
+        if not parts_i:
+            return SeparationRows.empty(h), report
+        return SeparationRows(np.array(parts_i), np.array(parts_j), np.array(coef_i),
+                              np.array(coef_j), np.array(lower)), report
+
+    def cuts(self, a: str, b: str, body_a: BodySamples, body_b: BodySamples,
+             position_a: np.ndarray, position_b: np.ndarray, exempt: set[tuple[str, str]],
+             count: int) -> list[Cut]:
+        """Up to ``count`` linearised separations of two agents' bodies at one node (the
+        closest capsule pairs within the broad-phase band, closest first), for the waypoint
+        problem: ``coef_a . x_a + coef_b . x_b >= lower`` with positions (3,)."""
+        m = len(self.agents)
+        i, j = self.index[a], self.index[b]
+        bodies: list[BodySamples | None] = [None] * m
+        bodies[i], bodies[j] = body_a, body_b
+        plan = np.zeros((m, 1, 3))
+        plan[i, 0], plan[j, 0] = position_a, position_b
+        active = np.zeros(m, dtype=bool)
+        active[[i, j]] = True
+        rows, _ = self.rows(plan, bodies, [], exempt, active, scene=False)
+        if not len(rows.agent_i):
+            return []
+        gi, gj = rows.coef_i[:, 0], rows.coef_j[:, 0]
+        flip = rows.agent_i != i  # rows are (lower index, higher index)
+        ga = np.where(flip[:, None], gj, gi)
+        gb = np.where(flip[:, None], gi, gj)
+        slack = rows.lower[:, 0] - ga @ position_a - gb @ position_b  # margin - distance
+        order = np.argsort(-slack)[:count]
+        return [Cut(ga[k].copy(), gb[k].copy(), float(rows.lower[k, 0])) for k in order]
+
+    def gripper_clear_of(self, body: BodySamples, ob: ObjectCapsule) -> bool:
+        """Whether the gripper (and what it holds) is farther than the margin plus the
+        broad-phase band from ``ob`` at the first step: a released object stops being exempt."""
+        mask = body.group != ARM
+        if not np.any(mask):
+            return True
+        d = capsule_distance(body.a[0, mask], body.b[0, mask], body.radius[mask], ob.a, ob.b,
+                             ob.radius)
+        return bool(np.min(d.distance) > self.settings.margin + 0.5 * self.settings.band)
+
+    @staticmethod
+    def _pair_mask(bi: BodySamples, bj: BodySamples, name_i: str, name_j: str,
+                   exempt: set[tuple[str, str]]) -> np.ndarray:
+        """(Ki, Kj) capsule pairs of two agents that must keep apart: all but a held object
+        against the gripper of an agent that is about to take it (a hand-over) and an object
+        both hold."""
+        keep = np.ones((len(bi.names), len(bj.names)), dtype=bool)
+        for ki, owner in enumerate(bi.owner):
+            if owner and (name_j, owner) in exempt:
+                keep[ki, :] = False
+            if owner and owner in bj.owner:
+                keep[ki, bj.owner.index(owner)] = False
+        for kj, owner in enumerate(bj.owner):
+            if owner and (name_i, owner) in exempt:
+                keep[:, kj] = False
+        return keep
+
+    @staticmethod
+    def _note(report: Clearance, dist: np.ndarray, names_i, names_j, agent_i: str,
+              agent_j: str) -> None:
+        """Record the smallest distance (Ki, Kj) at the first step."""
+        if dist.size == 0:
+            return
+        k = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        value = float(dist[k])
+        if value < report.distance:
+            other = f"{agent_j}.{names_j[k[1]]}" if agent_j else names_j[k[1]]
+            report.distance = value
+            report.between = f"{agent_i}.{names_i[k[0]]} vs {other}"
+
+
+def _gradient(body: BodySamples, k: int, s: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(H, 3) gradient of a distance with respect to the tool position through capsule k,
+    whose witness sits at parameter ``s`` (H,) and moves along ``normal`` (H, 3)."""
+    da, db = body.da[:, k], body.db[:, k]  # (H, 3, 3): d endpoint / d tool position
+    return (1.0 - s)[:, None] * np.einsum("hcx,hc->hx", da, normal) + \
+        s[:, None] * np.einsum("hcx,hc->hx", db, normal)
