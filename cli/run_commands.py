@@ -23,9 +23,11 @@ FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
 
 
 def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
-             robots: Path | None = None, dry_run: bool = False):
+             robots: Path | None = None, dry_run: bool = False, collisions: bool = True):
     if world != "ur5e" and (robots is not None or dry_run):
         raise CliError("--robots and --dry-run are for --backend ur5e", code=ExitCode.USAGE)
+    if not collisions and world != "pybullet":
+        raise CliError("--no-collisions is for --world pybullet", code=ExitCode.USAGE)
     if world == "ur5e":
         from .robot_run import ur5e_backend
 
@@ -37,7 +39,7 @@ def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
     if world == "pybullet":
         from gocmpc.backends.pybullet.backend import PyBulletBackend
 
-        return PyBulletBackend(gui=gui, camera=camera, seed=seed)
+        return PyBulletBackend(gui=gui, camera=camera, seed=seed, agent_collisions=collisions)
     raise CliError(f"unknown world '{world}'", hint="worlds: " + ", ".join(WORLDS),
                    code=ExitCode.USAGE)
 
@@ -57,13 +59,39 @@ def _seeds(text: str) -> list[int]:
 def _summary_table(results: list[EpisodeResult]) -> Table:
     t = Table(title="gocmpc results")
     for col in ("spec", "planner", "world", "seed", "success", "cycles", "mean cycle (ms)",
-                "max cycle (ms)", "path (m)", "completion (s)"):
+                "max cycle (ms)", "path (m)", "completion (s)", "contacts",
+                "max penetration (mm)", "min clearance (mm)"):
         t.add_column(col)
     for r in results:
         t.add_row(r.task, r.planner, r.world, str(r.seed), "yes" if r.success else "no",
                   str(r.cycles), f"{r.cycle_mean * 1e3:.1f}", f"{r.cycle_max * 1e3:.1f}",
-                  f"{r.path_length:.2f}", f"{r.completion_time:.1f}")
+                  f"{r.path_length:.2f}", f"{r.completion_time:.1f}", *_collision_cells(r))
     return t
+
+
+def _collision_cells(r: EpisodeResult) -> tuple[str, str, str]:
+    """contacts (cycles), deepest unplanned contact and smallest arm clearance, mm; '-' for
+    a world that does not measure them."""
+    c = r.collisions
+    if c is None:
+        return "-", "-", "-"
+    clear = f"{c.min_clearance * 1e3:.0f}" if c.min_clearance is not None else "-"
+    return str(c.contacts), f"{c.max_penetration * 1e3:.1f}", clear
+
+
+def _collision_lines(r: EpisodeResult) -> list[str]:
+    """Which bodies the run's deepest contact and closest approach were between."""
+    c = r.collisions
+    if c is None:
+        return []
+    out = []
+    if c.deepest is not None:
+        out.append(f"deepest unplanned contact: {c.deepest}, {c.max_penetration * 1e3:.1f} mm "
+                   f"({c.contacts} cycles with contact)")
+    if c.closest is not None:
+        out.append(f"closest approach between agents: {c.closest}, "
+                   f"{c.min_clearance * 1e3:.0f} mm")
+    return out
 
 
 @handle_errors
@@ -87,6 +115,9 @@ def run(
                          "a relative path goes into the run directory.")] = None,
     quiet: Annotated[bool, typer.Option(help="Only the exit code.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    no_collisions: Annotated[bool, typer.Option(
+        "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
+                                "and what they hold.")] = False,
     debug: Debug = False,
 ) -> None:
     """Run a task to completion and write a run directory (log.jsonl, summary.json)."""
@@ -94,7 +125,7 @@ def run(
     if planner not in (None, "goc", "sequence"):
         raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
                        code=ExitCode.USAGE)
-    backend = _backend(world, gui, camera, seed, robots, dry_run)
+    backend = _backend(world, gui, camera, seed, robots, dry_run, not no_collisions)
     if record_video is not None and not hasattr(backend, "render_frame"):
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",
                        code=ExitCode.USAGE)
@@ -145,6 +176,8 @@ def run(
         console.print_json(json.dumps(summary))
     elif not quiet:
         console.print(_summary_table([result]))
+        for line in _collision_lines(result):
+            console.print(line)
         console.print(f"run directory: {run_dir}")
     if dry_run and not result.success:  # nothing moved, so the task cannot progress
         if not quiet:
@@ -185,6 +218,9 @@ def bench(
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write trial records.")]
     = None,
+    no_collisions: Annotated[bool, typer.Option(
+        "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
+                                "and what they hold.")] = False,
     debug: Debug = False,
 ) -> None:
     """Benchmark specs over seeds and planners; prints the paper's columns."""
@@ -208,16 +244,19 @@ def bench(
                 gocs.append(compile_spec(family_spec(s, params)))
             except (KeyError, ValueError, GocmpcError) as e:
                 raise CliError(f"'{s}' is neither a spec file nor a family: {e}") from None
+    if no_collisions and world != "pybullet":  # before any run, not at the first
+        raise CliError("--no-collisions is for --world pybullet", code=ExitCode.USAGE)
     results = []
     for goc in gocs:
         for p in planners:
             for seed in _seeds(seeds):
-                r = run_episode(goc, _backend(world, seed=seed), seed=seed, planner=p,
-                                time_limit=time_limit)
+                r = run_episode(goc, _backend(world, seed=seed, collisions=not no_collisions),
+                                seed=seed, planner=p, time_limit=time_limit)
                 results.append(r)
                 console.print(f"{goc.name} {p} seed {seed}: "
                               f"{'ok' if r.success else 'FAIL'} mean "
-                              f"{r.cycle_mean * 1e3:.1f} ms max {r.cycle_max * 1e3:.1f} ms")
+                              f"{r.cycle_mean * 1e3:.1f} ms max {r.cycle_max * 1e3:.1f} ms"
+                              + "".join(f"; {line}" for line in _collision_lines(r)))
     console.print(_summary_table(results))
     if json_out is not None:
         write_output(json_out, json.dumps([r.summary() for r in results], indent=2) + "\n")

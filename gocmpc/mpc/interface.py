@@ -39,12 +39,91 @@ class AgentState:
 
 
 @dataclass(frozen=True)
+class Contact:
+    """One unplanned contact between two bodies, ``depth`` m (> 0) into each other.
+
+    Bodies are named ``agent.link`` (``left.wrist_2``; palm and fingers are ``left.gripper``),
+    ``held <object>`` for an object an agent holds, ``<object>`` for a free one, ``table``."""
+
+    a: str
+    b: str
+    depth: float
+
+    @property
+    def bodies(self) -> str:
+        return f"{self.a} vs {self.b}"
+
+
+@dataclass(frozen=True)
+class CollisionReport:
+    """What a world measured about collisions after one cycle (simulation truth).
+
+    ``contacts``: the unplanned contacts (every contact but the planned ones the world
+    documents, such as a gripper with the object it holds), deepest per pair of bodies.
+    ``min_clearance``: the smallest signed distance, m (< 0: interpenetrating), between the
+    bodies of different agents, what they hold included; ``clearance_bodies`` the pair; None
+    when there is no pair within the world's measuring range (one agent, arms far apart).
+    """
+
+    contacts: tuple[Contact, ...] = ()
+    min_clearance: float | None = None
+    clearance_bodies: tuple[str, str] | None = None
+
+    @property
+    def deepest(self) -> Contact | None:
+        return max(self.contacts, key=lambda c: c.depth, default=None)
+
+    def to_json(self) -> dict:
+        return {"contacts": [{"bodies": c.bodies, "depth_m": c.depth} for c in self.contacts],
+                "min_clearance_m": self.min_clearance,
+                "closest": " vs ".join(self.clearance_bodies) if self.clearance_bodies else None}
+
+
+@dataclass(frozen=True)
+class CollisionSummary:
+    """The collision figures of a whole run (:meth:`of` the per-cycle reports).
+
+    ``contacts``: cycles with at least one unplanned contact; ``max_penetration`` (m, 0 when
+    none) and the ``deepest`` pair ("left.wrist_2 vs right.wrist_3"); ``min_clearance`` (m,
+    signed, None if never measured) and the ``closest`` pair of different agents' bodies.
+    """
+
+    contacts: int = 0
+    max_penetration: float = 0.0
+    deepest: str | None = None
+    min_clearance: float | None = None
+    closest: str | None = None
+
+    @classmethod
+    def of(cls, reports) -> CollisionSummary:
+        """The summary of an iterable of :class:`CollisionReport`."""
+        contacts, depth, deepest, clear, closest = 0, 0.0, None, None, None
+        for r in reports:
+            if r.contacts:
+                contacts += 1
+                d = r.deepest
+                if d.depth > depth:
+                    depth, deepest = d.depth, d.bodies
+            if r.min_clearance is not None and (clear is None or r.min_clearance < clear):
+                clear = r.min_clearance
+                closest = " vs ".join(r.clearance_bodies) if r.clearance_bodies else None
+        return cls(contacts, depth, deepest, clear, closest)
+
+    def to_json(self) -> dict:
+        """The fields of ``summary.json`` and ``gocmpc bench --json``."""
+        return {"contacts": self.contacts, "max_penetration_m": self.max_penetration,
+                "deepest_contact": self.deepest, "min_clearance_m": self.min_clearance,
+                "closest_bodies": self.closest}
+
+
+@dataclass(frozen=True)
 class Observation:
     """What the controller sees at ``time`` (s since start).
 
     ``keypoints`` maps ``object.keypoint`` to a world position (3,); a keypoint missing from
     the map was not seen this cycle (the controller keeps its last estimate).
     ``extraction_time`` is the wall time spent producing the keypoints (camera, parsing), s.
+    A simulator's ``observe`` fills ``collisions`` from its ``contact_report()``.
     """
 
     time: float
@@ -52,6 +131,9 @@ class Observation:
     keypoints: dict[str, np.ndarray]
     extraction_time: float = 0.0
     attached: dict[str, str] = field(default_factory=dict)  # keypoint key -> agent (sim truth)
+    #: contacts and clearance measured by a simulator (truth, for the run's report; the
+    #: controller does not read it); None for worlds that do not measure them
+    collisions: CollisionReport | None = None
 
 
 @dataclass(frozen=True)

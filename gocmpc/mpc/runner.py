@@ -3,7 +3,9 @@
 :func:`run_episode` drives any Backend at the controller's rate, fires the spec's scripted
 disturbances (at a time, or a delay after an event such as ``grasp red``), and measures what
 the paper's tables report: success, cycle times (mean, max, per subproblem), total
-end-effector path length and completion time. ``on_cycle`` receives every cycle's record so
+end-effector path length and completion time, and, from a simulator that reports them, the
+unplanned contacts and the smallest arm-to-arm clearance (:class:`CollisionSummary`; a run
+with a contact deeper than ``settings.max_penetration`` is not a success). ``on_cycle`` receives every cycle's record so
 a caller can log it as it happens (the CLI flushes a JSON-lines log).
 """
 
@@ -18,7 +20,7 @@ import numpy as np
 
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
-from gocmpc.mpc.interface import DisturbanceAction, Observation
+from gocmpc.mpc.interface import CollisionSummary, DisturbanceAction, Observation
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +42,8 @@ class EpisodeResult:
     completion_time: float
     events: list[Event] = field(default_factory=list)
     setup_time: float = 0.0  # s, Controller.prepare before the first cycle
+    #: contacts and clearance over the run's cycles; None if the world does not measure them
+    collisions: CollisionSummary | None = None
 
     @property
     def cycle_mean(self) -> float:
@@ -56,6 +60,7 @@ class EpisodeResult:
             "cycle_mean_s": self.cycle_mean, "cycle_max_s": self.cycle_max,
             "path_length_m": self.path_length, "completion_time_s": self.completion_time,
             "setup_s": self.setup_time,
+            **(self.collisions.to_json() if self.collisions is not None else _UNMEASURED),
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
         }
@@ -75,7 +80,12 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
         "measured": {a: st.position.tolist() for a, st in obs.agents.items()},
         "commanded": {a: c.positions[0].tolist() for a, c in result.commands.items()},
         "keypoint_time": obs.extraction_time,
+        "collisions": obs.collisions.to_json() if obs.collisions is not None else None,
     }
+
+
+#: the collision fields of a run in a world that does not measure them: all None
+_UNMEASURED = dict.fromkeys(CollisionSummary().to_json())
 
 
 def _s(status) -> str | None:
@@ -102,6 +112,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     success = False
     completion = limit
     setup = 0.0
+    reports = []  # CollisionReport of every cycle's observation, if the world measures them
     try:
         obs = backend.start(scene)
         setup = controller.prepare(obs)
@@ -109,6 +120,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         cycles = 0
         while obs.time <= limit:
             result = controller.step(obs)
+            if obs.collisions is not None:
+                reports.append(obs.collisions)
             cycles += 1
             cycle_times.append(result.times["total"])
             for k in sub:
@@ -123,7 +136,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 on_cycle(obs, result)
             if result.done:
                 completion = obs.time
-                success, reason = _judge(controller, goc, backend, obs)
+                success, reason = _judge(controller, goc, backend, obs,
+                                         CollisionSummary.of(reports) if reports else None)
                 break
             backend.command(result.commands)
             pending = _fire(backend, pending, obs.time, fired_events)
@@ -136,15 +150,23 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         backend.close()
     return EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
                          success, reason, len(cycle_times), cycle_times, sub, path,
-                         completion, events, setup)
+                         completion, events, setup,
+                         CollisionSummary.of(reports) if reports else None)
 
 
-def _judge(controller: Controller, goc: Goc, backend, obs: Observation) -> tuple[bool, str]:
-    """Success and its reason once the graph is done. A simulator with ``settle`` (PyBullet)
-    first lets physics run on and is judged on its ground truth, and must be ``at_rest``:
-    a tower must still stand, not only have stood while the controller looked. A simulator
-    with ``physical_failure`` also judges what keypoints cannot show (where poured liquid
+def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
+           collisions: CollisionSummary | None = None) -> tuple[bool, str]:
+    """Success and its reason once the graph is done. A run whose deepest unplanned contact
+    went beyond ``settings.max_penetration`` fails first, whatever else it achieved (on a real
+    cell that contact was a protective stop or a broken gripper). A simulator with ``settle``
+    (PyBullet) first lets physics run on and is judged on its ground truth, and must be
+    ``at_rest``: a tower must still stand, not only have stood while the controller looked.
+    A simulator with ``physical_failure`` also judges what keypoints cannot show (where poured liquid
     went): it returns the reason the run failed, or None."""
+    limit = goc.settings.max_penetration
+    if collisions is not None and collisions.max_penetration > limit:
+        return False, (f"unplanned contact {collisions.max_penetration * 1e3:.1f} mm deep "
+                       f"({collisions.deepest}; the limit is {limit * 1e3:.1f} mm)")
     settle = getattr(backend, "settle", None)
     if settle is not None:
         obs = settle()

@@ -225,6 +225,11 @@ class Settings(Node):
     horizon: int = Field(10, ge=2, le=200, description="short-horizon steps")
     dt: float = Field(0.05, gt=0, le=1.0, description="control period and horizon step, s")
     min_agent_distance: float = Field(0.12, ge=0, description="end-effector separation, m")
+    collision_avoidance: bool = Field(True, description=(
+        "keep whole arms, what they hold and the objects apart (false: end-effector "
+        "separation only, to measure what avoidance buys)"))
+    max_penetration: float = Field(0.005, ge=0, description=(
+        "deepest unplanned contact a successful run may have (a simulator's report), m"))
     candidates: int = Field(3, ge=1, le=64, description="assignments solved per cycle")
     hysteresis: float = Field(0.1, ge=0, description="relative improvement a new assignment "
                                                      "needs before it replaces the incumbent")

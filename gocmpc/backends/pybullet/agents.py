@@ -52,8 +52,12 @@ log = logging.getLogger(__name__)
 
 #: largest joint change between two successive plan knots accepted as continuous motion, rad
 MAX_KNOT_JUMP = 1.0
-#: finger joint positions (m): each inner finger face sits this far from the tool axis
-FINGER_OPEN = 0.045
+#: finger joint positions (m): each inner finger face sits this far from the tool axis. Open,
+#: the fingers clear the widest cup we grasp (radius 0.045 m) by 1.7 cm, a 124 mm stroke like
+#: a Robotiq 2F-140's; the palm is 2 cm thick, so with the TCP at a 10 cm cup's centre it stays
+#: 2 cm above the rim. (With 45 mm and a 4 cm palm the open fingers and the palm landed on the
+#: rim of a cup grasped at its centre, which is why cups once did not collide with agents.)
+FINGER_OPEN = 0.062
 FINGER_CLOSED = 0.0
 FINGER_FORCE = 20.0  # N; small, so closed fingers rest on a held object without crushing it
 FINGER_SPEED = 0.2  # m/s

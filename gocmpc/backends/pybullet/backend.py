@@ -9,21 +9,37 @@ Grasping is a simulation shortcut (no friction grasp is simulated): on "close" t
 and the object nearest the tool centre point, if within ``grasp_tolerance`` of it, is welded
 to the TCP by a fixed constraint, which keeps the object's orientation in the tool frame, so
 a tilted tool tilts a held cup (a cloth: its nearest node is anchored; agents and cloth do
-not collide, as PyBullet's cloth crumples when pinched; nor do agents and cups, grasped at
-their centre from above, where open fingers would land on the rim); "open" removes the weld
-and physics takes over. Disturbances on a held object take it out of the hand (weld removed, fingers
+not collide, as PyBullet's cloth crumples when pinched); "open" removes the weld and physics
+takes over. Disturbances on a held object take it out of the hand (weld removed, fingers
 snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
 ``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
 gripper; ``disable`` freezes an agent, which then ignores commands.
 
-Agents, and the objects they hold, do not collide with other agents or with what other
-agents hold unless ``agent_collisions=True``: the controller keeps only the end-effectors
-``min_agent_distance`` apart, so two arms reaching for neighbouring blocks can clip each
-other's wrists, a carried block can brush the other arm's elbow, a cup tipped over the cup
-the other arm holds out can graze it, and a jammed arm would stall the run. Contact of
-agents with free objects and the table is simulated. ``agent_overlap_cycles`` counts the
-``advance`` calls after which an agent (or what it holds) interpenetrated another agent, so
-a run reports how often the shortcut mattered.
+Everything collides (``agent_collisions=True``, the default): the links of different
+agents, an agent with what other agents hold, held objects with each other, agents and
+objects with free objects and the table. Not simulated as contact: an agent with the object
+it holds (the weld holds it; the fingers close on it), agents with cloth (see above) and
+agents with the liquid's particles (:mod:`.liquid`). ``agent_collisions=False`` is for
+debugging only (``gocmpc run --no-collisions``): agents, and what they hold, then pass
+through other agents and what those hold, as they did before whole-arm collision avoidance.
+
+Every observation carries a :class:`~gocmpc.mpc.interface.CollisionReport`
+(:meth:`PyBulletBackend.contact_report`, also with ``agent_collisions=False``): the
+*unplanned* contacts of this moment, deepest per pair of bodies, and the smallest distance
+between different agents' bodies (what they hold included, up to ``CLEARANCE_RANGE``). A
+contact is a pair of bodies at a negative signed distance (``getClosestPoints``) among: two
+agents' links; an agent and what another agent holds; two held objects; an agent and a free
+object or the table; a held object and a free object. Planned, and not reported:
+
+* an agent with what it holds (welded; the fingers close on it);
+* the gripper (palm and fingers, not the arm) of an agent holding nothing with the free
+  object nearest its TCP within ``GRASP_ZONE``: the object it comes down on, closes on, or
+  has just let go of (a neighbouring block touched on the way down is reported);
+* a held object resting on a free object (the contact normal within 45 degrees of
+  vertical: a put, a stack), and a held object with the table (the tool's floor keeps it
+  off; a put sets it down);
+* an arm's base and shoulder with the table it stands on;
+* free objects with each other and with the table; cloth and particles.
 
 Keypoints come from ground truth (``camera=False``) or from depth + segmentation images
 (:mod:`.camera`), then optionally get Gaussian noise (``noise_std``, m) and dropout (a dropped
@@ -72,7 +88,13 @@ from gocmpc.backends.pybullet.objects import keypoints_world as rigid_keypoints
 from gocmpc.backends.pybullet.quiet import quiet_stdout
 from gocmpc.errors import BackendError
 from gocmpc.ir.scene import ObjectInfo, Scene
-from gocmpc.mpc.interface import AgentCommand, DisturbanceAction, Observation
+from gocmpc.mpc.interface import (
+    AgentCommand,
+    CollisionReport,
+    Contact,
+    DisturbanceAction,
+    Observation,
+)
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +110,19 @@ FRAME_DISTANCE, FRAME_YAW, FRAME_PITCH = 1.5, 90.0, -35.0
 SETTLE_TIME = 1.0
 #: an object slower than this is at rest, m/s
 REST_SPEED = 0.01
+#: how far (m) from its TCP the free object an empty gripper may touch lies (module doc)
+GRASP_ZONE = 0.05
+#: arm-to-arm clearance is measured up to this distance, m (farther: not reported)
+CLEARANCE_RANGE = 1.0
+#: a held object touching another body along a normal this close to vertical rests on it
+RESTING_NORMAL_Z = math.cos(math.radians(45.0))
+#: the parts of an arm that stand on the table (their contact with it is the mounting)
+MOUNTED_PARTS = ("base", "shoulder")
+#: link names of the URDFs -> the body part a contact report names (``agent.part``)
+LINK_PARTS = {"base_link": "base", "shoulder_link": "shoulder", "upper_arm_link": "upper_arm",
+              "forearm_link": "forearm", "wrist_1_link": "wrist_1", "wrist_2_link": "wrist_2",
+              "wrist_3_link": "wrist_3", "flange": "flange", "gripper_palm": "gripper",
+              "finger_left_link": "gripper", "finger_right_link": "gripper", "tcp": "gripper"}
 
 
 @dataclass
@@ -125,7 +160,7 @@ class PyBulletBackend:
 
     def __init__(self, gui: bool = False, camera: bool = False, time_step: float = 1 / 240,
                  noise_std: float = 0.0, dropout: float = 0.0, seed: int = 0,
-                 grasp_tolerance: float = 0.03, agent_collisions: bool = False,
+                 grasp_tolerance: float = 0.03, agent_collisions: bool = True,
                  pour: tuple[str, str] | None = None, particles: int = PARTICLES,
                  particle_radius: float = PARTICLE_RADIUS,
                  pour_fraction: float = POUR_FRACTION):
@@ -153,7 +188,6 @@ class PyBulletBackend:
         self.seed = seed
         self.grasp_tolerance = float(grasp_tolerance)
         self.agent_collisions = bool(agent_collisions)
-        self.agent_overlap_cycles = 0
         self.unreachable_count: dict[str, int] = {}
         self.pour = tuple(pour) if pour is not None else None
         self.particles = particles
@@ -167,6 +201,7 @@ class PyBulletBackend:
         self._agents: dict[str, SimAgent] = {}
         self._objects: dict[str, SimObject] = {}
         self._grasps: dict[str, Grasp] = {}
+        self._parts: dict[str, dict[int, str]] = {}  # agent -> link index -> body part
         self._camera: CameraTracker | None = None
         self._time = 0.0
 
@@ -192,7 +227,7 @@ class PyBulletBackend:
                 raise BackendError(f"two agents are named {info.name!r}")
             self._agents[info.name] = make_agent(pb, info, self.time_step)
         self.unreachable_count = {name: 0 for name in self._agents}
-        self.agent_overlap_cycles = 0
+        self._parts = {name: _link_parts(pb, a.body) for name, a in self._agents.items()}
         if not self.agent_collisions:
             self._separate_agents(pb)
         self._objects = {}
@@ -205,7 +240,7 @@ class PyBulletBackend:
             else:
                 self._objects[obj.name] = SimObject(obj.info, create_rigid(pb, obj),
                                                     geometry=geometry(obj.info))
-        self._separate_held_only_from_agents(pb)
+        self._separate_cloth_from_agents(pb)
         self._fill_source_cup(pb)
         self._camera = None
         if self.use_camera:
@@ -226,7 +261,8 @@ class PyBulletBackend:
         agents = {name: a.state() for name, a in self._agents.items()}
         attached = {k: agent for agent, g in self._grasps.items() for k in g.keys}
         return Observation(time=self._time, agents=agents, keypoints=keypoints,
-                           extraction_time=extraction, attached=attached)
+                           extraction_time=extraction, attached=attached,
+                           collisions=self.contact_report())
 
     def command(self, commands: dict[str, AgentCommand]) -> None:
         self._require()
@@ -259,8 +295,6 @@ class PyBulletBackend:
                 agent.apply(target_time)
             pb.stepSimulation()
             self._time = target_time
-        if not self.agent_collisions and self._agents_overlap(pb):
-            self.agent_overlap_cycles += 1
 
     def disturb(self, action: DisturbanceAction) -> None:
         pb = self._require()
@@ -369,6 +403,70 @@ class PyBulletBackend:
                     f"in {count.target}; the pour needs {self.pour_fraction:.0%}")
         return None
 
+    def contact_report(self) -> CollisionReport:
+        """The unplanned contacts now and the smallest distance between different agents'
+        bodies (what they hold included); what counts as planned is in the module doc."""
+        pb = self._require()
+        held = {g.object: agent for agent, g in self._grasps.items()
+                if self._objects[g.object].cloth is None}
+        free = [o for o in self._objects.values() if o.cloth is None and o.name not in held]
+        found: dict[tuple[str, str], float] = {}
+        closest: list[tuple[float, str, str]] = []
+
+        def note(a: str, b: str, depth: float) -> None:
+            key = (a, b) if a <= b else (b, a)
+            found[key] = max(found.get(key, 0.0), depth)
+
+        def between(body_a: int, name_a, body_b: int, name_b, measure: bool) -> None:
+            """Contacts (and, if ``measure``, the clearance) of two bodies; ``name_*`` give a
+            point's body part from its link index."""
+            points = pb.getClosestPoints(body_a, body_b, CLEARANCE_RANGE if measure else 0.0)
+            for p in points:
+                if p[8] < 0.0:
+                    note(name_a(p[3]), name_b(p[4]), -float(p[8]))
+            if measure and points:
+                p = min(points, key=lambda q: q[8])
+                closest.append((float(p[8]), *sorted((name_a(p[3]), name_b(p[4])))))
+
+        agents = list(self._agents.items())
+        for i, (na, a) in enumerate(agents):
+            part_a = self._part_namer(na)
+            zone = self._grasp_zone(na)
+            for nb, b in agents[i + 1:]:
+                between(a.body, part_a, b.body, self._part_namer(nb), True)
+            for obj, holder in held.items():
+                if holder != na:
+                    between(a.body, part_a, self._objects[obj].body, _named(f"held {obj}"),
+                            True)
+            for o in free:
+                for p in pb.getClosestPoints(a.body, o.body, 0.0):
+                    part = part_a(p[3])
+                    # the planned grasp contact: an empty gripper with what it comes down on
+                    if p[8] < 0.0 and not (o.name == zone and part == f"{na}.gripper"):
+                        note(part, o.name, -float(p[8]))
+            for p in pb.getClosestPoints(a.body, self._table, 0.0):
+                part = part_a(p[3])
+                # an arm stands on the table: its base and shoulder touch it by design
+                if p[8] < 0.0 and part not in (f"{na}.{m}" for m in MOUNTED_PARTS):
+                    note(part, "table", -float(p[8]))
+        pairs = list(held.items())
+        for i, (obj, holder) in enumerate(pairs):
+            body = self._objects[obj].body
+            for other, other_holder in pairs[i + 1:]:
+                if other_holder != holder:
+                    between(body, _named(f"held {obj}"), self._objects[other].body,
+                            _named(f"held {other}"), True)
+            for o in free:
+                # normal on the free object, towards the held one: up when it rests on it
+                for p in pb.getClosestPoints(body, o.body, 0.0):
+                    if p[8] < 0.0 and p[7][2] < RESTING_NORMAL_Z:
+                        note(f"held {obj}", o.name, -float(p[8]))
+        contacts = tuple(Contact(a, b, d) for (a, b), d in sorted(found.items()))
+        if not closest:
+            return CollisionReport(contacts)
+        dist, a, b = min(closest)
+        return CollisionReport(contacts, dist, (a, b))
+
     # --- simulation truth, for tests and logging ----------------------------------------------
 
     def true_keypoints(self) -> dict[str, np.ndarray]:
@@ -453,6 +551,26 @@ class PyBulletBackend:
         pb.changeDynamics(body, -1, lateralFriction=0.8)
         return body
 
+    def _part_namer(self, agent: str):
+        parts = self._parts[agent]
+        return lambda link: f"{agent}.{parts.get(link, str(link))}"
+
+    def _grasp_zone(self, agent: str) -> str | None:
+        """The free rigid object nearest an empty gripper's TCP within ``GRASP_ZONE`` (the
+        one whose contact with the gripper is planned; module doc), or None."""
+        if agent in self._grasps:
+            return None
+        tcp, _ = self._agents[agent].tcp_pose()
+        best: tuple[float, str] | None = None
+        for obj in self._objects.values():
+            if obj.geometry is None or self.holder(obj.name) is not None:
+                continue
+            pos, r = body_pose(self._pb, obj.body)
+            d = obj.geometry.surface_distance(r.T @ (tcp - pos))
+            if d <= GRASP_ZONE and (best is None or d < best[0]):
+                best = (d, obj.name)
+        return best[1] if best is not None else None
+
     def _separate_agents(self, pb) -> None:
         """No contact between the links of different agents (see the module doc)."""
         agents = list(self._agents.values())
@@ -462,32 +580,17 @@ class PyBulletBackend:
                     for lb in range(-1, pb.getNumJoints(b.body)):
                         pb.setCollisionFilterPair(a.body, b.body, la, lb, 0)
 
-    def _agents_overlap(self, pb) -> bool:
-        agents = list(self._agents.values())
-        if any(pb.getClosestPoints(a.body, b.body, 0.0)
-               for i, a in enumerate(agents) for b in agents[i + 1:]):
-            return True
-        held = [(h, self._objects[g.object]) for h, g in self._grasps.items()
-                if self._objects[g.object].cloth is None]
-        if any(pb.getClosestPoints(o.body, a.body, 0.0)
-               for holder, o in held for name, a in self._agents.items() if name != holder):
-            return True
-        return any(pb.getClosestPoints(o.body, p.body, 0.0)
-                   for i, (_, o) in enumerate(held) for _, p in held[i + 1:])
-
     def _collide_with_other_agents(self, obj: SimObject, holder: str, enable: bool) -> None:
-        """Switch contact between a held rigid object and every agent but its holder, and
-        every rigid object another agent holds (the controller keeps end-effectors apart,
-        not what they carry: two cups held for a pour would otherwise jam; module doc)."""
+        """``agent_collisions=False`` only (debugging): switch contact between a held rigid
+        object and every agent but its holder, and every rigid object another agent holds."""
         if self.agent_collisions or obj.cloth is not None:
             return
         pb = self._pb
         for name, agent in self._agents.items():
             if name == holder:
                 continue
-            if _touches_agents(obj):
-                for link in range(-1, pb.getNumJoints(agent.body)):
-                    pb.setCollisionFilterPair(obj.body, agent.body, -1, link, int(enable))
+            for link in range(-1, pb.getNumJoints(agent.body)):
+                pb.setCollisionFilterPair(obj.body, agent.body, -1, link, int(enable))
             grasp = self._grasps.get(name)
             other = self._objects[grasp.object] if grasp is not None else None
             if other is not None and other.cloth is None and other is not obj:
@@ -528,16 +631,12 @@ class PyBulletBackend:
         log.info("liquid: %d particles of radius %.3f m in %s (target %s)",
                  len(self._particles), self.particle_radius, *self._pour_cups)
 
-    def _separate_held_only_from_agents(self, pb) -> None:
-        """No contact between agents and cloth or cups: both are held by the shortcut only.
-
-        PyBullet's cloth crumples or blows up when fingers pinch it against the table, so
-        agents pass through cloth and grasp it by anchoring a node (see the module doc). A
-        cup is grasped at its centre from above, where the open fingers would land on its
-        rim and tip it over; the weld holds it.
-        """
+    def _separate_cloth_from_agents(self, pb) -> None:
+        """No contact between agents and cloth: PyBullet's cloth crumples or blows up when
+        fingers pinch it against the table, so agents pass through cloth and grasp it by
+        anchoring a node (see the module doc)."""
         for obj in self._objects.values():
-            if _touches_agents(obj):
+            if obj.cloth is None:
                 continue
             for agent in self._agents.values():
                 for link in range(-1, pb.getNumJoints(agent.body)):
@@ -679,9 +778,16 @@ class PyBulletBackend:
         pb.resetBaseVelocity(obj.body, [0, 0, 0], [0, 0, 0])
 
 
-def _touches_agents(obj: SimObject) -> bool:
-    """Whether agents collide with this object when nobody holds it (not cloth or cups)."""
-    return obj.cloth is None and obj.info.shape != "cup"
+def _named(name: str):
+    """A body-part namer for a single-part body (an object, the table)."""
+    return lambda link: name
+
+
+def _link_parts(pb, body: int) -> dict[int, str]:
+    """Link index (-1: the base) -> body part name (``LINK_PARTS``) of an agent's body."""
+    names = {-1: pb.getBodyInfo(body)[0].decode()}
+    names.update({j: pb.getJointInfo(body, j)[12].decode() for j in range(pb.getNumJoints(body))})
+    return {j: LINK_PARTS.get(n, n) for j, n in names.items()}
 
 
 def _quat(pb, r: np.ndarray) -> tuple[float, ...]:
