@@ -3,9 +3,14 @@
     python benchmarks/paper_tasks.py --world kinematic --seeds 0-9 --json results.json
     python benchmarks/paper_tasks.py --family 11x4 --seeds 0-4 --planner goc
     python benchmarks/paper_tasks.py --world pybullet --disturbed --seeds 0-9
+    python benchmarks/paper_tasks.py --world pybullet --no-collisions --spec swap_blocks
 
-Prints a markdown table in the paper's columns (success, max and mean cycle time, total
-end-effector path length) plus completion time and per-subproblem means; the numbers in
+By default it runs the three paper tasks and the three interaction tasks of issue 10
+(``swap_blocks``, ``handover``, ``shared_tower``: the arms work in the same place). Prints a
+markdown table in the paper's columns (success, max and mean cycle time, total
+end-effector path length) plus completion time, per-subproblem means and the collision
+figures (cycles with an unplanned contact, deepest contact and smallest arm-to-arm clearance
+over the seeds, mm; PyBullet with collisions on unless ``--no-collisions``); the numbers in
 docs/benchmarks.md come from this script. Cycle times are wall-clock controller time only
 (simulation excluded). In PyBullet, pick-and-pour is judged on its liquid as well (at least
 80 % of the particles in the target cup); the table's last column gives the mean share that
@@ -39,6 +44,8 @@ from gocmpc.spec.loader import load_spec  # noqa: E402
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 PAPER = ("block_stacking", "pick_and_pour", "cloth_folding")
+#: tasks that force the arms to work in the same place (issue 10)
+INTERACTION = ("swap_blocks", "handover", "shared_tower")
 #: the disturbances of ``block_stacking_disturbed`` (see the module docstring)
 DISTURBANCES = (
     Disturbance("knock", "red", None, ("grasp", "red"), 0.5, None, None),
@@ -46,19 +53,31 @@ DISTURBANCES = (
 )
 
 
-def _world(name: str, seed: int):
+def _world(name: str, seed: int, collisions: bool = True):
     if name == "kinematic":
         from gocmpc.world.kinematic import KinematicWorld
 
         return KinematicWorld(seed=seed)
     from gocmpc.backends.pybullet.backend import PyBulletBackend
 
-    return PyBulletBackend(seed=seed)
+    return PyBulletBackend(seed=seed, agent_collisions=collisions)
 
 
 def _seeds(text: str) -> list[int]:
     lo, _, hi = text.partition("-")
     return list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
+
+
+def _collision_cells(rows: list[dict]) -> tuple[str, str, str]:
+    """Mean contact cycles per run, the deepest contact and the smallest clearance of all
+    runs (mm); '-' where the world does not measure them."""
+    measured = [r for r in rows if r["contacts"] is not None]
+    if not measured:
+        return "-", "-", "-"
+    clear = [r["min_clearance_m"] for r in measured if r["min_clearance_m"] is not None]
+    return (f"{np.mean([r['contacts'] for r in measured]):.1f}",
+            f"{1e3 * max(r['max_penetration_m'] for r in measured):.1f}",
+            f"{1e3 * min(clear):.0f}" if clear else "-")
 
 
 def main() -> None:
@@ -70,11 +89,15 @@ def main() -> None:
     ap.add_argument("--family", action="append", help="stacking family BxA, e.g. 11x4")
     ap.add_argument("--disturbed", action="store_true",
                     help="also block stacking with a knock and a push (module docstring)")
+    ap.add_argument("--no-collisions", action="store_true",
+                    help="PyBullet, for debugging: agents pass through each other")
     ap.add_argument("--time-limit", type=float, default=60.0)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
+    if args.no_collisions and args.world != "pybullet":
+        ap.error("--no-collisions is for --world pybullet")
     tasks = []
-    for name in args.spec or ([] if args.family else PAPER):
+    for name in args.spec or ([] if args.family else PAPER + INTERACTION):
         tasks.append((name, compile_spec(load_spec(SPECS / f"{name}.yaml")), ()))
     if args.disturbed:
         tasks.append(("block_stacking_disturbed",
@@ -89,7 +112,7 @@ def main() -> None:
         for planner in planners:
             for seed in _seeds(args.seeds):
                 t0 = time.perf_counter()
-                world = _world(args.world, seed)
+                world = _world(args.world, seed, not args.no_collisions)
                 r = run_episode(goc, world, seed=seed, planner=planner,
                                 time_limit=args.time_limit, extra_disturbances=disturbances)
                 rec = r.summary() | {"spec": name, "wall_s": time.perf_counter() - t0}
@@ -98,14 +121,18 @@ def main() -> None:
                     rec["poured_fraction"] = poured.fraction
                 records.append(rec)
                 note = f", poured {poured.inside}/{poured.total}" if poured is not None else ""
+                if rec["contacts"] is not None:
+                    note += (f", {rec['contacts']} contact cycles, deepest "
+                             f"{rec['max_penetration_m'] * 1e3:.1f} mm")
                 print(f"{name} {planner} seed {seed}: {'ok' if r.success else 'FAIL'} "
                       f"({r.reason}{note}) mean {r.cycle_mean * 1e3:.1f} ms, "
                       f"wall {rec['wall_s']:.0f} s", flush=True)
     print(f"\nmachine: {platform.processor() or platform.machine()}, "
           f"{__import__('os').cpu_count()} cores, python {platform.python_version()}\n")
     print("| task | planner | success | max cycle (s) | mean cycle (s) | total length (m) "
-          "| completion (s) | waypoints / timing / horizon (ms) | poured |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| completion (s) | waypoints / timing / horizon (ms) | poured "
+          "| contact cycles | max penetration (mm) | min clearance (mm) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, _, _ in tasks:
         for planner in planners:
             rs = [r for r in records if r["spec"] == name and r["planner"] == planner]
@@ -119,13 +146,14 @@ def main() -> None:
             done = f"{np.mean([r['completion_time_s'] for r in ok]):.1f}" if ok else "-"
             shares = [r["poured_fraction"] for r in rs if "poured_fraction" in r]
             poured = f"{100 * np.mean(shares):.0f} %" if shares else "-"
+            contacts, depth, clear = _collision_cells(rs)
             print(f"| {name} | {planner} | {len(ok)}/{len(rs)} | "
                   f"{np.mean([r['cycle_max_s'] for r in rs]):.3f} ± "
                   f"{np.std([r['cycle_max_s'] for r in rs]):.3f} | "
                   f"{np.mean([r['cycle_mean_s'] for r in rs]):.3f} ± "
                   f"{np.std([r['cycle_mean_s'] for r in rs]):.3f} | {length} | {done} | "
                   f"{ms('waypoints_mean_s'):.1f} / {ms('timing_mean_s'):.1f} / "
-                  f"{ms('horizon_mean_s'):.1f} | {poured} |")
+                  f"{ms('horizon_mean_s'):.1f} | {poured} | {contacts} | {depth} | {clear} |")
     if args.json:
         args.json.write_text(json.dumps(records, indent=2) + "\n")
 

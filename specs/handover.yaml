@@ -1,10 +1,11 @@
-# Handover (an interaction task, issue 10): the left arm picks a bar on its side by one end,
-# holds it out at the centre of the table, the right arm takes it by the other end and puts
-# it down on its own side. The library's `handover` cannot be used yet (issue 15: it releases
-# and grasps in one stage), so the exchange is written here as two ordered stages: both arms
-# arrive together and left lets go; then right closes on the bar (it drops for about one
-# control cycle, ~1 cm, between the two). The grips are 11 cm apart along the bar, so the
-# tool points may come closer than the default 0.12 m.
+# Handover (an interaction task, issue 10): the left arm picks a bar on its side by one end
+# and holds it out at the centre of the table; the right arm comes down over the other end,
+# takes it and puts it down on its own side. The library's `handover` cannot be used yet
+# (issue 15: it releases and grasps in one stage), so the exchange is written here as ordered
+# stages: both arms arrive together (right above the bar); right comes down and left lets go;
+# then right closes on the bar (which drops for about one control cycle, ~1 cm, between the
+# two). The grips are 11 cm apart along the bar, so the tool points may come closer than the
+# default 0.12 m.
 task: handover
 description: One arm hands a bar to the other at the centre of the table.
 
@@ -33,10 +34,16 @@ actions:
         waypoint: ['at(?a.ee, k)']
         grasp: [o]
   - name: give
-    doc: ?a, holding o, brings it to meet while ?b comes to o's keypoint k; ?a lets go; ?b takes it.
-    params: ['?a: agent', '?b: agent', 'o: object', 'k: keypoint', 'meet: vector']
+    doc: ?a, holding o, brings it to meet while ?b comes over o's keypoint k and down to it;
+      ?a lets go; ?b takes it.
+    params: ['?a: agent', '?b: agent', 'o: object', 'k: keypoint', 'meet: vector',
+             'clearance: number = 0.08']
     stages:
       - name: meet
+        agents: ['?a', '?b']
+        path: ['holding(?a, o)']
+        waypoint: ['at(o.center, meet)', 'offset(?b.ee, k, [0, 0, clearance])']
+      - name: reach
         agents: ['?a', '?b']
         path: ['holding(?a, o)']
         waypoint: ['at(o.center, meet)', 'at(?b.ee, k)']

@@ -43,8 +43,8 @@ class GeometryError(GocmpcError):
 
 
 #: finger joint travel of the shipped gripper URDF (m): each finger's inner face sits this far
-#: from the tool axis when open (the joint's upper limit)
-FINGER_OPEN = 0.045
+#: from the tool axis when open (the PyBullet agents' FINGER_OPEN; the joint limit is 0.065)
+FINGER_OPEN = 0.062
 #: below this smallest singular value of the TCP Jacobian the inverse is damped (rad/s or m/s
 #: per rad/s: the Jacobian mixes units; UR5e's values are O(0.1 .. 1) away from singularities)
 SINGULAR_EPS = 0.04
@@ -153,19 +153,19 @@ def shape_capsule(shape: str, size: tuple[float, ...] | list[float],
 def _gripper_local(opening: float) -> tuple[list[str], np.ndarray, np.ndarray, list[float]]:
     """Palm and finger capsules in the flange frame (tool along +z): names, a (K,3), b, r.
 
-    URDF: palm box 0.05 x 0.16 x 0.04 centred 0.02 along the flange z; each finger a box
-    0.02 x 0.012 x 0.07 centred at y = +-(opening + 0.006), z = 0.075.
+    URDF: palm box 0.05 x 0.16 x 0.02 centred 0.01 along the flange z; each finger a box
+    0.02 x 0.012 x 0.09 centred at y = +-(opening + 0.006), z = 0.065.
     """
     names, aa, bb, rr = [], [], [], []
-    pa, pb_, pr = box_capsule(np.array([0.025, 0.08, 0.02]))
-    centre = np.array([0.0, 0.0, 0.02])
+    pa, pb_, pr = box_capsule(np.array([0.025, 0.08, 0.01]))
+    centre = np.array([0.0, 0.0, 0.01])
     names.append("gripper")
     aa.append(centre + pa)
     bb.append(centre + pb_)
     rr.append(pr)
-    fa, fb, fr = box_capsule(np.array([0.01, 0.006, 0.035]))
+    fa, fb, fr = box_capsule(np.array([0.01, 0.006, 0.045]))
     for side, sign in (("finger_left", 1.0), ("finger_right", -1.0)):
-        centre = np.array([0.0, sign * (opening + 0.006), 0.075])
+        centre = np.array([0.0, sign * (opening + 0.006), 0.065])
         names.append(side)
         aa.append(centre + fa)
         bb.append(centre + fb)

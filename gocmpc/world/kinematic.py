@@ -6,6 +6,12 @@ nearest keypoint only, for cloth), and attached keypoints move rigidly with the 
 (rotation included). Released objects stay where they are released. Disturbances move
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
 seconds; everything is deterministic given the scene.
+
+Nothing stops anything from passing through anything, but every observation says what did
+(:meth:`KinematicWorld.contact_report`, :mod:`gocmpc.world.contacts`): the unplanned contacts
+and the smallest arm-to-arm clearance on the capsule body model, a UR5e at the joints of its
+closed-form IK (also reported in ``AgentState.joints``, each solution the one nearest the
+last), a held rigid object moving with the tool from the grasp on.
 """
 
 from __future__ import annotations
@@ -15,8 +21,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from gocmpc.errors import BackendError
-from gocmpc.ir.scene import Scene, rotation_matrix
-from gocmpc.mpc.interface import AgentCommand, AgentState, DisturbanceAction, Observation
+from gocmpc.geometry.bodies import make_body
+from gocmpc.geometry.ur5e import pose_matrix, tool_rotation
+from gocmpc.ir.scene import ObjectInfo, Scene, rotation_matrix
+from gocmpc.mpc.interface import (
+    AgentCommand,
+    AgentState,
+    CollisionReport,
+    DisturbanceAction,
+    Observation,
+)
+from gocmpc.world.contacts import AgentCapsules, FreeObject, held_capsule, measure, part_name
 
 
 @dataclass
@@ -36,6 +51,9 @@ class KinematicWorld:
     """The Backend protocol over an ideal kinematic model (tests and benchmarks)."""
 
     name = "kinematic"
+    #: its contact report is on conservative capsules (gocmpc.world.contacts): reported, not
+    #: a reason for a run to fail (gocmpc.mpc.runner)
+    contacts_are_physical = False
 
     def __init__(self, grasp_radius: float = 0.03, substep: float = 0.01,
                  noise_std: float = 0.0, seed: int = 0):
@@ -50,6 +68,11 @@ class KinematicWorld:
         self.deformable: set[str] = set()
         self.attached: dict[str, tuple[str, np.ndarray]] = {}  # key -> (agent, local offset)
         self.rest_height: dict[str, float] = {}
+        self._bodies: dict = {}  # agent -> its capsule body model
+        self._joints: dict[str, np.ndarray] = {}  # UR5e agent -> last IK solution (6,), rad
+        self._info: dict[str, ObjectInfo] = {}  # rigid objects
+        self._poses: dict[str, np.ndarray] = {}  # free rigid object -> world pose (4, 4)
+        self._in_tool: dict[str, tuple[str, np.ndarray]] = {}  # held -> (agent, pose in tool)
 
     # ------------------------------------------------------------------ protocol
     def start(self, scene: Scene) -> Observation:
@@ -61,15 +84,59 @@ class KinematicWorld:
         self.deformable = {o.name for o in scene.objects if o.info.deformable}
         self.rest_height = {o.name: float(o.position[2]) for o in scene.objects}
         self.attached.clear()
+        self._bodies = {a.name: make_body(a) for a in scene.agents}
+        self._joints = {}
+        self._info = {o.name: o.info for o in scene.objects if not o.info.deformable}
+        self._poses = {name: pose_matrix(o.position, rotation_matrix(o.orientation))
+                       for o in scene.objects if (name := o.name) in self._info}
+        self._in_tool = {}
         return self.observe()
 
     def observe(self) -> Observation:
+        self._solve_joints()
         agents = {n: AgentState(a.position.copy(), a.velocity.copy(), a.angles.copy(),
-                                a.closed, a.enabled) for n, a in self.agents.items()}
+                                a.closed, a.enabled, joints=self._copy_joints(n))
+                  for n, a in self.agents.items()}
         kps = {k: v + (self.rng.normal(0.0, self.noise_std, 3) if self.noise_std else 0.0)
                for k, v in self.keypoints.items()}
         return Observation(self.time, agents, kps,
-                           attached={k: a for k, (a, _) in self.attached.items()})
+                           attached={k: a for k, (a, _) in self.attached.items()},
+                           collisions=self.contact_report())
+
+    def contact_report(self) -> CollisionReport:
+        """Unplanned contacts and arm-to-arm clearance now, on the capsule model
+        (:mod:`gocmpc.world.contacts`; a UR5e with no IK solution yet is left out)."""
+        agents = []
+        for name, a in self.agents.items():
+            body = self._bodies[name]
+            tool = pose_matrix(a.position, tool_rotation(a.angles))
+            if body.articulated:
+                q = self._joints.get(name)
+                if q is None:
+                    continue
+                caps = body.at_joints(q[None])
+            else:
+                caps, _ = body.at_pose(a.position[None], a.angles[None])
+            ends_a, ends_b = [caps.a[0]], [caps.b[0]]
+            radius = list(caps.radius)
+            parts = [part_name(name, n) for n in caps.names]
+            for obj, (holder, in_tool) in self._in_tool.items():
+                if holder == name:
+                    info = self._info[obj]
+                    ha, hb, hr = held_capsule(tool, in_tool, info.shape, info.size, obj)
+                    ends_a.append(ha[None])
+                    ends_b.append(hb[None])
+                    radius.append(hr)
+                    parts.append(f"held {obj}")
+            held = np.array([p.startswith("held ") for p in parts])
+            agents.append(AgentCapsules(
+                name, np.vstack(ends_a), np.vstack(ends_b), np.array(radius), tuple(parts),
+                held, np.array([p == f"{name}.gripper" for p in parts]),
+                np.array([p in (f"{name}.base", f"{name}.shoulder") for p in parts]),
+                a.position.copy(), bool(held.any())))
+        free = [FreeObject(n, pose, self._info[n].shape, self._info[n].size)
+                for n, pose in self._poses.items() if n not in self._in_tool]
+        return measure(agents, free)
 
     def command(self, commands: dict[str, AgentCommand]) -> None:
         for name, cmd in commands.items():
@@ -115,6 +182,8 @@ class KinematicWorld:
         keys = self.groups[action.target]
         for k in keys:
             self.attached.pop(k, None)
+        if action.target in self._in_tool:
+            self._let_go(action.target)
         if action.kind == "push":
             shift = np.asarray(action.delta, float)
         elif action.kind == "move":
@@ -124,6 +193,8 @@ class KinematicWorld:
             shift = np.array([0.06, 0.06, self.rest_height[action.target] - c[2]])
         for k in keys:
             self.keypoints[k] = self.keypoints[k] + shift
+        if action.target in self._poses:
+            self._poses[action.target][:3, 3] += shift
 
     def close(self) -> None:
         for a in self.agents.values():
@@ -150,10 +221,42 @@ class KinematicWorld:
             chosen = [free[int(np.argmin(dists))]] if obj in self.deformable else keys
             for k in chosen:
                 self.attached[k] = (agent, r.T @ (self.keypoints[k] - a.position))
+            if obj in self._poses:  # from now on its shape moves with the tool
+                self._in_tool[obj] = (agent, np.linalg.inv(self._tool(agent))
+                                      @ self._poses[obj])
 
     def _release(self, agent: str) -> None:
         for k in [k for k, (ag, _) in self.attached.items() if ag == agent]:
             del self.attached[k]
+        for obj in [o for o, (ag, _) in self._in_tool.items() if ag == agent]:
+            self._let_go(obj)
+
+    def _let_go(self, obj: str) -> None:
+        """A held object stays where the tool has brought it."""
+        agent, in_tool = self._in_tool.pop(obj)
+        self._poses[obj] = self._tool(agent) @ in_tool
+
+    def _tool(self, agent: str) -> np.ndarray:
+        a = self.agents[agent]
+        return pose_matrix(a.position, tool_rotation(a.angles))
+
+    def _solve_joints(self) -> None:
+        """Each UR5e's joints for its TCP pose (closed-form IK, nearest the last solution);
+        an unreachable pose keeps the last solution."""
+        for name, a in self.agents.items():
+            body = self._bodies[name]
+            if not body.articulated:
+                continue
+            seed = self._joints.get(name)
+            if seed is None:
+                seed = body.kinematics.home_seed(a.position)
+            q = body.joints_for(a.position[None], a.angles[None], seed)[0]
+            if np.all(np.isfinite(q)):
+                self._joints[name] = q
+
+    def _copy_joints(self, agent: str) -> np.ndarray | None:
+        q = self._joints.get(agent)
+        return None if q is None else q.copy()
 
     def _move(self, name: str, a: _Agent, h: float) -> None:
         cmd = a.command

@@ -157,6 +157,9 @@ class PyBulletBackend:
     """
 
     name = "pybullet"
+    #: the contact report measures the simulated bodies themselves: a contact deeper than
+    #: ``settings.max_penetration`` fails a run (gocmpc.mpc.runner)
+    contacts_are_physical = True
 
     def __init__(self, gui: bool = False, camera: bool = False, time_step: float = 1 / 240,
                  noise_std: float = 0.0, dropout: float = 0.0, seed: int = 0,

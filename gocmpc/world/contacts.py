@@ -1,0 +1,147 @@
+"""Contacts and clearance of a kinematic scene, measured on the capsule body model.
+
+The kinematic world lets everything pass through everything; this module tells it what passed
+through what, with the same rules and names as the PyBullet backend's contact report (its
+module docstring), so a test sees a collision without a simulator. Agents are their
+:mod:`gocmpc.geometry.bodies` capsules (a UR5e at the joints of its closed-form IK), held
+objects the capsule of their shape rigid with the tool, free boxes exact boxes, other free
+rigid shapes their capsule, the table the plane z = 0.
+
+Capsules *contain* the bodies they stand for, so the figures are conservative: a 5 cm cube
+held in a gripper is a sphere of radius 4.3 cm, and a palm reaches 1.6 cm past its ends
+along the finger axis. A distance here may thus be up to ~2 cm smaller than PyBullet's for
+the same poses; never larger.
+
+Planned, and not reported (as in PyBullet): an agent with what it holds; the gripper of an
+agent holding nothing with the free object nearest its TCP within ``GRASP_ZONE``; a held
+object resting on a free object (normal within 45 degrees of vertical) and a held object
+with the table; an arm's base and shoulder with the table; free objects with each other and
+the table; cloth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gocmpc.geometry.bodies import shape_capsule
+from gocmpc.geometry.distance import (
+    capsule_box_distance,
+    capsule_distance,
+    capsule_plane_distance,
+)
+from gocmpc.mpc.interface import CollisionReport, Contact
+
+#: how far (m) from its TCP the free object an empty gripper may touch lies
+GRASP_ZONE = 0.05
+#: arm-to-arm clearance is measured up to this distance, m (farther: not reported)
+CLEARANCE_RANGE = 1.0
+#: a held object touching a free one along a normal this close to vertical rests on it
+RESTING_NORMAL_Z = math.cos(math.radians(45.0))
+#: capsule names of the body model -> the part a report names (PyBullet's names)
+PARTS = {"finger_left": "gripper", "finger_right": "gripper"}
+#: the parts of an arm that stand on the table
+MOUNTED_PARTS = ("base", "shoulder")
+
+
+@dataclass(frozen=True)
+class AgentCapsules:
+    """One agent's capsules in the world: endpoints ``a``, ``b`` (K, 3), ``radius`` (K,),
+    ``parts`` (K,) report names (``left.wrist_2``, ``held red``), ``held`` (K,) bool (the
+    capsule is a held object), ``gripper`` (K,) bool (palm or finger), ``mounted`` (K,)
+    bool (stands on the table); ``tcp`` (3,) and whether it holds anything."""
+
+    name: str
+    a: np.ndarray
+    b: np.ndarray
+    radius: np.ndarray
+    parts: tuple[str, ...]
+    held: np.ndarray
+    gripper: np.ndarray
+    mounted: np.ndarray
+    tcp: np.ndarray
+    holding: bool
+
+
+@dataclass(frozen=True)
+class FreeObject:
+    """A free rigid object: its world ``pose`` (4, 4), ``shape`` and ``size`` as in the spec."""
+
+    name: str
+    pose: np.ndarray
+    shape: str
+    size: tuple[float, ...]
+
+    def distance(self, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> tuple[np.ndarray,
+                                                                            np.ndarray]:
+        """Signed distances (K,) of capsules (a, b (K, 3), r (K,)) to the object, and the
+        unit normals (K, 3) from the object towards each capsule."""
+        if self.shape == "box":
+            d = capsule_box_distance(a, b, r, self.pose, np.asarray(self.size[:3]) / 2)
+            return d.distance, d.normal
+        la, lb, rr = shape_capsule(self.shape, self.size, f"object {self.name!r}")
+        rot, pos = self.pose[:3, :3], self.pose[:3, 3]
+        d = capsule_distance(a, b, r, rot @ la + pos, rot @ lb + pos, rr)
+        return d.distance, d.normal
+
+    def surface_distance(self, point: np.ndarray) -> float:
+        """Distance (m, >= 0 outside, < 0 inside) of a point (3,) to the object."""
+        d, _ = self.distance(point[None], point[None], np.zeros(1))
+        return float(d[0])
+
+
+def held_capsule(tool: np.ndarray, in_tool: np.ndarray, shape: str,
+                 size: tuple[float, ...], name: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """World endpoints (3,), (3,) and radius of a held object's capsule: the tool pose (4, 4)
+    times the object's pose in the tool frame (4, 4) fixed at the grasp."""
+    la, lb, r = shape_capsule(shape, size, f"held object {name!r}")
+    t = tool @ in_tool
+    return t[:3, :3] @ la + t[:3, 3], t[:3, :3] @ lb + t[:3, 3], r
+
+
+def measure(agents: list[AgentCapsules], free: list[FreeObject]) -> CollisionReport:
+    """The :class:`CollisionReport` of a scene: unplanned contacts (deepest per pair of
+    parts) and the smallest signed distance between different agents' capsules."""
+    found: dict[tuple[str, str], float] = {}
+    closest: tuple[float, str, str] | None = None
+
+    def note(a: str, b: str, depth: float) -> None:
+        key = (a, b) if a <= b else (b, a)
+        found[key] = max(found.get(key, 0.0), depth)
+
+    for i, x in enumerate(agents):
+        for y in agents[i + 1:]:
+            d = capsule_distance(x.a[:, None], x.b[:, None], x.radius[:, None],
+                                 y.a[None], y.b[None], y.radius[None]).distance  # (Kx, Ky)
+            for k, m in zip(*np.nonzero(d < 0.0), strict=True):
+                note(x.parts[k], y.parts[m], -float(d[k, m]))
+            k, m = np.unravel_index(int(np.argmin(d)), d.shape)
+            if d[k, m] <= CLEARANCE_RANGE and (closest is None or d[k, m] < closest[0]):
+                closest = (float(d[k, m]), *sorted((x.parts[k], y.parts[m])))
+        zone = None
+        if not x.holding:
+            near = [(o.surface_distance(x.tcp), o.name) for o in free]
+            near = [n for n in near if n[0] <= GRASP_ZONE]
+            zone = min(near)[1] if near else None
+        for o in free:
+            d, normal = o.distance(x.a, x.b, x.radius)
+            planned = ((x.gripper & (o.name == zone))
+                       | (x.held & (normal[:, 2] >= RESTING_NORMAL_Z)))
+            for k in np.nonzero((d < 0.0) & ~planned)[0]:
+                note(x.parts[k], o.name, -float(d[k]))
+        table = capsule_plane_distance(x.a, x.b, x.radius).distance
+        for k in np.nonzero((table < 0.0) & ~x.held & ~x.mounted)[0]:
+            note(x.parts[k], "table", -float(table[k]))
+    contacts = tuple(Contact(a, b, depth) for (a, b), depth in sorted(found.items()))
+    if closest is None:
+        return CollisionReport(contacts)
+    return CollisionReport(contacts, closest[0], (closest[1], closest[2]))
+
+
+def part_name(agent: str, capsule: str) -> str:
+    """The report name of one of an agent's capsules (``held:red`` -> ``held red``)."""
+    if capsule.startswith("held:"):
+        return f"held {capsule[5:]}"
+    return f"{agent}.{PARTS.get(capsule, capsule)}"
