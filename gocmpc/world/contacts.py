@@ -74,6 +74,14 @@ class FreeObject:
     shape: str
     size: tuple[float, ...]
 
+    @property
+    def bound(self) -> float:
+        """Radius (m) of a sphere about the object's centre that contains it."""
+        if self.shape == "box":
+            return float(np.linalg.norm(np.asarray(self.size[:3]) / 2))
+        la, _, r = shape_capsule(self.shape, self.size, f"object {self.name!r}")
+        return float(np.linalg.norm(la)) + r
+
     def distance(self, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> tuple[np.ndarray,
                                                                             np.ndarray]:
         """Signed distances (K,) of capsules (a, b (K, 3), r (K,)) to the object, and the
@@ -86,8 +94,12 @@ class FreeObject:
         d = capsule_distance(a, b, r, rot @ la + pos, rot @ lb + pos, rr)
         return d.distance, d.normal
 
-    def surface_distance(self, point: np.ndarray) -> float:
-        """Distance (m, >= 0 outside, < 0 inside) of a point (3,) to the object."""
+    def point_distance(self, point: np.ndarray) -> float:
+        """Distance (m; < 0 inside) of a point (3,) to the object (a box exactly)."""
+        if self.shape == "box":
+            q = np.abs(self.pose[:3, :3].T @ (point - self.pose[:3, 3])) - np.asarray(
+                self.size[:3]) / 2
+            return float(np.linalg.norm(np.maximum(q, 0.0)) + min(float(q.max()), 0.0))
         d, _ = self.distance(point[None], point[None], np.zeros(1))
         return float(d[0])
 
@@ -103,7 +115,10 @@ def held_capsule(tool: np.ndarray, in_tool: np.ndarray, shape: str,
 
 def measure(agents: list[AgentCapsules], free: list[FreeObject]) -> CollisionReport:
     """The :class:`CollisionReport` of a scene: unplanned contacts (deepest per pair of
-    parts) and the smallest signed distance between different agents' capsules."""
+    parts) and the smallest signed distance between different agents' capsules.
+
+    Objects: a broad phase (each capsule against a sphere bounding the object) leaves only
+    the pairs that may touch for the exact distance."""
     found: dict[tuple[str, str], float] = {}
     closest: tuple[float, str, str] | None = None
 
@@ -111,29 +126,53 @@ def measure(agents: list[AgentCapsules], free: list[FreeObject]) -> CollisionRep
         key = (a, b) if a <= b else (b, a)
         found[key] = max(found.get(key, 0.0), depth)
 
-    for i, x in enumerate(agents):
-        for y in agents[i + 1:]:
-            d = capsule_distance(x.a[:, None], x.b[:, None], x.radius[:, None],
-                                 y.a[None], y.b[None], y.radius[None]).distance  # (Kx, Ky)
-            for k, m in zip(*np.nonzero(d < 0.0), strict=True):
-                note(x.parts[k], y.parts[m], -float(d[k, m]))
-            k, m = np.unravel_index(int(np.argmin(d)), d.shape)
-            if d[k, m] <= CLEARANCE_RANGE and (closest is None or d[k, m] < closest[0]):
-                closest = (float(d[k, m]), *sorted((x.parts[k], y.parts[m])))
-        zone = None
-        if not x.holding:
-            near = [(o.surface_distance(x.tcp), o.name) for o in free]
-            near = [n for n in near if n[0] <= GRASP_ZONE]
-            zone = min(near)[1] if near else None
-        for o in free:
-            d, normal = o.distance(x.a, x.b, x.radius)
-            planned = ((x.gripper & (o.name == zone))
-                       | (x.held & (normal[:, 2] >= RESTING_NORMAL_Z)))
-            for k in np.nonzero((d < 0.0) & ~planned)[0]:
-                note(x.parts[k], o.name, -float(d[k]))
-        table = capsule_plane_distance(x.a, x.b, x.radius).distance
-        for k in np.nonzero((table < 0.0) & ~x.held & ~x.mounted)[0]:
-            note(x.parts[k], "table", -float(table[k]))
+    if not agents:
+        return CollisionReport()
+    # every capsule of every agent in one set: one call for all agent pairs, one for the
+    # objects' broad phase
+    a = np.vstack([x.a for x in agents])
+    b = np.vstack([x.b for x in agents])
+    r = np.concatenate([x.radius for x in agents])
+    parts = [p for x in agents for p in x.parts]
+    owner = np.repeat(np.arange(len(agents)), [len(x.parts) for x in agents])
+    held = np.concatenate([x.held for x in agents])
+    gripper = np.concatenate([x.gripper for x in agents])
+    mounted = np.concatenate([x.mounted for x in agents])
+    d = capsule_distance(a[:, None], b[:, None], r[:, None], a[None], b[None],
+                         r[None]).distance  # (K, K)
+    d = np.where(owner[:, None] < owner[None, :], d, np.inf)  # different agents, once
+    for k, m in zip(*np.nonzero(d < 0.0), strict=True):
+        note(parts[k], parts[m], -float(d[k, m]))
+    k, m = np.unravel_index(int(np.argmin(d)), d.shape)
+    if d[k, m] <= CLEARANCE_RANGE:
+        closest = (float(d[k, m]), *sorted((parts[k], parts[m])))
+    if free:
+        centres = np.array([o.pose[:3, 3] for o in free])
+        bounds = np.array([o.bound for o in free])
+        # (K, M) lower bounds of the capsule-object distances
+        low = capsule_distance(a[:, None], b[:, None], r[:, None], centres[None],
+                               centres[None], bounds[None]).distance
+        zone = np.full(len(parts), "", dtype=object)  # per capsule: its agent's grasp object
+        for n, x in enumerate(agents):
+            if x.holding:
+                continue
+            near = [(o.point_distance(x.tcp), o.name) for o, lo in
+                    zip(free, np.linalg.norm(centres - x.tcp, axis=1) - bounds, strict=True)
+                    if lo <= GRASP_ZONE]
+            near = [z for z in near if z[0] <= GRASP_ZONE]
+            if near:
+                zone[owner == n] = min(near)[1]
+        for m in np.nonzero(np.any(low < 0.0, axis=0))[0]:
+            o = free[m]
+            idx = np.nonzero(low[:, m] < 0.0)[0]
+            dist, normal = o.distance(a[idx], b[idx], r[idx])
+            planned = ((gripper[idx] & (zone[idx] == o.name))
+                       | (held[idx] & (normal[:, 2] >= RESTING_NORMAL_Z)))
+            for k in np.nonzero((dist < 0.0) & ~planned)[0]:
+                note(parts[idx[k]], o.name, -float(dist[k]))
+    table = capsule_plane_distance(a, b, r).distance
+    for k in np.nonzero((table < 0.0) & ~held & ~mounted)[0]:
+        note(parts[k], "table", -float(table[k]))
     contacts = tuple(Contact(a, b, depth) for (a, b), depth in sorted(found.items()))
     if closest is None:
         return CollisionReport(contacts)

@@ -87,3 +87,43 @@ def test_grasped_block_is_exempt_and_a_neighbour_touched_is_reported():
     bodies = {c.bodies for r in reports for c in r.contacts}
     assert bodies == {"a.gripper vs b2"}
     assert all(r.min_clearance is None for r in reports)  # one agent: no clearance
+
+
+SWAP = """
+task: swap
+agents:
+  left:  {kind: point, start: [0.30, -0.20, 0.20]}
+  right: {kind: point, start: [0.30, 0.20, 0.20]}
+actions:
+  - name: go
+    params: ['?a: agent', 'to: vector']
+    stages:
+      - {name: there, agents: ['?a'], waypoint: ['at(?a.ee, to)']}
+plan:
+  - {id: l, action: go, args: [left, [0.30, 0.20, 0.20]]}
+  - {id: r, action: go, args: [right, [0.30, -0.20, 0.20]]}
+settings:
+  min_agent_distance: 0.0
+  max_penetration: LIMIT
+"""
+
+
+@pytest.mark.parametrize("limit", [0.005, 1.0])
+def test_a_run_with_a_deep_unplanned_contact_is_not_a_success(limit):
+    from gocmpc.ir.compile import compile_spec
+    from gocmpc.mpc.runner import run_episode
+    from gocmpc.spec.loader import parse_spec_text
+
+    goc = compile_spec(parse_spec_text(SWAP.replace("LIMIT", str(limit)), "swap.yaml", "yaml"))
+    # the grippers swap places through each other: with collisions off (the debugging
+    # option) nothing stops them, and the report sees them inside each other
+    r = run_episode(goc, PyBulletBackend(agent_collisions=False), seed=0, time_limit=4.0)
+    assert r.collisions.max_penetration > 0.02
+    assert r.collisions.deepest == "left.gripper vs right.gripper"
+    if limit < r.collisions.max_penetration:
+        assert not r.success
+        assert r.reason.startswith("unplanned contact ")
+        assert "left.gripper vs right.gripper" in r.reason and " mm deep" in r.reason
+    else:  # a limit of 1 m lets the same run pass: the setting is what judges
+        assert r.success, r.reason
+    assert r.summary()["contacts"] == r.collisions.contacts > 0

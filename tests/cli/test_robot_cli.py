@@ -29,7 +29,30 @@ def test_run_writes_a_complete_run_directory(tmp_path):
     lines = (out / "log.jsonl").read_text().splitlines()
     assert len(lines) == summary["cycles"]
     first = json.loads(lines[0])
-    assert {"t", "times", "remaining", "assignment", "events", "measured", "commanded"} <= set(first)
+    assert {"t", "times", "remaining", "assignment", "events", "measured", "commanded",
+            "collisions"} <= set(first)
+    assert {"contacts", "min_clearance_m", "closest"} <= set(first["collisions"])
+    # the run's collision figures (the kinematic world measures them on its capsules)
+    assert isinstance(summary["contacts"], int)
+    assert summary["max_penetration_m"] >= 0.0 and summary["min_clearance_m"] is not None
+    assert {"deepest_contact", "closest_bodies"} <= set(summary)
+
+
+def test_bench_json_carries_the_collision_figures(tmp_path):
+    out = tmp_path / "bench.json"
+    r = CliRunner().invoke(app, ["bench", str(ROOT / "specs" / "cloth_folding.yaml"),
+                                 "--seeds", "0", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    (row,) = json.loads(out.read_text())
+    assert {"contacts", "max_penetration_m", "min_clearance_m"} <= set(row)
+    assert row["contacts"] >= 0 and row["min_clearance_m"] is not None
+
+
+def test_no_collisions_is_refused_outside_pybullet(tmp_path):
+    r = CliRunner().invoke(app, ["run", str(ROOT / "specs" / "cloth_folding.yaml"), "--world",
+                                 "kinematic", "--no-collisions", "--out", str(tmp_path / "r")])
+    assert r.exit_code == 2
+    assert "--no-collisions is for --world pybullet" in r.output
 
 
 def test_run_of_a_broken_spec_exits_1_without_traceback(tmp_path):

@@ -321,3 +321,19 @@ def test_mutated_goc_gives_a_spec_or_a_located_spec_error(text):
 @given(mutated(STACK_YAML))
 def test_mutated_yaml_gives_a_spec_or_a_located_spec_error(text):
     check_outcome(read_yaml, text, "m.yaml")
+
+
+def test_collision_settings_default_parse_and_round_trip():
+    assert parse_spec_text(MINIMAL, "t.goc", "goc").settings.collision_avoidance is True
+    text = MINIMAL + "settings {\n  collision_avoidance false\n  max_penetration 0.01\n}\n"
+    spec = parse_spec_text(text, "t.goc", "goc")
+    assert spec.settings.collision_avoidance is False
+    assert spec.settings.max_penetration == 0.01
+    again = parse_spec_text(to_goc(spec), "t.goc", "goc")
+    assert again.settings.model_dump() == spec.settings.model_dump()
+    yaml_spec = parse_spec_text("task: t\nagents: {a: {}}\nplan: [{id: s, action: pick, "
+                                "args: [a, o]}]\nsettings: {collision_avoidance: false}\n",
+                                "t.yaml", "yaml")
+    assert yaml_spec.settings.collision_avoidance is False
+    with pytest.raises(SpecError, match="max_penetration"):
+        parse_spec_text(MINIMAL + "settings {\n  max_penetration -1\n}\n", "t.goc", "goc")

@@ -1,0 +1,116 @@
+"""The kinematic world sees collisions on the capsule body model (gocmpc/world/contacts.py):
+clearance and penetration between agents, what they hold, and the objects, with the planned
+grasp contact left out, and every run's figures in its summary."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gocmpc.ir.compile import compile_spec
+from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, SceneObject
+from gocmpc.mpc.interface import AgentCommand, CollisionSummary
+from gocmpc.mpc.runner import run_episode
+from gocmpc.spec.loader import parse_spec_text
+from gocmpc.world.kinematic import KinematicWorld
+
+
+def two_agents(kind: str, objects=()) -> Scene:
+    return Scene((AgentInfo("left", kind, (0.0, -0.5, 0.0), "xyz", (0.30, -0.35, 0.30), 0.5,
+                            2.0, 0.85),
+                  AgentInfo("right", kind, (0.0, 0.5, 0.0), "xyz", (0.30, 0.35, 0.30), 0.5,
+                            2.0, 0.85)), tuple(objects), 0)
+
+
+def block(name: str, pos) -> SceneObject:
+    info = ObjectInfo(name, "box", (0.05, 0.05, 0.05), pos, (0.0, 0.0, 0.0),
+                      {"center": (0.0, 0.0, 0.0)})
+    return SceneObject(info, np.array(pos, dtype=float), np.zeros(3))
+
+
+def go(world: KinematicWorld, targets: dict, duration: float = 1.0, gripper=None):
+    """Straight lines to ``targets`` over ``duration``; the observation every 0.05 s."""
+    obs = world.observe()
+    commands = {}
+    for name, end in targets.items():
+        start = obs.agents[name].position
+        n = int(round(duration / 0.05))
+        s = (np.arange(1, n + 1) / n)[:, None]
+        commands[name] = AgentCommand(start + (np.asarray(end) - start) * s,
+                                      np.zeros((n, 3)), np.zeros((n, 3)), 0.05,
+                                      gripper.get(name) if gripper else None)
+    world.command(commands)
+    out = []
+    for _ in range(int(round(duration / 0.05)) + 2):
+        world.advance(0.05)
+        out.append(world.observe())
+    return out
+
+
+@pytest.mark.parametrize("kind", ["point", "ur5e"])
+def test_agents_driven_into_each_other_report_clearance_then_penetration(kind):
+    world = KinematicWorld()
+    first = world.start(two_agents(kind))
+    assert first.collisions.contacts == ()
+    assert first.collisions.min_clearance > 0.3
+    if kind == "ur5e":  # the world's own IK gives the joints the body model needs
+        assert first.agents["left"].joints.shape == (6,)
+    observations = go(world, {"left": (0.32, 0.0, 0.2), "right": (0.32, 0.0, 0.2)})
+    summary = CollisionSummary.of(o.collisions for o in observations)
+    assert summary.contacts > 0
+    assert summary.max_penetration > 0.05  # the tool points coincide: deep inside
+    assert summary.min_clearance == pytest.approx(-summary.max_penetration)
+    a, _, b = summary.deepest.partition(" vs ")
+    assert a.startswith("left.") and b.startswith("right.")
+
+
+def test_held_block_moves_with_the_tool_and_its_grasp_is_not_a_contact():
+    world = KinematicWorld()
+    world.start(two_agents("point", [block("red", (0.30, -0.20, 0.025))]))
+    seen = go(world, {"left": (0.30, -0.20, 0.11)})
+    seen += go(world, {"left": (0.30, -0.20, 0.025)})
+    seen += go(world, {"left": (0.30, -0.20, 0.20)}, gripper={"left": "close"})
+    contacts = [c for o in seen for c in o.collisions.contacts]
+    # the planned grasp contact is not reported; the finger capsules, 7 mm longer than the
+    # fingers, reach 2 mm into the table with the tool at a block's centre (docs)
+    assert {c.bodies for c in contacts} <= {"left.gripper vs table"}
+    assert max((c.depth for c in contacts), default=0.0) < 0.003
+    assert seen[-1].attached == {"red.center": "left"}
+    # carried into the other gripper: the block's capsule is reported by name
+    seen = go(world, {"left": (0.30, 0.30, 0.26)}, duration=2.0)
+    bodies = {c.bodies for o in seen for c in o.collisions.contacts}
+    assert "held red vs right.gripper" in bodies
+
+
+SWAP = """
+task: swap
+agents:
+  left:  {kind: point, start: [0.30, -0.20, 0.20]}
+  right: {kind: point, start: [0.30, 0.20, 0.20]}
+plan:
+  - id: l
+    action: go
+    args: [left, [0.30, 0.20, 0.20]]
+  - id: r
+    action: go
+    args: [right, [0.30, -0.20, 0.20]]
+actions:
+  - name: go
+    params: ['?a: agent', 'to: vector']
+    stages:
+      - {name: there, agents: ['?a'], waypoint: ['at(?a.ee, to)']}
+settings:
+  min_agent_distance: 0.0
+"""
+
+
+def test_kinematic_run_summary_carries_the_figures():
+    goc = compile_spec(parse_spec_text(SWAP, "swap.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=5.0)
+    # the grippers pass through each other (nothing keeps them apart here) and the run
+    # says so; the kinematic world's conservative capsules report, they do not fail a run
+    assert r.success, r.reason
+    s = r.summary()
+    assert s["contacts"] > 0 and s["max_penetration_m"] > 0.02
+    assert s["deepest_contact"] == "left.gripper vs right.gripper"
+    assert s["min_clearance_m"] == pytest.approx(-s["max_penetration_m"])
