@@ -77,7 +77,7 @@ def _collision_cells(rows: list[dict]) -> tuple[str, str, str]:
     clear = [r["min_clearance_m"] for r in measured if r["min_clearance_m"] is not None]
     return (f"{np.mean([r['contacts'] for r in measured]):.1f}",
             f"{1e3 * max(r['max_penetration_m'] for r in measured):.1f}",
-            f"{1e3 * min(clear):.0f}" if clear else "-")
+            f"{1e3 * min(clear):.1f}" if clear else "-")
 
 
 def main() -> None:

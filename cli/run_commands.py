@@ -59,7 +59,7 @@ def _seeds(text: str) -> list[int]:
 def _summary_table(results: list[EpisodeResult]) -> Table:
     t = Table(title="gocmpc results")
     for col in ("spec", "planner", "world", "seed", "success", "cycles", "mean cycle (ms)",
-                "max cycle (ms)", "path (m)", "completion (s)", "contacts",
+                "max cycle (ms)", "path (m)", "completion (s)", "contact cycles",
                 "max penetration (mm)", "min clearance (mm)"):
         t.add_column(col)
     for r in results:
@@ -75,7 +75,7 @@ def _collision_cells(r: EpisodeResult) -> tuple[str, str, str]:
     c = r.collisions
     if c is None:
         return "-", "-", "-"
-    clear = f"{c.min_clearance * 1e3:.0f}" if c.min_clearance is not None else "-"
+    clear = f"{c.min_clearance * 1e3:.1f}" if c.min_clearance is not None else "-"
     return str(c.contacts), f"{c.max_penetration * 1e3:.1f}", clear
 
 
@@ -90,7 +90,7 @@ def _collision_lines(r: EpisodeResult) -> list[str]:
                    f"({c.contacts} cycles with contact)")
     if c.closest is not None:
         out.append(f"closest approach between agents: {c.closest}, "
-                   f"{c.min_clearance * 1e3:.0f} mm")
+                   f"{c.min_clearance * 1e3:.1f} mm")
     return out
 
 

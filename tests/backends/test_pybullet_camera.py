@@ -81,9 +81,10 @@ def test_hidden_block_keeps_its_last_estimate(camera_backend):
     camera_backend.start(Scene((PARK,), blocks, 0))
     camera_backend.advance(0.2)
     seen = camera_backend.observe().keypoints["b3.top"]
-    # park the gripper right over b3: its palm hides the block's top face
+    # park the gripper right over b3: its palm (7 cm above the TCP) hides the block's top
+    # face; the open finger tips reach down beside it
     start = camera_backend.observe().agents["a"].position
-    end = np.array([0.25, -0.2, 0.09])
+    end = np.array([0.25, -0.2, 0.07])
     n = 15
     s = (np.arange(1, n + 1) / n)[:, None]
     camera_backend.command({"a": AgentCommand(start + (end - start) * s, np.zeros((n, 3)),
