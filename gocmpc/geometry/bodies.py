@@ -290,11 +290,10 @@ class UR5eBody:
         out = np.full((n, 6), np.nan)
         near = np.asarray(seed, dtype=float).reshape(6)
         ik = ur_analytic_ik.ur5e.inverse_kinematics
+        finite = np.isfinite(targets).all(axis=(1, 2))
         for i in range(n):
-            if not np.all(np.isfinite(targets[i])):
-                continue
-            sols = ik(np.ascontiguousarray(targets[i]))
-            if not sols:
+            sols = ik(np.ascontiguousarray(targets[i])) if finite[i] else ()
+            if len(sols) == 0:
                 continue
             best = nearest_solution(np.array(sols), near)
             if best is not None:
@@ -316,25 +315,29 @@ class UR5eBody:
 
     # -- derivatives ----------------------------------------------------------------------
 
-    def tool_rate_map(self, q: np.ndarray) -> np.ndarray:
+    def tool_rate_map(self, q: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
         """dq/dp (N, 6, 3): joint rates per unit TCP velocity at fixed orientation.
 
-        The first three columns of a damped least-squares inverse of the TCP Jacobian J:
-        ``J^+ = V diag(s_i / (s_i^2 + lambda^2)) U^T`` with ``lambda^2 = 0`` while the smallest
+        The first three columns of the damped least-squares inverse of the TCP Jacobian J,
+        ``J^+ = (J^T J + lambda^2 I)^-1 J^T``, with ``lambda^2 = 0`` while the smallest
         singular value ``s_min >= SINGULAR_EPS`` and ``lambda^2 = MAX_DAMPING^2 (1 -
-        (s_min / SINGULAR_EPS)^2)`` below it (Nakamura & Hanafusa's schedule): exact away from
-        singularities, bounded joint rates at them.
+        (s_min / SINGULAR_EPS)^2)`` below it (Nakamura & Hanafusa's schedule): the exact
+        inverse away from singularities, joint rates bounded by ``1 / (2 lambda)`` per unit
+        TCP velocity at them. ``frames`` (N, 7, 4, 4) may be passed if already computed.
         """
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        jac = self.kinematics.tcp_jacobian(np.nan_to_num(q))
-        u, s, vt = np.linalg.svd(jac)
-        s_min = s[:, -1:]
-        lam2 = np.where(s_min < SINGULAR_EPS,
-                        MAX_DAMPING ** 2 * (1.0 - (s_min / SINGULAR_EPS) ** 2), 0.0)
-        inv_s = s / (s * s + lam2)
-        # J^+ = V diag(inv_s) U^T; only the linear-velocity columns of U^T are needed
-        rate = np.einsum("nji,nj,nkj->nik", vt, inv_s, u[:, :3, :])
-        rate[~np.all(np.isfinite(q), axis=1)] = np.nan
+        bad = ~np.isfinite(q).all(axis=1)
+        if frames is None:
+            frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
+        jac = self.kinematics.frames_tcp_jacobian(frames)
+        jt = np.swapaxes(jac, -1, -2)
+        normal = jt @ jac
+        s_min2 = np.maximum(np.linalg.eigvalsh(normal)[:, :1], 0.0)  # (N, 1): s_min^2
+        lam2 = np.where(s_min2 < SINGULAR_EPS ** 2,
+                        MAX_DAMPING ** 2 * (1.0 - s_min2 / SINGULAR_EPS ** 2), 0.0)
+        normal = normal + lam2[:, :, None] * np.eye(6)
+        rate = np.linalg.solve(normal, jt[:, :, :3])
+        rate[bad] = np.nan
         return rate
 
     def endpoint_jacobians(self, q: np.ndarray,
@@ -344,15 +347,19 @@ class UR5eBody:
         ``da[n, k]`` is the 3x3 derivative of capsule k's endpoint a at configuration n. ``q``
         (N, 6) fixes the orientation already; ``angles`` (N, 3) is accepted for symmetry with
         :class:`PointBody` and not needed. Tool-attached capsules give the identity (up to the
-        damping near a singularity), the base and shoulder zero.
+        damping near a singularity), the base and shoulder zero; a NaN row of q a NaN row.
         """
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        frames = self.kinematics.joint_frames(np.nan_to_num(q))
-        caps = self._capsules(frames)
-        rate = self.tool_rate_map(q)  # (N, 6, 3)
-        ja = frames_jacobian(frames, caps.a, self._frame_a)  # (N, K, 3, 6)
-        jb = frames_jacobian(frames, caps.b, self._frame_b)
-        return ja @ rate[:, None], jb @ rate[:, None]
+        bad = ~np.isfinite(q).all(axis=1)
+        frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
+        rate = self.tool_rate_map(q, frames)  # (N, 6, 3)
+        k = len(self.names)
+        points = np.concatenate([
+            _transform(frames[:, self._frame_a], self._local_a),
+            _transform(frames[:, self._frame_b], self._local_b)], axis=1)
+        jac = frames_jacobian(frames, points, np.concatenate([self._frame_a, self._frame_b]))
+        out = jac @ rate[:, None]  # (N, 2K, 3, 3)
+        return out[:, :k], out[:, k:]
 
 
 # --- the floating gripper -----------------------------------------------------------------

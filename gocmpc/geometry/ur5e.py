@@ -133,13 +133,27 @@ def frames_jacobian(frames: np.ndarray, points: np.ndarray, links: np.ndarray) -
     ``links[k]`` (K,) (0 = base ... 6 = flange), so joint i (1-based) moves it iff
     ``i <= links[k]``, with column ``z_{i-1} x (p - o_{i-1})``.
     """
-    z = frames[:, :6, :3, 2]  # (N, 6, 3): joint i turns about z of frame i-1
-    o = frames[:, :6, :3, 3]
-    lever = points[:, :, None, :] - o[:, None, :, :]  # (N, K, 6, 3)
-    cols = np.cross(np.broadcast_to(z[:, None], lever.shape), lever)
+    z = frames[:, None, :6, :3, 2]  # (N, 1, 6, 3): joint i turns about z of frame i-1
+    lever = points[:, :, None, :] - frames[:, None, :6, :3, 3]  # (N, K, 6, 3)
+    # the cross product written out: np.cross costs several times more on small arrays
+    z0, z1, z2 = z[..., 0], z[..., 1], z[..., 2]
+    l0, l1, l2 = lever[..., 0], lever[..., 1], lever[..., 2]
     moves = np.arange(1, 7)[None, :] <= np.asarray(links)[:, None]  # (K, 6)
-    cols = cols * moves[None, :, :, None]
-    return np.swapaxes(cols, -1, -2)
+    out = np.empty(lever.shape[:2] + (3, 6))
+    out[:, :, 0] = (z1 * l2 - z2 * l1) * moves
+    out[:, :, 1] = (z2 * l0 - z0 * l2) * moves
+    out[:, :, 2] = (z0 * l1 - z1 * l0) * moves
+    return out
+
+
+def frames_tcp_jacobian(frames: np.ndarray, tcp_offset: float = TCP_OFFSET) -> np.ndarray:
+    """:func:`tcp_jacobian` (N, 6, 6) from already computed frames (N, 7, 4, 4)."""
+    flange = frames[:, 6]
+    tcp = flange[:, :3, 3] + tcp_offset * flange[:, :3, 2]
+    jac = np.empty((frames.shape[0], 6, 6))
+    jac[:, :3] = frames_jacobian(frames, tcp[:, None, :], np.array([6]))[:, 0]
+    jac[:, 3:] = np.swapaxes(frames[:, :6, :3, 2], -1, -2)
+    return jac
 
 
 def tcp_jacobian(q: np.ndarray, base: np.ndarray | None = None,
@@ -149,13 +163,10 @@ def tcp_jacobian(q: np.ndarray, base: np.ndarray | None = None,
     Rows: [linear velocity of the TCP; angular velocity], both in the world frame (the base's
     frame if ``base`` is None); columns: joint rates.
     """
-    frames = joint_frames(q, base)
-    flange = frames[:, 6]
-    tcp = flange[:, :3, 3] + tcp_offset * flange[:, :3, 2]
-    jac = np.empty((q.shape[0], 6, 6))
-    jac[:, :3] = frames_jacobian(frames, tcp[:, None, :], np.array([6]))[:, 0]
-    jac[:, 3:] = np.swapaxes(frames[:, :6, :3, 2], -1, -2)
-    return jac
+    return frames_tcp_jacobian(joint_frames(q, base), tcp_offset)
+
+
+_TWO_PI = 2 * math.pi
 
 
 def nearest_solution(solutions: np.ndarray, near: np.ndarray) -> np.ndarray | None:
@@ -163,19 +174,18 @@ def nearest_solution(solutions: np.ndarray, near: np.ndarray) -> np.ndarray | No
 
     Each joint is unwrapped by 2*pi towards ``near`` (the same pose is reached with any joint
     shifted by 2*pi), then folded back into the joint limits; solutions with a NaN or outside
-    the limits are dropped; the cost is the largest single-joint change.
+    the limits are dropped; the cost is the largest single-joint change. (Written with few
+    NumPy calls: the body model runs it for every horizon step of every arm, every cycle.)
     """
     s = np.asarray(solutions, dtype=float).reshape(-1, 6)
-    if s.shape[0] == 0:
+    s = s + _TWO_PI * np.round((near - s) / _TWO_PI)
+    s = s + _TWO_PI * ((s < JOINT_LOWER).astype(float) - (s > JOINT_UPPER))
+    # NaN compares False everywhere, so a NaN solution fails `inside` too
+    inside = ((s >= JOINT_LOWER) & (s <= JOINT_UPPER)).all(axis=1)
+    if not inside.any():
         return None
-    s = s + 2 * math.pi * np.round((near - s) / (2 * math.pi))
-    s = np.where(s < JOINT_LOWER, s + 2 * math.pi, s)
-    s = np.where(s > JOINT_UPPER, s - 2 * math.pi, s)
-    ok = np.all(np.isfinite(s), axis=1) & np.all((s >= JOINT_LOWER) & (s <= JOINT_UPPER), axis=1)
-    if not ok.any():
-        return None
-    cost = np.where(ok, np.max(np.abs(s - near), axis=1), np.inf)
-    return s[int(np.argmin(cost))]
+    cost = np.where(inside, np.abs(s - near).max(axis=1), np.inf)
+    return s[int(cost.argmin())]
 
 
 def pose_matrix(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -228,6 +238,10 @@ class UR5eKinematics:
     def tcp_jacobian(self, q: np.ndarray) -> np.ndarray:
         """World geometric Jacobian (N, 6, 6) of this arm's TCP, see :func:`tcp_jacobian`."""
         return tcp_jacobian(q, self.base, self.flange_to_tcp[2, 3])
+
+    def frames_tcp_jacobian(self, frames: np.ndarray) -> np.ndarray:
+        """:meth:`tcp_jacobian` (N, 6, 6) from this arm's frames (N, 7, 4, 4)."""
+        return frames_tcp_jacobian(frames, self.flange_to_tcp[2, 3])
 
     def home_seed(self, position: np.ndarray) -> np.ndarray:
         """A home posture (6,) with the shoulder turned towards a world ``position`` (3,)."""
