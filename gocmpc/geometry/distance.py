@@ -26,8 +26,9 @@ import numpy as np
 _DEGENERATE = 1e-18
 #: relative size of ``|d1 x d2|^2`` under which two segments are treated as parallel
 _PARALLEL = 1e-12
-#: golden-section iterations of the capsule-box search: the bracket shrinks to 0.618^k
-_GOLDEN_ITERATIONS = 40
+#: golden-section steps of the capsule-box search: the bracket shrinks to 0.618^k of the
+#: segment (k = 30: 5e-7, 0.2 um on a 0.4 m link)
+_GOLDEN_ITERATIONS = 30
 
 
 class SegmentClosest(NamedTuple):
@@ -170,17 +171,26 @@ def _box_signed(p: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out_norm + inside, grad
 
 
+def _box_value(p: tuple[np.ndarray, ...], h: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Signed distance (...) of box-frame points, given as their 3 coordinate arrays (...), to
+    the box |x| <= h (value only). Written per coordinate: NumPy reductions over a trailing
+    axis of length 3 cost more than the arithmetic itself."""
+    q0, q1, q2 = (np.abs(p[i]) - h[i] for i in range(3))
+    m0, m1, m2 = (np.maximum(q, 0.0) for q in (q0, q1, q2))
+    inside = np.minimum(np.maximum(np.maximum(q0, q1), q2), 0.0)
+    return np.sqrt(m0 * m0 + m1 * m1 + m2 * m2) + inside
+
+
 def capsule_box_distance(a: np.ndarray, b: np.ndarray, r: np.ndarray | float,
                          box_pose: np.ndarray, half_extents: np.ndarray) -> ShapeDistance:
     """Signed distance of capsules (a, b (..., 3), r) to boxes (negative inside).
 
     ``box_pose`` (4, 4) or (..., 4, 4) is the box centre's world transform, ``half_extents``
-    (3,) or (..., 3) its half sizes. The box's signed distance is convex in space, so its
-    minimum along the segment is found by a golden-section search over ``s`` (``_GOLDEN_
-    ITERATIONS`` steps, bracket 0.618^40 of the segment: exact to rounding for our sizes),
-    vectorised over every pair. When the segment passes through the box the value is minus the
-    depth of its deepest point (the box-side penetration, not a minimum translation distance).
-    The normal (world, unit) points from the box to the capsule.
+    (3,) or (..., 3) its half sizes. The box's signed distance is convex in space, hence along
+    the segment, so its minimum over ``s`` is found by a golden-section search
+    (``_GOLDEN_ITERATIONS`` steps; the ends are compared explicitly), all pairs at once. When the segment passes through the box the value is minus the depth of its deepest
+    point (the box-side penetration, not a minimum translation distance). The normal (world,
+    unit) points from the box to the capsule.
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -194,18 +204,21 @@ def capsule_box_distance(a: np.ndarray, b: np.ndarray, r: np.ndarray | float,
     la, lb = np.broadcast_arrays(la, lb)
     d = lb - la
 
-    def f(s: np.ndarray) -> np.ndarray:
-        return _box_signed(la + s[..., None] * d, h)[0]
+    a3 = tuple(np.ascontiguousarray(la[..., i]) for i in range(3))
+    d3 = tuple(np.ascontiguousarray(d[..., i]) for i in range(3))
+    h3 = tuple(np.ascontiguousarray(h[..., i]) for i in range(3))
 
+    def f(t: np.ndarray) -> np.ndarray:
+        return _box_value(tuple(a3[i] + t * d3[i] for i in range(3)), h3)
+
+    # golden-section search; convexity: f1 <= f2 puts a minimiser in [lo, x2], else in
+    # [x1, hi]; the surviving inner point is reused, so one new evaluation per step
     golden = (np.sqrt(5.0) - 1.0) / 2.0
     lo = np.zeros(la.shape[:-1])
     hi = np.ones(la.shape[:-1])
-    x1 = hi - golden * (hi - lo)
-    x2 = lo + golden * (hi - lo)
+    x1, x2 = hi - golden, lo + golden
     f1, f2 = f(x1), f(x2)
     for _ in range(_GOLDEN_ITERATIONS):
-        # convexity: f1 <= f2 puts a minimiser in [lo, x2], else in [x1, hi]; the surviving
-        # inner point is reused, so one new evaluation per step
         left = f1 <= f2
         hi = np.where(left, x2, hi)
         lo = np.where(left, lo, x1)
@@ -214,11 +227,9 @@ def capsule_box_distance(a: np.ndarray, b: np.ndarray, r: np.ndarray | float,
         x1, x2, f1, f2 = (np.where(left, xn, x2), np.where(left, x1, xn),
                           np.where(left, fn, f2), np.where(left, f1, fn))
     s = (lo + hi) / 2.0
-    # the ends can be the minimum of a monotone function: compare them explicitly
-    cand = np.stack([np.zeros_like(s), s, np.ones_like(s)], axis=-1)
-    vals = np.stack([f(c) for c in np.moveaxis(cand, -1, 0)], axis=-1)
-    pick = np.argmin(vals, axis=-1)
-    s = np.take_along_axis(cand, pick[..., None], axis=-1)[..., 0]
+    # a monotone f has its minimum at an end, which the open search only approaches
+    f0, fs, fe = f(np.zeros_like(s)), f(s), f(np.ones_like(s))
+    s = np.where(f0 <= np.minimum(fs, fe), 0.0, np.where(fe < fs, 1.0, s))
     sd, grad = _box_signed(la + s[..., None] * d, h)
     normal = np.einsum("...ij,...j->...i", rot, grad)
     return ShapeDistance(sd - np.asarray(r, dtype=float), normal, s)

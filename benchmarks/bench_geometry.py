@@ -1,0 +1,94 @@
+"""Time the body model at the controller's sizes: per agent per control cycle, in ms.
+
+Run: ``python benchmarks/bench_geometry.py`` (``--quick`` for fewer repetitions). Not a test:
+numbers depend on the machine and its load, so the 1-minute load average is printed; compare
+medians on a busy machine.
+
+What the horizon QP needs every cycle for each UR5e agent over H = 10 steps: joints for the
+planned TCP poses (``joints_for``: closed-form IK chained step to step), the capsules there
+(``at_joints``) and their endpoint Jacobians wrt the TCP position (``endpoint_jacobians``);
+plus the all-pairs clearance of two arms over the horizon and of one arm to 8 boxes and the
+table (``pairwise_clearance``, ``scene_clearance``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from gocmpc.geometry.bodies import UR5eBody
+from gocmpc.geometry.clearance import Box, pairwise_clearance, scene_clearance
+from gocmpc.geometry.ur5e import pose_matrix
+from gocmpc.ir.scene import AgentInfo
+
+LEFT = AgentInfo("left", "ur5e", (0.0, -0.5, 0.0, 0.0, 0.0, 0.0), "pose", (0.4, -0.2, 0.2),
+                 0.5, 1.0, 0.85)
+RIGHT = AgentInfo("right", "ur5e", (0.0, 0.5, 0.0, 0.0, 0.0, 0.0), "pose", (0.4, 0.2, 0.2),
+                  0.5, 1.0, 0.85)
+
+
+def _time(fun, repeat: int) -> np.ndarray:
+    fun()  # warm up
+    out = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fun()
+        out.append(time.perf_counter() - t)
+    return np.asarray(out) * 1e3
+
+
+def _report(name: str, ms: np.ndarray) -> None:
+    print(f"{name:<46} mean {ms.mean():7.3f}  median {np.median(ms):7.3f}  "
+          f"max {ms.max():7.3f} ms")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    parser.add_argument("--horizon", type=int, default=10, help="steps H per agent")
+    args = parser.parse_args()
+    repeat = 50 if args.quick else 400
+    h = args.horizon
+    print(f"load average (1 min): {os.getloadavg()[0]:.2f}; H = {h}; {repeat} repetitions")
+    left, right = UR5eBody(LEFT), UR5eBody(RIGHT)
+    ramp = np.linspace(0, 1, h)[:, None]
+    pos_l = np.array([0.45, -0.25, 0.25]) + ramp * [0.0, 0.2, -0.1]
+    pos_r = np.array([0.45, 0.25, 0.25]) - ramp * [0.0, 0.2, 0.1]
+    ang = ramp * [0.5, 0.0, 0.3]
+    seed_l = left.kinematics.home_seed(pos_l[0])
+    seed_r = right.kinematics.home_seed(pos_r[0])
+    q_l = left.joints_for(pos_l, ang, seed_l)
+    q_r = right.joints_for(pos_r, ang, seed_r)
+    assert np.isfinite(q_l).all() and np.isfinite(q_r).all()
+
+    t_ik = _time(lambda: left.joints_for(pos_l, ang, seed_l), repeat)
+    t_fk = _time(lambda: left.at_joints(q_l), repeat)
+    t_jac = _time(lambda: left.endpoint_jacobians(q_l, ang), repeat)
+
+    def cycle() -> None:
+        q = left.joints_for(pos_l, ang, seed_l)
+        left.at_joints(q)
+        left.endpoint_jacobians(q, ang)
+
+    t_cycle = _time(cycle, repeat)
+    _report(f"joints_for (H={h})", t_ik)
+    _report(f"at_joints (H={h}, K={len(left.names)})", t_fk)
+    _report(f"endpoint_jacobians (H={h})", t_jac)
+    _report("per agent per cycle (all three)", t_cycle)
+
+    bodies = {"left": left.at_joints(q_l), "right": right.at_joints(q_r)}
+    _report(f"pairwise_clearance 2 arms (H={h})", _time(lambda: pairwise_clearance(bodies),
+                                                        repeat))
+    rng = np.random.default_rng(0)
+    boxes = [Box(f"b{i}", pose_matrix(rng.uniform([0.3, -0.4, 0.0], [0.7, 0.4, 0.1]),
+                                      np.eye(3)), np.full(3, 0.025)) for i in range(8)]
+    one = {"left": bodies["left"]}
+    _report(f"scene_clearance 1 arm, 8 boxes + table (H={h})",
+            _time(lambda: scene_clearance(one, boxes), max(10, repeat // 4)))
+
+
+if __name__ == "__main__":
+    main()
