@@ -6,6 +6,11 @@ nearest keypoint only, for cloth), and attached keypoints move rigidly with the 
 (rotation included). Released objects stay where they are released. Disturbances move
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
 seconds; everything is deterministic given the scene.
+
+UR5e agents also report ``AgentState.joints``: the closed-form IK of their own TCP pose
+(:meth:`gocmpc.geometry.bodies.UR5eBody.joints_for`), seeded by the joints reported last, so the
+body model sees the same arm posture a real arm tracking this pose would have (None while the
+pose is out of the arm's reach; point agents None).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gocmpc.errors import BackendError
+from gocmpc.geometry.bodies import UR5eBody
 from gocmpc.ir.scene import Scene, rotation_matrix
 from gocmpc.mpc.interface import AgentCommand, AgentState, DisturbanceAction, Observation
 
@@ -30,6 +36,8 @@ class _Agent:
     command: AgentCommand | None = None
     command_time: float = 0.0
     command_start: tuple[np.ndarray, np.ndarray] | None = None
+    body: UR5eBody | None = None  # articulated agents only: for their joints
+    seed: np.ndarray | None = None  # the last joints found (6,), the next IK's seed
 
 
 class KinematicWorld:
@@ -56,6 +64,11 @@ class KinematicWorld:
         self.time = 0.0
         self.agents = {a.name: _Agent(np.array(a.start, float), np.zeros(3), np.zeros(3),
                                       a.max_speed) for a in scene.agents}
+        for info in scene.agents:
+            if info.kind == "ur5e":
+                agent = self.agents[info.name]
+                agent.body = UR5eBody(info)
+                agent.seed = agent.body.kinematics.home_seed(agent.position)
         self.keypoints = {k: v.copy() for k, v in scene.keypoints().items()}
         self.groups = {o.name: o.info.keypoint_keys() for o in scene.objects}
         self.deformable = {o.name for o in scene.objects if o.info.deformable}
@@ -65,11 +78,22 @@ class KinematicWorld:
 
     def observe(self) -> Observation:
         agents = {n: AgentState(a.position.copy(), a.velocity.copy(), a.angles.copy(),
-                                a.closed, a.enabled) for n, a in self.agents.items()}
+                                a.closed, a.enabled, self._joints(a))
+                  for n, a in self.agents.items()}
         kps = {k: v + (self.rng.normal(0.0, self.noise_std, 3) if self.noise_std else 0.0)
                for k, v in self.keypoints.items()}
         return Observation(self.time, agents, kps,
                            attached={k: a for k, (a, _) in self.attached.items()})
+
+    def _joints(self, a: _Agent) -> np.ndarray | None:
+        """The arm's joints (6,) for its current TCP pose, or None (point agent, no reach)."""
+        if a.body is None:
+            return None
+        q = a.body.joints_for(a.position[None], a.angles[None], a.seed)[0]
+        if not np.all(np.isfinite(q)):
+            return None
+        a.seed = q
+        return q.copy()
 
     def command(self, commands: dict[str, AgentCommand]) -> None:
         for name, cmd in commands.items():
