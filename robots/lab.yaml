@@ -27,6 +27,9 @@ agents:
     # The TCP must stay inside this world-frame box (keep it clear of the table, the other
     # arm and the camera mount; z lower bound above the table by the finger length).
     workspace: {lower: [-0.35, -0.75, 0.01], upper: [0.35, -0.15, 0.45]}
+    # Radius of the capsule from the flange to the TCP that stands for the gripper when the
+    # safety layer checks the clearance between the arms (docs/collisions.md).
+    tool_radius: 0.05
     servo:
       frequency: 500                # Hz: 500 for e-Series (UR5e), 125 for CB3
       lookahead: 0.1                # s, servoL lookahead time (0.03..0.2): higher is smoother, laggier
@@ -62,3 +65,5 @@ safety:
   on_workspace_violation: clamp     # clamp: move plan points onto the box; stop: refuse and halt
   max_servo_gap: 0.1                # s; a servo tick (or reply) later than this halts the run
   watchdog_frequency: 10.0          # Hz; the controller stops the arm if we go quiet longer
+  min_clearance: 0.02               # m; a plan bringing two arms' bodies closer halts every arm
+                                    # (null: no arm-to-arm check, for arms that cannot meet)

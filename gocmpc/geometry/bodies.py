@@ -286,7 +286,18 @@ class UR5eBody:
         angles = np.atleast_2d(np.asarray(angles, dtype=float))
         n = positions.shape[0]
         world = pose_matrices(positions, tool_rotations(np.broadcast_to(angles, (n, 3))))
-        targets = self.kinematics.base_inv @ world @ self._tcp_to_flange
+        return self.joints_for_flange(self.kinematics.base_inv @ world @ self._tcp_to_flange,
+                                      seed)
+
+    def joints_for_flange(self, targets: np.ndarray, seed: np.ndarray) -> np.ndarray:
+        """Joints (N, 6) for flange poses ``targets`` (N, 4, 4) in the arm's *base* frame.
+
+        The chain of :meth:`joints_for` (row 0 nearest ``seed`` (6,), each next row nearest the
+        previous reachable one, NaN rows where unreachable), for callers whose tool offset or
+        orientation convention differs from the simulated gripper's (the real arms' lab file).
+        """
+        targets = np.asarray(targets, dtype=float).reshape(-1, 4, 4)
+        n = targets.shape[0]
         out = np.full((n, 6), np.nan)
         near = np.asarray(seed, dtype=float).reshape(6)
         ik = ur_analytic_ik.ur5e.inverse_kinematics

@@ -36,15 +36,19 @@ agents:
     servo: {{frequency: 125}}
 keypoints: {{host: 127.0.0.1, port: 0, max_age: {max_age}, startup_timeout: 1.0}}
 safety: {{plan_deadline: {deadline}, on_workspace_violation: {violation}, max_servo_gap: 0.2,
-         watchdog_frequency: 2.0}}
+         watchdog_frequency: 2.0, min_clearance: {clearance}}}
 """
 
 KEY = "red.center"
 
 
-def make_config(max_age: float = 0.3, deadline: float = 0.3, violation: str = "clamp"):
-    return parse_robots(LAB.format(max_age=max_age, deadline=deadline, violation=violation),
-                        "lab.yaml")
+def make_config(max_age: float = 0.3, deadline: float = 0.3, violation: str = "clamp",
+                clearance: str = "null"):
+    # The two arms' TCPs start 0.1 m apart and share their workspace boxes: a rig for the servo
+    # path, not a physical layout, so the arm-to-arm clearance check is off unless asked for
+    # (tests/backends/test_ur5e_clearance.py tests it on a layout where it can pass).
+    return parse_robots(LAB.format(max_age=max_age, deadline=deadline, violation=violation,
+                                   clearance=clearance), "lab.yaml")
 
 
 def make_scene(agents=("left", "right")):

@@ -39,7 +39,13 @@ from gocmpc.backends.ur5e.gripper import (
     RobotiqDriver,
 )
 from gocmpc.backends.ur5e.robots import ArmConfig, RobotiqGripper, RobotsConfig
-from gocmpc.backends.ur5e.safety import EventLog, MotionLimiter, Watchdog, check_plan
+from gocmpc.backends.ur5e.safety import (
+    ClearanceGuard,
+    EventLog,
+    MotionLimiter,
+    Watchdog,
+    check_plan,
+)
 from gocmpc.backends.ur5e.stream import KeypointReceiver
 from gocmpc.errors import BackendError, SafetyError
 from gocmpc.ir.scene import Scene
@@ -174,6 +180,7 @@ class _Arm:
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
         self.angles = np.zeros(3)
+        self.joints = np.zeros(6)             # getActualQ, rad
         self.last_tick = time.monotonic()
         self.thread: threading.Thread | None = None
         self.last_step: float | None = None  # monotonic time of the last servo step
@@ -224,10 +231,12 @@ class _Arm:
     def read_state(self) -> None:
         pose = self.receive.getActualTCPPose()
         speed = self.receive.getActualTCPSpeed()
+        joints = np.asarray(self.receive.getActualQ(), dtype=float)
         position, angles = self.frame.base_pose_to_world(pose)
         velocity = self.frame.base_vector_to_world(np.asarray(speed[:3], dtype=float))
         with self.lock:
             self.position, self.angles, self.velocity = position, angles, velocity
+            self.joints = joints
 
     def health(self) -> str | None:
         """Why this arm must not move (None: fine). Reads only the receive/control state."""
@@ -448,7 +457,8 @@ class _Arm:
     def agent_state(self) -> AgentState:
         with self.lock:
             return AgentState(self.position.copy(), self.velocity.copy(), self.angles.copy(),
-                              self.gripper_closed, enabled=self.state != "fault")
+                              self.gripper_closed, enabled=self.state != "fault",
+                              joints=self.joints.copy())
 
 
 class UR5eBackend:
@@ -470,6 +480,8 @@ class UR5eBackend:
         self.events = EventLog()
         self.receiver = receiver if receiver is not None else KeypointReceiver(config.keypoints)
         self.arms: dict[str, _Arm] = {}
+        self.guard: ClearanceGuard | None = None
+        self.last_clearance = None  # the last ClearanceCheck (for logs and tests)
         self.scene: Scene | None = None
         self._watch: list[str] = []
         self._keys: list[str] = []
@@ -515,6 +527,9 @@ class UR5eBackend:
         except BaseException:
             self.close()
             raise
+        if len(self.arms) >= 2 and self.config.safety.min_clearance is not None:
+            self.guard = ClearanceGuard({n: a.config for n, a in self.arms.items()},
+                                        self.config.safety.min_clearance)
         self._t0 = time.monotonic()
         for arm in self.arms.values():
             arm.start_thread()
@@ -543,6 +558,7 @@ class UR5eBackend:
             except SafetyError as e:
                 self._on_fault(name, str(e).removeprefix(f"arm '{name}': "), error=e)
                 raise
+        self._check_clearance(checked)
         for name, arm in self.arms.items():
             cmd = checked.get(name)
             if cmd is None:
@@ -605,6 +621,34 @@ class UR5eBackend:
         self.close()
 
     # --- helpers -----------------------------------------------------------------------------
+    def _check_clearance(self, plans: dict[str, AgentCommand]) -> None:
+        """Refuse plans that bring two arms closer than ``safety.min_clearance``: every arm
+        halts and :class:`ClearanceError` names both. A dry run logs the clearance instead."""
+        if self.guard is None:
+            return
+        joints, poses = {}, {}
+        for name, arm in self.arms.items():
+            with arm.lock:
+                joints[name] = arm.joints.copy()
+                if arm.state == "servo":  # where the servo is heading from, as install() does
+                    poses[name] = (arm.limiter.position.copy(), arm.limiter.angles.copy())
+                else:
+                    poses[name] = (arm.position.copy(), arm.angles.copy())
+        result = self.guard.check(plans, joints, poses)
+        self.last_clearance = result
+        error = self.guard.refusal(result)
+        c = result.clearance
+        if self.dry_run:
+            detail = (f"would refuse: {error}" if error is not None else
+                      f"{c.describe()} at +{result.at:.2f} s")
+            self.events.add(c.first[0] or next(iter(self.arms)), "clearance", detail,
+                            logging.WARNING if error is not None else logging.INFO)
+            return
+        if error is not None:
+            self.events.add(error.arms[0], "refused", str(error), logging.ERROR)
+            self._on_fault(error.arms[0], str(error), error=error)
+            raise error
+
     @property
     def keypoint_port(self) -> int:
         """The UDP port keypoints are received on (useful when the lab file says 0)."""

@@ -8,7 +8,8 @@ other methods that ur_rtde binds without argument names take positional argument
 Each IP address is one :class:`FakeArm` in a :class:`FakeLab`; the three interfaces of one
 address share it. Motion is kinematic and evaluated lazily on the wall clock: ``servoL`` moves
 the TCP linearly to its target over the call's ``time``; ``servoStop(a)`` decelerates from the
-current velocity at ``a``. Faults can be injected per arm: :meth:`FakeArm.protective_stop`,
+current velocity at ``a``. ``getActualQ`` is the closed-form IK of the current TCP pose (less
+the ``setTcp`` offset), each reading nearest the previous one, as a real arm's joints would be. Faults can be injected per arm: :meth:`FakeArm.protective_stop`,
 :meth:`FakeArm.emergency_stop`, :meth:`FakeArm.disconnect` and :attr:`FakeArm.latency`
 (late replies). As on a real controller, a missed ``setWatchdog`` deadline stops the script.
 Constructing an interface for an address that is not in the lab raises RuntimeError, as
@@ -24,8 +25,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import ur_analytic_ik
 
 from gocmpc.backends.ur5e.frames import BaseFrame, matrix_to_rotvec, rotvec_to_matrix
+from gocmpc.geometry.ur5e import HOME, nearest_solution, pose_matrix
 
 #: UR safety modes (getSafetyMode) and robot modes (getRobotMode) the fake reports
 SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, SAFETY_ROBOT_EMERGENCY_STOP = 1, 3, 7
@@ -73,6 +76,7 @@ class FakeArm:
         self.last_kick = time.monotonic()
         self.boot = time.monotonic()
         self.control_count = 0
+        self._q: np.ndarray | None = None  # the last joints reported (IK seed)
 
     # --- fault injection -------------------------------------------------------------------
     def protective_stop(self) -> None:
@@ -148,6 +152,25 @@ class FakeArm:
             p, r, _ = self._state(time.monotonic())
         return [*map(float, p), *map(float, matrix_to_rotvec(r))]
 
+    def joints(self) -> list[float]:
+        """Joints (6,) for the current TCP pose: IK nearest the last reading (the first one
+        nearest UR's home posture turned towards the TCP); the last reading if unreachable."""
+        with self._lock:
+            p, r, _ = self._state(time.monotonic())
+            off = np.asarray(self.tcp_offset, dtype=float)
+            flange = pose_matrix(p, r) @ np.linalg.inv(pose_matrix(off[:3],
+                                                                   rotvec_to_matrix(off[3:])))
+            if self._q is None:
+                seed = HOME.copy()
+                seed[0] = np.arctan2(-p[1], -p[0])  # at q1 = 0 the arm stretches along -x
+            else:
+                seed = self._q
+            sols = ur_analytic_ik.ur5e.inverse_kinematics(np.ascontiguousarray(flange))
+            q = nearest_solution(np.array(sols), seed) if len(sols) else None
+            if q is not None:
+                self._q = q
+            return [float(v) for v in (self._q if self._q is not None else seed)]
+
     def motion_calls(self) -> list[str]:
         with self._lock:
             return [n for n, _ in self.calls if n in MOTION_CALLS]
@@ -207,7 +230,7 @@ class FakeRTDEReceiveInterface:
 
     def getActualQ(self) -> list[float]:
         self._arm._call("getActualQ", ())
-        return [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
+        return self._arm.joints()
 
     def isProtectiveStopped(self) -> bool:
         self._arm._call("isProtectiveStopped", ())

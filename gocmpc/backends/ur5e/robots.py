@@ -86,6 +86,8 @@ class ArmConfig(_Strict):
     """One UR5e arm. ``base`` is [x, y, z, roll, pitch, yaw] of its base in the world (m, rad);
     ``tcp_offset`` the tool centre point in the flange frame, UR style [x, y, z, rx, ry, rz];
     ``neutral`` the tool-down orientation (world rpy) that commanded angles are relative to.
+    ``tool_radius`` (m): radius of the capsule from the flange to the TCP that stands for the
+    real gripper in the arm-to-arm clearance check (see ``safety.min_clearance``).
     """
 
     ip: str = Field(min_length=1)
@@ -99,6 +101,7 @@ class ArmConfig(_Strict):
     max_tilt: float = Field(0.8, ge=0.0, le=3.2)
     workspace: Workspace
     servo: ServoSettings = ServoSettings()
+    tool_radius: float = Field(0.05, gt=0.0, le=0.3)
 
 
 class KeypointStreamConfig(_Strict):
@@ -123,6 +126,10 @@ class SafetyConfig(_Strict):
 
     ``on_workspace_violation``: ``clamp`` moves offending plan points onto the box,
     ``stop`` refuses the plan, stops the arm and raises :class:`~gocmpc.errors.SafetyError`.
+    ``min_clearance`` (m): the closest two arms' bodies (the capsule model of
+    :mod:`gocmpc.geometry.bodies`) may come along the commanded plans; a plan that would go
+    closer is refused and every arm halts (:class:`~gocmpc.backends.ur5e.safety.ClearanceError`).
+    ``null`` switches the check off (a rig whose arms cannot reach each other, test rigs).
     """
 
     plan_deadline: float = Field(0.3, gt=0.0)
@@ -130,6 +137,7 @@ class SafetyConfig(_Strict):
     on_workspace_violation: Literal["clamp", "stop"] = "clamp"
     max_servo_gap: float = Field(0.1, gt=0.0)
     watchdog_frequency: float = Field(10.0, gt=0.0)
+    min_clearance: float | None = Field(0.02, ge=0.0, le=0.5)
 
 
 class RobotsConfig(_Strict):

@@ -12,6 +12,11 @@ Three checks, each with one job:
   reaches ``servoL``, so no plan can ask for more than the limits.
 * :class:`Watchdog` says whether an arm may move: no fresh plan within ``plan_deadline`` or a
   watched keypoint older than ``max_age`` -> stop (decelerate) until both are fresh again.
+* :class:`ClearanceGuard` runs once per MPC cycle on all plans together: every arm's body
+  (capsules of :mod:`gocmpc.geometry.bodies` at its lab-file base, joints from the measured
+  ``getActualQ`` and closed-form IK along the plan) must stay ``min_clearance`` away from
+  every other arm's at every sampled time; otherwise the plans are refused
+  (:class:`ClearanceError`) and the backend halts every arm.
 
 Every intervention is a :class:`SafetyEvent`, logged and kept in an :class:`EventLog`.
 Units: m, s, rad, world frame.
@@ -26,8 +31,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gocmpc.backends.ur5e.frames import BaseFrame, rotvec_to_matrix
 from gocmpc.backends.ur5e.robots import ArmConfig, SafetyConfig
 from gocmpc.errors import SafetyError
+from gocmpc.geometry.bodies import Capsules, UR5eBody
+from gocmpc.geometry.clearance import Clearance, pairwise_clearance
+from gocmpc.geometry.ur5e import pose_matrices, pose_matrix, rotation_matrices
+from gocmpc.ir.scene import AgentInfo
 from gocmpc.mpc.interface import AgentCommand
 
 log = logging.getLogger(__name__)
@@ -233,4 +243,131 @@ class Watchdog:
         if stale:
             shown = ", ".join(stale[:4]) + (" ..." if len(stale) > 4 else "")
             return f"stale keypoints: {shown} older than {self.keypoint_max_age} s"
+        return None
+
+
+class ClearanceError(SafetyError):
+    """Plans refused because two arms' bodies would come closer than ``min_clearance``
+    (or a planned pose has no joint solution, so its clearance cannot be known)."""
+
+    def __init__(self, message: str, arms: tuple[str, str], clearance: Clearance):
+        super().__init__(message)
+        self.arms = arms
+        self.clearance = clearance
+
+
+@dataclass(frozen=True)
+class ClearanceCheck:
+    """The outcome of one :meth:`ClearanceGuard.check`: the closest pair over the plans
+    (``clearance``), the time after the plans' origin where it occurs (``at``, s), and the
+    arms whose poses had no joint solution (``unreachable``: (arm, time) pairs)."""
+
+    clearance: Clearance
+    at: float
+    unreachable: tuple[tuple[str, float], ...] = ()
+
+
+class ClearanceGuard:
+    """Arm-to-arm clearance of commanded plans, from the measured joints and the lab file.
+
+    Each arm is a :class:`~gocmpc.geometry.bodies.UR5eBody` at its lab-file base plus a
+    ``tool`` capsule from the flange to its TCP (radius ``tool_radius``) for the real gripper.
+    Plans are sampled at ``substeps`` points per plan step (linear in position and angles, as
+    the servo thread interpolates them) from now (the measured joints) to the longest plan's
+    end; an arm without a plan this cycle holds its measured posture. Joints along a plan come
+    from closed-form IK, each sample nearest the previous one, starting at ``getActualQ``.
+    """
+
+    def __init__(self, arms: dict[str, ArmConfig], min_clearance: float, substeps: int = 2):
+        self.min_clearance = float(min_clearance)
+        self.substeps = int(substeps)
+        self.bodies: dict[str, UR5eBody] = {}
+        self.frames: dict[str, BaseFrame] = {}
+        self._tcp_to_flange: dict[str, np.ndarray] = {}
+        self._tool_local: dict[str, np.ndarray] = {}
+        self._tool_radius: dict[str, float] = {}
+        for name, cfg in arms.items():
+            info = AgentInfo(name, "ur5e", tuple(cfg.base), "pose", (0.0, 0.0, 0.0),
+                             cfg.max_speed, cfg.max_accel, 1.0)
+            self.bodies[name] = UR5eBody(info)
+            self.frames[name] = BaseFrame.from_pose(cfg.base, cfg.neutral)
+            off = np.asarray(cfg.tcp_offset, dtype=float)
+            flange_to_tcp = pose_matrix(off[:3], rotvec_to_matrix(off[3:]))
+            self._tcp_to_flange[name] = np.linalg.inv(flange_to_tcp)
+            self._tool_local[name] = off[:3]
+            self._tool_radius[name] = float(cfg.tool_radius)
+
+    def capsules(self, name: str, q: np.ndarray) -> Capsules:
+        """Arm ``name``'s capsules (N, K + 1, 3) at joints q (N, 6), the tool capsule last."""
+        body = self.bodies[name]
+        caps = body.at_joints(q)
+        flange = body.kinematics.joint_frames(np.nan_to_num(q))[:, 6]
+        tip = np.einsum("nij,j->ni", flange[:, :3, :3], self._tool_local[name]) \
+            + flange[:, :3, 3]
+        tip[~np.isfinite(q).all(axis=1)] = np.nan
+        tool = Capsules(caps.b[:, caps.index("wrist_3"), None, :], tip[:, None, :],
+                        np.array([self._tool_radius[name]]), ("tool",))
+        return caps.concat(tool)
+
+    def joints_along(self, name: str, positions: np.ndarray, angles: np.ndarray,
+                     seed: np.ndarray) -> np.ndarray:
+        """Joints (N, 6) for world TCP ``positions``/``angles`` (N, 3) (lab-file conventions:
+        angles relative to the arm's ``neutral``, the lab ``tcp_offset``); NaN rows unreachable."""
+        frame = self.frames[name]
+        rot_world = rotation_matrices(angles) @ frame.neutral
+        rot_base = frame.rotation.T @ rot_world
+        pos_base = (positions - frame.translation) @ frame.rotation
+        tcp_base = pose_matrices(pos_base, rot_base)
+        return self.bodies[name].joints_for_flange(tcp_base @ self._tcp_to_flange[name], seed)
+
+    def check(self, plans: dict[str, AgentCommand], joints: dict[str, np.ndarray],
+              poses: dict[str, tuple[np.ndarray, np.ndarray]]) -> ClearanceCheck:
+        """Clearance of all arms along ``plans`` (arm -> checked plan; missing: holding).
+
+        ``joints`` (6,) and ``poses`` (world position (3,), angles (3,)) are every arm's
+        measured state now, the start of each plan (its point k is due at ``dt * (k + 1)``).
+        """
+        names = [n for n in self.bodies if n in joints]
+        steps = [c.dt / self.substeps for c in plans.values()]
+        step = min(steps) if steps else 1.0
+        end = max((c.dt * c.positions.shape[0] for c in plans.values()), default=0.0)
+        times = np.arange(0.0, end + 0.5 * step, step)  # (T,), times[0] = now
+        bodies: dict[str, Capsules] = {}
+        unreachable: list[tuple[str, float]] = []
+        for name in names:
+            q_now = np.asarray(joints[name], dtype=float)
+            cmd = plans.get(name)
+            if cmd is None:
+                q = np.tile(q_now, (len(times), 1))
+            else:
+                pos0, ang0 = poses[name]
+                knot_t = cmd.dt * np.arange(0, cmd.positions.shape[0] + 1)
+                kp = np.vstack([pos0, cmd.positions])
+                ka = np.vstack([ang0, cmd.angles])
+                later = times[1:]
+                pos = np.stack([np.interp(later, knot_t, kp[:, i]) for i in range(3)], axis=1)
+                ang = np.stack([np.interp(later, knot_t, ka[:, i]) for i in range(3)], axis=1)
+                q = np.vstack([q_now, self.joints_along(name, pos, ang, q_now)])
+                for k in np.flatnonzero(~np.isfinite(q).all(axis=1)):
+                    unreachable.append((name, float(times[k])))
+            bodies[name] = self.capsules(name, q)
+        clearance = pairwise_clearance(bodies)
+        at = float(times[clearance.index[0]]) if clearance.index else 0.0
+        return ClearanceCheck(clearance, at, tuple(unreachable))
+
+    def refusal(self, result: ClearanceCheck) -> ClearanceError | None:
+        """The error refusing these plans, or None when they keep ``min_clearance``."""
+        c = result.clearance
+        if result.unreachable:
+            arm, t = result.unreachable[0]
+            other = next((n for n in self.bodies if n != arm), arm)
+            return ClearanceError(
+                f"arm '{arm}': plan refused: the pose at +{t:.2f} s has no joint solution, "
+                f"so its clearance to the other arms cannot be checked", (arm, other), c)
+        if np.isnan(c.distance) or c.distance < self.min_clearance:
+            a, b = c.first[0], c.second[0]
+            return ClearanceError(
+                f"arms '{a}' and '{b}': plan refused: {a}/{c.first[1]} and {b}/{c.second[1]} "
+                f"would be {c.distance:.3f} m apart at +{result.at:.2f} s "
+                f"(min_clearance {self.min_clearance} m)", (a, b), c)
         return None

@@ -1,0 +1,189 @@
+"""The UR5e safety layer's arm-to-arm clearance check, against the fake arms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_ur5e_backend import Publisher, line_plan  # same directory (pytest puts it on sys.path)
+
+from gocmpc.backends.ur5e import UR5eBackend, parse_robots
+from gocmpc.backends.ur5e.fake import FakeLab, FakeRTDEFactory
+from gocmpc.backends.ur5e.safety import ClearanceError, ClearanceGuard
+from gocmpc.errors import BackendError
+from gocmpc.geometry.bodies import UR5eBody
+from gocmpc.geometry.clearance import pairwise_clearance
+from gocmpc.ir.scene import AgentInfo, ObjectInfo, sample_scene
+from gocmpc.mpc.interface import AgentCommand
+
+# Two arms facing each other across the table (as in specs/block_stacking.yaml), with
+# workspace boxes that meet in the middle: they start 0.3 m apart and can be driven together.
+LAB = """
+agents:
+  left:
+    ip: 10.0.0.1
+    base: [0.0, -0.5, 0.0, 0.0, 0.0, 1.5708]
+    tcp_offset: [0.0, 0.0, 0.09, 0.0, 0.0, 0.0]
+    max_speed: 0.5
+    max_accel: 4.0
+    workspace: {{lower: [-0.3, -0.4, 0.05], upper: [0.3, 0.1, 0.4]}}
+    servo: {{frequency: 125}}
+  right:
+    ip: 10.0.0.2
+    base: [0.0, 0.5, 0.0, 0.0, 0.0, -1.5708]
+    tcp_offset: [0.0, 0.0, 0.09, 0.0, 0.0, 0.0]
+    max_speed: 0.5
+    max_accel: 4.0
+    workspace: {{lower: [-0.3, -0.1, 0.05], upper: [0.3, 0.4, 0.4]}}
+    servo: {{frequency: 125}}
+keypoints: {{host: 127.0.0.1, port: 0, max_age: 1.0, startup_timeout: 1.0}}
+safety: {{plan_deadline: 0.5, max_servo_gap: 0.5, watchdog_frequency: 2.0,
+         min_clearance: {clearance}}}
+"""
+
+
+def make_config(clearance: str = "0.02"):
+    return parse_robots(LAB.format(clearance=clearance), "lab.yaml")
+
+
+def make_scene():
+    agents = tuple(AgentInfo(n, "ur5e", b, "xyz", s, 0.5, 1.0, 0.85) for n, b, s in (
+        ("left", (0.0, -0.5, 0.0, 0.0, 0.0, 1.5708), (0.0, -0.15, 0.225)),
+        ("right", (0.0, 0.5, 0.0, 0.0, 0.0, -1.5708), (0.0, 0.15, 0.225))))
+    red = ObjectInfo("red", "box", (0.04, 0.04, 0.04), (0.5, 0.1, 0.02), (0, 0, 0),
+                     {"center": (0.0, 0.0, 0.0)})
+    return sample_scene(agents, (red,), seed=0)
+
+
+class Rig:
+    def __init__(self, dry_run: bool = False, clearance: str = "0.02"):
+        self.config = make_config(clearance)
+        self.lab = FakeLab.for_config(self.config)
+        self.backend = UR5eBackend(self.config, factory=FakeRTDEFactory(self.lab),
+                                   dry_run=dry_run)
+        self.backend.receiver.start()
+        self.publisher = Publisher(self.backend.keypoint_port)
+
+    def arm(self, name):
+        return self.lab.arms[self.config.agents[name].ip]
+
+    def close(self):
+        self.backend.close()
+        self.publisher.close()
+
+
+@pytest.fixture
+def rig():
+    made = []
+
+    def make(**kw):
+        r = Rig(**kw)
+        made.append(r)
+        return r
+
+    yield make
+    for r in made:
+        r.close()
+
+
+def _plans(obs, goals, speed=0.4):
+    return {n: line_plan(obs.agents[n].position, g, speed, accel=4.0) for n, g in goals.items()}
+
+
+def test_arms_report_joints_from_getactualq_that_reach_the_tcp(rig):
+    r = rig()
+    obs = r.backend.start(make_scene())
+    for name in ("left", "right"):
+        state = obs.agents[name]
+        assert state.joints is not None and state.joints.shape == (6,)
+        cfg = r.config.agents[name]
+        body = UR5eBody(AgentInfo(name, "ur5e", cfg.base, "xyz", (0, 0, 0), 1, 1, 1))
+        # lab tcp_offset 0.09 m along the flange z = the body model's TCP
+        np.testing.assert_allclose(body.tool_poses(state.joints[None])[0, :3, 3],
+                                   state.position, atol=1e-6)
+
+
+def test_clear_commands_pass_and_their_clearance_is_recorded(rig):
+    r = rig()
+    obs = r.backend.start(make_scene())
+    goals = {"left": np.array([0.1, -0.2, 0.2]), "right": np.array([-0.1, 0.2, 0.2])}
+    for _ in range(4):
+        r.backend.command(_plans(obs, goals))
+        r.backend.advance(0.05)
+        obs = r.backend.observe()
+    check = r.backend.last_clearance
+    assert check is not None and not check.unreachable
+    assert check.clearance.distance > 0.1
+    assert {check.clearance.first[0], check.clearance.second[0]} == {"left", "right"}
+    assert r.arm("left").motion_calls().count("servoL") > 0
+
+
+def test_arms_commanded_into_each_other_are_halted_naming_both(rig):
+    r = rig()
+    obs = r.backend.start(make_scene())
+    # both TCPs head for the same point in the middle of the table
+    goals = {"left": np.array([0.0, 0.02, 0.225]), "right": np.array([0.0, -0.02, 0.225])}
+    with pytest.raises(ClearanceError) as info:
+        for _ in range(40):
+            r.backend.command(_plans(obs, goals))
+            r.backend.advance(0.05)
+            obs = r.backend.observe()
+    err = info.value
+    assert isinstance(err, BackendError)  # the CLI maps it to exit code 3
+    assert set(err.arms) == {"left", "right"}
+    assert "'left'" in str(err) and "'right'" in str(err) and "min_clearance" in str(err)
+    assert err.clearance.distance < 0.02
+    # refused before the bodies met: the measured arms are still apart
+    joints = {n: r.backend.arms[n].joints for n in ("left", "right")}
+    now = pairwise_clearance({n: r.backend.guard.capsules(n, q[None])
+                              for n, q in joints.items()})
+    assert now.distance > 0.0
+    # every arm was stopped and the run cannot go on
+    for name in ("left", "right"):
+        assert "servoStop" in r.arm(name).motion_calls()
+    with pytest.raises(BackendError):
+        r.backend.observe()
+    assert any(e.kind == "refused" for e in r.backend.events.events())
+
+
+def test_dry_run_logs_the_clearance_it_would_have_had(rig):
+    r = rig(dry_run=True)
+    obs = r.backend.start(make_scene())
+    goals = {"left": np.array([0.0, 0.02, 0.225]), "right": np.array([0.0, -0.02, 0.225])}
+    # in a dry run nothing moves, so the plan always starts at the measured pose
+    r.backend.command(_plans(obs, {"left": np.array([0.1, -0.2, 0.2])}))
+    clear = r.backend.events.events(kind="clearance")
+    assert clear and "would refuse" not in clear[-1].detail and " m at +" in clear[-1].detail
+    plans = {n: AgentCommand(np.tile(g, (10, 1)), np.zeros((10, 3)), np.zeros((10, 3)), 0.05)
+             for n, g in goals.items()}
+    r.backend.command(plans)  # no exception: a dry run only logs
+    last = r.backend.events.events(kind="clearance")[-1]
+    assert "would refuse" in last.detail and "'left'" in last.detail and "'right'" in last.detail
+    assert r.arm("left").motion_calls() == [] and r.arm("right").motion_calls() == []
+
+
+def test_guard_matches_the_body_model_and_checks_between_knots():
+    config = make_config()
+    guard = ClearanceGuard(dict(config.agents), 0.02)
+    bodies = {n: UR5eBody(AgentInfo(n, "ur5e", config.agents[n].base, "xyz", (0, 0, 0), 1, 1, 1))
+              for n in ("left", "right")}
+    start = {"left": np.array([0.0, -0.15, 0.225]), "right": np.array([0.0, 0.15, 0.225])}
+    joints = {n: bodies[n].at_pose(start[n][None], np.zeros((1, 3)))[1][0] for n in start}
+    poses = {n: (start[n], np.zeros(3)) for n in start}
+    # between two knots far to either side the left gripper sweeps right under the right one:
+    # only samples between the knots see it
+    plan = AgentCommand(np.array([[-0.3, 0.0, 0.225], [0.3, 0.0, 0.225]]),
+                        np.zeros((2, 3)), np.zeros((2, 3)), 0.4)
+    sparse = ClearanceGuard(dict(config.agents), 0.02, substeps=1).check({"left": plan},
+                                                                        joints, poses)
+    dense = ClearanceGuard(dict(config.agents), 0.02, substeps=2).check({"left": plan},
+                                                                       joints, poses)
+    assert sparse.clearance.distance > 0.05
+    assert dense.clearance.distance < 0.0 and dense.at == pytest.approx(0.6)
+    # at the measured posture the guard's arm capsules are the body model's
+    result = guard.check({}, joints, poses)
+    caps = {n: bodies[n].at_joints(joints[n][None]) for n in joints}
+    want = pairwise_clearance(caps).distance
+    tool_free = pairwise_clearance({n: guard.capsules(n, joints[n][None]).select(
+        range(len(caps[n]))) for n in joints}).distance
+    assert tool_free == pytest.approx(want)
+    assert result.clearance.distance <= want
