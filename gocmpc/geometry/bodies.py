@@ -99,8 +99,10 @@ def box_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
     The segment runs along the box's longest axis. With ``c`` the half-diagonal of the cross
     section and ``L`` the half length, the segment stops ``e = min(L, c/2)`` short of each end
     face and the radius is ``sqrt(c^2 + e^2)`` (so the end-face corners lie on the capsule).
-    The capsule reaches ``r - e`` past the end faces and ``r - c`` past the cross-section's
-    corners (0.12 c and 0.62 c at e = c/2); a cube becomes its circumscribed sphere.
+    Where ``L >= c/2`` the capsule reaches ``0.62 c`` past the end faces and ``0.12 c`` past
+    the cross-section's corners (more past its flat sides: a 5 cm cube's capsule reaches 2.2 cm
+    past two faces and 1.45 cm past the other four); a plate with ``L < c/2`` becomes the
+    sphere through its corners.
     """
     h = np.asarray(half_extents, dtype=float)
     axis = int(np.argmax(h))
@@ -116,10 +118,9 @@ def box_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
 def cylinder_capsule(radius: float, half_height: float) -> tuple[np.ndarray, np.ndarray, float]:
     """A capsule containing an upright cylinder (axis z, centred): endpoints (3,), radius.
 
-    Flat cylinders (``half_height < radius``) are treated as their bounding box's capsule would
-    be on the axis: the segment stays on z. The same ``e = min(half_height, radius/2)`` rule as
-    :func:`box_capsule` with ``c = radius``: the capsule reaches 0.12 r past the wall and
-    0.62 r past the rim/bottom.
+    The segment stays on the axis (z), with the rule of :func:`box_capsule` for ``c = radius``,
+    ``e = min(half_height, radius/2)``: a cup of radius 4 cm and height 10 cm gets radius
+    4.47 cm (0.47 cm past its wall) and reaches 2.5 cm past its rim and bottom.
     """
     e = min(half_height, radius / 2)
     end = np.array([0.0, 0.0, half_height - e])

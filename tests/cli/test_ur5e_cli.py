@@ -27,7 +27,9 @@ from gocmpc_cli.main import app
 ROOT = Path(__file__).resolve().parents[2]
 SPEC = ROOT / "specs" / "block_stacking.yaml"
 
-# the spec's agents' bases; generous boxes; servo watchdogs loose enough for a loaded CI box
+# the spec's agents' bases; generous boxes; servo watchdogs loose enough for a loaded CI box.
+# Both fake arms start at the centre of the same box, i.e. inside each other: the arm-to-arm
+# clearance check (tests/backends/test_ur5e_clearance.py) is off for this rig.
 LAB = """
 agents:
   left:
@@ -47,7 +49,7 @@ agents:
     workspace: {{lower: [0.0, -0.75, 0.0], upper: [0.8, 0.75, 0.5]}}
     servo: {{frequency: 125}}
 keypoints: {{host: 127.0.0.1, port: {port}, max_age: 0.5, startup_timeout: 3.0}}
-safety: {{plan_deadline: 0.5, max_servo_gap: 0.5, watchdog_frequency: 2.0}}
+safety: {{plan_deadline: 0.5, max_servo_gap: 0.5, watchdog_frequency: 2.0, min_clearance: null}}
 """
 
 

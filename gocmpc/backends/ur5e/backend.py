@@ -198,6 +198,7 @@ class _Arm:
         except RuntimeError as e:
             raise BackendError(f"arm '{self.name}' at {ip}: cannot connect: {e}") from None
         self.read_state()
+        self.read_joints()
         problem = self.health()
         if problem:
             raise BackendError(f"arm '{self.name}' at {ip}: not ready: {problem}")
@@ -231,11 +232,16 @@ class _Arm:
     def read_state(self) -> None:
         pose = self.receive.getActualTCPPose()
         speed = self.receive.getActualTCPSpeed()
-        joints = np.asarray(self.receive.getActualQ(), dtype=float)
         position, angles = self.frame.base_pose_to_world(pose)
         velocity = self.frame.base_vector_to_world(np.asarray(speed[:3], dtype=float))
         with self.lock:
             self.position, self.angles, self.velocity = position, angles, velocity
+
+    def read_joints(self) -> None:
+        """``getActualQ`` (rad), read when the controller observes (not every servo tick: the
+        body model needs the joints once per cycle, at the plans' origin)."""
+        joints = np.asarray(self.receive.getActualQ(), dtype=float)
+        with self.lock:
             self.joints = joints
 
     def health(self) -> str | None:
@@ -541,6 +547,12 @@ class UR5eBackend:
         self._observe_time = now
         fresh = self.receiver.fresh()
         keypoints = {k: fresh[k] for k in self._keys if k in fresh} if self._keys else fresh
+        for arm in self.arms.values():
+            try:
+                arm.read_joints()
+            except RuntimeError as e:
+                self._on_fault(arm.name, arm._explain(e))
+                self._check()
         return Observation(now - self._t0, {n: a.agent_state() for n, a in self.arms.items()},
                            keypoints)
 

@@ -77,6 +77,7 @@ class FakeArm:
         self.boot = time.monotonic()
         self.control_count = 0
         self._q: np.ndarray | None = None  # the last joints reported (IK seed)
+        self._q_key: tuple | None = None  # the pose they were computed for
 
     # --- fault injection -------------------------------------------------------------------
     def protective_stop(self) -> None:
@@ -157,6 +158,10 @@ class FakeArm:
         nearest UR's home posture turned towards the TCP); the last reading if unreachable."""
         with self._lock:
             p, r, _ = self._state(time.monotonic())
+            key = (p.tobytes(), r.tobytes(), tuple(self.tcp_offset))
+            if self._q is not None and key == self._q_key:  # not moved since the last reading
+                return [float(v) for v in self._q]
+            self._q_key = key
             off = np.asarray(self.tcp_offset, dtype=float)
             flange = pose_matrix(p, r) @ np.linalg.inv(pose_matrix(off[:3],
                                                                    rotvec_to_matrix(off[3:])))
