@@ -31,7 +31,7 @@ from gocmpc.geometry.ur5e import (
     TCP_OFFSET,
     UR5eKinematics,
     frames_jacobian,
-    nearest_solution,
+    nearest_chain,
     pose_matrices,
     tool_rotations,
 )
@@ -298,20 +298,11 @@ class UR5eBody:
         orientation convention differs from the simulated gripper's (the real arms' lab file).
         """
         targets = np.asarray(targets, dtype=float).reshape(-1, 4, 4)
-        n = targets.shape[0]
-        out = np.full((n, 6), np.nan)
-        near = np.asarray(seed, dtype=float).reshape(6)
         ik = ur_analytic_ik.ur5e.inverse_kinematics
         finite = np.isfinite(targets).all(axis=(1, 2))
-        for i in range(n):
-            sols = ik(np.ascontiguousarray(targets[i])) if finite[i] else ()
-            if len(sols) == 0:
-                continue
-            best = nearest_solution(np.array(sols), near)
-            if best is not None:
-                out[i] = best
-                near = best
-        return out
+        sols = [ik(np.ascontiguousarray(t)) if ok else [] for t, ok in zip(targets, finite,
+                                                                            strict=True)]
+        return nearest_chain(sols, seed)
 
     def at_pose(self, positions: np.ndarray, angles: np.ndarray,
                 seed: np.ndarray | None = None) -> tuple[Capsules, np.ndarray]:

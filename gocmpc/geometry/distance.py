@@ -204,9 +204,9 @@ def capsule_box_distance(a: np.ndarray, b: np.ndarray, r: np.ndarray | float,
     la, lb = np.broadcast_arrays(la, lb)
     d = lb - la
 
-    a3 = tuple(np.ascontiguousarray(la[..., i]) for i in range(3))
-    d3 = tuple(np.ascontiguousarray(d[..., i]) for i in range(3))
-    h3 = tuple(np.ascontiguousarray(h[..., i]) for i in range(3))
+    a3 = tuple(la[..., i] for i in range(3))
+    d3 = tuple(d[..., i] for i in range(3))
+    h3 = tuple(h[..., i] for i in range(3))
 
     def f(t: np.ndarray) -> np.ndarray:
         return _box_value(tuple(a3[i] + t * d3[i] for i in range(3)), h3)

@@ -188,6 +188,68 @@ def nearest_solution(solutions: np.ndarray, near: np.ndarray) -> np.ndarray | No
     return s[int(cost.argmin())]
 
 
+def nearest_chain(solutions: list, seed: np.ndarray) -> np.ndarray:
+    """Joints (N, 6) along a path: of each pose's IK solutions (a list of N (S_i, 6) arrays,
+    S_i = 0 where unreachable), the one :func:`nearest_solution` picks from the previous
+    pose's choice, the first nearest ``seed`` (6,); NaN rows where there is none.
+
+    The same result as calling :func:`nearest_solution` row after row, computed with a few
+    array operations: the cost of a candidate relative to the previous choice depends only on
+    the two raw solutions (the 2*pi unwrapping cancels), so every transition cost is computed
+    at once, the chain is followed through an index table, and the 2*pi turns are summed. If a
+    chosen joint would leave its limits (the row-by-row rule then folds it back), the rows are
+    done one by one instead.
+    """
+    n = len(solutions)
+    out = np.full((n, 6), np.nan)
+    seed = np.asarray(seed, dtype=float).reshape(6)
+    rows = [i for i, sol in enumerate(solutions) if len(sol)]
+    if not rows:
+        return out
+    width = max(len(solutions[i]) for i in rows)
+    raw = np.full((len(rows), width, 6), np.nan)
+    for r, i in enumerate(rows):
+        raw[r, :len(solutions[i])] = solutions[i]
+    first = nearest_solution(raw[0], seed)
+    if first is None:
+        return _chain_rows(solutions, seed)
+    # which raw solution the first choice is (it is that one shifted by multiples of 2*pi)
+    lag0 = raw[0] - first
+    lag0 = np.abs(lag0 - _TWO_PI * np.round(lag0 / _TWO_PI)).max(axis=1)
+    pick = [int(np.nanargmin(lag0))]
+    if len(rows) > 1:
+        diff = raw[1:, None, :, :] - raw[:-1, :, None, :]  # (R-1, prev S, next S, 6)
+        cost = np.abs(diff - _TWO_PI * np.round(diff / _TWO_PI)).max(axis=-1)
+        best = np.where(np.isnan(cost), np.inf, cost).argmin(axis=-1).tolist()  # (R-1, S)
+        for step in best:
+            pick.append(step[pick[-1]])
+    chosen = raw[np.arange(len(rows)), pick]  # (R, 6)
+    # turns: row 0 is `first`; each next row is unwrapped towards the previous choice
+    turns = np.empty((len(rows), 6))
+    turns[0] = np.round((first - chosen[0]) / _TWO_PI)
+    turns[1:] = np.round((chosen[:-1] - chosen[1:]) / _TWO_PI)
+    values = chosen + _TWO_PI * np.cumsum(turns, axis=0)
+    if not (np.isfinite(values).all() and (values >= JOINT_LOWER).all()
+            and (values <= JOINT_UPPER).all()):
+        return _chain_rows(solutions, seed)
+    out[rows] = values
+    return out
+
+
+def _chain_rows(solutions: list, seed: np.ndarray) -> np.ndarray:
+    """:func:`nearest_chain` row by row (the reference rule, and the fallback)."""
+    out = np.full((len(solutions), 6), np.nan)
+    near = np.asarray(seed, dtype=float).reshape(6)
+    for i, sol in enumerate(solutions):
+        if len(sol) == 0:
+            continue
+        best = nearest_solution(np.asarray(sol, dtype=float), near)
+        if best is not None:
+            out[i] = best
+            near = best
+    return out
+
+
 def pose_matrix(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """Homogeneous (4, 4) transform from a position (3,) and a rotation (3, 3)."""
     t = np.eye(4)

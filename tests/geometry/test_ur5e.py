@@ -120,3 +120,31 @@ def test_nearest_solution_unwraps_and_respects_limits():
     best = nearest_solution(np.array([[0, 0, 3.5, 0, 0, 0]]), np.zeros(6))
     assert best[2] == pytest.approx(3.5 - 2 * np.pi)
     assert nearest_solution(np.array([[np.nan] * 6]), np.zeros(6)) is None
+
+
+def _ik_path(q_path: np.ndarray) -> list:
+    return [ur_analytic_ik.ur5e.inverse_kinematics(ur_analytic_ik.ur5e.forward_kinematics(*q))
+            for q in q_path]
+
+
+def test_nearest_chain_equals_row_by_row_choice():
+    from gocmpc.geometry.ur5e import _chain_rows, nearest_chain
+
+    rng = np.random.default_rng(5)
+    for trial in range(30):
+        start = rng.uniform(-np.pi, np.pi, 6)
+        start[2] = rng.uniform(-2.5, 2.5)
+        steps = rng.normal(size=(12, 6)) * 0.15
+        if trial % 3 == 0:  # wind the last joint far past +-2 pi: the row-by-row rule folds
+            steps[:, 5] = 1.2
+        path = start + np.cumsum(steps, axis=0)
+        sols = _ik_path(path)
+        if trial % 4 == 1:
+            sols[4] = []  # an unreachable row in the middle
+        seed = path[0] + rng.normal(size=6) * 0.1 + 2 * np.pi * rng.integers(-1, 2, 6) * (
+            trial % 5 == 2)
+        seed = np.clip(seed, -2 * np.pi, 2 * np.pi)
+        seed[2] = np.clip(seed[2], -np.pi, np.pi)
+        fast, slow = nearest_chain(sols, seed), _chain_rows(sols, seed)
+        np.testing.assert_allclose(fast, slow, atol=1e-9, err_msg=f"trial {trial}")
+        assert np.isnan(fast).any() == (trial % 4 == 1)
