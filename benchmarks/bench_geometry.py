@@ -2,11 +2,14 @@
 
 Run: ``python benchmarks/bench_geometry.py`` (``--quick`` for fewer repetitions). Not a test:
 numbers depend on the machine and its load, so the 1-minute load average is printed; compare
-medians on a busy machine.
+medians on a busy machine. ``cpu`` is the process's CPU time per call (``time.process_time``),
+which other processes inflate much less than wall-clock time; BLAS is single-threaded, as in
+the CLI, so the two agree on a quiet machine.
 
 What the horizon QP needs every cycle for each UR5e agent over H = 10 steps: joints for the
 planned TCP poses (``joints_for``: closed-form IK chained step to step), the capsules there
-(``at_joints``) and their endpoint Jacobians wrt the TCP position (``endpoint_jacobians``);
+(``at_joints``) and their endpoint Jacobians wrt the TCP position (``endpoint_jacobians``),
+separately and as one ``linearise`` call;
 plus the all-pairs clearance of two arms over the horizon and of one arm to 8 boxes and the
 table (``pairwise_clearance``, ``scene_clearance``).
 """
@@ -17,12 +20,15 @@ import argparse
 import os
 import time
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from gocmpc.geometry.bodies import UR5eBody
-from gocmpc.geometry.clearance import Box, pairwise_clearance, scene_clearance
-from gocmpc.geometry.ur5e import pose_matrix
-from gocmpc.ir.scene import AgentInfo
+import numpy as np  # noqa: E402
+
+from gocmpc.geometry.bodies import UR5eBody  # noqa: E402
+from gocmpc.geometry.clearance import Box, pairwise_clearance, scene_clearance  # noqa: E402
+from gocmpc.geometry.ur5e import pose_matrix  # noqa: E402
+from gocmpc.ir.scene import AgentInfo  # noqa: E402
 
 LEFT = AgentInfo("left", "ur5e", (0.0, -0.5, 0.0, 0.0, 0.0, 0.0), "pose", (0.4, -0.2, 0.2),
                  0.5, 1.0, 0.85)
@@ -30,19 +36,22 @@ RIGHT = AgentInfo("right", "ur5e", (0.0, 0.5, 0.0, 0.0, 0.0, 0.0), "pose", (0.4,
                   0.5, 1.0, 0.85)
 
 
-def _time(fun, repeat: int) -> np.ndarray:
+def _time(fun, repeat: int) -> tuple[np.ndarray, float]:
+    """Wall-clock ms of each call (repeat,) and the mean CPU ms per call."""
     fun()  # warm up
     out = []
+    cpu0 = time.process_time()
     for _ in range(repeat):
         t = time.perf_counter()
         fun()
         out.append(time.perf_counter() - t)
-    return np.asarray(out) * 1e3
+    return np.asarray(out) * 1e3, (time.process_time() - cpu0) / repeat * 1e3
 
 
-def _report(name: str, ms: np.ndarray) -> None:
+def _report(name: str, timing: tuple[np.ndarray, float]) -> None:
+    ms, cpu = timing
     print(f"{name:<46} mean {ms.mean():7.3f}  median {np.median(ms):7.3f}  "
-          f"max {ms.max():7.3f} ms")
+          f"max {ms.max():7.3f}  cpu {cpu:7.3f} ms")
 
 
 def main() -> None:
@@ -74,10 +83,12 @@ def main() -> None:
         left.endpoint_jacobians(q, ang)
 
     t_cycle = _time(cycle, repeat)
+    t_lin = _time(lambda: left.linearise(pos_l, ang, seed_l), repeat)
     _report(f"joints_for (H={h})", t_ik)
     _report(f"at_joints (H={h}, K={len(left.names)})", t_fk)
     _report(f"endpoint_jacobians (H={h})", t_jac)
-    _report("per agent per cycle (all three)", t_cycle)
+    _report("per agent per cycle (the three calls)", t_cycle)
+    _report("per agent per cycle (linearise: one FK pass)", t_lin)
 
     bodies = {"left": left.at_joints(q_l), "right": right.at_joints(q_r)}
     _report(f"pairwise_clearance 2 arms (H={h})", _time(lambda: pairwise_clearance(bodies),

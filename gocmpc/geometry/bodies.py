@@ -355,7 +355,10 @@ class UR5eBody:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         bad = ~np.isfinite(q).all(axis=1)
         frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
-        rate = self.tool_rate_map(q, frames)  # (N, 6, 3)
+        return self._jacobians(q, frames)
+
+    def _jacobians(self, q: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rate = self.tool_rate_map(q, frames)  # (N, 6, 3), NaN rows where q is
         k = len(self.names)
         points = np.concatenate([
             _transform(frames[:, self._frame_a], self._local_a),
@@ -363,6 +366,36 @@ class UR5eBody:
         jac = frames_jacobian(frames, points, np.concatenate([self._frame_a, self._frame_b]))
         out = jac @ rate[:, None]  # (N, 2K, 3, 3)
         return out[:, :k], out[:, k:]
+
+    def linearise(self, positions: np.ndarray, angles: np.ndarray,
+                  seed: np.ndarray | None = None) -> BodyLinearisation:
+        """Everything the horizon QP needs for planned TCP poses (N, 3) / angles (N, 3) in one
+        call: :meth:`joints_for` (``seed`` None: the home posture turned towards the first
+        position), the capsules there and their endpoint Jacobians, sharing one FK pass."""
+        positions = np.atleast_2d(np.asarray(positions, dtype=float))
+        if seed is None:
+            seed = self.kinematics.home_seed(positions[0])
+        q = self.joints_for(positions, angles, seed)
+        bad = ~np.isfinite(q).all(axis=1)
+        frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
+        caps = self._capsules(frames)
+        if bad.any():
+            caps.a[bad] = np.nan
+            caps.b[bad] = np.nan
+        da, db = self._jacobians(q, frames)
+        return BodyLinearisation(caps, q, da, db)
+
+
+@dataclass(frozen=True)
+class BodyLinearisation:
+    """One agent's body along planned TCP poses: ``capsules`` (N, K, 3), ``joints`` (N, 6) (None
+    for a point agent; NaN rows unreachable) and the endpoint Jacobians ``da``, ``db``
+    (N, K, 3, 3) wrt the TCP position at fixed orientation."""
+
+    capsules: Capsules
+    joints: np.ndarray | None = field(compare=False)
+    da: np.ndarray = field(compare=False)
+    db: np.ndarray = field(compare=False)
 
 
 # --- the floating gripper -----------------------------------------------------------------
@@ -411,6 +444,13 @@ class PointBody:
         n = np.atleast_2d(np.asarray(positions, dtype=float)).shape[0]
         eye = _identity_jacobians(n, len(self.names))
         return eye, eye.copy()
+
+    def linearise(self, positions: np.ndarray, angles: np.ndarray,
+                  seed: np.ndarray | None = None) -> BodyLinearisation:
+        """:meth:`UR5eBody.linearise` for the floating gripper (joints None, identity)."""
+        caps, _ = self.at_pose(positions, angles)
+        da, db = self.endpoint_jacobians(positions, angles)
+        return BodyLinearisation(caps, None, da, db)
 
 
 Body = UR5eBody | PointBody

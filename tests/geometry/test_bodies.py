@@ -318,3 +318,24 @@ def test_bad_kinds_and_shapes_are_named():
         shape_capsule("box", (0.1, 0.0, 0.1))
     assert isinstance(make_body(ARM_INFO), UR5eBody)
     assert isinstance(make_body(POINT_INFO), PointBody)
+
+
+def test_linearise_is_joints_capsules_and_jacobians_in_one_call():
+    body = UR5eBody(ARM_INFO)
+    positions, angles, q = _reachable_path(body, 6)
+    positions = positions.copy()
+    positions[3] = [5.0, 0.0, 0.2]  # unreachable
+    lin = body.linearise(positions, angles)
+    seed = body.kinematics.home_seed(positions[0])
+    q = body.joints_for(positions, angles, seed)
+    np.testing.assert_array_equal(lin.joints, q)
+    caps = body.at_joints(q)
+    np.testing.assert_array_equal(lin.capsules.a, caps.a)
+    np.testing.assert_array_equal(lin.capsules.b, caps.b)
+    da, db = body.endpoint_jacobians(q, angles)
+    np.testing.assert_allclose(lin.da, da)
+    np.testing.assert_allclose(lin.db, db)
+    assert np.isnan(lin.da[3]).all() and np.isnan(lin.capsules.a[3]).all()
+    point = PointBody(POINT_INFO).linearise(positions, angles)
+    assert point.joints is None and point.capsules.a.shape == (6, 3, 3)
+    np.testing.assert_array_equal(point.da, np.broadcast_to(np.eye(3), (6, 3, 3, 3)))
