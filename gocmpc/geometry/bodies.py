@@ -31,7 +31,7 @@ from gocmpc.geometry.ur5e import (
     TCP_OFFSET,
     UR5eKinematics,
     frames_jacobian,
-    nearest_solution,
+    nearest_chain,
     pose_matrices,
     tool_rotations,
 )
@@ -99,8 +99,10 @@ def box_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
     The segment runs along the box's longest axis. With ``c`` the half-diagonal of the cross
     section and ``L`` the half length, the segment stops ``e = min(L, c/2)`` short of each end
     face and the radius is ``sqrt(c^2 + e^2)`` (so the end-face corners lie on the capsule).
-    The capsule reaches ``r - e`` past the end faces and ``r - c`` past the cross-section's
-    corners (0.12 c and 0.62 c at e = c/2); a cube becomes its circumscribed sphere.
+    Where ``L >= c/2`` the capsule reaches ``0.62 c`` past the end faces and ``0.12 c`` past
+    the cross-section's corners (more past its flat sides: a 5 cm cube's capsule reaches 2.2 cm
+    past two faces and 1.45 cm past the other four); a plate with ``L < c/2`` becomes the
+    sphere through its corners.
     """
     h = np.asarray(half_extents, dtype=float)
     axis = int(np.argmax(h))
@@ -116,10 +118,9 @@ def box_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
 def cylinder_capsule(radius: float, half_height: float) -> tuple[np.ndarray, np.ndarray, float]:
     """A capsule containing an upright cylinder (axis z, centred): endpoints (3,), radius.
 
-    Flat cylinders (``half_height < radius``) are treated as their bounding box's capsule would
-    be on the axis: the segment stays on z. The same ``e = min(half_height, radius/2)`` rule as
-    :func:`box_capsule` with ``c = radius``: the capsule reaches 0.12 r past the wall and
-    0.62 r past the rim/bottom.
+    The segment stays on the axis (z), with the rule of :func:`box_capsule` for ``c = radius``,
+    ``e = min(half_height, radius/2)``: a cup of radius 4 cm and height 10 cm gets radius
+    4.47 cm (0.47 cm past its wall) and reaches 2.5 cm past its rim and bottom.
     """
     e = min(half_height, radius / 2)
     end = np.array([0.0, 0.0, half_height - e])
@@ -286,21 +287,22 @@ class UR5eBody:
         angles = np.atleast_2d(np.asarray(angles, dtype=float))
         n = positions.shape[0]
         world = pose_matrices(positions, tool_rotations(np.broadcast_to(angles, (n, 3))))
-        targets = self.kinematics.base_inv @ world @ self._tcp_to_flange
-        out = np.full((n, 6), np.nan)
-        near = np.asarray(seed, dtype=float).reshape(6)
+        return self.joints_for_flange(self.kinematics.base_inv @ world @ self._tcp_to_flange,
+                                      seed)
+
+    def joints_for_flange(self, targets: np.ndarray, seed: np.ndarray) -> np.ndarray:
+        """Joints (N, 6) for flange poses ``targets`` (N, 4, 4) in the arm's *base* frame.
+
+        The chain of :meth:`joints_for` (row 0 nearest ``seed`` (6,), each next row nearest the
+        previous reachable one, NaN rows where unreachable), for callers whose tool offset or
+        orientation convention differs from the simulated gripper's (the real arms' lab file).
+        """
+        targets = np.asarray(targets, dtype=float).reshape(-1, 4, 4)
         ik = ur_analytic_ik.ur5e.inverse_kinematics
-        for i in range(n):
-            if not np.all(np.isfinite(targets[i])):
-                continue
-            sols = ik(np.ascontiguousarray(targets[i]))
-            if not sols:
-                continue
-            best = nearest_solution(np.array(sols), near)
-            if best is not None:
-                out[i] = best
-                near = best
-        return out
+        finite = np.isfinite(targets).all(axis=(1, 2))
+        sols = [ik(np.ascontiguousarray(t)) if ok else [] for t, ok in zip(targets, finite,
+                                                                            strict=True)]
+        return nearest_chain(sols, seed)
 
     def at_pose(self, positions: np.ndarray, angles: np.ndarray,
                 seed: np.ndarray | None = None) -> tuple[Capsules, np.ndarray]:
@@ -316,25 +318,29 @@ class UR5eBody:
 
     # -- derivatives ----------------------------------------------------------------------
 
-    def tool_rate_map(self, q: np.ndarray) -> np.ndarray:
+    def tool_rate_map(self, q: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
         """dq/dp (N, 6, 3): joint rates per unit TCP velocity at fixed orientation.
 
-        The first three columns of a damped least-squares inverse of the TCP Jacobian J:
-        ``J^+ = V diag(s_i / (s_i^2 + lambda^2)) U^T`` with ``lambda^2 = 0`` while the smallest
+        The first three columns of the damped least-squares inverse of the TCP Jacobian J,
+        ``J^+ = (J^T J + lambda^2 I)^-1 J^T``, with ``lambda^2 = 0`` while the smallest
         singular value ``s_min >= SINGULAR_EPS`` and ``lambda^2 = MAX_DAMPING^2 (1 -
-        (s_min / SINGULAR_EPS)^2)`` below it (Nakamura & Hanafusa's schedule): exact away from
-        singularities, bounded joint rates at them.
+        (s_min / SINGULAR_EPS)^2)`` below it (Nakamura & Hanafusa's schedule): the exact
+        inverse away from singularities, joint rates bounded by ``1 / (2 lambda)`` per unit
+        TCP velocity at them. ``frames`` (N, 7, 4, 4) may be passed if already computed.
         """
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        jac = self.kinematics.tcp_jacobian(np.nan_to_num(q))
-        u, s, vt = np.linalg.svd(jac)
-        s_min = s[:, -1:]
-        lam2 = np.where(s_min < SINGULAR_EPS,
-                        MAX_DAMPING ** 2 * (1.0 - (s_min / SINGULAR_EPS) ** 2), 0.0)
-        inv_s = s / (s * s + lam2)
-        # J^+ = V diag(inv_s) U^T; only the linear-velocity columns of U^T are needed
-        rate = np.einsum("nji,nj,nkj->nik", vt, inv_s, u[:, :3, :])
-        rate[~np.all(np.isfinite(q), axis=1)] = np.nan
+        bad = ~np.isfinite(q).all(axis=1)
+        if frames is None:
+            frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
+        jac = self.kinematics.frames_tcp_jacobian(frames)
+        jt = np.swapaxes(jac, -1, -2)
+        normal = jt @ jac
+        s_min2 = np.maximum(np.linalg.eigvalsh(normal)[:, :1], 0.0)  # (N, 1): s_min^2
+        lam2 = np.where(s_min2 < SINGULAR_EPS ** 2,
+                        MAX_DAMPING ** 2 * (1.0 - s_min2 / SINGULAR_EPS ** 2), 0.0)
+        normal = normal + lam2[:, :, None] * np.eye(6)
+        rate = np.linalg.solve(normal, jt[:, :, :3])
+        rate[bad] = np.nan
         return rate
 
     def endpoint_jacobians(self, q: np.ndarray,
@@ -344,15 +350,52 @@ class UR5eBody:
         ``da[n, k]`` is the 3x3 derivative of capsule k's endpoint a at configuration n. ``q``
         (N, 6) fixes the orientation already; ``angles`` (N, 3) is accepted for symmetry with
         :class:`PointBody` and not needed. Tool-attached capsules give the identity (up to the
-        damping near a singularity), the base and shoulder zero.
+        damping near a singularity), the base and shoulder zero; a NaN row of q a NaN row.
         """
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        frames = self.kinematics.joint_frames(np.nan_to_num(q))
+        bad = ~np.isfinite(q).all(axis=1)
+        frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
+        return self._jacobians(q, frames)
+
+    def _jacobians(self, q: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rate = self.tool_rate_map(q, frames)  # (N, 6, 3), NaN rows where q is
+        k = len(self.names)
+        points = np.concatenate([
+            _transform(frames[:, self._frame_a], self._local_a),
+            _transform(frames[:, self._frame_b], self._local_b)], axis=1)
+        jac = frames_jacobian(frames, points, np.concatenate([self._frame_a, self._frame_b]))
+        out = jac @ rate[:, None]  # (N, 2K, 3, 3)
+        return out[:, :k], out[:, k:]
+
+    def linearise(self, positions: np.ndarray, angles: np.ndarray,
+                  seed: np.ndarray | None = None) -> BodyLinearisation:
+        """Everything the horizon QP needs for planned TCP poses (N, 3) / angles (N, 3) in one
+        call: :meth:`joints_for` (``seed`` None: the home posture turned towards the first
+        position), the capsules there and their endpoint Jacobians, sharing one FK pass."""
+        positions = np.atleast_2d(np.asarray(positions, dtype=float))
+        if seed is None:
+            seed = self.kinematics.home_seed(positions[0])
+        q = self.joints_for(positions, angles, seed)
+        bad = ~np.isfinite(q).all(axis=1)
+        frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
         caps = self._capsules(frames)
-        rate = self.tool_rate_map(q)  # (N, 6, 3)
-        ja = frames_jacobian(frames, caps.a, self._frame_a)  # (N, K, 3, 6)
-        jb = frames_jacobian(frames, caps.b, self._frame_b)
-        return ja @ rate[:, None], jb @ rate[:, None]
+        if bad.any():
+            caps.a[bad] = np.nan
+            caps.b[bad] = np.nan
+        da, db = self._jacobians(q, frames)
+        return BodyLinearisation(caps, q, da, db)
+
+
+@dataclass(frozen=True)
+class BodyLinearisation:
+    """One agent's body along planned TCP poses: ``capsules`` (N, K, 3), ``joints`` (N, 6) (None
+    for a point agent; NaN rows unreachable) and the endpoint Jacobians ``da``, ``db``
+    (N, K, 3, 3) wrt the TCP position at fixed orientation."""
+
+    capsules: Capsules
+    joints: np.ndarray | None = field(compare=False)
+    da: np.ndarray = field(compare=False)
+    db: np.ndarray = field(compare=False)
 
 
 # --- the floating gripper -----------------------------------------------------------------
@@ -401,6 +444,13 @@ class PointBody:
         n = np.atleast_2d(np.asarray(positions, dtype=float)).shape[0]
         eye = _identity_jacobians(n, len(self.names))
         return eye, eye.copy()
+
+    def linearise(self, positions: np.ndarray, angles: np.ndarray,
+                  seed: np.ndarray | None = None) -> BodyLinearisation:
+        """:meth:`UR5eBody.linearise` for the floating gripper (joints None, identity)."""
+        caps, _ = self.at_pose(positions, angles)
+        da, db = self.endpoint_jacobians(positions, angles)
+        return BodyLinearisation(caps, None, da, db)
 
 
 Body = UR5eBody | PointBody

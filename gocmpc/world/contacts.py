@@ -8,8 +8,8 @@ objects the capsule of their shape rigid with the tool, free boxes exact boxes, 
 rigid shapes their capsule, the table the plane z = 0.
 
 Capsules *contain* the bodies they stand for, so the figures are conservative: a 5 cm cube
-held in a gripper is a sphere of radius 4.3 cm, and a palm reaches 1.6 cm past its ends
-along the finger axis. A distance here may thus be up to ~2 cm smaller than PyBullet's for
+held in a gripper is a capsule reaching 1.45 to 2.2 cm past its faces, and a palm reaches
+1.7 cm past its ends along the finger axis. A distance here may thus be up to ~2 cm smaller than PyBullet's for
 the same poses; never larger.
 
 Planned, and not reported (as in PyBullet): an agent with what it holds; the gripper of an

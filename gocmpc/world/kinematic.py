@@ -7,11 +7,15 @@ nearest keypoint only, for cloth), and attached keypoints move rigidly with the 
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
 seconds; everything is deterministic given the scene.
 
+UR5e agents also report ``AgentState.joints``: the closed-form IK of their own TCP pose
+(:meth:`gocmpc.geometry.bodies.UR5eBody.joints_for`), seeded by the joints reported last, so the
+body model sees the same arm posture a real arm tracking this pose would have (None while the
+pose is out of the arm's reach; point agents None).
+
 Nothing stops anything from passing through anything, but every observation says what did
 (:meth:`KinematicWorld.contact_report`, :mod:`gocmpc.world.contacts`): the unplanned contacts
-and the smallest arm-to-arm clearance on the capsule body model, a UR5e at the joints of its
-closed-form IK (also reported in ``AgentState.joints``, each solution the one nearest the
-last), a held rigid object moving with the tool from the grasp on.
+and the smallest arm-to-arm clearance on the capsule body model, a UR5e at those joints, a
+held rigid object moving with the tool from the grasp on.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gocmpc.errors import BackendError
-from gocmpc.geometry.bodies import make_body
+from gocmpc.geometry.bodies import UR5eBody, make_body
 from gocmpc.geometry.ur5e import pose_matrix, tool_rotation
 from gocmpc.ir.scene import ObjectInfo, Scene, rotation_matrix
 from gocmpc.mpc.interface import (
@@ -45,6 +49,8 @@ class _Agent:
     command: AgentCommand | None = None
     command_time: float = 0.0
     command_start: tuple[np.ndarray, np.ndarray] | None = None
+    body: UR5eBody | None = None  # articulated agents only: for their joints
+    seed: np.ndarray | None = None  # the last joints found (6,), the next IK's seed
 
 
 class KinematicWorld:
@@ -69,7 +75,6 @@ class KinematicWorld:
         self.attached: dict[str, tuple[str, np.ndarray]] = {}  # key -> (agent, local offset)
         self.rest_height: dict[str, float] = {}
         self._bodies: dict = {}  # agent -> its capsule body model
-        self._joints: dict[str, np.ndarray] = {}  # UR5e agent -> last IK solution (6,), rad
         self._info: dict[str, ObjectInfo] = {}  # rigid objects
         self._poses: dict[str, np.ndarray] = {}  # free rigid object -> world pose (4, 4)
         self._in_tool: dict[str, tuple[str, np.ndarray]] = {}  # held -> (agent, pose in tool)
@@ -79,13 +84,17 @@ class KinematicWorld:
         self.time = 0.0
         self.agents = {a.name: _Agent(np.array(a.start, float), np.zeros(3), np.zeros(3),
                                       a.max_speed) for a in scene.agents}
+        for info in scene.agents:
+            if info.kind == "ur5e":
+                agent = self.agents[info.name]
+                agent.body = UR5eBody(info)
+                agent.seed = agent.body.kinematics.home_seed(agent.position)
         self.keypoints = {k: v.copy() for k, v in scene.keypoints().items()}
         self.groups = {o.name: o.info.keypoint_keys() for o in scene.objects}
         self.deformable = {o.name for o in scene.objects if o.info.deformable}
         self.rest_height = {o.name: float(o.position[2]) for o in scene.objects}
         self.attached.clear()
-        self._bodies = {a.name: make_body(a) for a in scene.agents}
-        self._joints = {}
+        self._bodies = {a.name: self.agents[a.name].body or make_body(a) for a in scene.agents}
         self._info = {o.name: o.info for o in scene.objects if not o.info.deformable}
         self._poses = {name: pose_matrix(o.position, rotation_matrix(o.orientation))
                        for o in scene.objects if (name := o.name) in self._info}
@@ -93,25 +102,27 @@ class KinematicWorld:
         return self.observe()
 
     def observe(self) -> Observation:
-        self._solve_joints()
         agents = {n: AgentState(a.position.copy(), a.velocity.copy(), a.angles.copy(),
-                                a.closed, a.enabled, joints=self._copy_joints(n))
+                                a.closed, a.enabled, self._joints(a))
                   for n, a in self.agents.items()}
         kps = {k: v + (self.rng.normal(0.0, self.noise_std, 3) if self.noise_std else 0.0)
                for k, v in self.keypoints.items()}
         return Observation(self.time, agents, kps,
                            attached={k: a for k, (a, _) in self.attached.items()},
-                           collisions=self.contact_report())
+                           collisions=self.contact_report(
+                               {n: st.joints for n, st in agents.items()}))
 
-    def contact_report(self) -> CollisionReport:
+    def contact_report(self, joints: dict[str, np.ndarray | None] | None = None
+                       ) -> CollisionReport:
         """Unplanned contacts and arm-to-arm clearance now, on the capsule model
-        (:mod:`gocmpc.world.contacts`; a UR5e with no IK solution yet is left out)."""
+        (:mod:`gocmpc.world.contacts`); ``joints`` (6,) of the UR5e agents if known (else
+        from their IK). A UR5e whose pose is out of reach is left out."""
         agents = []
         for name, a in self.agents.items():
             body = self._bodies[name]
             tool = pose_matrix(a.position, tool_rotation(a.angles))
             if body.articulated:
-                q = self._joints.get(name)
+                q = joints[name] if joints is not None else self._joints(a)
                 if q is None:
                     continue
                 caps = body.at_joints(q[None])
@@ -240,23 +251,16 @@ class KinematicWorld:
         a = self.agents[agent]
         return pose_matrix(a.position, tool_rotation(a.angles))
 
-    def _solve_joints(self) -> None:
-        """Each UR5e's joints for its TCP pose (closed-form IK, nearest the last solution);
-        an unreachable pose keeps the last solution."""
-        for name, a in self.agents.items():
-            body = self._bodies[name]
-            if not body.articulated:
-                continue
-            seed = self._joints.get(name)
-            if seed is None:
-                seed = body.kinematics.home_seed(a.position)
-            q = body.joints_for(a.position[None], a.angles[None], seed)[0]
-            if np.all(np.isfinite(q)):
-                self._joints[name] = q
+    def _joints(self, a: _Agent) -> np.ndarray | None:
+        """The arm's joints (6,) for its current TCP pose, or None (point agent, no reach)."""
+        if a.body is None:
+            return None
+        q = a.body.joints_for(a.position[None], a.angles[None], a.seed)[0]
+        if not np.all(np.isfinite(q)):
+            return None
+        a.seed = q
+        return q.copy()
 
-    def _copy_joints(self, agent: str) -> np.ndarray | None:
-        q = self._joints.get(agent)
-        return None if q is None else q.copy()
 
     def _move(self, name: str, a: _Agent, h: float) -> None:
         cmd = a.command
