@@ -156,20 +156,31 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
 
 def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
            collisions: CollisionSummary | None = None) -> tuple[bool, str]:
-    """Success and its reason once the graph is done. In a world whose contact report measures
-    the real bodies (``contacts_are_physical``: PyBullet), a run whose deepest unplanned
-    contact went beyond ``settings.max_penetration`` fails first, whatever else it achieved
-    (on a real cell that contact was a protective stop or a broken gripper); the kinematic
-    world's capsules are conservative by up to ~2 cm, so its figures are reported only. A simulator with ``settle``
-    (PyBullet) first lets physics run on and is judged on its ground truth, and must be
-    ``at_rest``: a tower must still stand, not only have stood while the controller looked.
-    A simulator with ``physical_failure`` also judges what keypoints cannot show (where poured liquid
-    went): it returns the reason the run failed, or None."""
+    """Success and its reason once the graph is done.
+
+    A simulator with ``settle`` (PyBullet) first lets physics run on and is judged on its
+    ground truth, and must be ``at_rest``: a tower must still stand, not only have stood
+    while the controller looked. A simulator with ``physical_failure`` also judges what
+    keypoints cannot show (where poured liquid went): it returns the reason the run failed,
+    or None. In a world whose contact report measures the real bodies
+    (``contacts_are_physical``: PyBullet), a run whose deepest unplanned contact went beyond
+    ``settings.max_penetration`` fails, whatever else it achieved (on a real cell that contact
+    was a protective stop or a broken gripper), and that is its reason; the kinematic world's
+    capsules are conservative by up to ~2 cm, so its figures are reported only. Every check
+    runs, so what they record (the pour count) is there either way.
+    """
+    ok, reason = _judge_task(controller, goc, backend, obs)
     limit = goc.settings.max_penetration
     physical = getattr(backend, "contacts_are_physical", False)
     if physical and collisions is not None and collisions.max_penetration > limit:
         return False, (f"unplanned contact {collisions.max_penetration * 1e3:.1f} mm deep "
                        f"({collisions.deepest}; the limit is {limit * 1e3:.1f} mm)")
+    return ok, reason
+
+
+def _judge_task(controller: Controller, goc: Goc, backend,
+                obs: Observation) -> tuple[bool, str]:
+    """Whether the task itself succeeded (settled, at rest, physically), and why not."""
     settle = getattr(backend, "settle", None)
     if settle is not None:
         obs = settle()
