@@ -1,5 +1,6 @@
 """The live terminal view of ``gocmpc run``: the graph's nodes (done / active / pending), the
-current assignment, cycle times, a progress bar of completed nodes and the latest events.
+current assignment, cycle times, a progress bar of completed nodes, the unplanned contacts
+so far (in a world that reports them) and the latest events.
 
 A node is *done* when the controller no longer lists it as remaining, *active* when it is
 remaining and every node before it is done (an agent is working towards it), *pending*
@@ -17,6 +18,7 @@ from rich.table import Table
 from rich.text import Text
 
 from gocmpc.ir.goc import Goc
+from gocmpc.mpc.interface import CollisionSummary
 
 MARKS = {"done": ("✔", "green"), "active": ("▶", "yellow bold"), "pending": ("·", "dim")}
 EVENT_KINDS = ("complete", "reopen", "assign", "disabled", "solver_failure", "grasp",
@@ -41,6 +43,7 @@ class LiveView:
         self.sum_ms = 0.0
         self.keypoint_ms = 0.0
         self.events: deque[str] = deque(maxlen=6)
+        self.reports: list = []  # CollisionReport of every cycle, if the world measures them
 
     def update(self, obs, result) -> None:
         """Take one cycle: ``obs`` (Observation) and ``result`` (CycleResult)."""
@@ -52,6 +55,8 @@ class LiveView:
         self.max_ms = max(self.max_ms, self.last_ms)
         self.sum_ms += self.last_ms
         self.keypoint_ms = 1e3 * obs.extraction_time
+        if obs.collisions is not None:
+            self.reports.append(obs.collisions)
         for e in result.events:
             if e.kind in EVENT_KINDS:
                 who = e.agent or ""
@@ -90,4 +95,17 @@ class LiveView:
         assignment = Text("assignment: " + (", ".join(
             f"{s} → {a}" for s, a in sorted(self.assignment.items())) or "-"))
         events = Text("\n".join(self.events), style="dim")
-        return Group(info, bar, nodes, assignment, events)
+        parts = [info, bar, nodes, assignment]
+        if self.reports:
+            parts.append(self._collisions())
+        return Group(*parts, events)
+
+    def _collisions(self) -> Text:
+        c = CollisionSummary.of(self.reports)
+        now = self.reports[-1]
+        clear = f"{now.min_clearance * 1e3:.0f} mm" if now.min_clearance is not None else "-"
+        text = f"contacts: {c.contacts} cycles"
+        if c.deepest is not None:
+            text += f", deepest {c.max_penetration * 1e3:.1f} mm ({c.deepest})"
+        style = "red" if c.contacts else ""
+        return Text(f"{text}   arm clearance now {clear}", style=style)
