@@ -4,8 +4,9 @@
 # (issue 15: it releases and grasps in one stage), so the exchange is written here as ordered
 # stages: both arms arrive together (right above the bar); right comes down and left lets go;
 # then right closes on the bar (which drops for about one control cycle, ~1 cm, between the
-# two). The grips are 11 cm apart along the bar, so the tool points may come closer than the
-# default 0.12 m.
+# two). The grips are 24 cm apart along a 30 cm bar, the giver's at the far end: closer, or
+# the other way round, and the taker's wrist and forearm come down over the giver's wrist
+# (the controller's body model then finds no collision-free exchange).
 task: handover
 description: One arm hands a bar to the other at the centre of the table.
 
@@ -16,10 +17,10 @@ agents:
 objects:
   bar:
     shape: box
-    size: [0.16, 0.04, 0.04]
+    size: [0.30, 0.04, 0.04]
     position: [[0.38, 0.42], [-0.27, -0.23], 0.02]
     color: orange
-    keypoints: {center: [0, 0, 0], near_end: [-0.055, 0, 0], far_end: [0.055, 0, 0]}
+    keypoints: {center: [0, 0, 0], near_end: [-0.12, 0, 0], far_end: [0.12, 0, 0]}
 
 actions:
   - name: pick_by
@@ -54,8 +55,8 @@ actions:
         grasp: [o]
 
 plan:
-  - {id: fetch, action: pick_by, args: [left, bar, bar.near_end]}
-  - {id: exchange, action: give, args: [left, right, bar, bar.far_end, [0.40, 0.0, 0.20]],
+  - {id: fetch, action: pick_by, args: [left, bar, bar.far_end]}
+  - {id: exchange, action: give, args: [left, right, bar, bar.near_end, [0.40, 0.0, 0.20]],
      after: [fetch]}
   - {id: put_down, action: place, args: [right, bar, [0.40, 0.25, 0.02]], after: [exchange]}
 

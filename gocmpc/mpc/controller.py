@@ -773,7 +773,7 @@ class Controller:
         """Linearised body-separation rows at the horizon's linearisation plan (the previous
         plan shifted; the current pose on a cold start)."""
         model = self.collisions
-        plan = self.horizon.linearisation(x0)
+        plan = self.horizon.linearisation(x0)[:, ::model.settings.stride]
         held = self._held_objects(obs)
         bodies: list[BodySamples | None] = []
         for i, a in enumerate(self.goc.agent_names):
@@ -786,7 +786,8 @@ class Controller:
             if pose is not None:
                 obstacles.append(object_capsule(info, *pose))
         rows, self.clearance = model.rows(plan, bodies, obstacles,
-                                          self._exempt(obstacles, bodies), active)
+                                          self._exempt(obstacles, bodies), active,
+                                          steps=self.settings.horizon)
         return rows
 
     def _held_objects(self, obs: Observation) -> dict[str, list[tuple[str, np.ndarray]]]:

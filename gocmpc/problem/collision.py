@@ -46,11 +46,15 @@ FIXED_LINKS = ("base", "shoulder")
 @dataclass(frozen=True)
 class CollisionSettings:
     """``margin`` (m): the clearance rows demand; ``band`` (m): how much farther than the
-    margin a pair may be and still enter the QP; ``table_height`` (m)."""
+    margin a pair may be and still enter the QP; ``table_height`` (m); ``stride``: the
+    bodies are evaluated at every ``stride``-th horizon step and each step's rows use the
+    nearest evaluated one (half the IK and distance work at 2; a step then moves at most
+    ``dt * max_speed`` from its linearisation point, well inside the band)."""
 
     margin: float = 0.03
     band: float = 0.08
     table_height: float = 0.0
+    stride: int = 2
 
 
 @dataclass(frozen=True)
@@ -144,29 +148,27 @@ class CollisionModel:
         (name, centre in the tool frame (3,)), the arm's IK seeded by ``joints`` (6,)."""
         body = self.bodies[self.index[agent]]
         h = len(positions)
-        if body.articulated:
-            seed = joints if joints is not None else self._seeds.get(agent)
-            if seed is None:
-                seed = body.kinematics.home_seed(positions[0])
-            q = body.joints_for(positions, angles, seed)
+        seed = joints if joints is not None else self._seeds.get(agent)
+        lin = body.linearise(positions, angles, seed)
+        q = lin.joints
+        if q is not None:
             bad = ~np.all(np.isfinite(q), axis=1)
             if np.all(bad):
+                # nowhere reachable: the tool-rigid gripper alone stands for the agent
+                lin = PointBody(self.agents[self.index[agent]]).linearise(positions, angles)
                 q = None
-            else:
+            elif np.any(bad):
                 # an unreachable step borrows the nearest reachable one (the plan's geometry
                 # there is the backend's problem; the rows stay finite)
                 good = np.flatnonzero(~bad)
-                q = q[good[np.abs(np.arange(h)[:, None] - good[None]).argmin(axis=1)]]
-                self._seeds[agent] = q[0]
-        else:
-            q = None
+                pick = good[np.abs(np.arange(h)[:, None] - good[None]).argmin(axis=1)]
+                q = q[pick]
+                lin = type(lin)(type(lin.capsules)(lin.capsules.a[pick], lin.capsules.b[pick],
+                                                   lin.capsules.radius, lin.capsules.names),
+                                q, lin.da[pick], lin.db[pick])
         if q is not None:
-            caps = body.at_joints(q)
-            da, db = body.endpoint_jacobians(q, angles)
-        else:  # a point agent (or an arm with no reachable step: modelled rigid)
-            gripper = body if not body.articulated else PointBody(self.agents[self.index[agent]])
-            caps, _ = gripper.at_pose(positions, angles)
-            da, db = gripper.endpoint_jacobians(positions)
+            self._seeds[agent] = q[0]
+        caps, da, db = lin.capsules, lin.da, lin.db
         names = tuple(caps.names)
         group = np.array([GRIPPER if ("gripper" in n or "finger" in n) else ARM for n in names])
         a, b, radius = np.asarray(caps.a, float), np.asarray(caps.b, float), \
@@ -200,15 +202,18 @@ class CollisionModel:
     # ------------------------------------------------------------------ rows
     def rows(self, plan: np.ndarray, bodies: list[BodySamples | None],
              obstacles: list[ObjectCapsule], exempt: set[tuple[str, str]],
-             active: np.ndarray, scene: bool = True) -> tuple[SeparationRows, Clearance]:
-        """Rows for the horizon from the linearisation ``plan`` (M, H, >=3) and every
-        agent's ``bodies`` (None: the agent is not modelled); ``exempt`` holds (agent,
-        object) pairs whose contact is the task (module docstring); ``scene`` False leaves
-        out the table (agent pairs and ``obstacles`` only)."""
+             active: np.ndarray, scene: bool = True, steps: int | None = None
+             ) -> tuple[SeparationRows, Clearance]:
+        """Rows for the horizon from the linearisation ``plan`` (M, S, >=3) and every
+        agent's ``bodies`` (None: the agent is not modelled) at the S evaluated steps;
+        ``exempt`` holds (agent, object) pairs whose contact is the task (module docstring);
+        ``scene`` False leaves out the table (agent pairs and ``obstacles`` only). The rows
+        cover ``steps`` horizon steps (default S), step k using evaluation k // stride."""
         s = self.settings
-        h = plan.shape[1]
-        limit = s.margin + s.band
-        parts_i, parts_j, coef_i, coef_j, lower = [], [], [], [], []
+        n = plan.shape[1]
+        h = n if steps is None else steps
+        expand = np.minimum(np.arange(h) // (s.stride if steps is not None else 1), n - 1)
+        rows = _Rows(h, s.margin, s.margin + s.band, expand)
         report = Clearance()
         m = len(bodies)
         for i in range(m):
@@ -227,56 +232,35 @@ class CollisionModel:
                 dist = np.where(keep[None], d.distance, np.inf)  # (H, Ki, Kj)
                 self._note(report, dist[0], bi.names, bj.names, name_i, name_j)
                 report.pairs[(i, j)] = float(np.min(dist[0], initial=np.inf))
-                close = np.argwhere(np.any(dist < limit, axis=0))
-                for ki, kj in close:
-                    n = d.normal[:, ki, kj]  # (H, 3) from j to i
-                    si, tj = d.s[:, ki, kj], d.t[:, ki, kj]
-                    gi = _gradient(bi, ki, si, n)
-                    gj = _gradient(bj, kj, tj, -n)
-                    rhs = s.margin - dist[:, ki, kj] + np.einsum("hc,hc->h", gi, plan[i, :, :3]) \
-                        + np.einsum("hc,hc->h", gj, plan[j, :, :3])
-                    parts_i.append(i)
-                    parts_j.append(j)
-                    coef_i.append(gi)
-                    coef_j.append(gj)
-                    lower.append(np.where(dist[:, ki, kj] < limit, rhs, -np.inf))
+                ki, kj = np.nonzero(np.any(dist < rows.limit, axis=0))
+                rows.add(i, j, plan, dist[:, ki, kj], d.normal[:, ki, kj],
+                         (bi, ki, d.s[:, ki, kj]), (bj, kj, d.t[:, ki, kj]))
             if not active[i]:
                 continue
-            # objects nobody holds, and the table
-            for ob in obstacles:
-                if (name_i, ob.name) in exempt:
-                    continue
-                mask = np.array([o != ob.name for o in bi.owner])
-                d = capsule_distance(bi.a, bi.b, bi.radius[None], ob.a, ob.b, ob.radius)
-                dist = np.where(mask[None], d.distance, np.inf)  # (H, K)
-                self._note(report, dist[0][:, None], bi.names, (ob.name,), name_i, "")
-                for k in np.flatnonzero(np.any(dist < limit, axis=0)):
-                    gi = _gradient(bi, k, d.s[:, k], d.normal[:, k])
-                    rhs = s.margin - dist[:, k] + np.einsum("hc,hc->h", gi, plan[i, :, :3])
-                    parts_i.append(i)
-                    parts_j.append(-1)
-                    coef_i.append(gi)
-                    coef_j.append(np.zeros((h, 3)))
-                    lower.append(np.where(dist[:, k] < limit, rhs, -np.inf))
+            # objects nobody holds (all at once: (H, K, O)), and the table
+            if obstacles:
+                oa = np.array([ob.a for ob in obstacles])
+                ob_ = np.array([ob.b for ob in obstacles])
+                orad = np.array([ob.radius for ob in obstacles])
+                d = capsule_distance(bi.a[:, :, None], bi.b[:, :, None], bi.radius[:, None],
+                                     oa[None, None], ob_[None, None], orad[None, None])
+                mask = np.array([[(name_i, ob.name) not in exempt and owner != ob.name
+                                  for ob in obstacles] for owner in bi.owner])
+                dist = np.where(mask[None], d.distance, np.inf)
+                self._note(report, dist[0], bi.names, tuple(ob.name for ob in obstacles),
+                           name_i, "")
+                k, o = np.nonzero(np.any(dist < rows.limit, axis=0))
+                rows.add(i, -1, plan, dist[:, k, o], d.normal[:, k, o], (bi, k, d.s[:, k, o]))
             # the links that move (the base and the shoulder stand on the table)
             arm = (bi.group == ARM) & ~np.isin(np.array(bi.names), FIXED_LINKS)
             if scene and np.any(arm):
                 d = capsule_plane_distance(bi.a, bi.b, bi.radius[None], s.table_height)
                 dist = np.where(arm[None], d.distance, np.inf)
                 self._note(report, dist[0][:, None], bi.names, ("table",), name_i, "")
-                for k in np.flatnonzero(np.any(dist < limit, axis=0)):
-                    gi = _gradient(bi, k, d.s[:, k], d.normal[:, k])
-                    rhs = s.margin - dist[:, k] + np.einsum("hc,hc->h", gi, plan[i, :, :3])
-                    parts_i.append(i)
-                    parts_j.append(-1)
-                    coef_i.append(gi)
-                    coef_j.append(np.zeros((h, 3)))
-                    lower.append(np.where(dist[:, k] < limit, rhs, -np.inf))
-        report.rows = len(parts_i)
-        if not parts_i:
-            return SeparationRows.empty(h), report
-        return SeparationRows(np.array(parts_i), np.array(parts_j), np.array(coef_i),
-                              np.array(coef_j), np.array(lower)), report
+                k = np.flatnonzero(np.any(dist < rows.limit, axis=0))
+                rows.add(i, -1, plan, dist[:, k], d.normal[:, k], (bi, k, d.s[:, k]))
+        report.rows = rows.count
+        return rows.build(), report
 
     def cuts(self, a: str, b: str, body_a: BodySamples, body_b: BodySamples,
              position_a: np.ndarray, position_b: np.ndarray, exempt: set[tuple[str, str]],
@@ -344,9 +328,47 @@ class CollisionModel:
             report.between = f"{agent_i}.{names_i[k[0]]} vs {other}"
 
 
-def _gradient(body: BodySamples, k: int, s: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """(H, 3) gradient of a distance with respect to the tool position through capsule k,
-    whose witness sits at parameter ``s`` (H,) and moves along ``normal`` (H, 3)."""
-    da, db = body.da[:, k], body.db[:, k]  # (H, 3, 3): d endpoint / d tool position
-    return (1.0 - s)[:, None] * np.einsum("hcx,hc->hx", da, normal) + \
-        s[:, None] * np.einsum("hcx,hc->hx", db, normal)
+def _gradient(body: BodySamples, k: np.ndarray, s: np.ndarray, normal: np.ndarray
+              ) -> np.ndarray:
+    """(H, P, 3) gradients of P distances with respect to the tool position through capsules
+    ``k`` (P,), whose witnesses sit at parameters ``s`` (H, P) and move along ``normal``
+    (H, P, 3)."""
+    da, db = body.da[:, k], body.db[:, k]  # (H, P, 3, 3): d endpoint / d tool position
+    return (1.0 - s)[..., None] * np.einsum("hpcx,hpc->hpx", da, normal) + \
+        s[..., None] * np.einsum("hpcx,hpc->hpx", db, normal)
+
+
+class _Rows:
+    """Accumulates separation rows: P distances (H, P) at a time, linearised."""
+
+    def __init__(self, steps: int, margin: float, limit: float, expand: np.ndarray):
+        self.steps, self.margin, self.limit = steps, margin, limit
+        self.expand = expand  # (steps,) the evaluation each horizon step uses
+        self.parts: list[tuple] = []
+        self.count = 0
+
+    def add(self, i: int, j: int, plan: np.ndarray, dist: np.ndarray, normal: np.ndarray,
+            side_i: tuple, side_j: tuple | None = None) -> None:
+        """Rows ``d + g_i . (x_i - xbar_i) [+ g_j . (x_j - xbar_j)] >= margin`` for the P
+        distances ``dist`` (H, P) with unit ``normal`` (H, P, 3) pointing towards side i;
+        a side is (body, capsule indices (P,), witness parameters (H, P)); ``j = -1``: one
+        agent. Steps farther than the broad-phase limit get -inf."""
+        if dist.shape[1] == 0:
+            return
+        gi = _gradient(side_i[0], side_i[1], side_i[2], normal)
+        rhs = self.margin - dist + np.einsum("hpc,hc->hp", gi, plan[i, :, :3])
+        if side_j is not None:
+            gj = _gradient(side_j[0], side_j[1], side_j[2], -normal)
+            rhs += np.einsum("hpc,hc->hp", gj, plan[j, :, :3])
+        else:
+            gj = np.zeros_like(gi)
+        p, e = dist.shape[1], self.expand
+        self.parts.append((np.full(p, i), np.full(p, j), gi[e].transpose(1, 0, 2),
+                           gj[e].transpose(1, 0, 2),
+                           np.where(dist < self.limit, rhs, -np.inf)[e].T))
+        self.count += p
+
+    def build(self) -> SeparationRows:
+        if not self.parts:
+            return SeparationRows.empty(self.steps)
+        return SeparationRows(*(np.concatenate(x) for x in zip(*self.parts, strict=True)))

@@ -254,9 +254,22 @@ class WaypointSolver:
         # angles start slightly off zero: tilt constraints have zero slope at exactly upright
         out[3:] = ANGLE_GUESS
         info = self.goc.node(node)
-        for c in info.waypoint:
+        asg = dict(prob.assignment)
+        # a constraint on this agent's own position first: two agents that meet at a node
+        # would otherwise both start at its first keypoint, where their separation row has
+        # no gradient
+        mine = [c for c in info.waypoint if c.keypoint_keys() and any(
+            _resolves(ref, asg) == agent for ref in c.agents())]
+        for c in mine + [c for c in info.waypoint if c not in mine]:
             keys = sorted(c.keypoint_keys())
             if keys:
                 out[:3] = p0[prob.keypoint_index[keys[0]]] + np.array([0.0, 0.0, 0.05])
                 break
         return out
+
+
+def _resolves(ref, assignment: Mapping[str, str]) -> str | None:
+    try:
+        return ref.resolve(assignment)
+    except KeyError:
+        return None
