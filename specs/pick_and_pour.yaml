@@ -1,10 +1,13 @@
-# Pick-and-pour (the paper's second task): one arm fetches the target cup and holds it out,
-# the other fetches the full cup and pours into it where they meet; then both set down.
-# The meeting point is not given: the waypoint problem chooses it for both arms at once.
-# Only the pouring arm tilts; the holder keeps the target level (dof xyz) and stays under
-# the cup until the pourer has stood it up again, so nothing poured late misses.
+# Pick-and-pour (the paper's second task): the cups start far apart, each within reach of one
+# arm only. One arm fetches the empty target cup and sets it down in the middle of the table,
+# on a spot the waypoint problem chooses for both arms at once; the other fetches the full cup
+# and pours into the target there; then it sets its cup down.
+# The target is set down, not held out: grasped from above (the only grasp the arms have), a
+# cup's mouth is under the holding gripper's palm and wrist, so a pourer coming over it would
+# have to put its own cup and wrist where the holder's are (measured with the arms' body
+# model: 4-7 cm deep). Only the pouring arm tilts.
 task: pick_and_pour
-description: Two arms meet to pour from one cup into another.
+description: Two arms bring two cups together and pour from one into the other.
 
 agents:
   left:  {kind: ur5e, base: [0.0, -0.5, 0.0], dof: xyz_tilt, start: [0.30, -0.35, 0.30]}
@@ -25,58 +28,74 @@ objects:
     keypoints: {base: [0, 0, -0.05], center: [0, 0, 0], rim: [0, 0, 0.05]}
 
 actions:
-  - name: pour_held
-    doc: ?a tips cup into the cup that ?b holds out; both arrive together.
-    # lean: the tilt at the meeting, short of spilling (the particles leave at ~1.65 rad);
+  - name: bring
+    doc: ?b fetches cup o and sets it down upright inside the box [lower, upper] (its base).
+    params: ['?b: agent', 'o: object', 'lower: vector', 'upper: vector',
+             'clearance: number = 0.08']
+    stages:
+      - name: approach
+        agents: ['?b']
+        waypoint: ['offset(?b.ee, o.center, [0, 0, clearance])']
+      - name: grasp
+        agents: ['?b']
+        waypoint: ['at(?b.ee, o.center)']
+        grasp: [o]
+      - name: carry
+        agents: ['?b']
+        path: ['holding(?b, o)']
+        waypoint: ['inside(o.base, lower, upper)', 'height(o.base) >= clearance']
+      - name: put
+        agents: ['?b']
+        path: ['holding(?b, o)']
+        waypoint: ['inside(o.base, lower, upper)', 'height(o.base) <= 0.003']
+        release: [o]
+      - name: retreat
+        agents: ['?b']
+        waypoint: ['offset(?b.ee, o.center, [0, 0, clearance])']
+
+  - name: pour_into
+    doc: ?a tips cup, which it holds, into the cup into standing on the table.
+    # lean: the tilt over the target, short of spilling (the particles leave at ~1.65 rad);
     # angle: the pour, past it, so that they leave near the end of the short tip motion.
     # The spout point rim + 0.33 (rim - base) lies on the axis 3.3 cm past the rim: held
     # over the target's rim it puts the rim ~3 cm back from where the stream, leaving
     # sideways over the low lip, comes down.
-    params: ['?a: agent', '?b: agent', 'cup: object', 'into: object', 'angle: number = 1.95',
+    params: ['?a: agent', 'cup: object', 'into: object', 'angle: number = 1.95',
              'lean: number = 1.0']
     stages:
       - name: meet
-        agents: ['?a', '?b']
-        path: ['holding(?a, cup)', 'holding(?b, into)']
+        agents: ['?a']
+        path: ['holding(?a, cup)']
         waypoint:
           - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.07], 0.01)
           - tilt(cup.rim - cup.base, lean, 0.15)
-          - tilt(into.rim - into.base, 0, 0.1)
-          - height(into.base) >= 0.15
       - name: tip
-        agents: ['?a', '?b']
-        path: ['holding(?a, cup)', 'holding(?b, into)']
+        agents: ['?a']
+        path: ['holding(?a, cup)']
         waypoint:
           - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.05], 0.01)
           - tilt(cup.rim - cup.base, angle, 0.1)
-          - tilt(into.rim - into.base, 0, 0.1)
       - name: upright
-        agents: ['?a', '?b']
-        path: ['holding(?a, cup)', 'holding(?b, into)']
+        agents: ['?a']
+        path: ['holding(?a, cup)']
         waypoint:
           - tilt(cup.rim - cup.base, 0, 0.1)
           - height(cup.base) >= 0.15
 
 plan:
-  - {id: fetch_target, action: pick, args: ['?b', target]}
+  - {id: fetch_target, action: bring,
+     args: ['?b', target, [0.38, -0.04, 0.0], [0.52, 0.10, 0.2]]}
   - {id: fetch_cup, action: pick, args: ['?a', cup]}
   - id: pour
-    action: pour_held
-    args: ['?a', '?b', cup, target]
+    action: pour_into
+    args: ['?a', cup, target]
     after: [fetch_target, fetch_cup]
-  - id: set_target
-    action: place
-    args: ['?b', target, [0.45, 0.12, 0.05]]
-    after: [pour.upright]
   - id: set_cup
     action: place
-    args: ['?a', cup, [0.45, -0.15, 0.05]]
-    after: [pour.upright, set_target.put]
+    args: ['?a', cup, [0.45, -0.2, 0.05]]
+    after: [pour.upright]
 
 success:
-  - near(target.base, [0.45, 0.12, 0.0], 0.02)
-  - near(cup.base, [0.45, -0.15, 0.0], 0.02)
-
-settings:
-  # the arms meet to pour: let their tool points come closer than the default 0.12 m
-  min_agent_distance: 0.10
+  - height(target.base) <= 0.01
+  - inside(target.base, [0.37, -0.05, -0.01], [0.53, 0.11, 0.01])
+  - near(cup.base, [0.45, -0.2, 0.0], 0.02)

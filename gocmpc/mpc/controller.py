@@ -146,7 +146,8 @@ class Controller:
         self._last_angles: tuple[float, dict[str, np.ndarray]] | None = None
         self.collisions = CollisionModel(
             self.goc.agents, self.goc.objects,
-            CollisionSettings(margin=s.collision_margin)) if s.collision_avoidance else None
+            CollisionSettings(margin=s.collision_margin, meeting_margin=s.meeting_margin)
+        ) if s.collision_avoidance else None
         self.clearance = Clearance()  # what the last cycle's collision rows saw
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
@@ -758,6 +759,12 @@ class Controller:
                 names.add(key.split(".")[0])
         return sorted(names)
 
+    def _meeting_pairs(self) -> frozenset[tuple[int, int]]:
+        """Agent pairs (i < j) whose next nodes are one node they visit together."""
+        nxt = [self._next_node(a) for a in self.goc.agent_names]
+        return frozenset((i, j) for i in range(len(nxt)) for j in range(i + 1, len(nxt))
+                         if nxt[i] is not None and nxt[i] == nxt[j])
+
     def _next_node(self, agent: str) -> str | None:
         seq = self._last_wp.sequences.get(agent, []) if self._last_wp is not None else []
         return next((n for n in seq if n in self.remaining), None)
@@ -787,7 +794,8 @@ class Controller:
                 obstacles.append(object_capsule(info, *pose))
         rows, self.clearance = model.rows(plan, bodies, obstacles,
                                           self._exempt(obstacles, bodies), active,
-                                          steps=self.settings.horizon)
+                                          steps=self.settings.horizon,
+                                          meeting=self._meeting_pairs())
         return rows
 
     def _held_objects(self, obs: Observation) -> dict[str, list[tuple[str, np.ndarray]]]:
@@ -811,12 +819,22 @@ class Controller:
                 released: bool = True) -> set[tuple[str, str]]:
         """(agent, object) contacts that are the task: the object of the agent's next grasp,
         the objects its next release puts the held one on (those its release node's
-        constraints name), and an object it has just let go of until it is clear of it."""
+        constraints name), an object its next stage relates what it holds to (a pour over a
+        cup's rim), and an object it has just let go of until it is clear of it."""
         out: set[tuple[str, str]] = set()
         seqs = self._last_wp.sequences if self._last_wp is not None else {}
         # a subtask taken from a disabled agent is unassigned until the next solve
         wp_assignment = self._last_wp.assignment if self._last_wp is not None else {}
+        holding = {a: {k.split(".")[0] for k, h in self.holds.items() if h.agent == a}
+                   for a in self.goc.agent_names}
         for agent, seq in seqs.items():
+            nxt = next((n for n in seq if n in self.remaining), None)
+            if nxt is not None and holding[agent]:
+                # what the next stage puts the held object on, into or over
+                for c in self.goc.node(nxt).waypoint:
+                    named = {k.split(".")[0] for k in c.keypoint_keys()}
+                    if named & holding[agent]:
+                        out |= {(agent, o) for o in named - holding[agent]}
             for n in seq:
                 info = self.goc.node(n)
                 mine = [e for e in info.effects

@@ -45,13 +45,16 @@ FIXED_LINKS = ("base", "shoulder")
 
 @dataclass(frozen=True)
 class CollisionSettings:
-    """``margin`` (m): the clearance rows demand; ``band`` (m): how much farther than the
+    """``margin`` (m): the clearance rows demand; ``meeting_margin`` (m): the clearance of
+    two agents on their way to a node they do together (a pour, a hand-over: they must come
+    close, though never into each other); ``band`` (m): how much farther than the
     margin a pair may be and still enter the QP; ``table_height`` (m); ``stride``: the
     bodies are evaluated at every ``stride``-th horizon step and each step's rows use the
     nearest evaluated one (half the IK and distance work at 2; a step then moves at most
     ``dt * max_speed`` from its linearisation point, well inside the band)."""
 
     margin: float = 0.03
+    meeting_margin: float = 0.005
     band: float = 0.08
     table_height: float = 0.0
     stride: int = 2
@@ -202,13 +205,15 @@ class CollisionModel:
     # ------------------------------------------------------------------ rows
     def rows(self, plan: np.ndarray, bodies: list[BodySamples | None],
              obstacles: list[ObjectCapsule], exempt: set[tuple[str, str]],
-             active: np.ndarray, scene: bool = True, steps: int | None = None
+             active: np.ndarray, scene: bool = True, steps: int | None = None,
+             meeting: frozenset[tuple[int, int]] = frozenset()
              ) -> tuple[SeparationRows, Clearance]:
         """Rows for the horizon from the linearisation ``plan`` (M, S, >=3) and every
         agent's ``bodies`` (None: the agent is not modelled) at the S evaluated steps;
         ``exempt`` holds (agent, object) pairs whose contact is the task (module docstring);
         ``scene`` False leaves out the table (agent pairs and ``obstacles`` only). The rows
-        cover ``steps`` horizon steps (default S), step k using evaluation k // stride."""
+        cover ``steps`` horizon steps (default S), step k using evaluation k // stride.
+        Agent pairs in ``meeting`` keep ``meeting_margin`` apart instead of ``margin``."""
         s = self.settings
         n = plan.shape[1]
         h = n if steps is None else steps
@@ -234,7 +239,8 @@ class CollisionModel:
                 report.pairs[(i, j)] = float(np.min(dist[0], initial=np.inf))
                 ki, kj = np.nonzero(np.any(dist < rows.limit, axis=0))
                 rows.add(i, j, plan, dist[:, ki, kj], d.normal[:, ki, kj],
-                         (bi, ki, d.s[:, ki, kj]), (bj, kj, d.t[:, ki, kj]))
+                         (bi, ki, d.s[:, ki, kj]), (bj, kj, d.t[:, ki, kj]),
+                         margin=s.meeting_margin if (i, j) in meeting else None)
             if not active[i]:
                 continue
             # objects nobody holds (all at once: (H, K, O)), and the table
@@ -276,7 +282,8 @@ class CollisionModel:
         plan[i, 0], plan[j, 0] = position_a, position_b
         active = np.zeros(m, dtype=bool)
         active[[i, j]] = True
-        rows, _ = self.rows(plan, bodies, [], exempt, active, scene=False)
+        rows, _ = self.rows(plan, bodies, [], exempt, active, scene=False,
+                            meeting=frozenset({(min(i, j), max(i, j))}))
         if not len(rows.agent_i):
             return []
         gi, gj = rows.coef_i[:, 0], rows.coef_j[:, 0]
@@ -348,7 +355,7 @@ class _Rows:
         self.count = 0
 
     def add(self, i: int, j: int, plan: np.ndarray, dist: np.ndarray, normal: np.ndarray,
-            side_i: tuple, side_j: tuple | None = None) -> None:
+            side_i: tuple, side_j: tuple | None = None, margin: float | None = None) -> None:
         """Rows ``d + g_i . (x_i - xbar_i) [+ g_j . (x_j - xbar_j)] >= margin`` for the P
         distances ``dist`` (H, P) with unit ``normal`` (H, P, 3) pointing towards side i;
         a side is (body, capsule indices (P,), witness parameters (H, P)); ``j = -1``: one
@@ -356,7 +363,8 @@ class _Rows:
         if dist.shape[1] == 0:
             return
         gi = _gradient(side_i[0], side_i[1], side_i[2], normal)
-        rhs = self.margin - dist + np.einsum("hpc,hc->hp", gi, plan[i, :, :3])
+        margin = self.margin if margin is None else margin
+        rhs = margin - dist + np.einsum("hpc,hc->hp", gi, plan[i, :, :3])
         if side_j is not None:
             gj = _gradient(side_j[0], side_j[1], side_j[2], -normal)
             rhs += np.einsum("hpc,hc->hp", gj, plan[j, :, :3])
