@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gocmpc.geometry.bodies import Capsules, shape_capsule
+from gocmpc.geometry.bodies import BodyLinearisation, Capsules, shape_capsule
 from gocmpc.geometry.distance import (
     capsule_box_distance,
     capsule_distance,
@@ -166,3 +166,86 @@ def _box_distances(caps: Capsules, poses: np.ndarray, halves: np.ndarray) -> np.
     pose = np.broadcast_to(poses, lead + (nb, 4, 4))
     half = np.broadcast_to(halves, lead + (nb, 3))
     return capsule_box_distance(a, b, r, pose, half).distance
+
+
+@dataclass(frozen=True)
+class PairLinearisation:
+    """Signed distances of every capsule pair of two agents and their gradients wrt each
+    agent's TCP position (orientation held): ``distance`` (N, K1, K2), ``grad_first`` and
+    ``grad_second`` (N, K1, K2, 3). ``d(p1 + dp1, p2 + dp2) ~ d + g1 . dp1 + g2 . dp2``."""
+
+    distance: np.ndarray
+    grad_first: np.ndarray
+    grad_second: np.ndarray
+
+
+def pair_linearisation(first: BodyLinearisation, second: BodyLinearisation) -> PairLinearisation:
+    """:class:`PairLinearisation` of two agents' bodies along their plans (same N).
+
+    The envelope gradients of :func:`~gocmpc.geometry.distance.capsule_gradients` chained with
+    each body's endpoint Jacobians: ``g1 = (1 - s) n^T da1 + s n^T db1``, ``g2 = -((1 - t)
+    n^T da2 + t n^T db2)``.
+    """
+    c1, c2 = first.capsules, second.capsules
+    res = capsule_distance(c1.a[..., :, None, :], c1.b[..., :, None, :], c1.radius[:, None],
+                           c2.a[..., None, :, :], c2.b[..., None, :, :], c2.radius[None, :])
+    n = res.normal  # (N, K1, K2, 3)
+    s = res.s[..., None]
+    t = res.t[..., None]
+    g1 = (np.einsum("nijc,nicd->nijd", (1.0 - s) * n, first.da)
+          + np.einsum("nijc,nicd->nijd", s * n, first.db))
+    g2 = -(np.einsum("nijc,njcd->nijd", (1.0 - t) * n, second.da)
+           + np.einsum("nijc,njcd->nijd", t * n, second.db))
+    return PairLinearisation(res.distance, g1, g2)
+
+
+@dataclass(frozen=True)
+class ObstacleLinearisation:
+    """Signed distances of an agent's capsules to fixed obstacles and their gradients wrt its
+    TCP position: ``distance`` (N, K, B), ``grad`` (N, K, B, 3); obstacle b is ``names[b]``
+    (boxes in order, then ``"table"`` if checked)."""
+
+    distance: np.ndarray
+    grad: np.ndarray
+    names: tuple[str, ...]
+
+
+def obstacle_linearisation(body: BodyLinearisation, boxes: Iterable[Box] = (),
+                           table_height: float | None = 0.0,
+                           table_exempt: Iterable[str] = TABLE_EXEMPT) -> ObstacleLinearisation:
+    """:class:`ObstacleLinearisation` of one agent against boxes and the table top.
+
+    Capsules named in ``table_exempt`` get distance +inf (and zero gradient) to the table.
+    """
+    caps = body.capsules
+    boxes = list(boxes)
+    dists, grads, names = [], [], []
+    lead = caps.a.shape[:-1]  # (N, K)
+    if boxes:
+        nb = len(boxes)
+        poses = np.stack([b.pose for b in boxes])
+        halves = np.stack([b.half_extents for b in boxes])
+        res = capsule_box_distance(np.broadcast_to(caps.a[..., None, :], lead + (nb, 3)),
+                                   np.broadcast_to(caps.b[..., None, :], lead + (nb, 3)),
+                                   np.broadcast_to(caps.radius[:, None], lead[-1:] + (nb,)),
+                                   np.broadcast_to(poses, lead + (nb, 4, 4)),
+                                   np.broadcast_to(halves, lead + (nb, 3)))
+        s = res.s[..., None]
+        g = (np.einsum("nkbc,nkcd->nkbd", (1.0 - s) * res.normal, body.da)
+             + np.einsum("nkbc,nkcd->nkbd", s * res.normal, body.db))
+        dists.append(res.distance)
+        grads.append(g)
+        names += [b.name for b in boxes]
+    if table_height is not None:
+        res = capsule_plane_distance(caps.a, caps.b, caps.radius, table_height)
+        skip = np.array([n in set(table_exempt) for n in caps.names])
+        s = res.s[..., None]
+        g = (np.einsum("nkc,nkcd->nkd", (1.0 - s) * res.normal, body.da)
+             + np.einsum("nkc,nkcd->nkd", s * res.normal, body.db))
+        dists.append(np.where(skip, np.inf, res.distance)[..., None])
+        grads.append(np.where(skip[:, None], 0.0, g)[..., None, :])
+        names.append("table")
+    if not dists:
+        return ObstacleLinearisation(np.zeros(lead + (0,)), np.zeros(lead + (0, 3)), ())
+    return ObstacleLinearisation(np.concatenate(dists, axis=-1), np.concatenate(grads, axis=-2),
+                                 tuple(names))

@@ -9,7 +9,9 @@ from gocmpc.geometry.bodies import Capsules, UR5eBody, with_held
 from gocmpc.geometry.clearance import (
     Box,
     object_box,
+    obstacle_linearisation,
     pair_distances,
+    pair_linearisation,
     pairwise_clearance,
     scene_clearance,
 )
@@ -116,3 +118,52 @@ def test_unknown_configuration_is_not_reported_safe():
     bodies["left"].a[0, 3] = np.nan
     assert np.isnan(pairwise_clearance(bodies).distance)
     assert np.isnan(scene_clearance(bodies, [Box("b", np.eye(4), np.full(3, 0.01))]).distance)
+
+
+def _linearised_arms(dp_left=np.zeros(3), dp_right=np.zeros(3)):
+    left, right = UR5eBody(LEFT), UR5eBody(RIGHT)
+    ramp = np.linspace(0, 1, 5)[:, None]
+    pl = np.array([0.45, -0.2, 0.22]) + ramp * [0.02, 0.1, 0.0] + dp_left
+    pr = np.array([0.47, 0.2, 0.25]) - ramp * [0.0, 0.1, 0.02] + dp_right
+    ang = ramp * [0.3, 0.0, 0.2]
+    # the same seeds with and without the perturbation, so the same IK branch
+    seeds = (left.kinematics.home_seed(pl[0] - dp_left),
+             right.kinematics.home_seed(pr[0] - dp_right))
+    return left.linearise(pl, ang, seeds[0]), right.linearise(pr, ang, seeds[1])
+
+
+def test_pair_linearisation_gradients_match_finite_differences_through_ik():
+    la, lb = _linearised_arms()
+    lin = pair_linearisation(la, lb)
+    assert lin.distance.shape == (5, len(la.capsules), len(lb.capsules))
+    near = lin.distance < 0.3  # the pairs a QP would look at
+    assert near.sum() > 20
+    eps = 1e-6
+    for axis in range(3):
+        e = np.zeros(3)
+        e[axis] = eps
+        for which in ("left", "right"):
+            kw_p = {f"dp_{which}": e}
+            kw_m = {f"dp_{which}": -e}
+            fd = (pair_linearisation(*_linearised_arms(**kw_p)).distance
+                  - pair_linearisation(*_linearised_arms(**kw_m)).distance) / (2 * eps)
+            grad = lin.grad_first if which == "left" else lin.grad_second
+            np.testing.assert_allclose(grad[..., axis][near], fd[near], atol=2e-5)
+
+
+def test_obstacle_linearisation_gradients_match_finite_differences():
+    block = Box("red", pose_matrix(np.array([0.47, -0.1, 0.05]), np.eye(3)), np.full(3, 0.025))
+    la, _ = _linearised_arms()
+    lin = obstacle_linearisation(la, [block], table_height=0.0)
+    assert lin.names == ("red", "table") and lin.distance.shape == (5, len(la.capsules), 2)
+    base = la.capsules.index("base")
+    assert np.isinf(lin.distance[:, base, 1]).all()
+    finite = np.isfinite(lin.distance) & (lin.distance > 0)
+    eps = 1e-6
+    for axis in range(3):
+        e = np.zeros(3)
+        e[axis] = eps
+        plus = obstacle_linearisation(_linearised_arms(dp_left=e)[0], [block]).distance
+        minus = obstacle_linearisation(_linearised_arms(dp_left=-e)[0], [block]).distance
+        np.testing.assert_allclose(lin.grad[..., axis][finite],
+                                   (plus[finite] - minus[finite]) / (2 * eps), atol=2e-5)
