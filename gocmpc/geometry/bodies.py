@@ -20,6 +20,7 @@ Jacobian), the links behind the wrist do not.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -174,6 +175,23 @@ def _gripper_local(opening: float) -> tuple[list[str], np.ndarray, np.ndarray, l
     return names, np.array(aa), np.array(bb), rr
 
 
+def _reopened(body, opening: float, shift: np.ndarray):
+    """A copy of ``body`` (UR5eBody or PointBody) with its finger capsules at ``opening``."""
+    if not 0.0 <= opening <= FINGER_OPEN + 1e-12:
+        raise GeometryError(f"agent {body.name!r}: finger opening {opening} m is outside "
+                            f"0..{FINGER_OPEN} m")
+    out = copy.copy(body)
+    names, la, lb, _ = _gripper_local(opening)
+    out._local_a = body._local_a.copy()
+    out._local_b = body._local_b.copy()
+    for name, a, b in zip(names, la, lb, strict=True):
+        k = body.names.index(name)
+        out._local_a[k] = a + shift
+        out._local_b[k] = b + shift
+    out.opening = float(opening)
+    return out
+
+
 def _transform(frames: np.ndarray, local: np.ndarray) -> np.ndarray:
     """Points ``local`` (K, 3) in frames (N, K, 4, 4) -> world (N, K, 3)."""
     return np.einsum("nkij,kj->nki", frames[..., :3, :3], local) + frames[..., :3, 3]
@@ -223,6 +241,7 @@ class UR5eBody:
         self.name = info.name
         self.kinematics = UR5eKinematics(info.base, tcp_offset)
         self.tcp_offset = tcp_offset
+        self.opening = float(opening)
         names = [c[0] for c in _ARM]
         fa = [c[1][0] for c in _ARM]
         fb = [c[2][0] for c in _ARM]
@@ -245,6 +264,11 @@ class UR5eBody:
         flange_to_tcp = np.eye(4)
         flange_to_tcp[2, 3] = tcp_offset
         self._tcp_to_flange = np.linalg.inv(flange_to_tcp)
+
+    def with_opening(self, opening: float) -> UR5eBody:
+        """The same arm with its fingers at ``opening`` (m, 0 closed .. ``FINGER_OPEN``), e.g.
+        the held object's half width once the gripper has closed on it."""
+        return _reopened(self, opening, np.zeros(3))
 
     # -- forward --------------------------------------------------------------------------
 
@@ -414,6 +438,7 @@ class PointBody:
                  tcp_offset: float = TCP_OFFSET):
         self.name = info.name
         self.tcp_offset = tcp_offset
+        self.opening = float(opening)
         names, la, lb, radius = _gripper_local(opening)
         self.names: tuple[str, ...] = tuple(names)
         self.radius = np.array(radius)
@@ -421,6 +446,10 @@ class PointBody:
         shift = np.array([0.0, 0.0, -tcp_offset])
         self._local_a = la + shift
         self._local_b = lb + shift
+
+    def with_opening(self, opening: float) -> PointBody:
+        """The same gripper with its fingers at ``opening`` (m), see :meth:`UR5eBody.with_opening`."""
+        return _reopened(self, opening, np.array([0.0, 0.0, -self.tcp_offset]))
 
     def tool_poses(self, positions: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """World TCP poses (N, 4, 4) for positions (N, 3) and angles (N, 3)."""

@@ -339,3 +339,26 @@ def test_linearise_is_joints_capsules_and_jacobians_in_one_call():
     point = PointBody(POINT_INFO).linearise(positions, angles)
     assert point.joints is None and point.capsules.a.shape == (6, 3, 3)
     np.testing.assert_array_equal(point.da, np.broadcast_to(np.eye(3), (6, 3, 3, 3)))
+
+
+def test_with_opening_moves_only_the_fingers():
+    for body in (UR5eBody(ARM_INFO), PointBody(POINT_INFO)):
+        closed = body.with_opening(0.02)
+        assert body.opening == FINGER_OPEN and closed.opening == 0.02
+        if isinstance(body, UR5eBody):
+            q = np.random.default_rng(4).uniform(-2, 2, (3, 6))
+            open_caps, closed_caps = body.at_joints(q), closed.at_joints(q)
+        else:
+            pos, ang = np.zeros((3, 3)), np.zeros((3, 3))
+            open_caps, closed_caps = body.at_pose(pos, ang)[0], closed.at_pose(pos, ang)[0]
+        for k, name in enumerate(body.names):
+            moved = np.linalg.norm(open_caps.a[:, k] - closed_caps.a[:, k], axis=-1).max()
+            if name.startswith("finger"):
+                assert moved == pytest.approx(FINGER_OPEN - 0.02)
+            else:
+                assert moved == 0.0
+        # the re-opened body equals one built with that opening
+        fresh = type(body)(ARM_INFO if isinstance(body, UR5eBody) else POINT_INFO, opening=0.02)
+        np.testing.assert_allclose(fresh._local_a, closed._local_a)
+    with pytest.raises(GeometryError, match="opening"):
+        UR5eBody(ARM_INFO).with_opening(0.2)
