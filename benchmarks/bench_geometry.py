@@ -9,7 +9,7 @@ the CLI, so the two agree on a quiet machine.
 What the horizon QP needs every cycle for each UR5e agent over H = 10 steps: joints for the
 planned TCP poses (``joints_for``: closed-form IK chained step to step), the capsules there
 (``at_joints``) and their endpoint Jacobians wrt the TCP position (``endpoint_jacobians``),
-separately and as one ``linearise`` call;
+separately, as one ``linearise`` call, and for two arms in one ``linearise_all`` call;
 plus the all-pairs clearance of two arms over the horizon and of one arm to 8 boxes and the
 table (``pairwise_clearance``, ``scene_clearance``).
 """
@@ -24,8 +24,9 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import numpy as np  # noqa: E402
+import ur_analytic_ik  # noqa: E402
 
-from gocmpc.geometry.bodies import UR5eBody  # noqa: E402
+from gocmpc.geometry.bodies import UR5eBody, linearise_all  # noqa: E402
 from gocmpc.geometry.clearance import Box, pairwise_clearance, scene_clearance  # noqa: E402
 from gocmpc.geometry.ur5e import pose_matrix  # noqa: E402
 from gocmpc.ir.scene import AgentInfo  # noqa: E402
@@ -73,6 +74,9 @@ def main() -> None:
     q_r = right.joints_for(pos_r, ang, seed_r)
     assert np.isfinite(q_l).all() and np.isfinite(q_r).all()
 
+    targets = left.kinematics.base_inv @ np.stack(
+        [left.tool_poses(q_l[i:i + 1])[0] for i in range(h)]) @ left._tcp_to_flange
+    t_c = _time(lambda: [ur_analytic_ik.ur5e.inverse_kinematics(t) for t in targets], repeat)
     t_ik = _time(lambda: left.joints_for(pos_l, ang, seed_l), repeat)
     t_fk = _time(lambda: left.at_joints(q_l), repeat)
     t_jac = _time(lambda: left.endpoint_jacobians(q_l, ang), repeat)
@@ -84,11 +88,17 @@ def main() -> None:
 
     t_cycle = _time(cycle, repeat)
     t_lin = _time(lambda: left.linearise(pos_l, ang, seed_l), repeat)
+    _report(f"  of which ur_analytic_ik alone ({h} calls)", t_c)
     _report(f"joints_for (H={h})", t_ik)
     _report(f"at_joints (H={h}, K={len(left.names)})", t_fk)
     _report(f"endpoint_jacobians (H={h})", t_jac)
     _report("per agent per cycle (the three calls)", t_cycle)
     _report("per agent per cycle (linearise: one FK pass)", t_lin)
+    both = [(left, pos_l, ang, seed_l), (right, pos_r, ang, seed_r)]
+    _report("2 arms: linearise each", _time(lambda: [b.linearise(p, a, s) for b, p, a, s in both],
+                                            repeat))
+    _report("2 arms: linearise_all (one stacked FK pass)", _time(lambda: linearise_all(both),
+                                                                 repeat))
 
     bodies = {"left": left.at_joints(q_l), "right": right.at_joints(q_r)}
     _report(f"pairwise_clearance 2 arms (H={h})", _time(lambda: pairwise_clearance(bodies),

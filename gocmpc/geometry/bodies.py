@@ -32,6 +32,8 @@ from gocmpc.geometry.ur5e import (
     TCP_OFFSET,
     UR5eKinematics,
     frames_jacobian,
+    frames_tcp_jacobian,
+    joint_frames,
     nearest_chain,
     pose_matrices,
     tool_rotations,
@@ -356,14 +358,7 @@ class UR5eBody:
         bad = ~np.isfinite(q).all(axis=1)
         if frames is None:
             frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
-        jac = self.kinematics.frames_tcp_jacobian(frames)
-        jt = np.swapaxes(jac, -1, -2)
-        normal = jt @ jac
-        s_min2 = np.maximum(np.linalg.eigvalsh(normal)[:, :1], 0.0)  # (N, 1): s_min^2
-        lam2 = np.where(s_min2 < SINGULAR_EPS ** 2,
-                        MAX_DAMPING ** 2 * (1.0 - s_min2 / SINGULAR_EPS ** 2), 0.0)
-        normal = normal + lam2[:, :, None] * np.eye(6)
-        rate = np.linalg.solve(normal, jt[:, :, :3])
+        rate = damped_rate_map(self.kinematics.frames_tcp_jacobian(frames))
         rate[bad] = np.nan
         return rate
 
@@ -400,14 +395,44 @@ class UR5eBody:
         if seed is None:
             seed = self.kinematics.home_seed(positions[0])
         q = self.joints_for(positions, angles, seed)
-        bad = ~np.isfinite(q).all(axis=1)
-        frames = self.kinematics.joint_frames(np.where(bad[:, None], 0.0, q))
-        caps = self._capsules(frames)
-        if bad.any():
-            caps.a[bad] = np.nan
-            caps.b[bad] = np.nan
-        da, db = self._jacobians(q, frames)
-        return BodyLinearisation(caps, q, da, db)
+        n = q.shape[0]
+        a, b, da, db = _arm_rows(q, np.broadcast_to(self.kinematics.base, (n, 4, 4)),
+                                 np.broadcast_to(self._local_a, (n,) + self._local_a.shape),
+                                 np.broadcast_to(self._local_b, (n,) + self._local_b.shape),
+                                 self._frame_a, self._frame_b, self.tcp_offset)
+        return BodyLinearisation(Capsules(a, b, self.radius, self.names), q, da, db)
+
+
+def damped_rate_map(jac: np.ndarray) -> np.ndarray:
+    """dq/dp (N, 6, 3) from TCP Jacobians (N, 6, 6): see :meth:`UR5eBody.tool_rate_map`."""
+    jt = np.swapaxes(jac, -1, -2)
+    normal = jt @ jac
+    s_min2 = np.maximum(np.linalg.eigvalsh(normal)[:, :1], 0.0)  # (N, 1): s_min^2
+    lam2 = np.where(s_min2 < SINGULAR_EPS ** 2,
+                    MAX_DAMPING ** 2 * (1.0 - s_min2 / SINGULAR_EPS ** 2), 0.0)
+    normal = normal + lam2[:, :, None] * np.eye(6)
+    return np.linalg.solve(normal, jt[:, :, :3])
+
+
+def _arm_rows(q: np.ndarray, bases: np.ndarray, local_a: np.ndarray, local_b: np.ndarray,
+              frame_a: np.ndarray, frame_b: np.ndarray,
+              tcp_offset: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Capsule endpoints (N, K, 3) and their Jacobians (N, K, 3, 3) for N rows of arm joints
+    q (N, 6), each row with its own base (N, 4, 4) and capsule-local points (N, K, 3) on DH
+    frames ``frame_a``/``frame_b`` (K,). Rows of several arms can be stacked: one FK pass."""
+    bad = ~np.isfinite(q).all(axis=1)
+    frames = joint_frames(np.where(bad[:, None], 0.0, q), bases)
+    k = local_a.shape[1]
+    both = np.concatenate([frame_a, frame_b])
+    held = frames[:, both]  # (N, 2K, 4, 4)
+    points = (np.einsum("nkij,nkj->nki", held[..., :3, :3],
+                        np.concatenate([local_a, local_b], axis=1)) + held[..., :3, 3])
+    rate = damped_rate_map(frames_tcp_jacobian(frames, tcp_offset))
+    out = frames_jacobian(frames, points, both) @ rate[:, None]  # (N, 2K, 3, 3)
+    if bad.any():
+        points[bad] = np.nan
+        out[bad] = np.nan
+    return points[:, :k], points[:, k:], out[:, :k], out[:, k:]
 
 
 @dataclass(frozen=True)
@@ -493,6 +518,49 @@ def make_body(info: AgentInfo, opening: float = FINGER_OPEN) -> Body:
         return PointBody(info, opening)
     raise GeometryError(f"agent {info.name!r}: kind {info.kind!r} has no body model "
                         f"(expected 'ur5e' or 'point')")
+
+
+def linearise_all(items: list[tuple[Body, np.ndarray, np.ndarray, np.ndarray | None]]
+                  ) -> list[BodyLinearisation]:
+    """:meth:`UR5eBody.linearise` / :meth:`PointBody.linearise` for several agents at once.
+
+    ``items``: (body, positions (N_i, 3), angles (N_i, 3), seed (6,) or None) per agent. IK
+    runs per arm (each chain on its own); forward kinematics, capsules and Jacobians of all
+    arms run as one stacked pass, which saves most of the per-call NumPy overhead when the
+    controller linearises every agent every cycle. Same results as one call per agent.
+    """
+    out: list[BodyLinearisation | None] = [None] * len(items)
+    groups: dict[tuple, list] = {}  # stackable arms: same capsule layout and TCP offset
+    for i, (body, positions, angles, seed) in enumerate(items):
+        if isinstance(body, UR5eBody):
+            positions = np.atleast_2d(np.asarray(positions, dtype=float))
+            if seed is None:
+                seed = body.kinematics.home_seed(positions[0])
+            q = body.joints_for(positions, angles, seed)
+            groups.setdefault((body.names, body.tcp_offset), []).append((i, body, q))
+        else:
+            out[i] = body.linearise(positions, angles, seed)
+    for (_, tcp_offset), group in groups.items():
+        sizes = [q.shape[0] for _, _, q in group]
+
+        def rows(value, group=group, sizes=sizes):
+            """One row of ``value(body)`` per configuration of every arm of the group."""
+            return np.concatenate([np.broadcast_to(value(body), (n,) + value(body).shape)
+                                   for (_, body, _), n in zip(group, sizes, strict=True)])
+
+        first = group[0][1]
+        a, b, da, db = _arm_rows(np.concatenate([q for _, _, q in group]),
+                                 rows(lambda body: body.kinematics.base),
+                                 rows(lambda body: body._local_a),
+                                 rows(lambda body: body._local_b),
+                                 first._frame_a, first._frame_b, tcp_offset)
+        start = 0
+        for (i, body, q), n in zip(group, sizes, strict=True):
+            sl = slice(start, start + n)
+            out[i] = BodyLinearisation(Capsules(a[sl], b[sl], body.radius, body.names), q,
+                                       da[sl], db[sl])
+            start += n
+    return out  # type: ignore[return-value]
 
 
 # --- held objects -----------------------------------------------------------------------------

@@ -196,9 +196,9 @@ def nearest_chain(solutions: list, seed: np.ndarray) -> np.ndarray:
     The same result as calling :func:`nearest_solution` row after row, computed with a few
     array operations: the cost of a candidate relative to the previous choice depends only on
     the two raw solutions (the 2*pi unwrapping cancels), so every transition cost is computed
-    at once, the chain is followed through an index table, and the 2*pi turns are summed. If a
-    chosen joint would leave its limits (the row-by-row rule then folds it back), the rows are
-    done one by one instead.
+    at once (the seed as a row of its own), the chain is followed through an index table, and
+    the 2*pi turns are summed. If a chosen joint would leave its limits (the row-by-row rule
+    then folds it back, or drops the candidate), the rows are done one by one instead.
     """
     n = len(solutions)
     out = np.full((n, 6), np.nan)
@@ -206,29 +206,26 @@ def nearest_chain(solutions: list, seed: np.ndarray) -> np.ndarray:
     rows = [i for i, sol in enumerate(solutions) if len(sol)]
     if not rows:
         return out
-    width = max(len(solutions[i]) for i in rows)
-    raw = np.full((len(rows), width, 6), np.nan)
-    for r, i in enumerate(rows):
-        raw[r, :len(solutions[i])] = solutions[i]
-    first = nearest_solution(raw[0], seed)
-    if first is None:
-        return _chain_rows(solutions, seed)
-    # which raw solution the first choice is (it is that one shifted by multiples of 2*pi)
-    lag0 = raw[0] - first
-    lag0 = np.abs(lag0 - _TWO_PI * np.round(lag0 / _TWO_PI)).max(axis=1)
-    pick = [int(np.nanargmin(lag0))]
-    if len(rows) > 1:
-        diff = raw[1:, None, :, :] - raw[:-1, :, None, :]  # (R-1, prev S, next S, 6)
-        cost = np.abs(diff - _TWO_PI * np.round(diff / _TWO_PI)).max(axis=-1)
-        best = np.where(np.isnan(cost), np.inf, cost).argmin(axis=-1).tolist()  # (R-1, S)
-        for step in best:
-            pick.append(step[pick[-1]])
-    chosen = raw[np.arange(len(rows)), pick]  # (R, 6)
-    # turns: row 0 is `first`; each next row is unwrapped towards the previous choice
-    turns = np.empty((len(rows), 6))
-    turns[0] = np.round((first - chosen[0]) / _TWO_PI)
+    counts = {len(solutions[i]) for i in rows}
+    width = max(counts)
+    raw = np.full((len(rows) + 1, width, 6), np.nan)  # row 0: the seed
+    raw[0, 0] = seed
+    if len(counts) == 1:
+        raw[1:] = np.array([solutions[i] for i in rows], dtype=float)
+    else:
+        for r, i in enumerate(rows):
+            raw[r + 1, :len(solutions[i])] = solutions[i]
+    diff = raw[1:, None, :, :] - raw[:-1, :, None, :]  # (R, prev S, next S, 6)
+    cost = np.abs(diff - _TWO_PI * np.round(diff / _TWO_PI)).max(axis=-1)
+    cost[np.isnan(cost)] = np.inf
+    table = cost.argmin(axis=-1).tolist()  # (R, S): best next candidate after each previous
+    pick = [0]
+    for step in table:
+        pick.append(step[pick[-1]])
+    chosen = raw[np.arange(len(rows) + 1), pick]  # (R + 1, 6), chosen[0] = seed
+    turns = np.zeros((len(rows) + 1, 6))
     turns[1:] = np.round((chosen[:-1] - chosen[1:]) / _TWO_PI)
-    values = chosen + _TWO_PI * np.cumsum(turns, axis=0)
+    values = (chosen + _TWO_PI * np.cumsum(turns, axis=0))[1:]
     if not (np.isfinite(values).all() and (values >= JOINT_LOWER).all()
             and (values <= JOINT_UPPER).all()):
         return _chain_rows(solutions, seed)

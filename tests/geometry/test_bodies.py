@@ -16,6 +16,7 @@ from gocmpc.geometry.bodies import (
     UR5eBody,
     grasp_pose_in_tool,
     held_jacobians,
+    linearise_all,
     make_body,
     shape_capsule,
     with_held,
@@ -362,3 +363,28 @@ def test_with_opening_moves_only_the_fingers():
         np.testing.assert_allclose(fresh._local_a, closed._local_a)
     with pytest.raises(GeometryError, match="opening"):
         UR5eBody(ARM_INFO).with_opening(0.2)
+
+
+def test_linearise_all_equals_one_call_per_agent():
+    other = AgentInfo("right", "ur5e", (0.1, 0.45, 0.0, 0.0, 0.0, -2.0), "pose",
+                      (0.4, 0.1, 0.2), 0.5, 1.0, 0.85)
+    left, right = UR5eBody(ARM_INFO), UR5eBody(other).with_opening(0.01)
+    point = PointBody(POINT_INFO)
+    pl, al, _ = _reachable_path(left, 6)
+    pr = pl * [1.0, -1.0, 1.0]
+    pr[2] = [4.0, 0.0, 0.0]  # unreachable for the right arm
+    items = [(left, pl, al, None), (point, pl[:4], al[:4], None),
+             (right, pr, al, right.kinematics.home_seed(pr[0]))]
+    together = linearise_all(items)
+    for (body, pos, ang, seed), lin in zip(items, together, strict=True):
+        alone = body.linearise(pos, ang, seed)
+        np.testing.assert_array_equal(lin.capsules.a, alone.capsules.a)
+        np.testing.assert_array_equal(lin.capsules.b, alone.capsules.b)
+        assert lin.capsules.names == alone.capsules.names
+        np.testing.assert_allclose(lin.da, alone.da, atol=1e-12)
+        np.testing.assert_allclose(lin.db, alone.db, atol=1e-12)
+        if alone.joints is None:
+            assert lin.joints is None
+        else:
+            np.testing.assert_array_equal(lin.joints, alone.joints)
+    assert np.isnan(together[2].capsules.a[2]).all() and np.isfinite(together[0].da).all()
