@@ -187,3 +187,24 @@ def test_guard_matches_the_body_model_and_checks_between_knots():
         range(len(caps[n]))) for n in joints}).distance
     assert tool_free == pytest.approx(want)
     assert result.clearance.distance <= want
+
+
+def test_arms_left_too_close_may_move_apart_but_not_closer(rig):
+    from gocmpc.backends.ur5e.frames import BaseFrame
+
+    r = rig()
+    # restart both fake arms with their grippers' capsules 1 cm apart, below the 2 cm limit
+    starts = {"left": np.array([0.0, -0.105, 0.225]), "right": np.array([0.0, 0.105, 0.225])}
+    for name, p in starts.items():
+        cfg = r.config.agents[name]
+        r.lab.add(cfg.ip, BaseFrame.from_pose(cfg.base, cfg.neutral).world_to_base_pose(
+            p, np.zeros(3)))
+    obs = r.backend.start(make_scene())
+    apart = {"left": np.array([0.0, -0.25, 0.225]), "right": np.array([0.0, 0.25, 0.225])}
+    r.backend.command(_plans(obs, apart))  # opens the gap: accepted
+    check = r.backend.last_clearance
+    assert 0.0 < check.now.distance < 0.02 and check.violation is None
+    r.backend.advance(0.05)
+    obs = r.backend.observe()
+    with pytest.raises(ClearanceError, match="left.*right.*would be"):
+        r.backend.command(_plans(obs, {"left": np.array([0.0, -0.05, 0.225])}))  # closer

@@ -35,7 +35,7 @@ from gocmpc.backends.ur5e.frames import BaseFrame, rotvec_to_matrix
 from gocmpc.backends.ur5e.robots import ArmConfig, SafetyConfig
 from gocmpc.errors import SafetyError
 from gocmpc.geometry.bodies import Capsules, UR5eBody
-from gocmpc.geometry.clearance import Clearance, pairwise_clearance
+from gocmpc.geometry.clearance import Clearance, pair_distances, pairwise_clearance
 from gocmpc.geometry.ur5e import pose_matrices, pose_matrix, rotation_matrices
 from gocmpc.ir.scene import AgentInfo
 from gocmpc.mpc.interface import AgentCommand
@@ -258,12 +258,20 @@ class ClearanceError(SafetyError):
 
 @dataclass(frozen=True)
 class ClearanceCheck:
-    """The outcome of one :meth:`ClearanceGuard.check`: the closest pair over the plans
-    (``clearance``), the time after the plans' origin where it occurs (``at``, s), and the
-    arms whose poses had no joint solution (``unreachable``: (arm, time) pairs)."""
+    """The outcome of one :meth:`ClearanceGuard.check`.
+
+    ``clearance``: the closest pair over the sampled times, ``at`` (s after the plans'
+    origin) when; ``now``: the closest pair of the measured postures; ``violation``: the
+    closest capsule pair that the plans bring below ``min_clearance`` *and* closer than it is
+    now (None if there is none), ``violation_at`` when; ``unreachable``: (arm, time) of poses
+    without a joint solution.
+    """
 
     clearance: Clearance
     at: float
+    now: Clearance
+    violation: Clearance | None = None
+    violation_at: float = 0.0
     unreachable: tuple[tuple[str, float], ...] = ()
 
 
@@ -353,21 +361,59 @@ class ClearanceGuard:
             bodies[name] = self.capsules(name, q)
         clearance = pairwise_clearance(bodies)
         at = float(times[clearance.index[0]]) if clearance.index else 0.0
-        return ClearanceCheck(clearance, at, tuple(unreachable))
+        now = pairwise_clearance({n: _rows(c, slice(0, 1)) for n, c in bodies.items()})
+        violation, violation_at = self._violation(bodies, times)
+        return ClearanceCheck(clearance, at, now, violation, violation_at, tuple(unreachable))
+
+    def _violation(self, bodies: dict[str, Capsules],
+                   times: np.ndarray) -> tuple[Clearance | None, float]:
+        """The closest capsule pair ahead (t > 0) that is below ``min_clearance`` and closer
+        than the same pair is now. A pair already that close may keep its distance or open
+        it: that is how two arms that start (or were left) too close are moved apart again."""
+        worst: Clearance | None = None
+        worst_at = 0.0
+        names = list(bodies)
+        for i, n1 in enumerate(names):
+            for n2 in names[i + 1:]:
+                d = pair_distances(bodies[n1], bodies[n2])  # (T, K1, K2)
+                ahead, now = d[1:], d[:1]
+                bad = np.isnan(ahead) | ((ahead < self.min_clearance)
+                                         & (ahead < now - _CLEARANCE_SLACK))
+                if not bad.any():
+                    continue
+                value = np.where(bad, np.nan_to_num(ahead, nan=-np.inf), np.inf)
+                t, k1, k2 = np.unravel_index(int(np.argmin(value)), value.shape)
+                if worst is None or value[t, k1, k2] < worst.distance:
+                    worst = Clearance(float(ahead[t, k1, k2]), (n1, bodies[n1].names[k1]),
+                                      (n2, bodies[n2].names[k2]), (int(t) + 1,))
+                    worst_at = float(times[t + 1])
+        return worst, worst_at
 
     def refusal(self, result: ClearanceCheck) -> ClearanceError | None:
         """The error refusing these plans, or None when they keep ``min_clearance``."""
-        c = result.clearance
         if result.unreachable:
             arm, t = result.unreachable[0]
             other = next((n for n in self.bodies if n != arm), arm)
             return ClearanceError(
                 f"arm '{arm}': plan refused: the pose at +{t:.2f} s has no joint solution, "
-                f"so its clearance to the other arms cannot be checked", (arm, other), c)
-        if np.isnan(c.distance) or c.distance < self.min_clearance:
-            a, b = c.first[0], c.second[0]
-            return ClearanceError(
-                f"arms '{a}' and '{b}': plan refused: {a}/{c.first[1]} and {b}/{c.second[1]} "
-                f"would be {c.distance:.3f} m apart at +{result.at:.2f} s "
-                f"(min_clearance {self.min_clearance} m)", (a, b), c)
-        return None
+                f"so its clearance to the other arms cannot be checked", (arm, other),
+                result.clearance)
+        v = result.violation
+        if v is None:
+            return None
+        a, b = v.first[0], v.second[0]
+        already = f", {result.now.distance:.3f} m now" \
+            if result.now.distance < self.min_clearance else ""
+        return ClearanceError(
+            f"arms '{a}' and '{b}': plan refused: {a}/{v.first[1]} and {b}/{v.second[1]} "
+            f"would be {v.distance:.3f} m apart at +{result.violation_at:.2f} s "
+            f"(min_clearance {self.min_clearance} m{already})", (a, b), v)
+
+
+#: how much closer than now (m) a plan may bring arms that are already below min_clearance
+_CLEARANCE_SLACK = 1e-4
+
+
+def _rows(caps: Capsules, rows: slice) -> Capsules:
+    """The configurations ``rows`` of capsules (T, K, 3)."""
+    return Capsules(caps.a[rows], caps.b[rows], caps.radius, caps.names)
