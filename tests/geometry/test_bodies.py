@@ -388,3 +388,49 @@ def test_linearise_all_equals_one_call_per_agent():
         else:
             np.testing.assert_array_equal(lin.joints, alone.joints)
     assert np.isnan(together[2].capsules.a[2]).all() and np.isfinite(together[0].da).all()
+
+
+def test_capsule_clearance_bounds_pybullet_distance_between_two_arms(bullet):
+    """The capsule distance of two arms never exceeds PyBullet's distance between the URDF
+    bodies (the capsules contain them) and is not far below it (they are not fat)."""
+    from gocmpc.geometry.clearance import pairwise_clearance
+
+    pybullet, client = bullet
+    infos = [AgentInfo("l", "ur5e", (0.0, -0.45, 0.0, 0.0, 0.0, 1.5708), "pose", (0, 0, 0),
+                       1, 1, 1),
+             AgentInfo("r", "ur5e", (0.05, 0.45, 0.0, 0.0, 0.0, -1.5708), "pose", (0, 0, 0),
+                       1, 1, 1)]
+    loaded = [_load(pybullet, client, "ur5e.urdf", list(i.base[:3]),
+                    pybullet.getQuaternionFromEuler(list(i.base[3:]))) for i in infos]
+    models = [UR5eBody(i) for i in infos]
+    rng = np.random.default_rng(7)
+    gaps, compared = [], 0
+    for _ in range(40):
+        caps = {}
+        for info, model, (body, joints, _) in zip(infos, models, loaded, strict=True):
+            # a tool-down pose over the middle of the table, reached by IK
+            p = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.15, 0.15),
+                          rng.uniform(0.1, 0.4)])
+            c, q = model.at_pose(p[None], rng.uniform(-0.4, 0.4, (1, 3)))
+            if not np.isfinite(q).all():
+                break
+            for name, v in zip(ARM, q[0], strict=True):
+                pybullet.resetJointState(body, joints[name], float(v), physicsClientId=client)
+            for finger in ("finger_left", "finger_right"):
+                pybullet.resetJointState(body, joints[finger], FINGER_OPEN,
+                                         physicsClientId=client)
+            caps[info.name] = c
+        if len(caps) < 2:
+            continue
+        points = pybullet.getClosestPoints(loaded[0][0], loaded[1][0], 2.0,
+                                           physicsClientId=client)
+        bullet_min = min(pt[8] for pt in points)
+        if bullet_min < 0:  # interpenetrating: PyBullet's depth is not a distance to compare
+            continue
+        capsule_min = pairwise_clearance(caps).distance
+        assert capsule_min <= bullet_min + 1e-4
+        gaps.append(bullet_min - capsule_min)
+        compared += 1
+    assert compared >= 15
+    # the over-approximation seen from outside: a few cm at most (hemispheres, palm corners)
+    assert max(gaps) < 0.04 and np.median(gaps) < 0.015
