@@ -4,8 +4,8 @@ PyBullet has no fluid, so "liquid" is ``count`` rigid spheres of radius ``radius
 hexagonal layers on the bottom of the source cup (with a sub-millimetre seeded jitter, so the
 pile is not a perfect lattice that pours all at once). They are light, nearly frictionless
 and do not bounce, so a tipped cup empties over its lowest lip much as water would. They do
-not touch the agents: a top-down grasp puts the fingers inside the cup, where they would
-stir the pile (the weld, not the fingers, holds the cup; see :mod:`.backend`).
+not touch the agents: a cup is grasped from above at its centre, so the holding gripper's
+palm spans the open top 2 cm over the rim, where it would catch the stream poured into it.
 
 A particle is *in* a cup when its centre is inside the cup's inner cylinder (radius minus
 the wall, between the bottom's top face and the rim) in the cup's current frame.
