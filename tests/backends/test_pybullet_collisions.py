@@ -104,6 +104,7 @@ plan:
   - {id: r, action: go, args: [right, [0.30, -0.20, 0.20]]}
 settings:
   min_agent_distance: 0.0
+  collision_avoidance: false
   max_penetration: LIMIT
 """
 
@@ -115,8 +116,9 @@ def test_a_run_with_a_deep_unplanned_contact_is_not_a_success(limit):
     from gocmpc.spec.loader import parse_spec_text
 
     goc = compile_spec(parse_spec_text(SWAP.replace("LIMIT", str(limit)), "swap.yaml", "yaml"))
-    # the grippers swap places through each other: with collisions off (the debugging
-    # option) nothing stops them, and the report sees them inside each other
+    # the grippers swap places through each other: with no avoidance and collisions off
+    # (the debugging option) nothing keeps them apart, and the report sees them inside
+    # each other
     r = run_episode(goc, PyBulletBackend(agent_collisions=False), seed=0, time_limit=4.0)
     assert r.collisions.max_penetration > 0.02
     assert r.collisions.deepest == "left.gripper vs right.gripper"

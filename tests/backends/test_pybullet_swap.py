@@ -32,10 +32,6 @@ def test_swap_without_avoidance_collides():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 10: whole-arm avoidance (reading settings.collision_avoidance) is not in yet; at "
-    "seed 0 the grippers jam in the middle (time limit, contact in most cycles); strict, so "
-    "the marker must go when it passes"))
 def test_swap_with_avoidance_is_collision_free():
     r = swap(True)
     assert r.success, r.reason

@@ -101,14 +101,15 @@ actions:
       - {name: there, agents: ['?a'], waypoint: ['at(?a.ee, to)']}
 settings:
   min_agent_distance: 0.0
+  collision_avoidance: false
 """
 
 
 def test_kinematic_run_summary_carries_the_figures():
     goc = compile_spec(parse_spec_text(SWAP, "swap.yaml", "yaml"))
     r = run_episode(goc, KinematicWorld(), seed=0, time_limit=5.0)
-    # the grippers pass through each other (nothing keeps them apart here) and the run
-    # says so; the kinematic world's conservative capsules report, they do not fail a run
+    # the grippers pass through each other (no avoidance, no end-effector separation) and
+    # the run says so; the kinematic world's conservative capsules report, they do not fail a run
     assert r.success, r.reason
     s = r.summary()
     assert s["contacts"] > 0 and s["max_penetration_m"] > 0.02
