@@ -183,10 +183,10 @@ def test_inside_uses_the_cups_current_pose():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 10: with collisions on, the arms' wrists and the two held cups meet and jam at "
-    "pour.meet until whole-arm collision avoidance lands (measured at seed 0: time limit, "
-    "895 of 1200 cycles in contact, deepest 5.6 mm); strict, so it fails once this passes "
-    "and the marker must go"))
+    "issue 10: with collisions on and no whole-arm avoidance the arms jammed at pour.meet; "
+    "with the avoidance of 5eac251 they never meet (seed 0: time limit, no contact, the "
+    "tools 35 cm apart at the closest); strict, so it fails once this passes and the marker "
+    "must go"))
 def test_pick_and_pour_episode_pours_into_the_target():
     goc = compile_spec(load_spec(SPECS / "pick_and_pour.yaml"))
     backend = PyBulletBackend(seed=0)
