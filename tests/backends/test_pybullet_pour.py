@@ -183,10 +183,11 @@ def test_inside_uses_the_cups_current_pose():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 10: with collisions on and no whole-arm avoidance the arms jammed at pour.meet; "
-    "with the avoidance of 5eac251 they never meet (seed 0: time limit, no contact, the "
-    "tools 35 cm apart at the closest); strict, so it fails once this passes and the marker "
-    "must go"))
+    "issue 10: with collisions on the run does not finish yet; at 045c30b (target cup set "
+    "down on the table) seed 0 hits the time limit with the held cup pressed against the "
+    "target's rim (562 of 800 cycles in contact, 10 mm deep: the avoidance exempts the "
+    "object the next stage relates the held one to, PyBullet does not); strict, so it fails "
+    "once this passes and the marker must go"))
 def test_pick_and_pour_episode_pours_into_the_target():
     goc = compile_spec(load_spec(SPECS / "pick_and_pour.yaml"))
     backend = PyBulletBackend(seed=0)
