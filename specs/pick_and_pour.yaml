@@ -5,12 +5,13 @@
 # The target is set down, not held out: grasped from above (the only grasp the arms have), a
 # cup's mouth is under the holding gripper's palm and wrist, so a pourer coming over it would
 # have to put its own cup and wrist where the holder's are (measured with the arms' body
-# model: 4-7 cm deep). Only the pouring arm tilts.
+# model: 4-7 cm deep). Only the pouring arm tilts, and about the axis of its fingers (world
+# y, pitch): tipped about x, one finger swings under the cup and over the target's rim.
 task: pick_and_pour
 description: Two arms bring two cups together and pour from one into the other.
 
 agents:
-  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], dof: xyz_tilt, start: [0.30, -0.35, 0.30]}
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], dof: pose, start: [0.30, -0.35, 0.30]}
   right: {kind: ur5e, base: [0.0, 0.5, 0.0], dof: xyz, start: [0.30, 0.35, 0.30]}
 
 objects:
@@ -69,18 +70,24 @@ actions:
         waypoint:
           - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.07], 0.01)
           - tilt(cup.rim - cup.base, lean, 0.15)
+          - ?a.roll == 0
+          - ?a.yaw == 0
       - name: tip
         agents: ['?a']
         path: ['holding(?a, cup)']
         waypoint:
           - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.05], 0.01)
           - tilt(cup.rim - cup.base, angle, 0.1)
+          - ?a.roll == 0
+          - ?a.yaw == 0
       - name: upright
         agents: ['?a']
         path: ['holding(?a, cup)']
         waypoint:
           - tilt(cup.rim - cup.base, 0, 0.1)
           - height(cup.base) >= 0.15
+          - ?a.roll == 0
+          - ?a.yaw == 0
 
 plan:
   - {id: fetch_target, action: bring,

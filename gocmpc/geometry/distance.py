@@ -81,7 +81,8 @@ def segment_closest(a1: np.ndarray, b1: np.ndarray, a2: np.ndarray,
     a degenerate segment (a point) gets its parameter 0.
     """
     a1, b1, a2, b2 = (np.asarray(v, dtype=float) for v in (a1, b1, a2, b2))
-    a1, b1, a2, b2 = np.broadcast_arrays(a1, b1, a2, b2)
+    # no broadcast_arrays: every expression below broadcasts by itself (cheaper on the
+    # small arrays of a control cycle); s and t are broadcast to the full shape at the end
     d1 = b1 - a1
     d2 = b2 - a2
     r = a1 - a2
@@ -106,9 +107,13 @@ def segment_closest(a1: np.ndarray, b1: np.ndarray, a2: np.ndarray,
     t = np.where(p1_point, np.clip(_safe_div(ff, ee), 0.0, 1.0), t)
     s = np.where(p2_point & ~p1_point, np.clip(_safe_div(-cc, aa), 0.0, 1.0), s)
     t = np.where(p2_point, 0.0, t)
+    shape = np.broadcast_shapes(a1.shape, b1.shape, a2.shape, b2.shape)[:-1]
+    s = np.broadcast_to(s, shape)
+    t = np.broadcast_to(t, shape)
     p1 = a1 + s[..., None] * d1
     p2 = a2 + t[..., None] * d2
-    return SegmentClosest(np.linalg.norm(p1 - p2, axis=-1), p1, p2, s, t)
+    gap = p1 - p2
+    return SegmentClosest(np.sqrt(_dot(gap, gap)), p1, p2, s, t)
 
 
 def _unit_or(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -136,11 +141,15 @@ def capsule_distance(a1: np.ndarray, b1: np.ndarray, r1: np.ndarray | float, a2:
     perpendicular of ``d1`` for parallel segments), so it is always a unit vector.
     """
     c = segment_closest(a1, b1, a2, b2)
-    d1 = np.asarray(b1, dtype=float) - np.asarray(a1, dtype=float)
-    d2 = np.asarray(b2, dtype=float) - np.asarray(a2, dtype=float)
-    d1, d2 = np.broadcast_arrays(d1, d2)
-    fallback = _unit_or(np.cross(d1, d2), _perpendicular(d1))
-    normal = _unit_or(c.p1 - c.p2, np.broadcast_to(fallback, c.p1.shape))
+    apart = c.distance > 1e-12
+    normal = (c.p1 - c.p2) / np.where(apart, c.distance, 1.0)[..., None]
+    if not np.all(apart):
+        # touching segments are rare: their fallback normal only where it is needed
+        d1 = np.asarray(b1, dtype=float) - np.asarray(a1, dtype=float)
+        d2 = np.asarray(b2, dtype=float) - np.asarray(a2, dtype=float)
+        d1, d2 = np.broadcast_arrays(d1, d2)
+        fallback = _unit_or(np.cross(d1, d2), _perpendicular(d1))
+        normal = np.where(apart[..., None], normal, np.broadcast_to(fallback, normal.shape))
     dist = c.distance - np.asarray(r1, dtype=float) - np.asarray(r2, dtype=float)
     return CapsuleDistance(dist, normal, c.s, c.t)
 

@@ -303,9 +303,27 @@ class UR5eKinematics:
         return frames_tcp_jacobian(frames, self.flange_to_tcp[2, 3])
 
     def home_seed(self, position: np.ndarray) -> np.ndarray:
-        """A home posture (6,) with the shoulder turned towards a world ``position`` (3,)."""
+        """Joints (6,) to start from at a world ``position`` (3,): of the closed-form
+        solutions with the tool pointing down, the one nearest the home posture (shoulder
+        turned towards the position, elbow up, wrist down) in the first five joints; the
+        posture itself where no solution exists.
+
+        The last joint only turns the flange about the tool axis, which the tool orientation
+        fixes anyway. Counted like the others, it chose an arm whose base is turned (the
+        stacking family's) elbow down with its upper arm along the table: its wrist 3 was
+        2.75 rad from home in the elbow-up solution too."""
         local = self.base_inv @ np.append(np.asarray(position, dtype=float), 1.0)
         seed = HOME.copy()
         # at q1 = 0 the DH arm stretches along the base's -x axis
         seed[0] = math.atan2(-local[1], -local[0])
-        return seed
+        best, best_cost = seed, math.inf
+        for s in self.solutions(np.asarray(position, dtype=float), NEUTRAL):
+            if not np.all(np.isfinite(s)):
+                continue
+            s = s + 2 * math.pi * np.round((seed - s) / (2 * math.pi))
+            if np.any(s < JOINT_LOWER) or np.any(s > JOINT_UPPER):
+                continue
+            cost = float(np.abs(s - seed)[:5].max())
+            if cost < best_cost:
+                best, best_cost = s, cost
+        return best

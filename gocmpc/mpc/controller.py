@@ -146,7 +146,7 @@ class Controller:
         self._last_angles: tuple[float, dict[str, np.ndarray]] | None = None
         self.collisions = CollisionModel(
             self.goc.agents, self.goc.objects,
-            CollisionSettings(margin=s.collision_margin, meeting_margin=s.meeting_margin)
+            CollisionSettings(margin=s.collision_margin, close_margin=s.close_margin)
         ) if s.collision_avoidance else None
         self.clearance = Clearance()  # what the last cycle's collision rows saw
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
@@ -759,6 +759,23 @@ class Controller:
                 names.add(key.split(".")[0])
         return sorted(names)
 
+    def _related(self) -> set[tuple[str, str]]:
+        """(agent, object): an object that the agent's next stage relates what it holds to
+        (pouring over a cup's rim): kept only ``close_margin`` away, not exempt."""
+        out: set[tuple[str, str]] = set()
+        holding: dict[str, set[str]] = {}
+        for k, h in self.holds.items():
+            holding.setdefault(h.agent, set()).add(k.split(".")[0])
+        for agent, held in holding.items():
+            nxt = self._next_node(agent)
+            if nxt is None:
+                continue
+            for c in self.goc.node(nxt).waypoint:
+                named = {k.split(".")[0] for k in c.keypoint_keys()}
+                if named & held:
+                    out |= {(agent, o) for o in named - held}
+        return out
+
     def _meeting_pairs(self) -> frozenset[tuple[int, int]]:
         """Agent pairs (i < j) whose next nodes are one node they visit together."""
         nxt = [self._next_node(a) for a in self.goc.agent_names]
@@ -782,10 +799,9 @@ class Controller:
         model = self.collisions
         plan = self.horizon.linearisation(x0)[:, ::model.settings.stride]
         held = self._held_objects(obs)
-        bodies: list[BodySamples | None] = []
-        for i, a in enumerate(self.goc.agent_names):
-            bodies.append(model.samples(a, plan[i, :, :3], plan[i, :, 3:6],
-                                        obs.agents[a].joints, held.get(a, [])))
+        bodies: list[BodySamples | None] = list(model.samples_all([
+            (a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, held.get(a, []))
+            for i, a in enumerate(self.goc.agent_names)]))
         carried = {name for items in held.values() for name, _ in items}
         obstacles = []
         for name, info in model.objects.items():
@@ -795,7 +811,8 @@ class Controller:
         rows, self.clearance = model.rows(plan, bodies, obstacles,
                                           self._exempt(obstacles, bodies), active,
                                           steps=self.settings.horizon,
-                                          meeting=self._meeting_pairs())
+                                          meeting=self._meeting_pairs(),
+                                          close=self._related())
         return rows
 
     def _held_objects(self, obs: Observation) -> dict[str, list[tuple[str, np.ndarray]]]:
@@ -819,22 +836,12 @@ class Controller:
                 released: bool = True) -> set[tuple[str, str]]:
         """(agent, object) contacts that are the task: the object of the agent's next grasp,
         the objects its next release puts the held one on (those its release node's
-        constraints name), an object its next stage relates what it holds to (a pour over a
-        cup's rim), and an object it has just let go of until it is clear of it."""
+        constraints name), and an object it has just let go of until it is clear of it."""
         out: set[tuple[str, str]] = set()
         seqs = self._last_wp.sequences if self._last_wp is not None else {}
         # a subtask taken from a disabled agent is unassigned until the next solve
         wp_assignment = self._last_wp.assignment if self._last_wp is not None else {}
-        holding = {a: {k.split(".")[0] for k, h in self.holds.items() if h.agent == a}
-                   for a in self.goc.agent_names}
         for agent, seq in seqs.items():
-            nxt = next((n for n in seq if n in self.remaining), None)
-            if nxt is not None and holding[agent]:
-                # what the next stage puts the held object on, into or over
-                for c in self.goc.node(nxt).waypoint:
-                    named = {k.split(".")[0] for k in c.keypoint_keys()}
-                    if named & holding[agent]:
-                        out |= {(agent, o) for o in named - holding[agent]}
             for n in seq:
                 info = self.goc.node(n)
                 mine = [e for e in info.effects

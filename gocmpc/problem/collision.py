@@ -31,7 +31,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gocmpc.geometry.bodies import PointBody, make_body, shape_capsule
+from gocmpc.geometry.bodies import (
+    BodyLinearisation,
+    PointBody,
+    linearise_all,
+    make_body,
+    shape_capsule,
+)
 from gocmpc.geometry.distance import capsule_distance, capsule_plane_distance
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, rotation_matrix
 from gocmpc.problem.waypoints import Cut
@@ -45,16 +51,18 @@ FIXED_LINKS = ("base", "shoulder")
 
 @dataclass(frozen=True)
 class CollisionSettings:
-    """``margin`` (m): the clearance rows demand; ``meeting_margin`` (m): the clearance of
-    two agents on their way to a node they do together (a pour, a hand-over: they must come
-    close, though never into each other); ``band`` (m): how much farther than the
+    """``margin`` (m): the clearance rows demand; ``close_margin`` (m): the clearance where
+    bodies must come close, though never into each other: two agents on their way to a node
+    they do together (a pour, a hand-over), a gripper's palm and fingers and the objects
+    it does not handle (grasping one block of a row), a held object and what the next stage
+    relates it to (a cup poured into); ``band`` (m): how much farther than the
     margin a pair may be and still enter the QP; ``table_height`` (m); ``stride``: the
     bodies are evaluated at every ``stride``-th horizon step and each step's rows use the
     nearest evaluated one (half the IK and distance work at 2; a step then moves at most
     ``dt * max_speed`` from its linearisation point, well inside the band)."""
 
     margin: float = 0.03
-    meeting_margin: float = 0.005
+    close_margin: float = 0.005
     band: float = 0.08
     table_height: float = 0.0
     stride: int = 2
@@ -149,10 +157,20 @@ class CollisionModel:
                 joints: np.ndarray | None, held: list[tuple[str, np.ndarray]]) -> BodySamples:
         """Capsules of ``agent`` at tool ``positions``/``angles`` (H, 3) with ``held`` objects
         (name, centre in the tool frame (3,)), the arm's IK seeded by ``joints`` (6,)."""
-        body = self.bodies[self.index[agent]]
+        return self.samples_all([(agent, positions, angles, joints, held)])[0]
+
+    def samples_all(self, requests: list[tuple]) -> list[BodySamples]:
+        """:meth:`samples` for several agents, one (agent, positions, angles, joints, held)
+        each, with one stacked forward-kinematics pass (``linearise_all``)."""
+        items = [(self.bodies[self.index[a]], np.asarray(pos, float), np.asarray(ang, float),
+                  joints if joints is not None else self._seeds.get(a))
+                 for a, pos, ang, joints, _ in requests]
+        return [self._finish(a, pos, ang, held, lin) for (a, pos, ang, _, held), lin
+                in zip(requests, linearise_all(items), strict=True)]
+
+    def _finish(self, agent: str, positions: np.ndarray, angles: np.ndarray,
+                held: list[tuple[str, np.ndarray]], lin: BodyLinearisation) -> BodySamples:
         h = len(positions)
-        seed = joints if joints is not None else self._seeds.get(agent)
-        lin = body.linearise(positions, angles, seed)
         q = lin.joints
         if q is not None:
             bad = ~np.all(np.isfinite(q), axis=1)
@@ -182,9 +200,10 @@ class CollisionModel:
             info = self.objects.get(name)
             if info is None:
                 continue
+            # grasped upright in the neutral tool orientation, the object turns with the tool
             rots = np.array([rotation_matrix(ang) for ang in angles])  # (H, 3, 3)
             centres = positions + np.einsum("hij,j->hi", rots, local)
-            ends = [object_capsule(info, c, np.eye(3)) for c in centres]
+            ends = [object_capsule(info, c, r) for c, r in zip(centres, rots, strict=True)]
             extra_a.append(np.array([e.a for e in ends]))
             extra_b.append(np.array([e.b for e in ends]))
             extra_r.append(ends[0].radius)
@@ -206,14 +225,16 @@ class CollisionModel:
     def rows(self, plan: np.ndarray, bodies: list[BodySamples | None],
              obstacles: list[ObjectCapsule], exempt: set[tuple[str, str]],
              active: np.ndarray, scene: bool = True, steps: int | None = None,
-             meeting: frozenset[tuple[int, int]] = frozenset()
+             meeting: frozenset[tuple[int, int]] = frozenset(),
+             close: set[tuple[str, str]] = frozenset()
              ) -> tuple[SeparationRows, Clearance]:
         """Rows for the horizon from the linearisation ``plan`` (M, S, >=3) and every
         agent's ``bodies`` (None: the agent is not modelled) at the S evaluated steps;
         ``exempt`` holds (agent, object) pairs whose contact is the task (module docstring);
         ``scene`` False leaves out the table (agent pairs and ``obstacles`` only). The rows
         cover ``steps`` horizon steps (default S), step k using evaluation k // stride.
-        Agent pairs in ``meeting`` keep ``meeting_margin`` apart instead of ``margin``."""
+        Agent pairs in ``meeting``, and (agent, object) pairs in ``close``, keep
+        ``close_margin`` apart instead of ``margin``."""
         s = self.settings
         n = plan.shape[1]
         h = n if steps is None else steps
@@ -240,7 +261,7 @@ class CollisionModel:
                 ki, kj = np.nonzero(np.any(dist < rows.limit, axis=0))
                 rows.add(i, j, plan, dist[:, ki, kj], d.normal[:, ki, kj],
                          (bi, ki, d.s[:, ki, kj]), (bj, kj, d.t[:, ki, kj]),
-                         margin=s.meeting_margin if (i, j) in meeting else None)
+                         margin=s.close_margin if (i, j) in meeting else None)
             if not active[i]:
                 continue
             # objects nobody holds (all at once: (H, K, O)), and the table
@@ -256,7 +277,10 @@ class CollisionModel:
                 self._note(report, dist[0], bi.names, tuple(ob.name for ob in obstacles),
                            name_i, "")
                 k, o = np.nonzero(np.any(dist < rows.limit, axis=0))
-                rows.add(i, -1, plan, dist[:, k, o], d.normal[:, k, o], (bi, k, d.s[:, k, o]))
+                near = np.array([(name_i, ob.name) in close for ob in obstacles])
+                fine = near[o] | (bi.group[k] == GRIPPER)
+                rows.add(i, -1, plan, dist[:, k, o], d.normal[:, k, o], (bi, k, d.s[:, k, o]),
+                         margin=np.where(fine, s.close_margin, s.margin))
             # the links that move (the base and the shoulder stand on the table)
             arm = (bi.group == ARM) & ~np.isin(np.array(bi.names), FIXED_LINKS)
             if scene and np.any(arm):
@@ -355,7 +379,8 @@ class _Rows:
         self.count = 0
 
     def add(self, i: int, j: int, plan: np.ndarray, dist: np.ndarray, normal: np.ndarray,
-            side_i: tuple, side_j: tuple | None = None, margin: float | None = None) -> None:
+            side_i: tuple, side_j: tuple | None = None,
+            margin: float | np.ndarray | None = None) -> None:
         """Rows ``d + g_i . (x_i - xbar_i) [+ g_j . (x_j - xbar_j)] >= margin`` for the P
         distances ``dist`` (H, P) with unit ``normal`` (H, P, 3) pointing towards side i;
         a side is (body, capsule indices (P,), witness parameters (H, P)); ``j = -1``: one

@@ -231,9 +231,10 @@ class Settings(Node):
     collision_margin: float = Field(0.03, ge=0, le=0.5, description=(
         "clearance the controller keeps between the bodies of different agents, and between "
         "agents and objects they do not handle, m"))
-    meeting_margin: float = Field(0.005, ge=0, le=0.5, description=(
-        "clearance kept between two agents on their way to a stage they do together (a "
-        "pour, a hand-over), m"))
+    close_margin: float = Field(0.005, ge=0, le=0.5, description=(
+        "clearance kept where bodies must come close: two agents on their way to a stage "
+        "they do together (a pour, a hand-over), a gripper and the objects beside the one "
+        "it grasps, a held object and what a stage pours it into, m"))
     max_penetration: float = Field(0.005, ge=0, description=(
         "deepest unplanned contact a successful run may have (a simulator's report), m"))
     candidates: int = Field(3, ge=1, le=64, description="assignments solved per cycle")

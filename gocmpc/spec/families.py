@@ -38,7 +38,10 @@ ARM_REACH = 0.85  # m
 START_IN = 0.35  # m, start position in front of the base, towards the centre
 START_HEIGHT = 0.30  # m
 BLOCK = 0.05  # m, block edge
-ROWS = (0.30, 0.42)  # m, block rows in front of each arm (distance from its base), SLOT_PITCH apart
+# m, block rows in front of each arm (distance from its base): 16 cm apart, so the open
+# fingers (62 mm from the tool axis, along the row direction) grasp one without touching the
+# next, wherever the seed puts the two
+ROWS = (0.28, 0.44)
 SLOT_PITCH = 0.12  # m, between neighbouring block slots
 # m, half-width of a block's x/y range; with SLOT_PITCH it keeps two axis-aligned blocks
 # apart wherever the seed puts them, even for a diagonal pair: 0.12 cos 45° - 2 (0.015) > 0.05
