@@ -60,15 +60,18 @@ actions:
     # angle: the pour, past it, so that they leave near the end of the short tip motion.
     # The spout point rim + 0.33 (rim - base) lies on the axis 3.3 cm past the rim: held
     # over the target's rim it puts the rim ~3 cm back from where the stream, leaving
-    # sideways over the low lip, comes down.
+    # sideways over the low lip, comes down. At the meeting the spout is 9 cm over the rim:
+    # leaning 1.0 rad at 7 cm (the first version), the cup's lower wall went through the
+    # target's rim ~1 cm below its top (the controller's cage model of the two cups said
+    # so, and PyBullet measured 10 mm).
     params: ['?a: agent', 'cup: object', 'into: object', 'angle: number = 1.95',
-             'lean: number = 1.0']
+             'lean: number = 1.2']
     stages:
       - name: meet
         agents: ['?a']
         path: ['holding(?a, cup)']
         waypoint:
-          - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.07], 0.01)
+          - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.09], 0.01)
           - tilt(cup.rim - cup.base, lean, 0.15)
           - ?a.roll == 0
           - ?a.yaw == 0

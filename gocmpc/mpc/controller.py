@@ -46,7 +46,7 @@ from gocmpc.problem.collision import (
     Clearance,
     CollisionModel,
     CollisionSettings,
-    object_capsule,
+    object_capsules,
     object_pose,
 )
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
@@ -807,7 +807,7 @@ class Controller:
         for name, info in model.objects.items():
             pose = object_pose(info, self.keypoints) if name not in carried else None
             if pose is not None:
-                obstacles.append(object_capsule(info, *pose))
+                obstacles.extend(object_capsules(info, *pose))
         rows, self.clearance = model.rows(plan, bodies, obstacles,
                                           self._exempt(obstacles, bodies), active,
                                           steps=self.settings.horizon,
@@ -854,7 +854,9 @@ class Controller:
                             out |= {(agent, k.split(".")[0]) for k in c.keypoint_keys()}
                 if mine:
                     break
-        by_name = {ob.name: ob for ob in obstacles}
+        by_name: dict[str, list] = {}
+        for ob in obstacles:
+            by_name.setdefault(ob.name, []).append(ob)
         for agent, names in self._released.items() if released else ():
             body = bodies[self.goc.agent_names.index(agent)]
             for name in sorted(names):

@@ -59,13 +59,17 @@ class CollisionSettings:
     margin a pair may be and still enter the QP; ``table_height`` (m); ``stride``: the
     bodies are evaluated at every ``stride``-th horizon step and each step's rows use the
     nearest evaluated one (half the IK and distance work at 2; a step then moves at most
-    ``dt * max_speed`` from its linearisation point, well inside the band)."""
+    ``dt * max_speed`` from its linearisation point, well inside the band); ``max_rows``:
+    the most capsule pairs one agent pair, or one agent and the scene, puts into the QP (the
+    closest; a cup's cage alone has 26 capsules, and every pair near it made the QP 700
+    rows deep)."""
 
     margin: float = 0.03
     close_margin: float = 0.005
     band: float = 0.08
     table_height: float = 0.0
     stride: int = 2
+    max_rows: int = 12
 
 
 @dataclass(frozen=True)
@@ -108,11 +112,39 @@ class Clearance:
     pairs: dict[tuple[int, int], float] = field(default_factory=dict)  # agents (i, j) -> m
 
 
-def object_capsule(info: ObjectInfo, centre: np.ndarray, rotation: np.ndarray) -> ObjectCapsule:
-    """The capsule containing a rigid object (:func:`gocmpc.geometry.bodies.shape_capsule`)
-    whose frame is at ``centre`` (3,) rotated by ``rotation`` (3, 3)."""
-    a, b, radius = shape_capsule(info.shape, info.size, f"object {info.name!r}")
-    return ObjectCapsule(info.name, centre + rotation @ a, centre + rotation @ b, float(radius))
+#: a cup is a cage of thin capsules: this many wall lines and as many rim segments, and two
+#: diameters across its bottom; their radius is the wall's half thickness plus this, m
+CUP_SEGMENTS = 8
+CUP_SKIN = 0.006
+
+
+def _local_capsules(info: ObjectInfo) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """An object's capsules in its own frame (centre at the origin): a cup as a cage (a
+    pour brings another cup over its rim and a gripper's fingers down beside its wall, where
+    one capsule around the whole cup would reach ~3 cm past the rim), everything else as the
+    one capsule containing it (:func:`gocmpc.geometry.bodies.shape_capsule`)."""
+    if info.shape != "cup":
+        a, b, radius = shape_capsule(info.shape, info.size, f"object {info.name!r}")
+        return [(np.asarray(a, float), np.asarray(b, float), float(radius))]
+    shape_capsule(info.shape, info.size, f"object {info.name!r}")  # checks the size
+    r, half = float(info.size[0]), float(info.size[1]) / 2
+    # chords of the polygon run inside the circle by r (1 - cos(pi / n))
+    skin = CUP_SKIN + r * (1.0 - np.cos(np.pi / CUP_SEGMENTS))
+    angles = 2 * np.pi * np.arange(CUP_SEGMENTS) / CUP_SEGMENTS
+    ring = np.stack([r * np.cos(angles), r * np.sin(angles), np.zeros(CUP_SEGMENTS)], axis=1)
+    top, bottom = ring + [0.0, 0.0, half], ring + [0.0, 0.0, -half]
+    out = [(bottom[k], top[k], skin) for k in range(CUP_SEGMENTS)]
+    out += [(top[k], top[(k + 1) % CUP_SEGMENTS], skin) for k in range(CUP_SEGMENTS)]
+    out += [(bottom[k], bottom[k + CUP_SEGMENTS // 2], skin) for k in (0, CUP_SEGMENTS // 4)]
+    return out
+
+
+def object_capsules(info: ObjectInfo, centre: np.ndarray,
+                    rotation: np.ndarray) -> list[ObjectCapsule]:
+    """A rigid object whose frame is at ``centre`` (3,) rotated by ``rotation`` (3, 3), as
+    capsules in the world (see :func:`_local_capsules`)."""
+    return [ObjectCapsule(info.name, centre + rotation @ a, centre + rotation @ b, r)
+            for a, b, r in _local_capsules(info)]
 
 
 def object_pose(info: ObjectInfo, keypoints: dict[str, np.ndarray]
@@ -196,19 +228,19 @@ class CollisionModel:
             np.asarray(caps.radius, float)
         owner = [""] * len(names)
         extra_a, extra_b, extra_r = [], [], []
+        rots = np.array([rotation_matrix(ang) for ang in angles])  # (H, 3, 3)
         for name, local in held:
             info = self.objects.get(name)
             if info is None:
                 continue
             # grasped upright in the neutral tool orientation, the object turns with the tool
-            rots = np.array([rotation_matrix(ang) for ang in angles])  # (H, 3, 3)
             centres = positions + np.einsum("hij,j->hi", rots, local)
-            ends = [object_capsule(info, c, r) for c, r in zip(centres, rots, strict=True)]
-            extra_a.append(np.array([e.a for e in ends]))
-            extra_b.append(np.array([e.b for e in ends]))
-            extra_r.append(ends[0].radius)
-            names = names + (f"held:{name}",)
-            owner.append(name)
+            for la, lb, r in _local_capsules(info):
+                extra_a.append(centres + rots @ la)
+                extra_b.append(centres + rots @ lb)
+                extra_r.append(r)
+                names = names + (f"held:{name}",)
+                owner.append(name)
         if extra_a:
             k = len(extra_a)
             a = np.concatenate([a, np.stack(extra_a, axis=1)], axis=1)
@@ -239,7 +271,7 @@ class CollisionModel:
         n = plan.shape[1]
         h = n if steps is None else steps
         expand = np.minimum(np.arange(h) // (s.stride if steps is not None else 1), n - 1)
-        rows = _Rows(h, s.margin, s.margin + s.band, expand)
+        rows = _Rows(h, s.margin, s.margin + s.band, expand, s.max_rows)
         report = Clearance()
         m = len(bodies)
         for i in range(m):
@@ -264,20 +296,22 @@ class CollisionModel:
                          margin=s.close_margin if (i, j) in meeting else None)
             if not active[i]:
                 continue
-            # objects nobody holds (all at once: (H, K, O)), and the table
-            if obstacles:
-                oa = np.array([ob.a for ob in obstacles])
-                ob_ = np.array([ob.b for ob in obstacles])
-                orad = np.array([ob.radius for ob in obstacles])
+            # objects nobody holds (all at once: (H, K, O)), and the table; an object's
+            # capsules only if its bounding sphere comes within reach of the body
+            nearby = _near(obstacles, bi, rows.limit)
+            if nearby:
+                oa = np.array([ob.a for ob in nearby])
+                ob_ = np.array([ob.b for ob in nearby])
+                orad = np.array([ob.radius for ob in nearby])
                 d = capsule_distance(bi.a[:, :, None], bi.b[:, :, None], bi.radius[:, None],
                                      oa[None, None], ob_[None, None], orad[None, None])
                 mask = np.array([[(name_i, ob.name) not in exempt and owner != ob.name
-                                  for ob in obstacles] for owner in bi.owner])
+                                  for ob in nearby] for owner in bi.owner])
                 dist = np.where(mask[None], d.distance, np.inf)
-                self._note(report, dist[0], bi.names, tuple(ob.name for ob in obstacles),
+                self._note(report, dist[0], bi.names, tuple(ob.name for ob in nearby),
                            name_i, "")
                 k, o = np.nonzero(np.any(dist < rows.limit, axis=0))
-                near = np.array([(name_i, ob.name) in close for ob in obstacles])
+                near = np.array([(name_i, ob.name) in close for ob in nearby])
                 fine = near[o] | (bi.group[k] == GRIPPER)
                 rows.add(i, -1, plan, dist[:, k, o], d.normal[:, k, o], (bi, k, d.s[:, k, o]),
                          margin=np.where(fine, s.close_margin, s.margin))
@@ -318,14 +352,18 @@ class CollisionModel:
         order = np.argsort(-slack)[:count]
         return [Cut(ga[k].copy(), gb[k].copy(), float(rows.lower[k, 0])) for k in order]
 
-    def gripper_clear_of(self, body: BodySamples, ob: ObjectCapsule) -> bool:
-        """Whether the gripper (and what it holds) is farther than the margin plus the
-        broad-phase band from ``ob`` at the first step: a released object stops being exempt."""
+    def gripper_clear_of(self, body: BodySamples, capsules: list[ObjectCapsule]) -> bool:
+        """Whether the gripper (and what it holds) is farther than the margin plus half the
+        broad-phase band from an object's ``capsules`` at the first step: a released object
+        stops being exempt."""
         mask = body.group != ARM
         if not np.any(mask):
             return True
-        d = capsule_distance(body.a[0, mask], body.b[0, mask], body.radius[mask], ob.a, ob.b,
-                             ob.radius)
+        oa = np.array([ob.a for ob in capsules])
+        ob_ = np.array([ob.b for ob in capsules])
+        orad = np.array([ob.radius for ob in capsules])
+        d = capsule_distance(body.a[0, mask][:, None], body.b[0, mask][:, None],
+                             body.radius[mask][:, None], oa[None], ob_[None], orad[None])
         return bool(np.min(d.distance) > self.settings.margin + 0.5 * self.settings.band)
 
     @staticmethod
@@ -339,7 +377,7 @@ class CollisionModel:
             if owner and (name_j, owner) in exempt:
                 keep[ki, :] = False
             if owner and owner in bj.owner:
-                keep[ki, bj.owner.index(owner)] = False
+                keep[ki, [k for k, o in enumerate(bj.owner) if o == owner]] = False
         for kj, owner in enumerate(bj.owner):
             if owner and (name_i, owner) in exempt:
                 keep[:, kj] = False
@@ -359,6 +397,21 @@ class CollisionModel:
             report.between = f"{agent_i}.{names_i[k[0]]} vs {other}"
 
 
+def _near(obstacles: list[ObjectCapsule], body: BodySamples, limit: float
+          ) -> list[ObjectCapsule]:
+    """The obstacles whose capsules' bounding spheres come within ``limit`` of the body's
+    bounding sphere over the horizon (a cheap first cut: a cup is 18 capsules)."""
+    if not obstacles:
+        return []
+    ends = np.concatenate([body.a.reshape(-1, 3), body.b.reshape(-1, 3)])
+    centre = 0.5 * (ends.min(axis=0) + ends.max(axis=0))
+    reach = float(np.linalg.norm(ends - centre, axis=1).max() + body.radius.max())
+    mid = np.array([0.5 * (ob.a + ob.b) for ob in obstacles])
+    size = np.array([0.5 * np.linalg.norm(ob.b - ob.a) + ob.radius for ob in obstacles])
+    keep = np.linalg.norm(mid - centre, axis=1) - size - reach < limit
+    return [ob for ob, k in zip(obstacles, keep, strict=True) if k]
+
+
 def _gradient(body: BodySamples, k: np.ndarray, s: np.ndarray, normal: np.ndarray
               ) -> np.ndarray:
     """(H, P, 3) gradients of P distances with respect to the tool position through capsules
@@ -372,8 +425,9 @@ def _gradient(body: BodySamples, k: np.ndarray, s: np.ndarray, normal: np.ndarra
 class _Rows:
     """Accumulates separation rows: P distances (H, P) at a time, linearised."""
 
-    def __init__(self, steps: int, margin: float, limit: float, expand: np.ndarray):
-        self.steps, self.margin, self.limit = steps, margin, limit
+    def __init__(self, steps: int, margin: float, limit: float, expand: np.ndarray,
+                 most: int):
+        self.steps, self.margin, self.limit, self.most = steps, margin, limit, most
         self.expand = expand  # (steps,) the evaluation each horizon step uses
         self.parts: list[tuple] = []
         self.count = 0
@@ -387,6 +441,14 @@ class _Rows:
         agent. Steps farther than the broad-phase limit get -inf."""
         if dist.shape[1] == 0:
             return
+        if dist.shape[1] > self.most:
+            keep = np.argsort(dist.min(axis=0), kind="stable")[:self.most]
+            dist, normal = dist[:, keep], normal[:, keep]
+            side_i = (side_i[0], side_i[1][keep], side_i[2][:, keep])
+            if side_j is not None:
+                side_j = (side_j[0], side_j[1][keep], side_j[2][:, keep])
+            if isinstance(margin, np.ndarray):
+                margin = margin[keep]
         gi = _gradient(side_i[0], side_i[1], side_i[2], normal)
         margin = self.margin if margin is None else margin
         rhs = margin - dist + np.einsum("hpc,hc->hp", gi, plan[i, :, :3])
