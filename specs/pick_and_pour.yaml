@@ -94,7 +94,7 @@ actions:
 
 plan:
   - {id: fetch_target, action: bring,
-     args: ['?b', target, [0.38, -0.04, 0.0], [0.52, 0.10, 0.2]]}
+     args: ['?b', target, [0.30, -0.04, 0.0], [0.42, 0.10, 0.2]]}
   - {id: fetch_cup, action: pick, args: ['?a', cup]}
   - id: pour
     action: pour_into
@@ -107,5 +107,5 @@ plan:
 
 success:
   - height(target.base) <= 0.01
-  - inside(target.base, [0.37, -0.05, -0.01], [0.53, 0.11, 0.01])
+  - inside(target.base, [0.29, -0.05, -0.01], [0.43, 0.11, 0.01])
   - near(cup.base, [0.45, -0.2, 0.0], 0.02)

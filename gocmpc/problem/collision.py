@@ -45,8 +45,11 @@ from gocmpc.solvers.horizon import SeparationRows
 
 #: capsule groups: a link of the arm, the gripper, an object held by the agent
 ARM, GRIPPER, HELD = 0, 1, 2
-#: links mounted on the table, which the table plane does not constrain
-FIXED_LINKS = ("base", "shoulder")
+#: links the table plane does not constrain: those mounted on it, and the upper arm, which
+#: reaches the table only in an elbow-down posture - one the IK chain can pass through in the
+#: model while the tool turns far (a 1.95 rad pour), pinning the arm to a table row it
+#: cannot leave
+FIXED_LINKS = ("base", "shoulder", "upper_arm")
 
 
 @dataclass(frozen=True)
