@@ -17,6 +17,8 @@ from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
+from .sweep_commands import Address, Executor, JsonOut, Workers, emit_records, execute
+from .tables import print_failures, results_table
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
 FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
@@ -55,15 +57,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def _summary_table(results: list[EpisodeResult]) -> Table:
-    t = Table(title="gocmpc results")
-    for col in ("spec", "planner", "world", "seed", "success", "cycles", "mean cycle (ms)",
-                "max cycle (ms)", "path (m)", "completion (s)"):
-        t.add_column(col)
-    for r in results:
-        t.add_row(r.task, r.planner, r.world, str(r.seed), "yes" if r.success else "no",
-                  str(r.cycles), f"{r.cycle_mean * 1e3:.1f}", f"{r.cycle_max * 1e3:.1f}",
-                  f"{r.path_length:.2f}", f"{r.completion_time:.1f}")
-    return t
+    return results_table([r.summary() for r in results])
 
 
 @handle_errors
@@ -183,12 +177,24 @@ def bench(
     seeds: Annotated[str, typer.Option(help="e.g. 0-9.")] = "0-9",
     set_: Annotated[list[str], typer.Option("--set", help="family parameter k=v.")] = None,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write trial records.")]
-    = None,
+    executor: Executor = "serial",
+    address: Address = None,
+    workers: Workers = None,
+    json_out: JsonOut = None,
+    quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
     debug: Debug = False,
 ) -> None:
     """Benchmark specs over seeds and planners; prints the paper's columns."""
+    from gocmpc.sweep.trial import Trial, family_label
+
     planners = planner or ["goc"]
+    for p in planners:
+        if p not in ("goc", "sequence"):
+            raise CliError(f"unknown planner '{p}'", hint="goc or sequence",
+                           code=ExitCode.USAGE)
+    if world not in ("kinematic", "pybullet"):
+        raise CliError(f"unknown world '{world}'", hint="kinematic or pybullet",
+                       code=ExitCode.USAGE)
     params = {}
     for item in set_ or []:
         k, sep, v = item.partition("=")
@@ -196,31 +202,29 @@ def bench(
             raise CliError(f"bad --set '{item}'", hint="e.g. --set blocks=11",
                            code=ExitCode.USAGE)
         params[k.strip()] = int(v)
-    gocs = []
+    sources = []  # (label, source, text, family params)
     for s in specs:
         path = Path(s)
         if path.exists():
-            gocs.append(load_goc(path)[1])
+            goc = load_goc(path)[1]
+            sources.append((goc.name, str(path), path.read_text(), {}))
         else:
             from gocmpc.spec.families import family_spec
 
             try:
-                gocs.append(compile_spec(family_spec(s, params)))
+                compile_spec(family_spec(s, params))
             except (KeyError, ValueError, GocmpcError) as e:
                 raise CliError(f"'{s}' is neither a spec file nor a family: {e}") from None
-    results = []
-    for goc in gocs:
-        for p in planners:
-            for seed in _seeds(seeds):
-                r = run_episode(goc, _backend(world, seed=seed), seed=seed, planner=p,
-                                time_limit=time_limit)
-                results.append(r)
-                console.print(f"{goc.name} {p} seed {seed}: "
-                              f"{'ok' if r.success else 'FAIL'} mean "
-                              f"{r.cycle_mean * 1e3:.1f} ms max {r.cycle_max * 1e3:.1f} ms")
-    console.print(_summary_table(results))
-    if json_out is not None:
-        write_output(json_out, json.dumps([r.summary() for r in results], indent=2) + "\n")
+            sources.append((family_label(s, params), s, None, dict(params)))
+    trials = [Trial(i, label, source, p, world, seed, text, fam, {}, time_limit)
+              for i, (label, source, text, fam, p, seed) in enumerate(
+                  (*src, p, seed) for src in sources for p in planners
+                  for seed in _seeds(seeds))]
+    records = execute(trials, executor, address, workers, not quiet)
+    if emit_records(records, json_out):
+        return
+    console.print(results_table(records))
+    print_failures(records)
 
 
 def register(app: typer.Typer) -> None:

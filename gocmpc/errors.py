@@ -67,3 +67,7 @@ class BackendError(GocmpcError):
 
 class SafetyError(BackendError):
     """A command was refused by the safety layer, or a robot reported a safety stop."""
+
+
+class SweepError(GocmpcError):
+    """A sweep file is malformed: the message names the file and the key at fault."""

@@ -54,6 +54,7 @@ COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
+SPLINE_SAMPLES = 20  # points per agent spline in a cycle's Plan (for logs and viewers)
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,19 @@ class CycleResult:
     horizon_status: SolveStatus | None
     iterations: dict[str, int] = field(default_factory=dict)
     done: bool = False
+    plan: Plan | None = None  # what the cycle planned, for logs and viewers
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What one cycle planned beyond its commands, for logs and viewers (world frame, m).
+
+    ``waypoints[agent]``: the agent's remaining nodes in the order it visits them, each as
+    ``(node, (3,) position)``; ``splines[agent]``: (K, 3) positions sampled along the timed
+    spline from now to its end (:data:`SPLINE_SAMPLES` points)."""
+
+    waypoints: dict[str, list[tuple[str, np.ndarray]]]
+    splines: dict[str, np.ndarray]
 
 
 @dataclass
@@ -193,7 +207,7 @@ class Controller:
         return CycleResult(commands, events, times, frozenset(self.remaining),
                            dict(self.assignment), wp.status if wp else SolveStatus.FAILED,
                            timing.status if timing else None, hstatus, iters,
-                           not self.remaining)
+                           not self.remaining, self._plan(wp, timing))
 
     def _estimate_angle_rates(self, obs: Observation) -> None:
         """Angular rates by finite differences between cycles (observations carry only the
@@ -660,3 +674,18 @@ class Controller:
                                   "close" if self.gripper[a] else "open")
         return out
 
+
+    def _plan(self, wp: WaypointResult | None, timing) -> Plan:
+        """The cycle's waypoints (remaining nodes only) and sampled splines, xyz only."""
+        waypoints: dict[str, list[tuple[str, np.ndarray]]] = {}
+        splines: dict[str, np.ndarray] = {}
+        for a in self.goc.agent_names:
+            seq = wp.sequences.get(a, []) if wp is not None else []
+            waypoints[a] = [(n, np.asarray(wp.waypoints[(n, a)], float)[:3].copy())
+                            for n in seq if n in self.remaining and (n, a) in wp.waypoints]
+            if timing is not None and a in timing.splines:
+                spline = timing.splines[a]
+                ts = np.linspace(spline.times[0], spline.times[-1], SPLINE_SAMPLES)
+                # the first three planned coordinates are always x, y, z (unscaled)
+                splines[a] = spline.sample(ts)[:, :3].copy()
+        return Plan(waypoints, splines)

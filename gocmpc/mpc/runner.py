@@ -62,7 +62,17 @@ class EpisodeResult:
 
 
 def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
-    """One cycle as plain JSON-able data (for logs)."""
+    """One cycle as plain JSON-able data (for logs, replay and export).
+
+    Readers may rely on every key below; newer keys are only ever added. Positions are world
+    frame (m), angles rpy (rad) relative to the neutral tool orientation, times s:
+    ``measured``/``angles``/``gripper``/``joints`` per agent (``joints`` only for agents
+    whose joint positions are known), ``keypoints`` as observed (``object.keypoint`` -> (3,)),
+    ``commanded`` the first horizon target, ``plan`` the whole short-horizon plan (H, 3),
+    ``spline`` the timed spline sampled from now (K, 3), ``waypoints`` the agent's remaining
+    nodes in visiting order as ``[node, [x, y, z]]``.
+    """
+    plan = result.plan
     return {
         "t": obs.time,
         "times": result.times,
@@ -75,7 +85,24 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
         "measured": {a: st.position.tolist() for a, st in obs.agents.items()},
         "commanded": {a: c.positions[0].tolist() for a, c in result.commands.items()},
         "keypoint_time": obs.extraction_time,
+        "angles": {a: _r(st.angles) for a, st in obs.agents.items()},
+        "gripper": {a: bool(st.gripper_closed) for a, st in obs.agents.items()},
+        "joints": {a: _r(st.joints) for a, st in obs.agents.items() if st.joints is not None},
+        "keypoints": {k: _r(v) for k, v in obs.keypoints.items()},
+        "plan": {a: _r(c.positions) for a, c in result.commands.items()},
+        "spline": {a: _r(x) for a, x in plan.splines.items()} if plan else {},
+        "waypoints": {a: [[n, _r(x)] for n, x in seq] for a, seq in plan.waypoints.items()}
+        if plan else {},
+        "iterations": dict(result.iterations),
     }
+
+
+def _r(x) -> list:
+    """An array as nested lists rounded to 1 µm / 1 µrad: the log stays small and exact
+    enough to replay; NaN (an unseen keypoint) becomes null so the line stays valid JSON."""
+    a = np.round(np.asarray(x, dtype=float), 6)
+    return np.where(np.isfinite(a), a, None).tolist() if not np.all(np.isfinite(a)) \
+        else a.tolist()
 
 
 def _s(status) -> str | None:

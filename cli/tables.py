@@ -1,0 +1,147 @@
+"""Result tables that fit an 80-column terminal, and the progress bar of long commands.
+
+Tables use short headers with the units in the caption, and a column whose value is the same
+in every row (the world, a single planner) moves into the caption too, so a table stays
+narrow whatever it holds. Long spec names fold onto a second line instead of being cut.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+from rich.text import Text
+
+from .common import console
+
+Record = Mapping[str, Any]
+UNITS = "mean, max: cycle time (ms); path: end-effector path (m); done: completion (s)"
+
+
+def _table(title: str, caption: str) -> Table:
+    # no box: a column costs its width plus one space either side, nothing more
+    return Table(title=title, caption=caption, box=None, pad_edge=False, padding=(0, 1),
+                 header_style="bold underline", caption_justify="left",
+                 title_justify="left")
+
+
+def _ms(v: Any) -> str:
+    return "-" if v is None else f"{1e3 * v:.1f}"
+
+
+def _num(v: Any, digits: int) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def _constant(records: Sequence[Record], keys: Sequence[str]) -> dict[str, Any]:
+    """The keys whose value is the same in every record (and there is more than none)."""
+    return {k: records[0].get(k) for k in keys
+            if records and all(r.get(k) == records[0].get(k) for r in records)}
+
+
+def _caption(fixed: Mapping[str, Any], units: str) -> str:
+    parts = [f"{k}: {v}" for k, v in fixed.items() if v not in (None, "-")]
+    return "; ".join(parts + [units])
+
+
+def results_table(records: Sequence[Record], title: str = "gocmpc results") -> Table:
+    """One row per trial (``EpisodeResult.summary()`` or sweep records)."""
+    fixed = _constant(records, ("world", "planner", "variant")) if len(records) > 1 else \
+        _constant(records, ("world",))
+    t = _table(title, _caption(fixed, UNITS))
+    t.add_column("spec", overflow="fold")
+    for key, head in (("variant", "variant"), ("planner", "planner")):
+        if key not in fixed and any(key in r for r in records):
+            t.add_column(head, overflow="fold")
+    for head in ("seed", "ok", "cyc", "mean", "max", "path", "done"):
+        t.add_column(head, justify="right", no_wrap=True)
+    for r in records:
+        row = [Text(str(r["spec"]))]
+        row += [Text(str(r.get(k, "-"))) for k in ("variant", "planner")
+                if k not in fixed and any(k in x for x in records)]
+        ok = Text("yes", style="green") if r["success"] else Text("no", style="red")
+        row += [str(r["seed"]), ok, str(r["cycles"]), _ms(r.get("cycle_mean_s")),
+                _ms(r.get("cycle_max_s")), _num(r.get("path_length_m"), 2),
+                _num(r.get("completion_time_s"), 1)]
+        t.add_row(*row)
+    return t
+
+
+def _mean_std(values: list[float], scale: float, digits: int) -> str:
+    if not values:
+        return "-"
+    a = scale * np.asarray(values, float)
+    return f"{a.mean():.{digits}f}±{a.std():.{digits}f}"
+
+
+def aggregate_table(records: Sequence[Record], title: str) -> Table:
+    """One row per (spec, variant, planner): the paper's columns, mean ± std over seeds
+    (path and completion over successful trials only, as in the paper)."""
+    groups: dict[tuple[str, str, str], list[Record]] = {}
+    for r in records:
+        groups.setdefault((r["spec"], r.get("variant", "-"), r["planner"]), []).append(r)
+    fixed = _constant(records, ("world", "planner", "variant"))
+    t = _table(title, _caption(fixed, UNITS + "; mean ± std over seeds"))
+    t.add_column("spec", overflow="fold")
+    if "variant" not in fixed:
+        t.add_column("variant", overflow="fold")
+    if "planner" not in fixed:
+        t.add_column("planner", overflow="fold")
+    for head in ("ok", "mean", "max", "path", "done"):
+        t.add_column(head, justify="right", no_wrap=True)
+    for (spec, variant, planner), rs in groups.items():
+        ran = [r for r in rs if r.get("error") is None]
+        ok = [r for r in rs if r["success"]]
+        row: list[Any] = [Text(spec)]
+        if "variant" not in fixed:
+            row.append(Text(variant))
+        if "planner" not in fixed:
+            row.append(Text(planner))
+        row += [f"{len(ok)}/{len(rs)}",
+                _mean_std([r["cycle_mean_s"] for r in ran], 1e3, 1),
+                _mean_std([r["cycle_max_s"] for r in ran], 1e3, 0),
+                _mean_std([r["path_length_m"] for r in ok], 1.0, 2),
+                _mean_std([r["completion_time_s"] for r in ok], 1.0, 1)]
+        t.add_row(*row)
+    return t
+
+
+def print_failures(records: Sequence[Record]) -> None:
+    """One line per failed trial with its reason (the table has no room for reasons)."""
+    for r in records:
+        if not r["success"]:
+            console.print(Text(f"trial {r.get('trial', '-')} {r['spec']} "
+                               f"{r.get('variant', '-')} {r['planner']} seed {r['seed']}: "
+                               f"{r['reason']}", style="yellow"), soft_wrap=False)
+
+
+@contextlib.contextmanager
+def progress_bar(total: int, what: str, enabled: bool = True
+                 ) -> Iterator[Callable[[str], None]]:
+    """A rich progress bar with an ETA on the terminal; yields ``advance(description)``.
+
+    Disabled (and a no-op) when ``enabled`` is false or stdout is not a terminal."""
+    if not enabled or not console.is_terminal or total <= 0:
+        yield lambda _description="": None
+        return
+    progress = Progress(TextColumn("{task.description}"), BarColumn(bar_width=24),
+                        MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("eta"),
+                        TimeRemainingColumn(), console=console, transient=True)
+    with progress:
+        task = progress.add_task(what, total=total)
+
+        def advance(description: str = "") -> None:
+            progress.update(task, advance=1, description=description or what)
+
+        yield advance
