@@ -13,7 +13,14 @@ from typing import Annotated
 
 import typer
 
-from . import import_commands, robot_commands, run_commands, spec_commands, sweep_commands
+from . import (
+    import_commands,
+    robot_commands,
+    run_commands,
+    spec_commands,
+    sweep_commands,
+    viz_commands,
+)
 from .graph_commands import graph_app
 
 app = typer.Typer(
@@ -51,6 +58,7 @@ run_commands.register(app)
 robot_commands.register(app)
 import_commands.register(app)
 sweep_commands.register(app)
+viz_commands.register(app)
 app.add_typer(graph_app, name="graph")
 
 

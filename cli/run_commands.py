@@ -15,10 +15,12 @@ from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
+from gocmpc.mpc.runner import joint_states as joints_of
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
 from .sweep_commands import Address, Executor, JsonOut, Workers, emit_records, execute
 from .tables import print_failures, results_table
+from .viz_commands import Rerun, RerunSave, log_rerun, open_rerun
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
 FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
@@ -81,6 +83,8 @@ def run(
                          "a relative path goes into the run directory.")] = None,
     quiet: Annotated[bool, typer.Option(help="Only the exit code.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    rerun: Rerun = False,
+    rerun_save: RerunSave = None,
     debug: Debug = False,
 ) -> None:
     """Run a task to completion and write a run directory (log.jsonl, summary.json)."""
@@ -94,6 +98,7 @@ def run(
                        code=ExitCode.USAGE)
     run_dir = out or Path("runs") / f"{goc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
+    viewer = open_rerun(goc, rerun, rerun_save, camera, run_dir.name)
     (run_dir / f"spec{spec.suffix}").write_text(spec.read_text())
     frames: list = []
     frame_every = max(1, round(FRAME_PERIOD / goc.settings.dt))
@@ -110,8 +115,10 @@ def run(
 
         def on_cycle(obs, result) -> None:
             cycles[0] += 1
-            log.write(json.dumps(record(obs, result)) + "\n")
+            rec = record(obs, result, joints_of(backend, obs))
+            log.write(json.dumps(rec) + "\n")
             log.flush()  # a crash loses nothing
+            log_rerun(viewer, backend, obs, rec)
             if record_video is not None and cycles[0] % frame_every == 1 % frame_every:
                 frames.append(backend.render_frame())
             if live is not None:
@@ -129,8 +136,13 @@ def run(
             guard = robot_session(backend, run_dir, {"spec": goc.name, "world": world,
                                                      "seed": seed, "dry_run": dry_run}, cycles)
         with guard:
-            result = run_episode(goc, backend, seed=seed, planner=planner,
-                                 time_limit=time_limit, on_cycle=on_cycle)
+            try:
+                result = run_episode(goc, backend, seed=seed, planner=planner,
+                                     time_limit=time_limit, on_cycle=on_cycle)
+            finally:
+                saved = viewer.close(ok=True) if viewer is not None else None
+    if saved is not None and not quiet and not as_json:
+        console.print(f"rerun recording: {saved}")
     summary = result.summary() | ({"dry_run": True} if dry_run else {})
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     _run_outputs(run_dir, frames, record_video, frame_every * goc.settings.dt,

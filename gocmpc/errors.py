@@ -71,3 +71,8 @@ class SafetyError(BackendError):
 
 class SweepError(GocmpcError):
     """A sweep file is malformed: the message names the file and the key at fault."""
+
+
+class ExportError(GocmpcError):
+    """An output of a run (a viewer recording, an MCAP file) could not be produced: a missing
+    optional package, an unreadable run directory, an unwritable file."""

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from gocmpc.errors import GocmpcError
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
 from gocmpc.mpc.interface import DisturbanceAction, Observation
@@ -61,7 +62,24 @@ class EpisodeResult:
         }
 
 
-def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
+def joint_states(backend, obs: Observation) -> dict[str, np.ndarray]:
+    """Measured joint positions (6,) rad of every articulated agent: the observation's, or
+    for a world that does not put them there, its ``joint_positions(agent)`` (PyBullet);
+    agents without joints (points) are left out."""
+    out = {a: st.joints for a, st in obs.agents.items() if st.joints is not None}
+    lookup = getattr(backend, "joint_positions", None)
+    if lookup is not None:
+        for a in obs.agents:
+            if a not in out:
+                try:
+                    out[a] = np.asarray(lookup(a), float)
+                except GocmpcError:
+                    pass  # a point agent: no joints
+    return out
+
+
+def record(obs: Observation, result: CycleResult,
+           joints: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     """One cycle as plain JSON-able data (for logs, replay and export).
 
     Readers may rely on every key below; newer keys are only ever added. Positions are world
@@ -70,7 +88,8 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
     whose joint positions are known), ``keypoints`` as observed (``object.keypoint`` -> (3,)),
     ``commanded`` the first horizon target, ``plan`` the whole short-horizon plan (H, 3),
     ``spline`` the timed spline sampled from now (K, 3), ``waypoints`` the agent's remaining
-    nodes in visiting order as ``[node, [x, y, z]]``.
+    nodes in visiting order as ``[node, [x, y, z]]``. ``joints`` (agent -> (6,) rad) replaces
+    the observation's (see :func:`joint_states`).
     """
     plan = result.plan
     return {
@@ -87,7 +106,8 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
         "keypoint_time": obs.extraction_time,
         "angles": {a: _r(st.angles) for a, st in obs.agents.items()},
         "gripper": {a: bool(st.gripper_closed) for a, st in obs.agents.items()},
-        "joints": {a: _r(st.joints) for a, st in obs.agents.items() if st.joints is not None},
+        "joints": {a: _r(q) for a, q in (joints if joints is not None else {
+            a: st.joints for a, st in obs.agents.items() if st.joints is not None}).items()},
         "keypoints": {k: _r(v) for k, v in obs.keypoints.items()},
         "plan": {a: _r(c.positions) for a, c in result.commands.items()},
         "spline": {a: _r(x) for a, x in plan.splines.items()} if plan else {},

@@ -310,6 +310,12 @@ class PyBulletBackend:
 
     # --- pictures ----------------------------------------------------------------------------
 
+    @property
+    def camera(self) -> CameraTracker | None:
+        """The simulated keypoint camera (``camera=True``), for viewers: its ``last_frame``
+        (world points (H, W, 3), body ids (H, W)) and ``project``; None without one."""
+        return self._camera
+
     def render_frame(self, width: int = 480, height: int = 360) -> np.ndarray:
         """An RGB picture (height, width, 3) uint8 of the scene from an oblique viewpoint in
         front of the agents (for recordings; keypoints come from :mod:`.camera`)."""

@@ -136,6 +136,7 @@ class CameraTracker:
             self.last.update(obj.keypoint_world())
         # held objects: pose (local centre (3,), rotation (3, 3)) in the holder's tool frame
         self.in_hand: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self.last_frame: tuple[np.ndarray, np.ndarray] | None = None
         self.directions: dict[str, dict[str, np.ndarray]] = {}
         for name, cloth in cloths.items():
             kps = cloth.keypoints()
@@ -163,7 +164,18 @@ class CameraTracker:
         uu, vv = np.meshgrid(u, v)
         ndc = np.stack([uu, vv, 2 * depth - 1, np.ones_like(depth)], axis=-1)
         world = ndc @ self.unproject.T
-        return world[..., :3] / world[..., 3:4], body
+        points = world[..., :3] / world[..., 3:4]
+        self.last_frame = (points, body)  # for viewers (gocmpc.viz), not for estimation
+        return points, body
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (n, 2), (column, row), of world points (n, 3) in the image
+        :meth:`render` makes (its pixel convention inverted)."""
+        v = np.array(self.view).reshape(4, 4).T
+        p = np.array(self.projection).reshape(4, 4).T
+        x = np.c_[np.asarray(points, float).reshape(-1, 3), np.ones(len(points))] @ (p @ v).T
+        ndc = x[:, :2] / x[:, 3:4]
+        return np.c_[(ndc[:, 0] + 1) * WIDTH / 2, ((1 - ndc[:, 1]) * HEIGHT - 2) / 2]
 
     def keypoints(self, held: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
                   ) -> dict[str, np.ndarray]:
