@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from .common import Debug, ExitCode, console, handle_errors
+from .tables import robots_table
 
 
 @handle_errors
 def check_robots(
     robots: Annotated[Path, typer.Argument(help="Lab file, e.g. robots/lab.yaml.")]
     = Path("robots/lab.yaml"),
+    as_json: Annotated[bool, typer.Option("--json", help="Print every arm's state as JSON.")]
+    = False,
     debug: Debug = False,
 ) -> None:
     """Read every arm's state (receive interface only) and print it; exit 3 if one is not ready.
@@ -24,15 +28,10 @@ def check_robots(
     from gocmpc.backends.ur5e.robots import load_robots
 
     rows = check(load_robots(robots))
-    table = Table(title=f"arms in {robots}")
-    for col in ("arm", "ip", "connected", "robot mode", "safety mode", "TCP (world, m)",
-                "in workspace", "error"):
-        table.add_column(col)
-    for r in rows:
-        tcp = ", ".join(f"{v:.3f}" for v in r.tcp_world[:3]) if r.tcp_world else "-"
-        table.add_row(r.name, r.ip, "yes" if r.connected else "no", r.robot_mode or "-",
-                      r.safety_mode or "-", tcp, str(r.inside_workspace), r.error or "")
-    console.print(table)
+    if as_json:
+        console.print_json(json.dumps([dataclasses.asdict(r) for r in rows]))
+    else:
+        console.print(robots_table(rows, f"arms in {robots}"))
     if not all(getattr(r, "ready", r.connected) for r in rows):
         raise typer.Exit(int(ExitCode.FAILURE))
 

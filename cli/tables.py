@@ -145,3 +145,18 @@ def progress_bar(total: int, what: str, enabled: bool = True
             progress.update(task, advance=1, description=description or what)
 
         yield advance
+
+
+def robots_table(rows: Sequence[Any], title: str) -> Table:
+    """``gocmpc check-robots``: one row per arm (:class:`~gocmpc.backends.ur5e.check.ArmStatus`)."""
+    t = _table(title, "conn: connected; tcp: TCP position in the world (m); ws: inside its "
+                      "workspace box")
+    for head in ("arm", "ip", "conn", "robot", "safety", "tcp x, y, z", "ws"):
+        t.add_column(head, no_wrap=head != "arm")
+    t.add_column("error", overflow="fold")
+    for r in rows:
+        tcp = " ".join(f"{v:6.3f}" for v in r.tcp_world[:3]) if r.tcp_world else "-"
+        ws = "-" if r.inside_workspace is None else ("yes" if r.inside_workspace else "no")
+        t.add_row(Text(r.name), r.ip, "yes" if r.connected else "no", r.robot_mode or "-",
+                  r.safety_mode or "-", tcp, ws, Text(r.error or ""))
+    return t
