@@ -55,21 +55,30 @@ def _caption(fixed: Mapping[str, Any], units: str) -> str:
     return "; ".join(parts + [units])
 
 
+def _spec_cell(r: Record, show_variant: bool) -> Text:
+    """The spec's name, and under it the settings variant (a column of its own would leave
+    no room for the numbers)."""
+    cell = Text(str(r["spec"]))
+    if show_variant and r.get("variant", "-") != "-":
+        cell.append("\n" + str(r["variant"]), style="dim")
+    return cell
+
+
 def results_table(records: Sequence[Record], title: str = "gocmpc results") -> Table:
     """One row per trial (``EpisodeResult.summary()`` or sweep records)."""
     fixed = _constant(records, ("world", "planner", "variant")) if len(records) > 1 else \
         _constant(records, ("world",))
+    variants = "variant" not in fixed and any("variant" in r for r in records)
     t = _table(title, _caption(fixed, UNITS))
-    t.add_column("spec", overflow="fold")
-    for key, head in (("variant", "variant"), ("planner", "planner")):
-        if key not in fixed and any(key in r for r in records):
-            t.add_column(head, overflow="fold")
+    t.add_column("spec" + (" (settings)" if variants else ""), overflow="fold")
+    if "planner" not in fixed:
+        t.add_column("planner", no_wrap=True)
     for head in ("seed", "ok", "cyc", "mean", "max", "path", "done"):
         t.add_column(head, justify="right", no_wrap=True)
     for r in records:
-        row = [Text(str(r["spec"]))]
-        row += [Text(str(r.get(k, "-"))) for k in ("variant", "planner")
-                if k not in fixed and any(k in x for x in records)]
+        row: list[Any] = [_spec_cell(r, variants)]
+        if "planner" not in fixed:
+            row.append(str(r.get("planner", "-")))
         ok = Text("yes", style="green") if r["success"] else Text("no", style="red")
         row += [str(r["seed"]), ok, str(r["cycles"]), _ms(r.get("cycle_mean_s")),
                 _ms(r.get("cycle_max_s")), _num(r.get("path_length_m"), 2),
@@ -78,41 +87,49 @@ def results_table(records: Sequence[Record], title: str = "gocmpc results") -> T
     return t
 
 
-def _mean_std(values: list[float], scale: float, digits: int) -> str:
+def _short(v: float) -> str:
+    """Three significant digits, at most two decimals: 1626, 121, 26.1, 2.99, 0.27."""
+    a = abs(v)
+    digits = 0 if a >= 100 else 1 if a >= 10 else 2
+    return f"{v:.{digits}f}"
+
+
+def _mean_std(values: list[float], scale: float = 1.0, digits: int | None = None) -> str:
     if not values:
         return "-"
     a = scale * np.asarray(values, float)
-    return f"{a.mean():.{digits}f}±{a.std():.{digits}f}"
+    mean = a.mean()
+    if digits is None:
+        digits = 0 if abs(mean) >= 100 else 1 if abs(mean) >= 10 else 2
+    return f"{mean:.{digits}f}±{a.std():.{digits}f}"
 
 
 def aggregate_table(records: Sequence[Record], title: str) -> Table:
-    """One row per (spec, variant, planner): the paper's columns, mean ± std over seeds
-    (path and completion over successful trials only, as in the paper)."""
+    """One row per (spec, variant, planner): success, then mean ± std over seeds of the mean
+    and the slowest cycle and of the path length, and the mean completion time (path and
+    completion over successful trials only, as in the paper)."""
     groups: dict[tuple[str, str, str], list[Record]] = {}
     for r in records:
         groups.setdefault((r["spec"], r.get("variant", "-"), r["planner"]), []).append(r)
     fixed = _constant(records, ("world", "planner", "variant"))
+    variants = "variant" not in fixed
     t = _table(title, _caption(fixed, UNITS + "; mean ± std over seeds"))
-    t.add_column("spec", overflow="fold")
-    if "variant" not in fixed:
-        t.add_column("variant", overflow="fold")
+    t.add_column("spec" + (" (settings)" if variants else ""), overflow="fold")
     if "planner" not in fixed:
-        t.add_column("planner", overflow="fold")
+        t.add_column("planner", no_wrap=True)
     for head in ("ok", "mean", "max", "path", "done"):
         t.add_column(head, justify="right", no_wrap=True)
     for (spec, variant, planner), rs in groups.items():
         ran = [r for r in rs if r.get("error") is None]
         ok = [r for r in rs if r["success"]]
-        row: list[Any] = [Text(spec)]
-        if "variant" not in fixed:
-            row.append(Text(variant))
+        row: list[Any] = [_spec_cell({"spec": spec, "variant": variant}, variants)]
         if "planner" not in fixed:
-            row.append(Text(planner))
+            row.append(planner)
         row += [f"{len(ok)}/{len(rs)}",
-                _mean_std([r["cycle_mean_s"] for r in ran], 1e3, 1),
-                _mean_std([r["cycle_max_s"] for r in ran], 1e3, 0),
-                _mean_std([r["path_length_m"] for r in ok], 1.0, 2),
-                _mean_std([r["completion_time_s"] for r in ok], 1.0, 1)]
+                _mean_std([r["cycle_mean_s"] for r in ran], 1e3),
+                _mean_std([r["cycle_max_s"] for r in ran], 1e3),
+                _mean_std([r["path_length_m"] for r in ok], digits=2),
+                _short(float(np.mean([r["completion_time_s"] for r in ok]))) if ok else "-"]
         t.add_row(*row)
     return t
 
