@@ -69,18 +69,31 @@ def ur5e_urdf() -> Path:
     return Path(str(resources.files("gocmpc") / "data" / "ur5e" / "ur5e.urdf"))
 
 
-def blueprint(camera: bool = False):
-    """The fixed layout: the 3D scene on the left; GoC, camera, timings and events right."""
+def blueprint(goc: Goc | None = None, camera: bool = False):
+    """The fixed layout: the 3D scene on the left (looking at the agents' bases and the
+    objects from the front, URDF collision shapes hidden); GoC, camera, timings and events on
+    the right; the time panel on ``sim_time``."""
     _, rrb = _rerun()
+    eye = None
+    if goc is not None:
+        points = [a.base_position for a in goc.agents] + [np.asarray(a.start, float)
+                                                          for a in goc.agents]
+        target = np.mean(points, axis=0)
+        span = max(float(np.ptp(np.array(points), axis=0).max()), 0.5)
+        target[2] = 0.1
+        eye = rrb.EyeControls3D(position=target + span * np.array([1.6, -0.9, 1.0]),
+                                look_target=target, eye_up=[0.0, 0.0, 1.0])
     side = [rrb.GraphView(origin="goc", name="graph of constraints")]
     if camera:
         side.append(rrb.Spatial2DView(origin="camera", name="camera"))
     side += [rrb.TimeSeriesView(origin="timing", name="cycle time (ms)"),
              rrb.TextLogView(origin="events", name="events")]
+    scene = rrb.Spatial3DView(origin="world", name="scene", eye_controls=eye,
+                              contents=["+ /world/**",
+                                        "- /world/arms/*/ur5e/collision_geometries/**"])
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Spatial3DView(origin="world", name="scene"), rrb.Vertical(*side),
-                       column_shares=[3, 2]),
-        rrb.TimePanel(state="expanded"), collapse_panels=True)
+        rrb.Horizontal(scene, rrb.Vertical(*side), column_shares=[3, 2]),
+        rrb.TimePanel(state="expanded", timeline="sim_time"), collapse_panels=True)
 
 
 class RerunLog:
@@ -102,12 +115,12 @@ class RerunLog:
             self._tmp = save.with_name(f".{save.name}.{os.getpid()}.tmp")
             try:
                 self._tmp.parent.mkdir(parents=True, exist_ok=True)
-                self.rec.save(str(self._tmp), default_blueprint=blueprint(camera))
+                self.rec.save(str(self._tmp), default_blueprint=blueprint(goc, camera))
             except Exception as e:  # noqa: BLE001 - rerun raises its own kinds for I/O
                 raise ExportError(f"cannot write '{save}': {e}") from None
         if spawn:
             try:
-                self.rec.spawn(default_blueprint=blueprint(camera))
+                self.rec.spawn(default_blueprint=blueprint(goc, camera))
             except Exception as e:  # noqa: BLE001
                 raise ExportError(f"cannot start the rerun viewer: {e}",) from None
         self._urdf: dict[str, Any] = {}
@@ -237,7 +250,9 @@ class RerunLog:
         for agent, seq in rec.get("waypoints", {}).items():
             path = f"world/plan/{agent}/waypoints"
             if seq:
-                out.log(path, rr.Points3D([p for _, p in seq], labels=[n for n, _ in seq],
+                # only the next node is labelled: a label per node hides the scene
+                labels = [seq[0][0]] + [""] * (len(seq) - 1)
+                out.log(path, rr.Points3D([p for _, p in seq], labels=labels,
                                           radii=0.01, colors=[(180, 60, 200)]))
             else:
                 out.log(path, rr.Clear(recursive=False))
