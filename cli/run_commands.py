@@ -97,8 +97,8 @@ def run(
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",
                        code=ExitCode.USAGE)
     run_dir = out or Path("runs") / f"{goc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    viewer = open_rerun(goc, rerun, rerun_save, camera, run_dir.name)  # fails before any file
     run_dir.mkdir(parents=True, exist_ok=True)
-    viewer = open_rerun(goc, rerun, rerun_save, camera, run_dir.name)
     (run_dir / f"spec{spec.suffix}").write_text(spec.read_text())
     frames: list = []
     frame_every = max(1, round(FRAME_PERIOD / goc.settings.dt))
@@ -141,6 +141,8 @@ def run(
                                      time_limit=time_limit, on_cycle=on_cycle)
             finally:
                 saved = viewer.close(ok=True) if viewer is not None else None
+    if viewer is not None and viewer.failed and not quiet:
+        console.print(f"[yellow]rerun logging stopped during the run:[/] {viewer.failed}")
     if saved is not None and not quiet and not as_json:
         console.print(f"rerun recording: {saved}")
     summary = result.summary() | ({"dry_run": True} if dry_run else {})

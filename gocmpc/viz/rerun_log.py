@@ -31,7 +31,9 @@ Frames: world z up, metres; the arms' URDF is placed at each agent's base pose.
 
 from __future__ import annotations
 
+import logging
 import os
+import sys
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -42,6 +44,8 @@ import numpy as np
 from gocmpc.errors import ExportError
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import rotation_matrix
+
+log = logging.getLogger(__name__)
 
 APP_ID = "gocmpc"
 EVENT_KINDS = ("complete", "reopen", "assign", "grasp", "release", "disabled",
@@ -119,10 +123,16 @@ class RerunLog:
             except Exception as e:  # noqa: BLE001 - rerun raises its own kinds for I/O
                 raise ExportError(f"cannot write '{save}': {e}") from None
         if spawn:
+            if not any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY")) and \
+                    sys.platform.startswith("linux"):
+                raise ExportError("the rerun viewer needs a display (DISPLAY is not set); "
+                                  "--rerun-save FILE.rrd writes a recording instead")
             try:
                 self.rec.spawn(default_blueprint=blueprint(goc, camera))
             except Exception as e:  # noqa: BLE001
-                raise ExportError(f"cannot start the rerun viewer: {e}",) from None
+                raise ExportError(f"cannot start the rerun viewer: {e}") from None
+        #: why logging stopped (a viewer closed mid-run), or None; a viewer never stops a run
+        self.failed: str | None = None
         self._urdf: dict[str, Any] = {}
         self._remaining: tuple[str, ...] | None = None
         self._cycle = 0
@@ -167,7 +177,17 @@ class RerunLog:
     # ------------------------------------------------------------------ per cycle
     def log_record(self, rec: Mapping[str, Any], image=None) -> None:
         """Log one cycle's record; ``image`` is an optional camera frame
-        ``(body ids (H, W), pixels (n, 2), labels)``."""
+        ``(body ids (H, W), pixels (n, 2), labels)``. If rerun fails (the viewer was closed,
+        the disk is full) logging stops and :attr:`failed` says why: the run goes on."""
+        if self.failed is not None:
+            return
+        try:
+            self._log_record(rec, image)
+        except Exception as e:  # noqa: BLE001 - rerun raises its own kinds
+            self.failed = f"{type(e).__name__}: {e}"
+            log.warning("rerun logging stopped: %s", self.failed)
+
+    def _log_record(self, rec: Mapping[str, Any], image) -> None:
         rr, out = self.rr, self.rec
         out.set_time("cycle", sequence=self._cycle)
         out.set_time("sim_time", duration=float(rec["t"]))
@@ -285,8 +305,11 @@ class RerunLog:
     # ------------------------------------------------------------------ end
     def close(self, ok: bool = True) -> Path | None:
         """Flush; move the recording into place (``ok``) or delete it. Returns its path."""
-        self.rec.flush()
-        self.rec.disconnect()
+        try:
+            self.rec.flush()
+            self.rec.disconnect()
+        except Exception as e:  # noqa: BLE001 - a viewer gone at the end loses nothing saved
+            self.failed = self.failed or f"{type(e).__name__}: {e}"
         if self._tmp is None:
             return None
         if ok:

@@ -167,3 +167,31 @@ def test_mcap_export_to_an_unwritable_place_leaves_nothing(kinematic_run, tmp_pa
     result = cli("export", kinematic_run[0], "--mcap", tmp_path / "missing" / "x.mcap")
     assert result.exit_code == 3 and "cannot write" in result.output
     assert not (tmp_path / "missing").exists()
+
+
+def test_rerun_without_a_display_fails_before_the_run(tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = cli("run", SPECS / "cloth_folding.yaml", "--world", "kinematic", "--out",
+                 tmp_path / "run", "--rerun")
+    assert result.exit_code == 3 and "needs a display" in result.output
+    assert "--rerun-save" in result.output and not (tmp_path / "run").exists()
+
+
+def test_a_failing_viewer_stops_logging_not_the_run(kinematic_run, tmp_path):
+    from gocmpc.viz.rerun_log import RerunLog
+    from gocmpc.viz.rundir import load_run
+
+    run = load_run(kinematic_run[0])
+    log = RerunLog(run.goc, save=tmp_path / "x.rrd")
+    log.log_record(run.records[0])
+
+    def closed(*args, **kwargs):
+        raise RuntimeError("gRPC connection severed")
+
+    log.rec.log = closed  # what rerun raises once a spawned viewer has been closed
+    log.log_record(run.records[1])
+    log.log_record(run.records[2])
+    assert log.failed == "RuntimeError: gRPC connection severed"
+    assert log.close() == tmp_path / "x.rrd"
+    assert read_rrd(tmp_path / "x.rrd")[1] == {0}
