@@ -19,7 +19,7 @@ from gocmpc.mpc.runner import joint_states as joints_of
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
 from .sweep_commands import Address, Executor, JsonOut, Workers, emit_records, execute
-from .tables import print_failures, results_table
+from .tables import print_collisions, print_failures, results_table
 from .viz_commands import Rerun, RerunSave, log_rerun, open_rerun
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
@@ -27,9 +27,11 @@ FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
 
 
 def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
-             robots: Path | None = None, dry_run: bool = False):
+             robots: Path | None = None, dry_run: bool = False, collisions: bool = True):
     if world != "ur5e" and (robots is not None or dry_run):
         raise CliError("--robots and --dry-run are for --backend ur5e", code=ExitCode.USAGE)
+    if not collisions and world != "pybullet":
+        raise CliError("--no-collisions is for --world pybullet", code=ExitCode.USAGE)
     if world == "ur5e":
         from .robot_run import ur5e_backend
 
@@ -41,7 +43,7 @@ def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
     if world == "pybullet":
         from gocmpc.backends.pybullet.backend import PyBulletBackend
 
-        return PyBulletBackend(gui=gui, camera=camera, seed=seed)
+        return PyBulletBackend(gui=gui, camera=camera, seed=seed, agent_collisions=collisions)
     raise CliError(f"unknown world '{world}'", hint="worlds: " + ", ".join(WORLDS),
                    code=ExitCode.USAGE)
 
@@ -60,6 +62,21 @@ def _seeds(text: str) -> list[int]:
 
 def _summary_table(results: list[EpisodeResult]) -> Table:
     return results_table([r.summary() for r in results])
+
+
+def _collision_lines(r: EpisodeResult) -> list[str]:
+    """Which bodies the run's deepest contact and closest approach were between."""
+    c = r.collisions
+    if c is None:
+        return []
+    out = []
+    if c.deepest is not None:
+        out.append(f"deepest unplanned contact: {c.deepest}, {c.max_penetration * 1e3:.1f} mm "
+                   f"({c.contacts} cycles with contact)")
+    if c.closest is not None:
+        out.append(f"closest approach between agents: {c.closest}, "
+                   f"{c.min_clearance * 1e3:.1f} mm")
+    return out
 
 
 @handle_errors
@@ -85,6 +102,9 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     rerun: Rerun = False,
     rerun_save: RerunSave = None,
+    no_collisions: Annotated[bool, typer.Option(
+        "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
+                                "and what they hold.")] = False,
     debug: Debug = False,
 ) -> None:
     """Run a task to completion and write a run directory (log.jsonl, summary.json)."""
@@ -92,7 +112,7 @@ def run(
     if planner not in (None, "goc", "sequence"):
         raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
                        code=ExitCode.USAGE)
-    backend = _backend(world, gui, camera, seed, robots, dry_run)
+    backend = _backend(world, gui, camera, seed, robots, dry_run, not no_collisions)
     if record_video is not None and not hasattr(backend, "render_frame"):
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",
                        code=ExitCode.USAGE)
@@ -153,6 +173,8 @@ def run(
         console.print_json(json.dumps(summary))
     elif not quiet:
         console.print(_summary_table([result]))
+        for line in _collision_lines(result):
+            console.print(line)
         console.print(f"run directory: {run_dir}")
     if dry_run and not result.success:  # nothing moved, so the task cannot progress
         if not quiet:
@@ -196,6 +218,9 @@ def bench(
     workers: Workers = None,
     json_out: JsonOut = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
+    no_collisions: Annotated[bool, typer.Option(
+        "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
+                                "and what they hold.")] = False,
     debug: Debug = False,
 ) -> None:
     """Benchmark specs over seeds and planners; prints the paper's columns."""
@@ -230,7 +255,10 @@ def bench(
             except (KeyError, ValueError, GocmpcError) as e:
                 raise CliError(f"'{s}' is neither a spec file nor a family: {e}") from None
             sources.append((family_label(s, params), s, None, dict(params)))
-    trials = [Trial(i, label, source, p, world, seed, text, fam, {}, time_limit)
+    if no_collisions and world != "pybullet":  # before any run, not at the first
+        raise CliError("--no-collisions is for --world pybullet", code=ExitCode.USAGE)
+    trials = [Trial(i, label, source, p, world, seed, text, fam, {}, time_limit,
+                    collisions=not no_collisions)
               for i, (label, source, text, fam, p, seed) in enumerate(
                   (*src, p, seed) for src in sources for p in planners
                   for seed in _seeds(seeds))]
@@ -239,6 +267,7 @@ def bench(
         return
     console.print(results_table(records))
     print_failures(records)
+    print_collisions(records)
 
 
 def register(app: typer.Typer) -> None:

@@ -143,6 +143,21 @@ def print_failures(records: Sequence[Record]) -> None:
                                f"{r['reason']}", style="yellow"), soft_wrap=False)
 
 
+def print_collisions(records: Sequence[Record]) -> None:
+    """One line per trial that touched something or came closest (worlds that measure it)."""
+    for r in records:
+        if r.get("contacts"):
+            console.print(Text(f"trial {r.get('trial', '-')} {r['spec']} seed {r['seed']}: "
+                               f"{r['contacts']} cycles with contact, deepest "
+                               f"{1e3 * (r.get('max_penetration_m') or 0.0):.1f} mm "
+                               f"({r.get('deepest_contact')})", style="yellow"))
+    clear = [r for r in records if r.get("min_clearance_m") is not None]
+    if clear:
+        c = min(clear, key=lambda r: r["min_clearance_m"])
+        console.print(f"closest approach between agents: {1e3 * c['min_clearance_m']:.1f} mm "
+                      f"({c.get('closest_bodies')}, {c['spec']} seed {c['seed']})")
+
+
 @contextlib.contextmanager
 def progress_bar(total: int, what: str, enabled: bool = True
                  ) -> Iterator[Callable[[str], None]]:

@@ -20,11 +20,20 @@ from gocmpc.errors import SweepError
 
 WORLDS = ("kinematic", "pybullet")
 PLANNERS = ("goc", "sequence")
-#: every record's keys, in order (the summary's, then the trial's own)
-FIELDS = ("trial", "spec", "variant", "planner", "world", "seed", "success", "reason",
-          "cycles", "cycle_mean_s", "cycle_max_s", "path_length_m", "completion_time_s",
-          "setup_s", "waypoints_mean_s", "timing_mean_s", "horizon_mean_s", "params",
-          "settings", "error", "wall_s")
+
+
+def _summary_keys() -> tuple[str, ...]:
+    """The keys of :meth:`EpisodeResult.summary`, in order (a failed trial has them too)."""
+    from gocmpc.mpc.runner import EpisodeResult
+
+    empty = EpisodeResult("", "", "", 0, False, "", 0, [],
+                          {k: [] for k in ("waypoints", "timing", "horizon")}, 0.0, 0.0)
+    return tuple(empty.summary())
+
+
+#: every record's keys, in order: the trial's name, the episode summary's, the trial's own
+FIELDS = ("trial", "spec", "variant", *(k for k in _summary_keys() if k != "spec"),
+          "params", "settings", "error", "wall_s")
 #: BLAS and OpenMP pools of one thread: reproducible numbers, and trials in parallel
 #: processes do not fight over the cores
 SINGLE_THREADED = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -52,6 +61,7 @@ class Trial:
     family: Mapping[str, int] = field(default_factory=dict)
     settings: Mapping[str, Any] = field(default_factory=dict)
     time_limit: float | None = None
+    collisions: bool = True  # PyBullet: agents collide with each other (False: debugging)
 
     @property
     def variant(self) -> str:
@@ -101,7 +111,7 @@ def override_settings(settings, overrides: Mapping[str, Any]):
         raise SweepError(f"setting '{where}': {first['msg']}") from None
 
 
-def make_backend(world: str, seed: int):
+def make_backend(world: str, seed: int, collisions: bool = True):
     """A fresh simulated world for one trial."""
     if world == "kinematic":
         from gocmpc.world.kinematic import KinematicWorld
@@ -110,7 +120,7 @@ def make_backend(world: str, seed: int):
     if world == "pybullet":
         from gocmpc.backends.pybullet.backend import PyBulletBackend
 
-        return PyBulletBackend(seed=seed)
+        return PyBulletBackend(seed=seed, agent_collisions=collisions)
     raise SweepError(f"unknown world '{world}' (worlds: {', '.join(WORLDS)})")
 
 
@@ -124,7 +134,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         goc = build_goc(trial)
-        result = run_episode(goc, make_backend(trial.world, trial.seed), seed=trial.seed,
+        result = run_episode(goc, make_backend(trial.world, trial.seed, trial.collisions), seed=trial.seed,
                              planner=trial.planner, time_limit=trial.time_limit)
         summary = result.summary()
         error = None

@@ -50,6 +50,7 @@ def bench_records() -> list[dict]:
     return json.loads(r.output)
 
 
+@pytest.mark.slow
 def test_bench_json_is_the_records_and_the_table_fits(bench_records):
     assert [r["planner"] for r in bench_records] == ["goc", "sequence"]
     assert all(list(r) == list(FIELDS) for r in bench_records)
@@ -61,6 +62,7 @@ def test_bench_json_is_the_records_and_the_table_fits(bench_records):
     assert "world: kinematic" in r.output and "cycle time (ms)" in r.output
 
 
+@pytest.mark.slow
 def test_worst_case_rows_fit(bench_records):
     # the widest values the benchmarks produce: long names, thousands of cycles, slow cycles
     wide = [dict(bench_records[0], spec="block_stacking_disturbed", cycles=1800,
@@ -74,6 +76,7 @@ def test_worst_case_rows_fit(bench_records):
         assert "1626" in text  # the slowest cycle, ms, whole
 
 
+@pytest.mark.slow
 def test_run_summary_fits(tmp_path):
     r = cli("run", SPECS / "cloth_folding.yaml", "--world", "kinematic", "--out",
             tmp_path / "run")
@@ -82,6 +85,7 @@ def test_run_summary_fits(tmp_path):
     assert "cloth_folding" in r.output
 
 
+@pytest.mark.slow
 def test_sweep_tables_fit_and_json(tmp_path):
     sweep = tmp_path / "s.yaml"
     sweep.write_text(f"name: t\nseeds: 0\nplanners: [goc, sequence]\n"
@@ -109,6 +113,7 @@ def test_validate_and_check_robots_fit():
     assert [x["name"] for x in rows] == ["left", "right"]
 
 
+@pytest.mark.slow
 def test_live_view_fits():
     goc = compile_spec(load_spec(SPECS / "pick_and_pour.yaml"))
     view = LiveView(goc, "kinematic")

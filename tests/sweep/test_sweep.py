@@ -106,6 +106,7 @@ def _check_failed(rec: dict) -> None:
     assert rec["reason"].startswith("trial failed:")
 
 
+@pytest.mark.slow
 def test_serial_and_ray_give_the_same_records_and_record_a_raising_trial():
     import ray  # noqa: F401
 
@@ -125,6 +126,7 @@ def test_serial_and_ray_give_the_same_records_and_record_a_raising_trial():
     json.dumps(serial)  # records are plain JSON
 
 
+@pytest.mark.slow
 def test_inline_executor_records_a_raising_trial():
     (rec,) = run_trials([_trials()[2]], "inline")
     _check_failed(rec)

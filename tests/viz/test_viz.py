@@ -14,6 +14,7 @@ from gocmpc_cli.main import app
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 runner = CliRunner()
+pytestmark = pytest.mark.slow  # closed-loop runs
 
 
 def cli(*args):
