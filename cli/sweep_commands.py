@@ -18,7 +18,7 @@ from gocmpc.sweep.grid import load_sweep
 from gocmpc.sweep.trial import Trial
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, write_output
-from .tables import aggregate_table, print_failures, progress_bar, results_table
+from .tables import aggregate_table, print_collisions, print_failures, progress_bar, results_table
 
 Executor = Annotated[str, typer.Option(
     help="serial (this process, the default) or ray (one worker process per trial).")]
@@ -89,6 +89,7 @@ def sweep(
         console.print(results_table(records, f"{name}: trials"))
     console.print(aggregate_table(records, f"{name}: {len(records)} trials"))
     print_failures(records)
+    print_collisions(records)
 
 
 def register(app: typer.Typer) -> None:

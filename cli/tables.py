@@ -68,7 +68,7 @@ def results_table(records: Sequence[Record], title: str = "gocmpc results") -> T
     """One row per trial (``EpisodeResult.summary()`` or sweep records)."""
     fixed = _constant(records, ("world", "planner", "variant")) if len(records) > 1 else \
         _constant(records, ("world",))
-    variants = "variant" not in fixed and any("variant" in r for r in records)
+    variants = "variant" not in fixed and any(r.get("variant", "-") != "-" for r in records)
     t = _table(title, _caption(fixed, UNITS))
     t.add_column("spec" + (" (settings)" if variants else ""), overflow="fold")
     if "planner" not in fixed:
@@ -112,7 +112,7 @@ def aggregate_table(records: Sequence[Record], title: str) -> Table:
     for r in records:
         groups.setdefault((r["spec"], r.get("variant", "-"), r["planner"]), []).append(r)
     fixed = _constant(records, ("world", "planner", "variant"))
-    variants = "variant" not in fixed
+    variants = "variant" not in fixed and any(r.get("variant", "-") != "-" for r in records)
     t = _table(title, _caption(fixed, UNITS + "; mean ± std over seeds"))
     t.add_column("spec" + (" (settings)" if variants else ""), overflow="fold")
     if "planner" not in fixed:

@@ -28,6 +28,7 @@ from typing import Any
 
 from gocmpc.errors import SweepError
 from gocmpc.sweep.trial import SINGLE_THREADED, Trial, failed_record, run_trial
+from gocmpc.sweep.worker import MARKER
 
 EXECUTORS = ("serial", "ray", "inline")
 #: the environment of every trial's process (see the module docstring)
@@ -65,10 +66,11 @@ def _run_child(trial: Trial) -> Record:
                               check=False)
     except OSError as e:
         return failed_record(trial, f"cannot start a worker process: {e}")
-    lines = done.stdout.decode(errors="replace").strip().splitlines()
+    lines = [line for line in done.stdout.decode(errors="replace").splitlines()
+             if line.startswith(MARKER)]
     if done.returncode == 0 and lines:
         try:
-            return json.loads(lines[-1])
+            return json.loads(lines[-1][len(MARKER):])
         except json.JSONDecodeError:
             pass
     tail = done.stderr.decode(errors="replace").strip().splitlines()
