@@ -155,7 +155,7 @@ def _path(t: float, points, orientation=_IDENTITY) -> dict:
         for p in points]}
 
 
-def _cycle(out: _Out, rec: Mapping[str, Any], goc) -> None:
+def _cycle(out: _Out, rec: Mapping[str, Any]) -> None:
     t = float(rec["t"])
     angles = rec.get("angles", {})
     transforms = []
@@ -226,7 +226,7 @@ def export_mcap(run, target: Path, on_record: Callable[[], None] | None = None
                                             "rotation": _quat(rotation_matrix(base[3:6]))}})
             out.write("/tf_static", "tf2_msgs/TFMessage", {"transforms": bases}, t0)
             for rec in run.records:
-                _cycle(out, rec, run.goc)
+                _cycle(out, rec)
                 if on_record is not None:
                     on_record()
             writer.finish()

@@ -196,3 +196,30 @@ def test_a_failing_viewer_stops_logging_not_the_run(kinematic_run, tmp_path):
     assert log.failed == "RuntimeError: gRPC connection severed"
     assert log.close() == tmp_path / "x.rrd"
     assert read_rrd(tmp_path / "x.rrd")[1] == {0}
+
+
+def test_pybullet_run_records_the_urdf_arms_headless(tmp_path):
+    """PyBullet, no display: the arms are the URDF posed by the measured joint states, and
+    the MCAP export carries them as joint states."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    run_dir, rrd = tmp_path / "run", tmp_path / "pb.rrd"
+    result = cli("run", SPECS / "cloth_folding.yaml", "--world", "pybullet", "--out", run_dir,
+                 "--rerun-save", rrd, "--quiet")
+    assert result.exit_code == 0, result.output
+    recs = records(run_dir)
+    assert set(recs[0]["joints"]) == {"left", "right"} and len(recs[0]["joints"]["left"]) == 6
+    entities, cycles, rows = read_rrd(rrd)
+    assert cycles == set(range(len(recs)))
+    for arm in ("left", "right"):
+        assert f"/world/arms/{arm}/ur5e" in entities  # the URDF's geometry
+        assert rows[f"/world/arms/{arm}/joints/shoulder_pan"] == len(recs)
+    target = tmp_path / "pb.mcap"
+    assert cli("export", run_dir, "--mcap", target, "--quiet").exit_code == 0
+    with target.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        states = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/joint_states"])]
+    assert len(states) == len(recs)
+    assert states[0].name[:2] == ["left/shoulder_pan", "left/shoulder_lift"]
+    assert list(states[0].position[:6]) == pytest.approx(recs[0]["joints"]["left"], abs=1e-9)
