@@ -51,7 +51,7 @@ def read_rrd(path: Path) -> tuple[set[str], set[int], dict[str, int]]:
     return entities, cycles, rows
 
 
-EXPECTED = {"/world/agents/left", "/world/agents/right/tcp", "/world/keypoints",
+EXPECTED = {"/world/arms/left/ur5e", "/world/arms/right/joints/wrist_3", "/world/agents/left", "/world/agents/right/tcp", "/world/keypoints",
             "/world/objects/red", "/world/objects/blue", "/world/objects/green",
             "/world/plan/left/waypoints", "/world/plan/left/spline", "/world/plan/right/horizon",
             "/goc", "/events", "/timing/total", "/timing/waypoints", "/timing/timing",
