@@ -56,6 +56,7 @@ UR5E_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "
 FINGER_OPEN = 0.045  # m, the URDF's finger travel; shown open unless the gripper is closed
 NODE_COLORS = {"done": (60, 170, 80), "active": (240, 190, 40), "pending": (150, 150, 150)}
 TCP_RADIUS = 0.02  # m
+GRAPH_COLUMN, GRAPH_ROW = 220.0, 50.0  # graph-view units between plan steps / stages
 WORLD_FRAME = "tf#/world"  # rerun's implicit frame of the entity "world"
 
 
@@ -148,11 +149,24 @@ class RerunLog:
                                                           colors=[(90, 90, 100)]),
                     static=True)
         nodes = self.goc.nodes
-        rec.log("goc", rr.GraphNodes(nodes, labels=nodes), static=True)
+        self._positions = self._layout()
+        rec.log("goc", rr.GraphNodes(nodes, labels=nodes, positions=self._positions),
+                static=True)
         rec.log("goc", rr.GraphEdges(list(self.goc.graph.edges), graph_type="directed"),
                 static=True)
         for part in TIMING_PARTS:
             rec.log(f"timing/{part}", rr.SeriesLines(names=part), static=True)
+
+    def _layout(self) -> list[tuple[float, float]]:
+        """Graph-view positions of :meth:`Goc.nodes`: one column per plan step (in plan
+        order), its stages top to bottom; a fixed layout reads better than the viewer's
+        force-directed one and stays put while node colours change."""
+        steps: dict[str, list[str]] = {}
+        for n in self.goc.graph.nodes:  # insertion order: the plan's
+            steps.setdefault(self.goc.node(n).step, []).append(n)
+        where = {n: (GRAPH_COLUMN * i, GRAPH_ROW * j)
+                 for i, members in enumerate(steps.values()) for j, n in enumerate(members)}
+        return [where[n] for n in self.goc.nodes]
 
     def _arm(self, agent: str):
         """The agent's URDF tree, logged once at its base pose (first time it has joints)."""
@@ -300,7 +314,7 @@ class RerunLog:
                 state = "pending"
             colors.append(NODE_COLORS[state])
         self.rec.log("goc", self.rr.GraphNodes(self.goc.nodes, labels=self.goc.nodes,
-                                               colors=colors))
+                                               positions=self._positions, colors=colors))
 
     # ------------------------------------------------------------------ end
     def close(self, ok: bool = True) -> Path | None:
