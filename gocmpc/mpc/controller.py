@@ -882,7 +882,6 @@ class Controller:
                                   "close" if self.gripper[a] else "open")
         return out
 
-
     def _plan(self, wp: WaypointResult | None, timing) -> Plan:
         """The cycle's waypoints (remaining nodes only) and sampled splines, xyz only."""
         waypoints: dict[str, list[tuple[str, np.ndarray]]] = {}
