@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from gocmpc.errors import ExportError
+from gocmpc.geometry.bodies import FINGER_OPEN  # m: fingers are shown open unless closed
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import rotation_matrix
 
@@ -53,7 +54,6 @@ EVENT_KINDS = ("complete", "reopen", "assign", "grasp", "release", "disabled",
 TIMING_PARTS = ("total", "waypoints", "timing", "horizon")
 #: UR5e joint names in gocmpc/data/ur5e/ur5e.urdf, in the order AgentState.joints uses
 UR5E_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
-FINGER_OPEN = 0.045  # m, the URDF's finger travel; shown open unless the gripper is closed
 NODE_COLORS = {"done": (60, 170, 80), "active": (240, 190, 40), "pending": (150, 150, 150)}
 TCP_RADIUS = 0.02  # m
 GRAPH_COLUMN, GRAPH_ROW = 220.0, 50.0  # graph-view units between plan steps / stages
