@@ -15,8 +15,12 @@ from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
+from gocmpc.mpc.runner import joint_states as joints_of
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
+from .sweep_commands import Address, Executor, JsonOut, Workers, emit_records, execute
+from .tables import print_collisions, print_failures, results_table
+from .viz_commands import Rerun, RerunSave, log_rerun, open_rerun
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
 FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
@@ -57,26 +61,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def _summary_table(results: list[EpisodeResult]) -> Table:
-    t = Table(title="gocmpc results")
-    for col in ("spec", "planner", "world", "seed", "success", "cycles", "mean cycle (ms)",
-                "max cycle (ms)", "path (m)", "completion (s)", "contact cycles",
-                "max penetration (mm)", "min clearance (mm)"):
-        t.add_column(col)
-    for r in results:
-        t.add_row(r.task, r.planner, r.world, str(r.seed), "yes" if r.success else "no",
-                  str(r.cycles), f"{r.cycle_mean * 1e3:.1f}", f"{r.cycle_max * 1e3:.1f}",
-                  f"{r.path_length:.2f}", f"{r.completion_time:.1f}", *_collision_cells(r))
-    return t
-
-
-def _collision_cells(r: EpisodeResult) -> tuple[str, str, str]:
-    """contacts (cycles), deepest unplanned contact and smallest arm clearance, mm; '-' for
-    a world that does not measure them."""
-    c = r.collisions
-    if c is None:
-        return "-", "-", "-"
-    clear = f"{c.min_clearance * 1e3:.1f}" if c.min_clearance is not None else "-"
-    return str(c.contacts), f"{c.max_penetration * 1e3:.1f}", clear
+    return results_table([r.summary() for r in results])
 
 
 def _collision_lines(r: EpisodeResult) -> list[str]:
@@ -115,6 +100,8 @@ def run(
                          "a relative path goes into the run directory.")] = None,
     quiet: Annotated[bool, typer.Option(help="Only the exit code.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    rerun: Rerun = False,
+    rerun_save: RerunSave = None,
     no_collisions: Annotated[bool, typer.Option(
         "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
                                 "and what they hold.")] = False,
@@ -130,6 +117,7 @@ def run(
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",
                        code=ExitCode.USAGE)
     run_dir = out or Path("runs") / f"{goc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    viewer = open_rerun(goc, rerun, rerun_save, camera, run_dir.name)  # fails before any file
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / f"spec{spec.suffix}").write_text(spec.read_text())
     frames: list = []
@@ -147,8 +135,10 @@ def run(
 
         def on_cycle(obs, result) -> None:
             cycles[0] += 1
-            log.write(json.dumps(record(obs, result)) + "\n")
+            rec = record(obs, result, joints_of(backend, obs))
+            log.write(json.dumps(rec) + "\n")
             log.flush()  # a crash loses nothing
+            log_rerun(viewer, backend, obs, rec)
             if record_video is not None and cycles[0] % frame_every == 1 % frame_every:
                 frames.append(backend.render_frame())
             if live is not None:
@@ -166,8 +156,15 @@ def run(
             guard = robot_session(backend, run_dir, {"spec": goc.name, "world": world,
                                                      "seed": seed, "dry_run": dry_run}, cycles)
         with guard:
-            result = run_episode(goc, backend, seed=seed, planner=planner,
-                                 time_limit=time_limit, on_cycle=on_cycle)
+            try:
+                result = run_episode(goc, backend, seed=seed, planner=planner,
+                                     time_limit=time_limit, on_cycle=on_cycle)
+            finally:
+                saved = viewer.close(ok=True) if viewer is not None else None
+    if viewer is not None and viewer.failed and not quiet:
+        console.print(f"[yellow]rerun logging stopped during the run:[/] {viewer.failed}")
+    if saved is not None and not quiet and not as_json:
+        console.print(f"rerun recording: {saved}")
     summary = result.summary() | ({"dry_run": True} if dry_run else {})
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     _run_outputs(run_dir, frames, record_video, frame_every * goc.settings.dt,
@@ -216,15 +213,27 @@ def bench(
     seeds: Annotated[str, typer.Option(help="e.g. 0-9.")] = "0-9",
     set_: Annotated[list[str], typer.Option("--set", help="family parameter k=v.")] = None,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write trial records.")]
-    = None,
+    executor: Executor = "serial",
+    address: Address = None,
+    workers: Workers = None,
+    json_out: JsonOut = None,
+    quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
     no_collisions: Annotated[bool, typer.Option(
         "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
                                 "and what they hold.")] = False,
     debug: Debug = False,
 ) -> None:
     """Benchmark specs over seeds and planners; prints the paper's columns."""
+    from gocmpc.sweep.trial import Trial, family_label
+
     planners = planner or ["goc"]
+    for p in planners:
+        if p not in ("goc", "sequence"):
+            raise CliError(f"unknown planner '{p}'", hint="goc or sequence",
+                           code=ExitCode.USAGE)
+    if world not in ("kinematic", "pybullet"):
+        raise CliError(f"unknown world '{world}'", hint="kinematic or pybullet",
+                       code=ExitCode.USAGE)
     params = {}
     for item in set_ or []:
         k, sep, v = item.partition("=")
@@ -232,34 +241,33 @@ def bench(
             raise CliError(f"bad --set '{item}'", hint="e.g. --set blocks=11",
                            code=ExitCode.USAGE)
         params[k.strip()] = int(v)
-    gocs = []
+    sources = []  # (label, source, text, family params)
     for s in specs:
         path = Path(s)
         if path.exists():
-            gocs.append(load_goc(path)[1])
+            goc = load_goc(path)[1]
+            sources.append((goc.name, str(path), path.read_text(), {}))
         else:
             from gocmpc.spec.families import family_spec
 
             try:
-                gocs.append(compile_spec(family_spec(s, params)))
+                compile_spec(family_spec(s, params))
             except (KeyError, ValueError, GocmpcError) as e:
                 raise CliError(f"'{s}' is neither a spec file nor a family: {e}") from None
+            sources.append((family_label(s, params), s, None, dict(params)))
     if no_collisions and world != "pybullet":  # before any run, not at the first
         raise CliError("--no-collisions is for --world pybullet", code=ExitCode.USAGE)
-    results = []
-    for goc in gocs:
-        for p in planners:
-            for seed in _seeds(seeds):
-                r = run_episode(goc, _backend(world, seed=seed, collisions=not no_collisions),
-                                seed=seed, planner=p, time_limit=time_limit)
-                results.append(r)
-                console.print(f"{goc.name} {p} seed {seed}: "
-                              f"{'ok' if r.success else 'FAIL'} mean "
-                              f"{r.cycle_mean * 1e3:.1f} ms max {r.cycle_max * 1e3:.1f} ms"
-                              + "".join(f"; {line}" for line in _collision_lines(r)))
-    console.print(_summary_table(results))
-    if json_out is not None:
-        write_output(json_out, json.dumps([r.summary() for r in results], indent=2) + "\n")
+    trials = [Trial(i, label, source, p, world, seed, text, fam, {}, time_limit,
+                    collisions=not no_collisions)
+              for i, (label, source, text, fam, p, seed) in enumerate(
+                  (*src, p, seed) for src in sources for p in planners
+                  for seed in _seeds(seeds))]
+    records = execute(trials, executor, address, workers, not quiet)
+    if emit_records(records, json_out):
+        return
+    console.print(results_table(records))
+    print_failures(records)
+    print_collisions(records)
 
 
 def register(app: typer.Typer) -> None:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from gocmpc.errors import GocmpcError
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
 from gocmpc.mpc.interface import CollisionSummary, DisturbanceAction, Observation
@@ -66,8 +67,36 @@ class EpisodeResult:
         }
 
 
-def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
-    """One cycle as plain JSON-able data (for logs)."""
+def joint_states(backend, obs: Observation) -> dict[str, np.ndarray]:
+    """Measured joint positions (6,) rad of every articulated agent: the observation's, or
+    for a world that does not put them there, its ``joint_positions(agent)`` (PyBullet);
+    agents without joints (points) are left out."""
+    out = {a: st.joints for a, st in obs.agents.items() if st.joints is not None}
+    lookup = getattr(backend, "joint_positions", None)
+    if lookup is not None:
+        for a in obs.agents:
+            if a not in out:
+                try:
+                    out[a] = np.asarray(lookup(a), float)
+                except GocmpcError:
+                    pass  # a point agent: no joints
+    return out
+
+
+def record(obs: Observation, result: CycleResult,
+           joints: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """One cycle as plain JSON-able data (for logs, replay and export).
+
+    Readers may rely on every key below; newer keys are only ever added. Positions are world
+    frame (m), angles rpy (rad) relative to the neutral tool orientation, times s:
+    ``measured``/``angles``/``gripper``/``joints`` per agent (``joints`` only for agents
+    whose joint positions are known), ``keypoints`` as observed (``object.keypoint`` -> (3,)),
+    ``commanded`` the first horizon target, ``plan`` the whole short-horizon plan (H, 3),
+    ``spline`` the timed spline sampled from now (K, 3), ``waypoints`` the agent's remaining
+    nodes in visiting order as ``[node, [x, y, z]]``. ``joints`` (agent -> (6,) rad) replaces
+    the observation's (see :func:`joint_states`).
+    """
+    plan = result.plan
     return {
         "t": obs.time,
         "times": result.times,
@@ -80,8 +109,26 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
         "measured": {a: st.position.tolist() for a, st in obs.agents.items()},
         "commanded": {a: c.positions[0].tolist() for a, c in result.commands.items()},
         "keypoint_time": obs.extraction_time,
+        "angles": {a: _r(st.angles) for a, st in obs.agents.items()},
+        "gripper": {a: bool(st.gripper_closed) for a, st in obs.agents.items()},
+        "joints": {a: _r(q) for a, q in (joints if joints is not None else {
+            a: st.joints for a, st in obs.agents.items() if st.joints is not None}).items()},
+        "keypoints": {k: _r(v) for k, v in obs.keypoints.items()},
+        "plan": {a: _r(c.positions) for a, c in result.commands.items()},
+        "spline": {a: _r(x) for a, x in plan.splines.items()} if plan else {},
+        "waypoints": {a: [[n, _r(x)] for n, x in seq] for a, seq in plan.waypoints.items()}
+        if plan else {},
+        "iterations": dict(result.iterations),
         "collisions": obs.collisions.to_json() if obs.collisions is not None else None,
     }
+
+
+def _r(x) -> list:
+    """An array as nested lists rounded to 1 µm / 1 µrad: the log stays small and exact
+    enough to replay; NaN (an unseen keypoint) becomes null so the line stays valid JSON."""
+    a = np.round(np.asarray(x, dtype=float), 6)
+    return np.where(np.isfinite(a), a, None).tolist() if not np.all(np.isfinite(a)) \
+        else a.tolist()
 
 
 #: the collision fields of a run in a world that does not measure them: all None
