@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from gocmpc.errors import BackendError
+from gocmpc.mpc.stop import INTERRUPTED
 
 from .common import CliError, ExitCode, write_output
 
@@ -116,13 +117,20 @@ def _write_stopped(run_dir: Path, base: dict[str, Any], reason: str, cycles: int
 
 @contextmanager
 def robot_session(backend: Any, run_dir: Path, base: dict[str, Any],
-                  cycles: list[int]) -> Iterator[None]:
+                  cycles: list[int], stop: Any = None) -> Iterator[None]:
     """Guard one episode on real (or fake) arms; see the module docstring.
 
     ``base`` is the start of the summary (spec, world, seed); ``cycles`` a one-item list the
-    caller keeps counting logged cycles in, for the summary of an interrupted run.
+    caller keeps counting logged cycles in, for the summary of an interrupted run; ``stop``
+    (a :class:`gocmpc.mpc.stop.StopRequest`) is told of a Ctrl-C by the watcher thread too,
+    so the loop ends even when the interrupt itself is swallowed.
     """
-    watcher = _InterruptWatcher(backend.emergency_stop_all)
+    def halt() -> None:
+        if stop is not None:
+            stop.request(INTERRUPTED)
+        backend.emergency_stop_all()
+
+    watcher = _InterruptWatcher(halt)
     try:
         with watcher:
             yield

@@ -15,6 +15,7 @@ from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
+from gocmpc.mpc.stop import StopRequest, stop_on_sigint
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
 
@@ -56,14 +57,39 @@ def _seeds(text: str) -> list[int]:
 
 def _summary_table(results: list[EpisodeResult]) -> Table:
     t = Table(title="gocmpc results")
-    for col in ("spec", "planner", "world", "seed", "success", "cycles", "mean cycle (ms)",
-                "max cycle (ms)", "path (m)", "completion (s)"):
+    for col in ("spec", "planner", "world", "clock", "seed", "success", "cycles",
+                "mean cycle (ms)", "max cycle (ms)", "latency p99/max (ms)", "plan expired",
+                "path (m)", "completion (s)"):
         t.add_column(col)
     for r in results:
-        t.add_row(r.task, r.planner, r.world, str(r.seed), "yes" if r.success else "no",
+        t.add_row(r.task, r.planner, r.world, r.clock, str(r.seed), "yes" if r.success else "no",
                   str(r.cycles), f"{r.cycle_mean * 1e3:.1f}", f"{r.cycle_max * 1e3:.1f}",
-                  f"{r.path_length:.2f}", f"{r.completion_time:.1f}")
+                  f"{r.latency(99) * 1e3:.1f} / {max(r.latencies, default=0.0) * 1e3:.1f}",
+                  str(r.plan_expired), f"{r.path_length:.2f}", f"{r.completion_time:.1f}")
     return t
+
+
+def _clock(clock: str, realtime: bool, planners: str | None) -> tuple[str, str]:
+    """The runner's clock and planner mode from the CLI options (usage errors named)."""
+    if clock not in ("honest", "frozen"):
+        raise CliError(f"unknown clock '{clock}'", hint="honest or frozen",
+                       code=ExitCode.USAGE)
+    if realtime and clock == "frozen":
+        raise CliError("--realtime runs the world in wall-clock time; it cannot be frozen",
+                       code=ExitCode.USAGE)
+    chosen = "realtime" if realtime else clock
+    mode = planners or ("sync" if chosen == "frozen" else "process")
+    if mode not in ("sync", "thread", "process"):
+        raise CliError(f"unknown planner mode '{mode}'", hint="sync, thread or process",
+                       code=ExitCode.USAGE)
+    return chosen, mode
+
+
+CLOCK_HELP = ("honest: the world runs on while the controller computes (default); frozen: "
+              "the world waits for every cycle (the old tables, debugging).")
+REALTIME_HELP = "Run the world in wall-clock time (what the UR5e backend always does)."
+PLANNERS_HELP = ("sync: planners inside each cycle, deterministic (default with --clock "
+                 "frozen); process (default otherwise) or thread: beside the tracker.")
 
 
 @handle_errors
@@ -79,6 +105,9 @@ def run(
         help="ur5e: connect, read, plan and log the commands; move nothing.")] = False,
     seed: Annotated[int, typer.Option(help="Scene seed.")] = 0,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
+    clock: Annotated[str, typer.Option(help=CLOCK_HELP)] = "honest",
+    realtime: Annotated[bool, typer.Option(help=REALTIME_HELP)] = False,
+    planners: Annotated[str | None, typer.Option(help=PLANNERS_HELP)] = None,
     out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
     gui: Annotated[bool, typer.Option(help="Show the PyBullet window.")] = False,
     camera: Annotated[bool, typer.Option(help="Keypoints from the simulated camera.")] = False,
@@ -94,6 +123,7 @@ def run(
     if planner not in (None, "goc", "sequence"):
         raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
                        code=ExitCode.USAGE)
+    clock, planners = _clock(clock, realtime or world == "ur5e", planners)
     backend = _backend(world, gui, camera, seed, robots, dry_run)
     if record_video is not None and not hasattr(backend, "render_frame"):
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",
@@ -128,17 +158,26 @@ def run(
                         console.print(f"[dim]{obs.time:7.2f}s[/] {e.kind:<14} "
                                       f"{e.node or ''} {e.agent or ''} {e.detail}")
 
+        stop = StopRequest()
         guard = contextlib.nullcontext()
         if world == "ur5e":
             from .robot_run import robot_session
 
             guard = robot_session(backend, run_dir, {"spec": goc.name, "world": world,
-                                                     "seed": seed, "dry_run": dry_run}, cycles)
-        with guard:
+                                                     "seed": seed, "dry_run": dry_run}, cycles,
+                                  stop)
+        with guard, stop_on_sigint(stop):
             result = run_episode(goc, backend, seed=seed, planner=planner,
-                                 time_limit=time_limit, on_cycle=on_cycle)
-    summary = result.summary() | ({"dry_run": True} if dry_run else {})
+                                 time_limit=time_limit, on_cycle=on_cycle, clock=clock,
+                                 planners=planners, stop=stop)
+    # a stop can land between a cycle's bookkeeping and its log line: the log is the count
+    summary = result.summary() | ({"dry_run": True} if dry_run else {}) | \
+        ({"cycles": cycles[0]} if result.stopped else {})
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if result.stopped:
+        what = "every arm was stopped" if world == "ur5e" else "the run was stopped"
+        raise CliError(f"{result.reason}: {what}", hint=f"run log: {run_dir / 'log.jsonl'}",
+                       code=ExitCode.FAILURE)
     _run_outputs(run_dir, frames, record_video, frame_every * goc.settings.dt,
                  quiet or as_json)
     if as_json:
@@ -183,11 +222,15 @@ def bench(
     seeds: Annotated[str, typer.Option(help="e.g. 0-9.")] = "0-9",
     set_: Annotated[list[str], typer.Option("--set", help="family parameter k=v.")] = None,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
+    clock: Annotated[str, typer.Option(help=CLOCK_HELP)] = "honest",
+    realtime: Annotated[bool, typer.Option(help=REALTIME_HELP)] = False,
+    planners: Annotated[str | None, typer.Option(help=PLANNERS_HELP)] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write trial records.")]
     = None,
     debug: Debug = False,
 ) -> None:
     """Benchmark specs over seeds and planners; prints the paper's columns."""
+    clock, mode = _clock(clock, realtime, planners)
     planners = planner or ["goc"]
     params = {}
     for item in set_ or []:
@@ -209,18 +252,25 @@ def bench(
             except (KeyError, ValueError, GocmpcError) as e:
                 raise CliError(f"'{s}' is neither a spec file nor a family: {e}") from None
     results = []
-    for goc in gocs:
-        for p in planners:
-            for seed in _seeds(seeds):
-                r = run_episode(goc, _backend(world, seed=seed), seed=seed, planner=p,
-                                time_limit=time_limit)
-                results.append(r)
-                console.print(f"{goc.name} {p} seed {seed}: "
-                              f"{'ok' if r.success else 'FAIL'} mean "
-                              f"{r.cycle_mean * 1e3:.1f} ms max {r.cycle_max * 1e3:.1f} ms")
+    stop = StopRequest()
+    trials = [(goc, p, seed) for goc in gocs for p in planners for seed in _seeds(seeds)]
+    with stop_on_sigint(stop):
+        for goc, p, seed in trials:
+            r = run_episode(goc, _backend(world, seed=seed), seed=seed, planner=p,
+                            time_limit=time_limit, clock=clock, planners=mode, stop=stop)
+            if r.stopped:
+                break
+            results.append(r)
+            console.print(f"{goc.name} {p} seed {seed}: "
+                          f"{'ok' if r.success else 'FAIL'} mean "
+                          f"{r.cycle_mean * 1e3:.1f} ms max {r.cycle_max * 1e3:.1f} ms, "
+                          f"latency p99 {r.latency(99) * 1e3:.1f} ms")
     console.print(_summary_table(results))
     if json_out is not None:
         write_output(json_out, json.dumps([r.summary() for r in results], indent=2) + "\n")
+    if stop.requested:
+        raise CliError(f"{stop.reason}: bench stopped after {len(results)} trials",
+                       code=ExitCode.FAILURE)
 
 
 def register(app: typer.Typer) -> None:

@@ -23,6 +23,18 @@ Before the loop, :meth:`Controller.prepare` does the one-off work (placing the n
 reach to rank assignments, building and cold-solving the candidates' NLPs), so that cycles
 warm-solve problems that already exist; a new NLP is built mid-run only for a challenger
 assignment whose bound is clearly better than the incumbent's, at most one per cycle.
+
+**Tracker and planners.** Steps 1, 4 and 5 are cheap and answer every observation (the
+*tracker*); steps 2 and 3 are the slow *planners*. By default (``external=False``, the
+deterministic mode) :meth:`Controller.step` runs them all in order, as above. With
+``external=True`` the planners run elsewhere (:mod:`gocmpc.mpc.workers`: a thread or a worker
+process holding its own Controller): the tracker hands out a :class:`PlanRequest` (a snapshot
+of the observation and of what it knows: remaining nodes, assignment, locks), a planner turns
+it into a :class:`Plan` (waypoints, splines timed from the request's observation, the
+assignment it chose), and :meth:`Controller.adopt` installs the newest compatible plan in one
+assignment. The tracker then follows that plan's splines from where they are *now* (shifted by
+the plan's age), checks progression and backtracking on every observation and solves only the
+horizon QP.
 """
 
 from __future__ import annotations
@@ -30,6 +42,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -42,8 +55,15 @@ from gocmpc.mpc.assignment import AssignmentProblem, candidates, score
 from gocmpc.mpc.interface import AgentCommand, Observation
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
+from gocmpc.solvers.spline import CubicHermiteSpline
 from gocmpc.solvers.status import SolveStatus
-from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingSettings, TimingSolver
+from gocmpc.solvers.timing import (
+    AgentPath,
+    TimingConstraint,
+    TimingResult,
+    TimingSettings,
+    TimingSolver,
+)
 from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
 
 log = logging.getLogger(__name__)
@@ -69,8 +89,60 @@ class Event:
 
 
 @dataclass(frozen=True)
+class PlanRequest:
+    """What a planner needs to plan: the observation and the tracker's discrete state.
+
+    ``seq`` numbers the requests of one run; ``changed`` says the state changed since the last
+    request (a planner then weighs challenger assignments again). Plain data: it crosses a
+    process boundary."""
+
+    seq: int
+    obs: Observation
+    remaining: frozenset[str]
+    assignment: dict[str, str]
+    locked: frozenset[str]
+    disabled: frozenset[str]
+    keypoints: dict[str, np.ndarray]
+    angle_rates: dict[str, np.ndarray]
+    changed: bool
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planner's answer to a :class:`PlanRequest`.
+
+    ``time`` (s) is the request's observation time: the splines of ``timing`` start there.
+    ``remaining``/``disabled`` are the request's, so the tracker can tell a plan made for an
+    older state. ``times`` are wall seconds and ``cpu`` CPU seconds of the planner's thread per
+    planner (``waypoints`` includes the assignment search and challenger builds, ``timing`` the
+    spline timing); ``finished`` is ``time.monotonic()`` when it was done (the worker fills it).
+    """
+
+    seq: int
+    time: float
+    remaining: frozenset[str]
+    disabled: frozenset[str]
+    waypoints: WaypointResult | None
+    timing: TimingResult | None
+    knot_of: dict[str, dict[int, int]]
+    assignment: dict[str, str]
+    events: tuple[Event, ...]
+    times: dict[str, float]
+    cpu: dict[str, float]
+    iterations: dict[str, int]
+    finished: float = 0.0
+
+
+@dataclass(frozen=True)
 class CycleResult:
-    """The outcome of one cycle: commands to send and what happened."""
+    """The outcome of one cycle: commands to send and what happened.
+
+    With external planners, ``plan`` is the seq of the plan followed (None: none yet),
+    ``plan_age`` (s) how old it was, ``adopted`` the planner times (wall and CPU, s) of a plan
+    taken this cycle, and ``waiting`` the agents standing still because their part of the plan
+    ended and the plan for what they do next has not arrived. ``latency`` (wall s, observation
+    to command) and ``expired`` (agent -> seconds it held at the end of its last command) are
+    filled in by the runner."""
 
     commands: dict[str, AgentCommand]
     events: list[Event]
@@ -82,6 +154,12 @@ class CycleResult:
     horizon_status: SolveStatus | None
     iterations: dict[str, int] = field(default_factory=dict)
     done: bool = False
+    plan: int | None = None
+    plan_age: float | None = None
+    adopted: dict[str, float] = field(default_factory=dict)
+    waiting: tuple[str, ...] = ()
+    latency: float | None = None
+    expired: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -102,10 +180,24 @@ def linearise(goc: Goc) -> Goc:
 
 
 class Controller:
-    """GoC-MPC (``planner="goc"``) or the sequence baseline (``planner="sequence"``)."""
+    """GoC-MPC (``planner="goc"``) or the sequence baseline (``planner="sequence"``).
 
-    def __init__(self, goc: Goc, planner: str | None = None):
+    ``external=True``: :meth:`step` only tracks; plans come from :meth:`adopt` (see the module
+    docstring). ``plan_hook`` is called at the start of every planning pass (tests make a
+    planner slow with it)."""
+
+    def __init__(self, goc: Goc, planner: str | None = None, external: bool = False,
+                 plan_hook: Callable[[], None] | None = None):
         self.planner = planner or goc.settings.planner
+        self.external = external
+        self.plan_hook = plan_hook
+        #: anything with a ``requested`` flag (a :class:`gocmpc.mpc.stop.StopRequest`): once set,
+        #: the waypoint search tries no further candidates, so a stop is not held up by a
+        #: string of IPOPT solves
+        self.stop = None
+        self._plan: Plan | None = None
+        self._adopted: dict[str, float] = {}
+        self._requests = 0
         self.goc = linearise(goc) if self.planner == "sequence" else goc
         self.settings = goc.settings
         s = self.settings
@@ -167,21 +259,33 @@ class Controller:
         self._backtrack(obs, events)
         times = {"waypoints": 0.0, "timing": 0.0, "horizon": 0.0}
         iters: dict[str, int] = {}
+        adopted, self._adopted = self._adopted, {}
+        plan = self._plan
+        extra = {"plan": plan.seq if plan else None,
+                 "plan_age": obs.time - plan.time if plan else None, "adopted": adopted}
         if not self.remaining:
             commands = self._hold_still(obs)
             times["total"] = time.perf_counter() - t_start
             return CycleResult(commands, events, times, frozenset(), dict(self.assignment),
-                               None, None, None, iters, True)
-        q0, p0 = self._parameters(obs)
-        t0 = time.perf_counter()
-        wp = self._waypoints(q0, p0, obs, events)
-        times["waypoints"] = time.perf_counter() - t0
-        iters["waypoints"] = wp.iterations if wp else 0
-        t0 = time.perf_counter()
-        timing = self._timing(wp, obs) if wp is not None else None
-        times["timing"] = time.perf_counter() - t0
+                               None, None, None, iters, True, **extra)
+        waiting: tuple[str, ...] = ()
+        if self.external:
+            wp = plan.waypoints if plan else None
+            timing = self._timing_at(plan, obs.time) if plan else None
+            iters.update(plan.iterations if plan else {})
+            waiting = self._waiting(plan, timing)
+        else:
+            q0, p0 = self._parameters(obs)
+            t0 = time.perf_counter()
+            wp = self._waypoints(q0, p0, obs, events)
+            times["waypoints"] = time.perf_counter() - t0
+            iters["waypoints"] = wp.iterations if wp else 0
+            t0 = time.perf_counter()
+            timing = self._timing(wp, obs) if wp is not None else None
+            times["timing"] = time.perf_counter() - t0
+            if timing is not None:
+                iters["timing"] = timing.iterations
         if timing is not None:
-            iters["timing"] = timing.iterations
             self._progress(wp, timing, obs, events)
         t0 = time.perf_counter()
         commands, hstatus, hiter = self._track(timing, obs)
@@ -193,7 +297,103 @@ class Controller:
         return CycleResult(commands, events, times, frozenset(self.remaining),
                            dict(self.assignment), wp.status if wp else SolveStatus.FAILED,
                            timing.status if timing else None, hstatus, iters,
-                           not self.remaining)
+                           not self.remaining, waiting=waiting, **extra)
+
+    # ------------------------------------------------------------------ planners apart
+    def request(self, obs: Observation) -> PlanRequest:
+        """A snapshot for a planner of the state after the last :meth:`step` on ``obs``."""
+        self._requests += 1
+        changed, self._changed = self._changed, False
+        return PlanRequest(self._requests, obs, frozenset(self.remaining),
+                           dict(self.assignment), frozenset(self.locked),
+                           frozenset(self.disabled), dict(self.keypoints),
+                           dict(self._angle_rates), changed)
+
+    def plan(self, request: PlanRequest) -> Plan:
+        """The planners' pass (waypoints and assignment, then timing) for ``request``, on this
+        Controller's own solvers and warm starts: it runs in a planner's Controller, never in
+        the tracker's. The request replaces this Controller's discrete state."""
+        if self.plan_hook is not None:
+            self.plan_hook()
+        obs = request.obs
+        self.remaining = set(request.remaining)
+        self.assignment = dict(request.assignment)
+        self.locked = set(request.locked)
+        self.disabled = set(request.disabled)
+        self.keypoints = {k: np.asarray(v, float) for k, v in request.keypoints.items()}
+        self._angle_rates = dict(request.angle_rates)
+        self._changed = self._changed or request.changed
+        self._cycle += 1
+        events, self._pending = self._pending, []
+        times: dict[str, float] = {"waypoints": 0.0, "timing": 0.0}
+        cpu = dict(times)
+        iters: dict[str, int] = {}
+        wp = timing = None
+        if self.remaining:
+            q0, p0 = self._parameters(obs)
+            t0, c0 = time.perf_counter(), time.thread_time()
+            wp = self._waypoints(q0, p0, obs, events)
+            times["waypoints"] = time.perf_counter() - t0
+            cpu["waypoints"] = time.thread_time() - c0
+            iters["waypoints"] = wp.iterations if wp else 0
+            t0, c0 = time.perf_counter(), time.thread_time()
+            timing = self._timing(wp, obs) if wp is not None else None
+            times["timing"] = time.perf_counter() - t0
+            cpu["timing"] = time.thread_time() - c0
+            if timing is not None:
+                iters["timing"] = timing.iterations
+        return Plan(request.seq, obs.time, request.remaining, request.disabled, wp, timing,
+                    {a: dict(k) for a, k in self._knot_of.items()}, dict(self.assignment),
+                    tuple(events), times, cpu, iters)
+
+    def adopt(self, plan: Plan) -> bool:
+        """Follow ``plan`` from the next :meth:`step` on, unless it contradicts what the
+        tracker learnt since its request: a subtask locked to one agent (its first node done)
+        given to another, or work for an agent that has since been disabled. Returns whether
+        it was taken; its events (assignments, solver failures) are reported by the next
+        cycle."""
+        for sid, agent in plan.assignment.items():
+            if agent in self.disabled:
+                return False
+            if sid in self.locked and self.assignment.get(sid, agent) != agent:
+                return False
+        self.assignment.update(plan.assignment)
+        self._plan = plan
+        self._knot_of = plan.knot_of
+        self._pending.extend(plan.events)
+        self._adopted = {**{f"{k}_s": v for k, v in plan.times.items()},
+                         **{f"{k}_cpu_s": v for k, v in plan.cpu.items()}}
+        return True
+
+    def _timing_at(self, plan: Plan, now: float) -> TimingResult | None:
+        """``plan``'s timing seen from ``now``: every spline and arrival time shifted by the
+        plan's age, so that t = 0 is now (splines hold their end once it is past)."""
+        timing = plan.timing
+        age = now - plan.time
+        if timing is None or age <= 0.0:
+            return timing
+        splines = {a: CubicHermiteSpline(sp.times - age, sp.positions, sp.velocities)
+                   for a, sp in timing.splines.items()}
+        arrival = {a: np.asarray(t, float) - age for a, t in timing.arrival.items()}
+        return dataclasses.replace(timing, splines=splines, arrival=arrival)
+
+    def _waiting(self, plan: Plan | None, timing: TimingResult | None) -> tuple[str, ...]:
+        """Agents with work left whose followed plan is over, while a plan for the state the
+        tracker has reached since (a node done or re-opened, an agent lost) is still to come."""
+        if plan is not None and plan.remaining == frozenset(self.remaining) and \
+                plan.disabled == frozenset(self.disabled):
+            return ()
+        busy = {ref.resolve(self.assignment) for n in self.remaining
+                for ref in self.goc.node(n).agents
+                if not ref.slot or ref.name in self.assignment}  # unassigned: nobody's yet
+        out = []
+        for a in self.goc.agent_names:
+            if a in self.disabled or a not in busy:
+                continue
+            spline = timing.splines.get(a) if timing is not None else None
+            if spline is None or spline.end_time <= 0.0:
+                out.append(a)
+        return tuple(out)
 
     def _estimate_angle_rates(self, obs: Observation) -> None:
         """Angular rates by finite differences between cycles (observations carry only the
@@ -343,11 +543,17 @@ class Controller:
         for agent, seq in wp.sequences.items():
             if not seq or agent in self.disabled:
                 continue
-            arrival = timing.arrival.get(agent)
-            k = self._knot_of.get(agent, {}).get(0, 0)
-            if arrival is None or len(arrival) <= k or arrival[k] > self.settings.tau:
+            # the agent's next node: the first of its plan still to do (an older plan, followed
+            # while the planners work, may start with nodes done since)
+            i = next((j for j, n in enumerate(seq) if n in self.remaining), None)
+            if i is None:
                 continue
-            ready.setdefault(seq[0], set()).add(agent)
+            arrival = timing.arrival.get(agent)
+            k = self._knot_of.get(agent, {}).get(i, 0 if i == 0 else None)
+            if k is None or arrival is None or len(arrival) <= k or \
+                    arrival[k] > self.settings.tau:
+                continue
+            ready.setdefault(seq[i], set()).add(agent)
         for node, agents in ready.items():
             if node not in self.remaining:
                 continue  # a stale plan (kept after a failed solve) may still list it
@@ -455,6 +661,8 @@ class Controller:
         complete = len(incumbent) == len(needed)
         inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
         for cand in cands:
+            if self.stop is not None and self.stop.requested:
+                break
             asg = {s: cand[s] for s in needed}
             # finished subtasks stay in the NLP's assignment: its key then survives their
             # completion, and one built problem serves the rest of the task

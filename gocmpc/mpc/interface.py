@@ -60,6 +60,9 @@ class AgentCommand:
 
     ``positions``/``velocities`` are (H, 3): targets at times ``dt * (1..H)`` after the
     observation; ``angles`` (H, 3) rpy. ``gripper`` asks to open or close now (None: keep).
+    ``time`` is that observation's time (s, the Observation clock): a simulator that receives
+    the command later (it charges the controller's latency) starts the plan's clock there, as
+    a servo would, and skips targets already due; None: the plan starts when it is received.
     """
 
     positions: np.ndarray
@@ -67,6 +70,7 @@ class AgentCommand:
     angles: np.ndarray
     dt: float
     gripper: Literal["open", "close"] | None = None
+    time: float | None = None
 
 
 @dataclass(frozen=True)

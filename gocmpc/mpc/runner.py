@@ -5,27 +5,66 @@ disturbances (at a time, or a delay after an event such as ``grasp red``), and m
 the paper's tables report: success, cycle times (mean, max, per subproblem), total
 end-effector path length and completion time. ``on_cycle`` receives every cycle's record so
 a caller can log it as it happens (the CLI flushes a JSON-lines log).
+
+**Clocks.** ``clock="frozen"`` (the library default, and the old tables) stops the world
+while the controller thinks: each cycle the world advances ``dt`` however long the cycle took.
+``clock="honest"`` charges compute time as a real cell would see it: the world first runs on
+for the cycle's latency (observation to command, wall clock) under the *previous* command,
+which the agents execute as a servo does (along its H targets, holding at the last), then
+takes the new command (timed from its observation) for the rest of the period, which lasts
+``max(dt, latency)``. A planner's result exists in simulated time only once its wall time has
+passed since its request (the loop waits for the wall clock when the simulation would
+overtake a planner still working). ``clock="realtime"`` runs the world in wall-clock time
+(pacing each period to ``dt``); a backend with ``realtime = True`` (the UR5e arms) always runs
+so. An agent whose last command runs out before the next arrives holds still: a
+``plan_expired`` event and seconds per agent.
+
+**Planners.** ``planners="sync"`` (the default with the frozen clock) runs the whole cycle in
+order, deterministically: the same seed gives the same run. ``"process"`` (the default
+otherwise) or ``"thread"`` run the waypoint and timing planners in a
+:class:`~gocmpc.mpc.workers.PlannerWorker` beside the tracker, which then only tracks.
+
+**Stopping.** ``stop`` (:class:`~gocmpc.mpc.stop.StopRequest`), set from any thread, or a
+Ctrl-C, ends the run within one tracker cycle whatever a planner is doing; the agents are
+stopped and the result's ``reason`` says why (``stopped`` is True).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from gocmpc.errors import BackendError
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
-from gocmpc.mpc.interface import DisturbanceAction, Observation
+from gocmpc.mpc.interface import AgentCommand, DisturbanceAction, Observation
+from gocmpc.mpc.stop import INTERRUPTED, StopRequest
 
 log = logging.getLogger(__name__)
+
+CLOCKS = ("frozen", "honest", "realtime")
+PLANNERS = ("sync", "thread", "process")
+#: longest single wait (s) for a planner or the wall clock between looks at the stop request
+STOP_POLL = 0.02
+#: a command whose last target velocity is below this (m/s) meant to stop there
+AT_REST = 1e-3
 
 
 @dataclass
 class EpisodeResult:
-    """Outcome of one run; times in seconds, lengths in metres."""
+    """Outcome of one run; times in seconds, lengths in metres.
+
+    ``latencies`` (wall s per cycle, observation to command), ``plan_ages`` (simulated s, age
+    of the plan followed, external planners only), ``expired``/``waiting`` (agent -> simulated
+    s it held at the end of a run-out command / stood still waiting for a plan),
+    ``planner_cpu`` (planner -> CPU s of each plan taken) and ``plans``/``rejected`` (plans
+    taken / refused as contradicting the tracker) measure the real-time behaviour."""
 
     task: str
     planner: str
@@ -40,6 +79,16 @@ class EpisodeResult:
     completion_time: float
     events: list[Event] = field(default_factory=list)
     setup_time: float = 0.0  # s, Controller.prepare before the first cycle
+    clock: str = "frozen"
+    planners: str = "sync"
+    latencies: list[float] = field(default_factory=list)
+    plan_ages: list[float] = field(default_factory=list)
+    expired: dict[str, float] = field(default_factory=dict)
+    waiting: dict[str, float] = field(default_factory=dict)
+    planner_cpu: dict[str, list[float]] = field(default_factory=dict)
+    plans: int = 0
+    rejected: int = 0
+    stopped: bool = False
 
     @property
     def cycle_mean(self) -> float:
@@ -48,6 +97,14 @@ class EpisodeResult:
     @property
     def cycle_max(self) -> float:
         return float(np.max(self.cycle_times)) if self.cycle_times else 0.0
+
+    def latency(self, q: float) -> float:
+        """The ``q``-th percentile (0-100) of the command latency, s."""
+        return float(np.percentile(self.latencies, q)) if self.latencies else 0.0
+
+    @property
+    def plan_expired(self) -> int:
+        return sum(1 for e in self.events if e.kind == "plan_expired")
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -58,6 +115,18 @@ class EpisodeResult:
             "setup_s": self.setup_time,
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
+            "clock": self.clock, "planners": self.planners, "stopped": self.stopped,
+            "latency_p50_s": self.latency(50), "latency_p99_s": self.latency(99),
+            "latency_max_s": max(self.latencies, default=0.0),
+            "plan_age_mean_s": float(np.mean(self.plan_ages)) if self.plan_ages else 0.0,
+            "plan_age_max_s": max(self.plan_ages, default=0.0),
+            "plans": self.plans, "plans_rejected": self.rejected,
+            "plan_expired": self.plan_expired,
+            "expired_s": {a: round(v, 4) for a, v in self.expired.items()},
+            "waiting_s": {a: round(v, 4) for a, v in self.waiting.items()},
+            "planner_cpu_s": {k: float(np.sum(v)) for k, v in self.planner_cpu.items()},
+            "planner_cpu_mean_s": {k: float(np.mean(v)) if v else 0.0
+                                   for k, v in self.planner_cpu.items()},
         }
 
 
@@ -75,6 +144,12 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
         "measured": {a: st.position.tolist() for a, st in obs.agents.items()},
         "commanded": {a: c.positions[0].tolist() for a, c in result.commands.items()},
         "keypoint_time": obs.extraction_time,
+        "latency": result.latency,
+        "plan": result.plan,
+        "plan_age": result.plan_age,
+        "adopted": result.adopted,
+        "waiting": list(result.waiting),
+        "expired": result.expired,
     }
 
 
@@ -82,14 +157,61 @@ def _s(status) -> str | None:
     return status.value if status is not None else None
 
 
+def _expired(last: dict[str, tuple[float, AgentCommand]], now: float, until: float
+             ) -> dict[str, float]:
+    """Seconds of [now, until] each agent spends holding at the end of its last command
+    (``last``: agent -> (origin, command)) while that command still meant to move."""
+    out = {}
+    for agent, (origin, cmd) in last.items():
+        end = origin + cmd.dt * len(cmd.positions)
+        held = until - max(end, now)
+        if held > 1e-9 and float(np.linalg.norm(cmd.velocities[-1])) > AT_REST:
+            out[agent] = held
+    return out
+
+
+def _await_plan(worker, stop: StopRequest) -> None:
+    while not worker.receive(STOP_POLL):
+        if stop.requested:
+            return
+
+
+def _honest_plan(worker, now: float, stop: StopRequest):
+    """The worker's plan if it exists at simulated time ``now`` (its wall time charged); waits
+    while the planner, still working, could in simulated time have been done by ``now``."""
+    while worker.busy and not stop.requested:
+        ahead = (now - worker.sent_time) - (time.monotonic() - worker.sent_wall)
+        if worker.receive(min(max(ahead, 0.0), STOP_POLL)) or ahead <= 0.0:
+            break
+    if worker.arrived is not None and worker.available_at <= now:
+        return worker.take()
+    return None
+
+
 def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 time_limit: float | None = None,
                 on_cycle: Callable[[Observation, CycleResult], None] | None = None,
-                extra_disturbances: tuple[Disturbance, ...] = ()) -> EpisodeResult:
-    """Run ``goc`` on ``backend`` until the graph is done and its success test holds, or
-    ``time_limit`` simulated seconds pass. Always closes the backend."""
-    controller = Controller(goc, planner)
+                extra_disturbances: tuple[Disturbance, ...] = (), clock: str = "frozen",
+                planners: str | None = None, stop: StopRequest | None = None,
+                plan_hook: Callable[[], None] | None = None) -> EpisodeResult:
+    """Run ``goc`` on ``backend`` until the graph is done and its success test holds,
+    ``time_limit`` simulated seconds pass, or ``stop`` is requested (see the module
+    docstring for ``clock`` and ``planners``; ``plan_hook`` runs at the start of every
+    planning pass). Always closes the backend and the planner worker."""
+    if getattr(backend, "realtime", False):
+        clock = "realtime"  # a real world runs on its own clock
+    if clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
+    mode = planners or ("sync" if clock == "frozen" else "process")
+    if mode not in PLANNERS:
+        raise ValueError(f"planners must be one of {PLANNERS}, got {mode!r}")
+    stop = stop if stop is not None else StopRequest()
+    external = mode != "sync"
+    controller = Controller(goc, planner, external=external,
+                            plan_hook=None if external else plan_hook)
+    controller.stop = stop
     settings = goc.settings
+    dt = settings.dt
     limit = time_limit if time_limit is not None else settings.time_limit
     scene = goc.sample_scene(seed)
     pending = list(goc.disturbances) + list(extra_disturbances)
@@ -97,22 +219,69 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     cycle_times: list[float] = []
     sub: dict[str, list[float]] = {"waypoints": [], "timing": [], "horizon": []}
     events: list[Event] = []
-    path = 0.0
-    reason = "time limit reached"
-    success = False
-    completion = limit
-    setup = 0.0
+    out = EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
+                        False, "time limit reached", 0, cycle_times, sub, 0.0, limit, events,
+                        clock=clock, planners=mode)
+    sim_realtime = clock == "realtime" and not getattr(backend, "realtime", False)
+    worker = None
+    last: dict[str, tuple[float, AgentCommand]] = {}
     try:
+        t0 = time.perf_counter()
+        if external:  # started first: its interpreter loads while the backend connects
+            from gocmpc.mpc.workers import PlannerWorker
+
+            worker = PlannerWorker(goc, planner, mode, plan_hook)
         obs = backend.start(scene)
-        setup = controller.prepare(obs)
+        if external:
+            worker.submit(controller.request(obs), obs.time, prepare=True)
+            _await_plan(worker, stop)
+            if worker.arrived is not None and controller.adopt(worker.take()):
+                out.plans += 1
+        else:
+            controller.prepare(obs)
+        out.setup_time = time.perf_counter() - t0
+        if getattr(backend, "realtime", False):
+            obs = backend.observe()  # the world went on during the set-up
+        start = obs.time  # the time limit counts from the first cycle
         last_pos = {a: st.position.copy() for a, st in obs.agents.items()}
-        cycles = 0
-        while obs.time <= limit:
+        wall_obs = time.monotonic()
+        while obs.time - start <= limit and not stop.requested:
+            if worker is not None:
+                plan = _honest_plan(worker, obs.time, stop) if clock == "honest" else \
+                    (worker.take() if worker.receive(0.0) else None)
+                if plan is not None:
+                    if controller.adopt(plan):
+                        out.plans += 1
+                    else:
+                        out.rejected += 1
+                if stop.requested:
+                    break
+            # latency: from the observation (the waits above only keep the simulation
+            # behind the planners' wall clock, which a real cell does not need)
+            wall_start = wall_obs if clock == "realtime" else time.monotonic()
             result = controller.step(obs)
-            cycles += 1
+            latency = time.monotonic() - wall_start
+            charge = 0.0 if clock == "frozen" else latency
+            expired = _expired(last, obs.time, obs.time + charge)
+            result = dataclasses.replace(result, latency=latency, expired=expired)
+            if worker is not None and worker.idle and not result.done:
+                worker.submit(controller.request(obs), obs.time + charge)
             cycle_times.append(result.times["total"])
+            out.latencies.append(latency)
+            if result.plan_age is not None:
+                out.plan_ages.append(result.plan_age)
             for k in sub:
                 sub[k].append(result.times.get(k, 0.0))
+            for k, v in result.adopted.items():
+                if k.endswith("_cpu_s"):
+                    out.planner_cpu.setdefault(k.removesuffix("_cpu_s"), []).append(v)
+            period = dt if clock == "frozen" else max(dt, latency)
+            for a in result.waiting:
+                out.waiting[a] = out.waiting.get(a, 0.0) + period
+            for a, held in expired.items():
+                out.expired[a] = out.expired.get(a, 0.0) + held
+                result.events.append(Event(obs.time, "plan_expired", agent=a,
+                                           detail=f"held {held:.3f} s at the end of its plan"))
             events.extend(result.events)
             for e in result.events:
                 if e.kind in ("grasp", "release"):
@@ -122,21 +291,42 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             if on_cycle is not None:
                 on_cycle(obs, result)
             if result.done:
-                completion = obs.time
-                success, reason = _judge(controller, goc, backend, obs)
+                out.completion_time = obs.time - start
+                out.success, out.reason = _judge(controller, goc, backend, obs)
                 break
-            backend.command(result.commands)
+            commands = {a: dataclasses.replace(c, time=obs.time)
+                        for a, c in result.commands.items()}
+            if clock == "honest" or sim_realtime:
+                backend.advance(charge)  # the old command runs on while the cycle computes
+            backend.command(commands)
+            last = {a: (obs.time, c) for a, c in commands.items()}
             pending = _fire(backend, pending, obs.time, fired_events)
-            backend.advance(settings.dt)
+            if sim_realtime:
+                stop.wait(wall_obs + dt - time.monotonic())
+                backend.advance(time.monotonic() - wall_obs - charge)
+            elif clock == "realtime":
+                backend.advance(dt)  # a real world paces itself: dt after the last advance
+            else:
+                backend.advance(period - charge)
             obs = backend.observe()
+            wall_obs = time.monotonic()
             for a, st in obs.agents.items():
-                path += float(np.linalg.norm(st.position - last_pos[a]))
+                out.path_length += float(np.linalg.norm(st.position - last_pos[a]))
                 last_pos[a] = st.position.copy()
+    except KeyboardInterrupt:
+        stop.request(INTERRUPTED)
+    except BackendError:
+        if not stop.requested:  # a fault the stop caused (an arm halted by Ctrl-C) is the stop
+            raise
     finally:
+        if worker is not None:
+            worker.close()
         backend.close()
-    return EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
-                         success, reason, len(cycle_times), cycle_times, sub, path,
-                         completion, events, setup)
+    if stop.requested and not out.success:
+        out.stopped = True
+        out.reason = stop.reason or "stopped"
+    out.cycles = len(cycle_times)
+    return out
 
 
 def _judge(controller: Controller, goc: Goc, backend, obs: Observation) -> tuple[bool, str]:

@@ -30,6 +30,8 @@ class _Agent:
     command: AgentCommand | None = None
     command_time: float = 0.0
     command_start: tuple[np.ndarray, np.ndarray] | None = None
+    command_offset: float = 0.0  # s after command_time at which the command was received
+    command_velocity: np.ndarray | None = None  # (3,) velocity then (a late command)
 
 
 class KinematicWorld:
@@ -80,7 +82,9 @@ class KinematicWorld:
                 raise BackendError(f"non-finite command for agent '{name}'")
             if not a.enabled:
                 continue
-            a.command, a.command_time = cmd, self.time
+            origin = self.time if cmd.time is None else min(cmd.time, self.time)
+            a.command, a.command_time, a.command_offset = cmd, origin, self.time - origin
+            a.command_velocity = a.velocity.copy() if a.command_offset > 0.0 else None
             # the plan starts where the agent is now: interpolate from here to the first knot
             a.command_start = (a.position.copy(), a.angles.copy())
             if cmd.gripper == "close" and not a.closed:
@@ -91,6 +95,8 @@ class KinematicWorld:
                 self._release(name)
 
     def advance(self, duration: float) -> None:
+        if duration <= 0.0:
+            return
         steps = max(1, int(round(duration / self.substep)))
         h = duration / steps
         for _ in range(steps):
@@ -165,7 +171,21 @@ class KinematicWorld:
         p0, r0 = a.command_start
         positions = np.vstack([p0, cmd.positions])
         rotations = np.vstack([r0, cmd.angles])
-        target = np.array([np.interp(tau, times, positions[:, i]) for i in range(3)])
+        if a.command_offset > 0.0:
+            # received late: from where the agent was then to the targets not yet due
+            keep = np.concatenate([[True], times[1:] > a.command_offset + 1e-9])
+            if keep.sum() == 1:
+                keep[-1] = True
+            times = np.concatenate([[a.command_offset], times[keep][1:]])
+            positions, rotations = positions[keep], rotations[keep]
+            if len(times) > 1 and times[1] <= times[0]:  # the last target, already due
+                times[1] = times[0] + 1e-6
+        if a.command_velocity is not None and len(times) > 1 and tau < times[1]:
+            # a late command joins the motion under way (a cubic from the velocity now into
+            # the plan's next segment) instead of jerking to catch its first target up
+            target = _hermite_start(times, positions, tau, a.command_velocity)
+        else:
+            target = np.array([np.interp(tau, times, positions[:, i]) for i in range(3)])
         angles = np.array([np.interp(tau, times, rotations[:, i]) for i in range(3)])
         step = target - a.position
         dist = float(np.linalg.norm(step))
@@ -179,3 +199,15 @@ class KinematicWorld:
         for k, (ag, local) in self.attached.items():
             if ag == name:
                 self.keypoints[k] = a.position + r @ local
+
+
+def _hermite_start(times: np.ndarray, knots: np.ndarray, tau: float,
+                   v0: np.ndarray) -> np.ndarray:
+    """Position (3,) at ``tau`` on the cubic from ``knots[0]`` with velocity ``v0`` (3,) to
+    ``knots[1]`` with the slope of the segment after it (knots (K, 3) at ``times`` (K,))."""
+    h = times[1] - times[0]
+    v1 = (knots[2] - knots[1]) / (times[2] - times[1]) if len(times) > 2 else np.zeros(3)
+    s = (tau - times[0]) / h
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * knots[0] + (s3 - 2 * s2 + s) * v0 * h
+            + (-2 * s3 + 3 * s2) * knots[1] + (s3 - s2) * v1 * h)

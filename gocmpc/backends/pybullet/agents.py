@@ -139,8 +139,9 @@ class SimAgent:
         self.set_gripper(False)
 
     # subclasses
-    def plan(self, command: AgentCommand, now: float) -> bool:
-        """Adopt a command issued at sim time ``now``; False if part of it is unreachable."""
+    def plan(self, command: AgentCommand, now: float, origin: float | None = None) -> bool:
+        """Adopt a command received at sim time ``now`` whose targets count from ``origin``
+        (the observation it answers; None: ``now``); False if part of it is unreachable."""
         raise NotImplementedError
 
     def hold(self, now: float) -> None:
@@ -167,9 +168,49 @@ def _check_command(name: str, c: AgentCommand) -> tuple[np.ndarray, np.ndarray]:
     return pos, ang
 
 
-def _interpolate(times: np.ndarray, knots: np.ndarray, tau: float) -> tuple[np.ndarray,
-                                                                             np.ndarray]:
-    """Piecewise-linear value (n,) and slope (n,) of ``knots`` (K, n) at ``tau``."""
+def _hermite_start(times: np.ndarray, knots: np.ndarray, tau: float,
+                   v0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    h = times[1] - times[0]
+    v1 = (knots[2] - knots[1]) / (times[2] - times[1]) if len(times) > 2 else \
+        np.zeros(knots.shape[1])
+    s = (tau - times[0]) / h
+    p0, p1, m0, m1 = knots[0], knots[1], v0 * h, v1 * h
+    s2, s3 = s * s, s * s * s
+    value = ((2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0 + (-2 * s3 + 3 * s2) * p1
+             + (s3 - s2) * m1)
+    slope = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * m0 + (-6 * s2 + 6 * s) * p1
+             + (3 * s2 - 2 * s) * m1) / h
+    return value, slope
+
+
+def _timed(now: float, origin: float | None, dt: float,
+           knots: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Plan clock start, knot times (K',) and knots (K', n) for ``knots`` (K, n) whose first is
+    where the agent is at ``now`` and whose k-th is due ``dt * k`` after ``origin``. A command
+    received late (``now > origin``) starts from here at ``now`` and keeps only the targets not
+    yet due (the last one if all are), as a servo given a late plan would."""
+    times = dt * np.arange(len(knots))
+    if origin is None or origin >= now:
+        return now, times, knots
+    late = now - origin
+    keep = np.concatenate([[True], times[1:] > late + 1e-9])
+    if keep.sum() == 1:
+        keep[-1] = True
+    times = np.concatenate([[late], times[keep][1:]])
+    if len(times) > 1 and times[1] <= times[0]:  # only the last target, already due
+        times[1] = times[0] + 1e-6
+    return origin, times, knots[keep]
+
+
+def _interpolate(times: np.ndarray, knots: np.ndarray, tau: float,
+                 start_velocity: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Piecewise-linear value (n,) and slope (n,) of ``knots`` (K, n) at ``tau``.
+
+    With ``start_velocity`` (n,) (a plan received late, see :func:`_timed`) the first segment
+    is a cubic Hermite from that velocity into the slope of the next segment: joined to
+    the motion under way, the servo does not jerk to catch the first target up."""
+    if start_velocity is not None and len(times) > 1 and times[0] <= tau < times[1]:
+        return _hermite_start(times, knots, tau, start_velocity)
     if tau >= times[-1]:
         return knots[-1], np.zeros(knots.shape[1])
     k = int(np.searchsorted(times, tau, side="right")) - 1
@@ -205,12 +246,17 @@ class UR5eAgent(SimAgent):
         self._times = np.array([0.0])
         self._knots = q0[None, :]
         self._t0 = 0.0
+        self._v0: np.ndarray | None = None
 
     def joints(self) -> np.ndarray:
         """Measured joint positions (6,), rad."""
         return np.array([s[0] for s in self.pb.getJointStates(self.body, self.arm)])
 
-    def plan(self, command: AgentCommand, now: float) -> bool:
+    def joint_velocities(self) -> np.ndarray:
+        """Measured joint velocities (6,), rad/s."""
+        return np.array([s[1] for s in self.pb.getJointStates(self.body, self.arm)])
+
+    def plan(self, command: AgentCommand, now: float, origin: float | None = None) -> bool:
         pos, ang = self._sanitise(command)
         q = self.joints()
         knots = [q]
@@ -221,18 +267,18 @@ class UR5eAgent(SimAgent):
                 reachable = False
                 break
             knots.append(sol)
-        self._t0 = now
-        self._times = command.dt * np.arange(len(knots))
-        self._knots = np.array(knots)
+        self._t0, self._times, self._knots = _timed(now, origin, command.dt, np.array(knots))
+        self._v0 = self.joint_velocities() if self._t0 < now else None
         return reachable
 
     def hold(self, now: float) -> None:
         self._t0 = now
+        self._v0 = None
         self._times = np.array([0.0])
         self._knots = self.joints()[None, :]
 
     def apply(self, now: float) -> None:
-        q, _ = _interpolate(self._times, self._knots, now - self._t0)
+        q, _ = _interpolate(self._times, self._knots, now - self._t0, self._v0)
         # the velocity that lands on the target at the end of this step (``now``)
         velocity = np.clip((q - self.joints()) / self.time_step, -JOINT_SPEED, JOINT_SPEED)
         for i, j in enumerate(self.arm):
@@ -260,28 +306,34 @@ class PointAgent(SimAgent):
         pb.changeConstraint(self.constraint, maxForce=POINT_FORCE)
         self.open_fingers_now()
         self._t0 = 0.0
+        self._v0: np.ndarray | None = None
         self._times = np.array([0.0])
         self._knots = np.concatenate([start, np.zeros(3)])[None, :]
 
-    def plan(self, command: AgentCommand, now: float) -> bool:
+    def plan(self, command: AgentCommand, now: float, origin: float | None = None) -> bool:
         pos, ang = self._sanitise(command)
         p, r = self.tcp_pose()
         first = np.concatenate([p, relative_angles(r)])
         # unwrap the commanded angles next to the current ones so interpolation is short
         ang = first[3:] + np.unwrap(np.vstack([np.zeros(3), ang - first[3:]]), axis=0)[1:]
-        self._t0 = now
-        self._times = command.dt * np.arange(len(pos) + 1)
-        self._knots = np.vstack([first, np.hstack([pos, ang])])
+        self._t0, self._times, self._knots = _timed(now, origin, command.dt,
+                                                    np.vstack([first, np.hstack([pos, ang])]))
+        if self._t0 < now:  # late: join the motion under way (angles from rest: not measured)
+            linear = np.asarray(self.pb.getBaseVelocity(self.body)[0], dtype=float)
+            self._v0 = np.concatenate([linear, np.zeros(3)])
+        else:
+            self._v0 = None
         return True
 
     def hold(self, now: float) -> None:
         p, r = self.tcp_pose()
         self._t0 = now
+        self._v0 = None
         self._times = np.array([0.0])
         self._knots = np.concatenate([p, relative_angles(r)])[None, :]
 
     def apply(self, now: float) -> None:
-        x, _ = _interpolate(self._times, self._knots, now - self._t0)
+        x, _ = _interpolate(self._times, self._knots, now - self._t0, self._v0)
         self.pb.changeConstraint(self.constraint, jointChildPivot=x[:3].tolist(),
                                  jointChildFrameOrientation=_matrix_to_quat(
                                      self.pb, tool_rotation(x[3:])),

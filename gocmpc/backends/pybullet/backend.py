@@ -240,7 +240,7 @@ class PyBulletBackend:
             if cmd is None:
                 agent.hold(self._time)
                 continue
-            if not agent.plan(cmd, self._time):
+            if not agent.plan(cmd, self._time, cmd.time):
                 self.unreachable_count[name] += 1
                 log.warning("agent %s: commanded pose unreachable at t=%.3f s; holding the "
                             "last reachable pose", name, self._time)

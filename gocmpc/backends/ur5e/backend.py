@@ -461,6 +461,8 @@ class UR5eBackend:
     """
 
     name = "ur5e"
+    #: the world runs on its own clock: :meth:`advance` paces the wall clock
+    realtime = True
 
     def __init__(self, config: RobotsConfig, *, factory: RTDEFactory | None = None,
                  dry_run: bool = False, receiver: KeypointReceiver | None = None):
@@ -587,13 +589,21 @@ class UR5eBackend:
         self.receiver.stop()
 
     def emergency_stop_all(self) -> None:
-        """Stop every arm now (servoStop, stopScript) without waiting; for Ctrl-C handlers."""
+        """Stop every arm now (servoStop, stopScript) without waiting; for Ctrl-C handlers.
+
+        It is recorded as the backend's fault, so the control loop's next call raises even if
+        the interrupt that asked for it never reaches the loop (CasADi swallows one that lands
+        in an IPOPT solve), and a loop waiting in :meth:`advance` wakes at once."""
         for arm in self.arms.values():
             arm.halt()
         for arm in self.arms.values():
             arm.halt(stop_script=True)
             self.events.add(arm.name, "emergency_stop", "servoStop and stopScript sent",
                             logging.ERROR)
+        with self._fault_lock:
+            if self._fault is None:
+                self._fault = BackendError("emergency stop: every arm was stopped")
+        self._fault_event.set()
         log.warning("emergency stop: all arms stopped")
 
     def __enter__(self) -> UR5eBackend:
