@@ -3,11 +3,20 @@
     python benchmarks/paper_tasks.py --world kinematic --seeds 0-9 --json results.json
     python benchmarks/paper_tasks.py --family 11x4 --seeds 0-4 --planner goc
     python benchmarks/paper_tasks.py --world pybullet --disturbed --seeds 0-9
+    python benchmarks/paper_tasks.py --clock frozen --planners sync   # the old tables
+
+Runs are latency-honest by default (``--clock honest``: the world runs on while the tracker
+computes, the planners work beside it in a worker process; see :mod:`gocmpc.mpc.runner`);
+``--clock frozen`` stops the world for every cycle, as the tables before issue 11 did, and
+``--realtime`` runs the world in wall-clock time.
 
 Prints a markdown table in the paper's columns (success, max and mean cycle time, total
-end-effector path length) plus completion time and per-subproblem means; the numbers in
-docs/benchmarks.md come from this script. Cycle times are wall-clock controller time only
-(simulation excluded). In PyBullet, pick-and-pour is judged on its liquid as well (at least
+end-effector path length) plus completion time, command latency (observation to command,
+p99 and max over the runs' cycles), plan-expired holds, seconds agents stood waiting for a
+plan and per-subproblem means; the numbers in docs/benchmarks.md come from this script.
+Cycle times are wall-clock controller time only (simulation excluded): with planners beside
+the tracker they are the tracker's, and the planners' own times are in the JSON records
+(``planner_cpu_mean_s``). In PyBullet, pick-and-pour is judged on its liquid as well (at least
 80 % of the particles in the target cup); the table's last column gives the mean share that
 got there.
 
@@ -71,6 +80,10 @@ def main() -> None:
     ap.add_argument("--disturbed", action="store_true",
                     help="also block stacking with a knock and a push (module docstring)")
     ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--clock", default="honest", choices=["honest", "frozen"])
+    ap.add_argument("--realtime", action="store_true", help="the world in wall-clock time")
+    ap.add_argument("--planners", choices=["sync", "thread", "process"],
+                    help="default: sync with --clock frozen, else process")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     tasks = []
@@ -84,6 +97,8 @@ def main() -> None:
         tasks.append((f"stacking_{b}x{a}",
                       compile_spec(family_spec("stacking", {"blocks": b, "arms": a})), ()))
     planners = args.planner or ["goc", "sequence"]
+    clock = "realtime" if args.realtime else args.clock
+    mode = args.planners or ("sync" if clock == "frozen" else "process")
     records = []
     for name, goc, disturbances in tasks:
         for planner in planners:
@@ -91,21 +106,26 @@ def main() -> None:
                 t0 = time.perf_counter()
                 world = _world(args.world, seed)
                 r = run_episode(goc, world, seed=seed, planner=planner,
-                                time_limit=args.time_limit, extra_disturbances=disturbances)
+                                time_limit=args.time_limit, extra_disturbances=disturbances,
+                                clock=clock, planners=mode)
                 rec = r.summary() | {"spec": name, "wall_s": time.perf_counter() - t0}
+                rec["latencies"] = r.latencies  # for percentiles over all runs' cycles
                 poured = getattr(world, "last_pour", None)
                 if poured is not None:
                     rec["poured_fraction"] = poured.fraction
                 records.append(rec)
                 note = f", poured {poured.inside}/{poured.total}" if poured is not None else ""
                 print(f"{name} {planner} seed {seed}: {'ok' if r.success else 'FAIL'} "
-                      f"({r.reason}{note}) mean {r.cycle_mean * 1e3:.1f} ms, "
-                      f"wall {rec['wall_s']:.0f} s", flush=True)
+                      f"({r.reason}{note}) mean {r.cycle_mean * 1e3:.1f} ms, latency p99 "
+                      f"{r.latency(99) * 1e3:.1f} max {rec['latency_max_s'] * 1e3:.1f} ms, "
+                      f"expired {r.plan_expired}, wall {rec['wall_s']:.0f} s", flush=True)
     print(f"\nmachine: {platform.processor() or platform.machine()}, "
-          f"{__import__('os').cpu_count()} cores, python {platform.python_version()}\n")
+          f"{__import__('os').cpu_count()} cores, python {platform.python_version()}, "
+          f"load average {os.getloadavg()[0]:.1f} at the end; clock {clock}, planners {mode}\n")
     print("| task | planner | success | max cycle (s) | mean cycle (s) | total length (m) "
-          "| completion (s) | waypoints / timing / horizon (ms) | poured |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| completion (s) | latency p99 / max (ms) | plan expired | waiting (s) "
+          "| waypoints / timing / horizon (ms) | poured |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, _, _ in tasks:
         for planner in planners:
             rs = [r for r in records if r["spec"] == name and r["planner"] == planner]
@@ -119,12 +139,16 @@ def main() -> None:
             done = f"{np.mean([r['completion_time_s'] for r in ok]):.1f}" if ok else "-"
             shares = [r["poured_fraction"] for r in rs if "poured_fraction" in r]
             poured = f"{100 * np.mean(shares):.0f} %" if shares else "-"
+            lat = np.concatenate([r["latencies"] for r in rs]) if rs else np.zeros(1)
+            expired = sum(r["plan_expired"] for r in rs)
+            waiting = np.mean([sum(r["waiting_s"].values()) for r in rs])
             print(f"| {name} | {planner} | {len(ok)}/{len(rs)} | "
                   f"{np.mean([r['cycle_max_s'] for r in rs]):.3f} ± "
                   f"{np.std([r['cycle_max_s'] for r in rs]):.3f} | "
                   f"{np.mean([r['cycle_mean_s'] for r in rs]):.3f} ± "
                   f"{np.std([r['cycle_mean_s'] for r in rs]):.3f} | {length} | {done} | "
-                  f"{ms('waypoints_mean_s'):.1f} / {ms('timing_mean_s'):.1f} / "
+                  f"{1e3 * np.percentile(lat, 99):.1f} / {1e3 * lat.max():.1f} | {expired} | "
+                  f"{waiting:.2f} | {ms('waypoints_mean_s'):.1f} / {ms('timing_mean_s'):.1f} / "
                   f"{ms('horizon_mean_s'):.1f} | {poured} |")
     if args.json:
         args.json.write_text(json.dumps(records, indent=2) + "\n")

@@ -72,6 +72,7 @@ AXES = ("roll", "pitch", "yaw")
 REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
 COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
+LATENCY_WINDOW = 20  # recent cycles whose slowest sets the latency a command plans ahead for
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
 
@@ -195,6 +196,13 @@ class Controller:
         #: the waypoint search tries no further candidates, so a stop is not held up by a
         #: string of IPOPT solves
         self.stop = None
+        #: plan each command from where the agents will be when it lands (the last command
+        #: carried on for the recent latency): a world that runs on while the controller
+        #: computes (the runner's honest and realtime clocks) otherwise sees a controller that
+        #: answers late, and a 30 ms lag in a 50 ms loop set the arms oscillating
+        self.compensate = False
+        self._latencies: list[float] = []
+        self._sent: dict[str, tuple[float, object, AgentCommand]] = {}
         self._plan: Plan | None = None
         self._adopted: dict[str, float] = {}
         self._requests = 0
@@ -275,6 +283,8 @@ class Controller:
             iters.update(plan.iterations if plan else {})
             waiting = self._waiting(plan, timing)
         else:
+            if self.plan_hook is not None:
+                self.plan_hook()
             q0, p0 = self._parameters(obs)
             t0 = time.perf_counter()
             wp = self._waypoints(q0, p0, obs, events)
@@ -288,10 +298,18 @@ class Controller:
         if timing is not None:
             self._progress(wp, timing, obs, events)
         t0 = time.perf_counter()
-        commands, hstatus, hiter = self._track(timing, obs)
+        # plan from where the agents will be when the command lands (see compensate)
+        lead = self._expected_latency() if self.compensate else 0.0
+        track_obs = self._predicted(obs, lead) if lead > 0.0 else obs
+        track_timing = self._shifted(timing, lead) if lead > 0.0 else timing
+        commands, hstatus, hiter = self._track(track_timing, track_obs)
+        commands = {a: dataclasses.replace(c, time=obs.time + lead)
+                    for a, c in commands.items()}
+        self._sent = {a: (obs.time + lead, track_obs.agents[a], c) for a, c in commands.items()}
         times["horizon"] = time.perf_counter() - t0
         iters["horizon"] = hiter
         times["total"] = time.perf_counter() - t_start
+        self._latencies = (self._latencies + [times["total"]])[-LATENCY_WINDOW:]
         if not self.remaining:
             events.append(Event(obs.time, "done"))
         return CycleResult(commands, events, times, frozenset(self.remaining),
@@ -320,7 +338,8 @@ class Controller:
         self.assignment = dict(request.assignment)
         self.locked = set(request.locked)
         self.disabled = set(request.disabled)
-        self.keypoints = {k: np.asarray(v, float) for k, v in request.keypoints.items()}
+        self.keypoints.update({k: np.asarray(v, float) for k, v in request.keypoints.items()})
+        self._observe_keypoints(obs)  # a request made before the tracker's first cycle
         self._angle_rates = dict(request.angle_rates)
         self._changed = self._changed or request.changed
         self._cycle += 1
@@ -368,8 +387,40 @@ class Controller:
     def _timing_at(self, plan: Plan, now: float) -> TimingResult | None:
         """``plan``'s timing seen from ``now``: every spline and arrival time shifted by the
         plan's age, so that t = 0 is now (splines hold their end once it is past)."""
-        timing = plan.timing
-        age = now - plan.time
+        return self._shifted(plan.timing, now - plan.time)
+
+    def _expected_latency(self) -> float:
+        """The latency to plan ahead for, s: the slowest of the recent cycles (at most half
+        the horizon)."""
+        if not self._latencies:
+            return 0.0
+        return min(max(self._latencies), 0.5 * self.settings.horizon * self.settings.dt)
+
+    def _predicted(self, obs: Observation, lead: float) -> Observation:
+        """``obs`` moved ``lead`` s on along the commands sent last: where the agents will be
+        when this cycle's command reaches them (they carry on with the last one meanwhile)."""
+        agents = dict(obs.agents)
+        for a, st in obs.agents.items():
+            sent = self._sent.get(a)
+            if sent is None or not st.enabled or a in self.disabled:
+                continue
+            origin, start, cmd = sent
+            ts = origin + cmd.dt * np.arange(len(cmd.positions) + 1)
+            pos = np.vstack([start.position, cmd.positions])
+            ang = np.vstack([start.angles, cmd.angles])
+            vel = np.vstack([start.velocity, cmd.velocities])
+
+            def at(t, knots, ts=ts):
+                return np.array([np.interp(t, ts, knots[:, i]) for i in range(knots.shape[1])])
+
+            now, then = obs.time, obs.time + lead
+            agents[a] = dataclasses.replace(
+                st, position=st.position + at(then, pos) - at(now, pos),
+                angles=st.angles + at(then, ang) - at(now, ang), velocity=at(then, vel))
+        return dataclasses.replace(obs, agents=agents)
+
+    def _shifted(self, timing: TimingResult | None, age: float) -> TimingResult | None:
+        """``timing`` with t = 0 moved ``age`` s later (splines hold their end past it)."""
         if timing is None or age <= 0.0:
             return timing
         splines = {a: CubicHermiteSpline(sp.times - age, sp.positions, sp.velocities)

@@ -210,6 +210,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     controller = Controller(goc, planner, external=external,
                             plan_hook=None if external else plan_hook)
     controller.stop = stop
+    controller.compensate = clock != "frozen"
     settings = goc.settings
     dt = settings.dt
     limit = time_limit if time_limit is not None else settings.time_limit
@@ -294,12 +295,12 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 out.completion_time = obs.time - start
                 out.success, out.reason = _judge(controller, goc, backend, obs)
                 break
-            commands = {a: dataclasses.replace(c, time=obs.time)
+            commands = {a: c if c.time is not None else dataclasses.replace(c, time=obs.time)
                         for a, c in result.commands.items()}
             if clock == "honest" or sim_realtime:
                 backend.advance(charge)  # the old command runs on while the cycle computes
             backend.command(commands)
-            last = {a: (obs.time, c) for a, c in commands.items()}
+            last = {a: (c.time, c) for a, c in commands.items()}
             pending = _fire(backend, pending, obs.time, fired_events)
             if sim_realtime:
                 stop.wait(wall_obs + dt - time.monotonic())
