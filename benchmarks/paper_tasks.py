@@ -15,8 +15,8 @@ end-effector path length) plus completion time, command latency (observation to 
 p99 and max over the runs' cycles), plan-expired holds, seconds agents stood waiting for a
 plan and per-subproblem means; the numbers in docs/benchmarks.md come from this script.
 Cycle times are wall-clock controller time only (simulation excluded): with planners beside
-the tracker they are the tracker's, and the planners' own times are in the JSON records
-(``planner_cpu_mean_s``). In PyBullet, pick-and-pour is judged on its liquid as well (at least
+the tracker they are the tracker's, and the waypoints / timing columns are then the planners'
+CPU time per plan (``planner_cpu_mean_s`` in the JSON records). In PyBullet, pick-and-pour is judged on its liquid as well (at least
 80 % of the particles in the target cup); the table's last column gives the mean share that
 got there.
 
@@ -132,7 +132,11 @@ def main() -> None:
             ok = [r for r in rs if r["success"]]
 
             def ms(key: str, rows=rs) -> float:
-                return 1e3 * float(np.mean([r[key] for r in rows]))
+                # planners beside the tracker: their CPU time per plan, not per cycle
+                name = key.removesuffix("_mean_s")
+                return 1e3 * float(np.mean([
+                    r["planner_cpu_mean_s"].get(name, 0.0) if r["planners"] != "sync" and
+                    name != "horizon" else r[key] for r in rows]))
 
             length = (f"{np.mean([r['path_length_m'] for r in ok]):.2f} ± "
                       f"{np.std([r['path_length_m'] for r in ok]):.2f}") if ok else "-"

@@ -351,7 +351,10 @@ class Controller:
         if self.remaining:
             q0, p0 = self._parameters(obs)
             t0, c0 = time.perf_counter(), time.thread_time()
-            wp = self._waypoints(q0, p0, obs, events)
+            # a challenger's NLP is built (the slow part, seconds at 20 blocks) only every
+            # other pass, so that a fresh plan for the incumbent follows every build
+            budget = COLD_CHALLENGERS if self._cycle % 2 == 0 else 0
+            wp = self._waypoints(q0, p0, obs, events, cold_budget=budget)
             times["waypoints"] = time.perf_counter() - t0
             cpu["waypoints"] = time.thread_time() - c0
             iters["waypoints"] = wp.iterations if wp else 0
