@@ -72,7 +72,7 @@ AXES = ("roll", "pitch", "yaw")
 REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
 COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
-LATENCY_WINDOW = 20  # recent cycles whose slowest sets the latency a command plans ahead for
+LATENCY_WINDOW = 20  # recent cycles whose median latency a command plans ahead for
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
 
@@ -197,7 +197,7 @@ class Controller:
         #: string of IPOPT solves
         self.stop = None
         #: plan each command from where the agents will be when it lands (the last command
-        #: carried on for the recent latency): a world that runs on while the controller
+        #: carried on for the recent median latency): a world that runs on while the controller
         #: computes (the runner's honest and realtime clocks) otherwise sees a controller that
         #: answers late, and a 30 ms lag in a 50 ms loop set the arms oscillating
         self.compensate = False
@@ -393,11 +393,12 @@ class Controller:
         return self._shifted(plan.timing, now - plan.time)
 
     def _expected_latency(self) -> float:
-        """The latency to plan ahead for, s: the slowest of the recent cycles (at most half
-        the horizon)."""
+        """The latency to plan ahead for, s: the median of the recent cycles (at most half
+        the horizon). Not their slowest: a spike (a loaded machine) is not predictable, and
+        planning 20 cycles ahead for one sent the agents ahead of their plan."""
         if not self._latencies:
             return 0.0
-        return min(max(self._latencies), 0.5 * self.settings.horizon * self.settings.dt)
+        return min(float(np.median(self._latencies)), 0.5 * self.settings.horizon * self.settings.dt)
 
     def _predicted(self, obs: Observation, lead: float) -> Observation:
         """``obs`` moved ``lead`` s on along the commands sent last: where the agents will be

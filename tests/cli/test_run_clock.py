@@ -1,0 +1,39 @@
+"""``gocmpc run`` on the honest clock: the latency metrics in the log and the summary."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from gocmpc_cli.main import app
+
+SPEC = Path(__file__).resolve().parents[2] / "specs" / "block_stacking.yaml"
+
+
+def test_an_honest_run_logs_latency_and_plan_age(tmp_path):
+    out = tmp_path / "run"
+    r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--planners",
+                                 "thread", "--quiet", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] and summary["clock"] == "honest"
+    assert summary["planners"] == "thread" and summary["plans"] > 0
+    assert 0.0 < summary["latency_p50_s"] <= summary["latency_p99_s"] <= summary["latency_max_s"]
+    lines = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
+    assert len(lines) == summary["cycles"]
+    assert all(x["latency"] > 0.0 and x["plan"] is not None for x in lines)
+    assert max(x["plan_age"] for x in lines) > 0.0  # plans were followed while they aged
+    assert any(x["adopted"] for x in lines)
+
+
+def test_clock_options_are_checked(tmp_path):
+    r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--clock", "fast",
+                                 "--out", str(tmp_path / "a")])
+    assert r.exit_code == 2 and "unknown clock" in r.output
+    r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--clock", "frozen",
+                                 "--realtime", "--out", str(tmp_path / "b")])
+    assert r.exit_code == 2 and "--realtime" in r.output
+    r = CliRunner().invoke(app, ["bench", str(SPEC), "--planners", "fibers", "--seeds", "0"])
+    assert r.exit_code == 2 and "unknown planner mode" in r.output
