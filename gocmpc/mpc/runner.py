@@ -3,7 +3,9 @@
 :func:`run_episode` drives any Backend at the controller's rate, fires the spec's scripted
 disturbances (at a time, or a delay after an event such as ``grasp red``), and measures what
 the paper's tables report: success, cycle times (mean, max, per subproblem), total
-end-effector path length and completion time. ``on_cycle`` receives every cycle's record so
+end-effector path length and completion time, and, from a simulator that reports them, the
+unplanned contacts and the smallest arm-to-arm clearance (:class:`CollisionSummary`; a run
+with a contact deeper than ``settings.max_penetration`` is not a success). ``on_cycle`` receives every cycle's record so
 a caller can log it as it happens (the CLI flushes a JSON-lines log).
 
 **Clocks.** ``clock="frozen"`` (the library default, and the old tables) stops the world
@@ -43,7 +45,7 @@ import numpy as np
 from gocmpc.errors import BackendError
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
-from gocmpc.mpc.interface import AgentCommand, DisturbanceAction, Observation
+from gocmpc.mpc.interface import AgentCommand, CollisionSummary, DisturbanceAction, Observation
 from gocmpc.mpc.stop import INTERRUPTED, StopRequest
 
 log = logging.getLogger(__name__)
@@ -89,6 +91,8 @@ class EpisodeResult:
     plans: int = 0
     rejected: int = 0
     stopped: bool = False
+    #: contacts and clearance over the run's cycles; None if the world does not measure them
+    collisions: CollisionSummary | None = None
 
     @property
     def cycle_mean(self) -> float:
@@ -113,6 +117,7 @@ class EpisodeResult:
             "cycle_mean_s": self.cycle_mean, "cycle_max_s": self.cycle_max,
             "path_length_m": self.path_length, "completion_time_s": self.completion_time,
             "setup_s": self.setup_time,
+            **(self.collisions.to_json() if self.collisions is not None else _UNMEASURED),
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
             "clock": self.clock, "planners": self.planners, "stopped": self.stopped,
@@ -150,7 +155,12 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
         "adopted": result.adopted,
         "waiting": list(result.waiting),
         "expired": result.expired,
+        "collisions": obs.collisions.to_json() if obs.collisions is not None else None,
     }
+
+
+#: the collision fields of a run in a world that does not measure them: all None
+_UNMEASURED = dict.fromkeys(CollisionSummary().to_json())
 
 
 def _s(status) -> str | None:
@@ -226,14 +236,16 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     sim_realtime = clock == "realtime" and not getattr(backend, "realtime", False)
     worker = None
     last: dict[str, tuple[float, AgentCommand]] = {}
+    reports = []  # CollisionReport of every cycle's observation, if the world measures them
     try:
         t0 = time.perf_counter()
-        if external:  # started first: its interpreter loads while the backend connects
+        # the backend first: a worker interpreter loading beside a real arm's start-up (on a
+        # busy machine) delayed it past the arm's watchdog
+        obs = backend.start(scene)
+        if external:
             from gocmpc.mpc.workers import PlannerWorker
 
             worker = PlannerWorker(goc, planner, mode, plan_hook)
-        obs = backend.start(scene)
-        if external:
             worker.submit(controller.request(obs), obs.time, prepare=True)
             _await_plan(worker, stop)
             if worker.arrived is not None and controller.adopt(worker.take()):
@@ -267,6 +279,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             result = dataclasses.replace(result, latency=latency, expired=expired)
             if worker is not None and worker.idle and not result.done:
                 worker.submit(controller.request(obs), obs.time + charge)
+            if obs.collisions is not None:
+                reports.append(obs.collisions)
             cycle_times.append(result.times["total"])
             out.latencies.append(latency)
             if result.plan_age is not None:
@@ -293,7 +307,9 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 on_cycle(obs, result)
             if result.done:
                 out.completion_time = obs.time - start
-                out.success, out.reason = _judge(controller, goc, backend, obs)
+                out.success, out.reason = _judge(
+                    controller, goc, backend, obs,
+                    CollisionSummary.of(reports) if reports else None)
                 break
             commands = {a: c if c.time is not None else dataclasses.replace(c, time=obs.time)
                         for a, c in result.commands.items()}
@@ -327,15 +343,37 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         out.stopped = True
         out.reason = stop.reason or "stopped"
     out.cycles = len(cycle_times)
+    out.collisions = CollisionSummary.of(reports) if reports else None
     return out
 
 
-def _judge(controller: Controller, goc: Goc, backend, obs: Observation) -> tuple[bool, str]:
-    """Success and its reason once the graph is done. A simulator with ``settle`` (PyBullet)
-    first lets physics run on and is judged on its ground truth, and must be ``at_rest``:
-    a tower must still stand, not only have stood while the controller looked. A simulator
-    with ``physical_failure`` also judges what keypoints cannot show (where poured liquid
-    went): it returns the reason the run failed, or None."""
+def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
+           collisions: CollisionSummary | None = None) -> tuple[bool, str]:
+    """Success and its reason once the graph is done.
+
+    A simulator with ``settle`` (PyBullet) first lets physics run on and is judged on its
+    ground truth, and must be ``at_rest``: a tower must still stand, not only have stood
+    while the controller looked. A simulator with ``physical_failure`` also judges what
+    keypoints cannot show (where poured liquid went): it returns the reason the run failed,
+    or None. In a world whose contact report measures the real bodies
+    (``contacts_are_physical``: PyBullet), a run whose deepest unplanned contact went beyond
+    ``settings.max_penetration`` fails, whatever else it achieved (on a real cell that contact
+    was a protective stop or a broken gripper), and that is its reason; the kinematic world's
+    capsules are conservative by up to ~2 cm, so its figures are reported only. Every check
+    runs, so what they record (the pour count) is there either way.
+    """
+    ok, reason = _judge_task(controller, goc, backend, obs)
+    limit = goc.settings.max_penetration
+    physical = getattr(backend, "contacts_are_physical", False)
+    if physical and collisions is not None and collisions.max_penetration > limit:
+        return False, (f"unplanned contact {collisions.max_penetration * 1e3:.1f} mm deep "
+                       f"({collisions.deepest}; the limit is {limit * 1e3:.1f} mm)")
+    return ok, reason
+
+
+def _judge_task(controller: Controller, goc: Goc, backend,
+                obs: Observation) -> tuple[bool, str]:
+    """Whether the task itself succeeded (settled, at rest, physically), and why not."""
     settle = getattr(backend, "settle", None)
     if settle is not None:
         obs = settle()
