@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from gocmpc.errors import BackendError
+from gocmpc.errors import BackendError, GocmpcError
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
 from gocmpc.mpc.interface import AgentCommand, CollisionSummary, DisturbanceAction, Observation
@@ -211,10 +211,10 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     if getattr(backend, "realtime", False):
         clock = "realtime"  # a real world runs on its own clock
     if clock not in CLOCKS:
-        raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
+        raise GocmpcError(f"clock must be one of {CLOCKS}, got {clock!r}")
     mode = planners or ("sync" if clock == "frozen" else "process")
     if mode not in PLANNERS:
-        raise ValueError(f"planners must be one of {PLANNERS}, got {mode!r}")
+        raise GocmpcError(f"planners must be one of {PLANNERS}, got {mode!r}")
     stop = stop if stop is not None else StopRequest()
     external = mode != "sync"
     controller = Controller(goc, planner, external=external,

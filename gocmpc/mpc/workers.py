@@ -110,7 +110,7 @@ class PlannerWorker:
                                           name="gocmpc-planner", daemon=True)
             self._proc.start()
         else:
-            raise ValueError(f"planner worker kind must be thread or process, got {kind!r}")
+            raise SolverError(f"planner worker kind must be thread or process, got {kind!r}")
         self.busy = False
         self.sent_wall = 0.0
         self.sent_time = 0.0
