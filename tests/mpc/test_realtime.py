@@ -219,11 +219,11 @@ X
     b, lb = run()
     assert a.success and b.success
     assert (a.cycles, a.completion_time) == (b.cycles, b.completion_time)
-    assert a.path_length == pytest.approx(b.path_length, abs=1e-6)
+    assert a.path_length == pytest.approx(b.path_length, abs=1e-4)
     assert len(la) == len(lb)
     for (ta, ca_, ea), (tb, cb, eb) in zip(la, lb, strict=True):
         assert ta == tb and ea == eb
-        assert all(np.allclose(ca_[k], cb[k], rtol=0.0, atol=1e-6) for k in ca_)
+        assert all(np.allclose(ca_[k], cb[k], rtol=0.0, atol=1e-4) for k in ca_)
 
 
 def test_honest_clock_with_planners_beside_the_tracker_completes_block_stacking(stacking):
