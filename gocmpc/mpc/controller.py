@@ -415,6 +415,12 @@ class Controller:
                          **{f"{k}_cpu_s": v for k, v in plan.cpu.items()}}
         return True
 
+    def rebase(self, now: float) -> None:
+        """Let the followed plan start at ``now``: for a set-up during which the world ran on
+        but no agent was commanded (a real cell), so they still stand where it starts."""
+        if self._plan is not None:
+            self._plan = dataclasses.replace(self._plan, time=now)
+
     def _timing_at(self, plan: Plan, now: float) -> TimingResult | None:
         """``plan``'s timing seen from ``now``: every spline and arrival time shifted by the
         plan's age, so that t = 0 is now (splines hold their end once it is past)."""

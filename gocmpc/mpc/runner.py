@@ -255,6 +255,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         out.setup_time = time.perf_counter() - t0
         if getattr(backend, "realtime", False):
             obs = backend.observe()  # the world went on during the set-up
+            # ... but nothing moved (no command was sent): the first plan starts from here
+            controller.rebase(obs.time)
         start = obs.time  # the time limit counts from the first cycle
         last_pos = {a: st.position.copy() for a, st in obs.agents.items()}
         wall_obs = time.monotonic()
