@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import multiprocessing.connection
-import os
 import signal
 import socket
 import subprocess
@@ -40,8 +39,6 @@ from gocmpc.ir.goc import Goc
 from gocmpc.mpc.controller import Controller, Plan, PlanRequest
 
 WorkerKind = Literal["thread", "process"]
-#: how much lower the worker process's CPU priority is than the tracker's (``nice``)
-PLANNER_NICE = 5
 
 
 def _serve(conn: Any, goc: Goc, planner: str | None, hook: Callable[[], None] | None,
@@ -79,12 +76,6 @@ def _child_main(fd: int) -> None:
     """Entry point of a worker process: the first message is (goc, planner, hook)."""
     conn = multiprocessing.connection.Connection(fd)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # below the tracker and the servo threads: on a busy machine a planner that waits costs
-    # an older plan, a servo thread that waits trips the arm's watchdog
-    try:
-        os.nice(PLANNER_NICE)
-    except OSError:
-        pass
     try:
         goc, planner, hook = conn.recv()
     except (EOFError, OSError):
