@@ -16,6 +16,7 @@ from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
 from gocmpc.mpc.runner import joint_states as joints_of
+from gocmpc.mpc.stop import StopRequest, stop_on_sigint
 
 from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
 from .sweep_commands import Address, Executor, JsonOut, Workers, emit_records, execute
@@ -64,6 +65,31 @@ def _summary_table(results: list[EpisodeResult]) -> Table:
     return results_table([r.summary() for r in results])
 
 
+def _clock(clock: str | None, realtime: bool, planners: str | None) -> tuple[str, str]:
+    """The runner's clock and planner mode from the CLI options (usage errors named)."""
+    clock = clock or ("honest" if realtime else "frozen")
+    if clock not in ("honest", "frozen"):
+        raise CliError(f"unknown clock '{clock}'", hint="honest or frozen",
+                       code=ExitCode.USAGE)
+    if realtime and clock == "frozen":
+        raise CliError("--realtime runs the world in wall-clock time; it cannot be frozen",
+                       code=ExitCode.USAGE)
+    chosen = "realtime" if realtime else clock
+    mode = planners or ("sync" if chosen == "frozen" else "process")
+    if mode not in ("sync", "thread", "process"):
+        raise CliError(f"unknown planner mode '{mode}'", hint="sync, thread or process",
+                       code=ExitCode.USAGE)
+    return chosen, mode
+
+
+CLOCK_HELP = ("frozen (default): the world waits for every cycle, so results do not depend on the "
+              "machine; honest: the world runs on while the controller computes (the "
+              "tracker is not yet fast enough for that to be the default: docs/benchmarks.md).")
+REALTIME_HELP = "Run the world in wall-clock time (what the UR5e backend always does)."
+PLANNERS_HELP = ("sync: planners inside each cycle, deterministic (default with --clock "
+                 "frozen); process (default otherwise) or thread: beside the tracker.")
+
+
 def _collision_lines(r: EpisodeResult) -> list[str]:
     """Which bodies the run's deepest contact and closest approach were between."""
     c = r.collisions
@@ -92,6 +118,9 @@ def run(
         help="ur5e: connect, read, plan and log the commands; move nothing.")] = False,
     seed: Annotated[int, typer.Option(help="Scene seed.")] = 0,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
+    clock: Annotated[str | None, typer.Option(help=CLOCK_HELP)] = None,
+    realtime: Annotated[bool, typer.Option(help=REALTIME_HELP)] = False,
+    planners: Annotated[str | None, typer.Option(help=PLANNERS_HELP)] = None,
     out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
     gui: Annotated[bool, typer.Option(help="Show the PyBullet window.")] = False,
     camera: Annotated[bool, typer.Option(help="Keypoints from the simulated camera.")] = False,
@@ -112,6 +141,7 @@ def run(
     if planner not in (None, "goc", "sequence"):
         raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
                        code=ExitCode.USAGE)
+    clock, planners = _clock(clock, realtime or world == "ur5e", planners)
     backend = _backend(world, gui, camera, seed, robots, dry_run, not no_collisions)
     if record_video is not None and not hasattr(backend, "render_frame"):
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",
@@ -149,24 +179,33 @@ def run(
                         console.print(f"[dim]{obs.time:7.2f}s[/] {e.kind:<14} "
                                       f"{e.node or ''} {e.agent or ''} {e.detail}")
 
+        stop = StopRequest()
         guard = contextlib.nullcontext()
         if world == "ur5e":
             from .robot_run import robot_session
 
             guard = robot_session(backend, run_dir, {"spec": goc.name, "world": world,
-                                                     "seed": seed, "dry_run": dry_run}, cycles)
-        with guard:
+                                                     "seed": seed, "dry_run": dry_run}, cycles,
+                                  stop)
+        with guard, stop_on_sigint(stop):
             try:
                 result = run_episode(goc, backend, seed=seed, planner=planner,
-                                     time_limit=time_limit, on_cycle=on_cycle)
+                                     time_limit=time_limit, on_cycle=on_cycle, clock=clock,
+                                     planners=planners, stop=stop)
             finally:
                 saved = viewer.close(ok=True) if viewer is not None else None
     if viewer is not None and viewer.failed and not quiet:
         console.print(f"[yellow]rerun logging stopped during the run:[/] {viewer.failed}")
     if saved is not None and not quiet and not as_json:
         console.print(f"rerun recording: {saved}")
-    summary = result.summary() | ({"dry_run": True} if dry_run else {})
+    # a stop can land between a cycle's bookkeeping and its log line: the log is the count
+    summary = result.summary() | ({"dry_run": True} if dry_run else {}) | \
+        ({"cycles": cycles[0]} if result.stopped else {})
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if result.stopped:
+        what = "every arm was stopped" if world == "ur5e" else "the run was stopped"
+        raise CliError(f"{result.reason}: {what}", hint=f"run log: {run_dir / 'log.jsonl'}",
+                       code=ExitCode.FAILURE)
     _run_outputs(run_dir, frames, record_video, frame_every * goc.settings.dt,
                  quiet or as_json)
     if as_json:
