@@ -14,8 +14,8 @@ SPEC = Path(__file__).resolve().parents[2] / "specs" / "block_stacking.yaml"
 
 def test_an_honest_run_logs_latency_and_plan_age(tmp_path):
     out = tmp_path / "run"
-    r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--planners",
-                                 "thread", "--quiet", "--out", str(out)])
+    r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--clock", "honest",
+                                 "--planners", "thread", "--quiet", "--out", str(out)])
     assert r.exit_code == 0, r.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["success"] and summary["clock"] == "honest"
@@ -35,5 +35,6 @@ def test_clock_options_are_checked(tmp_path):
     r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--clock", "frozen",
                                  "--realtime", "--out", str(tmp_path / "b")])
     assert r.exit_code == 2 and "--realtime" in r.output
-    r = CliRunner().invoke(app, ["bench", str(SPEC), "--planners", "fibers", "--seeds", "0"])
+    r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--planners",
+                                 "fibers", "--out", str(tmp_path / "c")])
     assert r.exit_code == 2 and "unknown planner mode" in r.output
