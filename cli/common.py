@@ -28,7 +28,7 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from gocmpc.errors import BackendError, GocmpcError, SolverError, SpecError
+from gocmpc.errors import BackendError, GocmpcError, SolverError, SpecError, UsageError
 from gocmpc.io import atomic_write
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Goc
@@ -111,6 +111,9 @@ def report(error: Exception, debug: bool = False) -> ExitCode:
     if isinstance(error, CliError):
         print_error(error.message, error.hint)
         return error.code
+    if isinstance(error, UsageError):
+        print_error(str(error))
+        return ExitCode.USAGE
     if isinstance(error, (SolverError, BackendError)):
         print_error(f"{type(error).__name__}: {error}")
         return ExitCode.FAILURE

@@ -62,8 +62,8 @@ def rekep(
         "--scene", help="YAML with `objects:` replacing generated keypoint objects; a keypoint "
                         "named kp<i> is ReKep keypoint i.", dir_okay=False)] = None,
     dof: Annotated[DofChoice | None, typer.Option(
-        "--dof", help="End-effector freedom (default: pose when a grasped object has several "
-                      "keypoints, else xyz).")] = None,
+        "--dof", help="End-effector freedom (default: the rotation the held objects need: "
+                      "xyz, xyz_tilt or pose).")] = None,
     tolerance: Annotated[float, typer.Option(
         "--tolerance", min=0.0, help="A cost c becomes the relation `c <= tolerance`.")] =
     DEFAULT_TOLERANCE,
@@ -72,6 +72,10 @@ def rekep(
                                      "above each grasp and release; 0: none.")] =
     DEFAULT_CLEARANCE,
     task: Annotated[str | None, typer.Option("--task", help="Task name.")] = None,
+    objects: Annotated[list[str] | None, typer.Option(
+        "--object", metavar="NAME=I,J", help="Keypoints I, J, ... are one rigid object NAME "
+                                             "(repeatable); wins over the inferred groups.")]
+    = None,
     literal_norms: Annotated[bool, typer.Option(
         "--literal-norms", help="Write norm costs as `norm(v) <= T` instead of the smooth "
                                 "squared form `dot(v, v) / 2T <= T / 2`.")] = False,
@@ -83,13 +87,15 @@ def rekep(
     result = import_rekep(directory, agents=agents, robot=robot.value, scene=scene,
                           dof=dof.value if dof is not None else None, task=task,
                           tolerance=tolerance, squared_norms=not literal_norms,
-                          clearance=clearance)
+                          clearance=clearance, objects=tuple(objects or ()))
     try:
         compile_spec(result.spec)
     except SpecError as e:  # the importer's checks should make this unreachable
         raise SpecError(e.diagnostics, {**result.sources, **e.sources}) from None
     text = to_yaml(result.spec) if target == "yaml" else to_goc(result.spec)
     emit(text, output)
+    for line in describe(result):
+        err_console.print(Text(line), soft_wrap=True)
     for note in result.notes:
         err_console.print(Text("note: ", style="cyan") + Text(note), soft_wrap=True)
     if output is not None:
@@ -97,6 +103,21 @@ def rekep(
                            for c in result.chains)
         console.print(Text(f"{output}: {result.spec.task}: {len(result.segments)} segment(s) "
                            f"in {len(result.chains)} chain(s) ({chains})"), soft_wrap=True)
+
+
+def describe(result) -> list[str]:
+    """What the importer inferred: objects of several keypoints, why, and the arms' dof."""
+    lines = []
+    names = {i: o.name for o in result.objects for i in o.keypoints}
+    for g in result.groups:
+        if len(g.keypoints) < 2 and not g.given:
+            continue
+        name = names.get(g.keypoints[0], g.name)
+        how = "given by --object" if g.given else "inferred: " + "; ".join(g.reasons)
+        lines.append(f"object {name} = keypoints {', '.join(map(str, g.keypoints))} ({how})")
+    why = "; ".join(result.rotation.reasons) or "no constraint turns a held object"
+    lines.append(f"dof {result.dof} ({'from --dof' if result.dof != result.rotation.dof else why})")
+    return lines
 
 
 def register(app: typer.Typer) -> None:

@@ -57,6 +57,20 @@ class SpecError(GocmpcError):
         return "\n".join(parts)
 
 
+class UsageError(GocmpcError):
+    """A command-line option names something that does not exist or contradicts itself
+    (``--object pen=9`` in a program with 7 keypoints); the CLI exits with code 2."""
+
+
+class InfeasibleError(GocmpcError):
+    """A task cannot be done as written: constraints that cannot hold from the start scene
+    (:mod:`gocmpc.problem.feasibility`); ``findings`` locate them."""
+
+    def __init__(self, message: str, findings: tuple = ()):
+        super().__init__(message)
+        self.findings = findings
+
+
 class SolverError(GocmpcError):
     """A solver could not be built or returned something unusable."""
 

@@ -31,10 +31,19 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import ValidationError
 
-from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.errors import Diagnostic, SpecError, UsageError
+from gocmpc.importers.rekep_groups import (
+    Group,
+    Rotation,
+    infer_groups,
+    needed_rotation,
+    parse_objects,
+)
 from gocmpc.importers.rekep_python import Context, TranslatedFunction, translate_file
+from gocmpc.ir.scene import rotation_matrix
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import Dof, ObjectDecl, TaskSpec
 from gocmpc.spec.document import pydantic_diagnostic
@@ -126,6 +135,9 @@ class ImportResult:
     chains: tuple[tuple[int, ...], ...]  # segment indices per chain, in program order
     notes: tuple[str, ...] = field(default_factory=tuple)
     sources: dict[str, str] = field(default_factory=dict)
+    groups: tuple[Group, ...] = ()  # rigid groups of the generated objects and why
+    rotation: Rotation = field(default_factory=lambda: Rotation("xyz"))
+    dof: str = "xyz"
 
     def step_of_stage(self, stage: int) -> str:
         """The plan step (segment name) holding ReKep stage ``stage`` (1-based)."""
@@ -261,19 +273,10 @@ def read_scene(path: Path, num_keypoints: int) -> tuple[list[SceneObject], str]:
 
 # ----------------------------------------------------------------------------- scene
 
-def _groups(meta: Metadata, placed: dict[int, str]) -> tuple[list[set[int]], list[str]]:
-    """Rigid groups of keypoints that are not in the scene file, and notes on inferences.
-
-    The grasp/release lists imply one rigid object when a stage releases keypoint j while
-    the arm holds keypoint g != j (ReKep may only release what it grasped)."""
-    parent = list(range(meta.num_keypoints))
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            i = parent[i]
-        return i
-
-    notes, held = [], -1
+def check_holds(meta: Metadata, placed: dict[int, str]) -> None:
+    """The grasp/release lists describe one object in hand at a time, and a release of
+    another keypoint than the one held does not contradict the scene file."""
+    held = -1
     for s in range(meta.num_stages):
         g, r = meta.grasp[s], meta.release[s]
         if g != -1:
@@ -286,23 +289,12 @@ def _groups(meta: Metadata, placed: dict[int, str]) -> tuple[list[set[int]], lis
             if held == -1:
                 raise _meta_error(meta, f"stage {s + 1} releases keypoint {r}, but nothing is "
                                         "held then", "release_keypoints")
-            if r != held and find(r) != find(held):
-                if r in placed or held in placed:
-                    if placed.get(r) != placed.get(held):
-                        raise _meta_error(meta, f"stage {s + 1} releases keypoint {r} while "
-                                                f"the arm holds keypoint {held}, and the scene "
-                                                "puts them in different objects",
-                                          "release_keypoints")
-                else:
-                    parent[find(r)] = find(held)
-                    notes.append(f"keypoints {held} and {r} are one rigid object: stage "
-                                 f"{s + 1} releases {r} while holding {held}")
+            if r != held and (r in placed or held in placed) and \
+                    placed.get(r) != placed.get(held):
+                raise _meta_error(meta, f"stage {s + 1} releases keypoint {r} while the arm "
+                                        f"holds keypoint {held}, and the scene puts them in "
+                                        "different objects", "release_keypoints")
             held = -1
-    groups: dict[int, set[int]] = {}
-    for i in range(meta.num_keypoints):
-        if i not in placed:
-            groups.setdefault(find(i), set()).add(i)
-    return sorted(groups.values(), key=min), notes
 
 
 def _meta_error(meta: Metadata, message: str, key: str) -> SpecError:
@@ -311,37 +303,54 @@ def _meta_error(meta: Metadata, message: str, key: str) -> SpecError:
     return SpecError([Diagnostic(message, Span(meta.file, line, col))], {meta.file: text})
 
 
-def build_objects(meta: Metadata, scene: Sequence[SceneObject]) -> tuple[list[SceneObject],
-                                                                         list[str]]:
+def build_objects(meta: Metadata, scene: Sequence[SceneObject],
+                  groups: Sequence[Group] | None = None) -> tuple[list[SceneObject], list[str]]:
     """The scene objects: the scene file's, then generated blocks (docs/rekep.md).
 
+    ``groups`` are the rigid groups of the keypoints the scene does not place
+    (:func:`gocmpc.importers.rekep_groups.infer_groups`; default: the release rule only).
     A keypoint (or rigid group) that some stage grasps becomes a box ``BLOCK_WIDTH`` wide
     around it, standing on the table with the keypoint at its centre height (so it neither
     falls nor rolls in a physics backend); one that no stage grasps, a ``fixed`` marker
     of the same footprint (a bin mark, a tower's base; above ``BLOCK_MAX_HEIGHT / 2``, a
-    thin plate: a holder's rim). Generated objects are named
-    ``kp<i>`` (``rigid_kp<i>_kp<j>`` for a group); a keypoint that is not the block's centre
-    is the block's keypoint ``kp<i>``."""
+    thin plate: a holder's rim). A group of several keypoints is a box along its longest
+    horizontal extent (turned by its yaw). Generated objects are named ``kp<i>`` (a group:
+    its ``--object`` or docstring name, else ``rigid_kp<i>_kp<j>``); a keypoint that is not
+    the block's centre is the block's keypoint ``kp<i>``."""
     placed = {i: o.name for o in scene for i in o.keypoints}
-    groups, notes = _groups(meta, placed)
-    grasped = {i for g in groups if set(meta.grasp) & g for i in g}
+    check_holds(meta, placed)
+    if groups is None:
+        groups = infer_groups(np.asarray(meta.positions), meta.grasp, meta.release, (), {},
+                              0.0, placed, {})
+    notes: list[str] = []
+    grasped = {i for g in groups if set(meta.grasp) & set(g.keypoints) for i in g.keypoints}
     out = list(scene)
+    taken = {o.name for o in scene} | {f"kp{i}" for i in range(meta.num_keypoints)}
     colors = iter(BLOCK_COLORS * (1 + meta.num_keypoints // len(BLOCK_COLORS)))
-    for g in groups:
-        first = min(g)
-        name = f"kp{first}" if len(g) == 1 else "rigid_" + "_".join(f"kp{i}" for i in sorted(g))
+    for grp in groups:
+        g = sorted(grp.keypoints)
+        first = g[0]
+        if len(g) == 1:
+            name = grp.name if grp.given else f"kp{first}"
+        elif grp.name and (grp.given or grp.name not in taken):
+            name = grp.name
+        else:
+            name = "rigid_" + "_".join(f"kp{i}" for i in g)
+        taken.add(name)
         moved = first in grasped
-        decl, centre = _block([meta.positions[i] for i in sorted(g)], moved)
+        decl, centre, yaw = _block([meta.positions[i] for i in g], moved)
         decl["color"] = next(colors) if moved else "grey"
         if len(g) == 1 and max(abs(meta.positions[first][c] - centre[c]) for c in range(3)) \
                 < 1e-9:
             kps = {first: "center"}
         else:
-            kps = {i: f"kp{i}" for i in sorted(g)}
-            decl["keypoints"] = {f"kp{i}": _round([meta.positions[i][c] - centre[c]
-                                                   for c in range(3)]) for i in sorted(g)}
+            kps = {i: f"kp{i}" for i in g}
+            back = rotation_matrix(np.array([0.0, 0.0, yaw])).T
+            decl["keypoints"] = {f"kp{i}": _round(back @ (np.asarray(meta.positions[i])
+                                                          - np.asarray(centre)))
+                                 for i in g}
         if moved and decl["position"][2] - decl["size"][2] / 2 > 1e-6:
-            notes.append(f"keypoint(s) {sorted(g)} are more than {BLOCK_MAX_HEIGHT / 2:g} m "
+            notes.append(f"keypoint(s) {g} are more than {BLOCK_MAX_HEIGHT / 2:g} m "
                          f"above the table: the generated block '{name}' will fall in a "
                          "physics backend (give a --scene)")
         out.append(SceneObject(name, decl, kps))
@@ -349,11 +358,24 @@ def build_objects(meta: Metadata, scene: Sequence[SceneObject]) -> tuple[list[Sc
 
 
 def _block(points: Sequence[Sequence[float]], grasped: bool
-           ) -> tuple[dict[str, Any], list[float]]:
-    """A box declaration around ``points`` (k, 3) and its centre (3,), m."""
-    lo = [min(p[c] for p in points) for c in range(3)]
-    hi = [max(p[c] for p in points) for c in range(3)]
-    centre = [(lo[c] + hi[c]) / 2 for c in range(3)]
+           ) -> tuple[dict[str, Any], list[float], float]:
+    """A box declaration around ``points`` (k, 3), its centre (3,) m and yaw (rad): the
+    box's x axis along the points' longest horizontal extent (a pen lying diagonally)."""
+    pts = np.asarray(points, float)
+    yaw = 0.0
+    if len(pts) > 1:
+        xy = pts[:, :2] - pts[:, :2].mean(axis=0)
+        _, sv, vt = np.linalg.svd(xy, full_matrices=False)
+        if sv[0] > 1e-6 and (len(sv) < 2 or sv[0] > 1.5 * sv[1]):
+            yaw = float(np.arctan2(vt[0, 1], vt[0, 0]))
+            yaw = (yaw + np.pi / 2) % np.pi - np.pi / 2  # a box's axis has no sign
+            if abs(yaw) < 1e-3:
+                yaw = 0.0
+    turn = rotation_matrix(np.array([0.0, 0.0, yaw]))
+    local = pts @ turn  # rows: turn.T @ p
+    lo = [float(min(local[:, c])) for c in range(3)]
+    hi = [float(max(local[:, c])) for c in range(3)]
+    mid = [(lo[c] + hi[c]) / 2 for c in range(3)]
     size = [hi[0] - lo[0] + BLOCK_WIDTH, hi[1] - lo[1] + BLOCK_WIDTH, 0.0]
     if not grasped:
         # a fixture may reach into the table (it is static): its keypoints stay exact. One
@@ -366,13 +388,18 @@ def _block(points: Sequence[Sequence[float]], grasped: bool
     elif lo[2] + hi[2] <= BLOCK_MAX_HEIGHT:
         # standing on the table (bottom at z = 0), at least BLOCK_MIN_HEIGHT tall
         size[2] = max(lo[2] + hi[2], BLOCK_MIN_HEIGHT, hi[2] - lo[2] + MARKER_MIN_HEIGHT)
-        centre[2] = size[2] / 2
+        mid[2] = size[2] / 2
     else:  # too high to stand on the table: a block around the keypoints
         size[2] = hi[2] - lo[2] + BLOCK_MIN_HEIGHT
+    centre = turn @ np.asarray(mid)
+    centre[2] = mid[2]
     decl: dict[str, Any] = {"shape": "box", "size": _round(size), "position": _round(centre)}
+    if yaw:
+        decl["orientation"] = _round([0.0, 0.0, yaw])
     if not grasped:
         decl["fixed"] = True
-    return decl, [float(v) for v in decl["position"]]
+    return decl, [float(v) for v in decl["position"]], float(decl.get("orientation",
+                                                                      [0, 0, 0])[2])
 
 
 def _round(v: Sequence[float]) -> list[float]:
@@ -507,17 +534,19 @@ def _agents(meta: Metadata, n: int, robot: Robot, dof: Dof
 def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
                  scene: str | Path | None = None, dof: Dof | None = None,
                  task: str | None = None, tolerance: float = DEFAULT_TOLERANCE,
-                 squared_norms: bool = True, clearance: float = DEFAULT_CLEARANCE
-                 ) -> ImportResult:
+                 squared_norms: bool = True, clearance: float = DEFAULT_CLEARANCE,
+                 objects: Sequence[str] = ()) -> ImportResult:
     """Translate the ReKep program in ``directory`` into a spec (module docstring).
 
     ``agents`` point or UR5e arms (``robot``) are declared; ``scene`` is an optional YAML of
-    objects overriding the generated ones; ``dof`` defaults to ``pose`` when a grasped
-    object has several keypoints (so the arm can turn it) and to ``xyz`` otherwise. Each
-    cost ``c`` becomes the relation ``c <= tolerance``; with ``squared_norms`` a ball cost
-    (``norm(v) - k``, ``sqrt(e)``, ``abs(x)``) in its smooth squared form
+    objects overriding the generated ones; ``objects`` are ``--object name=i,j`` rigid
+    groups, which win over the inferred ones (:mod:`gocmpc.importers.rekep_groups`); ``dof``
+    defaults to the rotation the held objects need (``xyz``, ``xyz_tilt`` or ``pose``).
+    Each cost ``c`` becomes the relation ``c <= tolerance``; with ``squared_norms`` a ball
+    cost (``norm(v) - k``, ``sqrt(e)``, ``abs(x)``) in its smooth squared form
     ``dot(v, v) / 2R <= R / 2``, ``R = tolerance + k`` (:mod:`gocmpc.importers.rekep_python`).
-    Raises :class:`SpecError` with file, line and column for anything it cannot translate.
+    Raises :class:`SpecError` with file, line and column for anything it cannot translate,
+    :class:`UsageError` for a wrong ``--object``.
     """
     directory = Path(directory)
     if agents < 1:
@@ -532,32 +561,54 @@ def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
                                     "give a ReKep task directory with metadata.json")])
     meta, meta_text = read_metadata(directory / "metadata.json")
     sources = {meta.file: meta_text}
+    given = parse_objects(objects, meta.num_keypoints)
     scene_objects: list[SceneObject] = []
     if scene is not None:
         scene_objects, scene_text = read_scene(Path(scene), meta.num_keypoints)
         sources[str(scene)] = scene_text
-    objects, notes = build_objects(meta, scene_objects)
-    functions, texts = read_program(directory, meta, objects, tolerance, squared_norms)
+    placed = {i: o.name for o in scene_objects for i in o.keypoints}
+    for name, ids in given.items():
+        both = [i for i in ids if i in placed]
+        if both:
+            raise UsageError(f"--object '{name}': keypoint {both[0]} is already in the scene "
+                             f"file's object '{placed[both[0]]}'")
+        if name in {o.name for o in scene_objects}:
+            raise UsageError(f"--object '{name}': the scene file already has an object "
+                             f"'{name}'")
+    # keypoint i as its own object kp<i>: what the program says about which keypoints move
+    # together, before there are objects
+    alone = [SceneObject(f"kp{i}", {}, {i: "center"}) for i in range(meta.num_keypoints)]
+    provisional, _ = read_program(directory, meta, alone, tolerance, squared_norms)
+    positions = np.asarray(meta.positions)
+    check_holds(meta, placed)
+    groups = infer_groups(positions, meta.grasp, meta.release, provisional,
+                          {f: t for f, t in _texts(directory, meta).items()}, tolerance,
+                          placed, given)
+    objects_, notes = build_objects(meta, scene_objects, groups)
+    functions, texts = read_program(directory, meta, objects_, tolerance, squared_norms)
     sources.update(texts)
-    segments = segment_stages(meta, functions, objects)
-    groups = chains(segments, agents)
-    owner = {i: o for o in objects for i in o.keypoints}
+    segments = segment_stages(meta, functions, objects_)
+    chain_list = chains(segments, agents)
+    owner = {i: o for o in objects_ for i in o.keypoints}
+    everything = list(groups) + [Group(tuple(sorted(o.keypoints)), o.name, ("--scene",), True)
+                                 for o in scene_objects if o.keypoints]
+    rotation = needed_rotation(positions, everything, meta.grasp, meta.release, provisional,
+                               tolerance)
     if dof is None:
-        rigid = any(len([i for i in owner if owner[i].name == s.carries]) > 1
-                    for s in segments if s.carries)
-        dof = "pose" if rigid else "xyz"
+        dof = rotation.dof
     for o in scene_objects:
         if not o.keypoints:
             notes.append(f"scene object '{o.name}' holds no ReKep keypoint (kp<i>); it is "
                          "kept as scenery")
-
+    objects = objects_
+    groups_out = tuple(groups)
     by_index = {s.index: s for s in segments}
     actions, plan = [], []
     variable = {}
-    for c, chain in enumerate(groups, start=1):
+    for c, chain in enumerate(chain_list, start=1):
         for k in chain:
-            variable[k] = "?a" if len(groups) == 1 else f"?a{c}"
-    for chain in groups:
+            variable[k] = "?a" if len(chain_list) == 1 else f"?a{c}"
+    for chain in chain_list:
         previous = None
         for k in chain:
             seg = by_index[k]
@@ -593,7 +644,18 @@ def import_rekep(directory: str | Path, agents: int = 1, robot: Robot = "point",
                                     f"{'.'.join(str(p) for p in err['loc'])}", None)
                          for err in e.errors()]) from None
     return ImportResult(spec, meta, tuple(functions), tuple(objects), tuple(segments),
-                        tuple(groups), tuple(notes), sources)
+                        tuple(chain_list), tuple(notes), sources, groups_out, rotation, dof)
+
+
+def _texts(directory: Path, meta: Metadata) -> dict[str, str]:
+    """The program's constraint files (for the comments the translation drops)."""
+    out = {}
+    for stage in range(1, meta.num_stages + 1):
+        for kind in CONSTRAINT_KINDS:
+            path = directory / f"stage{stage}_{kind}_constraints.txt"
+            if path.exists():
+                out[str(path)] = _read(path)
+    return out
 
 
 def _task_name(directory: Path) -> str:

@@ -189,7 +189,8 @@ def test_release_of_another_keypoint_implies_one_rigid_object(tmp_path):
     meta["release_keypoints"] = [-1, 1, -1, 2]  # stage 2 releases 1 while holding 0
     (d / "metadata.json").write_text(json.dumps(meta))
     result = import_rekep(d)
-    assert any("keypoints 0 and 1 are one rigid object" in n for n in result.notes)
+    assert [g.reasons for g in result.groups if len(g.keypoints) > 1] == [
+        ("stage 2 releases keypoint 1 while holding 0",)]
     assert sorted(o.name for o in result.objects) == ["kp2", "rigid_kp0_kp1"]
     goc = compile_spec(result.spec)
     assert goc.manipulations[0].keypoints == ("rigid_kp0_kp1.kp0", "rigid_kp0_kp1.kp1")
