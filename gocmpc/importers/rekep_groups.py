@@ -382,6 +382,8 @@ def _group_name(names: Mapping[int, set[str]], ids: Sequence[int]) -> str | None
     if not said:
         return None
     best = max(set(said), key=lambda n: (said.count(n), -len(n)))
+    if not all(same_object(best, n) for n in said):
+        return None  # the docstrings call its keypoints different things
     ident = re.sub(r"[^a-z0-9]+", "_", best.lower()).strip("_")
     return ident if ident and _NAME.match(ident) else None
 
