@@ -28,7 +28,14 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from gocmpc.errors import BackendError, GocmpcError, SolverError, SpecError, UsageError
+from gocmpc.errors import (
+    BackendError,
+    Diagnostic,
+    GocmpcError,
+    SolverError,
+    SpecError,
+    UsageError,
+)
 from gocmpc.io import atomic_write
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Goc
@@ -151,6 +158,23 @@ def load_goc(path: Path) -> tuple[TaskSpec, Goc]:
         return spec, compile_spec(spec, sources={str(path): text})
     except SpecError as e:
         raise with_source(e, str(path), text) from None
+
+
+def print_findings(findings, path: Path, warning: bool = False) -> None:
+    """Feasibility findings as ``file:line:col: error: ...`` with the spec line and a caret
+    (``warning:`` instead of ``error:`` when the run goes on regardless)."""
+    try:
+        source = path.read_text()
+    except OSError:
+        source = None
+    for f in findings:
+        text = Text(Diagnostic(f.message(), f.span).render(source))
+        if warning:
+            text = Text(text.plain.replace(": error: ", ": warning: ", 1))
+        text.highlight_regex(r"(?m)(?<=: )(error|warning):", "bold red" if not warning
+                             else "bold yellow")
+        text.highlight_regex(r"(?m)^ +\^+$", "bold green")
+        err_console.print(text, soft_wrap=True)
 
 
 # ---------------------------------------------------------------------- output

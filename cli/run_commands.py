@@ -15,8 +15,18 @@ from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
+from gocmpc.problem.feasibility import check_feasibility
 
-from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
+from .common import (
+    CliError,
+    Debug,
+    ExitCode,
+    console,
+    handle_errors,
+    load_goc,
+    print_findings,
+    write_output,
+)
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
 FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
@@ -94,6 +104,10 @@ def run(
     if planner not in (None, "goc", "sequence"):
         raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
                        code=ExitCode.USAGE)
+    # before the first cycle: what cannot hold (a static finding also ends the run at once)
+    findings = check_feasibility(goc, goc.sample_scene(seed))
+    if findings and not as_json:
+        print_findings(findings, spec, warning=True)
     backend = _backend(world, gui, camera, seed, robots, dry_run)
     if record_video is not None and not hasattr(backend, "render_frame"):
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",

@@ -13,6 +13,7 @@ from rich.text import Text
 
 from gocmpc.errors import SpecError
 from gocmpc.ir.goc import Goc
+from gocmpc.problem.feasibility import check_feasibility
 from gocmpc.spec.format import to_goc, to_yaml
 from gocmpc.spec.loader import syntax_of
 from gocmpc.spec.schema import json_schema
@@ -26,6 +27,7 @@ from .common import (
     handle_errors,
     load,
     load_goc,
+    print_findings,
     print_spec_error,
 )
 
@@ -60,6 +62,16 @@ def summary(goc: Goc) -> dict[str, Any]:
                              "keypoints": list(m.keypoints), "grasp": m.grasp,
                              "release": m.release} for m in goc.manipulations],
     }
+
+
+def _finding(f) -> dict[str, Any]:
+    where = {}
+    if f.span is not None:
+        where = {"file": f.span.file, "line": f.span.line, "column": f.span.column}
+    return {"message": f.message(), **where, "node": f.node, "relation": f.label,
+            "residual": f.residual, "static": f.static,
+            "depends": [{"keypoint": d.key, "moved_by": d.mover, "how": d.how}
+                        for d in f.depends]}
 
 
 def _diagnostics(error: SpecError) -> list[dict[str, Any]]:
@@ -105,6 +117,9 @@ def validate(
         metavar="SPEC...", help="Spec files (.yaml, .yml or .goc).", dir_okay=False)],
     as_json: Annotated[bool, typer.Option("--json", help="Print a machine-readable result.")]
     = False,
+    feasibility: Annotated[bool, typer.Option(
+        "--feasibility", help="Also solve each node's constraints on their own from the start "
+                              "scene and report those that cannot hold (exit 1).")] = False,
     debug: Debug = False,
 ) -> None:
     """Compile each spec and report what it contains, or every problem found in it."""
@@ -122,10 +137,19 @@ def validate(
                 print_spec_error(e)
             continue
         info = summary(goc)
+        findings = check_feasibility(goc) if feasibility else []
+        if findings:
+            failed += 1
         if as_json:
-            results.append({"file": str(path), "ok": True, **info})
+            results.append({"file": str(path), "ok": not findings, **info,
+                            **({"feasibility": [_finding(f) for f in findings]}
+                               if feasibility else {})})
         else:
             console.print(_summary_table(path, info))
+            if feasibility and not findings:
+                console.print(Text(f"{path}: every node's constraints can hold from the start "
+                                   "scene (seed 0)", style="green"), soft_wrap=True)
+            print_findings(findings, path)
     if as_json:
         emit(json.dumps({"ok": not failed, "results": results}, indent=2) + "\n", None)
     elif failed and len(specs) > 1:

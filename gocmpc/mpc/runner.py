@@ -19,6 +19,10 @@ import numpy as np
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
 from gocmpc.mpc.interface import DisturbanceAction, Observation
+from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, static_findings
+
+#: the controller's event for a cycle whose waypoint problem had no feasible solution
+INFEASIBLE = "waypoint problem: no feasible assignment"
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +44,8 @@ class EpisodeResult:
     completion_time: float
     events: list[Event] = field(default_factory=list)
     setup_time: float = 0.0  # s, Controller.prepare before the first cycle
+    #: why the task cannot be done, when the run ended for that (each located in the spec)
+    findings: tuple[Finding, ...] = ()
 
     @property
     def cycle_mean(self) -> float:
@@ -56,6 +62,9 @@ class EpisodeResult:
             "cycle_mean_s": self.cycle_mean, "cycle_max_s": self.cycle_max,
             "path_length_m": self.path_length, "completion_time_s": self.completion_time,
             "setup_s": self.setup_time,
+            "findings": [{"location": f.span.location() if f.span else None, "node": f.node,
+                          "relation": f.label, "residual": f.residual, "static": f.static,
+                          "message": f.message()} for f in self.findings],
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
         }
@@ -85,9 +94,16 @@ def _s(status) -> str | None:
 def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 time_limit: float | None = None,
                 on_cycle: Callable[[Observation, CycleResult], None] | None = None,
-                extra_disturbances: tuple[Disturbance, ...] = ()) -> EpisodeResult:
+                extra_disturbances: tuple[Disturbance, ...] = (),
+                precheck: bool = True) -> EpisodeResult:
     """Run ``goc`` on ``backend`` until the graph is done and its success test holds, or
-    ``time_limit`` simulated seconds pass. Always closes the backend."""
+    ``time_limit`` simulated seconds pass. Always closes the backend.
+
+    With ``precheck`` a constraint that can never hold (found without a solve,
+    :func:`gocmpc.problem.feasibility.static_findings`) ends the run before its first
+    cycle. After ``settings.max_infeasible_cycles`` consecutive cycles without a feasible
+    waypoint solution the run ends too; both give the reason and ``findings``, the
+    constraints that cannot hold from the start scene, located in the spec."""
     controller = Controller(goc, planner)
     settings = goc.settings
     limit = time_limit if time_limit is not None else settings.time_limit
@@ -102,8 +118,16 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     success = False
     completion = limit
     setup = 0.0
+    findings: tuple[Finding, ...] = ()
+    infeasible = 0
     try:
         obs = backend.start(scene)
+        if precheck:
+            findings = tuple(static_findings(goc, scene))
+            if findings:
+                reason = "constraints that can never hold:\n" + diagnosis(findings)
+                completion = obs.time
+                raise _Stop
         setup = controller.prepare(obs)
         last_pos = {a: st.position.copy() for a, st in obs.agents.items()}
         cycles = 0
@@ -121,6 +145,19 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                     fired_events.append((obs.time, "complete", e.node))
             if on_cycle is not None:
                 on_cycle(obs, result)
+            infeasible = infeasible + 1 if any(
+                e.kind == "solver_failure" and e.detail == INFEASIBLE for e in result.events) \
+                else 0
+            if infeasible >= settings.max_infeasible_cycles and not result.done:
+                findings = tuple(check_feasibility(goc, scene, set(controller.remaining)))
+                completion = obs.time
+                reason = (f"no feasible waypoint solution for {infeasible} consecutive cycles; "
+                          + ("constraints that cannot hold:\n" + diagnosis(findings)
+                             if findings else
+                             "each remaining node's constraints hold on their own from the "
+                             "start scene, so they conflict between nodes (remaining: "
+                             + ", ".join(sorted(controller.remaining)) + ")"))
+                break
             if result.done:
                 completion = obs.time
                 success, reason = _judge(controller, goc, backend, obs)
@@ -132,11 +169,17 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             for a, st in obs.agents.items():
                 path += float(np.linalg.norm(st.position - last_pos[a]))
                 last_pos[a] = st.position.copy()
+    except _Stop:
+        pass
     finally:
         backend.close()
     return EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
                          success, reason, len(cycle_times), cycle_times, sub, path,
-                         completion, events, setup)
+                         completion, events, setup, findings)
+
+
+class _Stop(Exception):
+    """Internal: the run ends before its first cycle."""
 
 
 def _judge(controller: Controller, goc: Goc, backend, obs: Observation) -> tuple[bool, str]:

@@ -229,6 +229,10 @@ class Settings(Node):
     hysteresis: float = Field(0.1, ge=0, description="relative improvement a new assignment "
                                                      "needs before it replaces the incumbent")
     time_limit: float = Field(120.0, gt=0, description="simulated seconds before giving up")
+    max_infeasible_cycles: int = Field(
+        20, ge=1, description="a run ends (with a diagnosis of the constraints that cannot "
+                              "hold) after this many consecutive cycles without a feasible "
+                              "waypoint solution")
     weights: Weights = Field(default_factory=Weights)
 
 
