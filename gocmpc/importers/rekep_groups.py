@@ -17,7 +17,9 @@ groups from the program (docs/rekep.md, "Rigid groups"):
   (the screwdriver's tip above the box while its handle is grasped);
 * **docstrings**: the program's docstrings and comments name keypoints ("the pen's tip
   (keypoint 0)"); a keypoint read while g's object is held, within ``NEAR``, that they name
-  with g's object joins it, and a candidate they name with a different object does not.
+  with g's object joins it, and among "must move" candidates one they name with g's object
+  goes first, one they name as something else last (a part's name, "its tip", is not
+  evidence against).
 
 ``--object name=i,j`` groups (:func:`parse_objects`) always win: their keypoints are exactly
 that object and take part in no inference.
@@ -337,16 +339,19 @@ def infer_groups(positions: np.ndarray, grasp: Sequence[int], release: Sequence[
                 for (a, b), _ in pairs:
                     for r, other in ((a, b), (b, a)):
                         if r in cand and (other in members or other in cand) \
-                                and near(r, g) <= NEAR and _names_agree(names, r, g) is not False:
+                                and near(r, g) <= NEAR:
                             joined.append((r, f"{f.name} uses keypoint {other} -> {r} as a "
                                               f"direction while keypoint {g} is held"))
                 moving = (f.keypoints & members) or f.uses_end_effector
                 if not moving and _violated(f, positions, tolerance):
                     # nothing the program moves is in it, yet it does not hold at the start
-                    close = sorted((near(r, g), r) for r in cand if near(r, g) <= NEAR
-                                   and _names_agree(names, r, g) is not False)
+                    # nearest first, but one the docstrings name with the held object before
+                    # an unnamed one, and that before one they name as something else
+                    rank = {True: 0, None: 1, False: 2}
+                    close = sorted((rank[_names_agree(names, r, g)], near(r, g), r)
+                                   for r in cand if near(r, g) <= NEAR)
                     if close:
-                        r = close[0][1]
+                        r = close[0][2]
                         joined.append((r, f"{f.name} needs keypoint {r} moved while keypoint "
                                           f"{g} is held, and nothing else moves it"))
                 for r in cand:
