@@ -691,6 +691,12 @@ def _action(seg: Segment, meta: Metadata, functions: Sequence[TranslatedFunction
                 stages.append(_transit(f"hover{s}", [_raised(r, carried, clearance)
                                                      for r in subgoals], paths))
         stages.append({k: v for k, v in stage.items() if v})
+        if grasp != -1 and clearance > 0 and s + 1 in seg.stages:
+            # leave the grasp upwards: what is carried clears what stands around it (a
+            # bin's rim markers) instead of being dragged along the table to the next stage
+            after = [f.relation for f in functions if f.stage == s + 1 and f.kind == "path"]
+            lift = _text(round(_height(owner[grasp], grasp, meta) + clearance, 6))
+            stages.append(_transit(f"lift{s}", [f"?a.ee[2] >= {lift}"], after))
         if release != -1 and clearance > 0:
             stages.append(_transit(f"retreat{s}", [
                 f"offset(?a.ee, {_ref(owner, release)}, [0, 0, {_text(clearance)}])"], []))
@@ -706,6 +712,17 @@ def _action(seg: Segment, meta: Metadata, functions: Sequence[TranslatedFunction
 
 
 END_EFFECTOR = ("?a", "ee")
+
+
+def _height(obj: SceneObject, i: int, meta: Metadata) -> float:
+    """The start height of keypoint ``i`` (m): from its object's declaration when that
+    is a fixed, unrotated position (a scene file's), else the metadata's."""
+    pos, kps = obj.decl.get("position"), obj.decl.get("keypoints", {"center": [0, 0, 0]})
+    local = kps.get(obj.keypoints[i])
+    if isinstance(pos, list) and all(isinstance(c, (int, float)) for c in pos) and \
+            local is not None and not any(obj.decl.get("orientation", [0, 0, 0])[:2]):
+        return round(float(pos[2]) + float(local[2]), 6)
+    return round(meta.positions[i][2], 6)
 
 
 def _transit(name: str, waypoint: list[str], path: list[str]) -> dict[str, Any]:

@@ -203,7 +203,7 @@ def _const_vec(node: sx.ExprNode) -> tuple[float, float, float] | None:
 _ARTICLES = {"the", "a", "an", "its", "their", "this", "that"}
 _NAMED = re.compile(r"([A-Za-z][A-Za-z' -]*?)\s*\(\s*(?:the\s+)?(?:mean\s+of\s+)?keypoints?\s+"
                     r"((?:\d+\s*(?:,|and|&|-|to)?\s*)+)\)", re.IGNORECASE)
-_ON = re.compile(r"keypoints?\s+((?:\d+\s*(?:,|and|&)?\s*)+?)\s*(?:\(|:|,|is|are)?\s*"
+_ON = re.compile(r"keypoints?\s+((?:\d+\s*(?:,|and|&|-)?\s*)+?)\s*(?:\(|:|,|is|are)?\s*"
                  r"(?:on|of)\s+(?:the\s+)?([A-Za-z][A-Za-z -]*)", re.IGNORECASE)
 
 

@@ -149,13 +149,16 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 e.kind == "solver_failure" and e.detail == INFEASIBLE for e in result.events) \
                 else 0
             if infeasible >= settings.max_infeasible_cycles and not result.done:
-                findings = tuple(check_feasibility(goc, scene, set(controller.remaining)))
+                findings = tuple(check_feasibility(
+                    goc, scene, set(controller.remaining), keypoints=controller.keypoints,
+                    poses={a: (st.position, st.angles) for a, st in obs.agents.items()},
+                    assignment=controller.assignment))
                 completion = obs.time
                 reason = (f"no feasible waypoint solution for {infeasible} consecutive cycles; "
                           + ("constraints that cannot hold:\n" + diagnosis(findings)
                              if findings else
                              "each remaining node's constraints hold on their own from the "
-                             "start scene, so they conflict between nodes (remaining: "
+                             "current scene, so they conflict between nodes (remaining: "
                              + ", ".join(sorted(controller.remaining)) + ")"))
                 break
             if result.done:

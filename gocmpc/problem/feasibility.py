@@ -75,13 +75,14 @@ class Finding:
     depends: tuple[Dependency, ...]
     static: bool
     alone: bool = True
+    origin: str = "the start scene"
 
     def message(self) -> str:
         what = "can never hold" if self.static else (
             "cannot hold" if self.alone else "cannot hold together with the node's other "
                                               "constraints")
         how = "found without a solve: nothing it reads moves" if self.static else \
-            "solved on its own from the start scene"
+            f"solved on its own from {self.origin}"
         deps = "; ".join(d.text() for d in self.depends) or "no keypoints"
         return (f"{self.node} ({self.where}): `{self.label}` {what} (residual "
                 f"{self.residual:.3g}; {how}); depends on {deps}")
@@ -152,39 +153,66 @@ def _constraints(goc: Goc, node: str) -> list[tuple[str, Constraint]]:
 
 
 def check_feasibility(goc: Goc, scene: Scene | None = None,
-                      nodes: set[str] | None = None) -> list[Finding]:
+                      nodes: set[str] | None = None,
+                      keypoints: Mapping[str, np.ndarray] | None = None,
+                      poses: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+                      assignment: Mapping[str, str] | None = None) -> list[Finding]:
     """Constraints of ``goc`` that cannot hold from ``scene`` (default: seed 0's), static
-    ones first for each node (module docstring); only ``nodes`` are reported if given."""
+    ones first for each node (module docstring).
+
+    With ``nodes`` only those (the remaining ones of a run) are checked, from ``keypoints``
+    (key -> (3,) m, observed now) and the agents' ``poses`` now (agent -> (position (3,),
+    rpy (3,))): what a finished grasp holds rides from where its holder (under
+    ``assignment``) is now."""
     scene = scene or goc.sample_scene(0)
     p0 = {k: np.asarray(v, float) for k, v in scene.keypoints().items()}
+    origin = "the start scene"
+    if keypoints is not None:
+        p0.update({k: np.asarray(v, float) for k, v in keypoints.items()})
+        origin = "the current scene"
     findings: list[Finding] = []
     where = dict(p0)  # last known world position of every keypoint, in topological order
-    grasps: dict[str, tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]] = {}
+    grasps: dict = {}
+    if nodes is not None and poses is not None:
+        grasps[("last",)] = {a: (np.asarray(p, float), np.asarray(r, float))
+                             for a, (p, r) in poses.items()}
+        for m in goc.manipulations:
+            if m.grasp not in nodes and (m.release is None or m.release in nodes):
+                holder = m.agent.resolve(assignment or {}) if not m.agent.slot or \
+                    m.agent.name in (assignment or {}) else None
+                if holder in poses:
+                    pos, rpy = poses[holder]
+                    grasps[m.grasp] = (np.asarray(pos, float), np.asarray(rpy, float),
+                                       {k: where[k].copy() for k in m.keypoints})
+    fixed_choice = dict(assignment or {})
     for v in goc.nodes:
+        if nodes is not None and v not in nodes:
+            continue
         cons = _constraints(goc, v)
         static = [(w, c) for w, c in cons if _static(c, v, goc)]
         fixed = {id(c) for _, c in static}
         for w, c in static:
             r = evaluate(c.residual, lambda s: p0[s.key])
             bad = _violation(c, r)
-            if bad > TOLERANCE and (nodes is None or v in nodes):
+            if bad > TOLERANCE:
                 findings.append(Finding(v, w, c.label, c.span, bad, dependencies(goc, v, c),
-                                        True))
+                                        True, origin=origin))
         live = [(w, c) for w, c in cons if id(c) not in fixed]
-        result = _solve_node(goc, v, live, scene, where, grasps)
+        result = _solve_node(goc, v, live, scene, where, grasps, fixed_choice)
         if result is None:
             continue
         bad_rows, alone_fail = result
-        if nodes is None or v in nodes:
-            for (w, c), resid in bad_rows:
-                findings.append(Finding(v, w, c.label, c.span, resid, dependencies(goc, v, c),
-                                        False, alone_fail.get(id(c), True)))
+        for (w, c), resid in bad_rows:
+            findings.append(Finding(v, w, c.label, c.span, resid, dependencies(goc, v, c),
+                                    False, alone_fail.get(id(c), True), origin))
     return findings
 
 
-def _choices(goc: Goc, node: str) -> list[dict[str, str]]:
+def _choices(goc: Goc, node: str, fixed: Mapping[str, str] | None = None
+             ) -> list[dict[str, str]]:
     slots = sorted({a.name for a in goc.node(node).agents if a.slot})
-    eligible = [goc.subtask(s).eligible for s in slots]
+    fixed = fixed or {}
+    eligible = [(fixed[s],) if s in fixed else goc.subtask(s).eligible for s in slots]
     out = []
     for combo in itertools.islice(itertools.product(*eligible), MAX_CHOICES):
         if len(set(combo)) == len(combo):
@@ -193,13 +221,14 @@ def _choices(goc: Goc, node: str) -> list[dict[str, str]]:
 
 
 def _solve_node(goc: Goc, v: str, cons: list[tuple[str, Constraint]], scene: Scene,
-                where: dict[str, np.ndarray], grasps: dict) -> tuple | None:
+                where: dict[str, np.ndarray], grasps: dict,
+                fixed: Mapping[str, str] | None = None) -> tuple | None:
     """Solve node ``v``'s constraints for each agent choice; update ``where``/``grasps``
     with the best solution. Returns None when some choice satisfies them, else the violated
     constraints with residuals and, per constraint, whether it fails alone."""
     info = goc.node(v)
     best = None
-    for choice in _choices(goc, v):
+    for choice in _choices(goc, v, fixed):
         out = _nlp(goc, v, cons, choice, scene, where, grasps)
         if best is None or out["total"] < best["total"]:
             best = out

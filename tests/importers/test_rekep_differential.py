@@ -23,7 +23,8 @@ from gocmpc.ir.expr import AgentPos, KeypointPos, evaluate
 
 PROGRAMS = Path(__file__).resolve().parent / "programs"
 SCENES = {"stacking": None, "sorting": None, "wiping": None,
-          "pen_in_holder": "scene.yaml", "pouring": "scene.yaml"}
+          "pen_in_holder": "scene.yaml", "pouring": "scene.yaml", "pen_upright": None,
+          "screwdriver_in_box": None, "two_on_one": None, "bin_small_arm": None}
 TOLERANCE = 0.0125
 DRAWS = 25
 

@@ -43,7 +43,7 @@ def test_program_translates_compiles_and_round_trips(name, agents):
     stages = [n for n in goc.nodes if n.split(".")[1].startswith("stage")]
     assert len(stages) == meta["num_stages"]
     transit = [n.split(".")[1].rstrip("0123456789") for n in goc.nodes if n not in stages]
-    assert set(transit) <= {"approach", "hover", "retreat"}
+    assert set(transit) <= {"approach", "lift", "hover", "retreat"}
     assert len(compile_spec(imported(name, agents=agents, clearance=0).spec).graph) == \
         meta["num_stages"]
     assert len(goc.agents) == agents
@@ -86,9 +86,12 @@ def test_success_is_each_segment_final_subgoals_without_the_end_effector():
 def test_clearance_adds_approach_hover_and_retreat_around_grasps_and_releases():
     result = imported("stacking")
     first = result.spec.actions[0]
-    assert [s.name for s in first.stages] == ["approach1", "stage1", "hover2", "stage2",
-                                              "retreat2"]
-    approach, _, hover, put, retreat = first.stages
+    assert [s.name for s in first.stages] == ["approach1", "stage1", "lift1", "hover2",
+                                              "stage2", "retreat2"]
+    approach, _, lift, hover, put, retreat = first.stages
+    # up from the grasp (the block's start height + 8 cm), still holding
+    assert lift.waypoint == ["?a.ee[2] >= 0.105"]
+    assert lift.path == put.path
     # the grasp stage's end-effector subgoal, 8 cm higher
     assert approach.waypoint == [
         "dot(?a.ee - [0, 0, 0.08] - kp0, ?a.ee - [0, 0, 0.08] - kp0) / 0.02 <= 0.005"]

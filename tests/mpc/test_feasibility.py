@@ -1,0 +1,94 @@
+"""A task that cannot be done ends with a located diagnosis, never at the time limit: a
+constraint nothing can satisfy is found without a solve (and the run ends before its first
+cycle); node-by-node solves find the rest (``gocmpc validate --feasibility``); a run whose
+waypoint problem stays infeasible ends after ``settings.max_infeasible_cycles`` cycles."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from gocmpc.importers.rekep import import_rekep
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.runner import run_episode
+from gocmpc.problem.feasibility import check_feasibility, static_findings
+from gocmpc.spec.format import to_yaml
+from gocmpc.spec.loader import parse_spec_text
+from gocmpc.world.kinematic import KinematicWorld
+from gocmpc_cli.main import app
+
+PROGRAMS = Path(__file__).resolve().parents[1] / "importers" / "programs"
+runner = CliRunner()
+
+
+def written(tmp_path: Path, name: str, objects=(), settings: str = "", **kw):
+    """The imported program written as a spec file, compiled from that file (spans point
+    into it)."""
+    spec = import_rekep(PROGRAMS / name, objects=objects, **kw).spec
+    text = to_yaml(spec) + settings
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(text)
+    return path, compile_spec(parse_spec_text(text, str(path), "yaml"))
+
+
+def test_feasible_programs_have_no_findings(tmp_path):
+    for name in ("pen_upright", "screwdriver_in_box", "two_on_one", "bin_small_arm"):
+        _, goc = written(tmp_path, name)
+        assert check_feasibility(goc) == [], name
+
+
+def test_a_constraint_on_keypoints_nothing_moves_is_found_without_a_solve(tmp_path):
+    # the marker's cap end (0) and tip (2) declared as objects of their own: nothing moves
+    # them, and standing the marker up relates only those two
+    path, goc = written(tmp_path, "pen_upright", objects=("marker=1", "cap=0", "tip=2"))
+    found = static_findings(goc)
+    assert found and all(f.static for f in found)
+    first = found[0]
+    assert first.node == "move_marker.stage2"
+    assert first.span is not None and first.span.file == str(path)
+    lines = path.read_text().splitlines()
+    assert "(tip - cap)" in lines[first.span.line - 1]
+    assert {d.key: d.mover for d in first.depends} == {"cap.center": None, "tip.center": None}
+    assert "nothing can move it" in first.render()
+    assert first.render().startswith(f"{path}:{first.span.line}:{first.span.column}: error:")
+    # the run never starts its first cycle, and says why
+    episode = run_episode(goc, KinematicWorld(), seed=0, time_limit=30.0)
+    assert not episode.success
+    assert episode.cycles == 0
+    assert f"{path}:{first.span.line}:" in episode.reason
+    assert episode.findings[0] == first
+
+
+def test_validate_feasibility_reports_located_findings_and_exits_1(tmp_path):
+    path, _ = written(tmp_path, "pen_upright", objects=("marker=0,1", "tip=2"))
+    r = runner.invoke(app, ["validate", "--feasibility", str(path)])
+    assert r.exit_code == 1
+    # the cap end (held) must come below the fixed tip to point at it, and 5 cm above the
+    # rim: node by node, stage 2 cannot hold
+    assert f"{path}:" in r.stderr and "move_marker.stage2 (waypoint)" in r.stderr
+    assert "tip.center (nothing can move it: no stage grasps it)" in r.stderr
+    assert "marker.kp0 (carried by <?a> since move_marker.stage1)" in r.stderr
+    ok, _ = written(tmp_path, "two_on_one")
+    r = runner.invoke(app, ["validate", "--feasibility", str(ok)])
+    assert r.exit_code == 0, r.output
+    assert "every node's constraints can hold" in r.stdout
+
+
+@pytest.mark.parametrize("limit", [None, 6])
+def test_a_stalled_run_ends_after_max_infeasible_cycles_with_the_diagnosis(tmp_path, limit):
+    settings = f"settings:\n  max_infeasible_cycles: {limit}\n" if limit else ""
+    path, goc = written(tmp_path, "pen_upright", objects=("marker=0,1", "tip=2"),
+                        settings=settings)
+    assert goc.settings.max_infeasible_cycles == (limit or 20)
+    assert static_findings(goc) == []  # only a solve shows it
+    episode = run_episode(goc, KinematicWorld(), seed=0, time_limit=60.0)
+    assert not episode.success
+    assert episode.cycles <= (limit or 20) + 1  # the first cycles are the stall
+    assert episode.completion_time < 5.0
+    assert f"no feasible waypoint solution for {limit or 20} consecutive cycles" in \
+        episode.reason
+    assert any(f.node == "move_marker.stage2" and f.span.file == str(path)
+               for f in episode.findings)
+    assert f"{path}:" in episode.reason
