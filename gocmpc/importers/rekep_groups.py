@@ -170,12 +170,16 @@ def directions(cost: str) -> list[tuple[tuple[int, int], tuple[float, float, flo
     found: dict[tuple[int, int], tuple[float, float, float] | None] = {}
     for node in _walk(tree):
         if isinstance(node, sx.Call) and node.name in ("cross", "dot", "arccos"):
-            axis = next((_const_vec(a) for a in node.args if _const_vec(a) is not None), None)
+            # the axis it is compared with: a constant 3-vector anywhere inside
+            # (arccos(clip(dot(v, [0, 0, 1]) / norm(v), -1, 1)))
+            axis = next((_const_vec(n) for n in _walk(node) if _const_vec(n) is not None),
+                        None)
             for a in node.args:
                 for sub in _walk(a):
                     pair = _difference(sub)
                     if pair is not None and (node.name != "dot" or _normalised(tree, pair)):
-                        found.setdefault(pair, axis)
+                        if found.get(pair) is None:
+                            found[pair] = axis
         if isinstance(node, sx.BinOp) and node.op == "/":
             for sub in _walk(node.right):
                 if isinstance(sub, sx.Call) and sub.name == "norm":

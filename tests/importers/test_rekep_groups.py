@@ -141,9 +141,10 @@ def test_program_runs_to_success_in_the_kinematic_world(name, robot):
         # turned with the tool: the marker stands in the holder, cap end down
         key = "rigid_kp0_kp1_kp2.kp"
         axis = final[key + "2"] - final[key + "0"]
-        assert abs(axis[2]) / np.linalg.norm(axis) > 0.95  # (the program allows either end up)
+        assert axis[2] / np.linalg.norm(axis) > 0.95
         opening = np.mean([final[f"kp{i}.center"] for i in range(3, 7)], axis=0)
-        assert np.linalg.norm(final[key + "0"] - opening - [0, 0, 0.03]) < 0.03
+        assert np.linalg.norm(final[key + "0"][:2] - opening[:2]) < 0.03
+        assert final[key + "0"][2] < 0.05  # down in the holder
     if name == "screwdriver_in_box":
         tip = final["rigid_kp0_kp1.kp1"]
         assert np.linalg.norm(tip - final["kp2.center"] - [0, 0, 0.03]) < 0.03
