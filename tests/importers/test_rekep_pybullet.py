@@ -39,3 +39,20 @@ def test_imported_program_runs_to_success_in_pybullet(name, agents):
             assert np.linalg.norm(final[block] - target) < 0.03
         if agents == 2:
             assert done["move_kp0.stage2"] != done["move_kp1.stage4"]
+
+
+@pytest.mark.parametrize("name", ["pen_upright", "screwdriver_in_box", "two_on_one",
+                                  "bin_small_arm"])
+def test_program_without_a_scene_file_runs_to_success_in_pybullet(name):
+    """Groups and rotation inferred (no --scene): the marker turned upright by one UR5e and
+    stood in its holder, the screwdriver's tip in the box, two fruits on one tray, a cube in
+    a bin; judged on PyBullet's ground truth after the settle."""
+    result = import_rekep(PROGRAMS / name, robot="ur5e")
+    goc = compile_spec(result.spec)
+    final = {}
+    episode = run_episode(goc, PyBulletBackend(), seed=0, time_limit=12.0,
+                          on_cycle=lambda obs, _: final.update(obs.keypoints))
+    assert episode.success, episode.reason
+    if name == "pen_upright":
+        axis = final["rigid_kp0_kp1_kp2.kp2"] - final["rigid_kp0_kp1_kp2.kp0"]
+        assert axis[2] / np.linalg.norm(axis) > 0.9  # upright: the weld turned it
