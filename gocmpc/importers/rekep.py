@@ -698,8 +698,10 @@ def _action(seg: Segment, meta: Metadata, functions: Sequence[TranslatedFunction
             lift = _text(round(_height(owner[grasp], grasp, meta) + clearance, 6))
             stages.append(_transit(f"lift{s}", [f"?a.ee[2] >= {lift}"], after))
         if release != -1 and clearance > 0:
+            # at least C above what was let go (an inequality: the arm may leave higher,
+            # e.g. when keeping its margin from the object it released)
             stages.append(_transit(f"retreat{s}", [
-                f"offset(?a.ee, {_ref(owner, release)}, [0, 0, {_text(clearance)}])"], []))
+                f"?a.ee[2] >= {_ref(owner, release)}[2] + {_text(clearance)}"], []))
         said = [f.doc for f in mine if f.doc and f.kind == "subgoal"]
         if said:
             docs.append(f"stage {s}: " + " ".join(said))

@@ -99,7 +99,7 @@ def test_clearance_adds_approach_hover_and_retreat_around_grasps_and_releases():
     assert hover.waypoint == ["dot(kp0 - [0, 0, 0.08] - (kp1 + [0, 0, 0.05]), kp0 - "
                               "[0, 0, 0.08] - (kp1 + [0, 0, 0.05])) / 0.02 <= 0.005"]
     assert hover.path == put.path == ["holding(?a, kp0)", "0.02 - kp0[2] <= 0.01"]
-    assert retreat.waypoint == ["offset(?a.ee, kp0, [0, 0, 0.08])"]
+    assert retreat.waypoint == ["?a.ee[2] >= kp0[2] + 0.08"]
     goc = compile_spec(result.spec)
     assert goc.graph.has_edge("move_kp0.retreat2", "move_kp2.approach3")
     assert "move_kp2.hover4" in goc.nodes
@@ -181,7 +181,7 @@ def test_scene_file_groups_keypoints_into_rigid_objects_and_turns_on_rotation():
     assert owners["pen"] == [0, 1, 2]
     assert owners["kp3"] == [3]
     goc = compile_spec(result.spec)
-    assert goc.agents[0].dof == "pose"  # a carried object with several keypoints
+    assert goc.agents[0].dof == "xyz_tilt"  # the pen lies along y: standing it up is a roll
     assert goc.manipulations[0].keypoints == ("pen.kp0", "pen.kp1", "pen.kp2")
     assert compile_spec(imported("pen_in_holder", dof="xyz").spec).agents[0].dof == "xyz"
 
