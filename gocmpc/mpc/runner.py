@@ -113,7 +113,9 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     :func:`gocmpc.problem.feasibility.static_findings`) ends the run before its first
     cycle. After ``settings.max_infeasible_cycles`` consecutive cycles without a feasible
     waypoint solution the run ends too; both give the reason and ``findings``, the
-    constraints that cannot hold from the start scene, located in the spec."""
+    constraints that cannot hold, located in the spec. A run in which no agent moves and no
+    node completes for ``STALL_FACTOR`` times that many cycles ends with the unmet
+    constraints of the nodes it was working towards (except on a dry-run backend)."""
     controller = Controller(goc, planner)
     settings = goc.settings
     limit = time_limit if time_limit is not None else settings.time_limit
@@ -131,6 +133,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     reports = []  # CollisionReport of every cycle's observation, if the world measures them
     findings: tuple[Finding, ...] = ()
     infeasible = 0
+    still = 0  # consecutive cycles in which no agent moved and no node completed
+    previous = None
     try:
         obs = backend.start(scene)
         if precheck:
@@ -161,6 +165,19 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             infeasible = infeasible + 1 if any(
                 e.kind == "solver_failure" and e.detail == INFEASIBLE for e in result.events) \
                 else 0
+            moved = 0.0 if previous is None else max(
+                (float(np.linalg.norm(st.position - previous[a])) for a, st in obs.agents.items()
+                 if a in previous), default=0.0)
+            previous = {a: st.position.copy() for a, st in obs.agents.items()}
+            progressed = any(e.kind in ("complete", "reopen", "grasp", "release")
+                             for e in result.events)
+            # a dry run moves nothing on purpose
+            still = still + 1 if moved < STILL and not progressed and not result.done and \
+                not getattr(backend, "dry_run", False) else 0
+            if still >= STALL_FACTOR * settings.max_infeasible_cycles:
+                completion = obs.time
+                reason = _stall_reason(controller, goc, obs, still)
+                break
             if infeasible >= settings.max_infeasible_cycles and not result.done:
                 findings = tuple(check_feasibility(
                     goc, scene, set(controller.remaining), keypoints=controller.keypoints,
@@ -194,6 +211,39 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                          success, reason, len(cycle_times), cycle_times, sub, path,
                          completion, events, setup,
                          CollisionSummary.of(reports) if reports else None, findings)
+
+
+#: an agent that moved less than this in a cycle (m) stood still
+STILL = 1e-4
+#: a run in which no agent moves and no node completes for this many times
+#: ``settings.max_infeasible_cycles`` cycles has stalled (the waypoints may be feasible, but
+#: the tracking does not reach them: e.g. collision avoidance keeps what is carried out)
+STALL_FACTOR = 2
+
+
+def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: int) -> str:
+    """Why a run that stopped moving is stuck: the unmet waypoint constraints of the nodes
+    it is working towards (no remaining predecessor), each at its spec location."""
+    remaining = controller.remaining
+    lines = []
+    for n in goc.nodes:
+        if n not in remaining or any(u in remaining for u in goc.graph.predecessors(n)):
+            continue
+        for c in goc.node(n).waypoint:
+            if c.residual is None:
+                continue
+            try:
+                v = controller.violation(c, obs)
+            except (KeyError, ValueError):  # an agent slot not assigned yet
+                continue
+            if v > goc.settings.epsilon:
+                where = c.span.location() if c.span is not None else "<spec>"
+                lines.append(f"{where}: error: {n} (waypoint): `{c.label}` not reached "
+                             f"(residual {v:.3g} now)")
+    head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
+            "the waypoint problem is solved (the tracking does not get there: e.g. collision "
+            "avoidance keeps the arm or what it carries out)")
+    return head + (":\n" + "\n".join(lines) if lines else "")
 
 
 class _Stop(Exception):

@@ -92,3 +92,21 @@ def test_a_stalled_run_ends_after_max_infeasible_cycles_with_the_diagnosis(tmp_p
     assert any(f.node == "move_marker.stage2" and f.span.file == str(path)
                for f in episode.findings)
     assert f"{path}:" in episode.reason
+
+
+class _Stuck(KinematicWorld):
+    """A world whose arm ignores every command (its tracking never gets anywhere)."""
+
+    def command(self, commands) -> None:
+        return None
+
+
+def test_a_run_that_stops_moving_ends_with_the_unmet_constraints(tmp_path):
+    path, goc = written(tmp_path, "two_on_one")
+    episode = run_episode(goc, _Stuck(), seed=0, time_limit=60.0)
+    assert not episode.success
+    limit = 2 * goc.settings.max_infeasible_cycles
+    assert episode.cycles == limit  # counted in cycles, not seconds
+    assert episode.reason.startswith(f"no progress for {limit} cycles")
+    # the first node it works towards, located in the spec
+    assert f"{path}:" in episode.reason and "move_kp0.approach1 (waypoint)" in episode.reason
