@@ -182,8 +182,9 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
                     m.agent.name in (assignment or {}) else None
                 if holder in poses:
                     pos, rpy = poses[holder]
-                    grasps[m.grasp] = (np.asarray(pos, float), np.asarray(rpy, float),
-                                       {k: where[k].copy() for k in m.keypoints})
+                    grasps[(m.grasp, holder)] = (np.asarray(pos, float),
+                                                 np.asarray(rpy, float),
+                                                 {k: where[k].copy() for k in m.keypoints})
     fixed_choice = dict(assignment or {})
     for v in goc.nodes:
         if nodes is not None and v not in nodes:
@@ -243,7 +244,8 @@ def _solve_node(goc: Goc, v: str, cons: list[tuple[str, Constraint]], scene: Sce
     for e in info.grasps:
         agent = e.agent.resolve(best["choice"])
         pos, rpy = best["poses"][agent]
-        grasps[v] = (pos, rpy, {k: where[k].copy() for k in e.keypoints})
+        # by (node, agent): a synchronised grasp (two arms, two cloth corners) has one each
+        grasps[(v, agent)] = (pos, rpy, {k: where[k].copy() for k in e.keypoints})
     if best["total"] <= TOLERANCE:
         return None
     bad = [(wc, r) for wc, r in zip(cons, best["violations"], strict=True) if r > TOLERANCE]
@@ -287,8 +289,8 @@ def _nlp(goc: Goc, v: str, cons: list[tuple[str, Constraint]], choice: Mapping[s
             m = goc.manipulation(state.manipulation)
             holder = m.agent.resolve(choice) if not m.agent.slot or m.agent.name in choice \
                 else None
-            if holder in poses and m.grasp in grasps:
-                g_pos, g_rpy, g_kps = grasps[m.grasp]
+            if holder in poses and (m.grasp, holder) in grasps:
+                g_pos, g_rpy, g_kps = grasps[(m.grasp, holder)]
                 local = _rot(g_rpy).T @ (g_kps.get(key, where[key]) - g_pos)
                 pos, rpy = poses[holder]
                 return pos + rotation(rpy) @ ca.DM(local)

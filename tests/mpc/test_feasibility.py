@@ -39,6 +39,14 @@ def test_feasible_programs_have_no_findings(tmp_path):
         assert check_feasibility(goc) == [], name
 
 
+@pytest.mark.parametrize("name", ["block_stacking", "pick_and_pour", "cloth_folding"])
+def test_the_paper_tasks_have_no_findings(name):
+    # cloth folding grasps two corners in one synchronised node: each arm's own offset
+    path = Path(__file__).resolve().parents[2] / "specs" / f"{name}.yaml"
+    goc = compile_spec(parse_spec_text(path.read_text(), str(path), "yaml"))
+    assert check_feasibility(goc) == []
+
+
 def test_a_constraint_on_keypoints_nothing_moves_is_found_without_a_solve(tmp_path):
     # the marker's cap end (0) and tip (2) declared as objects of their own: nothing moves
     # them, and standing the marker up relates only those two
