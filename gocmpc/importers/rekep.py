@@ -698,10 +698,14 @@ def _action(seg: Segment, meta: Metadata, functions: Sequence[TranslatedFunction
             lift = _text(round(_height(owner[grasp], grasp, meta) + clearance, 6))
             stages.append(_transit(f"lift{s}", [f"?a.ee[2] >= {lift}"], after))
         if release != -1 and clearance > 0:
-            # at least C above what was let go (an inequality: the arm may leave higher,
-            # e.g. when keeping its margin from the object it released)
+            # straight up, at least C above what was let go: an inequality in height (the
+            # arm may stop higher, keeping its margin from the object it released), within
+            # 1 cm of it in x and y (leaving sideways, open fingers drag it off its place)
+            r = _ref(owner, release)
+            dx, dy = f"?a.ee[0] - {r}[0]", f"?a.ee[1] - {r}[1]"
             stages.append(_transit(f"retreat{s}", [
-                f"?a.ee[2] >= {_ref(owner, release)}[2] + {_text(clearance)}"], []))
+                f"?a.ee[2] >= {r}[2] + {_text(clearance)}",
+                f"(({dx}) * ({dx}) + ({dy}) * ({dy})) / 0.02 <= 0.005"], []))
         said = [f.doc for f in mine if f.doc and f.kind == "subgoal"]
         if said:
             docs.append(f"stage {s}: " + " ".join(said))

@@ -99,7 +99,11 @@ def test_clearance_adds_approach_hover_and_retreat_around_grasps_and_releases():
     assert hover.waypoint == ["dot(kp0 - [0, 0, 0.08] - (kp1 + [0, 0, 0.05]), kp0 - "
                               "[0, 0, 0.08] - (kp1 + [0, 0, 0.05])) / 0.02 <= 0.005"]
     assert hover.path == put.path == ["holding(?a, kp0)", "0.02 - kp0[2] <= 0.01"]
-    assert retreat.waypoint == ["?a.ee[2] >= kp0[2] + 0.08"]
+    # straight up from the released block, at least 8 cm
+    assert retreat.waypoint == [
+        "?a.ee[2] >= kp0[2] + 0.08",
+        "((?a.ee[0] - kp0[0]) * (?a.ee[0] - kp0[0]) + (?a.ee[1] - kp0[1]) * "
+        "(?a.ee[1] - kp0[1])) / 0.02 <= 0.005"]
     goc = compile_spec(result.spec)
     assert goc.graph.has_edge("move_kp0.retreat2", "move_kp2.approach3")
     assert "move_kp2.hover4" in goc.nodes
