@@ -17,8 +17,18 @@ from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
 from gocmpc.mpc.runner import joint_states as joints_of
 from gocmpc.mpc.stop import StopRequest, stop_on_sigint
+from gocmpc.problem.feasibility import check_feasibility
 
-from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
+from .common import (
+    CliError,
+    Debug,
+    ExitCode,
+    console,
+    handle_errors,
+    load_goc,
+    print_findings,
+    write_output,
+)
 from .sweep_commands import Address, Executor, JsonOut, Workers, emit_records, execute
 from .tables import print_collisions, print_failures, results_table
 from .viz_commands import Rerun, RerunSave, log_rerun, open_rerun
@@ -142,6 +152,10 @@ def run(
         raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
                        code=ExitCode.USAGE)
     clock, planners = _clock(clock, realtime or world == "ur5e", planners)
+    # before the first cycle: what cannot hold (a static finding also ends the run at once)
+    findings = check_feasibility(goc, goc.sample_scene(seed))
+    if findings and not as_json:
+        print_findings(findings, spec, warning=True)
     backend = _backend(world, gui, camera, seed, robots, dry_run, not no_collisions)
     if record_video is not None and not hasattr(backend, "render_frame"):
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",

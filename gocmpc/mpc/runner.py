@@ -47,6 +47,10 @@ from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
 from gocmpc.mpc.interface import AgentCommand, CollisionSummary, DisturbanceAction, Observation
 from gocmpc.mpc.stop import INTERRUPTED, StopRequest
+from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, static_findings
+
+#: the controller's event for a cycle whose waypoint problem had no feasible solution
+INFEASIBLE = "waypoint problem: no feasible assignment"
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +97,8 @@ class EpisodeResult:
     stopped: bool = False
     #: contacts and clearance over the run's cycles; None if the world does not measure them
     collisions: CollisionSummary | None = None
+    #: why the task cannot be done, when the run ended for that (each located in the spec)
+    findings: tuple[Finding, ...] = ()
 
     @property
     def cycle_mean(self) -> float:
@@ -118,6 +124,9 @@ class EpisodeResult:
             "path_length_m": self.path_length, "completion_time_s": self.completion_time,
             "setup_s": self.setup_time,
             **(self.collisions.to_json() if self.collisions is not None else _UNMEASURED),
+            "findings": [{"location": f.span.location() if f.span else None, "node": f.node,
+                          "relation": f.label, "residual": f.residual, "static": f.static,
+                          "message": f.message()} for f in self.findings],
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
             "clock": self.clock, "planners": self.planners, "stopped": self.stopped,
@@ -249,11 +258,20 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 on_cycle: Callable[[Observation, CycleResult], None] | None = None,
                 extra_disturbances: tuple[Disturbance, ...] = (), clock: str = "frozen",
                 planners: str | None = None, stop: StopRequest | None = None,
-                plan_hook: Callable[[], None] | None = None) -> EpisodeResult:
+                plan_hook: Callable[[], None] | None = None,
+                precheck: bool = True) -> EpisodeResult:
     """Run ``goc`` on ``backend`` until the graph is done and its success test holds,
     ``time_limit`` simulated seconds pass, or ``stop`` is requested (see the module
     docstring for ``clock`` and ``planners``; ``plan_hook`` runs at the start of every
-    planning pass). Always closes the backend and the planner worker."""
+    planning pass). Always closes the backend and the planner worker.
+
+    With ``precheck`` a constraint that can never hold (found without a solve,
+    :func:`gocmpc.problem.feasibility.static_findings`) ends the run before its first
+    cycle. After ``settings.max_infeasible_cycles`` consecutive cycles without a feasible
+    waypoint solution the run ends too; both give the reason and ``findings``, the
+    constraints that cannot hold, located in the spec. A run in which no agent moves and no
+    node completes for ``STALL_FACTOR`` times that many cycles ends with the unmet
+    constraints of the nodes it was working towards (except on a dry-run backend)."""
     if getattr(backend, "realtime", False):
         clock = "realtime"  # a real world runs on its own clock
     if clock not in CLOCKS:
@@ -283,11 +301,20 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     worker = None
     last: dict[str, tuple[float, AgentCommand]] = {}
     reports = []  # CollisionReport of every cycle's observation, if the world measures them
+    infeasible = 0
+    still = 0  # consecutive cycles in which no agent moved and no node completed
+    previous = None
     try:
         t0 = time.perf_counter()
         # the backend first: a worker interpreter loading beside a real arm's start-up (on a
         # busy machine) delayed it past the arm's watchdog
         obs = backend.start(scene)
+        if precheck:
+            out.findings = tuple(static_findings(goc, scene))
+            if out.findings:
+                out.reason = "constraints that can never hold:\n" + diagnosis(out.findings)
+                out.completion_time = 0.0
+                raise _Stop
         if external:
             from gocmpc.mpc.workers import PlannerWorker
 
@@ -353,6 +380,38 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                     fired_events.append((obs.time, "complete", e.node))
             if on_cycle is not None:
                 on_cycle(obs, result)
+            infeasible = infeasible + 1 if any(
+                e.kind == "solver_failure" and e.detail == INFEASIBLE for e in result.events) \
+                else 0
+            moved = 0.0 if previous is None else max(
+                (float(np.linalg.norm(st.position - previous[a])) for a, st in obs.agents.items()
+                 if a in previous), default=0.0)
+            previous = {a: st.position.copy() for a, st in obs.agents.items()}
+            progressed = any(e.kind in ("complete", "reopen", "grasp", "release")
+                             for e in result.events)
+            # a dry run moves nothing on purpose
+            still = still + 1 if moved < STILL and not progressed and not result.done and \
+                not getattr(backend, "dry_run", False) else 0
+            if still >= STALL_FACTOR * settings.max_infeasible_cycles:
+                out.completion_time = obs.time - start
+                out.reason = _stall_reason(controller, goc, obs, still)
+                break
+            if infeasible >= settings.max_infeasible_cycles and not result.done:
+                findings = tuple(check_feasibility(
+                    goc, scene, set(controller.remaining), keypoints=controller.keypoints,
+                    poses={a: (st.position, st.angles) for a, st in obs.agents.items()},
+                    assignment=controller.assignment))
+                out.findings = findings
+                out.completion_time = obs.time - start
+                out.reason = (f"no feasible waypoint solution for {infeasible} consecutive "
+                              "cycles; "
+                              + ("constraints that cannot hold:\n" + diagnosis(findings)
+                                 if findings else
+                                 "each remaining node's constraints hold on their own from "
+                                 "the current scene, so they conflict between nodes "
+                                 "(remaining: " + ", ".join(sorted(controller.remaining))
+                                 + ")"))
+                break
             if result.done:
                 out.completion_time = obs.time - start
                 out.success, out.reason = _judge(
@@ -378,6 +437,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             for a, st in obs.agents.items():
                 out.path_length += float(np.linalg.norm(st.position - last_pos[a]))
                 last_pos[a] = st.position.copy()
+    except _Stop:
+        pass
     except KeyboardInterrupt:
         stop.request(INTERRUPTED)
     except BackendError:
@@ -393,6 +454,43 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     out.cycles = len(cycle_times)
     out.collisions = CollisionSummary.of(reports) if reports else None
     return out
+
+
+#: an agent that moved less than this in a cycle (m) stood still
+STILL = 1e-4
+#: a run in which no agent moves and no node completes for this many times
+#: ``settings.max_infeasible_cycles`` cycles has stalled (the waypoints may be feasible, but
+#: the tracking does not reach them: e.g. collision avoidance keeps what is carried out)
+STALL_FACTOR = 2
+
+
+def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: int) -> str:
+    """Why a run that stopped moving is stuck: the unmet waypoint constraints of the nodes
+    it is working towards (no remaining predecessor), each at its spec location."""
+    remaining = controller.remaining
+    lines = []
+    for n in goc.nodes:
+        if n not in remaining or any(u in remaining for u in goc.graph.predecessors(n)):
+            continue
+        for c in goc.node(n).waypoint:
+            if c.residual is None:
+                continue
+            try:
+                v = controller.violation(c, obs)
+            except (KeyError, ValueError):  # an agent slot not assigned yet
+                continue
+            if v > goc.settings.epsilon:
+                where = c.span.location() if c.span is not None else "<spec>"
+                lines.append(f"{where}: error: {n} (waypoint): `{c.label}` not reached "
+                             f"(residual {v:.3g} now)")
+    head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
+            "the waypoint problem is solved (the tracking does not get there: e.g. collision "
+            "avoidance keeps the arm or what it carries out)")
+    return head + (":\n" + "\n".join(lines) if lines else "")
+
+
+class _Stop(Exception):
+    """Internal: the run ends before its first cycle."""
 
 
 def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
