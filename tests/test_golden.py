@@ -103,30 +103,27 @@ def pouring() -> Goc:
     return _compile("pick_and_pour", ".yaml")
 
 
-def test_pick_and_pour_needs_two_different_arms(pouring: Goc) -> None:
+def test_pick_and_pour_has_a_fetcher_and_a_pourer(pouring: Goc) -> None:
     assert len(pouring.nodes) == 13
-    assert pouring.distinct == (("?a", "?b"),)
+    assert pouring.distinct == ()  # one arm may do both if it reaches both cups
     assert {s.id: s.steps for s in pouring.subtasks} == {
         "?a": ("fetch_cup", "pour", "set_cup"),
-        "?b": ("fetch_target", "pour", "set_target"),
+        "?b": ("fetch_target",),
     }
     assert all(s.eligible == ("left", "right") for s in pouring.subtasks)
 
 
-def test_pick_and_pour_meets_in_synchronised_stages(pouring: Goc) -> None:
-    synced = [n for n in pouring.nodes if pouring.node(n).synchronised]
-    assert synced == ["pour.meet", "pour.tip", "pour.upright"]
-    assert pouring.node("pour.meet").agents == (AgentRef("?a", slot=True),
-                                               AgentRef("?b", slot=True))
+def test_pick_and_pour_pours_once_the_target_stands_and_its_arm_is_clear(pouring: Goc) -> None:
+    assert not [n for n in pouring.nodes if pouring.node(n).synchronised]
     after = sorted((a, b) for a, b in pouring.graph.edges if pouring.edge(a, b).kind == "after")
-    assert ("fetch_cup.grasp", "pour.meet") in after
-    assert ("fetch_target.grasp", "pour.meet") in after
+    assert after == [("fetch_cup.grasp", "pour.meet"), ("fetch_target.retreat", "pour.meet"),
+                     ("pour.upright", "set_cup.carry")]
 
 
 def test_pick_and_pour_each_cup_stays_with_one_arm(pouring: Goc) -> None:
     assert [(m.agents, m.grasp, m.release) for m in pouring.manipulations] == [
         ((AgentRef("?a", slot=True),), "fetch_cup.grasp", "set_cup.put"),
-        ((AgentRef("?b", slot=True),), "fetch_target.grasp", "set_target.put"),
+        ((AgentRef("?b", slot=True),), "fetch_target.grasp", "fetch_target.put"),
     ]
     assert set(pouring.manipulations[0].keypoints) == {"cup.base", "cup.center", "cup.rim"}
 

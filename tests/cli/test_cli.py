@@ -177,11 +177,11 @@ def test_graph_render_marks_synchronised_cloth_nodes(tmp_path: Path) -> None:
 
 def test_graph_render_mermaid(tmp_path: Path) -> None:
     out = tmp_path / "g.mmd"
-    assert run("graph", "render", spec("pick_and_pour"), "-o", out).exit_code == 0
+    assert run("graph", "render", spec("cloth_folding"), "-o", out).exit_code == 0
     text = out.read_text()
     assert text.startswith("flowchart")
-    assert "n_pour_meet[[" in text  # synchronised shape
-    stdout = run("graph", "render", spec("pick_and_pour"), "--format", "mmd").stdout
+    assert "n_fold_grasp[[" in text  # synchronised shape
+    stdout = run("graph", "render", spec("cloth_folding"), "--format", "mmd").stdout
     assert stdout == text
 
 

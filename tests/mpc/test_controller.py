@@ -78,17 +78,18 @@ def test_knocked_block_reopens_only_that_arms_grasp(shared):
 
 
 def test_disabled_agent_work_is_taken_over(shared):
-    # Disabled on its way to red. (Disabled at 1.0 s it has just stopped over red, and no
-    # other arm may come within min_agent_distance of it: red is then out of reach.)
-    disable = Disturbance("disable", "right", 0.5, None, 0.0, None, None)
+    # Disabled as it sets off towards red. (Disabled later, at 0.5 s, its frozen arm stands
+    # over the blocks the other arm must reach, whose whole-body clearance keeps it out: the
+    # run then ends with the stall diagnosis, as a real cell would stop.)
+    disable = Disturbance("disable", "right", 0.15, None, 0.0, None, None)
     r = run_episode(shared, KinematicWorld(), seed=0, time_limit=60,
                     extra_disturbances=(disable,))
     assert r.success, r.reason  # every block is within the left arm's reach in seed 0
     assert any(e.kind == "disabled" and e.agent == "right" for e in r.events)
-    first = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time < 0.5}
+    first = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time < 0.15}
     taken = [s for s, a in first.items() if a == "right"]
     assert taken  # right had work when it was disabled
-    later = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time >= 0.5}
+    later = {e.detail: e.agent for e in r.events if e.kind == "assign" and e.time >= 0.15}
     assert all(later.get(s) == "left" for s in taken)
     late = [e for e in r.events if e.kind == "complete" and e.time > 1.0]
     assert late and all(e.agent == "left" for e in late)
