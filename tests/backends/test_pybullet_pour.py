@@ -183,11 +183,10 @@ def test_inside_uses_the_cups_current_pose():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "issue 10: with collisions on the run does not finish yet; at 045c30b (target cup set "
-    "down on the table) seed 0 hits the time limit with the held cup pressed against the "
-    "target's rim (562 of 800 cycles in contact, 10 mm deep: the avoidance exempts the "
-    "object the next stage relates the held one to, PyBullet does not); strict, so it fails "
-    "once this passes and the marker must go"))
+    "issue 10: with collisions on and whole-body avoidance, the pourer stalls between "
+    "pour.meet and pour.tip at seed 0 (its wrist held close_margin from the target cup it "
+    "tips over; the kinematic world, with other joints, passes); strict, so the marker must "
+    "go when it passes"))
 def test_pick_and_pour_episode_pours_into_the_target():
     goc = compile_spec(load_spec(SPECS / "pick_and_pour.yaml"))
     backend = PyBulletBackend(seed=0)
