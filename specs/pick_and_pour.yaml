@@ -102,10 +102,10 @@ plan:
     after: [fetch_target, fetch_cup]
   - id: set_cup
     action: place
-    args: ['?a', cup, [0.45, -0.2, 0.05]]
+    args: ['?a', cup, [0.36, -0.22, 0.05]]
     after: [pour.upright]
 
 success:
   - height(target.base) <= 0.01
   - inside(target.base, [0.29, -0.05, -0.01], [0.43, 0.11, 0.01])
-  - near(cup.base, [0.45, -0.2, 0.0], 0.02)
+  - near(cup.base, [0.36, -0.22, 0.0], 0.02)
