@@ -109,8 +109,16 @@ def _write_events(backend: Any, run_dir: Path) -> None:
     write_output(run_dir / "safety.jsonl", "".join(line + "\n" for line in lines))
 
 
-def _write_stopped(run_dir: Path, base: dict[str, Any], reason: str, cycles: int) -> None:
-    summary = {**base, "success": False, "reason": reason, "cycles": cycles}
+def stream_summary(backend: Any) -> dict[str, Any]:
+    """``{"keypoint_stream": {received, dropped, drops: {reason: n}}}`` for summary.json."""
+    stats = getattr(backend, "stream_stats", None)
+    return {"keypoint_stream": stats()} if stats is not None else {}
+
+
+def _write_stopped(run_dir: Path, base: dict[str, Any], reason: str, cycles: int,
+                   backend: Any = None) -> None:
+    summary = {**base, "success": False, "reason": reason, "cycles": cycles,
+               **stream_summary(backend)}
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
 
 
@@ -130,12 +138,12 @@ def robot_session(backend: Any, run_dir: Path, base: dict[str, Any],
         backend.emergency_stop_all()  # already done by the watcher when it ran; idempotent
         backend.close()
         reason = "interrupted (Ctrl-C): every arm was stopped"
-        _write_stopped(run_dir, base, reason, cycles[0])
+        _write_stopped(run_dir, base, reason, cycles[0], backend)
         _write_events(backend, run_dir)
         raise CliError(reason, hint=f"run log: {run_dir / 'log.jsonl'}",
                        code=ExitCode.FAILURE) from None
     except BackendError as e:
-        _write_stopped(run_dir, base, f"robot failure: {e}", cycles[0])
+        _write_stopped(run_dir, base, f"robot failure: {e}", cycles[0], backend)
         _write_events(backend, run_dir)
         raise
     _write_events(backend, run_dir)

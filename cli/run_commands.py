@@ -138,6 +138,10 @@ def run(
             result = run_episode(goc, backend, seed=seed, planner=planner,
                                  time_limit=time_limit, on_cycle=on_cycle)
     summary = result.summary() | ({"dry_run": True} if dry_run else {})
+    if world == "ur5e":
+        from .robot_run import stream_summary
+
+        summary |= stream_summary(backend)
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     _run_outputs(run_dir, frames, record_video, frame_every * goc.settings.dt,
                  quiet or as_json)

@@ -55,6 +55,11 @@ keypoints:
   frames:
     camera: [0.6, 0.0, 0.9, 3.14159265, 0.0, 1.5708]
   # watch: [red.center, blue.center]  # default: every keypoint the task uses
+  clock_skew: 0.05                  # s; a message stamped further in the future is dropped
+  max_coordinate: 100.0             # m; a coordinate beyond this is dropped as absurd
+  max_datagram: 16384               # bytes; a larger datagram is dropped whole
+  silence_timeout: 1.0              # s without any datagram -> fault, the run ends; send
+                                    # {"t": ..., "keypoints": {}} as a heartbeat when blind
 
 safety:
   plan_deadline: 0.3                # s without a new plan -> decelerate to a stop

@@ -34,7 +34,8 @@ agents:
     max_accel: 2.0
     workspace: {{lower: [0.4, -0.2, 0.05], upper: [0.7, 0.2, 0.4]}}
     servo: {{frequency: 125}}
-keypoints: {{host: 127.0.0.1, port: 0, max_age: {max_age}, startup_timeout: 1.0}}
+keypoints: {{host: 127.0.0.1, port: 0, max_age: {max_age}, startup_timeout: 1.0,
+            silence_timeout: {silence}}}
 safety: {{plan_deadline: {deadline}, on_workspace_violation: {violation}, max_servo_gap: 0.2,
          watchdog_frequency: 2.0}}
 """
@@ -42,9 +43,10 @@ safety: {{plan_deadline: {deadline}, on_workspace_violation: {violation}, max_se
 KEY = "red.center"
 
 
-def make_config(max_age: float = 0.3, deadline: float = 0.3, violation: str = "clamp"):
-    return parse_robots(LAB.format(max_age=max_age, deadline=deadline, violation=violation),
-                        "lab.yaml")
+def make_config(max_age: float = 0.3, deadline: float = 0.3, violation: str = "clamp",
+                silence: float = 1.0):
+    return parse_robots(LAB.format(max_age=max_age, deadline=deadline, violation=violation,
+                                   silence=silence), "lab.yaml")
 
 
 def make_scene(agents=("left", "right")):
@@ -336,6 +338,50 @@ def test_robot_faults_halt_the_run_naming_the_arm(rig, fault, message):
         assert "servoL" not in calls[stops + 1:]
     with pytest.raises(BackendError, match=message):
         r.backend.observe()
+
+
+def _ends_within(backend, goals, seconds):
+    """Run the loop until it raises; the BackendError and how long it took (s)."""
+    start = time.monotonic()
+    with pytest.raises(BackendError) as e:
+        run_loop(backend, goals, 5.0)
+    return e.value, time.monotonic() - start
+
+
+@pytest.mark.parametrize("how", ["dead", "silent"])
+def test_dead_or_silent_keypoint_stream_ends_the_run_within_a_second(rig, how):
+    r = rig(silence=0.3)
+    r.backend.start(r.scene)
+    goals = {"left": np.array([0.55, 0.1, 0.2]), "right": np.array([0.6, 0.1, 0.2])}
+    run_loop(r.backend, goals, 0.15)
+    if how == "dead":
+        r.backend.receiver._sock.close()  # the socket fails under the receiver thread
+    else:
+        r.publisher.running.clear()  # the tracker went quiet
+    error, took = _ends_within(r.backend, goals, 5.0)
+    assert f"keypoint stream udp 127.0.0.1:{r.backend.keypoint_port}" in str(error)
+    assert ("receiver stopped" if how == "dead" else "silent") in str(error)
+    assert took < 1.0
+    for name in ("left", "right"):  # both arms stopped, and nothing moved them afterwards
+        calls = r.arm(name).call_names()
+        stops = max(i for i, c in enumerate(calls) if c == "servoStop")
+        assert "servoL" not in calls[stops + 1:]
+    assert r.backend.events.events("keypoint stream", "fault")
+
+
+def test_hostile_keypoint_messages_are_counted_in_the_stream_stats(rig):
+    r = rig(agents=("left",))
+    r.backend.start(r.scene)
+    pub = KeypointPublisher("127.0.0.1", r.backend.keypoint_port)
+    pub.send({KEY: [9.0, 9.0, 9.0]}, t=time.time() + 1e6)
+    pub._sock.sendto(b'{"t": 1, "frame": [], "keypoints": {}}', pub.address)
+    pub.send({"other.thing": [0, 0, 0]})
+    assert wait_for(lambda: r.backend.stream_stats()["dropped"] == 3, 1.0)
+    stats = r.backend.stream_stats()
+    assert stats["drops"] == {"future": 1, "unknown_frame": 1, "unexpected_keypoint": 1}
+    obs = run_loop(r.backend, {"left": np.array([0.55, 0.1, 0.2])}, 0.1)
+    np.testing.assert_allclose(obs.keypoints[KEY], [0.5, 0.1, 0.02])  # not the future one
+    pub.close()
 
 
 def test_late_replies_halt_the_run(rig):

@@ -11,8 +11,8 @@ go stale it calls ``servoStop`` (decelerating at ``safety.stop_decel``) and wait
 are fresh again; then it resumes from the measured pose.
 
 The controller thread calls :meth:`observe` / :meth:`command` / :meth:`advance`. Any fault
-(protective stop, emergency stop, lost connection, late replies, control script stopped)
-stops every arm and makes the next call raise :class:`BackendError` naming the arm and the
+(protective stop, emergency stop, lost connection, late replies, control script stopped, a
+keypoint receiver that died or went silent - checked every servo tick) stops every arm and makes the next call raise :class:`BackendError` naming the arm and the
 reason; motion is never retried. :meth:`emergency_stop_all` is for Ctrl-C.
 
 Frames: world in and out; ``frames.BaseFrame`` converts. Units: m, s, rad.
@@ -325,6 +325,10 @@ class _Arm:
         return f"{problem} ({detail})" if problem else detail
 
     def _tick(self, watchdog: Watchdog) -> None:
+        stream = self.backend.receiver.fault()
+        if stream is not None:  # a dead or silent tracker: nothing we see can be trusted
+            self.backend._on_fault(self.backend.STREAM, stream)
+            return
         self.read_state()
         problem = self.health()
         if problem:
@@ -461,6 +465,8 @@ class UR5eBackend:
     """
 
     name = "ur5e"
+    #: the name faults of the keypoint stream are recorded under (in place of an arm's)
+    STREAM = "keypoint stream"
 
     def __init__(self, config: RobotsConfig, *, factory: RTDEFactory | None = None,
                  dry_run: bool = False, receiver: KeypointReceiver | None = None):
@@ -496,6 +502,7 @@ class UR5eBackend:
         self._keys = sorted(scene.keypoints())
         self._watch = list(self.config.keypoints.watch) if self.config.keypoints.watch \
             is not None else self._keys
+        self.receiver.expect(sorted(set(self._keys) | set(self._watch)) if self._keys else None)
         try:
             self.receiver.start()
             for agent in scene.agents:
@@ -610,6 +617,10 @@ class UR5eBackend:
         """The UDP port keypoints are received on (useful when the lab file says 0)."""
         return self.receiver.port
 
+    def stream_stats(self) -> dict[str, Any]:
+        """The keypoint stream's counts (messages kept, drops by reason) for the summary."""
+        return self.receiver.stats()
+
     def _keypoint_ages(self) -> dict[str, float]:
         return self.receiver.ages(self._watch)
 
@@ -618,7 +629,8 @@ class UR5eBackend:
         with self._fault_lock:
             first = self._fault is None
             if first:
-                self._fault = error or BackendError(f"arm '{arm}': {reason}")
+                self._fault = error or BackendError(
+                    reason if arm == self.STREAM else f"arm '{arm}': {reason}")
         if arm in self.arms:
             self.arms[arm].state = "fault"
         if not first:
@@ -633,6 +645,11 @@ class UR5eBackend:
             raise self._fault
         if self._closed:
             raise BackendError("ur5e backend is closed")
+        if self.arms and any(a.thread is not None for a in self.arms.values()):
+            stream = self.receiver.fault()
+            if stream is not None:
+                self._on_fault(self.STREAM, stream)
+                raise self._fault  # type: ignore[misc]
         now = time.monotonic()
         limit = self.config.safety.max_servo_gap
         for arm in self.arms.values():

@@ -25,7 +25,8 @@ Pose6 = tuple[float, float, float, float, float, float]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan: a .nan or .inf in a lab file (a base, a limit) is an error, never a value
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class DigitalOutputGripper(_Strict):
@@ -107,6 +108,12 @@ class KeypointStreamConfig(_Strict):
     ``frames`` maps extra frame names a tracker may use to their pose in the world
     [x, y, z, roll, pitch, yaw]; messages in other frames than ``world`` or these are dropped.
     ``watch`` lists keypoints whose staleness stops the arms (default: all the task uses).
+
+    Hostile or broken input: a message stamped more than ``clock_skew`` s in the future
+    (``age_from: message``), a coordinate beyond ``max_coordinate`` m, a datagram over
+    ``max_datagram`` bytes is dropped and counted. No datagram at all for ``silence_timeout``
+    s (a tracker sends ``"keypoints": {}`` as a heartbeat when it sees nothing) is a fault
+    that ends the run, as is a receiver thread that died.
     """
 
     host: str = "127.0.0.1"
@@ -116,6 +123,10 @@ class KeypointStreamConfig(_Strict):
     age_from: Literal["message", "receipt"] = "message"
     frames: dict[str, Pose6] = Field(default_factory=dict)
     watch: tuple[str, ...] | None = None
+    clock_skew: float = Field(0.05, ge=0.0, le=10.0)
+    max_coordinate: float = Field(100.0, gt=0.0)
+    max_datagram: int = Field(16384, ge=256, le=65507)
+    silence_timeout: float = Field(1.0, gt=0.0)
 
 
 class SafetyConfig(_Strict):

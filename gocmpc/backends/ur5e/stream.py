@@ -10,7 +10,9 @@ maps ``object.keypoint`` to a position (m). One datagram may hold several lines;
 may carry any subset of keypoints. :class:`KeypointReceiver` keeps, per keypoint, the latest
 value and its time; a value's *age* is measured from ``t`` (``age_from: message``: needs the
 tracker's clock synchronised with this one) or from its arrival (``age_from: receipt``).
-Malformed lines are counted and dropped, never raised: the watchdog notices missing data.
+Malformed, absurd (non-finite, huge, future-stamped) and oversize input is counted by
+reason and dropped, never raised (:attr:`KeypointReceiver.drops`); the watchdog notices
+missing data, and a dead or silent receiver is a fault (:meth:`KeypointReceiver.fault`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import math
 import socket
 import threading
 import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +37,28 @@ from gocmpc.ir.scene import rotation_matrix
 
 log = logging.getLogger(__name__)
 
-_MAX_DATAGRAM = 65507
+#: the largest UDP payload; the receive buffer is one byte more than the lab file's cap so
+#: an oversize datagram is seen as oversize rather than silently truncated
+_UDP_MAX = 65507
+#: keypoints one message may carry, and the longest key; beyond is a hostile message
+MAX_KEYPOINTS_PER_MESSAGE = 1000
+MAX_KEY_LENGTH = 200
+#: distinct keys kept when the receiver was not told which to expect (bounds the memory a
+#: sender inventing names can take)
+MAX_DISTINCT_KEYS = 10000
+
+#: why a message (``unexpected_keypoint``: one keypoint of a message) was dropped; the keys
+#: of :attr:`KeypointReceiver.drops`
+DROP_REASONS = ("too_large", "not_json", "bad_message", "unknown_frame", "non_finite",
+                "absurd", "future", "unexpected_keypoint", "internal")
+
+
+class MessageError(ValueError):
+    """A keypoint message that is dropped; ``reason`` is one of :data:`DROP_REASONS`."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -50,7 +74,10 @@ class KeypointSample:
 class KeypointReceiver:
     """Receives keypoint messages on a UDP socket in a background thread.
 
-    ``port`` 0 binds an ephemeral port (tests); the bound port is :attr:`port`.
+    ``port`` 0 binds an ephemeral port (tests); the bound port is :attr:`port`. No message can
+    raise out of the thread: each failure is a drop counted in :attr:`drops` by reason. If the
+    thread dies anyway (a socket error) or nothing arrives for ``silence_timeout`` s,
+    :meth:`fault` says so and the backend ends the run.
     """
 
     def __init__(self, config: KeypointStreamConfig):
@@ -62,9 +89,25 @@ class KeypointReceiver:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._sock: socket.socket | None = None
-        self.dropped = 0
+        self._expected: frozenset[str] | None = None
+        self.drops: Counter[str] = Counter()
         self.received = 0
         self.port = config.port
+        self.error: str | None = None  # why the thread died, if it did
+        self.last_datagram: float | None = None  # monotonic time of the last datagram
+
+    @property
+    def dropped(self) -> int:
+        """Messages (and oversize datagrams) dropped, all reasons together."""
+        return sum(self.drops.values())
+
+    @property
+    def name(self) -> str:
+        return f"keypoint stream udp {self.config.host}:{self.port}"
+
+    def expect(self, keys: list[str] | None) -> None:
+        """Keep only these keypoints (the task's); others are ignored, counted as unexpected."""
+        self._expected = None if keys is None else frozenset(keys)
 
     def start(self) -> None:
         """Bind the socket and start the receiving thread; BackendError if the port is taken."""
@@ -81,6 +124,8 @@ class KeypointReceiver:
         self._sock = sock
         self.port = sock.getsockname()[1]
         self._stop.clear()
+        self.error = None
+        self.last_datagram = time.monotonic()  # silence counts from the start
         self._thread = threading.Thread(target=self._run, name="gocmpc-keypoints", daemon=True)
         self._thread.start()
 
@@ -94,40 +139,101 @@ class KeypointReceiver:
             self._sock.close()
             self._sock = None
 
+    def fault(self, now: float | None = None) -> str | None:
+        """Why the stream cannot be trusted any more (thread dead, silent), else None.
+
+        ``now`` is on the monotonic clock. Only meaningful between :meth:`start` and
+        :meth:`stop`.
+        """
+        thread = self._thread
+        if thread is None or self._stop.is_set():
+            return None
+        if self.error is not None or not thread.is_alive():
+            return f"{self.name}: receiver stopped: {self.error or 'thread exited'}"
+        now = time.monotonic() if now is None else now
+        last = self.last_datagram
+        if last is not None and now - last > self.config.silence_timeout:
+            return (f"{self.name}: silent for {now - last:.2f} s (silence_timeout "
+                    f"{self.config.silence_timeout} s): is the tracker running?")
+        return None
+
     def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as e:  # noqa: BLE001 - recorded; fault() ends the run with it
+            self.error = f"{type(e).__name__}: {e}"
+            log.error("%s: receiver thread died: %s", self.name, self.error)
+
+    def _loop(self) -> None:
         sock = self._sock
+        cap = self.config.max_datagram
         while not self._stop.is_set() and sock is not None:
             try:
-                data = sock.recv(_MAX_DATAGRAM)
+                data = sock.recv(min(cap + 1, _UDP_MAX + 1))
             except TimeoutError:
                 continue
-            except OSError:
-                break
+            except OSError as e:
+                if self._stop.is_set():
+                    return
+                raise BackendError(f"socket error: {e.strerror or e}") from None
+            self.last_datagram = time.monotonic()
+            if len(data) > cap:
+                self._drop("too_large", f"datagram of more than {cap} bytes")
+                continue
             now = time.time()
             for line in data.splitlines():
                 if line.strip():
                     self._ingest(line, now)
 
+    def _drop(self, reason: str, why: str) -> None:
+        with self._lock:
+            self.drops[reason] += 1
+            n = sum(self.drops.values())
+        if n in (1, 10, 100) or n % 1000 == 0:
+            log.warning("%s: dropped %d bad message(s) %s; last: %s", self.name, n,
+                        dict(self.drops), why)
+
     def _ingest(self, line: bytes, now: float) -> None:
+        """Parse one line and keep its keypoints; every failure is a counted drop."""
         try:
-            parsed = parse_message(line, self._frames)
-        except ValueError as e:
-            self.dropped += 1
-            if self.dropped in (1, 10, 100) or self.dropped % 1000 == 0:
-                log.warning("keypoint stream: dropped %d bad message(s); last: %s", self.dropped, e)
+            t, points = parse_message(line, self._frames, max_coordinate=self.config.max_coordinate)
+            if self.config.age_from == "message" and t > now + self.config.clock_skew:
+                # a message from the future would stay 'fresh' forever and pin its keypoints
+                raise MessageError("future", f"'t' is {t - now:.3f} s in the future "
+                                             f"(clock_skew {self.config.clock_skew} s)")
+        except MessageError as e:
+            self._drop(e.reason, str(e))
             return
-        t, points = parsed
+        except Exception as e:  # noqa: BLE001 - no message may kill the receiver
+            self._drop("internal", f"{type(e).__name__}: {e}")
+            return
+        expected = self._expected
         with self._lock:
             self.received += 1
             for key, p in points.items():
+                # a tracker may see more than the task uses; keys nobody asked for (or past
+                # MAX_DISTINCT_KEYS when nobody said) are ignored, each counted
+                if (key not in expected) if expected is not None else \
+                        (key not in self._latest and len(self._latest) >= MAX_DISTINCT_KEYS):
+                    self.drops["unexpected_keypoint"] += 1
+                    continue
                 old = self._latest.get(key)
-                if old is None or t >= old.t:  # UDP may reorder; keep the newest measurement
+                # UDP may reorder: keep the newest measurement. A sample that has been stale
+                # for max_age gives way to any arrival, so no 't' (a receipt-aged sender's
+                # clock far ahead) can pin a keypoint for longer than that.
+                if old is None or t >= old.t or now - old.received > self.config.max_age:
                     self._latest[key] = KeypointSample(p, t, now)
 
     def latest(self) -> dict[str, KeypointSample]:
         """A snapshot of the latest sample per keypoint."""
         with self._lock:
             return dict(self._latest)
+
+    def stats(self) -> dict[str, Any]:
+        """Counts for the run summary: messages kept, drops by reason."""
+        with self._lock:
+            return {"received": self.received, "dropped": sum(self.drops.values()),
+                    "drops": dict(sorted(self.drops.items()))}
 
     def ages(self, keys: list[str] | None = None, now: float | None = None) -> dict[str, float]:
         """Age (s) of each keypoint in ``keys`` (default: all seen); ``inf`` if never seen."""
@@ -162,42 +268,70 @@ class KeypointReceiver:
             time.sleep(0.01)
 
 
-def parse_message(line: bytes | str, frames: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
-                  ) -> tuple[float, dict[str, np.ndarray]]:
-    """One JSON line -> (t, {key: world position (3,)}); ValueError says what is wrong.
+def _finite(value: Any, what: str, limit: float) -> float:
+    """``value`` as a float, or MessageError: not a number, not finite, or beyond ``limit``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError("bad_message", f"{what} must be a number")
+    try:
+        x = float(value)  # an int too large for a float raises OverflowError
+    except OverflowError:
+        raise MessageError("absurd", f"{what} is too large") from None
+    if not math.isfinite(x):
+        raise MessageError("non_finite", f"{what} is not finite")
+    if abs(x) > limit:
+        raise MessageError("absurd", f"{what} = {x:.6g} is beyond {limit:g}")
+    return x
+
+
+_MAX_UNIX_TIME = 16725225600.0  # 2500-01-01
+
+
+def parse_message(line: bytes | str, frames: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+                  max_coordinate: float = 100.0) -> tuple[float, dict[str, np.ndarray]]:
+    """One JSON line -> (t, {key: world position (3,)}); :class:`MessageError` (a ValueError
+    with a ``reason``) says what is wrong. Never raises anything else.
 
     ``frames`` maps a frame name to (rotation (3, 3), translation (3,)) into the world.
+    Coordinates beyond ``max_coordinate`` m (before and after the frame change) are absurd;
+    so is a ``t`` that is not a positive unix time below the year 2500.
     """
     try:
         msg = json.loads(line)
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"not JSON: {e}") from None
+    except (ValueError, UnicodeDecodeError) as e:  # JSONDecodeError is a ValueError
+        raise MessageError("not_json", f"not JSON: {e}") from None
+    except RecursionError:
+        raise MessageError("not_json", "not JSON: nested too deeply") from None
     if not isinstance(msg, dict):
-        raise ValueError("a message is a JSON object")
-    t = msg.get("t")
-    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
-        raise ValueError("'t' must be a finite number (unix time, s)")
+        raise MessageError("bad_message", "a message is a JSON object")
+    t = _finite(msg.get("t"), "'t' (unix time, s)", _MAX_UNIX_TIME)
+    if t <= 0.0:
+        raise MessageError("absurd", f"'t' = {t} is not a unix time")
     frame = msg.get("frame", "world")
     transform = None
     if frame != "world":
-        if not frames or frame not in frames:
-            raise ValueError(f"unknown frame {frame!r}")
+        if not isinstance(frame, str) or not frames or frame not in frames:
+            shown = frame[:MAX_KEY_LENGTH] if isinstance(frame, str) else type(frame).__name__
+            raise MessageError("unknown_frame", f"unknown frame {shown!r}")
         transform = frames[frame]
     kps = msg.get("keypoints")
     if not isinstance(kps, dict):
-        raise ValueError("'keypoints' must be an object of name -> [x, y, z]")
+        raise MessageError("bad_message", "'keypoints' must be an object of name -> [x, y, z]")
+    if len(kps) > MAX_KEYPOINTS_PER_MESSAGE:
+        raise MessageError("absurd", f"{len(kps)} keypoints in one message "
+                                     f"(at most {MAX_KEYPOINTS_PER_MESSAGE})")
     out: dict[str, np.ndarray] = {}
     for key, value in kps.items():
-        if (not isinstance(value, list) or len(value) != 3
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-            raise ValueError(f"keypoint {key!r} must be [x, y, z]")
-        p = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(p)):
-            raise ValueError(f"keypoint {key!r} is not finite")
+        if len(key) > MAX_KEY_LENGTH:
+            raise MessageError("absurd", f"a keypoint name of {len(key)} characters")
+        if not isinstance(value, list) or len(value) != 3:
+            raise MessageError("bad_message", f"keypoint {key!r} must be [x, y, z]")
+        p = np.array([_finite(v, f"keypoint {key!r}", max_coordinate) for v in value])
         if transform is not None:
             p = transform[0] @ p + transform[1]
-        out[str(key)] = p
-    return float(t), out
+            if not np.all(np.abs(p) <= max_coordinate):
+                raise MessageError("absurd", f"keypoint {key!r} is beyond {max_coordinate:g} m")
+        out[key] = p
+    return t, out
 
 
 def encode_message(keypoints: dict[str, Any], t: float | None = None, frame: str = "world") -> bytes:
