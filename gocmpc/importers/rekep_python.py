@@ -38,6 +38,7 @@ from dataclasses import dataclass, field, replace
 
 from gocmpc.errors import Diagnostic, SpecError
 from gocmpc.spec import expr as sx
+from gocmpc.spec import limits
 from gocmpc.spec.span import Span
 
 #: the ReKep helper that means "the robot still grasps keypoint i"
@@ -203,12 +204,12 @@ def _function(fn: ast.FunctionDef, file: str, stage: int, kind: str, ctx: Contex
             if stmt.value is None:
                 raise _Refuse("`return` needs a cost", stmt)
             ret = stmt
-            result = tr.value(stmt.value)
+            result = _bounded(tr.value(stmt.value), stmt)
         elif isinstance(stmt, ast.Assign):
             if len(stmt.targets) != 1 or not isinstance(stmt.targets[0], ast.Name):
                 raise _Refuse("only `name = expression` assignments are supported", stmt,
                               "no tuple unpacking, chained or subscript assignment")
-            tr.assign(stmt.targets[0], tr.value(stmt.value))
+            tr.assign(stmt.targets[0], _bounded(tr.value(stmt.value), stmt))
         elif isinstance(stmt, ast.AugAssign):
             if not isinstance(stmt.target, ast.Name):
                 raise _Refuse("only `name op= expression` is supported", stmt)
@@ -217,7 +218,8 @@ def _function(fn: ast.FunctionDef, file: str, stage: int, kind: str, ctx: Contex
                 raise _Refuse(f"'{stmt.target.id} {_AUG.get(type(stmt.op), '?=')}' would "
                               "change the keypoints (or end_effector) array in place", stmt,
                               f"write {stmt.target.id} = {stmt.target.id} + ... instead")
-            tr.assign(stmt.target, tr.binop(stmt.op, left, tr.value(stmt.value), stmt))
+            tr.assign(stmt.target, _bounded(tr.binop(stmt.op, left, tr.value(stmt.value),
+                                                     stmt), stmt))
         elif _is_docstring(stmt):
             continue
         else:
@@ -357,8 +359,68 @@ def _index(v: Value, i: int) -> sx.ExprNode:
     return sx.Index(_NOWHERE, v.node, _num(i))
 
 
+#: nodes of one translated expression once written out as text (locals are substituted, so
+#: ``x = x + x`` sixteen times would write 65,536 copies); far beyond any real constraint
+MAX_EXPANDED_TERMS = 5_000
+
+
+def _expanded(node: sx.ExprNode) -> tuple[int, int]:
+    """(nodes, depth) of ``node`` written out as a tree. The translation shares a local's
+    subexpression wherever it is used (a DAG), so this is computed once per shared node,
+    without recursion, in time linear in the DAG rather than in the text."""
+    memo: dict[int, tuple[int, int]] = {}
+    stack: list[tuple[sx.ExprNode, bool]] = [(node, False)]
+    while stack:
+        n, ready = stack.pop()
+        if id(n) in memo:
+            continue
+        kids = _children(n)
+        if not ready:
+            stack.append((n, True))
+            stack.extend((k, False) for k in kids if id(k) not in memo)
+            continue
+        sizes = [memo[id(k)] for k in kids]
+        memo[id(n)] = (1 + sum(a for a, _ in sizes), 1 + max((d for _, d in sizes), default=0))
+    return memo[id(node)]
+
+
+def _children(n: sx.ExprNode) -> list[sx.ExprNode]:
+    match n:
+        case sx.Vec(items=items):
+            return list(items)
+        case sx.Call(args=args, kwargs=kwargs):
+            return list(args) + [v for _, v in kwargs]
+        case sx.BinOp(left=a, right=b) | sx.Compare(left=a, right=b):
+            return [a, b]
+        case sx.Neg(arg=a):
+            return [a]
+        case sx.Index(base=a, index=b):
+            return [a, b]
+    return []
+
+
+def _bounded(v: Value, node: ast.AST) -> Value:
+    """``v`` unless writing it out would exceed the expression limits (refused there)."""
+    roots = [v.node] if v.node is not None else list(v.points or ())
+    for root in roots:
+        size, depth = _expanded(root)
+        if size > MAX_EXPANDED_TERMS:
+            raise _Refuse(f"this expression expands to {size:,} terms once its locals are "
+                          f"substituted (at most {MAX_EXPANDED_TERMS:,})", node,
+                          "a constraint that big is not a ReKep constraint")
+        if depth > limits.MAX_EXPR_DEPTH:
+            raise _Refuse(f"this expression is nested {depth} levels deep once its locals "
+                          f"are substituted (at most {limits.MAX_EXPR_DEPTH})", node)
+    return v
+
+
 class _Translator:
-    """Translates the expressions of one function body (its locals are its own)."""
+    """Translates the expressions of one function body (its locals are its own).
+
+    A local is kept as the expression it was assigned and shared, not copied, wherever it is
+    used; every assignment and the return are checked with :func:`_bounded`, so the text
+    written out stays small however the locals are combined.
+    """
 
     def __init__(self, ctx: Context):
         self.ctx = ctx

@@ -308,6 +308,8 @@ class _Compiler:
             prev = None
             for st in s.schema.stages:
                 nid = f"{s.step.id}.{st.name}"
+                if nid in g:  # a stage name used twice: reported, located, by the schema check
+                    continue
                 info = self._node(s, st, nid, scope)
                 g.add_node(nid, info=info)
                 node_path[nid] = [c for c in (self.relation(t, st.field_span(("path", i)), scope)

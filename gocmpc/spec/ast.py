@@ -30,7 +30,9 @@ Coordinate = float | Annotated[list[float], Field(min_length=2, max_length=2)]
 class Node(BaseModel):
     """Base of every AST model: strict (unknown keys are errors), immutable, with a span."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    # allow_inf_nan: every number of a spec is finite (a NaN base would reach the solvers)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True,
+                              allow_inf_nan=False)
     span: SkipJsonSchema[Span | None] = Field(default=None, exclude=True, repr=False)
     #: spans of individual fields (e.g. the ``after`` entries), keyed by field name / index
     _field_spans: dict[Any, Span] = PrivateAttr(default_factory=dict)
@@ -87,6 +89,13 @@ class ObjectDecl(Node):
     mass: float = Field(0.1, gt=0)
     color: str | None = None
     fixed: bool = Field(False, description="a fixture (table spot, bin): never grasped")
+
+    @field_validator("size")
+    @classmethod
+    def _size(cls, v: list[float]) -> list[float]:
+        if not v or any(x <= 0 for x in v):
+            raise ValueError("sizes are positive lengths, m")
+        return v
 
     @field_validator("position")
     @classmethod

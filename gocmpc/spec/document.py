@@ -8,6 +8,7 @@ diagnostics, and stamps spans onto every AST node.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,6 +49,9 @@ def validate_document(doc: Document) -> TaskSpec:
     if not isinstance(doc.data, dict):
         raise SpecError([Diagnostic("a spec is a mapping with 'task', 'agents', 'plan', ...",
                                     doc.span_at(()))], {doc.file: doc.source})
+    bad = _non_finite(doc)
+    if bad:
+        raise SpecError(bad, {doc.file: doc.source})
     try:
         spec = TaskSpec.model_validate(doc.data)
     except ValidationError as e:
@@ -55,6 +59,25 @@ def validate_document(doc: Document) -> TaskSpec:
         raise SpecError(_dedupe(diags), {doc.file: doc.source}) from None
     stamp_spans(spec, (), doc)
     return spec
+
+
+def _non_finite(doc: Document) -> list[Diagnostic]:
+    """Every NaN or infinity in the data (``.nan``, ``.inf``, also in plan arguments, which
+    the models type as Any), located; walked without recursion. The models refuse the
+    strings ``nan``/``inf`` in number fields themselves (``allow_inf_nan=False``)."""
+    out: list[Diagnostic] = []
+    stack: list[tuple[Path, Any]] = [((), doc.data)]
+    while stack:
+        path, value = stack.pop()
+        if isinstance(value, dict):
+            stack.extend((path + (k,), v) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((path + (i,), v) for i, v in enumerate(value))
+        elif isinstance(value, float) and not math.isfinite(value):
+            label = ".".join(str(p) for p in path) or "spec"
+            out.append(Diagnostic(f"{label}: {value!r} is not a finite number",
+                                  doc.span_at(path)))
+    return sorted(out, key=lambda d: (d.span.line, d.span.column) if d.span else (0, 0))
 
 
 def _dedupe(diags: list[Diagnostic]) -> list[Diagnostic]:

@@ -46,6 +46,7 @@ from lark.exceptions import (
 )
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.spec import limits
 from gocmpc.spec.document import Document, Path
 from gocmpc.spec.span import Span
 
@@ -83,6 +84,11 @@ def _parser() -> Lark:
 def read_goc(source: str, file: str) -> Document:
     """Parse ``.goc`` text into a positioned document; syntax errors become :class:`SpecError`."""
     try:
+        limits.check_source(source, file)
+        _check_nesting(source, file)
+    except SpecError as e:
+        raise SpecError(e.diagnostics, {file: source}) from None
+    try:
         tree = _parser().parse(source)
     except UnexpectedInput as e:
         raise SpecError([_syntax_diagnostic(e, source, file)], {file: source}) from None
@@ -97,6 +103,32 @@ def read_goc(source: str, file: str) -> Document:
     if reader.diags:
         raise SpecError(reader.diags, {file: source})
     return reader.doc
+
+
+def _check_nesting(source: str, file: str) -> None:
+    """Brackets and braces nested deeper than :data:`limits.MAX_NESTING` (outside strings and
+    comments), located at the first bracket too many; the reader is recursive."""
+    depth = 0
+    i, n = 0, len(source)
+    while i < n:
+        c = source[i]
+        if c == "#":
+            end = source.find("\n", i)
+            i = n if end < 0 else end
+            continue
+        if c == '"':  # a string ends at the next unescaped quote on the line
+            i += 1
+            while i < n and source[i] not in '"\n':
+                i += 2 if source[i] == "\\" else 1
+        elif c in "([{":
+            depth += 1
+            if depth > limits.MAX_NESTING:
+                line, col = limits.position(source, i)
+                raise SpecError([Diagnostic(f"nested more than {limits.MAX_NESTING} levels deep",
+                                            Span(file, line, col))])
+        elif c in ")]}":
+            depth = max(0, depth - 1)
+        i += 1
 
 
 # ---- tree -> plain data ------------------------------------------------------------------
@@ -195,6 +227,10 @@ class _Reader:
 
     def number(self, tok: Token, text: str | None = None) -> int | float:
         text = str(tok) if text is None else text
+        if len(text) > limits.MAX_NUMBER_LENGTH:  # int() of 4,300+ digits raises
+            self.error(f"a number of {len(text):,} characters; at most "
+                       f"{limits.MAX_NUMBER_LENGTH}", self.span(tok))
+            return 0.0
         if _INT.fullmatch(text):
             return int(text)
         v = float(text)
@@ -421,7 +457,7 @@ def _expected_text(expected: set[str]) -> str:
 
 def _end_position(source: str) -> tuple[int, int]:
     """The position just after the last character (on the last line that has text)."""
-    lines = source.rstrip().splitlines() or [""]
+    lines = limits.source_lines(source.rstrip()) or [""]
     return len(lines), len(lines[-1]) + 1
 
 

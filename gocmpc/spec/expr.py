@@ -12,10 +12,11 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
 
-from lark import Lark, Token, Transformer, v_args
+from lark import Lark, Token, Transformer, Tree, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.spec import limits
 from gocmpc.spec.span import Span
 
 
@@ -202,22 +203,44 @@ def parse_expression(text: str, span: Span) -> ExprNode:
 
     Raises :class:`SpecError` with the exact position of a syntax error.
     """
+    if len(text) > limits.MAX_LINE_LENGTH:
+        raise SpecError([Diagnostic(f"an expression of {len(text):,} characters; at most "
+                                    f"{limits.MAX_LINE_LENGTH:,}", span)])
     try:
         tree = _parser().parse(text)
     except UnexpectedInput as e:
         raise SpecError([_syntax_diagnostic(e, text, span)]) from None
+    _check_depth(tree, span)
     return _Build(span).transform(tree)
+
+
+def _check_depth(tree: Tree, span: Span) -> None:
+    """Refuse a tree deeper than :data:`limits.MAX_EXPR_DEPTH` (5,000 unary minuses) before
+    the recursive transform and compiler see it; measured without recursion."""
+    stack = [(tree, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > limits.MAX_EXPR_DEPTH:
+            where = span
+            meta = node.meta
+            if not getattr(meta, "empty", True):
+                where = span.shifted(meta.line, meta.column)
+            raise SpecError([Diagnostic(f"the expression is nested more than "
+                                        f"{limits.MAX_EXPR_DEPTH} levels deep", where)])
+        stack.extend((c, depth + 1) for c in node.children if isinstance(c, Tree))
 
 
 def _syntax_diagnostic(e: UnexpectedInput, text: str, span: Span) -> Diagnostic:
     line = getattr(e, "line", 1) or 1
     col = getattr(e, "column", 1) or 1
     if isinstance(e, UnexpectedEOF) or line < 1:
-        lines = text.splitlines() or [""]
+        lines = limits.source_lines(text) or [""]
         line, col = len(lines), len(lines[-1]) + 1
         msg = "expression ends too early"
     elif isinstance(e, UnexpectedCharacters):
-        msg = f"unexpected character {text.splitlines()[line - 1][col - 1]!r} in expression"
+        pos = getattr(e, "pos_in_stream", None)
+        ch = text[pos] if isinstance(pos, int) and 0 <= pos < len(text) else "?"
+        msg = f"unexpected character {ch!r} in expression"
     elif isinstance(e, UnexpectedToken):
         tok = e.token
         shown = "end of expression" if tok.type == "$END" else repr(str(tok))

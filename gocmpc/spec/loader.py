@@ -8,10 +8,12 @@ Every failure, including an unreadable file, is a :class:`SpecError` naming the 
 
 from __future__ import annotations
 
+import stat
 from pathlib import Path
 from typing import Literal
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.spec import limits
 from gocmpc.spec.ast import TaskSpec
 from gocmpc.spec.document import Document, validate_document
 from gocmpc.spec.dsl import read_goc
@@ -34,10 +36,17 @@ def syntax_of(path: str | Path) -> Syntax:
 
 
 def read_text(path: str | Path) -> str:
-    """The file's text as UTF-8 (a leading byte-order mark is dropped); read errors become
-    :class:`SpecError` naming the file."""
+    """The file's text as UTF-8 (a leading byte-order mark is dropped); read errors, a file
+    that is not a regular one (FIFO, device, directory) or one over
+    :data:`~gocmpc.spec.limits.MAX_FILE_BYTES` become :class:`SpecError` naming the file."""
+    p = Path(path)
     try:
-        return Path(path).read_text(encoding="utf-8-sig")
+        info = p.stat()
+        if not stat.S_ISREG(info.st_mode):  # a FIFO or a device would block or never end
+            raise SpecError([Diagnostic(f"'{path}' is not a regular file",
+                                        Span(str(path), 1, 1))])
+        limits.check_file_size(info.st_size, str(path))
+        return p.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as e:
         raise SpecError([Diagnostic(f"'{path}' is not UTF-8 text ({e.reason})",
                                     Span(str(path), 1, 1))]) from None

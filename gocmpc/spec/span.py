@@ -4,6 +4,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+#: characters of a long line shown around the caret in a snippet
+_SNIPPET_WIDTH = 120
+
+
+def source_lines(text: str) -> list[str]:
+    """``text`` split at ``\\n`` only - lark's rule, so carets agree with its line numbers
+    (``str.splitlines`` would also break at form feeds and U+2028) - each trailing ``\\r``
+    dropped."""
+    return [line.removesuffix("\r") for line in text.split("\n")]
+
 
 @dataclass(frozen=True, order=True)
 class Span:
@@ -32,13 +42,20 @@ class Span:
 
     def snippet(self, source: str) -> str:
         """The offending line with a caret under the span (``""`` if out of range)."""
-        lines = source.splitlines()
+        lines = source_lines(source)
         if not 1 <= self.line <= len(lines):
             return ""
         text = lines[self.line - 1]
+        column = self.column
         width = 1
         if self.end_line == self.line and self.end_column and self.end_column > self.column:
             width = self.end_column - self.column
-        width = max(1, min(width, max(1, len(text) - self.column + 1)))
+        if len(text) > _SNIPPET_WIDTH:  # a long line: only a window around the caret
+            first = max(0, min(column - 1 - _SNIPPET_WIDTH // 2, len(text) - _SNIPPET_WIDTH))
+            text = text[first:first + _SNIPPET_WIDTH]
+            column -= first
+        # control characters (a form feed, a tab) would move the caret on a terminal
+        text = "".join(c if c.isprintable() else " " for c in text)
+        width = max(1, min(width, max(1, len(text) - column + 1)))
         gutter = f"{self.line:>5} | "
-        return f"{gutter}{text}\n{' ' * len(gutter)}{' ' * (self.column - 1)}{'^' * width}"
+        return f"{gutter}{text}\n{' ' * len(gutter)}{' ' * (column - 1)}{'^' * width}"

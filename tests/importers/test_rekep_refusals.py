@@ -109,3 +109,24 @@ def test_nothing_in_a_refused_program_runs(tmp_path):
     with pytest.raises(SpecError):
         import_rekep(_program(tmp_path, text))
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("body, message, line", [
+    # 16 doublings of a local: 65,536 terms once substituted (16 s and 400 MB before)
+    ("    x = end_effector[0]\n" + "    x = x + x\n" * 16 + "    return x\n",
+     "expands to", 13),
+    ("    x = end_effector[0]\n" + "    x = x * x\n" * 40 + "    return x\n", "expands to", 13),
+    ("    x = end_effector[0]\n" + "    x = x + 1.0\n" * 150 + "    return x\n",
+     "nested 101 levels deep", 101),
+])
+def test_substituted_locals_are_bounded(tmp_path, body, message, line):
+    d = _program(tmp_path, HEAD + body)
+    with pytest.raises(SpecError) as e:
+        import_rekep(d)
+    assert message in e.value.first.message
+    assert e.value.first.span.line == line
+
+
+def test_shared_locals_within_the_bound_still_import(tmp_path):
+    body = "    x = end_effector[0]\n" + "    x = x + x\n" * 6 + "    return x - 1.0\n"
+    import_rekep(_program(tmp_path, HEAD + body))  # 64 copies: a big but legal constraint
