@@ -12,7 +12,7 @@ from rich.text import Text
 
 from gocmpc.ir.render import RenderError, format_for_path, to_dot, to_mermaid, write_graph
 
-from .common import CliError, Debug, console, handle_errors, load_goc
+from .common import CliError, Debug, check_output_file, console, handle_errors, load_goc
 
 graph_app = typer.Typer(help="Draw the graph of constraints a spec compiles to.",
                         no_args_is_help=True)
@@ -56,6 +56,7 @@ def render(
     fmt = fmt or "dot"
     if output is None and fmt in ("svg", "png"):
         raise typer.BadParameter(f"{fmt} images need --output FILE", param_hint="--format")
+    check_output_file(output)
     _, goc = load_goc(spec)
     if output is None:
         sys.stdout.write(to_dot(goc) if fmt == "dot" else to_mermaid(goc))

@@ -19,7 +19,7 @@ from gocmpc.importers.rekep import DEFAULT_CLEARANCE, DEFAULT_TOLERANCE, import_
 from gocmpc.ir.compile import compile_spec
 from gocmpc.spec.format import to_goc, to_yaml
 
-from .common import Debug, console, emit, err_console, handle_errors
+from .common import Debug, check_output_file, console, emit, err_console, handle_errors
 
 import_app = typer.Typer(name="import", help="Translate other task formats into gocmpc specs.",
                          no_args_is_help=True)
@@ -78,6 +78,7 @@ def rekep(
     debug: Debug = False,
 ) -> None:
     """Translate a ReKep constraint program into a gocmpc spec (YAML or .goc)."""
+    check_output_file(output)
     target = syntax.value if syntax is not None else (
         "goc" if output is not None and output.suffix.lower() == ".goc" else "yaml")
     result = import_rekep(directory, agents=agents, robot=robot.value, scene=scene,

@@ -16,9 +16,25 @@ from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode
 
-from .common import CliError, Debug, ExitCode, console, handle_errors, load_goc, write_output
+from .common import (
+    CliError,
+    Debug,
+    ExitCode,
+    check_output_dir,
+    check_output_file,
+    check_planner,
+    check_seed,
+    check_time_limit,
+    check_world,
+    console,
+    handle_errors,
+    load_goc,
+    parse_seeds,
+    write_output,
+)
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
+BENCH_WORLDS = ("kinematic", "pybullet")
 FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
 
 
@@ -43,15 +59,7 @@ def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
 
 
 def _seeds(text: str) -> list[int]:
-    out: list[int] = []
-    try:
-        for part in text.split(","):
-            lo, _, hi = part.partition("-")
-            out.extend(range(int(lo), int(hi) + 1) if hi else [int(lo)])
-    except ValueError:
-        raise CliError(f"bad seed list '{text}'", hint="e.g. 0-9 or 0,3,5",
-                       code=ExitCode.USAGE) from None
-    return out
+    return parse_seeds(text)
 
 
 def _summary_table(results: list[EpisodeResult]) -> Table:
@@ -90,10 +98,15 @@ def run(
     debug: Debug = False,
 ) -> None:
     """Run a task to completion and write a run directory (log.jsonl, summary.json)."""
+    check_world(world, WORLDS, "--world")
+    check_planner(planner)
+    check_seed(seed)
+    check_time_limit(time_limit)
+    if out is not None:
+        check_output_dir(out)
+    if record_video is not None and record_video.is_absolute():
+        check_output_file(record_video)
     _, goc = load_goc(spec)
-    if planner not in (None, "goc", "sequence"):
-        raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
-                       code=ExitCode.USAGE)
     backend = _backend(world, gui, camera, seed, robots, dry_run)
     if record_video is not None and not hasattr(backend, "render_frame"):
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",
@@ -192,7 +205,11 @@ def bench(
     debug: Debug = False,
 ) -> None:
     """Benchmark specs over seeds and planners; prints the paper's columns."""
-    planners = planner or ["goc"]
+    planners = [check_planner(p) for p in planner or ["goc"]]
+    check_world(world, BENCH_WORLDS)
+    seed_list = parse_seeds(seeds)
+    check_time_limit(time_limit)
+    check_output_file(json_out)
     params = {}
     for item in set_ or []:
         k, sep, v = item.partition("=")
@@ -215,7 +232,7 @@ def bench(
     results = []
     for goc in gocs:
         for p in planners:
-            for seed in _seeds(seeds):
+            for seed in seed_list:
                 r = run_episode(goc, _backend(world, seed=seed), seed=seed, planner=p,
                                 time_limit=time_limit)
                 results.append(r)

@@ -20,6 +20,7 @@ from gocmpc.spec.schema import json_schema
 from .common import (
     Debug,
     ExitCode,
+    check_output_file,
     console,
     emit,
     err_console,
@@ -161,6 +162,7 @@ def fmt(
         raise typer.BadParameter("--check compares SPEC with its canonical form in its own "
                                  "syntax; it takes neither --to another syntax nor --output",
                                  param_hint="--check")
+    check_output_file(output)
     parsed, text = load(spec)
     canonical = to_yaml(parsed) if target == "yaml" else to_goc(parsed)
     if check:
@@ -177,6 +179,7 @@ def fmt(
 @handle_errors
 def schema(output: Output = None, debug: Debug = False) -> None:
     """Print the JSON Schema of the YAML spec format (for editors and other tools)."""
+    check_output_file(output)
     emit(json.dumps(json_schema(), indent=2) + "\n", output)
 
 
@@ -191,6 +194,7 @@ def compile_command(
     """Compile a spec; with --emit-ir, show what the compiler made."""
     if output is not None and not emit_ir:
         raise typer.BadParameter("--output needs --emit-ir", param_hint="--output")
+    check_output_file(output)
     _, goc = load_goc(spec)
     if emit_ir:
         emit(json.dumps(goc.to_dict(), indent=2) + "\n", output)

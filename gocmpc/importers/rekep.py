@@ -38,6 +38,7 @@ from gocmpc.importers.rekep_python import Context, TranslatedFunction, translate
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import Dof, ObjectDecl, TaskSpec
 from gocmpc.spec.document import pydantic_diagnostic
+from gocmpc.spec.loader import read_text
 from gocmpc.spec.span import Span
 from gocmpc.spec.yaml_loader import read_yaml
 
@@ -209,14 +210,8 @@ def _is_number(v: Any) -> bool:
 
 
 def _read(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8-sig")
-    except OSError as e:
-        raise SpecError([Diagnostic(f"cannot read '{path}': {e.strerror or type(e).__name__}",
-                                    Span(str(path), 1, 1))]) from None
-    except UnicodeDecodeError as e:
-        raise SpecError([Diagnostic(f"'{path}' is not UTF-8 text ({e.reason})",
-                                    Span(str(path), 1, 1))]) from None
+    # the spec reader's rules: UTF-8, a regular file (never a FIFO), under the size limit
+    return read_text(path)
 
 
 def read_scene(path: Path, num_keypoints: int) -> tuple[list[SceneObject], str]:

@@ -82,8 +82,21 @@ def test_box_order_shared_ip_and_missing_key():
 
 
 def test_missing_file_is_a_spec_error(tmp_path):
-    with pytest.raises(SpecError, match="cannot read robot file"):
+    with pytest.raises(SpecError, match="cannot read '.*nope.yaml'"):
         load_robots(tmp_path / "nope.yaml")
+
+
+def test_binary_file_and_non_finite_values_are_spec_errors(tmp_path):
+    binary = tmp_path / "lab.yaml"
+    binary.write_bytes(b"agents:\n  left: \xff\xfe\x00\x80\n")
+    with pytest.raises(SpecError, match="not UTF-8"):
+        load_robots(binary)
+    text = (Path(__file__).resolve().parents[2] / "robots" / "lab.yaml").read_text()
+    with pytest.raises(SpecError) as e:
+        parse_robots(text.replace("max_age: 0.3", "max_age: .nan"), "lab.yaml")
+    assert "keypoints.max_age" in e.value.first.message
+    assert e.value.first.span.line == next(i for i, s in enumerate(text.split("\n"), 1)
+                                           if "max_age: 0.3" in s)
 
 
 def test_rotation_vector_round_trip_including_near_pi():

@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from gocmpc.errors import Diagnostic, SpecError
 from gocmpc.spec.document import Document
+from gocmpc.spec.loader import read_text
 from gocmpc.spec.yaml_loader import read_yaml
 
 Vec3 = tuple[float, float, float]
@@ -164,11 +165,9 @@ class RobotsConfig(_Strict):
 def load_robots(path: str | Path) -> RobotsConfig:
     """Read and validate a lab file; every problem is a located :class:`SpecError`."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise SpecError([Diagnostic(f"cannot read robot file: {e.strerror}")]) from None
-    return parse_robots(text, str(p))
+    # one reader for every input: not UTF-8 (a binary file), a FIFO, a device or an oversize
+    # file is a located SpecError naming the file
+    return parse_robots(read_text(p), str(p))
 
 
 def parse_robots(text: str, file: str = "<robots>") -> RobotsConfig:
