@@ -32,7 +32,7 @@ MAX_NUMBER_LENGTH = 100
 #: uses of YAML aliases (``*name``) in one file
 MAX_ALIASES = 1_000
 #: YAML nodes after expanding aliases (a shipped spec has a few hundred)
-MAX_EXPANDED_NODES = 100_000
+MAX_EXPANDED_NODES = 20_000
 
 #: line breaks other than ``\n`` that PyYAML honours and lark does not
 YAML_ONLY_BREAKS = ("\r", "\x85", "\u2028", "\u2029")

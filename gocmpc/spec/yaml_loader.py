@@ -43,6 +43,10 @@ def read_yaml(source: str, file: str) -> Document:
     doc = Document(None, file, source)
     if root is None:
         raise SpecError([Diagnostic("the file is empty", Span(file, 1, 1))], {file: source})
+    try:
+        _check_expansion(root, file)
+    except SpecError as e:
+        raise SpecError(e.diagnostics, {file: source}) from None
     diags: list[Diagnostic] = []
     budget = _Budget()
     try:
@@ -93,6 +97,52 @@ def _check_events(source: str, file: str) -> None:
                 m = event.start_mark
                 raise SpecError([Diagnostic(f"more than {limits.MAX_ALIASES} alias uses (*name)",
                                             Span(file, m.line + 1, m.column + 1))])
+
+
+def _check_expansion(root: yaml.Node, file: str) -> None:
+    """Size and depth of the document once aliases are expanded, computed on the composed
+    graph (each node once, without recursion), so a billion-laughs file is refused before
+    anything is copied; a chain of aliases nesting each other counts as nesting too."""
+    memo: dict[int, tuple[int, int]] = {}
+    on_path: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        if key in memo:
+            continue
+        kids = _kids(node)
+        if not done:
+            if key in on_path:  # an alias inside itself: _convert reports it, located
+                memo[key] = (1, 1)
+                continue
+            on_path.add(key)
+            stack.append((node, True))
+            stack.extend((k, False) for k in kids if id(k) not in memo)
+            continue
+        on_path.discard(key)
+        sizes = [memo.get(id(k), (1, 1)) for k in kids]
+        size = 1 + sum(a for a, _ in sizes)
+        # containers only, as _check_events counts them
+        depth = int(not isinstance(node, yaml.ScalarNode)) + max((d for _, d in sizes), default=0)
+        memo[key] = (size, depth)
+        m = node.start_mark
+        if size > limits.MAX_EXPANDED_NODES:
+            raise SpecError([Diagnostic(
+                f"the document expands (through aliases) to more than "
+                f"{limits.MAX_EXPANDED_NODES:,} values", Span(file, m.line + 1, m.column + 1))])
+        if depth > limits.MAX_NESTING:
+            raise SpecError([Diagnostic(
+                f"nested more than {limits.MAX_NESTING} levels deep (through aliases)",
+                Span(file, m.line + 1, m.column + 1))])
+
+
+def _kids(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
 
 
 class _TooBig(Exception):

@@ -188,3 +188,11 @@ def test_duplicated_stage_name_is_one_located_error():
     assert [d.message for d in e.diagnostics] == ["stage 'go' appears twice in twice()"]
     assert e.first.span.line == text[:text.index("  stage go { agents ?a  waypoint at(?a.ee, "
                                                  "o.center + ")].count("\n") + 1
+
+
+def test_a_chain_of_aliases_counts_as_nesting():
+    text = "a0: &a0 [1]\n" + "".join(f"a{i}: &a{i} [*a{i - 1}]\n" for i in range(1, 200))
+    with pytest.raises(SpecError) as e:
+        read_yaml(text, "chain.yaml")  # 200 levels once expanded, 1 level as written
+    assert "through aliases" in e.value.first.message
+    assert e.value.first.span.line == limits.MAX_NESTING + 1
