@@ -14,7 +14,7 @@ from rich.table import Table
 from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
-from gocmpc.mpc.runner import EpisodeResult, record, run_episode
+from gocmpc.mpc.runner import EpisodeResult, record, run_episode, wall_record
 
 from .common import (
     CliError,
@@ -124,13 +124,18 @@ def run(
 
         view = LiveView(goc, world)
         live = Live(view, console=console, refresh_per_second=8)
-    with (run_dir / "log.jsonl").open("w") as log, live or contextlib.nullcontext():
+    # log.jsonl: what the seed determines (the same bytes in every run of it); timing.jsonl:
+    # the wall-clock side of each cycle
+    with (run_dir / "log.jsonl").open("w") as log, (run_dir / "timing.jsonl").open("w") as wall, \
+            live or contextlib.nullcontext():
         cycles = [0]
 
         def on_cycle(obs, result) -> None:
             cycles[0] += 1
             log.write(json.dumps(record(obs, result)) + "\n")
+            wall.write(json.dumps(wall_record(obs, result)) + "\n")
             log.flush()  # a crash loses nothing
+            wall.flush()
             if record_video is not None and cycles[0] % frame_every == 1 % frame_every:
                 frames.append(backend.render_frame())
             if live is not None:

@@ -426,7 +426,10 @@ class Controller:
                    events: list[Event], cold_budget: int = COLD_CHALLENGERS
                    ) -> WaypointResult | None:
         remaining = frozenset(self.remaining)
-        needed = {a.name for n in remaining for a in self.goc.node(n).agents if a.slot}
+        # in plan order, never a set's order: the assignment dicts built from it (and so the
+        # log, and every later iteration over them) must not depend on PYTHONHASHSEED
+        slots = {a.name for n in remaining for a in self.goc.node(n).agents if a.slot}
+        needed = tuple(s.id for s in self.goc.subtasks if s.id in slots)
         eligible = self._eligible()
         static = self.planner == "sequence" and bool(self.assignment)
         free = tuple(s for s in (x.id for x in self.goc.subtasks)

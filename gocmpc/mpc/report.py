@@ -1,5 +1,6 @@
 """Plots and recordings of a run, made from its JSON-lines log (one record per cycle, see
-:func:`gocmpc.mpc.runner.record`).
+:func:`gocmpc.mpc.runner.record`) and the wall-clock ``timing.jsonl`` beside it
+(:func:`gocmpc.mpc.runner.wall_record`; older run directories kept ``times`` in the log).
 
 :func:`write_report` draws three PNG files into a run directory:
 
@@ -196,9 +197,11 @@ def write_report(log_path: Path, out_dir: Path | None = None) -> list[Path]:
     if not records:
         raise ReportError(f"{log_path}: the log has no cycles to plot")
     out = Path(out_dir) if out_dir is not None else Path(log_path).parent
+    timing = Path(log_path).with_name("timing.jsonl")
+    wall = read_log(timing) if timing.exists() else records
     return [plot_paths(records, out / "paths.png"),
             plot_timeline(records, out / "timeline.png"),
-            plot_cycle_times(records, out / "cycle_times.png")]
+            plot_cycle_times(wall, out / "cycle_times.png")]
 
 
 def save_frames(frames: Iterable[np.ndarray], path: Path, fps: float = 10.0) -> Path:

@@ -61,11 +61,15 @@ class EpisodeResult:
         }
 
 
+#: the fields of :func:`wall_record`: wall-clock measurements, different in every run
+WALL_FIELDS = ("times", "keypoint_time")
+
+
 def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
-    """One cycle as plain JSON-able data (for logs)."""
+    """One cycle as plain JSON-able data (``log.jsonl``): only what the seed determines, so
+    two runs of one seed give the same bytes; the wall-clock side is :func:`wall_record`."""
     return {
         "t": obs.time,
-        "times": result.times,
         "remaining": sorted(result.remaining),
         "assignment": result.assignment,
         "status": {"waypoints": _s(result.waypoint_status), "timing": _s(result.timing_status),
@@ -74,8 +78,13 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
                    for e in result.events],
         "measured": {a: st.position.tolist() for a, st in obs.agents.items()},
         "commanded": {a: c.positions[0].tolist() for a, c in result.commands.items()},
-        "keypoint_time": obs.extraction_time,
     }
+
+
+def wall_record(obs: Observation, result: CycleResult) -> dict[str, Any]:
+    """The wall-clock side of one cycle (``timing.jsonl``): solver and cycle times (s) and
+    the time spent producing the keypoints (s), keyed by the simulated time ``t``."""
+    return {"t": obs.time, "times": result.times, "keypoint_time": obs.extraction_time}
 
 
 def _s(status) -> str | None:

@@ -29,7 +29,10 @@ def test_run_writes_a_complete_run_directory(tmp_path):
     lines = (out / "log.jsonl").read_text().splitlines()
     assert len(lines) == summary["cycles"]
     first = json.loads(lines[0])
-    assert {"t", "times", "remaining", "assignment", "events", "measured", "commanded"} <= set(first)
+    assert {"t", "remaining", "assignment", "events", "measured", "commanded"} <= set(first)
+    assert "times" not in first  # wall-clock fields live in timing.jsonl: the log is the seed's
+    wall = [json.loads(x) for x in (out / "timing.jsonl").read_text().splitlines()]
+    assert len(wall) == len(lines) and wall[0]["t"] == first["t"] and "total" in wall[0]["times"]
 
 
 def test_run_of_a_broken_spec_exits_1_without_traceback(tmp_path):
