@@ -288,14 +288,23 @@ def grammar_texts(n: int, seed: int) -> Iterator[tuple[str, str]]:
 
 
 # ---------------------------------------------------------------------- the run
+#: inputs of each generator in every round of 1,000 (the generators take turns, so a run cut
+#: short by --max-seconds still covers them all in these proportions)
+ROUND = {"grammar": 100, "mutation": 600, "yaml_structure": 270, "rekep": 30}
+
+
 def run(inputs: int, seed: int, slow_limit: float, crash_dir: Path | None,
-        progress: Callable[[Report], None] | None = None) -> Report:
+        progress: Callable[[Report], None] | None = None,
+        max_seconds: float | None = None) -> Report:
+    """Try ``inputs`` inputs (or as many as fit in ``max_seconds``), in rounds of
+    :data:`ROUND` scaled down when ``inputs`` is smaller than a round."""
     rng = random.Random(seed)
     report = Report()
     corpus = seeds()
-    shares = {"grammar": 0.10, "mutation": 0.60, "yaml_structure": 0.27, "rekep": 0.03}
-    counts = {k: int(inputs * v) for k, v in shares.items()}
-    counts["mutation"] += inputs - sum(counts.values())
+    yaml_corpus = [t for s, t in corpus if s == "yaml"]
+    start = time.monotonic()
+    size = sum(ROUND.values())
+    scale = min(1.0, inputs / size)
 
     def record(gen: str, text: str, out: Outcome) -> None:
         report.add(gen, text, out, slow_limit)
@@ -303,23 +312,30 @@ def run(inputs: int, seed: int, slow_limit: float, crash_dir: Path | None,
             crash_dir.mkdir(parents=True, exist_ok=True)
             (crash_dir / f"{gen}-{report.crashes:04d}.txt").write_text(
                 text + "\n\n# ---- traceback\n" + (out.error or ""), errors="replace")
-        if progress is not None and report.tried % 2000 == 0:
-            progress(report)
 
-    grammar_iter = grammar_texts(counts["grammar"], seed)
-    for syntax, text in grammar_iter:
-        record("grammar", text, check_spec(text, syntax))
-    for _ in range(counts["mutation"]):
-        syntax, text = rng.choice(corpus)
-        text = mutate(text, rng)
-        record("mutation", text, check_spec(text, syntax))
-    yaml_corpus = [t for s, t in corpus if s == "yaml"]
-    for _ in range(counts["yaml_structure"]):
-        text = mutate_yaml_structure(rng.choice(yaml_corpus), rng)
-        record("yaml_structure", text, check_spec(text, "yaml"))
-    for _ in range(counts["rekep"]):
-        files = rekep_programs(rng)
-        record("rekep", "\n".join(files.values()), check_rekep(files))
+    n_round = 0
+    while report.tried < inputs:
+        if max_seconds is not None and time.monotonic() - start > max_seconds:
+            break
+        left = inputs - report.tried
+        counts = {k: max(1, int(v * scale)) for k, v in ROUND.items()}
+        counts["mutation"] += max(0, min(left, size) - sum(counts.values())) if left < size \
+            else 0
+        for syntax, text in grammar_texts(min(counts["grammar"], left), seed + n_round):
+            record("grammar", text, check_spec(text, syntax))
+        for _ in range(min(counts["mutation"], inputs - report.tried)):
+            syntax, text = rng.choice(corpus)
+            text = mutate(text, rng)
+            record("mutation", text, check_spec(text, syntax))
+        for _ in range(min(counts["yaml_structure"], inputs - report.tried)):
+            text = mutate_yaml_structure(rng.choice(yaml_corpus), rng)
+            record("yaml_structure", text, check_spec(text, "yaml"))
+        for _ in range(min(counts["rekep"], inputs - report.tried)):
+            files = rekep_programs(rng)
+            record("rekep", "\n".join(files.values()), check_rekep(files))
+        n_round += 1
+        if progress is not None:
+            progress(report)
     return report
 
 
@@ -333,28 +349,38 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inputs", type=int, default=10_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--slow", type=float, default=2.0, help="seconds that make an input slow")
+    ap.add_argument("--max-seconds", type=float, default=None,
+                    help="stop after this many seconds (the report says how many were tried)")
     ap.add_argument("--crash-dir", type=Path, default=Path("fuzz-crashes"))
-    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--json", type=Path, default=None,
+                    help="write the report here, after every round and at the end")
     args = ap.parse_args(argv)
     start = time.time()
     load0 = os.getloadavg()
 
+    def summary(r: Report) -> dict:
+        return {
+            "inputs_tried": r.tried, "inputs_asked": args.inputs, "accepted": r.accepted,
+            "rejected": r.rejected, "crashes": r.crashes, "slow_inputs": r.slow,
+            "slow_limit_s": args.slow, "slowest_s": round(r.slowest, 3),
+            "slowest_input": r.slowest_input, "peak_memory_mb": round(peak_memory_mb(), 1),
+            "by_generator": dict(r.by_generator), "crash_kinds": dict(r.crash_kinds),
+            "seconds": round(time.time() - start, 1), "seed": args.seed,
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python "
+                       f"{platform.python_version()}, nice {os.nice(0)}",
+            "load_average_start": [round(x, 2) for x in load0],
+            "load_average_now": [round(x, 2) for x in os.getloadavg()],
+        }
+
     def progress(r: Report) -> None:
         print(f"  {r.tried:>7} tried, {r.rejected} rejected, {r.crashes} crashes, "
-              f"{r.slow} slow, {time.time() - start:.0f} s", file=sys.stderr, flush=True)
+              f"{r.slow} slow, {time.time() - start:.0f} s, load {os.getloadavg()[0]:.1f}",
+              file=sys.stderr, flush=True)
+        if args.json is not None:
+            args.json.write_text(json.dumps(summary(r), indent=2) + "\n")
 
-    report = run(args.inputs, args.seed, args.slow, args.crash_dir, progress)
-    result = {
-        "inputs_tried": report.tried, "accepted": report.accepted, "rejected": report.rejected,
-        "crashes": report.crashes, "slow_inputs": report.slow, "slow_limit_s": args.slow,
-        "slowest_s": round(report.slowest, 3), "slowest_input": report.slowest_input,
-        "peak_memory_mb": round(peak_memory_mb(), 1),
-        "by_generator": dict(report.by_generator), "crash_kinds": dict(report.crash_kinds),
-        "seconds": round(time.time() - start, 1), "seed": args.seed,
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",
-        "load_average_start": [round(x, 2) for x in load0],
-        "load_average_end": [round(x, 2) for x in os.getloadavg()],
-    }
+    report = run(args.inputs, args.seed, args.slow, args.crash_dir, progress, args.max_seconds)
+    result = summary(report)
     print(json.dumps(result, indent=2))
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
