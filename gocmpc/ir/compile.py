@@ -347,6 +347,9 @@ class _Compiler:
             names = " -> ".join([a for a, _ in cycle] + [cycle[0][0]])
             span = next((g.edges[a, b].get("span") for a, b in cycle if g.edges[a, b].get("span")),
                         None)
+            if span is None:  # a cycle of stage edges only: point at the step it is in
+                step = self.step_of.get(cycle[0][0].split(".")[0])
+                span = step.span if step is not None else None
             self.error(f"the plan has a cycle: {names}", span,
                        hint="remove one of the 'after' or 'order' entries on this cycle")
         for a, b in list(g.edges):
