@@ -39,6 +39,7 @@ from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, 
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
 from gocmpc.mpc.assignment import AssignmentProblem, candidates, score
+from gocmpc.mpc.estimation import EstimatorSettings, KeypointEstimator
 from gocmpc.mpc.interface import AgentCommand, Observation
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
@@ -104,8 +105,11 @@ def linearise(goc: Goc) -> Goc:
 class Controller:
     """GoC-MPC (``planner="goc"``) or the sequence baseline (``planner="sequence"``)."""
 
-    def __init__(self, goc: Goc, planner: str | None = None):
+    def __init__(self, goc: Goc, planner: str | None = None,
+                 estimation: EstimatorSettings | None = EstimatorSettings()):
         self.planner = planner or goc.settings.planner
+        #: keypoint estimates from observations (None: take the last value seen)
+        self.estimator = KeypointEstimator(estimation) if estimation is not None else None
         self.goc = linearise(goc) if self.planner == "sequence" else goc
         self.settings = goc.settings
         s = self.settings
@@ -153,9 +157,20 @@ class Controller:
         return time.perf_counter() - t0
 
     def _observe_keypoints(self, obs: Observation) -> None:
-        for k, v in obs.keypoints.items():
-            if np.all(np.isfinite(v)):
-                self.keypoints[k] = np.asarray(v, float)
+        """Fold the observation into the keypoint estimates (:mod:`gocmpc.mpc.estimation`):
+        held keypoints ride the tool, outliers wait for confirmation, gaps keep the last
+        estimate; without an estimator the last finite value seen is taken."""
+        if self.estimator is None:
+            for k, v in obs.keypoints.items():
+                if np.all(np.isfinite(v)):
+                    self.keypoints[k] = np.asarray(v, float)
+            return
+        held = {}
+        for k, h in self.holds.items():
+            st = obs.agents.get(h.agent)
+            if st is not None and self.gripper.get(h.agent):
+                held[k] = np.asarray(st.position, float) + rotation_matrix(st.angles) @ h.local
+        self.keypoints.update(self.estimator.update(obs.keypoints, held))
 
     def step(self, obs: Observation) -> CycleResult:
         t_start = time.perf_counter()

@@ -143,7 +143,8 @@ def test_hysteresis_keeps_incumbent_on_tiny_change(stacking):
 def test_infeasible_cycle_sends_finite_commands(stacking):
     w = KinematicWorld()
     obs = w.start(stacking.sample_scene(0))
-    c = Controller(stacking)
+    # no estimator: it would (rightly) ignore one frame of keypoints 5 m away as an outlier
+    c = Controller(stacking, estimation=None)
     c.step(obs)
     far = {k: v + np.array([5.0, 0.0, 0.0]) for k, v in obs.keypoints.items()}  # out of reach
     bad = Observation(obs.time + 0.05, obs.agents, far)

@@ -1,0 +1,132 @@
+"""Keypoint estimation: what the controller believes instead of the last value it saw.
+
+A tracker's keypoints are noisy, drop out, get occluded (a block in the gripper) and now and
+then jump (a mis-detection). :class:`KeypointEstimator` keeps one estimate per keypoint:
+
+* **held keypoints** (grasped by an agent) are predicted from the tool: the grasp-time offset
+  in the tool frame moved with the agent's measured pose, plus the smoothed difference
+  between what was seen and that prediction (gain ``held_gain``), so noise averages out
+  (1 cm of noise is about 3 mm of estimate at gain 0.2) and noise alone does not look like
+  the block slipping out of the hand (which re-opens the grasp), while a real slip shows in
+  full within about ``1 / held_gain`` cycles; while occluded a held keypoint rides the tool;
+* **free keypoints** keep their last estimate while unobserved and blend observations with
+  ``free_gain`` (1: take them as they are; below 1: smooth a noisy tracker, with lag);
+* **outliers**: an observation farther than ``gate`` from the prediction is ignored, unless
+  ``confirm`` observations in a row agree with each other within ``gate``: then the keypoint
+  really moved (knocked out of a hand, pushed) and the estimate jumps to it. A lone bad
+  detection is never acted on, a real jump is followed ``confirm - 1`` cycles late.
+
+Non-finite observations are ignored. Positions are world-frame (3,) arrays, m.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """``gate`` (m): an observation farther than this from the prediction is an outlier;
+    ``confirm``: consecutive agreeing outliers that are a real jump; ``held_gain`` and
+    ``free_gain`` in (0, 1]: how far one observation moves a held / free estimate."""
+
+    gate: float = 0.05
+    confirm: int = 3
+    held_gain: float = 0.2
+    free_gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (self.gate > 0 and np.isfinite(self.gate)):
+            raise ValueError(f"gate must be a positive distance, got {self.gate}")
+        if self.confirm < 1:
+            raise ValueError(f"confirm must be >= 1, got {self.confirm}")
+        for name in ("held_gain", "free_gain"):
+            g = getattr(self, name)
+            if not 0.0 < g <= 1.0:
+                raise ValueError(f"{name} must be in (0, 1], got {g}")
+
+
+@dataclass
+class _Track:
+    estimate: np.ndarray  # (3,)
+    offset: np.ndarray  # (3,) held: smoothed observation minus the tool's prediction
+    candidate: np.ndarray | None = None  # (3,) mean of the outliers in a row
+    count: int = 0  # outliers in a row that agree with ``candidate``
+
+
+class KeypointEstimator:
+    """One estimate per keypoint (module docstring). :attr:`rejected` counts the outliers
+    ignored and :attr:`jumps` the jumps accepted, for logs and tests."""
+
+    def __init__(self, settings: EstimatorSettings | None = None):
+        self.settings = settings or EstimatorSettings()
+        self._tracks: dict[str, _Track] = {}
+        self.rejected = 0
+        self.jumps = 0
+
+    def update(self, observed: Mapping[str, np.ndarray],
+               held: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """Fold one cycle's observations in; ``held`` maps held keypoints to where the tool
+        puts them (3,). Returns every estimate (keypoints seen at least once).
+
+        A held keypoint's estimate is the tool's prediction plus a smoothed offset: noise
+        averages out of the offset, a real slip inside the gate shows in full after about
+        ``1 / held_gain`` cycles (so a slipping block still re-opens its grasp)."""
+        s = self.settings
+        held = held or {}
+        for key in sorted(set(observed) | set(held)):  # sorted: no set order in the results
+            z = observed.get(key)
+            if z is not None:
+                z = np.asarray(z, float)
+                if z.shape != (3,) or not np.all(np.isfinite(z)):
+                    z = None
+            track = self._tracks.get(key)
+            tool = held.get(key)
+            if tool is not None:
+                tool = np.asarray(tool, float)
+                if not np.all(np.isfinite(tool)):
+                    tool = None
+            if track is None:
+                first = z if z is not None else tool
+                if first is not None:
+                    self._tracks[key] = _Track(first.copy(), np.zeros(3))
+                continue
+            if tool is None:
+                track.offset = np.zeros(3)
+                pred = track.estimate
+            else:
+                pred = tool + track.offset
+            if z is None:
+                track.estimate = pred.copy()  # unobserved: a held keypoint rides the tool
+                continue
+            if np.linalg.norm(z - pred) <= s.gate:
+                if tool is not None:
+                    track.offset = track.offset + s.held_gain * (z - pred)
+                    track.estimate = tool + track.offset
+                else:
+                    track.estimate = pred + s.free_gain * (z - pred)
+                track.candidate, track.count = None, 0
+                continue
+            # an outlier: a real move only once `confirm` observations agree on it
+            if track.candidate is not None and np.linalg.norm(z - track.candidate) <= s.gate:
+                track.count += 1
+                track.candidate = track.candidate + (z - track.candidate) / track.count
+            else:
+                track.candidate, track.count = z.copy(), 1
+            if track.count >= s.confirm:
+                track.estimate = z.copy()
+                if tool is not None:
+                    track.offset = z - tool
+                track.candidate, track.count = None, 0
+                self.jumps += 1
+            else:
+                track.estimate = pred.copy()
+                self.rejected += 1
+        return {k: t.estimate.copy() for k, t in self._tracks.items()}
+
+    def forget(self, key: str) -> None:
+        """Drop a keypoint's estimate (the next observation starts it afresh)."""
+        self._tracks.pop(key, None)

@@ -1,0 +1,67 @@
+"""The keypoint estimator: noise, dropout, occlusion of a held keypoint, outliers, real jumps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gocmpc.mpc.estimation import EstimatorSettings, KeypointEstimator
+
+K = "red.center"
+
+
+def test_free_keypoints_pass_through_and_hold_through_dropout():
+    est = KeypointEstimator()
+    p = np.array([0.4, 0.1, 0.02])
+    assert np.array_equal(est.update({K: p})[K], p)
+    q = p + [0.01, 0.0, 0.0]
+    assert np.array_equal(est.update({K: q})[K], q)  # free_gain 1: taken as seen
+    assert np.array_equal(est.update({})[K], q)  # a dropped frame keeps the estimate
+    assert np.array_equal(est.update({K: np.array([np.nan, 0, 0])})[K], q)  # so does NaN
+
+
+def test_a_lone_outlier_is_ignored_and_a_real_jump_is_followed():
+    est = KeypointEstimator(EstimatorSettings(gate=0.05, confirm=3))
+    p = np.array([0.4, 0.1, 0.02])
+    est.update({K: p})
+    spike = p + [0.3, 0.0, 0.0]
+    assert np.array_equal(est.update({K: spike})[K], p)  # a mis-detection
+    assert np.array_equal(est.update({K: p})[K], p)
+    moved = p + [0.0, 0.08, 0.0]  # knocked 8 cm aside: three agreeing frames
+    for expect in (p, p, moved):
+        np.testing.assert_allclose(est.update({K: moved + 1e-4})[K], expect + (
+            1e-4 if expect is moved else 0.0))
+    assert est.rejected == 3 and est.jumps == 1
+
+
+def test_a_held_keypoint_rides_the_tool_while_occluded():
+    est = KeypointEstimator()
+    tool = np.array([0.4, 0.0, 0.1])
+    est.update({K: tool.copy()}, {K: tool})
+    for step in range(40):  # two seconds at 20 Hz, carried 1 cm per cycle, never seen
+        tool = tool + [0.01, 0.0, 0.0]
+        got = est.update({}, {K: tool})[K]
+    np.testing.assert_allclose(got, tool)
+
+
+def test_noise_on_a_held_keypoint_is_averaged_but_a_slip_shows():
+    rng = np.random.default_rng(0)
+    est = KeypointEstimator()
+    tool = np.array([0.4, 0.0, 0.1])
+    drift = []
+    for _ in range(400):
+        z = tool + rng.normal(0.0, 0.01, 3)  # 10 mm noise per axis
+        drift.append(np.linalg.norm(est.update({K: z}, {K: tool})[K] - tool))
+    raw = np.linalg.norm(rng.normal(0.0, 0.01, (400, 3)), axis=1)
+    assert max(drift[10:]) < 0.03 <= raw.max()  # noise alone never reaches hold_tolerance
+    assert np.mean(drift[10:]) < 0.4 * raw.mean()
+    slip = tool + [0.0, 0.0, -0.04]  # 4 cm out of the fingers: inside the gate
+    for _ in range(25):
+        got = est.update({K: slip}, {K: tool})[K]
+    assert np.linalg.norm(got - tool) > 0.035  # shown (almost) in full, the grasp re-opens
+
+
+def test_settings_are_checked():
+    for bad in ({"gate": 0.0}, {"confirm": 0}, {"held_gain": 0.0}, {"free_gain": 1.5}):
+        with pytest.raises(ValueError):
+            EstimatorSettings(**bad)
