@@ -101,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--conditions", default=",".join(CONDITIONS))
     ap.add_argument("--estimation", default="on,off")
     ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--free-gain", type=float, default=EstimatorSettings().free_gain,
+                    help="the estimator's free_gain (1: free keypoints taken as seen)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     rows: list[dict[str, Any]] = []
@@ -108,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     for spec_name in args.spec or ["block_stacking"]:
         goc = compile_spec(load_spec(SPECS / f"{spec_name}.yaml"))
         for est in args.estimation.split(","):
-            settings = EstimatorSettings() if est == "on" else None
+            settings = EstimatorSettings(free_gain=args.free_gain) if est == "on" else None
 
             def init(self, goc, planner=None, estimation=settings, _d=default_init):
                 _d(self, goc, planner, estimation)
