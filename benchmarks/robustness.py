@@ -16,6 +16,7 @@ and that relative to clean.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -66,7 +67,7 @@ class Degraded:
             if self.dropout and self._rng.random() < self.dropout:
                 continue
             kps[k] = v + self._rng.normal(0.0, self.noise, 3) if self.noise else v
-        return Observation(obs.time, obs.agents, kps, obs.extraction_time, obs.attached)
+        return dataclasses.replace(obs, keypoints=kps)
 
     def start(self, scene: Any) -> Observation:
         return self._degrade(self._b.start(scene))

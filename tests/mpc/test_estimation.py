@@ -38,7 +38,7 @@ def test_a_held_keypoint_rides_the_tool_while_occluded():
     est = KeypointEstimator()
     tool = np.array([0.4, 0.0, 0.1])
     est.update({K: tool.copy()}, {K: tool})
-    for step in range(40):  # two seconds at 20 Hz, carried 1 cm per cycle, never seen
+    for _ in range(40):  # two seconds at 20 Hz, carried 1 cm per cycle, never seen
         tool = tool + [0.01, 0.0, 0.0]
         got = est.update({}, {K: tool})[K]
     np.testing.assert_allclose(got, tool)
