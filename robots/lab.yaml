@@ -61,7 +61,7 @@ keypoints:
   clock_skew: 0.05                  # s; a message stamped further in the future is dropped
   max_coordinate: 100.0             # m; a coordinate beyond this is dropped as absurd
   max_datagram: 16384               # bytes; a larger datagram is dropped whole
-  silence_timeout: 1.0              # s without any datagram -> fault, the run ends; send
+  silence_timeout: 2.0              # s without any datagram -> fault, the run ends; send
                                     # {"t": ..., "keypoints": {}} as a heartbeat when blind
 
 safety:

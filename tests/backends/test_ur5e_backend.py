@@ -44,7 +44,7 @@ KEY = "red.center"
 
 
 def make_config(max_age: float = 0.3, deadline: float = 0.3, violation: str = "clamp",
-                clearance: str = "null", silence: float = 1.0):
+                clearance: str = "null", silence: float = 2.0):
     # The two arms' TCPs start 0.1 m apart and share their workspace boxes: a rig for the servo
     # path, not a physical layout, so the arm-to-arm clearance check is off unless asked for
     # (tests/backends/test_ur5e_clearance.py tests it on a layout where it can pass).

@@ -48,7 +48,10 @@ agents:
     max_accel: 2.0
     workspace: {{lower: [0.0, -0.75, 0.0], upper: [0.8, 0.75, 0.5]}}
     servo: {{frequency: 125}}
-keypoints: {{host: 127.0.0.1, port: {port}, max_age: 0.5, startup_timeout: 3.0}}
+# silence_timeout: the fake tracker is a thread of this process, and a long solver call that
+# holds the interpreter silences it; a real tracker is another process
+keypoints: {{host: 127.0.0.1, port: {port}, max_age: 0.5, startup_timeout: 3.0,
+            silence_timeout: 30.0}}
 safety: {{plan_deadline: 0.5, max_servo_gap: 0.5, watchdog_frequency: 2.0, min_clearance: null}}
 """
 

@@ -83,7 +83,9 @@ def test_hostile_rekep_programs(rng):
 @pytest.mark.parametrize("token", fuzz.HOSTILE)
 def test_every_hostile_token_in_both_syntaxes(token):
     rng = random.Random(token)
-    for syntax, text in (CORPUS[0], CORPUS[3]):  # block stacking in YAML and in .goc
+    for path in (fuzz.ROOT / "specs" / "block_stacking.yaml",
+                 fuzz.ROOT / "specs" / "block_stacking.goc"):
+        syntax, text = path.suffix.lstrip("."), path.read_text()
         i = rng.randrange(len(text))
         no_crash(fuzz.check_spec(text[:i] + token + text[i:], syntax))
 

@@ -130,7 +130,7 @@ class KeypointStreamConfig(_Strict):
     clock_skew: float = Field(0.05, ge=0.0, le=10.0)
     max_coordinate: float = Field(100.0, gt=0.0)
     max_datagram: int = Field(16384, ge=256, le=65507)
-    silence_timeout: float = Field(1.0, gt=0.0)
+    silence_timeout: float = Field(2.0, gt=0.0)
 
 
 class SafetyConfig(_Strict):

@@ -95,6 +95,7 @@ class KeypointReceiver:
         self.port = config.port
         self.error: str | None = None  # why the thread died, if it did
         self.last_datagram: float | None = None  # monotonic time of the last datagram
+        self._silent_for: float | None = None  # s without a datagram, as the thread found it
 
     @property
     def dropped(self) -> int:
@@ -125,6 +126,7 @@ class KeypointReceiver:
         self.port = sock.getsockname()[1]
         self._stop.clear()
         self.error = None
+        self._silent_for = None
         self.last_datagram = time.monotonic()  # silence counts from the start
         self._thread = threading.Thread(target=self._run, name="gocmpc-keypoints", daemon=True)
         self._thread.start()
@@ -139,21 +141,19 @@ class KeypointReceiver:
             self._sock.close()
             self._sock = None
 
-    def fault(self, now: float | None = None) -> str | None:
+    def fault(self) -> str | None:
         """Why the stream cannot be trusted any more (thread dead, silent), else None.
 
-        ``now`` is on the monotonic clock. Only meaningful between :meth:`start` and
-        :meth:`stop`.
+        Only meaningful between :meth:`start` and :meth:`stop`.
         """
         thread = self._thread
         if thread is None or self._stop.is_set():
             return None
         if self.error is not None or not thread.is_alive():
             return f"{self.name}: receiver stopped: {self.error or 'thread exited'}"
-        now = time.monotonic() if now is None else now
-        last = self.last_datagram
-        if last is not None and now - last > self.config.silence_timeout:
-            return (f"{self.name}: silent for {now - last:.2f} s (silence_timeout "
+        silent = self._silent_for
+        if silent is not None:
+            return (f"{self.name}: silent for {silent:.2f} s (silence_timeout "
                     f"{self.config.silence_timeout} s): is the tracker running?")
         return None
 
@@ -171,12 +171,20 @@ class KeypointReceiver:
             try:
                 data = sock.recv(min(cap + 1, _UDP_MAX + 1))
             except TimeoutError:
+                # Silence is judged here, right after finding the socket empty, never from
+                # another thread's clock: while a long solver call holds the interpreter this
+                # thread does not run, datagrams wait in the socket, and that is not silence.
+                last = self.last_datagram
+                quiet = time.monotonic() - last if last is not None else 0.0
+                if quiet > self.config.silence_timeout:
+                    self._silent_for = quiet
                 continue
             except OSError as e:
                 if self._stop.is_set():
                     return
                 raise BackendError(f"socket error: {e.strerror or e}") from None
             self.last_datagram = time.monotonic()
+            self._silent_for = None
             if len(data) > cap:
                 self._drop("too_large", f"datagram of more than {cap} bytes")
                 continue
