@@ -6,7 +6,8 @@ mutations, hostile ReKep programs; every input must be accepted or refused with 
 Each input goes through what ``gocmpc validate`` does (read, validate, compile), or through
 the ReKep importer. Reported: inputs tried / accepted / rejected (SpecError) / crashes (any
 other exception: the input is saved under ``--crash-dir``) / slow inputs (over ``--slow`` s,
-below 100 kB), the slowest input and the peak memory of the process (ru_maxrss). The issue's
+below 100 kB; counted by CPU time, which a shared machine does not inflate, and by wall
+time), the slowest input and the peak memory of the process (ru_maxrss). The issue's
 bar: 0 crashes, no input over 2 s below 100 kB, peak memory under 500 MB.
 
 The same generators back the suite's small-budget fuzz tests (tests/spec/test_fuzz.py), which
@@ -63,8 +64,9 @@ HOSTILE = [
 @dataclass
 class Outcome:
     kind: str  # accepted | rejected | crash
-    seconds: float
+    seconds: float  # wall clock
     error: str | None = None
+    cpu: float = 0.0  # CPU seconds of this process (what a busy shared machine does not inflate)
 
 
 @dataclass
@@ -73,8 +75,10 @@ class Report:
     accepted: int = 0
     rejected: int = 0
     crashes: int = 0
-    slow: int = 0
-    slowest: float = 0.0
+    slow: int = 0  # by CPU time
+    slow_wall: int = 0  # by wall-clock time (inflated when the machine is shared)
+    slowest: float = 0.0  # CPU s
+    slowest_wall: float = 0.0
     slowest_input: str = ""
     by_generator: Counter = field(default_factory=Counter)
     crash_kinds: Counter = field(default_factory=Counter)
@@ -86,16 +90,20 @@ class Report:
                 getattr(self, out.kind if out.kind != "crash" else "crashes") + 1)
         if out.kind == "crash":
             self.crash_kinds[out.error.splitlines()[-1][:120] if out.error else "?"] += 1
-        if out.seconds > slow_limit and len(text.encode("utf-8", "replace")) < 100_000:
+        small = len(text.encode("utf-8", "replace")) < 100_000
+        if out.cpu > slow_limit and small:
             self.slow += 1
-        if out.seconds > self.slowest:
-            self.slowest, self.slowest_input = out.seconds, f"{gen}: {text[:120]!r}"
+        if out.seconds > slow_limit and small:
+            self.slow_wall += 1
+        self.slowest_wall = max(self.slowest_wall, out.seconds)
+        if out.cpu > self.slowest:
+            self.slowest, self.slowest_input = out.cpu, f"{gen}: {text[:120]!r}"
 
 
 # ---------------------------------------------------------------------- the oracle
 def check_spec(text: str, syntax: str) -> Outcome:
     """Validate and compile ``text``; a SpecError is a rejection, anything else a crash."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         compile_spec(parse_spec_text(text, f"fuzz.{syntax}", syntax))
         kind, err = "accepted", None
@@ -105,12 +113,12 @@ def check_spec(text: str, syntax: str) -> Outcome:
         kind, err = "rejected", None
     except Exception:  # noqa: BLE001 - this is what the fuzzer looks for
         kind, err = "crash", traceback.format_exc()
-    return Outcome(kind, time.perf_counter() - start, err)
+    return Outcome(kind, time.perf_counter() - start, err, time.process_time() - cpu)
 
 
 def check_rekep(files: dict[str, str]) -> Outcome:
     """Import a ReKep directory made of ``files`` (never executed); SpecError = rejection."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     with tempfile.TemporaryDirectory(prefix="gocmpc-fuzz-") as d:
         for name, text in files.items():
             Path(d, name).write_text(text, encoding="utf-8", errors="surrogatepass")
@@ -122,7 +130,7 @@ def check_rekep(files: dict[str, str]) -> Outcome:
             kind, err = "rejected", None
         except Exception:  # noqa: BLE001
             kind, err = "crash", traceback.format_exc()
-    return Outcome(kind, time.perf_counter() - start, err)
+    return Outcome(kind, time.perf_counter() - start, err, time.process_time() - cpu)
 
 
 # ---------------------------------------------------------------------- generators
@@ -295,16 +303,16 @@ ROUND = {"grammar": 100, "mutation": 600, "yaml_structure": 270, "rekep": 30}
 
 def run(inputs: int, seed: int, slow_limit: float, crash_dir: Path | None,
         progress: Callable[[Report], None] | None = None,
-        max_seconds: float | None = None) -> Report:
+        max_seconds: float | None = None, round_size: int = 1000) -> Report:
     """Try ``inputs`` inputs (or as many as fit in ``max_seconds``), in rounds of
-    :data:`ROUND` scaled down when ``inputs`` is smaller than a round."""
+    ``round_size`` split as :data:`ROUND` (smaller when ``inputs`` is smaller)."""
     rng = random.Random(seed)
     report = Report()
     corpus = seeds()
     yaml_corpus = [t for s, t in corpus if s == "yaml"]
     start = time.monotonic()
-    size = sum(ROUND.values())
-    scale = min(1.0, inputs / size)
+    size = min(round_size, sum(ROUND.values()))
+    scale = min(size, inputs) / sum(ROUND.values())
 
     def record(gen: str, text: str, out: Outcome) -> None:
         report.add(gen, text, out, slow_limit)
@@ -351,6 +359,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--slow", type=float, default=2.0, help="seconds that make an input slow")
     ap.add_argument("--max-seconds", type=float, default=None,
                     help="stop after this many seconds (the report says how many were tried)")
+    ap.add_argument("--round", type=int, default=1000, help="inputs per round (report after each)")
     ap.add_argument("--crash-dir", type=Path, default=Path("fuzz-crashes"))
     ap.add_argument("--json", type=Path, default=None,
                     help="write the report here, after every round and at the end")
@@ -361,8 +370,9 @@ def main(argv: list[str] | None = None) -> int:
     def summary(r: Report) -> dict:
         return {
             "inputs_tried": r.tried, "inputs_asked": args.inputs, "accepted": r.accepted,
-            "rejected": r.rejected, "crashes": r.crashes, "slow_inputs": r.slow,
-            "slow_limit_s": args.slow, "slowest_s": round(r.slowest, 3),
+            "rejected": r.rejected, "crashes": r.crashes, "slow_inputs_cpu": r.slow,
+            "slow_inputs_wall": r.slow_wall, "slow_limit_s": args.slow,
+            "slowest_cpu_s": round(r.slowest, 3), "slowest_wall_s": round(r.slowest_wall, 3),
             "slowest_input": r.slowest_input, "peak_memory_mb": round(peak_memory_mb(), 1),
             "by_generator": dict(r.by_generator), "crash_kinds": dict(r.crash_kinds),
             "seconds": round(time.time() - start, 1), "seed": args.seed,
@@ -374,12 +384,14 @@ def main(argv: list[str] | None = None) -> int:
 
     def progress(r: Report) -> None:
         print(f"  {r.tried:>7} tried, {r.rejected} rejected, {r.crashes} crashes, "
-              f"{r.slow} slow, {time.time() - start:.0f} s, load {os.getloadavg()[0]:.1f}",
+              f"{r.slow} slow (CPU), {r.slow_wall} slow (wall), {time.time() - start:.0f} s, "
+              f"load {os.getloadavg()[0]:.1f}",
               file=sys.stderr, flush=True)
         if args.json is not None:
             args.json.write_text(json.dumps(summary(r), indent=2) + "\n")
 
-    report = run(args.inputs, args.seed, args.slow, args.crash_dir, progress, args.max_seconds)
+    report = run(args.inputs, args.seed, args.slow, args.crash_dir, progress, args.max_seconds,
+                 args.round)
     result = summary(report)
     print(json.dumps(result, indent=2))
     if args.json is not None:

@@ -141,8 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|")
     for r in rows:
         c = clean.get((r["spec"], r["estimation"]))
-        rel = f"{r['completion_mean_s'] / c:+.0%}".replace("+", "+") if c and \
-            r["completion_mean_s"] else "-"
+        rel = f"{r['completion_mean_s'] / c - 1:+.0%}" if c and r["completion_mean_s"] else "-"
         comp = f"{r['completion_mean_s']:.1f}" if r["completion_mean_s"] else "-"
         print(f"| {r['spec']} | {r['condition']} | {r['estimation']} | "
               f"{r['success']}/{r['runs']} | {comp} | {rel} |")
