@@ -150,7 +150,8 @@ class Controller:
         self._last_angles: tuple[float, dict[str, np.ndarray]] | None = None
         self.collisions = CollisionModel(
             self.goc.agents, self.goc.objects,
-            CollisionSettings(margin=s.collision_margin)) if s.collision_avoidance else None
+            CollisionSettings(margin=s.collision_margin, close_margin=s.close_margin)
+        ) if s.collision_avoidance else None
         self.clearance = Clearance()  # what the last cycle's collision rows saw
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
@@ -776,6 +777,29 @@ class Controller:
                 names.add(key.split(".")[0])
         return sorted(names)
 
+    def _related(self) -> set[tuple[str, str]]:
+        """(agent, object): an object that the agent's next stage relates what it holds to
+        (pouring over a cup's rim): kept only ``close_margin`` away, not exempt."""
+        out: set[tuple[str, str]] = set()
+        holding: dict[str, set[str]] = {}
+        for k, h in self.holds.items():
+            holding.setdefault(h.agent, set()).add(k.split(".")[0])
+        for agent, held in holding.items():
+            nxt = self._next_node(agent)
+            if nxt is None:
+                continue
+            for c in self.goc.node(nxt).waypoint:
+                named = {k.split(".")[0] for k in c.keypoint_keys()}
+                if named & held:
+                    out |= {(agent, o) for o in named - held}
+        return out
+
+    def _meeting_pairs(self) -> frozenset[tuple[int, int]]:
+        """Agent pairs (i < j) whose next nodes are one node they visit together."""
+        nxt = [self._next_node(a) for a in self.goc.agent_names]
+        return frozenset((i, j) for i in range(len(nxt)) for j in range(i + 1, len(nxt))
+                         if nxt[i] is not None and nxt[i] == nxt[j])
+
     def _next_node(self, agent: str) -> str | None:
         seq = self._last_wp.sequences.get(agent, []) if self._last_wp is not None else []
         return next((n for n in seq if n in self.remaining), None)
@@ -791,12 +815,11 @@ class Controller:
         """Linearised body-separation rows at the horizon's linearisation plan (the previous
         plan shifted; the current pose on a cold start)."""
         model = self.collisions
-        plan = self.horizon.linearisation(x0)
+        plan = self.horizon.linearisation(x0)[:, ::model.settings.stride]
         held = self._held_objects(obs)
-        bodies: list[BodySamples | None] = []
-        for i, a in enumerate(self.goc.agent_names):
-            bodies.append(model.samples(a, plan[i, :, :3], plan[i, :, 3:6],
-                                        obs.agents[a].joints, held.get(a, [])))
+        bodies: list[BodySamples | None] = list(model.samples_all([
+            (a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, held.get(a, []))
+            for i, a in enumerate(self.goc.agent_names)]))
         carried = {name for items in held.values() for name, _ in items}
         obstacles = []
         for name, info in model.objects.items():
@@ -804,7 +827,10 @@ class Controller:
             if pose is not None:
                 obstacles.append(object_capsule(info, *pose))
         rows, self.clearance = model.rows(plan, bodies, obstacles,
-                                          self._exempt(obstacles, bodies), active)
+                                          self._exempt(obstacles, bodies), active,
+                                          steps=self.settings.horizon,
+                                          meeting=self._meeting_pairs(),
+                                          close=self._related())
         return rows
 
     def _held_objects(self, obs: Observation) -> dict[str, list[tuple[str, np.ndarray]]]:

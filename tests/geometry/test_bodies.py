@@ -16,6 +16,7 @@ from gocmpc.geometry.bodies import (
     UR5eBody,
     grasp_pose_in_tool,
     held_jacobians,
+    linearise_all,
     make_body,
     shape_capsule,
     with_held,
@@ -339,3 +340,97 @@ def test_linearise_is_joints_capsules_and_jacobians_in_one_call():
     point = PointBody(POINT_INFO).linearise(positions, angles)
     assert point.joints is None and point.capsules.a.shape == (6, 3, 3)
     np.testing.assert_array_equal(point.da, np.broadcast_to(np.eye(3), (6, 3, 3, 3)))
+
+
+def test_with_opening_moves_only_the_fingers():
+    for body in (UR5eBody(ARM_INFO), PointBody(POINT_INFO)):
+        closed = body.with_opening(0.02)
+        assert body.opening == FINGER_OPEN and closed.opening == 0.02
+        if isinstance(body, UR5eBody):
+            q = np.random.default_rng(4).uniform(-2, 2, (3, 6))
+            open_caps, closed_caps = body.at_joints(q), closed.at_joints(q)
+        else:
+            pos, ang = np.zeros((3, 3)), np.zeros((3, 3))
+            open_caps, closed_caps = body.at_pose(pos, ang)[0], closed.at_pose(pos, ang)[0]
+        for k, name in enumerate(body.names):
+            moved = np.linalg.norm(open_caps.a[:, k] - closed_caps.a[:, k], axis=-1).max()
+            if name.startswith("finger"):
+                assert moved == pytest.approx(FINGER_OPEN - 0.02)
+            else:
+                assert moved == 0.0
+        # the re-opened body equals one built with that opening
+        fresh = type(body)(ARM_INFO if isinstance(body, UR5eBody) else POINT_INFO, opening=0.02)
+        np.testing.assert_allclose(fresh._local_a, closed._local_a)
+    with pytest.raises(GeometryError, match="opening"):
+        UR5eBody(ARM_INFO).with_opening(0.2)
+
+
+def test_linearise_all_equals_one_call_per_agent():
+    other = AgentInfo("right", "ur5e", (0.1, 0.45, 0.0, 0.0, 0.0, -2.0), "pose",
+                      (0.4, 0.1, 0.2), 0.5, 1.0, 0.85)
+    left, right = UR5eBody(ARM_INFO), UR5eBody(other).with_opening(0.01)
+    point = PointBody(POINT_INFO)
+    pl, al, _ = _reachable_path(left, 6)
+    pr = pl * [1.0, -1.0, 1.0]
+    pr[2] = [4.0, 0.0, 0.0]  # unreachable for the right arm
+    items = [(left, pl, al, None), (point, pl[:4], al[:4], None),
+             (right, pr, al, right.kinematics.home_seed(pr[0]))]
+    together = linearise_all(items)
+    for (body, pos, ang, seed), lin in zip(items, together, strict=True):
+        alone = body.linearise(pos, ang, seed)
+        np.testing.assert_array_equal(lin.capsules.a, alone.capsules.a)
+        np.testing.assert_array_equal(lin.capsules.b, alone.capsules.b)
+        assert lin.capsules.names == alone.capsules.names
+        np.testing.assert_allclose(lin.da, alone.da, atol=1e-12)
+        np.testing.assert_allclose(lin.db, alone.db, atol=1e-12)
+        if alone.joints is None:
+            assert lin.joints is None
+        else:
+            np.testing.assert_array_equal(lin.joints, alone.joints)
+    assert np.isnan(together[2].capsules.a[2]).all() and np.isfinite(together[0].da).all()
+
+
+def test_capsule_clearance_bounds_pybullet_distance_between_two_arms(bullet):
+    """The capsule distance of two arms never exceeds PyBullet's distance between the URDF
+    bodies (the capsules contain them) and is not far below it (they are not fat)."""
+    from gocmpc.geometry.clearance import pairwise_clearance
+
+    pybullet, client = bullet
+    infos = [AgentInfo("l", "ur5e", (0.0, -0.45, 0.0, 0.0, 0.0, 1.5708), "pose", (0, 0, 0),
+                       1, 1, 1),
+             AgentInfo("r", "ur5e", (0.05, 0.45, 0.0, 0.0, 0.0, -1.5708), "pose", (0, 0, 0),
+                       1, 1, 1)]
+    loaded = [_load(pybullet, client, "ur5e.urdf", list(i.base[:3]),
+                    pybullet.getQuaternionFromEuler(list(i.base[3:]))) for i in infos]
+    models = [UR5eBody(i) for i in infos]
+    rng = np.random.default_rng(7)
+    gaps, compared = [], 0
+    for _ in range(40):
+        caps = {}
+        for info, model, (body, joints, _) in zip(infos, models, loaded, strict=True):
+            # a tool-down pose over the middle of the table, reached by IK
+            p = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.15, 0.15),
+                          rng.uniform(0.1, 0.4)])
+            c, q = model.at_pose(p[None], rng.uniform(-0.4, 0.4, (1, 3)))
+            if not np.isfinite(q).all():
+                break
+            for name, v in zip(ARM, q[0], strict=True):
+                pybullet.resetJointState(body, joints[name], float(v), physicsClientId=client)
+            for finger in ("finger_left", "finger_right"):
+                pybullet.resetJointState(body, joints[finger], FINGER_OPEN,
+                                         physicsClientId=client)
+            caps[info.name] = c
+        if len(caps) < 2:
+            continue
+        points = pybullet.getClosestPoints(loaded[0][0], loaded[1][0], 2.0,
+                                           physicsClientId=client)
+        bullet_min = min(pt[8] for pt in points)
+        if bullet_min < 0:  # interpenetrating: PyBullet's depth is not a distance to compare
+            continue
+        capsule_min = pairwise_clearance(caps).distance
+        assert capsule_min <= bullet_min + 1e-4
+        gaps.append(bullet_min - capsule_min)
+        compared += 1
+    assert compared >= 15
+    # the over-approximation seen from outside: a few cm at most (hemispheres, palm corners)
+    assert max(gaps) < 0.04 and np.median(gaps) < 0.015
