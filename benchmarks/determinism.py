@@ -57,11 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default="0-9")
     ap.add_argument("--world", default="kinematic")
+    ap.add_argument("--case", action="append", default=None,
+                    help="spec:planner (default: all four), repeatable")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
+    cases = [tuple(c.split(":")) for c in args.case] if args.case else CASES
     rows = []
     start = time.time()
-    for spec, planner in CASES:
+    for spec, planner in cases:
         for seed in _seeds(args.seeds):
             with tempfile.TemporaryDirectory(prefix="gocmpc-det-") as d:
                 row = pair(spec, planner, seed, args.world, Path(d))
