@@ -15,6 +15,9 @@ from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode, wall_record
+from gocmpc.mpc.runner import joint_states as joints_of
+from gocmpc.mpc.stop import StopRequest, stop_on_sigint
+from gocmpc.problem.feasibility import check_feasibility
 
 from .common import (
     CliError,
@@ -30,8 +33,12 @@ from .common import (
     handle_errors,
     load_goc,
     parse_seeds,
+    print_findings,
     write_output,
 )
+from .sweep_commands import Address, Executor, JsonOut, Workers, emit_records, execute
+from .tables import print_collisions, print_failures, results_table
+from .viz_commands import Rerun, RerunSave, log_rerun, open_rerun
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
 BENCH_WORLDS = ("kinematic", "pybullet")
@@ -65,26 +72,32 @@ def _seeds(text: str) -> list[int]:
 
 
 def _summary_table(results: list[EpisodeResult]) -> Table:
-    t = Table(title="gocmpc results")
-    for col in ("spec", "planner", "world", "seed", "success", "cycles", "mean cycle (ms)",
-                "max cycle (ms)", "path (m)", "completion (s)", "contact cycles",
-                "max penetration (mm)", "min clearance (mm)"):
-        t.add_column(col)
-    for r in results:
-        t.add_row(r.task, r.planner, r.world, str(r.seed), "yes" if r.success else "no",
-                  str(r.cycles), f"{r.cycle_mean * 1e3:.1f}", f"{r.cycle_max * 1e3:.1f}",
-                  f"{r.path_length:.2f}", f"{r.completion_time:.1f}", *_collision_cells(r))
-    return t
+    return results_table([r.summary() for r in results])
 
 
-def _collision_cells(r: EpisodeResult) -> tuple[str, str, str]:
-    """contacts (cycles), deepest unplanned contact and smallest arm clearance, mm; '-' for
-    a world that does not measure them."""
-    c = r.collisions
-    if c is None:
-        return "-", "-", "-"
-    clear = f"{c.min_clearance * 1e3:.1f}" if c.min_clearance is not None else "-"
-    return str(c.contacts), f"{c.max_penetration * 1e3:.1f}", clear
+def _clock(clock: str | None, realtime: bool, planners: str | None) -> tuple[str, str]:
+    """The runner's clock and planner mode from the CLI options (usage errors named)."""
+    clock = clock or ("honest" if realtime else "frozen")
+    if clock not in ("honest", "frozen"):
+        raise CliError(f"unknown clock '{clock}'", hint="honest or frozen",
+                       code=ExitCode.USAGE)
+    if realtime and clock == "frozen":
+        raise CliError("--realtime runs the world in wall-clock time; it cannot be frozen",
+                       code=ExitCode.USAGE)
+    chosen = "realtime" if realtime else clock
+    mode = planners or ("sync" if chosen == "frozen" else "process")
+    if mode not in ("sync", "thread", "process"):
+        raise CliError(f"unknown planner mode '{mode}'", hint="sync, thread or process",
+                       code=ExitCode.USAGE)
+    return chosen, mode
+
+
+CLOCK_HELP = ("frozen (default): the world waits for every cycle, so results do not depend on the "
+              "machine; honest: the world runs on while the controller computes (the "
+              "tracker is not yet fast enough for that to be the default: docs/benchmarks.md).")
+REALTIME_HELP = "Run the world in wall-clock time (what the UR5e backend always does)."
+PLANNERS_HELP = ("sync: planners inside each cycle, deterministic (default with --clock "
+                 "frozen); process (default otherwise) or thread: beside the tracker.")
 
 
 def _collision_lines(r: EpisodeResult) -> list[str]:
@@ -115,6 +128,9 @@ def run(
         help="ur5e: connect, read, plan and log the commands; move nothing.")] = False,
     seed: Annotated[int, typer.Option(help="Scene seed.")] = 0,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
+    clock: Annotated[str | None, typer.Option(help=CLOCK_HELP)] = None,
+    realtime: Annotated[bool, typer.Option(help=REALTIME_HELP)] = False,
+    planners: Annotated[str | None, typer.Option(help=PLANNERS_HELP)] = None,
     out: Annotated[Path | None, typer.Option(help="Run directory.")] = None,
     gui: Annotated[bool, typer.Option(help="Show the PyBullet window.")] = False,
     camera: Annotated[bool, typer.Option(help="Keypoints from the simulated camera.")] = False,
@@ -123,6 +139,8 @@ def run(
                          "a relative path goes into the run directory.")] = None,
     quiet: Annotated[bool, typer.Option(help="Only the exit code.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    rerun: Rerun = False,
+    rerun_save: RerunSave = None,
     no_collisions: Annotated[bool, typer.Option(
         "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
                                 "and what they hold.")] = False,
@@ -138,11 +156,17 @@ def run(
     if record_video is not None and record_video.is_absolute():
         check_output_file(record_video)
     _, goc = load_goc(spec)
+    clock, planners = _clock(clock, realtime or world == "ur5e", planners)
+    # before the first cycle: what cannot hold (a static finding also ends the run at once)
+    findings = check_feasibility(goc, goc.sample_scene(seed))
+    if findings and not as_json:
+        print_findings(findings, spec, warning=True)
     backend = _backend(world, gui, camera, seed, robots, dry_run, not no_collisions)
     if record_video is not None and not hasattr(backend, "render_frame"):
         raise CliError("--record needs a simulator that renders", hint="--world pybullet",
                        code=ExitCode.USAGE)
     run_dir = out or Path("runs") / f"{goc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    viewer = open_rerun(goc, rerun, rerun_save, camera, run_dir.name)  # fails before any file
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / f"spec{spec.suffix}").write_text(spec.read_text())
     frames: list = []
@@ -163,10 +187,12 @@ def run(
 
         def on_cycle(obs, result) -> None:
             cycles[0] += 1
-            log.write(json.dumps(record(obs, result)) + "\n")
+            rec = record(obs, result, joints_of(backend, obs))
+            log.write(json.dumps(rec) + "\n")
             wall.write(json.dumps(wall_record(obs, result)) + "\n")
             log.flush()  # a crash loses nothing
             wall.flush()
+            log_rerun(viewer, backend, obs, rec)
             if record_video is not None and cycles[0] % frame_every == 1 % frame_every:
                 frames.append(backend.render_frame())
             if live is not None:
@@ -177,21 +203,37 @@ def run(
                         console.print(f"[dim]{obs.time:7.2f}s[/] {e.kind:<14} "
                                       f"{e.node or ''} {e.agent or ''} {e.detail}")
 
+        stop = StopRequest()
         guard = contextlib.nullcontext()
         if world == "ur5e":
             from .robot_run import robot_session
 
             guard = robot_session(backend, run_dir, {"spec": goc.name, "world": world,
-                                                     "seed": seed, "dry_run": dry_run}, cycles)
-        with guard:
-            result = run_episode(goc, backend, seed=seed, planner=planner,
-                                 time_limit=time_limit, on_cycle=on_cycle)
-    summary = result.summary() | ({"dry_run": True} if dry_run else {})
+                                                     "seed": seed, "dry_run": dry_run}, cycles,
+                                  stop)
+        with guard, stop_on_sigint(stop):
+            try:
+                result = run_episode(goc, backend, seed=seed, planner=planner,
+                                     time_limit=time_limit, on_cycle=on_cycle, clock=clock,
+                                     planners=planners, stop=stop)
+            finally:
+                saved = viewer.close(ok=True) if viewer is not None else None
+    if viewer is not None and viewer.failed and not quiet:
+        console.print(f"[yellow]rerun logging stopped during the run:[/] {viewer.failed}")
+    if saved is not None and not quiet and not as_json:
+        console.print(f"rerun recording: {saved}")
+    # a stop can land between a cycle's bookkeeping and its log line: the log is the count
+    summary = result.summary() | ({"dry_run": True} if dry_run else {}) | \
+        ({"cycles": cycles[0]} if result.stopped else {})
     if world == "ur5e":
         from .robot_run import stream_summary
 
         summary |= stream_summary(backend)
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if result.stopped:
+        what = "every arm was stopped" if world == "ur5e" else "the run was stopped"
+        raise CliError(f"{result.reason}: {what}", hint=f"run log: {run_dir / 'log.jsonl'}",
+                       code=ExitCode.FAILURE)
     _run_outputs(run_dir, frames, record_video, frame_every * goc.settings.dt,
                  quiet or as_json)
     if as_json:
@@ -238,19 +280,25 @@ def bench(
     seeds: Annotated[str, typer.Option(help="e.g. 0-9.")] = "0-9",
     set_: Annotated[list[str], typer.Option("--set", help="family parameter k=v.")] = None,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write trial records.")]
-    = None,
+    executor: Executor = "serial",
+    address: Address = None,
+    workers: Workers = None,
+    json_out: JsonOut = None,
+    quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
     no_collisions: Annotated[bool, typer.Option(
         "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
                                 "and what they hold.")] = False,
     debug: Debug = False,
 ) -> None:
     """Benchmark specs over seeds and planners; prints the paper's columns."""
+    from gocmpc.sweep.trial import Trial, family_label
+
     planners = [check_planner(p) for p in planner or ["goc"]]
     check_world(world, BENCH_WORLDS)
     seed_list = parse_seeds(seeds)
     check_time_limit(time_limit)
-    check_output_file(json_out)
+    if json_out is not None and str(json_out) != "-":  # '-': the records go to stdout
+        check_output_file(json_out)
     params = {}
     for item in set_ or []:
         k, sep, v = item.partition("=")
@@ -258,34 +306,33 @@ def bench(
             raise CliError(f"bad --set '{item}'", hint="e.g. --set blocks=11",
                            code=ExitCode.USAGE)
         params[k.strip()] = int(v)
-    gocs = []
+    sources = []  # (label, source, text, family params)
     for s in specs:
         path = Path(s)
         if path.exists():
-            gocs.append(load_goc(path)[1])
+            goc = load_goc(path)[1]
+            sources.append((goc.name, str(path), path.read_text(), {}))
         else:
             from gocmpc.spec.families import family_spec
 
             try:
-                gocs.append(compile_spec(family_spec(s, params)))
+                compile_spec(family_spec(s, params))
             except (KeyError, ValueError, GocmpcError) as e:
                 raise CliError(f"'{s}' is neither a spec file nor a family: {e}") from None
+            sources.append((family_label(s, params), s, None, dict(params)))
     if no_collisions and world != "pybullet":  # before any run, not at the first
         raise CliError("--no-collisions is for --world pybullet", code=ExitCode.USAGE)
-    results = []
-    for goc in gocs:
-        for p in planners:
-            for seed in seed_list:
-                r = run_episode(goc, _backend(world, seed=seed, collisions=not no_collisions),
-                                seed=seed, planner=p, time_limit=time_limit)
-                results.append(r)
-                console.print(f"{goc.name} {p} seed {seed}: "
-                              f"{'ok' if r.success else 'FAIL'} mean "
-                              f"{r.cycle_mean * 1e3:.1f} ms max {r.cycle_max * 1e3:.1f} ms"
-                              + "".join(f"; {line}" for line in _collision_lines(r)))
-    console.print(_summary_table(results))
-    if json_out is not None:
-        write_output(json_out, json.dumps([r.summary() for r in results], indent=2) + "\n")
+    trials = [Trial(i, label, source, p, world, seed, text, fam, {}, time_limit,
+                    collisions=not no_collisions)
+              for i, (label, source, text, fam, p, seed) in enumerate(
+                  (*src, p, seed) for src in sources for p in planners
+                  for seed in seed_list)]
+    records = execute(trials, executor, address, workers, not quiet)
+    if emit_records(records, json_out):
+        return
+    console.print(results_table(records))
+    print_failures(records)
+    print_collisions(records)
 
 
 def register(app: typer.Typer) -> None:

@@ -57,6 +57,20 @@ class SpecError(GocmpcError):
         return "\n".join(parts)
 
 
+class UsageError(GocmpcError):
+    """A command-line option names something that does not exist or contradicts itself
+    (``--object pen=9`` in a program with 7 keypoints); the CLI exits with code 2."""
+
+
+class InfeasibleError(GocmpcError):
+    """A task cannot be done as written: constraints that cannot hold from the start scene
+    (:mod:`gocmpc.problem.feasibility`); ``findings`` locate them."""
+
+    def __init__(self, message: str, findings: tuple = ()):
+        super().__init__(message)
+        self.findings = findings
+
+
 class SolverError(GocmpcError):
     """A solver could not be built or returned something unusable."""
 
@@ -67,3 +81,12 @@ class BackendError(GocmpcError):
 
 class SafetyError(BackendError):
     """A command was refused by the safety layer, or a robot reported a safety stop."""
+
+
+class SweepError(GocmpcError):
+    """A sweep file is malformed: the message names the file and the key at fault."""
+
+
+class ExportError(GocmpcError):
+    """An output of a run (a viewer recording, an MCAP file) could not be produced: a missing
+    optional package, an unreadable run directory, an unwritable file."""

@@ -24,6 +24,18 @@ Before the loop, :meth:`Controller.prepare` does the one-off work (placing the n
 reach to rank assignments, building and cold-solving the candidates' NLPs), so that cycles
 warm-solve problems that already exist; a new NLP is built mid-run only for a challenger
 assignment whose bound is clearly better than the incumbent's, at most one per cycle.
+
+**Tracker and planners.** Steps 1, 4 and 5 are cheap and answer every observation (the
+*tracker*); steps 2 and 3 are the slow *planners*. By default (``external=False``, the
+deterministic mode) :meth:`Controller.step` runs them all in order, as above. With
+``external=True`` the planners run elsewhere (:mod:`gocmpc.mpc.workers`: a thread or a worker
+process holding its own Controller): the tracker hands out a :class:`PlanRequest` (a snapshot
+of the observation and of what it knows: remaining nodes, assignment, locks), a planner turns
+it into a :class:`Plan` (waypoints, splines timed from the request's observation, the
+assignment it chose), and :meth:`Controller.adopt` installs the newest compatible plan in one
+assignment. The tracker then follows that plan's splines from where they are *now* (shifted by
+the plan's age), checks progression and backtracking on every observation and solves only the
+horizon QP.
 """
 
 from __future__ import annotations
@@ -31,6 +43,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -47,14 +60,21 @@ from gocmpc.problem.collision import (
     Clearance,
     CollisionModel,
     CollisionSettings,
-    object_capsule,
+    object_capsules,
     object_pose,
 )
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.problem.waypoints import CUTS
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
+from gocmpc.solvers.spline import CubicHermiteSpline
 from gocmpc.solvers.status import SolveStatus
-from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingSettings, TimingSolver
+from gocmpc.solvers.timing import (
+    AgentPath,
+    TimingConstraint,
+    TimingResult,
+    TimingSettings,
+    TimingSolver,
+)
 from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
 
 log = logging.getLogger(__name__)
@@ -63,8 +83,10 @@ AXES = ("roll", "pitch", "yaw")
 REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
 COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
+LATENCY_WINDOW = 20  # recent cycles whose median latency a command plans ahead for
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
+SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
 
@@ -82,8 +104,62 @@ class Event:
 
 
 @dataclass(frozen=True)
+class PlanRequest:
+    """What a planner needs to plan: the observation and the tracker's discrete state.
+
+    ``seq`` numbers the requests of one run; ``changed`` says the state changed since the last
+    request (a planner then weighs challenger assignments again). Plain data: it crosses a
+    process boundary."""
+
+    seq: int
+    obs: Observation
+    remaining: frozenset[str]
+    assignment: dict[str, str]
+    locked: frozenset[str]
+    disabled: frozenset[str]
+    keypoints: dict[str, np.ndarray]
+    angle_rates: dict[str, np.ndarray]
+    changed: bool
+    holds: dict[str, _Hold] = field(default_factory=dict)  # what is held (body cuts)
+    gripper: dict[str, bool] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planner's answer to a :class:`PlanRequest`.
+
+    ``time`` (s) is the request's observation time: the splines of ``timing`` start there.
+    ``remaining``/``disabled`` are the request's, so the tracker can tell a plan made for an
+    older state. ``times`` are wall seconds and ``cpu`` CPU seconds of the planner's thread per
+    planner (``waypoints`` includes the assignment search and challenger builds, ``timing`` the
+    spline timing); ``finished`` is ``time.monotonic()`` when it was done (the worker fills it).
+    """
+
+    seq: int
+    time: float
+    remaining: frozenset[str]
+    disabled: frozenset[str]
+    waypoints: WaypointResult | None
+    timing: TimingResult | None
+    knot_of: dict[str, dict[int, int]]
+    assignment: dict[str, str]
+    events: tuple[Event, ...]
+    times: dict[str, float]
+    cpu: dict[str, float]
+    iterations: dict[str, int]
+    finished: float = 0.0
+
+
+@dataclass(frozen=True)
 class CycleResult:
-    """The outcome of one cycle: commands to send and what happened."""
+    """The outcome of one cycle: commands to send and what happened.
+
+    With external planners, ``plan`` is the seq of the plan followed (None: none yet),
+    ``plan_age`` (s) how old it was, ``adopted`` the planner times (wall and CPU, s) of a plan
+    taken this cycle, and ``waiting`` the agents standing still because their part of the plan
+    ended and the plan for what they do next has not arrived. ``latency`` (wall s, observation
+    to command) and ``expired`` (agent -> seconds it held at the end of its last command) are
+    filled in by the runner."""
 
     commands: dict[str, AgentCommand]
     events: list[Event]
@@ -95,6 +171,25 @@ class CycleResult:
     horizon_status: SolveStatus | None
     iterations: dict[str, int] = field(default_factory=dict)
     done: bool = False
+    plan: int | None = None
+    plan_age: float | None = None
+    adopted: dict[str, float] = field(default_factory=dict)
+    waiting: tuple[str, ...] = ()
+    latency: float | None = None
+    expired: dict[str, float] = field(default_factory=dict)
+    paths: PlannedPaths | None = None  # what the cycle planned, for logs and viewers
+
+
+@dataclass(frozen=True)
+class PlannedPaths:
+    """What one cycle planned beyond its commands, for logs and viewers (world frame, m).
+
+    ``waypoints[agent]``: the agent's remaining nodes in the order it visits them, each as
+    ``(node, (3,) position)``; ``splines[agent]``: (K, 3) positions sampled along the timed
+    spline from now to its end (:data:`SPLINE_SAMPLES` points)."""
+
+    waypoints: dict[str, list[tuple[str, np.ndarray]]]
+    splines: dict[str, np.ndarray]
 
 
 @dataclass
@@ -115,13 +210,34 @@ def linearise(goc: Goc) -> Goc:
 
 
 class Controller:
-    """GoC-MPC (``planner="goc"``) or the sequence baseline (``planner="sequence"``)."""
+    """GoC-MPC (``planner="goc"``) or the sequence baseline (``planner="sequence"``).
 
-    def __init__(self, goc: Goc, planner: str | None = None,
+    ``external=True``: :meth:`step` only tracks; plans come from :meth:`adopt` (see the module
+    docstring). ``plan_hook`` is called at the start of every planning pass (tests make a
+    planner slow with it)."""
+
+    def __init__(self, goc: Goc, planner: str | None = None, external: bool = False,
+                 plan_hook: Callable[[], None] | None = None,
                  estimation: EstimatorSettings | None = EstimatorSettings()):
         self.planner = planner or goc.settings.planner
         #: keypoint estimates from observations (None: take the last value seen)
         self.estimator = KeypointEstimator(estimation) if estimation is not None else None
+        self.external = external
+        self.plan_hook = plan_hook
+        #: anything with a ``requested`` flag (a :class:`gocmpc.mpc.stop.StopRequest`): once set,
+        #: the waypoint search tries no further candidates, so a stop is not held up by a
+        #: string of IPOPT solves
+        self.stop = None
+        #: plan each command from where the agents will be when it lands (the last command
+        #: carried on for the recent median latency): a world that runs on while the controller
+        #: computes (the runner's honest and realtime clocks) otherwise sees a controller that
+        #: answers late, and a 30 ms lag in a 50 ms loop set the arms oscillating
+        self.compensate = False
+        self._latencies: list[float] = []
+        self._sent: dict[str, tuple[float, object, AgentCommand]] = {}
+        self._plan: Plan | None = None
+        self._adopted: dict[str, float] = {}
+        self._requests = 0
         self.goc = linearise(goc) if self.planner == "sequence" else goc
         self.settings = goc.settings
         s = self.settings
@@ -203,33 +319,200 @@ class Controller:
         self._backtrack(obs, events)
         times = {"waypoints": 0.0, "timing": 0.0, "horizon": 0.0}
         iters: dict[str, int] = {}
+        adopted, self._adopted = self._adopted, {}
+        plan = self._plan
+        extra = {"plan": plan.seq if plan else None,
+                 "plan_age": obs.time - plan.time if plan else None, "adopted": adopted}
         if not self.remaining:
             commands = self._hold_still(obs)
             times["total"] = time.perf_counter() - t_start
             return CycleResult(commands, events, times, frozenset(), dict(self.assignment),
-                               None, None, None, iters, True)
-        q0, p0 = self._parameters(obs)
-        t0 = time.perf_counter()
-        wp = self._waypoints(q0, p0, obs, events)
-        times["waypoints"] = time.perf_counter() - t0
-        iters["waypoints"] = wp.iterations if wp else 0
-        t0 = time.perf_counter()
-        timing = self._timing(wp, obs) if wp is not None else None
-        times["timing"] = time.perf_counter() - t0
+                               None, None, None, iters, True, **extra)
+        waiting: tuple[str, ...] = ()
+        if self.external:
+            wp = plan.waypoints if plan else None
+            timing = self._timing_at(plan, obs.time) if plan else None
+            iters.update(plan.iterations if plan else {})
+            waiting = self._waiting(plan, timing)
+        else:
+            if self.plan_hook is not None:
+                self.plan_hook()
+            q0, p0 = self._parameters(obs)
+            t0 = time.perf_counter()
+            wp = self._waypoints(q0, p0, obs, events)
+            times["waypoints"] = time.perf_counter() - t0
+            iters["waypoints"] = wp.iterations if wp else 0
+            t0 = time.perf_counter()
+            timing = self._timing(wp, obs) if wp is not None else None
+            times["timing"] = time.perf_counter() - t0
+            if timing is not None:
+                iters["timing"] = timing.iterations
         if timing is not None:
-            iters["timing"] = timing.iterations
             self._progress(wp, timing, obs, events)
         t0 = time.perf_counter()
-        commands, hstatus, hiter = self._track(timing, obs)
+        # plan from where the agents will be when the command lands (see compensate)
+        lead = self._expected_latency() if self.compensate else 0.0
+        track_obs = self._predicted(obs, lead) if lead > 0.0 else obs
+        track_timing = self._shifted(timing, lead) if lead > 0.0 else timing
+        commands, hstatus, hiter = self._track(track_timing, track_obs)
+        commands = {a: dataclasses.replace(c, time=obs.time + lead)
+                    for a, c in commands.items()}
+        self._sent = {a: (obs.time + lead, track_obs.agents[a], c) for a, c in commands.items()}
         times["horizon"] = time.perf_counter() - t0
         iters["horizon"] = hiter
         times["total"] = time.perf_counter() - t_start
+        self._latencies = (self._latencies + [times["total"]])[-LATENCY_WINDOW:]
         if not self.remaining:
             events.append(Event(obs.time, "done"))
         return CycleResult(commands, events, times, frozenset(self.remaining),
                            dict(self.assignment), wp.status if wp else SolveStatus.FAILED,
                            timing.status if timing else None, hstatus, iters,
-                           not self.remaining)
+                           not self.remaining, waiting=waiting, paths=self._paths(wp, timing),
+                           **extra)
+
+    # ------------------------------------------------------------------ planners apart
+    def request(self, obs: Observation) -> PlanRequest:
+        """A snapshot for a planner of the state after the last :meth:`step` on ``obs``."""
+        self._requests += 1
+        changed, self._changed = self._changed, False
+        return PlanRequest(self._requests, obs, frozenset(self.remaining),
+                           dict(self.assignment), frozenset(self.locked),
+                           frozenset(self.disabled), dict(self.keypoints),
+                           dict(self._angle_rates), changed, dict(self.holds),
+                           dict(self.gripper))
+
+    def plan(self, request: PlanRequest) -> Plan:
+        """The planners' pass (waypoints and assignment, then timing) for ``request``, on this
+        Controller's own solvers and warm starts: it runs in a planner's Controller, never in
+        the tracker's. The request replaces this Controller's discrete state."""
+        if self.plan_hook is not None:
+            self.plan_hook()
+        obs = request.obs
+        self.remaining = set(request.remaining)
+        self.assignment = dict(request.assignment)
+        self.locked = set(request.locked)
+        self.disabled = set(request.disabled)
+        self.keypoints.update({k: np.asarray(v, float) for k, v in request.keypoints.items()})
+        self._observe_keypoints(obs)  # a request made before the tracker's first cycle
+        self._angle_rates = dict(request.angle_rates)
+        self.holds = dict(request.holds)
+        self.gripper.update(request.gripper)
+        self._changed = self._changed or request.changed
+        self._cycle += 1
+        events, self._pending = self._pending, []
+        times: dict[str, float] = {"waypoints": 0.0, "timing": 0.0}
+        cpu = dict(times)
+        iters: dict[str, int] = {}
+        wp = timing = None
+        if self.remaining:
+            q0, p0 = self._parameters(obs)
+            t0, c0 = time.perf_counter(), time.thread_time()
+            # a challenger's NLP is built (the slow part, seconds at 20 blocks) only every
+            # other pass, so that a fresh plan for the incumbent follows every build
+            budget = COLD_CHALLENGERS if self._cycle % 2 == 0 else 0
+            wp = self._waypoints(q0, p0, obs, events, cold_budget=budget)
+            times["waypoints"] = time.perf_counter() - t0
+            cpu["waypoints"] = time.thread_time() - c0
+            iters["waypoints"] = wp.iterations if wp else 0
+            t0, c0 = time.perf_counter(), time.thread_time()
+            timing = self._timing(wp, obs) if wp is not None else None
+            times["timing"] = time.perf_counter() - t0
+            cpu["timing"] = time.thread_time() - c0
+            if timing is not None:
+                iters["timing"] = timing.iterations
+        return Plan(request.seq, obs.time, request.remaining, request.disabled, wp, timing,
+                    {a: dict(k) for a, k in self._knot_of.items()}, dict(self.assignment),
+                    tuple(events), times, cpu, iters)
+
+    def adopt(self, plan: Plan) -> bool:
+        """Follow ``plan`` from the next :meth:`step` on, unless it contradicts what the
+        tracker learnt since its request: a subtask locked to one agent (its first node done)
+        given to another, or work for an agent that has since been disabled. Returns whether
+        it was taken; its events (assignments, solver failures) are reported by the next
+        cycle."""
+        for sid, agent in plan.assignment.items():
+            if agent in self.disabled:
+                return False
+            if sid in self.locked and self.assignment.get(sid, agent) != agent:
+                return False
+        self.assignment.update(plan.assignment)
+        self._plan = plan
+        self._knot_of = plan.knot_of
+        if plan.waypoints is not None:
+            self._last_wp = plan.waypoints  # the tracker's next nodes (give-way priority)
+        self._pending.extend(plan.events)
+        self._adopted = {**{f"{k}_s": v for k, v in plan.times.items()},
+                         **{f"{k}_cpu_s": v for k, v in plan.cpu.items()}}
+        return True
+
+    def rebase(self, now: float) -> None:
+        """Let the followed plan start at ``now``: for a set-up during which the world ran on
+        but no agent was commanded (a real cell), so they still stand where it starts."""
+        if self._plan is not None:
+            self._plan = dataclasses.replace(self._plan, time=now)
+
+    def _timing_at(self, plan: Plan, now: float) -> TimingResult | None:
+        """``plan``'s timing seen from ``now``: every spline and arrival time shifted by the
+        plan's age, so that t = 0 is now (splines hold their end once it is past)."""
+        return self._shifted(plan.timing, now - plan.time)
+
+    def _expected_latency(self) -> float:
+        """The latency to plan ahead for, s: the median of the recent cycles (at most half
+        the horizon). Not their slowest: a spike (a loaded machine) is not predictable, and
+        planning 20 cycles ahead for one sent the agents ahead of their plan."""
+        if not self._latencies:
+            return 0.0
+        return min(float(np.median(self._latencies)), 0.5 * self.settings.horizon * self.settings.dt)
+
+    def _predicted(self, obs: Observation, lead: float) -> Observation:
+        """``obs`` moved ``lead`` s on along the commands sent last: where the agents will be
+        when this cycle's command reaches them (they carry on with the last one meanwhile)."""
+        agents = dict(obs.agents)
+        for a, st in obs.agents.items():
+            sent = self._sent.get(a)
+            if sent is None or not st.enabled or a in self.disabled:
+                continue
+            origin, start, cmd = sent
+            ts = origin + cmd.dt * np.arange(len(cmd.positions) + 1)
+            pos = np.vstack([start.position, cmd.positions])
+            ang = np.vstack([start.angles, cmd.angles])
+            vel = np.vstack([start.velocity, cmd.velocities])
+
+            def at(t, knots, ts=ts):
+                return np.array([np.interp(t, ts, knots[:, i]) for i in range(knots.shape[1])])
+
+            now, then = obs.time, obs.time + lead
+            agents[a] = dataclasses.replace(
+                st, position=st.position + at(then, pos) - at(now, pos),
+                angles=st.angles + at(then, ang) - at(now, ang), velocity=at(then, vel))
+        return dataclasses.replace(obs, agents=agents)
+
+    def _shifted(self, timing: TimingResult | None, age: float) -> TimingResult | None:
+        """``timing`` with t = 0 moved ``age`` s later (splines hold their end past it)."""
+        if timing is None or age <= 0.0:
+            return timing
+        splines = {a: CubicHermiteSpline(sp.times - age, sp.positions, sp.velocities)
+                   for a, sp in timing.splines.items()}
+        arrival = {a: np.asarray(t, float) - age for a, t in timing.arrival.items()}
+        return dataclasses.replace(timing, splines=splines, arrival=arrival)
+
+    def _waiting(self, plan: Plan | None, timing: TimingResult | None) -> tuple[str, ...]:
+        """Agents with work left whose followed plan is over, while a plan for the state the
+        tracker has reached since (a node done or re-opened, an agent lost) is still to come."""
+        if plan is not None and plan.remaining == frozenset(self.remaining) and \
+                plan.disabled == frozenset(self.disabled):
+            return ()
+        busy = {ref.resolve(self.assignment) for n in self.remaining
+                for ref in self.goc.node(n).agents
+                if not ref.slot or ref.name in self.assignment}  # unassigned: nobody's yet
+        out = []
+        for a in self.goc.agent_names:
+            if a in self.disabled or a not in busy:
+                continue
+            spline = timing.splines.get(a) if timing is not None else None
+            if spline is None or spline.end_time <= 0.0:
+                out.append(a)
+        return tuple(out)
 
     def _estimate_angle_rates(self, obs: Observation) -> None:
         """Angular rates by finite differences between cycles (observations carry only the
@@ -379,11 +662,17 @@ class Controller:
         for agent, seq in wp.sequences.items():
             if not seq or agent in self.disabled:
                 continue
-            arrival = timing.arrival.get(agent)
-            k = self._knot_of.get(agent, {}).get(0, 0)
-            if arrival is None or len(arrival) <= k or arrival[k] > self.settings.tau:
+            # the agent's next node: the first of its plan still to do (an older plan, followed
+            # while the planners work, may start with nodes done since)
+            i = next((j for j, n in enumerate(seq) if n in self.remaining), None)
+            if i is None:
                 continue
-            ready.setdefault(seq[0], set()).add(agent)
+            arrival = timing.arrival.get(agent)
+            k = self._knot_of.get(agent, {}).get(i, 0 if i == 0 else None)
+            if k is None or arrival is None or len(arrival) <= k or \
+                    arrival[k] > self.settings.tau:
+                continue
+            ready.setdefault(seq[i], set()).add(agent)
         for node, agents in ready.items():
             if node not in self.remaining:
                 continue  # a stale plan (kept after a failed solve) may still list it
@@ -496,6 +785,8 @@ class Controller:
         inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
         cuts = self._body_cuts(obs)
         for cand in cands:
+            if self.stop is not None and self.stop.requested:
+                break
             asg = {s: cand[s] for s in needed}
             # finished subtasks stay in the NLP's assignment: its key then survives their
             # completion, and one built problem serves the rest of the task
@@ -825,7 +1116,7 @@ class Controller:
         for name, info in model.objects.items():
             pose = object_pose(info, self.keypoints) if name not in carried else None
             if pose is not None:
-                obstacles.append(object_capsule(info, *pose))
+                obstacles.extend(object_capsules(info, *pose))
         rows, self.clearance = model.rows(plan, bodies, obstacles,
                                           self._exempt(obstacles, bodies), active,
                                           steps=self.settings.horizon,
@@ -872,7 +1163,9 @@ class Controller:
                             out |= {(agent, k.split(".")[0]) for k in c.keypoint_keys()}
                 if mine:
                     break
-        by_name = {ob.name: ob for ob in obstacles}
+        by_name: dict[str, list] = {}
+        for ob in obstacles:
+            by_name.setdefault(ob.name, []).append(ob)
         for agent, names in self._released.items() if released else ():
             body = bodies[self.goc.agent_names.index(agent)]
             for name in sorted(names):
@@ -893,3 +1186,17 @@ class Controller:
                                   "close" if self.gripper[a] else "open")
         return out
 
+    def _paths(self, wp: WaypointResult | None, timing) -> PlannedPaths:
+        """The cycle's waypoints (remaining nodes only) and sampled splines, xyz only."""
+        waypoints: dict[str, list[tuple[str, np.ndarray]]] = {}
+        splines: dict[str, np.ndarray] = {}
+        for a in self.goc.agent_names:
+            seq = wp.sequences.get(a, []) if wp is not None else []
+            waypoints[a] = [(n, np.asarray(wp.waypoints[(n, a)], float)[:3].copy())
+                            for n in seq if n in self.remaining and (n, a) in wp.waypoints]
+            if timing is not None and a in timing.splines:
+                spline = timing.splines[a]
+                ts = np.linspace(spline.times[0], spline.times[-1], SPLINE_SAMPLES)
+                # the first three planned coordinates are always x, y, z (unscaled)
+                splines[a] = spline.sample(ts)[:, :3].copy()
+        return PlannedPaths(waypoints, splines)

@@ -7,27 +7,70 @@ end-effector path length and completion time, and, from a simulator that reports
 unplanned contacts and the smallest arm-to-arm clearance (:class:`CollisionSummary`; a run
 with a contact deeper than ``settings.max_penetration`` is not a success). ``on_cycle`` receives every cycle's record so
 a caller can log it as it happens (the CLI flushes a JSON-lines log).
+
+**Clocks.** ``clock="frozen"`` (the library default, and the old tables) stops the world
+while the controller thinks: each cycle the world advances ``dt`` however long the cycle took.
+``clock="honest"`` charges compute time as a real cell would see it: the world first runs on
+for the cycle's latency (observation to command, wall clock) under the *previous* command,
+which the agents execute as a servo does (along its H targets, holding at the last), then
+takes the new command (timed from its observation) for the rest of the period, which lasts
+``max(dt, latency)``. A planner's result exists in simulated time only once its wall time has
+passed since its request (the loop waits for the wall clock when the simulation would
+overtake a planner still working). ``clock="realtime"`` runs the world in wall-clock time
+(pacing each period to ``dt``); a backend with ``realtime = True`` (the UR5e arms) always runs
+so. An agent whose last command runs out before the next arrives holds still: a
+``plan_expired`` event and seconds per agent.
+
+**Planners.** ``planners="sync"`` (the default with the frozen clock) runs the whole cycle in
+order, deterministically: the same seed gives the same run. ``"process"`` (the default
+otherwise) or ``"thread"`` run the waypoint and timing planners in a
+:class:`~gocmpc.mpc.workers.PlannerWorker` beside the tracker, which then only tracks.
+
+**Stopping.** ``stop`` (:class:`~gocmpc.mpc.stop.StopRequest`), set from any thread, or a
+Ctrl-C, ends the run within one tracker cycle whatever a planner is doing; the agents are
+stopped and the result's ``reason`` says why (``stopped`` is True).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from gocmpc.errors import BackendError, GocmpcError
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.mpc.controller import Controller, CycleResult, Event
-from gocmpc.mpc.interface import CollisionSummary, DisturbanceAction, Observation
+from gocmpc.mpc.interface import AgentCommand, CollisionSummary, DisturbanceAction, Observation
+from gocmpc.mpc.stop import INTERRUPTED, StopRequest
+from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, static_findings
+
+#: the controller's event for a cycle whose waypoint problem had no feasible solution
+INFEASIBLE = "waypoint problem: no feasible assignment"
 
 log = logging.getLogger(__name__)
+
+CLOCKS = ("frozen", "honest", "realtime")
+PLANNERS = ("sync", "thread", "process")
+#: longest single wait (s) for a planner or the wall clock between looks at the stop request
+STOP_POLL = 0.02
+#: a command whose last target velocity is below this (m/s) meant to stop there
+AT_REST = 1e-3
 
 
 @dataclass
 class EpisodeResult:
-    """Outcome of one run; times in seconds, lengths in metres."""
+    """Outcome of one run; times in seconds, lengths in metres.
+
+    ``latencies`` (wall s per cycle, observation to command), ``plan_ages`` (simulated s, age
+    of the plan followed, external planners only), ``expired``/``waiting`` (agent -> simulated
+    s it held at the end of a run-out command / stood still waiting for a plan),
+    ``planner_cpu`` (planner -> CPU s of each plan taken) and ``plans``/``rejected`` (plans
+    taken / refused as contradicting the tracker) measure the real-time behaviour."""
 
     task: str
     planner: str
@@ -42,8 +85,20 @@ class EpisodeResult:
     completion_time: float
     events: list[Event] = field(default_factory=list)
     setup_time: float = 0.0  # s, Controller.prepare before the first cycle
+    clock: str = "frozen"
+    planners: str = "sync"
+    latencies: list[float] = field(default_factory=list)
+    plan_ages: list[float] = field(default_factory=list)
+    expired: dict[str, float] = field(default_factory=dict)
+    waiting: dict[str, float] = field(default_factory=dict)
+    planner_cpu: dict[str, list[float]] = field(default_factory=dict)
+    plans: int = 0
+    rejected: int = 0
+    stopped: bool = False
     #: contacts and clearance over the run's cycles; None if the world does not measure them
     collisions: CollisionSummary | None = None
+    #: why the task cannot be done, when the run ended for that (each located in the spec)
+    findings: tuple[Finding, ...] = ()
 
     @property
     def cycle_mean(self) -> float:
@@ -53,6 +108,14 @@ class EpisodeResult:
     def cycle_max(self) -> float:
         return float(np.max(self.cycle_times)) if self.cycle_times else 0.0
 
+    def latency(self, q: float) -> float:
+        """The ``q``-th percentile (0-100) of the command latency, s."""
+        return float(np.percentile(self.latencies, q)) if self.latencies else 0.0
+
+    @property
+    def plan_expired(self) -> int:
+        return sum(1 for e in self.events if e.kind == "plan_expired")
+
     def summary(self) -> dict[str, Any]:
         return {
             "spec": self.task, "planner": self.planner, "world": self.world, "seed": self.seed,
@@ -61,18 +124,62 @@ class EpisodeResult:
             "path_length_m": self.path_length, "completion_time_s": self.completion_time,
             "setup_s": self.setup_time,
             **(self.collisions.to_json() if self.collisions is not None else _UNMEASURED),
+            "findings": [{"location": f.span.location() if f.span else None, "node": f.node,
+                          "relation": f.label, "residual": f.residual, "static": f.static,
+                          "message": f.message()} for f in self.findings],
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
+            "clock": self.clock, "planners": self.planners, "stopped": self.stopped,
+            "latency_p50_s": self.latency(50), "latency_p99_s": self.latency(99),
+            "latency_max_s": max(self.latencies, default=0.0),
+            "plan_age_mean_s": float(np.mean(self.plan_ages)) if self.plan_ages else 0.0,
+            "plan_age_max_s": max(self.plan_ages, default=0.0),
+            "plans": self.plans, "plans_rejected": self.rejected,
+            "plan_expired": self.plan_expired,
+            "expired_s": {a: round(v, 4) for a, v in self.expired.items()},
+            "waiting_s": {a: round(v, 4) for a, v in self.waiting.items()},
+            "planner_cpu_s": {k: float(np.sum(v)) for k, v in self.planner_cpu.items()},
+            "planner_cpu_mean_s": {k: float(np.mean(v)) if v else 0.0
+                                   for k, v in self.planner_cpu.items()},
         }
 
 
 #: the fields of :func:`wall_record`: wall-clock measurements, different in every run
-WALL_FIELDS = ("times", "keypoint_time")
+WALL_FIELDS = ("times", "keypoint_time", "latency")
 
 
-def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
-    """One cycle as plain JSON-able data (``log.jsonl``): only what the seed determines, so
-    two runs of one seed give the same bytes; the wall-clock side is :func:`wall_record`."""
+def joint_states(backend, obs: Observation) -> dict[str, np.ndarray]:
+    """Measured joint positions (6,) rad of every articulated agent: the observation's, or
+    for a world that does not put them there, its ``joint_positions(agent)`` (PyBullet);
+    agents without joints (points) are left out."""
+    out = {a: st.joints for a, st in obs.agents.items() if st.joints is not None}
+    lookup = getattr(backend, "joint_positions", None)
+    if lookup is not None:
+        for a in obs.agents:
+            if a not in out:
+                try:
+                    out[a] = np.asarray(lookup(a), float)
+                except GocmpcError:
+                    pass  # a point agent: no joints
+    return out
+
+
+def record(obs: Observation, result: CycleResult,
+           joints: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """One cycle as plain JSON-able data (``log.jsonl``, for replay and export): only what
+    the seed determines, so two runs of one seed give the same bytes; the wall-clock side
+    (solver and cycle times, latency) is :func:`wall_record` (``timing.jsonl``).
+
+    Readers may rely on every key below; newer keys are only ever added. Positions are world
+    frame (m), angles rpy (rad) relative to the neutral tool orientation, times s:
+    ``measured``/``angles``/``gripper``/``joints`` per agent (``joints`` only for agents
+    whose joint positions are known), ``keypoints`` as observed (``object.keypoint`` -> (3,)),
+    ``commanded`` the first horizon target, ``plan`` the whole short-horizon plan (H, 3),
+    ``spline`` the timed spline sampled from now (K, 3), ``waypoints`` the agent's remaining
+    nodes in visiting order as ``[node, [x, y, z]]``. ``joints`` (agent -> (6,) rad) replaces
+    the observation's (see :func:`joint_states`).
+    """
+    plan = result.paths
     return {
         "t": obs.time,
         "remaining": sorted(result.remaining),
@@ -83,14 +190,39 @@ def record(obs: Observation, result: CycleResult) -> dict[str, Any]:
                    for e in result.events],
         "measured": {a: st.position.tolist() for a, st in obs.agents.items()},
         "commanded": {a: c.positions[0].tolist() for a, c in result.commands.items()},
+        "angles": {a: _r(st.angles) for a, st in obs.agents.items()},
+        "gripper": {a: bool(st.gripper_closed) for a, st in obs.agents.items()},
+        "joints": {a: _r(q) for a, q in (joints if joints is not None else {
+            a: st.joints for a, st in obs.agents.items() if st.joints is not None}).items()},
+        "keypoints": {k: _r(v) for k, v in obs.keypoints.items()},
+        "plan": {a: _r(c.positions) for a, c in result.commands.items()},
+        "spline": {a: _r(x) for a, x in plan.splines.items()} if plan else {},
+        "waypoints": {a: [[n, _r(x)] for n, x in seq] for a, seq in plan.waypoints.items()}
+        if plan else {},
+        "iterations": dict(result.iterations),
+        "plan_id": result.plan,
+        "plan_age": result.plan_age,
+        "adopted": result.adopted,
+        "waiting": list(result.waiting),
+        "expired": result.expired,
         "collisions": obs.collisions.to_json() if obs.collisions is not None else None,
     }
 
 
 def wall_record(obs: Observation, result: CycleResult) -> dict[str, Any]:
-    """The wall-clock side of one cycle (``timing.jsonl``): solver and cycle times (s) and
-    the time spent producing the keypoints (s), keyed by the simulated time ``t``."""
-    return {"t": obs.time, "times": result.times, "keypoint_time": obs.extraction_time}
+    """The wall-clock side of one cycle (``timing.jsonl``): solver and cycle times (s), the
+    time spent producing the keypoints (s) and the command latency, keyed by the simulated
+    time ``t``."""
+    return {"t": obs.time, "times": result.times, "keypoint_time": obs.extraction_time,
+            "latency": result.latency}
+
+
+def _r(x) -> list:
+    """An array as nested lists rounded to 1 µm / 1 µrad: the log stays small and exact
+    enough to replay; NaN (an unseen keypoint) becomes null so the line stays valid JSON."""
+    a = np.round(np.asarray(x, dtype=float), 6)
+    return np.where(np.isfinite(a), a, None).tolist() if not np.all(np.isfinite(a)) \
+        else a.tolist()
 
 
 #: the collision fields of a run in a world that does not measure them: all None
@@ -101,14 +233,71 @@ def _s(status) -> str | None:
     return status.value if status is not None else None
 
 
+def _expired(last: dict[str, tuple[float, AgentCommand]], now: float, until: float
+             ) -> dict[str, float]:
+    """Seconds of [now, until] each agent spends holding at the end of its last command
+    (``last``: agent -> (origin, command)) while that command still meant to move."""
+    out = {}
+    for agent, (origin, cmd) in last.items():
+        end = origin + cmd.dt * len(cmd.positions)
+        held = until - max(end, now)
+        if held > 1e-9 and float(np.linalg.norm(cmd.velocities[-1])) > AT_REST:
+            out[agent] = held
+    return out
+
+
+def _await_plan(worker, stop: StopRequest) -> None:
+    while not worker.receive(STOP_POLL):
+        if stop.requested:
+            return
+
+
+def _honest_plan(worker, now: float, stop: StopRequest):
+    """The worker's plan if it exists at simulated time ``now`` (its wall time charged); waits
+    while the planner, still working, could in simulated time have been done by ``now``."""
+    while worker.busy and not stop.requested:
+        ahead = (now - worker.sent_time) - (time.monotonic() - worker.sent_wall)
+        if worker.receive(min(max(ahead, 0.0), STOP_POLL)) or ahead <= 0.0:
+            break
+    if worker.arrived is not None and worker.available_at <= now:
+        return worker.take()
+    return None
+
+
 def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 time_limit: float | None = None,
                 on_cycle: Callable[[Observation, CycleResult], None] | None = None,
-                extra_disturbances: tuple[Disturbance, ...] = ()) -> EpisodeResult:
-    """Run ``goc`` on ``backend`` until the graph is done and its success test holds, or
-    ``time_limit`` simulated seconds pass. Always closes the backend."""
-    controller = Controller(goc, planner)
+                extra_disturbances: tuple[Disturbance, ...] = (), clock: str = "frozen",
+                planners: str | None = None, stop: StopRequest | None = None,
+                plan_hook: Callable[[], None] | None = None,
+                precheck: bool = True) -> EpisodeResult:
+    """Run ``goc`` on ``backend`` until the graph is done and its success test holds,
+    ``time_limit`` simulated seconds pass, or ``stop`` is requested (see the module
+    docstring for ``clock`` and ``planners``; ``plan_hook`` runs at the start of every
+    planning pass). Always closes the backend and the planner worker.
+
+    With ``precheck`` a constraint that can never hold (found without a solve,
+    :func:`gocmpc.problem.feasibility.static_findings`) ends the run before its first
+    cycle. After ``settings.max_infeasible_cycles`` consecutive cycles without a feasible
+    waypoint solution the run ends too; both give the reason and ``findings``, the
+    constraints that cannot hold, located in the spec. A run in which no agent moves and no
+    node completes for ``STALL_FACTOR`` times that many cycles ends with the unmet
+    constraints of the nodes it was working towards (except on a dry-run backend)."""
+    if getattr(backend, "realtime", False):
+        clock = "realtime"  # a real world runs on its own clock
+    if clock not in CLOCKS:
+        raise GocmpcError(f"clock must be one of {CLOCKS}, got {clock!r}")
+    mode = planners or ("sync" if clock == "frozen" else "process")
+    if mode not in PLANNERS:
+        raise GocmpcError(f"planners must be one of {PLANNERS}, got {mode!r}")
+    stop = stop if stop is not None else StopRequest()
+    external = mode != "sync"
+    controller = Controller(goc, planner, external=external,
+                            plan_hook=None if external else plan_hook)
+    controller.stop = stop
+    controller.compensate = clock != "frozen"
     settings = goc.settings
+    dt = settings.dt
     limit = time_limit if time_limit is not None else settings.time_limit
     scene = goc.sample_scene(seed)
     pending = list(goc.disturbances) + list(extra_disturbances)
@@ -116,25 +305,84 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     cycle_times: list[float] = []
     sub: dict[str, list[float]] = {"waypoints": [], "timing": [], "horizon": []}
     events: list[Event] = []
-    path = 0.0
-    reason = "time limit reached"
-    success = False
-    completion = limit
-    setup = 0.0
+    out = EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
+                        False, "time limit reached", 0, cycle_times, sub, 0.0, limit, events,
+                        clock=clock, planners=mode)
+    sim_realtime = clock == "realtime" and not getattr(backend, "realtime", False)
+    worker = None
+    last: dict[str, tuple[float, AgentCommand]] = {}
     reports = []  # CollisionReport of every cycle's observation, if the world measures them
+    infeasible = 0
+    still = 0  # consecutive cycles in which no agent moved and no node completed
+    previous = None
     try:
+        t0 = time.perf_counter()
+        # the backend first: a worker interpreter loading beside a real arm's start-up (on a
+        # busy machine) delayed it past the arm's watchdog
         obs = backend.start(scene)
-        setup = controller.prepare(obs)
+        if precheck:
+            out.findings = tuple(static_findings(goc, scene))
+            if out.findings:
+                out.reason = "constraints that can never hold:\n" + diagnosis(out.findings)
+                out.completion_time = 0.0
+                raise _Stop
+        if external:
+            from gocmpc.mpc.workers import PlannerWorker
+
+            worker = PlannerWorker(goc, planner, mode, plan_hook)
+            worker.submit(controller.request(obs), obs.time, prepare=True)
+            _await_plan(worker, stop)
+            if worker.arrived is not None and controller.adopt(worker.take()):
+                out.plans += 1
+        else:
+            controller.prepare(obs)
+        out.setup_time = time.perf_counter() - t0
+        if getattr(backend, "realtime", False):
+            obs = backend.observe()  # the world went on during the set-up
+            # ... but nothing moved (no command was sent): the first plan starts from here
+            controller.rebase(obs.time)
+        start = obs.time  # the time limit counts from the first cycle
         last_pos = {a: st.position.copy() for a, st in obs.agents.items()}
-        cycles = 0
-        while obs.time <= limit:
+        wall_obs = time.monotonic()
+        while obs.time - start <= limit and not stop.requested:
+            if worker is not None:
+                plan = _honest_plan(worker, obs.time, stop) if clock == "honest" else \
+                    (worker.take() if worker.receive(0.0) else None)
+                if plan is not None:
+                    if controller.adopt(plan):
+                        out.plans += 1
+                    else:
+                        out.rejected += 1
+                if stop.requested:
+                    break
+            # latency: from the observation (the waits above only keep the simulation
+            # behind the planners' wall clock, which a real cell does not need)
+            wall_start = wall_obs if clock == "realtime" else time.monotonic()
             result = controller.step(obs)
+            latency = time.monotonic() - wall_start
+            charge = 0.0 if clock == "frozen" else latency
+            expired = _expired(last, obs.time, obs.time + charge)
+            result = dataclasses.replace(result, latency=latency, expired=expired)
+            if worker is not None and worker.idle and not result.done:
+                worker.submit(controller.request(obs), obs.time + charge)
             if obs.collisions is not None:
                 reports.append(obs.collisions)
-            cycles += 1
             cycle_times.append(result.times["total"])
+            out.latencies.append(latency)
+            if result.plan_age is not None:
+                out.plan_ages.append(result.plan_age)
             for k in sub:
                 sub[k].append(result.times.get(k, 0.0))
+            for k, v in result.adopted.items():
+                if k.endswith("_cpu_s"):
+                    out.planner_cpu.setdefault(k.removesuffix("_cpu_s"), []).append(v)
+            period = dt if clock == "frozen" else max(dt, latency)
+            for a in result.waiting:
+                out.waiting[a] = out.waiting.get(a, 0.0) + period
+            for a, held in expired.items():
+                out.expired[a] = out.expired.get(a, 0.0) + held
+                result.events.append(Event(obs.time, "plan_expired", agent=a,
+                                           detail=f"held {held:.3f} s at the end of its plan"))
             events.extend(result.events)
             for e in result.events:
                 if e.kind in ("grasp", "release"):
@@ -143,24 +391,117 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                     fired_events.append((obs.time, "complete", e.node))
             if on_cycle is not None:
                 on_cycle(obs, result)
-            if result.done:
-                completion = obs.time
-                success, reason = _judge(controller, goc, backend, obs,
-                                         CollisionSummary.of(reports) if reports else None)
+            infeasible = infeasible + 1 if any(
+                e.kind == "solver_failure" and e.detail == INFEASIBLE for e in result.events) \
+                else 0
+            moved = 0.0 if previous is None else max(
+                (float(np.linalg.norm(st.position - previous[a])) for a, st in obs.agents.items()
+                 if a in previous), default=0.0)
+            previous = {a: st.position.copy() for a, st in obs.agents.items()}
+            progressed = any(e.kind in ("complete", "reopen", "grasp", "release")
+                             for e in result.events)
+            # a dry run moves nothing on purpose
+            still = still + 1 if moved < STILL and not progressed and not result.done and \
+                not getattr(backend, "dry_run", False) else 0
+            if still >= STALL_FACTOR * settings.max_infeasible_cycles:
+                out.completion_time = obs.time - start
+                out.reason = _stall_reason(controller, goc, obs, still)
                 break
-            backend.command(result.commands)
+            if infeasible >= settings.max_infeasible_cycles and not result.done:
+                findings = tuple(check_feasibility(
+                    goc, scene, set(controller.remaining), keypoints=controller.keypoints,
+                    poses={a: (st.position, st.angles) for a, st in obs.agents.items()},
+                    assignment=controller.assignment))
+                out.findings = findings
+                out.completion_time = obs.time - start
+                out.reason = (f"no feasible waypoint solution for {infeasible} consecutive "
+                              "cycles; "
+                              + ("constraints that cannot hold:\n" + diagnosis(findings)
+                                 if findings else
+                                 "each remaining node's constraints hold on their own from "
+                                 "the current scene, so they conflict between nodes "
+                                 "(remaining: " + ", ".join(sorted(controller.remaining))
+                                 + ")"))
+                break
+            if result.done:
+                out.completion_time = obs.time - start
+                out.success, out.reason = _judge(
+                    controller, goc, backend, obs,
+                    CollisionSummary.of(reports) if reports else None)
+                break
+            commands = {a: c if c.time is not None else dataclasses.replace(c, time=obs.time)
+                        for a, c in result.commands.items()}
+            if clock == "honest" or sim_realtime:
+                backend.advance(charge)  # the old command runs on while the cycle computes
+            backend.command(commands)
+            last = {a: (c.time, c) for a, c in commands.items()}
             pending = _fire(backend, pending, obs.time, fired_events)
-            backend.advance(settings.dt)
+            if sim_realtime:
+                stop.wait(wall_obs + dt - time.monotonic())
+                backend.advance(time.monotonic() - wall_obs - charge)
+            elif clock == "realtime":
+                backend.advance(dt)  # a real world paces itself: dt after the last advance
+            else:
+                backend.advance(period - charge)
             obs = backend.observe()
+            wall_obs = time.monotonic()
             for a, st in obs.agents.items():
-                path += float(np.linalg.norm(st.position - last_pos[a]))
+                out.path_length += float(np.linalg.norm(st.position - last_pos[a]))
                 last_pos[a] = st.position.copy()
+    except _Stop:
+        pass
+    except KeyboardInterrupt:
+        stop.request(INTERRUPTED)
+    except BackendError:
+        if not stop.requested:  # a fault the stop caused (an arm halted by Ctrl-C) is the stop
+            raise
     finally:
+        if worker is not None:
+            worker.close()
         backend.close()
-    return EpisodeResult(goc.name, controller.planner, getattr(backend, "name", "?"), seed,
-                         success, reason, len(cycle_times), cycle_times, sub, path,
-                         completion, events, setup,
-                         CollisionSummary.of(reports) if reports else None)
+    if stop.requested and not out.success:
+        out.stopped = True
+        out.reason = stop.reason or "stopped"
+    out.cycles = len(cycle_times)
+    out.collisions = CollisionSummary.of(reports) if reports else None
+    return out
+
+
+#: an agent that moved less than this in a cycle (m) stood still
+STILL = 1e-4
+#: a run in which no agent moves and no node completes for this many times
+#: ``settings.max_infeasible_cycles`` cycles has stalled (the waypoints may be feasible, but
+#: the tracking does not reach them: e.g. collision avoidance keeps what is carried out)
+STALL_FACTOR = 2
+
+
+def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: int) -> str:
+    """Why a run that stopped moving is stuck: the unmet waypoint constraints of the nodes
+    it is working towards (no remaining predecessor), each at its spec location."""
+    remaining = controller.remaining
+    lines = []
+    for n in goc.nodes:
+        if n not in remaining or any(u in remaining for u in goc.graph.predecessors(n)):
+            continue
+        for c in goc.node(n).waypoint:
+            if c.residual is None:
+                continue
+            try:
+                v = controller.violation(c, obs)
+            except (KeyError, ValueError):  # an agent slot not assigned yet
+                continue
+            if v > goc.settings.epsilon:
+                where = c.span.location() if c.span is not None else "<spec>"
+                lines.append(f"{where}: error: {n} (waypoint): `{c.label}` not reached "
+                             f"(residual {v:.3g} now)")
+    head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
+            "the waypoint problem is solved (the tracking does not get there: e.g. collision "
+            "avoidance keeps the arm or what it carries out)")
+    return head + (":\n" + "\n".join(lines) if lines else "")
+
+
+class _Stop(Exception):
+    """Internal: the run ends before its first cycle."""
 
 
 def _judge(controller: Controller, goc: Goc, backend, obs: Observation,

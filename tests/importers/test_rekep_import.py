@@ -43,7 +43,7 @@ def test_program_translates_compiles_and_round_trips(name, agents):
     stages = [n for n in goc.nodes if n.split(".")[1].startswith("stage")]
     assert len(stages) == meta["num_stages"]
     transit = [n.split(".")[1].rstrip("0123456789") for n in goc.nodes if n not in stages]
-    assert set(transit) <= {"approach", "hover", "retreat"}
+    assert set(transit) <= {"approach", "lift", "hover", "retreat"}
     assert len(compile_spec(imported(name, agents=agents, clearance=0).spec).graph) == \
         meta["num_stages"]
     assert len(goc.agents) == agents
@@ -86,9 +86,12 @@ def test_success_is_each_segment_final_subgoals_without_the_end_effector():
 def test_clearance_adds_approach_hover_and_retreat_around_grasps_and_releases():
     result = imported("stacking")
     first = result.spec.actions[0]
-    assert [s.name for s in first.stages] == ["approach1", "stage1", "hover2", "stage2",
-                                              "retreat2"]
-    approach, _, hover, put, retreat = first.stages
+    assert [s.name for s in first.stages] == ["approach1", "stage1", "lift1", "hover2",
+                                              "stage2", "retreat2"]
+    approach, _, lift, hover, put, retreat = first.stages
+    # up from the grasp (the block's start height + 8 cm), still holding
+    assert lift.waypoint == ["?a.ee[2] >= 0.105"]
+    assert lift.path == put.path
     # the grasp stage's end-effector subgoal, 8 cm higher
     assert approach.waypoint == [
         "dot(?a.ee - [0, 0, 0.08] - kp0, ?a.ee - [0, 0, 0.08] - kp0) / 0.02 <= 0.005"]
@@ -96,7 +99,11 @@ def test_clearance_adds_approach_hover_and_retreat_around_grasps_and_releases():
     assert hover.waypoint == ["dot(kp0 - [0, 0, 0.08] - (kp1 + [0, 0, 0.05]), kp0 - "
                               "[0, 0, 0.08] - (kp1 + [0, 0, 0.05])) / 0.02 <= 0.005"]
     assert hover.path == put.path == ["holding(?a, kp0)", "0.02 - kp0[2] <= 0.01"]
-    assert retreat.waypoint == ["offset(?a.ee, kp0, [0, 0, 0.08])"]
+    # straight up from the released block, at least 8 cm
+    assert retreat.waypoint == [
+        "?a.ee[2] >= kp0[2] + 0.08",
+        "((?a.ee[0] - kp0[0]) * (?a.ee[0] - kp0[0]) + (?a.ee[1] - kp0[1]) * "
+        "(?a.ee[1] - kp0[1])) / 0.02 <= 0.005"]
     goc = compile_spec(result.spec)
     assert goc.graph.has_edge("move_kp0.retreat2", "move_kp2.approach3")
     assert "move_kp2.hover4" in goc.nodes
@@ -178,7 +185,7 @@ def test_scene_file_groups_keypoints_into_rigid_objects_and_turns_on_rotation():
     assert owners["pen"] == [0, 1, 2]
     assert owners["kp3"] == [3]
     goc = compile_spec(result.spec)
-    assert goc.agents[0].dof == "pose"  # a carried object with several keypoints
+    assert goc.agents[0].dof == "xyz_tilt"  # the pen lies along y: standing it up is a roll
     assert goc.manipulations[0].keypoints == ("pen.kp0", "pen.kp1", "pen.kp2")
     assert compile_spec(imported("pen_in_holder", dof="xyz").spec).agents[0].dof == "xyz"
 
@@ -189,7 +196,8 @@ def test_release_of_another_keypoint_implies_one_rigid_object(tmp_path):
     meta["release_keypoints"] = [-1, 1, -1, 2]  # stage 2 releases 1 while holding 0
     (d / "metadata.json").write_text(json.dumps(meta))
     result = import_rekep(d)
-    assert any("keypoints 0 and 1 are one rigid object" in n for n in result.notes)
+    assert [g.reasons for g in result.groups if len(g.keypoints) > 1] == [
+        ("stage 2 releases keypoint 1 while holding 0",)]
     assert sorted(o.name for o in result.objects) == ["kp2", "rigid_kp0_kp1"]
     goc = compile_spec(result.spec)
     assert goc.manipulations[0].keypoints == ("rigid_kp0_kp1.kp0", "rigid_kp0_kp1.kp1")

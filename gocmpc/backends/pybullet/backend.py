@@ -279,7 +279,7 @@ class PyBulletBackend:
             if cmd is None:
                 agent.hold(self._time)
                 continue
-            if not agent.plan(cmd, self._time):
+            if not agent.plan(cmd, self._time, cmd.time):
                 self.unreachable_count[name] += 1
                 log.warning("agent %s: commanded pose unreachable at t=%.3f s; holding the "
                             "last reachable pose", name, self._time)
@@ -346,6 +346,12 @@ class PyBulletBackend:
             self._pb = None
 
     # --- pictures ----------------------------------------------------------------------------
+
+    @property
+    def camera(self) -> CameraTracker | None:
+        """The simulated keypoint camera (``camera=True``), for viewers: its ``last_frame``
+        (world points (H, W, 3), body ids (H, W)) and ``project``; None without one."""
+        return self._camera
 
     def render_frame(self, width: int = 480, height: int = 360) -> np.ndarray:
         """An RGB picture (height, width, 3) uint8 of the scene from an oblique viewpoint in
