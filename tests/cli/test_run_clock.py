@@ -23,7 +23,10 @@ def test_an_honest_run_logs_latency_and_plan_age(tmp_path):
     assert 0.0 < summary["latency_p50_s"] <= summary["latency_p99_s"] <= summary["latency_max_s"]
     lines = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
     assert len(lines) == summary["cycles"]
-    assert all(x["latency"] > 0.0 and x["plan_id"] is not None for x in lines)
+    # latency is wall clock: it is in timing.jsonl, beside the seed-determined log
+    wall = [json.loads(x) for x in (out / "timing.jsonl").read_text().splitlines()]
+    assert len(wall) == len(lines) and all(x["latency"] > 0.0 for x in wall)
+    assert all(x["plan_id"] is not None for x in lines)
     assert max(x["plan_age"] for x in lines) > 0.0  # plans were followed while they aged
     assert any(x["adopted"] for x in lines)
 
