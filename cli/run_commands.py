@@ -14,7 +14,7 @@ from rich.table import Table
 from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.report import ReportError, save_frames, write_report
-from gocmpc.mpc.runner import EpisodeResult, record, run_episode
+from gocmpc.mpc.runner import EpisodeResult, record, run_episode, wall_record
 from gocmpc.mpc.runner import joint_states as joints_of
 from gocmpc.mpc.stop import StopRequest, stop_on_sigint
 from gocmpc.problem.feasibility import check_feasibility
@@ -23,9 +23,16 @@ from .common import (
     CliError,
     Debug,
     ExitCode,
+    check_output_dir,
+    check_output_file,
+    check_planner,
+    check_seed,
+    check_time_limit,
+    check_world,
     console,
     handle_errors,
     load_goc,
+    parse_seeds,
     print_findings,
     write_output,
 )
@@ -34,6 +41,7 @@ from .tables import print_collisions, print_failures, results_table
 from .viz_commands import Rerun, RerunSave, log_rerun, open_rerun
 
 WORLDS = ("kinematic", "pybullet", "ur5e")
+BENCH_WORLDS = ("kinematic", "pybullet")
 FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
 
 
@@ -60,15 +68,7 @@ def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
 
 
 def _seeds(text: str) -> list[int]:
-    out: list[int] = []
-    try:
-        for part in text.split(","):
-            lo, _, hi = part.partition("-")
-            out.extend(range(int(lo), int(hi) + 1) if hi else [int(lo)])
-    except ValueError:
-        raise CliError(f"bad seed list '{text}'", hint="e.g. 0-9 or 0,3,5",
-                       code=ExitCode.USAGE) from None
-    return out
+    return parse_seeds(text)
 
 
 def _summary_table(results: list[EpisodeResult]) -> Table:
@@ -147,10 +147,15 @@ def run(
     debug: Debug = False,
 ) -> None:
     """Run a task to completion and write a run directory (log.jsonl, summary.json)."""
+    check_world(world, WORLDS, "--world")
+    check_planner(planner)
+    check_seed(seed)
+    check_time_limit(time_limit)
+    if out is not None:
+        check_output_dir(out)
+    if record_video is not None and record_video.is_absolute():
+        check_output_file(record_video)
     _, goc = load_goc(spec)
-    if planner not in (None, "goc", "sequence"):
-        raise CliError(f"unknown planner '{planner}'", hint="goc or sequence",
-                       code=ExitCode.USAGE)
     clock, planners = _clock(clock, realtime or world == "ur5e", planners)
     # before the first cycle: what cannot hold (a static finding also ends the run at once)
     findings = check_feasibility(goc, goc.sample_scene(seed))
@@ -174,14 +179,19 @@ def run(
 
         view = LiveView(goc, world)
         live = Live(view, console=console, refresh_per_second=8)
-    with (run_dir / "log.jsonl").open("w") as log, live or contextlib.nullcontext():
+    # log.jsonl: what the seed determines (the same bytes in every run of it); timing.jsonl:
+    # the wall-clock side of each cycle
+    with (run_dir / "log.jsonl").open("w") as log, (run_dir / "timing.jsonl").open("w") as wall, \
+            live or contextlib.nullcontext():
         cycles = [0]
 
         def on_cycle(obs, result) -> None:
             cycles[0] += 1
             rec = record(obs, result, joints_of(backend, obs))
             log.write(json.dumps(rec) + "\n")
+            wall.write(json.dumps(wall_record(obs, result)) + "\n")
             log.flush()  # a crash loses nothing
+            wall.flush()
             log_rerun(viewer, backend, obs, rec)
             if record_video is not None and cycles[0] % frame_every == 1 % frame_every:
                 frames.append(backend.render_frame())
@@ -215,6 +225,10 @@ def run(
     # a stop can land between a cycle's bookkeeping and its log line: the log is the count
     summary = result.summary() | ({"dry_run": True} if dry_run else {}) | \
         ({"cycles": cycles[0]} if result.stopped else {})
+    if world == "ur5e":
+        from .robot_run import stream_summary
+
+        summary |= stream_summary(backend)
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     if result.stopped:
         what = "every arm was stopped" if world == "ur5e" else "the run was stopped"
@@ -279,14 +293,12 @@ def bench(
     """Benchmark specs over seeds and planners; prints the paper's columns."""
     from gocmpc.sweep.trial import Trial, family_label
 
-    planners = planner or ["goc"]
-    for p in planners:
-        if p not in ("goc", "sequence"):
-            raise CliError(f"unknown planner '{p}'", hint="goc or sequence",
-                           code=ExitCode.USAGE)
-    if world not in ("kinematic", "pybullet"):
-        raise CliError(f"unknown world '{world}'", hint="kinematic or pybullet",
-                       code=ExitCode.USAGE)
+    planners = [check_planner(p) for p in planner or ["goc"]]
+    check_world(world, BENCH_WORLDS)
+    seed_list = parse_seeds(seeds)
+    check_time_limit(time_limit)
+    if json_out is not None and str(json_out) != "-":  # '-': the records go to stdout
+        check_output_file(json_out)
     params = {}
     for item in set_ or []:
         k, sep, v = item.partition("=")
@@ -314,7 +326,7 @@ def bench(
                     collisions=not no_collisions)
               for i, (label, source, text, fam, p, seed) in enumerate(
                   (*src, p, seed) for src in sources for p in planners
-                  for seed in _seeds(seeds))]
+                  for seed in seed_list)]
     records = execute(trials, executor, address, workers, not quiet)
     if emit_records(records, json_out):
         return

@@ -53,6 +53,7 @@ from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, 
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
 from gocmpc.mpc.assignment import AssignmentProblem, candidates, score
+from gocmpc.mpc.estimation import EstimatorSettings, KeypointEstimator
 from gocmpc.mpc.interface import AgentCommand, Observation
 from gocmpc.problem.collision import (
     BodySamples,
@@ -216,8 +217,11 @@ class Controller:
     planner slow with it)."""
 
     def __init__(self, goc: Goc, planner: str | None = None, external: bool = False,
-                 plan_hook: Callable[[], None] | None = None):
+                 plan_hook: Callable[[], None] | None = None,
+                 estimation: EstimatorSettings | None = EstimatorSettings()):
         self.planner = planner or goc.settings.planner
+        #: keypoint estimates from observations (None: take the last value seen)
+        self.estimator = KeypointEstimator(estimation) if estimation is not None else None
         self.external = external
         self.plan_hook = plan_hook
         #: anything with a ``requested`` flag (a :class:`gocmpc.mpc.stop.StopRequest`): once set,
@@ -290,9 +294,20 @@ class Controller:
         return time.perf_counter() - t0
 
     def _observe_keypoints(self, obs: Observation) -> None:
-        for k, v in obs.keypoints.items():
-            if np.all(np.isfinite(v)):
-                self.keypoints[k] = np.asarray(v, float)
+        """Fold the observation into the keypoint estimates (:mod:`gocmpc.mpc.estimation`):
+        held keypoints ride the tool, outliers wait for confirmation, gaps keep the last
+        estimate; without an estimator the last finite value seen is taken."""
+        if self.estimator is None:
+            for k, v in obs.keypoints.items():
+                if np.all(np.isfinite(v)):
+                    self.keypoints[k] = np.asarray(v, float)
+            return
+        held = {}
+        for k, h in self.holds.items():
+            st = obs.agents.get(h.agent)
+            if st is not None and self.gripper.get(h.agent):
+                held[k] = np.asarray(st.position, float) + rotation_matrix(st.angles) @ h.local
+        self.keypoints.update(self.estimator.update(obs.keypoints, held))
 
     def step(self, obs: Observation) -> CycleResult:
         t_start = time.perf_counter()
@@ -737,7 +752,10 @@ class Controller:
                    events: list[Event], cold_budget: int = COLD_CHALLENGERS
                    ) -> WaypointResult | None:
         remaining = frozenset(self.remaining)
-        needed = {a.name for n in remaining for a in self.goc.node(n).agents if a.slot}
+        # in plan order, never a set's order: the assignment dicts built from it (and so the
+        # log, and every later iteration over them) must not depend on PYTHONHASHSEED
+        slots = {a.name for n in remaining for a in self.goc.node(n).agents if a.slot}
+        needed = tuple(s.id for s in self.goc.subtasks if s.id in slots)
         eligible = self._eligible()
         static = self.planner == "sequence" and bool(self.assignment)
         free = tuple(s for s in (x.id for x in self.goc.subtasks)

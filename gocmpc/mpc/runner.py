@@ -144,6 +144,10 @@ class EpisodeResult:
         }
 
 
+#: the fields of :func:`wall_record`: wall-clock measurements, different in every run
+WALL_FIELDS = ("times", "keypoint_time", "latency")
+
+
 def joint_states(backend, obs: Observation) -> dict[str, np.ndarray]:
     """Measured joint positions (6,) rad of every articulated agent: the observation's, or
     for a world that does not put them there, its ``joint_positions(agent)`` (PyBullet);
@@ -162,7 +166,9 @@ def joint_states(backend, obs: Observation) -> dict[str, np.ndarray]:
 
 def record(obs: Observation, result: CycleResult,
            joints: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
-    """One cycle as plain JSON-able data (for logs, replay and export).
+    """One cycle as plain JSON-able data (``log.jsonl``, for replay and export): only what
+    the seed determines, so two runs of one seed give the same bytes; the wall-clock side
+    (solver and cycle times, latency) is :func:`wall_record` (``timing.jsonl``).
 
     Readers may rely on every key below; newer keys are only ever added. Positions are world
     frame (m), angles rpy (rad) relative to the neutral tool orientation, times s:
@@ -176,7 +182,6 @@ def record(obs: Observation, result: CycleResult,
     plan = result.paths
     return {
         "t": obs.time,
-        "times": result.times,
         "remaining": sorted(result.remaining),
         "assignment": result.assignment,
         "status": {"waypoints": _s(result.waypoint_status), "timing": _s(result.timing_status),
@@ -185,7 +190,6 @@ def record(obs: Observation, result: CycleResult,
                    for e in result.events],
         "measured": {a: st.position.tolist() for a, st in obs.agents.items()},
         "commanded": {a: c.positions[0].tolist() for a, c in result.commands.items()},
-        "keypoint_time": obs.extraction_time,
         "angles": {a: _r(st.angles) for a, st in obs.agents.items()},
         "gripper": {a: bool(st.gripper_closed) for a, st in obs.agents.items()},
         "joints": {a: _r(q) for a, q in (joints if joints is not None else {
@@ -196,7 +200,6 @@ def record(obs: Observation, result: CycleResult,
         "waypoints": {a: [[n, _r(x)] for n, x in seq] for a, seq in plan.waypoints.items()}
         if plan else {},
         "iterations": dict(result.iterations),
-        "latency": result.latency,
         "plan_id": result.plan,
         "plan_age": result.plan_age,
         "adopted": result.adopted,
@@ -204,6 +207,14 @@ def record(obs: Observation, result: CycleResult,
         "expired": result.expired,
         "collisions": obs.collisions.to_json() if obs.collisions is not None else None,
     }
+
+
+def wall_record(obs: Observation, result: CycleResult) -> dict[str, Any]:
+    """The wall-clock side of one cycle (``timing.jsonl``): solver and cycle times (s), the
+    time spent producing the keypoints (s) and the command latency, keyed by the simulated
+    time ``t``."""
+    return {"t": obs.time, "times": result.times, "keypoint_time": obs.extraction_time,
+            "latency": result.latency}
 
 
 def _r(x) -> list:

@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from gocmpc.errors import Diagnostic, SpecError
 from gocmpc.spec.document import Document
+from gocmpc.spec.loader import read_text
 from gocmpc.spec.yaml_loader import read_yaml
 
 Vec3 = tuple[float, float, float]
@@ -25,7 +26,8 @@ Pose6 = tuple[float, float, float, float, float, float]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan: a .nan or .inf in a lab file (a base, a limit) is an error, never a value
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class DigitalOutputGripper(_Strict):
@@ -110,6 +112,12 @@ class KeypointStreamConfig(_Strict):
     ``frames`` maps extra frame names a tracker may use to their pose in the world
     [x, y, z, roll, pitch, yaw]; messages in other frames than ``world`` or these are dropped.
     ``watch`` lists keypoints whose staleness stops the arms (default: all the task uses).
+
+    Hostile or broken input: a message stamped more than ``clock_skew`` s in the future
+    (``age_from: message``), a coordinate beyond ``max_coordinate`` m, a datagram over
+    ``max_datagram`` bytes is dropped and counted. No datagram at all for ``silence_timeout``
+    s (a tracker sends ``"keypoints": {}`` as a heartbeat when it sees nothing) is a fault
+    that ends the run, as is a receiver thread that died.
     """
 
     host: str = "127.0.0.1"
@@ -119,6 +127,10 @@ class KeypointStreamConfig(_Strict):
     age_from: Literal["message", "receipt"] = "message"
     frames: dict[str, Pose6] = Field(default_factory=dict)
     watch: tuple[str, ...] | None = None
+    clock_skew: float = Field(0.05, ge=0.0, le=10.0)
+    max_coordinate: float = Field(100.0, gt=0.0)
+    max_datagram: int = Field(16384, ge=256, le=65507)
+    silence_timeout: float = Field(2.0, gt=0.0)
 
 
 class SafetyConfig(_Strict):
@@ -161,11 +173,9 @@ class RobotsConfig(_Strict):
 def load_robots(path: str | Path) -> RobotsConfig:
     """Read and validate a lab file; every problem is a located :class:`SpecError`."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise SpecError([Diagnostic(f"cannot read robot file: {e.strerror}")]) from None
-    return parse_robots(text, str(p))
+    # one reader for every input: not UTF-8 (a binary file), a FIFO, a device or an oversize
+    # file is a located SpecError naming the file
+    return parse_robots(read_text(p), str(p))
 
 
 def parse_robots(text: str, file: str = "<robots>") -> RobotsConfig:
