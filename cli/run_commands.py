@@ -188,11 +188,12 @@ def run(
         def on_cycle(obs, result) -> None:
             cycles[0] += 1
             rec = record(obs, result, joints_of(backend, obs))
+            timing = wall_record(obs, result)
             log.write(json.dumps(rec) + "\n")
-            wall.write(json.dumps(wall_record(obs, result)) + "\n")
+            wall.write(json.dumps(timing) + "\n")
             log.flush()  # a crash loses nothing
             wall.flush()
-            log_rerun(viewer, backend, obs, rec)
+            log_rerun(viewer, backend, obs, rec | timing)
             if record_video is not None and cycles[0] % frame_every == 1 % frame_every:
                 frames.append(backend.render_frame())
             if live is not None:

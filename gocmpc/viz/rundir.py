@@ -67,6 +67,11 @@ def load_run(path: Path) -> RunDir:
     records = read_log(log)
     if not records:
         raise ExportError(f"{log}: no cycles logged")
+    # the wall-clock side of each cycle (solver times, latency) is in timing.jsonl, line by
+    # line beside log.jsonl, so that the log itself is the same in every run of a seed
+    if (path / "timing.jsonl").is_file():
+        for rec, wall in zip(records, read_log(path / "timing.jsonl"), strict=False):
+            rec.update({k: v for k, v in wall.items() if k not in rec})
     summary: dict[str, Any] = {}
     if (path / "summary.json").is_file():
         try:

@@ -78,8 +78,11 @@ def test_log_records_carry_what_replay_needs(kinematic_run):
     recs = records(kinematic_run[0])
     first = recs[0]
     for key in ("measured", "angles", "gripper", "keypoints", "plan", "spline", "waypoints",
-                "times", "remaining", "events", "commanded"):
+                "remaining", "events", "commanded"):
         assert key in first
+    # the cycle's wall times live beside the log, one line per cycle
+    walls = [json.loads(x) for x in (kinematic_run[0] / "timing.jsonl").read_text().splitlines()]
+    assert len(walls) == len(recs) and all("total" in w["times"] for w in walls)
     assert set(first["keypoints"]) == {"red.center", "blue.center", "green.center"}
     horizon = np.array(first["plan"]["left"])
     assert horizon.shape == (10, 3)
