@@ -102,7 +102,6 @@ class BodySamples:
     da: np.ndarray
     db: np.ndarray
     names: tuple[str, ...]
-    joints: np.ndarray | None = None  # (H, 6) the IK solutions used, for the next seed
 
 
 @dataclass
@@ -111,7 +110,6 @@ class Clearance:
 
     distance: float = np.inf
     between: str = ""
-    rows: int = 0
     pairs: dict[tuple[int, int], float] = field(default_factory=dict)  # agents (i, j) -> m
 
 
@@ -253,8 +251,7 @@ class CollisionModel:
             eye = np.broadcast_to(np.eye(3), (h, k, 3, 3))
             da = np.concatenate([da, eye], axis=1)
             db = np.concatenate([db, eye], axis=1)
-        return BodySamples(a, b, radius, group, tuple(owner), da, db, names,
-                           None if q is None else q)
+        return BodySamples(a, b, radius, group, tuple(owner), da, db, names)
 
     # ------------------------------------------------------------------ rows
     def rows(self, plan: np.ndarray, bodies: list[BodySamples | None],
@@ -326,7 +323,6 @@ class CollisionModel:
                 self._note(report, dist[0][:, None], bi.names, ("table",), name_i, "")
                 k = np.flatnonzero(np.any(dist < rows.limit, axis=0))
                 rows.add(i, -1, plan, dist[:, k], d.normal[:, k], (bi, k, d.s[:, k]))
-        report.rows = rows.count
         return rows.build(), report
 
     def cuts(self, a: str, b: str, body_a: BodySamples, body_b: BodySamples,
@@ -433,7 +429,6 @@ class _Rows:
         self.steps, self.margin, self.limit, self.most = steps, margin, limit, most
         self.expand = expand  # (steps,) the evaluation each horizon step uses
         self.parts: list[tuple] = []
-        self.count = 0
 
     def add(self, i: int, j: int, plan: np.ndarray, dist: np.ndarray, normal: np.ndarray,
             side_i: tuple, side_j: tuple | None = None,
@@ -464,7 +459,6 @@ class _Rows:
         self.parts.append((np.full(p, i), np.full(p, j), gi[e].transpose(1, 0, 2),
                            gj[e].transpose(1, 0, 2),
                            np.where(dist < self.limit, rhs, -np.inf)[e].T))
-        self.count += p
 
     def build(self) -> SeparationRows:
         if not self.parts:
