@@ -120,9 +120,9 @@ def test_serial_and_ray_give_the_same_records_and_record_a_raising_trial():
         assert (a["trial"], a["success"], a["cycles"]) == (b["trial"], b["success"], b["cycles"])
         if a["error"] is None:
             assert a["success"] and a["cycles"] > 50
-            # not 1e-9: two serial runs of one seed in two processes already differ by up
-            # to 2e-7 m here (docs/benchmarks.md, "Sweeps"); Ray adds nothing to that
-            assert a["path_length_m"] == pytest.approx(b["path_length_m"], abs=1e-6)
+            # every trial runs in a fresh process with the portable proxsuite build and
+            # plan-ordered assignments (docs/robustness.md), so Ray must match serial exactly
+            assert a["path_length_m"] == pytest.approx(b["path_length_m"], abs=1e-9)
     _check_failed(serial[2])
     _check_failed(on_ray[2])
     json.dumps(serial)  # records are plain JSON
