@@ -127,10 +127,7 @@ def test_cli_prints_groups_and_dof_and_a_wrong_object_exits_2(tmp_path):
     assert not (tmp_path / "q.yaml").exists()
 
 
-#: standing the marker on its end is done with a point gripper: with whole-arm collision
-#: avoidance a UR5e stops short of the holder's floor (the held marker's capsule keeps its
-#: margin from the table; docs/rekep.md)
-RUNS = [("pen_upright", "point")] + [(n, r) for n in SHAPES[1:] for r in ("point", "ur5e")]
+RUNS = [(n, r) for n in SHAPES for r in ("point", "ur5e")]
 
 
 @pytest.mark.parametrize(("name", "robot"), RUNS)

@@ -47,8 +47,7 @@ def test_program_without_a_scene_file_runs_to_success_in_pybullet(name):
     """Groups and rotation inferred (no --scene): the marker turned upright and stood in its
     holder, the screwdriver's tip in the box, two fruits on one tray, a cube in
     a bin; judged on PyBullet's ground truth after the settle."""
-    # the marker stood on its end by a point gripper (see test_rekep_groups.RUNS)
-    result = import_rekep(PROGRAMS / name, robot="point" if name == "pen_upright" else "ur5e")
+    result = import_rekep(PROGRAMS / name, robot="ur5e")
     goc = compile_spec(result.spec)
     final = {}
     episode = run_episode(goc, PyBulletBackend(), seed=0, time_limit=12.0,
