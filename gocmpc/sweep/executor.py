@@ -3,11 +3,11 @@
 Every trial runs in a fresh process of its own, with single-threaded BLAS and a fixed
 ``PYTHONHASHSEED`` (the iteration order of sets of node names), so that a trial that leaks
 memory, crashes the interpreter or leaves a simulator connection open cannot touch the next
-one, and ``serial`` and ``ray`` run trials under the same conditions. Runs are still not
-bit-identical between processes: measured on the kinematic world, block stacking's path
-length varies by ~1e-11 m between two runs of one seed, cloth folding's by ~1e-8 m, and
-pick-and-pour once took 165 cycles instead of 164 (a cause in the controller not yet found).
-``inline`` runs trials in this process, for debugging.
+one, and ``serial`` and ``ray`` run trials under the same conditions. A trial's result
+does not depend on its process: proxsuite's portable build and plan-ordered assignments
+(docs/robustness.md, "Reproducible runs") make two processes' logs of one seed identical, so
+serial and Ray records agree to 1e-9 m (``tests/sweep/test_sweep.py``,
+``benchmarks/compare_sweeps.py``). ``inline`` runs trials in this process, for debugging.
 
 ``serial``: one child process per trial (``python -m gocmpc.sweep.worker``). ``ray``: every
 trial is a task with ``max_calls=1``; without an address Ray starts locally with ``workers``
