@@ -150,3 +150,22 @@ def test_program_runs_to_success_in_the_kinematic_world(name, robot):
     if name == "screwdriver_in_box":
         tip = final["rigid_kp0_kp1.kp1"]
         assert np.linalg.norm(tip - final["kp2.center"] - [0, 0, 0.03]) < 0.03
+
+
+@pytest.mark.slow
+def test_a_ur5e_asked_to_put_its_forearm_through_the_table_stops_and_names_it(tmp_path):
+    # the marker taken in its middle (as pen_upright did before): standing it with its cap
+    # 2 cm above the holder's floor puts the tool 11 cm up with its axis horizontal, and
+    # the UR5e's wrist hangs 10 cm below the tool - into the table, which the rows refuse
+    d = tmp_path / "pen_middle"
+    shutil.copytree(PROGRAMS / "pen_upright", d)
+    meta = json.loads((d / "metadata.json").read_text())
+    meta["init_keypoint_positions"][1] = [0.42, 0.0, 0.02]
+    meta["init_keypoint_positions"][2] = [0.51, 0.0, 0.02]
+    (d / "metadata.json").write_text(json.dumps(meta))
+    goc = compile_spec(import_rekep(d, robot="ur5e").spec)
+    episode = run_episode(goc, KinematicWorld(), seed=0, time_limit=15.0)
+    assert not episode.success
+    assert episode.reason.startswith("no progress for")
+    assert "closest bodies kept apart: arm.forearm vs table" in episode.reason
+    assert "move_rigid_kp0_kp1_kp2.stage3 (waypoint)" in episode.reason
