@@ -15,6 +15,7 @@ valid graph. Steps:
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any
@@ -22,7 +23,7 @@ from typing import Any
 import networkx as nx
 
 from gocmpc.errors import Diagnostic, SpecError
-from gocmpc.ir.expr import AgentRef, Constraint
+from gocmpc.ir.expr import AgentRef, Const, Constraint, Expr
 from gocmpc.ir.goc import (
     Disturbance,
     EdgeInfo,
@@ -33,13 +34,25 @@ from gocmpc.ir.goc import (
     NodeInfo,
     Subtask,
 )
-from gocmpc.ir.lower import Binding, LoweringError, Scope, lower_relation, target_keypoints
+from gocmpc.ir.lower import (
+    Binding,
+    LoweringError,
+    Scope,
+    lower_relation,
+    lower_value,
+    target_keypoints,
+)
 from gocmpc.ir.scene import AgentInfo, ObjectInfo
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import ActionSchema, PlanStep, StageDecl, TaskSpec
 from gocmpc.spec.span import Span
 
 DEFAULT_START_HEIGHT = 0.35  # m above the base, when an agent declares no start position
+#: the operators of an ``order`` entry (only ``<`` and ``=`` are orderings; the others are
+#: split out so that they are refused by name)
+#: assignments tried when checking that a plan's different-agent demands can be met
+DISTINCT_SEARCH_BUDGET = 100_000
+_ORDER_SPLIT = re.compile(r"\s*(<=|>=|==|!=|<|>|=)\s*")
 
 
 @dataclass
@@ -62,6 +75,8 @@ class _Compiler:
         #: reported where the spec uses it
         self.current: PlanStep | None = None
         self.step_of: dict[str, PlanStep] = {}
+        self.sync_groups: tuple[tuple[str, ...], ...] = ()
+        self.sync_agents: list[tuple[AgentRef, AgentRef, Span | None]] = []
 
     # ------------------------------------------------------------------ helpers
     def error(self, message: str, span: Span | None, hint: str | None = None) -> None:
@@ -130,7 +145,7 @@ class _Compiler:
             subtasks=subtasks, distinct=distinct, manipulations=manipulations,
             keypoint_states=states, start_path=start_path, success=success,
             disturbances=disturbances, settings=spec.settings,
-            files=tuple(sorted(self.sources)),
+            files=tuple(sorted(self.sources)), synchronise=self.sync_groups,
         )
 
     # ------------------------------------------------------------------ declarations
@@ -285,12 +300,38 @@ class _Compiler:
             if isinstance(value, list) and len(value) == 3 and all(
                     isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
                 return Binding("vector", value=tuple(float(x) for x in value))
-            self.error(f"parameter {pname} takes a vector [x, y, z], got {value!r}", span)
+            if isinstance(value, str):
+                return self._vector_expression(pname, value, span)
+            self.error(f"parameter {pname} takes a vector [x, y, z] or an expression over "
+                       f"keypoints, got {value!r}", span,
+                       hint="e.g. 'bin.center + [0, 0, 0.03]'")
             return None
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             return Binding("number", value=(float(value),))
         self.error(f"parameter {pname} takes a number, got {value!r}", span)
         return None
+
+    def _vector_expression(self, pname: str, text: str, span: Span | None) -> Binding | None:
+        """A vector argument written as an expression (``bin_a.center + [0, 0, 0.03]``):
+        lowered in the plan's scope (objects, keypoints, named agents; no plan variables),
+        and it must be a 3-vector."""
+        node = self.parse(text, span)
+        if node is None:
+            return None
+        try:
+            value = lower_value(node, self._scope({}))
+        except LoweringError as e:
+            self.diags.append(e.diagnostic)
+            return None
+        if not isinstance(value, Expr) or value.shape != (3,):
+            what = "an agent" if isinstance(value, AgentRef) else (
+                f"a value of shape {value.shape}" if isinstance(value, Expr) else repr(text))
+            self.error(f"parameter {pname} takes a 3-vector; '{text}' is {what}", span,
+                       hint="e.g. 'bin.center + [0, 0, 0.03]'")
+            return None
+        if isinstance(value, Const):
+            return Binding("vector", value=tuple(float(x) for x in value.value))
+        return Binding("vector", expr=value)
 
     def _scope(self, bindings: dict[str, Binding]) -> Scope:
         return Scope(bindings, self.spec.agents, self.object_kps)
@@ -328,17 +369,30 @@ class _Compiler:
                                    s.step.field_span(("after", i)))
                         continue
                     g.add_edge(src, s.nodes[0], kind="after", span=s.step.field_span(("after", i)))
+        sync: list[tuple[str, str, Span | None]] = []
         for i, text in enumerate(self.spec.order):
             span = self.spec.field_span(("order", i))
-            parts = [p.strip() for p in text.split("<")]
+            tokens = _ORDER_SPLIT.split(text)
+            parts, ops = [p.strip() for p in tokens[0::2]], tokens[1::2]
             if len(parts) < 2 or not all(parts):
-                self.error("an ordering is written 'step.stage < step.stage'", span)
+                self.error("an ordering is written 'step.stage < step.stage' (before) or "
+                           "'step.stage = step.stage' (together)", span)
+                continue
+            bad = [o for o in ops if o not in ("<", "=")]
+            if bad:
+                self.error(f"'{bad[0]}' is not an ordering of stages", span,
+                           hint="write '<' (the left stage is done first) or '=' (both "
+                                "stages are reached together)")
                 continue
             refs = [self._stage_ref(p, by_id, span, last=False) for p in parts]
             if None in refs:
                 continue
-            for a, b in zip(refs, refs[1:], strict=False):
-                g.add_edge(a, b, kind="order", span=span)
+            for a, op, b in zip(refs, ops, refs[1:], strict=False):
+                if op == "<":
+                    g.add_edge(a, b, kind="order", span=span)
+                else:
+                    sync.append((a, b, span))
+        self.sync_groups = self._synchronise(g, sync)
         try:
             cycle = nx.find_cycle(g)
         except nx.NetworkXNoCycle:
@@ -360,6 +414,52 @@ class _Compiler:
             path = () if data["kind"] == "order" else tuple(node_path[b])
             g.edges[a, b]["info"] = EdgeInfo(a, b, data["kind"], path)
         return g, node_path
+
+    def _synchronise(self, g: nx.DiGraph, pairs: list[tuple[str, str, Span | None]]
+                     ) -> tuple[tuple[str, ...], ...]:
+        """Groups of stages of different steps that ``order: a.x = b.y`` makes be reached
+        together: every group member gets the predecessors of all of them (no member can be
+        reached before the others could), and their agents must be different agents (kept
+        in :attr:`sync_agents` for the subtask table)."""
+        uf = nx.utils.UnionFind()
+        spans: dict[str, Span | None] = {}
+        for a, b, span in pairs:
+            if a == b:
+                self.error(f"'{a} = {a}': a stage is synchronised with itself", span)
+                continue
+            if g.nodes[a]["info"].step == g.nodes[b]["info"].step:
+                self.error(f"{a} and {b} are stages of one step, which follow each other",
+                           span, hint="'=' synchronises stages of different steps")
+                continue
+            if nx.has_path(g, a, b) or nx.has_path(g, b, a):
+                first, second = (a, b) if nx.has_path(g, a, b) else (b, a)
+                self.error(f"{first} comes before {second} (through the plan's steps and "
+                           "orderings), so they cannot be reached together", span,
+                           hint="remove the ordering, or the '='")
+                continue
+            for ra in g.nodes[a]["info"].agents:
+                for rb in g.nodes[b]["info"].agents:
+                    if ra == rb:
+                        self.error(f"{a} and {b} are both done by {ra}, which cannot be at "
+                                   "two stages at once", span,
+                                   hint="bind them to different agents (or variables)")
+                    else:
+                        self.sync_agents.append((ra, rb, span))
+            uf.union(a, b)
+            spans.setdefault(a, span)
+            spans.setdefault(b, span)
+        groups = []
+        for members in uf.to_sets():
+            group = tuple(sorted(members, key=list(g.nodes).index))
+            if len(group) < 2:
+                continue
+            preds = {p for m in group for p in g.predecessors(m)} - set(group)
+            for m in group:
+                for p in sorted(preds):
+                    if not g.has_edge(p, m):
+                        g.add_edge(p, m, kind="order", span=spans.get(m))
+            groups.append(group)
+        return tuple(sorted(groups))
 
     def _stage_ref(self, ref: str, by_id: dict[str, _Step], span: Span | None,
                    last: bool) -> str | None:
@@ -474,6 +574,9 @@ class _Compiler:
                 self.error(f"step '{s.step.id}' binds one agent to two agent parameters",
                            s.step.field_span("args"))
         all_agents = tuple(self.spec.agents)
+        # what `distinct:` and `order: a = b` demand: pairs of variables, and agents a
+        # variable may not be (with where each demand was written)
+        pairs, excluded = self._distinct_demands(set(users))
         out = []
         for sid, ss in users.items():
             eligible = set(all_agents)
@@ -487,8 +590,105 @@ class _Compiler:
             elig = tuple(a for a in all_agents if a in eligible)
             if not elig:
                 self.error(f"no agent is eligible for {sid}", spans[sid])
+            kept = tuple(a for a in elig if a not in excluded.get(sid, {}))
+            if elig and not kept:
+                span = next(iter(excluded[sid].values()))
+                self.error(f"{sid} must be a different agent from "
+                           f"{', '.join(sorted(excluded[sid]))}, and no other agent is "
+                           "eligible for it", span)
+            elig = kept or elig
             out.append(Subtask(sid, tuple(dict.fromkeys(s.step.id for s in ss)), elig, spans[sid]))
+        demanded = {p: span for p, span in pairs.items() if p not in distinct}
+        distinct |= set(pairs)
+        if not self.diags:
+            self._check_distinct(out, distinct, demanded)
         return tuple(out), tuple(sorted(distinct))
+
+    def _distinct_demands(self, variables: set[str]
+                          ) -> tuple[dict[tuple[str, str], Span | None],
+                                     dict[str, dict[str, Span | None]]]:
+        """The different-agent demands of ``distinct:`` groups and of ``order: a = b``:
+        variable pairs (sorted) and, per variable, agent names it may not be."""
+        pairs: dict[tuple[str, str], Span | None] = {}
+        excluded: dict[str, dict[str, Span | None]] = defaultdict(dict)
+
+        def demand(a: str, b: str, span: Span | None) -> None:
+            if a.startswith("?") or a in variables:
+                if b.startswith("?") or b in variables:
+                    pairs.setdefault(tuple(sorted((a, b))), span)
+                else:
+                    excluded[a].setdefault(b, span)
+            elif b.startswith("?") or b in variables:
+                excluded[b].setdefault(a, span)
+
+        for gi, group in enumerate(self.spec.distinct):
+            seen: list[str] = []
+            for j, name in enumerate(group):
+                span = self.spec.field_span(("distinct", gi, j)) or \
+                    self.spec.field_span(("distinct", gi))
+                if name.startswith("?"):
+                    if name not in variables:
+                        self.error(f"distinct: '{name}' is not a plan variable", span,
+                                   hint="plan variables: " + ", ".join(
+                                       sorted(v for v in variables if v.startswith("?")))
+                                   if any(v.startswith("?") for v in variables) else
+                                   "a plan variable is an agent argument '?x' of a step")
+                        continue
+                elif name not in self.spec.agents:
+                    self.error(f"distinct: '{name}' is neither a plan variable nor an agent",
+                               span, hint="agents: " + ", ".join(self.spec.agents))
+                    continue
+                if name in seen:
+                    self.error(f"distinct: '{name}' is listed twice; it cannot differ from "
+                               "itself", span)
+                    continue
+                for other in seen:
+                    demand(other, name, span)
+                seen.append(name)
+        for ra, rb, span in self.sync_agents:
+            demand(ra.name, rb.name, span)
+        return pairs, excluded
+
+    def _check_distinct(self, subtasks: list[Subtask], distinct: set[tuple[str, str]],
+                        demanded: dict[tuple[str, str], Span | None]) -> None:
+        """Refuse a plan whose different-agent demands no assignment meets (e.g. three
+        variables that must all differ with two eligible agents): a bounded backtracking
+        search for one assignment; a search that runs out of budget accepts."""
+        if not demanded:
+            return
+        elig = {s.id: s.eligible for s in subtasks}
+        neighbours: dict[str, set[str]] = defaultdict(set)
+        for a, b in distinct:
+            if a in elig and b in elig:
+                neighbours[a].add(b)
+                neighbours[b].add(a)
+        order = sorted(elig, key=lambda v: (len(elig[v]), v))
+        budget = [DISTINCT_SEARCH_BUDGET]
+
+        def extend(i: int, chosen: dict[str, str]) -> bool | None:
+            if i == len(order):
+                return True
+            v = order[i]
+            for agent in elig[v]:
+                budget[0] -= 1
+                if budget[0] < 0:
+                    return None
+                if any(chosen.get(u) == agent for u in neighbours[v]):
+                    continue
+                chosen[v] = agent
+                found = extend(i + 1, chosen)
+                if found is not False:
+                    return found
+                del chosen[v]
+            return False
+
+        if extend(0, {}) is False:
+            (a, b), span = next(iter(demanded.items()))
+            involved = sorted({v for p in demanded for v in p})
+            self.error(f"no assignment makes {', '.join(involved)} different agents: "
+                       f"eligible are {', '.join(sorted({x for v in involved for x in elig.get(v, ())}))}"
+                       , span, hint="declare more agents, relax `agents:` of a step, or drop "
+                                    "a distinct entry")
 
     # ------------------------------------------------------------------ transition model
     def _motion(self, g: nx.DiGraph, steps: list[_Step], node_path: dict[str, list[Constraint]]):

@@ -146,6 +146,10 @@ class Goc:
     disturbances: tuple[Disturbance, ...]
     settings: Settings
     files: tuple[str, ...] = ()
+    #: groups of nodes of different steps reached together (``order: a.x = b.y``): the
+    #: timing problem makes their agents arrive at once and the controller completes them in
+    #: one cycle; each member has the predecessors of all of them
+    synchronise: tuple[tuple[str, ...], ...] = ()
 
     # ------------------------------------------------------------------ access
     def node(self, node_id: str) -> NodeInfo:
@@ -193,6 +197,13 @@ class Goc:
             if m.id == manipulation_id:
                 return m
         raise KeyError(manipulation_id)
+
+    def sync_group(self, node: str) -> tuple[str, ...]:
+        """The nodes reached together with ``node`` (itself included)."""
+        for g in self.synchronise:
+            if node in g:
+                return g
+        return (node,)
 
     def keypoint_keys(self) -> list[str]:
         return [k for o in self.objects for k in o.keypoint_keys()]
@@ -256,6 +267,8 @@ class Goc:
             "nodes": nodes,
             "edges": edges,
             "synchronised": [n for n in self.nodes if self.node(n).synchronised],
+            # only when used: the golden graphs of specs without '=' stay as they were
+            **({"synchronise": [list(g) for g in self.synchronise]} if self.synchronise else {}),
             "manipulations": [{"id": m.id, "agents": [str(a) for a in m.agents],
                                "keypoints": list(m.keypoints), "grasp": m.grasp,
                                "release": m.release} for m in self.manipulations],

@@ -58,6 +58,9 @@ class Binding:
     object: str | None = None
     keypoint: str | None = None  # "obj.kp"
     value: tuple[float, ...] | None = None
+    #: a vector argument written as an expression over keypoints (``bin.center + [0, 0,
+    #: 0.03]``), lowered in the plan's scope; its value follows the keypoints it names
+    expr: Expr | None = None
 
 
 @dataclass
@@ -160,6 +163,8 @@ def _ref(parts: tuple[str, ...], span: Span, scope: Scope) -> Value:
         if binding.kind == "keypoint":
             obj, kp = binding.keypoint.split(".", 1)
             return scope.keypoint(obj, kp, span)
+        if binding.expr is not None:
+            return binding.expr
         return ir.const(binding.value if binding.kind == "vector" else binding.value[0])
     if head in scope.agents:
         return _agent_attr(AgentRef(head), rest, span, head)

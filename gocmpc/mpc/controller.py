@@ -199,12 +199,21 @@ class _Hold:
 
 
 def linearise(goc: Goc) -> Goc:
-    """The sequence baseline's graph: the GoC forced into one total (topological) order."""
+    """The sequence baseline's graph: the GoC forced into one total (topological) order.
+
+    A group of nodes reached together (``order: a = b``) is one place in that order: every
+    member follows every node before it, and no edge joins two members."""
     g = nx.DiGraph(goc.graph)
-    order = goc.nodes
-    for a, b in zip(order, order[1:], strict=False):
-        if not g.has_edge(a, b):
-            g.add_edge(a, b, info=EdgeInfo(a, b, "order", ()))
+    units: list[tuple[str, ...]] = []
+    for n in goc.nodes:
+        group = goc.sync_group(n)
+        if group not in units:
+            units.append(group)
+    for before, after in zip(units, units[1:], strict=False):
+        for a in before:
+            for b in after:
+                if not g.has_edge(a, b):
+                    g.add_edge(a, b, info=EdgeInfo(a, b, "order", ()))
     nx.freeze(g)
     return dataclasses.replace(goc, graph=g)
 
@@ -673,19 +682,32 @@ class Controller:
                     arrival[k] > self.settings.tau:
                 continue
             ready.setdefault(seq[i], set()).add(agent)
-        for node, agents in ready.items():
+
+        def reached(node: str) -> bool:
             if node not in self.remaining:
-                continue  # a stale plan (kept after a failed solve) may still list it
+                return False  # a stale plan (kept after a failed solve) may still list it
             needed = set(node_agents(self.goc, node, self.assignment))
-            if agents != needed:
-                continue
+            if ready.get(node) != needed:
+                return False
             if any(p in self.remaining for p in self.goc.graph.predecessors(node)):
-                continue
+                return False
             info = self.goc.node(node)
             path = [c for p in self.goc.graph.predecessors(node)
                     for c in self.goc.edge(p, node).path]
-            if not self.satisfied(list(info.waypoint) + path, obs):
+            return self.satisfied(list(info.waypoint) + path, obs)
+
+        done: list[str] = []
+        for node in ready:
+            if node in done or not reached(node):
                 continue
+            # nodes reached together (`order: a = b`) complete together, in one cycle (a
+            # member done before, and not re-opened since, does not hold the others back)
+            group = self.goc.sync_group(node)
+            if all(m == node or m in done or m not in self.remaining or reached(m)
+                   for m in group):
+                done.extend(m for m in group if m not in done and m in self.remaining)
+        for node in done:
+            needed = set(node_agents(self.goc, node, self.assignment))
             self.remaining.discard(node)
             self._changed = True
             for sid in self._slot_of_node.get(node, ()):

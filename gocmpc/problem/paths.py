@@ -4,7 +4,8 @@ Under a concrete assignment every node has concrete agents. Each agent's waypoin
 nodes in a deterministic topological order of the remaining subgraph (the paper's
 topologically ordered traversal). Graph edges between nodes of different agents become
 ``<=`` arrival constraints; a node with several agents becomes ``=`` constraints (they
-arrive together).
+arrive together), and so does a group of nodes of different steps that ``order: a = b``
+synchronises.
 """
 
 from __future__ import annotations
@@ -119,6 +120,15 @@ def arrival_constraints(goc: Goc, remaining: Iterable[str], assignment: Mapping[
         agents = [j for j in node_agents(goc, n, assignment) if (j, n) in index]
         for j in agents[1:]:
             out.append(ArrivalConstraint("eq", agents[0], index[agents[0], n], j, index[j, n]))
+    # `order: a.x = b.y`: the first agent of each member arrives with the first agent of the
+    # group's first member (the members' own agents are tied together above)
+    for group in goc.synchronise:
+        heads = [(n, j) for n in group if n in rem
+                 for j in node_agents(goc, n, assignment)[:1] if (j, n) in index]
+        for n, j in heads[1:]:
+            n0, j0 = heads[0]
+            if j != j0:
+                out.append(ArrivalConstraint("eq", j0, index[j0, n0], j, index[j, n]))
     return _dedupe(out)
 
 

@@ -71,6 +71,19 @@ class AgentDecl(Node):
         return v
 
 
+class Liquid(Node):
+    """Liquid a cup starts filled with (simulation only: PyBullet spawns it as small rigid
+    spheres; the kinematic world has no liquid)."""
+
+    particles: int = Field(30, ge=0, le=2000, description="number of particles (0: none)")
+    radius: float = Field(0.006, gt=0, le=0.05, description="particle radius, m")
+    into: str | None = Field(None, description=(
+        "the cup the task pours it into (default: the scene's other cup); a run in PyBullet "
+        "fails unless `fraction` of the particles end there"))
+    fraction: float = Field(0.8, ge=0, le=1, description=(
+        "share of the particles that must end in the target cup for a success"))
+
+
 class ObjectDecl(Node):
     """A tracked object: a shape, an initial pose (possibly ranges) and named keypoints."""
 
@@ -89,6 +102,10 @@ class ObjectDecl(Node):
     mass: float = Field(0.1, gt=0)
     color: str | None = None
     fixed: bool = Field(False, description="a fixture (table spot, bin): never grasped")
+    friction: float | None = Field(None, gt=0, le=10, description=(
+        "simulation: lateral friction coefficient (default: the backend's, 0.8 in PyBullet)"))
+    liquid: Liquid | None = Field(None, description=(
+        "simulation: a cup that starts filled with liquid (PyBullet particles)"))
 
     @field_validator("size")
     @classmethod
@@ -268,11 +285,24 @@ class TaskSpec(Node):
     objects: dict[str, ObjectDecl] = Field(default_factory=dict)
     actions: list[ActionSchema] = Field(default_factory=list)
     plan: list[PlanStep] = Field(min_length=1)
-    order: list[str] = Field(default_factory=list,
-                             description="extra stage orderings: 'a.stage < b.stage'")
+    order: list[str] = Field(default_factory=list, description=(
+        "extra stage orderings: 'a.stage < b.stage' (a before b) or 'a.stage = b.stage' (two "
+        "stages of different steps reached together); chains like 'a.x < b.y = c.z' too"))
+    distinct: list[list[str]] = Field(default_factory=list, description=(
+        "groups of plan variables (or agent names) that must be different agents: "
+        "[['?a', '?b']]; one flat list ['?a', '?b'] is one group"))
     success: list[str] = Field(default_factory=list)
     disturbances: list[Disturbance] = Field(default_factory=list)
     settings: Settings = Field(default_factory=Settings)
+
+
+    @field_validator("distinct", mode="before")
+    @classmethod
+    def _distinct_groups(cls, v: Any) -> Any:
+        # one flat list of names is one group: `distinct: ['?a', '?b']`
+        if isinstance(v, list) and v and all(isinstance(x, str) for x in v):
+            return [v]
+        return v
 
 
 #: models whose dict keys are names (so the key's span names them)

@@ -17,6 +17,7 @@ at the right place for both syntaxes. Mapping:
 ``grasp o, ?b: p`` (who grasps, optional)   ``grasp: [o, "?b: p"]``
 ``plan { id: act(x, k=v) after a.s }``      ``plan: [{id, action, args, after}]``
 ``order r`` / ``success { r ... }``          ``order: [r]`` / ``success: [r, ...]``
+``distinct ?a, ?b`` (repeatable)            ``distinct: [[?a, ?b], ...]``
 ``disturbance push o at 1 delta [...]``     ``disturbances: [{kind: push, target: o, ...}]``
 ``settings { k v  weights { ... } }``       ``settings: {...}``
 ========================================  =================================================
@@ -52,7 +53,7 @@ from gocmpc.spec.span import Span
 
 #: top-level keywords, in the order a spec usually lists them (also used in messages)
 TOP_KEYWORDS = ("task", "description", "use", "agent", "object", "action", "plan", "order",
-                "success", "disturbance", "settings")
+                "distinct", "success", "disturbance", "settings")
 #: every reserved word of the syntax (a bare value equal to one of these must be quoted)
 KEYWORDS = frozenset(TOP_KEYWORDS + ("keypoint", "waypoint", "path", "agents", "grasp",
                                      "release", "stage", "after", "true", "false"))
@@ -218,7 +219,7 @@ class _Reader:
             return str(node.children[0])
         if kind == "dotted":
             return ".".join(str(c) for c in node.children)
-        if kind == "qualified":  # `?b: o`, kept as written
+        if kind in ("qualified", "sum_arg"):  # `?b: o`, `bin.center + [0, 0, 1]`: as written
             m = node.meta
             return self.doc.source[m.start_pos:m.end_pos]
         if kind == "vector":
@@ -415,6 +416,12 @@ class _Reader:
 
     def item_order(self, root: dict[str, Any], item: Tree, kw: Span) -> None:
         self.append(root, (), "order", kw, self.span(item), [(item.children[0], self.relation)])
+
+    def item_distinct(self, root: dict[str, Any], item: Tree, kw: Span) -> None:
+        names = item.children[0]
+        self.append(root, (), "distinct", kw, self.span(item),
+                    [(names, lambda n, p: [self.value(c, p + (i,))
+                                           for i, c in enumerate(n.children)])])
 
     def item_success(self, root: dict[str, Any], item: Tree, kw: Span) -> None:
         self.append(root, (), "success", kw, self.span(item),

@@ -330,10 +330,14 @@ class _GocWriter:
         for step in spec.plan:
             self.line(1, self.step(step))
         self.line(0, "}")
-        if spec.order:
+        if spec.order or spec.distinct:
             self.gap()
         for rel in spec.order:
-            self.line(0, f"order {_goc_relation(rel, spec)}")
+            self.line(0, f"order {_goc_order(rel, spec)}")
+        for group in spec.distinct:
+            if not group:
+                raise _unwritable("an empty 'distinct' group cannot be written in .goc", spec)
+            self.line(0, "distinct " + ", ".join(_goc_name_item(v) for v in group))
         if spec.success:
             self.gap()
             self.line(0, "success {")
@@ -481,6 +485,17 @@ def _goc_literal(v: Any, node: Node | None = None) -> str:
         return "[" + ", ".join(_goc_literal(x, node) for x in v) + "]"
     what = "null" if v is None else type(v).__name__
     raise _unwritable(f"a {what} value cannot be written in .goc", node)
+
+
+#: an ordering chain with '=' (`a.x < b.y = c.z`), which is no relation of the expression
+#: language but is what the .goc `order` keyword reads
+_ORDER_CHAIN = re.compile(r"\s*[?\w]+(\.\w+)*(\s*[<=]\s*[?\w]+(\.\w+)*)+\s*")
+
+
+def _goc_order(text: str, node: Node) -> str:
+    if _ORDER_CHAIN.fullmatch(text):
+        return text.strip()
+    return _goc_relation(text, node)
 
 
 def _goc_relation(text: str, node: Node) -> str:
