@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from gocmpc.errors import GocmpcError
@@ -250,7 +251,8 @@ def run(
         return
     if not result.success:
         if not quiet:
-            console.print(f"[red]task failed:[/] {result.reason}")
+            # the reason quotes relations ("[0, 0, 0.05]"): never read as markup
+            console.print(f"[red]task failed:[/] {escape(result.reason)}")
         raise typer.Exit(int(ExitCode.FAILURE))
 
 

@@ -42,7 +42,8 @@ from gocmpc.ir.lower import (
     lower_value,
     target_keypoints,
 )
-from gocmpc.ir.scene import AgentInfo, ObjectInfo
+from gocmpc.ir.scene import AgentInfo, LiquidInfo, ObjectInfo
+from gocmpc.ir.separation import crowded
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import ActionSchema, PlanStep, StageDecl, TaskSpec
 from gocmpc.spec.span import Span
@@ -134,6 +135,8 @@ class _Compiler:
         if self.diags:
             raise SpecError(self.diags, self.sources)
         manipulations, states = self._motion(graph, steps, node_path)
+        if not self.diags:
+            self._check_separation(graph, manipulations, states)
         start_path = {n: tuple(node_path[n]) for n in graph.nodes if graph.in_degree(n) == 0}
         success = self._success()
         disturbances = self._disturbances(graph)
@@ -170,8 +173,42 @@ class _Compiler:
             pos = tuple(tuple(c) if isinstance(c, list) else float(c) for c in o.position)
             out.append(ObjectInfo(name, o.shape, tuple(o.size), pos, tuple(o.orientation),
                                   {k: tuple(v) for k, v in o.keypoints.items()}, o.mass,
-                                  o.color, o.fixed))
+                                  o.color, o.fixed, o.friction, self._liquid(name, o)))
+        sources = [name for name, o in self.spec.objects.items()
+                   if o.liquid is not None and o.liquid.particles > 0]
+        for name in sources[1:]:
+            self.error(f"'{name}' and '{sources[0]}' both start with liquid; the simulation "
+                       "pours from one cup", self.spec.objects[name].field_span("liquid"))
         return tuple(out)
+
+    def _liquid(self, name: str, o) -> LiquidInfo | None:
+        """The liquid of a cup, checked: only cups hold it, and it goes into another cup."""
+        if o.liquid is None:
+            return None
+        span = o.field_span("liquid")
+        if o.shape != "cup":
+            self.error(f"'{name}' is a {o.shape}; only a cup can hold liquid", span)
+            return None
+        into = o.liquid.into
+        if into is not None:
+            target = self.spec.objects.get(into)
+            where = o.liquid.field_span("into")
+            if target is None:
+                self.error(f"liquid of '{name}' goes into '{into}', which is not an object",
+                           where, hint="cups: " + ", ".join(
+                               n for n, x in self.spec.objects.items() if x.shape == "cup"))
+                return None
+            if into == name or target.shape != "cup":
+                self.error(f"liquid of '{name}' must go into another cup, not '{into}'", where)
+                return None
+        else:
+            others = [n for n, x in self.spec.objects.items() if x.shape == "cup" and n != name]
+            if len(others) != 1 and o.liquid.particles > 0:
+                self.error(f"the liquid of '{name}' needs `into:` (the cup it is poured "
+                           f"into): the scene has {len(others)} other cups", span,
+                           hint="liquid: {particles: 30, into: CUP}")
+                return None
+        return LiquidInfo(o.liquid.particles, o.liquid.radius, into, o.liquid.fraction)
 
     def _schemas(self) -> dict[str, ActionSchema]:
         out: dict[str, ActionSchema] = {s.name: s for s in self.library}
@@ -799,6 +836,28 @@ class _Compiler:
                         self._step_error(f"{n} constrains {k}, which {m.agent} is carrying, but "
                                          f"{m.agent} is not an agent of this stage", n)
         return tuple(manipulations), states
+
+    def _check_separation(self, g: nx.DiGraph, manipulations, states) -> None:
+        """A stage that needs two agents closer than ``min_agent_distance``
+        (:mod:`gocmpc.ir.separation`), reported at the stage (or the step using a library
+        action)."""
+        settings = self.spec.settings
+        nodes = {n: g.nodes[n]["info"] for n in g.nodes}
+        groups = [(n,) for n, info in nodes.items() if info.synchronised]
+        groups += list(self.sync_groups)
+        found = crowded(groups, nodes, states, manipulations,
+                        {a.name: a for a in self.agents}, {o.name: o for o in self.objects},
+                        settings.min_agent_distance, settings.epsilon, settings.hold_tolerance)
+        for c in found:
+            info = nodes[c.node]
+            self.current = self.step_of.get(info.step)
+            self.error(f"{c.node} needs {c.a} and {c.b} within {c.distance:.3f} m of each "
+                       f"other, but settings.min_agent_distance keeps end-effectors "
+                       f"{settings.min_agent_distance:g} m apart: the stage can never be "
+                       "reached", info.span,
+                       hint="grasp at points further apart (or offset the taker), or set a "
+                            "smaller settings.min_agent_distance")
+        self.current = None
 
     def _referenced(self, info: NodeInfo, path: list[Constraint]) -> set[str]:
         """Keypoints whose position the waypoint problem needs at this node (holding and

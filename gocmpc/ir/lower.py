@@ -4,7 +4,8 @@ The vocabulary (documented in docs/spec-language.md):
 
 values
     ``obj.kp`` keypoint (3,); ``obj`` alone means ``obj.center``; ``?a.ee`` / ``left.ee``
-    end-effector (3,); ``?a.roll|pitch|yaw`` angles; numbers; ``[x, y, z]`` vectors;
+    end-effector (3,); ``?a.roll|pitch|yaw`` angles; ``?a.x_axis|y_axis|z_axis`` the tool
+    frame's axes (3,), ``z_axis`` the way the gripper points; numbers; ``[x, y, z]`` vectors;
     ``+ - * /``, ``v[i]``; ``norm dot cross mean abs sqrt min max clip arccos cos sin``;
     ``distance(p, q)``, ``height(p)``, ``angle(u, v)``.
 relations
@@ -181,8 +182,46 @@ def _agent_attr(agent: AgentRef, rest: tuple[str, ...], span: Span, head: str) -
         return ir.agent_pos(agent)
     if len(rest) == 1 and rest[0] in ANGLE_AXES:
         return ir.agent_angle(agent, rest[0])
+    if len(rest) == 1 and rest[0] in TOOL_AXES:
+        return tool_axis(agent, rest[0])
     raise _fail(f"agent '{head}' has no attribute '{'.'.join(rest)}'", span,
-                hint="agents have .ee, .roll, .pitch, .yaw")
+                hint="agents have .ee, .roll, .pitch, .yaw, .x_axis, .y_axis, .z_axis")
+
+
+#: the tool frame's axes in the world, as unit 3-vectors: ``z_axis`` points from the flange
+#: through the fingers (straight down, [0, 0, -1], at zero angles), ``x_axis`` is [1, 0, 0]
+#: and ``y_axis`` [0, -1, 0] at zero angles (the UR5e tool frame: x along the world x, the
+#: gripper closing along y)
+TOOL_AXES = ("x_axis", "y_axis", "z_axis")
+
+
+def tool_axis(agent: AgentRef, name: str) -> Expr:
+    """A column of R(roll, pitch, yaw) @ diag(1, -1, -1): the tool frame at the agent's
+    angles, R = Rz(yaw) Ry(pitch) Rx(roll) (:func:`gocmpc.ir.scene.rotation_matrix`). It is
+    built from the agent's angle symbols, so NumPy and CasADi evaluate it alike; angles the
+    agent's ``dof`` does not control are 0 there."""
+    r, p, y = (ir.agent_angle(agent, a) for a in ANGLE_AXES)
+    cr, sr = ir.op("cos", r), ir.op("sin", r)
+    cp, sp = ir.op("cos", p), ir.op("sin", p)
+    cy, sy = ir.op("cos", y), ir.op("sin", y)
+
+    def mul(*xs: Expr) -> Expr:
+        out = xs[0]
+        for x in xs[1:]:
+            out = ir.op("mul", out, x)
+        return out
+
+    add, sub, neg = (lambda a, b: ir.op("add", a, b)), (lambda a, b: ir.op("sub", a, b)), \
+        (lambda a: ir.op("neg", a))
+    if name == "x_axis":  # R e_x
+        col = [mul(cy, cp), mul(sy, cp), neg(sp)]
+    elif name == "y_axis":  # -R e_y
+        col = [neg(sub(mul(cy, sp, sr), mul(sy, cr))), neg(add(mul(sy, sp, sr), mul(cy, cr))),
+               neg(mul(cp, sr))]
+    else:  # -R e_z
+        col = [neg(add(mul(cy, sp, cr), mul(sy, sr))), neg(sub(mul(sy, sp, cr), mul(cy, sr))),
+               neg(mul(cp, cr))]
+    return ir.op("stack", *col)
 
 
 def _object_attr(obj: str, rest: tuple[str, ...], span: Span, scope: Scope) -> Value:

@@ -52,6 +52,18 @@ class AgentInfo:
 
 
 @dataclass(frozen=True)
+class LiquidInfo:
+    """Liquid a cup starts filled with (``liquid:`` of the spec): ``particles`` spheres of
+    ``radius`` m, poured ``into`` a cup (None: the scene's other cup), of which ``fraction``
+    must end there for a success. Only simulators with liquid (PyBullet) use it."""
+
+    particles: int
+    radius: float
+    into: str | None
+    fraction: float
+
+
+@dataclass(frozen=True)
 class ObjectInfo:
     """A tracked object. ``position`` entries are floats or ``(low, high)`` ranges.
 
@@ -68,6 +80,9 @@ class ObjectInfo:
     mass: float = 0.1
     color: str | None = None
     fixed: bool = False
+    #: simulation properties: lateral friction (None: the simulator's default) and liquid
+    friction: float | None = None
+    liquid: LiquidInfo | None = None
 
     @property
     def deformable(self) -> bool:

@@ -594,6 +594,17 @@ class Controller:
             return float(r.max()) - self.settings.epsilon
         return float(np.abs(r).max()) - c.tol - self.settings.epsilon
 
+    def tolerance(self, c: Constraint) -> float:
+        """How far from zero ``c``'s residual may be for :meth:`violation` to accept it
+        (violation = residual - tolerance), in its units."""
+        if c.kind == "holding":
+            return float(self.settings.hold_tolerance)
+        if c.kind == "gripper":
+            return 0.0
+        if c.kind == "le":
+            return float(self.settings.epsilon)
+        return float(c.tol + self.settings.epsilon)
+
     def satisfied(self, constraints, obs: Observation) -> bool:
         return all(self.violation(c, obs) <= 0.0 for c in constraints)
 

@@ -62,6 +62,29 @@ STOP_POLL = 0.02
 AT_REST = 1e-3
 
 
+@dataclass(frozen=True)
+class FailedRelation:
+    """A relation of the success test that did not hold at the end of a run: its text, where
+    the spec wrote it, how far from zero its residual was (``residual``: the largest
+    component, absolute for an equality, in the relation's units: m, rad) and how far it may
+    be (``limit``: its own tolerance plus ``settings.epsilon``)."""
+
+    label: str
+    location: str | None
+    residual: float
+    limit: float
+
+    def message(self) -> str:
+        where = self.location or "<spec>"
+        return (f"{where}: error: success `{self.label}` fails: residual {self.residual:.4g}"
+                f" > {self.limit:.4g}")
+
+    def to_json(self) -> dict[str, Any]:
+        return {"location": self.location, "relation": self.label,
+                "residual": self.residual if np.isfinite(self.residual) else None,
+                "limit": self.limit}
+
+
 @dataclass
 class EpisodeResult:
     """Outcome of one run; times in seconds, lengths in metres.
@@ -99,6 +122,8 @@ class EpisodeResult:
     collisions: CollisionSummary | None = None
     #: why the task cannot be done, when the run ended for that (each located in the spec)
     findings: tuple[Finding, ...] = ()
+    #: the relations of the success test that failed when the graph was done
+    failed_success: tuple[FailedRelation, ...] = ()
 
     @property
     def cycle_mean(self) -> float:
@@ -127,6 +152,7 @@ class EpisodeResult:
             "findings": [{"location": f.span.location() if f.span else None, "node": f.node,
                           "relation": f.label, "residual": f.residual, "static": f.static,
                           "message": f.message()} for f in self.findings],
+            "success_failures": [f.to_json() for f in self.failed_success],
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
             "clock": self.clock, "planners": self.planners, "stopped": self.stopped,
@@ -425,7 +451,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 break
             if result.done:
                 out.completion_time = obs.time - start
-                out.success, out.reason = _judge(
+                out.success, out.reason, out.failed_success = _judge(
                     controller, goc, backend, obs,
                     CollisionSummary.of(reports) if reports else None)
                 break
@@ -505,7 +531,8 @@ class _Stop(Exception):
 
 
 def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
-           collisions: CollisionSummary | None = None) -> tuple[bool, str]:
+           collisions: CollisionSummary | None = None
+           ) -> tuple[bool, str, tuple[FailedRelation, ...]]:
     """Success and its reason once the graph is done.
 
     A simulator with ``settle`` (PyBullet) first lets physics run on and is judged on its
@@ -519,32 +546,49 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
     capsules are conservative by up to ~2 cm, so its figures are reported only. Every check
     runs, so what they record (the pour count) is there either way.
     """
-    ok, reason = _judge_task(controller, goc, backend, obs)
+    ok, reason, failed = _judge_task(controller, goc, backend, obs)
     limit = goc.settings.max_penetration
     physical = getattr(backend, "contacts_are_physical", False)
     if physical and collisions is not None and collisions.max_penetration > limit:
         return False, (f"unplanned contact {collisions.max_penetration * 1e3:.1f} mm deep "
-                       f"({collisions.deepest}; the limit is {limit * 1e3:.1f} mm)")
-    return ok, reason
+                       f"({collisions.deepest}; the limit is {limit * 1e3:.1f} mm)"), failed
+    return ok, reason, failed
 
 
-def _judge_task(controller: Controller, goc: Goc, backend,
-                obs: Observation) -> tuple[bool, str]:
+def _judge_task(controller: Controller, goc: Goc, backend, obs: Observation
+                ) -> tuple[bool, str, tuple[FailedRelation, ...]]:
     """Whether the task itself succeeded (settled, at rest, physically), and why not."""
     settle = getattr(backend, "settle", None)
     if settle is not None:
         obs = settle()
         controller.keypoints.update(obs.keypoints)
-    if not controller.satisfied(goc.success, obs):
-        return False, "graph done but the success test fails"
+    failed = failed_relations(controller, goc.success, obs)
+    if failed:
+        return False, ("graph done but the success test fails:\n"
+                       + "\n".join(f.message() for f in failed)), failed
     at_rest = getattr(backend, "at_rest", None)
     if at_rest is not None and not at_rest():
-        return False, "objects still moving after the run settled"
+        return False, "objects still moving after the run settled", ()
     physical_failure = getattr(backend, "physical_failure", None)
     failure = physical_failure() if physical_failure is not None else None
     if failure is not None:
-        return False, failure
-    return True, "success"
+        return False, failure, ()
+    return True, "success", ()
+
+
+def failed_relations(controller: Controller, constraints, obs: Observation
+                     ) -> tuple[FailedRelation, ...]:
+    """Each of ``constraints`` that does not hold on ``obs``, with its residual and limit,
+    in the order the spec lists them."""
+    out = []
+    for c in constraints:
+        excess = controller.violation(c, obs)
+        if excess <= 0.0:
+            continue
+        limit = controller.tolerance(c)
+        out.append(FailedRelation(c.label, c.span.location() if c.span is not None else None,
+                                  float(excess + limit), float(limit)))
+    return tuple(out)
 
 
 def _fire(backend, pending: list[Disturbance], now: float,

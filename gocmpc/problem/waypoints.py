@@ -327,6 +327,15 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
                         -np.inf, np.inf, f"{v}: bodies of {a} and {b} apart", (v,))
                 cut_rows[(v, a, b)] = (np.arange(first_row, first_row + CUTS),
                                        np.arange(first_param, first_param + 6 * CUTS))
+        # stages reached together (`order: a = b`): their agents are there at one time too
+        for w in goc.sync_group(v):
+            if w == v or w not in scope or order.index(w) < order.index(v):
+                continue
+            for a in together:
+                for b in node_agents(goc, w, assignment):
+                    if a != b:
+                        row(separation ** 2 - ca.sumsqr(cfg(v, a)[0:3] - cfg(w, b)[0:3]),
+                            -np.inf, 0.0, f"{v} = {w}: separation of {a} and {b}", (v, w))
         info = goc.node(v)
         for c in info.waypoint:
             add(c, v, v, (v,))

@@ -47,8 +47,10 @@ keypoint is absent from the map this cycle).
 
 Pouring: a scene with a source and a target cup gets ``particles`` small spheres of radius
 ``particle_radius`` (m) in the source cup (:mod:`.liquid`). ``pour=(source, target)`` names
-the cups; by default, a scene with exactly two cups pours from the smaller one (the first
-declared if both are the same size) into the other; ``particles=0`` means no liquid. A run is
+the cups; a spec's ``liquid:`` on a cup makes it the source (``into:`` or the other cup the
+target) and sets the count, radius and fraction the constructor leaves unset; without either,
+a scene with exactly two cups pours from the smaller one (the first declared if both are the
+same size) into the other; ``particles=0`` means no liquid. A run is
 then judged physically as well (:meth:`PyBulletBackend.physical_failure`): at least
 ``pour_fraction`` of the particles must end in the target cup. Particles are not moved by
 ``push``/``move`` disturbances of their cup.
@@ -164,9 +166,9 @@ class PyBulletBackend:
     def __init__(self, gui: bool = False, camera: bool = False, time_step: float = 1 / 240,
                  noise_std: float = 0.0, dropout: float = 0.0, seed: int = 0,
                  grasp_tolerance: float = 0.03, agent_collisions: bool = True,
-                 pour: tuple[str, str] | None = None, particles: int = PARTICLES,
-                 particle_radius: float = PARTICLE_RADIUS,
-                 pour_fraction: float = POUR_FRACTION):
+                 pour: tuple[str, str] | None = None, particles: int | None = None,
+                 particle_radius: float | None = None,
+                 pour_fraction: float | None = None):
         if not (math.isfinite(time_step) and time_step > 0):
             raise BackendError(f"time_step must be a positive number of seconds, got {time_step}")
         if not (math.isfinite(noise_std) and noise_std >= 0):
@@ -175,11 +177,13 @@ class PyBulletBackend:
             raise BackendError(f"dropout must be a probability in [0, 1], got {dropout}")
         if not (math.isfinite(grasp_tolerance) and grasp_tolerance > 0):
             raise BackendError(f"grasp_tolerance must be > 0 m, got {grasp_tolerance}")
-        if isinstance(particles, bool) or not isinstance(particles, int) or particles < 0:
+        if particles is not None and (isinstance(particles, bool) or
+                                      not isinstance(particles, int) or particles < 0):
             raise BackendError(f"particles must be a whole number >= 0, got {particles!r}")
-        if not (math.isfinite(particle_radius) and particle_radius > 0):
+        if particle_radius is not None and not (math.isfinite(particle_radius) and
+                                                particle_radius > 0):
             raise BackendError(f"particle_radius must be > 0 m, got {particle_radius}")
-        if not (0.0 <= pour_fraction <= 1.0):
+        if pour_fraction is not None and not (0.0 <= pour_fraction <= 1.0):
             raise BackendError(f"pour_fraction must be in [0, 1], got {pour_fraction}")
         if pour is not None and (len(pour) != 2 or pour[0] == pour[1]):
             raise BackendError(f"pour names two different cups (source, target), got {pour!r}")
@@ -193,9 +197,12 @@ class PyBulletBackend:
         self.agent_collisions = bool(agent_collisions)
         self.unreachable_count: dict[str, int] = {}
         self.pour = tuple(pour) if pour is not None else None
-        self.particles = particles
-        self.particle_radius = float(particle_radius)
-        self.pour_fraction = float(pour_fraction)
+        # what the caller set wins over a spec's `liquid:`, which wins over the defaults
+        self._liquid_options = (pour, particles, particle_radius, pour_fraction)
+        self.particles = PARTICLES if particles is None else particles
+        self.particle_radius = float(PARTICLE_RADIUS if particle_radius is None
+                                     else particle_radius)
+        self.pour_fraction = float(POUR_FRACTION if pour_fraction is None else pour_fraction)
         self.last_pour: PourCount | None = None
         self._pour_cups: tuple[str, str] | None = None
         self._particles: list[int] = []
@@ -622,8 +629,35 @@ class PyBulletBackend:
         small, large = sorted(cups, key=lambda o: float(o.geometry.half_extents[0]))
         return small.name, large.name
 
+    def _apply_spec_liquid(self) -> None:
+        """Take the liquid a spec declares on a cup (``liquid:``) for whatever the caller
+        left unset: the source (that cup), its target (``into``, else the other cup), the
+        particle count and radius, and the fraction a success needs."""
+        pour, particles, radius, fraction = self._liquid_options
+        source = next((o for o in self._objects.values()
+                       if o.info.liquid is not None), None)
+        liquid = source.info.liquid if source is not None else None
+        self.particles = (particles if particles is not None else
+                          liquid.particles if liquid is not None else PARTICLES)
+        self.particle_radius = float(radius if radius is not None else
+                                     liquid.radius if liquid is not None else PARTICLE_RADIUS)
+        self.pour_fraction = float(fraction if fraction is not None else
+                                   liquid.fraction if liquid is not None else POUR_FRACTION)
+        self.pour = tuple(pour) if pour is not None else None
+        if pour is None and liquid is not None:
+            into = liquid.into
+            if into is None:
+                others = [o.name for o in self._objects.values()
+                          if o.info.shape == "cup" and o is not source]
+                into = others[0] if len(others) == 1 else None
+            if into is None:
+                raise BackendError(f"the liquid of {source.name!r} needs `into:` (the cup it "
+                                   "is poured into)")
+            self.pour = (source.name, into)
+
     def _fill_source_cup(self, pb) -> None:
         """Spawn the liquid in the source cup; particles do not touch agents (module doc)."""
+        self._apply_spec_liquid()
         self._particles = []
         self._pour_cups = self._pour_pair()
         if self._pour_cups is None:

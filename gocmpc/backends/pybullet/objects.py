@@ -30,6 +30,10 @@ COLORS: dict[str, tuple[float, float, float, float]] = {
 DEFAULT_COLOR = (0.8, 0.5, 0.2, 1.0)
 
 
+#: lateral friction of an object whose spec sets none (`friction:`)
+DEFAULT_FRICTION = 0.8
+
+
 def rgba(color: str | None) -> tuple[float, float, float, float]:
     """A colour name (see ``COLORS``) to rgba; unknown or missing names get a default."""
     return COLORS.get((color or "").lower(), DEFAULT_COLOR)
@@ -99,7 +103,8 @@ def create_rigid(pb, obj: SceneObject) -> int:
     body = pb.createMultiBody(baseMass=mass, baseCollisionShapeIndex=col,
                               baseVisualShapeIndex=vis, basePosition=obj.position.tolist(),
                               baseOrientation=quat)
-    pb.changeDynamics(body, -1, lateralFriction=0.8, rollingFriction=1e-4,
+    friction = DEFAULT_FRICTION if info.friction is None else float(info.friction)
+    pb.changeDynamics(body, -1, lateralFriction=friction, rollingFriction=1e-4,
                       spinningFriction=1e-3)
     return body
 
