@@ -660,9 +660,8 @@ class _Compiler:
 
         for gi, group in enumerate(self.spec.distinct):
             seen: list[str] = []
-            for j, name in enumerate(group):
-                span = self.spec.field_span(("distinct", gi, j)) or \
-                    self.spec.field_span(("distinct", gi))
+            for name in group:
+                span = self.spec.field_span(("distinct", gi))
                 if name.startswith("?"):
                     if name not in variables:
                         self.error(f"distinct: '{name}' is not a plan variable", span,

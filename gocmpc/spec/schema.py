@@ -2,7 +2,7 @@
 
 It is the AST's own schema (:meth:`TaskSpec.model_json_schema`) with the parts pydantic
 cannot see added: the one-string parameter form ``"height: number = 0.05"`` that
-:class:`~gocmpc.spec.ast.Param` also accepts. Source spans are not part of the format and
+:class:`~gocmpc.spec.ast.Param` also accepts, and ``distinct`` as one flat group. Source spans are not part of the format and
 do not appear (the AST marks them ``SkipJsonSchema``).
 """
 
@@ -31,6 +31,15 @@ def _schema() -> dict[str, Any]:
             {"type": "string", "pattern": rf"^[^:=]*:\s*({types})\s*(=.*)?$",
              "description": "'name: type' or 'name: type = default'"},
         ],
+    }
+    # `distinct: ['?a', '?b']` (one group) is read as `[['?a', '?b']]` (TaskSpec)
+    distinct = schema["properties"]["distinct"]
+    groups = {k: v for k, v in distinct.items() if k not in ("title", "description", "default")}
+    schema["properties"]["distinct"] = {
+        "title": distinct.get("title", "Distinct"), "description": distinct.get("description", ""),
+        "default": [],
+        "anyOf": [groups, {"type": "array", "items": {"type": "string"},
+                           "description": "one group"}],
     }
     schema.pop("title", None)
     return {"$schema": SCHEMA_DIALECT, "title": "gocmpc task spec", **schema}
