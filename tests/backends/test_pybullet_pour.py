@@ -108,6 +108,42 @@ def test_liquid_options_and_which_cup_is_filled(backend):
             PyBulletBackend(**bad)
 
 
+def test_a_specs_liquid_reaches_the_backend_and_the_caller_still_wins():
+    from gocmpc.ir.scene import LiquidInfo
+
+    def scene(liquid: LiquidInfo, friction: float | None = None) -> Scene:
+        base = pour_scene()
+        big = base.objects[1]
+        # the larger cup declares the liquid: without it the smaller one would be filled
+        big = SceneObject(ObjectInfo(big.info.name, "cup", big.info.size, big.info.position,
+                                     (0.0, 0.0, 0.0), KEYPOINTS, friction=friction,
+                                     liquid=liquid), big.position, big.orientation)
+        return Scene(base.agents, (base.objects[0], big), 0)
+
+    b = PyBulletBackend()
+    try:
+        b.start(scene(LiquidInfo(7, 0.007, None, 0.5), friction=1.3))
+        assert b.particle_positions().shape == (7, 3)
+        assert b.particle_radius == 0.007 and b.pour_fraction == 0.5
+        count = b.pour_count()
+        assert (count.source, count.target) == ("target", "cup")
+        assert in_cup(b, "target") == 7
+        body = b._objects["target"].body
+        assert b._pb.getDynamicsInfo(body, -1)[1] == pytest.approx(1.3)
+        # a new scene without liquid: back to the defaults
+        b.start(pour_scene())
+        assert b.particle_positions().shape == (30, 3) and b.pour_count().source == "cup"
+    finally:
+        b.close()
+    explicit = PyBulletBackend(particles=4)
+    try:
+        explicit.start(scene(LiquidInfo(7, 0.007, "cup", 0.5)))
+        assert explicit.particle_positions().shape == (4, 3)  # the caller's count
+        assert explicit.pour_count().target == "cup"
+    finally:
+        explicit.close()
+
+
 def test_layout_refuses_more_particles_than_the_cup_holds():
     rng = np.random.default_rng(0)
     geo = Geometry("cup", (0.035, 0.10))
