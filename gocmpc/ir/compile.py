@@ -23,7 +23,7 @@ from typing import Any
 import networkx as nx
 
 from gocmpc.errors import Diagnostic, SpecError
-from gocmpc.ir.expr import AgentRef, Const, Constraint, Expr
+from gocmpc.ir.expr import AgentAngle, AgentPos, AgentRef, Const, Constraint, Expr
 from gocmpc.ir.goc import (
     Disturbance,
     EdgeInfo,
@@ -350,8 +350,8 @@ class _Compiler:
 
     def _vector_expression(self, pname: str, text: str, span: Span | None) -> Binding | None:
         """A vector argument written as an expression (``bin_a.center + [0, 0, 0.03]``):
-        lowered in the plan's scope (objects, keypoints, named agents; no plan variables),
-        and it must be a 3-vector."""
+        lowered in the plan's scope (objects and their keypoints; no agents, no plan
+        variables), and it must be a 3-vector."""
         node = self.parse(text, span)
         if node is None:
             return None
@@ -365,6 +365,11 @@ class _Compiler:
                 f"a value of shape {value.shape}" if isinstance(value, Expr) else repr(text))
             self.error(f"parameter {pname} takes a 3-vector; '{text}' is {what}", span,
                        hint="e.g. 'bin.center + [0, 0, 0.03]'")
+            return None
+        if any(isinstance(e, (AgentPos, AgentAngle)) for e in value.walk()):
+            # the waypoint problem knows an agent's pose only at the nodes it visits
+            self.error(f"parameter {pname}: a vector argument may name keypoints, not "
+                       f"agents ('{text}')", span)
             return None
         if isinstance(value, Const):
             return Binding("vector", value=tuple(float(x) for x in value.value))

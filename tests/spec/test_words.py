@@ -94,12 +94,17 @@ plan {
 @pytest.mark.parametrize("arg, message", [
     ("'bin.center[0]'", "takes a 3-vector"),
     ("'?x.ee'", "unknown agent variable '?x'"),
+    ("'left.ee + [0, 0, 0.1]'", "may name keypoints, not agents"),
+    ("'mean(bin.center, red.center)'", None),
     ("'bin.nowhere'", "has no keypoint 'nowhere'"),
     ("'bin.center +'", ""),
     ("{x: 1}", "takes a vector [x, y, z] or an expression"),
 ])
 def test_a_bad_vector_argument_is_located_at_the_argument(arg, message):
     text = HEAD + PLAN.replace("'bin.center + [0, -0.1, 0.03]'", arg)
+    if message is None:  # valid
+        assert "bin.center" in compile_text(text).node("r.put").waypoint[0].keypoint_keys()
+        return
     errs = errors(text)
     assert errs and errs[0][1] == line_of(text, "id: r,")
     assert message in errs[0][0]
