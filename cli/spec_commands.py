@@ -59,6 +59,7 @@ def summary(goc: Goc) -> dict[str, Any]:
                      for s in goc.subtasks],
         "distinct": [list(p) for p in goc.distinct],
         "synchronised": [n for n in goc.nodes if goc.node(n).synchronised],
+        "reached_together": [list(g) for g in goc.synchronise],
         "grasp_intervals": [{"id": m.id, "agents": [str(a) for a in m.agents],
                              "keypoints": list(m.keypoints), "grasp": m.grasp,
                              "release": m.release} for m in goc.manipulations],
@@ -105,7 +106,8 @@ def _summary_table(path: Path, info: dict[str, Any]) -> Table:
     if info["distinct"]:
         subtasks.append("distinct: " + ", ".join(" != ".join(p) for p in info["distinct"]))
     row("assignable subtasks", "\n".join(subtasks) or "none")
-    row("synchronised nodes", ", ".join(info["synchronised"]) or "none")
+    together = [" = ".join(g) for g in info["reached_together"]]
+    row("synchronised nodes", ", ".join(info["synchronised"] + together) or "none")
     intervals = [f"{m['id']}: {', '.join(m['agents'])} holds {', '.join(m['keypoints'])}: "
                  f"{m['grasp']} -> {m['release'] or 'end'}" for m in info["grasp_intervals"]]
     row("grasp intervals", "\n".join(intervals) or "none")

@@ -54,6 +54,10 @@ success:
     # both puts in the same cycle, by the two arms (the '=' makes them different agents)
     assert done["r.put"][0] == done["b.put"][0]
     assert {done["r.put"][1], done["b.put"][1]} == {"left", "right"}
+    # the sequence baseline keeps the two stages in one place of its total order
+    seq = run_episode(goc, KinematicWorld(), seed=0, time_limit=40, planner="sequence")
+    assert seq.success, seq.reason
+    assert completions(seq)["r.put"][0] == completions(seq)["b.put"][0]
     # without the "=" red, nearer its spot, is put down cycles before blue
     free = run_episode(compile_text(text.replace("order:\n  - r.put = b.put\n", "")),
                        KinematicWorld(), seed=0, time_limit=30)
