@@ -160,6 +160,22 @@ def test_synchronised_stages_that_are_also_ordered_or_share_an_agent_are_refused
     assert any("cannot be at two stages at once" in m for m, _, _ in errs)
 
 
+def test_a_bad_ordering_in_the_goc_syntax_is_located_at_its_line():
+    text = """\
+task words
+agent left { base [0, -0.5, 0] }
+agent right { base [0, 0.5, 0] }
+object red { position [0.35, -0.2, 0.025] }
+plan {
+  r: pick(?a, red)
+  b: pick(?b, red)
+}
+order r.grasp <= b.approach
+"""
+    errs = errors(text, "goc")
+    assert errs[0][:2] == ("'<=' is not an ordering of stages", 9)
+
+
 def test_order_equals_in_the_goc_syntax_round_trips():
     spec = parse_spec_text(HEAD + PLAN + "order:\n  - r.grasp = b.grasp\ndistinct: ['?a', '?b']\n",
                            "w.yaml", "yaml")
