@@ -106,10 +106,9 @@ class BodySamples:
 
 @dataclass
 class Clearance:
-    """The smallest signed distance the rows saw at the first step (m) and between what."""
+    """Per agent pair, the smallest signed distance the rows saw at the first step (m; a
+    lower bound where the broad phase left the pair out: then beyond the band)."""
 
-    distance: float = np.inf
-    between: str = ""
     pairs: dict[tuple[int, int], float] = field(default_factory=dict)  # agents (i, j) -> m
 
 
@@ -184,6 +183,34 @@ class CollisionModel:
         self.objects = {o.name: o for o in objects if not o.deformable}
         self.settings = settings
         self._seeds: dict[str, np.ndarray] = {}
+        self._poses: dict[str, tuple] = {}  # name -> (keypoint bytes, pose, capsules)
+
+    # ------------------------------------------------------------------ objects
+    def pose(self, name: str, keypoints: dict[str, np.ndarray]
+             ) -> tuple[np.ndarray, np.ndarray] | None:
+        """:func:`object_pose` of object ``name``, recomputed only when its keypoints moved
+        (most objects stand still most cycles)."""
+        info = self.objects.get(name)
+        if info is None:
+            return None
+        key = tuple(np.asarray(keypoints[k], float).tobytes() if k in keypoints else b""
+                    for k in (f"{name}.{kp}" for kp in info.keypoints))
+        hit = self._poses.get(name)
+        if hit is None or hit[0] != key:
+            pose = object_pose(info, keypoints)
+            hit = (key, pose, None if pose is None else object_capsules(info, *pose))
+            self._poses[name] = hit
+        return hit[1]
+
+    def obstacles(self, keypoints: dict[str, np.ndarray], carried: set[str]
+                  ) -> list[ObjectCapsule]:
+        """The capsules of every modelled object that nobody carries, where its keypoints
+        put it (objects not observed are left out)."""
+        out: list[ObjectCapsule] = []
+        for name in self.objects:
+            if name not in carried and self.pose(name, keypoints) is not None:
+                out.extend(self._poses[name][2])
+        return out
 
     # ------------------------------------------------------------------ bodies
     def samples(self, agent: str, positions: np.ndarray, angles: np.ndarray,
@@ -274,6 +301,12 @@ class CollisionModel:
         rows = _Rows(h, s.margin, s.margin + s.band, expand, s.max_rows)
         report = Clearance()
         m = len(bodies)
+        spheres = [None if b is None else _swept_spheres(b.a, b.b, b.radius) for b in bodies]
+        if obstacles:
+            oa = np.array([ob.a for ob in obstacles])
+            ob_ = np.array([ob.b for ob in obstacles])
+            orad = np.array([ob.radius for ob in obstacles])
+            ocentre, oreach = _swept_spheres(oa[None], ob_[None], orad)
         for i in range(m):
             bi = bodies[i]
             if bi is None:
@@ -283,44 +316,46 @@ class CollisionModel:
                 bj = bodies[j]
                 if bj is None or not (active[i] or active[j]):
                     continue
-                name_j = self.agents[j].name
-                d = capsule_distance(bi.a[:, :, None], bi.b[:, :, None], bi.radius[:, None],
-                                     bj.a[:, None], bj.b[:, None], bj.radius[None])
-                keep = self._pair_mask(bi, bj, name_i, name_j, exempt)
-                dist = np.where(keep[None], d.distance, np.inf)  # (H, Ki, Kj)
-                self._note(report, dist[0], bi.names, bj.names, name_i, name_j)
-                report.pairs[(i, j)] = float(np.min(dist[0], initial=np.inf))
-                ki, kj = np.nonzero(np.any(dist < rows.limit, axis=0))
-                rows.add(i, j, plan, dist[:, ki, kj], d.normal[:, ki, kj],
-                         (bi, ki, d.s[:, ki, kj]), (bj, kj, d.t[:, ki, kj]),
+                keep = self._pair_mask(bi, bj, name_i, self.agents[j].name, exempt)
+                bound = _sphere_gap(spheres[i], spheres[j])  # (Ki, Kj) <= the distance
+                near = keep & (bound < rows.limit)
+                far = float(np.min(np.where(keep & ~near, bound, np.inf), initial=np.inf))
+                report.pairs[(i, j)] = far
+                if not np.any(near):
+                    continue
+                ki, kj = np.nonzero(near)
+                d = capsule_distance(bi.a[:, ki], bi.b[:, ki], bi.radius[ki],
+                                     bj.a[:, kj], bj.b[:, kj], bj.radius[kj])  # (H, P)
+                report.pairs[(i, j)] = min(far, float(np.min(d.distance[0])))
+                p = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))
+                rows.add(i, j, plan, d.distance[:, p], d.normal[:, p],
+                         (bi, ki[p], d.s[:, p]), (bj, kj[p], d.t[:, p]),
                          margin=s.close_margin if (i, j) in meeting else None)
             if not active[i]:
                 continue
-            # objects nobody holds (all at once: (H, K, O)), and the table; an object's
-            # capsules only if its bounding sphere comes within reach of the body
-            nearby = _near(obstacles, bi, rows.limit)
-            if nearby:
-                oa = np.array([ob.a for ob in nearby])
-                ob_ = np.array([ob.b for ob in nearby])
-                orad = np.array([ob.radius for ob in nearby])
-                d = capsule_distance(bi.a[:, :, None], bi.b[:, :, None], bi.radius[:, None],
-                                     oa[None, None], ob_[None, None], orad[None, None])
-                mask = np.array([[(name_i, ob.name) not in exempt and owner != ob.name
-                                  for ob in nearby] for owner in bi.owner])
-                dist = np.where(mask[None], d.distance, np.inf)
-                self._note(report, dist[0], bi.names, tuple(ob.name for ob in nearby),
-                           name_i, "")
-                k, o = np.nonzero(np.any(dist < rows.limit, axis=0))
-                near = np.array([(name_i, ob.name) in close for ob in nearby])
-                fine = near[o] | (bi.group[k] == GRIPPER)
-                rows.add(i, -1, plan, dist[:, k, o], d.normal[:, k, o], (bi, k, d.s[:, k, o]),
+            near = None
+            if obstacles:
+                # objects nobody holds, and never an object against the capsules holding it
+                bound = _sphere_gap(spheres[i], (ocentre, oreach))
+                near = bound < rows.limit
+                if np.any(near):
+                    near &= np.array([[(name_i, ob.name) not in exempt and owner != ob.name
+                                       for ob in obstacles] for owner in bi.owner])
+            if near is not None and np.any(near):
+                k, o = np.nonzero(near)
+                d = capsule_distance(bi.a[:, k], bi.b[:, k], bi.radius[k],
+                                     oa[o][None], ob_[o][None], orad[o])
+                p = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))
+                k, o = k[p], o[p]
+                related = np.array([(name_i, ob.name) in close for ob in obstacles])
+                fine = related[o] | (bi.group[k] == GRIPPER)
+                rows.add(i, -1, plan, d.distance[:, p], d.normal[:, p], (bi, k, d.s[:, p]),
                          margin=np.where(fine, s.close_margin, s.margin))
             # the links that move (the base and the shoulder stand on the table)
             arm = (bi.group == ARM) & ~np.isin(np.array(bi.names), FIXED_LINKS)
             if scene and np.any(arm):
                 d = capsule_plane_distance(bi.a, bi.b, bi.radius[None], s.table_height)
                 dist = np.where(arm[None], d.distance, np.inf)
-                self._note(report, dist[0][:, None], bi.names, ("table",), name_i, "")
                 k = np.flatnonzero(np.any(dist < rows.limit, axis=0))
                 rows.add(i, -1, plan, dist[:, k], d.normal[:, k], (bi, k, d.s[:, k]))
         return rows.build(), report
@@ -382,33 +417,23 @@ class CollisionModel:
                 keep[:, kj] = False
         return keep
 
-    @staticmethod
-    def _note(report: Clearance, dist: np.ndarray, names_i, names_j, agent_i: str,
-              agent_j: str) -> None:
-        """Record the smallest distance (Ki, Kj) at the first step."""
-        if dist.size == 0:
-            return
-        k = np.unravel_index(int(np.argmin(dist)), dist.shape)
-        value = float(dist[k])
-        if value < report.distance:
-            other = f"{agent_j}.{names_j[k[1]]}" if agent_j else names_j[k[1]]
-            report.distance = value
-            report.between = f"{agent_i}.{names_i[k[0]]} vs {other}"
 
-
-def _near(obstacles: list[ObjectCapsule], body: BodySamples, limit: float
-          ) -> list[ObjectCapsule]:
-    """The obstacles whose capsules' bounding spheres come within ``limit`` of the body's
-    bounding sphere over the horizon (a cheap first cut: a cup is 18 capsules)."""
-    if not obstacles:
-        return []
-    ends = np.concatenate([body.a.reshape(-1, 3), body.b.reshape(-1, 3)])
+def _swept_spheres(a: np.ndarray, b: np.ndarray, radius: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """For capsules with endpoints ``a``, ``b`` (H, K, 3) over H steps and radii (K,): centres
+    (K, 3) and radii (K,) of spheres that contain each capsule at every step (a segment lies
+    in the convex hull of its ends), the broad phase's bound."""
+    ends = np.concatenate([a, b], axis=0)  # (2H, K, 3)
     centre = 0.5 * (ends.min(axis=0) + ends.max(axis=0))
-    reach = float(np.linalg.norm(ends - centre, axis=1).max() + body.radius.max())
-    mid = np.array([0.5 * (ob.a + ob.b) for ob in obstacles])
-    size = np.array([0.5 * np.linalg.norm(ob.b - ob.a) + ob.radius for ob in obstacles])
-    keep = np.linalg.norm(mid - centre, axis=1) - size - reach < limit
-    return [ob for ob, k in zip(obstacles, keep, strict=True) if k]
+    reach = np.sqrt(((ends - centre) ** 2).sum(axis=-1)).max(axis=0)
+    return centre, reach + radius
+
+
+def _sphere_gap(one: tuple[np.ndarray, np.ndarray], two: tuple[np.ndarray, np.ndarray]
+                ) -> np.ndarray:
+    """(K1, K2) lower bounds of the distances between the capsules the spheres contain."""
+    gap = one[0][:, None] - two[0][None]
+    return np.sqrt((gap ** 2).sum(axis=-1)) - one[1][:, None] - two[1][None]
 
 
 def _gradient(body: BodySamples, k: np.ndarray, s: np.ndarray, normal: np.ndarray
