@@ -57,29 +57,34 @@ actions:
   - name: pour_into
     doc: ?a tips cup, which it holds, into the cup into standing on the table.
     # lean: the tilt over the target, short of spilling (the particles leave at ~1.65 rad);
-    # angle: the pour, past it, so that they leave near the end of the short tip motion.
-    # The spout point rim + 0.33 (rim - base) lies on the axis 3.3 cm past the rim: held
-    # over the target's rim it puts the rim ~3 cm back from where the stream, leaving
-    # sideways over the low lip, comes down. At the meeting the spout is 9 cm over the rim:
-    # leaning 1.0 rad at 7 cm (the first version), the cup's lower wall went through the
-    # target's rim ~1 cm below its top (the controller's cage model of the two cups said
-    # so, and PyBullet measured 10 mm).
-    params: ['?a: agent', 'cup: object', 'into: object', 'angle: number = 1.95',
+    # angle: the pour, past it, held for `dwell` s while the liquid runs out (tipped and
+    # turned back at once, the cup was rising again while the particles left: 0 of 30 in
+    # the target). The spout point rim + 0.33 (rim - base) lies on the axis 3.3 cm past the
+    # rim. Where the stream lands (python benchmarks/pour_map.py, a scripted pour in
+    # PyBullet): with the spout 7 cm over the target's rim, every particle lands inside for
+    # spout offsets -3 to 0 cm along the pour (+x) and none at +1.5 cm (the stream clears
+    # the far wall), at any tip angle from 1.8 to 1.95 rad; at 5 cm the band is -1.5 to
+    # +1.5 cm. So the spout aims 1.5 cm short of the centre, 7 cm up (the open palm, in
+    # front of the mouth of a top-grasped cup, keeps it from coming lower). At the meeting
+    # the spout is 9 cm over the rim: leaning 1.0 rad at 7 cm (the first version), the
+    # cup's lower wall went through the target's rim ~1 cm below its top.
+    params: ['?a: agent', 'cup: object', 'into: object', 'angle: number = 1.85',
              'lean: number = 1.2']
     stages:
       - name: meet
         agents: ['?a']
         path: ['holding(?a, cup)']
         waypoint:
-          - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.09], 0.01)
+          - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [-0.015, 0, 0.09], 0.01)
           - tilt(cup.rim - cup.base, lean, 0.15)
           - ?a.roll == 0
           - ?a.yaw == 0
       - name: tip
         agents: ['?a']
+        dwell: 2.0
         path: ['holding(?a, cup)']
         waypoint:
-          - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [0, 0, 0.05], 0.01)
+          - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [-0.015, 0, 0.07], 0.01)
           - tilt(cup.rim - cup.base, angle, 0.1)
           - ?a.roll == 0
           - ?a.yaw == 0

@@ -62,6 +62,42 @@ def matrix_to_rpy(r: np.ndarray) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
+#: |cos(pitch)| below this: roll and yaw are not separable (only roll -/+ yaw is)
+GIMBAL_EPS = 1e-4
+
+
+def _nearest_turn(value: float, near: float) -> float:
+    """``value`` shifted by whole turns to lie within pi of ``near``."""
+    return value + 2.0 * math.pi * round((near - value) / (2.0 * math.pi))
+
+
+def nearest_rpy(r: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """The rpy (3,) of rotation ``r`` (3, 3) closest to ``near`` (3,) among all that give it.
+
+    Every rotation has two rpy triples, ``(roll, pitch, yaw)`` and ``(roll + pi, pi - pitch,
+    yaw + pi)``, each up to whole turns, and at pitch = +-pi/2 a line of them (only roll - yaw,
+    or roll + yaw, is fixed). :func:`matrix_to_rpy` always answers with |pitch| <= pi/2, so a
+    tool tipped past pi/2 (a pour) would jump to the other triple between two cycles and the
+    controller would steer roll and yaw through half a turn to "return". Measured angles are
+    read with this function against the previous ones instead, so they stay continuous."""
+    near = np.asarray(near, dtype=float).reshape(3)
+    roll, pitch, yaw = (float(v) for v in matrix_to_rpy(r))
+    if abs(math.cos(pitch)) < GIMBAL_EPS:
+        p = _nearest_turn(pitch, near[1])
+        sign = 1.0 if math.sin(pitch) > 0 else -1.0
+        # pitch +pi/2 fixes roll - yaw, -pi/2 fixes roll + yaw: split what is free evenly
+        fixed = roll - sign * yaw
+        fixed = _nearest_turn(fixed, near[0] - sign * near[2])
+        free = near[0] + sign * near[2]
+        return np.array([0.5 * (free + fixed), p, sign * 0.5 * (free - fixed)])
+    best = None
+    for cand in ((roll, pitch, yaw), (roll + math.pi, math.pi - pitch, yaw + math.pi)):
+        c = np.array([_nearest_turn(v, n) for v, n in zip(cand, near, strict=True)])
+        if best is None or np.abs(c - near).max() < np.abs(best - near).max():
+            best = c
+    return best
+
+
 def relative_angles(r_tool: np.ndarray) -> np.ndarray:
     """The ``angles`` rpy (3,) of a world tool rotation (3, 3), relative to neutral."""
     return matrix_to_rpy(r_tool @ NEUTRAL.T)

@@ -405,7 +405,7 @@ class _Compiler:
                 if eff is not None:
                     effects.append(eff)
         return NodeInfo(nid, s.step.id, st.name, s.schema.name, tuple(agents), tuple(waypoint),
-                        tuple(effects), st.span)
+                        tuple(effects), st.span, float(st.dwell))
 
     def _effect(self, kind: str, item: str, agents: list[AgentRef], st: StageDecl, scope: Scope,
                 span: Span | None, index: int, count: int) -> Effect | None:

@@ -59,6 +59,7 @@ class NodeInfo:
     waypoint: tuple[Constraint, ...]
     effects: tuple[Effect, ...] = ()
     span: Span | None = field(default=None, compare=False, repr=False)
+    dwell: float = 0.0  # s the waypoint relations must hold before the node is done
 
     @property
     def synchronised(self) -> bool:
@@ -236,6 +237,7 @@ class Goc:
                 "agents": [str(a) for a in info.agents],
                 "waypoint": cons(info.waypoint),
                 "effects": [f"{e.kind} {e.agent} {e.target}" for e in info.effects],
+                **({"dwell": info.dwell} if info.dwell else {}),
                 "keypoints": {k: (s.kind if s.manipulation is None else f"{s.kind} {s.manipulation}")
                               for k, s in sorted(self.keypoint_states.get(n, {}).items())},
             })

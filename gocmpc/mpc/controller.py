@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
+from gocmpc.geometry.ur5e import nearest_rpy
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
@@ -60,8 +61,6 @@ from gocmpc.problem.collision import (
     Clearance,
     CollisionModel,
     CollisionSettings,
-    object_capsules,
-    object_pose,
 )
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.problem.waypoints import CUTS
@@ -86,6 +85,7 @@ HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
 LATENCY_WINDOW = 20  # recent cycles whose median latency a command plans ahead for
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
+ANGLE_JUMP = 0.5  # rad: a measured angle this far from the last one is re-read (_continuous)
 SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
@@ -235,6 +235,8 @@ class Controller:
         self.compensate = False
         self._latencies: list[float] = []
         self._sent: dict[str, tuple[float, object, AgentCommand]] = {}
+        self._seen_angles: dict[str, np.ndarray] = {}  # last observed angles, continuous
+        self._held_since: dict[str, float] = {}  # node -> time its relations began to hold
         self._plan: Plan | None = None
         self._adopted: dict[str, float] = {}
         self._requests = 0
@@ -312,6 +314,8 @@ class Controller:
     def step(self, obs: Observation) -> CycleResult:
         t_start = time.perf_counter()
         self._cycle += 1
+        obs = self._continuous(obs)
+        self._seen_angles = {a: st.angles for a, st in obs.agents.items()}
         events, self._pending = self._pending, []
         self._observe_keypoints(obs)
         self._estimate_angle_rates(obs)
@@ -370,10 +374,30 @@ class Controller:
                            not self.remaining, waiting=waiting, paths=self._paths(wp, timing),
                            **extra)
 
+    def _continuous(self, obs: Observation) -> Observation:
+        """``obs`` with each agent's angles in the rpy triple nearest the last observed ones.
+
+        A backend reads angles from a rotation (:func:`matrix_to_rpy`, |pitch| <= pi/2), so a
+        tool tipped past pi/2 comes back as the other triple (roll and yaw half a turn away);
+        the constraints on ``?a.roll`` and the tracking of the angles need them continuous.
+        Angles within ``ANGLE_JUMP`` of the last ones are kept as measured."""
+        agents = dict(obs.agents)
+        changed = False
+        for a, st in obs.agents.items():
+            prev = self._seen_angles.get(a)
+            ang = np.asarray(st.angles, dtype=float)
+            if prev is None or not np.all(np.isfinite(ang)) or \
+                    np.abs(ang - prev).max() <= ANGLE_JUMP:
+                continue
+            agents[a] = dataclasses.replace(st, angles=nearest_rpy(rotation_matrix(ang), prev))
+            changed = True
+        return dataclasses.replace(obs, agents=agents) if changed else obs
+
     # ------------------------------------------------------------------ planners apart
     def request(self, obs: Observation) -> PlanRequest:
         """A snapshot for a planner of the state after the last :meth:`step` on ``obs``."""
         self._requests += 1
+        obs = self._continuous(obs)
         changed, self._changed = self._changed, False
         return PlanRequest(self._requests, obs, frozenset(self.remaining),
                            dict(self.assignment), frozenset(self.locked),
@@ -685,7 +709,12 @@ class Controller:
             path = [c for p in self.goc.graph.predecessors(node)
                     for c in self.goc.edge(p, node).path]
             if not self.satisfied(list(info.waypoint) + path, obs):
+                self._held_since.pop(node, None)
                 continue
+            since = self._held_since.setdefault(node, obs.time)
+            if obs.time - since < info.dwell - 1e-9:
+                continue  # reached, held for less than its dwell so far
+            self._held_since.pop(node, None)
             self.remaining.discard(node)
             self._changed = True
             for sid in self._slot_of_node.get(node, ()):
@@ -928,11 +957,13 @@ class Controller:
         return seqs
 
     def _until_effect(self, seq: list[str]) -> list[str]:
-        """The agent's nodes up to and including its next grasp or release: the spline ends
-        at rest there, as a gripper should (a spline free to pass through a grasp starts
-        with almost no acceleration, and re-planning from that start creeps forever)."""
+        """The agent's nodes up to and including its next grasp, release or dwell: the spline
+        ends at rest there, as a gripper should (a spline free to pass through a grasp starts
+        with almost no acceleration, and re-planning from that start creeps forever), and an
+        agent that must stay at a node for a while stops there."""
         for i, n in enumerate(seq):
-            if self.goc.node(n).effects:
+            info = self.goc.node(n)
+            if info.effects or info.dwell > 0.0:
                 return seq[: i + 1]
         return seq
 
@@ -1112,11 +1143,7 @@ class Controller:
             (a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, held.get(a, []))
             for i, a in enumerate(self.goc.agent_names)]))
         carried = {name for items in held.values() for name, _ in items}
-        obstacles = []
-        for name, info in model.objects.items():
-            pose = object_pose(info, self.keypoints) if name not in carried else None
-            if pose is not None:
-                obstacles.extend(object_capsules(info, *pose))
+        obstacles = model.obstacles(self.keypoints, carried)
         rows, self.clearance = model.rows(plan, bodies, obstacles,
                                           self._exempt(obstacles, bodies), active,
                                           steps=self.settings.horizon,
@@ -1132,8 +1159,7 @@ class Controller:
             if self.gripper.get(h.agent):
                 by_object.setdefault(k.split(".")[0], h.agent)
         for name, agent in by_object.items():
-            info = self.collisions.objects.get(name)
-            pose = object_pose(info, self.keypoints) if info is not None else None
+            pose = self.collisions.pose(name, self.keypoints)
             if pose is None:
                 continue
             st = obs.agents[agent]

@@ -162,6 +162,8 @@ class StageDecl(Node):
     the way to it. ``agents`` lists who does it (parameter names like ``?a``, or agent names);
     several agents make a synchronised stage. ``grasp``/``release`` name objects (``o``) or
     single keypoints (``cloth.corner``) attached to / detached from the stage's agent.
+    ``dwell`` (s): how long the waypoint relations must hold, without a break, before the
+    stage counts as done (a pour held tipped while the liquid runs out).
     """
 
     name: str
@@ -170,6 +172,9 @@ class StageDecl(Node):
     path: list[str] = Field(default_factory=list)
     grasp: list[str] = Field(default_factory=list)
     release: list[str] = Field(default_factory=list)
+    dwell: float = Field(default=0.0, ge=0.0, le=600.0,
+                         description="seconds the waypoint relations must hold before the "
+                                     "stage is done")
 
 
 class ActionSchema(Node):

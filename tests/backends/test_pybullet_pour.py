@@ -182,11 +182,6 @@ def test_inside_uses_the_cups_current_pose():
     assert inside(pts, centre, lying, geo).tolist() == [True, True, False]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 10: with collisions on and whole-body avoidance, the pourer stalls between "
-    "pour.meet and pour.tip at seed 0 (its wrist held close_margin from the target cup it "
-    "tips over; the kinematic world, with other joints, passes); strict, so the marker must "
-    "go when it passes"))
 def test_pick_and_pour_episode_pours_into_the_target():
     goc = compile_spec(load_spec(SPECS / "pick_and_pour.yaml"))
     backend = PyBulletBackend(seed=0)

@@ -26,14 +26,8 @@ def _goc(name: str):
     return _GOCS[name]
 
 
-#: known failures, kept visible (strict: the mark must go once the run succeeds). Issue 10:
-#: with whole-body avoidance the pourer, after pouring, stalls carrying its cup to the set-down
-#: spot at these seeds (its arm's IK chain turns elbow down while the tool comes back upright)
-KNOWN = {("pick_and_pour", 5), ("pick_and_pour", 8)}
-CASES = [pytest.param(task, seed, marks=pytest.mark.xfail(
-             strict=True, reason="issue 10: pourer stalls setting its cup down"))
-         if (task, seed) in KNOWN else (task, seed)
-         for task in ("block_stacking", "pick_and_pour", "cloth_folding", "stacking_4x2")
+CASES = [(task, seed) for task in ("block_stacking", "pick_and_pour", "cloth_folding",
+                                  "stacking_4x2")
          for seed in SEEDS]
 
 

@@ -45,6 +45,7 @@ from gocmpc.backends.pybullet.kinematics import (
     tool_rotation,
 )
 from gocmpc.errors import BackendError
+from gocmpc.geometry.ur5e import nearest_rpy
 from gocmpc.ir.scene import AgentInfo
 from gocmpc.mpc.interface import AgentCommand, AgentState
 
@@ -317,8 +318,9 @@ class PointAgent(SimAgent):
     def plan(self, command: AgentCommand, now: float, origin: float | None = None) -> bool:
         pos, ang = self._sanitise(command)
         p, r = self.tcp_pose()
-        first = np.concatenate([p, relative_angles(r)])
-        # unwrap the commanded angles next to the current ones so interpolation is short
+        # the current angles in the rpy triple nearest the command, and the commanded ones
+        # unwrapped next to them, so that interpolation is short
+        first = np.concatenate([p, nearest_rpy(r @ NEUTRAL.T, ang[0])])
         ang = first[3:] + np.unwrap(np.vstack([np.zeros(3), ang - first[3:]]), axis=0)[1:]
         self._t0, self._times, self._knots = _timed(now, origin, command.dt,
                                                     np.vstack([first, np.hstack([pos, ang])]))
