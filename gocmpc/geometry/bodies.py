@@ -156,6 +156,33 @@ def shape_capsule(shape: str, size: tuple[float, ...] | list[float],
     return np.zeros(3), np.zeros(3), r
 
 
+#: a cup is a cage of thin capsules: this many wall lines and as many rim segments, and two
+#: diameters across its bottom; their radius is the wall's half thickness plus this, m
+CUP_SEGMENTS = 8
+CUP_SKIN = 0.006
+
+
+def shape_capsules(shape: str, size: tuple[float, ...] | list[float],
+                   what: str = "object") -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """The capsules (object-frame endpoints (3,), (3,), radius) that stand for an object in
+    collision checks: a cup as a cage (a pour brings another cup over its rim and a gripper's
+    fingers come down beside its wall, where the one capsule around the whole cup would reach
+    ~3 cm past the rim), every other shape as :func:`shape_capsule`."""
+    a, b, radius = shape_capsule(shape, size, what)  # also checks the size
+    if shape != "cup":
+        return [(np.asarray(a, float), np.asarray(b, float), float(radius))]
+    r, half = float(size[0]), float(size[1]) / 2
+    # chords of the polygon run inside the circle by r (1 - cos(pi / n))
+    skin = CUP_SKIN + r * (1.0 - np.cos(np.pi / CUP_SEGMENTS))
+    angles = 2 * np.pi * np.arange(CUP_SEGMENTS) / CUP_SEGMENTS
+    ring = np.stack([r * np.cos(angles), r * np.sin(angles), np.zeros(CUP_SEGMENTS)], axis=1)
+    top, bottom = ring + [0.0, 0.0, half], ring + [0.0, 0.0, -half]
+    out = [(bottom[k], top[k], skin) for k in range(CUP_SEGMENTS)]
+    out += [(top[k], top[(k + 1) % CUP_SEGMENTS], skin) for k in range(CUP_SEGMENTS)]
+    out += [(bottom[k], bottom[k + CUP_SEGMENTS // 2], skin) for k in (0, CUP_SEGMENTS // 4)]
+    return out
+
+
 def _gripper_local(opening: float) -> tuple[list[str], np.ndarray, np.ndarray, list[float]]:
     """Palm and finger capsules in the flange frame (tool along +z): names, a (K,3), b, r.
 

@@ -36,7 +36,7 @@ from gocmpc.geometry.bodies import (
     PointBody,
     linearise_all,
     make_body,
-    shape_capsule,
+    shape_capsules,
 )
 from gocmpc.geometry.distance import capsule_distance, capsule_plane_distance
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, rotation_matrix
@@ -112,31 +112,9 @@ class Clearance:
     pairs: dict[tuple[int, int], float] = field(default_factory=dict)  # agents (i, j) -> m
 
 
-#: a cup is a cage of thin capsules: this many wall lines and as many rim segments, and two
-#: diameters across its bottom; their radius is the wall's half thickness plus this, m
-CUP_SEGMENTS = 8
-CUP_SKIN = 0.006
-
-
 def _local_capsules(info: ObjectInfo) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    """An object's capsules in its own frame (centre at the origin): a cup as a cage (a
-    pour brings another cup over its rim and a gripper's fingers down beside its wall, where
-    one capsule around the whole cup would reach ~3 cm past the rim), everything else as the
-    one capsule containing it (:func:`gocmpc.geometry.bodies.shape_capsule`)."""
-    if info.shape != "cup":
-        a, b, radius = shape_capsule(info.shape, info.size, f"object {info.name!r}")
-        return [(np.asarray(a, float), np.asarray(b, float), float(radius))]
-    shape_capsule(info.shape, info.size, f"object {info.name!r}")  # checks the size
-    r, half = float(info.size[0]), float(info.size[1]) / 2
-    # chords of the polygon run inside the circle by r (1 - cos(pi / n))
-    skin = CUP_SKIN + r * (1.0 - np.cos(np.pi / CUP_SEGMENTS))
-    angles = 2 * np.pi * np.arange(CUP_SEGMENTS) / CUP_SEGMENTS
-    ring = np.stack([r * np.cos(angles), r * np.sin(angles), np.zeros(CUP_SEGMENTS)], axis=1)
-    top, bottom = ring + [0.0, 0.0, half], ring + [0.0, 0.0, -half]
-    out = [(bottom[k], top[k], skin) for k in range(CUP_SEGMENTS)]
-    out += [(top[k], top[(k + 1) % CUP_SEGMENTS], skin) for k in range(CUP_SEGMENTS)]
-    out += [(bottom[k], bottom[k + CUP_SEGMENTS // 2], skin) for k in (0, CUP_SEGMENTS // 4)]
-    return out
+    """An object's capsules in its own frame (:func:`gocmpc.geometry.bodies.shape_capsules`)."""
+    return shape_capsules(info.shape, info.size, f"object {info.name!r}")
 
 
 def object_capsules(info: ObjectInfo, centre: np.ndarray,

@@ -4,8 +4,9 @@ The kinematic world lets everything pass through everything; this module tells i
 through what, with the same rules and names as the PyBullet backend's contact report (its
 module docstring), so a test sees a collision without a simulator. Agents are their
 :mod:`gocmpc.geometry.bodies` capsules (a UR5e at the joints of its closed-form IK), held
-objects the capsule of their shape rigid with the tool, free boxes exact boxes, other free
-rigid shapes their capsule, the table the plane z = 0.
+objects the capsules of their shape rigid with the tool (a cup the cage of thin capsules the
+controller uses, :func:`gocmpc.geometry.bodies.shape_capsules`), free boxes exact boxes,
+other free rigid shapes the same capsules, the table the plane z = 0.
 
 Capsules *contain* the bodies they stand for, so the figures are conservative: a 5 cm cube
 held in a gripper is a capsule reaching 1.45 to 2.2 cm past its faces, and a palm reaches
@@ -26,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gocmpc.geometry.bodies import shape_capsule
+from gocmpc.geometry.bodies import shape_capsule, shape_capsules
 from gocmpc.geometry.distance import (
     capsule_box_distance,
     capsule_distance,
@@ -89,10 +90,16 @@ class FreeObject:
         if self.shape == "box":
             d = capsule_box_distance(a, b, r, self.pose, np.asarray(self.size[:3]) / 2)
             return d.distance, d.normal
-        la, lb, rr = shape_capsule(self.shape, self.size, f"object {self.name!r}")
+        caps = shape_capsules(self.shape, self.size, f"object {self.name!r}")
         rot, pos = self.pose[:3, :3], self.pose[:3, 3]
-        d = capsule_distance(a, b, r, rot @ la + pos, rot @ lb + pos, rr)
-        return d.distance, d.normal
+        la = np.array([c[0] for c in caps]) @ rot.T + pos  # (C, 3)
+        lb = np.array([c[1] for c in caps]) @ rot.T + pos
+        rr = np.array([c[2] for c in caps])
+        d = capsule_distance(a[:, None], b[:, None], np.asarray(r)[:, None], la[None],
+                             lb[None], rr[None])  # (K, C): the nearest capsule of the object
+        pick = np.argmin(d.distance, axis=1)
+        rows = np.arange(len(pick))
+        return d.distance[rows, pick], d.normal[rows, pick]
 
     def point_distance(self, point: np.ndarray) -> float:
         """Distance (m; < 0 inside) of a point (3,) to the object (a box exactly)."""
@@ -104,13 +111,14 @@ class FreeObject:
         return float(d[0])
 
 
-def held_capsule(tool: np.ndarray, in_tool: np.ndarray, shape: str,
-                 size: tuple[float, ...], name: str) -> tuple[np.ndarray, np.ndarray, float]:
-    """World endpoints (3,), (3,) and radius of a held object's capsule: the tool pose (4, 4)
-    times the object's pose in the tool frame (4, 4) fixed at the grasp."""
-    la, lb, r = shape_capsule(shape, size, f"held object {name!r}")
+def held_capsules(tool: np.ndarray, in_tool: np.ndarray, shape: str, size: tuple[float, ...],
+                  name: str) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """World endpoints (3,), (3,) and radius of each of a held object's capsules
+    (:func:`shape_capsules`): the tool pose (4, 4) times the object's pose in the tool frame
+    (4, 4) fixed at the grasp."""
     t = tool @ in_tool
-    return t[:3, :3] @ la + t[:3, 3], t[:3, :3] @ lb + t[:3, 3], r
+    return [(t[:3, :3] @ la + t[:3, 3], t[:3, :3] @ lb + t[:3, 3], r)
+            for la, lb, r in shape_capsules(shape, size, f"held object {name!r}")]
 
 
 def measure(agents: list[AgentCapsules], free: list[FreeObject]) -> CollisionReport:

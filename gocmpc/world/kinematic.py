@@ -35,7 +35,7 @@ from gocmpc.mpc.interface import (
     DisturbanceAction,
     Observation,
 )
-from gocmpc.world.contacts import AgentCapsules, FreeObject, held_capsule, measure, part_name
+from gocmpc.world.contacts import AgentCapsules, FreeObject, held_capsules, measure, part_name
 
 
 @dataclass
@@ -136,11 +136,11 @@ class KinematicWorld:
             for obj, (holder, in_tool) in self._in_tool.items():
                 if holder == name:
                     info = self._info[obj]
-                    ha, hb, hr = held_capsule(tool, in_tool, info.shape, info.size, obj)
-                    ends_a.append(ha[None])
-                    ends_b.append(hb[None])
-                    radius.append(hr)
-                    parts.append(f"held {obj}")
+                    for ha, hb, hr in held_capsules(tool, in_tool, info.shape, info.size, obj):
+                        ends_a.append(ha[None])
+                        ends_b.append(hb[None])
+                        radius.append(hr)
+                        parts.append(f"held {obj}")
             held = np.array([p.startswith("held ") for p in parts])
             agents.append(AgentCapsules(
                 name, np.vstack(ends_a), np.vstack(ends_b), np.array(radius), tuple(parts),
