@@ -39,7 +39,8 @@ from gocmpc.geometry.bodies import (
     shape_capsules,
 )
 from gocmpc.geometry.distance import capsule_distance, capsule_plane_distance
-from gocmpc.ir.scene import AgentInfo, ObjectInfo, rotation_matrix
+from gocmpc.geometry.ur5e import rotation_matrices
+from gocmpc.ir.scene import AgentInfo, ObjectInfo
 from gocmpc.problem.waypoints import Cut
 from gocmpc.solvers.horizon import SeparationRows
 
@@ -162,6 +163,11 @@ class CollisionModel:
         self.settings = settings
         self._seeds: dict[str, np.ndarray] = {}
         self._poses: dict[str, tuple] = {}  # name -> (keypoint bytes, pose, capsules)
+        self._groups: dict[tuple[str, ...], np.ndarray] = {}  # capsule names -> groups
+        # per object: its capsules in its own frame, stacked (C, 3), (C, 3), (C,)
+        self._local = {name: tuple(np.array(v) for v in zip(*_local_capsules(info),
+                                                              strict=True))
+                       for name, info in self.objects.items()}
 
     # ------------------------------------------------------------------ objects
     def pose(self, name: str, keypoints: dict[str, np.ndarray]
@@ -229,29 +235,33 @@ class CollisionModel:
             self._seeds[agent] = q[0]
         caps, da, db = lin.capsules, lin.da, lin.db
         names = tuple(caps.names)
-        group = np.array([GRIPPER if ("gripper" in n or "finger" in n) else ARM for n in names])
+        group = self._groups.get(names)
+        if group is None:
+            group = np.array([GRIPPER if ("gripper" in n or "finger" in n) else ARM
+                              for n in names])
+            self._groups[names] = group
         a, b, radius = np.asarray(caps.a, float), np.asarray(caps.b, float), \
             np.asarray(caps.radius, float)
         owner = [""] * len(names)
         extra_a, extra_b, extra_r = [], [], []
-        rots = np.array([rotation_matrix(ang) for ang in angles])  # (H, 3, 3)
+        rots = rotation_matrices(angles)  # (H, 3, 3)
         for name, local in held:
-            info = self.objects.get(name)
-            if info is None:
+            shape = self._local.get(name)
+            if shape is None:
                 continue
+            la, lb, r = shape
             # grasped upright in the neutral tool orientation, the object turns with the tool
             centres = positions + np.einsum("hij,j->hi", rots, local)
-            for la, lb, r in _local_capsules(info):
-                extra_a.append(centres + rots @ la)
-                extra_b.append(centres + rots @ lb)
-                extra_r.append(r)
-                names = names + (f"held:{name}",)
-                owner.append(name)
+            extra_a.append(centres[:, None] + np.einsum("hij,cj->hci", rots, la))
+            extra_b.append(centres[:, None] + np.einsum("hij,cj->hci", rots, lb))
+            extra_r.append(r)
+            names = names + (f"held:{name}",) * len(r)
+            owner += [name] * len(r)
         if extra_a:
-            k = len(extra_a)
-            a = np.concatenate([a, np.stack(extra_a, axis=1)], axis=1)
-            b = np.concatenate([b, np.stack(extra_b, axis=1)], axis=1)
-            radius = np.concatenate([radius, extra_r])
+            k = sum(len(r) for r in extra_r)
+            a = np.concatenate([a, *extra_a], axis=1)
+            b = np.concatenate([b, *extra_b], axis=1)
+            radius = np.concatenate([radius, *extra_r])
             group = np.concatenate([group, np.full(k, HELD)])
             eye = np.broadcast_to(np.eye(3), (h, k, 3, 3))
             da = np.concatenate([da, eye], axis=1)

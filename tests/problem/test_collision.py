@@ -1,0 +1,88 @@
+"""The collision model's rows: the broad phase leaves out only pairs beyond the band, held
+objects move with the tool, standing objects follow their keypoints."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gocmpc.geometry.distance import capsule_distance
+from gocmpc.geometry.ur5e import rotation_matrices
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.controller import Controller
+from gocmpc.spec.loader import load_spec
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+
+
+@pytest.fixture(scope="module")
+def model():
+    ctl = Controller(compile_spec(load_spec(SPECS / "pick_and_pour.yaml")))
+    return ctl.collisions
+
+
+def _plan(rng, h=5):
+    """Two tool paths (2, h, 6) over the table, the arms' tools 5-40 cm apart."""
+    left = np.array([0.35, -0.1, 0.2]) + rng.uniform(-0.05, 0.05, 3)
+    right = left + np.array([0.0, rng.uniform(0.05, 0.4), rng.uniform(-0.05, 0.05)])
+    steps = np.linspace(0.0, 1.0, h)[:, None] * rng.uniform(-0.03, 0.03, 3)
+    plan = np.zeros((2, h, 6))
+    plan[0, :, :3], plan[1, :, :3] = left + steps, right - steps
+    return plan
+
+
+def _bodies(model, plan, held_local=None):
+    held = [("cup", held_local)] if held_local is not None else []
+    return model.samples_all([("left", plan[0, :, :3], plan[0, :, 3:], None, held),
+                              ("right", plan[1, :, :3], plan[1, :, 3:], None, [])])
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_every_capsule_pair_within_the_band_gets_its_row(model, seed):
+    rng = np.random.default_rng(seed)
+    plan = _plan(rng)
+    bodies = _bodies(model, plan, np.zeros(3))
+    rows, report = model.rows(plan, bodies, [], set(), np.array([True, True]), scene=False)
+    a, b = bodies
+    d = capsule_distance(a.a[:, :, None], a.b[:, :, None], a.radius[:, None],
+                         b.a[:, None], b.b[:, None], b.radius[None]).distance  # brute force
+    limit = model.settings.margin + model.settings.band
+    want = int(np.count_nonzero(np.any(d < limit, axis=0)))
+    assert len(rows.agent_i) == min(want, model.settings.max_rows)
+    # where the pair is near, the reported clearance is the exact smallest distance
+    if d[0].min() < limit:
+        assert report.pairs[(0, 1)] == pytest.approx(d[0].min(), abs=1e-12)
+    else:
+        assert report.pairs[(0, 1)] <= d[0].min() + 1e-12
+
+
+def test_a_held_cup_turns_with_the_tool(model):
+    plan = np.zeros((2, 1, 6))
+    plan[0, 0, :3], plan[1, 0, :3] = [0.35, -0.2, 0.25], [0.35, 0.3, 0.25]
+    upright = _bodies(model, plan, np.zeros(3))[0]
+    tipped_plan = plan.copy()
+    tipped_plan[0, 0, 4] = 1.85
+    tipped = _bodies(model, tipped_plan, np.zeros(3))[0]
+    cup = np.array([o == "cup" for o in upright.owner])
+    assert cup.sum() == 18  # the cage: 8 wall lines, 8 rim segments, 2 across the bottom
+    rot = rotation_matrices(np.array([0.0, 1.85, 0.0]))
+    centre = plan[0, 0, :3]
+    for ends in ("a", "b"):
+        got = getattr(tipped, ends)[0, cup]
+        want = centre + (getattr(upright, ends)[0, cup] - centre) @ rot.T
+        np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_standing_objects_follow_their_keypoints(model):
+    keypoints = {"target.base": np.array([0.4, 0.0, 0.0]),
+                 "target.center": np.array([0.4, 0.0, 0.05]),
+                 "target.rim": np.array([0.4, 0.0, 0.10])}
+    first = model.obstacles(keypoints, carried=set())
+    assert {ob.name for ob in first} == {"target"}
+    moved = {k: v + [0.0, 0.1, 0.0] for k, v in keypoints.items()}
+    second = model.obstacles(moved, carried=set())
+    for x, y in zip(first, second, strict=True):
+        np.testing.assert_allclose(y.a - x.a, [0.0, 0.1, 0.0], atol=1e-12)
+    assert model.obstacles(moved, carried={"target"}) == []
