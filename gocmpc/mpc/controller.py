@@ -89,6 +89,7 @@ ANGLE_JUMP = 0.5  # rad: a measured angle this far from the last one is re-read 
 SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
+YIELD_TRIES = 2  # give-ways for one agent's node before that agent is taken off its subtask
 
 
 @dataclass(frozen=True)
@@ -283,6 +284,8 @@ class Controller:
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
+        self._yields: dict[tuple[str, str | None], int] = {}  # (agent, node) -> give-ways
+        self._barred: dict[str, set[str]] = {}  # subtask -> agents taken off it (_bar)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
 
     # ------------------------------------------------------------------ public
@@ -794,6 +797,11 @@ class Controller:
         for s in self.goc.subtasks:
             elig = tuple(a for a in s.eligible if a not in self.disabled)
             out[s.id] = elig or s.eligible
+            # an agent that could not get to this subtask's node past another one, however
+            # often that one gave way (see _give_way), is not offered it again while others are
+            barred = self._barred.get(s.id, set())
+            if barred and any(a not in barred for a in out[s.id]):
+                out[s.id] = tuple(a for a in out[s.id] if a not in barred)
         return out
 
     def _anchors(self, q0: np.ndarray) -> dict[str, np.ndarray]:
@@ -1076,13 +1084,39 @@ class Controller:
             if count < YIELD_AFTER or a in self._yielding or b in self._yielding:
                 continue
             first, second = sorted((a, b), key=self._priority)
-            self._yielding[second] = (first, self._next_node(first), obs.time)
+            node = self._next_node(first)
             self._blocked[(i, j)] = 0
-            self._pending.append(Event(obs.time, "yield", self._next_node(first), second,
+            tries = self._yields.get((first, node), 0) + 1
+            self._yields[(first, node)] = tries
+            if tries > YIELD_TRIES and self._bar(first, node, obs):
+                continue
+            self._yielding[second] = (first, node, obs.time)
+            self._pending.append(Event(obs.time, "yield", node, second,
                                        f"gives way to {first}"))
         for a in self._yielding:
             i = agents.index(a)
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
+
+    def _bar(self, agent: str, node: str | None, obs: Observation) -> bool:
+        """The task level's answer to a deadlock that giving way did not end: ``agent`` is
+        taken off the subtask of ``node`` (if the subtask is not under way and another agent
+        may do it) and the assignment is solved again. True if it was."""
+        if node is None:
+            return False
+        for sid in self._slot_of_node.get(node, ()):
+            if sid in self.locked or self.assignment.get(sid) != agent:
+                continue
+            others = [a for a in self.goc.subtask(sid).eligible
+                      if a != agent and a not in self.disabled
+                      and a not in self._barred.get(sid, set())]
+            if not others:
+                continue
+            self._barred.setdefault(sid, set()).add(agent)
+            self._changed = True
+            self._pending.append(Event(obs.time, "reassign", node, agent,
+                                       f"blocked at {node} after {YIELD_TRIES} give-ways"))
+            return True
+        return False
 
     def _body_cuts(self, obs: Observation) -> dict[tuple[str, str, str], list]:
         """Body cuts for the waypoint problem (:mod:`gocmpc.problem.waypoints`): for every
