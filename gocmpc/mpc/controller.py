@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
+from gocmpc.geometry.ur5e import nearest_rpy
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
@@ -60,8 +61,6 @@ from gocmpc.problem.collision import (
     Clearance,
     CollisionModel,
     CollisionSettings,
-    object_capsules,
-    object_pose,
 )
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.problem.waypoints import CUTS
@@ -86,9 +85,11 @@ HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
 LATENCY_WINDOW = 20  # recent cycles whose median latency a command plans ahead for
 ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
 ANGULAR_ACCEL = 8.0  # rad/s^2
+ANGLE_JUMP = 0.5  # rad: a measured angle this far from the last one is re-read (_continuous)
 SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
+YIELD_TRIES = 2  # give-ways for one agent's node before that agent is taken off its subtask
 
 
 @dataclass(frozen=True)
@@ -199,12 +200,21 @@ class _Hold:
 
 
 def linearise(goc: Goc) -> Goc:
-    """The sequence baseline's graph: the GoC forced into one total (topological) order."""
+    """The sequence baseline's graph: the GoC forced into one total (topological) order.
+
+    A group of nodes reached together (``order: a = b``) is one place in that order: every
+    member follows every node before it, and no edge joins two members."""
     g = nx.DiGraph(goc.graph)
-    order = goc.nodes
-    for a, b in zip(order, order[1:], strict=False):
-        if not g.has_edge(a, b):
-            g.add_edge(a, b, info=EdgeInfo(a, b, "order", ()))
+    units: list[tuple[str, ...]] = []
+    for n in goc.nodes:
+        group = goc.sync_group(n)
+        if group not in units:
+            units.append(group)
+    for before, after in zip(units, units[1:], strict=False):
+        for a in before:
+            for b in after:
+                if not g.has_edge(a, b):
+                    g.add_edge(a, b, info=EdgeInfo(a, b, "order", ()))
     nx.freeze(g)
     return dataclasses.replace(goc, graph=g)
 
@@ -235,6 +245,8 @@ class Controller:
         self.compensate = False
         self._latencies: list[float] = []
         self._sent: dict[str, tuple[float, object, AgentCommand]] = {}
+        self._seen_angles: dict[str, np.ndarray] = {}  # last observed angles, continuous
+        self._held_since: dict[str, float] = {}  # node -> time its relations began to hold
         self._plan: Plan | None = None
         self._adopted: dict[str, float] = {}
         self._requests = 0
@@ -272,6 +284,8 @@ class Controller:
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
+        self._yields: dict[tuple[str, str | None], int] = {}  # (agent, node) -> give-ways
+        self._barred: dict[str, set[str]] = {}  # subtask -> agents taken off it (_bar)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
 
     # ------------------------------------------------------------------ public
@@ -312,6 +326,8 @@ class Controller:
     def step(self, obs: Observation) -> CycleResult:
         t_start = time.perf_counter()
         self._cycle += 1
+        obs = self._continuous(obs)
+        self._seen_angles = {a: st.angles for a, st in obs.agents.items()}
         events, self._pending = self._pending, []
         self._observe_keypoints(obs)
         self._estimate_angle_rates(obs)
@@ -370,10 +386,30 @@ class Controller:
                            not self.remaining, waiting=waiting, paths=self._paths(wp, timing),
                            **extra)
 
+    def _continuous(self, obs: Observation) -> Observation:
+        """``obs`` with each agent's angles in the rpy triple nearest the last observed ones.
+
+        A backend reads angles from a rotation (:func:`matrix_to_rpy`, |pitch| <= pi/2), so a
+        tool tipped past pi/2 comes back as the other triple (roll and yaw half a turn away);
+        the constraints on ``?a.roll`` and the tracking of the angles need them continuous.
+        Angles within ``ANGLE_JUMP`` of the last ones are kept as measured."""
+        agents = dict(obs.agents)
+        changed = False
+        for a, st in obs.agents.items():
+            prev = self._seen_angles.get(a)
+            ang = np.asarray(st.angles, dtype=float)
+            if prev is None or not np.all(np.isfinite(ang)) or \
+                    np.abs(ang - prev).max() <= ANGLE_JUMP:
+                continue
+            agents[a] = dataclasses.replace(st, angles=nearest_rpy(rotation_matrix(ang), prev))
+            changed = True
+        return dataclasses.replace(obs, agents=agents) if changed else obs
+
     # ------------------------------------------------------------------ planners apart
     def request(self, obs: Observation) -> PlanRequest:
         """A snapshot for a planner of the state after the last :meth:`step` on ``obs``."""
         self._requests += 1
+        obs = self._continuous(obs)
         changed, self._changed = self._changed, False
         return PlanRequest(self._requests, obs, frozenset(self.remaining),
                            dict(self.assignment), frozenset(self.locked),
@@ -585,6 +621,17 @@ class Controller:
             return float(r.max()) - self.settings.epsilon
         return float(np.abs(r).max()) - c.tol - self.settings.epsilon
 
+    def tolerance(self, c: Constraint) -> float:
+        """How far from zero ``c``'s residual may be for :meth:`violation` to accept it
+        (violation = residual - tolerance), in its units."""
+        if c.kind == "holding":
+            return float(self.settings.hold_tolerance)
+        if c.kind == "gripper":
+            return 0.0
+        if c.kind == "le":
+            return float(self.settings.epsilon)
+        return float(c.tol + self.settings.epsilon)
+
     def satisfied(self, constraints, obs: Observation) -> bool:
         return all(self.violation(c, obs) <= 0.0 for c in constraints)
 
@@ -673,19 +720,38 @@ class Controller:
                     arrival[k] > self.settings.tau:
                 continue
             ready.setdefault(seq[i], set()).add(agent)
-        for node, agents in ready.items():
+
+        def reached(node: str) -> bool:
             if node not in self.remaining:
-                continue  # a stale plan (kept after a failed solve) may still list it
+                return False  # a stale plan (kept after a failed solve) may still list it
             needed = set(node_agents(self.goc, node, self.assignment))
-            if agents != needed:
-                continue
+            if ready.get(node) != needed:
+                return False
             if any(p in self.remaining for p in self.goc.graph.predecessors(node)):
-                continue
+                return False
             info = self.goc.node(node)
             path = [c for p in self.goc.graph.predecessors(node)
                     for c in self.goc.edge(p, node).path]
             if not self.satisfied(list(info.waypoint) + path, obs):
+                self._held_since.pop(node, None)
+                return False
+            since = self._held_since.setdefault(node, obs.time)
+            # reached, but held for less than its dwell so far?
+            return obs.time - since >= info.dwell - 1e-9
+
+        done: list[str] = []
+        for node in ready:
+            if node in done or not reached(node):
                 continue
+            # nodes reached together (`order: a = b`) complete together, in one cycle (a
+            # member done before, and not re-opened since, does not hold the others back)
+            group = self.goc.sync_group(node)
+            if all(m == node or m in done or m not in self.remaining or reached(m)
+                   for m in group):
+                done.extend(m for m in group if m not in done and m in self.remaining)
+        for node in done:
+            needed = set(node_agents(self.goc, node, self.assignment))
+            self._held_since.pop(node, None)
             self.remaining.discard(node)
             self._changed = True
             for sid in self._slot_of_node.get(node, ()):
@@ -731,6 +797,11 @@ class Controller:
         for s in self.goc.subtasks:
             elig = tuple(a for a in s.eligible if a not in self.disabled)
             out[s.id] = elig or s.eligible
+            # an agent that could not get to this subtask's node past another one, however
+            # often that one gave way (see _give_way), is not offered it again while others are
+            barred = self._barred.get(s.id, set())
+            if barred and any(a not in barred for a in out[s.id]):
+                out[s.id] = tuple(a for a in out[s.id] if a not in barred)
         return out
 
     def _anchors(self, q0: np.ndarray) -> dict[str, np.ndarray]:
@@ -928,11 +999,13 @@ class Controller:
         return seqs
 
     def _until_effect(self, seq: list[str]) -> list[str]:
-        """The agent's nodes up to and including its next grasp or release: the spline ends
-        at rest there, as a gripper should (a spline free to pass through a grasp starts
-        with almost no acceleration, and re-planning from that start creeps forever)."""
+        """The agent's nodes up to and including its next grasp, release or dwell: the spline
+        ends at rest there, as a gripper should (a spline free to pass through a grasp starts
+        with almost no acceleration, and re-planning from that start creeps forever), and an
+        agent that must stay at a node for a while stops there."""
         for i, n in enumerate(seq):
-            if self.goc.node(n).effects:
+            info = self.goc.node(n)
+            if info.effects or info.dwell > 0.0:
                 return seq[: i + 1]
         return seq
 
@@ -1011,13 +1084,39 @@ class Controller:
             if count < YIELD_AFTER or a in self._yielding or b in self._yielding:
                 continue
             first, second = sorted((a, b), key=self._priority)
-            self._yielding[second] = (first, self._next_node(first), obs.time)
+            node = self._next_node(first)
             self._blocked[(i, j)] = 0
-            self._pending.append(Event(obs.time, "yield", self._next_node(first), second,
+            tries = self._yields.get((first, node), 0) + 1
+            self._yields[(first, node)] = tries
+            if tries > YIELD_TRIES and self._bar(first, node, obs):
+                continue
+            self._yielding[second] = (first, node, obs.time)
+            self._pending.append(Event(obs.time, "yield", node, second,
                                        f"gives way to {first}"))
         for a in self._yielding:
             i = agents.index(a)
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
+
+    def _bar(self, agent: str, node: str | None, obs: Observation) -> bool:
+        """The task level's answer to a deadlock that giving way did not end: ``agent`` is
+        taken off the subtask of ``node`` (if the subtask is not under way and another agent
+        may do it) and the assignment is solved again. True if it was."""
+        if node is None:
+            return False
+        for sid in self._slot_of_node.get(node, ()):
+            if sid in self.locked or self.assignment.get(sid) != agent:
+                continue
+            others = [a for a in self.goc.subtask(sid).eligible
+                      if a != agent and a not in self.disabled
+                      and a not in self._barred.get(sid, set())]
+            if not others:
+                continue
+            self._barred.setdefault(sid, set()).add(agent)
+            self._changed = True
+            self._pending.append(Event(obs.time, "reassign", node, agent,
+                                       f"blocked at {node} after {YIELD_TRIES} give-ways"))
+            return True
+        return False
 
     def _body_cuts(self, obs: Observation) -> dict[tuple[str, str, str], list]:
         """Body cuts for the waypoint problem (:mod:`gocmpc.problem.waypoints`): for every
@@ -1112,11 +1211,7 @@ class Controller:
             (a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, held.get(a, []))
             for i, a in enumerate(self.goc.agent_names)]))
         carried = {name for items in held.values() for name, _ in items}
-        obstacles = []
-        for name, info in model.objects.items():
-            pose = object_pose(info, self.keypoints) if name not in carried else None
-            if pose is not None:
-                obstacles.extend(object_capsules(info, *pose))
+        obstacles = model.obstacles(self.keypoints, carried)
         rows, self.clearance = model.rows(plan, bodies, obstacles,
                                           self._exempt(obstacles, bodies), active,
                                           steps=self.settings.horizon,
@@ -1132,8 +1227,7 @@ class Controller:
             if self.gripper.get(h.agent):
                 by_object.setdefault(k.split(".")[0], h.agent)
         for name, agent in by_object.items():
-            info = self.collisions.objects.get(name)
-            pose = object_pose(info, self.keypoints) if info is not None else None
+            pose = self.collisions.pose(name, self.keypoints)
             if pose is None:
                 continue
             st = obs.agents[agent]
