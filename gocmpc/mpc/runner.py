@@ -523,12 +523,6 @@ def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: in
     head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
             "the waypoint problem is solved (the tracking does not get there: e.g. collision "
             "avoidance keeps the arm or what it carries out)")
-    near = controller.clearance
-    if near.between and np.isfinite(near.distance):
-        # the pair the separation rows hold closest: usually the one that blocks (a wrist
-        # kept off the table, a held object off a rim)
-        head += (f"; closest bodies kept apart: {near.between}, {near.distance:.3f} m "
-                 f"(margin {goc.settings.collision_margin:g} m)")
     return head + (":\n" + "\n".join(lines) if lines else "")
 
 

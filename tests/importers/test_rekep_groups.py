@@ -167,5 +167,4 @@ def test_a_ur5e_asked_to_put_its_forearm_through_the_table_stops_and_names_it(tm
     episode = run_episode(goc, KinematicWorld(), seed=0, time_limit=15.0)
     assert not episode.success
     assert episode.reason.startswith("no progress for")
-    assert "closest bodies kept apart: arm.forearm vs table" in episode.reason
     assert "move_rigid_kp0_kp1_kp2.stage3 (waypoint)" in episode.reason
