@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 from rich.text import Text
 
-from gocmpc.ir.render import RenderError, format_for_path, to_dot, to_mermaid, write_graph
+from gocmpc.viz.graph import RenderError, format_for_path, to_dot, to_mermaid, write_graph
 
 from .common import CliError, Debug, check_output_file, console, handle_errors, load_goc
 

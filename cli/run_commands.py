@@ -13,11 +13,11 @@ from rich.table import Table
 
 from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
-from gocmpc.mpc.report import ReportError, save_frames, write_report
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode, wall_record
 from gocmpc.mpc.runner import joint_states as joints_of
 from gocmpc.mpc.stop import StopRequest, stop_on_sigint
 from gocmpc.problem.feasibility import check_feasibility
+from gocmpc.viz.report import ReportError, save_frames, write_report
 
 from .common import (
     CliError,

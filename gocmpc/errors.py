@@ -7,34 +7,17 @@ passes and the CLI can point at the source with a caret.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
 
-from gocmpc.spec.span import Span
+from gocmpc.source import Diagnostic, Span
+
+__all__ = [
+    "GocmpcError", "Diagnostic", "Span", "SpecError", "UsageError", "InfeasibleError",
+    "SolverError", "BackendError", "SafetyError", "SweepError", "ExportError",
+]
 
 
 class GocmpcError(Exception):
     """Root of every error gocmpc raises on purpose."""
-
-
-@dataclass(frozen=True)
-class Diagnostic:
-    """One problem found in a spec: a message and where it is."""
-
-    message: str
-    span: Span | None = None
-    hint: str | None = None
-
-    def render(self, source: str | None = None) -> str:
-        """``file:line:col: error: message`` plus the offending line and a caret."""
-        where = self.span.location() if self.span else "<spec>"
-        text = f"{where}: error: {self.message}"
-        if self.span is not None and source is not None:
-            snippet = self.span.snippet(source)
-            if snippet:
-                text += "\n" + snippet
-        if self.hint:
-            text += f"\n  hint: {self.hint}"
-        return text
 
 
 class SpecError(GocmpcError):

@@ -44,11 +44,11 @@ from gocmpc.importers.rekep_groups import (
 )
 from gocmpc.importers.rekep_python import Context, TranslatedFunction, translate_file
 from gocmpc.ir.scene import rotation_matrix
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import Dof, ObjectDecl, TaskSpec
 from gocmpc.spec.document import pydantic_diagnostic
 from gocmpc.spec.loader import read_text
-from gocmpc.spec.span import Span
 from gocmpc.spec.yaml_loader import read_yaml
 
 Robot = Literal["point", "ur5e"]

@@ -39,8 +39,8 @@ from gocmpc.importers.rekep_python import TranslatedFunction
 from gocmpc.ir import expr as ir
 from gocmpc.ir.expr import AgentRef, KeypointPos
 from gocmpc.ir.lower import Binding, LoweringError, Scope, lower_value
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
-from gocmpc.spec.span import Span
 
 #: a keypoint this close (m) to the grasped keypoint at the start may be on the same object
 NEAR = 0.3

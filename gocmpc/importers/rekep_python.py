@@ -37,9 +37,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 from gocmpc.spec import limits
-from gocmpc.spec.span import Span
 
 #: the ReKep helper that means "the robot still grasps keypoint i"
 GRASP_HELPER = "get_grasping_cost_by_keypoint_idx"

@@ -35,9 +35,9 @@ from gocmpc.ir.goc import (
 )
 from gocmpc.ir.lower import Binding, LoweringError, Scope, lower_relation, target_keypoints
 from gocmpc.ir.scene import AgentInfo, ObjectInfo
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import ActionSchema, PlanStep, StageDecl, TaskSpec
-from gocmpc.spec.span import Span
 
 DEFAULT_START_HEIGHT = 0.35  # m above the base, when an agent declares no start position
 

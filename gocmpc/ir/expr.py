@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from gocmpc.spec.span import Span
+from gocmpc.source import Span
 
 Shape = tuple[int, ...]
 

@@ -22,8 +22,8 @@ import networkx as nx
 
 from gocmpc.ir.expr import AgentRef, Constraint, to_text
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, sample_scene
+from gocmpc.source import Span
 from gocmpc.spec.ast import Settings
-from gocmpc.spec.span import Span
 
 
 @dataclass(frozen=True)

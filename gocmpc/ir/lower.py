@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from gocmpc.errors import Diagnostic
 from gocmpc.ir import expr as ir
 from gocmpc.ir.expr import AgentRef, Constraint, Expr
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
-from gocmpc.spec.span import Span
 
 ANGLE_AXES = ("roll", "pitch", "yaw")
 

@@ -36,7 +36,7 @@ from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, KeypointPos, evalua
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import DOF_ANGLES, Scene, rotation_matrix
 from gocmpc.problem.symbolic import CASADI, rotation
-from gocmpc.spec.span import Span
+from gocmpc.source import Span
 
 #: a constraint whose residual exceeds this (constraint units) after the solve cannot hold
 TOLERANCE = 1e-3

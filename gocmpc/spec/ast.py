@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 from pydantic.json_schema import SkipJsonSchema
 
-from gocmpc.spec.span import Span
+from gocmpc.source import Span
 
 AgentKind = Literal["ur5e", "point"]
 Dof = Literal["xyz", "xyz_yaw", "xyz_tilt", "pose"]

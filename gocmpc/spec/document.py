@@ -15,8 +15,8 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.source import Span
 from gocmpc.spec.ast import Node, TaskSpec
-from gocmpc.spec.span import Span
 
 Path = tuple[Any, ...]
 

@@ -46,9 +46,9 @@ from lark.exceptions import (
 )
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.source import Span
 from gocmpc.spec import limits
 from gocmpc.spec.document import Document, Path
-from gocmpc.spec.span import Span
 
 #: top-level keywords, in the order a spec usually lists them (also used in messages)
 TOP_KEYWORDS = ("task", "description", "use", "agent", "object", "action", "plan", "order",

@@ -16,8 +16,8 @@ from lark import Lark, Token, Transformer, Tree, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.source import Span
 from gocmpc.spec import limits
-from gocmpc.spec.span import Span
 
 
 @dataclass(frozen=True)

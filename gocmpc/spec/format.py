@@ -24,6 +24,7 @@ from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.source import Span
 from gocmpc.spec.ast import (
     ActionSchema,
     Disturbance,
@@ -36,7 +37,6 @@ from gocmpc.spec.ast import (
 )
 from gocmpc.spec.dsl import KEYWORDS
 from gocmpc.spec.expr import parse_expression
-from gocmpc.spec.span import Span
 
 _IDENT = r"[A-Za-z_][A-Za-z0-9_]*"
 _NAME = re.compile(_IDENT)

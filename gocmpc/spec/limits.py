@@ -15,7 +15,7 @@ YAML reader refuses those (except ``\\r\\n``) so that both agree.
 from __future__ import annotations
 
 from gocmpc.errors import Diagnostic, SpecError
-from gocmpc.spec.span import Span, source_lines
+from gocmpc.source import Span, source_lines
 
 __all__ = ["source_lines", "position", "check_source", "check_file_size"]
 

@@ -13,11 +13,11 @@ from pathlib import Path
 from typing import Literal
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.source import Span
 from gocmpc.spec import limits
 from gocmpc.spec.ast import TaskSpec
 from gocmpc.spec.document import Document, validate_document
 from gocmpc.spec.dsl import read_goc
-from gocmpc.spec.span import Span
 from gocmpc.spec.yaml_loader import read_yaml
 
 Syntax = Literal["yaml", "goc"]

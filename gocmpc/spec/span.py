@@ -1,61 +1,7 @@
-"""Source spans: where in which file a piece of a spec came from (1-based line and column)."""
+"""Source spans, as the spec front end names them: :class:`~gocmpc.source.Span` lives in the
+base module :mod:`gocmpc.source` (which imports nothing of ours, so :mod:`gocmpc.errors` can
+use it); this module re-exports it for code that imports it from the spec package."""
 
-from __future__ import annotations
+from gocmpc.source import Span, source_lines
 
-from dataclasses import dataclass
-
-#: characters of a long line shown around the caret in a snippet
-_SNIPPET_WIDTH = 120
-
-
-def source_lines(text: str) -> list[str]:
-    """``text`` split at ``\\n`` only - lark's rule, so carets agree with its line numbers
-    (``str.splitlines`` would also break at form feeds and U+2028) - each trailing ``\\r``
-    dropped."""
-    return [line.removesuffix("\r") for line in text.split("\n")]
-
-
-@dataclass(frozen=True, order=True)
-class Span:
-    """A region of a source file; lines and columns are 1-based, ``end_column`` exclusive."""
-
-    file: str
-    line: int
-    column: int
-    end_line: int | None = None
-    end_column: int | None = None
-
-    def location(self) -> str:
-        return f"{self.file}:{self.line}:{self.column}"
-
-    def shifted(self, line: int, column: int, end_line: int | None = None,
-                end_column: int | None = None) -> Span:
-        """A span inside this one: ``line``/``column`` are relative (1-based) to its start."""
-        abs_line = self.line + line - 1
-        abs_col = self.column + column - 1 if line == 1 else column
-        if end_line is None:
-            return Span(self.file, abs_line, abs_col)
-        abs_end_line = self.line + end_line - 1
-        abs_end_col = (self.column + end_column - 1 if end_line == 1 else end_column) \
-            if end_column is not None else None
-        return Span(self.file, abs_line, abs_col, abs_end_line, abs_end_col)
-
-    def snippet(self, source: str) -> str:
-        """The offending line with a caret under the span (``""`` if out of range)."""
-        lines = source_lines(source)
-        if not 1 <= self.line <= len(lines):
-            return ""
-        text = lines[self.line - 1]
-        column = self.column
-        width = 1
-        if self.end_line == self.line and self.end_column and self.end_column > self.column:
-            width = self.end_column - self.column
-        if len(text) > _SNIPPET_WIDTH:  # a long line: only a window around the caret
-            first = max(0, min(column - 1 - _SNIPPET_WIDTH // 2, len(text) - _SNIPPET_WIDTH))
-            text = text[first:first + _SNIPPET_WIDTH]
-            column -= first
-        # control characters (a form feed, a tab) would move the caret on a terminal
-        text = "".join(c if c.isprintable() else " " for c in text)
-        width = max(1, min(width, max(1, len(text) - column + 1)))
-        gutter = f"{self.line:>5} | "
-        return f"{gutter}{text}\n{' ' * len(gutter)}{' ' * (column - 1)}{'^' * width}"
+__all__ = ["Span", "source_lines"]

@@ -13,9 +13,9 @@ from typing import Any
 import yaml
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.source import Span
 from gocmpc.spec import limits
 from gocmpc.spec.document import Document, Path
-from gocmpc.spec.span import Span
 
 
 def read_yaml(source: str, file: str) -> Document:

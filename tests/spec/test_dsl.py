@@ -12,13 +12,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gocmpc.errors import SpecError
+from gocmpc.source import Span
 from gocmpc.spec.ast import TaskSpec
 from gocmpc.spec.document import validate_document
 from gocmpc.spec.dsl import read_goc
 from gocmpc.spec.expr import Call, Ref, parse_expression
 from gocmpc.spec.format import to_goc
 from gocmpc.spec.loader import load_document, load_spec, parse_spec_text
-from gocmpc.spec.span import Span
 from gocmpc.spec.yaml_loader import read_yaml
 
 FIXTURES = Path(__file__).parent / "fixtures"

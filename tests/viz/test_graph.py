@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 
 from gocmpc.errors import GocmpcError
-from gocmpc.ir import render
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Goc
 from gocmpc.spec.loader import load_spec, parse_spec_text
+from gocmpc.viz import graph
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -50,7 +50,7 @@ def _dot_nodes(dot: str) -> dict[str, str]:
 
 
 def test_dot_has_every_node_and_edge(stacking: Goc) -> None:
-    dot = render.to_dot(stacking)
+    dot = graph.to_dot(stacking)
     nodes = _dot_nodes(dot)
     assert set(nodes) == set(stacking.graph.nodes)
     for a, b in stacking.graph.edges:
@@ -62,7 +62,7 @@ def test_dot_has_every_node_and_edge(stacking: Goc) -> None:
 
 
 def test_dot_edges_carry_path_labels_and_dash_order_edges(stacking: Goc) -> None:
-    dot = render.to_dot(stacking)
+    dot = graph.to_dot(stacking)
     assert '"red_on_blue.grasp" -> "red_on_blue.carry" [label="holding(?a, o)"];' in dot
     kinds = {(a, b): stacking.edge(a, b).kind for a, b in stacking.graph.edges}
     assert "order" in kinds.values() and "stage" in kinds.values()
@@ -73,7 +73,7 @@ def test_dot_edges_carry_path_labels_and_dash_order_edges(stacking: Goc) -> None
 
 
 def test_dot_colours_one_per_subtask_with_legend(stacking: Goc) -> None:
-    dot = render.to_dot(stacking)
+    dot = graph.to_dot(stacking)
     nodes = _dot_nodes(dot)
     fill = {n: re.search(r'fillcolor="(#[0-9a-f]{6})"', a).group(1) for n, a in nodes.items()}
     by_step: dict[str, set[str]] = {}
@@ -91,38 +91,38 @@ def test_dot_colours_one_per_subtask_with_legend(stacking: Goc) -> None:
 
 
 def test_dot_marks_synchronised_nodes(cloth: Goc, stacking: Goc) -> None:
-    nodes = _dot_nodes(render.to_dot(cloth))
+    nodes = _dot_nodes(graph.to_dot(cloth))
     assert set(nodes) == {"fold.grasp", "fold.lift", "fold.lay"}
     for attrs in nodes.values():
         assert "peripheries=2" in attrs and "penwidth=2" in attrs
         assert "striped" in attrs  # two subtasks (?a, ?b) meet in every cloth node
         assert 'fillcolor="#a6cee3:#b2df8a"' in attrs
-    assert not any("peripheries" in a for a in _dot_nodes(render.to_dot(stacking)).values())
+    assert not any("peripheries" in a for a in _dot_nodes(graph.to_dot(stacking)).values())
 
 
 def test_fixed_agents_are_plain_names_and_white(fixed_red: Goc) -> None:
-    dot = render.to_dot(fixed_red)
+    dot = graph.to_dot(fixed_red)
     nodes = _dot_nodes(dot)
     assert "agents: left\\l" in nodes["red_on_blue.carry"]
-    assert f'fillcolor="{render.FIXED_FILL}"' in nodes["red_on_blue.carry"]
+    assert f'fillcolor="{graph.FIXED_FILL}"' in nodes["red_on_blue.carry"]
     assert "legend:fixed" in dot
     assert "legend:?r" not in dot
 
 
 def test_dot_is_stable(stacking: Goc) -> None:
     again = _compile("block_stacking")
-    assert render.to_dot(stacking) == render.to_dot(again)
-    assert render.to_mermaid(stacking) == render.to_mermaid(again)
+    assert graph.to_dot(stacking) == graph.to_dot(again)
+    assert graph.to_mermaid(stacking) == graph.to_mermaid(again)
 
 
 def test_dot_escapes_quotes_and_backslashes() -> None:
-    assert render._dot_str('a "b" \\N') == '"a \\"b\\" \\\\N"'
-    label = render._dot_label('t"', ['x\\y'])
+    assert graph._dot_str('a "b" \\N') == '"a \\"b\\" \\\\N"'
+    label = graph._dot_label('t"', ['x\\y'])
     assert label == '"t\\"\\nx\\\\y\\l"'
 
 
 def test_mermaid_flowchart(stacking: Goc, cloth: Goc) -> None:
-    mmd = render.to_mermaid(stacking)
+    mmd = graph.to_mermaid(stacking)
     assert mmd.startswith("flowchart TD\n")
     assert "n_red_on_blue_grasp -->|\"holding(?a, o)\"| n_red_on_blue_carry" in mmd
     for a, b in stacking.graph.edges:
@@ -133,20 +133,20 @@ def test_mermaid_flowchart(stacking: Goc, cloth: Goc) -> None:
     assert "classDef subtask2 fill:#fb9a99" in mmd
     node_lines = [ln for ln in mmd.splitlines() if re.match(r"  n_\w+\[", ln)]
     assert len(node_lines) == stacking.graph.number_of_nodes()
-    sync = render.to_mermaid(cloth)
+    sync = graph.to_mermaid(cloth)
     assert 'n_fold_lift[["<b>fold.lift</b>' in sync  # double-sided shape
     assert "class n_fold_grasp,n_fold_lift,n_fold_lay,legend_sync sync" in sync
 
 
 def test_mermaid_ids_are_safe_and_unique() -> None:
-    ids = render._mmd_ids(["end", "a.b", "a_b", "a-b"])
+    ids = graph._mmd_ids(["end", "a.b", "a_b", "a-b"])
     assert ids["end"] == "n_end"
     assert len(set(ids.values())) == 4
     assert all(re.fullmatch(r"\w+", v) for v in ids.values())
 
 
 def test_layers_keep_lead_in_chains_beside_their_join(stacking: Goc) -> None:
-    layer = render.layers(stacking.graph)
+    layer = graph.layers(stacking.graph)
     for a, b in stacking.graph.edges:
         assert layer[a] < layer[b]
     # red is approached and grasped just before it is carried, not at the top of the page
@@ -157,7 +157,7 @@ def test_layers_keep_lead_in_chains_beside_their_join(stacking: Goc) -> None:
 @pytest.mark.parametrize("name", ["block_stacking", "pick_and_pour", "cloth_folding"])
 def test_fallback_png_is_a_png(name: str, tmp_path: Path) -> None:
     out = tmp_path / f"{name}.png"
-    used = render.render_image(_compile(name), out, engine="matplotlib")
+    used = graph.render_image(_compile(name), out, engine="matplotlib")
     assert used == "matplotlib"
     data = out.read_bytes()
     assert data.startswith(PNG_MAGIC)
@@ -168,7 +168,7 @@ def test_fallback_png_is_a_png(name: str, tmp_path: Path) -> None:
 
 def test_fallback_svg_parses_and_shows_the_text(stacking: Goc, tmp_path: Path) -> None:
     out = tmp_path / "g.svg"
-    render.render_image(stacking, out, engine="matplotlib")
+    graph.render_image(stacking, out, engine="matplotlib")
     root = ET.parse(out).getroot()
     assert root.tag.endswith("svg")
     text = " ".join(t.text or "" for t in root.iter() if t.tag.endswith("text"))
@@ -181,18 +181,18 @@ def test_fallback_svg_parses_and_shows_the_text(stacking: Goc, tmp_path: Path) -
 def test_auto_engine_without_dot_uses_matplotlib(stacking: Goc, tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
-    assert not render.dot_available()
-    assert render.render_image(stacking, tmp_path / "g.png") == "matplotlib"
-    with pytest.raises(render.RenderError, match="not on PATH"):
-        render.render_image(stacking, tmp_path / "h.png", engine="graphviz")
+    assert not graph.dot_available()
+    assert graph.render_image(stacking, tmp_path / "g.png") == "matplotlib"
+    with pytest.raises(graph.RenderError, match="not on PATH"):
+        graph.render_image(stacking, tmp_path / "h.png", engine="graphviz")
     assert not (tmp_path / "h.png").exists()
 
 
 @pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz 'dot' is not installed")
 def test_graphviz_renders_png_and_svg(cloth: Goc, tmp_path: Path) -> None:
-    assert render.render_image(cloth, tmp_path / "g.png", engine="graphviz") == "graphviz"
+    assert graph.render_image(cloth, tmp_path / "g.png", engine="graphviz") == "graphviz"
     assert (tmp_path / "g.png").read_bytes().startswith(PNG_MAGIC)
-    render.render_image(cloth, tmp_path / "g.svg", engine="graphviz")
+    graph.render_image(cloth, tmp_path / "g.svg", engine="graphviz")
     root = ET.parse(tmp_path / "g.svg").getroot()
     assert "fold.lift" in " ".join(t.text or "" for t in root.iter())
 
@@ -203,31 +203,31 @@ def test_failed_render_leaves_no_file(stacking: Goc, tmp_path: Path,
     out.write_bytes(b"old")
 
     def boom(*args: object) -> bytes:
-        raise render.RenderError("drawing failed")
+        raise graph.RenderError("drawing failed")
 
-    monkeypatch.setattr(render, "_draw_matplotlib", boom)
-    with pytest.raises(render.RenderError):
-        render.render_image(stacking, out, engine="matplotlib")
+    monkeypatch.setattr(graph, "_draw_matplotlib", boom)
+    with pytest.raises(graph.RenderError):
+        graph.render_image(stacking, out, engine="matplotlib")
     assert out.read_bytes() == b"old"  # the previous file is untouched
     assert [p.name for p in tmp_path.iterdir()] == ["g.png"]
 
 
 def test_write_graph_picks_format_from_suffix(stacking: Goc, tmp_path: Path) -> None:
-    assert render.write_graph(stacking, tmp_path / "g.dot") == "dot"
-    assert (tmp_path / "g.dot").read_text() == render.to_dot(stacking)
+    assert graph.write_graph(stacking, tmp_path / "g.dot") == "dot"
+    assert (tmp_path / "g.dot").read_text() == graph.to_dot(stacking)
     umask = os.umask(0)
     os.umask(umask)
     assert (tmp_path / "g.dot").stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
-    assert render.write_graph(stacking, tmp_path / "g.mmd") == "mermaid"
+    assert graph.write_graph(stacking, tmp_path / "g.mmd") == "mermaid"
     assert (tmp_path / "g.mmd").read_text().startswith("flowchart")
-    assert render.write_graph(stacking, tmp_path / "g.txt", fmt="dot") == "dot"
-    with pytest.raises(render.RenderError, match="cannot tell the graph format") as e:
-        render.write_graph(stacking, tmp_path / "g.jpeg")
+    assert graph.write_graph(stacking, tmp_path / "g.txt", fmt="dot") == "dot"
+    with pytest.raises(graph.RenderError, match="cannot tell the graph format") as e:
+        graph.write_graph(stacking, tmp_path / "g.jpeg")
     assert isinstance(e.value, GocmpcError)
     assert not (tmp_path / "g.jpeg").exists()
 
 
 def test_many_subtasks_get_distinct_colours() -> None:
-    colours = [render.subtask_colour(i) for i in range(30)]
+    colours = [graph.subtask_colour(i) for i in range(30)]
     assert len(set(colours)) == 30
     assert all(re.fullmatch(r"#[0-9a-f]{6}", c) for c in colours)

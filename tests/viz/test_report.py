@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from gocmpc.mpc.report import ReportError, read_log, save_frames, timeline, write_report
+from gocmpc.viz.report import ReportError, read_log, save_frames, timeline, write_report
 
 
 def _log(path, torn: bool = False):
