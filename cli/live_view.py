@@ -18,11 +18,10 @@ from rich.table import Table
 from rich.text import Text
 
 from gocmpc.ir.goc import Goc
+from gocmpc.mpc.events import SHOWN_LIVE
 from gocmpc.mpc.interface import CollisionSummary
 
 MARKS = {"done": ("✔", "green"), "active": ("▶", "yellow bold"), "pending": ("·", "dim")}
-EVENT_KINDS = ("complete", "reopen", "assign", "disabled", "solver_failure", "grasp",
-               "release")
 
 
 class LiveView:
@@ -58,7 +57,7 @@ class LiveView:
         if obs.collisions is not None:
             self.reports.append(obs.collisions)
         for e in result.events:
-            if e.kind in EVENT_KINDS:
+            if e.kind in SHOWN_LIVE:
                 who = e.agent or ""
                 self.events.append(f"{obs.time:7.2f}s {e.kind:<14} {e.node or ''} {who} "
                                    f"{e.detail}".rstrip())

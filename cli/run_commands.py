@@ -13,6 +13,7 @@ from rich.table import Table
 
 from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.events import PRINTED
 from gocmpc.mpc.runner import EpisodeResult, record, run_episode, wall_record
 from gocmpc.mpc.runner import joint_states as joints_of
 from gocmpc.mpc.stop import StopRequest, stop_on_sigint
@@ -200,7 +201,7 @@ def run(
                 view.update(obs, result)
             elif not quiet and not as_json:
                 for e in result.events:
-                    if e.kind in ("complete", "reopen", "assign", "disabled", "solver_failure"):
+                    if e.kind in PRINTED:
                         console.print(f"[dim]{obs.time:7.2f}s[/] {e.kind:<14} "
                                       f"{e.node or ''} {e.agent or ''} {e.detail}")
 

@@ -25,7 +25,7 @@ import math
 import numpy as np
 import ur_analytic_ik
 
-from gocmpc.ir.scene import rotation_matrix
+from gocmpc.rotation import matrix_to_rpy, rotation_matrices, rotation_matrix
 
 #: neutral tool rotation in the world: tool z down, tool x along world x
 NEUTRAL = np.diag([1.0, -1.0, -1.0])
@@ -50,33 +50,9 @@ def tool_rotation(angles: np.ndarray) -> np.ndarray:
     return rotation_matrix(np.asarray(angles, dtype=float)) @ NEUTRAL
 
 
-def matrix_to_rpy(r: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`gocmpc.ir.scene.rotation_matrix` (R = Rz Ry Rx): rpy (3,)."""
-    pitch = math.asin(max(-1.0, min(1.0, -float(r[2, 0]))))
-    if abs(math.cos(pitch)) > 1e-9:
-        roll = math.atan2(r[2, 1], r[2, 2])
-        yaw = math.atan2(r[1, 0], r[0, 0])
-    else:  # gimbal lock: put everything into yaw
-        roll = 0.0
-        yaw = math.atan2(-r[0, 1], r[1, 1])
-    return np.array([roll, pitch, yaw])
-
-
 def relative_angles(r_tool: np.ndarray) -> np.ndarray:
     """The ``angles`` rpy (3,) of a world tool rotation (3, 3), relative to neutral."""
     return matrix_to_rpy(r_tool @ NEUTRAL.T)
-
-
-def rotation_matrices(rpy: np.ndarray) -> np.ndarray:
-    """Vectorised :func:`gocmpc.ir.scene.rotation_matrix`: rpy (..., 3) -> (..., 3, 3)."""
-    rpy = np.asarray(rpy, dtype=float)
-    cr, cp, cy = (np.cos(rpy[..., i]) for i in range(3))
-    sr, sp, sy = (np.sin(rpy[..., i]) for i in range(3))
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
-        np.stack([-sp, cp * sr, cp * cr], axis=-1),
-    ], axis=-2)
 
 
 def tool_rotations(angles: np.ndarray) -> np.ndarray:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from networkx.utils import UnionFind
 from pydantic import ValidationError
 
 from gocmpc.errors import Diagnostic, SpecError, UsageError
@@ -472,20 +473,14 @@ def chains(segments: Sequence[Segment], agents: int) -> list[tuple[int, ...]]:
     program order; one chain of everything when there is one agent."""
     if agents <= 1:
         return [tuple(s.index for s in segments)]
-    parent = {s.index: s.index for s in segments}
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            i = parent[i]
-        return i
-
+    groups = UnionFind(s.index for s in segments)
     for i, a in enumerate(segments):
         for b in segments[i + 1:]:
             if depends(a, b):
-                parent[find(b.index)] = find(a.index)
+                groups.union(a.index, b.index)
     comps: dict[int, list[int]] = {}
     for s in segments:
-        comps.setdefault(find(s.index), []).append(s.index)
+        comps.setdefault(groups[s.index], []).append(s.index)
     return sorted((tuple(c) for c in comps.values()), key=lambda c: c[0])
 
 

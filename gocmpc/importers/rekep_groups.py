@@ -33,12 +33,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from networkx.utils import UnionFind
 
 from gocmpc.errors import UsageError
 from gocmpc.importers.rekep_python import TranslatedFunction
 from gocmpc.ir import expr as ir
 from gocmpc.ir.expr import AgentRef, KeypointPos
 from gocmpc.ir.lower import Binding, LoweringError, Scope, lower_value
+from gocmpc.ir.refs import object_of
 from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 
@@ -122,7 +124,7 @@ def start_value(f: TranslatedFunction, positions: np.ndarray) -> float | None:
 
     def lookup(sym):
         assert isinstance(sym, KeypointPos)
-        return positions[int(sym.key.split(".")[0][2:])]
+        return positions[int(object_of(sym.key)[2:])]
 
     with np.errstate(all="ignore"):
         v = np.asarray(ir.evaluate(e, lookup), float)
@@ -285,20 +287,16 @@ def infer_groups(positions: np.ndarray, grasp: Sequence[int], release: Sequence[
     ``--object`` (``given``) assign (module docstring). ``functions`` are translated with
     keypoint i as ``kp<i>``; ``texts`` are the program's files (for comments)."""
     k = len(positions)
-    parent = list(range(k))
-    reasons: dict[int, list[str]] = {}
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            i = parent[i]
-        return i
+    sets = UnionFind(range(k))
+    find = sets.__getitem__
+    reasons: dict[int, list[str]] = {}  # by the root of a group: why its keypoints are one
 
     def join(r: int, g: int, why: str) -> None:
         a, b = find(r), find(g)
         if a != b:
-            parent[a] = b
-            merged = reasons.pop(a, []) + reasons.get(b, [])
-            reasons[b] = merged + [why]
+            merged = reasons.pop(a, []) + reasons.pop(b, [])
+            sets.union(a, b)
+            reasons[find(a)] = merged + [why]
 
     fixed = set(placed) | {i for ids in given.values() for i in ids}
     grasped = {g for g in grasp if g != -1}

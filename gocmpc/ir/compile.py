@@ -34,6 +34,7 @@ from gocmpc.ir.goc import (
     Subtask,
 )
 from gocmpc.ir.lower import Binding, LoweringError, Scope, lower_relation, target_keypoints
+from gocmpc.ir.refs import KeypointRef, NodeRef, object_of, step_of
 from gocmpc.ir.scene import AgentInfo, ObjectInfo
 from gocmpc.source import Span
 from gocmpc.spec import expr as sx
@@ -81,11 +82,11 @@ class _Compiler:
                       hint: str | None = None) -> None:
         """An error about one grasp/release: at the effect, or at the step if in a library."""
         d = Diagnostic(message, effect.span, hint)
-        self.diags.append(self._local(d, self.step_of.get(node.split(".")[0])))
+        self.diags.append(self._local(d, self.step_of.get(step_of(node))))
 
     def _step_error(self, message: str, node: str, hint: str | None = None) -> None:
         """An error about the plan (ordering, who holds what) at a node: shown at its step."""
-        step = self.step_of.get(node.split(".")[0])
+        step = self.step_of.get(step_of(node))
         span = step.field_span("id") if step is not None else None
         self.diags.append(Diagnostic(message, span, hint))
 
@@ -276,8 +277,8 @@ class _Compiler:
             return None
         if ptype == "keypoint":
             if isinstance(value, str) and "." in value:
-                obj, kp = value.split(".", 1)
-                if obj in self.object_kps and kp in self.object_kps[obj]:
+                ref = KeypointRef.parse(value)
+                if ref.object in self.object_kps and ref.keypoint in self.object_kps[ref.object]:
                     return Binding("keypoint", keypoint=value)
             self.error(f"'{value}' is not a keypoint like object.name (parameter {pname})", span)
             return None
@@ -348,7 +349,7 @@ class _Compiler:
             span = next((g.edges[a, b].get("span") for a, b in cycle if g.edges[a, b].get("span")),
                         None)
             if span is None:  # a cycle of stage edges only: point at the step it is in
-                step = self.step_of.get(cycle[0][0].split(".")[0])
+                step = self.step_of.get(step_of(cycle[0][0]))
                 span = step.span if step is not None else None
             self.error(f"the plan has a cycle: {names}", span,
                        hint="remove one of the 'after' or 'order' entries on this cycle")
@@ -363,7 +364,8 @@ class _Compiler:
 
     def _stage_ref(self, ref: str, by_id: dict[str, _Step], span: Span | None,
                    last: bool) -> str | None:
-        step_id, _, stage = ref.partition(".")
+        parsed = NodeRef.parse(ref)
+        step_id, stage = parsed.step, parsed.stage
         s = by_id.get(step_id)
         if s is None:
             self.error(f"unknown step '{step_id}'", span,
@@ -438,7 +440,7 @@ class _Compiler:
             self.diags.append(self._local(e.diagnostic))
             return None
         for k in keys:
-            obj = k.split(".")[0]
+            obj = object_of(k)
             info = next(o for o in self.objects if o.name == obj)
             if info.fixed and kind == "grasp":
                 self.error(f"'{obj}' is a fixture and cannot be grasped", span)
@@ -449,7 +451,7 @@ class _Compiler:
                 return None
         whole = len(keys) > 1 or not (isinstance(node, sx.Ref) and (len(node.parts) > 1 or (
             node.parts[0] in scope.params and scope.params[node.parts[0]].kind == "keypoint")))
-        return Effect(kind, ref, keys, keys[0].split(".")[0] if whole else keys[0], span)
+        return Effect(kind, ref, keys, object_of(keys[0]) if whole else keys[0], span)
 
     # ------------------------------------------------------------------ subtasks
     def _subtasks(self, steps: list[_Step]) -> tuple[tuple[Subtask, ...], tuple[tuple[str, str], ...]]:
@@ -613,7 +615,7 @@ class _Compiler:
         objs: dict[str, list[Manipulation]] = defaultdict(list)
         for m in manipulations:
             for k in m.keypoints:
-                obj = k.split(".")[0]
+                obj = object_of(k)
                 info = next(o for o in self.objects if o.name == obj)
                 if not info.deformable and m not in objs[obj]:
                     objs[obj].append(m)

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from gocmpc.errors import Diagnostic
 from gocmpc.ir import expr as ir
 from gocmpc.ir.expr import AgentRef, Constraint, Expr
+from gocmpc.ir.refs import KeypointRef
+from gocmpc.rotation import AXES
 from gocmpc.source import Span
 from gocmpc.spec import expr as sx
-
-ANGLE_AXES = ("roll", "pitch", "yaw")
 
 
 class LoweringError(Exception):
@@ -158,8 +158,8 @@ def _ref(parts: tuple[str, ...], span: Span, scope: Scope) -> Value:
         if rest:
             raise _fail(f"'{head}' is a {binding.kind}; it has no '.{rest[0]}'", span)
         if binding.kind == "keypoint":
-            obj, kp = binding.keypoint.split(".", 1)
-            return scope.keypoint(obj, kp, span)
+            ref = KeypointRef.parse(binding.keypoint)
+            return scope.keypoint(ref.object, ref.keypoint, span)
         return ir.const(binding.value if binding.kind == "vector" else binding.value[0])
     if head in scope.agents:
         return _agent_attr(AgentRef(head), rest, span, head)
@@ -174,7 +174,7 @@ def _agent_attr(agent: AgentRef, rest: tuple[str, ...], span: Span, head: str) -
         return agent
     if len(rest) == 1 and rest[0] == "ee":
         return ir.agent_pos(agent)
-    if len(rest) == 1 and rest[0] in ANGLE_AXES:
+    if len(rest) == 1 and rest[0] in AXES:
         return ir.agent_angle(agent, rest[0])
     raise _fail(f"agent '{head}' has no attribute '{'.'.join(rest)}'", span,
                 hint="agents have .ee, .roll, .pitch, .yaw")

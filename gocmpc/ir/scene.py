@@ -13,6 +13,11 @@ from typing import Literal
 
 import numpy as np
 
+from gocmpc.rotation import AXES, rotation_matrix
+
+__all__ = ["AXES", "DOF_ANGLES", "AgentInfo", "ObjectInfo", "Scene", "SceneObject",
+           "rotation_matrix", "sample_scene"]
+
 Axis = Literal["roll", "pitch", "yaw"]
 
 #: which end-effector angles each ``dof`` setting lets the planner change
@@ -20,7 +25,7 @@ DOF_ANGLES: dict[str, tuple[Axis, ...]] = {
     "xyz": (),
     "xyz_yaw": ("yaw",),
     "xyz_tilt": ("roll",),
-    "pose": ("roll", "pitch", "yaw"),
+    "pose": AXES,
 }
 
 
@@ -130,14 +135,3 @@ def sample_scene(agents: tuple[AgentInfo, ...], objects: tuple[ObjectInfo, ...],
                         for c in o.position])
         placed.append(SceneObject(o, pos, np.array(o.orientation, dtype=float)))
     return Scene(tuple(agents), tuple(placed), seed)
-
-
-def rotation_matrix(rpy: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention; returns (3, 3)."""
-    r, p, y = (float(a) for a in rpy)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])

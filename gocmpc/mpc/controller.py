@@ -51,9 +51,11 @@ import numpy as np
 
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
 from gocmpc.ir.goc import EdgeInfo, Goc
-from gocmpc.ir.scene import DOF_ANGLES, rotation_matrix
+from gocmpc.ir.refs import object_of
+from gocmpc.ir.scene import DOF_ANGLES
 from gocmpc.mpc.assignment import AssignmentProblem, candidates, score
 from gocmpc.mpc.estimation import EstimatorSettings, KeypointEstimator
+from gocmpc.mpc.events import Event, EventKind
 from gocmpc.mpc.interface import AgentCommand, Observation
 from gocmpc.problem.collision import (
     BodySamples,
@@ -65,6 +67,7 @@ from gocmpc.problem.collision import (
 )
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
 from gocmpc.problem.waypoints import CUTS
+from gocmpc.rotation import AXES, rotation_matrix
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
 from gocmpc.solvers.spline import CubicHermiteSpline
 from gocmpc.solvers.status import SolveStatus
@@ -79,7 +82,6 @@ from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
 
 log = logging.getLogger(__name__)
 
-AXES = ("roll", "pitch", "yaw")
 REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
 COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
@@ -89,18 +91,6 @@ ANGULAR_ACCEL = 8.0  # rad/s^2
 SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
-
-
-@dataclass(frozen=True)
-class Event:
-    """Something the controller did or saw: ``kind`` in complete, reopen, grasp, release,
-    assign, disabled, solver_failure, done."""
-
-    time: float
-    kind: str
-    node: str | None = None
-    agent: str | None = None
-    detail: str = ""
 
 
 @dataclass(frozen=True)
@@ -363,7 +353,7 @@ class Controller:
         times["total"] = time.perf_counter() - t_start
         self._latencies = (self._latencies + [times["total"]])[-LATENCY_WINDOW:]
         if not self.remaining:
-            events.append(Event(obs.time, "done"))
+            events.append(Event(obs.time, EventKind.DONE))
         return CycleResult(commands, events, times, frozenset(self.remaining),
                            dict(self.assignment), wp.status if wp else SolveStatus.FAILED,
                            timing.status if timing else None, hstatus, iters,
@@ -593,7 +583,7 @@ class Controller:
         for name, st in obs.agents.items():
             if not st.enabled and name not in self.disabled:
                 self.disabled.add(name)
-                events.append(Event(obs.time, "disabled", agent=name))
+                events.append(Event(obs.time, EventKind.DISABLED, agent=name))
                 for sid, a in list(self.assignment.items()):
                     if a == name:
                         self.locked.discard(sid)
@@ -613,7 +603,7 @@ class Controller:
             for n in nodes:
                 if n not in self.remaining:
                     self.remaining.add(n)
-                    events.append(Event(obs.time, "reopen", n, detail="reassigned"))
+                    events.append(Event(obs.time, EventKind.REOPEN, n, detail="reassigned"))
 
     def _backtrack(self, obs: Observation, events: list[Event]) -> None:
         """Re-open the node whose work a broken edge constraint undid.
@@ -644,7 +634,7 @@ class Controller:
             for node, why in reopen.items():
                 self.remaining.add(node)
                 self._undo_effects(node, obs, events)
-                events.append(Event(obs.time, "reopen", node, detail=why))
+                events.append(Event(obs.time, EventKind.REOPEN, node, detail=why))
             self._changed = True
 
     def _undo_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
@@ -654,7 +644,7 @@ class Controller:
                 self.holds.pop(k, None)
             if self.gripper.get(agent):
                 self.gripper[agent] = False
-                events.append(Event(obs.time, "release", node, agent, "re-grasp"))
+                events.append(Event(obs.time, EventKind.RELEASE, node, agent, "re-grasp"))
 
     def _progress(self, wp: WaypointResult, timing, obs: Observation,
                   events: list[Event]) -> None:
@@ -690,7 +680,7 @@ class Controller:
             self._changed = True
             for sid in self._slot_of_node.get(node, ()):
                 self.locked.add(sid)
-            events.append(Event(obs.time, "complete", node, ",".join(sorted(needed))))
+            events.append(Event(obs.time, EventKind.COMPLETE, node, ",".join(sorted(needed))))
             self._apply_effects(node, obs, events)
 
     def _apply_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
@@ -699,9 +689,9 @@ class Controller:
             agent = e.agent.resolve(self.assignment)
             for k in e.keypoints:
                 self.holds.pop(k, None)
-                self._released.setdefault(agent, set()).add(k.split(".")[0])
+                self._released.setdefault(agent, set()).add(object_of(k))
             self.gripper[agent] = any(h.agent == agent for h in self.holds.values())
-            events.append(Event(obs.time, "release", node, agent, e.target))
+            events.append(Event(obs.time, EventKind.RELEASE, node, agent, e.target))
         for e in info.grasps:
             agent = e.agent.resolve(self.assignment)
             st = obs.agents[agent]
@@ -710,7 +700,7 @@ class Controller:
                 if k in self.keypoints:
                     self.holds[k] = _Hold(agent, r.T @ (self.keypoints[k] - st.position))
             self.gripper[agent] = True
-            events.append(Event(obs.time, "grasp", node, agent, e.target))
+            events.append(Event(obs.time, EventKind.GRASP, node, agent, e.target))
 
     # ------------------------------------------------------------------ step 2
     def _slots_by_node(self) -> dict[str, tuple[str, ...]]:
@@ -808,7 +798,7 @@ class Controller:
                                     best.score(makespan)):
                 best = r
         if best is None:
-            events.append(Event(obs.time, "solver_failure",
+            events.append(Event(obs.time, EventKind.SOLVER_FAILURE,
                                 detail="waypoint problem: no feasible assignment"))
             self._changed = True
             return self._last_wp if self._last_wp and \
@@ -822,7 +812,7 @@ class Controller:
         if new != incumbent:
             for s, a in sorted(new.items()):
                 if incumbent.get(s) != a:
-                    events.append(Event(obs.time, "assign", agent=a, detail=s))
+                    events.append(Event(obs.time, EventKind.ASSIGN, agent=a, detail=s))
         self.assignment.update(new)
         self._last_wp = best
         return best
@@ -1013,7 +1003,7 @@ class Controller:
             first, second = sorted((a, b), key=self._priority)
             self._yielding[second] = (first, self._next_node(first), obs.time)
             self._blocked[(i, j)] = 0
-            self._pending.append(Event(obs.time, "yield", self._next_node(first), second,
+            self._pending.append(Event(obs.time, EventKind.YIELD, self._next_node(first), second,
                                        f"gives way to {first}"))
         for a in self._yielding:
             i = agents.index(a)
@@ -1065,7 +1055,7 @@ class Controller:
                 continue
             holder = self.goc.manipulation(state.manipulation).agent
             if holder.resolve(assignment) == agent:
-                names.add(key.split(".")[0])
+                names.add(object_of(key))
         return sorted(names)
 
     def _related(self) -> set[tuple[str, str]]:
@@ -1074,13 +1064,13 @@ class Controller:
         out: set[tuple[str, str]] = set()
         holding: dict[str, set[str]] = {}
         for k, h in self.holds.items():
-            holding.setdefault(h.agent, set()).add(k.split(".")[0])
+            holding.setdefault(h.agent, set()).add(object_of(k))
         for agent, held in holding.items():
             nxt = self._next_node(agent)
             if nxt is None:
                 continue
             for c in self.goc.node(nxt).waypoint:
-                named = {k.split(".")[0] for k in c.keypoint_keys()}
+                named = {object_of(k) for k in c.keypoint_keys()}
                 if named & held:
                     out |= {(agent, o) for o in named - held}
         return out
@@ -1130,7 +1120,7 @@ class Controller:
         by_object: dict[str, str] = {}
         for k, h in sorted(self.holds.items()):
             if self.gripper.get(h.agent):
-                by_object.setdefault(k.split(".")[0], h.agent)
+                by_object.setdefault(object_of(k), h.agent)
         for name, agent in by_object.items():
             info = self.collisions.objects.get(name)
             pose = object_pose(info, self.keypoints) if info is not None else None
@@ -1156,11 +1146,11 @@ class Controller:
                 mine = [e for e in info.effects
                         if e.agent.resolve({**wp_assignment, **self.assignment}) == agent]
                 for e in mine:
-                    if e.kind == "grasp":
-                        out |= {(agent, k.split(".")[0]) for k in e.keypoints}
+                    if e.kind == EventKind.GRASP:
+                        out |= {(agent, object_of(k)) for k in e.keypoints}
                     else:
                         for c in info.waypoint:
-                            out |= {(agent, k.split(".")[0]) for k in c.keypoint_keys()}
+                            out |= {(agent, object_of(k)) for k in c.keypoint_keys()}
                 if mine:
                     break
         by_name: dict[str, list] = {}

@@ -44,7 +44,9 @@ import numpy as np
 
 from gocmpc.errors import BackendError, GocmpcError
 from gocmpc.ir.goc import Disturbance, Goc
-from gocmpc.mpc.controller import Controller, CycleResult, Event
+from gocmpc.ir.refs import object_of, step_of
+from gocmpc.mpc.controller import Controller, CycleResult
+from gocmpc.mpc.events import PROGRESS, Event, EventKind
 from gocmpc.mpc.interface import AgentCommand, CollisionSummary, DisturbanceAction, Observation
 from gocmpc.mpc.stop import INTERRUPTED, StopRequest
 from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, static_findings
@@ -114,7 +116,7 @@ class EpisodeResult:
 
     @property
     def plan_expired(self) -> int:
-        return sum(1 for e in self.events if e.kind == "plan_expired")
+        return sum(1 for e in self.events if e.kind == EventKind.PLAN_EXPIRED)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -381,24 +383,24 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 out.waiting[a] = out.waiting.get(a, 0.0) + period
             for a, held in expired.items():
                 out.expired[a] = out.expired.get(a, 0.0) + held
-                result.events.append(Event(obs.time, "plan_expired", agent=a,
+                result.events.append(Event(obs.time, EventKind.PLAN_EXPIRED, agent=a,
                                            detail=f"held {held:.3f} s at the end of its plan"))
             events.extend(result.events)
             for e in result.events:
-                if e.kind in ("grasp", "release"):
+                if e.kind in (EventKind.GRASP, EventKind.RELEASE):
                     fired_events.append((obs.time, e.kind, e.detail))
-                if e.kind == "complete":
-                    fired_events.append((obs.time, "complete", e.node))
+                if e.kind == EventKind.COMPLETE:
+                    fired_events.append((obs.time, EventKind.COMPLETE, e.node))
             if on_cycle is not None:
                 on_cycle(obs, result)
             infeasible = infeasible + 1 if any(
-                e.kind == "solver_failure" and e.detail == INFEASIBLE for e in result.events) \
+                e.kind == EventKind.SOLVER_FAILURE and e.detail == INFEASIBLE for e in result.events) \
                 else 0
             moved = 0.0 if previous is None else max(
                 (float(np.linalg.norm(st.position - previous[a])) for a, st in obs.agents.items()
                  if a in previous), default=0.0)
             previous = {a: st.position.copy() for a, st in obs.agents.items()}
-            progressed = any(e.kind in ("complete", "reopen", "grasp", "release")
+            progressed = any(e.kind in PROGRESS
                              for e in result.events)
             # a dry run moves nothing on purpose
             still = still + 1 if moved < STILL and not progressed and not result.done and \
@@ -554,8 +556,8 @@ def _fire(backend, pending: list[Disturbance], now: float,
         due = d.at is not None and now >= d.at
         if d.on is not None:
             kind, name = d.on
-            hits = [t for t, k, n in fired if k == kind and (n == name or
-                                                              n.split(".")[0] == name)]
+            hits = [t for t, k, n in fired if k == kind and (n == name or (
+                step_of(n) if k == EventKind.COMPLETE else object_of(n)) == name)]
             due = bool(hits) and now >= hits[0] + d.delay
         if due:
             log.info("disturbance %s %s at %.2f s", d.kind, d.target, now)

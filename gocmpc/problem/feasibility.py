@@ -35,14 +35,14 @@ import numpy as np
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, KeypointPos, evaluate
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import DOF_ANGLES, Scene, rotation_matrix
-from gocmpc.problem.symbolic import CASADI, rotation
+from gocmpc.problem.symbolic import CASADI
+from gocmpc.rotation import AXES, rotation_symbolic
 from gocmpc.source import Span
 
 #: a constraint whose residual exceeds this (constraint units) after the solve cannot hold
 TOLERANCE = 1e-3
 #: at most this many agent choices are tried for one node
 MAX_CHOICES = 6
-AXES = ("roll", "pitch", "yaw")
 _IPOPT = {"expand": True, "print_time": False, "error_on_fail": False,
           "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 300,
           "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-6}
@@ -291,9 +291,9 @@ def _nlp(goc: Goc, v: str, cons: list[tuple[str, Constraint]], choice: Mapping[s
                 else None
             if holder in poses and (m.grasp, holder) in grasps:
                 g_pos, g_rpy, g_kps = grasps[(m.grasp, holder)]
-                local = _rot(g_rpy).T @ (g_kps.get(key, where[key]) - g_pos)
+                local = rotation_matrix(g_rpy).T @ (g_kps.get(key, where[key]) - g_pos)
                 pos, rpy = poses[holder]
-                return pos + rotation(rpy) @ ca.DM(local)
+                return pos + rotation_symbolic(rpy) @ ca.DM(local)
         return ca.DM(where[key])
 
     def lookup(sym):
@@ -407,10 +407,6 @@ def _angle_mask(goc: Goc, agents: list[str]) -> list[bool]:
     for a in agents:
         out += [False] * 3 + [True] * len(DOF_ANGLES[goc.agent(a).dof])
     return out
-
-
-def _rot(rpy: np.ndarray) -> np.ndarray:
-    return rotation_matrix(np.asarray(rpy, float))
 
 
 def static_findings(goc: Goc, scene: Scene | None = None) -> list[Finding]:

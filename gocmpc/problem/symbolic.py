@@ -34,17 +34,6 @@ CASADI = MathNamespace(
 )
 
 
-def rotation(rpy: ca.SX) -> ca.SX:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) as a 3x3 SX, from a 3-vector of angles."""
-    r, p, y = rpy[0], rpy[1], rpy[2]
-    cr, sr, cp, sp, cy, sy = ca.cos(r), ca.sin(r), ca.cos(p), ca.sin(p), ca.cos(y), ca.sin(y)
-    return ca.vertcat(
-        ca.horzcat(cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
-        ca.horzcat(sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
-        ca.horzcat(-sp, cp * sr, cp * cr),
-    )
-
-
 def smooth_norm(v: ca.SX, eps: float = 1e-3) -> ca.SX:
     """|v| with a finite gradient at zero (sqrt(|v|^2 + eps^2) - eps)."""
     return ca.sqrt(ca.sumsqr(v) + eps * eps) - eps

@@ -45,11 +45,11 @@ from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, 
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import DOF_ANGLES
 from gocmpc.problem.paths import node_agents
-from gocmpc.problem.symbolic import CASADI, rotation, smooth_norm
+from gocmpc.problem.symbolic import CASADI, smooth_norm
+from gocmpc.rotation import AXES, rotation_symbolic
 
 ANGLE_WEIGHT = 0.1  # m of path per rad of rotation in the surrogate cost
 CUTS = 2  # body cuts per pair of agents meeting at a node
-AXES = ("roll", "pitch", "yaw")
 NO_NODE = -1
 
 
@@ -264,7 +264,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
             rel = base - ee_g
             if DOF_ANGLES[goc.agent(holder).dof]:
                 rpy_g = blend(flag, lambda: pose(m.grasp, holder)[1], lambda: now_r)
-                rel = rotation(rpy_v) @ (rotation(rpy_g).T @ rel)
+                rel = rotation_symbolic(rpy_v) @ (rotation_symbolic(rpy_g).T @ rel)
             out = ee_v + rel
         kp_memo[memo] = out
         return out

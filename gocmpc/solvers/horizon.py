@@ -73,6 +73,7 @@ from dataclasses import dataclass
 import numpy as np
 import proxsuite
 import scipy.sparse as sparse
+from networkx.utils import UnionFind
 
 from gocmpc.errors import SolverError
 from gocmpc.solvers.status import SolveStatus, from_proxqp
@@ -256,20 +257,6 @@ class _Workspace:
     qp: object
     sizes: tuple[int, int]
     initialised: bool = False
-
-
-class _UnionFind:
-    def __init__(self, n: int):
-        self.parent = list(range(n))
-
-    def find(self, i: int) -> int:
-        while self.parent[i] != i:
-            self.parent[i] = self.parent[self.parent[i]]
-            i = self.parent[i]
-        return i
-
-    def union(self, i: int, j: int) -> None:
-        self.parent[self.find(i)] = self.find(j)
 
 
 class HorizonProblem:
@@ -645,7 +632,7 @@ class HorizonProblem:
         included pairs to pinned agents as obstacles; a lone agent gets one only if it has
         obstacles or is ``coupled`` (its reach rows are needed)."""
         active = data.active
-        groups = _UnionFind(self.n_agents)
+        groups = UnionFind(range(self.n_agents))
         chosen = [(int(p), int(data.row_i[p]), int(data.row_j[p]))
                   for p in np.flatnonzero(included)]
         for _, i, j in chosen:
@@ -653,7 +640,7 @@ class HorizonProblem:
                 groups.union(i, j)
         members: dict[int, list[int]] = {}
         for i in np.flatnonzero(active):
-            members.setdefault(groups.find(int(i)), []).append(int(i))
+            members.setdefault(groups[int(i)], []).append(int(i))
         blocks = []
         for agents in members.values():
             inside = set(agents)

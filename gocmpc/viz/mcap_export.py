@@ -38,12 +38,12 @@ import numpy as np
 
 from gocmpc.errors import ExportError
 from gocmpc.ir.scene import rotation_matrix
+from gocmpc.mpc.events import WARNINGS
 
 WORLD = "world"
 UR5E_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 NEUTRAL = np.diag([1.0, -1.0, -1.0])  # the tool frame at zero angles: z down
 TIMING_PARTS = ("total", "waypoints", "timing", "horizon")
-LOG_LEVEL = {"reopen": 30, "solver_failure": 30, "disabled": 30}  # WARN; others INFO (20)
 
 # ROS 2 message definitions (the .msg text of the standard interfaces, without comments and
 # constants' documentation); each schema carries the definitions it depends on.
@@ -193,7 +193,7 @@ def _cycle(out: _Out, rec: Mapping[str, Any]) -> None:
     for e in rec.get("events", []):
         text = " ".join(str(x) for x in (e.get("node"), e.get("agent"), e.get("detail")) if x)
         out.write("/events", "rcl_interfaces/Log",
-                  {"stamp": _stamp(t), "level": LOG_LEVEL.get(e["kind"], 20),
+                  {"stamp": _stamp(t), "level": 30 if e["kind"] in WARNINGS else 20,
                    "name": e["kind"], "msg": text, "file": "", "function": "", "line": 0}, t)
     for part in TIMING_PARTS:
         if part in rec.get("times", {}):

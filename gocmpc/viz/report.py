@@ -31,6 +31,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from gocmpc.errors import GocmpcError
+from gocmpc.ir.refs import NodeRef, step_of
+from gocmpc.mpc.events import EventKind
 
 log = logging.getLogger(__name__)
 
@@ -78,12 +80,12 @@ def timeline(records: Sequence[dict[str, Any]]) -> tuple[list[Bar], list[tuple[f
     last: dict[str, float] = {}
     for r in records:
         for e in r.get("events", []):
-            if e["kind"] == "complete" and e.get("node"):
+            if e["kind"] == EventKind.COMPLETE and e.get("node"):
                 for agent in (e.get("agent") or "").split(","):
                     if agent:
                         bars.append(Bar(agent, e["node"], last.get(agent, 0.0), r["t"]))
                         last[agent] = r["t"]
-            elif e["kind"] == "reopen" and e.get("node"):
+            elif e["kind"] == EventKind.REOPEN and e.get("node"):
                 reopened.append((r["t"], e["node"]))
     return bars, reopened
 
@@ -117,10 +119,10 @@ def plot_paths(records: Sequence[dict[str, Any]], path: Path) -> Path:
         side.plot(t, xyz[:, 2], lw=1.5, color=line.get_color(), label=agent)
         for r in records:
             for e in r.get("events", []):
-                if e["kind"] in ("grasp", "release") and e.get("agent") == agent and \
+                if e["kind"] in (EventKind.GRASP, EventKind.RELEASE) and e.get("agent") == agent and \
                         agent in r["measured"]:
                     p = r["measured"][agent]
-                    mark = "v" if e["kind"] == "grasp" else "^"
+                    mark = "v" if e["kind"] == EventKind.GRASP else "^"
                     top.plot(p[0], p[1], mark, color=line.get_color(), ms=7)
                     side.plot(r["t"], p[2], mark, color=line.get_color(), ms=7)
     top.set_xlabel("x (m)")
@@ -141,14 +143,15 @@ def plot_timeline(records: Sequence[dict[str, Any]], path: Path) -> Path:
     """A per-agent Gantt chart of completed nodes (see the module docstring)."""
     bars, reopened = timeline(records)
     agents = _agents(records) or sorted({b.agent for b in bars})
-    steps = list(dict.fromkeys(b.node.split(".")[0] for b in bars))
+    steps = list(dict.fromkeys(step_of(b.node) for b in bars))
     colours = {s: f"C{i % 10}" for i, s in enumerate(steps)}
     fig = Figure(figsize=(10, 1.0 + 0.8 * max(len(agents), 1)))
     ax = fig.subplots()
     row = {a: i for i, a in enumerate(agents)}
     for b in bars:
         y = row.get(b.agent, 0)
-        step, _, stage = b.node.partition(".")
+        ref = NodeRef.parse(b.node)
+        step, stage = ref.step, ref.stage
         ax.barh(y, max(b.end - b.start, 1e-3), left=b.start, height=0.6,
                 color=colours[step], edgecolor="white", linewidth=0.8)
         if b.end - b.start > 0.35:

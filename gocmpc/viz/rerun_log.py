@@ -45,12 +45,11 @@ from gocmpc.errors import ExportError
 from gocmpc.geometry.bodies import FINGER_OPEN  # m: fingers are shown open unless closed
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import rotation_matrix
+from gocmpc.mpc.events import RECORDED, WARNINGS
 
 log = logging.getLogger(__name__)
 
 APP_ID = "gocmpc"
-EVENT_KINDS = ("complete", "reopen", "assign", "grasp", "release", "disabled",
-               "solver_failure", "done")
 TIMING_PARTS = ("total", "waypoints", "timing", "horizon")
 #: UR5e joint names in gocmpc/data/ur5e/ur5e.urdf, in the order AgentState.joints uses
 UR5E_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
@@ -214,12 +213,11 @@ class RerunLog:
             if part in rec.get("times", {}):
                 out.log(f"timing/{part}", rr.Scalars(1e3 * float(rec["times"][part])))
         for e in rec.get("events", []):
-            if e.get("kind") in EVENT_KINDS:
+            if e.get("kind") in RECORDED:
                 text = " ".join(str(x) for x in (e["kind"], e.get("node") or "",
                                                  e.get("agent") or "", e.get("detail") or "")
                                 if x)
-                level = "WARN" if e["kind"] in ("reopen", "solver_failure", "disabled") \
-                    else "INFO"
+                level = "WARN" if e["kind"] in WARNINGS else "INFO"
                 out.log("events", rr.TextLog(text, level=level))
         if image is not None:
             body, pixels, labels = image

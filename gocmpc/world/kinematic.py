@@ -27,6 +27,7 @@ import numpy as np
 from gocmpc.errors import BackendError
 from gocmpc.geometry.bodies import UR5eBody, make_body
 from gocmpc.geometry.ur5e import pose_matrix, tool_rotation
+from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import ObjectInfo, Scene, rotation_matrix
 from gocmpc.mpc.interface import (
     AgentCommand,
@@ -190,7 +191,7 @@ class KinematicWorld:
             a.command = None
             if a.closed:  # a dead arm's gripper lets go: what it held drops beside it
                 a.closed = False
-                held = {k.split(".")[0] for k, (ag, _) in self.attached.items()
+                held = {object_of(k) for k, (ag, _) in self.attached.items()
                         if ag == action.target}
                 self._release(action.target)
                 for obj in held:

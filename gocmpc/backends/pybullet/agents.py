@@ -47,6 +47,7 @@ from gocmpc.backends.pybullet.kinematics import (
 from gocmpc.errors import BackendError
 from gocmpc.ir.scene import AgentInfo
 from gocmpc.mpc.interface import AgentCommand, AgentState
+from gocmpc.rotation import AXES
 
 log = logging.getLogger(__name__)
 
@@ -93,7 +94,7 @@ class SimAgent:
         self.fingers: tuple[int, ...] = ()
         self.floor = FINGER_TIP_DEPTH + TABLE_CLEARANCE
         self.floor_clamps = 0
-        free = [i for i, axis in enumerate(("roll", "pitch", "yaw")) if axis not in info.angles]
+        free = [i for i, axis in enumerate(AXES) if axis not in info.angles]
         self._fixed_axes = np.array(free, dtype=int)
 
     def _sanitise(self, command: AgentCommand) -> tuple[np.ndarray, np.ndarray]:

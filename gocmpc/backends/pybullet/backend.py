@@ -87,6 +87,7 @@ from gocmpc.backends.pybullet.objects import Geometry, body_pose, create_rigid, 
 from gocmpc.backends.pybullet.objects import keypoints_world as rigid_keypoints
 from gocmpc.backends.pybullet.quiet import quiet_stdout
 from gocmpc.errors import BackendError
+from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import ObjectInfo, Scene
 from gocmpc.mpc.interface import (
     AgentCommand,
@@ -308,7 +309,7 @@ class PyBulletBackend:
             agent.enabled = False
             agent.hold(self._time)
             return
-        name = action.target.split(".", 1)[0]
+        name = object_of(action.target)
         obj = self._objects.get(name)
         if obj is None:
             raise BackendError(f"{action.kind}: no object named {name!r}")

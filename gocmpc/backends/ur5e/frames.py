@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gocmpc.ir.scene import rotation_matrix
+from gocmpc.rotation import matrix_to_rpy, rotation_matrix
 
 #: neutral tool orientation in the world frame, as rpy: pointing straight down
 NEUTRAL_RPY: tuple[float, float, float] = (float(np.pi), 0.0, 0.0)
@@ -56,19 +56,6 @@ def matrix_to_rotvec(r: np.ndarray) -> np.ndarray:
     if float(s @ axis) < 0.0:
         axis = -axis
     return axis * theta
-
-
-def matrix_to_rpy(r: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`gocmpc.ir.scene.rotation_matrix` (R = Rz Ry Rx): returns (3,) rpy."""
-    r = np.asarray(r, dtype=float)
-    pitch = float(np.arcsin(np.clip(-r[2, 0], -1.0, 1.0)))
-    if abs(np.cos(pitch)) > 1e-9:
-        roll = float(np.arctan2(r[2, 1], r[2, 2]))
-        yaw = float(np.arctan2(r[1, 0], r[0, 0]))
-    else:  # gimbal lock: put everything in yaw
-        roll = 0.0
-        yaw = float(np.arctan2(-r[0, 1], r[1, 1]))
-    return np.array([roll, pitch, yaw])
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,65 @@
+"""Orientations as roll, pitch, yaw (rad): R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention.
+
+The matrix is written once (:func:`_entries`) and built three ways: for one rpy (3,)
+(:func:`rotation_matrix`), for a stack (..., 3) (:func:`rotation_matrices`) and for a CasADi
+symbol (:func:`rotation_symbolic`, used by the problem builders). :func:`matrix_to_rpy` is
+the inverse. A base module: it imports nothing of gocmpc (CasADi only when asked for).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+#: the three angles, in the order an rpy vector holds them
+AXES = ("roll", "pitch", "yaw")
+
+
+def _entries(cr: Any, sr: Any, cp: Any, sp: Any, cy: Any, sy: Any) -> tuple[tuple[Any, ...], ...]:
+    """The rows of Rz(yaw) Ry(pitch) Rx(roll) from the cosines and sines of the angles (any
+    type with ``*``, ``+``, ``-``: floats, arrays, CasADi symbols)."""
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+
+
+def rotation_matrix(rpy: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) for rpy (3,); returns (3, 3)."""
+    r, p, y = (float(a) for a in rpy)
+    return np.array(_entries(np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)))
+
+
+def rotation_matrices(rpy: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`rotation_matrix`: rpy (..., 3) -> (..., 3, 3)."""
+    rpy = np.asarray(rpy, dtype=float)
+    cr, cp, cy = (np.cos(rpy[..., i]) for i in range(3))
+    sr, sp, sy = (np.sin(rpy[..., i]) for i in range(3))
+    return np.stack([np.stack(row, axis=-1) for row in _entries(cr, sr, cp, sp, cy, sy)],
+                    axis=-2)
+
+
+def rotation_symbolic(rpy: Any) -> Any:
+    """:func:`rotation_matrix` as a 3x3 CasADi expression of a 3-vector of angles."""
+    import casadi as ca
+
+    r, p, y = rpy[0], rpy[1], rpy[2]
+    rows = _entries(ca.cos(r), ca.sin(r), ca.cos(p), ca.sin(p), ca.cos(y), ca.sin(y))
+    return ca.vertcat(*(ca.horzcat(*row) for row in rows))
+
+
+def matrix_to_rpy(r: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rotation_matrix`: a rotation (3, 3) -> rpy (3,); at gimbal lock
+    (pitch = +-pi/2) the whole turn about z is put into yaw."""
+    r = np.asarray(r, dtype=float)
+    pitch = math.asin(max(-1.0, min(1.0, -float(r[2, 0]))))
+    if abs(math.cos(pitch)) > 1e-9:
+        roll = math.atan2(r[2, 1], r[2, 2])
+        yaw = math.atan2(r[1, 0], r[0, 0])
+    else:
+        roll = 0.0
+        yaw = math.atan2(-r[0, 1], r[1, 1])
+    return np.array([roll, pitch, yaw])
