@@ -23,11 +23,11 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
+from gocmpc.backends.kinematic import KinematicWorld  # noqa: E402
 from gocmpc.ir.compile import compile_spec  # noqa: E402
 from gocmpc.mpc import controller as control  # noqa: E402
 from gocmpc.mpc.runner import run_episode  # noqa: E402
 from gocmpc.spec.loader import load_spec  # noqa: E402
-from gocmpc.world.kinematic import KinematicWorld  # noqa: E402
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 

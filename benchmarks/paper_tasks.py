@@ -49,6 +49,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
+from gocmpc.backends import registry  # noqa: E402
+from gocmpc.backends.registry import BackendOptions  # noqa: E402
 from gocmpc.ir.compile import compile_spec  # noqa: E402
 from gocmpc.ir.goc import Disturbance  # noqa: E402
 from gocmpc.mpc.runner import run_episode  # noqa: E402
@@ -67,13 +69,7 @@ DISTURBANCES = (
 
 
 def _world(name: str, seed: int, collisions: bool = True):
-    if name == "kinematic":
-        from gocmpc.world.kinematic import KinematicWorld
-
-        return KinematicWorld(seed=seed)
-    from gocmpc.backends.pybullet.backend import PyBulletBackend
-
-    return PyBulletBackend(seed=seed, agent_collisions=collisions)
+    return registry.create(name, BackendOptions(seed=seed, agent_collisions=collisions))
 
 
 def _seeds(text: str) -> list[int]:
@@ -95,7 +91,7 @@ def _collision_cells(rows: list[dict]) -> tuple[str, str, str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--world", default="kinematic", choices=["kinematic", "pybullet"])
+    ap.add_argument("--world", default="kinematic", choices=registry.names(hardware=False))
     ap.add_argument("--seeds", default="0-9")
     ap.add_argument("--planner", action="append", choices=["goc", "sequence"])
     ap.add_argument("--spec", action="append", help="spec name in specs/ (default: the three)")
@@ -111,8 +107,9 @@ def main() -> None:
                     help="default: sync with --clock frozen, else process")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    if args.no_collisions and args.world != "pybullet":
-        ap.error("--no-collisions is for --world pybullet")
+    if args.no_collisions and args.world not in registry.supporting("agent_collisions"):
+        ap.error("--no-collisions is for --world "
+                 + ", ".join(registry.supporting("agent_collisions")))
     tasks = []
     for name in args.spec or ([] if args.family else PAPER + INTERACTION):
         tasks.append((name, compile_spec(load_spec(SPECS / f"{name}.yaml")), ()))

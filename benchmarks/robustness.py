@@ -28,10 +28,12 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
+from gocmpc.backends import registry  # noqa: E402
+from gocmpc.backends.registry import BackendOptions  # noqa: E402
 from gocmpc.ir.compile import compile_spec  # noqa: E402
 from gocmpc.mpc import controller as controller_module  # noqa: E402
 from gocmpc.mpc.estimation import EstimatorSettings  # noqa: E402
-from gocmpc.mpc.interface import Observation  # noqa: E402
+from gocmpc.mpc.interface import Observation, SimulatedBackend  # noqa: E402
 from gocmpc.mpc.runner import run_episode  # noqa: E402
 from gocmpc.spec.loader import load_spec  # noqa: E402
 
@@ -76,14 +78,28 @@ class Degraded:
         return self._degrade(self._b.observe())
 
 
+class DegradedSimulator(Degraded):
+    """:class:`Degraded` over a :class:`~gocmpc.mpc.interface.SimulatedBackend`: the
+    capabilities are spelled out, since protocol checks do not see ``__getattr__``."""
+
+    def settle(self) -> Observation:
+        return self._b.settle()
+
+    def at_rest(self) -> bool:
+        return self._b.at_rest()
+
+    def physical_failure(self) -> str | None:
+        return self._b.physical_failure()
+
+
+def degraded(inner: Any, seed: int, **condition: float) -> Degraded:
+    """``inner`` with degraded observations, keeping what it can do."""
+    cls = DegradedSimulator if isinstance(inner, SimulatedBackend) else Degraded
+    return cls(inner, seed, **condition)
+
+
 def backend(world: str, seed: int) -> Any:
-    if world == "kinematic":
-        from gocmpc.world.kinematic import KinematicWorld
-
-        return KinematicWorld(seed=seed)
-    from gocmpc.backends.pybullet.backend import PyBulletBackend
-
-    return PyBulletBackend(seed=seed)
+    return registry.create(world, BackendOptions(seed=seed))
 
 
 def _seeds(text: str) -> list[int]:
@@ -96,7 +112,7 @@ def _seeds(text: str) -> list[int]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--world", default="kinematic", choices=["kinematic", "pybullet"])
+    ap.add_argument("--world", default="kinematic", choices=registry.names(hardware=False))
     ap.add_argument("--spec", action="append", default=None)
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--conditions", default=",".join(CONDITIONS))
@@ -121,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
                 results = []
                 for seed in _seeds(args.seeds):
                     start = time.time()
-                    b = Degraded(backend(args.world, seed), seed, **CONDITIONS[cond])
+                    b = degraded(backend(args.world, seed), seed, **CONDITIONS[cond])
                     r = run_episode(goc, b, seed=seed, time_limit=args.time_limit)
                     results.append({"seed": seed, "success": r.success,
                                     "completion_s": r.completion_time, "reason": r.reason,

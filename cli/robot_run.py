@@ -1,8 +1,8 @@
 """``gocmpc run --backend ur5e``: the lab file, dry runs, Ctrl-C and robot failures.
 
 Kept apart from :mod:`gocmpc_cli.run_commands` so the simulated worlds' command stays small.
-:func:`ur5e_backend` builds the backend from ``--robots`` (fake arms with
-``GOCMPC_FAKE_RTDE=1``); :func:`robot_session` wraps the episode:
+The backend comes from the world registry (:mod:`gocmpc.backends.registry`, fake arms with
+``GOCMPC_FAKE_RTDE=1``); for a hardware world :func:`robot_session` wraps the episode:
 
 * Ctrl-C stops every arm at once, from a watcher thread woken by the signal itself (a wakeup
   fd), so a long solver call in the main thread cannot delay the stop; then the episode
@@ -30,17 +30,6 @@ from gocmpc.mpc.stop import INTERRUPTED
 from .common import CliError, ExitCode, write_output
 
 log = logging.getLogger(__name__)
-
-
-def ur5e_backend(robots: Path | None, dry_run: bool) -> Any:
-    """The UR5e backend for the lab file ``robots``; a usage error without one."""
-    if robots is None:
-        raise CliError("--backend ur5e needs --robots FILE (the lab file)",
-                       hint="e.g. --robots robots/lab.yaml; see docs/real-robot.md",
-                       code=ExitCode.USAGE)
-    from gocmpc.backends.ur5e import UR5eBackend, load_robots
-
-    return UR5eBackend(load_robots(robots), dry_run=dry_run)
 
 
 class _InterruptWatcher:

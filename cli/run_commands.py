@@ -11,6 +11,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from gocmpc.backends import registry
+from gocmpc.backends.registry import BackendOptions
 from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.events import PRINTED
@@ -41,31 +43,25 @@ from .sweep_commands import Address, Executor, JsonOut, Workers, emit_records, e
 from .tables import print_collisions, print_failures, results_table
 from .viz_commands import Rerun, RerunSave, log_rerun, open_rerun
 
-WORLDS = ("kinematic", "pybullet", "ur5e")
-BENCH_WORLDS = ("kinematic", "pybullet")
 FRAME_PERIOD = 0.1  # simulated seconds between recorded frames
+#: how this command spells each backend option (a field of BackendOptions); worlds say which
+#: options they take (gocmpc.backends.registry), so no world is named here
+OPTION_FLAGS = {"gui": "--gui", "camera": "--camera", "agent_collisions": "--no-collisions",
+                "robots": "--robots", "dry_run": "--dry-run"}
 
 
-def _backend(world: str, gui: bool = False, camera: bool = False, seed: int = 0,
-             robots: Path | None = None, dry_run: bool = False, collisions: bool = True):
-    if world != "ur5e" and (robots is not None or dry_run):
-        raise CliError("--robots and --dry-run are for --backend ur5e", code=ExitCode.USAGE)
-    if not collisions and world != "pybullet":
-        raise CliError("--no-collisions is for --world pybullet", code=ExitCode.USAGE)
-    if world == "ur5e":
-        from .robot_run import ur5e_backend
-
-        return ur5e_backend(robots, dry_run)
-    if world == "kinematic":
-        from gocmpc.world.kinematic import KinematicWorld
-
-        return KinematicWorld(seed=seed)
-    if world == "pybullet":
-        from gocmpc.backends.pybullet.backend import PyBulletBackend
-
-        return PyBulletBackend(gui=gui, camera=camera, seed=seed, agent_collisions=collisions)
-    raise CliError(f"unknown world '{world}'", hint="worlds: " + ", ".join(WORLDS),
-                   code=ExitCode.USAGE)
+def _check_options(world: str, options: BackendOptions) -> None:
+    """A usage error for an option ``world`` would ignore, or one it needs and lacks."""
+    kind = registry.get(world)
+    if bad := kind.unsupported(options):
+        flags = [OPTION_FLAGS[b] for b in bad]
+        where = [w for w in registry.names() if any(b in registry.get(w).options for b in bad)]
+        raise CliError(f"{' and '.join(flags)} {'is' if len(flags) == 1 else 'are'} for "
+                       f"--world {', '.join(where)}", code=ExitCode.USAGE)
+    if lacking := kind.missing(options):
+        raise CliError(f"--world {world} needs {' and '.join(OPTION_FLAGS[n] for n in lacking)}",
+                       hint="e.g. --robots robots/lab.yaml; see docs/real-robot.md"
+                       if "robots" in lacking else None, code=ExitCode.USAGE)
 
 
 def _seeds(text: str) -> list[int]:
@@ -120,7 +116,7 @@ def _collision_lines(r: EpisodeResult) -> list[str]:
 def run(
     spec: Annotated[Path, typer.Argument(help="Task spec (.yaml or .goc).")],
     world: Annotated[str, typer.Option("--world", "--backend",
-                                       help="kinematic, pybullet or ur5e.")] = "pybullet",
+                                       help=", ".join(registry.names()) + ".")] = "pybullet",
     planner: Annotated[str | None, typer.Option(help="goc or sequence (default: spec's).")]
     = None,
     robots: Annotated[Path | None, typer.Option(
@@ -148,7 +144,10 @@ def run(
     debug: Debug = False,
 ) -> None:
     """Run a task to completion and write a run directory (log.jsonl, summary.json)."""
-    check_world(world, WORLDS, "--world")
+    check_world(world, registry.names(), "--world")
+    options = BackendOptions(seed=seed, gui=gui, camera=camera, agent_collisions=not no_collisions,
+                             robots=robots, dry_run=dry_run)
+    hardware = registry.get(world).hardware
     check_planner(planner)
     check_seed(seed)
     check_time_limit(time_limit)
@@ -157,14 +156,16 @@ def run(
     if record_video is not None and record_video.is_absolute():
         check_output_file(record_video)
     _, goc = load_goc(spec)
-    clock, planners = _clock(clock, realtime or world == "ur5e", planners)
+    clock, planners = _clock(clock, realtime or hardware, planners)
     # before the first cycle: what cannot hold (a static finding also ends the run at once)
     findings = check_feasibility(goc, goc.sample_scene(seed))
     if findings and not as_json:
         print_findings(findings, spec, warning=True)
-    backend = _backend(world, gui, camera, seed, robots, dry_run, not no_collisions)
+    _check_options(world, options)
+    backend = registry.create(world, options)
     if record_video is not None and not hasattr(backend, "render_frame"):
-        raise CliError("--record needs a simulator that renders", hint="--world pybullet",
+        raise CliError("--record needs a simulator that renders", hint="--world " + ", ".join(
+            w for w in registry.names() if registry.get(w).renders),
                        code=ExitCode.USAGE)
     run_dir = out or Path("runs") / f"{goc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     viewer = open_rerun(goc, rerun, rerun_save, camera, run_dir.name)  # fails before any file
@@ -207,7 +208,7 @@ def run(
 
         stop = StopRequest()
         guard = contextlib.nullcontext()
-        if world == "ur5e":
+        if hardware:
             from .robot_run import robot_session
 
             guard = robot_session(backend, run_dir, {"spec": goc.name, "world": world,
@@ -227,13 +228,13 @@ def run(
     # a stop can land between a cycle's bookkeeping and its log line: the log is the count
     summary = result.summary() | ({"dry_run": True} if dry_run else {}) | \
         ({"cycles": cycles[0]} if result.stopped else {})
-    if world == "ur5e":
+    if hardware:
         from .robot_run import stream_summary
 
         summary |= stream_summary(backend)
     write_output(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     if result.stopped:
-        what = "every arm was stopped" if world == "ur5e" else "the run was stopped"
+        what = "every arm was stopped" if hardware else "the run was stopped"
         raise CliError(f"{result.reason}: {what}", hint=f"run log: {run_dir / 'log.jsonl'}",
                        code=ExitCode.FAILURE)
     _run_outputs(run_dir, frames, record_video, frame_every * goc.settings.dt,
@@ -278,7 +279,8 @@ def bench(
     specs: Annotated[list[str], typer.Argument(
         help="Spec files, or a family name (stacking) with --set.")],
     planner: Annotated[list[str], typer.Option(help="goc and/or sequence.")] = None,
-    world: Annotated[str, typer.Option(help="kinematic or pybullet.")] = "kinematic",
+    world: Annotated[str, typer.Option(
+        help=" or ".join(registry.names(hardware=False)) + ".")] = "kinematic",
     seeds: Annotated[str, typer.Option(help="e.g. 0-9.")] = "0-9",
     set_: Annotated[list[str], typer.Option("--set", help="family parameter k=v.")] = None,
     time_limit: Annotated[float | None, typer.Option(help="Simulated seconds.")] = None,
@@ -296,7 +298,7 @@ def bench(
     from gocmpc.sweep.trial import Trial, family_label
 
     planners = [check_planner(p) for p in planner or ["goc"]]
-    check_world(world, BENCH_WORLDS)
+    check_world(world, registry.names(hardware=False))
     seed_list = parse_seeds(seeds)
     check_time_limit(time_limit)
     if json_out is not None and str(json_out) != "-":  # '-': the records go to stdout
@@ -322,8 +324,8 @@ def bench(
             except (KeyError, ValueError, GocmpcError) as e:
                 raise CliError(f"'{s}' is neither a spec file nor a family: {e}") from None
             sources.append((family_label(s, params), s, None, dict(params)))
-    if no_collisions and world != "pybullet":  # before any run, not at the first
-        raise CliError("--no-collisions is for --world pybullet", code=ExitCode.USAGE)
+    # before any run, not at the first
+    _check_options(world, BackendOptions(agent_collisions=not no_collisions))
     trials = [Trial(i, label, source, p, world, seed, text, fam, {}, time_limit,
                     collisions=not no_collisions)
               for i, (label, source, text, fam, p, seed) in enumerate(

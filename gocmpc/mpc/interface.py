@@ -194,3 +194,24 @@ class Backend(Protocol):
     def close(self) -> None:
         """Stop every agent and release resources; safe to call twice."""
         ...
+
+
+@runtime_checkable
+class SimulatedBackend(Backend, Protocol):
+    """A simulator with physics that runs on after the plan (PyBullet), judged on its truth.
+
+    The runner asks ``isinstance(backend, SimulatedBackend)`` once the graph is done: such a
+    world is settled first, must be at rest, and may name a failure keypoints cannot show.
+    """
+
+    def settle(self) -> Observation:
+        """Let physics run on with the agents holding still; the observation after it."""
+        ...
+
+    def at_rest(self) -> bool:
+        """Whether every object has stopped moving (a tower still stands)."""
+        ...
+
+    def physical_failure(self) -> str | None:
+        """Why the run failed physically (where poured liquid went), or None."""
+        ...

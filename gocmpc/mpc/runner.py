@@ -47,7 +47,13 @@ from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.ir.refs import object_of, step_of
 from gocmpc.mpc.controller import Controller, CycleResult
 from gocmpc.mpc.events import PROGRESS, Event, EventKind
-from gocmpc.mpc.interface import AgentCommand, CollisionSummary, DisturbanceAction, Observation
+from gocmpc.mpc.interface import (
+    AgentCommand,
+    CollisionSummary,
+    DisturbanceAction,
+    Observation,
+    SimulatedBackend,
+)
 from gocmpc.mpc.stop import INTERRUPTED, StopRequest
 from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, static_findings
 
@@ -510,11 +516,11 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
            collisions: CollisionSummary | None = None) -> tuple[bool, str]:
     """Success and its reason once the graph is done.
 
-    A simulator with ``settle`` (PyBullet) first lets physics run on and is judged on its
-    ground truth, and must be ``at_rest``: a tower must still stand, not only have stood
-    while the controller looked. A simulator with ``physical_failure`` also judges what
-    keypoints cannot show (where poured liquid went): it returns the reason the run failed,
-    or None. In a world whose contact report measures the real bodies
+    A :class:`~gocmpc.mpc.interface.SimulatedBackend` (PyBullet) first lets physics run on
+    (``settle``) and is judged on its ground truth, and must be ``at_rest``: a tower must
+    still stand, not only have stood while the controller looked; its ``physical_failure``
+    also judges what keypoints cannot show (where poured liquid went): the reason the run
+    failed, or None. In a world whose contact report measures the real bodies
     (``contacts_are_physical``: PyBullet), a run whose deepest unplanned contact went beyond
     ``settings.max_penetration`` fails, whatever else it achieved (on a real cell that contact
     was a protective stop or a broken gripper), and that is its reason; the kinematic world's
@@ -533,17 +539,15 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
 def _judge_task(controller: Controller, goc: Goc, backend,
                 obs: Observation) -> tuple[bool, str]:
     """Whether the task itself succeeded (settled, at rest, physically), and why not."""
-    settle = getattr(backend, "settle", None)
-    if settle is not None:
-        obs = settle()
+    simulated = isinstance(backend, SimulatedBackend)
+    if simulated:
+        obs = backend.settle()
         controller.keypoints.update(obs.keypoints)
     if not controller.satisfied(goc.success, obs):
         return False, "graph done but the success test fails"
-    at_rest = getattr(backend, "at_rest", None)
-    if at_rest is not None and not at_rest():
+    if simulated and not backend.at_rest():
         return False, "objects still moving after the run settled"
-    physical_failure = getattr(backend, "physical_failure", None)
-    failure = physical_failure() if physical_failure is not None else None
+    failure = backend.physical_failure() if simulated else None
     if failure is not None:
         return False, failure
     return True, "success"

@@ -32,8 +32,9 @@ from typing import Any
 
 import yaml
 
+from gocmpc.backends import registry
 from gocmpc.errors import GocmpcError, SpecError, SweepError
-from gocmpc.sweep.trial import PLANNERS, WORLDS, Trial, build_goc, check_choice, family_label
+from gocmpc.sweep.trial import PLANNERS, Trial, build_goc, check_choice, family_label
 
 KEYS = ("name", "world", "time_limit", "planners", "seeds", "specs", "settings")
 
@@ -148,7 +149,8 @@ def _trials(data: Mapping[str, Any], path: Path) -> tuple[str, list[Trial]]:
         raise SweepError(f"unknown key '{unknown[0]}' (keys: {', '.join(KEYS)})")
     if "specs" not in data:
         raise SweepError("no 'specs' to sweep")
-    world = check_choice(str(data.get("world", "kinematic")), WORLDS, "world")
+    world = check_choice(str(data.get("world", "kinematic")), registry.names(hardware=False),
+                         "world")
     planners = [check_choice(str(p), PLANNERS, "planner")
                 for p in _list(data.get("planners", ["goc"]), "planners")]
     seeds = parse_seeds(data.get("seeds", 0))

@@ -16,9 +16,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from gocmpc.backends import registry
+from gocmpc.backends.registry import BackendOptions
 from gocmpc.errors import SweepError
 
-WORLDS = ("kinematic", "pybullet")
 PLANNERS = ("goc", "sequence")
 
 
@@ -112,16 +113,14 @@ def override_settings(settings, overrides: Mapping[str, Any]):
 
 
 def make_backend(world: str, seed: int, collisions: bool = True):
-    """A fresh simulated world for one trial."""
-    if world == "kinematic":
-        from gocmpc.world.kinematic import KinematicWorld
-
-        return KinematicWorld(seed=seed)
-    if world == "pybullet":
-        from gocmpc.backends.pybullet.backend import PyBulletBackend
-
-        return PyBulletBackend(seed=seed, agent_collisions=collisions)
-    raise SweepError(f"unknown world '{world}' (worlds: {', '.join(WORLDS)})")
+    """A fresh simulated world for one trial (:mod:`gocmpc.backends.registry`)."""
+    worlds = registry.names(hardware=False)
+    if world not in worlds:
+        raise SweepError(f"unknown world '{world}' (worlds: {', '.join(worlds)})")
+    options = BackendOptions(seed=seed)
+    if world in registry.supporting("agent_collisions"):
+        options = BackendOptions(seed=seed, agent_collisions=collisions)
+    return registry.create(world, options)
 
 
 def run_trial(trial: Trial) -> dict[str, Any]:

@@ -11,11 +11,11 @@ import pytest
 from rich.console import Console
 from typer.testing import CliRunner
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import load_spec
 from gocmpc.sweep.trial import FIELDS
-from gocmpc.world.kinematic import KinematicWorld
 from gocmpc_cli.live_view import LiveView
 from gocmpc_cli.main import app
 from gocmpc_cli.tables import aggregate_table, results_table

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.errors import UsageError
 from gocmpc.importers.rekep import import_rekep
 from gocmpc.importers.rekep_groups import named_keypoints, parse_objects, same_object
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
-from gocmpc.world.kinematic import KinematicWorld
 from gocmpc_cli.main import app
 
 PROGRAMS = Path(__file__).resolve().parent / "programs"

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import pytest
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.errors import SpecError
 from gocmpc.importers.rekep import import_rekep
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.format import to_goc, to_yaml
 from gocmpc.spec.loader import parse_spec_text
-from gocmpc.world.kinematic import KinematicWorld
 
 PROGRAMS = Path(__file__).resolve().parent / "programs"
 SCENES = {"stacking": None, "sorting": None, "wiping": None,

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Disturbance
 from gocmpc.mpc.assignment import AssignmentProblem, candidates
@@ -15,7 +16,6 @@ from gocmpc.mpc.controller import Controller
 from gocmpc.mpc.interface import Observation
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import load_spec
-from gocmpc.world.kinematic import KinematicWorld
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 

@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.importers.rekep import import_rekep
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
 from gocmpc.problem.feasibility import check_feasibility, static_findings
 from gocmpc.spec.format import to_yaml
 from gocmpc.spec.loader import parse_spec_text
-from gocmpc.world.kinematic import KinematicWorld
 from gocmpc_cli.main import app
 
 PROGRAMS = Path(__file__).resolve().parents[1] / "importers" / "programs"

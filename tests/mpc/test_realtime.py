@@ -18,12 +18,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.controller import Controller
 from gocmpc.mpc.runner import record, run_episode
 from gocmpc.mpc.stop import INTERRUPTED, StopRequest, stop_on_sigint
 from gocmpc.spec.loader import load_spec
-from gocmpc.world.kinematic import KinematicWorld
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 

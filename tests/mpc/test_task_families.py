@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.families import family_spec
 from gocmpc.spec.loader import load_spec
-from gocmpc.world.kinematic import KinematicWorld
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 SEEDS = range(10)

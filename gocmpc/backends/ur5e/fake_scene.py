@@ -4,8 +4,9 @@ The fakes of :mod:`~gocmpc.backends.ur5e.fake` move a TCP but hold no objects. A
 :class:`FakeScene` puts a task's objects (a :class:`~gocmpc.ir.scene.Scene`) next to them: a
 thread polls every arm's fake state (TCP pose, digital outputs or Robotiq position), and when
 a gripper closes, every object with a keypoint within ``grasp_radius`` of the TCP is attached
-and then moves rigidly with the tool, rotation included, until the gripper opens again (as
-:class:`gocmpc.world.kinematic.KinematicWorld` does; released objects stay where they are).
+and then moves rigidly with the tool, rotation included, until the gripper opens again: the
+keypoint-grasp model the kinematic world uses too (:class:`gocmpc.backends.grasps.KeypointGrasps`;
+released objects stay where they are).
 At ``rate`` Hz it publishes every keypoint over the real UDP message stream, as a user's
 tracker would, so a test exercises the whole path from socket to servoL.
 
@@ -23,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from gocmpc.backends.grasps import KeypointGrasps
 from gocmpc.backends.ur5e.fake import FakeArm, FakeLab
 from gocmpc.backends.ur5e.frames import BaseFrame
 from gocmpc.backends.ur5e.robots import ArmConfig, DigitalOutputGripper, RobotsConfig
@@ -84,10 +86,7 @@ class FakeScene:
                 raise BackendError(f"fake scene: agent '{agent.name}' is not in {config.source}")
             self.tools[agent.name] = _Tool(agent.name, lab.arm(cfg.ip), cfg,
                                            BaseFrame.from_pose(cfg.base, cfg.neutral))
-        self.keypoints: dict[str, np.ndarray] = {k: v.copy() for k, v in scene.keypoints().items()}
-        self.groups = {o.name: o.info.keypoint_keys() for o in scene.objects}
-        self.deformable = {o.name for o in scene.objects if o.info.deformable}
-        self.attached: dict[str, tuple[str, np.ndarray]] = {}  # key -> (agent, tool offset)
+        self.model = KeypointGrasps(scene, grasp_radius)
         self.grasps: list[tuple[str, str]] = []  # (agent, object) in the order they happened
         self.published = 0
         self.paused = threading.Event()  # set: stop publishing (a tracker that lost sight)
@@ -125,6 +124,16 @@ class FakeScene:
         self.stop()
 
     # --- state -----------------------------------------------------------------------------
+    @property
+    def keypoints(self) -> dict[str, np.ndarray]:
+        """World positions (3,) of every keypoint, live (see :meth:`snapshot`)."""
+        return self.model.keypoints
+
+    @property
+    def attached(self) -> dict[str, tuple[str, np.ndarray]]:
+        """Held keypoint -> (agent, its offset (3,) in the tool frame)."""
+        return self.model.attached
+
     def snapshot(self) -> dict[str, np.ndarray]:
         """World positions (3,) of every keypoint now."""
         with self._lock:
@@ -138,14 +147,13 @@ class FakeScene:
                 rot = rotation_matrix(angles)
                 closed = gripper_closed(tool.arm, tool.config)
                 if closed and not self._closed[name]:
-                    self._grasp(name, position, rot)
+                    for obj in self.model.grasp(name, position, rot):
+                        self.grasps.append((name, obj))
+                        log.info("fake scene: '%s' grasped %s", name, obj)
                 elif not closed and self._closed[name]:
-                    for k in [k for k, (a, _) in self.attached.items() if a == name]:
-                        del self.attached[k]
+                    self.model.release(name)
                 self._closed[name] = closed
-                for k, (a, local) in self.attached.items():
-                    if a == name:
-                        self.keypoints[k] = position + rot @ local
+                self.model.carry(name, position, rot)
 
     def publish(self) -> None:
         """Send every keypoint once (one datagram, stamped now)."""
@@ -153,20 +161,6 @@ class FakeScene:
         points = {k: rot @ (p - origin) for k, p in self.snapshot().items()}
         self._publisher.send(points, frame=self.frame)
         self.published += 1
-
-    def _grasp(self, agent: str, position: np.ndarray, rot: np.ndarray) -> None:
-        for obj, keys in self.groups.items():
-            free = [k for k in keys if k not in self.attached]
-            if not free:
-                continue
-            dists = [float(np.linalg.norm(self.keypoints[k] - position)) for k in free]
-            if min(dists) > self.grasp_radius:
-                continue
-            chosen = [free[int(np.argmin(dists))]] if obj in self.deformable else keys
-            for k in chosen:
-                self.attached[k] = (agent, rot.T @ (self.keypoints[k] - position))
-            self.grasps.append((agent, obj))
-            log.info("fake scene: '%s' grasped %s", agent, obj)
 
     def _run(self) -> None:
         next_publish = time.monotonic()

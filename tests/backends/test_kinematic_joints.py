@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.geometry.bodies import UR5eBody
 from gocmpc.geometry.ur5e import tool_rotation
 from gocmpc.ir.scene import AgentInfo, Scene
 from gocmpc.mpc.interface import AgentCommand
-from gocmpc.world.kinematic import KinematicWorld
 
 ARM = AgentInfo("arm", "ur5e", (0.0, -0.5, 0.0, 0.0, 0.0, 0.0), "pose", (0.45, -0.2, 0.25),
                 0.5, 1.0, 0.85)

@@ -1,4 +1,4 @@
-"""The kinematic world sees collisions on the capsule body model (gocmpc/world/contacts.py):
+"""The kinematic world sees collisions on the capsule body model (gocmpc/backends/kinematic/contacts.py):
 clearance and penetration between agents, what they hold, and the objects, with the planned
 grasp contact left out, and every run's figures in its summary."""
 
@@ -7,12 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, SceneObject
 from gocmpc.mpc.interface import AgentCommand, CollisionSummary
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import parse_spec_text
-from gocmpc.world.kinematic import KinematicWorld
 
 
 def two_agents(kind: str, objects=()) -> Scene:

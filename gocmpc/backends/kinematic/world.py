@@ -1,9 +1,10 @@
 """A simulator-free world: point end-effectors and rigid keypoint groups.
 
-Agents follow their commanded horizon exactly, within their speed limit; a closing gripper
-attaches every object whose keypoints are within ``grasp_radius`` of the end-effector (the
-nearest keypoint only, for cloth), and attached keypoints move rigidly with the agent
-(rotation included). Released objects stay where they are released. Disturbances move
+Agents follow their commanded horizon exactly, within their speed limit; grippers hold
+objects by the shared keypoint-grasp model (:class:`gocmpc.backends.grasps.KeypointGrasps`:
+a closing gripper attaches every object with a keypoint within ``grasp_radius`` of the
+end-effector, the nearest keypoint only for cloth; attached keypoints move rigidly with the
+agent, rotation included; released objects stay where they are released). Disturbances move
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
 seconds; everything is deterministic given the scene.
 
@@ -13,7 +14,7 @@ body model sees the same arm posture a real arm tracking this pose would have (N
 pose is out of the arm's reach; point agents None).
 
 Nothing stops anything from passing through anything, but every observation says what did
-(:meth:`KinematicWorld.contact_report`, :mod:`gocmpc.world.contacts`): the unplanned contacts
+(:meth:`KinematicWorld.contact_report`, :mod:`gocmpc.backends.kinematic.contacts`): the unplanned contacts
 and the smallest arm-to-arm clearance on the capsule body model, a UR5e at those joints, a
 held rigid object moving with the tool from the grasp on.
 """
@@ -24,10 +25,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gocmpc.backends.grasps import KeypointGrasps
+from gocmpc.backends.kinematic.contacts import (
+    AgentCapsules,
+    FreeObject,
+    held_capsule,
+    measure,
+    part_name,
+)
 from gocmpc.errors import BackendError
 from gocmpc.geometry.bodies import UR5eBody, make_body
 from gocmpc.geometry.ur5e import pose_matrix, tool_rotation
-from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import ObjectInfo, Scene, rotation_matrix
 from gocmpc.mpc.interface import (
     AgentCommand,
@@ -36,7 +44,6 @@ from gocmpc.mpc.interface import (
     DisturbanceAction,
     Observation,
 )
-from gocmpc.world.contacts import AgentCapsules, FreeObject, held_capsule, measure, part_name
 
 
 @dataclass
@@ -60,7 +67,7 @@ class KinematicWorld:
     """The Backend protocol over an ideal kinematic model (tests and benchmarks)."""
 
     name = "kinematic"
-    #: its contact report is on conservative capsules (gocmpc.world.contacts): reported, not
+    #: its contact report is on conservative capsules (gocmpc.backends.kinematic.contacts): reported, not
     #: a reason for a run to fail (gocmpc.mpc.runner)
     contacts_are_physical = False
 
@@ -72,10 +79,7 @@ class KinematicWorld:
         self.rng = np.random.default_rng(seed)
         self.time = 0.0
         self.agents: dict[str, _Agent] = {}
-        self.keypoints: dict[str, np.ndarray] = {}
-        self.groups: dict[str, list[str]] = {}  # object -> keypoint keys
-        self.deformable: set[str] = set()
-        self.attached: dict[str, tuple[str, np.ndarray]] = {}  # key -> (agent, local offset)
+        self.grasps = KeypointGrasps(Scene((), (), seed), grasp_radius)  # set by start()
         self.rest_height: dict[str, float] = {}
         self._bodies: dict = {}  # agent -> its capsule body model
         self._info: dict[str, ObjectInfo] = {}  # rigid objects
@@ -92,11 +96,8 @@ class KinematicWorld:
                 agent = self.agents[info.name]
                 agent.body = UR5eBody(info)
                 agent.seed = agent.body.kinematics.home_seed(agent.position)
-        self.keypoints = {k: v.copy() for k, v in scene.keypoints().items()}
-        self.groups = {o.name: o.info.keypoint_keys() for o in scene.objects}
-        self.deformable = {o.name for o in scene.objects if o.info.deformable}
+        self.grasps = KeypointGrasps(scene, self.grasp_radius)
         self.rest_height = {o.name: float(o.position[2]) for o in scene.objects}
-        self.attached.clear()
         self._bodies = {a.name: self.agents[a.name].body or make_body(a) for a in scene.agents}
         self._info = {o.name: o.info for o in scene.objects if not o.info.deformable}
         self._poses = {name: pose_matrix(o.position, rotation_matrix(o.orientation))
@@ -109,16 +110,15 @@ class KinematicWorld:
                                 a.closed, a.enabled, self._joints(a))
                   for n, a in self.agents.items()}
         kps = {k: v + (self.rng.normal(0.0, self.noise_std, 3) if self.noise_std else 0.0)
-               for k, v in self.keypoints.items()}
-        return Observation(self.time, agents, kps,
-                           attached={k: a for k, (a, _) in self.attached.items()},
+               for k, v in self.grasps.keypoints.items()}
+        return Observation(self.time, agents, kps, attached=self.grasps.holders(),
                            collisions=self.contact_report(
                                {n: st.joints for n, st in agents.items()}))
 
     def contact_report(self, joints: dict[str, np.ndarray | None] | None = None
                        ) -> CollisionReport:
         """Unplanned contacts and arm-to-arm clearance now, on the capsule model
-        (:mod:`gocmpc.world.contacts`); ``joints`` (6,) of the UR5e agents if known (else
+        (:mod:`gocmpc.backends.kinematic.contacts`); ``joints`` (6,) of the UR5e agents if known (else
         from their IK). A UR5e whose pose is out of reach is left out."""
         agents = []
         for name, a in self.agents.items():
@@ -191,15 +191,14 @@ class KinematicWorld:
             a.command = None
             if a.closed:  # a dead arm's gripper lets go: what it held drops beside it
                 a.closed = False
-                held = {object_of(k) for k, (ag, _) in self.attached.items()
-                        if ag == action.target}
+                held = self.grasps.held_objects(action.target)
                 self._release(action.target)
                 for obj in held:
                     self.disturb(DisturbanceAction("knock", obj))
             return
-        keys = self.groups[action.target]
+        keys = self.grasps.groups[action.target]
         for k in keys:
-            self.attached.pop(k, None)
+            self.grasps.attached.pop(k, None)
         if action.target in self._in_tool:
             self._let_go(action.target)
         if action.kind == "push":
@@ -210,7 +209,7 @@ class KinematicWorld:
             c = self._centre(action.target)
             shift = np.array([0.06, 0.06, self.rest_height[action.target] - c[2]])
         for k in keys:
-            self.keypoints[k] = self.keypoints[k] + shift
+            self.grasps.keypoints[k] = self.grasps.keypoints[k] + shift
         if action.target in self._poses:
             self._poses[action.target][:3, 3] += shift
 
@@ -222,30 +221,19 @@ class KinematicWorld:
     # ------------------------------------------------------------------ internals
     def _centre(self, obj: str) -> np.ndarray:
         key = f"{obj}.center"
-        if key in self.keypoints:
-            return self.keypoints[key]
-        return np.mean([self.keypoints[k] for k in self.groups[obj]], axis=0)
+        if key in self.grasps.keypoints:
+            return self.grasps.keypoints[key]
+        return np.mean([self.grasps.keypoints[k] for k in self.grasps.groups[obj]], axis=0)
 
     def _grasp(self, agent: str) -> None:
         a = self.agents[agent]
-        r = rotation_matrix(a.angles)
-        for obj, keys in self.groups.items():
-            free = [k for k in keys if k not in self.attached]
-            if not free:
-                continue
-            dists = [float(np.linalg.norm(self.keypoints[k] - a.position)) for k in free]
-            if min(dists) > self.grasp_radius:
-                continue
-            chosen = [free[int(np.argmin(dists))]] if obj in self.deformable else keys
-            for k in chosen:
-                self.attached[k] = (agent, r.T @ (self.keypoints[k] - a.position))
+        for obj in self.grasps.grasp(agent, a.position, rotation_matrix(a.angles)):
             if obj in self._poses:  # from now on its shape moves with the tool
                 self._in_tool[obj] = (agent, np.linalg.inv(self._tool(agent))
                                       @ self._poses[obj])
 
     def _release(self, agent: str) -> None:
-        for k in [k for k, (ag, _) in self.attached.items() if ag == agent]:
-            del self.attached[k]
+        self.grasps.release(agent)
         for obj in [o for o, (ag, _) in self._in_tool.items() if ag == agent]:
             self._let_go(obj)
 
@@ -303,10 +291,7 @@ class KinematicWorld:
         a.position = a.position + step
         a.velocity = step / h
         a.angles = angles
-        r = rotation_matrix(a.angles)
-        for k, (ag, local) in self.attached.items():
-            if ag == name:
-                self.keypoints[k] = a.position + r @ local
+        self.grasps.carry(name, a.position, rotation_matrix(a.angles))
 
 
 def _hermite_start(times: np.ndarray, knots: np.ndarray, tau: float,
