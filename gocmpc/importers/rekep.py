@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -762,19 +762,9 @@ def _raised(relation: str, prefixes: set[tuple[str, ...]], height: float) -> str
     such reference ``p`` becomes ``(p - [0, 0, height])``."""
     lift = sx.Vec(_SPAN, (sx.Num(_SPAN, 0.0), sx.Num(_SPAN, 0.0), sx.Num(_SPAN, height)))
 
-    def walk(node: sx.ExprNode) -> sx.ExprNode:
+    def lifted(node: sx.ExprNode) -> sx.ExprNode:
         if isinstance(node, sx.Ref):
             return sx.BinOp(_SPAN, "-", node, lift) if _matches(node, prefixes) else node
-        changes = {}
-        for key, value in vars(node).items():
-            if key == "span":
-                continue
-            if isinstance(value, sx.ExprNode):
-                changes[key] = walk(value)
-            elif isinstance(value, tuple):
-                changes[key] = tuple(
-                    walk(v) if isinstance(v, sx.ExprNode) else
-                    (v[0], walk(v[1])) if isinstance(v, tuple) else v for v in value)
-        return replace(node, **changes)
+        return sx.map_children(node, lifted)
 
-    return sx.to_text(walk(sx.parse_expression(relation, _SPAN)))
+    return sx.to_text(lifted(sx.parse_expression(relation, _SPAN)))

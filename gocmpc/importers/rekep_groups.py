@@ -150,18 +150,6 @@ def _difference(node: sx.ExprNode) -> tuple[int, int] | None:
     return None
 
 
-def _walk(node: sx.ExprNode):
-    yield node
-    for key, child in vars(node).items():
-        if key == "span":
-            continue
-        for c in child if isinstance(child, tuple) else (child,):
-            if isinstance(c, sx.ExprNode):
-                yield from _walk(c)
-            elif isinstance(c, tuple):
-                yield from (x for y in c if isinstance(y, sx.ExprNode) for x in _walk(y))
-
-
 def directions(cost: str) -> list[tuple[tuple[int, int], tuple[float, float, float] | None]]:
     """Keypoint pairs (a, b) whose difference ``kp<a> - kp<b>`` a provisional cost uses as a
     direction (inside ``cross``/``arccos``, or divided by its own norm), each with the
@@ -170,20 +158,20 @@ def directions(cost: str) -> list[tuple[tuple[int, int], tuple[float, float, flo
         return []
     tree = sx.parse_expression(cost, _SPAN)
     found: dict[tuple[int, int], tuple[float, float, float] | None] = {}
-    for node in _walk(tree):
+    for node in sx.walk(tree):
         if isinstance(node, sx.Call) and node.name in ("cross", "dot", "arccos"):
             # the axis it is compared with: a constant 3-vector anywhere inside
             # (arccos(clip(dot(v, [0, 0, 1]) / norm(v), -1, 1)))
-            axis = next((_const_vec(n) for n in _walk(node) if _const_vec(n) is not None),
+            axis = next((_const_vec(n) for n in sx.walk(node) if _const_vec(n) is not None),
                         None)
             for a in node.args:
-                for sub in _walk(a):
+                for sub in sx.walk(a):
                     pair = _difference(sub)
                     if pair is not None and (node.name != "dot" or _normalised(tree, pair)):
                         if found.get(pair) is None:
                             found[pair] = axis
         if isinstance(node, sx.BinOp) and node.op == "/":
-            for sub in _walk(node.right):
+            for sub in sx.walk(node.right):
                 if isinstance(sub, sx.Call) and sub.name == "norm":
                     pair = _difference(sub.args[0])
                     if pair is not None:
@@ -194,7 +182,7 @@ def directions(cost: str) -> list[tuple[tuple[int, int], tuple[float, float, flo
 def _normalised(tree: sx.ExprNode, pair: tuple[int, int]) -> bool:
     return any(isinstance(n, sx.BinOp) and n.op == "/" and any(
         isinstance(s, sx.Call) and s.name == "norm" and _difference(s.args[0]) == pair
-        for s in _walk(n.right)) for n in _walk(tree))
+        for s in sx.walk(n.right)) for n in sx.walk(tree))
 
 
 def _const_vec(node: sx.ExprNode) -> tuple[float, float, float] | None:

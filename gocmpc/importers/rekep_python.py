@@ -37,6 +37,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.operators import FUNCTIONS as SPEC_FUNCTIONS
 from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 from gocmpc.spec import limits
@@ -350,6 +351,11 @@ def _bin(op: str, a: sx.ExprNode, b: sx.ExprNode) -> sx.BinOp:
 
 
 def _call(name: str, *args: sx.ExprNode) -> sx.Call:
+    """A call of ``name``, a function of the operator table (:data:`gocmpc.operators.FUNCTIONS`):
+    the translation emits only what the spec language defines, with its arity."""
+    fn = SPEC_FUNCTIONS[name]
+    if fn.arity is not None and len(args) != fn.arity:  # pragma: no cover - a translation bug
+        raise ValueError(f"{name} takes {fn.arity} arguments, not {len(args)}")
     return sx.Call(_NOWHERE, name, tuple(args))
 
 
@@ -374,7 +380,7 @@ def _expanded(node: sx.ExprNode) -> tuple[int, int]:
         n, ready = stack.pop()
         if id(n) in memo:
             continue
-        kids = _children(n)
+        kids = sx.children(n)
         if not ready:
             stack.append((n, True))
             stack.extend((k, False) for k in kids if id(k) not in memo)
@@ -382,21 +388,6 @@ def _expanded(node: sx.ExprNode) -> tuple[int, int]:
         sizes = [memo[id(k)] for k in kids]
         memo[id(n)] = (1 + sum(a for a, _ in sizes), 1 + max((d for _, d in sizes), default=0))
     return memo[id(node)]
-
-
-def _children(n: sx.ExprNode) -> list[sx.ExprNode]:
-    match n:
-        case sx.Vec(items=items):
-            return list(items)
-        case sx.Call(args=args, kwargs=kwargs):
-            return list(args) + [v for _, v in kwargs]
-        case sx.BinOp(left=a, right=b) | sx.Compare(left=a, right=b):
-            return [a, b]
-        case sx.Neg(arg=a):
-            return [a]
-        case sx.Index(base=a, index=b):
-            return [a, b]
-    return []
 
 
 def _bounded(v: Value, node: ast.AST) -> Value:

@@ -1,7 +1,8 @@
 """The symbolic expression IR of constraints: typed, shaped, hashable, evaluable.
 
 The compiler lowers every named relation (``above``, ``offset``, ``align``...) into these few
-operations, so later stages need only one evaluator. :func:`evaluate` runs an expression
+operations (one table, :mod:`gocmpc.operators`: arity, shape rule, evaluation, printing), so
+later stages need only one evaluator. :func:`evaluate` runs an expression
 with a *math namespace*: :data:`NUMPY` for checks against observations, or the CasADi one in
 :mod:`gocmpc.problem.symbolic` for building solvers. User text is never ``eval``-ed.
 
@@ -17,9 +18,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from gocmpc.operators import OPERATORS, Shape, operator
 from gocmpc.source import Span
-
-Shape = tuple[int, ...]
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,7 @@ class AgentAngle(Expr):
 
 @dataclass(frozen=True)
 class Op(Expr):
-    """An operation from :data:`OPS` applied to arguments."""
+    """An operation of :data:`gocmpc.operators.OPERATORS` applied to arguments."""
 
     name: str
     args: tuple[Expr, ...]
@@ -134,66 +134,9 @@ class Constraint:
 
 # ----------------------------------------------------------------------------- operations
 
-def _same(a: Shape, b: Shape) -> Shape:
-    if a == b or b == ():
-        return a
-    if a == ():
-        return b
-    raise ValueError(f"shapes {a} and {b} do not match")
-
-
-def _vec(shape: Shape, what: str) -> None:
-    if len(shape) != 1:
-        raise ValueError(f"{what} needs a vector, got a scalar")
-
-
-def _shape_of(name: str, shapes: list[Shape], index: int | None) -> Shape:
-    """Result shape of an operation, or ValueError naming the mismatch."""
-    if name in ("add", "sub", "mul", "div", "min", "max"):
-        return _same(shapes[0], shapes[1])
-    if name in ("neg", "abs", "sqrt", "arccos", "cos", "sin", "square"):
-        return shapes[0]
-    if name == "clip":
-        for s in shapes[1:]:
-            if s != ():
-                raise ValueError("clip bounds must be scalars")
-        return shapes[0]
-    if name == "norm":
-        _vec(shapes[0], "norm")
-        return ()
-    if name == "dot":
-        _vec(shapes[0], "dot")
-        if shapes[0] != shapes[1]:
-            raise ValueError(f"dot of shapes {shapes[0]} and {shapes[1]}")
-        return ()
-    if name == "cross":
-        if shapes[0] != (3,) or shapes[1] != (3,):
-            raise ValueError("cross needs two 3-vectors")
-        return (3,)
-    if name == "mean":
-        first = shapes[0]
-        for s in shapes[1:]:
-            if s != first:
-                raise ValueError("mean of values with different shapes")
-        return first
-    if name == "stack":
-        for s in shapes:
-            if s != ():
-                raise ValueError("a vector literal holds scalars")
-        return (len(shapes),)
-    if name == "index":
-        _vec(shapes[0], "indexing")
-        if index is None or not 0 <= index < shapes[0][0]:
-            raise ValueError(f"index {index} out of range for a {shapes[0][0]}-vector")
-        return ()
-    if name in ("sum", "sumsq"):
-        return ()
-    raise ValueError(f"unknown operation {name}")
-
-
 def op(name: str, *args: Expr, index: int | None = None) -> Op:
     """Build an operation, checking shapes (ValueError on mismatch)."""
-    shape = _shape_of(name, [a.shape for a in args], index)
+    shape = operator(name).check([a.shape for a in args], index)
     return Op(shape, name, tuple(args), index)
 
 
@@ -284,55 +227,7 @@ def evaluate(expr: Expr, lookup: Callable[[Expr], Any], m: MathNamespace = NUMPY
 
 
 def _apply(e: Op, a: list[Any], m: MathNamespace) -> Any:
-    n = e.name
-    if n == "add":
-        return a[0] + a[1]
-    if n == "sub":
-        return a[0] - a[1]
-    if n == "mul":
-        return a[0] * a[1]
-    if n == "div":
-        return a[0] / a[1]
-    if n == "neg":
-        return -a[0]
-    if n == "square":
-        return a[0] * a[0]
-    if n == "norm":
-        return m.norm(a[0])
-    if n == "dot":
-        return m.dot(a[0], a[1])
-    if n == "cross":
-        return m.cross(a[0], a[1])
-    if n == "min":
-        return m.minimum(a[0], a[1])
-    if n == "max":
-        return m.maximum(a[0], a[1])
-    if n == "clip":
-        return m.minimum(m.maximum(a[0], a[1]), a[2])
-    if n == "mean":
-        total = a[0]
-        for x in a[1:]:
-            total = total + x
-        return total / len(a)
-    if n == "stack":
-        return m.stack(a)
-    if n == "index":
-        return m.index(a[0], e.index)
-    if n == "sum":
-        return m.sum(a[0])
-    if n == "sumsq":
-        return m.dot(a[0], a[0]) if e.args[0].shape else a[0] * a[0]
-    if n == "abs":
-        return m.abs(a[0])
-    if n == "sqrt":
-        return m.sqrt(a[0])
-    if n == "arccos":
-        return m.arccos(a[0])
-    if n == "cos":
-        return m.cos(a[0])
-    if n == "sin":
-        return m.sin(a[0])
-    raise ValueError(f"unknown operation {n}")  # pragma: no cover - op() checks names
+    return OPERATORS[e.name].apply(a, m, e.index, [x.shape for x in e.args])
 
 
 def to_text(expr: Expr) -> str:
@@ -347,9 +242,9 @@ def to_text(expr: Expr) -> str:
     if isinstance(expr, AgentAngle):
         return f"{expr.agent}.{expr.axis}"
     assert isinstance(expr, Op)
-    infix = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
-    if expr.name in infix:
-        return f"({to_text(expr.args[0])} {infix[expr.name]} {to_text(expr.args[1])})"
+    symbol = OPERATORS[expr.name].symbol
+    if symbol is not None:
+        return f"({to_text(expr.args[0])} {symbol} {to_text(expr.args[1])})"
     if expr.name == "neg":
         return f"-{to_text(expr.args[0])}"
     if expr.name == "index":

@@ -25,6 +25,8 @@ from gocmpc.errors import Diagnostic
 from gocmpc.ir import expr as ir
 from gocmpc.ir.expr import AgentRef, Constraint, Expr
 from gocmpc.ir.refs import KeypointRef
+from gocmpc.operators import FUNCTIONS as SPEC_FUNCTIONS
+from gocmpc.operators import INFIX
 from gocmpc.rotation import AXES
 from gocmpc.source import Span
 from gocmpc.spec import expr as sx
@@ -98,7 +100,7 @@ def lower_value(node: sx.ExprNode, scope: Scope) -> Value:
         case sx.Ref(parts=parts):
             return _ref(parts, node.span, scope)
         case sx.BinOp(op=o, left=left, right=right):
-            name = {"+": "add", "-": "sub", "*": "mul", "/": "div"}[o]
+            name = INFIX[o].name
             a = _expr(lower_value(left, scope), left.span)
             b = _expr(lower_value(right, scope), right.span)
             return _op(name, [a, b], node.span)
@@ -141,7 +143,8 @@ def _op(name: str, args: list[Expr], span: Span, index: int | None = None) -> Ex
         raise _fail(f"{_OP_LABEL.get(name, name)}: {e}", span) from None
 
 
-_OP_LABEL = {"add": "'+'", "sub": "'-'", "mul": "'*'", "div": "'/'", "stack": "vector"}
+#: how an error names an operation: its infix symbol, "vector" for a literal, else its name
+_OP_LABEL = {o.name: f"'{s}'" for s, o in INFIX.items()} | {"stack": "vector"}
 
 
 def _ref(parts: tuple[str, ...], span: Span, scope: Scope) -> Value:
@@ -259,18 +262,9 @@ def _mean(node: sx.Call, scope: Scope) -> Expr:
     return _op("mean", [_expr(lower_value(a, scope), a.span) for a in node.args], node.span)
 
 
+#: the spec's functions: every operation the table offers as one, then those lowered to several
 FUNCTIONS: dict[str, Callable[[sx.Call, Scope], Expr]] = {
-    "norm": _fn("norm", ["v"]),
-    "dot": _fn("dot", ["u", "v"]),
-    "cross": _fn("cross", ["u", "v"]),
-    "abs": _fn("abs", ["x"]),
-    "sqrt": _fn("sqrt", ["x"]),
-    "min": _fn("min", ["a", "b"]),
-    "max": _fn("max", ["a", "b"]),
-    "clip": _fn("clip", ["x", "low", "high"]),
-    "arccos": _fn("arccos", ["x"]),
-    "cos": _fn("cos", ["x"]),
-    "sin": _fn("sin", ["x"]),
+    **{name: _fn(name, list(o.params)) for name, o in SPEC_FUNCTIONS.items()},
     "mean": _mean,
     "distance": _distance,
     "height": _height,

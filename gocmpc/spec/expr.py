@@ -8,7 +8,8 @@ evaluates user text.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from importlib import resources
 
@@ -16,6 +17,7 @@ from lark import Lark, Token, Transformer, Tree, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
 
 from gocmpc.errors import Diagnostic, SpecError
+from gocmpc.operators import INFIX, PRECEDENCE
 from gocmpc.source import Span
 from gocmpc.spec import limits
 
@@ -78,6 +80,46 @@ class Compare(ExprNode):
     right: ExprNode
 
 
+def children(node: ExprNode) -> tuple[ExprNode, ...]:
+    """The sub-expressions of ``node`` in source order (a call's keyword values last)."""
+    match node:
+        case Vec(items=items):
+            return items
+        case Call(args=args, kwargs=kwargs):
+            return args + tuple(v for _, v in kwargs)
+        case BinOp(left=a, right=b) | Compare(left=a, right=b):
+            return (a, b)
+        case Neg(arg=a):
+            return (a,)
+        case Index(base=a, index=b):
+            return (a, b)
+    return ()
+
+
+def walk(node: ExprNode) -> Iterator[ExprNode]:
+    """``node`` and every sub-expression, depth first, parents before children."""
+    yield node
+    for c in children(node):
+        yield from walk(c)
+
+
+def map_children(node: ExprNode, fn: Callable[[ExprNode], ExprNode]) -> ExprNode:
+    """``node`` with ``fn`` applied to each of its sub-expressions (leaves unchanged)."""
+    match node:
+        case Vec(items=items):
+            return replace(node, items=tuple(fn(i) for i in items))
+        case Call(args=args, kwargs=kwargs):
+            return replace(node, args=tuple(fn(a) for a in args),
+                           kwargs=tuple((k, fn(v)) for k, v in kwargs))
+        case BinOp(left=a, right=b) | Compare(left=a, right=b):
+            return replace(node, left=fn(a), right=fn(b))
+        case Neg(arg=a):
+            return replace(node, arg=fn(a))
+        case Index(base=a, index=b):
+            return replace(node, base=fn(a), index=fn(b))
+    return node
+
+
 def to_text(node: ExprNode) -> str:
     """Canonical source text of an expression (used by the formatters and labels)."""
     match node:
@@ -105,14 +147,11 @@ def to_text(node: ExprNode) -> str:
     raise TypeError(f"not an expression node: {node!r}")
 
 
-_PRECEDENCE = {"+": 1, "-": 1, "*": 2, "/": 2}
-
-
 def _wrap(node: ExprNode, parent_op: str, right: bool) -> str:
     text = to_text(node)
     if isinstance(node, BinOp):
-        p, c = _PRECEDENCE[parent_op], _PRECEDENCE[node.op]
-        if c < p or (right and c == p and parent_op in "-/"):
+        p, c = PRECEDENCE[parent_op], PRECEDENCE[node.op]
+        if c < p or (right and c == p and not INFIX[parent_op].associative):
             return f"({text})"
     return text
 
