@@ -8,10 +8,13 @@ this list, never below::
     problem   Goc + assignment  ->  CasADi / QP problem structures, built once per structure
     solvers   problem + params  ->  results with a status enum (IPOPT, proxsuite)
     mpc       the control cycle: progression, backtracking, assignment search
-    world     a simulator-free kinematic world for tests and benchmarks
-    backends  PyBullet and UR5e (ur_rtde), each behind the Backend protocol
+    backends  a registry of worlds behind the Backend protocol: kinematic, PyBullet, UR5e
+    viz       presentation: graph drawings, run plots, rerun and MCAP exports
 
-Units are SI everywhere: metres, seconds, radians.
+Base modules every layer may use: :mod:`gocmpc.errors` (one exception root),
+:mod:`gocmpc.source` (spans and diagnostics), :mod:`gocmpc.operators` (the expression
+operations), :mod:`gocmpc.rotation` (roll/pitch/yaw). docs/architecture.md says where each
+kind of change goes. Units are SI everywhere: metres, seconds, radians.
 """
 
 from gocmpc.errors import GocmpcError

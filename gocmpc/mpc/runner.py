@@ -290,7 +290,13 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     waypoint solution the run ends too; both give the reason and ``findings``, the
     constraints that cannot hold, located in the spec. A run in which no agent moves and no
     node completes for ``STALL_FACTOR`` times that many cycles ends with the unmet
-    constraints of the nodes it was working towards (except on a dry-run backend)."""
+    constraints of the nodes it was working towards (except on a dry-run backend).
+
+    Long (~200 lines) on purpose: it is the one loop of an episode, and the order of a
+    cycle's steps (adopt a plan, step, charge the latency, record, judge, command, fire
+    disturbances, advance, observe) is the behaviour; split into helpers, that order and the
+    state the steps share (the clock, the last commands, the stall counters) would be spread
+    over many signatures."""
     if getattr(backend, "realtime", False):
         clock = "realtime"  # a real world runs on its own clock
     if clock not in CLOCKS:

@@ -5,3 +5,11 @@
 from gocmpc.solvers import portable as _portable
 
 _portable.load()
+
+from gocmpc.solvers.horizon import HorizonProblem, HorizonResult  # noqa: E402
+from gocmpc.solvers.status import SolveStatus  # noqa: E402
+from gocmpc.solvers.timing import TimingResult, TimingSettings, TimingSolver  # noqa: E402
+from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver  # noqa: E402
+
+__all__ = ["HorizonProblem", "HorizonResult", "SolveStatus", "TimingResult", "TimingSettings",
+           "TimingSolver", "WaypointResult", "WaypointSolver"]
