@@ -35,7 +35,7 @@ from gocmpc.ir.goc import (
 )
 from gocmpc.ir.lower import Binding, LoweringError, Scope, lower_relation, target_keypoints
 from gocmpc.ir.refs import KeypointRef, NodeRef, object_of, step_of
-from gocmpc.ir.scene import AgentInfo, ObjectInfo
+from gocmpc.ir.scene import ANGULAR_ACCEL, ANGULAR_SPEED, AgentInfo, ObjectInfo
 from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import ActionSchema, PlanStep, StageDecl, TaskSpec
@@ -140,8 +140,11 @@ class _Compiler:
         for name, a in self.spec.agents.items():
             base = list(a.base) + [0.0] * (6 - len(a.base))
             start = a.start or [base[0], base[1], base[2] + DEFAULT_START_HEIGHT]
-            out.append(AgentInfo(name, a.kind, tuple(base), a.dof, tuple(start), a.max_speed,
-                                 a.max_accel, a.reach, a.gripper))
+            out.append(AgentInfo(
+                name, a.kind, tuple(base), a.dof, tuple(start), a.max_speed, a.max_accel,
+                a.reach, a.gripper,
+                ANGULAR_SPEED if a.max_angular_speed is None else a.max_angular_speed,
+                ANGULAR_ACCEL if a.max_angular_accel is None else a.max_angular_accel))
             if name.startswith("?"):
                 self.error(f"agent name '{name}' may not start with '?'",
                            self.spec.field_span(("agents", name, "key")))
@@ -494,6 +497,12 @@ class _Compiler:
 
     # ------------------------------------------------------------------ transition model
     def _motion(self, g: nx.DiGraph, steps: list[_Step], node_path: dict[str, list[Constraint]]):
+        """Who holds what along the graph: each keypoint's grasp/release events in topological
+        order, checked (a grasp of what is held, a release of what is not, holds that overlap
+        unordered) and turned into the nodes' manipulations and holding constraints.
+
+        Long (~110 lines) on purpose: the checks and the construction walk the same event
+        lists with the same ``before``/``ordered`` closures over the graph's ancestors."""
         order = list(nx.lexicographical_topological_sort(g))
         anc = {n: nx.ancestors(g, n) for n in g.nodes}
 
@@ -515,7 +524,7 @@ class _Compiler:
                 if not ordered(n1, n2):
                     self._step_error(f"{e1.kind} of {k} at {n1} and {e2.kind} at {n2} are not "
                                      "ordered: two agents could act on it at once", n2,
-                                     hint=f"add `after: [{n1}]` to step {n2.split('.')[0]}")
+                                     hint=f"add `after: [{n1}]` to step {step_of(n2)}")
             open_grasp: tuple[str, list[Effect]] | None = None
             for n, e in evs:
                 if e.kind == "grasp":
@@ -586,7 +595,7 @@ class _Compiler:
                         culprit = next((m for m in ms if not (ordered(m.grasp, n))), ms[0])
                         self._step_error(f"{n} uses {k}, which {culprit.agent} may be moving at "
                                          f"that time (grasped at {culprit.grasp})", n,
-                                   hint=f"order the steps: add `after: [{culprit.grasp.split('.')[0]}]`"
+                                   hint=f"order the steps: add `after: [{step_of(culprit.grasp)}]`"
                                         f" to step {info.step}, or the reverse")
                     continue
                 st[k] = s

@@ -20,6 +20,10 @@ __all__ = ["AXES", "DOF_ANGLES", "AgentInfo", "ObjectInfo", "Scene", "SceneObjec
 
 Axis = Literal["roll", "pitch", "yaw"]
 
+#: default end-effector rotation limits of an agent whose spec gives none: rad/s, rad/s^2
+ANGULAR_SPEED = 2.0
+ANGULAR_ACCEL = 8.0
+
 #: which end-effector angles each ``dof`` setting lets the planner change
 DOF_ANGLES: dict[str, tuple[Axis, ...]] = {
     "xyz": (),
@@ -34,7 +38,8 @@ class AgentInfo:
     """An agent: a UR5e arm or a free point end-effector.
 
     ``base`` is ``(6,)`` [x, y, z, roll, pitch, yaw]; ``start`` the initial end-effector
-    position ``(3,)``; limits in m/s and m/s^2; ``reach`` in m around the base.
+    position ``(3,)``; linear limits in m/s and m/s^2, angular ones (each of roll, pitch,
+    yaw the agent controls) in rad/s and rad/s^2; ``reach`` in m around the base.
     """
 
     name: str
@@ -46,6 +51,8 @@ class AgentInfo:
     max_accel: float
     reach: float
     gripper: str = "parallel"
+    max_angular_speed: float = ANGULAR_SPEED
+    max_angular_accel: float = ANGULAR_ACCEL
 
     @property
     def angles(self) -> tuple[Axis, ...]:

@@ -86,8 +86,6 @@ REASSESS_EVERY = 10  # cycles between challenger solves when nothing else change
 COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
 HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
 LATENCY_WINDOW = 20  # recent cycles whose median latency a command plans ahead for
-ANGULAR_SPEED = 2.0  # rad/s, end-effector rotation limit in the horizon QP
-ANGULAR_ACCEL = 8.0  # rad/s^2
 SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
@@ -528,7 +526,8 @@ class Controller:
         limit = self.goc.agent(agent).max_speed
         if speed > limit:
             v *= limit / speed
-        w = np.clip(self._angle_rates.get(agent, np.zeros(3)), -ANGULAR_SPEED, ANGULAR_SPEED)
+        turn = self.goc.agent(agent).max_angular_speed
+        w = np.clip(self._angle_rates.get(agent, np.zeros(3)), -turn, turn)
         return np.concatenate([v, w])
 
     # ------------------------------------------------------------------ evaluation
@@ -840,7 +839,7 @@ class Controller:
         angles in rad a 2 rad tilt at 0.5 m/s took 4 s. Scaled so that the angular limits of
         the horizon QP correspond to the linear ones, rotation is timed at its own speed."""
         info = self.goc.agent(agent)
-        k = min(info.max_speed / ANGULAR_SPEED, info.max_accel / ANGULAR_ACCEL)
+        k = min(info.max_speed / info.max_angular_speed, info.max_accel / info.max_angular_accel)
         dims = self._agent_dims(agent)
         return np.array([1.0 if d < 3 else k for d in dims])
 
@@ -964,8 +963,10 @@ class Controller:
         limits = HorizonLimits(max_speed=speed, max_accel=accel, lower=lower, upper=upper,
                                reach_centres=centres, reach_radii=radii,
                                min_distance=s.min_agent_distance,
-                               max_angular_speed=np.full(M, ANGULAR_SPEED),
-                               max_angular_accel=np.full(M, ANGULAR_ACCEL),
+                               max_angular_speed=np.array(
+                                   [self.goc.agent(a).max_angular_speed for a in agents]),
+                               max_angular_accel=np.array(
+                                   [self.goc.agent(a).max_angular_accel for a in agents]),
                                separation=separation)
         weights = HorizonWeights(tracking=s.weights.tracking, smoothness=s.weights.smoothness)
         result = self.horizon.solve(x0, v0, ref, limits, weights, active)

@@ -53,6 +53,10 @@ class AgentDecl(Node):
         None, description="initial end-effector position [x,y,z] (default: above the base)")
     max_speed: float = Field(0.5, gt=0, description="end-effector speed limit, m/s")
     max_accel: float = Field(2.0, gt=0, description="end-effector acceleration limit, m/s^2")
+    max_angular_speed: float | None = Field(None, gt=0, description=(
+        "end-effector rotation speed limit, rad/s (default 2)"))
+    max_angular_accel: float | None = Field(None, gt=0, description=(
+        "end-effector rotation acceleration limit, rad/s^2 (default 8)"))
     reach: float = Field(0.85, gt=0, description="radius around the base the end-effector reaches, m")
     gripper: Literal["parallel", "suction", "none"] = "parallel"
 
