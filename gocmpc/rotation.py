@@ -3,7 +3,8 @@
 The matrix is written once (:func:`_entries`) and built three ways: for one rpy (3,)
 (:func:`rotation_matrix`), for a stack (..., 3) (:func:`rotation_matrices`) and for a CasADi
 symbol (:func:`rotation_symbolic`, used by the problem builders). :func:`matrix_to_rpy` is
-the inverse. A base module: it imports nothing of gocmpc (CasADi only when asked for).
+the inverse, :func:`nearest_rpy` the inverse closest to a reference (continuous measured
+angles). A base module: it imports nothing of gocmpc (CasADi only when asked for).
 """
 
 from __future__ import annotations
