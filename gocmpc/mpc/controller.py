@@ -88,6 +88,7 @@ ANGLE_JUMP = 0.5  # rad: a measured angle this far from the last one is re-read 
 SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
+YIELD_TRIES = 2  # give-ways for one agent's node before that agent is taken off its subtask
 
 
 @dataclass(frozen=True)
@@ -186,12 +187,21 @@ class _Hold:
 
 
 def linearise(goc: Goc) -> Goc:
-    """The sequence baseline's graph: the GoC forced into one total (topological) order."""
+    """The sequence baseline's graph: the GoC forced into one total (topological) order.
+
+    A group of nodes reached together (``order: a = b``) is one place in that order: every
+    member follows every node before it, and no edge joins two members."""
     g = nx.DiGraph(goc.graph)
-    order = goc.nodes
-    for a, b in zip(order, order[1:], strict=False):
-        if not g.has_edge(a, b):
-            g.add_edge(a, b, info=EdgeInfo(a, b, "order", ()))
+    units: list[tuple[str, ...]] = []
+    for n in goc.nodes:
+        group = goc.sync_group(n)
+        if group not in units:
+            units.append(group)
+    for before, after in zip(units, units[1:], strict=False):
+        for a in before:
+            for b in after:
+                if not g.has_edge(a, b):
+                    g.add_edge(a, b, info=EdgeInfo(a, b, "order", ()))
     nx.freeze(g)
     return dataclasses.replace(goc, graph=g)
 
@@ -261,6 +271,8 @@ class Controller:
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
+        self._yields: dict[tuple[str, str | None], int] = {}  # (agent, node) -> give-ways
+        self._barred: dict[str, set[str]] = {}  # subtask -> agents taken off it (_bar)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
 
     # ------------------------------------------------------------------ public
@@ -597,6 +609,17 @@ class Controller:
             return float(r.max()) - self.settings.epsilon
         return float(np.abs(r).max()) - c.tol - self.settings.epsilon
 
+    def tolerance(self, c: Constraint) -> float:
+        """How far from zero ``c``'s residual may be for :meth:`violation` to accept it
+        (violation = residual - tolerance), in its units."""
+        if c.kind == "holding":
+            return float(self.settings.hold_tolerance)
+        if c.kind == "gripper":
+            return 0.0
+        if c.kind == "le":
+            return float(self.settings.epsilon)
+        return float(c.tol + self.settings.epsilon)
+
     def satisfied(self, constraints, obs: Observation) -> bool:
         return all(self.violation(c, obs) <= 0.0 for c in constraints)
 
@@ -685,23 +708,37 @@ class Controller:
                     arrival[k] > self.settings.tau:
                 continue
             ready.setdefault(seq[i], set()).add(agent)
-        for node, agents in ready.items():
+
+        def reached(node: str) -> bool:
             if node not in self.remaining:
-                continue  # a stale plan (kept after a failed solve) may still list it
+                return False  # a stale plan (kept after a failed solve) may still list it
             needed = set(node_agents(self.goc, node, self.assignment))
-            if agents != needed:
-                continue
+            if ready.get(node) != needed:
+                return False
             if any(p in self.remaining for p in self.goc.graph.predecessors(node)):
-                continue
+                return False
             info = self.goc.node(node)
             path = [c for p in self.goc.graph.predecessors(node)
                     for c in self.goc.edge(p, node).path]
             if not self.satisfied(list(info.waypoint) + path, obs):
                 self._held_since.pop(node, None)
-                continue
+                return False
             since = self._held_since.setdefault(node, obs.time)
-            if obs.time - since < info.dwell - 1e-9:
-                continue  # reached, held for less than its dwell so far
+            # reached, but held for less than its dwell so far?
+            return obs.time - since >= info.dwell - 1e-9
+
+        done: list[str] = []
+        for node in ready:
+            if node in done or not reached(node):
+                continue
+            # nodes reached together (`order: a = b`) complete together, in one cycle (a
+            # member done before, and not re-opened since, does not hold the others back)
+            group = self.goc.sync_group(node)
+            if all(m == node or m in done or m not in self.remaining or reached(m)
+                   for m in group):
+                done.extend(m for m in group if m not in done and m in self.remaining)
+        for node in done:
+            needed = set(node_agents(self.goc, node, self.assignment))
             self._held_since.pop(node, None)
             self.remaining.discard(node)
             self._changed = True
@@ -748,6 +785,11 @@ class Controller:
         for s in self.goc.subtasks:
             elig = tuple(a for a in s.eligible if a not in self.disabled)
             out[s.id] = elig or s.eligible
+            # an agent that could not get to this subtask's node past another one, however
+            # often that one gave way (see _give_way), is not offered it again while others are
+            barred = self._barred.get(s.id, set())
+            if barred and any(a not in barred for a in out[s.id]):
+                out[s.id] = tuple(a for a in out[s.id] if a not in barred)
         return out
 
     def _anchors(self, q0: np.ndarray) -> dict[str, np.ndarray]:
@@ -1032,13 +1074,39 @@ class Controller:
             if count < YIELD_AFTER or a in self._yielding or b in self._yielding:
                 continue
             first, second = sorted((a, b), key=self._priority)
-            self._yielding[second] = (first, self._next_node(first), obs.time)
+            node = self._next_node(first)
             self._blocked[(i, j)] = 0
-            self._pending.append(Event(obs.time, EventKind.YIELD, self._next_node(first), second,
+            tries = self._yields.get((first, node), 0) + 1
+            self._yields[(first, node)] = tries
+            if tries > YIELD_TRIES and self._bar(first, node, obs):
+                continue
+            self._yielding[second] = (first, node, obs.time)
+            self._pending.append(Event(obs.time, EventKind.YIELD, node, second,
                                        f"gives way to {first}"))
         for a in self._yielding:
             i = agents.index(a)
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
+
+    def _bar(self, agent: str, node: str | None, obs: Observation) -> bool:
+        """The task level's answer to a deadlock that giving way did not end: ``agent`` is
+        taken off the subtask of ``node`` (if the subtask is not under way and another agent
+        may do it) and the assignment is solved again. True if it was."""
+        if node is None:
+            return False
+        for sid in self._slot_of_node.get(node, ()):
+            if sid in self.locked or self.assignment.get(sid) != agent:
+                continue
+            others = [a for a in self.goc.subtask(sid).eligible
+                      if a != agent and a not in self.disabled
+                      and a not in self._barred.get(sid, set())]
+            if not others:
+                continue
+            self._barred.setdefault(sid, set()).add(agent)
+            self._changed = True
+            self._pending.append(Event(obs.time, "reassign", node, agent,
+                                       f"blocked at {node} after {YIELD_TRIES} give-ways"))
+            return True
+        return False
 
     def _body_cuts(self, obs: Observation) -> dict[tuple[str, str, str], list]:
         """Body cuts for the waypoint problem (:mod:`gocmpc.problem.waypoints`): for every
