@@ -26,6 +26,7 @@ import numpy as np
 
 from gocmpc.ir.expr import AgentAngle, AgentPos, AgentRef, Constraint, KeypointPos, evaluate
 from gocmpc.ir.goc import KeypointState, Manipulation, NodeInfo
+from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import DOF_ANGLES, AgentInfo, ObjectInfo
 
 
@@ -95,10 +96,10 @@ def node_pins(info: NodeInfo, states: Mapping[str, KeypointState],
         m = manipulations[st.manipulation]
         if m.agent not in info.agents or m.agent in out or m.grasp == info.id:
             continue
-        obj = key.split(".")[0]
+        obj = object_of(key)
         for c in nodes[m.grasp].waypoint:
             p = pin_of(c)
-            if p is None or p.agent != m.agent or p.key is None or p.key.split(".")[0] != obj:
+            if p is None or p.agent != m.agent or p.key is None or object_of(p.key) != obj:
                 continue
             agent = agents.get(m.agent.name)
             rotated = agent is None or bool(DOF_ANGLES[agent.dof])

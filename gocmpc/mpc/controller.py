@@ -1103,7 +1103,7 @@ class Controller:
                 continue
             self._barred.setdefault(sid, set()).add(agent)
             self._changed = True
-            self._pending.append(Event(obs.time, "reassign", node, agent,
+            self._pending.append(Event(obs.time, EventKind.REASSIGN, node, agent,
                                        f"blocked at {node} after {YIELD_TRIES} give-ways"))
             return True
         return False

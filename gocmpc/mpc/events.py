@@ -24,6 +24,7 @@ class EventKind(StrEnum):
     SOLVER_FAILURE = "solver_failure"  # a subproblem failed; ``detail`` names the failure
     DONE = "done"  # every node is complete
     YIELD = "yield"  # ``agent`` gives way to another at ``node`` (``detail`` says to whom)
+    REASSIGN = "reassign"  # ``agent`` is barred from the subtask it kept yielding at ``node``
     PLAN_EXPIRED = "plan_expired"  # the runner executed past the end of ``agent``'s plan
 
 

@@ -7,12 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.geometry.ur5e import tool_rotation
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.controller import Controller
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import parse_spec_text
-from gocmpc.backends.kinematic import KinematicWorld
 
 pytestmark = pytest.mark.slow
 
