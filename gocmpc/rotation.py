@@ -37,10 +37,14 @@ def rotation_matrix(rpy: np.ndarray) -> np.ndarray:
 def rotation_matrices(rpy: np.ndarray) -> np.ndarray:
     """Vectorised :func:`rotation_matrix`: rpy (..., 3) -> (..., 3, 3)."""
     rpy = np.asarray(rpy, dtype=float)
-    cr, cp, cy = (np.cos(rpy[..., i]) for i in range(3))
-    sr, sp, sy = (np.sin(rpy[..., i]) for i in range(3))
-    return np.stack([np.stack(row, axis=-1) for row in _entries(cr, sr, cp, sp, cy, sy)],
-                    axis=-2)
+    c, s = np.cos(rpy), np.sin(rpy)
+    rows = _entries(c[..., 0], s[..., 0], c[..., 1], s[..., 1], c[..., 2], s[..., 2])
+    # filled in place: nested np.stack calls cost more than the arithmetic at these sizes
+    out = np.empty(rpy.shape[:-1] + (3, 3))
+    for i, row in enumerate(rows):
+        for j, value in enumerate(row):
+            out[..., i, j] = value
+    return out
 
 
 def rotation_symbolic(rpy: Any) -> Any:
