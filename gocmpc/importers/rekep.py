@@ -27,11 +27,12 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from networkx.utils import UnionFind
 from pydantic import ValidationError
 
 from gocmpc.errors import Diagnostic, SpecError, UsageError
@@ -44,11 +45,11 @@ from gocmpc.importers.rekep_groups import (
 )
 from gocmpc.importers.rekep_python import Context, TranslatedFunction, translate_file
 from gocmpc.ir.scene import rotation_matrix
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import Dof, ObjectDecl, TaskSpec
 from gocmpc.spec.document import pydantic_diagnostic
 from gocmpc.spec.loader import read_text
-from gocmpc.spec.span import Span
 from gocmpc.spec.yaml_loader import read_yaml
 
 Robot = Literal["point", "ur5e"]
@@ -472,20 +473,14 @@ def chains(segments: Sequence[Segment], agents: int) -> list[tuple[int, ...]]:
     program order; one chain of everything when there is one agent."""
     if agents <= 1:
         return [tuple(s.index for s in segments)]
-    parent = {s.index: s.index for s in segments}
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            i = parent[i]
-        return i
-
+    groups = UnionFind(s.index for s in segments)
     for i, a in enumerate(segments):
         for b in segments[i + 1:]:
             if depends(a, b):
-                parent[find(b.index)] = find(a.index)
+                groups.union(a.index, b.index)
     comps: dict[int, list[int]] = {}
     for s in segments:
-        comps.setdefault(find(s.index), []).append(s.index)
+        comps.setdefault(groups[s.index], []).append(s.index)
     return sorted((tuple(c) for c in comps.values()), key=lambda c: c[0])
 
 
@@ -767,19 +762,9 @@ def _raised(relation: str, prefixes: set[tuple[str, ...]], height: float) -> str
     such reference ``p`` becomes ``(p - [0, 0, height])``."""
     lift = sx.Vec(_SPAN, (sx.Num(_SPAN, 0.0), sx.Num(_SPAN, 0.0), sx.Num(_SPAN, height)))
 
-    def walk(node: sx.ExprNode) -> sx.ExprNode:
+    def lifted(node: sx.ExprNode) -> sx.ExprNode:
         if isinstance(node, sx.Ref):
             return sx.BinOp(_SPAN, "-", node, lift) if _matches(node, prefixes) else node
-        changes = {}
-        for key, value in vars(node).items():
-            if key == "span":
-                continue
-            if isinstance(value, sx.ExprNode):
-                changes[key] = walk(value)
-            elif isinstance(value, tuple):
-                changes[key] = tuple(
-                    walk(v) if isinstance(v, sx.ExprNode) else
-                    (v[0], walk(v[1])) if isinstance(v, tuple) else v for v in value)
-        return replace(node, **changes)
+        return sx.map_children(node, lifted)
 
-    return sx.to_text(walk(sx.parse_expression(relation, _SPAN)))
+    return sx.to_text(lifted(sx.parse_expression(relation, _SPAN)))

@@ -25,10 +25,12 @@ from dataclasses import dataclass
 from gocmpc.errors import Diagnostic
 from gocmpc.ir import expr as ir
 from gocmpc.ir.expr import AgentRef, Constraint, Expr
+from gocmpc.ir.refs import KeypointRef
+from gocmpc.operators import FUNCTIONS as SPEC_FUNCTIONS
+from gocmpc.operators import INFIX
+from gocmpc.rotation import AXES
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
-from gocmpc.spec.span import Span
-
-ANGLE_AXES = ("roll", "pitch", "yaw")
 
 
 class LoweringError(Exception):
@@ -102,7 +104,7 @@ def lower_value(node: sx.ExprNode, scope: Scope) -> Value:
         case sx.Ref(parts=parts):
             return _ref(parts, node.span, scope)
         case sx.BinOp(op=o, left=left, right=right):
-            name = {"+": "add", "-": "sub", "*": "mul", "/": "div"}[o]
+            name = INFIX[o].name
             a = _expr(lower_value(left, scope), left.span)
             b = _expr(lower_value(right, scope), right.span)
             return _op(name, [a, b], node.span)
@@ -145,7 +147,8 @@ def _op(name: str, args: list[Expr], span: Span, index: int | None = None) -> Ex
         raise _fail(f"{_OP_LABEL.get(name, name)}: {e}", span) from None
 
 
-_OP_LABEL = {"add": "'+'", "sub": "'-'", "mul": "'*'", "div": "'/'", "stack": "vector"}
+#: how an error names an operation: its infix symbol, "vector" for a literal, else its name
+_OP_LABEL = {o.name: f"'{s}'" for s, o in INFIX.items()} | {"stack": "vector"}
 
 
 def _ref(parts: tuple[str, ...], span: Span, scope: Scope) -> Value:
@@ -162,8 +165,8 @@ def _ref(parts: tuple[str, ...], span: Span, scope: Scope) -> Value:
         if rest:
             raise _fail(f"'{head}' is a {binding.kind}; it has no '.{rest[0]}'", span)
         if binding.kind == "keypoint":
-            obj, kp = binding.keypoint.split(".", 1)
-            return scope.keypoint(obj, kp, span)
+            ref = KeypointRef.parse(binding.keypoint)
+            return scope.keypoint(ref.object, ref.keypoint, span)
         if binding.expr is not None:
             return binding.expr
         return ir.const(binding.value if binding.kind == "vector" else binding.value[0])
@@ -180,7 +183,7 @@ def _agent_attr(agent: AgentRef, rest: tuple[str, ...], span: Span, head: str) -
         return agent
     if len(rest) == 1 and rest[0] == "ee":
         return ir.agent_pos(agent)
-    if len(rest) == 1 and rest[0] in ANGLE_AXES:
+    if len(rest) == 1 and rest[0] in AXES:
         return ir.agent_angle(agent, rest[0])
     if len(rest) == 1 and rest[0] in TOOL_AXES:
         return tool_axis(agent, rest[0])
@@ -200,7 +203,7 @@ def tool_axis(agent: AgentRef, name: str) -> Expr:
     angles, R = Rz(yaw) Ry(pitch) Rx(roll) (:func:`gocmpc.ir.scene.rotation_matrix`). It is
     built from the agent's angle symbols, so NumPy and CasADi evaluate it alike; angles the
     agent's ``dof`` does not control are 0 there."""
-    r, p, y = (ir.agent_angle(agent, a) for a in ANGLE_AXES)
+    r, p, y = (ir.agent_angle(agent, a) for a in AXES)
     cr, sr = ir.op("cos", r), ir.op("sin", r)
     cp, sp = ir.op("cos", p), ir.op("sin", p)
     cy, sy = ir.op("cos", y), ir.op("sin", y)
@@ -303,18 +306,9 @@ def _mean(node: sx.Call, scope: Scope) -> Expr:
     return _op("mean", [_expr(lower_value(a, scope), a.span) for a in node.args], node.span)
 
 
+#: the spec's functions: every operation the table offers as one, then those lowered to several
 FUNCTIONS: dict[str, Callable[[sx.Call, Scope], Expr]] = {
-    "norm": _fn("norm", ["v"]),
-    "dot": _fn("dot", ["u", "v"]),
-    "cross": _fn("cross", ["u", "v"]),
-    "abs": _fn("abs", ["x"]),
-    "sqrt": _fn("sqrt", ["x"]),
-    "min": _fn("min", ["a", "b"]),
-    "max": _fn("max", ["a", "b"]),
-    "clip": _fn("clip", ["x", "low", "high"]),
-    "arccos": _fn("arccos", ["x"]),
-    "cos": _fn("cos", ["x"]),
-    "sin": _fn("sin", ["x"]),
+    **{name: _fn(name, list(o.params)) for name, o in SPEC_FUNCTIONS.items()},
     "mean": _mean,
     "distance": _distance,
     "height": _height,

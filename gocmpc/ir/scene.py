@@ -13,14 +13,23 @@ from typing import Literal
 
 import numpy as np
 
+from gocmpc.rotation import AXES, rotation_matrix
+
+__all__ = ["AXES", "DOF_ANGLES", "AgentInfo", "ObjectInfo", "Scene", "SceneObject",
+           "rotation_matrix", "sample_scene"]
+
 Axis = Literal["roll", "pitch", "yaw"]
+
+#: default end-effector rotation limits of an agent whose spec gives none: rad/s, rad/s^2
+ANGULAR_SPEED = 2.0
+ANGULAR_ACCEL = 8.0
 
 #: which end-effector angles each ``dof`` setting lets the planner change
 DOF_ANGLES: dict[str, tuple[Axis, ...]] = {
     "xyz": (),
     "xyz_yaw": ("yaw",),
     "xyz_tilt": ("roll",),
-    "pose": ("roll", "pitch", "yaw"),
+    "pose": AXES,
 }
 
 
@@ -29,7 +38,8 @@ class AgentInfo:
     """An agent: a UR5e arm or a free point end-effector.
 
     ``base`` is ``(6,)`` [x, y, z, roll, pitch, yaw]; ``start`` the initial end-effector
-    position ``(3,)``; limits in m/s and m/s^2; ``reach`` in m around the base.
+    position ``(3,)``; linear limits in m/s and m/s^2, angular ones (each of roll, pitch,
+    yaw the agent controls) in rad/s and rad/s^2; ``reach`` in m around the base.
     """
 
     name: str
@@ -41,6 +51,8 @@ class AgentInfo:
     max_accel: float
     reach: float
     gripper: str = "parallel"
+    max_angular_speed: float = ANGULAR_SPEED
+    max_angular_accel: float = ANGULAR_ACCEL
 
     @property
     def angles(self) -> tuple[Axis, ...]:
@@ -145,14 +157,3 @@ def sample_scene(agents: tuple[AgentInfo, ...], objects: tuple[ObjectInfo, ...],
                         for c in o.position])
         placed.append(SceneObject(o, pos, np.array(o.orientation, dtype=float)))
     return Scene(tuple(agents), tuple(placed), seed)
-
-
-def rotation_matrix(rpy: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention; returns (3, 3)."""
-    r, p, y = (float(a) for a in rpy)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
