@@ -673,7 +673,16 @@ class Controller:
                         if grasp in self.remaining:
                             continue  # that hold is not established yet
                         if self.violation(c, obs, (k,)) > 0.0:
-                            reopen.setdefault(grasp, f"edge {a}->{b}: {c.label} ({k})")
+                            why = f"edge {a}->{b}: {c.label} ({k})"
+                            reopen.setdefault(grasp, why)
+                            # and what was done since the grasp on the way to b (a carry):
+                            # otherwise nothing orders the grasp before b again, and the
+                            # agent would go on to b without the object
+                            between = nx.descendants(self.goc.graph, grasp) & \
+                                nx.ancestors(self.goc.graph, b)
+                            for n in sorted(between, key=self.goc.node_index.get):
+                                if n not in self.remaining:
+                                    reopen.setdefault(n, why)
             if not reopen:
                 return
             for node, why in reopen.items():

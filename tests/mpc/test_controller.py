@@ -180,3 +180,19 @@ def test_violation_of_holding_uses_grasp_offset(stacking):
     moved["red.center"] = st.position + np.array([0.1, 0.0, -0.01])
     c.keypoints.update(moved)
     assert c.violation(hold, Observation(obs.time, obs.agents, moved)) > 0.0
+
+
+def test_a_block_knocked_out_after_its_carry_is_fetched_again_before_the_put(shared):
+    # knocked out once the carry stage is done: the grasp re-opens and so does the carry
+    # after it, so the arm fetches the block before it goes on to the put (before, only the
+    # grasp re-opened, nothing ordered it before the put, and the arm stood at the put with
+    # an empty gripper)
+    knock = Disturbance("knock", "red", None, ("grasp", "red"), 1.2, None, None)
+    r = run_episode(shared, KinematicWorld(), seed=0, time_limit=80,
+                    extra_disturbances=(knock,))
+    assert r.success, r.reason
+    reopened = {e.node for e in r.events if e.kind == "reopen"}
+    assert reopened == {"red_on_blue.grasp", "red_on_blue.carry"}
+    grasps = [e.time for e in r.events if e.kind == "grasp" and e.detail == "red"]
+    puts = [e.time for e in r.events if e.kind == "complete" and e.node == "red_on_blue.put"]
+    assert len(grasps) == 2 and puts[0] > grasps[1]
