@@ -75,6 +75,12 @@ class Degraded:
     def observe(self) -> Observation:
         return self._degrade(self._b.observe())
 
+    def settle(self) -> Observation:
+        """What the run is judged on: the world's own settled state, or (a world without
+        ``settle``, the kinematic one) its observation as it is, never the degraded one."""
+        settle = getattr(self._b, "settle", None)
+        return settle() if settle is not None else self._b.observe()
+
 
 def backend(world: str, seed: int) -> Any:
     if world == "kinematic":
@@ -113,8 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         for est in args.estimation.split(","):
             settings = EstimatorSettings(free_gain=args.free_gain) if est == "on" else None
 
-            def init(self, goc, planner=None, estimation=settings, _d=default_init):
-                _d(self, goc, planner, estimation)
+            def init(self, goc, planner=None, *a, _s=settings, _d=default_init, **kw):
+                kw.setdefault("estimation", _s)
+                _d(self, goc, planner, *a, **kw)
 
             controller_module.Controller.__init__ = init  # run_episode builds its own
             for cond in args.conditions.split(","):

@@ -222,6 +222,10 @@ class Controller:
         self.planner = planner or goc.settings.planner
         #: keypoint estimates from observations (None: take the last value seen)
         self.estimator = KeypointEstimator(estimation) if estimation is not None else None
+        #: cycles in a row a cut edge's constraint must look broken before its node re-opens
+        #: (hysteresis: one noisy estimate never re-opens a grasp); 1 without an estimator
+        self._persist = estimation.confirm if estimation is not None else 1
+        self._broken: dict[tuple[str, str], int] = {}  # (node, what) -> cycles broken so far
         self.external = external
         self.plan_hook = plan_hook
         #: anything with a ``requested`` flag (a :class:`gocmpc.mpc.stop.StopRequest`): once set,
@@ -620,7 +624,17 @@ class Controller:
 
         A numeric path constraint on a cut edge (a, b) re-opens a (the paper's rule). A broken
         ``holding`` re-opens the grasp that established the hold, which is a unless the edge
-        joins another agent's branch; a hold whose grasp is not done yet is not checked."""
+        joins another agent's branch; a hold whose grasp is not done yet is not checked.
+
+        A constraint must look broken on ``self._persist`` consecutive cycles (hysteresis);
+        the count restarts whenever it holds again."""
+        counted: dict[tuple[str, str], int] = {}  # this cycle's counts, each counted once
+
+        def broken(key: tuple[str, str]) -> bool:
+            if key not in counted:
+                counted[key] = self._broken.get(key, 0) + 1
+            return counted[key] >= self._persist
+
         for _ in range(len(self.goc.graph) + 1):
             reopen: dict[str, str] = {}
             for a, b in self.goc.graph.edges:
@@ -628,7 +642,7 @@ class Controller:
                     continue
                 for c in self.goc.edge(a, b).path:
                     if c.kind != "holding":
-                        if self.violation(c, obs) > 0.0:
+                        if self.violation(c, obs) > 0.0 and broken((a, f"{b}: {c.label}")):
                             reopen.setdefault(a, f"edge {a}->{b}: {c.label}")
                         continue
                     for k in c.keypoints:
@@ -637,15 +651,18 @@ class Controller:
                             if state is not None and state.manipulation else a
                         if grasp in self.remaining:
                             continue  # that hold is not established yet
-                        if self.violation(c, obs, (k,)) > 0.0:
+                        if self.violation(c, obs, (k,)) > 0.0 and broken((grasp, k)):
                             reopen.setdefault(grasp, f"edge {a}->{b}: {c.label} ({k})")
             if not reopen:
-                return
+                break
             for node, why in reopen.items():
                 self.remaining.add(node)
                 self._undo_effects(node, obs, events)
                 events.append(Event(obs.time, "reopen", node, detail=why))
             self._changed = True
+        # what held this cycle (or was re-opened) starts from zero next time
+        self._broken = {key: n for key, n in counted.items()
+                        if n < self._persist and key[0] not in self.remaining}
 
     def _undo_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
         for e in self.goc.node(node).grasps:

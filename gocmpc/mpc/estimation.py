@@ -9,8 +9,16 @@ then jump (a mis-detection). :class:`KeypointEstimator` keeps one estimate per k
   (1 cm of noise is about 3 mm of estimate at gain 0.2) and noise alone does not look like
   the block slipping out of the hand (which re-opens the grasp), while a real slip shows in
   full within about ``1 / held_gain`` cycles; while occluded a held keypoint rides the tool;
-* **free keypoints** keep their last estimate while unobserved and blend observations with
-  ``free_gain`` (1: take them as they are; below 1: smooth a noisy tracker, with lag);
+* **free keypoints** (a block on the table) are averaged while they stay put: the n-th
+  observation since the keypoint last moved gets weight ``max(1 / n, free_gain)``, so 10 mm
+  of tracker noise shrinks to a few mm within a second, and the grasp is placed on the block,
+  not on the noise. A keypoint that really moves (pushed, settling after a release, a cloth
+  corner dragged along) shows as a smoothed innovation larger than the noise can explain
+  (``move_sigmas`` times what the noise level, learnt from the same innovations, gives a
+  smoothed innovation at rest, and never less than ``move_floor``): the averaging restarts
+  from the latest observation. On clean input a keypoint at rest keeps its value exactly and
+  a moving one restarts every cycle (taken as seen); ``free_gain`` 1 takes every observation
+  as it is. Unobserved, a free keypoint keeps its estimate;
 * **outliers**: an observation farther than ``gate`` from the prediction is ignored, unless
   ``confirm`` observations in a row agree with each other within ``gate``: then the keypoint
   really moved (knocked out of a hand, pushed) and the estimate jumps to it. A lone bad
@@ -22,7 +30,7 @@ Non-finite observations are ignored. Positions are world-frame (3,) arrays, m.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,20 +38,31 @@ import numpy as np
 @dataclass(frozen=True)
 class EstimatorSettings:
     """``gate`` (m): an observation farther than this from the prediction is an outlier;
-    ``confirm``: consecutive agreeing outliers that are a real jump; ``held_gain`` and
-    ``free_gain`` in (0, 1]: how far one observation moves a held / free estimate."""
+    ``confirm``: consecutive agreeing outliers that are a real jump (and, in the controller,
+    consecutive cycles a held keypoint must look out of the hand before its grasp re-opens);
+    ``held_gain`` in (0, 1]: how far one observation moves a held estimate; ``free_gain`` in
+    (0, 1]: the smallest weight of an observation of a free keypoint at rest (1: taken as
+    seen); ``move_gain``: smoothing of the innovation that tells a moving keypoint;
+    ``move_sigmas`` and ``move_floor`` (m): how large that smoothed innovation must be to be
+    a move rather than noise; ``noise_gain``: how fast the noise level is learnt."""
 
     gate: float = 0.05
     confirm: int = 3
     held_gain: float = 0.2
-    free_gain: float = 1.0
+    free_gain: float = 0.1
+    move_gain: float = 0.3
+    move_sigmas: float = 4.0
+    move_floor: float = 0.001
+    noise_gain: float = 0.05
 
     def __post_init__(self) -> None:
         if not (self.gate > 0 and np.isfinite(self.gate)):
             raise ValueError(f"gate must be a positive distance, got {self.gate}")
         if self.confirm < 1:
             raise ValueError(f"confirm must be >= 1, got {self.confirm}")
-        for name in ("held_gain", "free_gain"):
+        if not (self.move_sigmas > 0 and self.move_floor >= 0):
+            raise ValueError("move_sigmas must be positive and move_floor not negative")
+        for name in ("held_gain", "free_gain", "move_gain", "noise_gain"):
             g = getattr(self, name)
             if not 0.0 < g <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {g}")
@@ -55,6 +74,12 @@ class _Track:
     offset: np.ndarray  # (3,) held: smoothed observation minus the tool's prediction
     candidate: np.ndarray | None = None  # (3,) mean of the outliers in a row
     count: int = 0  # outliers in a row that agree with ``candidate``
+    n: int = 1  # free: observations averaged since the keypoint last moved
+    drift: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) smoothed innovation
+    noise: float = 0.0  # free: learnt variance of one observation per axis, m^2
+    held: bool = False  # predicted from a tool last cycle
+    last: np.ndarray | None = None  # (3,) free: the previous observation
+    step: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) smoothed change
 
 
 class KeypointEstimator:
@@ -95,9 +120,12 @@ class KeypointEstimator:
                     self._tracks[key] = _Track(first.copy(), np.zeros(3))
                 continue
             if tool is None:
+                if track.held:  # just released: the tool's estimate counts as one sample
+                    track.held, track.n, track.drift, track.last = False, 1, np.zeros(3), None
                 track.offset = np.zeros(3)
                 pred = track.estimate
             else:
+                track.held = True
                 pred = tool + track.offset
             if z is None:
                 track.estimate = pred.copy()  # unobserved: a held keypoint rides the tool
@@ -107,7 +135,7 @@ class KeypointEstimator:
                     track.offset = track.offset + s.held_gain * (z - pred)
                     track.estimate = tool + track.offset
                 else:
-                    track.estimate = pred + s.free_gain * (z - pred)
+                    self._free(track, z)
                 track.candidate, track.count = None, 0
                 continue
             # an outlier: a real move only once `confirm` observations agree on it
@@ -118,6 +146,7 @@ class KeypointEstimator:
                 track.candidate, track.count = z.copy(), 1
             if track.count >= s.confirm:
                 track.estimate = z.copy()
+                track.n, track.drift, track.last = 1, np.zeros(3), None
                 if tool is not None:
                     track.offset = z - tool
                 track.candidate, track.count = None, 0
@@ -126,6 +155,31 @@ class KeypointEstimator:
                 track.estimate = pred.copy()
                 self.rejected += 1
         return {k: t.estimate.copy() for k, t in self._tracks.items()}
+
+    def _free(self, track: _Track, z: np.ndarray) -> None:
+        """Fold an observation ``z`` (3,) inside the gate into a free keypoint's average
+        (module docstring): restart it if the smoothed innovation says the keypoint moved."""
+        s = self.settings
+        innovation = z - track.estimate
+        if not np.any(innovation):
+            track.last = z
+            return  # the same value again (clean input, a keypoint at rest): exactly kept
+        track.drift = track.drift + s.move_gain * (innovation - track.drift)
+        # the tracker's noise, from the change between successive observations about its
+        # smoothed mean: a steady motion is not taken for noise (which would raise the bar
+        # for telling a move), a keypoint at rest gives twice the variance of one observation
+        if track.last is not None:
+            step = z - track.last
+            track.step = track.step + s.move_gain * (step - track.step)
+            spread = float(np.mean((step - track.step) ** 2)) / 2.0
+            track.noise += s.noise_gain * (spread - track.noise)
+        track.last = z
+        # what the smoothed innovation of a keypoint at rest spreads to (norm, m)
+        at_rest = np.sqrt(track.noise * s.move_gain / (2.0 - s.move_gain) * 3.0)
+        if np.linalg.norm(track.drift) > max(s.move_sigmas * at_rest, s.move_floor):
+            track.n, track.drift = 0, np.zeros(3)  # it moved: start again from here
+        track.n += 1
+        track.estimate = track.estimate + max(1.0 / track.n, s.free_gain) * innovation
 
     def forget(self, key: str) -> None:
         """Drop a keypoint's estimate (the next observation starts it afresh)."""

@@ -180,3 +180,37 @@ def test_violation_of_holding_uses_grasp_offset(stacking):
     moved["red.center"] = st.position + np.array([0.1, 0.0, -0.01])
     c.keypoints.update(moved)
     assert c.violation(hold, Observation(obs.time, obs.agents, moved)) > 0.0
+
+
+def test_a_hold_must_look_broken_on_consecutive_cycles_to_reopen_its_grasp(stacking):
+    """Hysteresis: one or two estimates out of the hand (noise) re-open nothing; the
+    estimator's ``confirm`` cycles in a row do; without an estimator the first one does."""
+    from gocmpc.mpc.controller import _Hold
+
+    w = KinematicWorld()
+    obs = w.start(stacking.sample_scene(0))
+    hold = next(cn for cn in stacking.edge("red_on_blue.grasp", "red_on_blue.carry").path
+                if cn.kind == "holding")
+    agent = "left"
+    pos = obs.agents[agent].position
+
+    def grasped(c: Controller) -> Controller:
+        c.remaining.discard("red_on_blue.grasp")
+        c.assignment[hold.agent.name] = agent
+        c.gripper[agent] = True
+        c.holds["red.center"] = _Hold(agent, np.zeros(3))
+        return c
+
+    def cycle(c: Controller, out: bool) -> bool:
+        c.keypoints["red.center"] = pos + ([0.1, 0.0, 0.0] if out else [0.0, 0.0, 0.0])
+        events: list = []
+        c._backtrack(obs, events)
+        return any(e.kind == "reopen" and e.node == "red_on_blue.grasp" for e in events)
+
+    c = grasped(Controller(stacking))
+    assert c.settings is not None and c._persist == 3
+    assert [cycle(c, out) for out in (True, True, False, True, True)] == [False] * 5
+    assert cycle(c, True)  # the third in a row
+    assert "red_on_blue.grasp" in c.remaining and "red.center" not in c.holds
+    raw = grasped(Controller(stacking, estimation=None))
+    assert cycle(raw, True)

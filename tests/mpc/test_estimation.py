@@ -10,14 +10,54 @@ from gocmpc.mpc.estimation import EstimatorSettings, KeypointEstimator
 K = "red.center"
 
 
-def test_free_keypoints_pass_through_and_hold_through_dropout():
+def test_free_keypoints_at_rest_are_kept_and_hold_through_dropout():
     est = KeypointEstimator()
     p = np.array([0.4, 0.1, 0.02])
     assert np.array_equal(est.update({K: p})[K], p)
-    q = p + [0.01, 0.0, 0.0]
-    assert np.array_equal(est.update({K: q})[K], q)  # free_gain 1: taken as seen
+    for _ in range(5):
+        assert np.array_equal(est.update({K: p.copy()})[K], p)  # clean input: exactly kept
+    q = p + [0.01, 0.0, 0.0]  # moved 1 cm on clean input: a move, taken as seen
+    assert np.array_equal(est.update({K: q})[K], q)
     assert np.array_equal(est.update({})[K], q)  # a dropped frame keeps the estimate
     assert np.array_equal(est.update({K: np.array([np.nan, 0, 0])})[K], q)  # so does NaN
+    taken = KeypointEstimator(EstimatorSettings(free_gain=1.0))
+    for z in (p, q, p):
+        assert np.array_equal(taken.update({K: z})[K], z)  # free_gain 1: taken as seen
+
+
+def test_a_clean_moving_keypoint_is_followed():
+    for step in (0.01, 0.001):  # 20 cm/s and 2 cm/s at 20 Hz
+        est = KeypointEstimator()
+        p = np.array([0.4, 0.1, 0.02])
+        lag = []
+        for i in range(60):
+            z = p + [step * i, 0.0, 0.0]
+            lag.append(np.linalg.norm(est.update({K: z})[K] - z))
+        assert max(lag) < 0.003, (step, max(lag))
+
+
+def test_noise_on_a_free_keypoint_at_rest_averages_out():
+    rng = np.random.default_rng(1)
+    est = KeypointEstimator()
+    p = np.array([0.4, 0.1, 0.02])
+    err = []
+    for _ in range(400):
+        err.append(np.linalg.norm(est.update({K: p + rng.normal(0.0, 0.01, 3)})[K] - p))
+    raw = np.linalg.norm(rng.normal(0.0, 0.01, (400, 3)), axis=1)
+    assert np.mean(err[20:]) < 0.35 * raw.mean()  # 17 mm of raw error is about 5 mm
+    assert max(err[20:]) < 0.7 * raw.max()
+
+
+def test_a_noisy_keypoint_that_is_pushed_is_followed():
+    rng = np.random.default_rng(2)
+    est = KeypointEstimator()
+    p = np.array([0.4, 0.1, 0.02])
+    for _ in range(40):
+        est.update({K: p + rng.normal(0.0, 0.01, 3)})
+    q = p + [0.04, 0.0, 0.0]  # pushed 4 cm: inside the gate, so no jump
+    err = [np.linalg.norm(est.update({K: q + rng.normal(0.0, 0.01, 3)})[K] - q)
+           for _ in range(40)]
+    assert np.mean(err[-10:]) < 0.008  # caught up within 1.5 s
 
 
 def test_a_lone_outlier_is_ignored_and_a_real_jump_is_followed():
