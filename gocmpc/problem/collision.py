@@ -36,10 +36,11 @@ from gocmpc.geometry.bodies import (
     PointBody,
     linearise_all,
     make_body,
-    shape_capsule,
+    shape_capsules,
 )
 from gocmpc.geometry.distance import capsule_distance, capsule_plane_distance
-from gocmpc.ir.scene import AgentInfo, ObjectInfo, rotation_matrix
+from gocmpc.geometry.ur5e import rotation_matrices
+from gocmpc.ir.scene import AgentInfo, ObjectInfo
 from gocmpc.problem.waypoints import Cut
 from gocmpc.solvers.horizon import SeparationRows
 
@@ -106,38 +107,15 @@ class BodySamples:
 
 @dataclass
 class Clearance:
-    """The smallest signed distance the rows saw at the first step (m) and between what."""
+    """Per agent pair, the smallest signed distance the rows saw at the first step (m; a
+    lower bound where the broad phase left the pair out: then beyond the band)."""
 
-    distance: float = np.inf
-    between: str = ""
     pairs: dict[tuple[int, int], float] = field(default_factory=dict)  # agents (i, j) -> m
 
 
-#: a cup is a cage of thin capsules: this many wall lines and as many rim segments, and two
-#: diameters across its bottom; their radius is the wall's half thickness plus this, m
-CUP_SEGMENTS = 8
-CUP_SKIN = 0.006
-
-
 def _local_capsules(info: ObjectInfo) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    """An object's capsules in its own frame (centre at the origin): a cup as a cage (a
-    pour brings another cup over its rim and a gripper's fingers down beside its wall, where
-    one capsule around the whole cup would reach ~3 cm past the rim), everything else as the
-    one capsule containing it (:func:`gocmpc.geometry.bodies.shape_capsule`)."""
-    if info.shape != "cup":
-        a, b, radius = shape_capsule(info.shape, info.size, f"object {info.name!r}")
-        return [(np.asarray(a, float), np.asarray(b, float), float(radius))]
-    shape_capsule(info.shape, info.size, f"object {info.name!r}")  # checks the size
-    r, half = float(info.size[0]), float(info.size[1]) / 2
-    # chords of the polygon run inside the circle by r (1 - cos(pi / n))
-    skin = CUP_SKIN + r * (1.0 - np.cos(np.pi / CUP_SEGMENTS))
-    angles = 2 * np.pi * np.arange(CUP_SEGMENTS) / CUP_SEGMENTS
-    ring = np.stack([r * np.cos(angles), r * np.sin(angles), np.zeros(CUP_SEGMENTS)], axis=1)
-    top, bottom = ring + [0.0, 0.0, half], ring + [0.0, 0.0, -half]
-    out = [(bottom[k], top[k], skin) for k in range(CUP_SEGMENTS)]
-    out += [(top[k], top[(k + 1) % CUP_SEGMENTS], skin) for k in range(CUP_SEGMENTS)]
-    out += [(bottom[k], bottom[k + CUP_SEGMENTS // 2], skin) for k in (0, CUP_SEGMENTS // 4)]
-    return out
+    """An object's capsules in its own frame (:func:`gocmpc.geometry.bodies.shape_capsules`)."""
+    return shape_capsules(info.shape, info.size, f"object {info.name!r}")
 
 
 def object_capsules(info: ObjectInfo, centre: np.ndarray,
@@ -184,6 +162,39 @@ class CollisionModel:
         self.objects = {o.name: o for o in objects if not o.deformable}
         self.settings = settings
         self._seeds: dict[str, np.ndarray] = {}
+        self._poses: dict[str, tuple] = {}  # name -> (keypoint bytes, pose, capsules)
+        self._groups: dict[tuple[str, ...], np.ndarray] = {}  # capsule names -> groups
+        # per object: its capsules in its own frame, stacked (C, 3), (C, 3), (C,)
+        self._local = {name: tuple(np.array(v) for v in zip(*_local_capsules(info),
+                                                              strict=True))
+                       for name, info in self.objects.items()}
+
+    # ------------------------------------------------------------------ objects
+    def pose(self, name: str, keypoints: dict[str, np.ndarray]
+             ) -> tuple[np.ndarray, np.ndarray] | None:
+        """:func:`object_pose` of object ``name``, recomputed only when its keypoints moved
+        (most objects stand still most cycles)."""
+        info = self.objects.get(name)
+        if info is None:
+            return None
+        key = tuple(np.asarray(keypoints[k], float).tobytes() if k in keypoints else b""
+                    for k in (f"{name}.{kp}" for kp in info.keypoints))
+        hit = self._poses.get(name)
+        if hit is None or hit[0] != key:
+            pose = object_pose(info, keypoints)
+            hit = (key, pose, None if pose is None else object_capsules(info, *pose))
+            self._poses[name] = hit
+        return hit[1]
+
+    def obstacles(self, keypoints: dict[str, np.ndarray], carried: set[str]
+                  ) -> list[ObjectCapsule]:
+        """The capsules of every modelled object that nobody carries, where its keypoints
+        put it (objects not observed are left out)."""
+        out: list[ObjectCapsule] = []
+        for name in self.objects:
+            if name not in carried and self.pose(name, keypoints) is not None:
+                out.extend(self._poses[name][2])
+        return out
 
     # ------------------------------------------------------------------ bodies
     def samples(self, agent: str, positions: np.ndarray, angles: np.ndarray,
@@ -224,29 +235,33 @@ class CollisionModel:
             self._seeds[agent] = q[0]
         caps, da, db = lin.capsules, lin.da, lin.db
         names = tuple(caps.names)
-        group = np.array([GRIPPER if ("gripper" in n or "finger" in n) else ARM for n in names])
+        group = self._groups.get(names)
+        if group is None:
+            group = np.array([GRIPPER if ("gripper" in n or "finger" in n) else ARM
+                              for n in names])
+            self._groups[names] = group
         a, b, radius = np.asarray(caps.a, float), np.asarray(caps.b, float), \
             np.asarray(caps.radius, float)
         owner = [""] * len(names)
         extra_a, extra_b, extra_r = [], [], []
-        rots = np.array([rotation_matrix(ang) for ang in angles])  # (H, 3, 3)
+        rots = rotation_matrices(angles)  # (H, 3, 3)
         for name, local in held:
-            info = self.objects.get(name)
-            if info is None:
+            shape = self._local.get(name)
+            if shape is None:
                 continue
+            la, lb, r = shape
             # grasped upright in the neutral tool orientation, the object turns with the tool
             centres = positions + np.einsum("hij,j->hi", rots, local)
-            for la, lb, r in _local_capsules(info):
-                extra_a.append(centres + rots @ la)
-                extra_b.append(centres + rots @ lb)
-                extra_r.append(r)
-                names = names + (f"held:{name}",)
-                owner.append(name)
+            extra_a.append(centres[:, None] + np.einsum("hij,cj->hci", rots, la))
+            extra_b.append(centres[:, None] + np.einsum("hij,cj->hci", rots, lb))
+            extra_r.append(r)
+            names = names + (f"held:{name}",) * len(r)
+            owner += [name] * len(r)
         if extra_a:
-            k = len(extra_a)
-            a = np.concatenate([a, np.stack(extra_a, axis=1)], axis=1)
-            b = np.concatenate([b, np.stack(extra_b, axis=1)], axis=1)
-            radius = np.concatenate([radius, extra_r])
+            k = sum(len(r) for r in extra_r)
+            a = np.concatenate([a, *extra_a], axis=1)
+            b = np.concatenate([b, *extra_b], axis=1)
+            radius = np.concatenate([radius, *extra_r])
             group = np.concatenate([group, np.full(k, HELD)])
             eye = np.broadcast_to(np.eye(3), (h, k, 3, 3))
             da = np.concatenate([da, eye], axis=1)
@@ -274,6 +289,12 @@ class CollisionModel:
         rows = _Rows(h, s.margin, s.margin + s.band, expand, s.max_rows)
         report = Clearance()
         m = len(bodies)
+        spheres = [None if b is None else _swept_spheres(b.a, b.b, b.radius) for b in bodies]
+        if obstacles:
+            oa = np.array([ob.a for ob in obstacles])
+            ob_ = np.array([ob.b for ob in obstacles])
+            orad = np.array([ob.radius for ob in obstacles])
+            ocentre, oreach = _swept_spheres(oa[None], ob_[None], orad)
         for i in range(m):
             bi = bodies[i]
             if bi is None:
@@ -283,44 +304,46 @@ class CollisionModel:
                 bj = bodies[j]
                 if bj is None or not (active[i] or active[j]):
                     continue
-                name_j = self.agents[j].name
-                d = capsule_distance(bi.a[:, :, None], bi.b[:, :, None], bi.radius[:, None],
-                                     bj.a[:, None], bj.b[:, None], bj.radius[None])
-                keep = self._pair_mask(bi, bj, name_i, name_j, exempt)
-                dist = np.where(keep[None], d.distance, np.inf)  # (H, Ki, Kj)
-                self._note(report, dist[0], bi.names, bj.names, name_i, name_j)
-                report.pairs[(i, j)] = float(np.min(dist[0], initial=np.inf))
-                ki, kj = np.nonzero(np.any(dist < rows.limit, axis=0))
-                rows.add(i, j, plan, dist[:, ki, kj], d.normal[:, ki, kj],
-                         (bi, ki, d.s[:, ki, kj]), (bj, kj, d.t[:, ki, kj]),
+                keep = self._pair_mask(bi, bj, name_i, self.agents[j].name, exempt)
+                bound = _sphere_gap(spheres[i], spheres[j])  # (Ki, Kj) <= the distance
+                near = keep & (bound < rows.limit)
+                far = float(np.min(np.where(keep & ~near, bound, np.inf), initial=np.inf))
+                report.pairs[(i, j)] = far
+                if not np.any(near):
+                    continue
+                ki, kj = np.nonzero(near)
+                d = capsule_distance(bi.a[:, ki], bi.b[:, ki], bi.radius[ki],
+                                     bj.a[:, kj], bj.b[:, kj], bj.radius[kj])  # (H, P)
+                report.pairs[(i, j)] = min(far, float(np.min(d.distance[0])))
+                p = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))
+                rows.add(i, j, plan, d.distance[:, p], d.normal[:, p],
+                         (bi, ki[p], d.s[:, p]), (bj, kj[p], d.t[:, p]),
                          margin=s.close_margin if (i, j) in meeting else None)
             if not active[i]:
                 continue
-            # objects nobody holds (all at once: (H, K, O)), and the table; an object's
-            # capsules only if its bounding sphere comes within reach of the body
-            nearby = _near(obstacles, bi, rows.limit)
-            if nearby:
-                oa = np.array([ob.a for ob in nearby])
-                ob_ = np.array([ob.b for ob in nearby])
-                orad = np.array([ob.radius for ob in nearby])
-                d = capsule_distance(bi.a[:, :, None], bi.b[:, :, None], bi.radius[:, None],
-                                     oa[None, None], ob_[None, None], orad[None, None])
-                mask = np.array([[(name_i, ob.name) not in exempt and owner != ob.name
-                                  for ob in nearby] for owner in bi.owner])
-                dist = np.where(mask[None], d.distance, np.inf)
-                self._note(report, dist[0], bi.names, tuple(ob.name for ob in nearby),
-                           name_i, "")
-                k, o = np.nonzero(np.any(dist < rows.limit, axis=0))
-                near = np.array([(name_i, ob.name) in close for ob in nearby])
-                fine = near[o] | (bi.group[k] == GRIPPER)
-                rows.add(i, -1, plan, dist[:, k, o], d.normal[:, k, o], (bi, k, d.s[:, k, o]),
+            near = None
+            if obstacles:
+                # objects nobody holds, and never an object against the capsules holding it
+                bound = _sphere_gap(spheres[i], (ocentre, oreach))
+                near = bound < rows.limit
+                if np.any(near):
+                    near &= np.array([[(name_i, ob.name) not in exempt and owner != ob.name
+                                       for ob in obstacles] for owner in bi.owner])
+            if near is not None and np.any(near):
+                k, o = np.nonzero(near)
+                d = capsule_distance(bi.a[:, k], bi.b[:, k], bi.radius[k],
+                                     oa[o][None], ob_[o][None], orad[o])
+                p = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))
+                k, o = k[p], o[p]
+                related = np.array([(name_i, ob.name) in close for ob in obstacles])
+                fine = related[o] | (bi.group[k] == GRIPPER)
+                rows.add(i, -1, plan, d.distance[:, p], d.normal[:, p], (bi, k, d.s[:, p]),
                          margin=np.where(fine, s.close_margin, s.margin))
             # the links that move (the base and the shoulder stand on the table)
             arm = (bi.group == ARM) & ~np.isin(np.array(bi.names), FIXED_LINKS)
             if scene and np.any(arm):
                 d = capsule_plane_distance(bi.a, bi.b, bi.radius[None], s.table_height)
                 dist = np.where(arm[None], d.distance, np.inf)
-                self._note(report, dist[0][:, None], bi.names, ("table",), name_i, "")
                 k = np.flatnonzero(np.any(dist < rows.limit, axis=0))
                 rows.add(i, -1, plan, dist[:, k], d.normal[:, k], (bi, k, d.s[:, k]))
         return rows.build(), report
@@ -382,33 +405,23 @@ class CollisionModel:
                 keep[:, kj] = False
         return keep
 
-    @staticmethod
-    def _note(report: Clearance, dist: np.ndarray, names_i, names_j, agent_i: str,
-              agent_j: str) -> None:
-        """Record the smallest distance (Ki, Kj) at the first step."""
-        if dist.size == 0:
-            return
-        k = np.unravel_index(int(np.argmin(dist)), dist.shape)
-        value = float(dist[k])
-        if value < report.distance:
-            other = f"{agent_j}.{names_j[k[1]]}" if agent_j else names_j[k[1]]
-            report.distance = value
-            report.between = f"{agent_i}.{names_i[k[0]]} vs {other}"
 
-
-def _near(obstacles: list[ObjectCapsule], body: BodySamples, limit: float
-          ) -> list[ObjectCapsule]:
-    """The obstacles whose capsules' bounding spheres come within ``limit`` of the body's
-    bounding sphere over the horizon (a cheap first cut: a cup is 18 capsules)."""
-    if not obstacles:
-        return []
-    ends = np.concatenate([body.a.reshape(-1, 3), body.b.reshape(-1, 3)])
+def _swept_spheres(a: np.ndarray, b: np.ndarray, radius: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """For capsules with endpoints ``a``, ``b`` (H, K, 3) over H steps and radii (K,): centres
+    (K, 3) and radii (K,) of spheres that contain each capsule at every step (a segment lies
+    in the convex hull of its ends), the broad phase's bound."""
+    ends = np.concatenate([a, b], axis=0)  # (2H, K, 3)
     centre = 0.5 * (ends.min(axis=0) + ends.max(axis=0))
-    reach = float(np.linalg.norm(ends - centre, axis=1).max() + body.radius.max())
-    mid = np.array([0.5 * (ob.a + ob.b) for ob in obstacles])
-    size = np.array([0.5 * np.linalg.norm(ob.b - ob.a) + ob.radius for ob in obstacles])
-    keep = np.linalg.norm(mid - centre, axis=1) - size - reach < limit
-    return [ob for ob, k in zip(obstacles, keep, strict=True) if k]
+    reach = np.sqrt(((ends - centre) ** 2).sum(axis=-1)).max(axis=0)
+    return centre, reach + radius
+
+
+def _sphere_gap(one: tuple[np.ndarray, np.ndarray], two: tuple[np.ndarray, np.ndarray]
+                ) -> np.ndarray:
+    """(K1, K2) lower bounds of the distances between the capsules the spheres contain."""
+    gap = one[0][:, None] - two[0][None]
+    return np.sqrt((gap ** 2).sum(axis=-1)) - one[1][:, None] - two[1][None]
 
 
 def _gradient(body: BodySamples, k: np.ndarray, s: np.ndarray, normal: np.ndarray
