@@ -226,6 +226,7 @@ class Controller:
         #: (hysteresis: one noisy estimate never re-opens a grasp); 1 without an estimator
         self._persist = estimation.confirm if estimation is not None else 1
         self._broken: dict[tuple[str, str], int] = {}  # (node, what) -> cycles broken so far
+        self._dwell_misses: dict[str, int] = {}  # node -> failing cycles in a row in its dwell
         self.external = external
         self.plan_hook = plan_hook
         #: anything with a ``requested`` flag (a :class:`gocmpc.mpc.stop.StopRequest`): once set,
@@ -726,8 +727,17 @@ class Controller:
             path = [c for p in self.goc.graph.predecessors(node)
                     for c in self.goc.edge(p, node).path]
             if not self.satisfied(list(info.waypoint) + path, obs):
-                self._held_since.pop(node, None)
+                # hysteresis: a dwell survives fewer than `_persist` failing cycles in a row
+                # (10 mm of tracker noise flickers a tipped cup's tilt at its tolerance, and
+                # restarting a 2 s pour on each flicker made it 25 % longer)
+                misses = self._dwell_misses.get(node, 0) + 1
+                if misses >= self._persist:
+                    self._held_since.pop(node, None)
+                    self._dwell_misses.pop(node, None)
+                else:
+                    self._dwell_misses[node] = misses
                 continue
+            self._dwell_misses.pop(node, None)
             since = self._held_since.setdefault(node, obs.time)
             if obs.time - since < info.dwell - 1e-9:
                 continue  # reached, held for less than its dwell so far

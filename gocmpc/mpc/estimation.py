@@ -154,7 +154,28 @@ class KeypointEstimator:
             else:
                 track.estimate = pred.copy()
                 self.rejected += 1
+        self._share_offsets(held)
         return {k: t.estimate.copy() for k, t in self._tracks.items()}
+
+    def _share_offsets(self, held: Mapping[str, np.ndarray]) -> None:
+        """The held keypoints of one object (``cup.rim``, ``cup.base``: the name before the
+        dot) move as one rigid body with the tool: they share one offset, the mean of theirs.
+        Their relative geometry is then the grasp-time one, not each keypoint's noise (10 mm
+        of noise on two keypoints 10 cm apart tilted ``rim - base`` by about 0.05 rad)."""
+        groups: dict[str, list[str]] = {}
+        for key in sorted(held):
+            track = self._tracks.get(key)
+            if track is not None and track.held:
+                groups.setdefault(key.split(".")[0], []).append(key)
+        for keys in groups.values():
+            if len(keys) < 2:
+                continue
+            shared = np.mean([self._tracks[k].offset for k in keys], axis=0)
+            for k in keys:
+                tool = np.asarray(held[k], float)
+                if np.all(np.isfinite(tool)):
+                    self._tracks[k].offset = shared.copy()
+                    self._tracks[k].estimate = tool + shared
 
     def _free(self, track: _Track, z: np.ndarray) -> None:
         """Fold an observation ``z`` (3,) inside the gate into a free keypoint's average

@@ -105,3 +105,23 @@ def test_settings_are_checked():
     for bad in ({"gate": 0.0}, {"confirm": 0}, {"held_gain": 0.0}, {"free_gain": 1.5}):
         with pytest.raises(ValueError):
             EstimatorSettings(**bad)
+
+
+def test_held_keypoints_of_one_object_share_their_offset():
+    """Rigid with the tool: ``rim - base`` keeps its grasp-time geometry under noise."""
+    rng = np.random.default_rng(3)
+    est = KeypointEstimator()
+    tool = {"cup.rim": np.array([0.4, 0.0, 0.15]), "cup.base": np.array([0.4, 0.0, 0.05])}
+    est.update(dict(tool), tool)
+    tilt = []
+    for _ in range(200):
+        got = est.update({k: v + rng.normal(0.0, 0.01, 3) for k, v in tool.items()}, tool)
+        axis = got["cup.rim"] - got["cup.base"]
+        tilt.append(np.arccos(axis[2] / np.linalg.norm(axis)))
+    assert max(tilt) < 1e-9  # the shared offset moves both alike
+    alone = KeypointEstimator()  # the same noise on one keypoint: smoothed, not removed
+    alone.update({"cup.rim": tool["cup.rim"]}, {"cup.rim": tool["cup.rim"]})
+    off = [np.linalg.norm(alone.update({"cup.rim": tool["cup.rim"] + rng.normal(0.0, 0.01, 3)},
+                                       {"cup.rim": tool["cup.rim"]})["cup.rim"]
+                          - tool["cup.rim"]) for _ in range(50)]
+    assert max(off) > 0.001
