@@ -33,14 +33,16 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from networkx.utils import UnionFind
 
 from gocmpc.errors import UsageError
 from gocmpc.importers.rekep_python import TranslatedFunction
 from gocmpc.ir import expr as ir
 from gocmpc.ir.expr import AgentRef, KeypointPos
 from gocmpc.ir.lower import Binding, LoweringError, Scope, lower_value
+from gocmpc.ir.refs import object_of
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
-from gocmpc.spec.span import Span
 
 #: a keypoint this close (m) to the grasped keypoint at the start may be on the same object
 NEAR = 0.3
@@ -122,7 +124,7 @@ def start_value(f: TranslatedFunction, positions: np.ndarray) -> float | None:
 
     def lookup(sym):
         assert isinstance(sym, KeypointPos)
-        return positions[int(sym.key.split(".")[0][2:])]
+        return positions[int(object_of(sym.key)[2:])]
 
     with np.errstate(all="ignore"):
         v = np.asarray(ir.evaluate(e, lookup), float)
@@ -148,18 +150,6 @@ def _difference(node: sx.ExprNode) -> tuple[int, int] | None:
     return None
 
 
-def _walk(node: sx.ExprNode):
-    yield node
-    for key, child in vars(node).items():
-        if key == "span":
-            continue
-        for c in child if isinstance(child, tuple) else (child,):
-            if isinstance(c, sx.ExprNode):
-                yield from _walk(c)
-            elif isinstance(c, tuple):
-                yield from (x for y in c if isinstance(y, sx.ExprNode) for x in _walk(y))
-
-
 def directions(cost: str) -> list[tuple[tuple[int, int], tuple[float, float, float] | None]]:
     """Keypoint pairs (a, b) whose difference ``kp<a> - kp<b>`` a provisional cost uses as a
     direction (inside ``cross``/``arccos``, or divided by its own norm), each with the
@@ -168,20 +158,20 @@ def directions(cost: str) -> list[tuple[tuple[int, int], tuple[float, float, flo
         return []
     tree = sx.parse_expression(cost, _SPAN)
     found: dict[tuple[int, int], tuple[float, float, float] | None] = {}
-    for node in _walk(tree):
+    for node in sx.walk(tree):
         if isinstance(node, sx.Call) and node.name in ("cross", "dot", "arccos"):
             # the axis it is compared with: a constant 3-vector anywhere inside
             # (arccos(clip(dot(v, [0, 0, 1]) / norm(v), -1, 1)))
-            axis = next((_const_vec(n) for n in _walk(node) if _const_vec(n) is not None),
+            axis = next((_const_vec(n) for n in sx.walk(node) if _const_vec(n) is not None),
                         None)
             for a in node.args:
-                for sub in _walk(a):
+                for sub in sx.walk(a):
                     pair = _difference(sub)
                     if pair is not None and (node.name != "dot" or _normalised(tree, pair)):
                         if found.get(pair) is None:
                             found[pair] = axis
         if isinstance(node, sx.BinOp) and node.op == "/":
-            for sub in _walk(node.right):
+            for sub in sx.walk(node.right):
                 if isinstance(sub, sx.Call) and sub.name == "norm":
                     pair = _difference(sub.args[0])
                     if pair is not None:
@@ -192,7 +182,7 @@ def directions(cost: str) -> list[tuple[tuple[int, int], tuple[float, float, flo
 def _normalised(tree: sx.ExprNode, pair: tuple[int, int]) -> bool:
     return any(isinstance(n, sx.BinOp) and n.op == "/" and any(
         isinstance(s, sx.Call) and s.name == "norm" and _difference(s.args[0]) == pair
-        for s in _walk(n.right)) for n in _walk(tree))
+        for s in sx.walk(n.right)) for n in sx.walk(tree))
 
 
 def _const_vec(node: sx.ExprNode) -> tuple[float, float, float] | None:
@@ -285,20 +275,16 @@ def infer_groups(positions: np.ndarray, grasp: Sequence[int], release: Sequence[
     ``--object`` (``given``) assign (module docstring). ``functions`` are translated with
     keypoint i as ``kp<i>``; ``texts`` are the program's files (for comments)."""
     k = len(positions)
-    parent = list(range(k))
-    reasons: dict[int, list[str]] = {}
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            i = parent[i]
-        return i
+    sets = UnionFind(range(k))
+    find = sets.__getitem__
+    reasons: dict[int, list[str]] = {}  # by the root of a group: why its keypoints are one
 
     def join(r: int, g: int, why: str) -> None:
         a, b = find(r), find(g)
         if a != b:
-            parent[a] = b
-            merged = reasons.pop(a, []) + reasons.get(b, [])
-            reasons[b] = merged + [why]
+            merged = reasons.pop(a, []) + reasons.pop(b, [])
+            sets.union(a, b)
+            reasons[find(a)] = merged + [why]
 
     fixed = set(placed) | {i for ids in given.values() for i in ids}
     grasped = {g for g in grasp if g != -1}

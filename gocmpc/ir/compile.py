@@ -42,11 +42,12 @@ from gocmpc.ir.lower import (
     lower_value,
     target_keypoints,
 )
-from gocmpc.ir.scene import AgentInfo, LiquidInfo, ObjectInfo
+from gocmpc.ir.refs import KeypointRef, NodeRef, object_of, step_of
+from gocmpc.ir.scene import ANGULAR_ACCEL, ANGULAR_SPEED, AgentInfo, LiquidInfo, ObjectInfo
 from gocmpc.ir.separation import crowded
+from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import ActionSchema, PlanStep, StageDecl, TaskSpec
-from gocmpc.spec.span import Span
 
 DEFAULT_START_HEIGHT = 0.35  # m above the base, when an agent declares no start position
 #: the operators of an ``order`` entry (only ``<`` and ``=`` are orderings; the others are
@@ -97,11 +98,11 @@ class _Compiler:
                       hint: str | None = None) -> None:
         """An error about one grasp/release: at the effect, or at the step if in a library."""
         d = Diagnostic(message, effect.span, hint)
-        self.diags.append(self._local(d, self.step_of.get(node.split(".")[0])))
+        self.diags.append(self._local(d, self.step_of.get(step_of(node))))
 
     def _step_error(self, message: str, node: str, hint: str | None = None) -> None:
         """An error about the plan (ordering, who holds what) at a node: shown at its step."""
-        step = self.step_of.get(node.split(".")[0])
+        step = self.step_of.get(step_of(node))
         span = step.field_span("id") if step is not None else None
         self.diags.append(Diagnostic(message, span, hint))
 
@@ -157,8 +158,11 @@ class _Compiler:
         for name, a in self.spec.agents.items():
             base = list(a.base) + [0.0] * (6 - len(a.base))
             start = a.start or [base[0], base[1], base[2] + DEFAULT_START_HEIGHT]
-            out.append(AgentInfo(name, a.kind, tuple(base), a.dof, tuple(start), a.max_speed,
-                                 a.max_accel, a.reach, a.gripper))
+            out.append(AgentInfo(
+                name, a.kind, tuple(base), a.dof, tuple(start), a.max_speed, a.max_accel,
+                a.reach, a.gripper,
+                ANGULAR_SPEED if a.max_angular_speed is None else a.max_angular_speed,
+                ANGULAR_ACCEL if a.max_angular_accel is None else a.max_angular_accel))
             if name.startswith("?"):
                 self.error(f"agent name '{name}' may not start with '?'",
                            self.spec.field_span(("agents", name, "key")))
@@ -328,8 +332,8 @@ class _Compiler:
             return None
         if ptype == "keypoint":
             if isinstance(value, str) and "." in value:
-                obj, kp = value.split(".", 1)
-                if obj in self.object_kps and kp in self.object_kps[obj]:
+                ref = KeypointRef.parse(value)
+                if ref.object in self.object_kps and ref.keypoint in self.object_kps[ref.object]:
                     return Binding("keypoint", keypoint=value)
             self.error(f"'{value}' is not a keypoint like object.name (parameter {pname})", span)
             return None
@@ -444,7 +448,7 @@ class _Compiler:
             span = next((g.edges[a, b].get("span") for a, b in cycle if g.edges[a, b].get("span")),
                         None)
             if span is None:  # a cycle of stage edges only: point at the step it is in
-                step = self.step_of.get(cycle[0][0].split(".")[0])
+                step = self.step_of.get(step_of(cycle[0][0]))
                 span = step.span if step is not None else None
             self.error(f"the plan has a cycle: {names}", span,
                        hint="remove one of the 'after' or 'order' entries on this cycle")
@@ -505,7 +509,8 @@ class _Compiler:
 
     def _stage_ref(self, ref: str, by_id: dict[str, _Step], span: Span | None,
                    last: bool) -> str | None:
-        step_id, _, stage = ref.partition(".")
+        parsed = NodeRef.parse(ref)
+        step_id, stage = parsed.step, parsed.stage
         s = by_id.get(step_id)
         if s is None:
             self.error(f"unknown step '{step_id}'", span,
@@ -580,7 +585,7 @@ class _Compiler:
             self.diags.append(self._local(e.diagnostic))
             return None
         for k in keys:
-            obj = k.split(".")[0]
+            obj = object_of(k)
             info = next(o for o in self.objects if o.name == obj)
             if info.fixed and kind == "grasp":
                 self.error(f"'{obj}' is a fixture and cannot be grasped", span)
@@ -591,7 +596,7 @@ class _Compiler:
                 return None
         whole = len(keys) > 1 or not (isinstance(node, sx.Ref) and (len(node.parts) > 1 or (
             node.parts[0] in scope.params and scope.params[node.parts[0]].kind == "keypoint")))
-        return Effect(kind, ref, keys, keys[0].split(".")[0] if whole else keys[0], span)
+        return Effect(kind, ref, keys, object_of(keys[0]) if whole else keys[0], span)
 
     # ------------------------------------------------------------------ subtasks
     def _subtasks(self, steps: list[_Step]) -> tuple[tuple[Subtask, ...], tuple[tuple[str, str], ...]]:
@@ -733,6 +738,12 @@ class _Compiler:
 
     # ------------------------------------------------------------------ transition model
     def _motion(self, g: nx.DiGraph, steps: list[_Step], node_path: dict[str, list[Constraint]]):
+        """Who holds what along the graph: each keypoint's grasp/release events in topological
+        order, checked (a grasp of what is held, a release of what is not, holds that overlap
+        unordered) and turned into the nodes' manipulations and holding constraints.
+
+        Long (~110 lines) on purpose: the checks and the construction walk the same event
+        lists with the same ``before``/``ordered`` closures over the graph's ancestors."""
         order = list(nx.lexicographical_topological_sort(g))
         anc = {n: nx.ancestors(g, n) for n in g.nodes}
 
@@ -754,7 +765,7 @@ class _Compiler:
                 if not ordered(n1, n2):
                     self._step_error(f"{e1.kind} of {k} at {n1} and {e2.kind} at {n2} are not "
                                      "ordered: two agents could act on it at once", n2,
-                                     hint=f"add `after: [{n1}]` to step {n2.split('.')[0]}")
+                                     hint=f"add `after: [{n1}]` to step {step_of(n2)}")
             open_grasp: tuple[str, list[Effect]] | None = None
             for n, e in evs:
                 if e.kind == "grasp":
@@ -825,7 +836,7 @@ class _Compiler:
                         culprit = next((m for m in ms if not (ordered(m.grasp, n))), ms[0])
                         self._step_error(f"{n} uses {k}, which {culprit.agent} may be moving at "
                                          f"that time (grasped at {culprit.grasp})", n,
-                                   hint=f"order the steps: add `after: [{culprit.grasp.split('.')[0]}]`"
+                                   hint=f"order the steps: add `after: [{step_of(culprit.grasp)}]`"
                                         f" to step {info.step}, or the reverse")
                     continue
                 st[k] = s
@@ -876,7 +887,7 @@ class _Compiler:
         objs: dict[str, list[Manipulation]] = defaultdict(list)
         for m in manipulations:
             for k in m.keypoints:
-                obj = k.split(".")[0]
+                obj = object_of(k)
                 info = next(o for o in self.objects if o.name == obj)
                 if not info.deformable and m not in objs[obj]:
                     objs[obj].append(m)

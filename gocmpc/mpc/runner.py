@@ -44,8 +44,16 @@ import numpy as np
 
 from gocmpc.errors import BackendError, GocmpcError
 from gocmpc.ir.goc import Disturbance, Goc
-from gocmpc.mpc.controller import Controller, CycleResult, Event
-from gocmpc.mpc.interface import AgentCommand, CollisionSummary, DisturbanceAction, Observation
+from gocmpc.ir.refs import object_of, step_of
+from gocmpc.mpc.controller import Controller, CycleResult
+from gocmpc.mpc.events import PROGRESS, Event, EventKind
+from gocmpc.mpc.interface import (
+    AgentCommand,
+    CollisionSummary,
+    DisturbanceAction,
+    Observation,
+    SimulatedBackend,
+)
 from gocmpc.mpc.stop import INTERRUPTED, StopRequest
 from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, static_findings
 
@@ -139,7 +147,7 @@ class EpisodeResult:
 
     @property
     def plan_expired(self) -> int:
-        return sum(1 for e in self.events if e.kind == "plan_expired")
+        return sum(1 for e in self.events if e.kind == EventKind.PLAN_EXPIRED)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -308,7 +316,13 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     waypoint solution the run ends too; both give the reason and ``findings``, the
     constraints that cannot hold, located in the spec. A run in which no agent moves and no
     node completes for ``STALL_FACTOR`` times that many cycles ends with the unmet
-    constraints of the nodes it was working towards (except on a dry-run backend)."""
+    constraints of the nodes it was working towards (except on a dry-run backend).
+
+    Long (~200 lines) on purpose: it is the one loop of an episode, and the order of a
+    cycle's steps (adopt a plan, step, charge the latency, record, judge, command, fire
+    disturbances, advance, observe) is the behaviour; split into helpers, that order and the
+    state the steps share (the clock, the last commands, the stall counters) would be spread
+    over many signatures."""
     if getattr(backend, "realtime", False):
         clock = "realtime"  # a real world runs on its own clock
     if clock not in CLOCKS:
@@ -407,24 +421,24 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 out.waiting[a] = out.waiting.get(a, 0.0) + period
             for a, held in expired.items():
                 out.expired[a] = out.expired.get(a, 0.0) + held
-                result.events.append(Event(obs.time, "plan_expired", agent=a,
+                result.events.append(Event(obs.time, EventKind.PLAN_EXPIRED, agent=a,
                                            detail=f"held {held:.3f} s at the end of its plan"))
             events.extend(result.events)
             for e in result.events:
-                if e.kind in ("grasp", "release"):
+                if e.kind in (EventKind.GRASP, EventKind.RELEASE):
                     fired_events.append((obs.time, e.kind, e.detail))
-                if e.kind == "complete":
-                    fired_events.append((obs.time, "complete", e.node))
+                if e.kind == EventKind.COMPLETE:
+                    fired_events.append((obs.time, EventKind.COMPLETE, e.node))
             if on_cycle is not None:
                 on_cycle(obs, result)
             infeasible = infeasible + 1 if any(
-                e.kind == "solver_failure" and e.detail == INFEASIBLE for e in result.events) \
+                e.kind == EventKind.SOLVER_FAILURE and e.detail == INFEASIBLE for e in result.events) \
                 else 0
             moved = 0.0 if previous is None else max(
                 (float(np.linalg.norm(st.position - previous[a])) for a, st in obs.agents.items()
                  if a in previous), default=0.0)
             previous = {a: st.position.copy() for a, st in obs.agents.items()}
-            progressed = any(e.kind in ("complete", "reopen", "grasp", "release")
+            progressed = any(e.kind in PROGRESS
                              for e in result.events)
             # a dry run moves nothing on purpose
             still = still + 1 if moved < STILL and not progressed and not result.done and \
@@ -535,11 +549,11 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
            ) -> tuple[bool, str, tuple[FailedRelation, ...]]:
     """Success and its reason once the graph is done.
 
-    A simulator with ``settle`` (PyBullet) first lets physics run on and is judged on its
-    ground truth, and must be ``at_rest``: a tower must still stand, not only have stood
-    while the controller looked. A simulator with ``physical_failure`` also judges what
-    keypoints cannot show (where poured liquid went): it returns the reason the run failed,
-    or None. In a world whose contact report measures the real bodies
+    A :class:`~gocmpc.mpc.interface.SimulatedBackend` (PyBullet) first lets physics run on
+    (``settle``) and is judged on its ground truth, and must be ``at_rest``: a tower must
+    still stand, not only have stood while the controller looked; its ``physical_failure``
+    also judges what keypoints cannot show (where poured liquid went): the reason the run
+    failed, or None. In a world whose contact report measures the real bodies
     (``contacts_are_physical``: PyBullet), a run whose deepest unplanned contact went beyond
     ``settings.max_penetration`` fails, whatever else it achieved (on a real cell that contact
     was a protective stop or a broken gripper), and that is its reason; the kinematic world's
@@ -558,19 +572,17 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
 def _judge_task(controller: Controller, goc: Goc, backend, obs: Observation
                 ) -> tuple[bool, str, tuple[FailedRelation, ...]]:
     """Whether the task itself succeeded (settled, at rest, physically), and why not."""
-    settle = getattr(backend, "settle", None)
-    if settle is not None:
-        obs = settle()
+    simulated = isinstance(backend, SimulatedBackend)
+    if simulated:
+        obs = backend.settle()
         controller.keypoints.update(obs.keypoints)
     failed = failed_relations(controller, goc.success, obs)
     if failed:
         return False, ("graph done but the success test fails:\n"
                        + "\n".join(f.message() for f in failed)), failed
-    at_rest = getattr(backend, "at_rest", None)
-    if at_rest is not None and not at_rest():
+    if simulated and not backend.at_rest():
         return False, "objects still moving after the run settled", ()
-    physical_failure = getattr(backend, "physical_failure", None)
-    failure = physical_failure() if physical_failure is not None else None
+    failure = backend.physical_failure() if simulated else None
     if failure is not None:
         return False, failure, ()
     return True, "success", ()
@@ -598,8 +610,8 @@ def _fire(backend, pending: list[Disturbance], now: float,
         due = d.at is not None and now >= d.at
         if d.on is not None:
             kind, name = d.on
-            hits = [t for t, k, n in fired if k == kind and (n == name or
-                                                              n.split(".")[0] == name)]
+            hits = [t for t, k, n in fired if k == kind and (n == name or (
+                step_of(n) if k == EventKind.COMPLETE else object_of(n)) == name)]
             due = bool(hits) and now >= hits[0] + d.delay
         if due:
             log.info("disturbance %s %s at %.2f s", d.kind, d.target, now)
