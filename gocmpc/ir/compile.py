@@ -504,7 +504,10 @@ class _Compiler:
         # events per keypoint, in topological order of their nodes
         events: dict[str, list[tuple[str, Effect]]] = defaultdict(list)
         for n in order:
-            for e in g.nodes[n]["info"].effects:
+            # a stage's releases take effect before its grasps: one synchronised stage can
+            # then hand an object over (the giver lets go as the taker closes)
+            effs = g.nodes[n]["info"].effects
+            for e in sorted(effs, key=lambda e: e.kind != "release"):
                 for k in e.keypoints:
                     events[k].append((n, e))
         by_key: dict[str, list[Manipulation]] = defaultdict(list)

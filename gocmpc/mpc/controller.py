@@ -89,6 +89,35 @@ ANGULAR_ACCEL = 8.0  # rad/s^2
 SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
+#: tracking allowance (the relation's units: m, rad) on a one-sided bound (``<=``, ``>=``):
+#: it must hold within this, or ``epsilon`` if smaller, for its node to complete and for its
+#: path to count as kept (equalities keep ``epsilon``: :meth:`Controller.violation`)
+TRACK_SLACK = 0.005
+
+
+@dataclass
+class PathViolation:
+    """A path relation of edge ``edge`` (source, target) broken beyond its tolerance for
+    longer than ``settings.path_grace``: from ``start`` to ``end`` (simulated s; ``end`` None
+    while it lasts), worst excess ``worst`` over its bound (its units, > 0)."""
+
+    edge: tuple[str, str]
+    label: str
+    location: str | None
+    start: float
+    end: float | None
+    worst: float
+
+    def to_json(self) -> dict:
+        return {"edge": f"{self.edge[0]}->{self.edge[1]}", "relation": self.label,
+                "location": self.location, "from_s": round(self.start, 4),
+                "to_s": None if self.end is None else round(self.end, 4),
+                "worst": round(self.worst, 6)}
+
+    def message(self) -> str:
+        until = "the end" if self.end is None else f"{self.end:.2f} s"
+        return (f"{self.location or '<spec>'}: path `{self.label}` on {self.edge[0]} -> "
+                f"{self.edge[1]} broken by {self.worst:.3g} from {self.start:.2f} s to {until}")
 
 
 @dataclass(frozen=True)
@@ -273,6 +302,13 @@ class Controller:
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
+        #: path relations broken beyond tolerance for longer than ``path_grace``: a run with
+        #: any is not a success (gocmpc.mpc.runner)
+        self.path_violations: list[PathViolation] = []
+        # (edge, relation index) -> [since when broken (s), worst excess, its record or None]
+        self._breaking: dict[tuple[str, str, int], list] = {}
+        #: node -> times a numeric path relation re-opened it (at most settings.max_reopens)
+        self.reopen_counts: dict[str, int] = {}
 
     # ------------------------------------------------------------------ public
     @property
@@ -317,6 +353,7 @@ class Controller:
         self._estimate_angle_rates(obs)
         self._check_agents(obs, events)
         self._backtrack(obs, events)
+        self._monitor_paths(obs)
         times = {"waypoints": 0.0, "timing": 0.0, "horizon": 0.0}
         iters: dict[str, int] = {}
         adopted, self._adopted = self._adopted, {}
@@ -555,10 +592,16 @@ class Controller:
         return lookup
 
     def violation(self, c: Constraint, obs: Observation,
-                  keypoints: tuple[str, ...] | None = None) -> float:
+                  keypoints: tuple[str, ...] | None = None, strict: bool = False) -> float:
         """How far the observation is from satisfying ``c`` (<= 0: satisfied), in its units.
 
-        For ``holding``, ``keypoints`` restricts the check to some of the held keypoints."""
+        For ``holding``, ``keypoints`` restricts the check to some of the held keypoints.
+        Loose (the default: success tests and re-opening): a relation holds within
+        ``epsilon`` beyond its own tolerance. ``strict`` (node completion, path monitoring):
+        a one-sided bound (``<=``, ``>=``, ``above``, ``near``, ``inside``...) holds at that
+        bound within ``min(epsilon, TRACK_SLACK)``; an equality keeps ``epsilon`` beyond its
+        tolerance (nothing reaches a point exactly, and pick_and_pour's tip is reached only
+        2.7 cm from its spout point, 1.7 cm past its 1 cm tolerance: issue 10)."""
         if c.kind == "holding":
             agent = c.agent.resolve(self.assignment)
             worst = -1.0
@@ -581,12 +624,50 @@ class Controller:
             return float("inf")  # a keypoint never seen: cannot be satisfied yet
         if not np.all(np.isfinite(r)):
             return float("inf")
+        eps = self.settings.epsilon
+        if strict and c.kind == "le":
+            return float(r.max()) - min(eps, TRACK_SLACK)
         if c.kind == "le":
-            return float(r.max()) - self.settings.epsilon
-        return float(np.abs(r).max()) - c.tol - self.settings.epsilon
+            return float(r.max()) - eps
+        return float(np.abs(r).max()) - c.tol - eps
 
-    def satisfied(self, constraints, obs: Observation) -> bool:
-        return all(self.violation(c, obs) <= 0.0 for c in constraints)
+    def satisfied(self, constraints, obs: Observation, strict: bool = False) -> bool:
+        return all(self.violation(c, obs, strict=strict) <= 0.0 for c in constraints)
+
+    def _monitor_paths(self, obs: Observation) -> None:
+        """Record the numeric path relations of the edges being travelled (source done,
+        target not) that stay broken beyond their tolerance (strict) for longer than
+        ``settings.path_grace``. ``holding`` is not recorded: a lost hold re-opens the grasp
+        (a knock is a disturbance to recover from, not a broken promise)."""
+        grace = self.settings.path_grace
+        seen: set[tuple[str, str, int]] = set()
+        for a, b in self.goc.graph.edges:
+            if a in self.remaining or b not in self.remaining:
+                continue
+            for i, c in enumerate(self.goc.edge(a, b).path):
+                if c.residual is None:
+                    continue
+                try:
+                    v = self.violation(c, obs, strict=True)
+                except (KeyError, ValueError):  # an agent slot not assigned yet
+                    continue
+                if v <= 0.0:
+                    continue
+                key = (a, b, i)
+                seen.add(key)
+                rec = self._breaking.setdefault(key, [obs.time, v, None])
+                rec[1] = max(rec[1], v)
+                if rec[2] is None and obs.time - rec[0] > grace:
+                    rec[2] = PathViolation((a, b), c.label, c.span.location() if c.span
+                                           else None, rec[0], None, rec[1])
+                    self.path_violations.append(rec[2])
+                    log.info("path violation: %s", rec[2].message())
+                if rec[2] is not None:
+                    rec[2].worst = rec[1]
+        for key in [k for k in self._breaking if k not in seen]:
+            rec = self._breaking.pop(key)
+            if rec[2] is not None:
+                rec[2].end = obs.time
 
     # ------------------------------------------------------------------ steps 1 and 4
     def _check_agents(self, obs: Observation, events: list[Event]) -> None:
@@ -628,7 +709,12 @@ class Controller:
                     continue
                 for c in self.goc.edge(a, b).path:
                     if c.kind != "holding":
-                        if self.violation(c, obs) > 0.0:
+                        # hysteresis: a node completes with the relation held strictly, and
+                        # re-opens only once it is broken by epsilon more than that, at most
+                        # max_reopens times (after that a broken path is a recorded
+                        # violation, not a loop of completing and re-opening)
+                        if self.reopen_counts.get(a, 0) < self.settings.max_reopens and \
+                                self.violation(c, obs) > 0.5 * self.settings.epsilon:
                             reopen.setdefault(a, f"edge {a}->{b}: {c.label}")
                         continue
                     for k in c.keypoints:
@@ -642,6 +728,8 @@ class Controller:
             if not reopen:
                 return
             for node, why in reopen.items():
+                if " (" not in why:  # a numeric path relation, not a lost hold
+                    self.reopen_counts[node] = self.reopen_counts.get(node, 0) + 1
                 self.remaining.add(node)
                 self._undo_effects(node, obs, events)
                 events.append(Event(obs.time, "reopen", node, detail=why))
@@ -682,9 +770,14 @@ class Controller:
             if any(p in self.remaining for p in self.goc.graph.predecessors(node)):
                 continue
             info = self.goc.node(node)
+            # the paths into the node, and the numeric ones out of it: they hold where their
+            # edge starts (the waypoint problem puts them there), so a node that completes
+            # with one broken would be re-opened by it at once
             path = [c for p in self.goc.graph.predecessors(node)
                     for c in self.goc.edge(p, node).path]
-            if not self.satisfied(list(info.waypoint) + path, obs):
+            path += [c for q in self.goc.graph.successors(node)
+                     for c in self.goc.edge(node, q).path if c.residual is not None]
+            if not self.satisfied(list(info.waypoint) + path, obs, strict=True):
                 continue
             self.remaining.discard(node)
             self._changed = True
@@ -692,6 +785,44 @@ class Controller:
                 self.locked.add(sid)
             events.append(Event(obs.time, "complete", node, ",".join(sorted(needed))))
             self._apply_effects(node, obs, events)
+        self._left_behind(wp, obs, events)
+
+    def _left_behind(self, wp: WaypointResult, obs: Observation, events: list[Event]) -> None:
+        """Re-open a stage an agent has left before doing the next stage of its step.
+
+        GoC may complete a block's ``approach``, serve another step and come back to that
+        block's ``grasp``: straight down from wherever it is, at table height, sweeping what
+        is in the way. A done stage without effects, of one agent, whose successor in the same
+        step is still to do, re-opens once that agent's plan goes elsewhere and its waypoint
+        no longer holds (by epsilon more than it completed at): the plan then comes back
+        through the approach again."""
+        nxt: dict[str, str] = {}
+        for agent, seq in wp.sequences.items():
+            n = next((x for x in seq if x in self.remaining), None)
+            if n is not None:
+                nxt[agent] = n
+        for p in self.goc.nodes:
+            info = self.goc.node(p)
+            if p in self.remaining or info.effects or len(info.agents) != 1:
+                continue
+            agent = info.agents[0].resolve(self.assignment)
+            if agent not in nxt or agent in self.disabled:
+                continue
+            later = [q for q in self.goc.graph.successors(p) if q in self.remaining
+                     and self.goc.node(q).step == info.step
+                     and agent in node_agents(self.goc, q, self.assignment)]
+            if not later or nxt[agent] in later:
+                continue
+            try:
+                gone = any(self.violation(c, obs) > 0.5 * self.settings.epsilon
+                           for c in info.waypoint if c.residual is not None)
+            except (KeyError, ValueError):
+                continue
+            if gone:
+                self.remaining.add(p)
+                self._changed = True
+                events.append(Event(obs.time, "reopen", p, agent,
+                                    f"left for {nxt[agent]} before {later[0]}"))
 
     def _apply_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
         info = self.goc.node(node)

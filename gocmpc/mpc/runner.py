@@ -99,6 +99,9 @@ class EpisodeResult:
     collisions: CollisionSummary | None = None
     #: why the task cannot be done, when the run ended for that (each located in the spec)
     findings: tuple[Finding, ...] = ()
+    #: path relations broken beyond tolerance for longer than settings.path_grace (JSON
+    #: records of :class:`gocmpc.mpc.controller.PathViolation`); any makes the run fail
+    path_violations: list[dict] = field(default_factory=list)
 
     @property
     def cycle_mean(self) -> float:
@@ -127,6 +130,7 @@ class EpisodeResult:
             "findings": [{"location": f.span.location() if f.span else None, "node": f.node,
                           "relation": f.label, "residual": f.residual, "static": f.static,
                           "message": f.message()} for f in self.findings],
+            "path_violations": self.path_violations,
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
             "clock": self.clock, "planners": self.planners, "stopped": self.stopped,
@@ -463,6 +467,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         out.stopped = True
         out.reason = stop.reason or "stopped"
     out.cycles = len(cycle_times)
+    out.path_violations = [v.to_json() for v in controller.path_violations]
     out.collisions = CollisionSummary.of(reports) if reports else None
     return out
 
@@ -483,17 +488,19 @@ def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: in
     for n in goc.nodes:
         if n not in remaining or any(u in remaining for u in goc.graph.predecessors(n)):
             continue
-        for c in goc.node(n).waypoint:
+        # what completion checks (strict): the waypoint relations and the paths out of it
+        out = [("path", c) for q in goc.graph.successors(n) for c in goc.edge(n, q).path]
+        for kind, c in [("waypoint", c) for c in goc.node(n).waypoint] + out:
             if c.residual is None:
                 continue
             try:
-                v = controller.violation(c, obs)
+                v = controller.violation(c, obs, strict=True)
             except (KeyError, ValueError):  # an agent slot not assigned yet
                 continue
-            if v > goc.settings.epsilon:
+            if v > 0.0:
                 where = c.span.location() if c.span is not None else "<spec>"
-                lines.append(f"{where}: error: {n} (waypoint): `{c.label}` not reached "
-                             f"(residual {v:.3g} now)")
+                lines.append(f"{where}: error: {n} ({kind}): `{c.label}` not reached "
+                             f"(beyond its tolerance by {v:.3g} now)")
     head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
             "the waypoint problem is solved (the tracking does not get there: e.g. collision "
             "avoidance keeps the arm or what it carries out)")
@@ -520,6 +527,11 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
     runs, so what they record (the pour count) is there either way.
     """
     ok, reason = _judge_task(controller, goc, backend, obs)
+    if ok and controller.path_violations:
+        ok = False
+        reason = ("path relations broken beyond their tolerance for longer than "
+                  f"{goc.settings.path_grace:g} s:\n"
+                  + "\n".join(v.message() for v in controller.path_violations))
     limit = goc.settings.max_penetration
     physical = getattr(backend, "contacts_are_physical", False)
     if physical and collisions is not None and collisions.max_penetration > limit:

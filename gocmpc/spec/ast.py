@@ -246,6 +246,12 @@ class Settings(Node):
         "it grasps, a held object and what a stage pours it into, m"))
     max_penetration: float = Field(0.005, ge=0, description=(
         "deepest unplanned contact a successful run may have (a simulator's report), m"))
+    path_grace: float = Field(0.5, ge=0, description=(
+        "how long a path relation may stay broken beyond its tolerance before the run "
+        "records a violation (a run with one is not a success), s"))
+    max_reopens: int = Field(3, ge=0, description=(
+        "times a broken path relation may re-open the node its edge starts at; after that "
+        "the breach is a recorded violation, not a loop of completing and re-opening"))
     candidates: int = Field(3, ge=1, le=64, description="assignments solved per cycle")
     hysteresis: float = Field(0.1, ge=0, description="relative improvement a new assignment "
                                                      "needs before it replaces the incumbent")

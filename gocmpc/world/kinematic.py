@@ -3,7 +3,10 @@
 Agents follow their commanded horizon exactly, within their speed limit; a closing gripper
 attaches every object whose keypoints are within ``grasp_radius`` of the end-effector (the
 nearest keypoint only, for cloth), and attached keypoints move rigidly with the agent
-(rotation included). Released objects stay where they are released. Disturbances move
+(rotation included). A released rigid object settles: it drops straight down onto the
+highest support whose top face its centre is over (another free object, else the table at
+z = 0), so a block let go off its base's centre falls past it as it would in PyBullet (it
+does not tip or slide; cloth and ``point`` objects stay where they are let go). Disturbances move
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
 seconds; everything is deterministic given the scene.
 
@@ -80,6 +83,7 @@ class KinematicWorld:
         self._info: dict[str, ObjectInfo] = {}  # rigid objects
         self._poses: dict[str, np.ndarray] = {}  # free rigid object -> world pose (4, 4)
         self._in_tool: dict[str, tuple[str, np.ndarray]] = {}  # held -> (agent, pose in tool)
+        self._falling: set[str] = set()  # let go of this cycle, to settle
 
     # ------------------------------------------------------------------ protocol
     def start(self, scene: Scene) -> Observation:
@@ -165,12 +169,19 @@ class KinematicWorld:
             a.command_velocity = a.velocity.copy() if a.command_offset > 0.0 else None
             # the plan starts where the agent is now: interpolate from here to the first knot
             a.command_start = (a.position.copy(), a.angles.copy())
-            if cmd.gripper == "close" and not a.closed:
-                a.closed = True
-                self._grasp(name)
-            elif cmd.gripper == "open" and a.closed:
+        # grippers open before others close: a hand-over within one cycle frees the object
+        # for the taker whatever the agents' order
+        for name, cmd in commands.items():
+            a = self.agents[name]
+            if a.enabled and cmd.gripper == "open" and a.closed:
                 a.closed = False
                 self._release(name)
+        for name, cmd in commands.items():
+            a = self.agents[name]
+            if a.enabled and cmd.gripper == "close" and not a.closed:
+                a.closed = True
+                self._grasp(name)
+        self._settle_released()
 
     def advance(self, duration: float) -> None:
         if duration <= 0.0:
@@ -193,6 +204,7 @@ class KinematicWorld:
                 held = {k.split(".")[0] for k, (ag, _) in self.attached.items()
                         if ag == action.target}
                 self._release(action.target)
+                self._falling.clear()  # knocked onto the table below
                 for obj in held:
                     self.disturb(DisturbanceAction("knock", obj))
             return
@@ -201,6 +213,7 @@ class KinematicWorld:
             self.attached.pop(k, None)
         if action.target in self._in_tool:
             self._let_go(action.target)
+            self._falling.discard(action.target)  # placed by the disturbance itself
         if action.kind == "push":
             shift = np.asarray(action.delta, float)
         elif action.kind == "move":
@@ -249,9 +262,44 @@ class KinematicWorld:
             self._let_go(obj)
 
     def _let_go(self, obj: str) -> None:
-        """A held object stays where the tool has brought it."""
+        """A held object leaves the tool where it has brought it; it settles once the
+        commands of this cycle are all applied (another gripper closing on it in the same
+        cycle, a hand-over, takes it before it falls)."""
         agent, in_tool = self._in_tool.pop(obj)
         self._poses[obj] = self._tool(agent) @ in_tool
+        self._falling.add(obj)
+
+    def _settle_released(self) -> None:
+        for obj in sorted(self._falling):
+            if obj not in self._in_tool and obj in self._poses:
+                self._settle(obj)
+        self._falling.clear()
+
+    def _settle(self, obj: str) -> None:
+        """Drop a just-released rigid object onto what is under its centre (never lift it:
+        one let go slightly into its support stays there)."""
+        info = self._info[obj]
+        if info.shape == "point":
+            return
+        pose = self._poses[obj]
+        centre = pose[:3, 3]
+        bottom = centre[2] - _half_extents(info, pose[:3, :3])[2]
+        support = 0.0
+        for other, op in self._poses.items():
+            if other == obj or other in self._in_tool or self._info[other].shape == "point":
+                continue
+            half = _half_extents(self._info[other], op[:3, :3])
+            top = op[2, 3] + half[2]
+            over = np.all(np.abs(centre[:2] - op[:2, 3]) <= half[:2])
+            if over and top <= bottom + _SETTLE_SLACK and top > support:
+                support = top
+        drop = bottom - support
+        if drop <= 0.0:
+            return
+        shift = np.array([0.0, 0.0, -drop])
+        pose[:3, 3] += shift
+        for k in self.groups[obj]:
+            self.keypoints[k] = self.keypoints[k] + shift
 
     def _tool(self, agent: str) -> np.ndarray:
         a = self.agents[agent]
@@ -306,6 +354,25 @@ class KinematicWorld:
         for k, (ag, local) in self.attached.items():
             if ag == name:
                 self.keypoints[k] = a.position + r @ local
+
+
+#: a support's top may be this far above a released object's bottom (m): a block let go
+#: slightly into the one under it still rests on it, not on the table
+_SETTLE_SLACK = 0.01
+
+
+def _half_extents(info: ObjectInfo, rot: np.ndarray) -> np.ndarray:
+    """World-axis half extents (3,) of an object's shape at rotation ``rot`` (3, 3): its
+    bounding box, sizes as in :func:`gocmpc.geometry.bodies.shape_capsule`."""
+    s = [float(v) for v in info.size]
+    if info.shape == "box":
+        return np.abs(rot) @ (np.array(s[:3]) / 2)
+    if info.shape in ("cylinder", "cup"):
+        r, h = s[0], s[1] / 2
+        axis = np.abs(rot[:, 2])
+        return r * np.sqrt(np.clip(1.0 - axis ** 2, 0.0, 1.0)) + h * axis
+    r = s[0] if s else 0.0
+    return np.full(3, r)
 
 
 def _hermite_start(times: np.ndarray, knots: np.ndarray, tau: float,
