@@ -50,6 +50,25 @@ class _Step:
     nodes: list[str]
 
 
+def _bound_text(bindings: dict[str, Binding]) -> tuple[tuple[str, str], ...]:
+    """(parameter, what the step binds it to) as a user would write it, for pictures."""
+    out = []
+    for name, b in bindings.items():
+        if b.kind == "agent" and b.agent is not None:
+            text = b.agent.name
+        elif b.kind == "object" and b.object is not None:
+            text = b.object
+        elif b.kind == "keypoint" and b.keypoint is not None:
+            text = b.keypoint
+        elif b.value is not None:
+            vals = [f"{v:g}" for v in b.value]
+            text = vals[0] if b.kind == "number" and len(vals) == 1 else f"[{', '.join(vals)}]"
+        else:
+            continue
+        out.append((name, text))
+    return tuple(out)
+
+
 class _Compiler:
     def __init__(self, spec: TaskSpec, library: list[ActionSchema], sources: dict[str, str]):
         self.spec = spec
@@ -405,7 +424,7 @@ class _Compiler:
                 if eff is not None:
                     effects.append(eff)
         return NodeInfo(nid, s.step.id, st.name, s.schema.name, tuple(agents), tuple(waypoint),
-                        tuple(effects), st.span)
+                        tuple(effects), st.span, bound=_bound_text(s.bindings))
 
     def _effect(self, kind: str, item: str, agents: list[AgentRef], st: StageDecl, scope: Scope,
                 span: Span | None, index: int, count: int) -> Effect | None:

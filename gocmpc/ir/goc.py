@@ -59,6 +59,8 @@ class NodeInfo:
     waypoint: tuple[Constraint, ...]
     effects: tuple[Effect, ...] = ()
     span: Span | None = field(default=None, compare=False, repr=False)
+    #: (parameter, bound argument as written) of the step, for pictures: ``o`` -> ``red``
+    bound: tuple[tuple[str, str], ...] = field(default=(), compare=False, repr=False)
 
     @property
     def synchronised(self) -> bool:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import colorsys
 import logging
+import re
 import shutil
 import subprocess
 import textwrap
@@ -125,6 +126,19 @@ def constraint_text(c: Constraint) -> str:
     return f"{c.kind} {c.agent} {', '.join(c.keypoints)}".strip()
 
 
+_NAME = re.compile(r"(?<![\w.?])\??[A-Za-z_]\w*(?![\w(])")
+
+
+def bound_text(text: str, bound: tuple[tuple[str, str], ...]) -> str:
+    """``text`` (a relation as the action wrote it) with the step's bound arguments in place
+    of the action's parameters: ``at(?a.ee, o.center)`` -> ``at(?b.ee, red.center)``. A name
+    after a dot (a keypoint) or before ``(`` (a function) is left alone."""
+    names = dict(bound)
+    if not names:
+        return text
+    return _NAME.sub(lambda m: names.get(m.group(0), m.group(0)), text)
+
+
 def _wrap(text: str) -> list[str]:
     return textwrap.wrap(text, WRAP, subsequent_indent="    ", break_on_hyphens=False) or [""]
 
@@ -140,9 +154,9 @@ def graph_view(goc: Goc) -> GraphView:
         lines = [f"action: {info.action}",
                  "agents: " + ", ".join(str(a) for a in info.agents)]
         for c in info.waypoint:
-            lines.extend(_wrap(constraint_text(c)))
+            lines.extend(_wrap(bound_text(constraint_text(c), info.bound)))
         for c in goc.start_path.get(n, ()):
-            lines.extend(_wrap("from start: " + constraint_text(c)))
+            lines.extend(_wrap("from start: " + bound_text(constraint_text(c), info.bound)))
         for e in info.effects:
             lines.extend(_wrap(f"{e.kind} {e.target} by {e.agent}"))
         slots = [a.name for a in info.agents if a.slot]
@@ -152,7 +166,10 @@ def graph_view(goc: Goc) -> GraphView:
     edges = []
     for a, b in sorted(goc.graph.edges):
         e = goc.edge(a, b)
-        edges.append(EdgeView(a, b, e.kind, tuple(constraint_text(c) for c in e.path)))
+        # a path relation belongs to the stage the edge enters: its arguments are that step's
+        bound = goc.node(b).bound
+        edges.append(EdgeView(a, b, e.kind, tuple(
+            line for c in e.path for line in _wrap(bound_text(constraint_text(c), bound)))))
     return GraphView(goc.name, tuple(nodes), tuple(edges), legend)
 
 

@@ -309,6 +309,8 @@ class Controller:
         self._breaking: dict[tuple[str, str, int], list] = {}
         #: node -> times a numeric path relation re-opened it (at most settings.max_reopens)
         self.reopen_counts: dict[str, int] = {}
+        self._awaiting: dict[str, set[str]] = {}  # agent -> done stages it will go on from
+        self._left: set[str] = set()  # such stages it left for other steps (see _left_behind)
 
     # ------------------------------------------------------------------ public
     @property
@@ -788,41 +790,61 @@ class Controller:
         self._left_behind(wp, obs, events)
 
     def _left_behind(self, wp: WaypointResult, obs: Observation, events: list[Event]) -> None:
-        """Re-open a stage an agent has left before doing the next stage of its step.
+        """Do a stage again that its agent left to serve other steps before going on.
 
         GoC may complete a block's ``approach``, serve another step and come back to that
-        block's ``grasp``: straight down from wherever it is, at table height, sweeping what
-        is in the way. A done stage without effects, of one agent, whose successor in the same
-        step is still to do, re-opens once that agent's plan goes elsewhere and its waypoint
-        no longer holds (by epsilon more than it completed at): the plan then comes back
-        through the approach again."""
-        nxt: dict[str, str] = {}
-        for agent, seq in wp.sequences.items():
-            n = next((x for x in seq if x in self.remaining), None)
-            if n is not None:
-                nxt[agent] = n
-        for p in self.goc.nodes:
+        block's ``grasp``: straight from wherever it is, at table height, sweeping what is in
+        the way. A done stage without effects, of one agent, whose successor in the same step
+        is still to do, is *left* once that agent completes a node of some other step; when
+        the agent's plan then turns to the successor and the stage's waypoint no longer holds
+        (by epsilon more than it completed at), the stage re-opens, once per leaving: the
+        plan comes back through the approach."""
+        done_now = [e for e in events if e.kind == "complete" and e.time == obs.time]
+        for e in done_now:
+            info = self.goc.node(e.node)
+            for agent in e.agent.split(","):
+                for p in list(self._awaiting.get(agent, ())):
+                    if p == e.node or self.goc.node(p).step == info.step:
+                        continue
+                    self._awaiting[agent].discard(p)
+                    self._left.add(p)
+            if self._later(e.node):
+                agent = info.agents[0].resolve(self.assignment)
+                self._awaiting.setdefault(agent, set()).add(e.node)
+                self._left.discard(e.node)
+        for p in sorted(self._left):
             info = self.goc.node(p)
-            if p in self.remaining or info.effects or len(info.agents) != 1:
-                continue
             agent = info.agents[0].resolve(self.assignment)
-            if agent not in nxt or agent in self.disabled:
+            later = self._later(p)
+            if p in self.remaining or not later or agent in self.disabled:
+                self._left.discard(p)
                 continue
-            later = [q for q in self.goc.graph.successors(p) if q in self.remaining
-                     and self.goc.node(q).step == info.step
-                     and agent in node_agents(self.goc, q, self.assignment)]
-            if not later or nxt[agent] in later:
+            seq = wp.sequences.get(agent, [])
+            nxt = next((x for x in seq if x in self.remaining), None)
+            if nxt not in later:
                 continue
             try:
                 gone = any(self.violation(c, obs) > 0.5 * self.settings.epsilon
                            for c in info.waypoint if c.residual is not None)
             except (KeyError, ValueError):
                 continue
+            self._left.discard(p)
             if gone:
                 self.remaining.add(p)
                 self._changed = True
                 events.append(Event(obs.time, "reopen", p, agent,
-                                    f"left for {nxt[agent]} before {later[0]}"))
+                                    f"left for other steps before {nxt}"))
+
+    def _later(self, p: str) -> list[str]:
+        """The remaining successors, in p's own step and with p's agent, of a stage p without
+        effects done by one agent (none for any other stage)."""
+        info = self.goc.node(p)
+        if info.effects or len(info.agents) != 1:
+            return []
+        agent = info.agents[0].resolve(self.assignment)
+        return [q for q in self.goc.graph.successors(p) if q in self.remaining
+                and self.goc.node(q).step == info.step
+                and agent in node_agents(self.goc, q, self.assignment)]
 
     def _apply_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
         info = self.goc.node(node)

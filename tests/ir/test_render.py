@@ -58,12 +58,14 @@ def test_dot_has_every_node_and_edge(stacking: Goc) -> None:
     assert 'label="blue_to_spot.grasp\\naction: pick_place\\lagents: <?b>\\l' in dot
     assert "grasp blue by <?b>" in nodes["blue_to_spot.grasp"]
     assert "release red by <?r>" in nodes["red_on_blue.put"]
-    assert "at(?a.ee, o.center)" in nodes["blue_to_spot.grasp"]  # waypoint source text
+    # the waypoint's source text, with the step's bound arguments for the action's parameters
+    assert "at(?b.ee, blue.center)" in nodes["blue_to_spot.grasp"]
+    assert "o.center" not in dot
 
 
 def test_dot_edges_carry_path_labels_and_dash_order_edges(stacking: Goc) -> None:
     dot = render.to_dot(stacking)
-    assert '"red_on_blue.grasp" -> "red_on_blue.carry" [label="holding(?a, o)"];' in dot
+    assert '"red_on_blue.grasp" -> "red_on_blue.carry" [label="holding(?r, red)"];' in dot
     kinds = {(a, b): stacking.edge(a, b).kind for a, b in stacking.graph.edges}
     assert "order" in kinds.values() and "stage" in kinds.values()
     for (a, b), kind in kinds.items():
@@ -124,7 +126,7 @@ def test_dot_escapes_quotes_and_backslashes() -> None:
 def test_mermaid_flowchart(stacking: Goc, cloth: Goc) -> None:
     mmd = render.to_mermaid(stacking)
     assert mmd.startswith("flowchart TD\n")
-    assert "n_red_on_blue_grasp -->|\"holding(?a, o)\"| n_red_on_blue_carry" in mmd
+    assert "n_red_on_blue_grasp -->|\"holding(?r, red)\"| n_red_on_blue_carry" in mmd
     for a, b in stacking.graph.edges:
         arrow = "-->" if stacking.edge(a, b).kind == "stage" else "-.->"  # order dashed
         source, target = (f"n_{x.replace('.', '_')}" for x in (a, b))
@@ -174,7 +176,7 @@ def test_fallback_svg_parses_and_shows_the_text(stacking: Goc, tmp_path: Path) -
     text = " ".join(t.text or "" for t in root.iter() if t.tag.endswith("text"))
     for n in stacking.graph.nodes:
         assert n in text
-    assert "holding(?a, o)" in text
+    assert "holding(?r, red)" in text
     assert "&lt;?r&gt;: subtask, any of left, right" in out.read_text()
 
 
@@ -231,3 +233,21 @@ def test_many_subtasks_get_distinct_colours() -> None:
     colours = [render.subtask_colour(i) for i in range(30)]
     assert len(set(colours)) == 30
     assert all(re.fullmatch(r"#[0-9a-f]{6}", c) for c in colours)
+
+
+def test_long_labels_wrap_and_keep_every_character(stacking: Goc) -> None:
+    """A label longer than the wrap width is split over lines, not cut: the lines joined
+    give the whole relation back."""
+    view = render.graph_view(stacking)
+    node = next(n for n in view.nodes if n.id == "blue_to_spot.carry")
+    long = "offset(blue.center, [0.33, 0, 0.025], [0, 0, 0.08])"
+    assert len(long) > render.WRAP
+    assert all(len(line) <= render.WRAP for line in node.lines)
+    assert long in "".join(line.strip() + (" " if line.endswith(",") else "")
+                           for line in node.lines)
+
+
+def test_bound_text_leaves_keypoints_and_functions_alone() -> None:
+    bound = (("o", "red"), ("?a", "left"), ("center", "X"), ("norm", "Y"))
+    assert render.bound_text("norm(o.center - ?a.ee) <= 0.1", bound) == \
+        "norm(red.center - left.ee) <= 0.1"

@@ -1,0 +1,32 @@
+"""The standard library in PyBullet, collisions on (issue 15): the one-stage handover and the
+two-arm block plan, seeds 0-1 (more seeds: ``python benchmarks/std_library.py --world
+pybullet``). The kinematic twins are tests/mpc/test_std_library.py."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gocmpc.backends.pybullet import PyBulletBackend
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.runner import run_episode
+from gocmpc.spec.loader import load_spec
+
+pytestmark = pytest.mark.slow
+
+STD = Path(__file__).resolve().parents[2] / "specs" / "std"
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("task", ["handover", "two_arm_blocks"])
+def test_std_plan_succeeds_in_pybullet(task: str, seed: int):
+    goc = compile_spec(load_spec(STD / f"{task}.yaml"))
+    r = run_episode(goc, PyBulletBackend(), seed=seed, time_limit=40.0)
+    assert r.success, f"{task} seed {seed}: {r.reason}"
+    assert r.path_violations == []
+    if task == "handover":
+        # one stage: the giver's release and the taker's grasp at the same instant
+        (at,) = [e.time for e in r.events if e.kind == "complete" and e.node == "give.exchange"]
+        kinds = {(e.kind, e.agent) for e in r.events if e.time == at}
+        assert {("release", "left"), ("grasp", "right")} <= kinds
