@@ -162,7 +162,7 @@ def test_graph_render_dot(tmp_path: Path) -> None:
     assert "cluster_legend" in dot
     for slot in ("<?b>", "<?r>", "<?g>"):
         assert f'label="{slot}: subtask, any of left, right", fillcolor="#' in dot
-    assert 'label="holding(?a, o)"' in dot
+    assert 'label="holding(?r, red)"' in dot  # the step's arguments, not the action's
     assert "style=dashed" in dot  # the order edges
 
 
