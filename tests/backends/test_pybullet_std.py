@@ -1,5 +1,5 @@
-"""The standard library in PyBullet, collisions on (issue 15): the one-stage handover and the
-two-arm block plan, seeds 0-1 (more seeds: ``python benchmarks/std_library.py --world
+"""The standard library in PyBullet, collisions on (issue 15): the one-stage handover, the
+two-arm block plan and a pour beside a pick-and-place (motion only: no liquid), seeds 0-1 (more seeds: ``python benchmarks/std_library.py --world
 pybullet``). The kinematic twins are tests/mpc/test_std_library.py."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ STD = Path(__file__).resolve().parents[2] / "specs" / "std"
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-@pytest.mark.parametrize("task", ["handover", "two_arm_blocks"])
+@pytest.mark.parametrize("task", ["handover", "two_arm_blocks", "two_arm_pour"])
 def test_std_plan_succeeds_in_pybullet(task: str, seed: int):
     goc = compile_spec(load_spec(STD / f"{task}.yaml"))
     r = run_episode(goc, PyBulletBackend(), seed=seed, time_limit=40.0)
