@@ -25,7 +25,7 @@ STD = Path(__file__).resolve().parents[1] / "specs" / "std"
 
 def _world(name: str, seed: int):
     if name == "kinematic":
-        from gocmpc.world.kinematic import KinematicWorld
+        from gocmpc.backends.kinematic import KinematicWorld
 
         return KinematicWorld(seed=seed)
     from gocmpc.backends.pybullet.backend import PyBulletBackend

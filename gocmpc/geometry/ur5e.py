@@ -25,7 +25,7 @@ import math
 import numpy as np
 import ur_analytic_ik
 
-from gocmpc.ir.scene import rotation_matrix
+from gocmpc.rotation import matrix_to_rpy, rotation_matrices, rotation_matrix
 
 #: neutral tool rotation in the world: tool z down, tool x along world x
 NEUTRAL = np.diag([1.0, -1.0, -1.0])
@@ -50,69 +50,9 @@ def tool_rotation(angles: np.ndarray) -> np.ndarray:
     return rotation_matrix(np.asarray(angles, dtype=float)) @ NEUTRAL
 
 
-def matrix_to_rpy(r: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`gocmpc.ir.scene.rotation_matrix` (R = Rz Ry Rx): rpy (3,)."""
-    pitch = math.asin(max(-1.0, min(1.0, -float(r[2, 0]))))
-    if abs(math.cos(pitch)) > 1e-9:
-        roll = math.atan2(r[2, 1], r[2, 2])
-        yaw = math.atan2(r[1, 0], r[0, 0])
-    else:  # gimbal lock: put everything into yaw
-        roll = 0.0
-        yaw = math.atan2(-r[0, 1], r[1, 1])
-    return np.array([roll, pitch, yaw])
-
-
-#: |cos(pitch)| below this: roll and yaw are not separable (only roll -/+ yaw is)
-GIMBAL_EPS = 1e-4
-
-
-def _nearest_turn(value: float, near: float) -> float:
-    """``value`` shifted by whole turns to lie within pi of ``near``."""
-    return value + 2.0 * math.pi * round((near - value) / (2.0 * math.pi))
-
-
-def nearest_rpy(r: np.ndarray, near: np.ndarray) -> np.ndarray:
-    """The rpy (3,) of rotation ``r`` (3, 3) closest to ``near`` (3,) among all that give it.
-
-    Every rotation has two rpy triples, ``(roll, pitch, yaw)`` and ``(roll + pi, pi - pitch,
-    yaw + pi)``, each up to whole turns, and at pitch = +-pi/2 a line of them (only roll - yaw,
-    or roll + yaw, is fixed). :func:`matrix_to_rpy` always answers with |pitch| <= pi/2, so a
-    tool tipped past pi/2 (a pour) would jump to the other triple between two cycles and the
-    controller would steer roll and yaw through half a turn to "return". Measured angles are
-    read with this function against the previous ones instead, so they stay continuous."""
-    near = np.asarray(near, dtype=float).reshape(3)
-    roll, pitch, yaw = (float(v) for v in matrix_to_rpy(r))
-    if abs(math.cos(pitch)) < GIMBAL_EPS:
-        p = _nearest_turn(pitch, near[1])
-        sign = 1.0 if math.sin(pitch) > 0 else -1.0
-        # pitch +pi/2 fixes roll - yaw, -pi/2 fixes roll + yaw: split what is free evenly
-        fixed = roll - sign * yaw
-        fixed = _nearest_turn(fixed, near[0] - sign * near[2])
-        free = near[0] + sign * near[2]
-        return np.array([0.5 * (free + fixed), p, sign * 0.5 * (free - fixed)])
-    best = None
-    for cand in ((roll, pitch, yaw), (roll + math.pi, math.pi - pitch, yaw + math.pi)):
-        c = np.array([_nearest_turn(v, n) for v, n in zip(cand, near, strict=True)])
-        if best is None or np.abs(c - near).max() < np.abs(best - near).max():
-            best = c
-    return best
-
-
 def relative_angles(r_tool: np.ndarray) -> np.ndarray:
     """The ``angles`` rpy (3,) of a world tool rotation (3, 3), relative to neutral."""
     return matrix_to_rpy(r_tool @ NEUTRAL.T)
-
-
-def rotation_matrices(rpy: np.ndarray) -> np.ndarray:
-    """Vectorised :func:`gocmpc.ir.scene.rotation_matrix`: rpy (..., 3) -> (..., 3, 3)."""
-    rpy = np.asarray(rpy, dtype=float)
-    cr, cp, cy = (np.cos(rpy[..., i]) for i in range(3))
-    sr, sp, sy = (np.sin(rpy[..., i]) for i in range(3))
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
-        np.stack([-sp, cp * sr, cp * cr], axis=-1),
-    ], axis=-2)
 
 
 def tool_rotations(angles: np.ndarray) -> np.ndarray:

@@ -8,13 +8,13 @@ import math
 import numpy as np
 import pytest
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.errors import SpecError
-from gocmpc.geometry.ur5e import matrix_to_rpy, nearest_rpy, rotation_matrices
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.controller import Controller
 from gocmpc.mpc.runner import run_episode
+from gocmpc.rotation import matrix_to_rpy, nearest_rpy, rotation_matrices
 from gocmpc.spec.loader import parse_spec_text
-from gocmpc.world.kinematic import KinematicWorld
 
 
 def test_nearest_rpy_picks_the_triple_next_to_the_reference():

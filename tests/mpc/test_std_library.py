@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import load_spec, parse_spec_text
-from gocmpc.world.kinematic import KinematicWorld
 
 pytestmark = pytest.mark.slow
 
@@ -182,7 +182,7 @@ def test_tower_with_a_badly_released_block_fails_in_the_kinematic_world(target, 
     world = KinematicWorld()
     r = run_episode(goc, world, seed=0, time_limit=30)
     assert r.success is stands, r.reason
-    assert world.keypoints["red.center"][2] == pytest.approx(0.075 if stands else 0.025,
+    assert world.grasps.keypoints["red.center"][2] == pytest.approx(0.075 if stands else 0.025,
                                                              abs=1e-3)
 
 
@@ -194,7 +194,7 @@ def test_released_block_drops_onto_its_support():
     world = KinematicWorld()
     r = run_episode(goc, world, seed=0, time_limit=30)
     assert r.success, r.reason
-    assert world.keypoints["red.center"][2] - world.keypoints["blue.center"][2] == \
+    assert world.grasps.keypoints["red.center"][2] - world.grasps.keypoints["blue.center"][2] == \
         pytest.approx(0.05, abs=1e-3)
 
 
