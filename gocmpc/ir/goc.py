@@ -60,6 +60,8 @@ class NodeInfo:
     effects: tuple[Effect, ...] = ()
     span: Span | None = field(default=None, compare=False, repr=False)
     dwell: float = 0.0  # s the waypoint relations must hold before the node is done
+    #: (parameter, bound argument as written) of the step, for pictures: ``o`` -> ``red``
+    bound: tuple[tuple[str, str], ...] = field(default=(), compare=False, repr=False)
 
     @property
     def synchronised(self) -> bool:

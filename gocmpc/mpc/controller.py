@@ -89,6 +89,35 @@ SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for lo
 YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
 YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
 YIELD_TRIES = 2  # give-ways for one agent's node before that agent is taken off its subtask
+#: tracking allowance (the relation's units: m, rad) on a one-sided bound (``<=``, ``>=``):
+#: it must hold within this, or ``epsilon`` if smaller, for its node to complete and for its
+#: path to count as kept (equalities keep ``epsilon``: :meth:`Controller.violation`)
+TRACK_SLACK = 0.005
+
+
+@dataclass
+class PathViolation:
+    """A path relation of edge ``edge`` (source, target) broken beyond its tolerance for
+    longer than ``settings.path_grace``: from ``start`` to ``end`` (simulated s; ``end`` None
+    while it lasts), worst excess ``worst`` over its bound (its units, > 0)."""
+
+    edge: tuple[str, str]
+    label: str
+    location: str | None
+    start: float
+    end: float | None
+    worst: float
+
+    def to_json(self) -> dict:
+        return {"edge": f"{self.edge[0]}->{self.edge[1]}", "relation": self.label,
+                "location": self.location, "from_s": round(self.start, 4),
+                "to_s": None if self.end is None else round(self.end, 4),
+                "worst": round(self.worst, 6)}
+
+    def message(self) -> str:
+        until = "the end" if self.end is None else f"{self.end:.2f} s"
+        return (f"{self.location or '<spec>'}: path `{self.label}` on {self.edge[0]} -> "
+                f"{self.edge[1]} broken by {self.worst:.3g} from {self.start:.2f} s to {until}")
 
 
 @dataclass(frozen=True)
@@ -280,6 +309,15 @@ class Controller:
         self._yields: dict[tuple[str, str | None], int] = {}  # (agent, node) -> give-ways
         self._barred: dict[str, set[str]] = {}  # subtask -> agents taken off it (_bar)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
+        #: path relations broken beyond tolerance for longer than ``path_grace``: a run with
+        #: any is not a success (gocmpc.mpc.runner)
+        self.path_violations: list[PathViolation] = []
+        # (edge, relation index) -> [since when broken (s), worst excess, its record or None]
+        self._breaking: dict[tuple[str, str, int], list] = {}
+        #: node -> times a numeric path relation re-opened it (at most settings.max_reopens)
+        self.reopen_counts: dict[str, int] = {}
+        self._awaiting: dict[str, set[str]] = {}  # agent -> done stages it will go on from
+        self._left: set[str] = set()  # such stages it left for other steps (see _left_behind)
 
     # ------------------------------------------------------------------ public
     @property
@@ -326,6 +364,7 @@ class Controller:
         self._estimate_angle_rates(obs)
         self._check_agents(obs, events)
         self._backtrack(obs, events)
+        self._monitor_paths(obs)
         times = {"waypoints": 0.0, "timing": 0.0, "horizon": 0.0}
         iters: dict[str, int] = {}
         adopted, self._adopted = self._adopted, {}
@@ -585,10 +624,16 @@ class Controller:
         return lookup
 
     def violation(self, c: Constraint, obs: Observation,
-                  keypoints: tuple[str, ...] | None = None) -> float:
+                  keypoints: tuple[str, ...] | None = None, strict: bool = False) -> float:
         """How far the observation is from satisfying ``c`` (<= 0: satisfied), in its units.
 
-        For ``holding``, ``keypoints`` restricts the check to some of the held keypoints."""
+        For ``holding``, ``keypoints`` restricts the check to some of the held keypoints.
+        Loose (the default: success tests and re-opening): a relation holds within
+        ``epsilon`` beyond its own tolerance. ``strict`` (node completion, path monitoring):
+        a one-sided bound (``<=``, ``>=``, ``above``, ``near``, ``inside``...) holds at that
+        bound within ``min(epsilon, TRACK_SLACK)``; an equality keeps ``epsilon`` beyond its
+        tolerance (nothing reaches a point exactly, and pick_and_pour's tip is reached only
+        2.7 cm from its spout point, 1.7 cm past its 1 cm tolerance: issue 10)."""
         if c.kind == "holding":
             agent = c.agent.resolve(self.assignment)
             worst = -1.0
@@ -611,9 +656,12 @@ class Controller:
             return float("inf")  # a keypoint never seen: cannot be satisfied yet
         if not np.all(np.isfinite(r)):
             return float("inf")
+        eps = self.settings.epsilon
+        if strict and c.kind == "le":
+            return float(r.max()) - min(eps, TRACK_SLACK)
         if c.kind == "le":
-            return float(r.max()) - self.settings.epsilon
-        return float(np.abs(r).max()) - c.tol - self.settings.epsilon
+            return float(r.max()) - eps
+        return float(np.abs(r).max()) - c.tol - eps
 
     def tolerance(self, c: Constraint) -> float:
         """How far from zero ``c``'s residual may be for :meth:`violation` to accept it
@@ -626,8 +674,44 @@ class Controller:
             return float(self.settings.epsilon)
         return float(c.tol + self.settings.epsilon)
 
-    def satisfied(self, constraints, obs: Observation) -> bool:
-        return all(self.violation(c, obs) <= 0.0 for c in constraints)
+
+    def satisfied(self, constraints, obs: Observation, strict: bool = False) -> bool:
+        return all(self.violation(c, obs, strict=strict) <= 0.0 for c in constraints)
+
+    def _monitor_paths(self, obs: Observation) -> None:
+        """Record the numeric path relations of the edges being travelled (source done,
+        target not) that stay broken beyond their tolerance (strict) for longer than
+        ``settings.path_grace``. ``holding`` is not recorded: a lost hold re-opens the grasp
+        (a knock is a disturbance to recover from, not a broken promise)."""
+        grace = self.settings.path_grace
+        seen: set[tuple[str, str, int]] = set()
+        for a, b in self.goc.graph.edges:
+            if a in self.remaining or b not in self.remaining:
+                continue
+            for i, c in enumerate(self.goc.edge(a, b).path):
+                if c.residual is None:
+                    continue
+                try:
+                    v = self.violation(c, obs, strict=True)
+                except (KeyError, ValueError):  # an agent slot not assigned yet
+                    continue
+                if v <= 0.0:
+                    continue
+                key = (a, b, i)
+                seen.add(key)
+                rec = self._breaking.setdefault(key, [obs.time, v, None])
+                rec[1] = max(rec[1], v)
+                if rec[2] is None and obs.time - rec[0] > grace:
+                    rec[2] = PathViolation((a, b), c.label, c.span.location() if c.span
+                                           else None, rec[0], None, rec[1])
+                    self.path_violations.append(rec[2])
+                    log.info("path violation: %s", rec[2].message())
+                if rec[2] is not None:
+                    rec[2].worst = rec[1]
+        for key in [k for k in self._breaking if k not in seen]:
+            rec = self._breaking.pop(key)
+            if rec[2] is not None:
+                rec[2].end = obs.time
 
     # ------------------------------------------------------------------ steps 1 and 4
     def _check_agents(self, obs: Observation, events: list[Event]) -> None:
@@ -679,7 +763,14 @@ class Controller:
                     continue
                 for c in self.goc.edge(a, b).path:
                     if c.kind != "holding":
-                        if self.violation(c, obs) > 0.0 and broken((a, f"{b}: {c.label}")):
+                        # hysteresis: a node completes with the relation held strictly, and
+                        # re-opens only once it is broken by epsilon more than that, on
+                        # consecutive cycles, at most max_reopens times (after that a broken
+                        # path is a recorded violation, not a loop of completing and
+                        # re-opening)
+                        if self.reopen_counts.get(a, 0) < self.settings.max_reopens and \
+                                self.violation(c, obs) > 0.5 * self.settings.epsilon and \
+                                broken((a, f"{b}: {c.label}")):
                             reopen.setdefault(a, f"edge {a}->{b}: {c.label}")
                         continue
                     for k in c.keypoints:
@@ -702,6 +793,8 @@ class Controller:
             if not reopen:
                 break
             for node, why in reopen.items():
+                if " (" not in why:  # a numeric path relation, not a lost hold
+                    self.reopen_counts[node] = self.reopen_counts.get(node, 0) + 1
                 self.remaining.add(node)
                 self._undo_effects(node, obs, events)
                 events.append(Event(obs.time, EventKind.REOPEN, node, detail=why))
@@ -746,9 +839,14 @@ class Controller:
             if any(p in self.remaining for p in self.goc.graph.predecessors(node)):
                 return False
             info = self.goc.node(node)
+            # the paths into the node, and the numeric ones out of it: they hold where their
+            # edge starts (the waypoint problem puts them there), so a node that completes
+            # with one broken would be re-opened by it at once
             path = [c for p in self.goc.graph.predecessors(node)
                     for c in self.goc.edge(p, node).path]
-            if not self.satisfied(list(info.waypoint) + path, obs):
+            path += [c for q in self.goc.graph.successors(node)
+                     for c in self.goc.edge(node, q).path if c.residual is not None]
+            if not self.satisfied(list(info.waypoint) + path, obs, strict=True):
                 # hysteresis: a dwell survives fewer than `_persist` failing cycles in a row
                 # (10 mm of tracker noise flickers a tipped cup's tilt at its tolerance, and
                 # restarting a 2 s pour on each flicker made it 25 % longer); counted once a
@@ -784,6 +882,64 @@ class Controller:
                 self.locked.add(sid)
             events.append(Event(obs.time, EventKind.COMPLETE, node, ",".join(sorted(needed))))
             self._apply_effects(node, obs, events)
+        self._left_behind(wp, obs, events)
+
+    def _left_behind(self, wp: WaypointResult, obs: Observation, events: list[Event]) -> None:
+        """Do a stage again that its agent left to serve other steps before going on.
+
+        GoC may complete a block's ``approach``, serve another step and come back to that
+        block's ``grasp``: straight from wherever it is, at table height, sweeping what is in
+        the way. A done stage without effects, of one agent, whose successor in the same step
+        is still to do, is *left* once that agent completes a node of some other step; when
+        the agent's plan then turns to the successor and the stage's waypoint no longer holds
+        (by epsilon more than it completed at), the stage re-opens, once per leaving: the
+        plan comes back through the approach."""
+        done_now = [e for e in events if e.kind == "complete" and e.time == obs.time]
+        for e in done_now:
+            info = self.goc.node(e.node)
+            for agent in e.agent.split(","):
+                for p in list(self._awaiting.get(agent, ())):
+                    if p == e.node or self.goc.node(p).step == info.step:
+                        continue
+                    self._awaiting[agent].discard(p)
+                    self._left.add(p)
+            if self._later(e.node):
+                agent = info.agents[0].resolve(self.assignment)
+                self._awaiting.setdefault(agent, set()).add(e.node)
+                self._left.discard(e.node)
+        for p in sorted(self._left):
+            info = self.goc.node(p)
+            agent = info.agents[0].resolve(self.assignment)
+            later = self._later(p)
+            if p in self.remaining or not later or agent in self.disabled:
+                self._left.discard(p)
+                continue
+            seq = wp.sequences.get(agent, [])
+            nxt = next((x for x in seq if x in self.remaining), None)
+            if nxt not in later:
+                continue
+            try:
+                gone = any(self.violation(c, obs) > 0.5 * self.settings.epsilon
+                           for c in info.waypoint if c.residual is not None)
+            except (KeyError, ValueError):
+                continue
+            self._left.discard(p)
+            if gone:
+                self.remaining.add(p)
+                self._changed = True
+                events.append(Event(obs.time, "reopen", p, agent,
+                                    f"left for other steps before {nxt}"))
+
+    def _later(self, p: str) -> list[str]:
+        """The remaining successors, in p's own step and with p's agent, of a stage p without
+        effects done by one agent (none for any other stage)."""
+        info = self.goc.node(p)
+        if info.effects or len(info.agents) != 1:
+            return []
+        agent = info.agents[0].resolve(self.assignment)
+        return [q for q in self.goc.graph.successors(p) if q in self.remaining
+                and self.goc.node(q).step == info.step
+                and agent in node_agents(self.goc, q, self.assignment)]
 
     def _apply_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
         info = self.goc.node(node)

@@ -132,6 +132,9 @@ class EpisodeResult:
     findings: tuple[Finding, ...] = ()
     #: the relations of the success test that failed when the graph was done
     failed_success: tuple[FailedRelation, ...] = ()
+    #: path relations broken beyond tolerance for longer than settings.path_grace (JSON
+    #: records of :class:`gocmpc.mpc.controller.PathViolation`); any makes the run fail
+    path_violations: list[dict] = field(default_factory=list)
 
     @property
     def cycle_mean(self) -> float:
@@ -161,6 +164,7 @@ class EpisodeResult:
                           "relation": f.label, "residual": f.residual, "static": f.static,
                           "message": f.message()} for f in self.findings],
             "success_failures": [f.to_json() for f in self.failed_success],
+            "path_violations": self.path_violations,
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
             "clock": self.clock, "planners": self.planners, "stopped": self.stopped,
@@ -503,6 +507,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         out.stopped = True
         out.reason = stop.reason or "stopped"
     out.cycles = len(cycle_times)
+    out.path_violations = [v.to_json() for v in controller.path_violations]
     out.collisions = CollisionSummary.of(reports) if reports else None
     return out
 
@@ -523,17 +528,19 @@ def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: in
     for n in goc.nodes:
         if n not in remaining or any(u in remaining for u in goc.graph.predecessors(n)):
             continue
-        for c in goc.node(n).waypoint:
+        # what completion checks (strict): the waypoint relations and the paths out of it
+        out = [("path", c) for q in goc.graph.successors(n) for c in goc.edge(n, q).path]
+        for kind, c in [("waypoint", c) for c in goc.node(n).waypoint] + out:
             if c.residual is None:
                 continue
             try:
-                v = controller.violation(c, obs)
+                v = controller.violation(c, obs, strict=True)
             except (KeyError, ValueError):  # an agent slot not assigned yet
                 continue
-            if v > goc.settings.epsilon:
+            if v > 0.0:
                 where = c.span.location() if c.span is not None else "<spec>"
-                lines.append(f"{where}: error: {n} (waypoint): `{c.label}` not reached "
-                             f"(residual {v:.3g} now)")
+                lines.append(f"{where}: error: {n} ({kind}): `{c.label}` not reached "
+                             f"(beyond its tolerance by {v:.3g} now)")
     head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
             "the waypoint problem is solved (the tracking does not get there: e.g. collision "
             "avoidance keeps the arm or what it carries out)")
@@ -561,6 +568,11 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
     runs, so what they record (the pour count) is there either way.
     """
     ok, reason, failed = _judge_task(controller, goc, backend, obs)
+    if ok and controller.path_violations:
+        ok = False
+        reason = ("path relations broken beyond their tolerance for longer than "
+                  f"{goc.settings.path_grace:g} s:\n"
+                  + "\n".join(v.message() for v in controller.path_violations))
     limit = goc.settings.max_penetration
     physical = getattr(backend, "contacts_are_physical", False)
     if physical and collisions is not None and collisions.max_penetration > limit:
