@@ -1309,17 +1309,21 @@ class Controller:
         wp, model = self._last_wp, self.collisions
         if wp is None or model is None:
             return {}
-        held_now = self._held_objects(obs)
-        exempt = self._exempt([], [None] * len(self.goc.agents), released=False)
         out: dict[tuple[str, str, str], list] = {}
         assignment = {**wp.assignment, **self.assignment}
+        meetings = []
         for v in sorted(self.remaining):
             try:
                 together = node_agents(self.goc, v, assignment)
             except KeyError:  # a subtask taken from a disabled agent, not yet reassigned
                 continue
-            if len(together) < 2 or any((v, a) not in wp.waypoints for a in together):
-                continue
+            if len(together) >= 2 and all((v, a) in wp.waypoints for a in together):
+                meetings.append((v, together))
+        if not meetings:  # most cycles of most tasks: nothing to build
+            return out
+        held_now = self._held_objects(obs)
+        exempt = self._exempt([], [None] * len(self.goc.agents), released=False)
+        for v, together in meetings:
             bodies, positions = {}, {}
             for a in together:
                 config = np.asarray(wp.waypoints[(v, a)], float)
