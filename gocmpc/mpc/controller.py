@@ -268,6 +268,7 @@ class Controller:
         self._latencies: list[float] = []
         self._sent: dict[str, tuple[float, object, AgentCommand]] = {}
         self._seen_angles: dict[str, np.ndarray] = {}  # last observed angles, continuous
+        self._rigid = frozenset(o.name for o in goc.objects if not o.deformable)
         self._held_since: dict[str, float] = {}  # node -> time its relations began to hold
         self._plan: Plan | None = None
         self._adopted: dict[str, float] = {}
@@ -342,17 +343,25 @@ class Controller:
         """Fold the observation into the keypoint estimates (:mod:`gocmpc.mpc.estimation`):
         held keypoints ride the tool, outliers wait for confirmation, gaps keep the last
         estimate; without an estimator the last finite value seen is taken."""
+        # a cloth's points are not objects at rest between moves (they sag and slide as the
+        # cloth is pulled): the last finite value seen, as without an estimator
+        raw = obs.keypoints if self.estimator is None else {
+            k: v for k, v in obs.keypoints.items() if object_of(k) not in self._rigid}
+        for k, v in raw.items():
+            if np.all(np.isfinite(v)):
+                self.keypoints[k] = np.asarray(v, float)
         if self.estimator is None:
-            for k, v in obs.keypoints.items():
-                if np.all(np.isfinite(v)):
-                    self.keypoints[k] = np.asarray(v, float)
             return
-        held = {}
+        held, bodies = {}, {}
         for k, h in self.holds.items():
             st = obs.agents.get(h.agent)
             if st is not None and self.gripper.get(h.agent):
                 held[k] = np.asarray(st.position, float) + rotation_matrix(st.angles) @ h.local
-        self.keypoints.update(self.estimator.update(obs.keypoints, held))
+                if object_of(k) in self._rigid:
+                    bodies[k] = f"{object_of(k)}@{h.agent}"  # one rigid object in one hand
+        rigid = {k: v for k, v in obs.keypoints.items() if object_of(k) in self._rigid}
+        held = {k: v for k, v in held.items() if object_of(k) in self._rigid}
+        self.keypoints.update(self.estimator.update(rigid, held, bodies))
 
     def step(self, obs: Observation) -> CycleResult:
         t_start = time.perf_counter()

@@ -93,9 +93,12 @@ class KeypointEstimator:
         self.jumps = 0
 
     def update(self, observed: Mapping[str, np.ndarray],
-               held: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+               held: Mapping[str, np.ndarray] | None = None,
+               bodies: Mapping[str, str] | None = None) -> dict[str, np.ndarray]:
         """Fold one cycle's observations in; ``held`` maps held keypoints to where the tool
-        puts them (3,). Returns every estimate (keypoints seen at least once).
+        puts them (3,). ``bodies`` names, per held keypoint, the rigid body it moves with
+        (held keypoints of one body share their offset; none given: each keypoint alone).
+        Returns every estimate (keypoints seen at least once).
 
         A held keypoint's estimate is the tool's prediction plus a smoothed offset: noise
         averages out of the offset, a real slip inside the gate shows in full after about
@@ -154,19 +157,21 @@ class KeypointEstimator:
             else:
                 track.estimate = pred.copy()
                 self.rejected += 1
-        self._share_offsets(held)
+        self._share_offsets(held, bodies or {})
         return {k: t.estimate.copy() for k, t in self._tracks.items()}
 
-    def _share_offsets(self, held: Mapping[str, np.ndarray]) -> None:
-        """The held keypoints of one object (``cup.rim``, ``cup.base``: the name before the
-        dot) move as one rigid body with the tool: they share one offset, the mean of theirs.
-        Their relative geometry is then the grasp-time one, not each keypoint's noise (10 mm
-        of noise on two keypoints 10 cm apart tilted ``rim - base`` by about 0.05 rad)."""
+    def _share_offsets(self, held: Mapping[str, np.ndarray], bodies: Mapping[str, str]
+                       ) -> None:
+        """The held keypoints of one rigid body (``cup.rim``, ``cup.base`` in one gripper)
+        move as one with the tool: they share one offset, the mean of theirs. Their relative
+        geometry is then the grasp-time one, not each keypoint's noise (10 mm of noise on two
+        keypoints 10 cm apart tilted ``rim - base`` by about 0.05 rad). Not the corners of a
+        cloth held by two grippers: they are not one body."""
         groups: dict[str, list[str]] = {}
         for key in sorted(held):
             track = self._tracks.get(key)
-            if track is not None and track.held:
-                groups.setdefault(key.split(".")[0], []).append(key)
+            if track is not None and track.held and key in bodies:
+                groups.setdefault(bodies[key], []).append(key)
         for keys in groups.values():
             if len(keys) < 2:
                 continue

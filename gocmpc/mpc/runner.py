@@ -61,6 +61,9 @@ from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, st
 INFEASIBLE = "waypoint problem: no feasible assignment"
 
 log = logging.getLogger(__name__)
+#: s more a simulator may settle, in steps of SETTLE_STEP, while objects still move
+SETTLE_MORE = 2.0
+SETTLE_STEP = 0.25
 
 CLOCKS = ("frozen", "honest", "realtime")
 PLANNERS = ("sync", "thread", "process")
@@ -587,6 +590,12 @@ def _judge_task(controller: Controller, goc: Goc, backend, obs: Observation
     simulated = isinstance(backend, SimulatedBackend)
     if simulated:
         obs = backend.settle()
+        # something still rocking (a marker just stood upright) is given a little longer,
+        # and judged where it comes to rest
+        waited = 0.0
+        while not backend.at_rest() and waited < SETTLE_MORE - 1e-9:
+            obs = backend.settle(SETTLE_STEP)
+            waited += SETTLE_STEP
         controller.keypoints.update(obs.keypoints)
     failed = failed_relations(controller, goc.success, obs)
     if failed:

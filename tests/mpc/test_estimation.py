@@ -115,7 +115,8 @@ def test_held_keypoints_of_one_object_share_their_offset():
     est.update(dict(tool), tool)
     tilt = []
     for _ in range(200):
-        got = est.update({k: v + rng.normal(0.0, 0.01, 3) for k, v in tool.items()}, tool)
+        got = est.update({k: v + rng.normal(0.0, 0.01, 3) for k, v in tool.items()}, tool,
+                         {k: "cup@left" for k in tool})
         axis = got["cup.rim"] - got["cup.base"]
         tilt.append(np.arccos(axis[2] / np.linalg.norm(axis)))
     assert max(tilt) < 1e-9  # the shared offset moves both alike
