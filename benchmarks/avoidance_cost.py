@@ -4,6 +4,7 @@ frozen clock, so both runs see the same observations until their plans differ).
 
     python benchmarks/avoidance_cost.py                      # block stacking, pick-and-pour
     python benchmarks/avoidance_cost.py --spec swap_blocks --seeds 0-4
+    python benchmarks/avoidance_cost.py --seeds 0-2 --repeat 5   # medians of 5 off/on pairs
 
 Prints, per task and setting, the mean wall-clock and CPU time of ``Controller.step`` (ms) and
 the rise with avoidance. Run it with nothing else on the machine: on the 2-core sandbox a
@@ -67,6 +68,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", action="append", help="spec name in specs/")
     ap.add_argument("--seeds", default="0-4")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="off/on pairs, alternating; the table gives the medians")
     args = ap.parse_args()
     seeds = _seeds(args.seeds)
     print(f"machine: {os.uname().machine}, {os.cpu_count()} cores, load average "
@@ -74,12 +77,22 @@ def main() -> None:
     print("| task | avoidance | success | wall ms/cycle | CPU ms/cycle |")
     print("|---|---|---|---|---|")
     for spec in args.spec or ["block_stacking", "pick_and_pour"]:
-        rows = {avoid: measure(spec, avoid, seeds) for avoid in (False, True)}
+        # off and on alternate, so that a change of the machine's speed during the run
+        # (another process, frequency scaling) falls on both alike; medians over the pairs
+        runs: dict[bool, list[tuple[float, float, int]]] = {False: [], True: []}
+        for _ in range(args.repeat):
+            for avoid in (False, True):
+                runs[avoid].append(measure(spec, avoid, seeds))
+        rows = {avoid: (float(np.median([r[0] for r in rs])),
+                        float(np.median([r[1] for r in rs])), min(r[2] for r in rs))
+                for avoid, rs in runs.items()}
         for avoid, (wall, cpu, ok) in rows.items():
             print(f"| {spec} | {'on' if avoid else 'off'} | {ok}/{len(seeds)} | "
                   f"{wall * 1e3:.1f} | {cpu * 1e3:.1f} |")
         rise = rows[True][1] / rows[False][1] - 1.0
-        print(f"| {spec} | rise | | | {rise * 100:+.0f} % |")
+        pairs = [on[1] / off[1] - 1.0 for off, on in zip(runs[False], runs[True], strict=True)]
+        print(f"| {spec} | rise | | | {rise * 100:+.0f} % (pairs: "
+              + ", ".join(f"{p * 100:+.0f} %" for p in pairs) + ") |")
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
