@@ -13,7 +13,8 @@ this list, never below::
 
 Base modules every layer may use: :mod:`gocmpc.errors` (one exception root),
 :mod:`gocmpc.source` (spans and diagnostics), :mod:`gocmpc.operators` (the expression
-operations), :mod:`gocmpc.rotation` (roll/pitch/yaw). docs/architecture.md says where each
+operations), :mod:`gocmpc.rotation` (roll/pitch/yaw), :mod:`gocmpc.exports` (lazy public
+names of each subpackage). docs/architecture.md says where each
 kind of change goes. Units are SI everywhere: metres, seconds, radians.
 """
 

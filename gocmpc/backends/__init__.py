@@ -4,6 +4,8 @@ the kinematic world (:mod:`.kinematic`), PyBullet (:mod:`.pybullet`) and real UR
 The shared keypoint-grasp model of the worlds without contact physics is :mod:`.grasps`.
 """
 
+from gocmpc.exports import lazy_exports
+
 _EXPORTS = {
     "BackendOptions": "registry",
     "World": "registry",
@@ -12,15 +14,4 @@ _EXPORTS = {
     "PyBulletBackend": "pybullet",
     "UR5eBackend": "ur5e",
 }
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    # lazy (PEP 562): importing the package loads no submodule, so no import cycle and no
-    # heavy dependency comes with ``from gocmpc.backends import ...`` of one name
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gocmpc.backends' has no attribute '{name}'")
-    import importlib
-
-    return getattr(importlib.import_module(f"gocmpc.backends.{module}"), name)
+__all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

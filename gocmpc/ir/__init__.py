@@ -5,6 +5,8 @@
 :class:`Scene` and :func:`sample_scene` are the physical set-up one seed draws.
 """
 
+from gocmpc.exports import lazy_exports
+
 _EXPORTS = {
     "compile_spec": "compile",
     "Goc": "goc",
@@ -18,15 +20,4 @@ _EXPORTS = {
     "ObjectInfo": "scene",
     "sample_scene": "scene",
 }
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    # lazy (PEP 562): importing the package loads no submodule, so no import cycle and no
-    # heavy dependency comes with ``from gocmpc.ir import ...`` of one name
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gocmpc.ir' has no attribute '{name}'")
-    import importlib
-
-    return getattr(importlib.import_module(f"gocmpc.ir.{module}"), name)
+__all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -4,6 +4,8 @@ capabilities (:class:`SimulatedBackend`), what flows across it (:class:`Observat
 :class:`AgentCommand`) and the :class:`Event`/:class:`EventKind` of each cycle live here too.
 """
 
+from gocmpc.exports import lazy_exports
+
 _EXPORTS = {
     "Controller": "controller",
     "CycleResult": "controller",
@@ -18,15 +20,4 @@ _EXPORTS = {
     "AgentState": "interface",
     "StopRequest": "stop",
 }
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    # lazy (PEP 562): importing the package loads no submodule, so no import cycle and no
-    # heavy dependency comes with ``from gocmpc.mpc import ...`` of one name
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gocmpc.mpc' has no attribute '{name}'")
-    import importlib
-
-    return getattr(importlib.import_module(f"gocmpc.mpc.{module}"), name)
+__all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -5,6 +5,8 @@ What a Python user imports: ``load_spec``/``parse_spec_text`` to read, ``to_yaml
 to write, ``json_schema``, ``family_spec``; :class:`TaskSpec` and :class:`Settings` are the AST.
 """
 
+from gocmpc.exports import lazy_exports
+
 _EXPORTS = {
     "load_spec": "loader",
     "parse_spec_text": "loader",
@@ -18,15 +20,4 @@ _EXPORTS = {
     "stacking_spec": "families",
     "Span": "span",
 }
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    # lazy (PEP 562): importing the package loads no submodule, so no import cycle and no
-    # heavy dependency comes with ``from gocmpc.spec import ...`` of one name
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gocmpc.spec' has no attribute '{name}'")
-    import importlib
-
-    return getattr(importlib.import_module(f"gocmpc.spec.{module}"), name)
+__all__, __getattr__ = lazy_exports(__name__, _EXPORTS)
