@@ -632,6 +632,15 @@ class Controller:
             return float(st.angles[AXES.index(sym.axis)])
         return lookup
 
+    def checkable_violation(self, c: Constraint, obs: Observation,
+                            strict: bool = False) -> float | None:
+        """:meth:`violation`, or None while ``c`` cannot be evaluated yet (an agent slot not
+        assigned, a keypoint not seen)."""
+        try:
+            return self.violation(c, obs, strict=strict)
+        except (KeyError, ValueError):
+            return None
+
     def violation(self, c: Constraint, obs: Observation,
                   keypoints: tuple[str, ...] | None = None, strict: bool = False) -> float:
         """How far the observation is from satisfying ``c`` (<= 0: satisfied), in its units.
@@ -700,11 +709,8 @@ class Controller:
             for i, c in enumerate(self.goc.edge(a, b).path):
                 if c.residual is None:
                     continue
-                try:
-                    v = self.violation(c, obs, strict=True)
-                except (KeyError, ValueError):  # an agent slot not assigned yet
-                    continue
-                if v <= 0.0:
+                v = self.checkable_violation(c, obs, strict=True)
+                if v is None or v <= 0.0:
                     continue
                 key = (a, b, i)
                 seen.add(key)

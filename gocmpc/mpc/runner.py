@@ -536,11 +536,8 @@ def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: in
         for kind, c in [("waypoint", c) for c in goc.node(n).waypoint] + out:
             if c.residual is None:
                 continue
-            try:
-                v = controller.violation(c, obs, strict=True)
-            except (KeyError, ValueError):  # an agent slot not assigned yet
-                continue
-            if v > 0.0:
+            v = controller.checkable_violation(c, obs, strict=True)
+            if v is not None and v > 0.0:
                 where = c.span.location() if c.span is not None else "<spec>"
                 lines.append(f"{where}: error: {n} ({kind}): `{c.label}` not reached "
                              f"(beyond its tolerance by {v:.3g} now)")
