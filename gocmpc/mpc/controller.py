@@ -342,25 +342,24 @@ class Controller:
     def _observe_keypoints(self, obs: Observation) -> None:
         """Fold the observation into the keypoint estimates (:mod:`gocmpc.mpc.estimation`):
         held keypoints ride the tool, outliers wait for confirmation, gaps keep the last
-        estimate; without an estimator the last finite value seen is taken."""
+        estimate; without an estimator, and for deformable objects, the last finite value
+        seen is taken."""
         # a cloth's points are not objects at rest between moves (they sag and slide as the
         # cloth is pulled): the last finite value seen, as without an estimator
-        raw = obs.keypoints if self.estimator is None else {
-            k: v for k, v in obs.keypoints.items() if object_of(k) not in self._rigid}
-        for k, v in raw.items():
-            if np.all(np.isfinite(v)):
+        rigid: dict[str, np.ndarray] = {}
+        for k, v in obs.keypoints.items():
+            if self.estimator is not None and object_of(k) in self._rigid:
+                rigid[k] = v
+            elif np.all(np.isfinite(v)):
                 self.keypoints[k] = np.asarray(v, float)
         if self.estimator is None:
             return
         held, bodies = {}, {}
         for k, h in self.holds.items():
             st = obs.agents.get(h.agent)
-            if st is not None and self.gripper.get(h.agent):
+            if st is not None and self.gripper.get(h.agent) and object_of(k) in self._rigid:
                 held[k] = np.asarray(st.position, float) + rotation_matrix(st.angles) @ h.local
-                if object_of(k) in self._rigid:
-                    bodies[k] = f"{object_of(k)}@{h.agent}"  # one rigid object in one hand
-        rigid = {k: v for k, v in obs.keypoints.items() if object_of(k) in self._rigid}
-        held = {k: v for k, v in held.items() if object_of(k) in self._rigid}
+                bodies[k] = f"{object_of(k)}@{h.agent}"  # one rigid object in one hand
         self.keypoints.update(self.estimator.update(rigid, held, bodies))
 
     def step(self, obs: Observation) -> CycleResult:
