@@ -45,7 +45,11 @@ axes of each group of agents joined by pair rows. Solving it:
 2. a pair enters the QP only if it is close: its linearised separation is below
    ``min_distance + pair_margin`` at the current positions, on the warm start or on the
    unconstrained optimum. Close pairs of active agents merge their agents into one block;
-   a pair with an inactive (pinned) agent becomes a half-space of the active one;
+   a pair with an inactive (pinned) agent becomes a half-space of the active one. The
+   default margin is 0 (only rows one of those plans violates): with whole-arm rows a
+   5 cm margin pulled in rows that stayed slack, merged the two arms of block stacking into
+   one 60-variable block, and doubled the QP time per cycle (1.49 against 0.72 ms, same
+   plans: ``benchmarks/avoidance_cost.py``); step 4 adds whatever a solve then violates;
 3. the remaining blocks are small proxsuite QPs (dense, or sparse above ``dense_max``
    variables), warm-started from the shifted previous plan and from the block's previous
    duals shifted by one step;
@@ -270,8 +274,13 @@ class HorizonProblem:
     conditioned (1e6 often failed to converge) while a 1 cm violation still costs as much
     as 1 m of tracking error. ``max_iter`` caps the hard QP's outer iterations (an
     infeasible one that the start screen misses runs to the cap before the relaxed QP is
-    tried) and ``max_iter_in`` each outer iteration's inner ones, which bounds the worst
-    cycle. ``eps_abs`` (m): at 1e-8 proxsuite stalled for 18 000 inner iterations (0.35 s)
+    tried) and ``max_iter_in`` each outer iteration's inner ones. The inner cap matters
+    more than it looks: at proxsuite's 1500 a recorded 10-variable column whose dual residual
+    floor (1.3e-7) sat just above ``eps_abs`` spun 288 000 inner iterations (3.4 s, one
+    cycle of shared-tower seed 8) and failed; at 30 the outer loop moves the proximal
+    parameters sooner and the same QP solves in 386. Over 40 kinematic episodes (block
+    stacking, pick-and-pour, shared tower, swap) 30 gave the same plans with 60 % fewer
+    iterations and a worst QP of 0.09 s instead of 3.3 s. ``eps_abs`` (m): at 1e-8 proxsuite stalled for 18 000 inner iterations (0.35 s)
     on a recorded 10-variable block whose primal residual floor was 1.8e-8; at 1e-7 it
     solved it in 12 with the same plan to 2e-9 m. ``decompose``,
     ``pair_margin`` (m) and ``dense_max`` (variables) control the decomposition (module
@@ -288,10 +297,10 @@ class HorizonProblem:
         slack_weight: float = 1e4,
         max_iter: int = 200,
         relaxed_max_iter: int = 1000,
-        max_iter_in: int = 1500,
+        max_iter_in: int = 30,
         eps_abs: float = 1e-7,
         decompose: bool = True,
-        pair_margin: float = 0.05,
+        pair_margin: float = 0.0,
         dense_max: int = 90,
     ):
         if n_agents < 1 or dim < 3 or steps < 1 or not dt > 0.0:

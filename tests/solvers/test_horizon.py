@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -320,3 +322,17 @@ def test_relaxation_stays_inside_the_block_that_needs_it():
     single = alone.solve(x[1:], np.zeros((1, 3)), ref[1:], _limits(1))
     assert result.status is SolveStatus.SOLVED_INACCURATE
     np.testing.assert_allclose(result.positions[1], single.positions[0], atol=1e-6)
+
+
+def test_a_recorded_column_whose_dual_floor_sits_at_eps_solves_in_few_iterations():
+    # Block 1/z of shared-tower seed 8 (kinematic world): feasible, but its dual residual
+    # stops at 1.3e-7 against eps 1e-7. With proxsuite's inner cap of 1500 it ran 288 000
+    # iterations to the outer cap and failed; the default cap makes the outer loop move on.
+    rec = np.load(Path(__file__).parent / "data" / "stalled_column.npz")
+    problem = HorizonProblem(2, 6, H, DT)
+    x, iters = problem._run_qp(("recorded",), rec["hess"], rec["grad"], rec["rows"], rec["lo"],
+                               rec["hi"], rec["box_lo"], rec["box_hi"], rec["start"], False,
+                               problem.max_iter)
+    assert x is not None and iters < 2000
+    cx = rec["rows"] @ x
+    assert np.all(cx >= rec["lo"] - 1e-6) and np.all(cx <= rec["hi"] + 1e-6)
