@@ -1407,7 +1407,8 @@ class Controller:
         """Linearised body-separation rows at the horizon's linearisation plan (the previous
         plan shifted; the current pose on a cold start)."""
         model = self.collisions
-        plan = self.horizon.linearisation(x0)[:, ::model.settings.stride]
+        plan = self.horizon.linearisation(x0)
+        plan = plan[:, model.settings.evaluated(plan.shape[1])]
         held = self._held_objects(obs)
         bodies: list[BodySamples | None] = list(model.samples_all([
             (a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, held.get(a, []))

@@ -61,9 +61,11 @@ class CollisionSettings:
     it does not handle (grasping one block of a row), a held object and what the next stage
     relates it to (a cup poured into); ``band`` (m): how much farther than the
     margin a pair may be and still enter the QP; ``table_height`` (m); ``stride``: the
-    bodies are evaluated at every ``stride``-th horizon step and each step's rows use the
-    nearest evaluated one (half the IK and distance work at 2; a step then moves at most
-    ``dt * max_speed`` from its linearisation point, well inside the band); ``max_rows``:
+    bodies are evaluated at every ``stride``-th horizon step (0, 3, 6, 9 of 10 at 3) and each
+    step's rows use the nearest evaluated one, so no step is more than ``stride // 2`` steps
+    from its linearisation point (at most ``dt * max_speed`` at 3, well inside the band) and
+    the first, executed step is exact; 3 does 4 of the 10 steps' IK and distance work where
+    every second step did 5, with the same largest offset; ``max_rows``:
     the most capsule pairs one agent pair, or one agent and the scene, puts into the QP (the
     closest; a cup's cage alone has 26 capsules, and every pair near it made the QP 700
     rows deep)."""
@@ -72,8 +74,12 @@ class CollisionSettings:
     close_margin: float = 0.005
     band: float = 0.08
     table_height: float = 0.0
-    stride: int = 2
+    stride: int = 3
     max_rows: int = 12
+
+    def evaluated(self, steps: int) -> np.ndarray:
+        """The horizon steps (S,) the bodies are evaluated at, of ``steps``."""
+        return np.arange(0, steps, self.stride)
 
 
 @dataclass(frozen=True)
@@ -164,6 +170,7 @@ class CollisionModel:
         self._seeds: dict[str, np.ndarray] = {}
         self._poses: dict[str, tuple] = {}  # name -> (keypoint bytes, pose, capsules)
         self._groups: dict[tuple[str, ...], np.ndarray] = {}  # capsule names -> groups
+        self._table: dict[tuple[str, ...], np.ndarray] = {}  # capsule names -> table links
         # per object: its capsules in its own frame, stacked (C, 3), (C, 3), (C,)
         self._local = {name: tuple(np.array(v) for v in zip(*_local_capsules(info),
                                                               strict=True))
@@ -244,7 +251,7 @@ class CollisionModel:
             np.asarray(caps.radius, float)
         owner = [""] * len(names)
         extra_a, extra_b, extra_r = [], [], []
-        rots = rotation_matrices(angles)  # (H, 3, 3)
+        rots = rotation_matrices(angles) if held else None  # (H, 3, 3)
         for name, local in held:
             shape = self._local.get(name)
             if shape is None:
@@ -279,13 +286,15 @@ class CollisionModel:
         agent's ``bodies`` (None: the agent is not modelled) at the S evaluated steps;
         ``exempt`` holds (agent, object) pairs whose contact is the task (module docstring);
         ``scene`` False leaves out the table (agent pairs and ``obstacles`` only). The rows
-        cover ``steps`` horizon steps (default S), step k using evaluation k // stride.
+        cover ``steps`` horizon steps (default S), step k using the nearest evaluation,
+        round(k / stride) (:meth:`CollisionSettings.evaluated`).
         Agent pairs in ``meeting``, and (agent, object) pairs in ``close``, keep
         ``close_margin`` apart instead of ``margin``."""
         s = self.settings
         n = plan.shape[1]
         h = n if steps is None else steps
-        expand = np.minimum(np.arange(h) // (s.stride if steps is not None else 1), n - 1)
+        expand = np.minimum(np.rint(np.arange(h) / (s.stride if steps is not None else 1)
+                                    ).astype(int), n - 1)
         rows = _Rows(h, s.margin, s.margin + s.band, expand, s.max_rows)
         report = Clearance()
         m = len(bodies)
@@ -339,14 +348,25 @@ class CollisionModel:
                 fine = related[o] | (bi.group[k] == GRIPPER)
                 rows.add(i, -1, plan, d.distance[:, p], d.normal[:, p], (bi, k, d.s[:, p]),
                          margin=np.where(fine, s.close_margin, s.margin))
-            # the links that move (the base and the shoulder stand on the table)
-            arm = (bi.group == ARM) & ~np.isin(np.array(bi.names), FIXED_LINKS)
-            if scene and np.any(arm):
-                d = capsule_plane_distance(bi.a, bi.b, bi.radius[None], s.table_height)
-                dist = np.where(arm[None], d.distance, np.inf)
-                k = np.flatnonzero(np.any(dist < rows.limit, axis=0))
-                rows.add(i, -1, plan, dist[:, k], d.normal[:, k], (bi, k, d.s[:, k]))
+            arm = self._table_links(bi)
+            if scene and arm.size:
+                d = capsule_plane_distance(bi.a[:, arm], bi.b[:, arm], bi.radius[arm][None],
+                                           s.table_height)
+                k = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))
+                rows.add(i, -1, plan, d.distance[:, k], d.normal[:, k],
+                         (bi, arm[k], d.s[:, k]))
         return rows.build(), report
+
+    def _table_links(self, body: BodySamples) -> np.ndarray:
+        """Indices of the capsules the table constrains: the arm links that move (the
+        base and the shoulder stand on it), cached per capsule layout."""
+        hit = self._table.get(body.names)
+        if hit is None:
+            hit = np.array([k for k, (n, g) in enumerate(zip(body.names, body.group,
+                                                             strict=True))
+                            if g == ARM and n not in FIXED_LINKS], dtype=int)
+            self._table[body.names] = hit
+        return hit
 
     def cuts(self, a: str, b: str, body_a: BodySamples, body_b: BodySamples,
              position_a: np.ndarray, position_b: np.ndarray, exempt: set[tuple[str, str]],
