@@ -4,7 +4,7 @@ frozen clock, so both runs see the same observations until their plans differ).
 
     python benchmarks/avoidance_cost.py                      # block stacking, pick-and-pour
     python benchmarks/avoidance_cost.py --spec swap_blocks --seeds 0-4
-    python benchmarks/avoidance_cost.py --seeds 0-2 --repeat 5   # medians of 5 off/on pairs
+    python benchmarks/avoidance_cost.py --seeds 0-2 --repeat 5   # medians of 5 rounds
 
 Prints, per task and setting, the mean wall-clock and CPU time of ``Controller.step`` (ms) and
 the rise with avoidance. Run it with nothing else on the machine: on the 2-core sandbox a
@@ -38,11 +38,8 @@ def _seeds(text: str) -> list[int]:
     return list(range(int(lo), int(hi or lo) + 1))
 
 
-def measure(spec: str, avoid: bool, seeds: list[int]) -> tuple[float, float, int]:
-    """Mean wall and CPU seconds per ``Controller.step`` over the seeds, and successes."""
-    goc = compile_spec(load_spec(SPECS / f"{spec}.yaml"))
-    goc = dataclasses.replace(goc, settings=goc.settings.model_copy(
-        update={"collision_avoidance": avoid}))
+def episode(goc, seed: int) -> tuple[list[float], list[float], bool]:
+    """Wall and CPU seconds of every ``Controller.step`` of one episode, and its success."""
     wall: list[float] = []
     cpu: list[float] = []
     original = control.Controller.step
@@ -55,13 +52,11 @@ def measure(spec: str, avoid: bool, seeds: list[int]) -> tuple[float, float, int
         return result
 
     control.Controller.step = timed
-    ok = 0
     try:
-        for seed in seeds:
-            ok += run_episode(goc, KinematicWorld(), seed=seed, time_limit=60).success
+        ok = run_episode(goc, KinematicWorld(), seed=seed, time_limit=60).success
     finally:
         control.Controller.step = original
-    return float(np.mean(wall)), float(np.mean(cpu)), ok
+    return wall, cpu, ok
 
 
 def main() -> None:
@@ -69,7 +64,7 @@ def main() -> None:
     ap.add_argument("--spec", action="append", help="spec name in specs/")
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--repeat", type=int, default=1,
-                    help="off/on pairs, alternating; the table gives the medians")
+                    help="rounds over the seeds; the table gives the medians over rounds")
     args = ap.parse_args()
     seeds = _seeds(args.seeds)
     print(f"machine: {os.uname().machine}, {os.cpu_count()} cores, load average "
@@ -77,21 +72,33 @@ def main() -> None:
     print("| task | avoidance | success | wall ms/cycle | CPU ms/cycle |")
     print("|---|---|---|---|---|")
     for spec in args.spec or ["block_stacking", "pick_and_pour"]:
-        # off and on alternate, so that a change of the machine's speed during the run
-        # (another process, frequency scaling) falls on both alike; medians over the pairs
-        runs: dict[bool, list[tuple[float, float, int]]] = {False: [], True: []}
-        for _ in range(args.repeat):
-            for avoid in (False, True):
-                runs[avoid].append(measure(spec, avoid, seeds))
-        rows = {avoid: (float(np.median([r[0] for r in rs])),
-                        float(np.median([r[1] for r in rs])), min(r[2] for r in rs))
-                for avoid, rs in runs.items()}
-        for avoid, (wall, cpu, ok) in rows.items():
-            print(f"| {spec} | {'on' if avoid else 'off'} | {ok}/{len(seeds)} | "
+        base = compile_spec(load_spec(SPECS / f"{spec}.yaml"))
+        gocs = {avoid: dataclasses.replace(base, settings=base.settings.model_copy(
+            update={"collision_avoidance": avoid})) for avoid in (False, True)}
+        # Off and on run the same seed back to back, the order swapped every round, so a
+        # change of the machine's speed (another process, the VM's neighbours, frequency
+        # scaling) falls on both alike; a round's figure is the mean over its cycles.
+        rounds: dict[bool, list[tuple[float, float]]] = {False: [], True: []}
+        ok = {False: len(seeds) * args.repeat, True: len(seeds) * args.repeat}
+        for r in range(args.repeat):
+            times = {False: ([], []), True: ([], [])}
+            for seed in seeds:
+                for avoid in ((False, True) if r % 2 == 0 else (True, False)):
+                    wall, cpu, success = episode(gocs[avoid], seed)
+                    times[avoid][0].extend(wall)
+                    times[avoid][1].extend(cpu)
+                    ok[avoid] -= not success
+            for avoid, (wall, cpu) in times.items():
+                rounds[avoid].append((float(np.mean(wall)), float(np.mean(cpu))))
+        rows = {avoid: tuple(float(np.median([x[c] for x in rs])) for c in (0, 1))
+                for avoid, rs in rounds.items()}
+        for avoid, (wall, cpu) in rows.items():
+            print(f"| {spec} | {'on' if avoid else 'off'} | "
+                  f"{ok[avoid]}/{len(seeds) * args.repeat} | "
                   f"{wall * 1e3:.1f} | {cpu * 1e3:.1f} |")
-        rise = rows[True][1] / rows[False][1] - 1.0
-        pairs = [on[1] / off[1] - 1.0 for off, on in zip(runs[False], runs[True], strict=True)]
-        print(f"| {spec} | rise | | | {rise * 100:+.0f} % (pairs: "
+        pairs = sorted(on[1] / off[1] - 1.0 for off, on in
+                       zip(rounds[False], rounds[True], strict=True))
+        print(f"| {spec} | rise | | | {float(np.median(pairs)) * 100:+.0f} % (rounds: "
               + ", ".join(f"{p * 100:+.0f} %" for p in pairs) + ") |")
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
