@@ -870,7 +870,11 @@ class HorizonProblem:
             qp.settings.eps_duality_gap_abs = self.eps_abs
             qp.settings.eps_duality_gap_rel = 0.0
             # The default (1e-4) declared feasible scaled blocks infeasible after ~10 steps.
-            qp.settings.eps_primal_inf = 1e-8
+            # The relaxed QP is feasible by construction (slacks on every position-type row;
+            # speed and acceleration rows are widened to a full brake), yet at 1e-8 proxsuite
+            # called a recorded 250-variable one infeasible after 21 iterations (shared
+            # tower seed 1, kinematic: a braking plan); at 1e-12 it solves in 23.
+            qp.settings.eps_primal_inf = 1e-12 if key[0] == "relaxed" else 1e-8
             qp.settings.max_iter = cap
             qp.settings.max_iter_in = self.max_iter_in
             qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START

@@ -336,3 +336,17 @@ def test_a_recorded_column_whose_dual_floor_sits_at_eps_solves_in_few_iterations
     assert x is not None and iters < 2000
     cx = rec["rows"] @ x
     assert np.all(cx >= rec["lo"] - 1e-6) and np.all(cx <= rec["hi"] + 1e-6)
+
+
+def test_a_recorded_relaxed_qp_is_not_called_infeasible():
+    # The slack QP of a block of shared-tower seed 1 (kinematic world) is feasible by
+    # construction; proxsuite's infeasibility test at 1e-8 declared it infeasible after 21
+    # iterations and the cycle braked.
+    rec = np.load(Path(__file__).parent / "data" / "relaxed_called_infeasible.npz")
+    problem = HorizonProblem(2, 6, H, DT)
+    x, _ = problem._run_qp(("relaxed",), rec["hess"], rec["grad"], rec["rows"], rec["lo"],
+                           rec["hi"], rec["box_lo"], rec["box_hi"], rec["start"], False,
+                           problem.relaxed_max_iter)
+    assert x is not None
+    cx = rec["rows"] @ x
+    assert np.all(cx >= rec["lo"] - 1e-6) and np.all(cx <= rec["hi"] + 1e-6)
