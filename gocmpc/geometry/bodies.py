@@ -183,26 +183,48 @@ def shape_capsules(shape: str, size: tuple[float, ...] | list[float],
     return out
 
 
-def _gripper_local(opening: float) -> tuple[list[str], np.ndarray, np.ndarray, list[float]]:
-    """Palm and finger capsules in the flange frame (tool along +z): names, a (K,3), b, r.
+def gripper_boxes(opening: float = FINGER_OPEN) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """The gripper's palm and fingers as the URDF's boxes in the flange frame (tool along
+    +z): (name, centre (3,), half extents (3,)) each.
 
     URDF: palm box 0.05 x 0.16 x 0.02 centred 0.01 along the flange z; each finger a box
     0.02 x 0.012 x 0.09 centred at y = +-(opening + 0.006), z = 0.065.
     """
-    names, aa, bb, rr = [], [], [], []
-    pa, pb_, pr = box_capsule(np.array([0.025, 0.08, 0.01]))
-    centre = np.array([0.0, 0.0, 0.01])
-    names.append("gripper")
-    aa.append(centre + pa)
-    bb.append(centre + pb_)
-    rr.append(pr)
-    fa, fb, fr = box_capsule(np.array([0.01, 0.006, 0.045]))
+    out = [("gripper", np.array([0.0, 0.0, 0.01]), np.array([0.025, 0.08, 0.01]))]
     for side, sign in (("finger_left", 1.0), ("finger_right", -1.0)):
-        centre = np.array([0.0, sign * (opening + 0.006), 0.065])
-        names.append(side)
-        aa.append(centre + fa)
-        bb.append(centre + fb)
-        rr.append(fr)
+        out.append((side, np.array([0.0, sign * (opening + 0.006), 0.065]),
+                    np.array([0.01, 0.006, 0.045])))
+    return out
+
+
+#: how far the finger tips reach below the TCP, m
+FINGER_TIP_DEPTH = 0.02  # the finger boxes end at z = 0.11 in the flange frame, TCP_OFFSET = 0.09
+#: clearance the backends keep between whatever the tool carries and the table top, m
+TABLE_CLEARANCE = 0.001
+
+
+def gripper_lowest(tool: np.ndarray, opening: float = FINGER_OPEN,
+                   tcp_offset: float = TCP_OFFSET) -> float:
+    """Height (m) of the lowest corner of the gripper's boxes for the TCP pose ``tool``
+    (4, 4; tool axis = its z): exact, where the capsules reach up to 7 mm past the tips."""
+    rot, tcp = tool[:3, :3], tool[:3, 3]
+    flange = tcp - tcp_offset * rot[:, 2]
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    corners = np.concatenate([centre + signs * half for _, centre, half in
+                              gripper_boxes(opening)])  # (24, 3) in the flange frame
+    return float(np.min(flange[2] + corners @ rot[2]))
+
+
+def _gripper_local(opening: float) -> tuple[list[str], np.ndarray, np.ndarray, list[float]]:
+    """Palm and finger capsules in the flange frame (tool along +z): names, a (K,3), b, r,
+    each containing its box of :func:`gripper_boxes`."""
+    names, aa, bb, rr = [], [], [], []
+    for name, centre, half in gripper_boxes(opening):
+        ca, cb, cr = box_capsule(half)
+        names.append(name)
+        aa.append(centre + ca)
+        bb.append(centre + cb)
+        rr.append(cr)
     return names, np.array(aa), np.array(bb), rr
 
 

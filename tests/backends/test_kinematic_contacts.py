@@ -115,3 +115,35 @@ def test_kinematic_run_summary_carries_the_figures():
     assert s["contacts"] > 0 and s["max_penetration_m"] > 0.02
     assert s["deepest_contact"] == "left.gripper vs right.gripper"
     assert s["min_clearance_m"] == pytest.approx(-s["max_penetration_m"])
+
+
+@pytest.mark.parametrize("kind", ["point", "ur5e"])
+def test_the_floor_keeps_finger_tips_and_a_held_block_just_above_the_table(kind):
+    # as PyBullet's agents: a command below the floor is clamped (and counted), and the
+    # exact gripper boxes, not their capsules, meet the table, so nothing is reported
+    world = KinematicWorld()
+    world.start(two_agents(kind, [block("red", (0.30, -0.35, 0.025))]))
+    low = go(world, {"left": (0.30, -0.20, -0.05)})[-1]
+    assert low.agents["left"].position[2] == pytest.approx(0.021, abs=1e-9)
+    assert world.agents["left"].floor_clamps == 1
+    assert low.collisions.contacts == ()
+    # over the block, close on it at its centre, then press down: the block stops 1 mm up
+    go(world, {"left": (0.30, -0.35, 0.10)})
+    go(world, {"left": (0.30, -0.35, 0.025)})
+    go(world, {"left": (0.30, -0.35, 0.025)}, 0.1, gripper={"left": "close"})
+    pressed = go(world, {"left": (0.30, -0.35, -0.05)})[-1]
+    assert pressed.agents["left"].position[2] == pytest.approx(0.026, abs=1e-9)
+    assert pressed.keypoints["red.center"][2] == pytest.approx(0.026, abs=1e-9)
+    # released, the floor is the finger tips' again
+    go(world, {"left": (0.30, -0.35, 0.026)}, 0.1, gripper={"left": "open"})
+    assert world.agents["left"].floor == pytest.approx(0.021)
+
+
+def test_the_gripper_below_the_table_is_reported_at_its_exact_depth():
+    world = KinematicWorld()
+    world.start(two_agents("point"))
+    world.agents["left"].position = np.array([0.30, -0.20, 0.005])  # placed, not commanded
+    report = world.observe().collisions
+    depth = {(c.a, c.b): c.depth for c in report.contacts}
+    # finger tips 2 cm below the TCP: 15 mm into the table (their capsules: 22 mm)
+    assert depth[("left.gripper", "table")] == pytest.approx(0.015, abs=1e-9)

@@ -17,7 +17,8 @@ Planned, and not reported (as in PyBullet): an agent with what it holds; the gri
 agent holding nothing with the free object nearest its TCP within ``GRASP_ZONE``; a held
 object resting on a free object (normal within 45 degrees of vertical) and a held object
 with the table; an arm's base and shoulder with the table; free objects with each other and
-the table; cloth.
+the table; cloth. The gripper meets the table as its exact boxes (a backend keeps the finger
+tips 1 mm above it; the capsules reach 7 mm past them).
 """
 
 from __future__ import annotations
@@ -52,7 +53,9 @@ class AgentCapsules:
     """One agent's capsules in the world: endpoints ``a``, ``b`` (K, 3), ``radius`` (K,),
     ``parts`` (K,) report names (``left.wrist_2``, ``held red``), ``held`` (K,) bool (the
     capsule is a held object), ``gripper`` (K,) bool (palm or finger), ``mounted`` (K,)
-    bool (stands on the table); ``tcp`` (3,) and whether it holds anything."""
+    bool (stands on the table); ``tcp`` (3,) and whether it holds anything;
+    ``gripper_low``: the height of the gripper's lowest point (m, exact: its boxes, for the
+    table, which the capsules would touch 7 mm early), None for the capsules' own."""
 
     name: str
     a: np.ndarray
@@ -64,6 +67,7 @@ class AgentCapsules:
     mounted: np.ndarray
     tcp: np.ndarray
     holding: bool
+    gripper_low: float | None = None
 
 
 @dataclass(frozen=True)
@@ -179,8 +183,12 @@ def measure(agents: list[AgentCapsules], free: list[FreeObject]) -> CollisionRep
             for k in np.nonzero((dist < 0.0) & ~planned)[0]:
                 note(parts[idx[k]], o.name, -float(dist[k]))
     table = capsule_plane_distance(a, b, r).distance
-    for k in np.nonzero((table < 0.0) & ~held & ~mounted)[0]:
+    exact = np.concatenate([np.full(len(x.parts), x.gripper_low is not None) for x in agents])
+    for k in np.nonzero((table < 0.0) & ~held & ~mounted & ~(gripper & exact))[0]:
         note(parts[k], "table", -float(table[k]))
+    for x in agents:
+        if x.gripper_low is not None and x.gripper_low < 0.0:
+            note(f"{x.name}.gripper", "table", -x.gripper_low)
     contacts = tuple(Contact(a, b, depth) for (a, b), depth in sorted(found.items()))
     if closest is None:
         return CollisionReport(contacts)

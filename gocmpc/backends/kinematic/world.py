@@ -24,6 +24,7 @@ held rigid object moving with the tool from the grasp on.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +38,13 @@ from gocmpc.backends.kinematic.contacts import (
     part_name,
 )
 from gocmpc.errors import BackendError
-from gocmpc.geometry.bodies import UR5eBody, make_body
+from gocmpc.geometry.bodies import (
+    FINGER_TIP_DEPTH,
+    TABLE_CLEARANCE,
+    UR5eBody,
+    gripper_lowest,
+    make_body,
+)
 from gocmpc.geometry.ur5e import pose_matrix, tool_rotation
 from gocmpc.ir.scene import ObjectInfo, Scene, rotation_matrix
 from gocmpc.mpc.interface import (
@@ -64,6 +71,9 @@ class _Agent:
     command_velocity: np.ndarray | None = None  # (3,) velocity then (a late command)
     body: UR5eBody | None = None  # articulated agents only: for their joints
     seed: np.ndarray | None = None  # the last joints found (6,), the next IK's seed
+    #: the lowest TCP height that presses nothing the tool carries into the table, m
+    floor: float = FINGER_TIP_DEPTH + TABLE_CLEARANCE
+    floor_clamps: int = 0  # commands that needed the floor
 
 
 class KinematicWorld:
@@ -151,7 +161,8 @@ class KinematicWorld:
                 name, np.vstack(ends_a), np.vstack(ends_b), np.array(radius), tuple(parts),
                 held, np.array([p == f"{name}.gripper" for p in parts]),
                 np.array([p in (f"{name}.base", f"{name}.shoulder") for p in parts]),
-                a.position.copy(), bool(held.any())))
+                a.position.copy(), bool(held.any()),
+                gripper_lowest(tool, body.opening)))
         free = [FreeObject(n, pose, self._info[n].shape, self._info[n].size)
                 for n, pose in self._poses.items() if n not in self._in_tool]
         return measure(agents, free)
@@ -166,6 +177,13 @@ class KinematicWorld:
             if not a.enabled:
                 continue
             origin = self.time if cmd.time is None else min(cmd.time, self.time)
+            if np.any(cmd.positions[:, 2] < a.floor):
+                # the backends' floor (PyBullet's agents): finger tips, or what the tool holds,
+                # stop just above the table top
+                positions = cmd.positions.copy()
+                positions[:, 2] = np.maximum(positions[:, 2], a.floor)
+                cmd = dataclasses.replace(cmd, positions=positions)
+                a.floor_clamps += 1
             a.command, a.command_time, a.command_offset = cmd, origin, self.time - origin
             a.command_velocity = a.velocity.copy() if a.command_offset > 0.0 else None
             # the plan starts where the agent is now: interpolate from here to the first knot
@@ -242,10 +260,16 @@ class KinematicWorld:
         a = self.agents[agent]
         for obj in self.grasps.grasp(agent, a.position, rotation_matrix(a.angles)):
             if obj in self._poses:  # from now on its shape moves with the tool
-                self._in_tool[obj] = (agent, np.linalg.inv(self._tool(agent))
-                                      @ self._poses[obj])
+                pose = self._poses[obj]
+                self._in_tool[obj] = (agent, np.linalg.inv(self._tool(agent)) @ pose)
+                # as the PyBullet backend: the tool may not press the held object into the
+                # table
+                lowest = pose[2, 3] - _half_extents(self._info[obj], pose[:3, :3])[2]
+                a.floor = max(a.floor, max(FINGER_TIP_DEPTH, a.position[2] - lowest)
+                              + TABLE_CLEARANCE)
 
     def _release(self, agent: str) -> None:
+        self.agents[agent].floor = FINGER_TIP_DEPTH + TABLE_CLEARANCE
         self.grasps.release(agent)
         for obj in [o for o, (ag, _) in self._in_tool.items() if ag == agent]:
             self._let_go(obj)

@@ -45,6 +45,7 @@ from gocmpc.backends.pybullet.kinematics import (
     tool_rotation,
 )
 from gocmpc.errors import BackendError
+from gocmpc.geometry.bodies import FINGER_TIP_DEPTH, TABLE_CLEARANCE
 from gocmpc.ir.scene import AgentInfo
 from gocmpc.mpc.interface import AgentCommand, AgentState
 from gocmpc.rotation import AXES, nearest_rpy
@@ -66,10 +67,6 @@ FINGER_SPEED = 0.2  # m/s
 JOINT_EFFORT = (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)
 #: force of the constraint that carries a point gripper, N
 POINT_FORCE = 500.0
-#: how far the finger tips reach below the TCP, m (URDF: fingers end 0.02 m past the TCP)
-FINGER_TIP_DEPTH = 0.02
-#: clearance kept between whatever the tool carries and the table top, m
-TABLE_CLEARANCE = 0.001
 
 
 def data_path(name: str) -> str:
