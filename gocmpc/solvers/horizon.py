@@ -782,48 +782,10 @@ class HorizonProblem:
         dt, dt2 = self.dt, self.dt**2
         lo = [(-speed - v_off) * dt, (-accel - a_off) * dt2]
         hi = [(speed - v_off) * dt, (accel - a_off) * dt2]
-        r_rows, r_cols, r_vals = [], [], []
-        n_reach = n_pair = 0
-        base = 2 * n
         active = data.active
-        if block.has_positions:
-            # Reach: one row per agent and step on that agent's three position variables.
-            rows = base + np.arange(n_a * h).reshape(n_a, h)
-            on = data.reach_on[agents]
-            cols = local[:, :, :3]
-            r_rows.append(np.broadcast_to(rows[:, :, None], cols.shape)[on])
-            r_cols.append(cols[on])
-            r_vals.append(data.reach_normal[agents][on])
-            lo.append(np.full(n_a * h, -np.inf))
-            hi.append(data.reach_upper[agents].reshape(-1))
-            n_reach = n_a * h
-            base += n_reach
-            slot = {a: s for s, a in enumerate(agents)}
-            for p in list(block.pairs) + list(block.obstacles):
-                rows = base + np.arange(h)
-                bound = data.row_lower[p].copy()
-                for agent, coef in ((data.row_i[p], data.coef_i[p]),
-                                    (data.row_j[p], data.coef_j[p])):  # coef (H, 3)
-                    if agent < 0:
-                        continue
-                    if agent in slot:
-                        r_rows.append(np.repeat(rows, 3))
-                        r_cols.append(local[slot[agent], :, :3].reshape(-1))
-                        r_vals.append(coef.reshape(-1))
-                    else:  # pinned agent: its part of the row is a constant
-                        bound = bound - coef @ data.x0[agent, :3]
-                lo.append(bound)
-                hi.append(np.full(h, np.inf))
-                base += h
-                n_pair += h
+        rr, cc, vv, n_reach, n_pair = self._position_rows(data, block, local, 2 * n, lo, hi)
         lo, hi = np.concatenate(lo), np.concatenate(hi)
-        if r_rows:
-            rr = np.concatenate([np.reshape(r, -1) for r in r_rows])
-            cc = np.concatenate([np.reshape(c, -1) for c in r_cols])
-            vv = np.concatenate([np.reshape(v, -1) for v in r_vals])
-        else:
-            rr = cc = np.zeros(0, dtype=int)
-            vv = np.zeros(0)
+        base = 2 * n + n_reach + n_pair
         n_lin = base - 2 * n
         if is_sparse:
             linear = sparse.csr_matrix((vv, (rr - 2 * n, cc)), shape=(n_lin, n))
@@ -851,6 +813,50 @@ class HorizonProblem:
             n_reach=n_reach, n_pair=n_pair, position=position.reshape(-1),
             is_sparse=is_sparse,
         )  # fmt: skip
+
+    def _position_rows(self, data: _Data, block: _Block, local: np.ndarray, base: int,
+                       lo: list, hi: list) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                    int, int]:
+        """The reach and pair/obstacle rows of a three-axis block, numbered from ``base``:
+        their entries as (row, column, value) arrays, their bounds appended to ``lo`` and
+        ``hi``, and how many rows of each kind. None for an angle or one-axis block."""
+        if not block.has_positions:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0), 0, 0
+        h, agents = self.steps, list(block.agents)
+        n_a = len(agents)
+        # Reach: one row per agent and step on that agent's three position variables.
+        rows = base + np.arange(n_a * h).reshape(n_a, h)
+        on = data.reach_on[agents]
+        cols = local[:, :, :3]
+        r_rows = [np.broadcast_to(rows[:, :, None], cols.shape)[on]]
+        r_cols = [cols[on]]
+        r_vals = [data.reach_normal[agents][on]]
+        lo.append(np.full(n_a * h, -np.inf))
+        hi.append(data.reach_upper[agents].reshape(-1))
+        n_reach = n_a * h
+        base += n_reach
+        slot = {a: s for s, a in enumerate(agents)}
+        n_pair = 0
+        for p in list(block.pairs) + list(block.obstacles):
+            rows = base + np.arange(h)
+            bound = data.row_lower[p].copy()
+            for agent, coef in ((data.row_i[p], data.coef_i[p]),
+                                (data.row_j[p], data.coef_j[p])):  # coef (H, 3)
+                if agent < 0:
+                    continue
+                if agent in slot:
+                    r_rows.append(np.repeat(rows, 3))
+                    r_cols.append(local[slot[agent], :, :3].reshape(-1))
+                    r_vals.append(coef.reshape(-1))
+                else:  # pinned agent: its part of the row is a constant
+                    bound = bound - coef @ data.x0[agent, :3]
+            lo.append(bound)
+            hi.append(np.full(h, np.inf))
+            base += h
+            n_pair += h
+        return (np.concatenate([np.reshape(r, -1) for r in r_rows]),
+                np.concatenate([np.reshape(c, -1) for c in r_cols]),
+                np.concatenate([np.reshape(v, -1) for v in r_vals]), n_reach, n_pair)
 
     # ------------------------------------------------------------------ proxsuite
     def _workspace(self, key: tuple, n: int, n_in: int, is_sparse: bool, cap: int) -> _Workspace:
