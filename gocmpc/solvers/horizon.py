@@ -51,8 +51,8 @@ axes of each group of agents joined by pair rows. Solving it:
    one 60-variable block, and doubled the QP time per cycle (1.49 against 0.72 ms, same
    plans: ``benchmarks/avoidance_cost.py``); step 4 adds whatever a solve then violates;
 3. the remaining blocks are small proxsuite QPs (dense, or sparse above ``dense_max``
-   variables), warm-started from the shifted previous plan and from the block's previous
-   duals shifted by one step;
+   variables; :mod:`gocmpc.solvers.qp`), warm-started from the shifted previous plan (the
+   primal only, see ``HorizonProblem._run_qp``);
 4. every left-out pair row is checked on the combined plan; a violated one is added (its
    blocks merge) and only the changed blocks are solved again. The final plan is optimal
    for a relaxation (fewer pair rows) and feasible for the full QP, hence optimal for it.
@@ -75,16 +75,17 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import proxsuite
 import scipy.sparse as sparse
 from networkx.utils import UnionFind
 
 from gocmpc.errors import SolverError
-from gocmpc.solvers.status import SolveStatus, from_proxqp
+
+# (_PROXQP is re-exported: tests/solvers/test_portable.py builds its QPs from it)
+from gocmpc.solvers.qp import _PROXQP, QpProblem, QpSettings, QpWorkspaces  # noqa: F401
+from gocmpc.solvers.status import SolveStatus
 
 log = logging.getLogger(__name__)
 
-_PROXQP = proxsuite.proxqp
 _SQRT3 = math.sqrt(3.0)
 # A closed-form (unconstrained) block is accepted when no row is off by more than this.
 _FREE_TOL = 1e-9
@@ -254,22 +255,13 @@ def _difference_matrix(steps: int) -> np.ndarray:
     return np.eye(steps) - np.eye(steps, k=-1)
 
 
-@dataclass
-class _Workspace:
-    """A proxsuite QP kept between solves of the same block (sizes (n, n_in))."""
-
-    qp: object
-    sizes: tuple[int, int]
-    initialised: bool = False
-
-
 class HorizonProblem:
     """The horizon QP for a fixed number of agents, axes, steps and dt; build once.
 
     Matrices that depend only on the sizes (difference operators, block Hessians, the
     speed/acceleration rows) are built once and cached; proxsuite workspaces are cached per
-    block, so consecutive cycles with the same blocks only update vectors and the linearised
-    rows and warm-start from the previous primal-dual solution.
+    block (:class:`~gocmpc.solvers.qp.QpWorkspaces`), so consecutive cycles with the same
+    blocks only update the data of a dense block and warm-start from the shifted plan.
     ``slack_weight`` (1/m^2) prices the relaxed QP's slacks: 1e4 keeps proxsuite well
     conditioned (1e6 often failed to converge) while a 1 cm violation still costs as much
     as 1 m of tracking error. ``max_iter`` caps the hard QP's outer iterations (an
@@ -330,7 +322,7 @@ class HorizonProblem:
         self._q: np.ndarray | None = None  # (H, H) per-column Hessian
         self._q_inv: np.ndarray | None = None
         self._cache: dict[tuple, object] = {}  # size-only matrices
-        self._workspaces: dict[tuple, _Workspace] = {}
+        self._qps = QpWorkspaces(_MAX_WORKSPACES)  # proxsuite QPs by block key
 
     def reset(self) -> None:
         """Forget the previous plan (next solve is cold)."""
@@ -859,79 +851,40 @@ class HorizonProblem:
                 np.concatenate([np.reshape(v, -1) for v in r_vals]), n_reach, n_pair)
 
     # ------------------------------------------------------------------ proxsuite
-    def _workspace(self, key: tuple, n: int, n_in: int, is_sparse: bool, cap: int) -> _Workspace:
-        ws = self._workspaces.get(key)
-        if ws is None or ws.sizes != (n, n_in):
-            if len(self._workspaces) >= _MAX_WORKSPACES:
-                self._workspaces.clear()
-            if is_sparse:
-                qp = _PROXQP.sparse.QP(n, 0, n_in)
-            else:
-                qp = _PROXQP.dense.QP(n, 0, n_in, True)
-            qp.settings.eps_abs = self.eps_abs
-            qp.settings.eps_rel = 0.0
-            # Without the gap test proxsuite stopped on small residuals up to ~1e-3 m from
-            # the optimum; with it the plan is within ~1e-5 m at eps 1e-8.
-            qp.settings.check_duality_gap = True
-            qp.settings.eps_duality_gap_abs = self.eps_abs
-            qp.settings.eps_duality_gap_rel = 0.0
-            # The default (1e-4) declared feasible scaled blocks infeasible after ~10 steps.
-            # The relaxed QP is feasible by construction (slacks on every position-type row;
-            # speed and acceleration rows are widened to a full brake), yet at 1e-8 proxsuite
-            # called a recorded 250-variable one infeasible after 21 iterations (shared
-            # tower seed 1, kinematic: a braking plan); at 1e-12 it solves in 23.
-            qp.settings.eps_primal_inf = 1e-12 if key[0] == "relaxed" else 1e-8
-            qp.settings.max_iter = cap
-            qp.settings.max_iter_in = self.max_iter_in
-            qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START
-            qp.settings.verbose = False
-            ws = _Workspace(qp, (n, n_in))
-            self._workspaces[key] = ws
-        return ws
+    def _qp_settings(self, relaxed: bool, cap: int) -> QpSettings:
+        """The proxsuite settings of the hard (or relaxed) QP with ``cap`` outer iterations.
+
+        The duality-gap test: without it proxsuite stopped on small residuals up to ~1e-3 m
+        from the optimum; with it the plan is within ~1e-5 m at eps 1e-8. The primal
+        infeasibility test: the default (1e-4) declared feasible scaled blocks infeasible
+        after ~10 steps, hence 1e-8. The relaxed QP is feasible by construction (slacks on
+        every position-type row; speed and acceleration rows are widened to a full brake),
+        yet at 1e-8 proxsuite called a recorded 250-variable one infeasible after 21
+        iterations (shared tower seed 1, kinematic: a braking plan); at 1e-12 it solves in
+        23. ``eps_abs`` and ``max_iter_in``: see the class docstring.
+        """
+        return QpSettings(
+            eps_abs=self.eps_abs, max_iter=cap, max_iter_in=self.max_iter_in,
+            eps_primal_inf=1e-12 if relaxed else 1e-8, duality_gap=True,
+            accept_tol=_ACCEPT_TOL,
+        )  # fmt: skip
 
     def _run_qp(
         self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap
     ) -> tuple[np.ndarray | None, int]:
         """Solve min 0.5 x'Hx + g'x, lo <= rows x <= hi, box_lo <= x <= box_hi from the
-        primal guess ``start``; None unless solved and within tolerance.
+        primal guess ``start`` in the workspace of ``key`` (``key[0] == "relaxed"``: the
+        relaxed QP's settings); None unless solved and within ``_ACCEPT_TOL``.
 
         Only the primal is warm-started: passing the previous (or step-shifted) duals made
         proxsuite slower on recorded closed-loop blocks, and with its dense box constraints
         it sometimes diverged.
         """
-        n = grad.size
-        if is_sparse:
-            # proxsuite's sparse backend has no separate box: finite bounds become rows.
-            boxed = np.flatnonzero(np.isfinite(box_lo) | np.isfinite(box_hi))
-            if boxed.size:
-                pick = sparse.csc_matrix(
-                    (np.ones(boxed.size), (np.arange(boxed.size), boxed)), shape=(boxed.size, n)
-                )
-                rows = sparse.vstack([rows, pick], format="csc")
-                lo = np.concatenate([lo, box_lo[boxed]])
-                hi = np.concatenate([hi, box_hi[boxed]])
-        ws = self._workspace(key, n, lo.size, is_sparse, cap)
-        qp = ws.qp
-        if is_sparse:
-            qp.init(hess, grad, None, None, rows, lo, hi)
-        elif not ws.initialised:
-            qp.init(hess, grad, None, None, rows, lo, hi, box_lo, box_hi)
-            ws.initialised = True
-        else:
-            qp.update(hess, grad, None, None, rows, lo, hi, box_lo, box_hi)
-        qp.solve(start, None, None)
-        iters = int(qp.results.info.iter)
-        x = np.asarray(qp.results.x, dtype=float)
-        if from_proxqp(qp.results.info.status) is not SolveStatus.SOLVED:
-            return None, iters
-        if not np.all(np.isfinite(x)):
-            return None, iters
-        cx = rows @ x
-        if np.any(cx < lo - _ACCEPT_TOL) or np.any(cx > hi + _ACCEPT_TOL):
-            return None, iters
-        if np.any(x < box_lo - _ACCEPT_TOL) or np.any(x > box_hi + _ACCEPT_TOL):
-            return None, iters
-        return x.copy(), iters
+        problem = QpProblem(hess, grad, rows, lo, hi, box_lo=box_lo, box_hi=box_hi,
+                            is_sparse=is_sparse)
+        settings = self._qp_settings(key[0] == "relaxed", cap)
+        result = self._qps.solve(key, problem, settings, start)
+        return result.x, result.iterations
 
     def _solve_hard(self, built: _Built, warm: np.ndarray) -> tuple[np.ndarray | None, int]:
         return self._run_qp(

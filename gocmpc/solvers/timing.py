@@ -40,10 +40,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import proxsuite
 import scipy.sparse
 
 from gocmpc.errors import SolverError
+from gocmpc.solvers.qp import QpProblem, QpSettings, QpWorkspaces
 from gocmpc.solvers.spline import (
     CubicHermiteSpline,
     hermite_coefficients,
@@ -54,7 +54,6 @@ from gocmpc.solvers.status import SolveStatus
 
 log = logging.getLogger(__name__)
 
-_PROXQP = proxsuite.proxqp
 # Per-cycle decay of the learnt stretch factors (well inside limit_tolerance's reach).
 _STRETCH_DECAY = 0.999
 
@@ -119,6 +118,15 @@ class TimingSettings:
             raise SolverError("time_weight and accel_weight cannot both be 0")
         if self.iterations < 1 or self.limit_passes < 0 or self.qp_max_iter < 1:
             raise SolverError("iterations and qp_max_iter must be >= 1, limit_passes >= 0")
+
+
+def _qp_settings(settings: TimingSettings) -> QpSettings:
+    """The timing QP's proxsuite settings (the values it has always had): eps_abs 1e-9 s,
+    ``qp_max_iter`` outer iterations, proxsuite's defaults otherwise, duals warm-started.
+    Any status is accepted if the answer meets the constraints (``_solve_qp``'s tolerance):
+    a feasible step is all the SQP needs, its line search checks the cost decreases."""
+    return QpSettings(eps_abs=1e-9, max_iter=settings.qp_max_iter, warm_duals=True,
+                      accept_tol=1e-7, require_solved=False)
 
 
 @dataclass(frozen=True)
@@ -320,15 +328,15 @@ def _stop_spline(ag: _Agent, min_delta: float) -> CubicHermiteSpline:
 class TimingSolver:
     """Solves the agent-spline timing problem; build once and call ``solve`` every cycle.
 
-    proxsuite QP objects are cached by problem size so consecutive cycles of the same shape
-    reuse the solver workspace and warm-start from the previous primal-dual solution.
+    proxsuite QP objects are cached by problem size (:class:`~gocmpc.solvers.qp.QpWorkspaces`)
+    so consecutive cycles of the same shape reuse the solver workspace and warm-start from
+    the previous primal-dual solution.
     """
 
     def __init__(self, settings: TimingSettings | None = None):
         self.settings = settings or TimingSettings()
-        self._qps: dict[tuple[int, int, int], _PROXQP.dense.QP] = {}
-        self._duals: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
-        self._initialised: set[tuple[int, int, int]] = set()
+        self._qps = QpWorkspaces()  # proxsuite QPs by (deltas, equalities, rows)
+        self._qp_settings = _qp_settings(self.settings)
         self._row_cache: list | None = None
 
     # ----------------------------------------------------------------- input handling
@@ -424,22 +432,6 @@ class TimingSolver:
         return np.clip(guess, lb, s.max_delta)
 
     # ----------------------------------------------------------------- QP plumbing
-    def _qp(self, total: int, n_eq: int, n_in: int) -> _PROXQP.dense.QP:
-        key = (total, n_eq, n_in)
-        qp = self._qps.get(key)
-        if qp is None:
-            qp = _PROXQP.dense.QP(total, n_eq, n_in)
-            self._configure(qp)
-            self._qps[key] = qp
-        return qp
-
-    def _configure(self, qp) -> None:
-        qp.settings.eps_abs = 1e-9
-        qp.settings.eps_rel = 0.0
-        qp.settings.max_iter = self.settings.qp_max_iter
-        qp.settings.initial_guess = _PROXQP.InitialGuess.WARM_START
-        qp.settings.verbose = False
-
     def _rows(self, eq: np.ndarray, le: np.ndarray, sparse_rows: bool) -> tuple:
         """The inequality matrix [le; I] (and sparse copies) for this constraint structure,
         rebuilt only when the structure changes (it is the same for every QP of a solve and
@@ -473,8 +465,12 @@ class TimingSolver:
     ) -> np.ndarray | None:
         """min 0.5 x'Hx + g'x s.t. eq x = 0, le x <= 0, lo <= x <= hi; None if unusable.
 
-        Above ``sparse_above`` deltas proxsuite's sparse backend is used: the Hessian is
-        block diagonal per agent, and at 120 deltas a dense solve took ~16 ms against ~3 ms.
+        The box is given to proxsuite as rows ([le; I] x, as it always was here). Above
+        ``sparse_above`` deltas proxsuite's sparse backend is used: the Hessian is block
+        diagonal per agent, and at 120 deltas a dense solve took ~16 ms against ~3 ms. The
+        workspace is keyed by the sizes, so consecutive cycles of one shape reuse it and
+        start from its last primal-dual solution. An answer is accepted within 1e-7 times
+        the largest finite upper bound (at least 1 s).
         """
         total = grad.size
         n_eq, n_le = eq.shape[0], le.shape[0]
@@ -485,31 +481,13 @@ class TimingSolver:
         upper = np.concatenate([np.zeros(n_le), hi])
         bvec = np.zeros(n_eq) if n_eq else None
         if use_sparse:
-            qp = _PROXQP.sparse.QP(*key)
-            self._configure(qp)
             hess_sparse = scipy.sparse.csc_matrix(np.triu(hess))
-            qp.init(hess_sparse, grad, eq_sparse, bvec, cmat_sparse, lower, upper)
+            problem = QpProblem(hess_sparse, grad, cmat_sparse, lower, upper, eq_sparse, bvec,
+                                is_sparse=True)
         else:
-            qp = self._qp(*key)
-            amat = eq if n_eq else None
-            if key not in self._initialised:
-                qp.init(hess, grad, amat, bvec, cmat, lower, upper)
-                self._initialised.add(key)
-            else:
-                qp.update(hess, grad, amat, bvec, cmat, lower, upper)
-        y, z = self._duals.get(key, (np.zeros(n_eq), np.zeros(n_le + total)))
-        qp.solve(start, y, z)
-        x = np.asarray(qp.results.x, dtype=float).copy()
-        if not np.all(np.isfinite(x)):
-            return None
+            problem = QpProblem(hess, grad, cmat, lower, upper, eq if n_eq else None, bvec)
         tol = 1e-7 * max(1.0, float(np.max(np.abs(hi[np.isfinite(hi)]), initial=1.0)))
-        eq_res = float(np.max(np.abs(eq @ x), initial=0.0))
-        cx = cmat @ x
-        in_res = float(np.max(np.maximum(lower - cx, cx - upper), initial=0.0))
-        if eq_res > tol or in_res > tol:
-            return None
-        self._duals[key] = (np.asarray(qp.results.y).copy(), np.asarray(qp.results.z).copy())
-        return x
+        return self._qps.solve(key, problem, self._qp_settings, start, tol=tol).x
 
     # ----------------------------------------------------------------- main loop
     def _objective(self, batch: _Batch, h: np.ndarray) -> float:

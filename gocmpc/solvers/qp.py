@@ -1,0 +1,257 @@
+"""One proxsuite layer for the cycle's two QP families: the horizon blocks and the timing steps.
+
+:meth:`QpWorkspaces.solve` solves
+
+    min  0.5 x'Hx + g'x   s.t.   eq x = eq_rhs,   lo <= rows x <= hi,   box_lo <= x <= box_hi
+
+(:class:`QpProblem`) with the proxsuite settings of a :class:`QpSettings` and returns a
+:class:`QpResult`: proxsuite's status as a :class:`~gocmpc.solvers.status.SolveStatus`, its
+outer iterations, and the solution only if it passes the acceptance check.
+
+- **Workspaces.** One proxsuite QP object per caller key (the caller knows which QPs repeat:
+  a horizon block, a timing problem size), kept while its sizes (n, n_eq, n_in, backend, box)
+  stay the same; at most ``max_workspaces`` of them (all are dropped when a new one would
+  exceed that, so a long run with ever new blocks does not grow without bound).
+- **Dense or sparse.** Dense: ``init`` on a workspace's first solve, ``update`` after (the
+  storage is reused). Sparse: ``init`` on every solve, because proxsuite's sparse ``update``
+  keeps the sparsity pattern, which the callers' linearised rows do not; the sparse backend
+  has no separate box, so finite box bounds become rows (``hess`` is then the upper
+  triangle, as that backend reads it).
+- **Warm start.** Always from the caller's primal guess; from the key's last accepted duals
+  only with ``QpSettings.warm_duals`` (otherwise proxsuite starts its duals at zero:
+  ``init``/``update`` clear them). A dense QP with a box takes no guess for the box duals.
+- **Acceptance.** proxsuite's status SOLVED (unless ``require_solved`` is off), a finite
+  solution, and every equality, row and box bound met within a tolerance.
+
+Numerical failure never raises: an unaccepted solve returns ``x = None`` and the caller
+decides (the horizon relaxes or brakes, the timing SQP stops its rounds).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import proxsuite
+import scipy.sparse as sparse
+
+from gocmpc.errors import SolverError
+from gocmpc.solvers.status import SolveStatus, from_proxqp
+
+_PROXQP = proxsuite.proxqp
+
+
+@dataclass(frozen=True)
+class QpSettings:
+    """proxsuite settings and the acceptance rule of one QP family.
+
+    ``eps_abs`` (the problem's units; ``eps_rel`` relative) is proxsuite's stopping
+    tolerance; ``max_iter`` caps its outer iterations and ``max_iter_in`` each outer
+    iteration's inner ones (default: proxsuite's 1500). ``eps_primal_inf`` is its primal
+    infeasibility test (default: proxsuite's 1e-4). ``duality_gap`` adds the duality-gap
+    stopping test at ``eps_abs`` (relative 0). ``warm_duals`` starts the duals from the
+    key's last accepted solve. A solve is accepted when its status is SOLVED (or any status,
+    without ``require_solved``) and no bound is off by more than ``accept_tol``.
+    """
+
+    eps_abs: float
+    max_iter: int
+    eps_rel: float = 0.0
+    max_iter_in: int = 1500
+    eps_primal_inf: float = 1e-4
+    duality_gap: bool = False
+    warm_duals: bool = False
+    accept_tol: float = 1e-6
+    require_solved: bool = True
+
+    def __post_init__(self) -> None:
+        if not (self.eps_abs > 0.0 and self.eps_rel >= 0.0 and self.eps_primal_inf > 0.0):
+            raise SolverError("QP settings need eps_abs > 0, eps_rel >= 0, eps_primal_inf > 0")
+        if self.max_iter < 1 or self.max_iter_in < 1 or not self.accept_tol >= 0.0:
+            raise SolverError("QP settings need max_iter, max_iter_in >= 1 and accept_tol >= 0")
+
+    def apply(self, qp: Any) -> None:
+        """Write these settings into a proxsuite QP object."""
+        s = qp.settings
+        s.eps_abs, s.eps_rel = self.eps_abs, self.eps_rel
+        s.eps_primal_inf = self.eps_primal_inf
+        s.check_duality_gap = self.duality_gap
+        if self.duality_gap:
+            s.eps_duality_gap_abs, s.eps_duality_gap_rel = self.eps_abs, 0.0
+        s.max_iter, s.max_iter_in = self.max_iter, self.max_iter_in
+        s.initial_guess = _PROXQP.InitialGuess.WARM_START
+        s.verbose = False
+
+
+@dataclass(frozen=True)
+class QpProblem:
+    """One QP's data (module docstring). Shapes: hess (n, n), grad (n,), rows (n_in, n),
+    lo, hi (n_in,), eq (n_eq, n), eq_rhs (n_eq,), box_lo, box_hi (n,); ``eq``/``box_*`` may
+    be None (none). Dense: NumPy arrays; ``is_sparse``: scipy sparse matrices, ``hess`` its
+    upper triangle."""
+
+    hess: Any
+    grad: np.ndarray
+    rows: Any
+    lo: np.ndarray
+    hi: np.ndarray
+    eq: Any = None
+    eq_rhs: np.ndarray | None = None
+    box_lo: np.ndarray | None = None
+    box_hi: np.ndarray | None = None
+    is_sparse: bool = False
+
+    @property
+    def sizes(self) -> tuple[int, int, int, bool, bool]:
+        """(n, n_eq, n_in, sparse, has box): what a workspace is built for."""
+        n_eq = 0 if self.eq is None else self.eq.shape[0]
+        return self.grad.size, n_eq, self.lo.size, self.is_sparse, self.box_lo is not None
+
+    def with_box_as_rows(self) -> QpProblem:
+        """The same QP with the finite box bounds as extra rows and no box (sparse only)."""
+        if self.box_lo is None:
+            return self
+        n = self.grad.size
+        boxed = np.flatnonzero(np.isfinite(self.box_lo) | np.isfinite(self.box_hi))
+        rows, lo, hi = self.rows, self.lo, self.hi
+        if boxed.size:
+            pick = sparse.csc_matrix(
+                (np.ones(boxed.size), (np.arange(boxed.size), boxed)), shape=(boxed.size, n)
+            )
+            rows = sparse.vstack([rows, pick], format="csc")
+            lo = np.concatenate([lo, self.box_lo[boxed]])
+            hi = np.concatenate([hi, self.box_hi[boxed]])
+        return QpProblem(self.hess, self.grad, rows, lo, hi, self.eq, self.eq_rhs,
+                         is_sparse=self.is_sparse)
+
+    def violation(self, x: np.ndarray) -> float:
+        """Largest amount by which ``x`` (n,) breaks an equality, row or box bound (the
+        problem's units); inf if x is not finite."""
+        if not np.all(np.isfinite(x)):
+            return float("inf")
+        worst = 0.0
+        if self.eq is not None and self.eq.shape[0]:
+            rhs = 0.0 if self.eq_rhs is None else self.eq_rhs
+            worst = float(np.max(np.abs(self.eq @ x - rhs)))
+        cx = self.rows @ x
+        worst = max(worst, float(np.max(np.maximum(self.lo - cx, cx - self.hi), initial=0.0)))
+        if self.box_lo is not None:
+            box = np.maximum(self.box_lo - x, x - self.box_hi)
+            worst = max(worst, float(np.max(box, initial=0.0)))
+        return worst
+
+
+@dataclass(frozen=True)
+class QpResult:
+    """One solve: proxsuite's status, its outer ``iterations``, the largest bound
+    ``violation`` of its answer (inf if not finite) and ``x`` (n,), the answer if it was
+    accepted, else None."""
+
+    status: SolveStatus
+    x: np.ndarray | None
+    iterations: int
+    violation: float
+
+    @property
+    def accepted(self) -> bool:
+        return self.x is not None
+
+
+@dataclass
+class _Workspace:
+    """A proxsuite QP kept between solves of one key, with its last accepted duals."""
+
+    qp: Any
+    sizes: tuple[int, int, int, bool, bool]
+    settings: QpSettings
+    initialised: bool = False
+    y: np.ndarray | None = None  # (n_eq,) equality duals
+    z: np.ndarray | None = None  # (n_in,) row duals (a dense box's duals are not kept)
+
+
+class QpWorkspaces:
+    """proxsuite QP objects by caller key (module docstring); one per solver instance.
+
+    ``solves`` and ``iterations`` count the QPs solved and their outer iterations over the
+    instance's life: the work a change saves or costs, counted rather than timed.
+    """
+
+    def __init__(self, max_workspaces: int = 256):
+        if max_workspaces < 1:
+            raise SolverError(f"max_workspaces must be >= 1, got {max_workspaces}")
+        self.max_workspaces = max_workspaces
+        self._spaces: dict[Hashable, _Workspace] = {}
+        self.solves = 0
+        self.iterations = 0
+
+    def __len__(self) -> int:
+        return len(self._spaces)
+
+    def clear(self) -> None:
+        """Drop every workspace (the next solve of each key starts afresh)."""
+        self._spaces.clear()
+
+    def solve(self, key: Hashable, problem: QpProblem, settings: QpSettings,
+              start: np.ndarray, *, tol: float | None = None) -> QpResult:
+        """Solve ``problem`` in the workspace of ``key`` from the primal guess ``start``
+        (n,); ``tol`` overrides ``settings.accept_tol`` for this solve (a caller whose
+        bounds set the scale)."""
+        if problem.is_sparse:
+            problem = problem.with_box_as_rows()  # checked as rows below, exactly (1.0 x)
+        ws = self._workspace(key, problem, settings)
+        _load(ws, problem)
+        y0, z0 = None, None
+        if settings.warm_duals:
+            n_eq, n_in = problem.sizes[1:3]
+            y0 = ws.y if ws.y is not None else np.zeros(n_eq)
+            z0 = ws.z if ws.z is not None else np.zeros(n_in)
+        ws.qp.solve(start, y0, z0)
+        out = ws.qp.results
+        status, iters = from_proxqp(out.info.status), int(out.info.iter)
+        self.solves += 1
+        self.iterations += iters
+        x = np.asarray(out.x, dtype=float)
+        violation = problem.violation(x)
+        limit = settings.accept_tol if tol is None else tol
+        ok = (status is SolveStatus.SOLVED or not settings.require_solved) and violation <= limit
+        if not ok:
+            return QpResult(status, None, iters, violation)
+        if settings.warm_duals:
+            ws.y = np.asarray(out.y, dtype=float).copy()
+            ws.z = np.asarray(out.z, dtype=float)[: problem.sizes[2]].copy()
+        return QpResult(status, x.copy(), iters, violation)
+
+    def _workspace(self, key: Hashable, problem: QpProblem, settings: QpSettings) -> _Workspace:
+        sizes = problem.sizes
+        ws = self._spaces.get(key)
+        if ws is None or ws.sizes != sizes:
+            if len(self._spaces) >= self.max_workspaces:
+                self._spaces.clear()
+            n, n_eq, n_in, is_sparse, box = sizes
+            if is_sparse:
+                qp = _PROXQP.sparse.QP(n, n_eq, n_in)
+            elif box:
+                qp = _PROXQP.dense.QP(n, n_eq, n_in, True)
+            else:
+                qp = _PROXQP.dense.QP(n, n_eq, n_in)
+            settings.apply(qp)
+            ws = _Workspace(qp, sizes, settings)
+            self._spaces[key] = ws
+        elif ws.settings != settings:
+            settings.apply(ws.qp)
+            ws.settings = settings
+        return ws
+
+
+def _load(ws: _Workspace, p: QpProblem) -> None:
+    """Give the workspace this solve's data: ``init`` or ``update`` (module docstring)."""
+    args = [p.hess, p.grad, p.eq, p.eq_rhs, p.rows, p.lo, p.hi]
+    if p.box_lo is not None:
+        args += [p.box_lo, p.box_hi]
+    if p.is_sparse or not ws.initialised:
+        ws.qp.init(*args)
+        ws.initialised = True
+    else:
+        ws.qp.update(*args)
