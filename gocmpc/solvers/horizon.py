@@ -876,9 +876,13 @@ class HorizonProblem:
         primal guess ``start`` in the workspace of ``key`` (``key[0] == "relaxed"``: the
         relaxed QP's settings); None unless solved and within ``_ACCEPT_TOL``.
 
-        Only the primal is warm-started: passing the previous (or step-shifted) duals made
-        proxsuite slower on recorded closed-loop blocks, and with its dense box constraints
-        it sometimes diverged.
+        Only the primal is warm-started. With each block's last accepted duals (box duals
+        included, ``QpSettings.warm_duals``) 7 kinematic episodes (block stacking seeds 0
+        and 1, pick-and-pour 0, shared tower 1 and 8, swap 0, handover 0) took 31 264
+        hard-QP iterations against 25 764 with the primal alone, and 5 hard QPs failed (one
+        braking plan) against none (an earlier measurement found step-shifted duals slower
+        too). (Passed through
+        proxsuite 0.8's ``solve``, a dense box's duals are lost and every solve failed.)
         """
         problem = QpProblem(hess, grad, rows, lo, hi, box_lo=box_lo, box_hi=box_hi,
                             is_sparse=is_sparse)

@@ -6,7 +6,8 @@
 
 (:class:`QpProblem`) with the proxsuite settings of a :class:`QpSettings` and returns a
 :class:`QpResult`: proxsuite's status as a :class:`~gocmpc.solvers.status.SolveStatus`, its
-outer iterations, and the solution only if it passes the acceptance check.
+iterations (all inner ones, ``results.info.iter``), and the solution only if it passes the
+acceptance check.
 
 - **Workspaces.** One proxsuite QP object per caller key (the caller knows which QPs repeat:
   a horizon block, a timing problem size), kept while its sizes (n, n_eq, n_in, backend, box)
@@ -145,9 +146,9 @@ class QpProblem:
 
 @dataclass(frozen=True)
 class QpResult:
-    """One solve: proxsuite's status, its outer ``iterations``, the largest bound
-    ``violation`` of its answer (inf if not finite) and ``x`` (n,), the answer if it was
-    accepted, else None."""
+    """One solve: proxsuite's status, its ``iterations`` (inner, summed over the outer
+    ones: ``results.info.iter``), the largest bound ``violation`` of its answer (inf if not
+    finite) and ``x`` (n,), the answer if it was accepted, else None."""
 
     status: SolveStatus
     x: np.ndarray | None
@@ -168,13 +169,13 @@ class _Workspace:
     settings: QpSettings
     initialised: bool = False
     y: np.ndarray | None = None  # (n_eq,) equality duals
-    z: np.ndarray | None = None  # (n_in,) row duals (a dense box's duals are not kept)
+    z: np.ndarray | None = None  # (n_in,) row duals, then (n,) box duals for a dense box
 
 
 class QpWorkspaces:
     """proxsuite QP objects by caller key (module docstring); one per solver instance.
 
-    ``solves`` and ``iterations`` count the QPs solved and their outer iterations over the
+    ``solves`` and ``iterations`` count the QPs solved and their (inner) iterations over the
     instance's life: the work a change saves or costs, counted rather than timed.
     """
 
@@ -202,11 +203,7 @@ class QpWorkspaces:
             problem = problem.with_box_as_rows()  # checked as rows below, exactly (1.0 x)
         ws = self._workspace(key, problem, settings)
         _load(ws, problem)
-        y0, z0 = None, None
-        if settings.warm_duals:
-            n_eq, n_in = problem.sizes[1:3]
-            y0 = ws.y if ws.y is not None else np.zeros(n_eq)
-            z0 = ws.z if ws.z is not None else np.zeros(n_in)
+        y0, z0 = _dual_guess(ws, problem, settings)
         ws.qp.solve(start, y0, z0)
         out = ws.qp.results
         status, iters = from_proxqp(out.info.status), int(out.info.iter)
@@ -220,7 +217,7 @@ class QpWorkspaces:
             return QpResult(status, None, iters, violation)
         if settings.warm_duals:
             ws.y = np.asarray(out.y, dtype=float).copy()
-            ws.z = np.asarray(out.z, dtype=float)[: problem.sizes[2]].copy()
+            ws.z = np.asarray(out.z, dtype=float).copy()
         return QpResult(status, x.copy(), iters, violation)
 
     def _workspace(self, key: Hashable, problem: QpProblem, settings: QpSettings) -> _Workspace:
@@ -243,6 +240,26 @@ class QpWorkspaces:
             settings.apply(ws.qp)
             ws.settings = settings
         return ws
+
+
+def _dual_guess(ws: _Workspace, p: QpProblem, settings: QpSettings
+                ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The duals to pass to ``solve`` (None: proxsuite's, zero after ``init``/``update``).
+
+    A dense QP with a box holds (n_in + n,) duals, but proxsuite 0.8's ``solve`` takes only
+    (n_in,) and then loses the box part, so those are written into its results instead.
+    """
+    if not settings.warm_duals:
+        return None, None
+    n_eq, n_in = p.sizes[1:3]
+    if p.box_lo is not None and not p.is_sparse:
+        if ws.z is not None:
+            ws.qp.results.z[:] = ws.z
+            if n_eq:
+                ws.qp.results.y[:] = ws.y
+        return None, None
+    return (ws.y if ws.y is not None else np.zeros(n_eq),
+            ws.z if ws.z is not None else np.zeros(n_in))
 
 
 def _load(ws: _Workspace, p: QpProblem) -> None:

@@ -124,7 +124,14 @@ def _qp_settings(settings: TimingSettings) -> QpSettings:
     """The timing QP's proxsuite settings (the values it has always had): eps_abs 1e-9 s,
     ``qp_max_iter`` outer iterations, proxsuite's defaults otherwise, duals warm-started.
     Any status is accepted if the answer meets the constraints (``_solve_qp``'s tolerance):
-    a feasible step is all the SQP needs, its line search checks the cost decreases."""
+    a feasible step is all the SQP needs, its line search checks the cost decreases.
+
+    The duals are kept for unchanged plans, though the primal alone measured better: over
+    13 kinematic episodes (block stacking 0-2, pick-and-pour 0-1, shared tower 0, 1, 8,
+    swap 0-1, handover 0-1, cloth folding 0) 72 131 timing-QP iterations in 15 875 QPs
+    against 86 392 in 17 548, the worst QP 26 iterations against 2000 (a stall accepted at
+    the cap), the same successes, but other plans (swap seed 1: 149 cycles against 184).
+    """
     return QpSettings(eps_abs=1e-9, max_iter=settings.qp_max_iter, warm_duals=True,
                       accept_tol=1e-7, require_solved=False)
 

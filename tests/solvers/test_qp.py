@@ -1,0 +1,110 @@
+"""The proxsuite layer: workspaces by key, dense and sparse, warm starts, acceptance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sparse
+
+from gocmpc.errors import SolverError
+from gocmpc.solvers.qp import QpProblem, QpSettings, QpWorkspaces
+from gocmpc.solvers.status import SolveStatus
+
+SETTINGS = QpSettings(eps_abs=1e-9, max_iter=200, accept_tol=1e-7)
+
+
+def _problem(seed: int, n: int = 12, m: int = 8, box: float = 0.3) -> QpProblem:
+    """A strictly convex QP whose box binds (the unconstrained optimum lies outside it)."""
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal((n, n))
+    rows = rng.standard_normal((m, n))
+    return QpProblem(a @ a.T + np.eye(n), 3.0 * rng.standard_normal(n), rows,
+                     -np.ones(m), np.ones(m), box_lo=np.full(n, -box), box_hi=np.full(n, box))
+
+
+def _as_sparse(p: QpProblem) -> QpProblem:
+    return QpProblem(sparse.csc_matrix(np.triu(p.hess)), p.grad, sparse.csc_matrix(p.rows),
+                     p.lo, p.hi, box_lo=p.box_lo, box_hi=p.box_hi, is_sparse=True)
+
+
+def test_a_solve_meets_its_bounds_and_reports_its_work():
+    qps = QpWorkspaces()
+    p = _problem(0)
+    r = qps.solve("a", p, SETTINGS, np.zeros(12))
+    assert r.accepted and r.status is SolveStatus.SOLVED and r.iterations > 0
+    assert r.violation <= 1e-7 and np.max(np.abs(r.x)) == pytest.approx(0.3)  # the box binds
+    assert (qps.solves, qps.iterations, len(qps)) == (1, r.iterations, 1)
+
+
+def test_sparse_with_its_box_as_rows_matches_dense():
+    p = _problem(1)
+    dense = QpWorkspaces().solve("a", p, SETTINGS, np.zeros(12))
+    sparse_ = QpWorkspaces().solve("a", _as_sparse(p), SETTINGS, np.zeros(12))
+    np.testing.assert_allclose(sparse_.x, dense.x, atol=1e-6)
+    assert _as_sparse(p).with_box_as_rows().lo.size == 8 + 12
+
+
+def test_an_updated_workspace_answers_as_a_fresh_one():
+    qps = QpWorkspaces()
+    qps.solve("a", _problem(2), SETTINGS, np.zeros(12))
+    again = qps.solve("a", _problem(3), SETTINGS, np.zeros(12))  # update, same sizes
+    fresh = QpWorkspaces().solve("a", _problem(3), SETTINGS, np.zeros(12))
+    # (not bit for bit: an update keeps the first data's preconditioner)
+    assert again.accepted and again.violation <= 1e-7
+    np.testing.assert_allclose(again.x, fresh.x, atol=1e-7)
+
+
+def test_new_sizes_rebuild_the_workspace_and_the_bound_drops_all():
+    qps = QpWorkspaces(max_workspaces=2)
+    qps.solve("a", _problem(0), SETTINGS, np.zeros(12))
+    r = qps.solve("a", _problem(0, n=7, m=3), SETTINGS, np.zeros(7))  # same key, new sizes
+    assert r.accepted and r.x.shape == (7,)
+    qps.solve("b", _problem(0), SETTINGS, np.zeros(12))
+    assert len(qps) == 2
+    qps.solve("c", _problem(0), SETTINGS, np.zeros(12))
+    assert len(qps) == 1  # full: the others were dropped before "c" was added
+
+
+def test_warm_duals_save_iterations_on_a_repeated_qp_with_a_box():
+    # proxsuite's solve() would lose a dense box's duals; the layer writes them back itself
+    p = _problem(4)
+    work = {}
+    for warm in (False, True):
+        qps = QpWorkspaces()
+        settings = QpSettings(eps_abs=1e-9, max_iter=200, accept_tol=1e-7, warm_duals=warm)
+        first = qps.solve("a", p, settings, np.zeros(12))
+        second = qps.solve("a", p, settings, first.x)
+        np.testing.assert_allclose(second.x, first.x, atol=1e-7)
+        work[warm] = second.iterations
+    assert work[True] < work[False]
+
+
+def test_an_unsolved_or_violating_answer_is_not_accepted():
+    p = _problem(5)
+    capped = QpSettings(eps_abs=1e-12, max_iter=1, max_iter_in=1, accept_tol=1e-7)
+    r = QpWorkspaces().solve("a", p, capped, np.zeros(12))
+    assert r.status is SolveStatus.MAX_ITER and not r.accepted and r.x is None
+    # the same answer passes when any status is accepted and the tolerance is loose enough
+    loose = QpSettings(eps_abs=1e-12, max_iter=1, max_iter_in=1, accept_tol=1e-7,
+                       require_solved=False)
+    r2 = QpWorkspaces().solve("a", p, loose, np.zeros(12), tol=r.violation + 1.0)
+    assert r2.accepted and r2.status is SolveStatus.MAX_ITER
+    assert not QpWorkspaces().solve("a", p, loose, np.zeros(12), tol=r.violation / 2).accepted
+
+
+def test_equality_rows_hold():
+    p = _problem(6)
+    eq = np.ones((1, 12))
+    with_eq = QpProblem(p.hess, p.grad, p.rows, p.lo, p.hi, eq, np.array([0.5]),
+                        p.box_lo, p.box_hi)
+    r = QpWorkspaces().solve("a", with_eq, SETTINGS, np.zeros(12))
+    assert r.accepted and abs(float(np.sum(r.x)) - 0.5) <= 1e-7
+
+
+def test_bad_settings_raise_solver_error():
+    with pytest.raises(SolverError):
+        QpSettings(eps_abs=0.0, max_iter=10)
+    with pytest.raises(SolverError):
+        QpSettings(eps_abs=1e-9, max_iter=0)
+    with pytest.raises(SolverError):
+        QpWorkspaces(max_workspaces=0)
