@@ -323,6 +323,7 @@ class HorizonProblem:
         self._q_inv: np.ndarray | None = None
         self._cache: dict[tuple, object] = {}  # size-only matrices
         self._qps = QpWorkspaces(_MAX_WORKSPACES)  # proxsuite QPs by block key
+        self._qp_settings_made: dict[tuple, QpSettings] = {}
 
     def reset(self) -> None:
         """Forget the previous plan (next solve is cold)."""
@@ -852,7 +853,8 @@ class HorizonProblem:
 
     # ------------------------------------------------------------------ proxsuite
     def _qp_settings(self, relaxed: bool, cap: int) -> QpSettings:
-        """The proxsuite settings of the hard (or relaxed) QP with ``cap`` outer iterations.
+        """The proxsuite settings of the hard (or relaxed) QP with ``cap`` outer iterations
+        (made once per combination).
 
         The duality-gap test: without it proxsuite stopped on small residuals up to ~1e-3 m
         from the optimum; with it the plan is within ~1e-5 m at eps 1e-8. The primal
@@ -863,11 +865,16 @@ class HorizonProblem:
         iterations (shared tower seed 1, kinematic: a braking plan); at 1e-12 it solves in
         23. ``eps_abs`` and ``max_iter_in``: see the class docstring.
         """
-        return QpSettings(
-            eps_abs=self.eps_abs, max_iter=cap, max_iter_in=self.max_iter_in,
-            eps_primal_inf=1e-12 if relaxed else 1e-8, duality_gap=True,
-            accept_tol=_ACCEPT_TOL,
-        )  # fmt: skip
+        key = (relaxed, cap, self.eps_abs, self.max_iter_in)
+        settings = self._qp_settings_made.get(key)
+        if settings is None:
+            settings = QpSettings(
+                eps_abs=self.eps_abs, max_iter=cap, max_iter_in=self.max_iter_in,
+                eps_primal_inf=1e-12 if relaxed else 1e-8, duality_gap=True,
+                accept_tol=_ACCEPT_TOL,
+            )  # fmt: skip
+            self._qp_settings_made[key] = settings
+        return settings
 
     def _run_qp(
         self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap
@@ -881,8 +888,8 @@ class HorizonProblem:
         and 1, pick-and-pour 0, shared tower 1 and 8, swap 0, handover 0) took 31 264
         hard-QP iterations against 25 764 with the primal alone, and 5 hard QPs failed (one
         braking plan) against none (an earlier measurement found step-shifted duals slower
-        too). (Passed through
-        proxsuite 0.8's ``solve``, a dense box's duals are lost and every solve failed.)
+        too). Passed through proxsuite 0.8's ``solve``, a dense box's duals are lost: 291 of
+        295 hard QPs failed, hence the layer writes them into the results itself.
         """
         problem = QpProblem(hess, grad, rows, lo, hi, box_lo=box_lo, box_hi=box_hi,
                             is_sparse=is_sparse)

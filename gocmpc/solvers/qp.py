@@ -236,7 +236,7 @@ class QpWorkspaces:
             settings.apply(qp)
             ws = _Workspace(qp, sizes, settings)
             self._spaces[key] = ws
-        elif ws.settings != settings:
+        elif ws.settings is not settings and ws.settings != settings:
             settings.apply(ws.qp)
             ws.settings = settings
         return ws
