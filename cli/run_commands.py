@@ -294,10 +294,14 @@ def bench(
     no_collisions: Annotated[bool, typer.Option(
         "--no-collisions", help="PyBullet, for debugging: agents pass through other agents "
                                 "and what they hold.")] = False,
+    clock: Annotated[str | None, typer.Option(help=CLOCK_HELP)] = None,
+    planners_mode: Annotated[str | None, typer.Option("--planners", help=PLANNERS_HELP)] = None,
     debug: Debug = False,
 ) -> None:
     """Benchmark specs over seeds and planners; prints the paper's columns."""
     from gocmpc.sweep.trial import Trial, family_label
+
+    clock, mode = _clock(clock, False, planners_mode)
 
     planners = [check_planner(p) for p in planner or ["goc"]]
     check_world(world, registry.names(hardware=False))
@@ -329,7 +333,7 @@ def bench(
     # before any run, not at the first
     _check_options(world, BackendOptions(agent_collisions=not no_collisions))
     trials = [Trial(i, label, source, p, world, seed, text, fam, {}, time_limit,
-                    collisions=not no_collisions)
+                    collisions=not no_collisions, clock=clock, planners=mode)
               for i, (label, source, text, fam, p, seed) in enumerate(
                   (*src, p, seed) for src in sources for p in planners
                   for seed in seed_list)]

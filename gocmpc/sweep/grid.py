@@ -6,6 +6,7 @@
     world: kinematic             # or pybullet
     time_limit: 90               # simulated seconds (default: each spec's)
     planners: [goc]              # default [goc]
+    clock: frozen                # or honest (planner processes beside the tracker)
     seeds: 0-4                   # "0-4", "0,3,5", an integer or a list of integers
     specs:
       - ../specs/block_stacking.yaml        # a spec file, relative to the sweep file
@@ -34,9 +35,9 @@ import yaml
 
 from gocmpc.backends import registry
 from gocmpc.errors import GocmpcError, SpecError, SweepError
-from gocmpc.sweep.trial import PLANNERS, Trial, build_goc, check_choice, family_label
+from gocmpc.sweep.trial import CLOCKS, PLANNERS, Trial, build_goc, check_choice, family_label
 
-KEYS = ("name", "world", "time_limit", "planners", "seeds", "specs", "settings")
+KEYS = ("name", "world", "time_limit", "planners", "seeds", "specs", "settings", "clock")
 
 
 def parse_seeds(value: Any, where: str = "seeds") -> list[int]:
@@ -154,6 +155,7 @@ def _trials(data: Mapping[str, Any], path: Path) -> tuple[str, list[Trial]]:
     planners = [check_choice(str(p), PLANNERS, "planner")
                 for p in _list(data.get("planners", ["goc"]), "planners")]
     seeds = parse_seeds(data.get("seeds", 0))
+    clock = check_choice(str(data.get("clock", "frozen")), CLOCKS, "clock")
     limit = data.get("time_limit")
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
                               or limit <= 0):
@@ -179,5 +181,5 @@ def _trials(data: Mapping[str, Any], path: Path) -> tuple[str, list[Trial]]:
             for planner in planners:
                 for seed in seeds:
                     trials.append(Trial(len(trials), label, source, planner, world, seed,
-                                        text, params, variant, limit))
+                                        text, params, variant, limit, clock=clock))
     return str(data.get("name", path.stem)), trials

@@ -49,7 +49,9 @@ class Trial:
     controller settings (dotted keys for nested ones: ``weights.makespan``). ``label`` names
     the spec in tables (``block_stacking``, ``stacking_11x4``); ``variant`` names the
     settings (``hysteresis=0``, or ``-``). ``time_limit`` is in simulated seconds (None: the
-    spec's).
+    spec's). ``clock`` is the runner's (``frozen``: results do not depend on the machine;
+    ``honest``: the world runs on while the controller computes, planners beside the tracker
+    in ``planners`` mode, default ``process``).
     """
 
     index: int
@@ -63,6 +65,8 @@ class Trial:
     settings: Mapping[str, Any] = field(default_factory=dict)
     time_limit: float | None = None
     collisions: bool = True  # PyBullet: agents collide with each other (False: debugging)
+    clock: str = "frozen"
+    planners: str | None = None  # None: sync on the frozen clock, process on the honest one
 
     @property
     def variant(self) -> str:
@@ -133,8 +137,10 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         goc = build_goc(trial)
-        result = run_episode(goc, make_backend(trial.world, trial.seed, trial.collisions), seed=trial.seed,
-                             planner=trial.planner, time_limit=trial.time_limit)
+        mode = trial.planners or ("sync" if trial.clock == "frozen" else "process")
+        result = run_episode(goc, make_backend(trial.world, trial.seed, trial.collisions),
+                             seed=trial.seed, planner=trial.planner,
+                             time_limit=trial.time_limit, clock=trial.clock, planners=mode)
         summary = result.summary()
         error = None
     except Exception as e:  # noqa: BLE001 - a trial's failure is data, never lost
@@ -174,6 +180,12 @@ def family_label(family: str, params: Mapping[str, int]) -> str:
     order = [k for k in (known.defaults if known else {}) if k in params]
     order += [k for k in params if k not in order]
     return family + ("_" + "x".join(str(params[k]) for k in order) if params else "")
+
+
+#: the runner's clocks a trial may use (``realtime`` is for a GUI, not a sweep)
+CLOCKS = ("frozen", "honest")
+#: where an honest-clock trial's planners run
+PLANNER_MODES = ("sync", "thread", "process")
 
 
 def check_choice(value: str, allowed: tuple[str, ...], what: str) -> str:

@@ -41,3 +41,17 @@ def test_clock_options_are_checked(tmp_path):
     r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--planners",
                                  "fibers", "--out", str(tmp_path / "c")])
     assert r.exit_code == 2 and "unknown planner mode" in r.output
+
+
+def test_bench_runs_on_the_honest_clock(tmp_path):
+    out = tmp_path / "bench.json"
+    r = CliRunner().invoke(app, ["bench", str(SPEC), "--world", "kinematic", "--seeds", "0",
+                                 "--clock", "honest", "--planners", "thread", "--quiet",
+                                 "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    (record,) = json.loads(out.read_text())
+    assert record["clock"] == "honest" and record["planners"] == "thread"
+    assert record["plans"] > 0 and record["latency_p99_s"] > 0.0
+    r = CliRunner().invoke(app, ["bench", str(SPEC), "--world", "kinematic", "--seeds", "0",
+                                 "--clock", "fast"])
+    assert r.exit_code == 2 and "unknown clock" in r.output

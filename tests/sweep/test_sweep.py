@@ -61,12 +61,20 @@ def test_grid_is_cartesian_last_key_fastest(tmp_path):
     ("specs: [{family: stacking, params: [{blocks: 11, arms: 2}]}]\n", "spec stacking_11x2"),
     (f"specs: [{STACKING}]\nworld: mars\n", "unknown world 'mars'"),
     ("specs: [a\n", "s.yaml:2:1: not valid YAML"),
+    (f"specs: [{STACKING}]\nclock: fast\n", "unknown clock 'fast'"),
 ])
 def test_bad_sweep_files_name_the_file_and_key(tmp_path, text, message):
     with pytest.raises(SweepError) as e:
         load_sweep(_sweep(tmp_path, text))
     assert message in str(e.value)
     assert str(tmp_path / "s.yaml") in str(e.value)
+
+
+def test_a_sweep_file_sets_the_trials_clock(tmp_path):
+    _, trials = load_sweep(_sweep(tmp_path, f"specs: [{STACKING}]\nseeds: 0-1\nclock: honest\n"))
+    assert [t.clock for t in trials] == ["honest", "honest"]
+    _, trials = load_sweep(_sweep(tmp_path, f"specs: [{STACKING}]\n"))
+    assert trials[0].clock == "frozen"
 
 
 def test_a_broken_spec_in_a_sweep_is_a_spec_error_with_its_location(tmp_path):
