@@ -340,10 +340,16 @@ def lower_relation(node: sx.ExprNode, scope: Scope, label: str) -> Constraint:
     raise _fail("a constraint must be a comparison (a <= b) or a relation like above(p, q)", span)
 
 
-def _const_arg(e: Expr, what: str, span: Span) -> float:
+def _const_arg(e: Expr, what: str, span: Span, lo: float = 0.0,
+               hi: float = math.inf) -> float:
+    """A constant scalar argument within [lo, hi] (a tolerance: >= 0; an angle: 0..pi)."""
     if not isinstance(e, ir.Const) or e.shape != ():
         raise _fail(f"{what} must be a number", span)
-    return e.value[0]
+    value = float(e.value[0])
+    if not (math.isfinite(value) and lo <= value <= hi):
+        bound = f"at least {lo:g}" if hi == math.inf else f"within {lo:g}..{hi:g}"
+        raise _fail(f"{what} must be a finite number {bound}, got {value:g}", span)
+    return value
 
 
 def _at(node: sx.Call, scope: Scope, label: str) -> Constraint:
@@ -404,7 +410,7 @@ def _align(node: sx.Call, scope: Scope, label: str) -> Constraint:
 
 def _tilt(node: sx.Call, scope: Scope, label: str) -> Constraint:
     v, angle, tol = _args(node, scope, ["v", "angle", "tol"], {"tol": 0.1})
-    theta = _const_arg(angle, "angle", node.span)
+    theta = _const_arg(angle, "angle", node.span, 0.0, math.pi)
     t = _const_arg(tol, "tol", node.span)
     if v.shape != (3,):
         raise _fail("tilt() takes a 3-vector", node.span)

@@ -8,13 +8,20 @@ evaluates user text.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from importlib import resources
 
 from lark import Lark, Token, Transformer, Tree, v_args
-from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+from lark.exceptions import (
+    UnexpectedCharacters,
+    UnexpectedEOF,
+    UnexpectedInput,
+    UnexpectedToken,
+    VisitError,
+)
 
 from gocmpc.errors import Diagnostic, SpecError
 from gocmpc.operators import INFIX, PRECEDENCE
@@ -209,7 +216,11 @@ class _Build(Transformer):
     @v_args(meta=True)
     def number(self, meta, children):
         (tok,) = children
-        return Num(self._span(tok), float(tok))
+        value = float(tok)
+        if not math.isfinite(value):  # 1e999: a constant no solver can use
+            raise SpecError([Diagnostic(f"the number {tok} is too large (not finite)",
+                                        self._span(tok))])
+        return Num(self._span(tok), value)
 
     @v_args(meta=True)
     def vector(self, meta, children):
@@ -250,7 +261,12 @@ def parse_expression(text: str, span: Span) -> ExprNode:
     except UnexpectedInput as e:
         raise SpecError([_syntax_diagnostic(e, text, span)]) from None
     _check_depth(tree, span)
-    return _Build(span).transform(tree)
+    try:
+        return _Build(span).transform(tree)
+    except VisitError as e:  # lark wraps what a transformer raises
+        if isinstance(e.orig_exc, SpecError):
+            raise e.orig_exc from None
+        raise
 
 
 def _check_depth(tree: Tree, span: Span) -> None:

@@ -248,3 +248,13 @@
   line: 7
   column: 34
   message: "was read by YAML as a mapping"
+- file: number_not_finite.yaml
+  covers: "a number too large for a float (the fuzzer's 1e1000 tilt angle crashed the compiler)"
+  line: 9
+  column: 22
+  message: "the number 1e999 is too large (not finite)"
+- file: tilt_angle_out_of_range.yaml
+  covers: "a tilt angle beyond pi"
+  line: 9
+  column: 5
+  message: "angle must be a finite number within 0..3.14159"
