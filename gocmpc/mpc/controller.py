@@ -826,6 +826,15 @@ class Controller:
                 self.gripper[agent] = False
                 events.append(Event(obs.time, EventKind.RELEASE, node, agent, "re-grasp"))
 
+    def _doubted(self, constraints) -> bool:
+        """Whether a keypoint of ``constraints`` has an estimate the latest observations
+        contradict (:meth:`KeypointEstimator.doubted`)."""
+        if self.estimator is None:
+            return False
+        doubted = self.estimator.doubted()
+        return bool(doubted) and any(k in doubted for c in constraints
+                                     for k in c.keypoint_keys())
+
     def _progress(self, wp: WaypointResult, timing, obs: Observation,
                   events: list[Event]) -> None:
         ready: dict[str, set[str]] = {}
@@ -860,6 +869,11 @@ class Controller:
                     for c in self.goc.edge(p, node).path]
             path += [c for q in self.goc.graph.successors(node)
                      for c in self.goc.edge(node, q).path if c.residual is not None]
+            if self._doubted(list(info.waypoint) + path):
+                # the estimate of a keypoint it needs is contradicted by what was seen, and
+                # not yet confirmed: a block just knocked out of the hand would otherwise be
+                # "put" where the hand is, and released there
+                return False
             if not self.satisfied(list(info.waypoint) + path, obs, strict=True):
                 # hysteresis: a dwell survives fewer than `_persist` failing cycles in a row
                 # (10 mm of tracker noise flickers a tipped cup's tilt at its tolerance, and

@@ -160,6 +160,12 @@ class KeypointEstimator:
         self._share_offsets(held, bodies or {})
         return {k: t.estimate.copy() for k, t in self._tracks.items()}
 
+    def doubted(self) -> set[str]:
+        """Keypoints whose latest observations disagree with their estimate (beyond the
+        gate) but are not yet a confirmed jump: the estimate may be wrong for up to
+        ``confirm - 1`` more cycles (a block knocked out of a hand still looks held)."""
+        return {k for k, t in self._tracks.items() if t.count > 0}
+
     def _share_offsets(self, held: Mapping[str, np.ndarray], bodies: Mapping[str, str]
                        ) -> None:
         """The held keypoints of one rigid body (``cup.rim``, ``cup.base`` in one gripper)

@@ -126,3 +126,18 @@ def test_held_keypoints_of_one_object_share_their_offset():
                                        {"cup.rim": tool["cup.rim"]})["cup.rim"]
                           - tool["cup.rim"]) for _ in range(50)]
     assert max(off) > 0.001
+
+
+def test_a_held_keypoint_seen_out_of_the_hand_is_doubted_until_confirmed():
+    est = KeypointEstimator(EstimatorSettings(confirm=3))
+    tool = np.array([0.4, 0.0, 0.1])
+    est.update({"red.center": tool}, held={"red.center": tool})
+    assert est.doubted() == set()
+    knocked = np.array([0.46, 0.06, 0.025])  # out of the hand, 10 cm away: beyond the gate
+    out = est.update({"red.center": knocked}, held={"red.center": tool})
+    assert np.allclose(out["red.center"], tool)  # still believed held ...
+    assert est.doubted() == {"red.center"}  # ... but doubted
+    est.update({"red.center": knocked}, held={"red.center": tool})
+    assert est.doubted() == {"red.center"}
+    out = est.update({"red.center": knocked}, held={"red.center": tool})
+    assert np.allclose(out["red.center"], knocked) and est.doubted() == set()
