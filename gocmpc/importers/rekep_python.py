@@ -137,6 +137,20 @@ def _span(file: str, node: ast.AST | None) -> Span:
                 end_col + 1 if end_col is not None else None)
 
 
+def _deepest_bracket(text: str) -> tuple[int, int]:
+    """Line and column (1-based) of the most deeply nested opening bracket of ``text``."""
+    depth, best, where = 0, -1, (1, 1)
+    for line_no, line in enumerate(text.splitlines(), 1):
+        for col, ch in enumerate(line, 1):
+            if ch in "([{":
+                depth += 1
+                if depth > best:
+                    best, where = depth, (line_no, col)
+            elif ch in ")]}":
+                depth = max(depth - 1, 0)
+    return where
+
+
 def translate_file(text: str, file: str, stage: int, kind: str, ctx: Context
                    ) -> list[TranslatedFunction]:
     """Translate every function of one ``stage{N}_{kind}_constraints.txt`` file.
@@ -150,6 +164,12 @@ def translate_file(text: str, file: str, stage: int, kind: str, ctx: Context
         col = e.offset or 1
         raise SpecError([Diagnostic(f"Python syntax error: {e.msg}",
                                     Span(file, e.lineno or 1, col))], {file: text}) from None
+    except (MemoryError, RecursionError):
+        # CPython's parser gives up on a few hundred nested brackets with a MemoryError
+        # (found by benchmarks/fuzz.py), not a SyntaxError
+        line, col = _deepest_bracket(text)
+        raise SpecError([Diagnostic("Python nested too deeply to parse",
+                                    Span(file, line, col))], {file: text}) from None
     out = []
     try:
         for stmt in tree.body:

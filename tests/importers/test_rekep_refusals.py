@@ -64,6 +64,9 @@ CASES = [
     ("def stage1_subgoal_constraint1(keypoints):\n    return 0.0\n",
      "must take exactly (end_effector, keypoints)", 1, 1),
     (HEAD + "    return (\n", "Python syntax error", 2, 12),
+    # 200 unclosed brackets before an assignment: CPython's parser raises MemoryError there,
+    # not SyntaxError (found by benchmarks/fuzz.py)
+    (HEAD + "    c = x" + "[" * 200 + "d = k[1]\n    return c\n", "nested too deeply", 2, 215),
 ]
 
 
