@@ -183,6 +183,11 @@ def translate_file(text: str, file: str, stage: int, kind: str, ctx: Context
     except _Refuse as r:
         raise SpecError([Diagnostic(r.message, _span(file, r.node), r.hint)],
                         {file: text}) from None
+    except RecursionError:
+        # the translation recurses over the expression; a few thousand nested arrays that
+        # CPython's parser still accepts exhaust the stack (found by benchmarks/fuzz.py)
+        raise SpecError([Diagnostic("Python nested too deeply to translate",
+                                    _span(file, stmt))], {file: text}) from None
     names = [f.name for f in out]
     for i, f in enumerate(out):
         if f.name in names[:i]:
@@ -199,7 +204,8 @@ def _is_docstring(stmt: ast.stmt) -> bool:
 def _function(fn: ast.FunctionDef, file: str, stage: int, kind: str, ctx: Context
               ) -> TranslatedFunction:
     m = _FUNCTION_NAME.match(fn.name)
-    if m is None or int(m.group(1)) != stage or m.group(2) != kind:
+    # the stage number compared as text: int() of a 50,000-digit one raises ValueError
+    if m is None or m.group(1).lstrip("0") != str(stage) or m.group(2) != kind:
         raise _Refuse(f"function '{fn.name}' in a stage {stage} {kind} file", fn,
                       f"name it stage{stage}_{kind}_constraint<M>")
     if fn.decorator_list:

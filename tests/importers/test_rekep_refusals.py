@@ -67,6 +67,9 @@ CASES = [
     # 200 unclosed brackets before an assignment: CPython's parser raises MemoryError there,
     # not SyntaxError (found by benchmarks/fuzz.py)
     (HEAD + "    c = x" + "[" * 200 + "d = k[1]\n    return c\n", "nested too deeply", 2, 215),
+    # a 5,000-digit stage number: int() of it raised ValueError (found by benchmarks/fuzz.py)
+    ("def stage" + "1" * 5000 + "_subgoal_constraint1(end_effector, keypoints):\n"
+     "    return 0.0\n", "in a stage 1 subgoal file", 1, 1),
 ]
 
 
