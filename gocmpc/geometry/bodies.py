@@ -203,6 +203,15 @@ FINGER_TIP_DEPTH = 0.02  # the finger boxes end at z = 0.11 in the flange frame,
 TABLE_CLEARANCE = 0.001
 
 
+def tool_floor(tcp_height: float = 0.0, lowest: float | None = None) -> float:
+    """The lowest TCP height (m) that presses nothing the tool carries into the table top
+    (z = 0), ``TABLE_CLEARANCE`` above it: the finger tips' with nothing held; holding an
+    object whose lowest point is at ``lowest`` while the TCP is at ``tcp_height`` (m, both
+    at the grasp), whichever of the tips and the object reaches lower."""
+    depth = FINGER_TIP_DEPTH if lowest is None else max(FINGER_TIP_DEPTH, tcp_height - lowest)
+    return depth + TABLE_CLEARANCE
+
+
 def gripper_lowest(tool: np.ndarray, opening: float = FINGER_OPEN,
                    tcp_offset: float = TCP_OFFSET) -> float:
     """Height (m) of the lowest corner of the gripper's boxes for the TCP pose ``tool``

@@ -38,13 +38,7 @@ from gocmpc.backends.kinematic.contacts import (
     part_name,
 )
 from gocmpc.errors import BackendError
-from gocmpc.geometry.bodies import (
-    FINGER_TIP_DEPTH,
-    TABLE_CLEARANCE,
-    UR5eBody,
-    gripper_lowest,
-    make_body,
-)
+from gocmpc.geometry.bodies import UR5eBody, gripper_lowest, make_body, tool_floor
 from gocmpc.geometry.ur5e import pose_matrix, tool_rotation
 from gocmpc.ir.scene import ObjectInfo, Scene, rotation_matrix
 from gocmpc.mpc.interface import (
@@ -72,7 +66,7 @@ class _Agent:
     body: UR5eBody | None = None  # articulated agents only: for their joints
     seed: np.ndarray | None = None  # the last joints found (6,), the next IK's seed
     #: the lowest TCP height that presses nothing the tool carries into the table, m
-    floor: float = FINGER_TIP_DEPTH + TABLE_CLEARANCE
+    floor: float = tool_floor()
     floor_clamps: int = 0  # commands that needed the floor
 
 
@@ -265,11 +259,10 @@ class KinematicWorld:
                 # as the PyBullet backend: the tool may not press the held object into the
                 # table
                 lowest = pose[2, 3] - _half_extents(self._info[obj], pose[:3, :3])[2]
-                a.floor = max(a.floor, max(FINGER_TIP_DEPTH, a.position[2] - lowest)
-                              + TABLE_CLEARANCE)
+                a.floor = max(a.floor, tool_floor(a.position[2], lowest))
 
     def _release(self, agent: str) -> None:
-        self.agents[agent].floor = FINGER_TIP_DEPTH + TABLE_CLEARANCE
+        self.agents[agent].floor = tool_floor()
         self.grasps.release(agent)
         for obj in [o for o, (ag, _) in self._in_tool.items() if ag == agent]:
             self._let_go(obj)

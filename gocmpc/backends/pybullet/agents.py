@@ -45,7 +45,7 @@ from gocmpc.backends.pybullet.kinematics import (
     tool_rotation,
 )
 from gocmpc.errors import BackendError
-from gocmpc.geometry.bodies import FINGER_TIP_DEPTH, TABLE_CLEARANCE
+from gocmpc.geometry.bodies import tool_floor
 from gocmpc.ir.scene import AgentInfo
 from gocmpc.mpc.interface import AgentCommand, AgentState
 from gocmpc.rotation import AXES, nearest_rpy
@@ -89,7 +89,7 @@ class SimAgent:
         self.body = -1
         self.tcp_link = -1
         self.fingers: tuple[int, ...] = ()
-        self.floor = FINGER_TIP_DEPTH + TABLE_CLEARANCE
+        self.floor = tool_floor()
         self.floor_clamps = 0
         free = [i for i, axis in enumerate(AXES) if axis not in info.angles]
         self._fixed_axes = np.array(free, dtype=int)

@@ -68,12 +68,7 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from gocmpc.backends.pybullet.agents import (
-    FINGER_TIP_DEPTH,
-    TABLE_CLEARANCE,
-    SimAgent,
-    make_agent,
-)
+from gocmpc.backends.pybullet.agents import SimAgent, make_agent
 from gocmpc.backends.pybullet.camera import CameraTracker
 from gocmpc.backends.pybullet.cloth import Cloth, load_cloth
 from gocmpc.backends.pybullet.kinematics import matrix_to_rpy
@@ -89,6 +84,7 @@ from gocmpc.backends.pybullet.objects import Geometry, body_pose, create_rigid, 
 from gocmpc.backends.pybullet.objects import keypoints_world as rigid_keypoints
 from gocmpc.backends.pybullet.quiet import quiet_stdout
 from gocmpc.errors import BackendError
+from gocmpc.geometry.bodies import tool_floor
 from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import ObjectInfo, Scene
 from gocmpc.mpc.interface import (
@@ -753,7 +749,7 @@ class PyBulletBackend:
             keys = tuple(obj.info.keypoint_keys())
             # the tool may not go lower than would press the held object into the table
             lowest = pos[2] - float((np.abs(r) @ obj.geometry.half_extents)[2])
-            agent.floor = max(FINGER_TIP_DEPTH, tcp[2] - lowest) + TABLE_CLEARANCE
+            agent.floor = tool_floor(tcp[2], lowest)
         self._grasps[name] = Grasp(obj.name, cid, keys)
         self._collide_with_other_agents(obj, name, False)
         if self._camera is not None and obj.cloth is None:
@@ -765,7 +761,7 @@ class PyBulletBackend:
         self._release(name)
 
     def _release(self, name: str) -> None:
-        self._agents[name].floor = FINGER_TIP_DEPTH + TABLE_CLEARANCE
+        self._agents[name].floor = tool_floor()
         grasp = self._grasps.pop(name, None)
         if grasp is not None:
             self._pb.removeConstraint(grasp.constraint)
