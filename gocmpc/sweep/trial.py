@@ -66,7 +66,7 @@ class Trial:
     time_limit: float | None = None
     collisions: bool = True  # PyBullet: agents collide with each other (False: debugging)
     clock: str = "frozen"
-    planners: str | None = None  # None: sync on the frozen clock, process on the honest one
+    planners: str | None = None  # None: run_episode's default for the clock
 
     @property
     def variant(self) -> str:
@@ -137,10 +137,10 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         goc = build_goc(trial)
-        mode = trial.planners or ("sync" if trial.clock == "frozen" else "process")
         result = run_episode(goc, make_backend(trial.world, trial.seed, trial.collisions),
                              seed=trial.seed, planner=trial.planner,
-                             time_limit=trial.time_limit, clock=trial.clock, planners=mode)
+                             time_limit=trial.time_limit, clock=trial.clock,
+                             planners=trial.planners)
         summary = result.summary()
         error = None
     except Exception as e:  # noqa: BLE001 - a trial's failure is data, never lost
@@ -184,8 +184,6 @@ def family_label(family: str, params: Mapping[str, int]) -> str:
 
 #: the runner's clocks a trial may use (``realtime`` is for a GUI, not a sweep)
 CLOCKS = ("frozen", "honest")
-#: where an honest-clock trial's planners run
-PLANNER_MODES = ("sync", "thread", "process")
 
 
 def check_choice(value: str, allowed: tuple[str, ...], what: str) -> str:
