@@ -869,12 +869,13 @@ class Controller:
                     for c in self.goc.edge(p, node).path]
             path += [c for q in self.goc.graph.successors(node)
                      for c in self.goc.edge(node, q).path if c.residual is not None]
-            if self._doubted(list(info.waypoint) + path):
+            needs = list(info.waypoint) + path
+            if self._doubted(needs):
                 # the estimate of a keypoint it needs is contradicted by what was seen, and
                 # not yet confirmed: a block just knocked out of the hand would otherwise be
                 # "put" where the hand is, and released there
                 return False
-            if not self.satisfied(list(info.waypoint) + path, obs, strict=True):
+            if not self.satisfied(needs, obs, strict=True):
                 # hysteresis: a dwell survives fewer than `_persist` failing cycles in a row
                 # (10 mm of tracker noise flickers a tipped cup's tilt at its tolerance, and
                 # restarting a 2 s pour on each flicker made it 25 % longer); counted once a
