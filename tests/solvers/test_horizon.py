@@ -324,29 +324,32 @@ def test_relaxation_stays_inside_the_block_that_needs_it():
     np.testing.assert_allclose(result.positions[1], single.positions[0], atol=1e-6)
 
 
+def _solve_recorded(name: str, key: str, cap: str) -> tuple[np.ndarray | None, int]:
+    """A QP recorded in a closed-loop run (tests/solvers/data/``name``.npz) through
+    ``HorizonProblem._run_qp`` with the workspace ``key`` and the problem's ``cap``
+    attribute; a solution returned must meet the recorded rows."""
+    rec = np.load(Path(__file__).parent / "data" / f"{name}.npz")
+    problem = HorizonProblem(2, 6, H, DT)
+    x, iters = problem._run_qp((key,), rec["hess"], rec["grad"], rec["rows"], rec["lo"],
+                               rec["hi"], rec["box_lo"], rec["box_hi"], rec["start"], False,
+                               getattr(problem, cap))
+    if x is not None:
+        cx = rec["rows"] @ x
+        assert np.all(cx >= rec["lo"] - 1e-6) and np.all(cx <= rec["hi"] + 1e-6)
+    return x, iters
+
+
 def test_a_recorded_column_whose_dual_floor_sits_at_eps_solves_in_few_iterations():
     # Block 1/z of shared-tower seed 8 (kinematic world): feasible, but its dual residual
     # stops at 1.3e-7 against eps 1e-7. With proxsuite's inner cap of 1500 it ran 288 000
     # iterations to the outer cap and failed; the default cap makes the outer loop move on.
-    rec = np.load(Path(__file__).parent / "data" / "stalled_column.npz")
-    problem = HorizonProblem(2, 6, H, DT)
-    x, iters = problem._run_qp(("recorded",), rec["hess"], rec["grad"], rec["rows"], rec["lo"],
-                               rec["hi"], rec["box_lo"], rec["box_hi"], rec["start"], False,
-                               problem.max_iter)
+    x, iters = _solve_recorded("stalled_column", "recorded", "max_iter")
     assert x is not None and iters < 2000
-    cx = rec["rows"] @ x
-    assert np.all(cx >= rec["lo"] - 1e-6) and np.all(cx <= rec["hi"] + 1e-6)
 
 
 def test_a_recorded_relaxed_qp_is_not_called_infeasible():
     # The slack QP of a block of shared-tower seed 1 (kinematic world) is feasible by
     # construction; proxsuite's infeasibility test at 1e-8 declared it infeasible after 21
     # iterations and the cycle braked.
-    rec = np.load(Path(__file__).parent / "data" / "relaxed_called_infeasible.npz")
-    problem = HorizonProblem(2, 6, H, DT)
-    x, _ = problem._run_qp(("relaxed",), rec["hess"], rec["grad"], rec["rows"], rec["lo"],
-                           rec["hi"], rec["box_lo"], rec["box_hi"], rec["start"], False,
-                           problem.relaxed_max_iter)
+    x, _ = _solve_recorded("relaxed_called_infeasible", "relaxed", "relaxed_max_iter")
     assert x is not None
-    cx = rec["rows"] @ x
-    assert np.all(cx >= rec["lo"] - 1e-6) and np.all(cx <= rec["hi"] + 1e-6)
