@@ -67,7 +67,15 @@ actions:
     # +1.5 cm. So the spout aims 1.5 cm short of the centre, 7 cm up (the open palm, in
     # front of the mouth of a top-grasped cup, keeps it from coming lower). At the meeting
     # the spout is 9 cm over the rim: leaning 1.0 rad at 7 cm (the first version), the
-    # cup's lower wall went through the target's rim ~1 cm below its top.
+    # cup's lower wall went through the target's rim ~1 cm below its top. tilt() says how
+    # far the cup's axis leans from vertical, not which way: the pour runs along +x (the
+    # spout's offset is measured along it), so `dot(cup.rim - cup.base, [1, 0, 0]) >= 0.05`
+    # (the axis is 10 cm long; its x part is 9-10 cm at lean and angle) forbids the mirror
+    # image, tipped toward -x. That one is as short in the waypoint problem, and at 10 mm
+    # tracker noise the first plan took it at seeds 2, 3, 4 and 9 (clean, by chance, none):
+    # the spout's 1.5 cm short of the centre is then 1.5 cm past it along the stream, and the
+    # wrist, over the target, is held off it by the collision rows, the spout 3-4 cm aside:
+    # 0 and 2 of 30 particles in the target, or a tip that never completes.
     params: ['?a: agent', 'cup: object', 'into: object', 'angle: number = 1.85',
              'lean: number = 1.2']
     stages:
@@ -77,6 +85,7 @@ actions:
         waypoint:
           - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [-0.015, 0, 0.09], 0.01)
           - tilt(cup.rim - cup.base, lean, 0.15)
+          - dot(cup.rim - cup.base, [1, 0, 0]) >= 0.05
           - ?a.roll == 0
           - ?a.yaw == 0
       - name: tip
@@ -86,6 +95,7 @@ actions:
         waypoint:
           - offset(cup.rim + 0.33 * (cup.rim - cup.base), into.rim, [-0.015, 0, 0.07], 0.01)
           - tilt(cup.rim - cup.base, angle, 0.1)
+          - dot(cup.rim - cup.base, [1, 0, 0]) >= 0.05
           - ?a.roll == 0
           - ?a.yaw == 0
       - name: upright

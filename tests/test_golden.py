@@ -12,10 +12,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gocmpc.ir.compile import compile_spec
-from gocmpc.ir.expr import AgentRef
+from gocmpc.ir.expr import AgentRef, KeypointPos, evaluate
 from gocmpc.ir.goc import Goc
 from gocmpc.spec.loader import load_spec
 
@@ -126,6 +127,41 @@ def test_pick_and_pour_each_cup_stays_with_one_arm(pouring: Goc) -> None:
         ((AgentRef("?b", slot=True),), "fetch_target.grasp", "fetch_target.put"),
     ]
     assert set(pouring.manipulations[0].keypoints) == {"cup.base", "cup.center", "cup.rim"}
+
+
+def _broken_at(goc: Goc, node: str, keypoints: dict[str, np.ndarray]) -> list[str]:
+    """Labels of ``node``'s waypoint relations that ``keypoints`` (and a tool at roll, pitch,
+    yaw 0) break, within no tolerance beyond their own."""
+    def lookup(sym):
+        return keypoints[sym.key] if isinstance(sym, KeypointPos) else 0.0
+    out = []
+    for c in goc.node(node).waypoint:
+        r = np.atleast_1d(np.asarray(evaluate(c.residual, lookup), float))
+        if (r.max() > 1e-9) if c.kind == "le" else (np.abs(r).max() > c.tol + 1e-9):
+            out.append(c.label)
+    return out
+
+
+@pytest.mark.parametrize("stage, angle, up", [("pour.meet", 1.2, 0.09),
+                                               ("pour.tip", 1.85, 0.07)])
+def test_pick_and_pour_tips_toward_x_not_its_mirror_image(pouring: Goc, stage: str,
+                                                          angle: float, up: float) -> None:
+    # The spout where the stage wants it, the cup's axis `angle` from vertical: leaning
+    # toward +x (the pour the offset is measured along) or its mirror image toward -x.
+    # tilt() and offset() accept both; the mirror image poured 0 of 30 particles at 10 mm
+    # of tracker noise (docs/robustness.md), so the stage must refuse it.
+    rim_t = np.array([0.36, 0.03, 0.10])
+    spout = rim_t + np.array([-0.015, 0.0, up])
+    broken = {}
+    for side in (1.0, -1.0):
+        axis = 0.1 * np.array([side * np.sin(angle), 0.0, np.cos(angle)])  # rim - base
+        rim = spout - 0.33 * axis
+        broken[side] = _broken_at(pouring, stage, {
+            "cup.rim": rim, "cup.base": rim - axis, "cup.center": rim - axis / 2,
+            "target.rim": rim_t, "target.base": rim_t - [0, 0, 0.1],
+            "target.center": rim_t - [0, 0, 0.05]})
+    assert broken[1.0] == []
+    assert broken[-1.0] == ["dot(cup.rim - cup.base, [1, 0, 0]) >= 0.05"]
 
 
 # ------------------------------------------------------------------ cloth folding
