@@ -104,6 +104,13 @@ class Constraint:
     ``holding`` constraints say ``agent`` keeps ``keypoints`` rigidly attached (checked from
     observations against the grasp offset; structural in the waypoint problem). ``gripper``
     constraints say the agent's gripper is ``closed`` (``tol`` 1) or open (``tol`` 0).
+
+    A relation with a tolerance band (``at``/``offset`` with ``tol``, ``near``, ``align``,
+    ``tilt``) also has ``aim``, an expression that is zero in the middle of the band, and
+    ``band`` > 0, the band's half-width in ``aim``'s units: the waypoint problem pulls
+    ``aim`` towards zero, so a waypoint lies in the middle of what the relation accepts, not
+    on the edge nearest the agent, where tracking error and noise put it outside. Neither
+    takes part in the relation's checks.
     """
 
     kind: ConstraintKind
@@ -113,6 +120,8 @@ class Constraint:
     tol: float = 0.0
     agent: AgentRef | None = None
     keypoints: tuple[str, ...] = ()
+    aim: Expr | None = field(default=None, compare=False, repr=False)
+    band: float = field(default=0.0, compare=False, repr=False)
 
     def symbols(self) -> Iterator[Expr]:
         if self.residual is not None:

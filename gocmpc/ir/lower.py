@@ -354,14 +354,19 @@ def _const_arg(e: Expr, what: str, span: Span, lo: float = 0.0,
 
 def _at(node: sx.Call, scope: Scope, label: str) -> Constraint:
     p, q, tol = _args(node, scope, ["p", "q", "tol"], {"tol": 0.0})
-    return Constraint("eq", label, node.span, _op("sub", [p, q], node.span),
+    return _banded_eq(label, node.span, _op("sub", [p, q], node.span),
                       _const_arg(tol, "tol", node.span))
+
+
+def _banded_eq(label: str, span: Span, r: Expr, tol: float) -> Constraint:
+    """``|r| <= tol``, aimed at ``r = 0`` when ``tol`` leaves a band."""
+    return Constraint("eq", label, span, r, tol, aim=r if tol > 0 else None, band=tol)
 
 
 def _offset(node: sx.Call, scope: Scope, label: str) -> Constraint:
     p, q, v, tol = _args(node, scope, ["p", "q", "v", "tol"], {"tol": 0.0})
     r = _op("sub", [_op("sub", [p, q], node.span), v], node.span)
-    return Constraint("eq", label, node.span, r, _const_arg(tol, "tol", node.span))
+    return _banded_eq(label, node.span, r, _const_arg(tol, "tol", node.span))
 
 
 def _near(node: sx.Call, scope: Scope, label: str) -> Constraint:
@@ -375,7 +380,7 @@ def _near(node: sx.Call, scope: Scope, label: str) -> Constraint:
     # to first order at the boundary, so the residual is in metres like every other (the
     # MPC's epsilon is added to it; a plain |d|^2 - t^2 in m^2 let 14 cm pass for 1.5 cm)
     r = ir.op("sub", ir.op("sumsq", d), ir.const(t * t))
-    return Constraint("le", label, node.span, ir.op("div", r, ir.const(2.0 * t)))
+    return Constraint("le", label, node.span, ir.op("div", r, ir.const(2.0 * t)), aim=d, band=t)
 
 
 def _vertical(sign: float) -> Callable[[sx.Call, Scope, str], Constraint]:
@@ -405,7 +410,9 @@ def _align(node: sx.Call, scope: Scope, label: str) -> Constraint:
     nv = ir.op("sqrt", ir.op("add", ir.op("sumsq", v), ir.const(1e-12)))
     na = ir.op("sqrt", ir.op("add", ir.op("sumsq", axis), ir.const(1e-12)))
     c = ir.op("div", ir.op("dot", v, axis), ir.op("mul", nv, na))
-    return Constraint("le", label, node.span, ir.op("sub", ir.const(math.cos(t)), c))
+    # aimed at the axis itself: 1 - cos(angle) is zero there, 1 - cos(tol) at the edge
+    return Constraint("le", label, node.span, ir.op("sub", ir.const(math.cos(t)), c),
+                      aim=ir.op("sub", ir.const(1.0), c), band=1.0 - math.cos(t) if t else 0.0)
 
 
 def _tilt(node: sx.Call, scope: Scope, label: str) -> Constraint:
@@ -420,8 +427,11 @@ def _tilt(node: sx.Call, scope: Scope, label: str) -> Constraint:
     c = ir.op("div", ir.op("index", v, index=2), nv)
     hi = math.cos(max(theta - t, 0.0))
     lo = math.cos(min(theta + t, math.pi))
+    # aimed at the angle itself (in cosines; an upright 0 +- tol at the vertical), the
+    # band's half-width in cosines (at 1.85 +- 0.1 rad, 0.096: about the 0.1 rad)
     return Constraint("le", label, node.span, ir.op("stack", ir.op("sub", c, ir.const(hi)),
-                                                    ir.op("sub", ir.const(lo), c)))
+                                                    ir.op("sub", ir.const(lo), c)),
+                      aim=ir.op("sub", c, ir.const(math.cos(theta))), band=(hi - lo) / 2.0)
 
 
 def _inside(node: sx.Call, scope: Scope, label: str) -> Constraint:

@@ -8,9 +8,10 @@ which nodes remain ``R`` (N,) in {0, 1} (N = all nodes of the graph, in ``Goc.no
 
 Cost (the paper's surrogate path length): for every agent, the length of the polyline from its
 current position through its *remaining* waypoints in order, plus ``ANGLE_WEIGHT`` m/rad of
-rotation. A finished node drops out of the polyline through ``R`` (a running "last visited
-point" that a finished node leaves unchanged), so one NLP serves every remaining set that keeps
-the agents' order.
+rotation, plus, for every remaining waypoint relation with a tolerance band, a pull towards
+the band's middle (``CENTRE_WEIGHT``). A finished node drops out of the polyline through ``R``
+(a running "last visited point" that a finished node leaves unchanged), so one NLP serves
+every remaining set that keeps the agents' order.
 
 Constraints: waypoint constraints at v; path constraints of edge (a, v) at both W(a) and W(v);
 reach of each arm; and, for every pair of agents that meet at a node, ``CUTS`` linear *body
@@ -49,6 +50,13 @@ from gocmpc.problem.symbolic import CASADI, smooth_norm
 from gocmpc.rotation import AXES, rotation_symbolic
 
 ANGLE_WEIGHT = 0.1  # m of path per rad of rotation in the surrogate cost
+#: pull of a toleranced waypoint relation towards the middle of its band (``Constraint.aim``):
+#: ``CENTRE_WEIGHT * |aim|^2 / band`` (m of path). Its slope, ``2 CENTRE_WEIGHT |aim| / band``,
+#: meets the path length's (at most 2: in to the waypoint and out again) a quarter of the band
+#: from the middle at 4. Without it the waypoint sat on the band's edge nearest the agent
+#: (pick_and_pour's tip at the corner of its spout box and at 1.75 of 1.85 +- 0.1 rad), where
+#: tracking error and tracker noise put the real pose outside the band.
+CENTRE_WEIGHT = 4.0
 CUTS = 2  # body cuts per pair of agents meeting at a node
 NO_NODE = -1
 
@@ -309,6 +317,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
             row(r, -c.tol, c.tol, f"{where}: {c.label}", nodes)
 
     separation = goc.settings.min_agent_distance
+    pulls: list[tuple[str, ca.SX]] = []  # (node, |aim|^2 / band) of toleranced waypoints
     for v in order:
         together = node_agents(goc, v, assignment)
         for j in together:
@@ -339,6 +348,9 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         info = goc.node(v)
         for c in info.waypoint:
             add(c, v, v, (v,))
+            if c.aim is not None and c.band > 0:
+                aim = ca.vec(evaluate(c.aim, lookup_at(v), CASADI))
+                pulls.append((v, ca.sumsqr(aim) / c.band))
         for u in goc.graph.predecessors(v):
             path = goc.edge(u, v).path
             for c in path:
@@ -360,6 +372,8 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
                 cost += w * ANGLE_WEIGHT * smooth_norm(r - prev_r)
             prev_p = w * p + (1 - w) * prev_p
             prev_r = w * r + (1 - w) * prev_r
+    for v, pull in pulls:
+        cost += R[node_index[v]] * CENTRE_WEIGHT * pull
 
     # reach of each arm, and nothing below the table
     lbx = np.full(offset, -np.inf)

@@ -1,0 +1,88 @@
+"""Waypoints aim at the middle of a relation's tolerance band, not at its nearest edge
+(``Constraint.aim``, ``gocmpc.problem.waypoints.CENTRE_WEIGHT``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gocmpc.ir.compile import compile_spec
+from gocmpc.ir.expr import evaluate
+from gocmpc.problem import waypoints as waypoint_problem
+from gocmpc.solvers.status import SolveStatus
+from gocmpc.solvers.waypoints import WaypointSolver
+from gocmpc.spec.loader import parse_spec_text
+
+WEIGHT = waypoint_problem.CENTRE_WEIGHT
+
+SPEC = """
+task: aim
+agents:
+  a: {kind: point, dof: xyz, start: [0.3, 0.0, 0.3]}
+objects:
+  block: {shape: box, size: [0.04, 0.04, 0.04], position: [0.5, 0.3, 0.02]}
+plan:
+  - id: go
+    action: visit
+    args: [a]
+actions:
+  - name: visit
+    params: ['?x: agent']
+    stages:
+      - name: there
+        agents: ['?x']
+        waypoint: ['RELATION']
+"""
+
+
+def _there(relation: str, weight: float, monkeypatch: pytest.MonkeyPatch) -> np.ndarray:
+    """Where the waypoint problem puts agent a for ``relation``, starting at (0.3, 0, 0.3)."""
+    monkeypatch.setattr(waypoint_problem, "CENTRE_WEIGHT", weight)
+    goc = compile_spec(parse_spec_text(SPEC.replace("RELATION", relation), "aim.yaml", "yaml"))
+    q0 = np.array([[0.3, 0.0, 0.3, 0.0, 0.0, 0.0]])
+    p0 = np.array([[0.5, 0.3, 0.02]] * len(goc.keypoint_keys()))
+    res = WaypointSolver(goc).solve(frozenset(goc.nodes), {}, q0, p0)
+    assert res.status == SolveStatus.SOLVED
+    return np.asarray(res.waypoints[("go.there", "a")], float)[:3]
+
+
+@pytest.mark.parametrize("relation", ["near(?x.ee, [0.5, 0.0, 0.3], 0.05)",
+                                      "offset(?x.ee, [0.45, 0.0, 0.3], [0.05, 0, 0], 0.05)",
+                                      "at(?x.ee, [0.5, 0.0, 0.3], 0.05)"])
+def test_a_toleranced_waypoint_lies_in_the_middle_of_its_band(
+        relation: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    middle = np.array([0.5, 0.0, 0.3])
+    # without the pull: on the edge of the band nearest the start (0.3, 0, 0.3)
+    edge = _there(relation, 0.0, monkeypatch)
+    assert np.abs(edge - middle).max() == pytest.approx(0.05, abs=2e-3)
+    assert edge[0] < middle[0]
+    # with it: within a quarter of the band of the middle (slope of the path length: 1)
+    aimed = _there(relation, WEIGHT, monkeypatch)
+    assert np.abs(aimed - middle).max() < 0.05 / 4
+
+
+def test_an_exact_relation_has_no_band_to_aim_in() -> None:
+    goc = compile_spec(parse_spec_text(SPEC.replace("RELATION", "at(?x.ee, [0.5, 0, 0.3])"),
+                                       "aim.yaml", "yaml"))
+    (c,) = goc.node("go.there").waypoint
+    assert c.aim is None
+
+
+@pytest.mark.parametrize("angle, tol", [(1.85, 0.1), (1.2, 0.15), (0.0, 0.1)])
+def test_tilt_aims_at_its_angle(angle: float, tol: float) -> None:
+    relation = f"tilt(?x.ee - [0.5, 0.3, 0.02], {angle}, {tol})"
+    goc = compile_spec(parse_spec_text(SPEC.replace("RELATION", relation), "aim.yaml", "yaml"))
+    (c,) = goc.node("go.there").waypoint
+
+    def aim(phi: float) -> float:
+        v = np.array([math.sin(phi), 0.0, math.cos(phi)])
+        return float(evaluate(c.aim, lambda sym: v + [0.5, 0.3, 0.02]))
+
+    assert aim(angle) == pytest.approx(0.0, abs=1e-12)
+    lo, hi = max(angle - tol, 0.0), angle + tol
+    assert c.band == pytest.approx((math.cos(lo) - math.cos(hi)) / 2)
+    if angle > tol:  # the band's edges lie about one half-width (in cosines) from its middle
+        assert abs(aim(lo)) == pytest.approx(c.band, rel=0.05)
+        assert abs(aim(hi)) == pytest.approx(c.band, rel=0.05)
