@@ -10,6 +10,11 @@ controller's configuration (d = 6 = xyz + roll/pitch/yaw, dt = 0.05 s, smoothnes
 angular limits, 0.12 m separation, reach balls) in two closed-loop scenarios: ``apart``
 (each agent moves in its own area: pair rows inactive) and ``crossing`` (every agent heads
 through the centre to the opposite side: many close pairs, the worst case).
+
+``--relaxed SPEC`` records every relaxed (slack) horizon QP of one kinematic closed-loop
+episode of ``specs/SPEC.yaml`` (seed 0, frozen clock) and times each again with proxsuite's
+dense and sparse back ends from a fresh workspace (best of three): the measurement behind
+the horizon's choice of back end for its relaxed QPs.
 """
 
 from __future__ import annotations
@@ -112,10 +117,71 @@ def bench_horizon(
     )
 
 
+def bench_relaxed(spec: str, seed: int = 0) -> None:
+    """Dense vs sparse proxsuite on the relaxed QPs a closed-loop episode solves."""
+    import scipy.sparse as sp
+
+    from gocmpc.backends import registry
+    from gocmpc.ir.compile import compile_spec
+    from gocmpc.mpc.runner import run_episode
+    from gocmpc.solvers.qp import QpProblem, QpWorkspaces
+    from gocmpc.spec.loader import load_spec
+
+    caught = []
+    original = HorizonProblem._run_qp
+
+    def record(self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap):
+        if key[0] == "relaxed":
+            caught.append((self._qp_settings(True, cap), hess, grad, rows, lo, hi, box_lo,
+                           box_hi, start))
+        return original(self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start,
+                        is_sparse, cap)
+
+    HorizonProblem._run_qp = record
+    try:
+        goc = compile_spec(load_spec(f"specs/{spec}.yaml"))
+        run_episode(goc, registry.create("kinematic"), seed=seed)
+    finally:
+        HorizonProblem._run_qp = original
+    by_size: dict[int, list[list[float]]] = {}
+    for settings, hess, grad, rows, lo, hi, box_lo, box_hi, start in caught:
+        dense_h = hess.toarray() if sp.issparse(hess) else hess
+        dense_a = rows.toarray() if sp.issparse(rows) else rows
+        best = []
+        for is_sparse in (False, True):
+            h, a = (sp.csc_matrix(np.triu(dense_h)), sp.csc_matrix(dense_a)) if is_sparse \
+                else (dense_h, dense_a)
+            problem = QpProblem(h, grad, a, lo, hi, box_lo=box_lo, box_hi=box_hi,
+                                is_sparse=is_sparse)
+            times = []
+            for _ in range(3):
+                t = time.perf_counter()
+                result = QpWorkspaces().solve(("bench",), problem, settings, start)
+                times.append(time.perf_counter() - t)
+            best += [min(times), result.iterations, result.x is not None]
+        by_size.setdefault(grad.size, []).append(best)
+    print(f"{spec}: {len(caught)} relaxed horizon QPs")
+    for n, pairs in sorted(by_size.items()):
+        ms = 1e3 * np.asarray(pairs)
+        runs = np.asarray(pairs)
+        ms = 1e3 * runs[:, [0, 3]]
+        print(f"  {n:4d} variables x{len(pairs):3d}: dense {ms[:, 0].mean():7.2f} ms "
+              f"{runs[:, 1].mean():6.0f} it {runs[:, 2].mean():4.0%} solved | sparse "
+              f"{ms[:, 1].mean():7.2f} ms {runs[:, 4].mean():6.0f} it {runs[:, 5].mean():4.0%} "
+              "solved (means of best-of-3)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer cycles")
+    parser.add_argument("--relaxed", metavar="SPEC", action="append",
+                        help="dense vs sparse on the relaxed QPs of an episode (repeatable)")
     args = parser.parse_args()
+    if args.relaxed:
+        print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+        for spec in args.relaxed:
+            bench_relaxed(spec)
+        return
     cycles = 20 if args.quick else 60
     start = time.perf_counter()
     print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")

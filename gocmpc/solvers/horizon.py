@@ -329,11 +329,17 @@ class HorizonProblem:
         """Forget the previous plan (next solve is cold)."""
         self._previous = None
 
+    @property
+    def cold(self) -> bool:
+        """True if the next solve has no previous plan to linearise about (it starts from
+        its x0)."""
+        return self._previous is None or not np.all(np.isfinite(self._previous))
+
     def linearisation(self, x0: np.ndarray) -> np.ndarray:
         """(M, H, d) the plan the next solve linearises about: the previous plan shifted by
         one step (its last step repeated), or x0 (M, d) held on a cold start."""
         x0 = np.asarray(x0, dtype=float)
-        if self._previous is None or not np.all(np.isfinite(self._previous)):
+        if self.cold:
             return np.repeat(x0[:, None], self.steps, 1)
         return np.concatenate([self._previous[:, 1:], self._previous[:, -1:]], axis=1)
 
@@ -941,13 +947,17 @@ class HorizonProblem:
         )
         grad = np.concatenate([built.grad, np.zeros(n_s)])
         start = np.concatenate([warm, np.zeros(n_s)])
-        if not built.is_sparse:
+        # the slacks more than double a block's size, and what they add is diagonal: the
+        # size rule is the relaxed QP's own (a 250-variable relaxed QP of the swap task took
+        # 30-140 ms dense, 3-9 ms sparse: benchmarks/bench_qp.py --relaxed)
+        is_sparse = built.is_sparse or n + n_s > self.dense_max
+        if not is_sparse:
             hess, rows = hess.toarray(), rows.toarray()
         else:
             hess = sparse.csc_matrix(sparse.triu(hess))
         key = ("relaxed",) + built.key
         x, iters = self._run_qp(
-            key, hess, grad, rows, lo, hi, v_lo, v_hi, start, built.is_sparse,
+            key, hess, grad, rows, lo, hi, v_lo, v_hi, start, is_sparse,
             self.relaxed_max_iter,
         )  # fmt: skip
         return (None if x is None else x[:n]), iters
