@@ -294,6 +294,10 @@ class Controller:
         self._last_horizon = None
         self._changed = True
         self._cycle = 0
+        #: the preparation phase's result (:meth:`prepare_next`): (plan it linearised, bodies)
+        self._prepared: tuple[np.ndarray, list] | None = None
+        self._joints: dict[str, np.ndarray | None] = {}  # last observed joints per agent
+        self._preparation = 0.0  # s the last preparation took (reported by the next cycle)
         self._slot_of_node = self._slots_by_node()
         self._knot_of: dict[str, dict[int, int]] = {}
         self._angle_rates: dict[str, np.ndarray] = {}
@@ -416,8 +420,11 @@ class Controller:
         self._sent = {a: (obs.time + lead, track_obs.agents[a], c) for a, c in commands.items()}
         times["horizon"] = time.perf_counter() - t0
         iters["horizon"] = hiter
-        times["total"] = time.perf_counter() - t_start
-        self._latencies = (self._latencies + [times["total"]])[-LATENCY_WINDOW:]
+        step_time = time.perf_counter() - t_start
+        self._latencies = (self._latencies + [step_time])[-LATENCY_WINDOW:]
+        # the cycle's compute includes the preparation it used, made before its observation
+        times["prepare"], self._preparation = self._preparation, 0.0
+        times["total"] = step_time + times["prepare"]
         if not self.remaining:
             events.append(Event(obs.time, EventKind.DONE))
         return CycleResult(commands, events, times, frozenset(self.remaining),
@@ -1422,12 +1429,15 @@ class Controller:
         """Linearised body-separation rows at the horizon's linearisation plan (the previous
         plan shifted; the current pose on a cold start)."""
         model = self.collisions
-        plan = self.horizon.linearisation(x0)
-        plan = plan[:, model.settings.evaluated(plan.shape[1])]
+        plan = self._linearisation_plan(x0)
+        prepared, self._prepared = self._prepared, None
+        linearised = prepared[1] if prepared is not None and \
+            np.array_equal(prepared[0], plan) else None
+        self._joints = {a: st.joints for a, st in obs.agents.items()}
         held = self._held_objects(obs)
         bodies: list[BodySamples | None] = list(model.samples_all([
             (a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, held.get(a, []))
-            for i, a in enumerate(self.goc.agent_names)]))
+            for i, a in enumerate(self.goc.agent_names)], linearised))
         carried = {name for items in held.values() for name, _ in items}
         obstacles = model.obstacles(self.keypoints, carried)
         rows, self.clearance = model.rows(plan, bodies, obstacles,
@@ -1436,6 +1446,30 @@ class Controller:
                                           meeting=self._meeting_pairs(),
                                           close=self._related())
         return rows
+
+    def _linearisation_plan(self, x0: np.ndarray) -> np.ndarray:
+        """(M, S, 6) the horizon's linearisation plan at the steps the collision rows
+        evaluate."""
+        plan = self.horizon.linearisation(x0)
+        return plan[:, self.collisions.settings.evaluated(plan.shape[1])]
+
+    def prepare_next(self) -> None:
+        """The preparation phase of the next cycle, run after this cycle's command is out and
+        before the next observation (as in acados' real-time iteration): the arms' capsules,
+        joints and Jacobians along the plan the next horizon solve linearises about (the plan
+        just sent, shifted by one step), IK seeded by the last observed joints. That plan
+        needs no new observation, so the tracker's answer to it does not wait for this
+        forward-kinematics pass; :meth:`step` uses it only if the plan it linearises about is
+        the same (a cold start or a braking plan linearises about the new start instead)."""
+        self._prepared = None
+        if not self.collisions or not self.remaining or self.horizon.cold:
+            return
+        t0 = time.perf_counter()
+        plan = self._linearisation_plan(np.zeros((len(self.goc.agent_names), 6)))
+        self._prepared = (plan, self.collisions.linearise([
+            (a, plan[i, :, :3], plan[i, :, 3:6], self._joints.get(a))
+            for i, a in enumerate(self.goc.agent_names)]))
+        self._preparation = time.perf_counter() - t0
 
     def _held_objects(self, obs: Observation) -> dict[str, list[tuple[str, np.ndarray]]]:
         """Per agent, the rigid objects it holds with their centres in its tool frame."""

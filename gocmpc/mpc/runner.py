@@ -14,7 +14,8 @@ while the controller thinks: each cycle the world advances ``dt`` however long t
 for the cycle's latency (observation to command, wall clock) under the *previous* command,
 which the agents execute as a servo does (along its H targets, holding at the last), then
 takes the new command (timed from its observation) for the rest of the period, which lasts
-``max(dt, latency)``. A planner's result exists in simulated time only once its wall time has
+``max(dt, latency + preparation)`` (:meth:`Controller.prepare_next`, the work for the next
+cycle that needs no new observation, runs after the command is out). A planner's result exists in simulated time only once its wall time has
 passed since its request (the loop waits for the wall clock when the simulation would
 overtake a planner still working). ``clock="realtime"`` runs the world in wall-clock time
 (pacing each period to ``dt``); a backend with ``realtime = True`` (the UR5e arms) always runs
@@ -483,6 +484,12 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             backend.command(commands)
             last = {a: (c.time, c) for a, c in commands.items()}
             pending = _fire(backend, pending, obs.time, fired_events)
+            # the next cycle's preparation runs while the command executes; a period lasts
+            # at least the whole of the tracker's work
+            wall_prep = time.monotonic()
+            controller.prepare_next()
+            if clock == "honest":
+                period = max(period, latency + time.monotonic() - wall_prep)
             if sim_realtime:
                 stop.wait(wall_obs + dt - time.monotonic())
                 backend.advance(time.monotonic() - wall_obs - charge)

@@ -210,14 +210,25 @@ class CollisionModel:
         (name, centre in the tool frame (3,)), the arm's IK seeded by ``joints`` (6,)."""
         return self.samples_all([(agent, positions, angles, joints, held)])[0]
 
-    def samples_all(self, requests: list[tuple]) -> list[BodySamples]:
+    def samples_all(self, requests: list[tuple],
+                    linearised: list[BodyLinearisation] | None = None) -> list[BodySamples]:
         """:meth:`samples` for several agents, one (agent, positions, angles, joints, held)
-        each, with one stacked forward-kinematics pass (``linearise_all``)."""
-        items = [(self.bodies[self.index[a]], np.asarray(pos, float), np.asarray(ang, float),
-                  joints if joints is not None else self._seeds.get(a))
-                 for a, pos, ang, joints, _ in requests]
-        return [self._finish(a, pos, ang, held, lin) for (a, pos, ang, _, held), lin
-                in zip(requests, linearise_all(items), strict=True)]
+        each, with one stacked forward-kinematics pass (:meth:`linearise`), or with
+        ``linearised``, that pass made beforehand for the same agents, positions and angles
+        (the controller's preparation phase)."""
+        if linearised is None:
+            linearised = self.linearise([r[:4] for r in requests])
+        return [self._finish(a, np.asarray(pos, float), np.asarray(ang, float), held, lin)
+                for (a, pos, ang, _, held), lin in zip(requests, linearised, strict=True)]
+
+    def linearise(self, requests: list[tuple]) -> list[BodyLinearisation]:
+        """The arms' capsules, joints and Jacobians, one (agent, positions (N, 3), angles
+        (N, 3), joints (6,) or None) each: the part of :meth:`samples_all` that needs neither
+        the held objects nor the scene, so it can run before the observation it serves."""
+        return linearise_all([(self.bodies[self.index[a]], np.asarray(pos, float),
+                               np.asarray(ang, float),
+                               joints if joints is not None else self._seeds.get(a))
+                              for a, pos, ang, joints in requests])
 
     def _finish(self, agent: str, positions: np.ndarray, angles: np.ndarray,
                 held: list[tuple[str, np.ndarray]], lin: BodyLinearisation) -> BodySamples:
