@@ -235,3 +235,42 @@ def test_honest_clock_with_planners_beside_the_tracker_completes_block_stacking(
     assert s["clock"] == "honest" and s["planners"] == "process"
     assert 0.0 < s["latency_p50_s"] <= s["latency_p99_s"] <= s["latency_max_s"]
     assert set(s["planner_cpu_s"]) == {"waypoints", "timing"}
+
+
+def test_the_preparation_phase_moves_forward_kinematics_out_of_the_cycle_not_its_result(
+        stacking):
+    """A controller that prepares each next cycle after its command (the arms' capsules
+    along the next linearisation plan) sends the same commands as one that does it all in
+    the cycle, and its cycles then linearise nothing themselves."""
+    world = KinematicWorld()
+    obs = world.start(stacking.sample_scene(0))
+    prepared, plain = Controller(stacking), Controller(stacking)
+    prepared.prepare(obs)
+    plain.prepare(obs)
+    inside: list[int] = []
+    linearise = prepared.collisions.linearise
+
+    def counted(requests):
+        inside.append(len(requests))
+        return linearise(requests)
+
+    prepared.collisions.linearise = counted
+    in_cycle = 0
+    for _ in range(40):
+        inside.clear()
+        a = prepared.step(obs)
+        in_cycle += len(inside)
+        b = plain.step(obs)
+        for agent, cmd in a.commands.items():
+            np.testing.assert_allclose(cmd.positions, b.commands[agent].positions,
+                                       rtol=0.0, atol=1e-9)
+            assert cmd.gripper == b.commands[agent].gripper
+        world.command(a.commands)
+        inside.clear()
+        prepared.prepare_next()
+        assert inside == [len(stacking.agent_names)]  # the preparation linearised every arm
+        world.advance(stacking.settings.dt)
+        obs = world.observe()
+    # only a cold start (the first cycle) linearises inside the cycle
+    assert in_cycle <= len(stacking.agent_names)
+    assert a.times["prepare"] > 0.0 and a.times["total"] >= a.times["prepare"]
