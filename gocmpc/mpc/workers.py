@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import multiprocessing.connection
+import os
 import signal
 import socket
 import subprocess
@@ -72,10 +73,19 @@ def _serve(conn: Any, goc: Goc, planner: str | None, hook: Callable[[], None] | 
             return
 
 
+#: how much lower a worker process's scheduling priority is than the tracker's (``nice``):
+#: on a machine that also runs perception or a second run, the cores go to the tracker, which
+#: must answer every observation within milliseconds, before the planners, whose results
+#: only age (the honest clock charges that age); an unprivileged process may always lower
+#: its own priority, never raise it
+PLANNER_NICENESS = 10
+
+
 def _child_main(fd: int) -> None:
     """Entry point of a worker process: the first message is (goc, planner, hook)."""
     conn = multiprocessing.connection.Connection(fd)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.nice(PLANNER_NICENESS)
     try:
         goc, planner, hook = conn.recv()
     except (EOFError, OSError):

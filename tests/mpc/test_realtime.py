@@ -274,3 +274,22 @@ def test_the_preparation_phase_moves_forward_kinematics_out_of_the_cycle_not_its
     # only a cold start (the first cycle) linearises inside the cycle
     assert in_cycle <= len(stacking.agent_names)
     assert a.times["prepare"] > 0.0 and a.times["total"] >= a.times["prepare"]
+
+
+def test_a_planner_process_runs_below_the_trackers_priority(stacking):
+    from gocmpc.mpc.workers import PLANNER_NICENESS, PlannerWorker
+
+    world = KinematicWorld()
+    obs = world.start(stacking.sample_scene(0))
+    tracker = Controller(stacking, external=True)
+    worker = PlannerWorker(stacking, kind="process")
+    try:
+        worker.submit(tracker.request(obs), obs.time, prepare=True)
+        while not worker.receive(0.1):
+            pass
+        assert worker.take() is not None
+        mine = os.getpriority(os.PRIO_PROCESS, 0)
+        assert os.getpriority(os.PRIO_PROCESS, worker._proc.pid) == min(
+            mine + PLANNER_NICENESS, 19)
+    finally:
+        worker.close()
