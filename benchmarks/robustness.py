@@ -5,9 +5,9 @@ keypoint estimator (gocmpc/mpc/estimation.py).
     python benchmarks/robustness.py --world kinematic --conditions noise10 --estimation off
 
 Conditions degrade what the controller sees (never what the run is judged on):
-``clean``; ``noise5``/``noise10``: Gaussian noise of 5 / 10 mm per axis on every keypoint;
-``dropout10``/``dropout30``: each keypoint missing from an observation with that
-probability; ``occlude2``: a keypoint that becomes attached to a gripper is hidden for the
+``clean``; ``noise5``/``noise10``/``noise20``: Gaussian noise of 5 / 10 / 20 mm per axis on
+every keypoint; ``dropout10``/``dropout30``: each keypoint missing from an observation with
+that probability; ``occlude2``: a keypoint that becomes attached to a gripper is hidden for the
 next 2 s (the carried block, as a camera looking past the gripper sees it). Prints one
 markdown row per (condition, estimation): successes, mean completion time of the successes,
 and that relative to clean.
@@ -39,6 +39,7 @@ from gocmpc.spec.loader import load_spec  # noqa: E402
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 CONDITIONS = {"clean": {}, "noise5": {"noise": 0.005}, "noise10": {"noise": 0.01},
+              "noise20": {"noise": 0.02},
               "dropout10": {"dropout": 0.1}, "dropout30": {"dropout": 0.3},
               "occlude2": {"occlude": 2.0}}
 
