@@ -9,7 +9,12 @@ which nodes remain ``R`` (N,) in {0, 1} (N = all nodes of the graph, in ``Goc.no
 Cost (the paper's surrogate path length): for every agent, the length of the polyline from its
 current position through its *remaining* waypoints in order, plus ``ANGLE_WEIGHT`` m/rad of
 rotation, plus, for every remaining waypoint relation with a tolerance band, a pull towards
-the band's middle (``CENTRE_WEIGHT``). A finished node drops out of the polyline through ``R``
+the band's middle (``settings.weights.centre``: ``centre |aim|^2 / band``, m of path, with
+``Constraint.aim`` and ``band``). Its slope, ``2 centre |aim| / band``, meets the path
+length's (at most 2: in to the waypoint and out again) a quarter of the band from the middle
+at the default 4. Without it a waypoint sat on the band's edge nearest the agent
+(pick_and_pour's tip at the corner of its spout box and at 1.75 of 1.85 +- 0.1 rad), where
+tracking error and tracker noise put the real pose outside the band. A finished node drops out of the polyline through ``R``
 (a running "last visited point" that a finished node leaves unchanged), so one NLP serves
 every remaining set that keeps the agents' order.
 
@@ -50,13 +55,6 @@ from gocmpc.problem.symbolic import CASADI, smooth_norm
 from gocmpc.rotation import AXES, rotation_symbolic
 
 ANGLE_WEIGHT = 0.1  # m of path per rad of rotation in the surrogate cost
-#: pull of a toleranced waypoint relation towards the middle of its band (``Constraint.aim``):
-#: ``CENTRE_WEIGHT * |aim|^2 / band`` (m of path). Its slope, ``2 CENTRE_WEIGHT |aim| / band``,
-#: meets the path length's (at most 2: in to the waypoint and out again) a quarter of the band
-#: from the middle at 4. Without it the waypoint sat on the band's edge nearest the agent
-#: (pick_and_pour's tip at the corner of its spout box and at 1.75 of 1.85 +- 0.1 rad), where
-#: tracking error and tracker noise put the real pose outside the band.
-CENTRE_WEIGHT = 4.0
 CUTS = 2  # body cuts per pair of agents meeting at a node
 NO_NODE = -1
 
@@ -372,8 +370,9 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
                 cost += w * ANGLE_WEIGHT * smooth_norm(r - prev_r)
             prev_p = w * p + (1 - w) * prev_p
             prev_r = w * r + (1 - w) * prev_r
-    for v, pull in pulls:
-        cost += R[node_index[v]] * CENTRE_WEIGHT * pull
+    centre = goc.settings.weights.centre
+    for v, pull in pulls if centre > 0 else ():
+        cost += R[node_index[v]] * centre * pull
 
     # reach of each arm, and nothing below the table
     lbx = np.full(offset, -np.inf)

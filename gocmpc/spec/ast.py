@@ -237,12 +237,18 @@ class Disturbance(Node):
 
 
 class Weights(Node):
-    """Cost weights of the timing and short-horizon subproblems (the waypoint problem's
-    cost is the path length itself), and of the assignment's makespan."""
+    """Cost weights of the timing and short-horizon subproblems, of the waypoint problem's
+    pull to the middle of tolerance bands (its cost is otherwise the path length itself),
+    and of the assignment's makespan."""
 
     makespan: float = Field(0.0, ge=0, description=(
         "assignment: the longest agent path, added to the total path length this many "
         "times (0: the paper's total path length alone; > 0 spreads work over agents)"))
+    centre: float = Field(4.0, ge=0, description=(
+        "waypoints: pull of a relation with a tolerance band (at/offset with tol, near, "
+        "align, tilt) towards the band's middle, |aim|^2 / half-width times this, m of path "
+        "(4: within a quarter of the band where the path pulls hardest; 0: the shortest "
+        "path alone, on the band's nearest edge)"))
     time: float = Field(1.0, ge=0, description="spline timing: total time, 1/s")
     acceleration: float = Field(0.01, ge=0, description="spline timing: integrated |accel|^2")
     tracking: float = Field(1.0, ge=0, description="short horizon: |x - ref|^2, 1/m^2")

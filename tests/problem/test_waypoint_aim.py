@@ -1,5 +1,5 @@
 """Waypoints aim at the middle of a relation's tolerance band, not at its nearest edge
-(``Constraint.aim``, ``gocmpc.problem.waypoints.CENTRE_WEIGHT``)."""
+(``Constraint.aim``, ``settings.weights.centre``)."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ import pytest
 
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.expr import evaluate
-from gocmpc.problem import waypoints as waypoint_problem
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.waypoints import WaypointSolver
+from gocmpc.spec.ast import Weights
 from gocmpc.spec.loader import parse_spec_text
 
-WEIGHT = waypoint_problem.CENTRE_WEIGHT
+WEIGHT = Weights().centre  # the default
 
 SPEC = """
 task: aim
@@ -34,13 +34,18 @@ actions:
       - name: there
         agents: ['?x']
         waypoint: ['RELATION']
+settings: {weights: {centre: WEIGHT}}
 """
 
 
-def _there(relation: str, weight: float, monkeypatch: pytest.MonkeyPatch) -> np.ndarray:
+def _compile(relation: str, weight: float = WEIGHT):
+    text = SPEC.replace("RELATION", relation).replace("WEIGHT", repr(weight))
+    return compile_spec(parse_spec_text(text, "aim.yaml", "yaml"))
+
+
+def _there(relation: str, weight: float) -> np.ndarray:
     """Where the waypoint problem puts agent a for ``relation``, starting at (0.3, 0, 0.3)."""
-    monkeypatch.setattr(waypoint_problem, "CENTRE_WEIGHT", weight)
-    goc = compile_spec(parse_spec_text(SPEC.replace("RELATION", relation), "aim.yaml", "yaml"))
+    goc = _compile(relation, weight)
     q0 = np.array([[0.3, 0.0, 0.3, 0.0, 0.0, 0.0]])
     p0 = np.array([[0.5, 0.3, 0.02]] * len(goc.keypoint_keys()))
     res = WaypointSolver(goc).solve(frozenset(goc.nodes), {}, q0, p0)
@@ -51,21 +56,19 @@ def _there(relation: str, weight: float, monkeypatch: pytest.MonkeyPatch) -> np.
 @pytest.mark.parametrize("relation", ["near(?x.ee, [0.5, 0.0, 0.3], 0.05)",
                                       "offset(?x.ee, [0.45, 0.0, 0.3], [0.05, 0, 0], 0.05)",
                                       "at(?x.ee, [0.5, 0.0, 0.3], 0.05)"])
-def test_a_toleranced_waypoint_lies_in_the_middle_of_its_band(
-        relation: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_toleranced_waypoint_lies_in_the_middle_of_its_band(relation: str) -> None:
     middle = np.array([0.5, 0.0, 0.3])
     # without the pull: on the edge of the band nearest the start (0.3, 0, 0.3)
-    edge = _there(relation, 0.0, monkeypatch)
+    edge = _there(relation, 0.0)
     assert np.abs(edge - middle).max() == pytest.approx(0.05, abs=2e-3)
     assert edge[0] < middle[0]
     # with it: within a quarter of the band of the middle (slope of the path length: 1)
-    aimed = _there(relation, WEIGHT, monkeypatch)
+    aimed = _there(relation, WEIGHT)
     assert np.abs(aimed - middle).max() < 0.05 / 4
 
 
 def test_an_exact_relation_has_no_band_to_aim_in() -> None:
-    goc = compile_spec(parse_spec_text(SPEC.replace("RELATION", "at(?x.ee, [0.5, 0, 0.3])"),
-                                       "aim.yaml", "yaml"))
+    goc = _compile("at(?x.ee, [0.5, 0, 0.3])")
     (c,) = goc.node("go.there").waypoint
     assert c.aim is None
 
@@ -73,7 +76,7 @@ def test_an_exact_relation_has_no_band_to_aim_in() -> None:
 @pytest.mark.parametrize("angle, tol", [(1.85, 0.1), (1.2, 0.15), (0.0, 0.1)])
 def test_tilt_aims_at_its_angle(angle: float, tol: float) -> None:
     relation = f"tilt(?x.ee - [0.5, 0.3, 0.02], {angle}, {tol})"
-    goc = compile_spec(parse_spec_text(SPEC.replace("RELATION", relation), "aim.yaml", "yaml"))
+    goc = _compile(relation)
     (c,) = goc.node("go.there").waypoint
 
     def aim(phi: float) -> float:
