@@ -59,8 +59,13 @@ axes of each group of agents joined by pair rows. Solving it:
 
 ``decompose=False`` solves the whole QP as one block (the reference for the decomposed path).
 
-If a block's hard QP is infeasible (a start outside the box, agents already too close), a
-second QP with heavily penalised slacks on that block's position-type constraints (box,
+A start that already violates a pair or separation row (agents or an arm and an object
+closer than their margin) does not make the hard QP infeasible: the row's bound is lowered
+by what the start owes, less ``RECOVERY`` of it per step (``HorizonProblem._recovering``),
+so every plan moves away and the closed loop recovers geometrically.
+
+If a block's hard QP is infeasible all the same (a start outside the box, a recovery faster
+than the acceleration allows), a second QP with heavily penalised slacks on that block's position-type constraints (box,
 reach, pairs) is solved and the plan is reported as SOLVED_INACCURATE; if that fails too, a
 braking plan is returned with status FAILED. Inactive agents are held at x0 exactly (their
 limits are not imposed; other agents still keep their distance from them). Results are
@@ -94,6 +99,10 @@ _PAIR_TOL = 1e-6
 # A QP answer is accepted when no row or bound is off by more than this.
 _ACCEPT_TOL = 1e-6  # rows are scaled to position differences (see _build)
 _MAX_WORKSPACES = 256
+#: share of a start's separation-row violation that each horizon step must give back: from
+#: rest at the default 2 m/s^2 one 50 ms step moves ~1.4 mm per axis, 10 % of the deepest
+#: start violations seen (1.6 cm, pick-and-pour's tip beside the target cup)
+RECOVERY = 0.1
 
 
 @dataclass(frozen=True)
@@ -207,6 +216,7 @@ class _Data:
     coef_j: np.ndarray
     row_lower: np.ndarray
     row_on: np.ndarray
+    row_inside: np.ndarray  # (R,) rows the start violates (their bounds recover, _recovering)
     free_columns: np.ndarray | None = None  # (M, d) column rows hold on the free optimum
     free_reach: np.ndarray | None = None  # (M,) reach rows hold on the free optimum
 
@@ -450,14 +460,38 @@ class HorizonProblem:
                                np.full((len(self.pairs), h), float(limits.min_distance)))
         rows = SeparationRows.concatenate([pairs, self._check_rows(limits.separation)], h)
         row_on = np.concatenate([pair_on, self._rows_on(rows, active)[len(self.pairs):]])
+        row_lower, inside = self._recovering(rows, x0)
         return _Data(
             x0=x0, v0=v0, reference=reference, active=active, lower=lower, upper=upper,
             max_accel=np.asarray(limits.max_accel, dtype=float), grad=grad, free=free,
             speed=speed, accel=accel, v_off=v_off, a_off=a_off, warm=warm,
             reach_normal=reach_n, reach_upper=reach_u, reach_on=reach_on,
             row_i=rows.agent_i, row_j=rows.agent_j, coef_i=rows.coef_i, coef_j=rows.coef_j,
-            row_lower=rows.lower, row_on=row_on,
+            row_lower=row_lower, row_on=row_on, row_inside=inside,
         )  # fmt: skip
+
+    def _recovering(self, rows: SeparationRows, x0: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Lower bounds (R, H) of the separation rows that a start already inside a row's
+        margin can meet, and which rows (R,) start inside.
+
+        A row the agents violate where they stand (by e < 0, with both held at x0 on the
+        first step's row) is owed back geometrically, a discrete control-barrier-function
+        condition: step k (1..H) must have given back 1 - (1 - RECOVERY)^k of e. A hard QP
+        then still has a solution (the relaxed QP with slacks, ~10x the cost, is for what
+        this cannot fix), and in closed loop the violation shrinks by at least RECOVERY per
+        cycle instead of lingering at whatever the slack penalty tolerates."""
+        held = np.einsum("rhc,rc->rh", rows.coef_i, x0[rows.agent_i, :3])
+        held = held + np.einsum("rhc,rc->rh", rows.coef_j,
+                                x0[np.maximum(rows.agent_j, 0), :3])
+        with np.errstate(invalid="ignore"):
+            start = held[:, 0] - rows.lower[:, 0]
+        inside = np.isfinite(start) & (start < -_ACCEPT_TOL)
+        if not np.any(inside):
+            return rows.lower, inside
+        owed = np.where(inside, start, 0.0)
+        decay = (1.0 - RECOVERY) ** np.arange(1, self.steps + 1)
+        return rows.lower + owed[:, None] * decay[None], inside
 
     def _check_rows(self, rows: SeparationRows | None) -> SeparationRows | None:
         if rows is None:
@@ -738,7 +772,9 @@ class HorizonProblem:
         reach = np.einsum("mc,mc->m", data.reach_normal[agents, 0], pos)
         if np.any(reach > data.reach_upper[agents, 0] + _ACCEPT_TOL):
             return False
-        rows = list(block.pairs) + list(block.obstacles)
+        # a row the start violates only asks for a first step away from it (_recovering)
+        rows = [r for r in list(block.pairs) + list(block.obstacles)
+                if not data.row_inside[r]]
         if not rows:
             return True
         held = np.repeat(data.x0[:, None, :], self.steps, 1)

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from gocmpc.errors import SolverError
-from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonResult, HorizonWeights
+from gocmpc.solvers.horizon import (
+    RECOVERY,
+    HorizonLimits,
+    HorizonProblem,
+    HorizonResult,
+    HorizonWeights,
+)
 from gocmpc.solvers.status import SolveStatus
 
 H, DT = 10, 0.05
@@ -322,6 +328,30 @@ def test_relaxation_stays_inside_the_block_that_needs_it():
     single = alone.solve(x[1:], np.zeros((1, 3)), ref[1:], _limits(1))
     assert result.status is SolveStatus.SOLVED_INACCURATE
     np.testing.assert_allclose(result.positions[1], single.positions[0], atol=1e-6)
+
+
+def test_a_start_inside_a_pair_margin_is_owed_back_by_the_hard_qp():
+    # 5 cm inside a 0.25 m pair distance, both agents asked to stay put: no slack QP, the
+    # plan gives back RECOVERY of what is owed per step, and in closed loop the gap only grows
+    problem = HorizonProblem(2, 3, H, DT)
+    x, v = np.array([[-0.1, 0.0, 0.0], [0.1, 0.0, 0.0]]), np.zeros((2, 3))
+    ref = np.repeat(x[:, None], H, axis=1)
+    limits = _limits(2, dmin=0.25)
+    result = problem.solve(x, v, ref, limits)
+    assert result.status is SolveStatus.SOLVED
+    gap = np.linalg.norm(result.positions[0] - result.positions[1], axis=1)
+    owed = 0.25 - 0.2
+    assert np.all(gap >= 0.25 - owed * (1.0 - RECOVERY) ** np.arange(1, H + 1) - 1e-6)
+    assert gap[0] < 0.25 - 1e-3  # owed back over time, not all at once
+    previous = 0.2
+    for _ in range(60):
+        result = problem.solve(x, v, ref, limits)
+        assert result.status is SolveStatus.SOLVED
+        x, v = _step(result)
+        now = float(np.linalg.norm(x[0] - x[1]))
+        assert now >= previous - 1e-6
+        previous = now
+    assert previous >= 0.25 - 1e-3
 
 
 def _solve_recorded(name: str, key: str, cap: str) -> tuple[np.ndarray | None, int]:
