@@ -17,7 +17,13 @@ from gocmpc.backends.registry import BackendOptions
 from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.events import PRINTED
-from gocmpc.mpc.runner import EpisodeResult, record, run_episode, wall_record
+from gocmpc.mpc.runner import (
+    EpisodeResult,
+    clock_and_planners,
+    record,
+    run_episode,
+    wall_record,
+)
 from gocmpc.mpc.runner import joint_states as joints_of
 from gocmpc.mpc.stop import StopRequest, stop_on_sigint
 from gocmpc.problem.feasibility import check_feasibility
@@ -82,12 +88,10 @@ def _clock(clock: str | None, realtime: bool, planners: str | None) -> tuple[str
     if realtime and clock == "frozen":
         raise CliError("--realtime runs the world in wall-clock time; it cannot be frozen",
                        code=ExitCode.USAGE)
-    chosen = "realtime" if realtime else clock
-    mode = planners or ("sync" if chosen == "frozen" else "process")
-    if mode not in ("sync", "thread", "process"):
-        raise CliError(f"unknown planner mode '{mode}'", hint="sync, thread or process",
-                       code=ExitCode.USAGE)
-    return chosen, mode
+    try:
+        return clock_and_planners("realtime" if realtime else clock, planners)
+    except GocmpcError as e:
+        raise CliError(str(e), code=ExitCode.USAGE) from None
 
 
 CLOCK_HELP = ("frozen (default): the world waits for every cycle, so results do not depend on the "

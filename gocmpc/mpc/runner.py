@@ -275,6 +275,18 @@ def _s(status) -> str | None:
     return status.value if status is not None else None
 
 
+def clock_and_planners(clock: str, planners: str | None = None) -> tuple[str, str]:
+    """The clock and planner mode of a run (module docstring): ``planners`` None is the
+    clock's default, ``sync`` on the frozen clock and ``process`` otherwise. Raises
+    GocmpcError naming the unknown value."""
+    if clock not in CLOCKS:
+        raise GocmpcError(f"unknown clock {clock!r} (one of {', '.join(CLOCKS)})")
+    mode = planners or ("sync" if clock == "frozen" else "process")
+    if mode not in PLANNERS:
+        raise GocmpcError(f"unknown planner mode {mode!r} (one of {', '.join(PLANNERS)})")
+    return clock, mode
+
+
 def _expired(last: dict[str, tuple[float, AgentCommand]], now: float, until: float
              ) -> dict[str, float]:
     """Seconds of [now, until] each agent spends holding at the end of its last command
@@ -333,11 +345,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     over many signatures."""
     if getattr(backend, "realtime", False):
         clock = "realtime"  # a real world runs on its own clock
-    if clock not in CLOCKS:
-        raise GocmpcError(f"clock must be one of {CLOCKS}, got {clock!r}")
-    mode = planners or ("sync" if clock == "frozen" else "process")
-    if mode not in PLANNERS:
-        raise GocmpcError(f"planners must be one of {PLANNERS}, got {mode!r}")
+    clock, mode = clock_and_planners(clock, planners)
     stop = stop if stop is not None else StopRequest()
     external = mode != "sync"
     controller = Controller(goc, planner, external=external,
