@@ -93,6 +93,16 @@ YIELD_TRIES = 2  # give-ways for one agent's node before that agent is taken off
 #: it must hold within this, or ``epsilon`` if smaller, for its node to complete and for its
 #: path to count as kept (equalities keep ``epsilon``: :meth:`Controller.violation`)
 TRACK_SLACK = 0.005
+#: yaws (rad) a grasp may turn to when the fingers at yaw 0 would land in or next to a
+#: neighbouring object (a parallel gripper: yaw and yaw + pi are the same grasp)
+GRASP_YAWS = (0.0, np.pi / 2, -np.pi / 4, np.pi / 4)
+#: a grasp keeps its yaw while its fingers clear every other object by this much (m) there
+GRASP_CLEARANCE = 0.01
+#: a grasp target that moves this far (m, horizontally) with the open gripper that comes for
+#: it, while touching it, is being pushed (_guard_pushes)
+PUSH_DISTANCE = 0.01
+#: times one grasp backs off a push before its agent stops at the approach
+PUSH_RETRIES = 2
 
 
 @dataclass
@@ -305,6 +315,13 @@ class Controller:
         ) if s.collision_avoidance else None
         self.clearance = Clearance()  # what the last cycle's collision rows saw
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
+        self._grasp_yaw: dict[str, float] = {}  # grasp node -> the yaw its grasp turned to
+        # (agent, grasp node, object) -> (object centre, TCP) when the gripper last was clear
+        # of it or first touched it; grasp node -> pushes backed off (_guard_pushes)
+        self._push_ref: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = {}
+        self._pushes: dict[str, int] = {}
+        # agent -> (the grasp it stopped short of, every object's centre then)
+        self._push_stopped: dict[str, tuple[str, dict[str, np.ndarray]]] = {}
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yields: dict[tuple[str, str | None], int] = {}  # (agent, node) -> give-ways
@@ -372,6 +389,7 @@ class Controller:
         self._estimate_angle_rates(obs)
         self._check_agents(obs, events)
         self._backtrack(obs, events)
+        self._guard_pushes(obs, events)
         self._monitor_paths(obs)
         times = {"waypoints": 0.0, "timing": 0.0, "horizon": 0.0}
         iters: dict[str, int] = {}
@@ -1066,6 +1084,7 @@ class Controller:
         complete = len(incumbent) == len(needed)
         inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
         cuts = self._body_cuts(obs)
+        grasp_yaw = self._grasp_yaws()
         for cand in cands:
             if self.stop is not None and self.stop.requested:
                 break
@@ -1083,7 +1102,7 @@ class Controller:
                     self._changed = True
                     continue
                 cold += 1
-            r = self.waypoints.solve(remaining, whole, q0, p0, cuts=cuts)
+            r = self.waypoints.solve(remaining, whole, q0, p0, cuts=cuts, grasp_yaw=grasp_yaw)
             if asg == incumbent:
                 inc_result = r
             if r.status.usable and (best is None or r.score(makespan) <
@@ -1240,7 +1259,10 @@ class Controller:
             x0[i] = np.concatenate([st.position, st.angles])
             v0[i] = self._start_velocity(a, obs)
             ref[i] = x0[i]
-            if timing is not None and a in timing.splines and a not in self.disabled:
+            stopped = a in self._push_stopped and \
+                self._next_node(a) == self._push_stopped[a][0]
+            if timing is not None and a in timing.splines and a not in self.disabled and \
+                    not stopped:
                 dims = self._agent_dims(a)
                 ref[i][:, dims] = timing.splines[a].sample(ts) / self._timing_scale(a)
         speed = np.array([self.goc.agent(a).max_speed for a in agents])
@@ -1451,6 +1473,137 @@ class Controller:
             st = obs.agents[agent]
             local = rotation_matrix(st.angles).T @ (pose[0] - st.position)
             out.setdefault(agent, []).append((name, local))
+        return out
+
+    def _guard_pushes(self, obs: Observation, events: list[Event]) -> None:
+        """Back an open gripper off an object it pushes on the way to grasping it.
+
+        An agent whose next node grasps object o, whose open gripper touches o (palm or
+        fingers within ``close_margin`` of o's capsules; o is exempt from its rows) and has
+        moved o more than ``PUSH_DISTANCE`` sideways since the touch began, along with
+        itself (the object's shift and the tool's point the same way, the tool's at least
+        half as far), is pushing o instead of closing on it: a finger that landed on o's
+        side, or a neighbour that keeps the fingers from straddling it. Driving on slides o
+        (and what o leans on) across the table. The done stages of the grasp's step that
+        lead to it (its approach) are re-opened, so the plan comes back from above where o
+        now is (and, for an agent that turns its tool, with a yaw chosen for o's new
+        neighbours: :meth:`_grasp_yaws`). After ``PUSH_RETRIES`` back-offs of one grasp its
+        agent stops at the approach (:meth:`_track` holds it) until something in the scene
+        moves: an arm that cannot close on o stands still rather than shove it along (the
+        run's stall diagnosis then names the grasp). Its subtask is under way (the approach
+        is done), so it is not handed to another agent here."""
+        model, wp = self.collisions, self._last_wp
+        if model is None or wp is None:
+            self._push_ref.clear()
+            return
+        centres = {n: model.pose(n, self.keypoints) for n in model.objects}
+        for agent, (node, then) in list(self._push_stopped.items()):
+            moved = any(centres.get(n) is None or
+                        np.linalg.norm(centres[n][0] - c) > PUSH_DISTANCE
+                        for n, c in then.items())
+            if moved or self._next_node(agent) not in (node, *self.goc.graph.predecessors(node)):
+                del self._push_stopped[agent]
+                self._pushes.pop(node, None)
+        assignment = {**wp.assignment, **self.assignment}
+        live: set[tuple[str, str, str]] = set()
+        for agent, seq in sorted(wp.sequences.items()):
+            nxt = next((n for n in seq if n in self.remaining), None)
+            if nxt is None or agent in self.disabled or self.gripper.get(agent):
+                continue
+            try:
+                grasps = [e for e in self.goc.node(nxt).grasps
+                          if e.agent.resolve(assignment) == agent]
+            except KeyError:  # a subtask taken from a disabled agent, not yet reassigned
+                continue
+            st = obs.agents[agent]
+            tool = np.asarray(st.position, float)
+            for name in sorted({object_of(k) for e in grasps for k in e.keypoints}):
+                caps = model.capsules_of(name, self.keypoints)
+                if caps is None:
+                    continue
+                key = (agent, nxt, name)
+                live.add(key)
+                centre = model.pose(name, self.keypoints)[0]
+                touching = model.gripper_clearance(agent, tool, np.asarray(st.angles, float),
+                                                   caps)[0] < model.settings.close_margin
+                ref = self._push_ref.get(key)
+                if not touching or ref is None:
+                    self._push_ref[key] = (centre.copy(), tool.copy())
+                    continue
+                moved, went = (centre - ref[0])[:2], (tool - ref[1])[:2]
+                if np.linalg.norm(moved) <= PUSH_DISTANCE or \
+                        float(moved @ went) < 0.5 * float(moved @ moved):
+                    continue
+                self._push_ref.pop(key)
+                if agent in self._push_stopped:
+                    continue
+                step = self.goc.node(nxt).step
+                back = [p for p in self.goc.graph.predecessors(nxt)
+                        if p not in self.remaining and self.goc.node(p).step == step
+                        and agent in node_agents(self.goc, p, assignment)]
+                if not back:
+                    continue
+                self._pushes[nxt] = self._pushes.get(nxt, 0) + 1
+                what = f"{100 * np.linalg.norm(moved):.1f} cm, backing off"
+                if self._pushes[nxt] >= PUSH_RETRIES:
+                    what += "; stopping at the approach"
+                    self._push_stopped[agent] = (nxt, {n: c[0].copy() for n, c
+                                                       in centres.items() if c is not None})
+                events.append(Event(obs.time, EventKind.PUSH, nxt, agent, f"{name}: {what}"))
+                for p in sorted(back, key=self.goc.node_index.get):
+                    self.remaining.add(p)
+                    events.append(Event(obs.time, EventKind.REOPEN, p, agent,
+                                        f"pushing {name} before {nxt}"))
+                self._changed = True
+        for key in [k for k in self._push_ref if k not in live]:
+            del self._push_ref[key]
+
+    def _grasp_yaws(self) -> dict[str, float]:
+        """Grasp node -> yaw (rad) for the open grasps whose agent turns its tool
+        (``dof: xyz_yaw``/``pose``; the waypoint problem pins it, 0 by default): where the
+        open fingers at the grasp's current yaw would come down within ``GRASP_CLEARANCE``
+        of another object (a block knocked flush against another one along the fingers'
+        axis), the candidate of ``GRASP_YAWS`` with the most clearance, if it has more.
+        Sticky: a turned grasp stays turned while its yaw keeps that clearance, so the
+        tool does not swing back and forth on the way down. The TCP is taken where the last
+        solution put the grasp (else at the grasped keypoints)."""
+        model = self.collisions
+        if model is None or not any("yaw" in a.angles for a in self.goc.agents):
+            return {}
+        last = self._last_wp.waypoints if self._last_wp is not None else {}
+        carried = {object_of(k) for k in self.holds}
+        out: dict[str, float] = {}
+        obstacles = None
+        for v in self.goc.nodes:
+            grasps = self.goc.node(v).grasps
+            if v not in self.remaining or not grasps:
+                continue
+            agents = [a for (n, a) in last if n == v] or \
+                [a.name for a in self.goc.agents if "yaw" in a.angles]
+            agent = agents[0]
+            if "yaw" not in self.goc.agent(agent).angles:
+                continue
+            keys = [k for e in grasps for k in e.keypoints if k in self.keypoints]
+            if (v, agent) in last:
+                tcp = np.asarray(last[(v, agent)][:3], float)
+            elif keys:
+                tcp = np.mean([self.keypoints[k] for k in keys], axis=0)
+            else:
+                continue
+            if obstacles is None:
+                obstacles = model.obstacles(self.keypoints, carried)
+            targets = {object_of(k) for e in grasps for k in e.keypoints}
+            others = [ob for ob in obstacles if ob.name not in targets]
+            current = self._grasp_yaw.get(v, 0.0)
+            yaws = np.array((current,) + tuple(y for y in GRASP_YAWS if y != current))
+            angles = np.zeros((len(yaws), 3))
+            angles[:, 2] = yaws  # pointing down, turned about the vertical
+            clear = model.gripper_clearance(agent, tcp, angles, others)
+            if clear[0] < GRASP_CLEARANCE and clear.max() > clear[0]:
+                current = float(yaws[int(np.argmax(clear))])  # first of equals: fewest turns
+            if current != 0.0:
+                out[v] = current
+        self._grasp_yaw = out
         return out
 
     def _exempt(self, obstacles, bodies: list[BodySamples | None],

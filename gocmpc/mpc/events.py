@@ -26,15 +26,18 @@ class EventKind(StrEnum):
     YIELD = "yield"  # ``agent`` gives way to another at ``node`` (``detail`` says to whom)
     REASSIGN = "reassign"  # ``agent`` is barred from the subtask it kept yielding at ``node``
     PLAN_EXPIRED = "plan_expired"  # the runner executed past the end of ``agent``'s plan
+    PUSH = "push"  # ``agent``'s open gripper pushed ``detail``'s object it was to grasp at
+    # ``node``: it backs off to the approach, or, after a few tries, stops there
 
 
 #: kinds that count as progress when the runner looks for a stuck episode
 PROGRESS = frozenset({EventKind.COMPLETE, EventKind.REOPEN, EventKind.GRASP, EventKind.RELEASE})
 #: kinds a reader shows as warnings (rerun's WARN level, MCAP's log level 30)
-WARNINGS = frozenset({EventKind.REOPEN, EventKind.SOLVER_FAILURE, EventKind.DISABLED})
+WARNINGS = frozenset({EventKind.REOPEN, EventKind.SOLVER_FAILURE, EventKind.DISABLED,
+                      EventKind.PUSH})
 #: kinds the plain ``gocmpc run`` output prints, one line each
 PRINTED = frozenset({EventKind.COMPLETE, EventKind.REOPEN, EventKind.ASSIGN, EventKind.DISABLED,
-                     EventKind.SOLVER_FAILURE})
+                     EventKind.SOLVER_FAILURE, EventKind.PUSH})
 #: kinds the live view lists: the printed ones plus grasps and releases
 SHOWN_LIVE = PRINTED | {EventKind.GRASP, EventKind.RELEASE}
 #: kinds a viewer recording logs as text: everything about the task, not the runner's timing

@@ -408,6 +408,34 @@ class CollisionModel:
                              body.radius[mask][:, None], oa[None], ob_[None], orad[None])
         return bool(np.min(d.distance) > self.settings.margin + 0.5 * self.settings.band)
 
+    def gripper_clearance(self, agent: str, position: np.ndarray, angles: np.ndarray,
+                          obstacles: list[ObjectCapsule]) -> np.ndarray:
+        """(Y,) the smallest signed distance (m) between ``agent``'s palm and open fingers,
+        TCP at ``position`` (3,) with each of the tool ``angles`` (Y, 3) rad, and the
+        ``obstacles``; inf where there are none. The gripper alone, its capsules rigid with
+        the TCP (as :class:`~gocmpc.geometry.bodies.PointBody`; no IK): whether the fingers
+        touch an object, and which way a grasp lets them come down beside its object
+        without landing in a neighbour."""
+        angles = np.atleast_2d(np.asarray(angles, float))
+        if not obstacles:
+            return np.full(len(angles), np.inf)
+        positions = np.broadcast_to(np.asarray(position, float), (len(angles), 3))
+        caps, _ = PointBody(self.agents[self.index[agent]]).at_pose(positions, angles)
+        oa = np.array([ob.a for ob in obstacles])  # (O, 3)
+        ob_ = np.array([ob.b for ob in obstacles])
+        orad = np.array([ob.radius for ob in obstacles])
+        d = capsule_distance(caps.a[:, :, None], caps.b[:, :, None], caps.radius[None, :, None],
+                             oa[None, None], ob_[None, None], orad[None, None])  # (Y, K, O)
+        return d.distance.reshape(len(angles), -1).min(axis=1)
+
+    def capsules_of(self, name: str, keypoints: dict[str, np.ndarray]
+                    ) -> list[ObjectCapsule] | None:
+        """Object ``name``'s capsules where its keypoints put it (None: not modelled or not
+        observed)."""
+        if self.pose(name, keypoints) is None:
+            return None
+        return self._poses[name][2]
+
     @staticmethod
     def _pair_mask(bi: BodySamples, bj: BodySamples, name_i: str, name_j: str,
                    exempt: set[tuple[str, str]]) -> np.ndarray:

@@ -95,6 +95,9 @@ class WaypointProblem:
     cut_rows: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = \
         field(default_factory=dict)
     n_cut_params: int = 0
+    #: (grasp node, agent) -> index in x of the yaw of an agent that controls its yaw and
+    #: grasps there (pinned at 0 unless :meth:`bounds` is given a grasp yaw for the node)
+    grasp_yaw_vars: dict[tuple[str, str], int] = field(default_factory=dict)
     nlp: dict | None = field(default=None, repr=False)
     cold_options: dict | None = field(default=None, repr=False)
     _cold: ca.Function | None = field(default=None, repr=False)
@@ -135,13 +138,21 @@ class WaypointProblem:
                                self.active(remaining), c])
 
     def bounds(self, remaining: frozenset[str], x_fixed: np.ndarray, relax_reach: bool = False,
-               cuts: Mapping[tuple[str, str, str], Sequence[Cut]] | None = None
+               cuts: Mapping[tuple[str, str, str], Sequence[Cut]] | None = None,
+               grasp_yaw: Mapping[str, float] | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(lbx, ubx, lbg, ubg) for ``remaining``: a finished node's variables are fixed at
         ``x_fixed`` (n_x,) and its rows are unbounded. ``relax_reach`` drops the arms' reach
         (only the table stays): where the task wants things, whoever does it. ``cuts`` bound
-        the body cuts of nodes still open (the others stay off)."""
+        the body cuts of nodes still open (the others stay off). ``grasp_yaw`` (grasp node ->
+        rad) pins the yaw of an agent that controls it at that grasp to the given angle
+        instead of 0 (a grasp turned so that the fingers clear a neighbouring object)."""
         base_lo, base_hi = self.lbx, self.ubx
+        if grasp_yaw:
+            base_lo, base_hi = base_lo.copy(), base_hi.copy()
+            for (node, _), k in self.grasp_yaw_vars.items():
+                if node in grasp_yaw:
+                    base_lo[k] = base_hi[k] = float(grasp_yaw[node])
         if relax_reach:
             pos = self.position_vars >= 0
             base_lo = np.where(pos, -np.inf, base_lo)
@@ -366,6 +377,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
     ubx = np.full(offset, np.inf)
     slot_nodes = np.zeros(offset, dtype=int)
     position_vars = np.full(offset, -1, dtype=int)
+    grasp_yaw_vars: dict[tuple[str, str], int] = {}
     for (v, a), sl in slots.items():
         slot_nodes[sl] = node_index[v]
         position_vars[sl.start:sl.start + 3] = (0, 1, 2)
@@ -385,6 +397,10 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         for i in range(3, sl.stop - sl.start):
             lbx[sl.start + i] = 0.0 if grasping else -np.pi
             ubx[sl.start + i] = 0.0 if grasping else np.pi
+        # ... except a yaw the controller turns to clear the fingers of a neighbour (bounds)
+        controlled = DOF_ANGLES[info.dof]
+        if grasping and "yaw" in controlled:
+            grasp_yaw_vars[(v, a)] = sl.start + 3 + controlled.index("yaw")
 
     x = ca.vertcat(*xs) if xs else ca.SX.zeros(0)
     p = ca.vertcat(ca.vec(Q0), ca.vec(P0), R, *cut_syms)
@@ -424,4 +440,5 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         position_vars=position_vars, node_index=dict(node_index), solver=solver,
         agent_index=agent_index, keypoint_index=keypoint_index,
         build_time=time.perf_counter() - t0, constraint_labels=labels, nlp=nlp,
-        cold_options=cold, cut_rows=cut_rows, n_cut_params=6 * len(cut_syms))
+        cold_options=cold, cut_rows=cut_rows, n_cut_params=6 * len(cut_syms),
+        grasp_yaw_vars=grasp_yaw_vars)

@@ -150,13 +150,14 @@ class WaypointSolver:
 
     def solve(self, remaining: frozenset[str], assignment: Mapping[str, str], q0: np.ndarray,
               p0: np.ndarray, relax_reach: bool = False,
-              cuts: Mapping[tuple[str, str, str], Sequence[Cut]] | None = None
-              ) -> WaypointResult:
+              cuts: Mapping[tuple[str, str, str], Sequence[Cut]] | None = None,
+              grasp_yaw: Mapping[str, float] | None = None) -> WaypointResult:
         """Solve for ``remaining`` under ``assignment``; q0 (M, 6) agents, p0 (K, 3) keypoints.
 
         ``relax_reach`` solves without the arms' reach, from a cold start and without
         touching the warm starts: the places the task asks for, to rank assignments by.
-        ``cuts``: body cuts per (node, agent, agent) (see :mod:`gocmpc.problem.waypoints`)."""
+        ``cuts``: body cuts per (node, agent, agent) (see :mod:`gocmpc.problem.waypoints`);
+        ``grasp_yaw``: grasp node -> yaw (rad) of a turned grasp (``WaypointProblem.bounds``)."""
         t_build = time.perf_counter()
         builds = self.builds
         try:
@@ -169,7 +170,7 @@ class WaypointSolver:
         params = prob.parameters(q0, p0, remaining, cuts)
         warm = key in self._warm and not relax_reach
         x0, lam_g, lam_x = self._initial(key if warm else None, prob, q0, p0)
-        lbx, ubx, lbg, ubg = prob.bounds(remaining, x0, relax_reach, cuts)
+        lbx, ubx, lbg, ubg = prob.bounds(remaining, x0, relax_reach, cuts, grasp_yaw)
         # multipliers of rows and variables that are off now carry no information
         lam_g = np.where(np.isfinite(lbg) | np.isfinite(ubg), lam_g, 0.0)
         lam_x = np.where(lbx == ubx, 0.0, lam_x)
