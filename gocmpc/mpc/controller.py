@@ -1505,6 +1505,7 @@ class Controller:
                 del self._push_stopped[agent]
                 self._pushes.pop(node, None)
         assignment = {**wp.assignment, **self.assignment}
+        held = {object_of(k) for k in self.holds}  # a hand-over's object moves with its giver
         live: set[tuple[str, str, str]] = set()
         for agent, seq in sorted(wp.sequences.items()):
             nxt = next((n for n in seq if n in self.remaining), None)
@@ -1517,7 +1518,7 @@ class Controller:
                 continue
             st = obs.agents[agent]
             tool = np.asarray(st.position, float)
-            for name in sorted({object_of(k) for e in grasps for k in e.keypoints}):
+            for name in sorted({object_of(k) for e in grasps for k in e.keypoints} - held):
                 caps = model.capsules_of(name, self.keypoints)
                 if caps is None:
                     continue

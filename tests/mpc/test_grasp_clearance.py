@@ -1,0 +1,116 @@
+"""A grasp next to a neighbouring block: an arm that turns its wrist (``dof: xyz_yaw``) grasps
+turned by 90 degrees when the fingers at yaw 0 would land in the neighbour, and an arm that
+cannot turn stops pushing instead of shoving both blocks across the table (issue 10,
+disturbed block stacking seed 0: a knocked block came to rest flush against the tower)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gocmpc.backends.kinematic import KinematicWorld
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.controller import GRASP_CLEARANCE, Controller
+from gocmpc.mpc.runner import run_episode
+from gocmpc.spec.loader import parse_spec_text
+
+#: red with blue beside it along y, the fingers' closing axis at yaw 0, ``gap`` m between
+#: their faces (5 cm blocks)
+FLUSH = """
+task: flush_pick
+agents:
+  left: {{kind: ur5e, base: [0.0, -0.5, 0.0], dof: {dof}, start: [0.30, -0.35, 0.30]}}
+objects:
+  red:  {{shape: box, size: [0.05, 0.05, 0.05], position: [0.35, -0.10, 0.025]}}
+  blue: {{shape: box, size: [0.05, 0.05, 0.05], position: [0.35, {blue_y}, 0.025]}}
+plan:
+  - {{id: move_red, action: pick_place, args: [left, red, [0.45, -0.25, 0.025]]}}
+success:
+  - near(red.center, [0.45, -0.25, 0.025], 0.02)
+  - near(blue.center, [0.35, {blue_y}, 0.025], 0.01)
+"""
+
+
+def _goc(dof: str = "xyz_yaw", gap: float = 0.01):
+    text = FLUSH.format(dof=dof, blue_y=round(-0.10 + 0.05 + gap, 4))
+    return compile_spec(parse_spec_text(text, "flush.yaml", "yaml"))
+
+
+def _first_plan(goc):
+    c = Controller(goc)
+    c.step(KinematicWorld().start(goc.sample_scene(0)))
+    return c
+
+
+def test_fingers_at_yaw_zero_land_in_a_flush_neighbour_and_clear_it_turned():
+    c = _first_plan(_goc())
+    model = c.collisions
+    blue = model.obstacles(c.keypoints, {"red"})
+    blue = [ob for ob in blue if ob.name == "blue"]
+    angles = np.zeros((2, 3))
+    angles[1, 2] = np.pi / 2
+    clear = model.gripper_clearance("left", c.keypoints["red.center"], angles, blue)
+    assert clear[0] < 0.0  # a finger inside blue's capsule
+    assert clear[1] > GRASP_CLEARANCE
+
+
+@pytest.mark.parametrize("gap, yaw", [(0.01, np.pi / 2), (0.10, 0.0)])
+def test_the_grasp_turns_only_when_a_neighbour_is_in_the_fingers_way(gap, yaw):
+    c = _first_plan(_goc(gap=gap))
+    grasp = c._last_wp.waypoints[("move_red.grasp", "left")]
+    assert grasp[3] == pytest.approx(yaw, abs=1e-6)  # the yaw, pinned by the bounds
+    assert np.allclose(grasp[:3], c.keypoints["red.center"], atol=2e-3)
+
+
+def test_a_turned_grasp_is_pinned_and_an_unturned_one_stays_at_zero():
+    c = _first_plan(_goc())
+    wp = c.waypoints
+    prob = next(iter(wp._problems.values()))
+    k = prob.grasp_yaw_vars[("move_red.grasp", "left")]
+    remaining = frozenset(c.remaining)
+    x = np.zeros(prob.n_x)
+    lbx, ubx, _, _ = prob.bounds(remaining, x)
+    assert lbx[k] == ubx[k] == 0.0
+    lbx, ubx, _, _ = prob.bounds(remaining, x, grasp_yaw={"move_red.grasp": 1.2})
+    assert lbx[k] == ubx[k] == 1.2
+    assert np.array_equal(np.delete(lbx, k), np.delete(prob.bounds(remaining, x)[0], k))
+
+
+@pytest.mark.slow
+def test_an_arm_that_turns_picks_a_block_flush_against_another():
+    r = run_episode(_goc(gap=0.0), KinematicWorld(), seed=0, time_limit=20)
+    assert r.success, r.reason  # blue did not move (the success test) and red is placed
+
+
+@pytest.mark.slow
+def test_an_arm_that_cannot_turn_does_not_get_there():
+    r = run_episode(_goc("xyz", gap=0.0), KinematicWorld(), seed=0, time_limit=20)
+    assert not r.success
+    assert "move_red.grasp" in r.reason
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dof", ["xyz", "xyz_yaw"])
+def test_pybullet_an_open_gripper_does_not_shove_a_block_along(dof):
+    from gocmpc.backends.pybullet.backend import PyBulletBackend
+
+    seen = {}
+
+    def last(obs, _):
+        seen["keypoints"] = obs.keypoints
+
+    r = run_episode(_goc(dof, gap=0.013), PyBulletBackend(seed=0), seed=0, time_limit=30,
+                    on_cycle=last)
+    kp = seen["keypoints"]
+    if dof == "xyz_yaw":
+        assert r.success, r.reason
+        assert r.collisions.contacts == 0
+        assert not [e for e in r.events if e.kind == "push"]
+        return
+    # yaw-locked fingers cannot straddle red: the arm backs off twice and stops there (the
+    # stall diagnosis names the grasp); without the guard it pushed red 34 cm along y
+    assert not r.success
+    pushes = [e for e in r.events if e.kind == "push"]
+    assert len(pushes) == 2 and "stopping" in pushes[-1].detail
+    assert abs(kp["red.center"][1] - (-0.10)) < 0.05
+    assert abs(kp["blue.center"][1] - (-0.037)) < 0.04
