@@ -114,3 +114,35 @@ def test_pybullet_an_open_gripper_does_not_shove_a_block_along(dof):
     assert len(pushes) == 2 and "stopping" in pushes[-1].detail
     assert abs(kp["red.center"][1] - (-0.10)) < 0.05
     assert abs(kp["blue.center"][1] - (-0.037)) < 0.04
+
+
+def _touching_step(c, obs, time, tool, red):
+    """One cycle with the tool at ``tool`` and red's centre at ``red`` (3,)."""
+    import dataclasses
+
+    from gocmpc.mpc.interface import Observation
+
+    agents = {"left": dataclasses.replace(obs.agents["left"], position=np.asarray(tool))}
+    keypoints = {**obs.keypoints, "red.center": np.asarray(red)}
+    return c.step(Observation(time, agents, keypoints))
+
+
+@pytest.mark.parametrize("with_tool", [True, False])
+def test_a_target_that_moves_with_the_touching_tool_is_a_push(with_tool):
+    goc = _goc("xyz", gap=0.013)
+    obs = KinematicWorld().start(goc.sample_scene(0))
+    c = Controller(goc)
+    c.step(obs)
+    c.remaining.discard("move_red.approach")  # the arm came down from its approach
+    red = np.asarray(obs.keypoints["red.center"], float)
+    tool = red + [0.0, 0.04, 0.02]  # off-centre: the -y finger is on red
+    _touching_step(c, obs, 0.05, tool, red)
+    shift = np.array([0.0, 0.015, 0.0])
+    r = _touching_step(c, obs, 0.10, tool + shift if with_tool else tool, red + shift)
+    pushes = [e for e in r.events if e.kind == "push"]
+    if with_tool:  # backs off: the approach is to do again
+        assert len(pushes) == 1 and pushes[0].node == "move_red.grasp"
+        assert "move_red.approach" in c.remaining
+    else:  # red moved on its own (a disturbance): not a push
+        assert not pushes
+        assert "move_red.approach" not in c.remaining
