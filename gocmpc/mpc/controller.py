@@ -1630,12 +1630,16 @@ class Controller:
             targets = {object_of(k) for e in grasps for k in e.keypoints}
             others = [ob for ob in obstacles if ob.name not in targets]
             current = self._grasp_yaw.get(v, 0.0)
-            yaws = np.array((current,) + tuple(y for y in GRASP_YAWS if y != current))
-            angles = np.zeros((len(yaws), 3))
-            angles[:, 2] = yaws  # pointing down, turned about the vertical
-            clear = model.gripper_clearance(agent, tcp, angles, others)
-            if clear[0] < GRASP_CLEARANCE and clear.max() > clear[0]:
-                current = float(yaws[int(np.argmax(clear))])  # first of equals: fewest turns
+            down = np.zeros((1, 3))
+            down[0, 2] = current  # pointing down, turned about the vertical
+            here = float(model.gripper_clearance(agent, tcp, down, others)[0])
+            if here < GRASP_CLEARANCE:  # the rare case: every candidate
+                yaws = np.array([y for y in GRASP_YAWS if y != current])
+                angles = np.zeros((len(yaws), 3))
+                angles[:, 2] = yaws
+                clear = model.gripper_clearance(agent, tcp, angles, others)
+                if clear.max() > here:
+                    current = float(yaws[int(np.argmax(clear))])  # first of equals: 0, pi/2
             if current != 0.0:
                 out[v] = current
         self._grasp_yaw = out

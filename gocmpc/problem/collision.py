@@ -171,6 +171,8 @@ class CollisionModel:
         self._poses: dict[str, tuple] = {}  # name -> (keypoint bytes, pose, capsules)
         self._groups: dict[tuple[str, ...], np.ndarray] = {}  # capsule names -> groups
         self._table: dict[tuple[str, ...], np.ndarray] = {}  # capsule names -> table links
+        # agent -> its gripper alone, and the radius (m) of a ball about the TCP holding it
+        self._grippers: dict[str, tuple[PointBody, float]] = {}
         # per object: its capsules in its own frame, stacked (C, 3), (C, 3), (C,)
         self._local = {name: tuple(np.array(v) for v in zip(*_local_capsules(info),
                                                               strict=True))
@@ -423,18 +425,34 @@ class CollisionModel:
                           obstacles: list[ObjectCapsule]) -> np.ndarray:
         """(Y,) the smallest signed distance (m) between ``agent``'s palm and open fingers,
         TCP at ``position`` (3,) with each of the tool ``angles`` (Y, 3) rad, and the
-        ``obstacles``; inf where there are none. The gripper alone, its capsules rigid with
-        the TCP (as :class:`~gocmpc.geometry.bodies.PointBody`; no IK): whether the fingers
-        touch an object, and which way a grasp lets them come down beside its object
-        without landing in a neighbour."""
+        ``obstacles``; inf where no obstacle comes within ``margin`` of the ball about the TCP
+        that holds the gripper (the distance is then beyond the margin). The gripper alone,
+        its capsules rigid with the TCP (as :class:`~gocmpc.geometry.bodies.PointBody`; no
+        IK): whether the fingers touch an object, and which way a grasp lets them come down
+        beside its object without landing in a neighbour."""
         angles = np.atleast_2d(np.asarray(angles, float))
-        if not obstacles:
-            return np.full(len(angles), np.inf)
-        positions = np.broadcast_to(np.asarray(position, float), (len(angles), 3))
-        caps, _ = PointBody(self.agents[self.index[agent]]).at_pose(positions, angles)
-        oa = np.array([ob.a for ob in obstacles])  # (O, 3)
-        ob_ = np.array([ob.b for ob in obstacles])
+        position = np.asarray(position, float)
+        hit = self._grippers.get(agent)
+        if hit is None:
+            gripper = PointBody(self.agents[self.index[agent]])
+            caps, _ = gripper.at_pose(np.zeros((1, 3)), np.zeros((1, 3)))
+            reach = float(np.max(np.maximum(np.linalg.norm(caps.a[0], axis=-1),
+                                            np.linalg.norm(caps.b[0], axis=-1))
+                                 + caps.radius))  # the gripper lies in this ball, any angles
+            hit = self._grippers[agent] = (gripper, reach)
+        gripper, reach = hit
+        # broad phase: the bounding balls of the gripper and of each obstacle
+        oa = np.array([ob.a for ob in obstacles]).reshape(-1, 3)  # (O, 3)
+        ob_ = np.array([ob.b for ob in obstacles]).reshape(-1, 3)
         orad = np.array([ob.radius for ob in obstacles])
+        gap = np.linalg.norm(0.5 * (oa + ob_) - position, axis=-1) - \
+            0.5 * np.linalg.norm(ob_ - oa, axis=-1) - orad - reach
+        near = gap < self.settings.margin
+        if not np.any(near):
+            return np.full(len(angles), np.inf)
+        oa, ob_, orad = oa[near], ob_[near], orad[near]
+        positions = np.broadcast_to(position, (len(angles), 3))
+        caps, _ = gripper.at_pose(positions, angles)
         d = capsule_distance(caps.a[:, :, None], caps.b[:, :, None], caps.radius[None, :, None],
                              oa[None, None], ob_[None, None], orad[None, None])  # (Y, K, O)
         return d.distance.reshape(len(angles), -1).min(axis=1)
