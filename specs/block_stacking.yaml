@@ -1,8 +1,6 @@
 # Block stacking (the paper's first task): two UR5e arms build a three-block tower.
 # Blue goes to the tower spot, red on blue, green on red. Who moves which block is left
 # to the optimiser (?r, ?g, ?b); red and green can be picked while blue is still moving.
-# The arms turn their wrists about the vertical (dof xyz_yaw): a block knocked against
-# another along the fingers' axis is grasped turned by 90 degrees (docs/collisions.md).
 task: block_stacking
 description: Stack three blocks into a tower with two arms.
 
