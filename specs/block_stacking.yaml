@@ -5,8 +5,8 @@ task: block_stacking
 description: Stack three blocks into a tower with two arms.
 
 agents:
-  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
-  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], dof: xyz_yaw, start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], dof: xyz_yaw, start: [0.30, 0.35, 0.30]}
 
 objects:
   blue:
