@@ -61,11 +61,12 @@ axes of each group of agents joined by pair rows. Solving it:
 
 A start that already violates a pair or separation row (agents or an arm and an object
 closer than their margin) does not make the hard QP infeasible: the row's bound is lowered
-by what the start owes, less ``RECOVERY`` of it per step (``HorizonProblem._recovering``),
-so every plan moves away and the closed loop recovers geometrically.
+by what the start owes, less ``RECOVERY`` of it per step and never more than half of what
+the agents' limits can give back by then (``HorizonProblem._recovering``), so every plan
+moves away and the closed loop recovers geometrically.
 
-If a block's hard QP is infeasible all the same (a start outside the box, a recovery faster
-than the acceleration allows), a second QP with heavily penalised slacks on that block's position-type constraints (box,
+If a block's hard QP is infeasible all the same (a start outside the box, rows whose
+recoveries pull one agent apart), a second QP with heavily penalised slacks on that block's position-type constraints (box,
 reach, pairs) is solved and the plan is reported as SOLVED_INACCURATE; if that fails too, a
 braking plan is returned with status FAILED. Inactive agents are held at x0 exactly (their
 limits are not imposed; other agents still keep their distance from them). Results are
@@ -460,7 +461,7 @@ class HorizonProblem:
                                np.full((len(self.pairs), h), float(limits.min_distance)))
         rows = SeparationRows.concatenate([pairs, self._check_rows(limits.separation)], h)
         row_on = np.concatenate([pair_on, self._rows_on(rows, active)[len(self.pairs):]])
-        row_lower, inside = self._recovering(rows, x0)
+        row_lower, inside = self._recovering(rows, x0, v0, speed, accel, active)
         return _Data(
             x0=x0, v0=v0, reference=reference, active=active, lower=lower, upper=upper,
             max_accel=np.asarray(limits.max_accel, dtype=float), grad=grad, free=free,
@@ -470,17 +471,22 @@ class HorizonProblem:
             row_lower=row_lower, row_on=row_on, row_inside=inside,
         )  # fmt: skip
 
-    def _recovering(self, rows: SeparationRows, x0: np.ndarray
+    def _recovering(self, rows: SeparationRows, x0: np.ndarray, v0: np.ndarray,
+                    speed: np.ndarray, accel: np.ndarray, active: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
         """Lower bounds (R, H) of the separation rows that a start already inside a row's
         margin can meet, and which rows (R,) start inside.
 
         A row the agents violate where they stand (by e < 0, with both held at x0 on the
         first step's row) is owed back geometrically, a discrete control-barrier-function
-        condition: step k (1..H) must have given back 1 - (1 - RECOVERY)^k of e. A hard QP
-        then still has a solution (the relaxed QP with slacks, ~10x the cost, is for what
-        this cannot fix), and in closed loop the violation shrinks by at least RECOVERY per
-        cycle instead of lingering at whatever the slack penalty tolerates."""
+        condition: step k (1..H) must have given back 1 - (1 - RECOVERY)^k of e, but never
+        more than half of what the agents' speed and acceleration limits let them give back
+        by then (from v0 (M, d), with ``speed``/``accel`` (M, H, d) of ``_axis_limits``): a
+        deep start (two arms at one point) would otherwise ask the first steps for more than
+        an arm at rest can move, and the hard QP would run to its cap before the relaxed one.
+        A hard QP then still has a solution (the relaxed QP with slacks, ~10x the cost, is
+        for what this cannot fix), and in closed loop the violation shrinks every cycle
+        instead of lingering at whatever the slack penalty tolerates."""
         held = np.einsum("rhc,rc->rh", rows.coef_i, x0[rows.agent_i, :3])
         held = held + np.einsum("rhc,rc->rh", rows.coef_j,
                                 x0[np.maximum(rows.agent_j, 0), :3])
@@ -489,9 +495,35 @@ class HorizonProblem:
         inside = np.isfinite(start) & (start < -_ACCEPT_TOL)
         if not np.any(inside):
             return rows.lower, inside
-        owed = np.where(inside, start, 0.0)
-        decay = (1.0 - RECOVERY) ** np.arange(1, self.steps + 1)
-        return rows.lower + owed[:, None] * decay[None], inside
+        r = np.flatnonzero(inside)
+        owed = -start[r]
+        k = np.arange(1, self.steps + 1)
+        geometric = owed[:, None] * (1.0 - (1.0 - RECOVERY) ** k)[None]
+        best = self._best_gain(rows.agent_i[r], rows.coef_i[r], v0, speed, accel, active)
+        other = rows.agent_j[r] >= 0
+        if np.any(other):
+            best[other] += self._best_gain(rows.agent_j[r][other], rows.coef_j[r][other],
+                                           v0, speed, accel, active)
+        cap = np.where(best > 0.0, 0.5 * best, 1.5 * best)
+        lower = rows.lower.copy()
+        lower[r] = rows.lower[r] - owed[:, None] + np.minimum(geometric, cap)
+        return lower, inside
+
+    def _best_gain(self, agents: np.ndarray, coef: np.ndarray, v0: np.ndarray,
+                   speed: np.ndarray, accel: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """(R, H) the most that ``agents``' (R,) moves can add to rows ``coef`` (R, H, 3) by
+        step k: each axis pushed along its coefficient's sign at full acceleration from v0
+        (x_k - x0 = k dt v0 + dt^2 a k (k + 1) / 2), no faster than the speed bound; an
+        inactive agent is held at x0."""
+        k = np.arange(1, self.steps + 1)[None, :, None]
+        sign = np.sign(coef)
+        a = np.where(np.isfinite(accel[agents, :, :3]), accel[agents, :, :3], 0.0)
+        vmax = np.where(np.isfinite(speed[agents, :, :3]), speed[agents, :, :3], np.inf)
+        v = sign * v0[agents, None, :3]
+        reach = k * self.dt * v + self.dt**2 * a * k * (k + 1) / 2.0
+        reach = np.minimum(reach, k * self.dt * vmax)
+        gain = np.einsum("rhc,rhc->rh", np.abs(coef), reach)
+        return np.where(active[agents][:, None], gain, 0.0)
 
     def _check_rows(self, rows: SeparationRows | None) -> SeparationRows | None:
         if rows is None:

@@ -165,13 +165,28 @@ def test_start_outside_box_still_returns_a_finite_relaxed_plan():
 
 
 def test_agents_starting_too_close_are_pushed_apart():
+    # 25 cm inside the margin, at rest: more than the acceleration can give back in the
+    # horizon, so the recovery asks for what the limits allow and the hard QP solves it
     problem = HorizonProblem(2, 3, H, DT)
     x = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0]])
     result = problem.solve(x, np.zeros((2, 3)), np.repeat(x[:, None], H, 1), _limits(2, dmin=0.3))
-    assert result.status is SolveStatus.SOLVED_INACCURATE
+    assert result.status is SolveStatus.SOLVED  # not the relaxed QP (SOLVED_INACCURATE)
     _assert_finite(result, 2, 3)
     gaps = np.linalg.norm(result.positions[0] - result.positions[1], axis=1)
-    assert gaps[-1] > gaps[0] > 0.05
+    assert np.all(np.diff(gaps) > 0) and gaps[0] > 0.05
+
+
+def test_agents_starting_at_one_point_separate_in_the_hard_qp():
+    # two tool points at one spot (the fake UR5e rig's start): the pair's normal falls
+    # back to the reference's, and the recovery stays within what an arm at rest can do
+    problem = HorizonProblem(2, 3, H, DT)
+    x = np.zeros((2, 3))
+    ref = np.repeat(x[:, None], H, 1)
+    ref[0, :, 0], ref[1, :, 0] = -0.2, 0.2
+    result = problem.solve(x, np.zeros((2, 3)), ref, _limits(2, dmin=0.12))
+    assert result.status is SolveStatus.SOLVED  # not the relaxed QP (SOLVED_INACCURATE)
+    gaps = np.linalg.norm(result.positions[0] - result.positions[1], axis=1)
+    assert np.all(np.diff(gaps) > 0) and gaps[0] > 0.0
 
 
 def test_braking_plan_when_proxsuite_fails(monkeypatch):
