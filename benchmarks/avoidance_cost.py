@@ -73,8 +73,10 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for spec in args.spec or ["block_stacking", "pick_and_pour"]:
         base = compile_spec(load_spec(SPECS / f"{spec}.yaml"))
-        gocs = {avoid: dataclasses.replace(base, settings=base.settings.model_copy(
-            update={"collision_avoidance": avoid})) for avoid in (False, True)}
+        gocs = {avoid: dataclasses.replace(base, settings=dataclasses.replace(
+            base.settings, collision=dataclasses.replace(base.settings.collision,
+                                                         avoidance=avoid)))
+                for avoid in (False, True)}
         # Off and on run the same seed back to back, the order swapped every round, so a
         # change of the machine's speed (another process, the VM's neighbours, frequency
         # scaling) falls on both alike; a round's figure is the mean over its cycles.

@@ -25,8 +25,9 @@ import time
 
 import numpy as np
 
+from gocmpc.ir.settings import HorizonSettings, TimingSettings
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
-from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingSettings, TimingSolver
+from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingSolver
 
 
 def _report(name: str, times: list[float], extra: str = "") -> None:
@@ -71,7 +72,7 @@ def bench_horizon(
     agents: int, steps: int, scenario: str, cycles: int = 60, dt: float = 0.05, **options
 ) -> None:
     dim = 6
-    problem = HorizonProblem(agents, dim, steps, dt, **options)
+    problem = HorizonProblem(agents, dim, steps, dt, HorizonSettings(**options))
     angle = np.linspace(0, 2 * np.pi, agents, endpoint=False)
     bases = np.zeros((agents, 3))
     bases[:, 0], bases[:, 1] = 0.9 * np.cos(angle), 0.9 * np.sin(angle)

@@ -31,8 +31,8 @@ import numpy as np  # noqa: E402
 from gocmpc.backends import registry  # noqa: E402
 from gocmpc.backends.registry import BackendOptions  # noqa: E402
 from gocmpc.ir.compile import compile_spec  # noqa: E402
+from gocmpc.ir.settings import EstimatorSettings  # noqa: E402
 from gocmpc.mpc import controller as controller_module  # noqa: E402
-from gocmpc.mpc.estimation import EstimatorSettings  # noqa: E402
 from gocmpc.mpc.interface import Observation, SimulatedBackend  # noqa: E402
 from gocmpc.mpc.runner import run_episode  # noqa: E402
 from gocmpc.spec.loader import load_spec  # noqa: E402

@@ -2,7 +2,8 @@
 
 :class:`Goc` is the graph; constraints are :class:`Constraint` over the expression IR
 (:class:`Expr`, :func:`evaluate`); :class:`NodeRef`/:class:`KeypointRef` parse the dotted ids;
-:class:`Scene` and :func:`sample_scene` are the physical set-up one seed draws.
+:class:`Scene` and :func:`sample_scene` are the physical set-up one seed draws;
+:class:`ControllerSettings` is the tree of every tuning value (``Goc.settings``).
 """
 
 from gocmpc.exports import lazy_exports
@@ -19,5 +20,7 @@ _EXPORTS = {
     "AgentInfo": "scene",
     "ObjectInfo": "scene",
     "sample_scene": "scene",
+    "ControllerSettings": "settings",
+    "compile_settings": "settings",
 }
 __all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

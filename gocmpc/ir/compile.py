@@ -43,13 +43,13 @@ from gocmpc.ir.lower import (
     target_keypoints,
 )
 from gocmpc.ir.refs import KeypointRef, NodeRef, object_of, step_of
-from gocmpc.ir.scene import ANGULAR_ACCEL, ANGULAR_SPEED, AgentInfo, LiquidInfo, ObjectInfo
+from gocmpc.ir.scene import AgentInfo, LiquidInfo, ObjectInfo
 from gocmpc.ir.separation import crowded
+from gocmpc.ir.settings import compile_settings
 from gocmpc.source import Span
 from gocmpc.spec import expr as sx
 from gocmpc.spec.ast import ActionSchema, PlanStep, StageDecl, TaskSpec
 
-DEFAULT_START_HEIGHT = 0.35  # m above the base, when an agent declares no start position
 #: the operators of an ``order`` entry (only ``<`` and ``=`` are orderings; the others are
 #: split out so that they are refused by name)
 #: assignments tried when checking that a plan's different-agent demands can be met
@@ -145,6 +145,7 @@ class _Compiler:
     # ------------------------------------------------------------------ run
     def run(self) -> Goc:
         spec = self.spec
+        self.settings = compile_settings(spec.settings)
         self.agents = self._agents()
         self.objects = self._objects()
         self.object_kps = {o.name: dict(o.keypoints) for o in self.objects}
@@ -167,21 +168,24 @@ class _Compiler:
             name=spec.task, agents=self.agents, objects=self.objects, graph=graph,
             subtasks=subtasks, distinct=distinct, manipulations=manipulations,
             keypoint_states=states, start_path=start_path, success=success,
-            disturbances=disturbances, settings=spec.settings,
+            disturbances=disturbances, settings=self.settings,
             files=tuple(sorted(self.sources)), synchronise=self.sync_groups,
         )
 
     # ------------------------------------------------------------------ declarations
     def _agents(self) -> tuple[AgentInfo, ...]:
         out = []
+        default = self.settings.agents
         for name, a in self.spec.agents.items():
             base = list(a.base) + [0.0] * (6 - len(a.base))
-            start = a.start or [base[0], base[1], base[2] + DEFAULT_START_HEIGHT]
+            start = a.start or [base[0], base[1], base[2] + default.start_height]
             out.append(AgentInfo(
                 name, a.kind, tuple(base), a.dof, tuple(start), a.max_speed, a.max_accel,
                 a.reach, a.gripper,
-                ANGULAR_SPEED if a.max_angular_speed is None else a.max_angular_speed,
-                ANGULAR_ACCEL if a.max_angular_accel is None else a.max_angular_accel))
+                default.max_angular_speed if a.max_angular_speed is None
+                else a.max_angular_speed,
+                default.max_angular_accel if a.max_angular_accel is None
+                else a.max_angular_accel))
             if name.startswith("?"):
                 self.error(f"agent name '{name}' may not start with '?'",
                            self.spec.field_span(("agents", name, "key")))

@@ -22,8 +22,8 @@ import networkx as nx
 
 from gocmpc.ir.expr import AgentRef, Constraint, to_text
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, sample_scene
+from gocmpc.ir.settings import ControllerSettings
 from gocmpc.source import Span
-from gocmpc.spec.ast import Settings
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,8 @@ class Goc:
     start_path: Mapping[str, tuple[Constraint, ...]] = field(repr=False, compare=False)
     success: tuple[Constraint, ...]
     disturbances: tuple[Disturbance, ...]
-    settings: Settings
+    #: every tuning value of the controller (compiled from the spec's ``settings:``)
+    settings: ControllerSettings
     files: tuple[str, ...] = ()
     #: groups of nodes of different steps reached together (``order: a.x = b.y``): the
     #: timing problem makes their agents arrive at once and the controller completes them in

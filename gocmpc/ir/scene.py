@@ -13,6 +13,7 @@ from typing import Literal
 
 import numpy as np
 
+from gocmpc.ir.settings import AgentDefaults
 from gocmpc.rotation import AXES, rotation_matrix
 
 __all__ = ["AXES", "DOF_ANGLES", "AgentInfo", "ObjectInfo", "Scene", "SceneObject",
@@ -20,9 +21,7 @@ __all__ = ["AXES", "DOF_ANGLES", "AgentInfo", "ObjectInfo", "Scene", "SceneObjec
 
 Axis = Literal["roll", "pitch", "yaw"]
 
-#: default end-effector rotation limits of an agent whose spec gives none: rad/s, rad/s^2
-ANGULAR_SPEED = 2.0
-ANGULAR_ACCEL = 8.0
+_DEFAULTS = AgentDefaults()
 
 #: which end-effector angles each ``dof`` setting lets the planner change
 DOF_ANGLES: dict[str, tuple[Axis, ...]] = {
@@ -51,8 +50,8 @@ class AgentInfo:
     max_accel: float
     reach: float
     gripper: str = "parallel"
-    max_angular_speed: float = ANGULAR_SPEED
-    max_angular_accel: float = ANGULAR_ACCEL
+    max_angular_speed: float = _DEFAULTS.max_angular_speed
+    max_angular_accel: float = _DEFAULTS.max_angular_accel
 
     @property
     def angles(self) -> tuple[Axis, ...]:

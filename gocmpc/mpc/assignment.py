@@ -3,9 +3,10 @@
 The paper enumerates all M^K assignments and solves an NLP for each; that is 4^11 at 11 blocks
 and 4 arms. Here every candidate is first scored by a cheap bound - the per-agent polyline
 through *anchor points* of its nodes (last solved waypoints, else the keypoints the node's
-constraints mention), plus ``weights.makespan`` times the longest one (0 by default, the
-paper's total path length; more spreads work over the arms), plus a penalty for
-anchors out of an arm's reach - and only the few best are solved as NLPs. Small problems are
+constraints mention), plus ``settings.assignment.makespan`` (the spec's
+``weights.makespan``) times the longest one (0 by default, the paper's total path length;
+more spreads work over the arms), plus a penalty for anchors out of an arm's reach - and only
+the few best are solved as NLPs (budgets: ``settings.assignment``). Small problems are
 enumerated exactly; large ones use a greedy construction followed by a first-improvement
 descent over single reassignments and pairwise swaps.
 """
@@ -20,14 +21,6 @@ import numpy as np
 
 from gocmpc.ir.goc import Goc
 from gocmpc.problem.paths import remaining_order
-
-ENUMERATION_LIMIT = 512
-UNREACHABLE_PENALTY = 10.0  # m of surrogate path for an anchor out of reach
-# m: an anchor closer than this to the edge of an arm's reach counts as out of it. Anchors
-# are node positions up to the grasp offset and the tolerances; an arm chosen for a tower
-# 1.5 cm inside its reach could not carry its block there (1 cm short) once it held it.
-REACH_MARGIN = 0.03
-LOCAL_SEARCH_EVALUATIONS = 3000  # bound evaluations per search, at most
 
 
 @dataclass(frozen=True)
@@ -44,8 +37,14 @@ class AssignmentProblem:
 
 
 def score(problem: AssignmentProblem, assignment: Mapping[str, str]) -> float:
-    """The cheap bound: sum of per-agent path lengths + makespan + reach penalties."""
+    """The cheap bound: sum of per-agent path lengths + makespan + reach penalties.
+
+    An anchor closer than ``reach_margin`` to the edge of an arm's reach counts as out of
+    it: anchors are node positions up to the grasp offset and the tolerances, and an arm
+    chosen for a tower 1.5 cm inside its reach could not carry its block there (1 cm short)
+    once it held it."""
     goc = problem.goc
+    s = goc.settings.assignment
     lengths = {a: 0.0 for a in goc.agent_names}
     last = {a: problem.positions[a] for a in goc.agent_names}
     penalty = 0.0
@@ -56,10 +55,9 @@ def score(problem: AssignmentProblem, assignment: Mapping[str, str]) -> float:
             lengths[a] += float(np.linalg.norm(anchor - last[a]))
             last[a] = anchor
             info = goc.agent(a)
-            if np.linalg.norm(anchor - info.base_position) > info.reach - REACH_MARGIN:
-                penalty += UNREACHABLE_PENALTY
-    makespan = goc.settings.weights.makespan
-    return sum(lengths.values()) + makespan * max(lengths.values()) + penalty
+            if np.linalg.norm(anchor - info.base_position) > info.reach - s.reach_margin:
+                penalty += s.unreachable_penalty
+    return sum(lengths.values()) + s.makespan * max(lengths.values()) + penalty
 
 
 def _valid(goc: Goc, assignment: Mapping[str, str]) -> bool:
@@ -76,7 +74,7 @@ def candidates(problem: AssignmentProblem, incumbent: Mapping[str, str] | None,
         return [dict(problem.fixed)]
     choices = [problem.eligible[s] for s in free]
     total = int(np.prod([len(c) for c in choices]))
-    if total <= ENUMERATION_LIMIT:
+    if total <= problem.goc.settings.assignment.enumeration_limit:
         scored = []
         for combo in itertools.product(*choices):
             a = dict(problem.fixed)
@@ -114,11 +112,12 @@ def _greedy(problem: AssignmentProblem) -> dict[str, str]:
 
 
 def _local_search(problem: AssignmentProblem, incumbent: Mapping[str, str] | None,
-                  count: int, max_evaluations: int = LOCAL_SEARCH_EVALUATIONS
-                  ) -> list[dict[str, str]]:
+                  count: int) -> list[dict[str, str]]:
     """First-improvement descent over single reassignments and pairwise swaps, from the
     greedy assignment and from the incumbent, until no neighbour is better (or the budget of
-    bound evaluations is spent); the ``count`` best assignments seen are returned."""
+    bound evaluations, ``local_search_evaluations``, is spent); the ``count`` best
+    assignments seen are returned."""
+    max_evaluations = problem.goc.settings.assignment.local_search_evaluations
     starts = [_greedy(problem)]
     if incumbent is not None and all(s in incumbent for s in problem.free):
         inc = dict(problem.fixed)

@@ -53,56 +53,24 @@ from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, 
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import DOF_ANGLES
+from gocmpc.ir.settings import EstimatorSettings
 from gocmpc.mpc.assignment import AssignmentProblem, candidates, score
-from gocmpc.mpc.estimation import EstimatorSettings, KeypointEstimator
+from gocmpc.mpc.estimation import KeypointEstimator
 from gocmpc.mpc.events import Event, EventKind
 from gocmpc.mpc.interface import AgentCommand, Observation
-from gocmpc.problem.collision import (
-    BodySamples,
-    Clearance,
-    CollisionModel,
-    CollisionSettings,
-)
+from gocmpc.problem.collision import BodySamples, Clearance, CollisionModel
 from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
-from gocmpc.problem.waypoints import CUTS
 from gocmpc.rotation import AXES, nearest_rpy, rotation_matrix
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
 from gocmpc.solvers.spline import CubicHermiteSpline
 from gocmpc.solvers.status import SolveStatus
-from gocmpc.solvers.timing import (
-    AgentPath,
-    TimingConstraint,
-    TimingResult,
-    TimingSettings,
-    TimingSolver,
-)
+from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingResult, TimingSolver
 from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
 
 log = logging.getLogger(__name__)
 
-REASSESS_EVERY = 10  # cycles between challenger solves when nothing else changed
-COLD_CHALLENGERS = 1  # new (unbuilt) assignment NLPs tried per cycle
-HAND_SEARCH = 16  # assignments ranked before the one-object-in-hand filter
-LATENCY_WINDOW = 20  # recent cycles whose median latency a command plans ahead for
-ANGLE_JUMP = 0.5  # rad: a measured angle this far from the last one is re-read (_continuous)
-SPLINE_SAMPLES = 20  # points per agent spline in a cycle's PlannedPaths (for logs and viewers)
-YIELD_AFTER = 6  # cycles two agents stand blocked by each other before one gives way
-YIELD_FOR = 4.0  # s at most that one agent gives way before the pair is weighed again
-YIELD_TRIES = 2  # give-ways for one agent's node before that agent is taken off its subtask
-#: tracking allowance (the relation's units: m, rad) on a one-sided bound (``<=``, ``>=``):
-#: it must hold within this, or ``epsilon`` if smaller, for its node to complete and for its
-#: path to count as kept (equalities keep ``epsilon``: :meth:`Controller.violation`)
-TRACK_SLACK = 0.005
-#: yaws (rad) a grasp may turn to when the fingers at yaw 0 would land in or next to a
-#: neighbouring object (a parallel gripper: yaw and yaw + pi are the same grasp)
-GRASP_YAWS = (0.0, np.pi / 2, -np.pi / 4, np.pi / 4)
-#: a grasp keeps its yaw while its fingers clear every other object by this much (m) there
-GRASP_CLEARANCE = 0.01
-#: a grasp target that moves this far (m, horizontally) with the open gripper that comes for
-#: it, while touching it, is being pushed (_guard_pushes)
-PUSH_DISTANCE = 0.01
-#: times one grasp backs off a push before its agent stops at the approach
-PUSH_RETRIES = 2
+#: the ``estimation`` argument of :class:`Controller` that means "the task's settings"
+FROM_SETTINGS = "settings"
 
 
 @dataclass
@@ -213,7 +181,7 @@ class PlannedPaths:
 
     ``waypoints[agent]``: the agent's remaining nodes in the order it visits them, each as
     ``(node, (3,) position)``; ``splines[agent]``: (K, 3) positions sampled along the timed
-    spline from now to its end (:data:`SPLINE_SAMPLES` points)."""
+    spline from now to its end (``settings.spline_samples`` points)."""
 
     waypoints: dict[str, list[tuple[str, np.ndarray]]]
     splines: dict[str, np.ndarray]
@@ -250,12 +218,16 @@ class Controller:
 
     ``external=True``: :meth:`step` only tracks; plans come from :meth:`adopt` (see the module
     docstring). ``plan_hook`` is called at the start of every planning pass (tests make a
-    planner slow with it)."""
+    planner slow with it). ``estimation``: the keypoint estimator's settings (the default:
+    ``goc.settings.estimation``; None: no estimator, every keypoint taken as last seen).
+    Every tuning value comes from ``goc.settings`` (:mod:`gocmpc.ir.settings`)."""
 
     def __init__(self, goc: Goc, planner: str | None = None, external: bool = False,
                  plan_hook: Callable[[], None] | None = None,
-                 estimation: EstimatorSettings | None = EstimatorSettings()):
+                 estimation: EstimatorSettings | None | str = FROM_SETTINGS):
         self.planner = planner or goc.settings.planner
+        if estimation == FROM_SETTINGS:
+            estimation = goc.settings.estimation
         #: keypoint estimates from observations (None: take the last value seen)
         self.estimator = KeypointEstimator(estimation) if estimation is not None else None
         #: cycles in a row a cut edge's constraint must look broken before its node re-opens
@@ -294,9 +266,8 @@ class Controller:
         self.gripper: dict[str, bool] = {a: False for a in self.goc.agent_names}
         self.keypoints: dict[str, np.ndarray] = {}
         self.waypoints = WaypointSolver(self.goc)
-        self.timing = TimingSolver(TimingSettings(time_weight=s.weights.time,
-                                                  accel_weight=max(s.weights.acceleration, 1e-6)))
-        self.horizon = HorizonProblem(len(self.goc.agents), 6, s.horizon, s.dt)
+        self.timing = TimingSolver(s.timing)
+        self.horizon = HorizonProblem(len(self.goc.agents), 6, s.horizon.steps, s.dt, s.horizon)
         self._last_wp: WaypointResult | None = None
         self._pending: list[Event] = []  # events of prepare(), reported by the first cycle
         self._unreached: dict[tuple[str, str], np.ndarray] = {}  # waypoints without reach
@@ -314,9 +285,8 @@ class Controller:
         self._timing_structure: tuple = ()
         self._last_angles: tuple[float, dict[str, np.ndarray]] | None = None
         self.collisions = CollisionModel(
-            self.goc.agents, self.goc.objects,
-            CollisionSettings(margin=s.collision_margin, close_margin=s.close_margin)
-        ) if s.collision_avoidance else None
+            self.goc.agents, self.goc.objects, s.collision, s.scene.table_height
+        ) if s.collision.avoidance else None
         self.clearance = Clearance()  # what the last cycle's collision rows saw
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
         self._grasp_yaw: dict[str, float] = {}  # grasp node -> the yaw its grasp turned to
@@ -356,7 +326,7 @@ class Controller:
         self._observe_keypoints(obs)
         if self.remaining:
             q0, p0 = self._parameters(obs)
-            self._waypoints(q0, p0, obs, self._pending, cold_budget=self.settings.candidates)
+            self._waypoints(q0, p0, obs, self._pending, cold_budget=self.settings.assignment.candidates)
             self._changed = True  # the first cycle weighs the candidates again
         return time.perf_counter() - t0
 
@@ -439,7 +409,7 @@ class Controller:
         times["horizon"] = time.perf_counter() - t0
         iters["horizon"] = hiter
         step_time = time.perf_counter() - t_start
-        self._latencies = (self._latencies + [step_time])[-LATENCY_WINDOW:]
+        self._latencies = (self._latencies + [step_time])[-self.settings.latency_window:]
         # the cycle's compute includes the preparation it used, made before its observation
         times["prepare"], self._preparation = self._preparation, 0.0
         times["total"] = step_time + times["prepare"]
@@ -457,14 +427,14 @@ class Controller:
         A backend reads angles from a rotation (:func:`matrix_to_rpy`, |pitch| <= pi/2), so a
         tool tipped past pi/2 comes back as the other triple (roll and yaw half a turn away);
         the constraints on ``?a.roll`` and the tracking of the angles need them continuous.
-        Angles within ``ANGLE_JUMP`` of the last ones are kept as measured."""
+        Angles within ``settings.angle_jump`` of the last ones are kept as measured."""
         agents = dict(obs.agents)
         changed = False
         for a, st in obs.agents.items():
             prev = self._seen_angles.get(a)
             ang = np.asarray(st.angles, dtype=float)
             if prev is None or not np.all(np.isfinite(ang)) or \
-                    np.abs(ang - prev).max() <= ANGLE_JUMP:
+                    np.abs(ang - prev).max() <= self.settings.angle_jump:
                 continue
             agents[a] = dataclasses.replace(st, angles=nearest_rpy(rotation_matrix(ang), prev))
             changed = True
@@ -510,7 +480,7 @@ class Controller:
             t0, c0 = time.perf_counter(), time.thread_time()
             # a challenger's NLP is built (the slow part, seconds at 20 blocks) only every
             # other pass, so that a fresh plan for the incumbent follows every build
-            budget = COLD_CHALLENGERS if self._cycle % 2 == 0 else 0
+            budget = self.settings.assignment.cold_challengers if self._cycle % 2 == 0 else 0
             wp = self._waypoints(q0, p0, obs, events, cold_budget=budget)
             times["waypoints"] = time.perf_counter() - t0
             cpu["waypoints"] = time.thread_time() - c0
@@ -563,7 +533,7 @@ class Controller:
         planning 20 cycles ahead for one sent the agents ahead of their plan."""
         if not self._latencies:
             return 0.0
-        return min(float(np.median(self._latencies)), 0.5 * self.settings.horizon * self.settings.dt)
+        return min(float(np.median(self._latencies)), 0.5 * self.settings.horizon.steps * self.settings.dt)
 
     def _predicted(self, obs: Observation, lead: float) -> Observation:
         """``obs`` moved ``lead`` s on along the commands sent last: where the agents will be
@@ -673,7 +643,7 @@ class Controller:
         Loose (the default: success tests and re-opening): a relation holds within
         ``epsilon`` beyond its own tolerance. ``strict`` (node completion, path monitoring):
         a one-sided bound (``<=``, ``>=``, ``above``, ``near``, ``inside``...) holds at that
-        bound within ``min(epsilon, TRACK_SLACK)``; an equality keeps ``epsilon`` beyond its
+        bound within ``min(epsilon, settings.track_slack)``; an equality keeps ``epsilon`` beyond its
         tolerance (nothing reaches a point exactly, and pick_and_pour's tip is reached only
         2.7 cm from its spout point, 1.7 cm past its 1 cm tolerance: issue 10)."""
         if c.kind == "holding":
@@ -686,7 +656,7 @@ class Controller:
                     return 1.0
                 expected = st.position + rotation_matrix(st.angles) @ h.local
                 drift = float(np.linalg.norm(self.keypoints[k] - expected))
-                worst = max(worst, drift - self.settings.hold_tolerance)
+                worst = max(worst, drift - self.settings.grasp.hold_tolerance)
             return worst
         if c.kind == "gripper":
             agent = c.agent.resolve(self.assignment)
@@ -700,7 +670,7 @@ class Controller:
             return float("inf")
         eps = self.settings.epsilon
         if strict and c.kind == "le":
-            return float(r.max()) - min(eps, TRACK_SLACK)
+            return float(r.max()) - min(eps, self.settings.track_slack)
         if c.kind == "le":
             return float(r.max()) - eps
         return float(np.abs(r).max()) - c.tol - eps
@@ -709,7 +679,7 @@ class Controller:
         """How far from zero ``c``'s residual may be for :meth:`violation` to accept it
         (violation = residual - tolerance), in its units."""
         if c.kind == "holding":
-            return float(self.settings.hold_tolerance)
+            return float(self.settings.grasp.hold_tolerance)
         if c.kind == "gripper":
             return 0.0
         if c.kind == "le":
@@ -1056,8 +1026,10 @@ class Controller:
         return anchors
 
     def _waypoints(self, q0: np.ndarray, p0: np.ndarray, obs: Observation,
-                   events: list[Event], cold_budget: int = COLD_CHALLENGERS
+                   events: list[Event], cold_budget: int | None = None
                    ) -> WaypointResult | None:
+        if cold_budget is None:
+            cold_budget = self.settings.assignment.cold_challengers
         remaining = frozenset(self.remaining)
         # in plan order, never a set's order: the assignment dicts built from it (and so the
         # log, and every later iteration over them) must not depend on PYTHONHASHSEED
@@ -1070,15 +1042,15 @@ class Controller:
         fixed = {s: a for s, a in self.assignment.items() if s not in free}
         positions = {a: q0[i, :3] for i, a in enumerate(self.goc.agent_names)}
         incumbent = {s: self.assignment[s] for s in needed if s in self.assignment}
-        reassess = self._changed or self._cycle % REASSESS_EVERY == 1 or \
+        reassess = self._changed or self._cycle % self.settings.assignment.reassess_every == 1 or \
             len(incumbent) < len(needed)
-        count = self.settings.candidates if reassess else 1
+        count = self.settings.assignment.candidates if reassess else 1
         if free and self._last_wp is None and not self._unreached:
             self._place_without_reach(remaining, free, fixed, eligible, positions, q0, p0)
         problem = AssignmentProblem(self.goc, remaining, free, fixed, eligible,
                                     self._anchors(q0) if free else {}, positions)
         cands = candidates(problem, incumbent if len(incumbent) == len(needed) else None,
-                           max(count, HAND_SEARCH) if reassess else count)
+                           max(count, self.settings.assignment.hand_search) if reassess else count)
         # one object in hand at a time: drop assignments no agent order can serve with one
         # gripper (kept only if nothing else is left)
         cands = ([c for c in cands if one_gripper_feasible(self.goc, remaining, c)]
@@ -1086,7 +1058,7 @@ class Controller:
         self._changed = False
         best: WaypointResult | None = None
         inc_result: WaypointResult | None = None
-        makespan = self.settings.weights.makespan
+        makespan = self.settings.assignment.makespan
         cold = 0
         complete = len(incumbent) == len(needed)
         inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
@@ -1103,7 +1075,7 @@ class Controller:
                 # Building and cold-solving an NLP is the expensive part of a cycle: not for
                 # a challenger whose bound is not clearly better than the incumbent's (it
                 # would not be taken: hysteresis), and at most one per cycle.
-                if score(problem, cand) > inc_bound * (1.0 - self.settings.hysteresis):
+                if score(problem, cand) > inc_bound * (1.0 - self.settings.assignment.hysteresis):
                     continue
                 if cold >= cold_budget and best is not None:
                     self._changed = True
@@ -1124,7 +1096,7 @@ class Controller:
                 remaining else None
         if inc_result is not None and inc_result.status.usable and best is not inc_result and \
                 best.score(makespan) > inc_result.score(makespan) * (
-                    1.0 - self.settings.hysteresis):
+                    1.0 - self.settings.assignment.hysteresis):
             best = inc_result  # not clearly better: keep the incumbent
         new = {s: best.assignment[s] for s in needed}
         if new != incumbent:
@@ -1256,7 +1228,7 @@ class Controller:
     def _track(self, timing, obs: Observation):
         s = self.settings
         agents = self.goc.agent_names
-        M, H = len(agents), s.horizon
+        M, H = len(agents), s.horizon.steps
         x0 = np.zeros((M, 6))
         v0 = np.zeros((M, 6))
         ref = np.zeros((M, H, 6))
@@ -1278,7 +1250,7 @@ class Controller:
         radii = np.array([self.goc.agent(a).reach for a in agents])
         lower = centres - radii[:, None]
         upper = centres + radii[:, None]
-        lower[:, 2] = 0.0
+        lower[:, 2] = s.scene.table_height
         active = np.array([a not in self.disabled for a in agents])
         separation = None
         if self.collisions:
@@ -1286,13 +1258,13 @@ class Controller:
             separation = self._collision_rows(obs, x0, active)
         limits = HorizonLimits(max_speed=speed, max_accel=accel, lower=lower, upper=upper,
                                reach_centres=centres, reach_radii=radii,
-                               min_distance=s.min_agent_distance,
+                               min_distance=s.collision.min_agent_distance,
                                max_angular_speed=np.array(
                                    [self.goc.agent(a).max_angular_speed for a in agents]),
                                max_angular_accel=np.array(
                                    [self.goc.agent(a).max_angular_accel for a in agents]),
                                separation=separation)
-        weights = HorizonWeights(tracking=s.weights.tracking, smoothness=s.weights.smoothness)
+        weights = HorizonWeights(tracking=s.horizon.tracking, smoothness=s.horizon.smoothness)
         result = self.horizon.solve(x0, v0, ref, limits, weights, active)
         commands = {}
         for i, a in enumerate(agents):
@@ -1306,31 +1278,32 @@ class Controller:
         """Resolve a deadlock between two agents whose bodies block each other.
 
         Each agent's reference runs through the other, the separation rows hold both, and
-        neither moves: after ``YIELD_AFTER`` such cycles the agent of lower priority (whose
+        neither moves: after ``yielding.after`` such cycles the agent of lower priority (whose
         next node comes later in the graph's order) gives way - its reference becomes its
         start pose, out of the work area - until the other has done the node it was heading
-        for (or ``YIELD_FOR`` s pass). ``ref`` (M, H, 6) is changed in place."""
+        for (or ``yielding.duration`` s pass). ``ref`` (M, H, 6) is changed in place."""
         agents = self.goc.agent_names
+        y = self.settings.yielding
         for a, (other, node, since) in list(self._yielding.items()):
             if node is None or node not in self.remaining or other in self.disabled or \
-                    obs.time - since > YIELD_FOR:
+                    obs.time - since > y.duration:
                 del self._yielding[a]
-        near = self.settings.collision_margin + 0.01
+        near = self.settings.collision.margin + y.near
         for (i, j), d in self.clearance.pairs.items():
             stuck = d < near and all(
-                np.linalg.norm(obs.agents[agents[k]].velocity) < 0.03 and
-                np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > 0.03 for k in (i, j))
+                np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed and
+                np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > y.pending for k in (i, j))
             count = self._blocked.get((i, j), 0) + 1 if stuck else 0
             self._blocked[(i, j)] = count
             a, b = agents[i], agents[j]
-            if count < YIELD_AFTER or a in self._yielding or b in self._yielding:
+            if count < y.after or a in self._yielding or b in self._yielding:
                 continue
             first, second = sorted((a, b), key=self._priority)
             node = self._next_node(first)
             self._blocked[(i, j)] = 0
             tries = self._yields.get((first, node), 0) + 1
             self._yields[(first, node)] = tries
-            if tries > YIELD_TRIES and self._bar(first, node, obs):
+            if tries > y.tries and self._bar(first, node, obs):
                 continue
             self._yielding[second] = (first, node, obs.time)
             self._pending.append(Event(obs.time, EventKind.YIELD, node, second,
@@ -1356,7 +1329,7 @@ class Controller:
             self._barred.setdefault(sid, set()).add(agent)
             self._changed = True
             self._pending.append(Event(obs.time, EventKind.REASSIGN, node, agent,
-                                       f"blocked at {node} after {YIELD_TRIES} give-ways"))
+                                       f"blocked at {node} after {self.settings.yielding.tries} give-ways"))
             return True
         return False
 
@@ -1397,7 +1370,7 @@ class Controller:
             for i, a in enumerate(together):
                 for b in together[i + 1:]:
                     found = model.cuts(a, b, bodies[a], bodies[b], positions[a], positions[b],
-                                       exempt, CUTS)
+                                       exempt, self.settings.waypoints.cuts)
                     if found:
                         out[(v, a, b)] = found
         return out
@@ -1464,7 +1437,7 @@ class Controller:
         obstacles = model.obstacles(self.keypoints, carried)
         rows, self.clearance = model.rows(plan, bodies, obstacles,
                                           self._exempt(obstacles, bodies), active,
-                                          steps=self.settings.horizon,
+                                          steps=self.settings.horizon.steps,
                                           meeting=self._meeting_pairs(),
                                           close=self._related())
         return rows
@@ -1514,14 +1487,14 @@ class Controller:
 
         An agent whose next node grasps object o, whose open gripper touches o (palm or
         fingers within ``close_margin`` of o's capsules; o is exempt from its rows) and has
-        moved o more than ``PUSH_DISTANCE`` sideways since the touch began, along with
+        moved o more than ``grasp.push_distance`` sideways since the touch began, along with
         itself (the object's shift and the tool's point the same way, the tool's at least
         half as far), is pushing o instead of closing on it: a finger that landed on o's
         side, or a neighbour that keeps the fingers from straddling it. Driving on slides o
         (and what o leans on) across the table. The done stages of the grasp's step that
         lead to it (its approach) are re-opened, so the plan comes back from above where o
         now is (and, for an agent that turns its tool, with a yaw chosen for o's new
-        neighbours: :meth:`_grasp_yaws`). After ``PUSH_RETRIES`` back-offs of one grasp its
+        neighbours: :meth:`_grasp_yaws`). After ``grasp.push_retries`` back-offs of one grasp its
         agent stops at the approach (:meth:`_track` holds it) until something in the scene
         moves: an arm that cannot close on o stands still rather than shove it along (the
         run's stall diagnosis then names the grasp). Its subtask is under way (the approach
@@ -1533,7 +1506,7 @@ class Controller:
         centres = {n: model.pose(n, self.keypoints) for n in model.objects}
         for agent, (node, then) in list(self._push_stopped.items()):
             moved = any(centres.get(n) is None or
-                        np.linalg.norm(centres[n][0] - c) > PUSH_DISTANCE
+                        np.linalg.norm(centres[n][0] - c) > self.settings.grasp.push_distance
                         for n, c in then.items())
             if moved or self._next_node(agent) not in (node, *self.goc.graph.predecessors(node)):
                 del self._push_stopped[agent]
@@ -1566,7 +1539,7 @@ class Controller:
                     self._push_ref[key] = (centre.copy(), tool.copy())
                     continue
                 moved, went = (centre - ref[0])[:2], (tool - ref[1])[:2]
-                if np.linalg.norm(moved) <= PUSH_DISTANCE or \
+                if np.linalg.norm(moved) <= self.settings.grasp.push_distance or \
                         float(moved @ went) < 0.5 * float(moved @ moved):
                     continue
                 self._push_ref.pop(key)
@@ -1580,7 +1553,7 @@ class Controller:
                     continue
                 self._pushes[nxt] = self._pushes.get(nxt, 0) + 1
                 what = f"{100 * np.linalg.norm(moved):.1f} cm, backing off"
-                if self._pushes[nxt] >= PUSH_RETRIES:
+                if self._pushes[nxt] >= self.settings.grasp.push_retries:
                     what += "; stopping at the approach"
                     self._push_stopped[agent] = (nxt, {n: c[0].copy() for n, c
                                                        in centres.items() if c is not None})
@@ -1596,9 +1569,9 @@ class Controller:
     def _grasp_yaws(self) -> dict[str, float]:
         """Grasp node -> yaw (rad) for the open grasps whose agent turns its tool
         (``dof: xyz_yaw``/``pose``; the waypoint problem pins it, 0 by default): where the
-        open fingers at the grasp's current yaw would come down within ``GRASP_CLEARANCE``
+        open fingers at the grasp's current yaw would come down within ``grasp.clearance``
         of another object (a block knocked flush against another one along the fingers'
-        axis), the candidate of ``GRASP_YAWS`` with the most clearance, if it has more.
+        axis), the candidate of ``grasp.yaws`` with the most clearance, if it has more.
         Sticky: a turned grasp stays turned while its yaw keeps that clearance, so the
         tool does not swing back and forth on the way down. The TCP is taken where the last
         solution put the grasp (else at the grasped keypoints)."""
@@ -1633,8 +1606,8 @@ class Controller:
             down = np.zeros((1, 3))
             down[0, 2] = current  # pointing down, turned about the vertical
             here = float(model.gripper_clearance(agent, tcp, down, others)[0])
-            if here < GRASP_CLEARANCE:  # the rare case: every candidate
-                yaws = np.array([y for y in GRASP_YAWS if y != current])
+            if here < self.settings.grasp.clearance:  # the rare case: every candidate
+                yaws = np.array([y for y in self.settings.grasp.yaws if y != current])
                 angles = np.zeros((len(yaws), 3))
                 angles[:, 2] = yaws
                 clear = model.gripper_clearance(agent, tcp, angles, others)
@@ -1681,7 +1654,7 @@ class Controller:
         return out
 
     def _hold_still(self, obs: Observation) -> dict[str, AgentCommand]:
-        H, dt = self.settings.horizon, self.settings.dt
+        H, dt = self.settings.horizon.steps, self.settings.dt
         out = {}
         for a in self.goc.agent_names:
             st = obs.agents[a]
@@ -1700,7 +1673,7 @@ class Controller:
                             for n in seq if n in self.remaining and (n, a) in wp.waypoints]
             if timing is not None and a in timing.splines:
                 spline = timing.splines[a]
-                ts = np.linspace(spline.times[0], spline.times[-1], SPLINE_SAMPLES)
+                ts = np.linspace(spline.times[0], spline.times[-1], self.settings.spline_samples)
                 # the first three planned coordinates are always x, y, z (unscaled)
                 splines[a] = spline.sample(ts)[:, :3].copy()
         return PlannedPaths(waypoints, splines)

@@ -34,38 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    """``gate`` (m): an observation farther than this from the prediction is an outlier;
-    ``confirm``: consecutive agreeing outliers that are a real jump (and, in the controller,
-    consecutive cycles a held keypoint must look out of the hand before its grasp re-opens);
-    ``held_gain`` in (0, 1]: how far one observation moves a held estimate; ``free_gain`` in
-    (0, 1]: the smallest weight of an observation of a free keypoint at rest (1: taken as
-    seen); ``move_gain``: smoothing of the innovation that tells a moving keypoint;
-    ``move_sigmas`` and ``move_floor`` (m): how large that smoothed innovation must be to be
-    a move rather than noise; ``noise_gain``: how fast the noise level is learnt."""
-
-    gate: float = 0.05
-    confirm: int = 3
-    held_gain: float = 0.2
-    free_gain: float = 0.1
-    move_gain: float = 0.3
-    move_sigmas: float = 4.0
-    move_floor: float = 0.001
-    noise_gain: float = 0.05
-
-    def __post_init__(self) -> None:
-        if not (self.gate > 0 and np.isfinite(self.gate)):
-            raise ValueError(f"gate must be a positive distance, got {self.gate}")
-        if self.confirm < 1:
-            raise ValueError(f"confirm must be >= 1, got {self.confirm}")
-        if not (self.move_sigmas > 0 and self.move_floor >= 0):
-            raise ValueError("move_sigmas must be positive and move_floor not negative")
-        for name in ("held_gain", "free_gain", "move_gain", "noise_gain"):
-            g = getattr(self, name)
-            if not 0.0 < g <= 1.0:
-                raise ValueError(f"{name} must be in (0, 1], got {g}")
+from gocmpc.ir.settings import EstimatorSettings
 
 
 @dataclass

@@ -5,7 +5,7 @@ disturbances (at a time, or a delay after an event such as ``grasp red``), and m
 the paper's tables report: success, cycle times (mean, max, per subproblem), total
 end-effector path length and completion time, and, from a simulator that reports them, the
 unplanned contacts and the smallest arm-to-arm clearance (:class:`CollisionSummary`; a run
-with a contact deeper than ``settings.max_penetration`` is not a success). ``on_cycle`` receives every cycle's record so
+with a contact deeper than ``settings.run.max_penetration`` is not a success). ``on_cycle`` receives every cycle's record so
 a caller can log it as it happens (the CLI flushes a JSON-lines log).
 
 **Clocks.** ``clock="frozen"`` (the library default, and the old tables) stops the world
@@ -62,16 +62,11 @@ from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, st
 INFEASIBLE = "waypoint problem: no feasible assignment"
 
 log = logging.getLogger(__name__)
-#: s more a simulator may settle, in steps of SETTLE_STEP, while objects still move
-SETTLE_MORE = 2.0
-SETTLE_STEP = 0.25
 
 CLOCKS = ("frozen", "honest", "realtime")
 PLANNERS = ("sync", "thread", "process")
 #: longest single wait (s) for a planner or the wall clock between looks at the stop request
 STOP_POLL = 0.02
-#: a command whose last target velocity is below this (m/s) meant to stop there
-AT_REST = 1e-3
 
 
 @dataclass(frozen=True)
@@ -287,15 +282,16 @@ def clock_and_planners(clock: str, planners: str | None = None) -> tuple[str, st
     return clock, mode
 
 
-def _expired(last: dict[str, tuple[float, AgentCommand]], now: float, until: float
-             ) -> dict[str, float]:
+def _expired(last: dict[str, tuple[float, AgentCommand]], now: float, until: float,
+             at_rest: float) -> dict[str, float]:
     """Seconds of [now, until] each agent spends holding at the end of its last command
-    (``last``: agent -> (origin, command)) while that command still meant to move."""
+    (``last``: agent -> (origin, command)) while that command still meant to move (its last
+    target velocity above ``at_rest`` m/s)."""
     out = {}
     for agent, (origin, cmd) in last.items():
         end = origin + cmd.dt * len(cmd.positions)
         held = until - max(end, now)
-        if held > 1e-9 and float(np.linalg.norm(cmd.velocities[-1])) > AT_REST:
+        if held > 1e-9 and float(np.linalg.norm(cmd.velocities[-1])) > at_rest:
             out[agent] = held
     return out
 
@@ -332,11 +328,13 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
 
     With ``precheck`` a constraint that can never hold (found without a solve,
     :func:`gocmpc.problem.feasibility.static_findings`) ends the run before its first
-    cycle. After ``settings.max_infeasible_cycles`` consecutive cycles without a feasible
+    cycle. After ``settings.run.max_infeasible_cycles`` consecutive cycles without a feasible
     waypoint solution the run ends too; both give the reason and ``findings``, the
     constraints that cannot hold, located in the spec. A run in which no agent moves and no
-    node completes for ``STALL_FACTOR`` times that many cycles ends with the unmet
-    constraints of the nodes it was working towards (except on a dry-run backend).
+    node completes for ``run.stall_factor`` times that many cycles ends with the unmet
+    constraints of the nodes it was working towards (except on a dry-run backend): the
+    waypoints may be feasible, but the tracking does not reach them (e.g. collision
+    avoidance keeps what is carried out).
 
     Long (~200 lines) on purpose: it is the one loop of an episode, and the order of a
     cycle's steps (adopt a plan, step, charge the latency, record, judge, command, fire
@@ -354,7 +352,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     controller.compensate = clock != "frozen"
     settings = goc.settings
     dt = settings.dt
-    limit = time_limit if time_limit is not None else settings.time_limit
+    limit = time_limit if time_limit is not None else settings.run.time_limit
     scene = goc.sample_scene(seed)
     pending = list(goc.disturbances) + list(extra_disturbances)
     fired_events: list[tuple[float, str, str]] = []  # (time, kind, name)
@@ -417,7 +415,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             result = controller.step(obs)
             latency = time.monotonic() - wall_start
             charge = 0.0 if clock == "frozen" else latency
-            expired = _expired(last, obs.time, obs.time + charge)
+            expired = _expired(last, obs.time, obs.time + charge, settings.run.at_rest)
             result = dataclasses.replace(result, latency=latency, expired=expired)
             if worker is not None and worker.idle and not result.done:
                 worker.submit(controller.request(obs), obs.time + charge)
@@ -457,13 +455,13 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             progressed = any(e.kind in PROGRESS
                              for e in result.events)
             # a dry run moves nothing on purpose
-            still = still + 1 if moved < STILL and not progressed and not result.done and \
+            still = still + 1 if moved < settings.run.still and not progressed and not result.done and \
                 not getattr(backend, "dry_run", False) else 0
-            if still >= STALL_FACTOR * settings.max_infeasible_cycles:
+            if still >= settings.run.stall_factor * settings.run.max_infeasible_cycles:
                 out.completion_time = obs.time - start
                 out.reason = _stall_reason(controller, goc, obs, still)
                 break
-            if infeasible >= settings.max_infeasible_cycles and not result.done:
+            if infeasible >= settings.run.max_infeasible_cycles and not result.done:
                 findings = tuple(check_feasibility(
                     goc, scene, set(controller.remaining), keypoints=controller.keypoints,
                     poses={a: (st.position, st.angles) for a, st in obs.agents.items()},
@@ -530,13 +528,6 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     return out
 
 
-#: an agent that moved less than this in a cycle (m) stood still
-STILL = 1e-4
-#: a run in which no agent moves and no node completes for this many times
-#: ``settings.max_infeasible_cycles`` cycles has stalled (the waypoints may be feasible, but
-#: the tracking does not reach them: e.g. collision avoidance keeps what is carried out)
-STALL_FACTOR = 2
-
 
 def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: int) -> str:
     """Why a run that stopped moving is stuck: the unmet waypoint constraints of the nodes
@@ -577,7 +568,7 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
     also judges what keypoints cannot show (where poured liquid went): the reason the run
     failed, or None. In a world whose contact report measures the real bodies
     (``contacts_are_physical``: PyBullet), a run whose deepest unplanned contact went beyond
-    ``settings.max_penetration`` fails, whatever else it achieved (on a real cell that contact
+    ``settings.run.max_penetration`` fails, whatever else it achieved (on a real cell that contact
     was a protective stop or a broken gripper), and that is its reason; the kinematic world's
     capsules are conservative by up to ~2 cm, so its figures are reported only. Every check
     runs, so what they record (the pour count) is there either way.
@@ -588,7 +579,7 @@ def _judge(controller: Controller, goc: Goc, backend, obs: Observation,
         reason = ("path relations broken beyond their tolerance for longer than "
                   f"{goc.settings.path_grace:g} s:\n"
                   + "\n".join(v.message() for v in controller.path_violations))
-    limit = goc.settings.max_penetration
+    limit = goc.settings.run.max_penetration
     physical = getattr(backend, "contacts_are_physical", False)
     if physical and collisions is not None and collisions.max_penetration > limit:
         return False, (f"unplanned contact {collisions.max_penetration * 1e3:.1f} mm deep "
@@ -604,10 +595,11 @@ def _judge_task(controller: Controller, goc: Goc, backend, obs: Observation
         obs = backend.settle()
         # something still rocking (a marker just stood upright) is given a little longer,
         # and judged where it comes to rest
+        run = goc.settings.run
         waited = 0.0
-        while not backend.at_rest() and waited < SETTLE_MORE - 1e-9:
-            obs = backend.settle(SETTLE_STEP)
-            waited += SETTLE_STEP
+        while not backend.at_rest() and waited < run.settle_more - 1e-9:
+            obs = backend.settle(run.settle_step)
+            waited += run.settle_step
         controller.keypoints.update(obs.keypoints)
     failed = failed_relations(controller, goc.success, obs)
     if failed:

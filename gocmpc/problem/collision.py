@@ -41,6 +41,7 @@ from gocmpc.geometry.bodies import (
 from gocmpc.geometry.distance import capsule_distance, capsule_plane_distance
 from gocmpc.geometry.ur5e import rotation_matrices
 from gocmpc.ir.scene import AgentInfo, ObjectInfo
+from gocmpc.ir.settings import CollisionSettings
 from gocmpc.problem.waypoints import Cut
 from gocmpc.solvers.horizon import SeparationRows
 
@@ -51,35 +52,6 @@ ARM, GRIPPER, HELD = 0, 1, 2
 #: model while the tool turns far (a 1.95 rad pour), pinning the arm to a table row it
 #: cannot leave
 FIXED_LINKS = ("base", "shoulder", "upper_arm")
-
-
-@dataclass(frozen=True)
-class CollisionSettings:
-    """``margin`` (m): the clearance rows demand; ``close_margin`` (m): the clearance where
-    bodies must come close, though never into each other: two agents on their way to a node
-    they do together (a pour, a hand-over), a gripper's palm and fingers and the objects
-    it does not handle (grasping one block of a row), a held object and what the next stage
-    relates it to (a cup poured into); ``band`` (m): how much farther than the
-    margin a pair may be and still enter the QP; ``table_height`` (m); ``stride``: the
-    bodies are evaluated at every ``stride``-th horizon step (0, 3, 6, 9 of 10 at 3) and each
-    step's rows use the nearest evaluated one, so no step is more than ``stride // 2`` steps
-    from its linearisation point (at most ``dt * max_speed`` at 3, well inside the band) and
-    the first, executed step is exact; 3 does 4 of the 10 steps' IK and distance work where
-    every second step did 5, with the same largest offset; ``max_rows``:
-    the most capsule pairs one agent pair, or one agent and the scene, puts into the QP (the
-    closest; a cup's cage alone has 26 capsules, and every pair near it made the QP 700
-    rows deep)."""
-
-    margin: float = 0.03
-    close_margin: float = 0.005
-    band: float = 0.08
-    table_height: float = 0.0
-    stride: int = 3
-    max_rows: int = 12
-
-    def evaluated(self, steps: int) -> np.ndarray:
-        """The horizon steps (S,) the bodies are evaluated at, of ``steps``."""
-        return np.arange(0, steps, self.stride)
 
 
 @dataclass(frozen=True)
@@ -158,11 +130,13 @@ def object_pose(info: ObjectInfo, keypoints: dict[str, np.ndarray]
 
 
 class CollisionModel:
-    """Bodies of every agent and the rows they give; build once per task."""
+    """Bodies of every agent and the rows they give; build once per task. ``table_height``
+    (m): the table top's z (``ControllerSettings.scene``)."""
 
     def __init__(self, agents: tuple[AgentInfo, ...], objects: tuple[ObjectInfo, ...],
-                 settings: CollisionSettings):
+                 settings: CollisionSettings, table_height: float):
         self.agents = agents
+        self.table_height = float(table_height)
         self.index = {a.name: i for i, a in enumerate(agents)}
         self.bodies = [make_body(a) for a in agents]
         self.objects = {o.name: o for o in objects if not o.deformable}
@@ -364,7 +338,7 @@ class CollisionModel:
             arm = self._table_links(bi)
             if scene and arm.size:
                 d = capsule_plane_distance(bi.a[:, arm], bi.b[:, arm], bi.radius[arm][None],
-                                           s.table_height)
+                                           self.table_height)
                 k = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))
                 rows.add(i, -1, plan, d.distance[:, k], d.normal[:, k],
                          (bi, arm[k], d.s[:, k]))

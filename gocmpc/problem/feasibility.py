@@ -18,7 +18,7 @@ it, two ways:
   keypoints it depends on.
 
 The node-by-node check is an approximation of the whole problem: it can miss conflicts
-between nodes (the controller's run-time counter, ``settings.max_infeasible_cycles``,
+between nodes (the controller's run-time counter, ``settings.run.max_infeasible_cycles``,
 catches those) and, because an earlier node's solution is one of many, can in principle
 flag a node the joint problem could satisfy; static findings are exact.
 """

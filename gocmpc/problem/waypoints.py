@@ -7,9 +7,10 @@ every agent ``Q0`` (M, 6) = [x, y, z, roll, pitch, yaw], every keypoint ``P0`` (
 which nodes remain ``R`` (N,) in {0, 1} (N = all nodes of the graph, in ``Goc.nodes`` order).
 
 Cost (the paper's surrogate path length): for every agent, the length of the polyline from its
-current position through its *remaining* waypoints in order, plus ``ANGLE_WEIGHT`` m/rad of
-rotation, plus, for every remaining waypoint relation with a tolerance band, a pull towards
-the band's middle (``settings.weights.centre``: ``centre |aim|^2 / band``, m of path, with
+current position through its *remaining* waypoints in order, plus
+``settings.waypoints.angle_weight`` m/rad of rotation, plus, for every remaining waypoint
+relation with a tolerance band, a pull towards the band's middle (``settings.waypoints.centre``,
+the spec's ``weights.centre``: ``centre |aim|^2 / band``, m of path, with
 ``Constraint.aim`` and ``band``). Its slope, ``2 centre |aim| / band``, meets the path
 length's (at most 2: in to the waypoint and out again) a quarter of the band from the middle
 at the default 4. Without it a waypoint sat on the band's edge nearest the agent
@@ -19,9 +20,9 @@ tracking error and tracker noise put the real pose outside the band. A finished 
 every remaining set that keeps the agents' order.
 
 Constraints: waypoint constraints at v; path constraints of edge (a, v) at both W(a) and W(v);
-reach of each arm; and, for every pair of agents that meet at a node, ``CUTS`` linear *body
-cuts* ``g_a . x_a + g_b . x_b >= c`` whose coefficients are parameters ``C`` and whose bound
-the caller sets each solve (off: -inf). The controller fills them from the agents' capsule
+reach of each arm; and, for every pair of agents that meet at a node,
+``settings.waypoints.cuts`` linear *body cuts* ``g_a . x_a + g_b . x_b >= c`` whose
+coefficients are parameters ``C`` and whose bound the caller sets each solve (off: -inf). The controller fills them from the agents' capsule
 models at the last solution (:mod:`gocmpc.problem.collision`): a linearised signed distance
 between the arms' links and what they hold, so that agents meeting at a node do not meet
 inside each other; re-linearised every cycle, like the horizon's rows. A constraint row is active while its nodes remain; the others get infinite
@@ -54,8 +55,6 @@ from gocmpc.problem.paths import node_agents
 from gocmpc.problem.symbolic import CASADI, smooth_norm
 from gocmpc.rotation import AXES, rotation_symbolic
 
-ANGLE_WEIGHT = 0.1  # m of path per rad of rotation in the surrogate cost
-CUTS = 2  # body cuts per pair of agents meeting at a node
 NO_NODE = -1
 
 
@@ -96,7 +95,7 @@ class WaypointProblem:
     keypoint_index: dict[str, int]
     build_time: float
     constraint_labels: list[str] = field(default_factory=list)
-    #: (node, agent a, agent b) -> the indices of its CUTS rows in g and of their 6 CUTS
+    #: (node, agent a, agent b) -> the indices of its cut rows in g and of their 6 per cut
     #: coefficients (g_a, g_b per cut) in C
     cut_rows: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = \
         field(default_factory=dict)
@@ -138,7 +137,7 @@ class WaypointProblem:
         for key, given in (cuts or {}).items():
             if key in self.cut_rows:
                 _, params = self.cut_rows[key]
-                for k, cut in enumerate(given[:CUTS]):
+                for k, cut in enumerate(given[:params.size // 6]):
                     c[params[6 * k:6 * k + 6]] = np.concatenate([cut.coef_a, cut.coef_b])
         return np.concatenate([np.asarray(q0, float).ravel(), np.asarray(p0, float).ravel(),
                                self.active(remaining), c])
@@ -178,7 +177,7 @@ class WaypointProblem:
         for key, given in (cuts or {}).items():
             if key in self.cut_rows and not relax_reach:
                 rows, _ = self.cut_rows[key]
-                for k, cut in enumerate(given[:CUTS]):
+                for k, cut in enumerate(given[:rows.size]):
                     if live_g[rows[k]]:
                         lbg[rows[k]] = cut.lower
         return lbx, ubx, lbg, ubg
@@ -202,6 +201,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
     ``orders`` (agent -> node sequence, as :func:`gocmpc.problem.paths.agent_sequences`)."""
     t0 = time.perf_counter()
     agents = goc.agent_names
+    angle_weight = goc.settings.waypoints.angle_weight
     agent_index = {a: i for i, a in enumerate(agents)}
     keys = goc.keypoint_keys()
     keypoint_index = {k: i for i, k in enumerate(keys)}
@@ -325,7 +325,8 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         else:
             row(r, -c.tol, c.tol, f"{where}: {c.label}", nodes)
 
-    separation = goc.settings.min_agent_distance
+    separation = goc.settings.collision.min_agent_distance
+    n_cuts = goc.settings.waypoints.cuts
     pulls: list[tuple[str, ca.SX]] = []  # (node, |aim|^2 / band) of toleranced waypoints
     for v in order:
         together = node_agents(goc, v, assignment)
@@ -338,13 +339,13 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
                 row(separation ** 2 - ca.sumsqr(cfg(v, a)[0:3] - cfg(v, b)[0:3]), -np.inf, 0.0,
                     f"{v}: separation of {a} and {b}", (v,))
                 first_row, first_param = len(lbg), 6 * len(cut_syms)
-                for k in range(CUTS):
+                for k in range(n_cuts):
                     c = ca.SX.sym(f"C_{v}_{a}_{b}_{k}", 6)
                     cut_syms.append(c)
                     row(ca.dot(c[0:3], cfg(v, a)[0:3]) + ca.dot(c[3:6], cfg(v, b)[0:3]),
                         -np.inf, np.inf, f"{v}: bodies of {a} and {b} apart", (v,))
-                cut_rows[(v, a, b)] = (np.arange(first_row, first_row + CUTS),
-                                       np.arange(first_param, first_param + 6 * CUTS))
+                cut_rows[(v, a, b)] = (np.arange(first_row, first_row + n_cuts),
+                                       np.arange(first_param, first_param + 6 * n_cuts))
         # stages reached together (`order: a = b`): their agents are there at one time too
         for w in goc.sync_group(v):
             if w == v or w not in scope or order.index(w) < order.index(v):
@@ -378,10 +379,10 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
             p, r = pose(v, a)
             cost += w * smooth_norm(p - prev_p)
             if controlled:
-                cost += w * ANGLE_WEIGHT * smooth_norm(r - prev_r)
+                cost += w * angle_weight * smooth_norm(r - prev_r)
             prev_p = w * p + (1 - w) * prev_p
             prev_r = w * r + (1 - w) * prev_r
-    centre = goc.settings.weights.centre
+    centre = goc.settings.waypoints.centre
     for v, pull in pulls if centre > 0 else ():
         cost += R[node_index[v]] * centre * pull
 

@@ -61,7 +61,7 @@ axes of each group of agents joined by pair rows. Solving it:
 
 A start that already violates a pair or separation row (agents or an arm and an object
 closer than their margin) does not make the hard QP infeasible: the row's bound is lowered
-by what the start owes, less ``RECOVERY`` of it per step and never more than half of what
+by what the start owes, less ``HorizonSettings.recovery`` of it per step and never more than half of what
 the agents' limits can give back by then (``HorizonProblem._recovering``), so every plan
 moves away and the closed loop recovers geometrically.
 
@@ -85,6 +85,7 @@ import scipy.sparse as sparse
 from networkx.utils import UnionFind
 
 from gocmpc.errors import SolverError
+from gocmpc.ir.settings import HorizonSettings
 
 # (_PROXQP is re-exported: tests/solvers/test_portable.py builds its QPs from it)
 from gocmpc.solvers.qp import _PROXQP, QpProblem, QpSettings, QpWorkspaces  # noqa: F401
@@ -93,17 +94,6 @@ from gocmpc.solvers.status import SolveStatus
 log = logging.getLogger(__name__)
 
 _SQRT3 = math.sqrt(3.0)
-# A closed-form (unconstrained) block is accepted when no row is off by more than this.
-_FREE_TOL = 1e-9
-# A left-out pair row counts as violated (and is added to the QP) beyond this, m.
-_PAIR_TOL = 1e-6
-# A QP answer is accepted when no row or bound is off by more than this.
-_ACCEPT_TOL = 1e-6  # rows are scaled to position differences (see _build)
-_MAX_WORKSPACES = 256
-#: share of a start's separation-row violation that each horizon step must give back: from
-#: rest at the default 2 m/s^2 one 50 ms step moves ~1.4 mm per axis, 10 % of the deepest
-#: start violations seen (1.6 cm, pick-and-pour's tip beside the target cup)
-RECOVERY = 0.1
 
 
 @dataclass(frozen=True)
@@ -273,6 +263,9 @@ class HorizonProblem:
     speed/acceleration rows) are built once and cached; proxsuite workspaces are cached per
     block (:class:`~gocmpc.solvers.qp.QpWorkspaces`), so consecutive cycles with the same
     blocks only update the data of a dense block and warm-start from the shifted plan.
+    ``steps`` and ``dt`` are the problem's shape (the controller passes its settings'
+    ``horizon.steps`` and ``dt``); the tuning comes from ``settings``
+    (:class:`~gocmpc.ir.settings.HorizonSettings`), whose values are chosen as follows.
     ``slack_weight`` (1/m^2) prices the relaxed QP's slacks: 1e4 keeps proxsuite well
     conditioned (1e6 often failed to converge) while a 1 cm violation still costs as much
     as 1 m of tracking error. ``max_iter`` caps the hard QP's outer iterations (an
@@ -290,35 +283,20 @@ class HorizonProblem:
     docstring).
     """
 
-    def __init__(
-        self,
-        n_agents: int,
-        dim: int,
-        steps: int,
-        dt: float,
-        *,
-        slack_weight: float = 1e4,
-        max_iter: int = 200,
-        relaxed_max_iter: int = 1000,
-        max_iter_in: int = 30,
-        eps_abs: float = 1e-7,
-        decompose: bool = True,
-        pair_margin: float = 0.0,
-        dense_max: int = 90,
-    ):
+    def __init__(self, n_agents: int, dim: int, steps: int, dt: float,
+                 settings: HorizonSettings | None = None):
         if n_agents < 1 or dim < 3 or steps < 1 or not dt > 0.0:
             raise SolverError(
                 f"horizon needs n_agents >= 1, dim >= 3, steps >= 1, dt > 0; got "
                 f"{n_agents}, {dim}, {steps}, {dt}"
             )
-        if not pair_margin >= 0.0 or dense_max < 0:
-            raise SolverError("horizon needs pair_margin >= 0 and dense_max >= 0")
+        self.settings = s = settings or HorizonSettings()
         self.n_agents, self.dim, self.steps, self.dt = n_agents, dim, steps, float(dt)
-        self.slack_weight = float(slack_weight)
-        self.max_iter, self.relaxed_max_iter = int(max_iter), int(relaxed_max_iter)
-        self.eps_abs = float(eps_abs)
-        self.max_iter_in = int(max_iter_in)
-        self.decompose, self.pair_margin, self.dense_max = decompose, pair_margin, dense_max
+        self.slack_weight = float(s.slack_weight)
+        self.max_iter, self.relaxed_max_iter = int(s.max_iter), int(s.relaxed_max_iter)
+        self.eps_abs = float(s.eps_abs)
+        self.max_iter_in = int(s.max_iter_in)
+        self.decompose, self.pair_margin, self.dense_max = s.decompose, s.pair_margin, s.dense_max
         m, h, d = n_agents, steps, dim
         self.n_z = m * h * d
         self.pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
@@ -333,7 +311,7 @@ class HorizonProblem:
         self._q: np.ndarray | None = None  # (H, H) per-column Hessian
         self._q_inv: np.ndarray | None = None
         self._cache: dict[tuple, object] = {}  # size-only matrices
-        self._qps = QpWorkspaces(_MAX_WORKSPACES)  # proxsuite QPs by block key
+        self._qps = QpWorkspaces(s.max_workspaces)  # proxsuite QPs by block key
         self._qp_settings_made: dict[tuple, QpSettings] = {}
 
     def reset(self) -> None:
@@ -479,7 +457,10 @@ class HorizonProblem:
 
         A row the agents violate where they stand (by e < 0, with both held at x0 on the
         first step's row) is owed back geometrically, a discrete control-barrier-function
-        condition: step k (1..H) must have given back 1 - (1 - RECOVERY)^k of e, but never
+        condition: step k (1..H) must have given back 1 - (1 - recovery)^k of e
+        (``HorizonSettings.recovery``, 0.1: from rest at the default 2 m/s^2 one 50 ms step
+        moves ~1.4 mm per axis, 10 % of the deepest start violations seen, 1.6 cm,
+        pick-and-pour's tip beside the target cup), but never
         more than half of what the agents' speed and acceleration limits let them give back
         by then (from v0 (M, d), with ``speed``/``accel`` (M, H, d) of ``_axis_limits``): a
         deep start (two arms at one point) would otherwise ask the first steps for more than
@@ -492,13 +473,13 @@ class HorizonProblem:
                                 x0[np.maximum(rows.agent_j, 0), :3])
         with np.errstate(invalid="ignore"):
             start = held[:, 0] - rows.lower[:, 0]
-        inside = np.isfinite(start) & (start < -_ACCEPT_TOL)
+        inside = np.isfinite(start) & (start < -self.settings.accept_tol)
         if not np.any(inside):
             return rows.lower, inside
         r = np.flatnonzero(inside)
         owed = -start[r]
         k = np.arange(1, self.steps + 1)
-        geometric = owed[:, None] * (1.0 - (1.0 - RECOVERY) ** k)[None]
+        geometric = owed[:, None] * (1.0 - (1.0 - self.settings.recovery) ** k)[None]
         best = self._best_gain(rows.agent_i[r], rows.coef_i[r], v0, speed, accel, active)
         other = rows.agent_j[r] >= 0
         if np.any(other):
@@ -558,17 +539,16 @@ class HorizonProblem:
         """(M, d): speed, acceleration and box rows of each column hold for plan z (M, H, d)."""
         vel = np.diff(np.concatenate([data.x0[:, None], z], axis=1), axis=1) / self.dt
         acc = np.diff(np.concatenate([data.v0[:, None], vel], axis=1), axis=1) / self.dt
-        ok = (np.abs(vel) <= data.speed + _FREE_TOL) & (np.abs(acc) <= data.accel + _FREE_TOL)
+        tol = self.settings.free_tol
+        ok = (np.abs(vel) <= data.speed + tol) & (np.abs(acc) <= data.accel + tol)
         pos = z[:, :, :3]
-        ok[:, :, :3] &= (pos >= data.lower[:, None] - _FREE_TOL) & (
-            pos <= data.upper[:, None] + _FREE_TOL
-        )
+        ok[:, :, :3] &= (pos >= data.lower[:, None] - tol) & (pos <= data.upper[:, None] + tol)
         return np.all(ok, axis=1)
 
     def _reach_ok(self, data: _Data, z: np.ndarray) -> np.ndarray:
         """(M,): the agent's reach rows hold for plan z."""
         value = np.einsum("mhc,mhc->mh", data.reach_normal, z[:, :, :3])
-        return np.all(value <= data.reach_upper + _FREE_TOL, axis=1)
+        return np.all(value <= data.reach_upper + self.settings.free_tol, axis=1)
 
     def _pair_values(self, data: _Data, z: np.ndarray) -> np.ndarray:
         """(R, H) left-hand sides of the separation rows for plan z, minus their lower
@@ -678,7 +658,7 @@ class HorizonProblem:
                 if block not in outcome and not run(block):
                     return z, SolveStatus.FAILED, iters, solves
             values = self._pair_values(data, z)
-            violated = data.row_on & ~included & np.any(values < -_PAIR_TOL, axis=1)
+            violated = data.row_on & ~included & np.any(values < -self.settings.pair_tol, axis=1)
             reach_broken = active & ~coupled & ~self._reach_ok(data, z)
             if not (np.any(violated) or np.any(reach_broken)):
                 break
@@ -772,7 +752,7 @@ class HorizonProblem:
             return True
         plan = np.where(data.active[:, None, None], free, data.x0[:, None, :])
         values = self._pair_values(data, plan)[rows]
-        return bool(np.all(values >= -_FREE_TOL))
+        return bool(np.all(values >= -self.settings.free_tol))
 
     def _start_feasible(self, data: _Data, block: _Block, built: _Built) -> bool:
         """Cheap screen for the common infeasible cases, which would burn the iteration cap.
@@ -781,12 +761,13 @@ class HorizonProblem:
         braking each axis at its full per-axis deceleration minimises its excursion, so if
         that brake leaves the box within the horizon nothing stays inside. Reach and pair
         rows are tested at the first step with the agents held at x0. The tolerance is the
-        one a solved plan may have (``_ACCEPT_TOL``): a start that the last accepted plan put
-        on a bound is not infeasible.
+        one a solved plan may have (``accept_tol``): a start that the last accepted plan put on
+        a bound is not infeasible.
         """
         axes = [a for a in block.axes if a < 3]
         if not axes:
             return True
+        tol = self.settings.accept_tol
         agents = [i for i in block.agents if data.active[i]]
         sel = np.ix_(agents, axes)
         pos, v0 = data.x0[sel], data.v0[sel]
@@ -796,13 +777,13 @@ class HorizonProblem:
         brake = pos[:, None] + np.sign(v0[:, None]) * np.cumsum(speed, axis=1) * self.dt
         points = np.concatenate([pos[:, None], brake], axis=1)
         lower, upper = data.lower[sel][:, None], data.upper[sel][:, None]
-        if np.any((points < lower - _ACCEPT_TOL) | (points > upper + _ACCEPT_TOL)):
+        if np.any((points < lower - tol) | (points > upper + tol)):
             return False
         if not block.has_positions:
             return True
         pos = data.x0[agents, :3]
         reach = np.einsum("mc,mc->m", data.reach_normal[agents, 0], pos)
-        if np.any(reach > data.reach_upper[agents, 0] + _ACCEPT_TOL):
+        if np.any(reach > data.reach_upper[agents, 0] + tol):
             return False
         # a row the start violates only asks for a first step away from it (_recovering)
         rows = [r for r in list(block.pairs) + list(block.obstacles)
@@ -811,7 +792,7 @@ class HorizonProblem:
             return True
         held = np.repeat(data.x0[:, None, :], self.steps, 1)
         values = self._pair_values(data, held)[rows, 0]
-        return not np.any(values < -_ACCEPT_TOL)
+        return not np.any(values < -tol)
 
     # ------------------------------------------------------------------ block matrices
     def _sizes(self, n_agents: int, n_axes: int, is_sparse: bool):
@@ -944,8 +925,9 @@ class HorizonProblem:
         if settings is None:
             settings = QpSettings(
                 eps_abs=self.eps_abs, max_iter=cap, max_iter_in=self.max_iter_in,
-                eps_primal_inf=1e-12 if relaxed else 1e-8, duality_gap=True,
-                accept_tol=_ACCEPT_TOL,
+                eps_primal_inf=(self.settings.relaxed_eps_primal_inf if relaxed
+                                else self.settings.eps_primal_inf), duality_gap=True,
+                accept_tol=self.settings.accept_tol,
             )  # fmt: skip
             self._qp_settings_made[key] = settings
         return settings
@@ -955,7 +937,7 @@ class HorizonProblem:
     ) -> tuple[np.ndarray | None, int]:
         """Solve min 0.5 x'Hx + g'x, lo <= rows x <= hi, box_lo <= x <= box_hi from the
         primal guess ``start`` in the workspace of ``key`` (``key[0] == "relaxed"``: the
-        relaxed QP's settings); None unless solved and within ``_ACCEPT_TOL``.
+        relaxed QP's settings); None unless solved and within ``settings.accept_tol``.
 
         Only the primal is warm-started. With each block's last accepted duals (box duals
         included, ``QpSettings.warm_duals``) 7 kinematic episodes (block stacking seeds 0

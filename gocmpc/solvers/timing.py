@@ -43,6 +43,7 @@ import numpy as np
 import scipy.sparse
 
 from gocmpc.errors import SolverError
+from gocmpc.ir.settings import TimingSettings
 from gocmpc.solvers.qp import QpProblem, QpSettings, QpWorkspaces
 from gocmpc.solvers.spline import (
     CubicHermiteSpline,
@@ -53,9 +54,6 @@ from gocmpc.solvers.spline import (
 from gocmpc.solvers.status import SolveStatus
 
 log = logging.getLogger(__name__)
-
-# Per-cycle decay of the learnt stretch factors (well inside limit_tolerance's reach).
-_STRETCH_DECAY = 0.999
 
 
 @dataclass(frozen=True)
@@ -84,45 +82,9 @@ class TimingConstraint:
     index_b: int
 
 
-@dataclass(frozen=True)
-class TimingSettings:
-    """Weights and bounds of the timing problem.
-
-    ``iterations`` is the maximum number of SQP rounds per pass; a pass stops early once the
-    deltas move less than ``tolerance`` s or the model predicts no decrease, so a warm solve
-    usually takes one or two rounds while a cold one needs about five to converge (hence 8,
-    not 3). ``limit_passes`` bounds how often violated speed or acceleration limits trigger a
-    re-solve with longer segments; a limit counts as met within ``limit_tolerance``
-    (relative). QPs with more than ``sparse_above`` deltas use proxsuite's sparse backend.
-    """
-
-    time_weight: float = 1.0
-    accel_weight: float = 0.01
-    min_delta: float = 0.01
-    max_delta: float = 100.0
-    iterations: int = 8
-    tolerance: float = 1e-5
-    limit_passes: int = 4
-    limit_tolerance: float = 1e-3
-    qp_max_iter: int = 2000
-    sparse_above: int = 80
-
-    def __post_init__(self) -> None:
-        if not (0.0 < self.min_delta < self.max_delta) or not math.isfinite(self.max_delta):
-            raise SolverError(
-                f"need 0 < min_delta < max_delta < inf, got {self.min_delta}, {self.max_delta}"
-            )
-        if self.time_weight < 0.0 or self.accel_weight < 0.0:
-            raise SolverError("time_weight and accel_weight must be >= 0")
-        if self.time_weight == 0.0 and self.accel_weight == 0.0:
-            raise SolverError("time_weight and accel_weight cannot both be 0")
-        if self.iterations < 1 or self.limit_passes < 0 or self.qp_max_iter < 1:
-            raise SolverError("iterations and qp_max_iter must be >= 1, limit_passes >= 0")
-
-
 def _qp_settings(settings: TimingSettings) -> QpSettings:
-    """The timing QP's proxsuite settings (the values it has always had): eps_abs 1e-9 s,
-    ``qp_max_iter`` outer iterations, proxsuite's defaults otherwise, duals warm-started.
+    """The timing QP's proxsuite settings: ``qp_eps_abs`` s, ``qp_max_iter`` outer
+    iterations, proxsuite's defaults otherwise, duals warm-started.
     Any status is accepted if the answer meets the constraints (``_solve_qp``'s tolerance):
     a feasible step is all the SQP needs, its line search checks the cost decreases.
 
@@ -132,8 +94,8 @@ def _qp_settings(settings: TimingSettings) -> QpSettings:
     against 86 392 in 17 548, the worst QP 26 iterations against 2000 (a stall accepted at
     the cap), the same successes, but other plans (swap seed 1: 149 cycles against 184).
     """
-    return QpSettings(eps_abs=1e-9, max_iter=settings.qp_max_iter, warm_duals=True,
-                      accept_tol=1e-7, require_solved=False)
+    return QpSettings(eps_abs=settings.qp_eps_abs, max_iter=settings.qp_max_iter,
+                      warm_duals=True, accept_tol=settings.qp_accept_tol, require_solved=False)
 
 
 @dataclass(frozen=True)
@@ -614,8 +576,7 @@ class TimingSolver:
             guess = np.maximum(h, lb)
         return h, rounds, limits_ok, lb / base
 
-    @staticmethod
-    def _warm_stretch(agents: list[_Agent], warm: TimingResult | None) -> np.ndarray:
+    def _warm_stretch(self, agents: list[_Agent], warm: TimingResult | None) -> np.ndarray:
         """Per-segment lower-bound factors learnt by the previous solve's limit passes.
 
         Reusing them saves the passes in steady state; the slow decay lets a factor relax
@@ -625,7 +586,7 @@ class TimingSolver:
         for ag in agents:
             prev = warm.stretch.get(ag.name) if warm is not None else None
             if prev is not None and prev.shape == (ag.n,) and np.all(np.isfinite(prev)):
-                parts.append(np.maximum(1.0, _STRETCH_DECAY * prev))
+                parts.append(np.maximum(1.0, self.settings.stretch_decay * prev))
             else:
                 parts.append(np.ones(ag.n))
         return np.concatenate(parts) if parts else np.zeros(0)

@@ -34,8 +34,6 @@ _IPOPT_STATUS = {
     "Maximum_CpuTime_Exceeded": SolveStatus.MAX_ITER,
 }
 
-ANGLE_GUESS = 0.05  # rad
-FEASIBILITY_TOL = 1e-3  # constraint violation (m or rad) a result may have and count as solved
 
 
 @dataclass(frozen=True)
@@ -65,9 +63,10 @@ class WaypointResult:
 class WaypointSolver:
     """Solves waypoint problems for one GoC, caching built NLPs (LRU, ``max_problems``)."""
 
-    def __init__(self, goc: Goc, max_problems: int = 256):
+    def __init__(self, goc: Goc, max_problems: int | None = None):
         self.goc = goc
-        self.max_problems = max_problems
+        self.max_problems = goc.settings.waypoints.max_problems if max_problems is None \
+            else max_problems
         self._problems: OrderedDict[tuple, WaypointProblem] = OrderedDict()
         self._by_assignment: dict[tuple, list[tuple]] = {}
         self._full_orders: dict[tuple, dict[str, list[str]] | None] = {}
@@ -195,9 +194,10 @@ class WaypointSolver:
         violation = float(viol.max()) if viol.size else 0.0
         worst = prob.constraint_labels[int(np.argmax(viol))] if viol.size and violation > 0 else ""
         status = _IPOPT_STATUS.get(stats.get("return_status", ""), SolveStatus.FAILED)
-        if violation <= FEASIBILITY_TOL and status in (SolveStatus.MAX_ITER, SolveStatus.FAILED):
+        tol = self.goc.settings.waypoints.feasibility_tol
+        if violation <= tol and status in (SolveStatus.MAX_ITER, SolveStatus.FAILED):
             status = SolveStatus.SOLVED_INACCURATE
-        if violation > FEASIBILITY_TOL and status.usable:
+        if violation > tol and status.usable:
             status = SolveStatus.INFEASIBLE
         live = prob.remaining_slots(remaining)
         if status.usable and not relax_reach:
@@ -253,7 +253,7 @@ class WaypointSolver:
         out = np.zeros(prob.dims[agent])
         out[:3] = q0[j, :3]
         # angles start slightly off zero: tilt constraints have zero slope at exactly upright
-        out[3:] = ANGLE_GUESS
+        out[3:] = self.goc.settings.waypoints.angle_guess
         info = self.goc.node(node)
         asg = dict(prob.assignment)
         # a constraint on this agent's own position first: two agents that meet at a node

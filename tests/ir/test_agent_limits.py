@@ -7,7 +7,7 @@ import pytest
 
 from gocmpc.errors import SpecError
 from gocmpc.ir.compile import compile_spec
-from gocmpc.ir.scene import ANGULAR_ACCEL, ANGULAR_SPEED
+from gocmpc.ir.settings import AgentDefaults
 from gocmpc.spec.format import to_goc, to_yaml
 from gocmpc.spec.loader import parse_spec_text
 from gocmpc.spec.schema import json_schema
@@ -24,7 +24,7 @@ def test_each_agent_has_its_own_angular_limits():
     goc = compile_spec(_spec(", max_angular_speed: 1.5, max_angular_accel: 3.0"))
     assert (goc.agent("left").max_angular_speed, goc.agent("left").max_angular_accel) == (1.5, 3.0)
     assert (goc.agent("right").max_angular_speed, goc.agent("right").max_angular_accel) == (
-        ANGULAR_SPEED, ANGULAR_ACCEL)
+        AgentDefaults().max_angular_speed, AgentDefaults().max_angular_accel)
 
 
 @pytest.mark.parametrize("write, syntax", [(to_goc, "goc"), (to_yaml, "yaml")])

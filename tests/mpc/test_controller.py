@@ -29,9 +29,9 @@ def stacking():
 def shared(stacking):
     """Block stacking with a makespan weight: seed 0 then gives blocks to both arms (the
     behaviour tests below need two arms at work)."""
-    weights = stacking.settings.weights.model_copy(update={"makespan": 1.0})
+    assignment = dataclasses.replace(stacking.settings.assignment, makespan=1.0)
     return dataclasses.replace(
-        stacking, settings=stacking.settings.model_copy(update={"weights": weights}))
+        stacking, settings=dataclasses.replace(stacking.settings, assignment=assignment))
 
 
 @pytest.fixture(scope="module")

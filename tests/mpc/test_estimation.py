@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gocmpc.mpc.estimation import EstimatorSettings, KeypointEstimator
+from gocmpc.ir.settings import EstimatorSettings
+from gocmpc.mpc.estimation import KeypointEstimator
 
 K = "red.center"
 

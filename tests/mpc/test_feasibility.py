@@ -89,7 +89,7 @@ def test_a_stalled_run_ends_after_max_infeasible_cycles_with_the_diagnosis(tmp_p
     settings = f"settings:\n  max_infeasible_cycles: {limit}\n" if limit else ""
     path, goc = written(tmp_path, "pen_upright", objects=("marker=0,1", "tip=2"),
                         settings=settings)
-    assert goc.settings.max_infeasible_cycles == (limit or 20)
+    assert goc.settings.run.max_infeasible_cycles == (limit or 20)
     assert static_findings(goc) == []  # only a solve shows it
     episode = run_episode(goc, KinematicWorld(), seed=0, time_limit=60.0)
     assert not episode.success
@@ -113,7 +113,7 @@ def test_a_run_that_stops_moving_ends_with_the_unmet_constraints(tmp_path):
     path, goc = written(tmp_path, "two_on_one")
     episode = run_episode(goc, _Stuck(), seed=0, time_limit=60.0)
     assert not episode.success
-    limit = 2 * goc.settings.max_infeasible_cycles
+    limit = 2 * goc.settings.run.max_infeasible_cycles
     assert episode.cycles == limit  # counted in cycles, not seconds
     assert episode.reason.startswith(f"no progress for {limit} cycles")
     # the first node it works towards, located in the spec

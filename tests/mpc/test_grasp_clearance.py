@@ -10,7 +10,8 @@ import pytest
 
 from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.ir.compile import compile_spec
-from gocmpc.mpc.controller import GRASP_CLEARANCE, Controller
+from gocmpc.ir.settings import GraspSettings
+from gocmpc.mpc.controller import Controller
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import parse_spec_text
 
@@ -51,7 +52,7 @@ def test_fingers_at_yaw_zero_land_in_a_flush_neighbour_and_clear_it_turned():
     angles[1, 2] = np.pi / 2
     clear = model.gripper_clearance("left", c.keypoints["red.center"], angles, blue)
     assert clear[0] < 0.0  # a finger inside blue's capsule
-    assert clear[1] > GRASP_CLEARANCE
+    assert clear[1] > GraspSettings().clearance
 
 
 @pytest.mark.parametrize("gap, yaw", [(0.01, np.pi / 2), (0.10, 0.0)])

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from gocmpc.errors import SolverError
+from gocmpc.ir.settings import HorizonSettings
 from gocmpc.solvers.horizon import (
-    RECOVERY,
     HorizonLimits,
     HorizonProblem,
     HorizonResult,
@@ -241,7 +241,8 @@ def test_start_that_cannot_brake_inside_the_box_is_relaxed_not_failed():
 
 # ---------------------------------------------------------------- decomposition (differential)
 def _both(m, d, **kw) -> tuple[HorizonProblem, HorizonProblem]:
-    return HorizonProblem(m, d, H, DT, **kw), HorizonProblem(m, d, H, DT, decompose=False)
+    return (HorizonProblem(m, d, H, DT, HorizonSettings(**kw)),
+            HorizonProblem(m, d, H, DT, HorizonSettings(decompose=False)))
 
 
 def _assert_same(a: HorizonResult, b: HorizonResult, atol=1e-4) -> None:
@@ -324,7 +325,7 @@ def test_decomposed_equals_coupled_with_crossing_agents_and_an_inactive_one():
 
 
 def test_sparse_blocks_match_dense_blocks():
-    dense, sparse_ = HorizonProblem(2, 3, H, DT), HorizonProblem(2, 3, H, DT, dense_max=0)
+    dense, sparse_ = HorizonProblem(2, 3, H, DT), HorizonProblem(2, 3, H, DT, HorizonSettings(dense_max=0))
     limits = _limits(2, dmin=0.3)
     x = np.array([[-0.3, 0.0, 0.0], [0.3, 0.02, 0.0]])
     ref = np.repeat(x[::-1, None], H, axis=1)  # swap places: the pair binds
@@ -347,7 +348,7 @@ def test_relaxation_stays_inside_the_block_that_needs_it():
 
 def test_a_start_inside_a_pair_margin_is_owed_back_by_the_hard_qp():
     # 5 cm inside a 0.25 m pair distance, both agents asked to stay put: no slack QP, the
-    # plan gives back RECOVERY of what is owed per step, and in closed loop the gap only grows
+    # plan gives back ``recovery`` of what is owed per step, and in closed loop the gap only grows
     problem = HorizonProblem(2, 3, H, DT)
     x, v = np.array([[-0.1, 0.0, 0.0], [0.1, 0.0, 0.0]]), np.zeros((2, 3))
     ref = np.repeat(x[:, None], H, axis=1)
@@ -356,7 +357,7 @@ def test_a_start_inside_a_pair_margin_is_owed_back_by_the_hard_qp():
     assert result.status is SolveStatus.SOLVED
     gap = np.linalg.norm(result.positions[0] - result.positions[1], axis=1)
     owed = 0.25 - 0.2
-    assert np.all(gap >= 0.25 - owed * (1.0 - RECOVERY) ** np.arange(1, H + 1) - 1e-6)
+    assert np.all(gap >= 0.25 - owed * (1.0 - HorizonSettings().recovery) ** np.arange(1, H + 1) - 1e-6)
     assert gap[0] < 0.25 - 1e-3  # owed back over time, not all at once
     previous = 0.2
     for _ in range(60):

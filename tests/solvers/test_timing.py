@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from gocmpc.errors import SolverError
+from gocmpc.ir.settings import TimingSettings
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.timing import (
     AgentPath,
     TimingConstraint,
     TimingResult,
-    TimingSettings,
     TimingSolver,
 )
 

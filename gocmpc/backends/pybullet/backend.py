@@ -157,7 +157,7 @@ class PyBulletBackend:
 
     name = "pybullet"
     #: the contact report measures the simulated bodies themselves: a contact deeper than
-    #: ``settings.max_penetration`` fails a run (gocmpc.mpc.runner)
+    #: ``settings.run.max_penetration`` fails a run (gocmpc.mpc.runner)
     contacts_are_physical = True
 
     def __init__(self, gui: bool = False, camera: bool = False, time_step: float = 1 / 240,
