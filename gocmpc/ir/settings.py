@@ -7,19 +7,20 @@ exposes keep their spec defaults (a test checks ``compile_settings(Settings())``
 ``ControllerSettings()``); the rest have their defaults here and nowhere else. Each section is
 what one part of the controller reads:
 
-==============  =================================================================
-``waypoints``   the waypoint NLP (:mod:`gocmpc.problem.waypoints`, :mod:`gocmpc.solvers.waypoints`)
-``assignment``  the assignment search and incumbent switching (:mod:`gocmpc.mpc.assignment`)
-``timing``      the spline timing SQP (:mod:`gocmpc.solvers.timing`)
-``horizon``     the short-horizon QP (:mod:`gocmpc.solvers.horizon`)
-``collision``   separation and whole-body collision rows (:mod:`gocmpc.problem.collision`)
-``estimation``  the keypoint estimator (:mod:`gocmpc.mpc.estimation`)
-``grasp``       grasp yaws and the push guard (:class:`gocmpc.mpc.controller.Controller`)
-``yielding``    give-way between deadlocked agents (the controller)
-``run``         an episode's limits and judgement (:mod:`gocmpc.mpc.runner`)
-``scene``       facts of the work cell (table height)
-``agents``      limits of an agent whose spec gives none (the compiler fills :class:`AgentInfo`)
-==============  =================================================================
+- ``waypoints``: the waypoint NLP and IPOPT (:mod:`gocmpc.problem.waypoints`,
+  :mod:`gocmpc.solvers.waypoints`)
+- ``assignment``: the assignment search and incumbent switching
+  (:mod:`gocmpc.mpc.assignment`)
+- ``timing``: the spline timing SQP (:mod:`gocmpc.solvers.timing`)
+- ``horizon``: the short-horizon QP (:mod:`gocmpc.solvers.horizon`)
+- ``collision``: separation and whole-body collision rows (:mod:`gocmpc.problem.collision`)
+- ``estimation``: the keypoint estimator (:mod:`gocmpc.mpc.estimation`)
+- ``grasp``: grasp yaws and the push guard (:class:`gocmpc.mpc.controller.Controller`)
+- ``yielding``: give-way between deadlocked agents (the controller)
+- ``feasibility``: the diagnosis of what cannot hold (:mod:`gocmpc.problem.feasibility`)
+- ``run``: an episode's limits and judgement (:mod:`gocmpc.mpc.runner`)
+- ``scene``: facts of the work cell (table height)
+- ``agents``: limits of an agent whose spec gives none (the compiler fills :class:`AgentInfo`)
 
 The top level holds what the cycle itself uses (period, progression, tolerances). Per-agent
 limits live in the IR's :class:`~gocmpc.ir.scene.AgentInfo`, filled from ``agents``.
@@ -40,7 +41,7 @@ if TYPE_CHECKING:
     from gocmpc.spec.ast import Settings
 
 __all__ = ["AgentDefaults", "AssignmentSettings", "CollisionSettings", "ControllerSettings",
-           "EstimatorSettings", "GraspSettings", "HorizonSettings", "RunSettings",
+           "EstimatorSettings", "FeasibilitySettings", "GraspSettings", "HorizonSettings", "RunSettings",
            "SceneSettings", "TimingSettings", "WaypointSettings", "YieldSettings",
            "compile_settings"]
 
@@ -66,6 +67,18 @@ class WaypointSettings:
     feasibility_tol: float = 1e-3
     #: built NLPs kept (least recently used dropped first)
     max_problems: int = 256
+    #: IPOPT iterations of a warm solve, at most, and of a cold one, at least
+    max_iter: int = 150
+    cold_max_iter: int = 300
+    #: IPOPT's convergence tolerance, and the looser one it accepts after
+    #: ``acceptable_iter`` iterations in a row
+    tol: float = 1e-6
+    acceptable_tol: float = 1e-4
+    acceptable_iter: int = 5
+    #: IPOPT's warm start: how far the initial point (and multipliers) are pushed off the
+    #: bounds, and the initial barrier parameter
+    warm_bound_push: float = 1e-6
+    warm_mu_init: float = 1e-3
 
 
 @dataclass(frozen=True)
@@ -130,6 +143,8 @@ class TimingSettings:
     qp_accept_tol: float = 1e-7
     #: QPs with more deltas than this use proxsuite's sparse backend
     sparse_above: int = 80
+    #: proxsuite workspaces kept, at most
+    qp_workspaces: int = 256
     #: per-cycle decay of the learnt stretch factors (well inside limit_tolerance's reach)
     stretch_decay: float = 0.999
 
@@ -309,6 +324,25 @@ class YieldSettings:
 
 
 @dataclass(frozen=True)
+class FeasibilitySettings:
+    """The diagnosis of constraints that cannot hold (:mod:`gocmpc.problem.feasibility`)."""
+
+    #: constraint units: a residual above this after the solve cannot hold
+    tolerance: float = 1e-3
+    #: agent choices tried for one node, at most
+    max_choices: int = 6
+    #: IPOPT's iterations, at most, its tolerance and its constraint-violation tolerance
+    max_iter: int = 300
+    tol: float = 1e-8
+    constr_viol_tol: float = 1e-6
+    #: cost weights that pick one solution among many: 1/m^2 on the distance from the
+    #: agents' start, 1/rad^2 on the angles, and the cost's share in the least-squares retry
+    start_weight: float = 1e-2
+    angle_weight: float = 1e-3
+    ls_cost_weight: float = 1e-6
+
+
+@dataclass(frozen=True)
 class RunSettings:
     """An episode: when it ends and how it is judged (:func:`gocmpc.mpc.runner.run_episode`)."""
 
@@ -383,6 +417,7 @@ class ControllerSettings:
     estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
     grasp: GraspSettings = field(default_factory=GraspSettings)
     yielding: YieldSettings = field(default_factory=YieldSettings)
+    feasibility: FeasibilitySettings = field(default_factory=FeasibilitySettings)
     run: RunSettings = field(default_factory=RunSettings)
     scene: SceneSettings = field(default_factory=SceneSettings)
     agents: AgentDefaults = field(default_factory=AgentDefaults)

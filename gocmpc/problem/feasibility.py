@@ -39,13 +39,12 @@ from gocmpc.problem.symbolic import CASADI
 from gocmpc.rotation import AXES, rotation_symbolic
 from gocmpc.source import Span
 
-#: a constraint whose residual exceeds this (constraint units) after the solve cannot hold
-TOLERANCE = 1e-3
-#: at most this many agent choices are tried for one node
-MAX_CHOICES = 6
-_IPOPT = {"expand": True, "print_time": False, "error_on_fail": False,
-          "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 300,
-          "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-6}
+
+def _ipopt(goc: Goc) -> dict:
+    f = goc.settings.feasibility
+    return {"expand": True, "print_time": False, "error_on_fail": False,
+            "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": f.max_iter,
+            "ipopt.tol": f.tol, "ipopt.constr_viol_tol": f.constr_viol_tol}
 
 
 @dataclass(frozen=True)
@@ -195,7 +194,7 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
         for w, c in static:
             r = evaluate(c.residual, lambda s: p0[s.key])
             bad = _violation(c, r)
-            if bad > TOLERANCE:
+            if bad > goc.settings.feasibility.tolerance:
                 findings.append(Finding(v, w, c.label, c.span, bad, dependencies(goc, v, c),
                                         True, origin=origin))
         live = [(w, c) for w, c in cons if id(c) not in fixed]
@@ -215,7 +214,8 @@ def _choices(goc: Goc, node: str, fixed: Mapping[str, str] | None = None
     fixed = fixed or {}
     eligible = [(fixed[s],) if s in fixed else goc.subtask(s).eligible for s in slots]
     out = []
-    for combo in itertools.islice(itertools.product(*eligible), MAX_CHOICES):
+    for combo in itertools.islice(itertools.product(*eligible),
+                                  goc.settings.feasibility.max_choices):
         if len(set(combo)) == len(combo):
             out.append(dict(zip(slots, combo, strict=True)))
     return out or [{}]
@@ -233,7 +233,7 @@ def _solve_node(goc: Goc, v: str, cons: list[tuple[str, Constraint]], scene: Sce
         out = _nlp(goc, v, cons, choice, scene, where, grasps)
         if best is None or out["total"] < best["total"]:
             best = out
-        if out["total"] <= TOLERANCE:
+        if out["total"] <= goc.settings.feasibility.tolerance:
             break
     assert best is not None
     # what the node's solution does to what its agents carry, for the nodes after it
@@ -246,13 +246,14 @@ def _solve_node(goc: Goc, v: str, cons: list[tuple[str, Constraint]], scene: Sce
         pos, rpy = best["poses"][agent]
         # by (node, agent): a synchronised grasp (two arms, two cloth corners) has one each
         grasps[(v, agent)] = (pos, rpy, {k: where[k].copy() for k in e.keypoints})
-    if best["total"] <= TOLERANCE:
+    if best["total"] <= goc.settings.feasibility.tolerance:
         return None
-    bad = [(wc, r) for wc, r in zip(cons, best["violations"], strict=True) if r > TOLERANCE]
+    tol = goc.settings.feasibility.tolerance
+    bad = [(wc, r) for wc, r in zip(cons, best["violations"], strict=True) if r > tol]
     alone = {}
     for (w, c), _ in bad:
         solo = _nlp(goc, v, [(w, c)], best["choice"], scene, where, grasps)
-        alone[id(c)] = solo["total"] > TOLERANCE
+        alone[id(c)] = solo["total"] > tol
     return bad, alone
 
 
@@ -329,10 +330,11 @@ def _nlp(goc: Goc, v: str, cons: list[tuple[str, Constraint]], choice: Mapping[s
         return {"total": max(vals, default=0.0), "violations": vals, "choice": dict(choice),
                 "poses": {}, "moved": {}}
     x = ca.vertcat(*xs)
-    cost = sum(1e-2 * ca.sumsqr(poses[a][0] - ca.DM(start[a])) + 1e-3 * ca.sumsqr(poses[a][1])
-               for a in agents)
+    f = goc.settings.feasibility
+    cost = sum(f.start_weight * ca.sumsqr(poses[a][0] - ca.DM(start[a]))
+               + f.angle_weight * ca.sumsqr(poses[a][1]) for a in agents)
     gv = ca.vertcat(*g) if g else ca.SX.zeros(0)
-    solver = ca.nlpsol("feasibility", "ipopt", {"x": x, "f": cost, "g": gv}, _IPOPT)
+    solver = ca.nlpsol("feasibility", "ipopt", {"x": x, "f": cost, "g": gv}, _ipopt(goc))
     gfun = ca.Function("g", [x], [gv])
     # the same question as a least-squares problem: the squared violation, bounds only. A
     # norm or max that IPOPT's constrained iterates stall on (docs/rekep.md) has its kink
@@ -341,8 +343,8 @@ def _nlp(goc: Goc, v: str, cons: list[tuple[str, Constraint]], choice: Mapping[s
         ca.DM(np.where(np.isfinite(ubg), ubg, 1e20))
     penalty = ca.sumsqr(ca.fmax(gv - hi_g, 0)) + ca.sumsqr(ca.fmax(lo_g - gv, 0)) \
         if g else ca.SX(0)
-    relaxed = ca.nlpsol("feasibility_ls", "ipopt", {"x": x, "f": penalty + 1e-6 * cost},
-                        {**_IPOPT, "ipopt.hessian_approximation": "limited-memory"})
+    relaxed = ca.nlpsol("feasibility_ls", "ipopt", {"x": x, "f": penalty + f.ls_cost_weight * cost},
+                        {**_ipopt(goc), "ipopt.hessian_approximation": "limited-memory"})
     lbx_, ubx_ = np.array(lbx), np.array(ubx)
     starts = [np.array(x0)]
     last = grasps.get(("last",), {})
@@ -382,7 +384,7 @@ def _nlp(goc: Goc, v: str, cons: list[tuple[str, Constraint]], choice: Mapping[s
             viol.append(_violation(c, r) if r.size else 0.0)
         if best is None or max(viol, default=0.0) < max(best[1], default=0.0):
             best = (xv, viol)
-        if max(viol, default=0.0) <= TOLERANCE:
+        if max(viol, default=0.0) <= goc.settings.feasibility.tolerance:
             break
     xv, viol = best
     fx = ca.Function("p", [x], [ca.vertcat(*[ca.vertcat(*poses[a]) for a in agents])])
@@ -418,7 +420,7 @@ def static_findings(goc: Goc, scene: Scene | None = None) -> list[Finding]:
         for w, c in _constraints(goc, v):
             if _static(c, v, goc):
                 bad = _violation(c, evaluate(c.residual, lambda s: p0[s.key]))
-                if bad > TOLERANCE:
+                if bad > goc.settings.feasibility.tolerance:
                     out.append(Finding(v, w, c.label, c.span, bad, dependencies(goc, v, c),
                                        True))
     return out

@@ -419,20 +419,21 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
     x = ca.vertcat(*xs) if xs else ca.SX.zeros(0)
     p = ca.vertcat(ca.vec(Q0), ca.vec(P0), R, *cut_syms)
     nlp = {"x": x, "p": p, "f": cost, "g": ca.vertcat(*g) if g else ca.SX.zeros(0)}
+    ws = goc.settings.waypoints
     opts = {
         "expand": True,
         "print_time": False,
         "error_on_fail": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
-        "ipopt.max_iter": 150,
-        "ipopt.tol": 1e-6,
-        "ipopt.acceptable_tol": 1e-4,
-        "ipopt.acceptable_iter": 5,
+        "ipopt.max_iter": ws.max_iter,
+        "ipopt.tol": ws.tol,
+        "ipopt.acceptable_tol": ws.acceptable_tol,
+        "ipopt.acceptable_iter": ws.acceptable_iter,
         "ipopt.warm_start_init_point": "yes",
-        "ipopt.warm_start_bound_push": 1e-6,
-        "ipopt.warm_start_mult_bound_push": 1e-6,
-        "ipopt.mu_init": 1e-3,
+        "ipopt.warm_start_bound_push": ws.warm_bound_push,
+        "ipopt.warm_start_mult_bound_push": ws.warm_bound_push,
+        "ipopt.mu_init": ws.warm_mu_init,
         # Mehrotra-style probing of the barrier parameter for warm starts: on 165 recorded
         # pick-and-pour solves it took 8 iterations where the monotone default took 24.
         # Cold solves keep the monotone default, which found seed 4's first plan (probing
@@ -443,7 +444,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
     opts.update(ipopt_options or {})
     cold = {k: v for k, v in opts.items() if not k.startswith("ipopt.warm_start")
             and k not in ("ipopt.mu_init", "ipopt.mu_strategy", "ipopt.mu_oracle")}
-    cold["ipopt.max_iter"] = max(int(opts["ipopt.max_iter"]), 300)
+    cold["ipopt.max_iter"] = max(int(opts["ipopt.max_iter"]), ws.cold_max_iter)
     solver = ca.nlpsol("waypoints", "ipopt", nlp, opts)
     return WaypointProblem(
         assignment=tuple(sorted(assignment.items())),

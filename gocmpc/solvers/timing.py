@@ -304,7 +304,8 @@ class TimingSolver:
 
     def __init__(self, settings: TimingSettings | None = None):
         self.settings = settings or TimingSettings()
-        self._qps = QpWorkspaces()  # proxsuite QPs by (deltas, equalities, rows)
+        # proxsuite QPs by (deltas, equalities, rows)
+        self._qps = QpWorkspaces(self.settings.qp_workspaces)
         self._qp_settings = _qp_settings(self.settings)
         self._row_cache: list | None = None
 
