@@ -45,6 +45,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import networkx as nx
 import numpy as np
@@ -224,7 +225,7 @@ class Controller:
 
     def __init__(self, goc: Goc, planner: str | None = None, external: bool = False,
                  plan_hook: Callable[[], None] | None = None,
-                 estimation: EstimatorSettings | None | str = FROM_SETTINGS):
+                 estimation: EstimatorSettings | None | Literal["settings"] = FROM_SETTINGS):
         self.planner = planner or goc.settings.planner
         if estimation == FROM_SETTINGS:
             estimation = goc.settings.estimation

@@ -292,11 +292,6 @@ class HorizonProblem:
             )
         self.settings = s = settings or HorizonSettings()
         self.n_agents, self.dim, self.steps, self.dt = n_agents, dim, steps, float(dt)
-        self.slack_weight = float(s.slack_weight)
-        self.max_iter, self.relaxed_max_iter = int(s.max_iter), int(s.relaxed_max_iter)
-        self.eps_abs = float(s.eps_abs)
-        self.max_iter_in = int(s.max_iter_in)
-        self.decompose, self.pair_margin, self.dense_max = s.decompose, s.pair_margin, s.dense_max
         m, h, d = n_agents, steps, dim
         self.n_z = m * h * d
         self.pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
@@ -589,7 +584,7 @@ class HorizonProblem:
             raise SolverError(f"horizon active has shape {active.shape}, expected ({m},)")
         data = self._prepare(x0, v0, reference, limits, weights, active)
 
-        if self.decompose:
+        if self.settings.decompose:
             z, status, iters, solves = self._solve_decomposed(data)
         else:
             on = data.row_on
@@ -676,7 +671,7 @@ class HorizonProblem:
         held = np.repeat(data.x0[:, None], self.steps, 1)
         close = np.zeros(len(data.row_i), dtype=bool)
         for plan in (held, data.warm, data.free):
-            close |= np.any(self._pair_values(data, plan) < self.pair_margin, axis=1)
+            close |= np.any(self._pair_values(data, plan) < self.settings.pair_margin, axis=1)
         return close & data.row_on
 
     def _position_blocks(
@@ -818,7 +813,7 @@ class HorizonProblem:
         agents, axes = list(block.agents), list(block.axes)
         n_a, n_x = len(agents), len(axes)
         n = n_a * h * n_x
-        is_sparse = n > self.dense_max
+        is_sparse = n > self.settings.dense_max
         hess, chain, local = self._sizes(n_a, n_x, is_sparse)
         sel = np.ix_(agents, range(h), axes)
         var = self._index[sel].reshape(-1)
@@ -920,11 +915,12 @@ class HorizonProblem:
         iterations (shared tower seed 1, kinematic: a braking plan); at 1e-12 it solves in
         23. ``eps_abs`` and ``max_iter_in``: see the class docstring.
         """
-        key = (relaxed, cap, self.eps_abs, self.max_iter_in)
+        key = (relaxed, cap)
         settings = self._qp_settings_made.get(key)
         if settings is None:
             settings = QpSettings(
-                eps_abs=self.eps_abs, max_iter=cap, max_iter_in=self.max_iter_in,
+                eps_abs=self.settings.eps_abs, max_iter=cap,
+                max_iter_in=self.settings.max_iter_in,
                 eps_primal_inf=(self.settings.relaxed_eps_primal_inf if relaxed
                                 else self.settings.eps_primal_inf), duality_gap=True,
                 accept_tol=self.settings.accept_tol,
@@ -956,7 +952,7 @@ class HorizonProblem:
     def _solve_hard(self, built: _Built, warm: np.ndarray) -> tuple[np.ndarray | None, int]:
         return self._run_qp(
             ("hard",) + built.key, built.hess, built.grad, built.rows, built.lo, built.hi,
-            built.box_lo, built.box_hi, warm, built.is_sparse, self.max_iter,
+            built.box_lo, built.box_hi, warm, built.is_sparse, self.settings.max_iter,
         )  # fmt: skip
 
     def _solve_relaxed(self, built: _Built, warm: np.ndarray) -> tuple[np.ndarray | None, int]:
@@ -983,7 +979,8 @@ class HorizonProblem:
             shape=(n_rows + n_box, n + n_s),
         )
         hess = sparse.block_diag(
-            [sparse.csc_matrix(built.hess), self.slack_weight * sparse.eye(n_s)], format="csc"
+            [sparse.csc_matrix(built.hess), self.settings.slack_weight * sparse.eye(n_s)],
+            format="csc"
         )
         padded = sparse.hstack([sparse.csc_matrix(built.rows), sparse.csc_matrix((n_rows, n_s))])
         rows = sparse.vstack([padded, sparse.csc_matrix((n_box, n + n_s))], format="csc") + slack
@@ -1000,7 +997,7 @@ class HorizonProblem:
         # the slacks more than double a block's size, and what they add is diagonal: the
         # size rule is the relaxed QP's own (a 250-variable relaxed QP of the swap task took
         # 30-140 ms dense, 3-9 ms sparse: benchmarks/bench_qp.py --relaxed)
-        is_sparse = built.is_sparse or n + n_s > self.dense_max
+        is_sparse = built.is_sparse or n + n_s > self.settings.dense_max
         if not is_sparse:
             hess, rows = hess.toarray(), rows.toarray()
         else:
@@ -1008,7 +1005,7 @@ class HorizonProblem:
         key = ("relaxed",) + built.key
         x, iters = self._run_qp(
             key, hess, grad, rows, lo, hi, v_lo, v_hi, start, is_sparse,
-            self.relaxed_max_iter,
+            self.settings.relaxed_max_iter,
         )  # fmt: skip
         return (None if x is None else x[:n]), iters
 

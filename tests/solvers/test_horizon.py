@@ -372,13 +372,13 @@ def test_a_start_inside_a_pair_margin_is_owed_back_by_the_hard_qp():
 
 def _solve_recorded(name: str, key: str, cap: str) -> tuple[np.ndarray | None, int]:
     """A QP recorded in a closed-loop run (tests/solvers/data/``name``.npz) through
-    ``HorizonProblem._run_qp`` with the workspace ``key`` and the problem's ``cap``
+    ``HorizonProblem._run_qp`` with the workspace ``key`` and the settings' ``cap``
     attribute; a solution returned must meet the recorded rows."""
     rec = np.load(Path(__file__).parent / "data" / f"{name}.npz")
     problem = HorizonProblem(2, 6, H, DT)
     x, iters = problem._run_qp((key,), rec["hess"], rec["grad"], rec["rows"], rec["lo"],
                                rec["hi"], rec["box_lo"], rec["box_hi"], rec["start"], False,
-                               getattr(problem, cap))
+                               getattr(problem.settings, cap))
     if x is not None:
         cx = rec["rows"] @ x
         assert np.all(cx >= rec["lo"] - 1e-6) and np.all(cx <= rec["hi"] + 1e-6)
