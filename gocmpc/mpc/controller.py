@@ -919,7 +919,7 @@ class Controller:
         the agent's plan then turns to the successor and the stage's waypoint no longer holds
         (by epsilon more than it completed at), the stage re-opens, once per leaving: the
         plan comes back through the approach."""
-        done_now = [e for e in events if e.kind == "complete" and e.time == obs.time]
+        done_now = [e for e in events if e.kind == EventKind.COMPLETE and e.time == obs.time]
         for e in done_now:
             info = self.goc.node(e.node)
             for agent in e.agent.split(","):
@@ -952,7 +952,7 @@ class Controller:
             if gone:
                 self.remaining.add(p)
                 self._changed = True
-                events.append(Event(obs.time, "reopen", p, agent,
+                events.append(Event(obs.time, EventKind.REOPEN, p, agent,
                                     f"left for other steps before {nxt}"))
 
     def _later(self, p: str) -> list[str]:
