@@ -176,7 +176,20 @@ _VALUES: list[object] = [None, True, 0, -1, 10**30, 1e308, float("nan"), float("
 
 
 def mutate_yaml_structure(text: str, rng: random.Random) -> str:
-    """Load a YAML spec, change its tree (replace, delete, duplicate, nest, alias), dump it."""
+    """Load a YAML spec, change its tree (replace, delete, duplicate, nest, alias), dump it.
+
+    Nestings that PyYAML's recursive dumper cannot write (a few hundred levels: one
+    session's 100k run died at input 88,000 with a RecursionError in ``safe_dump``, a
+    generator bug, not a finding) are drawn again; the front end's own depth limits are
+    fuzzed with deeper text by the byte-level mutations."""
+    while True:
+        try:
+            return _mutated_tree(text, rng)
+        except RecursionError:
+            continue
+
+
+def _mutated_tree(text: str, rng: random.Random) -> str:
     data = yaml.safe_load(text)
     for _ in range(rng.randint(1, 4)):
         node, key = _pick(data, rng)
