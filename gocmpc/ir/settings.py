@@ -12,7 +12,8 @@ what one part of the controller reads:
 - ``assignment``: the assignment search and incumbent switching
   (:mod:`gocmpc.mpc.assignment`)
 - ``timing``: the spline timing SQP (:mod:`gocmpc.solvers.timing`)
-- ``horizon``: the short-horizon QP (:mod:`gocmpc.solvers.horizon`)
+- ``horizon``: the short-horizon QP (:mod:`gocmpc.problem.horizon`,
+  :mod:`gocmpc.solvers.horizon`)
 - ``collision``: separation and whole-body collision rows (:mod:`gocmpc.problem.collision`)
 - ``estimation``: the keypoint estimator (:mod:`gocmpc.mpc.estimation`)
 - ``grasp``: grasp yaws and the push guard (:class:`gocmpc.mpc.controller.Controller`)

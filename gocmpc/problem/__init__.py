@@ -1,5 +1,6 @@
 """Problem construction: what a solver solves, built from a :class:`~gocmpc.ir.goc.Goc`
-(CasADi for the waypoint NLP, whole-body collision rows, the feasibility check before a run).
+(CasADi for the waypoint NLP, the horizon QP's data and block matrices, whole-body collision
+rows, the feasibility check before a run).
 """
 
 from gocmpc.exports import lazy_exports
@@ -9,5 +10,9 @@ _EXPORTS = {
     "build_waypoint_problem": "waypoints",
     "check_feasibility": "feasibility",
     "Finding": "feasibility",
+    "HorizonQp": "horizon",
+    "HorizonLimits": "horizon",
+    "HorizonWeights": "horizon",
+    "SeparationRows": "horizon",
 }
 __all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -9,7 +9,7 @@ shifted by one step: positions ``xbar_{i,k}`` and angles) each capsule pair's si
 
     d_k + g_i,k . (x_i,k - xbar_i,k) + g_j,k . (x_j,k - xbar_j,k) >= margin,
 
-a :class:`~gocmpc.solvers.horizon.SeparationRows` row between two agents, or on one agent for
+a :class:`~gocmpc.problem.horizon.SeparationRows` row between two agents, or on one agent for
 an object or the table. The gradient of a capsule endpoint with respect to the tool position
 (orientation held) comes from the arm's Jacobian; a held object's capsule moves with the tool
 one to one. Only pairs closer than ``margin + band`` at some step enter (the broad phase); the
@@ -42,8 +42,8 @@ from gocmpc.geometry.distance import capsule_distance, capsule_plane_distance
 from gocmpc.geometry.ur5e import rotation_matrices
 from gocmpc.ir.scene import AgentInfo, ObjectInfo
 from gocmpc.ir.settings import CollisionSettings
+from gocmpc.problem.horizon import SeparationRows
 from gocmpc.problem.waypoints import Cut
-from gocmpc.solvers.horizon import SeparationRows
 
 #: capsule groups: a link of the arm, the gripper, an object held by the agent
 ARM, GRIPPER, HELD = 0, 1, 2
