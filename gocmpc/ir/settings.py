@@ -11,7 +11,8 @@ what one part of the controller reads:
   :mod:`gocmpc.solvers.waypoints`)
 - ``assignment``: the assignment search and incumbent switching
   (:mod:`gocmpc.mpc.assignment`)
-- ``timing``: the spline timing SQP (:mod:`gocmpc.solvers.timing`)
+- ``timing``: the spline timing SQP (:mod:`gocmpc.problem.timing`,
+  :mod:`gocmpc.solvers.timing`)
 - ``horizon``: the short-horizon QP (:mod:`gocmpc.problem.horizon`,
   :mod:`gocmpc.solvers.horizon`)
 - ``collision``: separation and whole-body collision rows (:mod:`gocmpc.problem.collision`)

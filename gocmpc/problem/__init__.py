@@ -1,6 +1,6 @@
 """Problem construction: what a solver solves, built from a :class:`~gocmpc.ir.goc.Goc`
-(CasADi for the waypoint NLP, the horizon QP's data and block matrices, whole-body collision
-rows, the feasibility check before a run).
+(CasADi for the waypoint NLP, the timing problem's rows and reduced cost, the horizon QP's data
+and block matrices, whole-body collision rows, the feasibility check before a run).
 """
 
 from gocmpc.exports import lazy_exports
@@ -14,5 +14,7 @@ _EXPORTS = {
     "HorizonLimits": "horizon",
     "HorizonWeights": "horizon",
     "SeparationRows": "horizon",
+    "AgentPath": "timing",
+    "TimingConstraint": "timing",
 }
 __all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

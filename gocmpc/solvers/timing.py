@@ -1,30 +1,12 @@
-"""Agent-spline timing: time deltas and waypoint velocities for per-agent cubic Hermite splines.
+"""Solving the agent-spline timing problem (:mod:`gocmpc.problem.timing`, which states it)
+by sequential quadratic programming on its reduced cost.
 
-Each agent j starts at ``x0_j`` with velocity ``v0_j`` and passes through its ordered waypoints
-``W_j(0..n_j-1)``; segment i (from the previous point to waypoint i) lasts ``delta_j(i)`` s and
-the spline has velocity ``V_j(i)`` at waypoint i (``V_j(n_j - 1) = 0``: every agent ends at rest).
-The problem (paper, "Agent Splines Problem") is
+Each round solves one proxsuite QP in delta (linear cost + the reduced cost's quadratic
+model with its Hessian clipped to be positive definite, the timing constraints, and a ratio
+trust region ``[delta/2, 2 delta]``) followed by a backtracking line search, so every
+iterate satisfies the linear constraints exactly (to the QP tolerance).
 
-    min  time_weight * sum(delta) + accel_weight * sum_j integral |xi_j''|^2 dt
-    s.t. min_delta <= delta <= max_delta, delta >= speed/acceleration lower bounds,
-         arrival(a, i) <= arrival(b, k)  (kind "le"),  arrival(a, i) == arrival(b, k)  ("eq"),
-
-with ``arrival(j, i) = sum_{m <= i} delta_j(m)``. For one cubic Hermite segment of duration h
-from p0 to p1 (``dp = p1 - p0``) with end velocities a, b,
-
-    integral |p''|^2 = 4 (|a|^2 + a.b + |b|^2) / h - 12 (a + b).dp / h^2 + 12 |dp|^2 / h^3,
-
-which is quadratic in the velocities but has 1/h^3 terms, so the problem is not one QP. We
-solve it by sequential quadratic programming on the *reduced* cost ``g(delta) = min_V cost``:
-for fixed deltas the optimal velocities solve a block-tridiagonal linear system (the
-velocity QP has only equality constraints), the envelope theorem gives the gradient of g,
-and the Schur complement gives its Hessian (clipped to be positive definite). Each round
-solves one proxsuite QP in delta (linear cost + that quadratic model, the timing constraints,
-and a ratio trust region ``[delta/2, 2 delta]``) followed by a backtracking line search, so
-every iterate satisfies the linear constraints exactly (to the QP tolerance).
-
-The lower bounds on delta are necessary conditions only (``|dp| / v_max`` always, and
-``sqrt(2 |dp| / a_max)`` on segments that start or end at rest). After the rounds the
+The problem's lower bounds on delta are necessary conditions only. After the rounds the
 splines are checked against the exact per-segment speed and acceleration maxima; violating
 segments get a raised lower bound and the solve is repeated (the equality constraints stay
 exact because every repeat goes through the same constrained QP).
@@ -33,17 +15,27 @@ exact because every repeat goes through the same constrained QP).
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 import scipy.sparse
 
-from gocmpc.errors import SolverError
 from gocmpc.ir.settings import TimingSettings
+
+# the value types are the problem's; re-exported so that callers of the solver need one import
+from gocmpc.problem.timing import (  # noqa: F401
+    AgentPath,
+    SegmentBatch,
+    TimingAgent,
+    TimingConstraint,
+    constraint_rows,
+    knot_velocities,
+    lower_bounds,
+    objective,
+    timing_agents,
+)
 from gocmpc.solvers.qp import QpProblem, QpSettings, QpWorkspaces
 from gocmpc.solvers.spline import (
     CubicHermiteSpline,
@@ -54,32 +46,6 @@ from gocmpc.solvers.spline import (
 from gocmpc.solvers.status import SolveStatus
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class AgentPath:
-    """One agent's current state, ordered waypoints (n, d) and limits (m/s, m/s^2).
-
-    ``n = 0`` is allowed: that agent brakes to a stop along its current velocity.
-    """
-
-    agent: str
-    start_position: np.ndarray
-    start_velocity: np.ndarray
-    waypoints: np.ndarray
-    max_speed: float
-    max_accel: float
-
-
-@dataclass(frozen=True)
-class TimingConstraint:
-    """``arrival(agent_a, index_a) <= arrival(agent_b, index_b)`` ("le") or ``==`` ("eq")."""
-
-    kind: Literal["le", "eq"]
-    agent_a: str
-    index_a: int
-    agent_b: str
-    index_b: int
 
 
 def _qp_settings(settings: TimingSettings) -> QpSettings:
@@ -125,162 +91,7 @@ class TimingResult:
     stretch: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-@dataclass
-class _Agent:
-    """Solver-internal view of one AgentPath with its slice of the stacked delta vector."""
-
-    name: str
-    points: np.ndarray  # (n+1, d): start then waypoints
-    dp: np.ndarray  # (n, d)
-    dist: np.ndarray  # (n,)
-    v0: np.ndarray  # (d,)
-    vmax: float
-    amax: float
-    offset: int
-
-    @property
-    def n(self) -> int:
-        return self.dp.shape[0]
-
-    @property
-    def slice(self) -> slice:
-        return slice(self.offset, self.offset + self.n)
-
-
-def _velocities(ag: _Agent, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """Acceleration-optimal knot velocities (n+1, d) for durations h (n,), and the system T.
-
-    Stationarity in the free velocities V_1..V_{n-1} gives, per axis, the tridiagonal system
-    ``4/h_{i-1} V_{i-1} + (8/h_{i-1} + 8/h_i) V_i + 4/h_i V_{i+1}
-    = 12 dp_{i-1}/h_{i-1}^2 + 12 dp_i/h_i^2``; V_0 = v0 and V_n = 0 are fixed.
-    """
-    n, d = ag.dp.shape
-    vel = np.zeros((n + 1, d))
-    vel[0] = ag.v0
-    if n < 2:
-        return vel, None
-    inv = 1.0 / h
-    system = np.diag(8.0 * (inv[:-1] + inv[1:]))
-    off = 4.0 * inv[1:-1]
-    system[np.arange(n - 2), np.arange(1, n - 1)] = off
-    system[np.arange(1, n - 1), np.arange(n - 2)] = off
-    rhs = 12.0 * (ag.dp[:-1] * inv[:-1, None] ** 2 + ag.dp[1:] * inv[1:, None] ** 2)
-    rhs[0] -= 4.0 * inv[0] * ag.v0
-    vel[1:n] = np.linalg.solve(system, rhs)
-    return vel, system
-
-
-class _Batch:
-    """All agents' segments padded to a common count N and dimension D, for vectorised work.
-
-    Padding segments have dp = 0, h = 1 and zero knot velocities, so they add nothing to the
-    cost or its derivatives; padding knots get identity rows in the velocity system.
-    ``valid`` (M, N) marks real segments, ``free`` (M, N - 1) real free knots V_1..V_{n-1};
-    ``rows, cols = np.nonzero(valid)`` map the stacked delta vector (agent-major, as the
-    agents' offsets) to padded positions.
-    """
-
-    def __init__(self, agents: list[_Agent]):
-        m = len(agents)
-        self.counts = np.array([ag.n for ag in agents], dtype=int)
-        n = int(self.counts.max(initial=0))
-        d = max((ag.dp.shape[1] for ag in agents), default=0)
-        self.size = (m, n, d)
-        self.valid = np.arange(n)[None, :] < self.counts[:, None]
-        self.free = np.arange(max(n - 1, 0))[None, :] < (self.counts - 1)[:, None]
-        self.dp = np.zeros((m, n, d))
-        self.v0 = np.zeros((m, d))
-        for j, ag in enumerate(agents):
-            self.dp[j, : ag.n, : ag.dp.shape[1]] = ag.dp
-            self.v0[j, : ag.v0.size] = ag.v0
-        self.rows, self.cols = np.nonzero(self.valid)
-        self.offsets = np.concatenate([[0], np.cumsum(self.counts)[:-1]]).astype(int)
-        self.s3 = np.sum(self.dp * self.dp, axis=2)  # (M, N)
-        self.vmax = np.array([max(ag.vmax, float(np.linalg.norm(ag.v0))) for ag in agents])
-        self.amax = np.array([ag.amax for ag in agents])
-
-    def pad(self, h: np.ndarray) -> np.ndarray:
-        """Stacked deltas (S,) -> (M, N), padding 1."""
-        out = np.ones(self.valid.shape)
-        out[self.rows, self.cols] = h
-        return out
-
-    def velocities(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Knot velocities (M, N + 1, D) for padded durations h (M, N), and the systems T
-        (M, N - 1, N - 1) (None when no agent has a free knot); see ``_velocities``."""
-        m, n, d = self.size
-        vel = np.zeros((m, n + 1, d))
-        vel[:, 0] = self.v0
-        if n < 2 or not np.any(self.free):
-            return vel, None
-        inv = 1.0 / h
-        free = self.free
-        diag = np.where(free, 8.0 * (inv[:, :-1] + inv[:, 1:]), 1.0)
-        off = np.where(free[:, :-1] & free[:, 1:], 4.0 * inv[:, 1:-1], 0.0)
-        system = np.zeros((m, n - 1, n - 1))
-        k = np.arange(n - 1)
-        system[:, k, k] = diag
-        system[:, k[:-1], k[1:]] = off
-        system[:, k[1:], k[:-1]] = off
-        rhs = 12.0 * (
-            self.dp[:, :-1] * inv[:, :-1, None] ** 2 + self.dp[:, 1:] * inv[:, 1:, None] ** 2
-        )
-        rhs[:, 0] -= 4.0 * inv[:, :1] * self.v0
-        rhs = np.where(free[:, :, None], rhs, 0.0)
-        vel[:, 1:n] = np.linalg.solve(system, rhs)
-        return vel, system
-
-    def _terms(self, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a, b = vel[:, :-1], vel[:, 1:]
-        s1 = np.sum(a * a + a * b + b * b, axis=2)
-        s2 = np.sum((a + b) * self.dp, axis=2)
-        return s1, s2
-
-    def cost(self, h: np.ndarray, vel: np.ndarray) -> float:
-        """Sum over agents of the integral of |accel|^2 (padded h (M, N))."""
-        s1, s2 = self._terms(vel)
-        return float(np.sum(4.0 * s1 / h - 12.0 * s2 / h**2 + 12.0 * self.s3 / h**3))
-
-    def derivatives(
-        self, h: np.ndarray, vel: np.ndarray, system: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Gradient (M, N) and per-agent Hessians (M, N, N) in h of ``min_V cost``."""
-        m, n, d = self.size
-        s1, s2 = self._terms(vel)
-        s3 = self.s3
-        grad = -4.0 * s1 / h**2 + 24.0 * s2 / h**3 - 36.0 * s3 / h**4
-        hess = np.zeros((m, n, n))
-        k = np.arange(n)
-        hess[:, k, k] = 8.0 * s1 / h**3 - 72.0 * s2 / h**4 + 144.0 * s3 / h**5
-        if system is not None:
-            a, b = vel[:, :-1], vel[:, 1:]
-            h2, h3 = (h**2)[:, :, None], (h**3)[:, :, None]
-            f_ha = -4.0 * (2.0 * a + b) / h2 + 24.0 * self.dp / h3  # d2/dh_k dV_k
-            f_hb = -4.0 * (a + 2.0 * b) / h2 + 24.0 * self.dp / h3  # d2/dh_k dV_{k+1}
-            cross = np.zeros((m, n, n - 1, d))
-            k = np.arange(1, n)
-            cross[:, k, k - 1] = np.where(self.free[:, :, None], f_ha[:, 1:], 0.0)
-            k = np.arange(0, n - 1)
-            cross[:, k, k] = np.where(self.free[:, :, None], f_hb[:, :-1], 0.0)
-            # The velocity Hessian is T (x) I_d, so its inverse acts per axis with T^-1.
-            solved = np.linalg.solve(system, cross.transpose(0, 2, 1, 3).reshape(m, n - 1, -1))
-            solved = solved.reshape(m, n - 1, n, d)
-            hess = hess - np.einsum("mkia,mila->mkl", cross, solved)
-        return grad, hess
-
-    def limit_ratios(self, h: np.ndarray, vel: np.ndarray) -> np.ndarray:
-        """Per real segment (S,), the factor by which its exact peak speed or acceleration
-        exceeds the agent's limit (a start faster than the limit is not chased)."""
-        r, c = self.rows, self.cols
-        hv = h[r, c]
-        b0, b1 = vel[r, c], vel[r, c + 1]
-        quad, cubic = hermite_coefficients(self.dp[r, c], b0, b1, hv)
-        r_speed = segment_max_speed(b0, quad, cubic, hv) / self.vmax[r]
-        r_accel = np.sqrt(segment_max_accel(quad, cubic, hv) / self.amax[r])
-        return np.maximum(r_speed, r_accel)
-
-
-def _stop_spline(ag: _Agent, min_delta: float) -> CubicHermiteSpline:
+def _stop_spline(ag: TimingAgent, min_delta: float) -> CubicHermiteSpline:
     """Constant deceleration at a_max from (x0, v0) to rest (a constant spline if at rest)."""
     speed = float(np.linalg.norm(ag.v0))
     x0 = ag.points[0]
@@ -309,84 +120,9 @@ class TimingSolver:
         self._qp_settings = _qp_settings(self.settings)
         self._row_cache: list | None = None
 
-    # ----------------------------------------------------------------- input handling
-    def _prepare(self, paths: Sequence[AgentPath]) -> list[_Agent]:
-        agents: list[_Agent] = []
-        seen: set[str] = set()
-        offset = 0
-        for path in paths:
-            if path.agent in seen:
-                raise SolverError(f"agent {path.agent!r} appears twice in the timing problem")
-            seen.add(path.agent)
-            x0 = np.asarray(path.start_position, dtype=float).reshape(-1)
-            v0 = np.asarray(path.start_velocity, dtype=float).reshape(-1)
-            wps = np.asarray(path.waypoints, dtype=float)
-            if wps.size == 0:
-                wps = np.zeros((0, x0.size))
-            if wps.ndim != 2 or wps.shape[1] != x0.size or v0.shape != x0.shape:
-                raise SolverError(
-                    f"agent {path.agent!r}: start_position {x0.shape}, start_velocity "
-                    f"{v0.shape} and waypoints {wps.shape} do not agree on a dimension"
-                )
-            if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(v0))):
-                raise SolverError(f"agent {path.agent!r}: start state is not finite")
-            if not np.all(np.isfinite(wps)):
-                raise SolverError(f"agent {path.agent!r}: waypoints are not finite")
-            vmax, amax = float(path.max_speed), float(path.max_accel)
-            if not (vmax > 0.0 and amax > 0.0 and math.isfinite(vmax) and math.isfinite(amax)):
-                raise SolverError(f"agent {path.agent!r}: max_speed and max_accel must be > 0")
-            points = np.vstack([x0[None], wps])
-            dp = np.diff(points, axis=0)
-            agents.append(
-                _Agent(path.agent, points, dp, np.linalg.norm(dp, axis=1), v0, vmax, amax, offset)
-            )
-            offset += dp.shape[0]
-        return agents
-
-    def _constraint_rows(
-        self, agents: list[_Agent], constraints: Sequence[TimingConstraint], total: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        by_name = {ag.name: ag for ag in agents}
-        eq_rows, le_rows = [], []
-        for con in constraints:
-            if con.kind not in ("le", "eq"):
-                raise SolverError(f"timing constraint kind must be 'le' or 'eq', got {con.kind!r}")
-            row = np.zeros(total)
-            for name, index, sign in (
-                (con.agent_a, con.index_a, 1.0),
-                (con.agent_b, con.index_b, -1.0),
-            ):
-                ag = by_name.get(name)
-                if ag is None:
-                    raise SolverError(f"timing constraint names unknown agent {name!r}")
-                if not 0 <= index < ag.n:
-                    raise SolverError(
-                        f"timing constraint index {index} out of range for agent {name!r} "
-                        f"with {ag.n} waypoints"
-                    )
-                row[ag.offset : ag.offset + index + 1] += sign
-            (eq_rows if con.kind == "eq" else le_rows).append(row)
-        # (np.array([]).reshape(-1, 0) raises: agents without waypoints give total = 0.)
-        eq = np.array(eq_rows).reshape(len(eq_rows), total)
-        le = np.array(le_rows).reshape(len(le_rows), total)
-        return eq, le
-
-    def _lower_bounds(self, agents: list[_Agent]) -> np.ndarray:
-        s = self.settings
-        parts = []
-        for ag in agents:
-            lb = np.maximum(s.min_delta, ag.dist / ag.vmax)
-            rest_end = np.zeros(ag.n, dtype=bool)
-            if ag.n:
-                rest_end[-1] = True
-                rest_end[0] |= bool(np.linalg.norm(ag.v0) <= 1e-9)
-            lb = np.where(rest_end, np.maximum(lb, np.sqrt(2.0 * ag.dist / ag.amax)), lb)
-            parts.append(lb)
-        lb = np.concatenate(parts) if parts else np.zeros(0)
-        return np.minimum(lb, s.max_delta)
-
+    # ----------------------------------------------------------------- warm start
     def _initial_guess(
-        self, agents: list[_Agent], lb: np.ndarray, warm: TimingResult | None
+        self, agents: list[TimingAgent], lb: np.ndarray, warm: TimingResult | None
     ) -> np.ndarray:
         s = self.settings
         guess = np.empty(lb.size)
@@ -460,13 +196,10 @@ class TimingSolver:
         return self._qps.solve(key, problem, self._qp_settings, start, tol=tol).x
 
     # ----------------------------------------------------------------- main loop
-    def _objective(self, batch: _Batch, h: np.ndarray) -> float:
-        s = self.settings
-        padded = batch.pad(h)
-        vel, _ = batch.velocities(padded)
-        return s.time_weight * float(np.sum(h)) + s.accel_weight * batch.cost(padded, vel)
+    def _objective(self, batch: SegmentBatch, h: np.ndarray) -> float:
+        return objective(batch, h, self.settings)
 
-    def _model(self, batch: _Batch, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _model(self, batch: SegmentBatch, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.settings
         padded = batch.pad(h)
         vel, system = batch.velocities(padded)
@@ -487,7 +220,7 @@ class TimingSolver:
 
     def _optimise(
         self,
-        batch: _Batch,
+        batch: SegmentBatch,
         eq: np.ndarray,
         le: np.ndarray,
         lb: np.ndarray,
@@ -527,29 +260,36 @@ class TimingSolver:
         return h, rounds
 
     @staticmethod
-    def _limit_ratios(batch: _Batch, h: np.ndarray) -> np.ndarray:
-        """Per segment, the factor by which its speed or acceleration exceeds the limits."""
+    def _limit_ratios(batch: SegmentBatch, h: np.ndarray) -> np.ndarray:
+        """Per real segment (S,), the factor by which its exact peak speed or acceleration
+        exceeds the agent's limit (a start faster than the limit is not chased)."""
         padded = batch.pad(h)
         vel, _ = batch.velocities(padded)
-        return batch.limit_ratios(padded, vel)
+        r, c = batch.rows, batch.cols
+        hv = padded[r, c]
+        b0, b1 = vel[r, c], vel[r, c + 1]
+        quad, cubic = hermite_coefficients(batch.dp[r, c], b0, b1, hv)
+        r_speed = segment_max_speed(b0, quad, cubic, hv) / batch.vmax[r]
+        r_accel = np.sqrt(segment_max_accel(quad, cubic, hv) / batch.amax[r])
+        return np.maximum(r_speed, r_accel)
 
     @staticmethod
-    def _spline(ag: _Agent, h: np.ndarray) -> CubicHermiteSpline:
-        vel, _ = _velocities(ag, h)
+    def _spline(ag: TimingAgent, h: np.ndarray) -> CubicHermiteSpline:
+        vel, _ = knot_velocities(ag, h)
         times = np.concatenate([[0.0], np.cumsum(h)])
         return CubicHermiteSpline(times, ag.points, vel)
 
     def _run(
         self,
-        agents: list[_Agent],
+        agents: list[TimingAgent],
         eq: np.ndarray,
         le: np.ndarray,
         warm: TimingResult | None,
     ) -> tuple[np.ndarray | None, int, bool, np.ndarray]:
         """Feasible, optimised deltas (or None if infeasible), rounds, limits met, stretch."""
         s = self.settings
-        batch = _Batch(agents)
-        base = self._lower_bounds(agents)
+        batch = SegmentBatch(agents)
+        base = lower_bounds(agents, self.settings)
         ub = np.full(base.size, s.max_delta)
         lb = np.minimum(ub, base * self._warm_stretch(agents, warm))
         guess = self._initial_guess(agents, lb, warm)
@@ -577,7 +317,7 @@ class TimingSolver:
             guess = np.maximum(h, lb)
         return h, rounds, limits_ok, lb / base
 
-    def _warm_stretch(self, agents: list[_Agent], warm: TimingResult | None) -> np.ndarray:
+    def _warm_stretch(self, agents: list[TimingAgent], warm: TimingResult | None) -> np.ndarray:
         """Per-segment lower-bound factors learnt by the previous solve's limit passes.
 
         Reusing them saves the passes in steady state; the slow decay lets a factor relax
@@ -594,7 +334,7 @@ class TimingSolver:
 
     def _result(
         self,
-        agents: list[_Agent],
+        agents: list[TimingAgent],
         h: np.ndarray,
         status: SolveStatus,
         t_start: float,
@@ -616,7 +356,7 @@ class TimingSolver:
                 spline = _stop_spline(ag, self.settings.min_delta)
                 velocities[ag.name] = np.zeros((0, ag.points.shape[1]))
             splines[ag.name] = spline
-        cost = self._objective(_Batch(agents), h) if h.size else 0.0
+        cost = self._objective(SegmentBatch(agents), h) if h.size else 0.0
         return TimingResult(
             status=status,
             deltas=deltas,
@@ -645,9 +385,9 @@ class TimingSolver:
         ignored).
         """
         t_start = time.perf_counter()
-        agents = self._prepare(paths)
+        agents = timing_agents(paths)
         total = sum(ag.n for ag in agents)
-        eq, le = self._constraint_rows(agents, constraints, total)
+        eq, le = constraint_rows(agents, constraints, total)
         if total == 0:
             return self._result(agents, np.zeros(0), SolveStatus.SOLVED, t_start, 0, True, "")
         h, rounds, limits_ok, stretch = self._run(agents, eq, le, warm)
@@ -657,7 +397,7 @@ class TimingSolver:
             h, more, limits_ok, stretch = self._run(agents, empty, empty, warm)
             rounds += more
             if h is None:
-                lb = self._lower_bounds(agents)
+                lb = lower_bounds(agents, self.settings)
                 return self._result(
                     agents, lb, SolveStatus.FAILED, t_start, rounds, False, "QP failed"
                 )

@@ -246,10 +246,10 @@ def test_sparse_qp_backend_matches_dense():
 
 
 def test_reduced_gradient_and_hessian_match_finite_differences():
-    from gocmpc.solvers.timing import _Batch
+    from gocmpc.problem.timing import SegmentBatch, timing_agents
 
     solver = TimingSolver(TimingSettings(time_weight=0.0, accel_weight=1.0))
-    batch = _Batch(solver._prepare(_mixed_paths()))
+    batch = SegmentBatch(timing_agents(_mixed_paths()))
     rng = np.random.default_rng(3)
     h = rng.uniform(0.5, 1.5, int(batch.counts.sum()))
     grad, hess = solver._model(batch, h)

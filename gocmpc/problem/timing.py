@@ -1,0 +1,303 @@
+"""The agent-spline timing problem: time deltas and waypoint velocities for per-agent cubic
+Hermite splines.
+
+Each agent j starts at ``x0_j`` with velocity ``v0_j`` and passes through its ordered waypoints
+``W_j(0..n_j-1)``; segment i (from the previous point to waypoint i) lasts ``delta_j(i)`` s and
+the spline has velocity ``V_j(i)`` at waypoint i (``V_j(n_j - 1) = 0``: every agent ends at rest).
+The problem (paper, "Agent Splines Problem") is
+
+    min  time_weight * sum(delta) + accel_weight * sum_j integral |xi_j''|^2 dt
+    s.t. min_delta <= delta <= max_delta, delta >= speed/acceleration lower bounds,
+         arrival(a, i) <= arrival(b, k)  (kind "le"),  arrival(a, i) == arrival(b, k)  ("eq"),
+
+with ``arrival(j, i) = sum_{m <= i} delta_j(m)``. For one cubic Hermite segment of duration h
+from p0 to p1 (``dp = p1 - p0``) with end velocities a, b,
+
+    integral |p''|^2 = 4 (|a|^2 + a.b + |b|^2) / h - 12 (a + b).dp / h^2 + 12 |dp|^2 / h^3,
+
+which is quadratic in the velocities but has 1/h^3 terms, so the problem is not one QP. Its
+*reduced* cost ``g(delta) = min_V cost`` is what a solver works on: for fixed deltas the
+optimal velocities solve a block-tridiagonal linear system (:func:`knot_velocities`; the
+velocity QP has only equality constraints), the envelope theorem gives the gradient of g,
+and the Schur complement gives its Hessian (:meth:`SegmentBatch.derivatives`). The arrival
+constraints are linear rows on the stacked deltas (:func:`constraint_rows`).
+
+The lower bounds on delta (:func:`lower_bounds`) are necessary conditions only
+(``|dp| / v_max`` always, and ``sqrt(2 |dp| / a_max)`` on segments that start or end at
+rest); the exact per-segment speed and acceleration maxima are the solver's check
+(:mod:`gocmpc.solvers.timing`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from gocmpc.errors import SolverError
+from gocmpc.ir.settings import TimingSettings
+
+
+@dataclass(frozen=True)
+class AgentPath:
+    """One agent's current state, ordered waypoints (n, d) and limits (m/s, m/s^2).
+
+    ``n = 0`` is allowed: that agent brakes to a stop along its current velocity.
+    """
+
+    agent: str
+    start_position: np.ndarray
+    start_velocity: np.ndarray
+    waypoints: np.ndarray
+    max_speed: float
+    max_accel: float
+
+
+@dataclass(frozen=True)
+class TimingConstraint:
+    """``arrival(agent_a, index_a) <= arrival(agent_b, index_b)`` ("le") or ``==`` ("eq")."""
+
+    kind: Literal["le", "eq"]
+    agent_a: str
+    index_a: int
+    agent_b: str
+    index_b: int
+
+
+@dataclass
+class TimingAgent:
+    """One AgentPath as the problem sees it, with its slice of the stacked delta vector."""
+
+    name: str
+    points: np.ndarray  # (n+1, d): start then waypoints
+    dp: np.ndarray  # (n, d)
+    dist: np.ndarray  # (n,)
+    v0: np.ndarray  # (d,)
+    vmax: float
+    amax: float
+    offset: int
+
+    @property
+    def n(self) -> int:
+        return self.dp.shape[0]
+
+    @property
+    def slice(self) -> slice:
+        return slice(self.offset, self.offset + self.n)
+
+
+def knot_velocities(ag: TimingAgent, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Acceleration-optimal knot velocities (n+1, d) for durations h (n,), and the system T.
+
+    Stationarity in the free velocities V_1..V_{n-1} gives, per axis, the tridiagonal system
+    ``4/h_{i-1} V_{i-1} + (8/h_{i-1} + 8/h_i) V_i + 4/h_i V_{i+1}
+    = 12 dp_{i-1}/h_{i-1}^2 + 12 dp_i/h_i^2``; V_0 = v0 and V_n = 0 are fixed.
+    """
+    n, d = ag.dp.shape
+    vel = np.zeros((n + 1, d))
+    vel[0] = ag.v0
+    if n < 2:
+        return vel, None
+    inv = 1.0 / h
+    system = np.diag(8.0 * (inv[:-1] + inv[1:]))
+    off = 4.0 * inv[1:-1]
+    system[np.arange(n - 2), np.arange(1, n - 1)] = off
+    system[np.arange(1, n - 1), np.arange(n - 2)] = off
+    rhs = 12.0 * (ag.dp[:-1] * inv[:-1, None] ** 2 + ag.dp[1:] * inv[1:, None] ** 2)
+    rhs[0] -= 4.0 * inv[0] * ag.v0
+    vel[1:n] = np.linalg.solve(system, rhs)
+    return vel, system
+
+
+class SegmentBatch:
+    """All agents' segments padded to a common count N and dimension D, for vectorised work.
+
+    Padding segments have dp = 0, h = 1 and zero knot velocities, so they add nothing to the
+    cost or its derivatives; padding knots get identity rows in the velocity system.
+    ``valid`` (M, N) marks real segments, ``free`` (M, N - 1) real free knots V_1..V_{n-1};
+    ``rows, cols = np.nonzero(valid)`` map the stacked delta vector (agent-major, as the
+    agents' offsets) to padded positions.
+    """
+
+    def __init__(self, agents: list[TimingAgent]):
+        m = len(agents)
+        self.counts = np.array([ag.n for ag in agents], dtype=int)
+        n = int(self.counts.max(initial=0))
+        d = max((ag.dp.shape[1] for ag in agents), default=0)
+        self.size = (m, n, d)
+        self.valid = np.arange(n)[None, :] < self.counts[:, None]
+        self.free = np.arange(max(n - 1, 0))[None, :] < (self.counts - 1)[:, None]
+        self.dp = np.zeros((m, n, d))
+        self.v0 = np.zeros((m, d))
+        for j, ag in enumerate(agents):
+            self.dp[j, : ag.n, : ag.dp.shape[1]] = ag.dp
+            self.v0[j, : ag.v0.size] = ag.v0
+        self.rows, self.cols = np.nonzero(self.valid)
+        self.offsets = np.concatenate([[0], np.cumsum(self.counts)[:-1]]).astype(int)
+        self.s3 = np.sum(self.dp * self.dp, axis=2)  # (M, N)
+        self.vmax = np.array([max(ag.vmax, float(np.linalg.norm(ag.v0))) for ag in agents])
+        self.amax = np.array([ag.amax for ag in agents])
+
+    def pad(self, h: np.ndarray) -> np.ndarray:
+        """Stacked deltas (S,) -> (M, N), padding 1."""
+        out = np.ones(self.valid.shape)
+        out[self.rows, self.cols] = h
+        return out
+
+    def velocities(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Knot velocities (M, N + 1, D) for padded durations h (M, N), and the systems T
+        (M, N - 1, N - 1) (None when no agent has a free knot); see ``knot_velocities``."""
+        m, n, d = self.size
+        vel = np.zeros((m, n + 1, d))
+        vel[:, 0] = self.v0
+        if n < 2 or not np.any(self.free):
+            return vel, None
+        inv = 1.0 / h
+        free = self.free
+        diag = np.where(free, 8.0 * (inv[:, :-1] + inv[:, 1:]), 1.0)
+        off = np.where(free[:, :-1] & free[:, 1:], 4.0 * inv[:, 1:-1], 0.0)
+        system = np.zeros((m, n - 1, n - 1))
+        k = np.arange(n - 1)
+        system[:, k, k] = diag
+        system[:, k[:-1], k[1:]] = off
+        system[:, k[1:], k[:-1]] = off
+        rhs = 12.0 * (
+            self.dp[:, :-1] * inv[:, :-1, None] ** 2 + self.dp[:, 1:] * inv[:, 1:, None] ** 2
+        )
+        rhs[:, 0] -= 4.0 * inv[:, :1] * self.v0
+        rhs = np.where(free[:, :, None], rhs, 0.0)
+        vel[:, 1:n] = np.linalg.solve(system, rhs)
+        return vel, system
+
+    def _terms(self, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a, b = vel[:, :-1], vel[:, 1:]
+        s1 = np.sum(a * a + a * b + b * b, axis=2)
+        s2 = np.sum((a + b) * self.dp, axis=2)
+        return s1, s2
+
+    def cost(self, h: np.ndarray, vel: np.ndarray) -> float:
+        """Sum over agents of the integral of |accel|^2 (padded h (M, N))."""
+        s1, s2 = self._terms(vel)
+        return float(np.sum(4.0 * s1 / h - 12.0 * s2 / h**2 + 12.0 * self.s3 / h**3))
+
+    def derivatives(
+        self, h: np.ndarray, vel: np.ndarray, system: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient (M, N) and per-agent Hessians (M, N, N) in h of ``min_V cost``."""
+        m, n, d = self.size
+        s1, s2 = self._terms(vel)
+        s3 = self.s3
+        grad = -4.0 * s1 / h**2 + 24.0 * s2 / h**3 - 36.0 * s3 / h**4
+        hess = np.zeros((m, n, n))
+        k = np.arange(n)
+        hess[:, k, k] = 8.0 * s1 / h**3 - 72.0 * s2 / h**4 + 144.0 * s3 / h**5
+        if system is not None:
+            a, b = vel[:, :-1], vel[:, 1:]
+            h2, h3 = (h**2)[:, :, None], (h**3)[:, :, None]
+            f_ha = -4.0 * (2.0 * a + b) / h2 + 24.0 * self.dp / h3  # d2/dh_k dV_k
+            f_hb = -4.0 * (a + 2.0 * b) / h2 + 24.0 * self.dp / h3  # d2/dh_k dV_{k+1}
+            cross = np.zeros((m, n, n - 1, d))
+            k = np.arange(1, n)
+            cross[:, k, k - 1] = np.where(self.free[:, :, None], f_ha[:, 1:], 0.0)
+            k = np.arange(0, n - 1)
+            cross[:, k, k] = np.where(self.free[:, :, None], f_hb[:, :-1], 0.0)
+            # The velocity Hessian is T (x) I_d, so its inverse acts per axis with T^-1.
+            solved = np.linalg.solve(system, cross.transpose(0, 2, 1, 3).reshape(m, n - 1, -1))
+            solved = solved.reshape(m, n - 1, n, d)
+            hess = hess - np.einsum("mkia,mila->mkl", cross, solved)
+        return grad, hess
+
+
+def timing_agents(paths: Sequence[AgentPath]) -> list[TimingAgent]:
+    """The agents of a timing problem, their segments numbered in order (SolverError for
+    malformed paths)."""
+    agents: list[TimingAgent] = []
+    seen: set[str] = set()
+    offset = 0
+    for path in paths:
+        if path.agent in seen:
+            raise SolverError(f"agent {path.agent!r} appears twice in the timing problem")
+        seen.add(path.agent)
+        x0 = np.asarray(path.start_position, dtype=float).reshape(-1)
+        v0 = np.asarray(path.start_velocity, dtype=float).reshape(-1)
+        wps = np.asarray(path.waypoints, dtype=float)
+        if wps.size == 0:
+            wps = np.zeros((0, x0.size))
+        if wps.ndim != 2 or wps.shape[1] != x0.size or v0.shape != x0.shape:
+            raise SolverError(
+                f"agent {path.agent!r}: start_position {x0.shape}, start_velocity "
+                f"{v0.shape} and waypoints {wps.shape} do not agree on a dimension"
+            )
+        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(v0))):
+            raise SolverError(f"agent {path.agent!r}: start state is not finite")
+        if not np.all(np.isfinite(wps)):
+            raise SolverError(f"agent {path.agent!r}: waypoints are not finite")
+        vmax, amax = float(path.max_speed), float(path.max_accel)
+        if not (vmax > 0.0 and amax > 0.0 and math.isfinite(vmax) and math.isfinite(amax)):
+            raise SolverError(f"agent {path.agent!r}: max_speed and max_accel must be > 0")
+        points = np.vstack([x0[None], wps])
+        dp = np.diff(points, axis=0)
+        agents.append(
+            TimingAgent(path.agent, points, dp, np.linalg.norm(dp, axis=1), v0, vmax, amax, offset)
+        )
+        offset += dp.shape[0]
+    return agents
+
+
+def constraint_rows(
+    agents: list[TimingAgent], constraints: Sequence[TimingConstraint], total: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The equality rows (``eq x = 0``) and inequality rows (``le x <= 0``) on the stacked
+    deltas (``total`` of them) of the arrival constraints."""
+    by_name = {ag.name: ag for ag in agents}
+    eq_rows, le_rows = [], []
+    for con in constraints:
+        if con.kind not in ("le", "eq"):
+            raise SolverError(f"timing constraint kind must be 'le' or 'eq', got {con.kind!r}")
+        row = np.zeros(total)
+        for name, index, sign in (
+            (con.agent_a, con.index_a, 1.0),
+            (con.agent_b, con.index_b, -1.0),
+        ):
+            ag = by_name.get(name)
+            if ag is None:
+                raise SolverError(f"timing constraint names unknown agent {name!r}")
+            if not 0 <= index < ag.n:
+                raise SolverError(
+                    f"timing constraint index {index} out of range for agent {name!r} "
+                    f"with {ag.n} waypoints"
+                )
+            row[ag.offset : ag.offset + index + 1] += sign
+        (eq_rows if con.kind == "eq" else le_rows).append(row)
+    # (np.array([]).reshape(-1, 0) raises: agents without waypoints give total = 0.)
+    eq = np.array(eq_rows).reshape(len(eq_rows), total)
+    le = np.array(le_rows).reshape(len(le_rows), total)
+    return eq, le
+
+
+def lower_bounds(agents: list[TimingAgent], settings: TimingSettings) -> np.ndarray:
+    """The necessary lower bounds on the stacked deltas (module docstring), at most
+    ``max_delta``."""
+    s = settings
+    parts = []
+    for ag in agents:
+        lb = np.maximum(s.min_delta, ag.dist / ag.vmax)
+        rest_end = np.zeros(ag.n, dtype=bool)
+        if ag.n:
+            rest_end[-1] = True
+            rest_end[0] |= bool(np.linalg.norm(ag.v0) <= 1e-9)
+        lb = np.where(rest_end, np.maximum(lb, np.sqrt(2.0 * ag.dist / ag.amax)), lb)
+        parts.append(lb)
+    lb = np.concatenate(parts) if parts else np.zeros(0)
+    return np.minimum(lb, s.max_delta)
+
+
+def objective(batch: SegmentBatch, h: np.ndarray, settings: TimingSettings) -> float:
+    """The timing cost of the stacked deltas h."""
+    s = settings
+    padded = batch.pad(h)
+    vel, _ = batch.velocities(padded)
+    return s.time_weight * float(np.sum(h)) + s.accel_weight * batch.cost(padded, vel)
