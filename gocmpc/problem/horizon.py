@@ -22,11 +22,12 @@ maximal-deceleration brake from v0 would still have, so a start that is faster t
 limit never makes the QP infeasible.
 
 Linearisations: the reach half-space uses the direction from the centre to the reference
-(the ball's supporting plane there). The pair normal ``n_ij`` is taken from the previous
-plan shifted by one step (the current positions on a cold start), not from the reference:
-crossing references flip their normal at the crossing, which would demand that the agents
-swap sides within one step; the plan's geometry is always consistent with the state, and
-``n . (x_i - x_j) >= d`` implies ``|x_i - x_j| >= d`` (the pair constraint is conservative).
+(the ball's supporting plane there). The pair normal ``n_ij`` at step k is taken from the
+previous plan's step k (not shifted: one step behind the warm start, :func:`shifted_plan`;
+the current positions on a cold start), not from the reference: crossing references flip
+their normal at the crossing, which would demand that the agents swap sides within one step;
+the plan's geometry is always consistent with the state, and ``n . (x_i - x_j) >= d``
+implies ``|x_i - x_j| >= d`` (the pair constraint is conservative).
 
 Separation rows (:class:`SeparationRows`) are linearised signed-distance constraints that a
 caller builds (whole-arm collision avoidance, :mod:`gocmpc.problem.collision`): row r couples
@@ -336,7 +337,8 @@ class HorizonQp:
     def prepare(self, x0, v0, reference, limits, weights, active,
                 previous: np.ndarray | None = None) -> HorizonData:
         """The data of one solve from its inputs (checked by the caller) and the previous
-        plan (M, H, d) the rows are linearised about (None or not finite: cold)."""
+        plan (M, H, d; None or not finite: a cold start), which gives the pair normals and,
+        shifted by one step, the warm start."""
         m, h, d = self.n_agents, self.steps, self.dim
         lower = self.check("lower", limits.lower, (m, 3))
         upper = self.check("upper", limits.upper, (m, 3))
