@@ -361,7 +361,8 @@ class HorizonQp:
         free = -np.einsum("kl,mld->mkd", self._q_inv, grad)
         speed, accel = self._axis_limits(limits, v0, active)
         warm = shifted_plan(previous, x0, h)
-        reach_n, reach_u, reach_on, pair_n, pair_on = self._normals(x0, reference, limits, active, previous)
+        reach_n, reach_u, reach_on, pair_n, pair_on = self._normals(
+            x0, reference, limits, active, previous)
         pairs = SeparationRows(self._pair_i, self._pair_j, pair_n, -pair_n,
                                np.full((len(self.pairs), h), float(limits.min_distance)))
         rows = SeparationRows.concatenate([pairs, self._check_rows(limits.separation)], h)

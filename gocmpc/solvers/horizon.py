@@ -85,8 +85,9 @@ class HorizonProblem:
 
     It holds the problem (``qp``, a :class:`~gocmpc.problem.horizon.HorizonQp`, whose
     size-only matrices are built once and cached) and the last plan; proxsuite workspaces
-    are cached per block (:class:`~gocmpc.solvers.qp.QpWorkspaces`), so consecutive cycles with the same
-    blocks only update the data of a dense block and warm-start from the shifted plan.
+    are cached per block (:class:`~gocmpc.solvers.qp.QpWorkspaces`), so consecutive cycles
+    with the same blocks only update the data of a dense block and warm-start from the
+    shifted plan.
     ``steps`` and ``dt`` are the problem's shape (the controller passes its settings'
     ``horizon.steps`` and ``dt``); the tuning comes from ``settings``
     (:class:`~gocmpc.ir.settings.HorizonSettings`), whose values are chosen as follows.
