@@ -226,6 +226,8 @@ class Controller:
     def __init__(self, goc: Goc, planner: str | None = None, external: bool = False,
                  plan_hook: Callable[[], None] | None = None,
                  estimation: EstimatorSettings | None | Literal["settings"] = FROM_SETTINGS):
+        """Long (~90 lines) on purpose: it declares every piece of state a cycle may read or
+        change, each with why it exists, in one place a reader can scan."""
         self.planner = planner or goc.settings.planner
         if estimation == FROM_SETTINGS:
             estimation = goc.settings.estimation
@@ -1057,37 +1059,9 @@ class Controller:
         cands = ([c for c in cands if one_gripper_feasible(self.goc, remaining, c)]
                  or cands)[:count]
         self._changed = False
-        best: WaypointResult | None = None
-        inc_result: WaypointResult | None = None
         makespan = self.settings.assignment.makespan
-        cold = 0
-        complete = len(incumbent) == len(needed)
-        inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
-        cuts = self._body_cuts(obs)
-        grasp_yaw = self._grasp_yaws()
-        for cand in cands:
-            if self.stop is not None and self.stop.requested:
-                break
-            asg = {s: cand[s] for s in needed}
-            # finished subtasks stay in the NLP's assignment: its key then survives their
-            # completion, and one built problem serves the rest of the task
-            whole = {**self.assignment, **cand}
-            if asg != incumbent and not self.waypoints.has_problem(remaining, whole):
-                # Building and cold-solving an NLP is the expensive part of a cycle: not for
-                # a challenger whose bound is not clearly better than the incumbent's (it
-                # would not be taken: hysteresis), and at most one per cycle.
-                if score(problem, cand) > inc_bound * (1.0 - self.settings.assignment.hysteresis):
-                    continue
-                if cold >= cold_budget and best is not None:
-                    self._changed = True
-                    continue
-                cold += 1
-            r = self.waypoints.solve(remaining, whole, q0, p0, cuts=cuts, grasp_yaw=grasp_yaw)
-            if asg == incumbent:
-                inc_result = r
-            if r.status.usable and (best is None or r.score(makespan) <
-                                    best.score(makespan)):
-                best = r
+        best, inc_result = self._solve_candidates(cands, problem, needed, incumbent, fixed, free,
+                                                  remaining, q0, p0, obs, cold_budget)
         if best is None:
             events.append(Event(obs.time, EventKind.SOLVER_FAILURE,
                                 detail="waypoint problem: no feasible assignment"))
@@ -1107,6 +1081,47 @@ class Controller:
         self.assignment.update(new)
         self._last_wp = best
         return best
+
+    def _solve_candidates(self, cands, problem: AssignmentProblem, needed: tuple[str, ...],
+                          incumbent: dict[str, str], fixed: dict[str, str], free: tuple,
+                          remaining: frozenset[str], q0: np.ndarray, p0: np.ndarray,
+                          obs: Observation, cold_budget: int
+                          ) -> tuple[WaypointResult | None, WaypointResult | None]:
+        """Solve the waypoint NLP for the candidate assignments ``cands`` (best bound first);
+        returns the best usable result and the incumbent's (None where there is none).
+        Building and cold-solving an NLP is the expensive part of a cycle: a challenger
+        without a built NLP is tried only if its bound is clearly better than the
+        incumbent's (else hysteresis would not take it), and at most ``cold_budget`` of them
+        (then the next cycle reassesses)."""
+        best: WaypointResult | None = None
+        inc_result: WaypointResult | None = None
+        makespan = self.settings.assignment.makespan
+        cold = 0
+        complete = len(incumbent) == len(needed)
+        inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
+        cuts = self._body_cuts(obs)
+        grasp_yaw = self._grasp_yaws()
+        for cand in cands:
+            if self.stop is not None and self.stop.requested:
+                break
+            asg = {s: cand[s] for s in needed}
+            # finished subtasks stay in the NLP's assignment: its key then survives their
+            # completion, and one built problem serves the rest of the task
+            whole = {**self.assignment, **cand}
+            if asg != incumbent and not self.waypoints.has_problem(remaining, whole):
+                if score(problem, cand) > inc_bound * (1.0 - self.settings.assignment.hysteresis):
+                    continue
+                if cold >= cold_budget and best is not None:
+                    self._changed = True
+                    continue
+                cold += 1
+            r = self.waypoints.solve(remaining, whole, q0, p0, cuts=cuts, grasp_yaw=grasp_yaw)
+            if asg == incumbent:
+                inc_result = r
+            if r.status.usable and (best is None or r.score(makespan) <
+                                    best.score(makespan)):
+                best = r
+        return best, inc_result
 
     def _place_without_reach(self, remaining, free, fixed, eligible, positions, q0, p0) -> None:
         """Before any plan exists, find where the task puts things, whoever does it (the
@@ -1505,13 +1520,7 @@ class Controller:
             self._push_ref.clear()
             return
         centres = {n: model.pose(n, self.keypoints) for n in model.objects}
-        for agent, (node, then) in list(self._push_stopped.items()):
-            moved = any(centres.get(n) is None or
-                        np.linalg.norm(centres[n][0] - c) > self.settings.grasp.push_distance
-                        for n, c in then.items())
-            if moved or self._next_node(agent) not in (node, *self.goc.graph.predecessors(node)):
-                del self._push_stopped[agent]
-                self._pushes.pop(node, None)
+        self._resume_push_stops(centres)
         assignment = {**wp.assignment, **self.assignment}
         held = {object_of(k) for k in self.holds}  # a hand-over's object moves with its giver
         live: set[tuple[str, str, str]] = set()
@@ -1566,6 +1575,19 @@ class Controller:
                 self._changed = True
         for key in [k for k in self._push_ref if k not in live]:
             del self._push_ref[key]
+
+    def _resume_push_stops(self, centres: dict[str, tuple | None]) -> None:
+        """Let an agent stopped at an approach by the push guard go again once something in
+        the scene moved (an object's centre in ``centres``, name -> pose, by more than
+        ``push_distance``, or out of sight) or its plan turned elsewhere; its grasp's
+        back-off count starts again."""
+        for agent, (node, then) in list(self._push_stopped.items()):
+            moved = any(centres.get(n) is None or
+                        np.linalg.norm(centres[n][0] - c) > self.settings.grasp.push_distance
+                        for n, c in then.items())
+            if moved or self._next_node(agent) not in (node, *self.goc.graph.predecessors(node)):
+                del self._push_stopped[agent]
+                self._pushes.pop(node, None)
 
     def _grasp_yaws(self) -> dict[str, float]:
         """Grasp node -> yaw (rad) for the open grasps whose agent turns its tool
