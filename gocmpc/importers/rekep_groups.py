@@ -195,9 +195,13 @@ def _const_vec(node: sx.ExprNode) -> tuple[float, float, float] | None:
 # ----------------------------------------------------------------------------- docstrings
 
 _ARTICLES = {"the", "a", "an", "its", "their", "this", "that"}
+# Lists of numbers: one digit run, then (separator or whitespace, digit run)*. Each run is
+# whole (a separator or a space must come between two), so a failed match backtracks
+# linearly; "(\d+\s*sep?\s*)+" could split a run of n digits 2^n ways (30 digits hung).
+_LIST = r"\d+(?:(?:\s*(?:,|and|&|-|to)\s*|\s+)\d+)*"
 _NAMED = re.compile(r"([A-Za-z][A-Za-z' -]*?)\s*\(\s*(?:the\s+)?(?:mean\s+of\s+)?keypoints?\s+"
-                    r"((?:\d+\s*(?:,|and|&|-|to)?\s*)+)\)", re.IGNORECASE)
-_ON = re.compile(r"keypoints?\s+((?:\d+\s*(?:,|and|&|-)?\s*)+?)\s*(?:\(|:|,|is|are)?\s*"
+                    r"(" + _LIST + r")\s*(?:,|and|&|-|to)?\s*\)", re.IGNORECASE)
+_ON = re.compile(r"keypoints?\s+(" + _LIST + r")\s*(?:\(|:|,|is|are)?\s*"
                  r"(?:on|of)\s+(?:the\s+)?([A-Za-z][A-Za-z -]*)", re.IGNORECASE)
 
 
@@ -214,15 +218,25 @@ def _phrase(text: str) -> str | None:
     return " ".join(words) or None
 
 
+#: a keypoint index a comment can name: larger numbers in a comment name no keypoint (and a
+#: 4,400-digit one would stop int() itself; a range up to it would fill memory)
+MAX_NAMED_INDEX = 9999
+
+
+def _numbers(text: str) -> list[int]:
+    """The keypoint indices written in ``text`` (numbers above ``MAX_NAMED_INDEX`` left out)."""
+    digits = (n.lstrip("0") or "0" for n in re.findall(r"\d+", text))
+    return [int(n) for n in digits if len(n) <= 4 and int(n) <= MAX_NAMED_INDEX]
+
+
 def _indices(text: str) -> list[int]:
-    return [int(n) for n in re.findall(r"\d+", text)] if "-" not in text else \
-        _ranges(text)
+    return _numbers(text) if "-" not in text else _ranges(text)
 
 
 def _ranges(text: str) -> list[int]:
     out = []
     for part in re.split(r",|and|&", text):
-        nums = [int(n) for n in re.findall(r"\d+", part)]
+        nums = _numbers(part)
         if "-" in part and len(nums) == 2 and nums[0] <= nums[1]:
             out.extend(range(nums[0], nums[1] + 1))
         else:

@@ -91,6 +91,17 @@ def test_docstring_names():
     assert not same_object("white pen", "black pen")
 
 
+def test_docstring_numbers_that_name_no_keypoint_are_left_out():
+    # a 4,401-digit "keypoint" in a docstring stopped int() (ValueError, the 100k fuzz run at
+    # seed 14); a range up to a huge end would fill memory; leading zeros are still digits
+    huge = "9" * 4401
+    names = named_keypoints([f"grasping the green block (keypoint {huge})",
+                             "keypoints 2-99999999999 on the red mug",
+                             f"the blue block (keypoint {'0' * 5000}3)"])
+    assert set(names) == {2, 3}
+    assert names[2] == {"red mug"} and names[3] == {"blue block"}
+
+
 def test_object_option_wins_over_inference():
     result = import_rekep(PROGRAMS / "pen_upright", objects=("marker=0,1", "cap=2"))
     assert [(g.name, g.keypoints, g.given) for g in result.groups if g.given] == [
