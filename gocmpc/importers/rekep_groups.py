@@ -218,15 +218,17 @@ def _phrase(text: str) -> str | None:
     return " ".join(words) or None
 
 
-#: a keypoint index a comment can name: larger numbers in a comment name no keypoint (and a
-#: 4,400-digit one would stop int() itself; a range up to it would fill memory)
-MAX_NAMED_INDEX = 9999
+#: digits a keypoint index a comment names may have (up to 9999): a longer number names no
+#: keypoint, and is never given to int() (4,400 digits stop it; a range up to such a number
+#: would fill memory)
+MAX_NAMED_DIGITS = 4
 
 
 def _numbers(text: str) -> list[int]:
-    """The keypoint indices written in ``text`` (numbers above ``MAX_NAMED_INDEX`` left out)."""
+    """The keypoint indices written in ``text`` (numbers of more than ``MAX_NAMED_DIGITS``
+    digits, leading zeros aside, left out)."""
     digits = (n.lstrip("0") or "0" for n in re.findall(r"\d+", text))
-    return [int(n) for n in digits if len(n) <= 4 and int(n) <= MAX_NAMED_INDEX]
+    return [int(n) for n in digits if len(n) <= MAX_NAMED_DIGITS]
 
 
 def _indices(text: str) -> list[int]:
