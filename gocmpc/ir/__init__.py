@@ -3,7 +3,8 @@
 :class:`Goc` is the graph; constraints are :class:`Constraint` over the expression IR
 (:class:`Expr`, :func:`evaluate`); :class:`NodeRef`/:class:`KeypointRef` parse the dotted ids;
 :class:`Scene` and :func:`sample_scene` are the physical set-up one seed draws;
-:class:`ControllerSettings` is the tree of every tuning value (``Goc.settings``).
+:class:`ControllerSettings` is the tree of every tuning value (``Goc.settings``);
+:func:`agent_sequences` is each agent's path through the remaining graph under an assignment.
 """
 
 from gocmpc.exports import lazy_exports
@@ -21,6 +22,8 @@ _EXPORTS = {
     "ObjectInfo": "scene",
     "sample_scene": "scene",
     "ControllerSettings": "settings",
+    "agent_sequences": "traversal",
+    "ordering_graph": "traversal",
     "compile_settings": "settings",
 }
 __all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gocmpc.ir.goc import Goc
-from gocmpc.problem.paths import remaining_order
+from gocmpc.ir.traversal import remaining_order
 
 
 @dataclass(frozen=True)

@@ -55,12 +55,13 @@ from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import DOF_ANGLES
 from gocmpc.ir.settings import EstimatorSettings
+from gocmpc.ir.traversal import node_agents, one_gripper_feasible
 from gocmpc.mpc.assignment import AssignmentProblem, candidates, score
 from gocmpc.mpc.estimation import KeypointEstimator
 from gocmpc.mpc.events import Event, EventKind
 from gocmpc.mpc.interface import AgentCommand, Observation
 from gocmpc.problem.collision import BodySamples, Clearance, CollisionModel
-from gocmpc.problem.paths import arrival_constraints, node_agents, one_gripper_feasible
+from gocmpc.problem.timing import arrival_constraints
 from gocmpc.rotation import AXES, nearest_rpy, rotation_matrix
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
 from gocmpc.solvers.spline import CubicHermiteSpline

@@ -16,5 +16,6 @@ _EXPORTS = {
     "SeparationRows": "horizon",
     "AgentPath": "timing",
     "TimingConstraint": "timing",
+    "arrival_constraints": "timing",
 }
 __all__, __getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -31,14 +31,16 @@ rest); the exact per-segment speed and acceleration maxima are the solver's chec
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
 from gocmpc.errors import SolverError
+from gocmpc.ir.goc import Goc
 from gocmpc.ir.settings import TimingSettings
+from gocmpc.ir.traversal import node_agents
 
 
 @dataclass(frozen=True)
@@ -301,3 +303,62 @@ def objective(batch: SegmentBatch, h: np.ndarray, settings: TimingSettings) -> f
     padded = batch.pad(h)
     vel, _ = batch.velocities(padded)
     return s.time_weight * float(np.sum(h)) + s.accel_weight * batch.cost(padded, vel)
+
+
+# --------------------------------------------------- arrival constraints of a plan
+# Graph edges between nodes of different agents become ``<=`` arrival constraints; a node with
+# several agents becomes ``=`` constraints (they arrive together), and so does a group of nodes
+# of different steps that ``order: a = b`` synchronises.
+
+@dataclass(frozen=True)
+class ArrivalConstraint:
+    """arrival(agent_a, index_a) <= (``le``) or == (``eq``) arrival(agent_b, index_b)."""
+
+    kind: str
+    agent_a: str
+    index_a: int
+    agent_b: str
+    index_b: int
+
+
+def arrival_constraints(goc: Goc, remaining: Iterable[str], assignment: Mapping[str, str],
+                        sequences: Mapping[str, list[str]]) -> list[ArrivalConstraint]:
+    """The ``<=`` and ``=`` timing constraints among the agents' waypoints.
+
+    ``sequences`` may be shorter than the agents' full paths (a plan up to the next grasp);
+    constraints on nodes outside them are left out."""
+    rem = set(remaining)
+    index = {(a, n): i for a, seq in sequences.items() for i, n in enumerate(seq)}
+    out: list[ArrivalConstraint] = []
+    sub = goc.graph.subgraph(rem)
+    # Same-agent edges are implied by the agent's own (topological) order; every other edge
+    # is a constraint, so orderings through a third agent's nodes follow by transitivity.
+    for a, b in sub.edges:
+        for ja in node_agents(goc, a, assignment):
+            for jb in node_agents(goc, b, assignment):
+                if ja != jb and (ja, a) in index and (jb, b) in index:
+                    out.append(ArrivalConstraint("le", ja, index[ja, a], jb, index[jb, b]))
+    for n in sorted(rem):
+        agents = [j for j in node_agents(goc, n, assignment) if (j, n) in index]
+        for j in agents[1:]:
+            out.append(ArrivalConstraint("eq", agents[0], index[agents[0], n], j, index[j, n]))
+    # `order: a.x = b.y`: the first agent of each member arrives with the first agent of the
+    # group's first member (the members' own agents are tied together above)
+    for group in goc.synchronise:
+        heads = [(n, j) for n in group if n in rem
+                 for j in node_agents(goc, n, assignment)[:1] if (j, n) in index]
+        for n, j in heads[1:]:
+            n0, j0 = heads[0]
+            if j != j0:
+                out.append(ArrivalConstraint("eq", j0, index[j0, n0], j, index[j, n]))
+    return _dedupe(out)
+
+
+def _dedupe(cs: list[ArrivalConstraint]) -> list[ArrivalConstraint]:
+    seen, out = set(), []
+    for c in cs:
+        k = (c.kind, c.agent_a, c.index_a, c.agent_b, c.index_b)
+        if k not in seen:
+            seen.add(k)
+            out.append(c)
+    return out

@@ -51,7 +51,7 @@ from gocmpc.errors import SolverError
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
 from gocmpc.ir.goc import Goc
 from gocmpc.ir.scene import DOF_ANGLES
-from gocmpc.problem.paths import node_agents
+from gocmpc.ir.traversal import node_agents
 from gocmpc.problem.symbolic import CASADI, smooth_norm
 from gocmpc.rotation import AXES, rotation_symbolic
 
@@ -189,7 +189,7 @@ class WaypointProblem:
 def restricts(orders: Mapping[str, Sequence[str]], remaining: frozenset[str],
               sequences: Mapping[str, Sequence[str]]) -> bool:
     """Whether every agent's ``sequences`` entry is its ``orders`` entry restricted to
-    ``remaining`` (agent -> node sequences, as :func:`gocmpc.problem.paths.agent_sequences`)."""
+    ``remaining`` (agent -> node sequences, as :func:`gocmpc.ir.traversal.agent_sequences`)."""
     return all([n for n in orders.get(a, ()) if n in remaining] == list(seq)
                for a, seq in sequences.items())
 
@@ -198,7 +198,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
                            orders: Mapping[str, list[str] | tuple[str, ...]],
                            ipopt_options: Mapping[str, object] | None = None) -> WaypointProblem:
     """Build the NLP under ``assignment`` (subtask id -> agent) whose scope is the nodes of
-    ``orders`` (agent -> node sequence, as :func:`gocmpc.problem.paths.agent_sequences`)."""
+    ``orders`` (agent -> node sequence, as :func:`gocmpc.ir.traversal.agent_sequences`)."""
     t0 = time.perf_counter()
     agents = goc.agent_names
     angle_weight = goc.settings.waypoints.angle_weight

@@ -20,7 +20,7 @@ import numpy as np
 
 from gocmpc.errors import SolverError
 from gocmpc.ir.goc import Goc
-from gocmpc.problem.paths import agent_sequences
+from gocmpc.ir.traversal import agent_sequences
 from gocmpc.problem.waypoints import Cut, WaypointProblem, build_waypoint_problem, restricts
 from gocmpc.solvers.status import SolveStatus
 

@@ -128,7 +128,8 @@ def test_order_equals_synchronises_two_stages_of_different_steps():
 
 
 def test_the_timing_problem_ties_synchronised_stages_together():
-    from gocmpc.problem.paths import agent_sequences, arrival_constraints
+    from gocmpc.ir.traversal import agent_sequences
+    from gocmpc.problem.timing import arrival_constraints
 
     goc = compile_text(HEAD + PLAN + "order:\n  - r.put = b.put\n")
     asg = {"?a": "left", "?b": "right"}

@@ -1,34 +1,21 @@
-"""Agent paths through the remaining subgraph, and the timing constraints between them.
+"""How agents traverse the remaining subgraph: pure queries on a :class:`~gocmpc.ir.goc.Goc`.
 
-Under a concrete assignment every node has concrete agents. Each agent's waypoints are its
-nodes in a deterministic topological order of the remaining subgraph (the paper's
-topologically ordered traversal). Graph edges between nodes of different agents become
-``<=`` arrival constraints; a node with several agents becomes ``=`` constraints (they
-arrive together), and so does a group of nodes of different steps that ``order: a = b``
-synchronises.
+Under a concrete assignment (subtask id -> agent) every node has concrete agents. Each agent's
+waypoints are its nodes in a deterministic topological order of the remaining subgraph (the
+paper's topologically ordered traversal), with the orderings that one gripper per agent implies
+added (:func:`ordering_graph`). The timing problem turns these sequences into arrival
+constraints (:func:`gocmpc.problem.timing.arrival_constraints`).
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 
 import networkx as nx
 
 from gocmpc.errors import SolverError
 from gocmpc.ir.goc import Goc
-
-
-@dataclass(frozen=True)
-class ArrivalConstraint:
-    """arrival(agent_a, index_a) <= (``le``) or == (``eq``) arrival(agent_b, index_b)."""
-
-    kind: str
-    agent_a: str
-    index_a: int
-    agent_b: str
-    index_b: int
 
 
 def node_agents(goc: Goc, node: str, assignment: Mapping[str, str]) -> tuple[str, ...]:
@@ -97,46 +84,3 @@ def agent_sequences(goc: Goc, remaining: Iterable[str], assignment: Mapping[str,
         for a in node_agents(goc, n, assignment):
             seqs[a].append(n)
     return seqs
-
-
-def arrival_constraints(goc: Goc, remaining: Iterable[str], assignment: Mapping[str, str],
-                        sequences: Mapping[str, list[str]]) -> list[ArrivalConstraint]:
-    """The ``<=`` and ``=`` timing constraints among the agents' waypoints.
-
-    ``sequences`` may be shorter than the agents' full paths (a plan up to the next grasp);
-    constraints on nodes outside them are left out."""
-    rem = set(remaining)
-    index = {(a, n): i for a, seq in sequences.items() for i, n in enumerate(seq)}
-    out: list[ArrivalConstraint] = []
-    sub = goc.graph.subgraph(rem)
-    # Same-agent edges are implied by the agent's own (topological) order; every other edge
-    # is a constraint, so orderings through a third agent's nodes follow by transitivity.
-    for a, b in sub.edges:
-        for ja in node_agents(goc, a, assignment):
-            for jb in node_agents(goc, b, assignment):
-                if ja != jb and (ja, a) in index and (jb, b) in index:
-                    out.append(ArrivalConstraint("le", ja, index[ja, a], jb, index[jb, b]))
-    for n in sorted(rem):
-        agents = [j for j in node_agents(goc, n, assignment) if (j, n) in index]
-        for j in agents[1:]:
-            out.append(ArrivalConstraint("eq", agents[0], index[agents[0], n], j, index[j, n]))
-    # `order: a.x = b.y`: the first agent of each member arrives with the first agent of the
-    # group's first member (the members' own agents are tied together above)
-    for group in goc.synchronise:
-        heads = [(n, j) for n in group if n in rem
-                 for j in node_agents(goc, n, assignment)[:1] if (j, n) in index]
-        for n, j in heads[1:]:
-            n0, j0 = heads[0]
-            if j != j0:
-                out.append(ArrivalConstraint("eq", j0, index[j0, n0], j, index[j, n]))
-    return _dedupe(out)
-
-
-def _dedupe(cs: list[ArrivalConstraint]) -> list[ArrivalConstraint]:
-    seen, out = set(), []
-    for c in cs:
-        k = (c.kind, c.agent_a, c.index_a, c.agent_b, c.index_b)
-        if k not in seen:
-            seen.add(k)
-            out.append(c)
-    return out
