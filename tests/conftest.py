@@ -15,9 +15,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import pytest  # noqa: E402
 
-# Closed-loop episodes and PyBullet runs: most of the suite's time. `-m "not slow"` leaves
-# them out for a fast development loop; CI (the README's command) runs everything. A test
-# elsewhere that runs an episode carries @pytest.mark.slow itself.
+# Closed-loop episodes, PyBullet runs and long randomized searches (fuzzing, round trips of
+# random specs): most of the suite's time. `-m "not slow"` leaves them out for a fast
+# development loop (under 2 minutes on 2 cores); CI (the README's command) runs everything.
+# A test elsewhere that runs an episode or a long search carries @pytest.mark.slow itself.
 SLOW_MODULES = {
     "test_task_families.py", "test_pybullet_episode.py", "test_pybullet_pour.py",
     "test_pybullet_cloth.py", "test_ur5e_lab_run.py", "test_rekep_pybullet.py",
@@ -25,7 +26,8 @@ SLOW_MODULES = {
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "slow: closed-loop episodes and PyBullet runs "
+    config.addinivalue_line("markers", "slow: closed-loop episodes, PyBullet runs, long "
+                                       "randomized searches "
                                        "(deselect with -m 'not slow')")
 
 

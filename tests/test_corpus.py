@@ -124,12 +124,14 @@ _SETTINGS = settings(max_examples=150, deadline=None,
                      suppress_health_check=[HealthCheck.too_slow])
 
 
+@pytest.mark.slow
 @_SETTINGS
 @given(_mutation(_texts(".yaml")))
 def test_mutated_yaml_specs_compile_or_raise_spec_error(case: tuple[str, str]) -> None:
     _compile_or_spec_error(*case)
 
 
+@pytest.mark.slow
 @_SETTINGS
 @given(_mutation(_texts(".goc")))
 def test_mutated_goc_specs_compile_or_raise_spec_error(case: tuple[str, str]) -> None:

@@ -35,6 +35,7 @@ def _run(spec: str, planner: str, limit: str, out: Path, hashseed: str) -> subpr
          str(out), "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec, planner, limit", CASES, ids=[f"{s}-{p}" for s, p, _ in CASES])
 def test_same_seed_same_log_in_two_processes(tmp_path, spec, planner, limit):
     procs = [_run(spec, planner, limit, tmp_path / name, seed)

@@ -173,6 +173,7 @@ json_values = st.recursive(
                                  | st.lists(st.floats() | st.integers(), min_size=3, max_size=3),
                                  max_size=4) | json_values,
        noise=st.binary(max_size=8))
+@pytest.mark.slow
 def test_fuzz_parse_message(t, frame, keypoints, noise):
     """Any JSON-ish message (and mangled bytes): a result with finite bounded positions, or a
     MessageError with a known reason; nothing else ever escapes."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from gocmpc_cli.main import app
@@ -19,6 +20,7 @@ def test_check_robots_reads_fake_arms(monkeypatch):
     assert "left" in r.output and "right" in r.output
 
 
+@pytest.mark.slow
 def test_run_writes_a_complete_run_directory(tmp_path):
     out = tmp_path / "run"
     r = CliRunner().invoke(app, ["run", str(ROOT / "specs" / "cloth_folding.yaml"), "--world",
@@ -41,6 +43,7 @@ def test_run_writes_a_complete_run_directory(tmp_path):
     assert {"deepest_contact", "closest_bodies"} <= set(summary)
 
 
+@pytest.mark.slow
 def test_bench_json_carries_the_collision_figures(tmp_path):
     out = tmp_path / "bench.json"
     r = CliRunner().invoke(app, ["bench", str(ROOT / "specs" / "cloth_folding.yaml"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from gocmpc_cli.main import app
@@ -12,6 +13,7 @@ from gocmpc_cli.main import app
 SPEC = Path(__file__).resolve().parents[2] / "specs" / "block_stacking.yaml"
 
 
+@pytest.mark.slow
 def test_an_honest_run_logs_latency_and_plan_age(tmp_path):
     out = tmp_path / "run"
     r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--clock", "honest",
@@ -43,6 +45,7 @@ def test_clock_options_are_checked(tmp_path):
     assert r.exit_code == 2 and "unknown planner mode" in r.output
 
 
+@pytest.mark.slow
 def test_bench_runs_on_the_honest_clock(tmp_path):
     out = tmp_path / "bench.json"
     r = CliRunner().invoke(app, ["bench", str(SPEC), "--world", "kinematic", "--seeds", "0",

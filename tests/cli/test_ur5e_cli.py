@@ -119,6 +119,7 @@ def test_robots_option_is_only_for_ur5e(tmp_path):
     assert "ur5e" in r.output
 
 
+@pytest.mark.slow
 def test_dry_run_plans_and_logs_but_moves_nothing(tmp_path, labs):
     lab, port = write_lab(tmp_path)
     out = tmp_path / "run"
@@ -155,6 +156,7 @@ def test_dry_run_without_a_tracker_fails_with_exit_3(tmp_path, labs):
     assert "no fresh keypoints" in r.output and "Traceback" not in r.output
 
 
+@pytest.mark.slow
 def test_robot_failure_exits_3_naming_the_arm(tmp_path, labs):
     lab, port = write_lab(tmp_path)
     out = tmp_path / "run"
@@ -202,6 +204,7 @@ def test_check_robots_exits_3_when_an_arm_is_not_ready(tmp_path, labs, monkeypat
     assert "left" in r.output and "right" in r.output  # both rows are printed first
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_every_arm_then_writes_the_log(tmp_path):
     lab, port = write_lab(tmp_path)
     out = tmp_path / "run"

@@ -44,6 +44,7 @@ def test_marker_keypoints_are_one_object_found_from_the_directions_it_must_point
     assert all(o.decl.get("fixed") for o in result.objects if o.name != "rigid_kp0_kp1_kp2")
 
 
+@pytest.mark.slow
 def test_an_object_lying_along_y_is_stood_up_by_roll_alone(tmp_path):
     d = tmp_path / "pen_y"
     shutil.copytree(PROGRAMS / "pen_upright", d)
@@ -141,6 +142,7 @@ def test_cli_prints_groups_and_dof_and_a_wrong_object_exits_2(tmp_path):
 RUNS = [(n, r) for n in SHAPES for r in ("point", "ur5e")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "robot"), RUNS)
 def test_program_runs_to_success_in_the_kinematic_world(name, robot):
     result = import_rekep(PROGRAMS / name, robot=robot)

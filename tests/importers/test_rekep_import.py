@@ -290,6 +290,7 @@ def test_imported_sorting_runs_to_success_with_two_arms_in_the_kinematic_world()
     assert done["move_kp0.stage2"] != done["move_kp1.stage4"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sorting", "stacking"])
 def test_imported_program_runs_to_success_with_one_arm_in_the_kinematic_world(name):
     # one arm does every stage in program order (the squared ball costs let the waypoint

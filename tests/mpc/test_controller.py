@@ -39,6 +39,7 @@ def cloth():
     return compile_spec(load_spec(SPECS / "cloth_folding.yaml"))
 
 
+@pytest.mark.slow
 def test_block_stacking_succeeds_and_a_makespan_weight_shares_the_work(stacking, shared):
     # seed 0: the shortest total path gives all three blocks to the left arm
     r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=60)
@@ -61,6 +62,7 @@ def test_cloth_fold_nodes_complete_for_both_agents_at_once(cloth):
     assert all(e.agent == "left,right" for e in done)
 
 
+@pytest.mark.slow
 def test_knocked_block_reopens_only_that_arms_grasp(shared):
     knock = Disturbance("knock", "red", None, ("grasp", "red"), 0.5, None, None)
     r = run_episode(shared, KinematicWorld(), seed=0, time_limit=80,
@@ -77,6 +79,7 @@ def test_knocked_block_reopens_only_that_arms_grasp(shared):
     assert after
 
 
+@pytest.mark.slow
 def test_disabled_agent_work_is_taken_over(shared):
     # Disabled as it sets off towards red. (Disabled later, at 0.5 s, its frozen arm stands
     # over the blocks the other arm must reach, whose whole-body clearance keeps it out: the
@@ -182,6 +185,7 @@ def test_violation_of_holding_uses_grasp_offset(stacking):
     assert c.violation(hold, Observation(obs.time, obs.agents, moved)) > 0.0
 
 
+@pytest.mark.slow
 def test_a_block_knocked_out_after_its_carry_is_fetched_again_before_the_put(shared):
     # knocked out once the carry stage is done: the grasp re-opens and so does the carry
     # after it, so the arm fetches the block before it goes on to the put (before, only the

@@ -69,6 +69,7 @@ def test_a_constraint_on_keypoints_nothing_moves_is_found_without_a_solve(tmp_pa
     assert episode.findings[0] == first
 
 
+@pytest.mark.slow
 def test_validate_feasibility_reports_located_findings_and_exits_1(tmp_path):
     path, _ = written(tmp_path, "pen_upright", objects=("marker=0,1", "tip=2"))
     r = runner.invoke(app, ["validate", "--feasibility", str(path)])
@@ -84,6 +85,7 @@ def test_validate_feasibility_reports_located_findings_and_exits_1(tmp_path):
     assert "every node's constraints can hold" in r.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("limit", [None, 6])
 def test_a_stalled_run_ends_after_max_infeasible_cycles_with_the_diagnosis(tmp_path, limit):
     settings = f"settings:\n  max_infeasible_cycles: {limit}\n" if limit else ""

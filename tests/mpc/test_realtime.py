@@ -121,6 +121,7 @@ def test_ctrl_c_during_a_long_ipopt_solve_ends_a_deterministic_run(stacking):
     assert all(a.command is None for a in world.agents.values())  # close() stopped them
 
 
+@pytest.mark.slow
 def test_a_stop_during_a_long_planner_solve_ends_the_run_before_the_solve(stacking):
     """Planners beside the tracker: a stop request from another thread ends the run while
     the planner is still inside its IPOPT solve."""
@@ -140,6 +141,7 @@ def test_a_stop_during_a_long_planner_solve_ends_the_run_before_the_solve(stacki
     hook.finished.wait(60)  # let the worker thread end before the next test
 
 
+@pytest.mark.slow
 def test_the_tracker_answers_every_cycle_while_the_planner_is_slow(stacking):
     pause = 1.0  # s of wall (hence simulated) time per planning pass
     logged = []
@@ -183,6 +185,7 @@ def test_the_newest_compatible_plan_is_followed(stacking):
     assert tracker.step(world.observe()).plan == newer.seq
 
 
+@pytest.mark.slow
 def test_a_plan_that_runs_out_stops_the_agent_and_is_reported(stacking):
     """Planners inside the cycle on the honest clock: a cycle slower than the horizon
     (0.5 s) leaves the arms at the end of their last command."""
@@ -202,6 +205,7 @@ def test_a_plan_that_runs_out_stops_the_agent_and_is_reported(stacking):
     assert r.summary()["plan_expired"] == len(expired)
 
 
+@pytest.mark.slow
 def test_deterministic_mode_reproduces_a_run_exactly(stacking):
     """The same seed in sync mode on the frozen clock gives the same run: the same cycles,
     events at the same times and the same commands. Bit-for-bit only up to round-off: the
@@ -226,6 +230,7 @@ X
         assert all(np.allclose(ca_[k], cb[k], rtol=0.0, atol=1e-4) for k in ca_)
 
 
+@pytest.mark.slow
 def test_honest_clock_with_planners_beside_the_tracker_completes_block_stacking(stacking):
     r = run_episode(stacking, KinematicWorld(), time_limit=40, clock="honest",
                     planners="process")
@@ -237,6 +242,7 @@ def test_honest_clock_with_planners_beside_the_tracker_completes_block_stacking(
     assert set(s["planner_cpu_s"]) == {"waypoints", "timing"}
 
 
+@pytest.mark.slow
 def test_the_preparation_phase_moves_forward_kinematics_out_of_the_cycle_not_its_result(
         stacking):
     """A controller that prepares each next cycle after its command (the arms' capsules
@@ -276,6 +282,7 @@ def test_the_preparation_phase_moves_forward_kinematics_out_of_the_cycle_not_its
     assert a.times["prepare"] > 0.0 and a.times["total"] >= a.times["prepare"]
 
 
+@pytest.mark.slow
 def test_a_planner_process_runs_below_the_trackers_priority(stacking):
     from gocmpc.mpc.workers import PLANNER_NICENESS, PlannerWorker
 

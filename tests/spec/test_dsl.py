@@ -304,6 +304,7 @@ def check_outcome(read, text: str, file: str) -> TaskSpec | None:
         return None
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated(STACK_GOC))
 def test_mutated_goc_gives_a_spec_or_a_located_spec_error(text):
@@ -317,6 +318,7 @@ def test_mutated_goc_gives_a_spec_or_a_located_spec_error(text):
         assert validate_document(read_goc(written, "w.goc")).model_dump() == spec.model_dump()
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated(STACK_YAML))
 def test_mutated_yaml_gives_a_spec_or_a_located_spec_error(text):

@@ -255,6 +255,7 @@ def task_specs(draw):
     return TaskSpec.model_validate(data)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(task_specs())
 def test_random_specs_round_trip_through_both_syntaxes(spec):
