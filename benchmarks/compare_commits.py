@@ -16,7 +16,8 @@ pair is *identical* when the hashes agree, which is the test of "behaviour uncha
 (frozen clock: the default). The table gives per task each commit's successes, the
 identical pairs, and the mean controller cycle time of each commit with their ratio (wall
 clock: the only number that may differ). ``--new`` defaults to the working tree as it is.
-Exits 1 if any pair differs.
+Exits 1 if any pair differs. ``--clock honest`` compares successes and latencies instead
+(timing then decides each run, so runs are not expected to be identical).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ DRIVER = r"""
 import hashlib, json, os, sys
 for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(v, "1")
-root, world, spec, seed, disturbed, limit = sys.argv[1:7]
+root, world, spec, seed, disturbed, limit, clock = sys.argv[1:8]
 sys.path.insert(0, root); sys.path.insert(1, os.path.join(root, "benchmarks"))
 import gocmpc, paper_tasks as pt
 from gocmpc.ir.compile import compile_spec
@@ -63,11 +64,14 @@ def on_cycle(obs, res):
     h.update(repr([(e.kind, e.node) for e in res.events]).encode())
 r = run_episode(goc, pt._world(world, int(seed)), seed=int(seed), planner="goc",
                 time_limit=float(limit), on_cycle=on_cycle,
-                extra_disturbances=pt.DISTURBANCES if disturbed == "1" else ())
+                extra_disturbances=pt.DISTURBANCES if disturbed == "1" else (), clock=clock,
+                planners="sync" if clock == "frozen" else "process")
+lat = sorted(r.latencies) or [0.0]
 print(json.dumps({"success": bool(r.success), "reason": r.reason, "cycles": r.cycles,
                   "completion": r.completion_time, "path": r.path_length,
                   "cycle_mean": float(sum(r.cycle_times) / max(1, len(r.cycle_times))),
-                  "hash": h.hexdigest()}))
+                  "latency_p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))],
+                  "latency_max": lat[-1], "hash": h.hexdigest()}))
 """
 
 
@@ -86,10 +90,10 @@ def _checkout(rev: str, where: Path) -> Path:
 
 
 def _episode(tree: Path, world: str, spec: str, seed: int, disturbed: bool,
-             limit: float) -> dict:
+             limit: float, clock: str) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0"}
     out = subprocess.run([sys.executable, "-c", DRIVER, str(tree), world, spec, str(seed),
-                          "1" if disturbed else "0", str(limit)],
+                          "1" if disturbed else "0", str(limit), clock],
                          capture_output=True, text=True, env=env, cwd=tree)
     if out.returncode != 0:
         return {"error": (out.stderr.strip().splitlines() or ["?"])[-1]}
@@ -106,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--disturbed", action="store_true")
     ap.add_argument("--seeds", default="0-9")
     ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--clock", default="frozen", choices=["frozen", "honest"],
+                    help="honest: the world runs on while the tracker computes (planners in "
+                         "a worker process); runs then differ between commits by timing")
     ap.add_argument("--jobs", type=int, default=1, choices=[1, 2])
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
@@ -127,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
                     for i, seed in enumerate(_seeds(args.seeds)):
                         order = ("old", "new") if i % 2 == 0 else ("new", "old")
                         futs = {k: pool.submit(_episode, trees[k], args.world, spec, seed,
-                                               disturbed, args.time_limit) for k in order}
+                                               disturbed, args.time_limit, args.clock)
+                                for k in order}
                         rec = {"spec": spec + ("_disturbed" if disturbed else ""),
                                "seed": seed} | {k: f.result() for k, f in futs.items()}
                         rec["identical"] = ("hash" in rec["old"]
@@ -141,12 +149,12 @@ def main(argv: list[str] | None = None) -> int:
                 if tree != ROOT:
                     subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                                     str(tree)], check=False)
-    print(f"\nold {args.old}, new {args.new or 'working tree'}; world {args.world}, frozen "
-          f"clock; machine {platform.machine()}, {os.cpu_count()} cores, load average "
+    print(f"\nold {args.old}, new {args.new or 'working tree'}; world {args.world}, "
+          f"{args.clock} clock; machine {platform.machine()}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f} at the end; jobs {args.jobs}\n")
     print("| task | success old | success new | identical runs | mean cycle old / new (ms) "
-          "| new / old |")
-    print("|---|---|---|---|---|---|")
+          "| new / old | latency p99 old / new (ms) |")
+    print("|---|---|---|---|---|---|---|")
     for spec in dict.fromkeys(r["spec"] for r in records):
         rs = [r for r in records if r["spec"] == spec]
         ok = {k: sum(bool(r[k].get("success")) for r in rs) for k in ("old", "new")}
@@ -154,12 +162,21 @@ def main(argv: list[str] | None = None) -> int:
                 for k in ("old", "new")}
         print(f"| {spec} | {ok['old']}/{len(rs)} | {ok['new']}/{len(rs)} | "
               f"{sum(r['identical'] for r in rs)}/{len(rs)} | {mean['old']:.1f} / "
-              f"{mean['new']:.1f} | {mean['new'] / mean['old']:.2f} |")
+              f"{mean['new']:.1f} | {mean['new'] / mean['old']:.2f} | "
+              f"{_p99(rs, 'old'):.1f} / {_p99(rs, 'new'):.1f} |")
     if args.json:
         tmp_json = args.json.with_suffix(args.json.suffix + ".part")
         tmp_json.write_text(json.dumps(records, indent=2) + "\n")
         tmp_json.replace(args.json)
+    if args.clock == "honest":  # timing decides the runs: same successes is the test
+        return 0 if all(bool(r["old"].get("success")) == bool(r["new"].get("success"))
+                        for r in records) else 1
     return 0 if all(r["identical"] for r in records) else 1
+
+
+def _p99(rows: list[dict], side: str) -> float:
+    """The largest per-run latency p99 (ms) of one commit's runs."""
+    return 1e3 * max((r[side].get("latency_p99", np.nan) for r in rows), default=np.nan)
 
 
 def _brief(r: dict) -> str:
