@@ -313,7 +313,7 @@ class Controller:
         #: node -> times a numeric path relation re-opened it (at most settings.max_reopens)
         self.reopen_counts: dict[str, int] = {}
         self._awaiting: dict[str, set[str]] = {}  # agent -> done stages it will go on from
-        self._left: set[str] = set()  # such stages it left for other steps (see _left_behind)
+        self._left: dict[str, set[str]] = {}  # such stages -> agents that left them (_left_behind)
 
     # ------------------------------------------------------------------ public
     @property
@@ -913,15 +913,16 @@ class Controller:
         self._left_behind(wp, obs, events)
 
     def _left_behind(self, wp: WaypointResult, obs: Observation, events: list[Event]) -> None:
-        """Do a stage again that its agent left to serve other steps before going on.
+        """Do a stage again that one of its agents left to serve other steps before going on.
 
         GoC may complete a block's ``approach``, serve another step and come back to that
         block's ``grasp``: straight from wherever it is, at table height, sweeping what is in
-        the way. A done stage without effects, of one agent, whose successor in the same step
-        is still to do, is *left* once that agent completes a node of some other step; when
-        the agent's plan then turns to the successor and the stage's waypoint no longer holds
-        (by epsilon more than it completed at), the stage re-opens, once per leaving: the
-        plan comes back through the approach."""
+        the way. A done stage without effects whose successor in the same step is still to do
+        (with one of its agents) is *left* once one of its agents completes a node of some
+        other step; when that agent's plan then turns to the successor and the stage's
+        waypoint no longer holds (by epsilon more than it completed at), the stage re-opens,
+        once per leaving: the plan comes back through the approach. A stage of several agents
+        (a hand-over's ``meet``) re-opens for all of them; those that stayed still hold it."""
         done_now = [e for e in events if e.kind == EventKind.COMPLETE and e.time == obs.time]
         for e in done_now:
             info = self.goc.node(e.node)
@@ -930,44 +931,46 @@ class Controller:
                     if p == e.node or self.goc.node(p).step == info.step:
                         continue
                     self._awaiting[agent].discard(p)
-                    self._left.add(p)
+                    self._left.setdefault(p, set()).add(agent)
             if self._later(e.node):
-                agent = info.agents[0].resolve(self.assignment)
-                self._awaiting.setdefault(agent, set()).add(e.node)
-                self._left.discard(e.node)
+                for agent in node_agents(self.goc, e.node, self.assignment):
+                    self._awaiting.setdefault(agent, set()).add(e.node)
+                self._left.pop(e.node, None)
         for p in sorted(self._left):
             info = self.goc.node(p)
-            agent = info.agents[0].resolve(self.assignment)
             later = self._later(p)
-            if p in self.remaining or not later or agent in self.disabled:
-                self._left.discard(p)
+            leavers = sorted(self._left[p])
+            if p in self.remaining or not later or any(a in self.disabled for a in leavers):
+                del self._left[p]
                 continue
-            seq = wp.sequences.get(agent, [])
-            nxt = next((x for x in seq if x in self.remaining), None)
-            if nxt not in later:
+            back = next((a for a in leavers if next(
+                (x for x in wp.sequences.get(a, []) if x in self.remaining), None) in later),
+                None)
+            if back is None:
                 continue
+            nxt = next(x for x in wp.sequences[back] if x in self.remaining)
             try:
                 gone = any(self.violation(c, obs) > 0.5 * self.settings.epsilon
                            for c in info.waypoint if c.residual is not None)
             except (KeyError, ValueError):
                 continue
-            self._left.discard(p)
+            del self._left[p]
             if gone:
                 self.remaining.add(p)
                 self._changed = True
-                events.append(Event(obs.time, EventKind.REOPEN, p, agent,
+                events.append(Event(obs.time, EventKind.REOPEN, p, back,
                                     f"left for other steps before {nxt}"))
 
     def _later(self, p: str) -> list[str]:
-        """The remaining successors, in p's own step and with p's agent, of a stage p without
-        effects done by one agent (none for any other stage)."""
+        """The remaining successors, in p's own step and sharing one of p's agents, of a
+        stage p without effects (none for a stage with effects)."""
         info = self.goc.node(p)
-        if info.effects or len(info.agents) != 1:
+        if info.effects:
             return []
-        agent = info.agents[0].resolve(self.assignment)
+        agents = set(node_agents(self.goc, p, self.assignment))
         return [q for q in self.goc.graph.successors(p) if q in self.remaining
                 and self.goc.node(q).step == info.step
-                and agent in node_agents(self.goc, q, self.assignment)]
+                and agents & set(node_agents(self.goc, q, self.assignment))]
 
     def _apply_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
         info = self.goc.node(node)

@@ -264,3 +264,32 @@ success:
                      and e.node == "b.retreat")
     grasp = next(e.time for e in r.events if e.kind == "complete" and e.node == "r.grasp")
     assert blue_done <= again < grasp
+
+
+def test_a_left_two_agent_stage_is_done_again():
+    """A stage of two agents (the hand-over's ``meet``: the giver holds the bar at the
+    meeting point, the taker waits above its grip) that the taker leaves to move a cube (the
+    order says so) is done again when the taker comes back: it comes down on the bar from
+    above instead of sliding to it sideways, and the giver, still at ``meet``, stays."""
+    spec = (STD / "handover.yaml").read_text().replace("""plan:""", """  cube:
+    shape: box
+    size: [0.05, 0.05, 0.05]
+    position: [0.25, 0.40, 0.025]
+plan:
+  - {id: move, action: pick_place, args: [right, cube, [0.35, 0.45, 0.025]]}""")
+    spec = spec.replace("success:", """order:
+  - give.meet < move.approach
+  - move.retreat < give.exchange
+success:
+  - near(cube.center, [0.35, 0.45, 0.025], 0.02)""")
+    goc = compile_spec(parse_spec_text(spec, "detour.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=60)
+    assert r.success, r.reason
+    (reopen,) = [e for e in r.events if e.kind == "reopen" and e.node == "give.meet"]
+    assert reopen.agent == "right" and "before give.exchange" in reopen.detail
+    assert completed(r, "give.meet") == 2
+    again = [e.time for e in r.events if e.kind == "complete" and e.node == "give.meet"][1]
+    moved = next(e.time for e in r.events if e.kind == "complete" and e.node == "move.retreat")
+    exchange = next(e.time for e in r.events if e.kind == "complete"
+                    and e.node == "give.exchange")
+    assert moved <= again < exchange
