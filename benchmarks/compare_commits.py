@@ -61,7 +61,7 @@ def on_cycle(obs, res):
         for a in (c.positions, c.velocities, c.angles):
             h.update(a.astype(float).tobytes())
         h.update(str(c.gripper).encode())
-    h.update(repr([(e.kind, e.node) for e in res.events]).encode())
+    h.update(repr([(e.kind, e.node) for e in res.events if e.kind != "disturbance"]).encode())
 r = run_episode(goc, pt._world(world, int(seed)), seed=int(seed), planner="goc",
                 time_limit=float(limit), on_cycle=on_cycle,
                 extra_disturbances=pt.DISTURBANCES if disturbed == "1" else (), clock=clock,

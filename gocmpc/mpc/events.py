@@ -28,6 +28,8 @@ class EventKind(StrEnum):
     PLAN_EXPIRED = "plan_expired"  # the runner executed past the end of ``agent``'s plan
     PUSH = "push"  # ``agent``'s open gripper pushed ``detail``'s object it was to grasp at
     # ``node``: it backs off to the approach, or, after a few tries, stops there
+    DISTURBANCE = "disturbance"  # a disturbance of the spec (or a benchmark) hit the world:
+    # ``detail`` its kind, target and amount; logged with the next cycle
 
 
 #: kinds that count as progress when the runner looks for a stuck episode
@@ -37,7 +39,7 @@ WARNINGS = frozenset({EventKind.REOPEN, EventKind.SOLVER_FAILURE, EventKind.DISA
                       EventKind.PUSH})
 #: kinds the plain ``gocmpc run`` output prints, one line each
 PRINTED = frozenset({EventKind.COMPLETE, EventKind.REOPEN, EventKind.ASSIGN, EventKind.DISABLED,
-                     EventKind.SOLVER_FAILURE, EventKind.PUSH})
+                     EventKind.SOLVER_FAILURE, EventKind.PUSH, EventKind.DISTURBANCE})
 #: kinds the live view lists: the printed ones plus grasps and releases
 SHOWN_LIVE = PRINTED | {EventKind.GRASP, EventKind.RELEASE}
 #: kinds a viewer recording logs as text: everything about the task, not the runner's timing

@@ -355,6 +355,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     limit = time_limit if time_limit is not None else settings.run.time_limit
     scene = goc.sample_scene(seed)
     pending = list(goc.disturbances) + list(extra_disturbances)
+    disturbed: list[Event] = []  # disturbances applied since the last cycle
     fired_events: list[tuple[float, str, str]] = []  # (time, kind, name)
     cycle_times: list[float] = []
     sub: dict[str, list[float]] = {"waypoints": [], "timing": [], "horizon": []}
@@ -417,6 +418,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             charge = 0.0 if clock == "frozen" else latency
             expired = _expired(last, obs.time, obs.time + charge, settings.run.at_rest)
             result = dataclasses.replace(result, latency=latency, expired=expired)
+            result.events[:0], disturbed = disturbed, []  # fired after the last cycle's log
             if worker is not None and worker.idle and not result.done:
                 worker.submit(controller.request(obs), obs.time + charge)
             if obs.collisions is not None:
@@ -489,7 +491,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 backend.advance(charge)  # the old command runs on while the cycle computes
             backend.command(commands)
             last = {a: (c.time, c) for a, c in commands.items()}
-            pending = _fire(backend, pending, obs.time, fired_events)
+            pending = _fire(backend, pending, obs.time, fired_events, disturbed)
             # the next cycle's preparation runs while the command executes; a period lasts
             # at least the whole of the tracker's work
             wall_prep = time.monotonic()
@@ -629,7 +631,9 @@ def failed_relations(controller: Controller, constraints, obs: Observation
 
 
 def _fire(backend, pending: list[Disturbance], now: float,
-          fired: list[tuple[float, str, str]]) -> list[Disturbance]:
+          fired: list[tuple[float, str, str]], events: list[Event]) -> list[Disturbance]:
+    """Apply the disturbances that are due; return those still pending. Each one applied
+    is recorded in ``events`` (the runner logs them with the next cycle)."""
     left = []
     for d in pending:
         due = d.at is not None and now >= d.at
@@ -643,6 +647,10 @@ def _fire(backend, pending: list[Disturbance], now: float,
             backend.disturb(DisturbanceAction(
                 d.kind, d.target, np.array(d.delta) if d.delta else None,
                 np.array(d.to) if d.to else None))
+            amount = (f" by {list(d.delta)} m" if d.delta else "") + (
+                f" to {list(d.to)} m" if d.to else "")
+            events.append(Event(now, EventKind.DISTURBANCE, agent=None,
+                                detail=f"{d.kind} {d.target}{amount}"))
         else:
             left.append(d)
     return left

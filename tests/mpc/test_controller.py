@@ -62,6 +62,18 @@ def test_cloth_fold_nodes_complete_for_both_agents_at_once(cloth):
     assert all(e.agent == "left,right" for e in done)
 
 
+def test_a_disturbance_is_recorded_when_it_hits_the_world(stacking):
+    """A fired disturbance is an event (in log.jsonl and the printed run), with its kind,
+    target and amount, at the time it hit: a user sees what was done to the scene."""
+    push = Disturbance("push", "green", 0.3, None, 0.0, (0.05, 0.0, 0.0), None)
+    late = Disturbance("push", "blue", 50.0, None, 0.0, (0.0, 0.05, 0.0), None)
+    r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=0.6,
+                    extra_disturbances=(push, late))
+    (fired,) = [e for e in r.events if e.kind == "disturbance"]
+    assert fired.detail == "push green by [0.05, 0.0, 0.0] m"
+    assert 0.3 <= fired.time < 0.3 + 2 * stacking.settings.dt
+
+
 @pytest.mark.slow
 def test_knocked_block_reopens_only_that_arms_grasp(shared):
     knock = Disturbance("knock", "red", None, ("grasp", "red"), 0.5, None, None)
