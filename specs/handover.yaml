@@ -1,12 +1,13 @@
 # Handover (an interaction task, issue 10): the left arm picks a bar on its side by one end
 # and holds it out at the centre of the table; the right arm comes down over the other end,
-# takes it and puts it down on its own side. The library's `handover` cannot be used yet
-# (issue 15: it releases and grasps in one stage), so the exchange is written here as ordered
-# stages: both arms arrive together (right above the bar); right comes down and left lets go;
-# then right closes on the bar (which drops for about one control cycle, ~1 cm, between the
-# two). The grips are 24 cm apart along a 30 cm bar, the giver's at the far end: closer, or
-# the other way round, and the taker's wrist and forearm come down over the giver's wrist
-# (the controller's body model then finds no collision-free exchange).
+# takes it and puts it down on its own side. The exchange is written here as ordered stages
+# (std's `handover` does it in one stage: specs/std/handover.yaml): both arms arrive
+# together (right above the bar); right comes down and left lets go; then right closes on the
+# bar (which drops for about one control cycle, ~1 cm, between the two). The grips are 24 cm
+# apart along a 30 cm bar; with them closer the taker's wrist and forearm come down over the
+# giver's wrist (the controller's body model then finds no collision-free exchange). Which
+# end the giver holds matters for this arm layout: here the far end (x = +0.12); a right-to-
+# left mirror of this file needs the giver at the near end (measured in session 8).
 task: handover
 description: One arm hands a bar to the other at the centre of the table.
 
