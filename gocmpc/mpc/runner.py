@@ -524,6 +524,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     if stop.requested and not out.success:
         out.stopped = True
         out.reason = stop.reason or "stopped"
+    elif out.reason == "time limit reached" and cycle_times:
+        out.reason = _time_limit_reason(controller, goc, obs, events)
     out.cycles = len(cycle_times)
     out.path_violations = [v.to_json() for v in controller.path_violations]
     out.collisions = CollisionSummary.of(reports) if reports else None
@@ -534,6 +536,32 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
 def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: int) -> str:
     """Why a run that stopped moving is stuck: the unmet waypoint constraints of the nodes
     it is working towards (no remaining predecessor), each at its spec location."""
+    lines = _unmet_frontier(controller, goc, obs)
+    head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
+            "the waypoint problem is solved (the tracking does not get there: e.g. collision "
+            "avoidance keeps the arm or what it carries out)")
+    return head + (":\n" + "\n".join(lines) if lines else "")
+
+
+def _time_limit_reason(controller: Controller, goc: Goc, obs: Observation,
+                       events: list[Event]) -> str:
+    """Why a run used up its time: the unmet constraints of the nodes it was working towards
+    and, when agents kept giving way to each other, who to whom at which node how often
+    (a livelock: two arms that cannot be at their nodes at once)."""
+    yields: dict[tuple[str, str, str], int] = {}
+    for e in events:
+        if e.kind == EventKind.YIELD:
+            key = (e.agent or "?", e.detail.removeprefix("gives way to "), e.node or "?")
+            yields[key] = yields.get(key, 0) + 1
+    lines = [f"{a} gave way to {b} {n} times at {node}"
+             for (a, b, node), n in sorted(yields.items(), key=lambda kv: -kv[1]) if n >= 2]
+    lines += _unmet_frontier(controller, goc, obs)
+    return "time limit reached" + (":\n" + "\n".join(lines) if lines else "")
+
+
+def _unmet_frontier(controller: Controller, goc: Goc, obs: Observation) -> list[str]:
+    """The unmet completion checks (strict) of the remaining nodes without a remaining
+    predecessor, one located line each."""
     remaining = controller.remaining
     lines = []
     for n in goc.nodes:
@@ -549,10 +577,7 @@ def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: in
                 where = c.span.location() if c.span is not None else "<spec>"
                 lines.append(f"{where}: error: {n} ({kind}): `{c.label}` not reached "
                              f"(beyond its tolerance by {v:.3g} now)")
-    head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
-            "the waypoint problem is solved (the tracking does not get there: e.g. collision "
-            "avoidance keeps the arm or what it carries out)")
-    return head + (":\n" + "\n".join(lines) if lines else "")
+    return lines
 
 
 class _Stop(Exception):

@@ -120,3 +120,36 @@ def test_a_run_that_stops_moving_ends_with_the_unmet_constraints(tmp_path):
     assert episode.reason.startswith(f"no progress for {limit} cycles")
     # the first node it works towards, located in the spec
     assert f"{path}:" in episode.reason and "move_kp0.approach1 (waypoint)" in episode.reason
+
+
+SIDE_BY_SIDE = """
+task: side_by_side
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  red:  {shape: box, size: [0.05, 0.05, 0.05], position: [0.37, -0.26, 0.025]}
+  blue: {shape: box, size: [0.05, 0.05, 0.05], position: [0.37, 0.26, 0.025]}
+plan:
+  - {id: red_down, action: pick_place, args: [left, red, [0.42, -0.07, 0.025]]}
+  - {id: blue_down, action: pick_place, args: [right, blue, [0.42, 0.07, 0.025]]}
+order:
+  - red_down.put = blue_down.put
+"""
+
+
+@pytest.mark.slow
+def test_a_run_out_of_time_names_its_give_way_livelock_and_the_unmet_relations():
+    """Two puts reached together 14 cm apart: the open grippers (15 cm across) cannot be
+    there at once, so one arm keeps giving way to the other until the time limit. The
+    reason says so, and names the relation not reached at its spec line - not just "time
+    limit reached" (a user written task, session 8)."""
+    goc = compile_spec(parse_spec_text(SIDE_BY_SIDE, "side.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=20)
+    assert not r.success
+    head, *lines = r.reason.splitlines()
+    assert head == "time limit reached:"
+    assert any(line.startswith("right gave way to left") and "at red_down.put" in line
+               for line in lines), r.reason
+    assert any("blue_down.put (waypoint): `at(o.center, target)` not reached" in line
+               for line in lines), r.reason

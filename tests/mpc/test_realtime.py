@@ -148,7 +148,7 @@ def test_the_tracker_answers_every_cycle_while_the_planner_is_slow(stacking):
     r = run_episode(stacking, KinematicWorld(), time_limit=4.0, clock="honest",
                     planners="thread", plan_hook=lambda: time.sleep(pause),
                     on_cycle=lambda o, c: logged.append((o, c)))
-    assert not r.success and r.reason == "time limit reached"
+    assert not r.success and r.reason.startswith("time limit reached")
     # a plan takes at least `pause` of simulated time (the honest clock charges it) ...
     assert 1 <= r.plans <= 4.0 / pause + 2
     # ... while the tracker answered every observation, with no waypoint or timing work
