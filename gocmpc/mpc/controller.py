@@ -301,10 +301,11 @@ class Controller:
         # agent -> (the grasp it stopped short of, every object's centre then)
         self._push_stopped: dict[str, tuple[str, dict[str, np.ndarray]]] = {}
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
-        # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yields: dict[tuple[str, str | None], int] = {}  # (agent, node) -> give-ways
         self._barred: dict[str, set[str]] = {}  # subtask -> agents taken off it (_bar)
+        # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
+        self._futile: dict[str, int] = {}  # agent giving way -> cycles it did not help (at home)
         #: path relations broken beyond tolerance for longer than ``path_grace``: a run with
         #: any is not a success (gocmpc.mpc.runner)
         self.path_violations: list[PathViolation] = []
@@ -1301,14 +1302,25 @@ class Controller:
         neither moves: after ``yielding.after`` such cycles the agent of lower priority (whose
         next node comes later in the graph's order) gives way - its reference becomes its
         start pose, out of the work area - until the other has done the node it was heading
-        for (or ``yielding.duration`` s pass). ``ref`` (M, H, 6) is changed in place."""
+        for (or ``yielding.duration`` s pass). A give-way that stops helping
+        (:meth:`_yield_futile`) ends early: if the start pose blocks the other as well, the
+        other is taken off that node's subtask; if the other waits for something else, the
+        agent goes back to work. ``ref`` (M, H, 6) is changed in place."""
         agents = self.goc.agent_names
         y = self.settings.yielding
+        near = self.settings.collision.margin + y.near
         for a, (other, node, since) in list(self._yielding.items()):
             if node is None or node not in self.remaining or other in self.disabled or \
                     obs.time - since > y.duration:
                 del self._yielding[a]
-        near = self.settings.collision.margin + y.near
+                self._futile.pop(a, None)
+            else:
+                futile = self._yield_futile(a, other, obs, x0, ref, near)
+                # blocked by where a waits: the task level chooses; waiting for something
+                # else (perhaps a itself): a goes back to work
+                if futile == "waiting" or (futile == "blocked" and self._bar(other, node, obs)):
+                    del self._yielding[a]
+                    self._futile.pop(a, None)
         for (i, j), d in self.clearance.pairs.items():
             stuck = d < near and all(
                 np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed and
@@ -1331,6 +1343,29 @@ class Controller:
         for a in self._yielding:
             i = agents.index(a)
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
+
+    def _yield_futile(self, a: str, other: str, obs: Observation, x0: np.ndarray,
+                      ref: np.ndarray, near: float) -> str | None:
+        """Whether agent ``a``'s give-way to ``other`` has stopped helping: ``a`` has stood at
+        its start pose and ``other`` has stood still for ``yielding.after`` cycles. Then
+        ``"blocked"`` if ``other`` still wants to move and is within reach of ``a``'s body
+        (the start pose is in the way itself: a tower next to ``a``'s base), else
+        ``"waiting"`` (``other`` waits for something else, perhaps for ``a``: keeping ``a``
+        parked would hold both until the run stalls); None while it may still help.
+        ``ref`` is before the give-way."""
+        y = self.settings.yielding
+        agents = self.goc.agent_names
+        i, j = agents.index(a), agents.index(other)
+        home = np.asarray(self.goc.agent(a).start, float)
+        still = (np.linalg.norm(x0[i, :3] - home) < y.pending
+                 and all(np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed
+                         for k in (i, j)))
+        self._futile[a] = self._futile.get(a, 0) + 1 if still else 0
+        if self._futile[a] < y.after:
+            return None
+        d = self.clearance.pairs.get((min(i, j), max(i, j)), np.inf)
+        wants = np.linalg.norm(ref[j, -1, :3] - x0[j, :3]) > y.pending
+        return "blocked" if wants and d < near else "waiting"
 
     def _bar(self, agent: str, node: str | None, obs: Observation) -> bool:
         """The task level's answer to a deadlock that giving way did not end: ``agent`` is
