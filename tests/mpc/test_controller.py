@@ -246,3 +246,47 @@ def test_a_hold_must_look_broken_on_consecutive_cycles_to_reopen_its_grasp(stack
     assert "red_on_blue.grasp" in c.remaining and "red.center" not in c.holds
     raw = grasped(Controller(stacking, estimation=None))
     assert cycle(raw, True)
+
+
+def _parked_give_way(wants_to_move: bool):
+    """A controller whose right arm gives way to left at ``move.approach`` from its own start
+    pose, both standing still and touching at the collision margin; ``_give_way`` run for
+    ``yielding.after`` cycles. Left's reference still leads somewhere, or not."""
+    from gocmpc.problem.collision import Clearance
+    from gocmpc.spec.loader import parse_spec_text
+
+    goc = compile_spec(parse_spec_text(ONE_BLOCK, "one_block.yaml", "yaml"))
+    obs = KinematicWorld().start(goc.sample_scene(0))
+    c = Controller(goc)
+    assert c.step(obs).assignment == {"?x": "left"}
+    names = goc.agent_names
+    x0 = np.array([[*obs.agents[a].position, *obs.agents[a].angles] for a in names])
+    still = Observation(obs.time, {a: dataclasses.replace(s, velocity=np.zeros(3))
+                                   for a, s in obs.agents.items()}, obs.keypoints)
+    c._yielding["right"] = ("left", "move.approach", obs.time)
+    c.clearance = Clearance({(0, 1): c.settings.collision.margin})
+    for _ in range(c.settings.yielding.after):
+        ref = np.repeat(x0[:, None, :], c.settings.horizon.steps, axis=1)
+        if wants_to_move:
+            ref[names.index("left"), -1, :3] += [0.0, 0.1, 0.0]
+        c._give_way(still, x0, ref)
+    return c
+
+
+def test_a_give_way_from_a_start_pose_that_still_blocks_hands_the_subtask_on():
+    """The parked arm's start pose is in the way itself (11 blocks / 4 arms, seed 1): waiting
+    longer cannot help, so the blocked arm is taken off the subtask and the task level
+    chooses again - the parked arm stops giving way."""
+    c = _parked_give_way(wants_to_move=True)
+    assert "right" not in c._yielding
+    assert c._barred == {"?x": {"left"}}
+    assert [e.kind for e in c._pending] == ["reassign"]
+
+
+def test_a_give_way_to_an_agent_that_waits_for_something_else_ends():
+    """The arm given way to stands still with nothing to move to (it waits, perhaps for the
+    parked one): the give-way ends, without a reassignment, so both do not stand until the
+    run stalls (11 blocks / 4 arms, seed 2)."""
+    c = _parked_give_way(wants_to_move=False)
+    assert "right" not in c._yielding
+    assert c._barred == {} and c._pending == []
