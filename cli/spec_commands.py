@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from enum import StrEnum
 from pathlib import Path
@@ -28,6 +29,7 @@ from .common import (
     handle_errors,
     load,
     load_goc,
+    parse_seeds,
     print_findings,
     print_spec_error,
 )
@@ -123,9 +125,13 @@ def validate(
     feasibility: Annotated[bool, typer.Option(
         "--feasibility", help="Also solve each node's constraints on their own from the start "
                               "scene and report those that cannot hold (exit 1).")] = False,
+    seeds: Annotated[str, typer.Option(
+        "--seeds", help="With --feasibility: the scenes to check (their seeds), e.g. 0-4; "
+                        "randomised object positions differ between them.")] = "0",
     debug: Debug = False,
 ) -> None:
     """Compile each spec and report what it contains, or every problem found in it."""
+    scene_seeds = parse_seeds(seeds)
     results: list[dict[str, Any]] = []
     failed = 0
     for path in specs:
@@ -140,7 +146,7 @@ def validate(
                 print_spec_error(e)
             continue
         info = summary(goc)
-        findings = check_feasibility(goc) if feasibility else []
+        findings = _feasibility(goc, scene_seeds) if feasibility else []
         if findings:
             failed += 1
         if as_json:
@@ -151,7 +157,8 @@ def validate(
             console.print(_summary_table(path, info))
             if feasibility and not findings:
                 console.print(Text(f"{path}: every node's constraints can hold from the start "
-                                   "scene (seed 0)", style="green"), soft_wrap=True)
+                                   f"scene ({_seed_words(scene_seeds)})", style="green"),
+                              soft_wrap=True)
             print_findings(findings, path)
     if as_json:
         emit(json.dumps({"ok": not failed, "results": results}, indent=2) + "\n", None)
@@ -160,6 +167,24 @@ def validate(
                           soft_wrap=True)
     if failed:
         raise typer.Exit(int(ExitCode.SPEC))
+
+
+def _feasibility(goc: Goc, seeds: list[int]) -> list:
+    """The findings of every seed's start scene, each once (the first seed that shows it)."""
+    seen, out = set(), []
+    for seed in seeds:
+        for f in check_feasibility(goc, goc.sample_scene(seed)):
+            key = (f.node, f.where, f.label)
+            if key not in seen:
+                seen.add(key)
+                out.append(dataclasses.replace(f, origin=f"the start scene of seed {seed}")
+                           if len(seeds) > 1 else f)
+    return out
+
+
+def _seed_words(seeds: list[int]) -> str:
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}" \
+        if seeds == list(range(seeds[0], seeds[-1] + 1)) else "seeds " + ", ".join(map(str, seeds))
 
 
 # ---------------------------------------------------------------------- fmt

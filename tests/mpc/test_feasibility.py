@@ -85,6 +85,32 @@ def test_validate_feasibility_reports_located_findings_and_exits_1(tmp_path):
     assert "every node's constraints can hold" in r.stdout
 
 
+FAR = """task: far
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+objects:
+  red: {shape: box, size: [0.05, 0.05, 0.05], position: [[0.3, 0.9], -0.25, 0.025]}
+plan:
+  - {id: move, action: pick_place, args: [left, red, [0.35, -0.1, 0.025]]}
+"""
+
+
+def test_validate_feasibility_checks_the_scenes_of_the_seeds_asked_for(tmp_path):
+    """Red is drawn anywhere from 0.3 to 0.9 m along x: in reach at seed 0 (0.68 m), not at
+    seed 4 (0.87 m). Seed 0 alone passes; --seeds 0-4 finds the grasp that cannot hold and
+    says in which seed's scene (a new user's sort task failed at seed 1 this way)."""
+    path = tmp_path / "far.yaml"
+    path.write_text(FAR)
+    r = runner.invoke(app, ["validate", "--feasibility", str(path)])
+    assert r.exit_code == 0, r.output
+    assert "can hold from the start scene (seed 0)" in r.stdout
+    r = runner.invoke(app, ["validate", "--feasibility", "--seeds", "0-4", str(path)])
+    assert r.exit_code == 1
+    assert "move.grasp (waypoint)" in r.stderr and "start scene of seed 4" in r.stderr
+    r = runner.invoke(app, ["validate", "--feasibility", "--seeds", "4-0", str(path)])
+    assert r.exit_code == 2 and "reversed" in r.stderr
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("limit", [None, 6])
 def test_a_stalled_run_ends_after_max_infeasible_cycles_with_the_diagnosis(tmp_path, limit):
