@@ -50,6 +50,7 @@ from typing import Literal
 import networkx as nx
 import numpy as np
 
+from gocmpc.errors import SolverError
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
 from gocmpc.ir.goc import EdgeInfo, Goc
 from gocmpc.ir.refs import object_of
@@ -1387,6 +1388,22 @@ class Controller:
                                        f"blocked at {node} after {self.settings.yielding.tries} give-ways"))
             return True
         return False
+
+    def body_conflict(self, obs: Observation) -> tuple[str, ...]:
+        """The nodes where meeting arms' body cuts make the waypoint problem infeasible: the
+        ones with cuts, if it is feasible without them under the current assignment; () if
+        it is not (something else is the conflict) or there are no cuts. One diagnostic
+        solve, for the report of a run that found no waypoints."""
+        cuts = self._body_cuts(obs)
+        if not cuts:
+            return ()
+        q0, p0 = self._parameters(obs)
+        try:
+            r = self.waypoints.solve(frozenset(self.remaining), dict(self.assignment), q0, p0,
+                                     cuts={}, grasp_yaw=self._grasp_yaws())
+        except SolverError:
+            return ()
+        return tuple(dict.fromkeys(n for n, _, _ in cuts)) if r.status.usable else ()
 
     def _body_cuts(self, obs: Observation) -> dict[tuple[str, str, str], list]:
         """Body cuts for the waypoint problem (:mod:`gocmpc.problem.waypoints`): for every

@@ -477,7 +477,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                                  "each remaining node's constraints hold on their own from "
                                  "the current scene, so they conflict between nodes "
                                  "(remaining: " + ", ".join(sorted(controller.remaining))
-                                 + ")"))
+                                 + ")" + _bodies_reason(controller, obs)))
                 break
             if result.done:
                 out.completion_time = obs.time - start
@@ -541,6 +541,18 @@ def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: in
             "the waypoint problem is solved (the tracking does not get there: e.g. collision "
             "avoidance keeps the arm or what it carries out)")
     return head + (":\n" + "\n".join(lines) if lines else "")
+
+
+def _bodies_reason(controller: Controller, obs: Observation) -> str:
+    """What to add to "they conflict between nodes" when the arms' bodies are the conflict:
+    the waypoints exist once the body cuts between meeting arms are left out."""
+    meetings = controller.body_conflict(obs)
+    if not meetings:
+        return ""
+    return (": without the cuts that keep the arms' bodies apart the waypoints exist, so the "
+            "arms cannot both be where " + ", ".join(meetings) + " put them (one arm's wrist "
+            "or forearm would be where the other's is; e.g. a hand-over's taker coming down "
+            "over the giver's wrist: swap which keypoints they hold, or the arms' roles)")
 
 
 def _time_limit_reason(controller: Controller, goc: Goc, obs: Observation,

@@ -179,3 +179,22 @@ def test_a_run_out_of_time_names_its_give_way_livelock_and_the_unmet_relations()
                for line in lines), r.reason
     assert any("blue_down.put (waypoint): `at(o.center, target)` not reached" in line
                for line in lines), r.reason
+
+
+@pytest.mark.slow
+def test_arms_whose_bodies_would_collide_at_a_meeting_are_named_as_the_conflict():
+    """std's hand-over mirrored (right gives, holding the bar's far end; left takes the near
+    end): every node can hold alone, but left's wrist would come down over right's forearm
+    (with collision avoidance off the run has them 3 cm inside each other). The report says
+    the arms' bodies are the conflict, and where - not only "they conflict between nodes"."""
+    spec = (Path(__file__).resolve().parents[2] / "specs" / "std" / "handover.yaml").read_text()
+    for a, b in (("[[0.38, 0.42], [-0.27, -0.23], 0.02]", "[[0.38, 0.42], [0.23, 0.27], 0.02]"),
+                 ("[left, right, bar,", "[right, left, bar,"),
+                 ("[right, bar, [0.40, 0.25, 0.02]]", "[left, bar, [0.40, -0.25, 0.02]]"),
+                 ("[0.40, 0.25, 0.02], 0.02)", "[0.40, -0.25, 0.02], 0.02)")):
+        assert a in spec
+        spec = spec.replace(a, b)
+    goc = compile_spec(parse_spec_text(spec, "mirror.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=10)
+    assert not r.success and "conflict between nodes" in r.reason
+    assert "arms cannot both be where give.exchange, give.meet put them" in r.reason, r.reason
