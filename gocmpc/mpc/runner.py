@@ -559,7 +559,8 @@ def _time_limit_reason(controller: Controller, goc: Goc, obs: Observation,
                        events: list[Event]) -> str:
     """Why a run used up its time: the unmet constraints of the nodes it was working towards
     and, when agents kept giving way to each other, who to whom at which node how often
-    (a livelock: two arms that cannot be at their nodes at once)."""
+    (a livelock: two arms that cannot be at their nodes at once), and the nodes re-opened
+    again and again (a grasp that keeps losing its object)."""
     yields: dict[tuple[str, str, str], int] = {}
     for e in events:
         if e.kind == EventKind.YIELD:
@@ -567,6 +568,13 @@ def _time_limit_reason(controller: Controller, goc: Goc, obs: Observation,
             yields[key] = yields.get(key, 0) + 1
     lines = [f"{a} gave way to {b} {n} times at {node}"
              for (a, b, node), n in sorted(yields.items(), key=lambda kv: -kv[1]) if n >= 2]
+    reopened: dict[str, list[Event]] = {}
+    for e in events:
+        if e.kind == EventKind.REOPEN and e.node:
+            reopened.setdefault(e.node, []).append(e)
+    lines += [f"{node} re-opened {len(es)} times (the last: {es[-1].detail})"
+              for node, es in sorted(reopened.items(), key=lambda kv: -len(kv[1]))
+              if len(es) >= 3]
     lines += _unmet_frontier(controller, goc, obs)
     return "time limit reached" + (":\n" + "\n".join(lines) if lines else "")
 

@@ -198,3 +198,24 @@ def test_arms_whose_bodies_would_collide_at_a_meeting_are_named_as_the_conflict(
     r = run_episode(goc, KinematicWorld(), seed=0, time_limit=10)
     assert not r.success and "conflict between nodes" in r.reason
     assert "arms cannot both be where give.exchange, give.meet put them" in r.reason, r.reason
+
+
+def test_a_run_out_of_time_names_a_node_that_kept_reopening():
+    """A grasp that keeps losing its object (a hand-over that drops the bar in PyBullet
+    re-grasped 39 times until the time limit): the reason counts the re-openings and gives
+    the last one's cause; fewer than three are not worth a line."""
+    from gocmpc.mpc.controller import Controller
+    from gocmpc.mpc.events import Event, EventKind
+    from gocmpc.mpc.runner import _time_limit_reason
+
+    goc = compile_spec(parse_spec_text(SIDE_BY_SIDE, "side.yaml", "yaml"))
+    obs = KinematicWorld().start(goc.sample_scene(0))
+    c = Controller(goc)
+    c.step(obs)
+    lost = [Event(t, EventKind.REOPEN, "red_down.grasp", "left", f"holding broken at {t}")
+            for t in (1.0, 2.0, 3.0)]
+    once = [Event(4.0, EventKind.REOPEN, "blue_down.grasp", "right", "knocked")]
+    head, *lines = _time_limit_reason(c, goc, obs, lost + once).splitlines()
+    assert head == "time limit reached:"
+    assert "red_down.grasp re-opened 3 times (the last: holding broken at 3.0)" in lines
+    assert not any("blue_down.grasp re-opened" in line for line in lines)
