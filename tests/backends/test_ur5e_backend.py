@@ -300,6 +300,29 @@ def test_stale_plan_calls_servo_stop_then_resumes(rig):
     assert r.backend.events.events("left", "resumed")
 
 
+def test_a_fault_is_reported_only_after_every_arm_is_halted(rig):
+    """The right arm drops its connection while the left arm's halt is slow (its servo call
+    holds the motion lock): the run's error reaches the control loop only once the left
+    arm has been sent servoStop, never while it may still be moving. (Before, the error was
+    published first and the loop could raise while another thread was still halting.)"""
+    r = rig()
+    r.backend.start(r.scene)
+    goals = {"left": np.array([0.55, 0.1, 0.2]), "right": np.array([0.6, 0.1, 0.2])}
+    run_loop(r.backend, goals, 0.15)
+    left = r.backend.arms["left"]
+    halt = left.halt
+
+    def slow_halt(*args, **kw):
+        time.sleep(0.3)
+        halt(*args, **kw)
+
+    left.halt = slow_halt
+    r.arm("right").disconnect()
+    with pytest.raises(BackendError, match="arm 'right': lost connection"):
+        run_loop(r.backend, goals, 1.0)
+    assert "servoStop" in r.arm("left").call_names()
+
+
 def test_stale_keypoints_stop_the_arm_until_they_return(rig):
     r = rig(agents=("left",), max_age=0.1)
     r.backend.start(r.scene)

@@ -61,6 +61,9 @@ SAFETY_MODES = {1: "normal", 2: "reduced", 3: "protective stop", 4: "recovery",
                 8: "violation", 9: "fault", 10: "validate joint id", 11: "undefined",
                 12: "automatic mode safeguard stop", 13: "three-position enabling stop"}
 _MOVING_SAFETY_MODES = (1, 2)
+#: s a second fault waits for the first one's halts (each arm's halt waits at most 0.2 s for
+#: its motion lock) before it returns
+FAULT_HALT_WAIT = 5.0
 
 
 class RTDEFactory(Protocol):
@@ -500,6 +503,7 @@ class UR5eBackend:
         self._watch: list[str] = []
         self._keys: list[str] = []
         self._fault: BackendError | None = None
+        self._faulting = False  # the first fault is halting the arms (its error comes after)
         self._fault_event = threading.Event()
         self._fault_lock = threading.Lock()
         self._t0 = time.monotonic()
@@ -691,19 +695,25 @@ class UR5eBackend:
         return self.receiver.ages(self._watch)
 
     def _on_fault(self, arm: str, reason: str, error: BackendError | None = None) -> None:
-        """Record the first fault and stop every arm; called from any thread."""
+        """Stop every arm, then record the first fault as the backend's error; called from
+        any thread. The error is published only once every arm is halted, so the control
+        loop never reports a fault while an arm is still moving; a later fault (another
+        thread) waits for the first one's halts. On return the error is set."""
         with self._fault_lock:
-            first = self._fault is None
-            if first:
-                self._fault = error or BackendError(
-                    reason if arm == self.STREAM else f"arm '{arm}': {reason}")
+            first = not self._faulting and self._fault is None
+            self._faulting = True
         if arm in self.arms:
             self.arms[arm].state = "fault"
         if not first:
+            self._fault_event.wait(FAULT_HALT_WAIT)
             return
         self.events.add(arm, "fault", reason, logging.ERROR)
         for other in self.arms.values():
             other.halt()
+        with self._fault_lock:
+            if self._fault is None:
+                self._fault = error or BackendError(
+                    reason if arm == self.STREAM else f"arm '{arm}': {reason}")
         self._fault_event.set()
 
     def _check(self) -> None:
@@ -715,12 +725,12 @@ class UR5eBackend:
             stream = self.receiver.fault()
             if stream is not None:
                 self._on_fault(self.STREAM, stream)
-                raise self._fault  # type: ignore[misc]
+                raise self._fault or BackendError(stream)
         now = time.monotonic()
         limit = self.config.safety.max_servo_gap
         for arm in self.arms.values():
             gap = now - arm.last_tick
             if arm.thread is not None and arm.state != "halted" and gap > limit:
-                self._on_fault(arm.name, f"late replies: no servo tick for {gap:.3f} s "
-                                         f"(limit {limit} s)")
-                raise self._fault  # type: ignore[misc]
+                reason = f"late replies: no servo tick for {gap:.3f} s (limit {limit} s)"
+                self._on_fault(arm.name, reason)
+                raise self._fault or BackendError(f"arm '{arm.name}': {reason}")
