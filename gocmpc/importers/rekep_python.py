@@ -33,6 +33,7 @@ from __future__ import annotations
 import ast
 import math
 import re
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -159,7 +160,11 @@ def translate_file(text: str, file: str, stage: int, kind: str, ctx: Context
     outside the supported subset, or at a Python syntax error.
     """
     try:
-        tree = ast.parse(text, filename=file)
+        # the program is only read, never run: CPython's warnings about it ("invalid decimal
+        # literal") would reach the user's terminal as if gocmpc had a bug
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SyntaxWarning)
+            tree = ast.parse(text, filename=file)
     except SyntaxError as e:
         col = e.offset or 1
         raise SpecError([Diagnostic(f"Python syntax error: {e.msg}",
