@@ -1,4 +1,7 @@
-"""Every task family runs to success in the kinematic world for seeds 0-9 (issue acceptance)."""
+"""Every task family runs to success in the kinematic world, seeds 0-4 (seeds 0-9 of the
+paper's tasks are the benchmark's: `benchmarks/paper_tasks.py --world kinematic --seeds 0-9`,
+and `benchmarks/compare_commits.py` checks them run for run; five here keep the suite within
+its ten minutes)."""
 
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from gocmpc.spec.families import family_spec
 from gocmpc.spec.loader import load_spec
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
-SEEDS = range(10)
+SEEDS = range(5)
 _GOCS: dict[str, object] = {}
 
 
