@@ -161,9 +161,11 @@ def translate_file(text: str, file: str, stage: int, kind: str, ctx: Context
     """
     try:
         # the program is only read, never run: CPython's warnings about it ("invalid decimal
-        # literal") would reach the user's terminal as if gocmpc had a bug
+        # literal", "invalid escape sequence") would reach the user's terminal as if gocmpc
+        # had a bug
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", SyntaxWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)
             tree = ast.parse(text, filename=file)
     except SyntaxError as e:
         col = e.offset or 1

@@ -304,9 +304,9 @@ def test_imported_program_runs_to_success_with_one_arm_in_the_kinematic_world(na
 
 
 def test_a_program_with_odd_literals_prints_no_python_warning(tmp_path):
-    """`1if x else 0` is legal Python that CPython warns about ("invalid decimal literal");
-    the importer only reads the program, so no such warning reaches the user (the 100k fuzz
-    run printed them)."""
+    """`1if x else 0` and `'\\)'` are legal Python that CPython warns about ("invalid decimal
+    literal", "invalid escape sequence"); the importer only reads the program, so no such
+    warning reaches the user (the 100k fuzz run and the suite's fuzz test printed them)."""
     import shutil
     import warnings
 
@@ -316,11 +316,11 @@ def test_a_program_with_odd_literals_prints_no_python_warning(tmp_path):
     shutil.copytree(PROGRAMS / "pen_upright", program)
     stage = sorted(program.glob("stage*_subgoal_constraints.txt"))[0]
     stage.write_text(stage.read_text() + "\n\ndef stage1_subgoal_constraint9(end_effector, "
-                     "keypoints):\n    return 1if True else 0\n")
+                     "keypoints):\n    s = '\\)'\n    return 1if True else 0\n")
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
         try:
             import_rekep(program)
         except SpecError:
             pass  # refused or not, what matters is what was printed
-    assert not [w for w in seen if issubclass(w.category, SyntaxWarning)]
+    assert not [w for w in seen if issubclass(w.category, (SyntaxWarning, DeprecationWarning))]
