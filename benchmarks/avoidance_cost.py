@@ -29,13 +29,9 @@ from gocmpc.ir.compile import compile_spec  # noqa: E402
 from gocmpc.mpc import controller as control  # noqa: E402
 from gocmpc.mpc.runner import run_episode  # noqa: E402
 from gocmpc.spec.loader import load_spec  # noqa: E402
+from gocmpc.sweep.grid import parse_seeds  # noqa: E402
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
-
-
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    return list(range(int(lo), int(hi or lo) + 1))
 
 
 def episode(goc, seed: int) -> tuple[list[float], list[float], bool]:
@@ -66,7 +62,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1,
                     help="rounds over the seeds; the table gives the medians over rounds")
     args = ap.parse_args()
-    seeds = _seeds(args.seeds)
+    seeds = parse_seeds(args.seeds)
     print(f"machine: {os.uname().machine}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f} at the start")
     print("| task | avoidance | success | wall ms/cycle | CPU ms/cycle |")

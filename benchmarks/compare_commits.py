@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gocmpc.sweep.grid import parse_seeds
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # Runs inside the commit's tree (sys.path[0] is its root): its gocmpc, its paper_tasks set-up.
@@ -73,14 +75,6 @@ print(json.dumps({"success": bool(r.success), "reason": r.reason, "cycles": r.cy
                   "latency_p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))],
                   "latency_max": lat[-1], "hash": h.hexdigest()}))
 """
-
-
-def _seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out.extend(range(int(lo), int(hi or lo) + 1))
-    return out
 
 
 def _checkout(rev: str, where: Path) -> Path:
@@ -131,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             with ThreadPoolExecutor(args.jobs) as pool:
                 for spec, disturbed in tasks:
-                    for i, seed in enumerate(_seeds(args.seeds)):
+                    for i, seed in enumerate(parse_seeds(args.seeds)):
                         order = ("old", "new") if i % 2 == 0 else ("new", "old")
                         futs = {k: pool.submit(_episode, trees[k], args.world, spec, seed,
                                                disturbed, args.time_limit, args.clock)

@@ -19,17 +19,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from gocmpc.sweep.grid import parse_seeds
+
 ROOT = Path(__file__).resolve().parents[1]
 CASES = [("block_stacking", "goc"), ("pick_and_pour", "goc"), ("pick_and_pour", "sequence"),
          ("cloth_folding", "goc")]
-
-
-def _seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out.extend(range(int(lo), int(hi or lo) + 1))
-    return out
 
 
 def pair(spec: str, planner: str, seed: int, world: str, work: Path) -> dict:
@@ -65,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     start = time.time()
     for spec, planner in cases:
-        for seed in _seeds(args.seeds):
+        for seed in parse_seeds(args.seeds):
             with tempfile.TemporaryDirectory(prefix="gocmpc-det-") as d:
                 row = pair(spec, planner, seed, args.world, Path(d))
             rows.append(row)

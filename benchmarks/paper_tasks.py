@@ -56,6 +56,7 @@ from gocmpc.ir.goc import Disturbance  # noqa: E402
 from gocmpc.mpc.runner import run_episode  # noqa: E402
 from gocmpc.spec.families import family_spec  # noqa: E402
 from gocmpc.spec.loader import load_spec  # noqa: E402
+from gocmpc.sweep.grid import parse_seeds  # noqa: E402
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 PAPER = ("block_stacking", "pick_and_pour", "cloth_folding")
@@ -70,11 +71,6 @@ DISTURBANCES = (
 
 def _world(name: str, seed: int, collisions: bool = True):
     return registry.create(name, BackendOptions(seed=seed, agent_collisions=collisions))
-
-
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    return list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
 
 
 def _collision_cells(rows: list[dict]) -> tuple[str, str, str]:
@@ -126,7 +122,7 @@ def main() -> None:
     records = []
     for name, goc, disturbances in tasks:
         for planner in planners:
-            for seed in _seeds(args.seeds):
+            for seed in parse_seeds(args.seeds):
                 t0 = time.perf_counter()
                 world = _world(args.world, seed, not args.no_collisions)
                 r = run_episode(goc, world, seed=seed, planner=planner,

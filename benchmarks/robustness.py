@@ -36,6 +36,7 @@ from gocmpc.mpc import controller as controller_module  # noqa: E402
 from gocmpc.mpc.interface import Observation, SimulatedBackend  # noqa: E402
 from gocmpc.mpc.runner import run_episode  # noqa: E402
 from gocmpc.spec.loader import load_spec  # noqa: E402
+from gocmpc.sweep.grid import parse_seeds  # noqa: E402
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 CONDITIONS = {"clean": {}, "noise5": {"noise": 0.005}, "noise10": {"noise": 0.01},
@@ -109,14 +110,6 @@ def backend(world: str, seed: int) -> Any:
     return registry.create(world, BackendOptions(seed=seed))
 
 
-def _seeds(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out.extend(range(int(lo), int(hi or lo) + 1))
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--world", default="kinematic", choices=registry.names(hardware=False))
@@ -143,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             controller_module.Controller.__init__ = init  # run_episode builds its own
             for cond in args.conditions.split(","):
                 results = []
-                for seed in _seeds(args.seeds):
+                for seed in parse_seeds(args.seeds):
                     start = time.time()
                     b = degraded(backend(args.world, seed), seed, **CONDITIONS[cond])
                     r = run_episode(goc, b, seed=seed, time_limit=args.time_limit)

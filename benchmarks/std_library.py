@@ -19,6 +19,7 @@ from pathlib import Path
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import load_spec
+from gocmpc.sweep.grid import parse_seeds
 
 STD = Path(__file__).resolve().parents[1] / "specs" / "std"
 
@@ -33,11 +34,6 @@ def _world(name: str, seed: int):
     return PyBulletBackend(seed=seed)
 
 
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    return list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--world", default="kinematic", choices=["kinematic", "pybullet"])
@@ -49,7 +45,7 @@ def main() -> None:
     totals: dict[str, list[int]] = {}
     for task in tasks:
         goc = compile_spec(load_spec(STD / f"{task}.yaml"))
-        for seed in _seeds(args.seeds):
+        for seed in parse_seeds(args.seeds):
             t0 = time.perf_counter()
             r = run_episode(goc, _world(args.world, seed), seed=seed,
                             time_limit=args.time_limit)
