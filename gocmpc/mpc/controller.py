@@ -945,12 +945,11 @@ class Controller:
             if p in self.remaining or not later or any(a in self.disabled for a in leavers):
                 del self._left[p]
                 continue
-            back = next((a for a in leavers if next(
-                (x for x in wp.sequences.get(a, []) if x in self.remaining), None) in later),
-                None)
+            nexts = {a: self._next_node(a, wp) for a in leavers}
+            back = next((a for a in leavers if nexts[a] in later), None)
             if back is None:
                 continue
-            nxt = next(x for x in wp.sequences[back] if x in self.remaining)
+            nxt = nexts[back]
             try:
                 gone = any(self.violation(c, obs) > 0.5 * self.settings.epsilon
                            for c in info.waypoint if c.residual is not None)
@@ -1481,8 +1480,11 @@ class Controller:
         return frozenset((i, j) for i in range(len(nxt)) for j in range(i + 1, len(nxt))
                          if nxt[i] is not None and nxt[i] == nxt[j])
 
-    def _next_node(self, agent: str) -> str | None:
-        seq = self._last_wp.sequences.get(agent, []) if self._last_wp is not None else []
+    def _next_node(self, agent: str, wp: WaypointResult | None = None) -> str | None:
+        """The first remaining node of ``agent``'s sequence in ``wp`` (default: the last
+        solution), None if it has none."""
+        wp = wp if wp is not None else self._last_wp
+        seq = wp.sequences.get(agent, []) if wp is not None else []
         return next((n for n in seq if n in self.remaining), None)
 
     def _priority(self, agent: str) -> tuple[int, int]:
