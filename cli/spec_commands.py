@@ -157,7 +157,8 @@ def validate(
             console.print(_summary_table(path, info))
             if feasibility and not findings:
                 console.print(Text(f"{path}: every node's constraints can hold from the start "
-                                   f"scene ({_seed_words(scene_seeds)})", style="green"),
+                                   f"scene ({'seed' if len(scene_seeds) == 1 else 'seeds'} "
+                                   f"{seeds.strip()})", style="green"),
                               soft_wrap=True)
             print_findings(findings, path)
     if as_json:
@@ -180,11 +181,6 @@ def _feasibility(goc: Goc, seeds: list[int]) -> list:
                 out.append(dataclasses.replace(f, origin=f"the start scene of seed {seed}")
                            if len(seeds) > 1 else f)
     return out
-
-
-def _seed_words(seeds: list[int]) -> str:
-    return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}" \
-        if seeds == list(range(seeds[0], seeds[-1] + 1)) else "seeds " + ", ".join(map(str, seeds))
 
 
 # ---------------------------------------------------------------------- fmt

@@ -694,7 +694,7 @@ def _fire(backend, pending: list[Disturbance], now: float,
                 np.array(d.to) if d.to else None))
             amount = (f" by {list(d.delta)} m" if d.delta else "") + (
                 f" to {list(d.to)} m" if d.to else "")
-            events.append(Event(now, EventKind.DISTURBANCE, agent=None,
+            events.append(Event(now, EventKind.DISTURBANCE,
                                 detail=f"{d.kind} {d.target}{amount}"))
         else:
             left.append(d)
