@@ -15,6 +15,11 @@ through the centre to the opposite side: many close pairs, the worst case).
 episode of ``specs/SPEC.yaml`` (seed 0, frozen clock) and times each again with proxsuite's
 dense and sparse back ends from a fresh workspace (best of three): the measurement behind
 the horizon's choice of back end for its relaxed QPs.
+
+``--factorisation SPEC`` records every dense horizon QP of one kinematic closed-loop episode
+(seed 0, frozen clock) and replays them, in order and through workspaces as the solver uses
+them, with each of proxsuite's dense factorisations (automatic, primal-dual, primal):
+CPU time, iterations, QPs rejected and the largest difference between the answers.
 """
 
 from __future__ import annotations
@@ -172,12 +177,65 @@ def bench_relaxed(spec: str, seed: int = 0) -> None:
               "solved (means of best-of-3)")
 
 
+def bench_factorisation(spec: str, seed: int = 0) -> None:
+    """proxsuite's dense factorisations on the dense horizon QPs of an episode."""
+    import dataclasses
+
+    from gocmpc.backends import registry
+    from gocmpc.ir.compile import compile_spec
+    from gocmpc.mpc.runner import run_episode
+    from gocmpc.solvers.qp import QpProblem, QpWorkspaces
+    from gocmpc.spec.loader import load_spec
+
+    caught = []
+    original = HorizonProblem._run_qp
+
+    def record(self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap):
+        if not is_sparse:
+            caught.append((key, self._qp_settings(key[0] == "relaxed", cap),
+                           QpProblem(hess, grad, rows, lo, hi, box_lo=box_lo, box_hi=box_hi),
+                           start))
+        return original(self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start,
+                        is_sparse, cap)
+
+    HorizonProblem._run_qp = record
+    try:
+        goc = compile_spec(load_spec(f"specs/{spec}.yaml"))
+        run_episode(goc, registry.create("kinematic"), seed=seed)
+    finally:
+        HorizonProblem._run_qp = original
+    answers = {}
+    print(f"{spec}: {len(caught)} dense horizon QPs")
+    for backend in ("automatic", "primal_dual", "primal"):
+        spaces, xs, rejected = QpWorkspaces(), [], 0
+        t = time.process_time()
+        for key, settings, problem, start in caught:
+            result = spaces.solve(key, problem,
+                                  dataclasses.replace(settings, dense_backend=backend), start)
+            rejected += result.x is None
+            xs.append(result.x)
+        cpu = time.process_time() - t
+        answers[backend] = xs
+        pairs = zip(xs, answers["automatic"], strict=True)
+        diff = max((float(np.abs(a - b).max()) for a, b in pairs
+                    if a is not None and b is not None), default=0.0)
+        print(f"  {backend:<12} CPU {cpu * 1e3:8.1f} ms  iterations {spaces.iterations:7d}  "
+              f"rejected {rejected:3d}  max |x - automatic| {diff:.1e}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer cycles")
     parser.add_argument("--relaxed", metavar="SPEC", action="append",
                         help="dense vs sparse on the relaxed QPs of an episode (repeatable)")
+    parser.add_argument("--factorisation", metavar="SPEC", action="append",
+                        help="proxsuite's dense factorisations on an episode's horizon QPs "
+                             "(repeatable)")
     args = parser.parse_args()
+    if args.factorisation:
+        for spec in args.factorisation:
+            bench_factorisation(spec)
+        return
     if args.relaxed:
         print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
         for spec in args.relaxed:

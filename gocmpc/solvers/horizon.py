@@ -286,6 +286,13 @@ class HorizonProblem:
         yet at 1e-8 proxsuite called a recorded 250-variable one infeasible after 21
         iterations (shared tower seed 1, kinematic: a braking plan); at 1e-12 it solves in
         23. ``eps_abs`` and ``max_iter_in``: see the class docstring.
+
+        The primal-dual factorisation: for these blocks (many more rows than variables)
+        proxsuite's automatic choice is the primal one, yet on the dense horizon QPs of five
+        kinematic episodes (block stacking, pick-and-pour, cloth folding, swap, shared tower,
+        seed 0: 1,460 QPs) the primal-dual one took 15-28 % fewer iterations and 34-56 % less
+        CPU time, answers within 1e-4 m, none rejected either way
+        (``python benchmarks/bench_qp.py --factorisation block_stacking ...``).
         """
         key = (relaxed, cap)
         settings = self._qp_settings_made.get(key)
@@ -295,7 +302,7 @@ class HorizonProblem:
                 max_iter_in=self.settings.max_iter_in,
                 eps_primal_inf=(self.settings.relaxed_eps_primal_inf if relaxed
                                 else self.settings.eps_primal_inf), duality_gap=True,
-                accept_tol=self.settings.accept_tol,
+                accept_tol=self.settings.accept_tol, dense_backend="primal_dual",
             )  # fmt: skip
             self._qp_settings_made[key] = settings
         return settings

@@ -42,6 +42,11 @@ from gocmpc.errors import SolverError
 from gocmpc.solvers.status import SolveStatus, from_proxqp
 
 _PROXQP = proxsuite.proxqp
+_DENSE_BACKENDS = {
+    "automatic": _PROXQP.dense.DenseBackend.Automatic,
+    "primal_dual": _PROXQP.dense.DenseBackend.PrimalDualLDLT,
+    "primal": _PROXQP.dense.DenseBackend.PrimalLDLT,
+}
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,10 @@ class QpSettings:
     stopping test at ``eps_abs`` (relative 0). ``warm_duals`` starts the duals from the
     key's last accepted solve. A solve is accepted when its status is SOLVED (or any status,
     without ``require_solved``) and no bound is off by more than ``accept_tol``.
+    ``dense_backend`` is the factorisation of a dense QP (fixed when its workspace is made):
+    ``"automatic"`` (proxsuite's choice by size), ``"primal_dual"`` (the LDLT of the KKT
+    matrix over primal and dual variables) or ``"primal"`` (of the primal Hessian with the
+    constraints folded in).
     """
 
     eps_abs: float
@@ -66,12 +75,16 @@ class QpSettings:
     warm_duals: bool = False
     accept_tol: float = 1e-6
     require_solved: bool = True
+    dense_backend: str = "automatic"
 
     def __post_init__(self) -> None:
         if not (self.eps_abs > 0.0 and self.eps_rel >= 0.0 and self.eps_primal_inf > 0.0):
             raise SolverError("QP settings need eps_abs > 0, eps_rel >= 0, eps_primal_inf > 0")
         if self.max_iter < 1 or self.max_iter_in < 1 or not self.accept_tol >= 0.0:
             raise SolverError("QP settings need max_iter, max_iter_in >= 1 and accept_tol >= 0")
+        if self.dense_backend not in _DENSE_BACKENDS:
+            raise SolverError(f"QP dense_backend must be one of {sorted(_DENSE_BACKENDS)}, "
+                              f"got {self.dense_backend!r}")
 
     def apply(self, qp: Any) -> None:
         """Write these settings into a proxsuite QP object."""
@@ -223,16 +236,16 @@ class QpWorkspaces:
     def _workspace(self, key: Hashable, problem: QpProblem, settings: QpSettings) -> _Workspace:
         sizes = problem.sizes
         ws = self._spaces.get(key)
-        if ws is None or ws.sizes != sizes:
+        if ws is None or ws.sizes != sizes or \
+                ws.settings.dense_backend != settings.dense_backend:
             if len(self._spaces) >= self.max_workspaces:
                 self._spaces.clear()
             n, n_eq, n_in, is_sparse, box = sizes
             if is_sparse:
                 qp = _PROXQP.sparse.QP(n, n_eq, n_in)
-            elif box:
-                qp = _PROXQP.dense.QP(n, n_eq, n_in, True)
             else:
-                qp = _PROXQP.dense.QP(n, n_eq, n_in)
+                qp = _PROXQP.dense.QP(n, n_eq, n_in, box, _PROXQP.dense.HessianType.Dense,
+                                      _DENSE_BACKENDS[settings.dense_backend])
             settings.apply(qp)
             ws = _Workspace(qp, sizes, settings)
             self._spaces[key] = ws

@@ -108,3 +108,23 @@ def test_bad_settings_raise_solver_error():
         QpSettings(eps_abs=1e-9, max_iter=0)
     with pytest.raises(SolverError):
         QpWorkspaces(max_workspaces=0)
+    with pytest.raises(SolverError, match="dense_backend"):
+        QpSettings(eps_abs=1e-9, max_iter=10, dense_backend="cholesky")
+
+
+@pytest.mark.parametrize("backend", ["primal_dual", "primal"])
+def test_each_dense_factorisation_gives_the_same_answer(backend: str):
+    import dataclasses
+
+    p = _problem(5, n=10, m=40)  # many rows per variable, like a horizon block
+    reference = QpWorkspaces().solve("a", p, SETTINGS, np.zeros(10))
+    qps = QpWorkspaces()
+    chosen = dataclasses.replace(SETTINGS, dense_backend=backend)
+    r = qps.solve("a", p, chosen, np.zeros(10))
+    assert r.accepted and r.violation <= 1e-7
+    np.testing.assert_allclose(r.x, reference.x, atol=1e-6)
+    # a key solved with another factorisation gets a new workspace, not the old one
+    again = qps.solve("a", p, SETTINGS, np.zeros(10))
+    assert again.accepted and len(qps) == 1
+    assert qps._spaces["a"].settings.dense_backend == "automatic"
+    np.testing.assert_allclose(again.x, reference.x, atol=1e-6)
