@@ -202,6 +202,31 @@ def test_close_far_from_objects_grasps_nothing(backend):
     assert obs.agents["a"].gripper_closed
 
 
+@pytest.mark.parametrize("giver", ["a", "b"])
+def test_hand_over_in_one_command_keeps_the_bar_up(backend, giver):
+    """One command that opens the giver and closes the taker (std's one-stage handover)
+    passes the bar over whichever of the two agents was declared first; the taker declared
+    first used to close on a bar still welded to the giver, which then dropped it."""
+    taker = "b" if giver == "a" else "a"
+    ends = {giver: (-0.1, 0.3, 0.2), taker: (0.1, 0.3, 0.2)}
+    bar = ObjectInfo("bar", "box", (0.3, 0.04, 0.04), (0.0, 0.3, 0.02), (0.0, 0.0, 0.0),
+                     {"center": (0.0, 0.0, 0.0)})
+    agents = tuple(agent("point", start=(ends[n][0], 0.3, 0.1), name=n) for n in ("a", "b"))
+    backend.start(Scene(agents, (SceneObject(bar, np.array(bar.position), np.zeros(3)),), 0))
+    move(backend, giver, [ends[giver][0], 0.3, 0.03])
+    move(backend, giver, [ends[giver][0], 0.3, 0.03], 0.3, gripper="close")
+    move(backend, giver, ends[giver])
+    move(backend, taker, [ends[taker][0], 0.3, 0.2 - 0.01])  # the bar's centre line
+    assert backend.holder("bar") == giver
+    here = {n: s.position for n, s in backend.observe().agents.items()}
+    backend.command({n: line_command(here[n], here[n], 0.3,
+                                     gripper="close" if n == taker else "open")
+                     for n in ("a", "b")})
+    backend.advance(0.5)
+    assert backend.holder("bar") == taker
+    assert backend.object_pose("bar")[0][2] > 0.15
+
+
 def test_knock_detaches_and_drops_the_block(backend):
     backend.start(Scene((agent("ur5e"),), (block(),), 0))
     move(backend, "a", [0.0, 0.05, 0.03])

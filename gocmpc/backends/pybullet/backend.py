@@ -287,10 +287,19 @@ class PyBulletBackend:
                 self.unreachable_count[name] += 1
                 log.warning("agent %s: commanded pose unreachable at t=%.3f s; holding the "
                             "last reachable pose", name, self._time)
-            if cmd.gripper == "close" and not agent.gripper_closed:
-                self._close_gripper(name)
-            elif cmd.gripper == "open" and agent.gripper_closed:
-                self._open_gripper(name)
+        # grippers open before others close (as in the kinematic world): in a one-stage
+        # hand-over the giver's weld goes first, so the taker's close finds the object free
+        # whichever of the two was declared first; no physics step runs in between, so the
+        # object does not fall
+        for want in ("open", "close"):
+            for name, agent in self._agents.items():
+                cmd = commands.get(name)
+                if cmd is None or not agent.enabled or cmd.gripper != want:
+                    continue
+                if want == "open" and agent.gripper_closed:
+                    self._open_gripper(name)
+                elif want == "close" and not agent.gripper_closed:
+                    self._close_gripper(name)
 
     def advance(self, duration: float) -> None:
         pb = self._require()
