@@ -60,22 +60,25 @@ def test_std_action_closed_loop_kinematic(task: str, seed: int):
         assert completed(r, n) >= 1, n
 
 
-def test_one_stage_handover_exchanges_in_one_completion():
+@pytest.mark.parametrize(("task", "giver", "taker"), [("handover", "left", "right"),
+                                                      ("handover_mirrored", "right", "left")])
+def test_one_stage_handover_exchanges_in_one_completion(task: str, giver: str, taker: str):
     """The exchange stage completes once, with the giver's release and the taker's grasp at
     that instant, and the bar never touches the table between them."""
-    r = run_episode(goc_of("handover"), KinematicWorld(), seed=0, time_limit=40)
+    r = run_episode(goc_of(task), KinematicWorld(), seed=0, time_limit=40)
     assert r.success, r.reason
     done = [e.time for e in r.events if e.kind == "complete" and e.node == "give.exchange"]
     assert len(done) == 1
     at = done[0]
-    assert any(e.kind == "release" and e.agent == "left" and e.time == at for e in r.events)
-    assert any(e.kind == "grasp" and e.agent == "right" and e.time == at for e in r.events)
+    assert any(e.kind == "release" and e.agent == giver and e.time == at for e in r.events)
+    assert any(e.kind == "grasp" and e.agent == taker and e.time == at for e in r.events)
     assert not any(e.kind == "reopen" for e in r.events)
 
 
-def test_handover_in_one_stage_compiles():
+@pytest.mark.parametrize("task", ["handover", "handover_mirrored"])
+def test_handover_in_one_stage_compiles(task: str):
     """The checker orders a stage's releases before its grasps: std's handover is legal."""
-    goc = goc_of("handover")
+    goc = goc_of(task)
     ms = sorted(goc.manipulations, key=lambda m: m.grasp)
     assert [(m.grasp, m.release) for m in ms] == [("give.exchange", "put_down.put"),
                                                    ("give.grasp", "give.exchange")]
