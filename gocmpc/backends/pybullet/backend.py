@@ -10,7 +10,9 @@ and the object nearest the tool centre point, if within ``grasp_tolerance`` of i
 to the TCP by a fixed constraint, which keeps the object's orientation in the tool frame, so
 a tilted tool tilts a held cup (a cloth: its nearest node is anchored; agents and cloth do
 not collide, as PyBullet's cloth crumples when pinched); "open" removes the weld and physics
-takes over. Disturbances on a held object take it out of the hand (weld removed, fingers
+takes over. Within one command the grippers that open act before those that close, so an
+object can pass from one agent to another in one cycle (std's one-stage handover).
+Disturbances on a held object take it out of the hand (weld removed, fingers
 snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
 ``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
 gripper; ``disable`` freezes an agent, which then ignores commands.
