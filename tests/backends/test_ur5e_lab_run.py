@@ -114,6 +114,33 @@ def test_fake_scene_carries_a_block_and_publishes_it_in_the_camera_frame():
         receiver.stop()
 
 
+def test_fake_scene_hands_a_bar_over_seen_in_one_poll():
+    """Right opens and left closes between two polls: left, listed first, takes the bar."""
+    config = parse_robots(LAB, "lab.yaml")
+    agents = tuple(AgentInfo(n, "ur5e", (0.0, y, 0, 0, 0, 0), "xyz", (x, 0.0, 0.02), 0.5, 2.0,
+                             0.85) for n, y, x in (("left", -0.5, 0.28), ("right", 0.5, 0.52)))
+    bar = ObjectInfo("bar", "box", (0.3, 0.04, 0.04), (0.4, 0.0, 0.02), (0, 0, 0),
+                     {"near_end": (-0.12, 0, 0), "far_end": (0.12, 0, 0)})
+    scene = sample_scene(agents, (bar,), seed=0)
+    lab = make_lab(config, scene)
+    left_io = FakeRTDEFactory(lab).io("10.0.0.1")
+    right = lab.arms["10.0.0.2"]
+    world = FakeScene(lab, config, scene, 9, frame="camera")  # never started: nothing sent
+    try:
+        right.gripper_position = 255
+        world.update()
+        assert {a for a, _ in world.attached.values()} == {"right"}
+        right.gripper_position = 0
+        left_io.setStandardDigitalOut(1, False)
+        left_io.setStandardDigitalOut(0, True)
+        world.update()
+        assert {k: a for k, (a, _) in world.attached.items()} == {"bar.near_end": "left",
+                                                                  "bar.far_end": "left"}
+        assert world.grasps == [("right", "bar"), ("left", "bar")]
+    finally:
+        world.stop()
+
+
 def block_stacking_rig():
     config = parse_robots(LAB, "lab.yaml")
     _, goc = load_goc(ROOT / "specs" / "block_stacking.yaml")

@@ -142,16 +142,21 @@ class FakeScene:
     def update(self) -> None:
         """Read the arms once: grasp or release on gripper changes, move attached objects."""
         with self._lock:
+            now = {}
             for name, tool in self.tools.items():
                 position, angles = tool.frame.base_pose_to_world(tool.arm.pose())
-                rot = rotation_matrix(angles)
-                closed = gripper_closed(tool.arm, tool.config)
+                now[name] = (position, rotation_matrix(angles),
+                             gripper_closed(tool.arm, tool.config))
+            # grippers that opened let go before those that closed take hold: a hand-over
+            # seen in one poll passes the object on whichever arm is listed first
+            for name, (_, _, closed) in now.items():
+                if not closed and self._closed[name]:
+                    self.model.release(name)
+            for name, (position, rot, closed) in now.items():
                 if closed and not self._closed[name]:
                     for obj in self.model.grasp(name, position, rot):
                         self.grasps.append((name, obj))
                         log.info("fake scene: '%s' grasped %s", name, obj)
-                elif not closed and self._closed[name]:
-                    self.model.release(name)
                 self._closed[name] = closed
                 self.model.carry(name, position, rot)
 
