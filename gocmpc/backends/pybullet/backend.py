@@ -10,7 +10,9 @@ and the object nearest the tool centre point, if within ``grasp_tolerance`` of i
 to the TCP by a fixed constraint, which keeps the object's orientation in the tool frame, so
 a tilted tool tilts a held cup (a cloth: its nearest node is anchored; agents and cloth do
 not collide, as PyBullet's cloth crumples when pinched); "open" removes the weld and physics
-takes over. Disturbances on a held object take it out of the hand (weld removed, fingers
+takes over. Within one command the grippers that open act before those that close, so an
+object can pass from one agent to another in one cycle (std's one-stage handover).
+Disturbances on a held object take it out of the hand (weld removed, fingers
 snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
 ``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
 gripper; ``disable`` freezes an agent, which then ignores commands.
@@ -287,10 +289,19 @@ class PyBulletBackend:
                 self.unreachable_count[name] += 1
                 log.warning("agent %s: commanded pose unreachable at t=%.3f s; holding the "
                             "last reachable pose", name, self._time)
-            if cmd.gripper == "close" and not agent.gripper_closed:
-                self._close_gripper(name)
-            elif cmd.gripper == "open" and agent.gripper_closed:
-                self._open_gripper(name)
+        # grippers open before others close (as in the kinematic world): in a one-stage
+        # hand-over the giver's weld goes first, so the taker's close finds the object free
+        # whichever of the two was declared first; no physics step runs in between, so the
+        # object does not fall
+        for want in ("open", "close"):
+            for name, agent in self._agents.items():
+                cmd = commands.get(name)
+                if cmd is None or not agent.enabled or cmd.gripper != want:
+                    continue
+                if want == "open" and agent.gripper_closed:
+                    self._open_gripper(name)
+                elif want == "close" and not agent.gripper_closed:
+                    self._close_gripper(name)
 
     def advance(self, duration: float) -> None:
         pb = self._require()
