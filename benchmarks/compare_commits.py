@@ -15,7 +15,10 @@ Every cycle's commands (positions, velocities, angles, gripper) and events are h
 pair is *identical* when the hashes agree, which is the test of "behaviour unchanged"
 (frozen clock: the default). The table gives per task each commit's successes, the
 identical pairs, and the mean controller cycle time of each commit with their ratio (wall
-clock: the only number that may differ). ``--new`` defaults to the working tree as it is.
+clock: the only number that may differ), and the mean and p99 of the tracker's part of a
+cycle (the cycle less the waypoint and timing solves: what the honest clock's latency is
+made of, here on the same cycles for both commits). ``--new`` defaults to the working tree
+as it is.
 Exits 1 if any pair differs. ``--clock honest`` compares successes and latencies instead
 (timing then decides each run, so runs are not expected to be identical).
 """
@@ -57,7 +60,10 @@ if spec.startswith("stacking_"):  # a stacking family, stacking_BxA
 else:
     goc = compile_spec(load_spec(os.path.join(root, "specs", spec + ".yaml")))
 h = hashlib.sha256()
+tracker = []
 def on_cycle(obs, res):
+    t = res.times
+    tracker.append(t["total"] - t.get("waypoints", 0.0) - t.get("timing", 0.0))
     for name in sorted(res.commands):
         c = res.commands[name]
         for a in (c.positions, c.velocities, c.angles):
@@ -73,7 +79,9 @@ print(json.dumps({"success": bool(r.success), "reason": r.reason, "cycles": r.cy
                   "completion": r.completion_time, "path": r.path_length,
                   "cycle_mean": float(sum(r.cycle_times) / max(1, len(r.cycle_times))),
                   "latency_p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))],
-                  "latency_max": lat[-1], "hash": h.hexdigest()}))
+                  "latency_max": lat[-1], "hash": h.hexdigest(),
+                  "tracker_mean": float(sum(tracker) / max(1, len(tracker))),
+                  "tracker_p99": sorted(tracker)[int(0.99 * (len(tracker) - 1))] if tracker else 0.0}))
 """
 
 
@@ -147,8 +155,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.clock} clock; machine {platform.machine()}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f} at the end; jobs {args.jobs}\n")
     print("| task | success old | success new | identical runs | mean cycle old / new (ms) "
-          "| new / old | latency p99 old / new (ms) |")
-    print("|---|---|---|---|---|---|---|")
+          "| new / old | latency p99 old / new (ms) | tracker mean old / new (ms) "
+          "| tracker p99 old / new (ms) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for spec in dict.fromkeys(r["spec"] for r in records):
         rs = [r for r in records if r["spec"] == spec]
         ok = {k: sum(bool(r[k].get("success")) for r in rs) for k in ("old", "new")}
@@ -157,7 +166,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {spec} | {ok['old']}/{len(rs)} | {ok['new']}/{len(rs)} | "
               f"{sum(r['identical'] for r in rs)}/{len(rs)} | {mean['old']:.1f} / "
               f"{mean['new']:.1f} | {mean['new'] / mean['old']:.2f} | "
-              f"{_p99(rs, 'old'):.1f} / {_p99(rs, 'new'):.1f} |")
+              f"{_p99(rs, 'old'):.1f} / {_p99(rs, 'new'):.1f} | "
+              f"{_tracker(rs, 'old', 'tracker_mean'):.2f} / "
+              f"{_tracker(rs, 'new', 'tracker_mean'):.2f} | "
+              f"{_tracker(rs, 'old', 'tracker_p99'):.2f} / "
+              f"{_tracker(rs, 'new', 'tracker_p99'):.2f} |")
     if args.json:
         tmp_json = args.json.with_suffix(args.json.suffix + ".part")
         tmp_json.write_text(json.dumps(records, indent=2) + "\n")
@@ -171,6 +184,12 @@ def main(argv: list[str] | None = None) -> int:
 def _p99(rows: list[dict], side: str) -> float:
     """The largest per-run latency p99 (ms) of one commit's runs."""
     return 1e3 * max((r[side].get("latency_p99", np.nan) for r in rows), default=np.nan)
+
+
+def _tracker(rows: list[dict], side: str, key: str) -> float:
+    """The mean over one commit's runs of a per-run tracker figure (ms); nan for a commit
+    older than the figure."""
+    return 1e3 * float(np.mean([r[side].get(key, np.nan) for r in rows]))
 
 
 def _brief(r: dict) -> str:

@@ -65,7 +65,6 @@ from gocmpc.problem.collision import BodySamples, Clearance, CollisionModel
 from gocmpc.problem.timing import arrival_constraints
 from gocmpc.rotation import AXES, nearest_rpy, rotation_matrix
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
-from gocmpc.solvers.spline import CubicHermiteSpline
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingResult, TimingSolver
 from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
@@ -550,26 +549,26 @@ class Controller:
             if sent is None or not st.enabled or a in self.disabled:
                 continue
             origin, start, cmd = sent
-            ts = origin + cmd.dt * np.arange(len(cmd.positions) + 1)
-            pos = np.vstack([start.position, cmd.positions])
-            ang = np.vstack([start.angles, cmd.angles])
-            vel = np.vstack([start.velocity, cmd.velocities])
-
-            def at(t, knots, ts=ts):
-                return np.array([np.interp(t, ts, knots[:, i]) for i in range(knots.shape[1])])
-
-            now, then = obs.time, obs.time + lead
+            # the command's targets are dt apart from its origin: linear interpolation between
+            # them (held at the ends) by index, for position, angles and velocity at once
+            knots = np.hstack([np.vstack([start.position, cmd.positions]),
+                               np.vstack([start.angles, cmd.angles]),
+                               np.vstack([start.velocity, cmd.velocities])])
+            last = len(knots) - 1
+            u = np.clip((np.array([obs.time, obs.time + lead]) - origin) / cmd.dt, 0.0, last)
+            k = np.minimum(u.astype(int), max(last - 1, 0))
+            w = (u - k)[:, None]
+            now, then = knots[k] * (1.0 - w) + knots[np.minimum(k + 1, last)] * w
             agents[a] = dataclasses.replace(
-                st, position=st.position + at(then, pos) - at(now, pos),
-                angles=st.angles + at(then, ang) - at(now, ang), velocity=at(then, vel))
+                st, position=st.position + then[:3] - now[:3],
+                angles=st.angles + then[3:6] - now[3:6], velocity=then[6:9])
         return dataclasses.replace(obs, agents=agents)
 
     def _shifted(self, timing: TimingResult | None, age: float) -> TimingResult | None:
         """``timing`` with t = 0 moved ``age`` s later (splines hold their end past it)."""
         if timing is None or age <= 0.0:
             return timing
-        splines = {a: CubicHermiteSpline(sp.times - age, sp.positions, sp.velocities)
-                   for a, sp in timing.splines.items()}
+        splines = {a: sp.later(age) for a, sp in timing.splines.items()}
         arrival = {a: np.asarray(t, float) - age for a, t in timing.arrival.items()}
         return dataclasses.replace(timing, splines=splines, arrival=arrival)
 
@@ -1577,8 +1576,13 @@ class Controller:
         if model is None or wp is None:
             self._push_ref.clear()
             return
-        centres = {n: model.pose(n, self.keypoints) for n in model.objects}
-        self._resume_push_stops(centres)
+        def centres() -> dict[str, tuple | None]:
+            # only a stop (made or to lift) needs every object's pose; a carried object's is
+            # otherwise not wanted, and it moves, so it would be refitted every cycle
+            return {n: model.pose(n, self.keypoints) for n in model.objects}
+
+        if self._push_stopped:
+            self._resume_push_stops(centres())
         assignment = {**wp.assignment, **self.assignment}
         held = {object_of(k) for k in self.holds}  # a hand-over's object moves with its giver
         live: set[tuple[str, str, str]] = set()
@@ -1624,7 +1628,7 @@ class Controller:
                 if self._pushes[nxt] >= self.settings.grasp.push_retries:
                     what += "; stopping at the approach"
                     self._push_stopped[agent] = (nxt, {n: c[0].copy() for n, c
-                                                       in centres.items() if c is not None})
+                                                       in centres().items() if c is not None})
                 events.append(Event(obs.time, EventKind.PUSH, nxt, agent, f"{name}: {what}"))
                 for p in sorted(back, key=self.goc.node_index.get):
                     self.remaining.add(p)

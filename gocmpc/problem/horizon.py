@@ -532,7 +532,7 @@ class HorizonQp:
         if data.free_columns is None:
             data.free_columns = self.column_ok(data, free)
             data.free_reach = self.reach_ok(data, free)
-        if not np.all(data.free_columns[np.ix_(agents, block.axes)]):
+        if not data.free_columns[agents][:, list(block.axes)].all():
             return False
         if not block.has_positions:
             return True
@@ -604,6 +604,17 @@ class HorizonQp:
             self._cache[key] = cached
         return cached
 
+    def variables(self, block: Block) -> np.ndarray:
+        """(n,) the block's entries of z, agent-major then step then axis (cached: the
+        same few blocks come back every cycle)."""
+        key = ("var", block.agents, block.axes)
+        var = self._cache.get(key)
+        if var is None:
+            var = self._index[np.ix_(list(block.agents), range(self.steps),
+                                     list(block.axes))].reshape(-1)
+            self._cache[key] = var
+        return var
+
     def build(self, data: HorizonData, block: Block) -> BuiltBlock:
         h = self.steps
         agents, axes = list(block.agents), list(block.axes)
@@ -611,13 +622,12 @@ class HorizonQp:
         n = n_a * h * n_x
         is_sparse = n > self.settings.dense_max
         hess, chain, local = self._sizes(n_a, n_x, is_sparse)
-        sel = np.ix_(agents, range(h), axes)
-        var = self._index[sel].reshape(-1)
+        var = self.variables(block)
         # Speed rows are scaled by dt and acceleration rows by dt^2 (differences of
         # positions with O(1) coefficients): unscaled, proxsuite needed up to ~600 iterations
         # on blocks that take ~15 once scaled.
-        speed, accel = data.speed[sel].reshape(-1), data.accel[sel].reshape(-1)
-        v_off, a_off = data.v_off[sel].reshape(-1), data.a_off[sel].reshape(-1)
+        speed, accel = data.speed.reshape(-1)[var], data.accel.reshape(-1)[var]
+        v_off, a_off = data.v_off.reshape(-1)[var], data.a_off.reshape(-1)[var]
         dt, dt2 = self.dt, self.dt**2
         lo = [(-speed - v_off) * dt, (-accel - a_off) * dt2]
         hi = [(speed - v_off) * dt, (accel - a_off) * dt2]

@@ -250,11 +250,9 @@ class HorizonProblem:
     ) -> tuple[SolveStatus, int, int]:
         """Solve one block and write its plan into z (M, H, d); returns status, QP
         iterations and the number of QPs solved."""
-        agents, axes = list(block.agents), list(block.axes)
         if use_free and self.qp.free_feasible(data, block):
-            z[np.ix_(agents, range(self.steps), axes)] = data.free[
-                np.ix_(agents, range(self.steps), axes)
-            ]
+            var = self.qp.variables(block)
+            z.reshape(-1)[var] = data.free.reshape(-1)[var]
             return SolveStatus.SOLVED, 0, 0
         built = self.qp.build(data, block)
         warm = data.warm.reshape(-1)[built.var]

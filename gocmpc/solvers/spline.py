@@ -44,6 +44,16 @@ class CubicHermiteSpline:
         self._h = np.diff(t)  # (n,)
         self._c, self._e = hermite_coefficients(p[1:] - p[:-1], v[:-1], v[1:], self._h)
 
+    def later(self, offset: float) -> CubicHermiteSpline:
+        """The same curve on a clock started ``offset`` s later (its t = 0 is this one's
+        t = offset). Shares the knots' arrays and coefficients: the tracker shifts the
+        followed plan every cycle, and rebuilding the spline each time was a tenth of its
+        Python work."""
+        out = object.__new__(CubicHermiteSpline)
+        out.__dict__.update(self.__dict__)
+        out.times = self.times - float(offset)
+        return out
+
     @property
     def dim(self) -> int:
         return self.positions.shape[1]

@@ -93,3 +93,16 @@ def test_rejects_bad_knots():
         CubicHermiteSpline(np.array([0.0, 1.0]), np.zeros((2, 1)), np.zeros((3, 1)))
     with pytest.raises(SolverError):
         CubicHermiteSpline(np.array([0.0, np.nan]), np.zeros((2, 1)), np.zeros((2, 1)))
+
+
+def test_a_later_spline_is_the_same_curve_on_a_shifted_clock():
+    times = np.array([0.0, 0.4, 1.0])
+    pos = np.array([[0.0, 0.0], [0.2, 0.1], [0.3, -0.1]])
+    vel = np.array([[0.0, 0.0], [0.4, 0.0], [0.0, 0.0]])
+    s = CubicHermiteSpline(times, pos, vel)
+    later = s.later(0.25)
+    ts = np.linspace(-0.5, 1.5, 41)
+    np.testing.assert_allclose(later.sample(ts), s.sample(ts + 0.25), atol=1e-12)
+    np.testing.assert_allclose(later.sample_velocity(ts), s.sample_velocity(ts + 0.25),
+                               atol=1e-12)
+    assert later.end_time == pytest.approx(0.75) and s.end_time == 1.0  # the original is kept
