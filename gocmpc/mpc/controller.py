@@ -1259,7 +1259,7 @@ class Controller:
             v0[i] = self._start_velocity(a, obs)
             ref[i] = x0[i]
             stopped = a in self._push_stopped and \
-                self._next_node(a) == self._push_stopped[a][0]
+                self._next_node(a) == self._push_stopped[a][0] or self._gripping(a, obs)
             if timing is not None and a in timing.splines and a not in self.disabled and \
                     not stopped:
                 dims = self._agent_dims(a)
@@ -1293,6 +1293,20 @@ class Controller:
             commands[a] = AgentCommand(pos[:, :3].copy(), vel[:, :3].copy(), pos[:, 3:].copy(),
                                        s.dt, "close" if self.gripper[a] else "open")
         return commands, result.status, result.iterations
+
+    def _gripping(self, agent: str, obs: Observation) -> bool:
+        """Whether ``agent``'s gripper has not yet done what the last command sent asked
+        (``obs`` is later than that command): the agent then holds where it is. A real
+        gripper takes 0.3-1 s to close, and a hand-over's giver opens only once the taker
+        holds (the UR5e backend); an arm that moved on meanwhile would lift before its
+        fingers closed or pull the object between two hands. The simulated worlds report the
+        new state in the first observation after the command, so there this never holds an
+        agent."""
+        sent = self._sent.get(agent)
+        if sent is None or sent[2].gripper is None or agent in self.disabled:
+            return False
+        st = obs.agents[agent]
+        return st.enabled and (sent[2].gripper == "close") != bool(st.gripper_closed)
 
     def _give_way(self, obs: Observation, x0: np.ndarray, ref: np.ndarray) -> None:
         """Resolve a deadlock between two agents whose bodies block each other.
