@@ -536,11 +536,37 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
 def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: int) -> str:
     """Why a run that stopped moving is stuck: the unmet waypoint constraints of the nodes
     it is working towards (no remaining predecessor), each at its spec location."""
-    lines = _unmet_frontier(controller, goc, obs)
+    lines = _unmet_frontier(controller, goc, obs) + _closest_objects(controller, goc)
     head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
             "the waypoint problem is solved (the tracking does not get there: e.g. collision "
             "avoidance keeps the arm or what it carries out)")
     return head + (":\n" + "\n".join(lines) if lines else "")
+
+
+def _closest_objects(controller: Controller, goc: Goc, most: int = 3) -> list[str]:
+    """The objects the arms (and what they carry) stand closest to, within the collision
+    margin and a centimetre (the rows that hold a stuck arm off), closest first: which
+    object is in the way."""
+    report = controller.clearance
+    model = controller.collisions
+    if report is None or model is None or not report.objects:
+        return []
+    limit = model.settings.margin + 0.01
+    near = sorted((gap, i, body, name) for (i, body, name), gap in report.objects.items()
+                  if gap < limit)
+    seen, lines = set(), []
+    for gap, i, body, name in near:
+        agent = goc.agent_names[i]
+        part = f"{agent}'s {body.removeprefix('held:')} (held)" if body.startswith("held:") \
+            else body if "." in body else f"{agent}.{body}"
+        if (part, name) in seen:
+            continue
+        seen.add((part, name))
+        lines.append(f"{part} is {100 * gap:.1f} cm from {name} (collision avoidance keeps "
+                     f"{100 * model.settings.margin:.0f} cm clear)")
+        if len(lines) == most:
+            break
+    return lines
 
 
 def _bodies_reason(controller: Controller, obs: Observation) -> str:

@@ -86,9 +86,12 @@ class BodySamples:
 @dataclass
 class Clearance:
     """Per agent pair, the smallest signed distance the rows saw at the first step (m; a
-    lower bound where the broad phase left the pair out: then beyond the band)."""
+    lower bound where the broad phase left the pair out: then beyond the band); per agent
+    capsule and object within the band, the same."""
 
     pairs: dict[tuple[int, int], float] = field(default_factory=dict)  # agents (i, j) -> m
+    #: (agent i, its capsule's name, object) -> m, for the objects within the broad-phase band
+    objects: dict[tuple[int, str, str], float] = field(default_factory=dict)
 
 
 def _local_capsules(info: ObjectInfo) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -329,6 +332,9 @@ class CollisionModel:
                 k, o = np.nonzero(near)
                 d = capsule_distance(bi.a[:, k], bi.b[:, k], bi.radius[k],
                                      oa[o][None], ob_[o][None], orad[o])
+                for kk, oo, gap in zip(k, o, d.distance[0], strict=True):
+                    key = (i, bi.names[kk], obstacles[oo].name)
+                    report.objects[key] = min(report.objects.get(key, np.inf), float(gap))
                 p = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))
                 k, o = k[p], o[p]
                 related = np.array([(name_i, ob.name) in close for ob in obstacles])

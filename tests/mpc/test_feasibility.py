@@ -219,3 +219,22 @@ def test_a_run_out_of_time_names_a_node_that_kept_reopening():
     assert head == "time limit reached:"
     assert "red_down.grasp re-opened 3 times (the last: holding broken at 3.0)" in lines
     assert not any("blue_down.grasp re-opened" in line for line in lines)
+
+
+@pytest.mark.slow
+def test_a_stall_names_the_object_in_the_way():
+    """A row of three blocks 10 cm apart (a user-written task, session 9): the last block
+    cannot come down between its placed neighbours, collision avoidance holding it 3 cm
+    off them. The stall reason names which held object stands how close to which."""
+    text = (Path(__file__).resolve().parents[2] / "specs" / "examples"
+            / "three_arm_row.yaml").read_text()
+    for old, new in (("[0.34, 0.0", "[0.36, 0.0"), ("[0.47, 0.0", "[0.46, 0.0"),
+                     ("[0.60, 0.0", "[0.56, 0.0")):
+        assert old in text
+        text = text.replace(old, new)
+    goc = compile_spec(parse_spec_text(text, "row.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=30)
+    assert not r.success and r.reason.startswith("no progress for")
+    named = [line for line in r.reason.splitlines() if " (held) is " in line]
+    assert named, r.reason
+    assert any(f"from {o} " in named[0] for o in ("red", "blue", "green")), named
