@@ -136,3 +136,11 @@ def test_mutated_yaml_specs_compile_or_raise_spec_error(case: tuple[str, str]) -
 @given(_mutation(_texts(".goc")))
 def test_mutated_goc_specs_compile_or_raise_spec_error(case: tuple[str, str]) -> None:
     _compile_or_spec_error(*case)
+
+
+def test_a_mistyped_keypoint_suggests_the_right_one_and_nothing_follows_from_it() -> None:
+    err = _first_error(BROKEN / "mistyped_keypoint.yaml")
+    assert "did you mean 'brick.far_end'?" in (err.first.hint or "")
+    assert "near_end" in err.first.hint
+    # the step did not bind, so `put`'s `after: [give]` does not add "unknown step 'give'"
+    assert len(err.diagnostics) == 1, err.render()

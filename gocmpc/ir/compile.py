@@ -15,6 +15,7 @@ valid graph. Steps:
 
 from __future__ import annotations
 
+import difflib
 import re
 from collections import defaultdict
 from dataclasses import dataclass
@@ -150,6 +151,7 @@ class _Compiler:
         self.objects = self._objects()
         self.object_kps = {o.name: dict(o.keypoints) for o in self.objects}
         self.schemas = self._schemas()
+        self._unbound: set[str] = set()  # steps whose arguments did not bind
         steps = self._bind_steps()
         graph, node_path = self._graph(steps)
         subtasks, distinct = self._subtasks(steps)
@@ -286,6 +288,8 @@ class _Compiler:
             bindings = self._bind(ps, schema)
             if bindings is not None:
                 steps.append(_Step(ps, schema, bindings, []))
+            else:
+                self._unbound.add(ps.id)  # its error is out: orderings naming it stay quiet
         return steps
 
     def _bind(self, ps: PlanStep, schema: ActionSchema) -> dict[str, Binding] | None:
@@ -356,9 +360,18 @@ class _Compiler:
         if ptype == "keypoint":
             if isinstance(value, str) and "." in value:
                 ref = KeypointRef.parse(value)
-                if ref.object in self.object_kps and ref.keypoint in self.object_kps[ref.object]:
+                kps = self.object_kps.get(ref.object)
+                if kps is not None and ref.keypoint in kps:
                     return Binding("keypoint", keypoint=value)
-            self.error(f"'{value}' is not a keypoint like object.name (parameter {pname})", span)
+                if kps is not None:
+                    close = difflib.get_close_matches(ref.keypoint, list(kps), n=1)
+                    self.error(f"object '{ref.object}' has no keypoint '{ref.keypoint}' "
+                               f"(parameter {pname})", span,
+                               hint=(f"did you mean '{ref.object}.{close[0]}'? " if close
+                                     else "") + f"{ref.object}'s keypoints: " + ", ".join(kps))
+                    return None
+            self.error(f"'{value}' is not a keypoint like object.name (parameter {pname})", span,
+                       hint="objects: " + ", ".join(self.object_kps) if self.object_kps else None)
             return None
         if ptype == "vector":
             if isinstance(value, list) and len(value) == 3 and all(
@@ -535,6 +548,8 @@ class _Compiler:
         parsed = NodeRef.parse(ref)
         step_id, stage = parsed.step, parsed.stage
         s = by_id.get(step_id)
+        if s is None and step_id in self._unbound:
+            return None
         if s is None:
             self.error(f"unknown step '{step_id}'", span,
                        hint="steps: " + ", ".join(by_id) if by_id else None)

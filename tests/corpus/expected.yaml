@@ -258,3 +258,8 @@
   line: 9
   column: 5
   message: "angle must be a finite number within 0..3.14159"
+- file: mistyped_keypoint.yaml
+  covers: "a keypoint argument that is not one of its object's keypoints"
+  line: 13
+  column: 80
+  message: "object 'brick' has no keypoint 'far_edn'"
