@@ -79,6 +79,40 @@ def _summary_table(results: list[EpisodeResult]) -> Table:
     return results_table([r.summary() for r in results])
 
 
+class _EventPrinter:
+    """The plain run output's event lines: one per event, except that an event that comes
+    back within ``window`` s of its last occurrence (a transiently infeasible waypoint
+    problem says so every cycle or two) is printed once, and one line says how often it
+    came back once it has stayed away for ``window`` s (or the run is over)."""
+
+    def __init__(self, console, window: float = 1.0):
+        self.console, self.window = console, window
+        self.streaks: dict[tuple, list] = {}  # event -> [first time, last time, repeats]
+
+    def cycle(self, now: float | None, events) -> None:
+        """The events of the cycle at ``now`` (None: the run is over)."""
+        for key, (first, last, repeats) in list(self.streaks.items()):
+            if now is not None and now - last <= self.window:
+                continue
+            del self.streaks[key]
+            if repeats:
+                stamp = last if now is None else now
+                self.console.print(f"[dim]{stamp:7.2f}s[/] {'':<14} (the {key[0]} of "
+                                   f"{first:.2f} s came back {repeats} times, until "
+                                   f"{last:.2f} s)")
+        for e in events:
+            if e.kind not in PRINTED:
+                continue
+            key = (e.kind, e.node, e.agent, e.detail)
+            streak = self.streaks.get(key)
+            if streak is not None:
+                streak[1], streak[2] = now, streak[2] + 1
+                continue
+            self.streaks[key] = [now, now, 0]
+            self.console.print(f"[dim]{now:7.2f}s[/] {e.kind:<14} "
+                               f"{e.node or ''} {e.agent or ''} {e.detail}")
+
+
 def _clock(clock: str | None, realtime: bool, planners: str | None) -> tuple[str, str]:
     """The runner's clock and planner mode from the CLI options (usage errors named)."""
     clock = clock or ("honest" if realtime else "frozen")
@@ -191,6 +225,7 @@ def run(
     with (run_dir / "log.jsonl").open("w") as log, (run_dir / "timing.jsonl").open("w") as wall, \
             live or contextlib.nullcontext():
         cycles = [0]
+        printer = _EventPrinter(console)
 
         def on_cycle(obs, result) -> None:
             cycles[0] += 1
@@ -206,10 +241,7 @@ def run(
             if live is not None:
                 view.update(obs, result)
             elif not quiet and not as_json:
-                for e in result.events:
-                    if e.kind in PRINTED:
-                        console.print(f"[dim]{obs.time:7.2f}s[/] {e.kind:<14} "
-                                      f"{e.node or ''} {e.agent or ''} {e.detail}")
+                printer.cycle(obs.time, result.events)
 
         stop = StopRequest()
         guard = contextlib.nullcontext()
@@ -226,6 +258,7 @@ def run(
                                      planners=planners, stop=stop)
             finally:
                 saved = viewer.close(ok=True) if viewer is not None else None
+                printer.cycle(None, [])
     if viewer is not None and viewer.failed and not quiet:
         console.print(f"[yellow]rerun logging stopped during the run:[/] {viewer.failed}")
     if saved is not None and not quiet and not as_json:

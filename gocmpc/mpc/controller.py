@@ -75,6 +75,12 @@ log = logging.getLogger(__name__)
 FROM_SETTINGS = "settings"
 
 
+#: the waypoint problem's failures (the runner counts them): with agents to choose, and
+#: without (every agent is given: the waypoints themselves cannot hold)
+NO_ASSIGNMENT = "waypoint problem: no feasible assignment"
+NO_WAYPOINTS = "waypoint problem: no feasible waypoints"
+
+
 @dataclass
 class PathViolation:
     """A path relation of edge ``edge`` (source, target) broken beyond its tolerance for
@@ -1068,7 +1074,7 @@ class Controller:
                                                   remaining, q0, p0, obs, cold_budget)
         if best is None:
             events.append(Event(obs.time, EventKind.SOLVER_FAILURE,
-                                detail="waypoint problem: no feasible assignment"))
+                                detail=NO_ASSIGNMENT if needed else NO_WAYPOINTS))
             self._changed = True
             return self._last_wp if self._last_wp and \
                 self._last_wp.waypoints and set(n for n, _ in self._last_wp.waypoints) >= \

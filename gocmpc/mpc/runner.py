@@ -46,7 +46,7 @@ import numpy as np
 from gocmpc.errors import BackendError, GocmpcError
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.ir.refs import object_of, step_of
-from gocmpc.mpc.controller import Controller, CycleResult
+from gocmpc.mpc.controller import NO_ASSIGNMENT, NO_WAYPOINTS, Controller, CycleResult
 from gocmpc.mpc.events import PROGRESS, Event, EventKind
 from gocmpc.mpc.interface import (
     AgentCommand,
@@ -59,7 +59,6 @@ from gocmpc.mpc.stop import INTERRUPTED, StopRequest
 from gocmpc.problem.feasibility import Finding, check_feasibility, diagnosis, static_findings
 
 #: the controller's event for a cycle whose waypoint problem had no feasible solution
-INFEASIBLE = "waypoint problem: no feasible assignment"
 
 log = logging.getLogger(__name__)
 
@@ -448,7 +447,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             if on_cycle is not None:
                 on_cycle(obs, result)
             infeasible = infeasible + 1 if any(
-                e.kind == EventKind.SOLVER_FAILURE and e.detail == INFEASIBLE for e in result.events) \
+                e.kind == EventKind.SOLVER_FAILURE and e.detail in (NO_ASSIGNMENT, NO_WAYPOINTS)
+                for e in result.events) \
                 else 0
             moved = 0.0 if previous is None else max(
                 (float(np.linalg.norm(st.position - previous[a])) for a, st in obs.agents.items()
