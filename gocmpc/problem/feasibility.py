@@ -75,6 +75,8 @@ class Finding:
     static: bool
     alone: bool = True
     origin: str = "the start scene"
+    #: what else is known to stand in the way (a keypoint beyond the reach of its agent)
+    note: str = ""
 
     def message(self) -> str:
         what = "can never hold" if self.static else (
@@ -84,7 +86,8 @@ class Finding:
             f"solved on its own from {self.origin}"
         deps = "; ".join(d.text() for d in self.depends) or "no keypoints"
         return (f"{self.node} ({self.where}): `{self.label}` {what} (residual "
-                f"{self.residual:.3g}; {how}); depends on {deps}")
+                f"{self.residual:.3g}; {how}); depends on {deps}"
+                + (f"; {self.note}" if self.note else ""))
 
     def render(self) -> str:
         where = self.span.location() if self.span is not None else "<spec>"
@@ -201,11 +204,35 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
         result = _solve_node(goc, v, live, scene, where, grasps, fixed_choice)
         if result is None:
             continue
-        bad_rows, alone_fail = result
+        bad_rows, alone_fail, choice = result
         for (w, c), resid in bad_rows:
             findings.append(Finding(v, w, c.label, c.span, resid, dependencies(goc, v, c),
-                                    False, alone_fail.get(id(c), True), origin))
+                                    False, alone_fail.get(id(c), True), origin,
+                                    _out_of_reach(goc, v, c, choice, where)))
     return findings
+
+
+def _out_of_reach(goc: Goc, node: str, c: Constraint, choice: Mapping[str, str],
+                  where: Mapping[str, np.ndarray]) -> str:
+    """A note for each keypoint ``c`` relates to an agent's tool that lies beyond that
+    agent's reach from its base (a knocked block thrown to the other side of the table):
+    the residual alone does not say why the relation cannot hold."""
+    states = goc.keypoint_states.get(node, {})
+    notes = []
+    agents = sorted({s.agent.resolve(choice) for s in c.symbols() if isinstance(s, AgentPos)
+                     and (not s.agent.slot or s.agent.name in choice)})
+    for a in agents:
+        info = goc.agent(a)
+        base = np.asarray(info.base_position, float)
+        for key in sorted(c.keypoint_keys()):
+            state = states.get(key)
+            if key not in where or (state is not None and state.kind == "held"):
+                continue
+            far = float(np.linalg.norm(np.asarray(where[key], float) - base))
+            if far > info.reach:
+                notes.append(f"{key} is {far:.2f} m from {a}'s base, beyond its reach "
+                             f"({info.reach:.2f} m)")
+    return "; ".join(notes)
 
 
 def _choices(goc: Goc, node: str, fixed: Mapping[str, str] | None = None
@@ -226,7 +253,8 @@ def _solve_node(goc: Goc, v: str, cons: list[tuple[str, Constraint]], scene: Sce
                 fixed: Mapping[str, str] | None = None) -> tuple | None:
     """Solve node ``v``'s constraints for each agent choice; update ``where``/``grasps``
     with the best solution. Returns None when some choice satisfies them, else the violated
-    constraints with residuals and, per constraint, whether it fails alone."""
+    constraints with residuals, per constraint whether it fails alone, and the agent choice
+    they were solved with."""
     info = goc.node(v)
     best = None
     for choice in _choices(goc, v, fixed):
@@ -254,7 +282,7 @@ def _solve_node(goc: Goc, v: str, cons: list[tuple[str, Constraint]], scene: Sce
     for (w, c), _ in bad:
         solo = _nlp(goc, v, [(w, c)], best["choice"], scene, where, grasps)
         alone[id(c)] = solo["total"] > tol
-    return bad, alone
+    return bad, alone, best["choice"]
 
 
 def _nlp(goc: Goc, v: str, cons: list[tuple[str, Constraint]], choice: Mapping[str, str],

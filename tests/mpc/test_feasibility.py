@@ -238,3 +238,24 @@ def test_a_stall_names_the_object_in_the_way():
     named = [line for line in r.reason.splitlines() if " (held) is " in line]
     assert named, r.reason
     assert any(f"from {o} " in named[0] for o in ("red", "blue", "green")), named
+
+
+def test_a_keypoint_beyond_its_agents_reach_is_named_with_the_distances():
+    text = """
+task: far
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+objects:
+  green: {shape: box, size: [0.05, 0.05, 0.05], position: [0.40, 0.60, 0.025]}
+plan:
+  - {id: move, action: pick_place, args: [left, green, [0.32, -0.25, 0.025]]}
+"""
+    goc = compile_spec(parse_spec_text(text, "far.yaml", "yaml"))
+    findings = check_feasibility(goc)
+    grasp = [f for f in findings if f.node == "move.grasp"]
+    assert grasp and "green.center is 1.17 m from left's base, beyond its reach (0.85 m)" \
+        in grasp[0].message()
+    # within reach, nothing is said about it
+    near = compile_spec(parse_spec_text(text.replace("0.60, 0.025", "0.10, 0.025"),
+                                        "near.yaml", "yaml"))
+    assert not any("beyond its reach" in f.message() for f in check_feasibility(near))
