@@ -1186,8 +1186,14 @@ class Controller:
                 knots.append(point)
                 prev = point
             if not knots and a not in self.disabled:
-                # an agent without work goes back to its start, out of the others' way
-                knots.append(np.concatenate([info.start, np.zeros(3)])[dims] * scale)
+                if wp.sequences.get(a) and any(h.agent == a for h in self.holds.values()):
+                    # work left but waiting for another agent, with an object in hand: it
+                    # waits where it is (carried home and back, a held sponge broke its
+                    # stroke's path relation while the other arm cleared the strip)
+                    knots.append(prev)
+                else:
+                    # an agent without work goes back to its start, out of the others' way
+                    knots.append(np.concatenate([info.start, np.zeros(3)])[dims] * scale)
             knot_of[a] = index
             pts = np.array(knots, float).reshape(-1, len(dims))
             paths.append(AgentPath(a, full[dims] * scale, vel[dims] * scale, pts, info.max_speed,
