@@ -1186,10 +1186,10 @@ class Controller:
                 knots.append(point)
                 prev = point
             if not knots and a not in self.disabled:
-                if wp.sequences.get(a) and any(h.agent == a for h in self.holds.values()):
-                    # work left but waiting for another agent, with an object in hand: it
-                    # waits where it is (carried home and back, a held sponge broke its
-                    # stroke's path relation while the other arm cleared the strip)
+                if self._waits_on_path(a, wp):
+                    # waiting for another agent on an edge with a path relation (a stroke
+                    # held low): it waits where it is; carried home and back, a held sponge
+                    # broke its stroke's height while the other arm cleared the strip
                     knots.append(prev)
                 else:
                     # an agent without work goes back to its start, out of the others' way
@@ -1215,6 +1215,19 @@ class Controller:
             self._last_timing = result
         self._knot_of = knot_of
         return result
+
+    def _waits_on_path(self, agent: str, wp: WaypointResult) -> bool:
+        """Whether ``agent``'s next node (which :meth:`_planned` held back: it waits for
+        another agent) is entered by an edge from a done node with a numeric path relation.
+        Such an agent waits where it is. Any other waiting agent goes back towards its start,
+        out of the others' way: with blocks in hand, waiting in place instead slowed block
+        stacking by up to 35 % (seeds 3 and 4, the other arm had to work round it)."""
+        nxt = next((n for n in wp.sequences.get(agent, ()) if n in self.remaining), None)
+        if nxt is None:
+            return False
+        return any(c.residual is not None
+                   for p in self.goc.graph.predecessors(nxt) if p not in self.remaining
+                   for c in self.goc.edge(p, nxt).path)
 
     def _planned(self, wp: WaypointResult) -> dict[str, list[str]]:
         """Each agent's nodes to time now: up to its next grasp or release, and stopping
