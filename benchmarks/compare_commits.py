@@ -15,9 +15,10 @@ Every cycle's commands (positions, velocities, angles, gripper) and events are h
 pair is *identical* when the hashes agree, which is the test of "behaviour unchanged"
 (frozen clock: the default). The table gives per task each commit's successes, the
 identical pairs, and the mean controller cycle time of each commit with their ratio (wall
-clock: the only number that may differ), and the mean and p99 of the tracker's part of a
-cycle (the cycle less the waypoint and timing solves: what the honest clock's latency is
-made of, here on the same cycles for both commits). ``--new`` defaults to the working tree
+clock: the only number that may differ), and the mean and p99 of the tracker's CPU time
+per cycle (the controller step's thread CPU time less the waypoint and timing solves: what
+the honest clock's latency is made of, here on the same cycles for both commits and much
+less sensitive to the machine's load than wall time). ``--new`` defaults to the working tree
 as it is.
 Exits 1 if any pair differs. ``--clock honest`` compares successes and latencies instead
 (timing then decides each run, so runs are not expected to be identical).
@@ -60,10 +61,31 @@ if spec.startswith("stacking_"):  # a stacking family, stacking_BxA
 else:
     goc = compile_spec(load_spec(os.path.join(root, "specs", spec + ".yaml")))
 h = hashlib.sha256()
-tracker = []
+# the tracker's CPU time per cycle: the thread's CPU time in Controller.step less the
+# waypoint and timing solves it ran (sync planners), load-independent unlike wall time
+import time
+from gocmpc.mpc import controller as _c
+tracker, _planning = [], [0.0]
+def _timed(f, counter):
+    def run(self, *a, **k):
+        t = time.thread_time()
+        try:
+            return f(self, *a, **k)
+        finally:
+            counter(time.thread_time() - t)
+    return run
+for _name in ("_waypoints", "_timing"):
+    setattr(_c.Controller, _name, _timed(getattr(_c.Controller, _name),
+                                         lambda dt: _planning.__setitem__(0, _planning[0] + dt)))
+_step = _c.Controller.step
+def _step_timed(self, obs):
+    _planning[0] = 0.0
+    t = time.thread_time()
+    r = _step(self, obs)
+    tracker.append(time.thread_time() - t - _planning[0])
+    return r
+_c.Controller.step = _step_timed
 def on_cycle(obs, res):
-    t = res.times
-    tracker.append(t["total"] - t.get("waypoints", 0.0) - t.get("timing", 0.0))
     for name in sorted(res.commands):
         c = res.commands[name]
         for a in (c.positions, c.velocities, c.angles):
@@ -155,8 +177,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.clock} clock; machine {platform.machine()}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f} at the end; jobs {args.jobs}\n")
     print("| task | success old | success new | identical runs | mean cycle old / new (ms) "
-          "| new / old | latency p99 old / new (ms) | tracker mean old / new (ms) "
-          "| tracker p99 old / new (ms) |")
+          "| new / old | latency p99 old / new (ms) | tracker CPU mean old / new (ms) "
+          "| tracker CPU p99 old / new (ms) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for spec in dict.fromkeys(r["spec"] for r in records):
         rs = [r for r in records if r["spec"] == spec]
