@@ -19,7 +19,12 @@ agents:
     neutral: [3.14159265, 0.0, 0.0]
     # A pneumatic gripper on the control box's standard outputs: closing sets DO0 high and
     # DO1 low, opening the reverse. bank: standard | configurable | tool; active: high | low.
-    gripper: {kind: digital_output, bank: standard, close_pins: [0], open_pins: [1], active: high}
+    # close_time (s, default 1.0): from the close command to a firm grip. The outputs cannot
+    # tell when the fingers hold, so when another arm hands an object to this one (it opens
+    # in the same command as this one closes) that arm opens close_time after this one was
+    # told to close. Measure it; too short drops the object, too long only waits.
+    gripper: {kind: digital_output, bank: standard, close_pins: [0], open_pins: [1], active: high,
+              close_time: 1.0}
     max_speed: 0.25                 # m/s, TCP; the servo limiter never exceeds it
     max_accel: 1.0                  # m/s^2, TCP
     max_angular_speed: 1.0          # rad/s, on each commanded angle
@@ -40,7 +45,11 @@ agents:
     base: [0.0, 0.45, 0.0, 0.0, 0.0, -1.5708]
     tcp_offset: [0.0, 0.0, 0.16, 0.0, 0.0, 0.0]
     # A Robotiq gripper through its URCap socket on the arm (host defaults to the arm's ip).
-    gripper: {kind: robotiq, port: 63352, speed: 255, force: 100}
+    # close_time (s, default 2.0): the longest a close may take to report an object. When
+    # another arm hands an object to this one, that arm opens only once this gripper reports
+    # it holds; no report within close_time keeps the other arm holding and halts the run.
+    # A full stroke takes about 0.6 s at speed 255; raise close_time with a low speed.
+    gripper: {kind: robotiq, port: 63352, speed: 255, force: 100, close_time: 2.0}
     max_speed: 0.25
     max_accel: 1.0
     workspace: {lower: [-0.35, 0.15, 0.01], upper: [0.35, 0.75, 0.45]}

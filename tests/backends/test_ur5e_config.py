@@ -32,6 +32,8 @@ def test_example_lab_file_loads():
     assert isinstance(config.agents["left"].gripper, DigitalOutputGripper)
     assert isinstance(config.agents["right"].gripper, RobotiqGripper)
     assert config.agents["right"].gripper.port == 63352
+    assert config.agents["left"].gripper.close_time == 1.0  # s, the defaults, written out
+    assert config.agents["right"].gripper.close_time == 2.0
     assert config.source == str(EXAMPLE)
     assert "camera" in config.keypoints.frames
 
@@ -64,6 +66,7 @@ def test_unknown_key_is_located():
     ("    gripper: {kind: digital_output, close_pins: [0], open_pins: [0]}\n", (6, 14),
      "both close_pins and open_pins"),
     ("    gripper: {kind: vacuum}\n", (6, 14), "kind"),
+    ("    gripper: {kind: robotiq, close_time: 0}\n", (6, 42), "greater than 0"),
 ])
 def test_bad_values_are_located(extra, where, text):
     d = _error(MINIMAL + extra).first

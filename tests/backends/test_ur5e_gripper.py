@@ -68,6 +68,37 @@ def test_robotiq_client_activates_and_moves():
     s.close()
 
 
+def test_robotiq_holding_reads_the_object_status_of_the_close_it_took_up():
+    s = StandIn()
+    client = RobotiqClient("127.0.0.1", s.port)
+    driver = RobotiqDriver("right", client, RobotiqGripper(kind="robotiq"))
+    assert driver.holding() is False and driver.status == "not told to close"
+    s.values.update(PRE=0, OBJ=3)  # the previous (open) move's status
+    driver.set_closed(True)
+    assert driver.holding() is False and driver.status == "close request not taken up yet"
+    s.values.update(PRE=255, OBJ=0)
+    assert driver.holding() is False and driver.status == "fingers still moving"
+    s.values["OBJ"] = 2
+    assert driver.holding() is True and driver.status == "fingers stopped on an object"
+    s.values["OBJ"] = 3
+    assert driver.holding() is False
+    assert driver.status == "fingers at the requested position: no object"
+    assert s.lines[-2:] == ["GET PRE", "GET OBJ"]
+    driver.close()
+    s.close()
+
+
+def test_digital_output_gripper_cannot_tell_whether_it_holds():
+    lab = FakeLab()
+    lab.add("10.0.0.3", [0.4, 0, 0.3, 3.14159, 0, 0])
+    io = FakeRTDEFactory(lab).io("10.0.0.3")
+    driver = DigitalOutputDriver("left", io, DigitalOutputGripper(kind="digital_output",
+                                                                  close_pins=(0,)))
+    driver.set_closed(True)
+    assert driver.holding() is None
+    assert driver.config.close_time == 1.0  # the default the backend then waits (s)
+
+
 def test_robotiq_refusal_is_a_backend_error_naming_the_arm():
     s = StandIn(refuse="POS")
     client = RobotiqClient("127.0.0.1", s.port)

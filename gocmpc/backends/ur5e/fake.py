@@ -70,6 +70,12 @@ class FakeArm:
         self.tcp_offset = [0.0] * 6
         self.digital_out: dict[tuple[str, int], bool] = {}
         self.gripper_position: int | None = None
+        # the fake Robotiq's status: after a move, OBJ reads "moving" (0) this many times,
+        # then "stopped on an object" (2) after a close if gripper_finds_object, else "at
+        # the requested position" (3)
+        self.gripper_polls_to_stop = 0
+        self.gripper_finds_object = True
+        self.gripper_moving_polls = 0  # readings left that report the move under way
         self.calls: list[tuple[str, tuple[Any, ...]]] = []
         self.max_commanded_speed = 0.0
         self.watchdog_period: float | None = None
@@ -394,7 +400,9 @@ class FakeRTDEIOInterface:
 
 
 class FakeRobotiq:
-    """Fake of the Robotiq socket client: records positions (0 open .. 255 closed)."""
+    """Fake of the Robotiq socket client: records positions (0 open .. 255 closed) and
+    answers ``GET`` for STA, PRE, POS and OBJ (see :attr:`FakeArm.gripper_polls_to_stop`).
+    Status readings are counted in the arm's calls as ``("robotiq.get", (var,))``."""
 
     def __init__(self, arm: FakeArm):
         self._arm = arm
@@ -405,7 +413,26 @@ class FakeRobotiq:
     def move(self, position: int, speed: int, force: int) -> None:
         self._arm._call("robotiq", (position, speed, force))
         self._arm._require_connection("robotiq")
-        self._arm.gripper_position = int(position)
+        with self._arm._lock:
+            self._arm.gripper_position = int(position)
+            self._arm.gripper_moving_polls = self._arm.gripper_polls_to_stop
+
+    def get(self, var: str) -> int:
+        arm = self._arm
+        arm._call("robotiq.get", (var,))
+        arm._require_connection("robotiq")
+        with arm._lock:
+            position = arm.gripper_position if arm.gripper_position is not None else 0
+            if var == "STA":
+                return 3
+            if var in ("PRE", "POS"):
+                return position
+            if var == "OBJ":
+                if arm.gripper_moving_polls > 0:
+                    arm.gripper_moving_polls -= 1
+                    return 0
+                return 2 if position > 127 and arm.gripper_finds_object else 3
+        raise RuntimeError(f"robotiq gripper: unexpected reply '?' to GET {var}")
 
     def close(self) -> None:
         pass

@@ -1,8 +1,10 @@
 """Gripper drivers: digital outputs on the UR control box/tool, or a Robotiq gripper's socket.
 
-A driver has one job, :meth:`set_closed`; the backend calls it from the control thread when
-a command asks to open or close. The Robotiq client speaks the Robotiq URCap's text protocol
-(``SET VAR value`` / ``GET VAR``, each answered on one line) on port 63352.
+A driver has two jobs: :meth:`set_closed`, which the backend calls from the control thread
+when a command asks to open or close, and :meth:`holding`, whether a close has taken hold
+(``None``: the driver cannot tell), which the backend asks in a hand-over before the other
+arm lets go. The Robotiq client speaks the Robotiq URCap's text protocol (``SET VAR value`` /
+``GET VAR``, each answered on one line) on port 63352.
 """
 
 from __future__ import annotations
@@ -21,7 +23,15 @@ log = logging.getLogger(__name__)
 class Gripper(Protocol):
     def set_closed(self, closed: bool) -> None: ...
 
+    def holding(self) -> bool | None: ...
+
     def close(self) -> None: ...
+
+
+#: the URCap's ``OBJ`` (object detection) status after a move
+ROBOTIQ_OBJECT_STATUS = {0: "fingers still moving", 1: "fingers stopped on contact while opening",
+                         2: "fingers stopped on an object", 3: "fingers at the requested "
+                         "position: no object"}
 
 
 class DigitalOutputDriver:
@@ -45,6 +55,10 @@ class DigitalOutputDriver:
                 raise BackendError(f"arm '{self.arm}': gripper output {pin}: {e}") from None
             if ok is False:
                 raise BackendError(f"arm '{self.arm}': gripper output {pin} was not set")
+
+    def holding(self) -> None:
+        """Outputs say nothing about the fingers: the backend waits ``close_time`` instead."""
+        return None
 
     def close(self) -> None:
         pass
@@ -109,14 +123,38 @@ class RobotiqDriver:
         self.arm = arm
         self.client = client
         self.config = config
+        self.requested: int | None = None  # the last position sent (0 open .. 255 closed)
+        self.status = "no move yet"  # what the last :meth:`holding` read, for messages
 
     def set_closed(self, closed: bool) -> None:
+        position = 255 if closed else 0
         try:
-            self.client.move(255 if closed else 0, self.config.speed, self.config.force)
+            self.client.move(position, self.config.speed, self.config.force)
         except RuntimeError as e:  # the client's messages already say "robotiq gripper"
             raise BackendError(f"arm '{self.arm}': {e}") from None
         except OSError as e:
             raise BackendError(f"arm '{self.arm}': robotiq gripper: {e}") from None
+        self.requested = position
+
+    def holding(self) -> bool:
+        """Whether the last close stopped on an object (``OBJ`` 2); :attr:`status` says what
+        was read. One or two socket round trips."""
+        if self.requested != 255:
+            self.status = "not told to close"
+            return False
+        try:
+            # OBJ describes the move the gripper has taken up: until PRE echoes the request it
+            # may still be the previous move's
+            if self.client.get("PRE") != self.requested:
+                self.status = "close request not taken up yet"
+                return False
+            obj = self.client.get("OBJ")
+        except RuntimeError as e:
+            raise BackendError(f"arm '{self.arm}': {e}") from None
+        except OSError as e:
+            raise BackendError(f"arm '{self.arm}': robotiq gripper: {e}") from None
+        self.status = ROBOTIQ_OBJECT_STATUS.get(obj, f"unknown object status OBJ {obj}")
+        return obj == 2
 
     def close(self) -> None:
         self.client.close()
@@ -130,6 +168,10 @@ class LoggingDriver:
 
     def set_closed(self, closed: bool) -> None:
         log.info("dry run: arm '%s' would %s the gripper", self.arm, "close" if closed else "open")
+
+    def holding(self) -> None:
+        """Nothing closes: the backend waits ``close_time``, as for a gripper it cannot read."""
+        return None
 
     def close(self) -> None:
         pass

@@ -36,6 +36,11 @@ class DigitalOutputGripper(_Strict):
     Closing drives every ``close_pins`` output active and every ``open_pins`` output inactive;
     opening does the reverse. ``bank`` says which outputs: the control box's standard ones,
     its configurable ones, or the tool flange's.
+
+    ``close_time`` (s): how long the gripper takes from the close command to a firm grip.
+    Outputs cannot tell when it holds, so in a hand-over (another arm opens in the same
+    command as this one closes) the other arm opens this long after this one was told to
+    close; too short drops the object, too long only delays the release.
     """
 
     kind: Literal["digital_output"]
@@ -43,6 +48,7 @@ class DigitalOutputGripper(_Strict):
     close_pins: tuple[Annotated[int, Field(ge=0, le=7)], ...] = Field(min_length=1)
     open_pins: tuple[Annotated[int, Field(ge=0, le=7)], ...] = ()
     active: Literal["high", "low"] = "high"
+    close_time: float = Field(1.0, gt=0.0, le=10.0)
 
     @model_validator(mode="after")
     def _disjoint(self) -> DigitalOutputGripper:
@@ -53,13 +59,22 @@ class DigitalOutputGripper(_Strict):
 
 
 class RobotiqGripper(_Strict):
-    """A Robotiq gripper through the Robotiq URCap's socket (``host`` defaults to the arm)."""
+    """A Robotiq gripper through the Robotiq URCap's socket (``host`` defaults to the arm).
+
+    ``close_time`` (s): the longest a close may take to report an object (the URCap's
+    ``OBJ`` status: stopped on contact while closing). In a hand-over (another arm opens in
+    the same command as this one closes) the other arm opens once this gripper reports the
+    object; no report within ``close_time`` fails the hand-over: the other arm keeps holding
+    and the run halts. A full stroke takes about 0.6 s at ``speed`` 255 and several seconds
+    at low speeds: raise it with a slow ``speed``.
+    """
 
     kind: Literal["robotiq"]
     host: str | None = None
     port: int = Field(63352, ge=1, le=65535)
     speed: int = Field(255, ge=0, le=255)
     force: int = Field(100, ge=0, le=255)
+    close_time: float = Field(2.0, gt=0.0, le=10.0)
 
 
 class ServoSettings(_Strict):
