@@ -21,7 +21,7 @@ agents:
   left:
     ip: 10.0.0.1
     base: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    gripper: {{kind: digital_output, close_pins: [0], open_pins: [1]}}
+    gripper: {{kind: digital_output, close_pins: [0], open_pins: [1], close_time: {do_close}}}
     max_speed: 0.25
     max_accel: 2.0
     workspace: {{lower: [0.3, -0.2, 0.05], upper: [0.6, 0.2, 0.4]}}
@@ -29,7 +29,7 @@ agents:
   right:
     ip: 10.0.0.2
     base: [1.0, 0.0, 0.0, 0.0, 0.0, 3.14159265358979]
-    gripper: {{kind: robotiq}}
+    gripper: {{kind: robotiq, close_time: {robotiq_close}}}
     max_speed: 0.25
     max_accel: 2.0
     workspace: {{lower: [0.4, -0.2, 0.05], upper: [0.7, 0.2, 0.4]}}
@@ -44,12 +44,14 @@ KEY = "red.center"
 
 
 def make_config(max_age: float = 0.3, deadline: float = 0.3, violation: str = "clamp",
-                clearance: str = "null", silence: float = 2.0):
+                clearance: str = "null", silence: float = 2.0, do_close: float = 1.0,
+                robotiq_close: float = 2.0):
     # The two arms' TCPs start 0.1 m apart and share their workspace boxes: a rig for the servo
     # path, not a physical layout, so the arm-to-arm clearance check is off unless asked for
     # (tests/backends/test_ur5e_clearance.py tests it on a layout where it can pass).
     return parse_robots(LAB.format(max_age=max_age, deadline=deadline, violation=violation,
-                                   clearance=clearance, silence=silence), "lab.yaml")
+                                   clearance=clearance, silence=silence, do_close=do_close,
+                                   robotiq_close=robotiq_close), "lab.yaml")
 
 
 def make_scene(agents=("left", "right")):
@@ -234,6 +236,159 @@ def test_robotiq_gripper(rig):
     assert "robotiq.activate" in r.arm("right").call_names()
     r.backend.command({"right": line_plan(p, p, gripper="open")})
     assert r.arm("right").gripper_position == 0
+
+
+def still(position, gripper):
+    return line_plan(position, position, gripper=gripper)
+
+
+def closed_left(r):
+    """Whether the left arm's digital-output gripper is closed (DO0 high, DO1 low)."""
+    return r.arm("left").digital_out == {("standard", 0): True, ("standard", 1): False}
+
+
+def status_polls(arm):
+    return sum(1 for name, args in arm.calls if name == "robotiq.get" and args == ("OBJ",))
+
+
+def test_handover_opens_the_giver_only_once_the_taker_reports_holding(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    assert closed_left(r)
+    right = r.arm("right")
+    right.gripper_polls_to_stop = 3  # the Robotiq reads "moving" three times, then holds
+    goal = pl + np.array([0.0, 0.0, 0.02])
+    # the one-stage hand-over: left opens and right closes in one command (right first
+    # in the gripper order would not matter: closes are sent before opens)
+    handover = {"left": line_plan(pl, goal, gripper="open"), "right": still(pr, "close")}
+    r.backend.command(handover)
+    assert right.gripper_position == 255
+    assert closed_left(r), "the giver opened while the taker was still closing"
+    polls = []
+    while len(polls) < 10:
+        obs = r.backend.observe()
+        polls.append(status_polls(right))
+        if not obs.agents["left"].gripper_closed:
+            break
+        assert closed_left(r)
+        # the giver keeps following its plan while it waits
+        np.testing.assert_allclose(r.backend.arms["left"].plan.positions[-1], goal)
+        r.backend.command(handover)  # the controller repeats the grippers every cycle
+    assert polls == [1, 2, 3, 4]  # released at the fourth cycle, the poll that saw the object
+    assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
+    assert obs.agents["right"].gripper_closed
+    r.backend.command(handover)
+    r.backend.observe()
+    assert status_polls(right) == 4  # done: nothing is polled any more
+    kinds = [e.detail for e in r.backend.events.events("left", "handover")]
+    assert len(kinds) == 2 and "until arm 'right' holds" in kinds[0]
+    assert not r.backend.events.events(kind="fault")
+
+
+def test_handover_to_a_digital_output_gripper_waits_its_close_time(rig):
+    r = rig(do_close=0.2)
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    right = r.arm("right")
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
+    r.backend.observe()
+    assert right.gripper_position == 255
+    handover = {"left": still(pl, "close"), "right": still(pr, "open")}
+    r.backend.command(handover)
+    assert closed_left(r) and right.gripper_position == 255  # command() never waits
+    cycles = 0
+    while cycles < 100:  # the outputs cannot tell: the taker is given close_time
+        cycles += 1
+        if not r.backend.observe().agents["right"].gripper_closed:
+            break
+        assert right.gripper_position == 255
+        r.backend.command(handover)
+        r.backend.advance(0.05)
+    assert right.gripper_position == 0 and cycles < 100
+    assert status_polls(right) == 0  # the giver is not the one asked
+
+
+def test_a_lone_open_is_sent_at_once(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_polls_to_stop = 5
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "close")})
+    assert closed_left(r) and right.gripper_position == 255
+    # right's "close" is the one it already has (the controller sends the gripper every
+    # cycle): no close in this command, so left's open is a lone one
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
+    assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "open")})
+    assert right.gripper_position == 0
+    assert not r.backend.observe().agents["right"].gripper_closed
+    assert status_polls(right) == 0
+    assert not r.backend.events.events(kind="handover")
+
+
+def test_a_taker_that_never_holds_keeps_the_giver_closed_and_halts_the_run(rig):
+    r = rig(robotiq_close=0.5)
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_finds_object = False  # it closes on nothing: fingers fully closed
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    handover = {"left": still(pl, "open"), "right": still(pr, "close")}
+    r.backend.command(handover)
+    cycles = 0
+    with pytest.raises(BackendError) as raised:
+        while cycles < 100:
+            cycles += 1
+            r.backend.observe()
+            assert closed_left(r)
+            r.backend.command(handover)
+            r.backend.advance(0.05)
+    message = str(raised.value)
+    assert message.startswith("arm 'left': hand-over to arm 'right' failed: arm 'right' "
+                              "reported no hold within its close_time 0.5 s (fingers at the "
+                              "requested position: no object); arm 'left' keeps its gripper "
+                              "closed")
+    assert 1 < cycles < 100 and status_polls(right) == cycles  # it waited before giving up
+    assert closed_left(r)  # never opened
+    assert r.backend.events.events("left", "fault")
+    for name in ("left", "right"):  # every arm halted, as for any fault
+        assert "servoStop" in r.arm(name).call_names()
+    with pytest.raises(BackendError, match="hand-over to arm 'right' failed"):
+        r.backend.observe()
+
+
+def test_a_taker_told_to_open_before_it_holds_fails_the_handover(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    r.arm("right").gripper_polls_to_stop = 100
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
+    r.backend.observe()
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "open")})
+    with pytest.raises(BackendError, match="arm 'left': hand-over to arm 'right' failed: arm "
+                                           "'right' was told to open before it held"):
+        r.backend.observe()
+    assert closed_left(r)
+
+
+def test_a_giver_told_to_close_again_stops_waiting(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_polls_to_stop = 2
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
+    r.backend.observe()
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "close")})
+    for _ in range(4):  # right reports holding meanwhile: left has nothing left to open
+        assert r.backend.observe().agents["left"].gripper_closed
+        r.backend.command({"left": still(pl, "close"), "right": still(pr, "close")})
+    assert closed_left(r) and status_polls(right) == 1
 
 
 def test_non_finite_command_is_refused_and_arms_stop(rig):

@@ -15,6 +15,14 @@ The controller thread calls :meth:`observe` / :meth:`command` / :meth:`advance`.
 keypoint receiver that died or went silent - checked every servo tick) stops every arm and makes the next call raise :class:`BackendError` naming the arm and the
 reason; motion is never retried. :meth:`emergency_stop_all` is for Ctrl-C.
 
+Grippers: a command closes grippers before it opens any. An arm told to open in the same
+command as another arm is told to close (a one-stage hand-over) keeps its gripper closed, and
+keeps following its plan, until every closing gripper has taken hold: a Robotiq reports it
+(object detected), a digital-output gripper is taken to hold ``close_time`` s after its
+close. :meth:`observe` checks once a cycle and then opens it. A Robotiq that has not reported
+a hold within its ``close_time`` fails the hand-over: the giver never opens and the run
+halts with a fault naming both arms. An open with no close beside it is sent at once.
+
 Frames: world in and out; ``frames.BaseFrame`` converts. Units: m, s, rad.
 """
 
@@ -24,8 +32,8 @@ import logging
 import os
 import threading
 import time
-from dataclasses import dataclass
-from typing import Any, Protocol
+from dataclasses import dataclass, field
+from typing import Any, NoReturn, Protocol
 
 import numpy as np
 
@@ -100,6 +108,10 @@ class RealRTDEFactory:
         return RobotiqClient(host, port)
 
 
+def _arm_list(names: list[str] | tuple[str, ...]) -> str:
+    return ", ".join(f"arm '{n}'" for n in names)
+
+
 def default_factory(config: RobotsConfig) -> RTDEFactory:
     """Real ur_rtde, or fake arms when the environment sets ``GOCMPC_FAKE_RTDE=1``."""
     if os.environ.get(FAKE_ENV, "") == "1":
@@ -134,6 +146,17 @@ class _Plan:
              + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * m1)
         a = self.angles[i] + s * (self.angles[i + 1] - self.angles[i])
         return p, a
+
+
+@dataclass
+class _HandOver:
+    """``giver``'s open, waiting for ``takers`` (told to close in the same command, at
+    monotonic time ``since``) to take hold; ``held``: the takers that have."""
+
+    giver: str
+    takers: tuple[str, ...]
+    since: float
+    held: set[str] = field(default_factory=set)
 
 
 def _monotone_tangents(times: np.ndarray, positions: np.ndarray,
@@ -502,6 +525,7 @@ class UR5eBackend:
         self.scene: Scene | None = None
         self._watch: list[str] = []
         self._keys: list[str] = []
+        self._handovers: dict[str, _HandOver] = {}  # giver -> its open, waiting
         self._fault: BackendError | None = None
         self._faulting = False  # the first fault is halting the arms (its error comes after)
         self._fault_event = threading.Event()
@@ -566,6 +590,7 @@ class UR5eBackend:
             except RuntimeError as e:
                 self._on_fault(arm.name, arm._explain(e))
                 self._check()
+        self._release_handovers(now)
         return Observation(now - self._t0, {n: a.agent_state() for n, a in self.arms.items()},
                            keypoints)
 
@@ -584,17 +609,13 @@ class UR5eBackend:
                 self._on_fault(name, str(e).removeprefix(f"arm '{name}': "), error=e)
                 raise
         self._check_clearance(checked)
+        self._set_grippers(checked)
         for name, arm in self.arms.items():
             cmd = checked.get(name)
             if cmd is None:
                 arm.hold()
-                continue
-            if cmd.gripper is not None and (cmd.gripper == "close") != arm.gripper_closed:
-                if arm.gripper is None:
-                    raise BackendError(f"arm '{name}' has no gripper in {self.config.source}")
-                arm.gripper.set_closed(cmd.gripper == "close")
-                arm.gripper_closed = cmd.gripper == "close"
-            arm.install(cmd, origin)
+            else:
+                arm.install(cmd, origin)
 
     def advance(self, duration: float) -> None:
         """Pace the wall clock: return ``duration`` s after the previous advance ended."""
@@ -652,6 +673,100 @@ class UR5eBackend:
         if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
             self.emergency_stop_all()
         self.close()
+
+    # --- grippers ----------------------------------------------------------------------------
+    def _set_grippers(self, commands: dict[str, AgentCommand]) -> None:
+        """Send the grippers' changes: closes first, then opens. An open beside a close is a
+        hand-over: it waits (:meth:`_release_handovers`) so the giver never lets go before
+        the taker holds; this call never waits for a gripper."""
+        closing, opening = [], []
+        for name, cmd in commands.items():
+            if cmd.gripper is None:
+                continue
+            close = cmd.gripper == "close"
+            if name in self._handovers:  # its gripper is still closed
+                if close:
+                    del self._handovers[name]
+                    self.events.add(name, "handover", "told to close again: stays closed, "
+                                    "no longer waits to open", logging.INFO)
+                continue  # "open" again: still waiting for the taker
+            arm = self.arms[name]
+            if close == arm.gripper_closed:
+                continue
+            if arm.gripper is None:
+                raise BackendError(f"arm '{name}' has no gripper in {self.config.source}")
+            (closing if close else opening).append(name)
+        now = time.monotonic()
+        for name in closing:
+            arm = self.arms[name]
+            arm.gripper.set_closed(True)
+            arm.gripper_closed = True
+        for name in opening:
+            if closing:
+                self._handovers[name] = _HandOver(name, tuple(closing), now)
+                self.events.add(name, "handover", "keeps its gripper closed until "
+                                f"{_arm_list(closing)} {'holds' if len(closing) == 1 else 'hold'}",
+                                logging.INFO)
+                continue
+            arm = self.arms[name]
+            arm.gripper.set_closed(False)
+            arm.gripper_closed = False
+
+    def _release_handovers(self, now: float) -> None:
+        """Open each waiting giver whose takers all hold; fail a hand-over whose taker did not
+        report a hold within its ``close_time`` (or was told to open first): the giver stays
+        closed, every arm halts and the error names both arms.
+
+        Called once a cycle from :meth:`observe`, never from a servo tick: asking a Robotiq is
+        a socket round trip, too slow for a 2 ms tick, and a cycle late is only a later
+        release."""
+        for giver, h in list(self._handovers.items()):
+            for taker in h.takers:
+                if taker in h.held:
+                    continue
+                arm = self.arms[taker]
+                gcfg = arm.config.gripper
+                assert arm.gripper is not None and gcfg is not None  # it was told to close
+                if not arm.gripper_closed:
+                    self._fail_handover(h, f"arm '{taker}' was told to open before it held")
+                try:
+                    holding = arm.gripper.holding()
+                except BackendError as e:
+                    del self._handovers[giver]
+                    self._gripper_fault(taker, e)
+                waited = now - h.since
+                if holding or (holding is None and waited >= gcfg.close_time):
+                    h.held.add(taker)
+                elif holding is False and waited > gcfg.close_time:
+                    status = getattr(arm.gripper, "status", "")
+                    self._fail_handover(h, f"arm '{taker}' reported no hold within its "
+                                           f"close_time {gcfg.close_time} s"
+                                           + (f" ({status})" if status else ""))
+            if h.held != set(h.takers):
+                continue
+            del self._handovers[giver]
+            arm = self.arms[giver]
+            assert arm.gripper is not None
+            try:
+                arm.gripper.set_closed(False)
+            except BackendError as e:
+                self._gripper_fault(giver, e)
+            arm.gripper_closed = False
+            self.events.add(giver, "handover", f"opened {now - h.since:.2f} s after "
+                            f"{_arm_list(h.takers)} closed, once "
+                            f"{'it' if len(h.takers) == 1 else 'they'} held", logging.INFO)
+
+    def _fail_handover(self, h: _HandOver, why: str) -> NoReturn:
+        del self._handovers[h.giver]
+        reason = (f"hand-over to {_arm_list(h.takers)} failed: {why}; arm '{h.giver}' keeps "
+                  "its gripper closed")
+        self._on_fault(h.giver, reason)
+        raise self._fault or BackendError(f"arm '{h.giver}': {reason}")
+
+    def _gripper_fault(self, arm: str, error: BackendError) -> NoReturn:
+        """A gripper call failed outside :meth:`command`: halt every arm like any fault."""
+        self._on_fault(arm, str(error).removeprefix(f"arm '{arm}': "), error=error)
+        raise self._fault or error
 
     # --- helpers -----------------------------------------------------------------------------
     def _check_clearance(self, plans: dict[str, AgentCommand]) -> None:

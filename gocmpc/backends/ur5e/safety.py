@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 class SafetyEvent:
     """One intervention: ``kind`` in refused, clamped_workspace, clamped_tilt, clamped_speed,
     limited_motion, stopped_stale_plan, stopped_stale_keypoints, stopped_workspace, resumed,
-    fault, emergency_stop."""
+    fault, emergency_stop, handover (a giver's open held back until the taker holds)."""
 
     arm: str
     kind: str
