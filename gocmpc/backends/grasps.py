@@ -32,11 +32,15 @@ class KeypointGrasps:
         self.deformable: set[str] = {o.name for o in scene.objects if o.info.deformable}
         self.attached: dict[str, tuple[str, np.ndarray]] = {}
 
-    def grasp(self, agent: str, position: np.ndarray, rotation: np.ndarray) -> list[str]:
+    def grasp(self, agent: str, position: np.ndarray, rotation: np.ndarray,
+              only: set[str] | None = None) -> list[str]:
         """Attach to ``agent`` (tool at ``position`` (3,), ``rotation`` (3, 3)) what is in
-        reach of it; returns the objects grasped, in scene order."""
+        reach of it (of the objects ``only``, if given); returns the objects grasped, in
+        scene order."""
         grasped = []
         for obj, keys in self.groups.items():
+            if only is not None and obj not in only:
+                continue
             free = [k for k in keys if k not in self.attached]
             if not free:
                 continue
@@ -48,6 +52,12 @@ class KeypointGrasps:
                 self.attached[k] = (agent, rotation.T @ (self.keypoints[k] - position))
             grasped.append(obj)
         return grasped
+
+    def held_in_reach(self, agent: str, position: np.ndarray) -> set[str]:
+        """The objects another agent holds by a keypoint within ``grasp_radius`` of
+        ``position``: what a gripper closing there closes on beside that agent's."""
+        return {object_of(k) for k, (a, _) in self.attached.items()
+                if a != agent and np.linalg.norm(self.keypoints[k] - position) <= self.grasp_radius}
 
     def release(self, agent: str) -> None:
         """Let go of every keypoint ``agent`` holds; they stay where they are."""

@@ -141,6 +141,39 @@ def test_fake_scene_hands_a_bar_over_seen_in_one_poll():
         world.stop()
 
 
+def test_fake_scene_hands_a_bar_over_when_the_giver_opens_after_the_taker_holds():
+    """Left closes on the bar right holds; right opens a poll later: left then holds it."""
+    config = parse_robots(LAB, "lab.yaml")
+    agents = tuple(AgentInfo(n, "ur5e", (0.0, y, 0, 0, 0, 0), "xyz", (x, 0.0, 0.02), 0.5, 2.0,
+                             0.85) for n, y, x in (("left", -0.5, 0.28), ("right", 0.5, 0.52)))
+    bar = ObjectInfo("bar", "box", (0.3, 0.04, 0.04), (0.4, 0.0, 0.02), (0, 0, 0),
+                     {"near_end": (-0.12, 0, 0), "far_end": (0.12, 0, 0)})
+    scene = sample_scene(agents, (bar,), seed=0)
+    lab = make_lab(config, scene)
+    left_io = FakeRTDEFactory(lab).io("10.0.0.1")
+    right = lab.arms["10.0.0.2"]
+    world = FakeScene(lab, config, scene, 9, frame="camera")  # never started: nothing sent
+    try:
+        right.gripper_position = 255
+        world.update()
+        left_io.setStandardDigitalOut(1, False)
+        left_io.setStandardDigitalOut(0, True)
+        world.update()
+        assert {a for a, _ in world.attached.values()} == {"right"}  # both hold: right's
+        right.gripper_position = 0
+        world.update()
+        assert {a for a, _ in world.attached.values()} == {"left"}
+        assert world.grasps == [("right", "bar"), ("left", "bar")]
+        left_io.setStandardDigitalOut(0, False)
+        world.update()
+        right.gripper_position = 255
+        world.update()
+        assert world.attached == {}  # a closed gripper does not pick up what it did not close on
+        assert world.grasps == [("right", "bar"), ("left", "bar")]
+    finally:
+        world.stop()
+
+
 def block_stacking_rig():
     config = parse_robots(LAB, "lab.yaml")
     _, goc = load_goc(ROOT / "specs" / "block_stacking.yaml")

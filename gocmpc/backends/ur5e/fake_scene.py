@@ -6,7 +6,9 @@ thread polls every arm's fake state (TCP pose, digital outputs or Robotiq positi
 a gripper closes, every object with a keypoint within ``grasp_radius`` of the TCP is attached
 and then moves rigidly with the tool, rotation included, until the gripper opens again: the
 keypoint-grasp model the kinematic world uses too (:class:`gocmpc.backends.grasps.KeypointGrasps`;
-released objects stay where they are).
+released objects stay where they are). A gripper that closes on an object another gripper
+holds (a hand-over whose giver opens only once the taker holds, as the backend does) takes it
+over when that gripper opens.
 At ``rate`` Hz it publishes every keypoint over the real UDP message stream, as a user's
 tracker would, so a test exercises the whole path from socket to servoL.
 
@@ -91,6 +93,8 @@ class FakeScene:
         self.published = 0
         self.paused = threading.Event()  # set: stop publishing (a tracker that lost sight)
         self._closed = {name: False for name in self.tools}
+        # agent -> objects another gripper held when this one closed on them
+        self._sharing: dict[str, set[str]] = {name: set() for name in self.tools}
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -152,11 +156,18 @@ class FakeScene:
             for name, (_, _, closed) in now.items():
                 if not closed and self._closed[name]:
                     self.model.release(name)
+                    self._sharing[name] = set()
             for name, (position, rot, closed) in now.items():
+                taken = []
                 if closed and not self._closed[name]:
-                    for obj in self.model.grasp(name, position, rot):
-                        self.grasps.append((name, obj))
-                        log.info("fake scene: '%s' grasped %s", name, obj)
+                    taken = self.model.grasp(name, position, rot)
+                    self._sharing[name] = self.model.held_in_reach(name, position)
+                elif closed and self._sharing[name]:  # has the other gripper let go yet?
+                    taken = self.model.grasp(name, position, rot, only=self._sharing[name])
+                    self._sharing[name] -= set(taken)
+                for obj in taken:
+                    self.grasps.append((name, obj))
+                    log.info("fake scene: '%s' grasped %s", name, obj)
                 self._closed[name] = closed
                 self.model.carry(name, position, rot)
 
