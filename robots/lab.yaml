@@ -19,10 +19,12 @@ agents:
     neutral: [3.14159265, 0.0, 0.0]
     # A pneumatic gripper on the control box's standard outputs: closing sets DO0 high and
     # DO1 low, opening the reverse. bank: standard | configurable | tool; active: high | low.
-    # close_time (s, default 1.0): from the close command to a firm grip. The outputs cannot
-    # tell when the fingers hold, so when another arm hands an object to this one (it opens
-    # in the same command as this one closes) that arm opens close_time after this one was
-    # told to close. Measure it; too short drops the object, too long only waits.
+    # close_time (s, default 1.0): from the close command to a firm grip, and from the open
+    # command to letting go. The outputs cannot tell, so the observation reports the gripper
+    # closed (open) close_time after a close (open), the controller holds the arm still till
+    # then, and when another arm hands an object to this one (it opens in the same command as
+    # this one closes) that arm opens close_time after this one was told to close. Measure
+    # it; too short drops the object, too long only waits.
     gripper: {kind: digital_output, bank: standard, close_pins: [0], open_pins: [1], active: high,
               close_time: 1.0}
     max_speed: 0.25                 # m/s, TCP; the servo limiter never exceeds it
@@ -45,9 +47,9 @@ agents:
     base: [0.0, 0.45, 0.0, 0.0, 0.0, -1.5708]
     tcp_offset: [0.0, 0.0, 0.16, 0.0, 0.0, 0.0]
     # A Robotiq gripper through its URCap socket on the arm (host defaults to the arm's ip).
-    # close_time (s, default 2.0): the longest a close may take to report an object. When
-    # another arm hands an object to this one, that arm opens only once this gripper reports
-    # it holds; no report within close_time keeps the other arm holding and halts the run.
+    # close_time (s, default 2.0): the longest a close may take to report an object (or an
+    # open to report it opened); no report within close_time halts the run. When another
+    # arm hands an object to this one, that arm opens only once this gripper reports it holds.
     # A full stroke takes about 0.6 s at speed 255; raise close_time with a low speed.
     gripper: {kind: robotiq, port: 63352, speed: 255, force: 100, close_time: 2.0}
     max_speed: 0.25

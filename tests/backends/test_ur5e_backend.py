@@ -86,11 +86,24 @@ class Publisher:
         self.pub.close()
 
 
+class FakeClock:
+    """The backend's gripper clock (s): moves only when a test says, so close_time is
+    counted in steps, never on a loaded machine's wall clock."""
+
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
 class Rig:
     def __init__(self, agents=("left", "right"), dry_run=False, **cfg):
         self.config = make_config(**cfg)
         self.lab = FakeLab.for_config(self.config)
-        self.backend = UR5eBackend(self.config, factory=FakeRTDEFactory(self.lab), dry_run=dry_run)
+        self.clock = FakeClock()
+        self.backend = UR5eBackend(self.config, factory=FakeRTDEFactory(self.lab), dry_run=dry_run,
+                                   clock=self.clock)
         self.backend.receiver.start()  # bind the ephemeral port so the publisher knows it
         self.publisher = Publisher(self.backend.keypoint_port)
         self.scene = make_scene(agents)
@@ -214,30 +227,6 @@ def test_angles_are_applied_tool_down(rig):
     np.testing.assert_allclose(rot[:, 2], [0, 0, -1], atol=1e-6)
 
 
-def test_gripper_uses_digital_outputs(rig):
-    r = rig(agents=("left",))
-    r.backend.start(r.scene)
-    obs = r.backend.observe()
-    r.backend.command({"left": line_plan(obs.agents["left"].position, obs.agents["left"].position,
-                                         gripper="close")})
-    assert r.arm("left").digital_out == {("standard", 0): True, ("standard", 1): False}
-    assert r.backend.observe().agents["left"].gripper_closed
-    r.backend.command({"left": line_plan(obs.agents["left"].position, obs.agents["left"].position,
-                                         gripper="open")})
-    assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
-
-
-def test_robotiq_gripper(rig):
-    r = rig(agents=("right",))
-    r.backend.start(r.scene)
-    p = r.backend.observe().agents["right"].position
-    r.backend.command({"right": line_plan(p, p, gripper="close")})
-    assert r.arm("right").gripper_position == 255
-    assert "robotiq.activate" in r.arm("right").call_names()
-    r.backend.command({"right": line_plan(p, p, gripper="open")})
-    assert r.arm("right").gripper_position == 0
-
-
 def still(position, gripper):
     return line_plan(position, position, gripper=gripper)
 
@@ -251,12 +240,78 @@ def status_polls(arm):
     return sum(1 for name, args in arm.calls if name == "robotiq.get" and args == ("OBJ",))
 
 
+def test_a_digital_output_gripper_is_observed_closed_close_time_after_the_close(rig):
+    r = rig(agents=("left",), do_close=0.18)  # off the 0.05 s steps: no rounding at the edge
+    obs = r.backend.start(r.scene)
+    p = obs.agents["left"].position
+    r.backend.command({"left": still(p, "close")})
+    assert closed_left(r)  # sent at once
+    shown = []
+    for _ in range(6):  # the outputs cannot tell: closed is reported close_time later
+        shown.append(r.backend.observe().agents["left"].gripper_closed)
+        r.backend.command({"left": still(p, "close")})  # repeated, as the controller does
+        r.clock.t += 0.05
+    assert shown == [False, False, False, False, True, True]
+    r.backend.command({"left": still(p, "open")})
+    assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
+    shown = []
+    for _ in range(6):  # and it opens close_time after the open, till then it holds
+        shown.append(r.backend.observe().agents["left"].gripper_closed)
+        r.clock.t += 0.05
+    assert shown == [True, True, True, True, False, False]
+
+
+def test_a_robotiq_is_observed_closed_once_it_reports_the_object_and_open_once_opened(rig):
+    r = rig(agents=("right",))
+    obs = r.backend.start(r.scene)
+    p = obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_polls_to_stop = 3  # OBJ reads "moving" three times after each move
+    r.backend.command({"right": still(p, "close")})
+    assert right.gripper_position == 255
+    assert "robotiq.activate" in right.call_names()
+    shown = []
+    for _ in range(6):  # no time passes: only the Robotiq's report counts
+        shown.append(r.backend.observe().agents["right"].gripper_closed)
+        r.backend.command({"right": still(p, "close")})
+    assert shown == [False, False, False, True, True, True]
+    assert status_polls(right) == 4  # it is not asked once it reported the hold
+    r.backend.command({"right": still(p, "open")})
+    assert right.gripper_position == 0
+    shown = [r.backend.observe().agents["right"].gripper_closed for _ in range(6)]
+    assert shown == [True, True, True, False, False, False]
+    assert status_polls(right) == 8
+    assert not r.backend.events.events(kind="fault")
+
+
+def test_a_lone_robotiq_close_that_never_holds_halts_the_run(rig):
+    r = rig(agents=("right",), robotiq_close=0.52)
+    obs = r.backend.start(r.scene)
+    p = obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_finds_object = False  # a missed grasp: the fingers close on nothing
+    r.backend.command({"right": still(p, "close")})
+    cycles = 0
+    with pytest.raises(BackendError) as raised:
+        while cycles < 100:
+            cycles += 1
+            assert not r.backend.observe().agents["right"].gripper_closed
+            r.backend.command({"right": still(p, "close")})
+            r.clock.t += 0.05
+    assert str(raised.value) == ("arm 'right': gripper reported no hold within its close_time "
+                                 "0.52 s (fingers at the requested position: no object)")
+    assert cycles == 12  # the poll 0.55 s after the close: past close_time
+    assert "servoStop" in right.call_names()
+
+
 def test_handover_opens_the_giver_only_once_the_taker_reports_holding(rig):
     r = rig()
     obs = r.backend.start(r.scene)
     pl, pr = obs.agents["left"].position, obs.agents["right"].position
     r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
     assert closed_left(r)
+    r.clock.t += 1.0  # left's close_time: it holds
+    assert r.backend.observe().agents["left"].gripper_closed
     right = r.arm("right")
     right.gripper_polls_to_stop = 3  # the Robotiq reads "moving" three times, then holds
     goal = pl + np.array([0.0, 0.0, 0.02])
@@ -266,21 +321,25 @@ def test_handover_opens_the_giver_only_once_the_taker_reports_holding(rig):
     r.backend.command(handover)
     assert right.gripper_position == 255
     assert closed_left(r), "the giver opened while the taker was still closing"
-    polls = []
+    polls, shown = [], []
     while len(polls) < 10:
         obs = r.backend.observe()
         polls.append(status_polls(right))
-        if not obs.agents["left"].gripper_closed:
+        shown.append((obs.agents["left"].gripper_closed, obs.agents["right"].gripper_closed))
+        if not closed_left(r):
             break
-        assert closed_left(r)
-        # the giver keeps following its plan while it waits
+        # the giver keeps its plan while it waits (the controller holds it still meanwhile)
         np.testing.assert_allclose(r.backend.arms["left"].plan.positions[-1], goal)
         r.backend.command(handover)  # the controller repeats the grippers every cycle
     assert polls == [1, 2, 3, 4]  # released at the fourth cycle, the poll that saw the object
+    # the giver is reported closed while it waits, and the taker only once it holds
+    assert shown == [(True, False)] * 3 + [(True, True)]
     assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
-    assert obs.agents["right"].gripper_closed
     r.backend.command(handover)
-    r.backend.observe()
+    assert r.backend.observe().agents["left"].gripper_closed  # opening: close_time 1.0 s
+    r.clock.t += 1.0
+    obs = r.backend.observe()
+    assert not obs.agents["left"].gripper_closed and obs.agents["right"].gripper_closed
     assert status_polls(right) == 4  # done: nothing is polled any more
     kinds = [e.detail for e in r.backend.events.events("left", "handover")]
     assert len(kinds) == 2 and "until arm 'right' holds" in kinds[0]
@@ -288,26 +347,28 @@ def test_handover_opens_the_giver_only_once_the_taker_reports_holding(rig):
 
 
 def test_handover_to_a_digital_output_gripper_waits_its_close_time(rig):
-    r = rig(do_close=0.2)
+    r = rig(do_close=0.18)
     obs = r.backend.start(r.scene)
     pl, pr = obs.agents["left"].position, obs.agents["right"].position
     right = r.arm("right")
     r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
-    r.backend.observe()
-    assert right.gripper_position == 255
+    assert r.backend.observe().agents["right"].gripper_closed
+    right.gripper_polls_to_stop = 2  # the giver's open is reported at its third poll
     handover = {"left": still(pl, "close"), "right": still(pr, "open")}
     r.backend.command(handover)
     assert closed_left(r) and right.gripper_position == 255  # command() never waits
-    cycles = 0
-    while cycles < 100:  # the outputs cannot tell: the taker is given close_time
-        cycles += 1
-        if not r.backend.observe().agents["right"].gripper_closed:
-            break
-        assert right.gripper_position == 255
+    shown = []
+    for _ in range(10):  # the outputs cannot tell: the taker is given close_time
+        obs = r.backend.observe()
+        shown.append((obs.agents["left"].gripper_closed, obs.agents["right"].gripper_closed,
+                      right.gripper_position))
         r.backend.command(handover)
-        r.backend.advance(0.05)
-    assert right.gripper_position == 0 and cycles < 100
-    assert status_polls(right) == 0  # the giver is not the one asked
+        r.clock.t += 0.05
+    # left holds at 0.2 s, past its 0.18 (the fifth cycle), right is opened then and reports it at its
+    # third poll after that
+    assert shown == ([(False, True, 255)] * 4 + [(True, True, 0)] * 3
+                     + [(True, False, 0)] * 3)
+    assert status_polls(right) == 4  # its close at the start, then three polls of the open
 
 
 def test_a_lone_open_is_sent_at_once(rig):
@@ -324,34 +385,38 @@ def test_a_lone_open_is_sent_at_once(rig):
     assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
     r.backend.command({"left": still(pl, "open"), "right": still(pr, "open")})
     assert right.gripper_position == 0
-    assert not r.backend.observe().agents["right"].gripper_closed
-    assert status_polls(right) == 0
+    # not open until the Robotiq says so: reported closed (not open) while it moves
+    shown = [r.backend.observe().agents["right"].gripper_closed for _ in range(7)]
+    assert shown == [True] * 5 + [False] * 2
     assert not r.backend.events.events(kind="handover")
 
 
 def test_a_taker_that_never_holds_keeps_the_giver_closed_and_halts_the_run(rig):
-    r = rig(robotiq_close=0.5)
+    r = rig(robotiq_close=0.52)
     obs = r.backend.start(r.scene)
     pl, pr = obs.agents["left"].position, obs.agents["right"].position
     right = r.arm("right")
     right.gripper_finds_object = False  # it closes on nothing: fingers fully closed
     r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    r.clock.t += 1.0
+    r.backend.observe()
+    opens = status_polls(right)  # right's open, reported at once
     handover = {"left": still(pl, "open"), "right": still(pr, "close")}
     r.backend.command(handover)
     cycles = 0
     with pytest.raises(BackendError) as raised:
         while cycles < 100:
             cycles += 1
-            r.backend.observe()
+            assert r.backend.observe().agents["left"].gripper_closed
             assert closed_left(r)
             r.backend.command(handover)
-            r.backend.advance(0.05)
+            r.clock.t += 0.05
     message = str(raised.value)
-    assert message.startswith("arm 'left': hand-over to arm 'right' failed: arm 'right' "
-                              "reported no hold within its close_time 0.5 s (fingers at the "
-                              "requested position: no object); arm 'left' keeps its gripper "
-                              "closed")
-    assert 1 < cycles < 100 and status_polls(right) == cycles  # it waited before giving up
+    assert message == ("arm 'left': hand-over to arm 'right' failed: arm 'right' "
+                       "reported no hold within its close_time 0.52 s (fingers at the "
+                       "requested position: no object); arm 'left' keeps its gripper "
+                       "closed")
+    assert cycles == 12 and status_polls(right) - opens == cycles  # it waited close_time
     assert closed_left(r)  # never opened
     assert r.backend.events.events("left", "fault")
     for name in ("left", "right"):  # every arm halted, as for any fault
@@ -382,13 +447,16 @@ def test_a_giver_told_to_close_again_stops_waiting(rig):
     right = r.arm("right")
     right.gripper_polls_to_stop = 2
     r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    r.clock.t += 1.0
+    r.backend.observe()
+    opens = status_polls(right)
     r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
     r.backend.observe()
     r.backend.command({"left": still(pl, "close"), "right": still(pr, "close")})
     for _ in range(4):  # right reports holding meanwhile: left has nothing left to open
         assert r.backend.observe().agents["left"].gripper_closed
         r.backend.command({"left": still(pl, "close"), "right": still(pr, "close")})
-    assert closed_left(r) and status_polls(right) == 1
+    assert closed_left(r) and status_polls(right) - opens == 3  # polled until it held
 
 
 def test_non_finite_command_is_refused_and_arms_stop(rig):

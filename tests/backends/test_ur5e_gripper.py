@@ -88,6 +88,27 @@ def test_robotiq_holding_reads_the_object_status_of_the_close_it_took_up():
     s.close()
 
 
+def test_robotiq_opened_reads_the_object_status_of_the_open_it_took_up():
+    s = StandIn()
+    client = RobotiqClient("127.0.0.1", s.port)
+    driver = RobotiqDriver("right", client, RobotiqGripper(kind="robotiq"))
+    assert driver.opened() is False and driver.status == "not told to open"
+    driver.set_closed(True)
+    s.values.update(PRE=255, OBJ=2)
+    assert driver.opened() is False and driver.status == "not told to open"
+    driver.set_closed(False)
+    assert driver.opened() is False and driver.status == "open request not taken up yet"
+    s.values.update(PRE=0, OBJ=0)
+    assert driver.opened() is False and driver.status == "fingers still moving"
+    s.values["OBJ"] = 1  # stopped on something while opening: it has let go all the same
+    assert driver.opened() is True
+    s.values["OBJ"] = 3
+    assert driver.opened() is True
+    assert driver.status == "fingers at the requested position: no object"
+    driver.close()
+    s.close()
+
+
 def test_digital_output_gripper_cannot_tell_whether_it_holds():
     lab = FakeLab()
     lab.add("10.0.0.3", [0.4, 0, 0.3, 3.14159, 0, 0])
@@ -96,6 +117,8 @@ def test_digital_output_gripper_cannot_tell_whether_it_holds():
                                                                   close_pins=(0,)))
     driver.set_closed(True)
     assert driver.holding() is None
+    driver.set_closed(False)
+    assert driver.opened() is None
     assert driver.config.close_time == 1.0  # the default the backend then waits (s)
 
 

@@ -15,13 +15,18 @@ The controller thread calls :meth:`observe` / :meth:`command` / :meth:`advance`.
 keypoint receiver that died or went silent - checked every servo tick) stops every arm and makes the next call raise :class:`BackendError` naming the arm and the
 reason; motion is never retried. :meth:`emergency_stop_all` is for Ctrl-C.
 
-Grippers: a command closes grippers before it opens any. An arm told to open in the same
-command as another arm is told to close (a one-stage hand-over) keeps its gripper closed, and
-keeps following its plan, until every closing gripper has taken hold: a Robotiq reports it
-(object detected), a digital-output gripper is taken to hold ``close_time`` s after its
-close. :meth:`observe` checks once a cycle and then opens it. A Robotiq that has not reported
-a hold within its ``close_time`` fails the hand-over: the giver never opens and the run
-halts with a fault naming both arms. An open with no close beside it is sent at once.
+Grippers: observations report what each gripper did, not what it was told: after a close
+``gripper_closed`` turns True once the gripper holds (a Robotiq reports an object; a
+digital-output gripper, which cannot tell, ``close_time`` s after the close), after an open
+False once it has opened (a Robotiq reports it; digital outputs: ``close_time`` s). The
+controller holds an agent where it is meanwhile. :meth:`observe` asks once a cycle. A Robotiq
+that does not get there within its ``close_time`` halts the run with a fault.
+
+A command closes grippers before it opens any. An arm told to open in the same command as
+another arm is told to close (a one-stage hand-over) keeps its gripper closed - and is
+reported closed - until every closing gripper holds; then :meth:`observe` opens it. A taker
+that has not held within its ``close_time`` fails the hand-over: the giver never opens and the
+run halts with a fault naming both arms. An open with no close beside it is sent at once.
 
 Frames: world in and out; ``frames.BaseFrame`` converts. Units: m, s, rad.
 """
@@ -32,7 +37,8 @@ import logging
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, NoReturn, Protocol
 
 import numpy as np
@@ -151,12 +157,11 @@ class _Plan:
 @dataclass
 class _HandOver:
     """``giver``'s open, waiting for ``takers`` (told to close in the same command, at
-    monotonic time ``since``) to take hold; ``held``: the takers that have."""
+    ``since`` on the backend's gripper clock) to take hold."""
 
     giver: str
     takers: tuple[str, ...]
     since: float
-    held: set[str] = field(default_factory=set)
 
 
 def _monotone_tangents(times: np.ndarray, positions: np.ndarray,
@@ -195,7 +200,10 @@ class _Arm:
         self.control: Any = None
         self.io: Any = None
         self.gripper: Gripper | None = None
-        self.gripper_closed = False
+        self.gripper_sent = False  # closed: the last state sent to the gripper
+        # the backend's gripper clock when that state was sent, until the gripper reports it
+        # got there (None: it has)
+        self.gripper_since: float | None = None
         self.limiter = MotionLimiter(name, config, backend.events)
         self.lock = threading.Lock()          # plan and measurements
         self.motion_lock = threading.Lock()   # serialises motion calls with halting
@@ -490,6 +498,12 @@ class _Arm:
                 except RuntimeError as e:
                     log.warning("arm '%s': disconnect failed: %s", self.name, e)
 
+    @property
+    def gripper_closed(self) -> bool:
+        """The gripper as observed: the state last sent once the gripper got there, the
+        other one while it is on its way (closing: not yet holding; opening: still closed)."""
+        return self.gripper_sent if self.gripper_since is None else not self.gripper_sent
+
     def agent_state(self) -> AgentState:
         with self.lock:
             return AgentState(self.position.copy(), self.velocity.copy(), self.angles.copy(),
@@ -503,7 +517,8 @@ class UR5eBackend:
     ``factory`` makes the ur_rtde interfaces (default: real ones, or fakes with
     ``GOCMPC_FAKE_RTDE=1``); ``receiver`` can replace the UDP keypoint receiver;
     ``dry_run`` connects and reads (receive interface only) but sends nothing that moves,
-    logging the ``servoL`` targets it would send.
+    logging the ``servoL`` targets it would send. ``clock`` (s, monotonic) times the
+    grippers' ``close_time``; tests pass a fake one.
     """
 
     name = "ur5e"
@@ -513,8 +528,10 @@ class UR5eBackend:
     realtime = True
 
     def __init__(self, config: RobotsConfig, *, factory: RTDEFactory | None = None,
-                 dry_run: bool = False, receiver: KeypointReceiver | None = None):
+                 dry_run: bool = False, receiver: KeypointReceiver | None = None,
+                 clock: Callable[[], float] = time.monotonic):
         self.config = config
+        self._clock = clock
         self.factory = factory if factory is not None else default_factory(config)
         self.dry_run = dry_run
         self.events = EventLog()
@@ -590,7 +607,10 @@ class UR5eBackend:
             except RuntimeError as e:
                 self._on_fault(arm.name, arm._explain(e))
                 self._check()
-        self._release_handovers(now)
+        late = self._poll_grippers()
+        self._release_handovers(late)
+        for name, why in late.items():  # not a hand-over's taker: a lone close or open
+            self._gripper_fault(name, BackendError(f"arm '{name}': gripper {why}"))
         return Observation(now - self._t0, {n: a.agent_state() for n, a in self.arms.items()},
                            keypoints)
 
@@ -691,16 +711,14 @@ class UR5eBackend:
                                     "no longer waits to open", logging.INFO)
                 continue  # "open" again: still waiting for the taker
             arm = self.arms[name]
-            if close == arm.gripper_closed:
+            if close == arm.gripper_sent:
                 continue
             if arm.gripper is None:
                 raise BackendError(f"arm '{name}' has no gripper in {self.config.source}")
             (closing if close else opening).append(name)
-        now = time.monotonic()
+        now = self._clock()
         for name in closing:
-            arm = self.arms[name]
-            arm.gripper.set_closed(True)
-            arm.gripper_closed = True
+            self._send_gripper(self.arms[name], True, now)
         for name in opening:
             if closing:
                 self._handovers[name] = _HandOver(name, tuple(closing), now)
@@ -708,50 +726,63 @@ class UR5eBackend:
                                 f"{_arm_list(closing)} {'holds' if len(closing) == 1 else 'hold'}",
                                 logging.INFO)
                 continue
-            arm = self.arms[name]
-            arm.gripper.set_closed(False)
-            arm.gripper_closed = False
+            self._send_gripper(self.arms[name], False, now)
 
-    def _release_handovers(self, now: float) -> None:
-        """Open each waiting giver whose takers all hold; fail a hand-over whose taker did not
-        report a hold within its ``close_time`` (or was told to open first): the giver stays
-        closed, every arm halts and the error names both arms.
+    @staticmethod
+    def _send_gripper(arm: _Arm, closed: bool, now: float) -> None:
+        assert arm.gripper is not None
+        arm.gripper.set_closed(closed)
+        arm.gripper_sent, arm.gripper_since = closed, now
 
-        Called once a cycle from :meth:`observe`, never from a servo tick: asking a Robotiq is
-        a socket round trip, too slow for a 2 ms tick, and a cycle late is only a later
-        release."""
+    def _poll_grippers(self) -> dict[str, str]:
+        """Ask every gripper on its way whether it got there (Robotiq: its report; digital
+        outputs and dry runs: ``close_time`` s after it was sent), so the observation says
+        what it did; returns why each one that did not within ``close_time`` is late.
+
+        Called once a cycle from :meth:`observe`, never from a servo tick: asking a Robotiq
+        is a socket round trip, too slow for a 2 ms tick, and a cycle late is only a later
+        report."""
+        now = self._clock()
+        late: dict[str, str] = {}
+        for name, arm in self.arms.items():
+            if arm.gripper_since is None:
+                continue
+            gcfg = arm.config.gripper
+            assert arm.gripper is not None and gcfg is not None  # it was sent a change
+            try:
+                done = arm.gripper.holding() if arm.gripper_sent else arm.gripper.opened()
+            except BackendError as e:
+                self._gripper_fault(name, e)
+            waited = now - arm.gripper_since
+            if done or (done is None and waited >= gcfg.close_time):
+                arm.gripper_since = None
+            elif done is False and waited > gcfg.close_time:
+                status = getattr(arm.gripper, "status", "")
+                late[name] = (f"reported no {'hold' if arm.gripper_sent else 'open'} within its "
+                              f"close_time {gcfg.close_time} s"
+                              + (f" ({status})" if status else ""))
+        return late
+
+    def _release_handovers(self, late: dict[str, str]) -> None:
+        """Open each waiting giver whose takers all hold (:meth:`_poll_grippers` saw them get
+        there); fail a hand-over whose taker is ``late`` (no hold within its ``close_time``)
+        or was told to open first: the giver stays closed, every arm halts and the error
+        names both arms. The giver goes on reporting closed until its own open is seen."""
         for giver, h in list(self._handovers.items()):
             for taker in h.takers:
-                if taker in h.held:
-                    continue
                 arm = self.arms[taker]
-                gcfg = arm.config.gripper
-                assert arm.gripper is not None and gcfg is not None  # it was told to close
-                if not arm.gripper_closed:
+                if not arm.gripper_sent:
                     self._fail_handover(h, f"arm '{taker}' was told to open before it held")
-                try:
-                    holding = arm.gripper.holding()
-                except BackendError as e:
-                    del self._handovers[giver]
-                    self._gripper_fault(taker, e)
-                waited = now - h.since
-                if holding or (holding is None and waited >= gcfg.close_time):
-                    h.held.add(taker)
-                elif holding is False and waited > gcfg.close_time:
-                    status = getattr(arm.gripper, "status", "")
-                    self._fail_handover(h, f"arm '{taker}' reported no hold within its "
-                                           f"close_time {gcfg.close_time} s"
-                                           + (f" ({status})" if status else ""))
-            if h.held != set(h.takers):
+                if taker in late:
+                    self._fail_handover(h, f"arm '{taker}' {late.pop(taker)}")
+            if not all(self.arms[t].gripper_closed for t in h.takers):
                 continue
             del self._handovers[giver]
-            arm = self.arms[giver]
-            assert arm.gripper is not None
+            now = self._clock()
             try:
-                arm.gripper.set_closed(False)
+                self._send_gripper(self.arms[giver], False, now)
             except BackendError as e:
                 self._gripper_fault(giver, e)
-            arm.gripper_closed = False
             self.events.add(giver, "handover", f"opened {now - h.since:.2f} s after "
                             f"{_arm_list(h.takers)} closed, once "
                             f"{'it' if len(h.takers) == 1 else 'they'} held", logging.INFO)

@@ -1,9 +1,10 @@
 """Gripper drivers: digital outputs on the UR control box/tool, or a Robotiq gripper's socket.
 
-A driver has two jobs: :meth:`set_closed`, which the backend calls from the control thread
-when a command asks to open or close, and :meth:`holding`, whether a close has taken hold
-(``None``: the driver cannot tell), which the backend asks in a hand-over before the other
-arm lets go. The Robotiq client speaks the Robotiq URCap's text protocol (``SET VAR value`` /
+A driver has three jobs: :meth:`set_closed`, which the backend calls from the control thread
+when a command asks to open or close, and :meth:`holding` / :meth:`opened`, whether a close
+has taken hold / an open has let go (``None``: the driver cannot tell), which the backend
+asks once a cycle until the gripper got there, so the observation reports what the gripper
+did rather than what it was told. The Robotiq client speaks the Robotiq URCap's text protocol (``SET VAR value`` /
 ``GET VAR``, each answered on one line) on port 63352.
 """
 
@@ -24,6 +25,8 @@ class Gripper(Protocol):
     def set_closed(self, closed: bool) -> None: ...
 
     def holding(self) -> bool | None: ...
+
+    def opened(self) -> bool | None: ...
 
     def close(self) -> None: ...
 
@@ -58,6 +61,10 @@ class DigitalOutputDriver:
 
     def holding(self) -> None:
         """Outputs say nothing about the fingers: the backend waits ``close_time`` instead."""
+        return None
+
+    def opened(self) -> None:
+        """As :meth:`holding`: the backend waits ``close_time`` after an open too."""
         return None
 
     def close(self) -> None:
@@ -124,7 +131,7 @@ class RobotiqDriver:
         self.client = client
         self.config = config
         self.requested: int | None = None  # the last position sent (0 open .. 255 closed)
-        self.status = "no move yet"  # what the last :meth:`holding` read, for messages
+        self.status = "no move yet"  # what the last holding()/opened() read, for messages
 
     def set_closed(self, closed: bool) -> None:
         position = 255 if closed else 0
@@ -139,14 +146,22 @@ class RobotiqDriver:
     def holding(self) -> bool:
         """Whether the last close stopped on an object (``OBJ`` 2); :attr:`status` says what
         was read. One or two socket round trips."""
-        if self.requested != 255:
-            self.status = "not told to close"
+        return self._finished(255, "close", (2,))
+
+    def opened(self) -> bool:
+        """Whether the last open has finished (``OBJ`` 3 at the open position, or 1: stopped
+        on contact while opening, which has let go too); :attr:`status` says what was read."""
+        return self._finished(0, "open", (1, 3))
+
+    def _finished(self, position: int, move: str, done: tuple[int, ...]) -> bool:
+        if self.requested != position:
+            self.status = f"not told to {move}"
             return False
         try:
             # OBJ describes the move the gripper has taken up: until PRE echoes the request it
             # may still be the previous move's
             if self.client.get("PRE") != self.requested:
-                self.status = "close request not taken up yet"
+                self.status = f"{move} request not taken up yet"
                 return False
             obj = self.client.get("OBJ")
         except RuntimeError as e:
@@ -154,7 +169,7 @@ class RobotiqDriver:
         except OSError as e:
             raise BackendError(f"arm '{self.arm}': robotiq gripper: {e}") from None
         self.status = ROBOTIQ_OBJECT_STATUS.get(obj, f"unknown object status OBJ {obj}")
-        return obj == 2
+        return obj in done
 
     def close(self) -> None:
         self.client.close()
@@ -171,6 +186,9 @@ class LoggingDriver:
 
     def holding(self) -> None:
         """Nothing closes: the backend waits ``close_time``, as for a gripper it cannot read."""
+        return None
+
+    def opened(self) -> None:
         return None
 
     def close(self) -> None:

@@ -37,10 +37,12 @@ class DigitalOutputGripper(_Strict):
     opening does the reverse. ``bank`` says which outputs: the control box's standard ones,
     its configurable ones, or the tool flange's.
 
-    ``close_time`` (s): how long the gripper takes from the close command to a firm grip.
-    Outputs cannot tell when it holds, so in a hand-over (another arm opens in the same
-    command as this one closes) the other arm opens this long after this one was told to
-    close; too short drops the object, too long only delays the release.
+    ``close_time`` (s): how long the gripper takes from the close command to a firm grip,
+    and from the open command to letting go. Outputs cannot tell, so the observation reports
+    the gripper closed this long after a close and open this long after an open, and in a
+    hand-over (another arm opens in the same command as this one closes) the other arm opens
+    this long after this one was told to close; too short drops the object, too long only
+    waits.
     """
 
     kind: Literal["digital_output"]
@@ -62,10 +64,11 @@ class RobotiqGripper(_Strict):
     """A Robotiq gripper through the Robotiq URCap's socket (``host`` defaults to the arm).
 
     ``close_time`` (s): the longest a close may take to report an object (the URCap's
-    ``OBJ`` status: stopped on contact while closing). In a hand-over (another arm opens in
-    the same command as this one closes) the other arm opens once this gripper reports the
-    object; no report within ``close_time`` fails the hand-over: the other arm keeps holding
-    and the run halts. A full stroke takes about 0.6 s at ``speed`` 255 and several seconds
+    ``OBJ`` status: stopped on contact while closing), and an open to report it opened; the
+    observation reports the new state once it is reported, and no report within
+    ``close_time`` halts the run. In a hand-over (another arm opens in the same command as
+    this one closes) the other arm opens once this gripper reports the object; without the
+    report the other arm keeps holding. A full stroke takes about 0.6 s at ``speed`` 255 and several seconds
     at low speeds: raise it with a slow ``speed``.
     """
 
