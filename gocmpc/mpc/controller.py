@@ -1253,13 +1253,18 @@ class Controller:
         v0 = np.zeros((M, 6))
         ref = np.zeros((M, H, 6))
         ts = s.dt * np.arange(1, H + 1)
+        # pinned at x0, not only given x0 as reference: the collision and clearance rows
+        # would otherwise still move it - in a hand-over they pushed the giver (still
+        # holding) up and the taker (still closing) down 4 cm apart, and the taker's hold
+        # check then re-grasped (the UR5e backend faulted: told to open before it held)
+        gripping = np.array([self._gripping(a, obs) for a in agents])
         for i, a in enumerate(agents):
             st = obs.agents[a]
             x0[i] = np.concatenate([st.position, st.angles])
             v0[i] = self._start_velocity(a, obs)
             ref[i] = x0[i]
             stopped = a in self._push_stopped and \
-                self._next_node(a) == self._push_stopped[a][0] or self._gripping(a, obs)
+                self._next_node(a) == self._push_stopped[a][0] or gripping[i]
             if timing is not None and a in timing.splines and a not in self.disabled and \
                     not stopped:
                 dims = self._agent_dims(a)
@@ -1271,7 +1276,7 @@ class Controller:
         lower = centres - radii[:, None]
         upper = centres + radii[:, None]
         lower[:, 2] = s.scene.table_height
-        active = np.array([a not in self.disabled for a in agents])
+        active = np.array([a not in self.disabled for a in agents]) & ~gripping
         separation = None
         if self.collisions:
             self._give_way(obs, x0, ref)
