@@ -7,6 +7,7 @@ their keypoints reach the backend over the real UDP stream on 127.0.0.1, in the 
 
 from __future__ import annotations
 
+import itertools
 import time
 from pathlib import Path
 
@@ -228,3 +229,101 @@ def test_block_stacking_succeeds_through_the_ur5e_backend():
     assert not backend.events.events(kind="fault")
     for arm in lab.arms.values():
         assert arm.call_names().count("stopScript") == 1  # closed cleanly at the end
+
+
+class _Recorded:
+    """A gripper driver that appends every call and answer to ``calls`` (shared by the arms,
+    so it is the order the backend made them in: all on the controller thread)."""
+
+    def __init__(self, arm: str, driver, calls: list):
+        self._arm, self._driver, self._calls = arm, driver, calls
+
+    def set_closed(self, closed: bool) -> None:
+        self._driver.set_closed(closed)
+        self._calls.append((self._arm, "close" if closed else "open", None))
+
+    def holding(self):
+        got = self._driver.holding()
+        self._calls.append((self._arm, "holding", got))
+        return got
+
+    def opened(self):
+        got = self._driver.opened()
+        self._calls.append((self._arm, "opened", got))
+        return got
+
+    def __getattr__(self, name):  # status, close
+        return getattr(self._driver, name)
+
+
+class RecordingBackend(UR5eBackend):
+    """The UR5e backend that records its gripper calls, and with each observation how many
+    there were by then."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.gripper_calls: list[tuple[str, str, bool | None]] = []
+        self.seen: list[tuple[int, object]] = []
+
+    def start(self, scene):
+        obs = super().start(scene)
+        for name, arm in self.arms.items():
+            arm.gripper = _Recorded(name, arm.gripper, self.gripper_calls)
+        return obs
+
+    def observe(self):
+        obs = super().observe()
+        self.seen.append((len(self.gripper_calls), obs))
+        return obs
+
+
+ROBOTIQ_POLLS = 8  # the Robotiq taker reads "moving" this many times after each move
+
+
+@pytest.mark.parametrize(("task", "giver", "taker"), [("handover", "left", "right"),
+                                                      ("handover_mirrored", "right", "left")])
+def test_std_handover_waits_for_the_taker_to_hold_through_the_ur5e_backend(task, giver, taker):
+    """std's one-stage hand-over on the fake lab, with a taker whose close takes a while to
+    take hold (handover: right, a Robotiq that reads "moving" ROBOTIQ_POLLS times;
+    mirrored: left, digital outputs with close_time 1.0 s): the giver opens only once the
+    taker holds, both arms hold still meanwhile, and the taker carries the bar to its place.
+    """
+    config = parse_robots(LAB, "lab.yaml")
+    _, goc = load_goc(ROOT / "specs" / "std" / f"{task}.yaml")
+    scene = goc.sample_scene(0)
+    lab = make_lab(config, scene)
+    lab.arms[config.agents["right"].ip].gripper_polls_to_stop = ROBOTIQ_POLLS
+    backend = RecordingBackend(config, factory=FakeRTDEFactory(lab))
+    backend.receiver.start()
+    world = FakeScene(lab, config, scene, backend.keypoint_port, frame="camera")
+    with world:
+        result = run_episode(goc, backend, seed=0, time_limit=40.0)
+    assert result.success, result.reason
+    assert not backend.events.events(kind="fault")
+    assert world.grasps == [(giver, "bar"), (taker, "bar")]  # taken once, never dropped
+    calls = backend.gripper_calls
+    close = calls.index((taker, "close", None))
+    opens = [i for i, c in enumerate(calls) if c == (giver, "open", None)]
+    assert len(opens) == 1  # the giver let go once, in the hand-over
+    (release,) = opens
+    assert close < release
+    asked = [got for arm, what, got in calls[close:release] if arm == taker and what == "holding"]
+    if taker == "right":  # the Robotiq: released at the poll that saw the object
+        assert asked == [False] * ROBOTIQ_POLLS + [True]
+    else:  # digital outputs cannot tell: the giver waited close_time
+        assert asked and set(asked) == {None}
+        (done,) = [e.detail for e in backend.events.events(giver, "handover")
+                   if e.detail.startswith("opened")]
+        assert float(done.split()[1]) >= config.agents[taker].gripper.close_time - 0.005
+    # from the taker's close until it reports holding, the controller holds both arms where
+    # they are (before the observations reported the grippers as they are, the arms went
+    # 4-24 cm in the second after the exchange, pulling the bar between them, and the run
+    # ended in a fault). What is left is an arm's braking if it still moved when the
+    # exchange fired.
+    window = list(itertools.takewhile(lambda o: not o.agents[taker].gripper_closed,
+                                      [obs for n, obs in backend.seen if n > close]))
+    assert len(window) >= (ROBOTIQ_POLLS if taker == "right" else 10)
+    for arm in (giver, taker):
+        start = window[0].agents[arm].position
+        moved = max(float(np.linalg.norm(o.agents[arm].position - start)) for o in window)
+        assert moved < 0.02, f"{arm} moved {moved * 1e3:.0f} mm during the exchange"
