@@ -21,7 +21,7 @@ agents:
   left:
     ip: 10.0.0.1
     base: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    gripper: {{kind: digital_output, close_pins: [0], open_pins: [1]}}
+    gripper: {{kind: digital_output, close_pins: [0], open_pins: [1], close_time: {do_close}}}
     max_speed: 0.25
     max_accel: 2.0
     workspace: {{lower: [0.3, -0.2, 0.05], upper: [0.6, 0.2, 0.4]}}
@@ -29,7 +29,7 @@ agents:
   right:
     ip: 10.0.0.2
     base: [1.0, 0.0, 0.0, 0.0, 0.0, 3.14159265358979]
-    gripper: {{kind: robotiq}}
+    gripper: {{kind: robotiq, close_time: {robotiq_close}}}
     max_speed: 0.25
     max_accel: 2.0
     workspace: {{lower: [0.4, -0.2, 0.05], upper: [0.7, 0.2, 0.4]}}
@@ -44,12 +44,14 @@ KEY = "red.center"
 
 
 def make_config(max_age: float = 0.3, deadline: float = 0.3, violation: str = "clamp",
-                clearance: str = "null", silence: float = 2.0):
+                clearance: str = "null", silence: float = 2.0, do_close: float = 1.0,
+                robotiq_close: float = 2.0):
     # The two arms' TCPs start 0.1 m apart and share their workspace boxes: a rig for the servo
     # path, not a physical layout, so the arm-to-arm clearance check is off unless asked for
     # (tests/backends/test_ur5e_clearance.py tests it on a layout where it can pass).
     return parse_robots(LAB.format(max_age=max_age, deadline=deadline, violation=violation,
-                                   clearance=clearance, silence=silence), "lab.yaml")
+                                   clearance=clearance, silence=silence, do_close=do_close,
+                                   robotiq_close=robotiq_close), "lab.yaml")
 
 
 def make_scene(agents=("left", "right")):
@@ -84,11 +86,24 @@ class Publisher:
         self.pub.close()
 
 
+class FakeClock:
+    """The backend's gripper clock (s): moves only when a test says, so close_time is
+    counted in steps, never on a loaded machine's wall clock."""
+
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
 class Rig:
     def __init__(self, agents=("left", "right"), dry_run=False, **cfg):
         self.config = make_config(**cfg)
         self.lab = FakeLab.for_config(self.config)
-        self.backend = UR5eBackend(self.config, factory=FakeRTDEFactory(self.lab), dry_run=dry_run)
+        self.clock = FakeClock()
+        self.backend = UR5eBackend(self.config, factory=FakeRTDEFactory(self.lab), dry_run=dry_run,
+                                   clock=self.clock)
         self.backend.receiver.start()  # bind the ephemeral port so the publisher knows it
         self.publisher = Publisher(self.backend.keypoint_port)
         self.scene = make_scene(agents)
@@ -212,28 +227,236 @@ def test_angles_are_applied_tool_down(rig):
     np.testing.assert_allclose(rot[:, 2], [0, 0, -1], atol=1e-6)
 
 
-def test_gripper_uses_digital_outputs(rig):
-    r = rig(agents=("left",))
-    r.backend.start(r.scene)
-    obs = r.backend.observe()
-    r.backend.command({"left": line_plan(obs.agents["left"].position, obs.agents["left"].position,
-                                         gripper="close")})
-    assert r.arm("left").digital_out == {("standard", 0): True, ("standard", 1): False}
-    assert r.backend.observe().agents["left"].gripper_closed
-    r.backend.command({"left": line_plan(obs.agents["left"].position, obs.agents["left"].position,
-                                         gripper="open")})
+def still(position, gripper):
+    return line_plan(position, position, gripper=gripper)
+
+
+def closed_left(r):
+    """Whether the left arm's digital-output gripper is closed (DO0 high, DO1 low)."""
+    return r.arm("left").digital_out == {("standard", 0): True, ("standard", 1): False}
+
+
+def status_polls(arm):
+    return sum(1 for name, args in arm.calls if name == "robotiq.get" and args == ("OBJ",))
+
+
+def test_a_digital_output_gripper_is_observed_closed_close_time_after_the_close(rig):
+    r = rig(agents=("left",), do_close=0.18)  # off the 0.05 s steps: no rounding at the edge
+    obs = r.backend.start(r.scene)
+    p = obs.agents["left"].position
+    r.backend.command({"left": still(p, "close")})
+    assert closed_left(r)  # sent at once
+    shown = []
+    for _ in range(6):  # the outputs cannot tell: closed is reported close_time later
+        shown.append(r.backend.observe().agents["left"].gripper_closed)
+        r.backend.command({"left": still(p, "close")})  # repeated, as the controller does
+        r.clock.t += 0.05
+    assert shown == [False, False, False, False, True, True]
+    r.backend.command({"left": still(p, "open")})
     assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
+    shown = []
+    for _ in range(6):  # and it opens close_time after the open, till then it holds
+        shown.append(r.backend.observe().agents["left"].gripper_closed)
+        r.clock.t += 0.05
+    assert shown == [True, True, True, True, False, False]
 
 
-def test_robotiq_gripper(rig):
+def test_a_robotiq_is_observed_closed_once_it_reports_the_object_and_open_once_opened(rig):
     r = rig(agents=("right",))
-    r.backend.start(r.scene)
-    p = r.backend.observe().agents["right"].position
-    r.backend.command({"right": line_plan(p, p, gripper="close")})
-    assert r.arm("right").gripper_position == 255
-    assert "robotiq.activate" in r.arm("right").call_names()
-    r.backend.command({"right": line_plan(p, p, gripper="open")})
-    assert r.arm("right").gripper_position == 0
+    obs = r.backend.start(r.scene)
+    p = obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_polls_to_stop = 3  # OBJ reads "moving" three times after each move
+    r.backend.command({"right": still(p, "close")})
+    assert right.gripper_position == 255
+    assert "robotiq.activate" in right.call_names()
+    shown = []
+    for _ in range(6):  # no time passes: only the Robotiq's report counts
+        shown.append(r.backend.observe().agents["right"].gripper_closed)
+        r.backend.command({"right": still(p, "close")})
+    assert shown == [False, False, False, True, True, True]
+    assert status_polls(right) == 4  # it is not asked once it reported the hold
+    r.backend.command({"right": still(p, "open")})
+    assert right.gripper_position == 0
+    shown = [r.backend.observe().agents["right"].gripper_closed for _ in range(6)]
+    assert shown == [True, True, True, False, False, False]
+    assert status_polls(right) == 8
+    assert not r.backend.events.events(kind="fault")
+
+
+def test_a_lone_robotiq_close_that_never_holds_halts_the_run(rig):
+    r = rig(agents=("right",), robotiq_close=0.52)
+    obs = r.backend.start(r.scene)
+    p = obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_finds_object = False  # a missed grasp: the fingers close on nothing
+    r.backend.command({"right": still(p, "close")})
+    cycles = 0
+    with pytest.raises(BackendError) as raised:
+        while cycles < 100:
+            cycles += 1
+            assert not r.backend.observe().agents["right"].gripper_closed
+            r.backend.command({"right": still(p, "close")})
+            r.clock.t += 0.05
+    assert str(raised.value) == ("arm 'right': gripper reported no hold within its close_time "
+                                 "0.52 s (fingers at the requested position: no object)")
+    assert cycles == 12  # the poll 0.55 s after the close: past close_time
+    assert "servoStop" in right.call_names()
+
+
+def test_handover_opens_the_giver_only_once_the_taker_reports_holding(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    assert closed_left(r)
+    r.clock.t += 1.0  # left's close_time: it holds
+    assert r.backend.observe().agents["left"].gripper_closed
+    right = r.arm("right")
+    right.gripper_polls_to_stop = 3  # the Robotiq reads "moving" three times, then holds
+    goal = pl + np.array([0.0, 0.0, 0.02])
+    # the one-stage hand-over: left opens and right closes in one command (right first
+    # in the gripper order would not matter: closes are sent before opens)
+    handover = {"left": line_plan(pl, goal, gripper="open"), "right": still(pr, "close")}
+    r.backend.command(handover)
+    assert right.gripper_position == 255
+    assert closed_left(r), "the giver opened while the taker was still closing"
+    polls, shown = [], []
+    while len(polls) < 10:
+        obs = r.backend.observe()
+        polls.append(status_polls(right))
+        shown.append((obs.agents["left"].gripper_closed, obs.agents["right"].gripper_closed))
+        if not closed_left(r):
+            break
+        # the giver keeps its plan while it waits (the controller holds it still meanwhile)
+        np.testing.assert_allclose(r.backend.arms["left"].plan.positions[-1], goal)
+        r.backend.command(handover)  # the controller repeats the grippers every cycle
+    assert polls == [1, 2, 3, 4]  # released at the fourth cycle, the poll that saw the object
+    # the giver is reported closed while it waits, and the taker only once it holds
+    assert shown == [(True, False)] * 3 + [(True, True)]
+    assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
+    r.backend.command(handover)
+    assert r.backend.observe().agents["left"].gripper_closed  # opening: close_time 1.0 s
+    r.clock.t += 1.0
+    obs = r.backend.observe()
+    assert not obs.agents["left"].gripper_closed and obs.agents["right"].gripper_closed
+    assert status_polls(right) == 4  # done: nothing is polled any more
+    kinds = [e.detail for e in r.backend.events.events("left", "handover")]
+    assert len(kinds) == 2 and "until arm 'right' holds" in kinds[0]
+    assert not r.backend.events.events(kind="fault")
+
+
+def test_handover_to_a_digital_output_gripper_waits_its_close_time(rig):
+    r = rig(do_close=0.18)
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    right = r.arm("right")
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
+    assert r.backend.observe().agents["right"].gripper_closed
+    right.gripper_polls_to_stop = 2  # the giver's open is reported at its third poll
+    handover = {"left": still(pl, "close"), "right": still(pr, "open")}
+    r.backend.command(handover)
+    assert closed_left(r) and right.gripper_position == 255  # command() never waits
+    shown = []
+    for _ in range(10):  # the outputs cannot tell: the taker is given close_time
+        obs = r.backend.observe()
+        shown.append((obs.agents["left"].gripper_closed, obs.agents["right"].gripper_closed,
+                      right.gripper_position))
+        r.backend.command(handover)
+        r.clock.t += 0.05
+    # left holds at 0.2 s, past its 0.18 (the fifth cycle), right is opened then and reports it at its
+    # third poll after that
+    assert shown == ([(False, True, 255)] * 4 + [(True, True, 0)] * 3
+                     + [(True, False, 0)] * 3)
+    assert status_polls(right) == 4  # its close at the start, then three polls of the open
+
+
+def test_a_lone_open_is_sent_at_once(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_polls_to_stop = 5
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "close")})
+    assert closed_left(r) and right.gripper_position == 255
+    # right's "close" is the one it already has (the controller sends the gripper every
+    # cycle): no close in this command, so left's open is a lone one
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
+    assert r.arm("left").digital_out == {("standard", 0): False, ("standard", 1): True}
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "open")})
+    assert right.gripper_position == 0
+    # not open until the Robotiq says so: reported closed (not open) while it moves
+    shown = [r.backend.observe().agents["right"].gripper_closed for _ in range(7)]
+    assert shown == [True] * 5 + [False] * 2
+    assert not r.backend.events.events(kind="handover")
+
+
+def test_a_taker_that_never_holds_keeps_the_giver_closed_and_halts_the_run(rig):
+    r = rig(robotiq_close=0.52)
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_finds_object = False  # it closes on nothing: fingers fully closed
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    r.clock.t += 1.0
+    r.backend.observe()
+    opens = status_polls(right)  # right's open, reported at once
+    handover = {"left": still(pl, "open"), "right": still(pr, "close")}
+    r.backend.command(handover)
+    cycles = 0
+    with pytest.raises(BackendError) as raised:
+        while cycles < 100:
+            cycles += 1
+            assert r.backend.observe().agents["left"].gripper_closed
+            assert closed_left(r)
+            r.backend.command(handover)
+            r.clock.t += 0.05
+    message = str(raised.value)
+    assert message == ("arm 'left': hand-over to arm 'right' failed: arm 'right' "
+                       "reported no hold within its close_time 0.52 s (fingers at the "
+                       "requested position: no object); arm 'left' keeps its gripper "
+                       "closed")
+    assert cycles == 12 and status_polls(right) - opens == cycles  # it waited close_time
+    assert closed_left(r)  # never opened
+    assert r.backend.events.events("left", "fault")
+    for name in ("left", "right"):  # every arm halted, as for any fault
+        assert "servoStop" in r.arm(name).call_names()
+    with pytest.raises(BackendError, match="hand-over to arm 'right' failed"):
+        r.backend.observe()
+
+
+def test_a_taker_told_to_open_before_it_holds_fails_the_handover(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    r.arm("right").gripper_polls_to_stop = 100
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
+    r.backend.observe()
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "open")})
+    with pytest.raises(BackendError, match="arm 'left': hand-over to arm 'right' failed: arm "
+                                           "'right' was told to open before it held"):
+        r.backend.observe()
+    assert closed_left(r)
+
+
+def test_a_giver_told_to_close_again_stops_waiting(rig):
+    r = rig()
+    obs = r.backend.start(r.scene)
+    pl, pr = obs.agents["left"].position, obs.agents["right"].position
+    right = r.arm("right")
+    right.gripper_polls_to_stop = 2
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "open")})
+    r.clock.t += 1.0
+    r.backend.observe()
+    opens = status_polls(right)
+    r.backend.command({"left": still(pl, "open"), "right": still(pr, "close")})
+    r.backend.observe()
+    r.backend.command({"left": still(pl, "close"), "right": still(pr, "close")})
+    for _ in range(4):  # right reports holding meanwhile: left has nothing left to open
+        assert r.backend.observe().agents["left"].gripper_closed
+        r.backend.command({"left": still(pl, "close"), "right": still(pr, "close")})
+    assert closed_left(r) and status_polls(right) - opens == 3  # polled until it held
 
 
 def test_non_finite_command_is_refused_and_arms_stop(rig):

@@ -15,6 +15,19 @@ The controller thread calls :meth:`observe` / :meth:`command` / :meth:`advance`.
 keypoint receiver that died or went silent - checked every servo tick) stops every arm and makes the next call raise :class:`BackendError` naming the arm and the
 reason; motion is never retried. :meth:`emergency_stop_all` is for Ctrl-C.
 
+Grippers: observations report what each gripper did, not what it was told: after a close
+``gripper_closed`` turns True once the gripper holds (a Robotiq reports an object; a
+digital-output gripper, which cannot tell, ``close_time`` s after the close), after an open
+False once it has opened (a Robotiq reports it; digital outputs: ``close_time`` s). The
+controller holds an agent where it is meanwhile. :meth:`observe` asks once a cycle. A Robotiq
+that does not get there within its ``close_time`` halts the run with a fault.
+
+A command closes grippers before it opens any. An arm told to open in the same command as
+another arm is told to close (a one-stage hand-over) keeps its gripper closed - and is
+reported closed - until every closing gripper holds; then :meth:`observe` opens it. A taker
+that has not held within its ``close_time`` fails the hand-over: the giver never opens and the
+run halts with a fault naming both arms. An open with no close beside it is sent at once.
+
 Frames: world in and out; ``frames.BaseFrame`` converts. Units: m, s, rad.
 """
 
@@ -24,8 +37,9 @@ import logging
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NoReturn, Protocol
 
 import numpy as np
 
@@ -100,6 +114,10 @@ class RealRTDEFactory:
         return RobotiqClient(host, port)
 
 
+def _arm_list(names: list[str] | tuple[str, ...]) -> str:
+    return ", ".join(f"arm '{n}'" for n in names)
+
+
 def default_factory(config: RobotsConfig) -> RTDEFactory:
     """Real ur_rtde, or fake arms when the environment sets ``GOCMPC_FAKE_RTDE=1``."""
     if os.environ.get(FAKE_ENV, "") == "1":
@@ -134,6 +152,16 @@ class _Plan:
              + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * m1)
         a = self.angles[i] + s * (self.angles[i + 1] - self.angles[i])
         return p, a
+
+
+@dataclass
+class _HandOver:
+    """``giver``'s open, waiting for ``takers`` (told to close in the same command, at
+    ``since`` on the backend's gripper clock) to take hold."""
+
+    giver: str
+    takers: tuple[str, ...]
+    since: float
 
 
 def _monotone_tangents(times: np.ndarray, positions: np.ndarray,
@@ -172,7 +200,10 @@ class _Arm:
         self.control: Any = None
         self.io: Any = None
         self.gripper: Gripper | None = None
-        self.gripper_closed = False
+        self.gripper_sent = False  # closed: the last state sent to the gripper
+        # the backend's gripper clock when that state was sent, until the gripper reports it
+        # got there (None: it has)
+        self.gripper_since: float | None = None
         self.limiter = MotionLimiter(name, config, backend.events)
         self.lock = threading.Lock()          # plan and measurements
         self.motion_lock = threading.Lock()   # serialises motion calls with halting
@@ -467,6 +498,12 @@ class _Arm:
                 except RuntimeError as e:
                     log.warning("arm '%s': disconnect failed: %s", self.name, e)
 
+    @property
+    def gripper_closed(self) -> bool:
+        """The gripper as observed: the state last sent once the gripper got there, the
+        other one while it is on its way (closing: not yet holding; opening: still closed)."""
+        return self.gripper_sent if self.gripper_since is None else not self.gripper_sent
+
     def agent_state(self) -> AgentState:
         with self.lock:
             return AgentState(self.position.copy(), self.velocity.copy(), self.angles.copy(),
@@ -480,7 +517,8 @@ class UR5eBackend:
     ``factory`` makes the ur_rtde interfaces (default: real ones, or fakes with
     ``GOCMPC_FAKE_RTDE=1``); ``receiver`` can replace the UDP keypoint receiver;
     ``dry_run`` connects and reads (receive interface only) but sends nothing that moves,
-    logging the ``servoL`` targets it would send.
+    logging the ``servoL`` targets it would send. ``clock`` (s, monotonic) times the
+    grippers' ``close_time``; tests pass a fake one.
     """
 
     name = "ur5e"
@@ -490,8 +528,10 @@ class UR5eBackend:
     realtime = True
 
     def __init__(self, config: RobotsConfig, *, factory: RTDEFactory | None = None,
-                 dry_run: bool = False, receiver: KeypointReceiver | None = None):
+                 dry_run: bool = False, receiver: KeypointReceiver | None = None,
+                 clock: Callable[[], float] = time.monotonic):
         self.config = config
+        self._clock = clock
         self.factory = factory if factory is not None else default_factory(config)
         self.dry_run = dry_run
         self.events = EventLog()
@@ -502,6 +542,7 @@ class UR5eBackend:
         self.scene: Scene | None = None
         self._watch: list[str] = []
         self._keys: list[str] = []
+        self._handovers: dict[str, _HandOver] = {}  # giver -> its open, waiting
         self._fault: BackendError | None = None
         self._faulting = False  # the first fault is halting the arms (its error comes after)
         self._fault_event = threading.Event()
@@ -566,6 +607,10 @@ class UR5eBackend:
             except RuntimeError as e:
                 self._on_fault(arm.name, arm._explain(e))
                 self._check()
+        late = self._poll_grippers()
+        self._release_handovers(late)
+        for name, why in late.items():  # not a hand-over's taker: a lone close or open
+            self._gripper_fault(name, BackendError(f"arm '{name}': gripper {why}"))
         return Observation(now - self._t0, {n: a.agent_state() for n, a in self.arms.items()},
                            keypoints)
 
@@ -584,17 +629,13 @@ class UR5eBackend:
                 self._on_fault(name, str(e).removeprefix(f"arm '{name}': "), error=e)
                 raise
         self._check_clearance(checked)
+        self._set_grippers(checked)
         for name, arm in self.arms.items():
             cmd = checked.get(name)
             if cmd is None:
                 arm.hold()
-                continue
-            if cmd.gripper is not None and (cmd.gripper == "close") != arm.gripper_closed:
-                if arm.gripper is None:
-                    raise BackendError(f"arm '{name}' has no gripper in {self.config.source}")
-                arm.gripper.set_closed(cmd.gripper == "close")
-                arm.gripper_closed = cmd.gripper == "close"
-            arm.install(cmd, origin)
+            else:
+                arm.install(cmd, origin)
 
     def advance(self, duration: float) -> None:
         """Pace the wall clock: return ``duration`` s after the previous advance ended."""
@@ -652,6 +693,111 @@ class UR5eBackend:
         if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
             self.emergency_stop_all()
         self.close()
+
+    # --- grippers ----------------------------------------------------------------------------
+    def _set_grippers(self, commands: dict[str, AgentCommand]) -> None:
+        """Send the grippers' changes: closes first, then opens. An open beside a close is a
+        hand-over: it waits (:meth:`_release_handovers`) so the giver never lets go before
+        the taker holds; this call never waits for a gripper."""
+        closing, opening = [], []
+        for name, cmd in commands.items():
+            if cmd.gripper is None:
+                continue
+            close = cmd.gripper == "close"
+            if name in self._handovers:  # its gripper is still closed
+                if close:
+                    del self._handovers[name]
+                    self.events.add(name, "handover", "told to close again: stays closed, "
+                                    "no longer waits to open", logging.INFO)
+                continue  # "open" again: still waiting for the taker
+            arm = self.arms[name]
+            if close == arm.gripper_sent:
+                continue
+            if arm.gripper is None:
+                raise BackendError(f"arm '{name}' has no gripper in {self.config.source}")
+            (closing if close else opening).append(name)
+        now = self._clock()
+        for name in closing:
+            self._send_gripper(self.arms[name], True, now)
+        for name in opening:
+            if closing:
+                self._handovers[name] = _HandOver(name, tuple(closing), now)
+                self.events.add(name, "handover", "keeps its gripper closed until "
+                                f"{_arm_list(closing)} {'holds' if len(closing) == 1 else 'hold'}",
+                                logging.INFO)
+                continue
+            self._send_gripper(self.arms[name], False, now)
+
+    @staticmethod
+    def _send_gripper(arm: _Arm, closed: bool, now: float) -> None:
+        assert arm.gripper is not None
+        arm.gripper.set_closed(closed)
+        arm.gripper_sent, arm.gripper_since = closed, now
+
+    def _poll_grippers(self) -> dict[str, str]:
+        """Ask every gripper on its way whether it got there (Robotiq: its report; digital
+        outputs and dry runs: ``close_time`` s after it was sent), so the observation says
+        what it did; returns why each one that did not within ``close_time`` is late.
+
+        Called once a cycle from :meth:`observe`, never from a servo tick: asking a Robotiq
+        is a socket round trip, too slow for a 2 ms tick, and a cycle late is only a later
+        report."""
+        now = self._clock()
+        late: dict[str, str] = {}
+        for name, arm in self.arms.items():
+            if arm.gripper_since is None:
+                continue
+            gcfg = arm.config.gripper
+            assert arm.gripper is not None and gcfg is not None  # it was sent a change
+            try:
+                done = arm.gripper.holding() if arm.gripper_sent else arm.gripper.opened()
+            except BackendError as e:
+                self._gripper_fault(name, e)
+            waited = now - arm.gripper_since
+            if done or (done is None and waited >= gcfg.close_time):
+                arm.gripper_since = None
+            elif done is False and waited > gcfg.close_time:
+                status = getattr(arm.gripper, "status", "")
+                late[name] = (f"reported no {'hold' if arm.gripper_sent else 'open'} within its "
+                              f"close_time {gcfg.close_time} s"
+                              + (f" ({status})" if status else ""))
+        return late
+
+    def _release_handovers(self, late: dict[str, str]) -> None:
+        """Open each waiting giver whose takers all hold (:meth:`_poll_grippers` saw them get
+        there); fail a hand-over whose taker is ``late`` (no hold within its ``close_time``)
+        or was told to open first: the giver stays closed, every arm halts and the error
+        names both arms. The giver goes on reporting closed until its own open is seen."""
+        for giver, h in list(self._handovers.items()):
+            for taker in h.takers:
+                arm = self.arms[taker]
+                if not arm.gripper_sent:
+                    self._fail_handover(h, f"arm '{taker}' was told to open before it held")
+                if taker in late:
+                    self._fail_handover(h, f"arm '{taker}' {late.pop(taker)}")
+            if not all(self.arms[t].gripper_closed for t in h.takers):
+                continue
+            del self._handovers[giver]
+            now = self._clock()
+            try:
+                self._send_gripper(self.arms[giver], False, now)
+            except BackendError as e:
+                self._gripper_fault(giver, e)
+            self.events.add(giver, "handover", f"opened {now - h.since:.2f} s after "
+                            f"{_arm_list(h.takers)} closed, once "
+                            f"{'it' if len(h.takers) == 1 else 'they'} held", logging.INFO)
+
+    def _fail_handover(self, h: _HandOver, why: str) -> NoReturn:
+        del self._handovers[h.giver]
+        reason = (f"hand-over to {_arm_list(h.takers)} failed: {why}; arm '{h.giver}' keeps "
+                  "its gripper closed")
+        self._on_fault(h.giver, reason)
+        raise self._fault or BackendError(f"arm '{h.giver}': {reason}")
+
+    def _gripper_fault(self, arm: str, error: BackendError) -> NoReturn:
+        """A gripper call failed outside :meth:`command`: halt every arm like any fault."""
+        self._on_fault(arm, str(error).removeprefix(f"arm '{arm}': "), error=error)
+        raise self._fault or error
 
     # --- helpers -----------------------------------------------------------------------------
     def _check_clearance(self, plans: dict[str, AgentCommand]) -> None:
