@@ -1281,8 +1281,12 @@ class Controller:
         # pinned at x0, not only given x0 as reference: the collision and clearance rows
         # would otherwise still move it - in a hand-over they pushed the giver (still
         # holding) up and the taker (still closing) down 4 cm apart, and the taker's hold
-        # check then re-grasped (the UR5e backend faulted: told to open before it held)
+        # check then re-grasped (the UR5e backend faulted: told to open before it held).
+        # Only once it can stop within one step at its acceleration limit: faster, it is
+        # only given x0 as reference and the horizon brakes it within its limits
         gripping = np.array([self._gripping(a, obs) for a in agents])
+        at_rest = np.array([np.linalg.norm(obs.agents[a].velocity) <=
+                            self.goc.agent(a).max_accel * s.dt for a in agents])
         for i, a in enumerate(agents):
             st = obs.agents[a]
             x0[i] = np.concatenate([st.position, st.angles])
@@ -1301,7 +1305,7 @@ class Controller:
         lower = centres - radii[:, None]
         upper = centres + radii[:, None]
         lower[:, 2] = s.scene.table_height
-        active = np.array([a not in self.disabled for a in agents]) & ~gripping
+        active = np.array([a not in self.disabled for a in agents]) & ~(gripping & at_rest)
         separation = None
         if self.collisions:
             self._give_way(obs, x0, ref)

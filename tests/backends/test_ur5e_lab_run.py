@@ -167,10 +167,11 @@ def test_fake_scene_hands_a_bar_over_when_the_giver_opens_after_the_taker_holds(
         assert world.grasps == [("right", "bar"), ("left", "bar")]
         left_io.setStandardDigitalOut(0, False)
         world.update()
-        right.gripper_position = 255
+        assert world.attached == {}  # let go by both: the bar lies where it was
+        right.gripper_position = 255  # right, still at the bar's end, closes on it again
         world.update()
-        assert world.attached == {}  # a closed gripper does not pick up what it did not close on
-        assert world.grasps == [("right", "bar"), ("left", "bar")]
+        assert {a for a, _ in world.attached.values()} == {"right"}
+        assert world.grasps == [("right", "bar"), ("left", "bar"), ("right", "bar")]
     finally:
         world.stop()
 
