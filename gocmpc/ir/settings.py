@@ -202,12 +202,18 @@ class HorizonSettings:
     max_workspaces: int = 256
     #: share of a start's separation-row violation that each horizon step must give back
     recovery: float = 0.1
+    #: s: with plans from planners beside the tracker (an honest or real clock), the gap
+    #: between the state and where the followed plan is now is closed over this time
+    #: constant instead of in the first step (0: in the first step)
+    catch_up: float = 0.1
 
     def __post_init__(self) -> None:
         if self.steps < 1:
             raise SolverError(f"horizon needs steps >= 1, got {self.steps}")
         if not self.pair_margin >= 0.0 or self.dense_max < 0:
             raise SolverError("horizon needs pair_margin >= 0 and dense_max >= 0")
+        if not self.catch_up >= 0.0:
+            raise SolverError(f"horizon needs catch_up >= 0 s, got {self.catch_up}")
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -555,19 +556,25 @@ class Controller:
             if sent is None or not st.enabled or a in self.disabled:
                 continue
             origin, start, cmd = sent
-            # the command's targets are dt apart from its origin: linear interpolation between
-            # them (held at the ends) by index, for position, angles and velocity at once
+            # the command's targets are dt apart from its origin and a servo moves straight
+            # between them: the pose interpolates linearly (held at the ends), the velocity is
+            # the one of the step under way (cmd.velocities[k - 1] over ((k-1) dt, k dt]),
+            # zero once the targets are done. Interpolating the velocities as if they were
+            # values at the targets put the predicted start half a step off its own pose, and
+            # the horizon's first step then broke its acceleration bound in most cycles.
             knots = np.hstack([np.vstack([start.position, cmd.positions]),
-                               np.vstack([start.angles, cmd.angles]),
-                               np.vstack([start.velocity, cmd.velocities])])
+                               np.vstack([start.angles, cmd.angles])])
             last = len(knots) - 1
             u = np.clip((np.array([obs.time, obs.time + lead]) - origin) / cmd.dt, 0.0, last)
             k = np.minimum(u.astype(int), max(last - 1, 0))
             w = (u - k)[:, None]
             now, then = knots[k] * (1.0 - w) + knots[np.minimum(k + 1, last)] * w
+            step = math.ceil((obs.time + lead - origin) / cmd.dt - 1e-9)
+            velocity = start.velocity if step <= 0 else \
+                cmd.velocities[step - 1] if step <= len(cmd.velocities) else np.zeros(3)
             agents[a] = dataclasses.replace(
                 st, position=st.position + then[:3] - now[:3],
-                angles=st.angles + then[3:6] - now[3:6], velocity=then[6:9])
+                angles=st.angles + then[3:6] - now[3:6], velocity=np.array(velocity, float))
         return dataclasses.replace(obs, agents=agents)
 
     def _shifted(self, timing: TimingResult | None, age: float) -> TimingResult | None:
@@ -1297,7 +1304,19 @@ class Controller:
             if timing is not None and a in timing.splines and a not in self.disabled and \
                     not stopped:
                 dims = self._agent_dims(a)
-                ref[i][:, dims] = timing.splines[a].sample(ts) / self._timing_scale(a)
+                scale = self._timing_scale(a)
+                ref[i][:, dims] = timing.splines[a].sample(ts) / scale
+                if self.external and s.horizon.catch_up > 0.0:
+                    # a plan made a while ago from an older state: the reference starts where
+                    # the agent is, as fast as it goes, and joins the plan critically damped,
+                    # instead of asking the first step to jump the gap (which broke its
+                    # acceleration bound in most cycles, each then a set of constrained QPs
+                    # instead of the closed form)
+                    tau, now = s.horizon.catch_up, np.zeros(1)
+                    gap = x0[i][dims] - timing.splines[a].sample(now)[0] / scale
+                    rate = v0[i][dims] - timing.splines[a].sample_velocity(now)[0] / scale
+                    ref[i][:, dims] += np.exp(-ts / tau)[:, None] * (
+                        gap + (rate + gap / tau) * ts[:, None])
         speed = np.array([self.goc.agent(a).max_speed for a in agents])
         accel = np.array([self.goc.agent(a).max_accel for a in agents])
         centres = np.array([self.goc.agent(a).base_position for a in agents])

@@ -66,3 +66,5 @@ def test_sections_are_frozen_and_checked():
         s.horizon.steps = 3  # type: ignore[misc]
     with pytest.raises(SolverError):
         HorizonSettings(dense_max=-1)
+    with pytest.raises(SolverError, match="catch_up"):
+        HorizonSettings(catch_up=-0.1)
