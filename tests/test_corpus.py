@@ -144,3 +144,14 @@ def test_a_mistyped_keypoint_suggests_the_right_one_and_nothing_follows_from_it(
     assert "near_end" in err.first.hint
     # the step did not bind, so `put`'s `after: [give]` does not add "unknown step 'give'"
     assert len(err.diagnostics) == 1, err.render()
+
+
+def test_a_release_by_the_wrong_agent_is_reported_once_per_object() -> None:
+    text = (SPECS / "std" / "handover.yaml").read_text()
+    wrong = text.replace("action: place, args: [right, bar", "action: place, args: [left, bar")
+    assert wrong != text
+    with pytest.raises(SpecError) as info:
+        compile_spec(parse_spec_text(wrong, "wrong.yaml", "yaml"))
+    released = [d for d in info.value.diagnostics if "is released by left" in d.message]
+    assert len(released) == 1, info.value.render()  # not once per keypoint of the bar
+    assert released[0].message.startswith("bar is released by left at put_down.put")

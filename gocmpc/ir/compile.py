@@ -117,8 +117,9 @@ class _Compiler:
     def _effect_error(self, message: str, effect: Effect, node: str,
                       hint: str | None = None) -> None:
         """An error about one grasp/release: at the effect, or at the step if in a library."""
-        d = Diagnostic(message, effect.span, hint)
-        self.diags.append(self._local(d, self.step_of.get(step_of(node))))
+        d = self._local(Diagnostic(message, effect.span, hint), self.step_of.get(step_of(node)))
+        if d not in self.diags:  # one per object, not one per keypoint the effect names
+            self.diags.append(d)
 
     def _step_error(self, message: str, node: str, hint: str | None = None) -> None:
         """An error about the plan (ordering, who holds what) at a node: shown at its step."""
@@ -812,8 +813,8 @@ class _Compiler:
             for n, e in evs:
                 if e.kind == "grasp":
                     if open_grasp is not None and open_grasp[0] != n:
-                        self._effect_error(f"{k} is grasped at {n} while still held since "
-                                           f"{open_grasp[0]}", e, n)
+                        self._effect_error(f"{e.target} is grasped at {n} while still held "
+                                           f"since {open_grasp[0]}", e, n)
                         continue
                     if open_grasp is None:
                         open_grasp = (n, [e])
@@ -821,13 +822,13 @@ class _Compiler:
                         open_grasp[1].append(e)
                 else:
                     if open_grasp is None:
-                        self._effect_error(f"release of {k} at {n}, but nobody holds it then",
-                                           e, n)
+                        self._effect_error(f"release of {e.target} at {n}, but nobody holds "
+                                           "it then", e, n)
                         continue
                     holders = [x.agent for x in open_grasp[1]]
                     if e.agent not in holders:
-                        self._effect_error(f"{k} is released by {e.agent} at {n} but held by "
-                                           f"{', '.join(map(str, holders))}", e, n,
+                        self._effect_error(f"{e.target} is released by {e.agent} at {n} but "
+                                           f"held by {', '.join(map(str, holders))}", e, n,
                                            hint="the same agent variable must grasp and release")
                     by_key[k].append(self._manip(k, open_grasp, n))
                     open_grasp = None

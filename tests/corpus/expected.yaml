@@ -122,12 +122,12 @@
   covers: "releasing an object nobody holds (own action)"
   line: 8
   column: 13
-  message: "release of red.center at drop.open, but nobody holds it"
+  message: "release of red at drop.open, but nobody holds it"
 - file: release_unheld.yaml
   covers: "releasing an object nobody holds (std place)"
   line: 7
   column: 37
-  message: "release of red.center at drop.put, but nobody holds it"
+  message: "release of red at drop.put, but nobody holds it"
 - file: step_agents_unknown.goc
   covers: "plan step agents: naming an unknown agent"
   line: 6
