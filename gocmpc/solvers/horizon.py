@@ -285,12 +285,16 @@ class HorizonProblem:
         iterations (shared tower seed 1, kinematic: a braking plan); at 1e-12 it solves in
         23. ``eps_abs`` and ``max_iter_in``: see the class docstring.
 
-        The primal-dual factorisation: for these blocks (many more rows than variables)
-        proxsuite's automatic choice is the primal one, yet on the dense horizon QPs of five
-        kinematic episodes (block stacking, pick-and-pour, cloth folding, swap, shared tower,
-        seed 0: 1,460 QPs) the primal-dual one took 15-28 % fewer iterations and 34-56 % less
-        CPU time, answers within 1e-4 m, none rejected either way
-        (``python benchmarks/bench_qp.py --factorisation block_stacking ...``).
+        The factorisation (``settings.dense_backend``): for these blocks (many more rows
+        than variables) proxsuite's automatic choice is the primal one. On the dense horizon
+        QPs of five kinematic episodes (block stacking, pick-and-pour, cloth folding, swap,
+        shared tower, seed 0: 1,460 QPs) the primal-dual one took 15-28 % fewer iterations
+        and 34-56 % less CPU time, answers within 1e-4 m, none rejected either way
+        (``python benchmarks/bench_qp.py --factorisation block_stacking ...``), and the
+        paper's tasks kept succeeding with it (70/70 kinematic); but the ReKep program
+        pen_upright in PyBullet, which succeeds in 4.5 s with the automatic one, then stalled
+        at its hover with the arm commanded out of reach (the episode is that sensitive to
+        plans 1e-5 m apart). Automatic stays the default until that is understood.
         """
         key = (relaxed, cap)
         settings = self._qp_settings_made.get(key)
@@ -300,7 +304,7 @@ class HorizonProblem:
                 max_iter_in=self.settings.max_iter_in,
                 eps_primal_inf=(self.settings.relaxed_eps_primal_inf if relaxed
                                 else self.settings.eps_primal_inf), duality_gap=True,
-                accept_tol=self.settings.accept_tol, dense_backend="primal_dual",
+                accept_tol=self.settings.accept_tol, dense_backend=self.settings.dense_backend,
             )  # fmt: skip
             self._qp_settings_made[key] = settings
         return settings
