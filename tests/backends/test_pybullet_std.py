@@ -23,8 +23,13 @@ STD = Path(__file__).resolve().parents[2] / "specs" / "std"
 HANDOVERS = {"handover": ("left", "right"), "handover_mirrored": ("right", "left")}
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-@pytest.mark.parametrize("task", [*HANDOVERS, "two_arm_blocks", "two_arm_pour"])
+#: the mirrored hand-over at seed 0 only (it dropped the bar at every seed before the fix;
+#: seeds 0-4: benchmarks/std_library.py --world pybullet), for the suite's time budget
+CASES = [(t, s) for t in ("handover", "two_arm_blocks", "two_arm_pour") for s in (0, 1)] + \
+    [("handover_mirrored", 0)]
+
+
+@pytest.mark.parametrize(("task", "seed"), CASES)
 def test_std_plan_succeeds_in_pybullet(task: str, seed: int):
     goc = compile_spec(load_spec(STD / f"{task}.yaml"))
     r = run_episode(goc, PyBulletBackend(), seed=seed, time_limit=40.0)
