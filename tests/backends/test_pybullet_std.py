@@ -1,5 +1,5 @@
 """The standard library in PyBullet, collisions on (issue 15): the one-stage handover (both
-ways round), the two-arm block plan and a pour beside a pick-and-place (motion only: no liquid), seeds 0-1 (more seeds: ``python benchmarks/std_library.py --world
+ways round), the two-arm block plan and a pour beside a pick-and-place (motion only: no liquid), seeds 0-1 (the mirrored hand-over and the pour: seed 0; more seeds: ``python benchmarks/std_library.py --world
 pybullet``). The kinematic twins are tests/mpc/test_std_library.py."""
 
 from __future__ import annotations
@@ -23,10 +23,11 @@ STD = Path(__file__).resolve().parents[2] / "specs" / "std"
 HANDOVERS = {"handover": ("left", "right"), "handover_mirrored": ("right", "left")}
 
 
-#: the mirrored hand-over at seed 0 only (it dropped the bar at every seed before the fix;
-#: seeds 0-4: benchmarks/std_library.py --world pybullet), for the suite's time budget
-CASES = [(t, s) for t in ("handover", "two_arm_blocks", "two_arm_pour") for s in (0, 1)] + \
-    [("handover_mirrored", 0)]
+#: the mirrored hand-over (it dropped the bar at every seed before the fix) and the pour
+#: (13 s an episode) at seed 0 only, for the suite's time budget; seeds 0-4:
+#: benchmarks/std_library.py --world pybullet
+CASES = [(t, s) for t in ("handover", "two_arm_blocks") for s in (0, 1)] + \
+    [("handover_mirrored", 0), ("two_arm_pour", 0)]
 
 
 @pytest.mark.parametrize(("task", "seed"), CASES)
