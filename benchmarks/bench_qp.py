@@ -123,25 +123,20 @@ def bench_horizon(
     )
 
 
-def bench_relaxed(spec: str, seed: int = 0) -> None:
-    """Dense vs sparse proxsuite on the relaxed QPs a closed-loop episode solves."""
-    import scipy.sparse as sp
-
+def _horizon_qps(spec: str, seed: int) -> list[tuple]:
+    """Every horizon QP one kinematic closed-loop episode of ``specs/SPEC.yaml`` solves (frozen
+    clock), as the arguments of ``HorizonProblem._run_qp`` (the solver first)."""
     from gocmpc.backends import registry
     from gocmpc.ir.compile import compile_spec
     from gocmpc.mpc.runner import run_episode
-    from gocmpc.solvers.qp import QpProblem, QpWorkspaces
     from gocmpc.spec.loader import load_spec
 
     caught = []
     original = HorizonProblem._run_qp
 
-    def record(self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap):
-        if key[0] == "relaxed":
-            caught.append((self._qp_settings(True, cap), hess, grad, rows, lo, hi, box_lo,
-                           box_hi, start))
-        return original(self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start,
-                        is_sparse, cap)
+    def record(self, *args):
+        caught.append((self, *args))
+        return original(self, *args)
 
     HorizonProblem._run_qp = record
     try:
@@ -149,6 +144,18 @@ def bench_relaxed(spec: str, seed: int = 0) -> None:
         run_episode(goc, registry.create("kinematic"), seed=seed)
     finally:
         HorizonProblem._run_qp = original
+    return caught
+
+
+def bench_relaxed(spec: str, seed: int = 0) -> None:
+    """Dense vs sparse proxsuite on the relaxed QPs a closed-loop episode solves."""
+    import scipy.sparse as sp
+
+    from gocmpc.solvers.qp import QpProblem, QpWorkspaces
+
+    caught = [(self._qp_settings(True, cap), hess, grad, rows, lo, hi, box_lo, box_hi, start)
+              for self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap
+              in _horizon_qps(spec, seed) if key[0] == "relaxed"]
     by_size: dict[int, list[list[float]]] = {}
     for settings, hess, grad, rows, lo, hi, box_lo, box_hi, start in caught:
         dense_h = hess.toarray() if sp.issparse(hess) else hess
@@ -181,29 +188,12 @@ def bench_factorisation(spec: str, seed: int = 0) -> None:
     """proxsuite's dense factorisations on the dense horizon QPs of an episode."""
     import dataclasses
 
-    from gocmpc.backends import registry
-    from gocmpc.ir.compile import compile_spec
-    from gocmpc.mpc.runner import run_episode
     from gocmpc.solvers.qp import QpProblem, QpWorkspaces
-    from gocmpc.spec.loader import load_spec
 
-    caught = []
-    original = HorizonProblem._run_qp
-
-    def record(self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap):
-        if not is_sparse:
-            caught.append((key, self._qp_settings(key[0] == "relaxed", cap),
-                           QpProblem(hess, grad, rows, lo, hi, box_lo=box_lo, box_hi=box_hi),
-                           start))
-        return original(self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start,
-                        is_sparse, cap)
-
-    HorizonProblem._run_qp = record
-    try:
-        goc = compile_spec(load_spec(f"specs/{spec}.yaml"))
-        run_episode(goc, registry.create("kinematic"), seed=seed)
-    finally:
-        HorizonProblem._run_qp = original
+    caught = [(key, self._qp_settings(key[0] == "relaxed", cap),
+               QpProblem(hess, grad, rows, lo, hi, box_lo=box_lo, box_hi=box_hi), start)
+              for self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap
+              in _horizon_qps(spec, seed) if not is_sparse]
     answers = {}
     print(f"{spec}: {len(caught)} dense horizon QPs")
     for backend in ("automatic", "primal_dual", "primal"):

@@ -115,8 +115,10 @@ def test_fake_scene_carries_a_block_and_publishes_it_in_the_camera_frame():
         receiver.stop()
 
 
-def test_fake_scene_hands_a_bar_over_seen_in_one_poll():
-    """Right opens and left closes between two polls: left, listed first, takes the bar."""
+def _bar_between_two_arms():
+    """A fake lab with left (digital outputs) and right (Robotiq) at the two ends of a bar;
+    returns left's IO interface, right's fake arm and the scene (never started: nothing is
+    sent, each test polls it with ``update``)."""
     config = parse_robots(LAB, "lab.yaml")
     agents = tuple(AgentInfo(n, "ur5e", (0.0, y, 0, 0, 0, 0), "xyz", (x, 0.0, 0.02), 0.5, 2.0,
                              0.85) for n, y, x in (("left", -0.5, 0.28), ("right", 0.5, 0.52)))
@@ -127,6 +129,12 @@ def test_fake_scene_hands_a_bar_over_seen_in_one_poll():
     left_io = FakeRTDEFactory(lab).io("10.0.0.1")
     right = lab.arms["10.0.0.2"]
     world = FakeScene(lab, config, scene, 9, frame="camera")  # never started: nothing sent
+    return left_io, right, world
+
+
+def test_fake_scene_hands_a_bar_over_seen_in_one_poll():
+    """Right opens and left closes between two polls: left, listed first, takes the bar."""
+    left_io, right, world = _bar_between_two_arms()
     try:
         right.gripper_position = 255
         world.update()
@@ -144,16 +152,7 @@ def test_fake_scene_hands_a_bar_over_seen_in_one_poll():
 
 def test_fake_scene_hands_a_bar_over_when_the_giver_opens_after_the_taker_holds():
     """Left closes on the bar right holds; right opens a poll later: left then holds it."""
-    config = parse_robots(LAB, "lab.yaml")
-    agents = tuple(AgentInfo(n, "ur5e", (0.0, y, 0, 0, 0, 0), "xyz", (x, 0.0, 0.02), 0.5, 2.0,
-                             0.85) for n, y, x in (("left", -0.5, 0.28), ("right", 0.5, 0.52)))
-    bar = ObjectInfo("bar", "box", (0.3, 0.04, 0.04), (0.4, 0.0, 0.02), (0, 0, 0),
-                     {"near_end": (-0.12, 0, 0), "far_end": (0.12, 0, 0)})
-    scene = sample_scene(agents, (bar,), seed=0)
-    lab = make_lab(config, scene)
-    left_io = FakeRTDEFactory(lab).io("10.0.0.1")
-    right = lab.arms["10.0.0.2"]
-    world = FakeScene(lab, config, scene, 9, frame="camera")  # never started: nothing sent
+    left_io, right, world = _bar_between_two_arms()
     try:
         right.gripper_position = 255
         world.update()
