@@ -327,8 +327,8 @@ def lower_relation(node: sx.ExprNode, scope: Scope, label: str) -> Constraint:
         if node.op == "==":
             return Constraint("eq", label, span, _op("sub", [a, b], span))
         if node.op in ("<=", "<"):
-            return Constraint("le", label, span, _op("sub", [a, b], span))
-        return Constraint("le", label, span, _op("sub", [b, a], span))
+            return Constraint("le", label, span, _in_cosines(_op("sub", [a, b], span)))
+        return Constraint("le", label, span, _in_cosines(_op("sub", [b, a], span)))
     if isinstance(node, sx.Call) and node.name in RELATIONS:
         return RELATIONS[node.name](node, scope, label)
     if isinstance(node, sx.Call) and node.name in FUNCTIONS:
@@ -338,6 +338,50 @@ def lower_relation(node: sx.ExprNode, scope: Scope, label: str) -> Constraint:
         raise _fail(f"unknown relation '{node.name}'", span,
                     hint="relations: " + ", ".join(sorted(RELATIONS)))
     raise _fail("a constraint must be a comparison (a <= b) or a relation like above(p, q)", span)
+
+
+def _affine_arccos(e: Expr) -> tuple[float, Expr, float] | None:
+    """``e`` as ``sign * arccos(u) + offset`` with constant sign and offset: (sign, u,
+    offset), u without a clip to [-1, 1]; None if ``e`` is not of that form (one arccos,
+    sums and differences of constants around it)."""
+    if isinstance(e, ir.Op) and e.name == "arccos" and e.shape == ():
+        (u,) = e.args
+        if isinstance(u, ir.Op) and u.name == "clip" and all(
+                isinstance(c, ir.Const) and c.value == (v,)
+                for c, v in zip(u.args[1:], (-1.0, 1.0), strict=True)):
+            u = u.args[0]
+        return 1.0, u, 0.0
+    if isinstance(e, ir.Op) and e.name in ("add", "sub") and e.shape == ():
+        left, right = e.args
+        sign = 1.0 if e.name == "add" else -1.0
+        if isinstance(right, ir.Const) and right.shape == ():
+            inner = _affine_arccos(left)
+            if inner is not None:
+                return inner[0], inner[1], inner[2] + sign * right.value[0]
+        if isinstance(left, ir.Const) and left.shape == ():
+            inner = _affine_arccos(right)
+            if inner is not None:
+                return sign * inner[0], inner[1], left.value[0] + sign * inner[2]
+    return None
+
+
+def _in_cosines(residual: Expr) -> Expr:
+    """A residual ``arccos(u) - theta`` (or ``theta - arccos(u)``), 0 < theta < pi, as
+    ``(cos theta - u) / sin theta`` (or its negative): the same set, and the same value to
+    first order at its boundary (radians there), but smooth where the angle is zero. An
+    interior-point solver keeps its iterates strictly inside and is drawn to the middle,
+    where arccos's slope is unbounded: a ReKep program's "upright within 0.05 rad" left IPOPT
+    at its iteration cap in most cycles (the pen_upright program). Other residuals are
+    returned as they are."""
+    form = _affine_arccos(residual)
+    if form is None:
+        return residual
+    sign, u, offset = form
+    theta = -offset * sign  # sign * (arccos(u) - theta) <= 0
+    if not 0.0 < theta < math.pi:
+        return residual
+    s = ir.const(sign / math.sin(theta))
+    return ir.op("mul", s, ir.op("sub", ir.const(math.cos(theta)), u))
 
 
 def _const_arg(e: Expr, what: str, span: Span, lo: float = 0.0,

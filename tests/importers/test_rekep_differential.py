@@ -2,7 +2,7 @@
 programs, the original Python (run with NumPy, on our own files only) and the compiled IR
 constraint (evaluated with gocmpc.ir.expr.evaluate) give the same number on random
 keypoints and end-effectors, within 1e-9: imported literally (``squared_norms=False``),
-residual == cost - tolerance; in the default squared form of a ball cost ``c = r + k``,
+residual == cost - tolerance (an angle bound, compiled in cosines, has its sign); in the default squared form of a ball cost ``c = r + k``,
 max(residual) == (c - k)^2 / 2R - R/2 with R = tolerance - k (and the same sign as
 c - tolerance, i.e. the same feasible set).
 
@@ -82,7 +82,13 @@ def test_translated_constraints_compute_the_python_cost(name, squared):
                 return ee
 
             residual = np.atleast_1d(np.asarray(evaluate(c.residual, lookup), float))
-            if f.ball is None:
+            if f.ball is None and "arccos(" in f.relation:
+                # an angle bound is compiled in cosines (tests/ir/test_lower_angle.py): the
+                # same set, radians only to first order at its boundary
+                assert residual.shape == (1,)
+                if abs(cost - TOLERANCE) > 1e-9:
+                    assert (residual[0] <= 0) == (cost <= TOLERANCE), f.name
+            elif f.ball is None:
                 assert residual.shape == (1,)
                 assert residual[0] == pytest.approx(cost - TOLERANCE, abs=1e-9), f.name
             else:
