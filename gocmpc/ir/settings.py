@@ -202,9 +202,9 @@ class HorizonSettings:
     max_workspaces: int = 256
     #: share of a start's separation-row violation that each horizon step must give back
     recovery: float = 0.1
-    #: proxsuite's factorisation of the dense blocks: "automatic", "primal_dual" or
-    #: "primal" (:meth:`HorizonProblem._qp_settings` says why automatic stays the default)
-    dense_backend: str = "automatic"
+    #: proxsuite's factorisation of the dense blocks: "primal_dual", "automatic" or
+    #: "primal" (:meth:`HorizonProblem._qp_settings` says why primal-dual)
+    dense_backend: str = "primal_dual"
     #: s: with plans from planners beside the tracker (an honest or real clock), the gap
     #: between the state and where the followed plan is now is closed over this time
     #: constant instead of in the first step (0: in the first step)

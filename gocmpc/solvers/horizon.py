@@ -291,10 +291,12 @@ class HorizonProblem:
         shared tower, seed 0: 1,460 QPs) the primal-dual one took 15-28 % fewer iterations
         and 34-56 % less CPU time, answers within 1e-4 m, none rejected either way
         (``python benchmarks/bench_qp.py --factorisation block_stacking ...``), and the
-        paper's tasks kept succeeding with it (70/70 kinematic); but the ReKep program
-        pen_upright in PyBullet, which succeeds in 4.5 s with the automatic one, then stalled
-        at its hover with the arm commanded out of reach (the episode is that sensitive to
-        plans 1e-5 m apart). Automatic stays the default until that is understood.
+        paper's tasks kept succeeding with it (70/70 kinematic). Its largest blocks gain
+        most: the two-arm 60-variable blocks of swap_blocks took up to 31 ms with the
+        automatic choice and 10 ms with it. (It was held back once: the ReKep program
+        pen_upright stalled in PyBullet with it. The cause was the program's arccos angle
+        bound, which kept IPOPT at its iteration cap whichever plans it was given, and is
+        lowered in cosines now: :func:`gocmpc.ir.lower._in_cosines`.)
         """
         key = (relaxed, cap)
         settings = self._qp_settings_made.get(key)
