@@ -79,6 +79,7 @@ FROM_SETTINGS = "settings"
 #: the waypoint problem's failures (the runner counts them): with agents to choose, and
 #: without (every agent is given: the waypoints themselves cannot hold)
 NO_ASSIGNMENT = "waypoint problem: no feasible assignment"
+HORIZON_BRAKING = "horizon QP: no plan within the limits, even relaxed; the arms brake"
 NO_WAYPOINTS = "waypoint problem: no feasible waypoints"
 
 
@@ -415,6 +416,8 @@ class Controller:
         track_obs = self._predicted(obs, lead) if lead > 0.0 else obs
         track_timing = self._shifted(timing, lead) if lead > 0.0 else timing
         commands, hstatus, hiter = self._track(track_timing, track_obs)
+        if hstatus is SolveStatus.FAILED:
+            events.append(Event(obs.time, EventKind.SOLVER_FAILURE, detail=HORIZON_BRAKING))
         commands = {a: dataclasses.replace(c, time=obs.time + lead)
                     for a, c in commands.items()}
         self._sent = {a: (obs.time + lead, track_obs.agents[a], c) for a, c in commands.items()}

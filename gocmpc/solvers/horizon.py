@@ -178,7 +178,8 @@ class HorizonProblem:
             status, iters, solves = self._solve_block(data, block, z, use_free=False)
         message = ""
         if status is SolveStatus.FAILED:
-            log.warning("horizon QP failed; returning a braking plan")
+            # the caller reports it (the controller: a solver-failure event), not stderr
+            log.debug("horizon QP failed; returning a braking plan")
             positions, velocities = self._braking_plan(x0, v0, limits, active)
             self._previous = None
             message = "QP failed; braking plan"

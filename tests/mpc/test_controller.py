@@ -290,3 +290,24 @@ def test_a_give_way_to_an_agent_that_waits_for_something_else_ends():
     c = _parked_give_way(wants_to_move=False)
     assert "right" not in c._yielding
     assert c._barred == {} and c._pending == []
+
+
+def test_a_braking_plan_is_an_event_not_a_log_line(stacking, monkeypatch, caplog):
+    # A horizon QP with no answer, even relaxed: the arms brake, the run's events say so
+    # (gocmpc run prints them), and nothing goes to the log's warnings (stderr).
+    from gocmpc.solvers import horizon
+    from gocmpc.solvers.status import SolveStatus
+
+    monkeypatch.setattr(horizon.HorizonProblem, "_solve_decomposed",
+                        lambda self, data: (data.free, SolveStatus.FAILED, 0, 0))
+    w = KinematicWorld()
+    obs = w.start(stacking.sample_scene(0))
+    c = Controller(stacking, estimation=None)
+    with caplog.at_level("WARNING"):
+        r = c.step(obs)
+    assert r.horizon_status is SolveStatus.FAILED
+    assert [e.detail for e in r.events if e.kind == "solver_failure"] == [
+        "horizon QP: no plan within the limits, even relaxed; the arms brake"]
+    assert not [rec for rec in caplog.records if rec.name.startswith("gocmpc.solvers")]
+    for cmd in r.commands.values():
+        assert np.all(np.isfinite(cmd.positions))
