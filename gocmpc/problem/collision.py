@@ -148,6 +148,8 @@ class CollisionModel:
         self._poses: dict[str, tuple] = {}  # name -> (keypoint bytes, pose, capsules)
         self._groups: dict[tuple[str, ...], np.ndarray] = {}  # capsule names -> groups
         self._table: dict[tuple[str, ...], np.ndarray] = {}  # capsule names -> table links
+        # capsule names -> (the distinct names, each capsule's index into them)
+        self._names: dict[tuple[str, ...], tuple[list[str], np.ndarray]] = {}
         # agent -> its gripper alone, and the radius (m) of a ball about the TCP holding it
         self._grippers: dict[str, tuple[PointBody, float]] = {}
         # per object: its capsules in its own frame, stacked (C, 3), (C, 3), (C,)
@@ -294,6 +296,11 @@ class CollisionModel:
             ob_ = np.array([ob.b for ob in obstacles])
             orad = np.array([ob.radius for ob in obstacles])
             ocentre, oreach = _swept_spheres(oa[None], ob_[None], orad)
+            # per object name (the capsules of one object share it), as integer codes: the
+            # masks and the report below are array operations, not loops over capsule pairs
+            onames = list(dict.fromkeys(ob.name for ob in obstacles))
+            ocode = {n: c for c, n in enumerate(onames)}
+            ocodes = np.array([ocode[ob.name] for ob in obstacles])
         for i in range(m):
             bi = bodies[i]
             if bi is None:
@@ -326,18 +333,17 @@ class CollisionModel:
                 bound = _sphere_gap(spheres[i], (ocentre, oreach))
                 near = bound < rows.limit
                 if np.any(near):
-                    near &= np.array([[(name_i, ob.name) not in exempt and owner != ob.name
-                                       for ob in obstacles] for owner in bi.owner])
+                    allowed = np.array([(name_i, n) not in exempt for n in onames])
+                    owners = np.array([ocode.get(w, -1) for w in bi.owner])
+                    near &= allowed[ocodes][None, :] & (owners[:, None] != ocodes[None, :])
             if near is not None and np.any(near):
                 k, o = np.nonzero(near)
                 d = capsule_distance(bi.a[:, k], bi.b[:, k], bi.radius[k],
                                      oa[o][None], ob_[o][None], orad[o])
-                for kk, oo, gap in zip(k, o, d.distance[0], strict=True):
-                    key = (i, bi.names[kk], obstacles[oo].name)
-                    report.objects[key] = min(report.objects.get(key, np.inf), float(gap))
+                self._report_objects(report, i, bi, k, ocodes[o], onames, d.distance[0])
                 p = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))
                 k, o = k[p], o[p]
-                related = np.array([(name_i, ob.name) in close for ob in obstacles])
+                related = np.array([(name_i, n) in close for n in onames])[ocodes]
                 fine = related[o] | (bi.group[k] == GRIPPER)
                 rows.add(i, -1, plan, d.distance[:, p], d.normal[:, p], (bi, k, d.s[:, p]),
                          margin=np.where(fine, s.close_margin, s.margin))
@@ -349,6 +355,25 @@ class CollisionModel:
                 rows.add(i, -1, plan, d.distance[:, k], d.normal[:, k],
                          (bi, arm[k], d.s[:, k]))
         return rows.build(), report
+
+    def _report_objects(self, report: Clearance, i: int, body: BodySamples, k: np.ndarray,
+                        codes: np.ndarray, onames: list[str], gaps: np.ndarray) -> None:
+        """The smallest first-step gap (m) per (capsule name, object) among the pairs
+        (``body``'s capsules ``k``, objects ``codes`` into ``onames``, (P,) each) into
+        ``report.objects``; several capsules share a name (a cup's cage), several pairs a
+        key, hence a minimum per key."""
+        names, code = self._names.get(body.names, (None, None))
+        if names is None:
+            names = list(dict.fromkeys(body.names))
+            code = np.array([names.index(n) for n in body.names])
+            self._names[body.names] = (names, code)
+        key = code[k] * len(onames) + codes
+        keys, inverse = np.unique(key, return_inverse=True)
+        least = np.full(len(keys), np.inf)
+        np.minimum.at(least, inverse, gaps)
+        for kk, gap in zip(keys.tolist(), least.tolist(), strict=True):
+            entry = (i, names[kk // len(onames)], onames[kk % len(onames)])
+            report.objects[entry] = min(report.objects.get(entry, np.inf), gap)
 
     def _table_links(self, body: BodySamples) -> np.ndarray:
         """Indices of the capsules the table constrains: the arm links that move (the
