@@ -471,10 +471,18 @@ def _tilt(node: sx.Call, scope: Scope, label: str) -> Constraint:
     c = ir.op("div", ir.op("index", v, index=2), nv)
     hi = math.cos(max(theta - t, 0.0))
     lo = math.cos(min(theta + t, math.pi))
+    # A band that reaches the vertical (theta <= tol) has no upper row: cos <= 1 always
+    # holds, and at the vertical, the band's middle, that row is active with a zero
+    # gradient (the cosine is at its maximum), which kept IPOPT at its iteration cap
+    # whenever a held cup was stood upright; likewise no lower row at pi.
+    rows = ([ir.op("sub", c, ir.const(hi))] if theta - t > 0.0 else []) + \
+        ([ir.op("sub", ir.const(lo), c)] if theta + t < math.pi else [])
+    if not rows:
+        raise _fail(f"tilt(): angle {theta:g} with tol {t:g} allows every direction", node.span)
+    residual = rows[0] if len(rows) == 1 else ir.op("stack", *rows)
     # aimed at the angle itself (in cosines; an upright 0 +- tol at the vertical), the
     # band's half-width in cosines (at 1.85 +- 0.1 rad, 0.096: about the 0.1 rad)
-    return Constraint("le", label, node.span, ir.op("stack", ir.op("sub", c, ir.const(hi)),
-                                                    ir.op("sub", ir.const(lo), c)),
+    return Constraint("le", label, node.span, residual,
                       aim=ir.op("sub", c, ir.const(math.cos(theta))), band=(hi - lo) / 2.0)
 
 

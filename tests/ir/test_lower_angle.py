@@ -104,3 +104,20 @@ def test_the_pen_program_waypoint_solves_converge(monkeypatch) -> None:
     episode = run_episode(goc, KinematicWorld(), seed=0, time_limit=12.0)
     assert episode.success, episode.reason
     assert statuses and set(statuses) == {"SOLVED"}
+
+
+@pytest.mark.parametrize(("angle", "rows"), [(0.0, 1), (0.05, 1), (0.5, 2), (3.1, 1)])
+def test_a_tilt_band_at_the_vertical_has_no_row_that_always_holds(angle: float, rows: int):
+    # tilt(v, 0, tol): cos <= 1 always holds and is active with a zero gradient at the
+    # vertical (the band's middle), where it kept IPOPT at its cap; it is left out
+    c = _success(f"tilt({AXIS}, {angle}, 0.1)")
+    assert c.residual.shape == (() if rows == 1 else (2,))
+    for phi in np.linspace(0.0, np.pi, 91):
+        assert (_residual(c, phi) <= 1e-12) == (abs(phi - angle) <= 0.1 + 1e-9), phi
+
+
+def test_a_tilt_band_that_allows_every_direction_is_an_error() -> None:
+    from gocmpc.errors import SpecError
+
+    with pytest.raises(SpecError, match="allows every direction"):
+        _success(f"tilt({AXIS}, 1.5, 2.0)")
