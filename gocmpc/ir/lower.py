@@ -327,8 +327,8 @@ def lower_relation(node: sx.ExprNode, scope: Scope, label: str) -> Constraint:
         if node.op == "==":
             return Constraint("eq", label, span, _op("sub", [a, b], span))
         if node.op in ("<=", "<"):
-            return Constraint("le", label, span, _in_cosines(_op("sub", [a, b], span)))
-        return Constraint("le", label, span, _in_cosines(_op("sub", [b, a], span)))
+            return Constraint("le", label, span, _smooth(_op("sub", [a, b], span)))
+        return Constraint("le", label, span, _smooth(_op("sub", [b, a], span)))
     if isinstance(node, sx.Call) and node.name in RELATIONS:
         return RELATIONS[node.name](node, scope, label)
     if isinstance(node, sx.Call) and node.name in FUNCTIONS:
@@ -338,6 +338,64 @@ def lower_relation(node: sx.ExprNode, scope: Scope, label: str) -> Constraint:
         raise _fail(f"unknown relation '{node.name}'", span,
                     hint="relations: " + ", ".join(sorted(RELATIONS)))
     raise _fail("a constraint must be a comparison (a <= b) or a relation like above(p, q)", span)
+
+
+def _peel(e: Expr) -> tuple[Expr, float]:
+    """``e`` as ``core + offset`` with a constant offset taken off its sums and
+    differences (``core`` is ``e`` itself if there is none)."""
+    offset = 0.0
+    while isinstance(e, ir.Op) and e.name in ("add", "sub") and e.shape == ():
+        left, right = e.args
+        if isinstance(right, ir.Const) and right.shape == ():
+            offset += right.value[0] if e.name == "add" else -right.value[0]
+            e = left
+        elif isinstance(left, ir.Const) and left.shape == () and e.name == "add":
+            offset += left.value[0]
+            e = right
+        else:
+            break
+    return e, offset
+
+
+def _rows(residual: Expr) -> list[Expr]:
+    """A scalar residual ``r <= 0`` as rows that hold together exactly when it holds, each
+    smooth where the original has a kink or an unbounded slope inside its set:
+    ``max(a, b) + k`` one row per argument; ``|x| - R`` the rows ``x - R`` and ``-x - R``;
+    ``norm(v) - R`` and ``sqrt(e) - R`` (R > 0) their squared forms ``(|v|^2 - R^2) / 2R``
+    and ``(e - R^2) / 2R``, equal to them to first order at the boundary (metres there);
+    angle bounds in cosines (:func:`_in_cosines`). Other residuals are one row as they are.
+    Why: the waypoint solver (IPOPT, an interior-point method) keeps its iterates strictly
+    inside a constraint and is drawn towards its middle, where a norm or abs has no gradient
+    and arccos an infinite one: a ReKep pour's ``max(norm(..) - 0.01, abs(..) - 0.01) <=
+    0.0125`` stopped it at its iteration cap (the ReKep importer writes whole-cost balls in
+    the squared form itself; this covers what it cannot, and specs written by hand)."""
+    core, offset = _peel(residual)
+    if isinstance(core, ir.Op) and core.shape == () and core.name == "max":
+        a, b = core.args
+        return _rows(_shifted(a, offset)) + _rows(_shifted(b, offset))
+    radius = -offset
+    if isinstance(core, ir.Op) and core.shape == () and core.name == "abs":
+        (x,) = core.args
+        return [_shifted(x, offset), _shifted(ir.op("neg", x), offset)]
+    if isinstance(core, ir.Op) and core.name in ("norm", "sqrt") and radius > 0.0:
+        (v,) = core.args
+        square = v if core.name == "sqrt" else \
+            ir.op("sumsq", v) if v.shape != () else ir.op("mul", v, v)
+        return [ir.op("mul", ir.const(1.0 / (2.0 * radius)),
+                      ir.op("sub", square, ir.const(radius * radius)))]
+    return [_in_cosines(residual)]
+
+
+def _shifted(e: Expr, offset: float) -> Expr:
+    return e if offset == 0.0 else ir.op("add", e, ir.const(offset))
+
+
+def _smooth(residual: Expr) -> Expr:
+    """A comparison's residual in smooth rows (:func:`_rows`), stacked if several."""
+    if residual.shape != ():
+        return residual
+    rows = _rows(residual)
+    return rows[0] if len(rows) == 1 else ir.op("stack", *rows)
 
 
 def _affine_arccos(e: Expr) -> tuple[float, Expr, float] | None:

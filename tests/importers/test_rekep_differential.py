@@ -2,7 +2,8 @@
 programs, the original Python (run with NumPy, on our own files only) and the compiled IR
 constraint (evaluated with gocmpc.ir.expr.evaluate) give the same number on random
 keypoints and end-effectors, within 1e-9: imported literally (``squared_norms=False``),
-residual == cost - tolerance (an angle bound, compiled in cosines, has its sign); in the default squared form of a ball cost ``c = r + k``,
+the translated cost is the Python's number and the compiled relation holds exactly when
+cost <= tolerance (the compiler may hold it in smooth rows: ``gocmpc.ir.lower._rows``); in the default squared form of a ball cost ``c = r + k``,
 max(residual) == (c - k)^2 / 2R - R/2 with R = tolerance - k (and the same sign as
 c - tolerance, i.e. the same feasible set).
 
@@ -19,7 +20,10 @@ import pytest
 from gocmpc.importers import rekep_python
 from gocmpc.importers.rekep import import_rekep
 from gocmpc.ir.compile import compile_spec
-from gocmpc.ir.expr import AgentPos, KeypointPos, evaluate
+from gocmpc.ir.expr import AgentPos, AgentRef, KeypointPos, evaluate
+from gocmpc.ir.lower import Binding, Scope, lower_value
+from gocmpc.source import Span
+from gocmpc.spec.expr import parse_expression
 
 PROGRAMS = Path(__file__).resolve().parent / "programs"
 SCENES = {"stacking": None, "sorting": None, "wiping": None,
@@ -36,6 +40,10 @@ def _python_functions(directory: Path) -> dict[str, object]:
     for path in sorted(directory.glob("stage*_constraints.txt")):
         exec(compile(path.read_text(), str(path), "exec"), namespace)  # noqa: S102 - own file
     return namespace
+
+
+def _lowered(text: str, scope: Scope):
+    return lower_value(parse_expression(text, Span("<cost>", 1, 1, 1, 1)), scope)
 
 
 def _constraint(goc, result, f):
@@ -60,6 +68,9 @@ def test_translated_constraints_compute_the_python_cost(name, squared):
     python = _python_functions(directory)
     key_of = {i: f"{o.name}.{kp}" for o in result.objects for i, kp in o.keypoints.items()}
     rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    scope = Scope({"?a": Binding("agent", agent=AgentRef("?a", slot=True))},
+                  {a.name: a for a in goc.agents},
+                  {o.name: tuple(o.keypoints.values()) for o in result.objects})
     checked = balls = 0
     for f in result.functions:
         c = _constraint(goc, result, f)
@@ -82,15 +93,14 @@ def test_translated_constraints_compute_the_python_cost(name, squared):
                 return ee
 
             residual = np.atleast_1d(np.asarray(evaluate(c.residual, lookup), float))
-            if f.ball is None and "arccos(" in f.relation:
-                # an angle bound is compiled in cosines (tests/ir/test_lower_angle.py): the
-                # same set, radians only to first order at its boundary
-                assert residual.shape == (1,)
+            # the translated cost itself computes the Python's number; the compiled
+            # relation may hold it in smooth rows (gocmpc.ir.lower._rows: max split, abs
+            # split, norms squared, angles in cosines) that hold exactly when it does
+            translated = float(evaluate(_lowered(f.cost, scope), lookup))
+            assert translated == pytest.approx(cost, abs=1e-9), f.name
+            if f.ball is None:
                 if abs(cost - TOLERANCE) > 1e-9:
-                    assert (residual[0] <= 0) == (cost <= TOLERANCE), f.name
-            elif f.ball is None:
-                assert residual.shape == (1,)
-                assert residual[0] == pytest.approx(cost - TOLERANCE, abs=1e-9), f.name
+                    assert (residual.max() <= 0) == (cost <= TOLERANCE), f.name
             else:
                 k, two_r, half_r = f.ball
                 assert two_r == pytest.approx(2 * (TOLERANCE - k), abs=1e-12)
