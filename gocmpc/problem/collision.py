@@ -99,14 +99,6 @@ def _local_capsules(info: ObjectInfo) -> list[tuple[np.ndarray, np.ndarray, floa
     return shape_capsules(info.shape, info.size, f"object {info.name!r}")
 
 
-def object_capsules(info: ObjectInfo, centre: np.ndarray,
-                    rotation: np.ndarray) -> list[ObjectCapsule]:
-    """A rigid object whose frame is at ``centre`` (3,) rotated by ``rotation`` (3, 3), as
-    capsules in the world (see :func:`_local_capsules`)."""
-    return [ObjectCapsule(info.name, centre + rotation @ a, centre + rotation @ b, r)
-            for a, b, r in _local_capsules(info)]
-
-
 def object_pose(info: ObjectInfo, keypoints: dict[str, np.ndarray]
                 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The object's centre (3,) and rotation (3, 3) from its observed keypoints (Kabsch on
@@ -169,10 +161,21 @@ class CollisionModel:
                     for k in (f"{name}.{kp}" for kp in info.keypoints))
         hit = self._poses.get(name)
         if hit is None or hit[0] != key:
-            pose = object_pose(info, keypoints)
-            hit = (key, pose, None if pose is None else object_capsules(info, *pose))
+            hit = (key, object_pose(info, keypoints), None)  # capsules when asked for
             self._poses[name] = hit
         return hit[1]
+
+    def _capsules(self, name: str) -> list[ObjectCapsule]:
+        """The world capsules of object ``name`` at its last :meth:`pose` (made once per
+        pose: a held cup's move every cycle and are not needed)."""
+        key, pose, capsules = self._poses[name]
+        if capsules is None:
+            centre, rotation = pose
+            a, b, r = self._local[name]
+            wa, wb = centre + a @ rotation.T, centre + b @ rotation.T
+            capsules = [ObjectCapsule(name, wa[k], wb[k], float(r[k])) for k in range(len(r))]
+            self._poses[name] = (key, pose, capsules)
+        return capsules
 
     def obstacles(self, keypoints: dict[str, np.ndarray], carried: set[str]
                   ) -> list[ObjectCapsule]:
@@ -181,7 +184,7 @@ class CollisionModel:
         out: list[ObjectCapsule] = []
         for name in self.objects:
             if name not in carried and self.pose(name, keypoints) is not None:
-                out.extend(self._poses[name][2])
+                out.extend(self._capsules(name))
         return out
 
     # ------------------------------------------------------------------ bodies
@@ -468,7 +471,7 @@ class CollisionModel:
         observed)."""
         if self.pose(name, keypoints) is None:
             return None
-        return self._poses[name][2]
+        return self._capsules(name)
 
     @staticmethod
     def _pair_mask(bi: BodySamples, bj: BodySamples, name_i: str, name_j: str,
