@@ -1,7 +1,7 @@
-"""Every task family runs to success in the kinematic world, seeds 0-2 (seeds 0-9 of the
+"""Every task family runs to success in the kinematic world, seeds 0-1 (seeds 0-9 of the
 paper's tasks are the benchmark's: `benchmarks/paper_tasks.py --world kinematic --seeds 0-9`,
-and `benchmarks/compare_commits.py` checks them run for run; three here keep the suite within
-its ten minutes: it took 11.3 min with five, session 9)."""
+and `benchmarks/compare_commits.py` checks them run for run; two here keep the suite within
+its ten minutes: it took 11.3 min with five (session 9) and 12 with three (session 10))."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from gocmpc.spec.families import family_spec
 from gocmpc.spec.loader import load_spec
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
-SEEDS = range(3)
+SEEDS = range(2)
 _GOCS: dict[str, object] = {}
 
 

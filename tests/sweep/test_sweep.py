@@ -15,6 +15,7 @@ from gocmpc.sweep.trial import FIELDS, Trial, override_settings
 
 ROOT = Path(__file__).resolve().parents[2]
 STACKING = ROOT / "specs" / "block_stacking.yaml"
+CLOTH = ROOT / "specs" / "cloth_folding.yaml"  # the shortest paper task (~60 cycles)
 
 
 def test_scalability_sweep_is_the_papers_table_in_order():
@@ -100,8 +101,8 @@ def test_parse_seeds():
 
 
 def _trials() -> list[Trial]:
-    text = STACKING.read_text()
-    good = [Trial(i, "block_stacking", str(STACKING), "goc", "kinematic", seed, text)
+    text = CLOTH.read_text()
+    good = [Trial(i, "cloth_folding", str(CLOTH), "goc", "kinematic", seed, text)
             for i, seed in enumerate((0, 1))]
     # a spec that fails inside the worker: the trial must come back as a failed record
     bad = Trial(2, "broken", "broken.yaml", "goc", "kinematic", 0, "task: [unclosed")
