@@ -65,7 +65,7 @@ from gocmpc.mpc.interface import AgentCommand, Observation
 from gocmpc.problem.collision import BodySamples, Clearance, CollisionModel
 from gocmpc.problem.timing import arrival_constraints
 from gocmpc.rotation import AXES, nearest_rpy, rotation_matrix
-from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights
+from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights, SeparationRows
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingResult, TimingSolver
 from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
@@ -203,6 +203,36 @@ class _Hold:
     local: np.ndarray  # (3,) keypoint in the agent's tool frame at grasp time
 
 
+@dataclass
+class _Prepared:
+    """What :meth:`Controller.prepare_next` made for the next cycle: the linearisation
+    ``plan`` (M, S, 6) and the arms' forward kinematics along it; with the last cycle's
+    held objects, the bodies and the agent-pair and table rows (None until a cycle has
+    made collision rows), and the (exempt contacts, meeting pairs, active agents) they
+    were made for."""
+
+    plan: np.ndarray
+    linearised: list
+    held: dict | None = None
+    bodies: list | None = None
+    rows: SeparationRows | None = None
+    clearance: Clearance | None = None
+    key: tuple | None = None
+
+
+def _same_held(a: dict | None, b: dict, tol: float = 1e-3) -> bool:
+    """The same objects held by the same agents, each centre (in the tool frame) within
+    ``tol`` m."""
+    if a is None or a.keys() != b.keys():
+        return False
+    for agent, items in b.items():
+        other = a[agent]
+        if [n for n, _ in other] != [n for n, _ in items] or any(
+                np.linalg.norm(p - q) > tol for (_, p), (_, q) in zip(other, items, strict=True)):
+            return False
+    return True
+
+
 def linearise(goc: Goc) -> Goc:
     """The sequence baseline's graph: the GoC forced into one total (topological) order.
 
@@ -288,7 +318,9 @@ class Controller:
         self._changed = True
         self._cycle = 0
         #: the preparation phase's result (:meth:`prepare_next`): (plan it linearised, bodies)
-        self._prepared: tuple[np.ndarray, list] | None = None
+        self._prepared: _Prepared | None = None
+        # (held objects, exempt contacts, active agents) of the last collision rows
+        self._last_rows_inputs: tuple | None = None
         self._joints: dict[str, np.ndarray | None] = {}  # last observed joints per agent
         self._preparation = 0.0  # s the last preparation took (reported by the next cycle)
         self._slot_of_node = self._slots_by_node()
@@ -1569,19 +1601,34 @@ class Controller:
         model = self.collisions
         plan = self._linearisation_plan(x0)
         prepared, self._prepared = self._prepared, None
-        linearised = prepared[1] if prepared is not None and \
-            np.array_equal(prepared[0], plan) else None
+        if prepared is not None and not np.array_equal(prepared.plan, plan):
+            prepared = None
         self._joints = {a: st.joints for a, st in obs.agents.items()}
         held = self._held_objects(obs)
-        bodies: list[BodySamples | None] = list(model.samples_all([
-            (a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, held.get(a, []))
-            for i, a in enumerate(self.goc.agent_names)], linearised))
         carried = {name for items in held.values() for name, _ in items}
         obstacles = model.obstacles(self.keypoints, carried)
-        rows, self.clearance = model.rows(plan, bodies, obstacles,
-                                          self._exempt(obstacles, bodies), active,
-                                          steps=self.settings.horizon.steps,
-                                          meeting=self._meeting_pairs(),
+        steps, meeting = self.settings.horizon.steps, self._meeting_pairs()
+        if prepared is not None and prepared.bodies is not None and \
+                _same_held(prepared.held, held):
+            bodies = prepared.bodies
+        else:
+            bodies = list(model.samples_all([
+                (a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, held.get(a, []))
+                for i, a in enumerate(self.goc.agent_names)],
+                prepared.linearised if prepared is not None else None))
+            prepared = None  # its rows were made with other bodies
+        exempt = self._exempt(obstacles, bodies)
+        self._last_rows_inputs = (held, exempt, active.copy())
+        if prepared is not None and prepared.rows is not None and \
+                prepared.key == (frozenset(exempt), meeting, tuple(active.tolist())):
+            # the agent pairs and the table, made before this observation (prepare_next)
+            objects, report = model.rows(plan, bodies, obstacles, exempt, active,
+                                         steps=steps, meeting=meeting,
+                                         close=self._related(), parts=frozenset({"objects"}))
+            self.clearance = Clearance(pairs=prepared.clearance.pairs, objects=report.objects)
+            return SeparationRows.concatenate([prepared.rows, objects], steps)
+        rows, self.clearance = model.rows(plan, bodies, obstacles, exempt, active,
+                                          steps=steps, meeting=meeting,
                                           close=self._related())
         return rows
 
@@ -1603,10 +1650,29 @@ class Controller:
         if not self.collisions or not self.remaining or self.horizon.cold:
             return
         t0 = time.perf_counter()
-        plan = self._linearisation_plan(np.zeros((len(self.goc.agent_names), 6)))
-        self._prepared = (plan, self.collisions.linearise([
-            (a, plan[i, :, :3], plan[i, :, 3:6], self._joints.get(a))
-            for i, a in enumerate(self.goc.agent_names)]))
+        model = self.collisions
+        agents = self.goc.agent_names
+        plan = self._linearisation_plan(np.zeros((len(agents), 6)))
+        linearised = model.linearise([(a, plan[i, :, :3], plan[i, :, 3:6], self._joints.get(a))
+                                      for i, a in enumerate(agents)])
+        prepared = _Prepared(plan, linearised)
+        if self._last_rows_inputs is not None:
+            # The agent-pair and table rows need only the plan and the bodies: made now with
+            # the objects held at the last observation, they serve the next cycle if it
+            # holds the same (a held object's centre in the tool within 1 mm), exempts the
+            # same contacts and has the same agents meeting and moving; the rows against
+            # the objects wait for the observation.
+            held, exempt, active = self._last_rows_inputs
+            prepared.held = held
+            prepared.bodies = list(model.samples_all(
+                [(a, plan[i, :, :3], plan[i, :, 3:6], None, held.get(a, []))
+                 for i, a in enumerate(agents)], linearised))
+            meeting = self._meeting_pairs()
+            prepared.rows, prepared.clearance = model.rows(
+                plan, prepared.bodies, [], exempt, active, steps=self.settings.horizon.steps,
+                meeting=meeting, parts=frozenset({"agents", "table"}))
+            prepared.key = (frozenset(exempt), meeting, tuple(active.tolist()))
+        self._prepared = prepared
         self._preparation = time.perf_counter() - t0
 
     def _held_objects(self, obs: Observation) -> dict[str, list[tuple[str, np.ndarray]]]:

@@ -275,7 +275,8 @@ class CollisionModel:
              obstacles: list[ObjectCapsule], exempt: set[tuple[str, str]],
              active: np.ndarray, scene: bool = True, steps: int | None = None,
              meeting: frozenset[tuple[int, int]] = frozenset(),
-             close: set[tuple[str, str]] = frozenset()
+             close: set[tuple[str, str]] = frozenset(),
+             parts: frozenset[str] = frozenset({"agents", "objects", "table"})
              ) -> tuple[SeparationRows, Clearance]:
         """Rows for the horizon from the linearisation ``plan`` (M, S, >=3) and every
         agent's ``bodies`` (None: the agent is not modelled) at the S evaluated steps;
@@ -284,7 +285,11 @@ class CollisionModel:
         cover ``steps`` horizon steps (default S), step k using the nearest evaluation,
         round(k / stride) (:meth:`CollisionSettings.evaluated`).
         Agent pairs in ``meeting``, and (agent, object) pairs in ``close``, keep
-        ``close_margin`` apart instead of ``margin``."""
+        ``close_margin`` apart instead of ``margin``. ``parts``: which rows to make, of
+        "agents" (agent pairs), "objects" (agents and ``obstacles``) and "table" (the
+        report has the pairs or the objects accordingly): the first and the last need
+        only the plan and the bodies, so the controller makes them before the observation
+        (:meth:`~gocmpc.mpc.controller.Controller.prepare_next`)."""
         s = self.settings
         n = plan.shape[1]
         h = n if steps is None else steps
@@ -309,7 +314,7 @@ class CollisionModel:
             if bi is None:
                 continue
             name_i = self.agents[i].name
-            for j in range(i + 1, m):
+            for j in range(i + 1, m) if "agents" in parts else ():
                 bj = bodies[j]
                 if bj is None or not (active[i] or active[j]):
                     continue
@@ -331,7 +336,7 @@ class CollisionModel:
             if not active[i]:
                 continue
             near = None
-            if obstacles:
+            if obstacles and "objects" in parts:
                 # objects nobody holds, and never an object against the capsules holding it
                 bound = _sphere_gap(spheres[i], (ocentre, oreach))
                 near = bound < rows.limit
@@ -351,7 +356,7 @@ class CollisionModel:
                 rows.add(i, -1, plan, d.distance[:, p], d.normal[:, p], (bi, k, d.s[:, p]),
                          margin=np.where(fine, s.close_margin, s.margin))
             arm = self._table_links(bi)
-            if scene and arm.size:
+            if scene and arm.size and "table" in parts:
                 d = capsule_plane_distance(bi.a[:, arm], bi.b[:, arm], bi.radius[arm][None],
                                            self.table_height)
                 k = np.flatnonzero(np.any(d.distance < rows.limit, axis=0))

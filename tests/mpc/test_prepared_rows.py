@@ -1,0 +1,58 @@
+"""The agent-pair and table rows made before the observation (``Controller.prepare_next``)
+are the rows the cycle would make itself: same rows, same bounds, and the rows against the
+objects are still made from the new observation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gocmpc.backends.kinematic import KinematicWorld
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc import controller as control
+from gocmpc.spec.loader import load_spec
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+
+
+def _sorted(rows) -> np.ndarray:
+    lower = np.where(np.isfinite(rows.lower), rows.lower, -1e9)
+    n, width = len(lower), rows.coef_i.shape[1] * 3
+    table = np.concatenate([rows.agent_i[:, None], rows.agent_j[:, None],
+                            rows.coef_i.reshape(n, width), rows.coef_j.reshape(n, width),
+                            lower], axis=1)
+    return table[np.lexsort(table.T[::-1])]
+
+
+@pytest.mark.parametrize("spec", ["block_stacking", "handover"])
+def test_prepared_rows_are_the_rows_the_cycle_would_make(spec, monkeypatch):
+    goc = compile_spec(load_spec(SPECS / f"{spec}.yaml"))
+    made = control.Controller._collision_rows
+    compared = []
+
+    def both(self, obs, x0, active):
+        prepared = self._prepared
+        used = prepared is not None and prepared.rows is not None
+        rows = made(self, obs, x0, active)
+        if used:
+            self._prepared = None  # the same cycle without the preparation
+            again = made(self, obs, x0, active)
+            np.testing.assert_allclose(_sorted(rows), _sorted(again), atol=1e-9)
+            compared.append(len(rows.agent_i))
+        return rows
+
+    monkeypatch.setattr(control.Controller, "_collision_rows", both)
+    world = KinematicWorld()
+    obs = world.start(goc.sample_scene(0))
+    controller = control.Controller(goc)
+    controller.prepare(obs)
+    for _ in range(80):
+        result = controller.step(obs)
+        world.command(result.commands)
+        controller.prepare_next()
+        world.advance(goc.settings.dt)
+        obs = world.observe()
+    assert len(compared) > 60  # most cycles used the preparation
+    assert sum(compared) > 0  # with rows in them
