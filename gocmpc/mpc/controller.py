@@ -317,7 +317,7 @@ class Controller:
         self._last_horizon = None
         self._changed = True
         self._cycle = 0
-        #: the preparation phase's result (:meth:`prepare_next`): (plan it linearised, bodies)
+        #: the preparation phase's result (:meth:`prepare_next`)
         self._prepared: _Prepared | None = None
         # (held objects, exempt contacts, active agents) of the last collision rows
         self._last_rows_inputs: tuple | None = None
@@ -1642,10 +1642,11 @@ class Controller:
         """The preparation phase of the next cycle, run after this cycle's command is out and
         before the next observation (as in acados' real-time iteration): the arms' capsules,
         joints and Jacobians along the plan the next horizon solve linearises about (the plan
-        just sent, shifted by one step), IK seeded by the last observed joints. That plan
-        needs no new observation, so the tracker's answer to it does not wait for this
-        forward-kinematics pass; :meth:`step` uses it only if the plan it linearises about is
-        the same (a cold start or a braking plan linearises about the new start instead)."""
+        just sent, shifted by one step), IK seeded by the last observed joints, and the
+        agent-pair and table rows along it. That plan needs no new observation, so the
+        tracker's answer to it does not wait for this work; :meth:`step` uses it only if the
+        plan it linearises about is the same (a cold start or a braking plan linearises
+        about the new start instead), and the rows only if their inputs are too."""
         self._prepared = None
         if not self.collisions or not self.remaining or self.horizon.cold:
             return
