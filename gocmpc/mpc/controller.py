@@ -218,6 +218,25 @@ class _Prepared:
     rows: SeparationRows | None = None
     clearance: Clearance | None = None
     key: tuple | None = None
+    #: the rows against the objects where the last observation put them, the objects'
+    #: capsules (names, (C, 6) ends) and the (agent, object) pairs kept close they used
+    object_rows: SeparationRows | None = None
+    object_clearance: Clearance | None = None
+    obstacles: tuple | None = None
+    close: frozenset | None = None
+
+
+def _capsule_key(obstacles: list) -> tuple:
+    """Object capsules as (names, (C, 6) ends) to compare two scenes by."""
+    return (tuple(o.name for o in obstacles),
+            np.array([np.concatenate([o.a, o.b]) for o in obstacles]).reshape(-1, 6))
+
+
+def _same_obstacles(a: tuple | None, b: tuple, tol: float = 1e-4) -> bool:
+    """The same object capsules, no end moved more than ``tol`` m (an object standing
+    still: tracker noise on a moving or pushed one exceeds it)."""
+    return a is not None and a[0] == b[0] and a[1].shape == b[1].shape and \
+        bool(np.all(np.abs(a[1] - b[1]) <= tol))
 
 
 def _same_held(a: dict | None, b: dict, tol: float = 1e-3) -> bool:
@@ -1621,10 +1640,16 @@ class Controller:
         self._last_rows_inputs = (held, exempt, active.copy())
         if prepared is not None and prepared.rows is not None and \
                 prepared.key == (frozenset(exempt), meeting, tuple(active.tolist())):
-            # the agent pairs and the table, made before this observation (prepare_next)
-            objects, report = model.rows(plan, bodies, obstacles, exempt, active,
-                                         steps=steps, meeting=meeting,
-                                         close=self._related(), parts=frozenset({"objects"}))
+            # the agent pairs and the table, made before this observation (prepare_next),
+            # and the objects' rows too if no object moved
+            close = frozenset(self._related())
+            if close == prepared.close and \
+                    _same_obstacles(prepared.obstacles, _capsule_key(obstacles)):
+                objects, report = prepared.object_rows, prepared.object_clearance
+            else:
+                objects, report = model.rows(plan, bodies, obstacles, exempt, active,
+                                             steps=steps, meeting=meeting, close=close,
+                                             parts=frozenset({"objects"}))
             self.clearance = Clearance(pairs=prepared.clearance.pairs, objects=report.objects)
             return SeparationRows.concatenate([prepared.rows, objects], steps)
         rows, self.clearance = model.rows(plan, bodies, obstacles, exempt, active,
@@ -1669,10 +1694,18 @@ class Controller:
                 [(a, plan[i, :, :3], plan[i, :, 3:6], None, held.get(a, []))
                  for i, a in enumerate(agents)], linearised))
             meeting = self._meeting_pairs()
+            steps = self.settings.horizon.steps
             prepared.rows, prepared.clearance = model.rows(
-                plan, prepared.bodies, [], exempt, active, steps=self.settings.horizon.steps,
+                plan, prepared.bodies, [], exempt, active, steps=steps,
                 meeting=meeting, parts=frozenset({"agents", "table"}))
             prepared.key = (frozenset(exempt), meeting, tuple(active.tolist()))
+            carried = {name for items in held.values() for name, _ in items}
+            obstacles = model.obstacles(self.keypoints, carried)
+            prepared.close = frozenset(self._related())
+            prepared.obstacles = _capsule_key(obstacles)
+            prepared.object_rows, prepared.object_clearance = model.rows(
+                plan, prepared.bodies, obstacles, exempt, active, steps=steps,
+                meeting=meeting, close=prepared.close, parts=frozenset({"objects"}))
         self._prepared = prepared
         self._preparation = time.perf_counter() - t0
 
