@@ -340,21 +340,22 @@ def lower_relation(node: sx.ExprNode, scope: Scope, label: str) -> Constraint:
     raise _fail("a constraint must be a comparison (a <= b) or a relation like above(p, q)", span)
 
 
-def _peel(e: Expr) -> tuple[Expr, float]:
-    """``e`` as ``core + offset`` with a constant offset taken off its sums and
-    differences (``core`` is ``e`` itself if there is none)."""
-    offset = 0.0
+def _peel(e: Expr) -> tuple[float, Expr, float]:
+    """``e`` as ``sign * core + offset`` (sign +-1, offset a number) with the constants of its
+    scalar sums and differences taken off (``core`` is ``e`` itself if there are none)."""
+    sign, offset = 1.0, 0.0
     while isinstance(e, ir.Op) and e.name in ("add", "sub") and e.shape == ():
         left, right = e.args
         if isinstance(right, ir.Const) and right.shape == ():
-            offset += right.value[0] if e.name == "add" else -right.value[0]
+            offset += sign * right.value[0] if e.name == "add" else -sign * right.value[0]
             e = left
-        elif isinstance(left, ir.Const) and left.shape == () and e.name == "add":
-            offset += left.value[0]
+        elif isinstance(left, ir.Const) and left.shape == ():
+            offset += sign * left.value[0]
+            sign = sign if e.name == "add" else -sign
             e = right
         else:
             break
-    return e, offset
+    return sign, e, offset
 
 
 def _rows(residual: Expr) -> list[Expr]:
@@ -369,7 +370,9 @@ def _rows(residual: Expr) -> list[Expr]:
     and arccos an infinite one: a ReKep pour's ``max(norm(..) - 0.01, abs(..) - 0.01) <=
     0.0125`` stopped it at its iteration cap (the ReKep importer writes whole-cost balls in
     the squared form itself; this covers what it cannot, and specs written by hand)."""
-    core, offset = _peel(residual)
+    sign, core, offset = _peel(residual)
+    if sign < 0.0:  # -max, -|x|, -norm <= c: a disjunction or a kink outside the set
+        return [_in_cosines(residual)]
     if isinstance(core, ir.Op) and core.shape == () and core.name == "max":
         a, b = core.args
         return _rows(_shifted(a, offset)) + _rows(_shifted(b, offset))
@@ -399,28 +402,17 @@ def _smooth(residual: Expr) -> Expr:
 
 
 def _affine_arccos(e: Expr) -> tuple[float, Expr, float] | None:
-    """``e`` as ``sign * arccos(u) + offset`` with constant sign and offset: (sign, u,
-    offset), u without a clip to [-1, 1]; None if ``e`` is not of that form (one arccos,
-    sums and differences of constants around it)."""
-    if isinstance(e, ir.Op) and e.name == "arccos" and e.shape == ():
-        (u,) = e.args
-        if isinstance(u, ir.Op) and u.name == "clip" and all(
-                isinstance(c, ir.Const) and c.value == (v,)
-                for c, v in zip(u.args[1:], (-1.0, 1.0), strict=True)):
-            u = u.args[0]
-        return 1.0, u, 0.0
-    if isinstance(e, ir.Op) and e.name in ("add", "sub") and e.shape == ():
-        left, right = e.args
-        sign = 1.0 if e.name == "add" else -1.0
-        if isinstance(right, ir.Const) and right.shape == ():
-            inner = _affine_arccos(left)
-            if inner is not None:
-                return inner[0], inner[1], inner[2] + sign * right.value[0]
-        if isinstance(left, ir.Const) and left.shape == ():
-            inner = _affine_arccos(right)
-            if inner is not None:
-                return sign * inner[0], inner[1], left.value[0] + sign * inner[2]
-    return None
+    """``e`` as ``sign * arccos(u) + offset`` (:func:`_peel`): (sign, u, offset), u without
+    a clip to [-1, 1]; None if ``e`` is not of that form."""
+    sign, core, offset = _peel(e)
+    if not (isinstance(core, ir.Op) and core.name == "arccos" and core.shape == ()):
+        return None
+    (u,) = core.args
+    if isinstance(u, ir.Op) and u.name == "clip" and all(
+            isinstance(c, ir.Const) and c.value == (v,)
+            for c, v in zip(u.args[1:], (-1.0, 1.0), strict=True)):
+        u = u.args[0]
+    return sign, u, offset
 
 
 def _in_cosines(residual: Expr) -> Expr:

@@ -79,8 +79,9 @@ FROM_SETTINGS = "settings"
 #: the waypoint problem's failures (the runner counts them): with agents to choose, and
 #: without (every agent is given: the waypoints themselves cannot hold)
 NO_ASSIGNMENT = "waypoint problem: no feasible assignment"
-HORIZON_BRAKING = "horizon QP: no plan within the limits, even relaxed; the arms brake"
 NO_WAYPOINTS = "waypoint problem: no feasible waypoints"
+#: the horizon's failure (a braking plan is sent; the runner does not count it)
+HORIZON_BRAKING = "horizon QP: no plan within the limits, even relaxed; the arms brake"
 
 
 @dataclass
@@ -237,6 +238,11 @@ def _same_obstacles(a: tuple | None, b: tuple, tol: float = 1e-4) -> bool:
     still: tracker noise on a moving or pushed one exceeds it)."""
     return a is not None and a[0] == b[0] and a[1].shape == b[1].shape and \
         bool(np.all(np.abs(a[1] - b[1]) <= tol))
+
+
+def _carried(held: dict[str, list[tuple[str, np.ndarray]]]) -> set[str]:
+    """The names of the objects in ``held`` (:meth:`Controller._held_objects`)."""
+    return {name for items in held.values() for name, _ in items}
 
 
 def _same_held(a: dict | None, b: dict, tol: float = 1e-3) -> bool:
@@ -1624,8 +1630,7 @@ class Controller:
             prepared = None
         self._joints = {a: st.joints for a, st in obs.agents.items()}
         held = self._held_objects(obs)
-        carried = {name for items in held.values() for name, _ in items}
-        obstacles = model.obstacles(self.keypoints, carried)
+        obstacles = model.obstacles(self.keypoints, _carried(held))
         steps, meeting = self.settings.horizon.steps, self._meeting_pairs()
         if prepared is not None and prepared.bodies is not None and \
                 _same_held(prepared.held, held):
@@ -1668,7 +1673,7 @@ class Controller:
         before the next observation (as in acados' real-time iteration): the arms' capsules,
         joints and Jacobians along the plan the next horizon solve linearises about (the plan
         just sent, shifted by one step), IK seeded by the last observed joints, and the
-        agent-pair and table rows along it. That plan needs no new observation, so the
+        collision rows along it. That plan needs no new observation, so the
         tracker's answer to it does not wait for this work; :meth:`step` uses it only if the
         plan it linearises about is the same (a cold start or a braking plan linearises
         about the new start instead), and the rows only if their inputs are too."""
@@ -1687,7 +1692,8 @@ class Controller:
             # the objects held at the last observation, they serve the next cycle if it
             # holds the same (a held object's centre in the tool within 1 mm), exempts the
             # same contacts and has the same agents meeting and moving; the rows against
-            # the objects wait for the observation.
+            # the objects, made where the last observation put them, serve it if no object
+            # moved either.
             held, exempt, active = self._last_rows_inputs
             prepared.held = held
             prepared.bodies = list(model.samples_all(
@@ -1699,8 +1705,7 @@ class Controller:
                 plan, prepared.bodies, [], exempt, active, steps=steps,
                 meeting=meeting, parts=frozenset({"agents", "table"}))
             prepared.key = (frozenset(exempt), meeting, tuple(active.tolist()))
-            carried = {name for items in held.values() for name, _ in items}
-            obstacles = model.obstacles(self.keypoints, carried)
+            obstacles = model.obstacles(self.keypoints, _carried(held))
             prepared.close = frozenset(self._related())
             prepared.obstacles = _capsule_key(obstacles)
             prepared.object_rows, prepared.object_clearance = model.rows(

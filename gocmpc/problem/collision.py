@@ -166,8 +166,9 @@ class CollisionModel:
         return hit[1]
 
     def _capsules(self, name: str) -> list[ObjectCapsule]:
-        """The world capsules of object ``name`` at its last :meth:`pose` (made once per
-        pose: a held cup's move every cycle and are not needed)."""
+        """The world capsules of object ``name`` at its last :meth:`pose`, made when first
+        asked for (a held object's pose changes every cycle and its capsules are not
+        needed)."""
         key, pose, capsules = self._poses[name]
         if capsules is None:
             centre, rotation = pose
