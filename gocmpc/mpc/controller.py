@@ -186,16 +186,44 @@ class CycleResult:
     paths: PlannedPaths | None = None  # what the cycle planned, for logs and viewers
 
 
-@dataclass(frozen=True)
 class PlannedPaths:
     """What one cycle planned beyond its commands, for logs and viewers (world frame, m).
 
     ``waypoints[agent]``: the agent's remaining nodes in the order it visits them, each as
     ``(node, (3,) position)``; ``splines[agent]``: (K, 3) positions sampled along the timed
-    spline from now to its end (``settings.spline_samples`` points)."""
+    spline from now to its end (``samples`` points). Made on first reading, from the cycle's
+    (immutable) waypoint and timing results: the samples are for the log, and taking them in
+    the cycle would add to the command's latency (~0.4 ms a cycle on pick-and-pour)."""
 
-    waypoints: dict[str, list[tuple[str, np.ndarray]]]
-    splines: dict[str, np.ndarray]
+    def __init__(self, agents: tuple[str, ...], remaining: frozenset[str],
+                 wp: WaypointResult | None, timing, samples: int):
+        self._inputs = (agents, remaining, wp, timing, samples)
+        self._made: tuple[dict, dict] | None = None
+
+    def _make(self) -> tuple[dict, dict]:
+        if self._made is None:
+            agents, remaining, wp, timing, samples = self._inputs
+            waypoints: dict[str, list[tuple[str, np.ndarray]]] = {}
+            splines: dict[str, np.ndarray] = {}
+            for a in agents:
+                seq = wp.sequences.get(a, []) if wp is not None else []
+                waypoints[a] = [(n, np.asarray(wp.waypoints[(n, a)], float)[:3].copy())
+                                for n in seq if n in remaining and (n, a) in wp.waypoints]
+                if timing is not None and a in timing.splines:
+                    spline = timing.splines[a]
+                    ts = np.linspace(spline.times[0], spline.times[-1], samples)
+                    # the first three planned coordinates are always x, y, z (unscaled)
+                    splines[a] = spline.sample(ts)[:, :3].copy()
+            self._made = (waypoints, splines)
+        return self._made
+
+    @property
+    def waypoints(self) -> dict[str, list[tuple[str, np.ndarray]]]:
+        return self._make()[0]
+
+    @property
+    def splines(self) -> dict[str, np.ndarray]:
+        return self._make()[1]
 
 
 @dataclass
@@ -1925,15 +1953,5 @@ class Controller:
 
     def _paths(self, wp: WaypointResult | None, timing) -> PlannedPaths:
         """The cycle's waypoints (remaining nodes only) and sampled splines, xyz only."""
-        waypoints: dict[str, list[tuple[str, np.ndarray]]] = {}
-        splines: dict[str, np.ndarray] = {}
-        for a in self.goc.agent_names:
-            seq = wp.sequences.get(a, []) if wp is not None else []
-            waypoints[a] = [(n, np.asarray(wp.waypoints[(n, a)], float)[:3].copy())
-                            for n in seq if n in self.remaining and (n, a) in wp.waypoints]
-            if timing is not None and a in timing.splines:
-                spline = timing.splines[a]
-                ts = np.linspace(spline.times[0], spline.times[-1], self.settings.spline_samples)
-                # the first three planned coordinates are always x, y, z (unscaled)
-                splines[a] = spline.sample(ts)[:, :3].copy()
-        return PlannedPaths(waypoints, splines)
+        return PlannedPaths(self.goc.agent_names, frozenset(self.remaining), wp, timing,
+                            self.settings.spline_samples)
