@@ -181,12 +181,14 @@ class Goc:
         return {n: i for i, n in enumerate(self._topological)}
 
     def agent(self, name: str) -> AgentInfo:
-        for a in self.agents:
-            if a.name == name:
-                return a
-        raise KeyError(name)
+        return self._agent_by_name[name]
 
-    @property
+    @cached_property
+    def _agent_by_name(self) -> dict[str, AgentInfo]:
+        # asked several times per agent in every control cycle
+        return {a.name: a for a in self.agents}
+
+    @cached_property
     def agent_names(self) -> tuple[str, ...]:
         return tuple(a.name for a in self.agents)
 

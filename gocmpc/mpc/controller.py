@@ -41,6 +41,7 @@ horizon QP.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import time
@@ -1255,6 +1256,25 @@ class Controller:
         dims = self._agent_dims(agent)
         return np.array([1.0 if d < 3 else k for d in dims])
 
+    @functools.cached_property
+    def _fixed_limits(self) -> dict[str, np.ndarray]:
+        """The horizon's per-agent limits that never change (M,) / (M, 3), and each agent's
+        planned coordinates and their timing scale: made once, not in every tracker cycle."""
+        agents = [self.goc.agent(a) for a in self.goc.agent_names]
+        centres = np.array([a.base_position for a in agents], dtype=float)
+        radii = np.array([a.reach for a in agents], dtype=float)
+        lower, upper = centres - radii[:, None], centres + radii[:, None]
+        lower[:, 2] = self.settings.scene.table_height
+        return {
+            "speed": np.array([a.max_speed for a in agents], dtype=float),
+            "accel": np.array([a.max_accel for a in agents], dtype=float),
+            "angular_speed": np.array([a.max_angular_speed for a in agents], dtype=float),
+            "angular_accel": np.array([a.max_angular_accel for a in agents], dtype=float),
+            "centres": centres, "radii": radii, "lower": lower, "upper": upper,
+            "dims": {a.name: self._agent_dims(a.name) for a in agents},
+            "scale": {a.name: self._timing_scale(a.name) for a in agents},
+        }
+
     def _timing(self, wp: WaypointResult, obs: Observation):
         """Per-agent splines. Before a node that waits for another agent (a ``<=`` edge from
         a remaining node of someone else) a *wait knot* repeats the previous point: the agent
@@ -1373,6 +1393,7 @@ class Controller:
         v0 = np.zeros((M, 6))
         ref = np.zeros((M, H, 6))
         ts = s.dt * np.arange(1, H + 1)
+        fixed = self._fixed_limits
         # pinned at x0, not only given x0 as reference: the collision and clearance rows
         # would otherwise still move it - in a hand-over they pushed the giver (still
         # holding) up and the taker (still closing) down 4 cm apart, and the taker's hold
@@ -1391,8 +1412,8 @@ class Controller:
                 self._next_node(a) == self._push_stopped[a][0] or gripping[i]
             if timing is not None and a in timing.splines and a not in self.disabled and \
                     not stopped:
-                dims = self._agent_dims(a)
-                scale = self._timing_scale(a)
+                dims = fixed["dims"][a]
+                scale = fixed["scale"][a]
                 ref[i][:, dims] = timing.splines[a].sample(ts) / scale
                 if self.external and s.horizon.catch_up > 0.0:
                     # a plan made a while ago from an older state: the reference starts where
@@ -1405,25 +1426,17 @@ class Controller:
                     rate = v0[i][dims] - timing.splines[a].sample_velocity(now)[0] / scale
                     ref[i][:, dims] += np.exp(-ts / tau)[:, None] * (
                         gap + (rate + gap / tau) * ts[:, None])
-        speed = np.array([self.goc.agent(a).max_speed for a in agents])
-        accel = np.array([self.goc.agent(a).max_accel for a in agents])
-        centres = np.array([self.goc.agent(a).base_position for a in agents])
-        radii = np.array([self.goc.agent(a).reach for a in agents])
-        lower = centres - radii[:, None]
-        upper = centres + radii[:, None]
-        lower[:, 2] = s.scene.table_height
         active = np.array([a not in self.disabled for a in agents]) & ~(gripping & at_rest)
         separation = None
         if self.collisions:
             self._give_way(obs, x0, ref)
             separation = self._collision_rows(obs, x0, active)
-        limits = HorizonLimits(max_speed=speed, max_accel=accel, lower=lower, upper=upper,
-                               reach_centres=centres, reach_radii=radii,
+        limits = HorizonLimits(max_speed=fixed["speed"], max_accel=fixed["accel"],
+                               lower=fixed["lower"], upper=fixed["upper"],
+                               reach_centres=fixed["centres"], reach_radii=fixed["radii"],
                                min_distance=s.collision.min_agent_distance,
-                               max_angular_speed=np.array(
-                                   [self.goc.agent(a).max_angular_speed for a in agents]),
-                               max_angular_accel=np.array(
-                                   [self.goc.agent(a).max_angular_accel for a in agents]),
+                               max_angular_speed=fixed["angular_speed"],
+                               max_angular_accel=fixed["angular_accel"],
                                separation=separation)
         weights = HorizonWeights(tracking=s.horizon.tracking, smoothness=s.horizon.smoothness)
         result = self.horizon.solve(x0, v0, ref, limits, weights, active)
