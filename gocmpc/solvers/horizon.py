@@ -217,15 +217,23 @@ class HorizonProblem:
             outcome[block] = status
             return status is not SolveStatus.FAILED
 
-        # Every column on its own first: speed, acceleration and (positions) the box.
+        # Every column on its own first: speed, acceleration and (positions) the box. Not the
+        # position columns of an agent that a close row already puts in a three-axis block:
+        # that block solves them again from the same data (its warm start is the shifted
+        # plan, not z), so alone they were wasted QPs, 1.2-2.2 per block solve in block
+        # stacking and swap_blocks, in exactly the cycles that make the latency's tail.
+        included = self.qp.close_pairs(data)
+        blocked = np.zeros(self.n_agents, dtype=bool)
+        blocked[data.row_i[included]] = True
+        blocked[data.row_j[included & (data.row_j >= 0)]] = True
         broken = ~data.free_columns & active[:, None]
+        broken[:, :3] &= ~(blocked & active)[:, None]
         columns = [Block((int(i),), (int(a),)) for i, a in np.argwhere(broken)]
         for block in columns:
             if not run(block):
                 return z, SolveStatus.FAILED, iters, solves
         # Then three-axis blocks for agents whose reach rows fail and for groups joined by
         # close pairs, adding violated left-out rows until there are none.
-        included = self.qp.close_pairs(data)
         coupled = np.zeros(self.n_agents, dtype=bool)
         blocks: list[Block] = []
         for _ in range(len(data.row_i) + self.n_agents + 1):
