@@ -429,6 +429,63 @@ class Controller:
             self._changed = True  # the first cycle weighs the candidates again
         return time.perf_counter() - t0
 
+    def warm_up(self, obs: Observation) -> float:
+        """Run the tracker's solvers once before the first cycle, on throwaway copies (returns
+        the seconds it took): the horizon QP (its column, reach and separation-row paths,
+        dense and sparse) and the collision model (IK, capsules, rows) at the agents' poses
+        in ``obs``. The first calls into NumPy's and proxsuite's code pay one-time costs
+        (cloth folding's first cycle took 14 ms against 4-6 ms for the next ones, on the
+        honest clock), which belong to the set-up and not to the first command's latency.
+        Nothing of this controller's state is touched, so a run is the same with or
+        without it."""
+        t0 = time.perf_counter()
+        s = self.settings
+        agents = self.goc.agent_names
+        m, h = len(agents), s.horizon.steps
+        fixed = self._fixed_limits
+        x0 = np.array([np.concatenate([obs.agents[a].position, obs.agents[a].angles])
+                       for a in agents], dtype=float)
+        if not np.all(np.isfinite(x0)):
+            return 0.0
+        separation = None
+        if self.collisions is not None:
+            model = CollisionModel(self.goc.agents, self.goc.objects, s.collision,
+                                   s.scene.table_height)
+            plan = np.repeat(x0[:, None], h, 1)[:, s.collision.evaluated(h)]
+            bodies = list(model.samples_all(
+                [(a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, [])
+                 for i, a in enumerate(agents)]))
+            keypoints = {k: np.asarray(v, float) for k, v in obs.keypoints.items()
+                         if np.all(np.isfinite(v))}
+            separation, _ = model.rows(plan, bodies, model.obstacles(keypoints, set()), set(),
+                                       np.ones(m, dtype=bool), steps=h)
+        # outwards from each base, far beyond its reach and faster than its limits: columns,
+        # reach blocks and (with rows) the decomposition's loop all run
+        out = x0[:, :3] - fixed["centres"]
+        out[:, 2] = 0.0
+        out /= np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
+        ref = np.repeat(x0[:, None], h, 1)
+        ref[:, :, :3] += (2.0 * fixed["radii"][:, None] * out)[:, None] * \
+            np.linspace(0.1, 1.0, h)[None, :, None]
+        ref[:, :, 3:] += 1.0
+        limits = HorizonLimits(max_speed=fixed["speed"], max_accel=fixed["accel"],
+                               lower=fixed["lower"], upper=fixed["upper"],
+                               reach_centres=fixed["centres"], reach_radii=fixed["radii"],
+                               min_distance=s.collision.min_agent_distance,
+                               max_angular_speed=fixed["angular_speed"],
+                               max_angular_accel=fixed["angular_accel"],
+                               separation=separation)
+        weights = HorizonWeights(tracking=s.horizon.tracking, smoothness=s.horizon.smoothness)
+        horizon = HorizonProblem(m, 6, h, s.dt, s.horizon)
+        v0 = np.zeros((m, 6))
+        with np.errstate(all="ignore"):
+            for _ in range(2):  # the second solve takes the warm (update) path
+                try:
+                    horizon.solve(x0, v0, ref, limits, weights)
+                except SolverError:
+                    break
+        return time.perf_counter() - t0
+
     def _observe_keypoints(self, obs: Observation) -> None:
         """Fold the observation into the keypoint estimates (:mod:`gocmpc.mpc.estimation`):
         held keypoints ride the tool, outliers wait for confirmation, gaps keep the last

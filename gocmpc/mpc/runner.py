@@ -390,6 +390,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 out.plans += 1
         else:
             controller.prepare(obs)
+        controller.warm_up(obs)  # one-time costs of the tracker's first solves, not its latency
         out.setup_time = time.perf_counter() - t0
         if getattr(backend, "realtime", False):
             obs = backend.observe()  # the world went on during the set-up
