@@ -189,8 +189,11 @@ class HorizonSettings:
     decompose: bool = True
     #: m: pair rows within this of their bound join the QP
     pair_margin: float = 0.0
-    #: blocks with more variables than this use proxsuite's sparse backend
-    dense_max: int = 90
+    #: blocks with more variables than this use proxsuite's sparse backend. 60 keeps a
+    #: two-arm block (60 variables) dense, where the two back ends cost the same; a three-arm
+    #: one (90) took 17.4 ms dense and 8.0 ms sparse (38 QPs recorded in a 20-block, 6-arm
+    #: stacking episode, replayed both ways; answers within 4e-6 m)
+    dense_max: int = 60
     #: a closed-form (unconstrained) block is accepted when no row is off by more than this
     free_tol: float = 1e-9
     #: m: a left-out pair row counts as violated (and is added to the QP) beyond this
