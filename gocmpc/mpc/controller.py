@@ -238,8 +238,7 @@ class _Prepared:
     """What :meth:`Controller.prepare_next` made for the next cycle: the linearisation
     ``plan`` (M, S, 6) and the arms' forward kinematics along it; with the last cycle's
     held objects, the bodies and the agent-pair and table rows (None until a cycle has
-    made collision rows), and the (exempt contacts, meeting pairs, active agents) they
-    were made for."""
+    made collision rows), and the :func:`_rows_key` they were made for."""
 
     plan: np.ndarray
     linearised: list
@@ -254,6 +253,17 @@ class _Prepared:
     object_clearance: Clearance | None = None
     obstacles: tuple | None = None
     close: frozenset | None = None
+    exempt: frozenset | None = None  # the contacts the object rows were made for
+
+
+def _rows_key(exempt: set[tuple[str, str]], carried: set[str],
+              meeting: frozenset[tuple[int, int]], active: np.ndarray) -> tuple:
+    """What the agent-pair and table rows depend on beyond the plan and the bodies: the
+    exempt contacts that concern a held object (a hand-over's; the table rows and the other
+    agent-pair rows name no exemption), the agents meeting and the agents moving. An
+    exemption for an object nobody holds (the next grasp's, a release's support) changes
+    the rows against the objects only, so it does not make the others again."""
+    return (frozenset(e for e in exempt if e[1] in carried), meeting, tuple(active.tolist()))
 
 
 def _capsule_key(obstacles: list) -> tuple:
@@ -1742,11 +1752,11 @@ class Controller:
         exempt = self._exempt(obstacles, bodies)
         self._last_rows_inputs = (held, exempt, active.copy())
         if prepared is not None and prepared.rows is not None and \
-                prepared.key == (frozenset(exempt), meeting, tuple(active.tolist())):
+                prepared.key == _rows_key(exempt, _carried(held), meeting, active):
             # the agent pairs and the table, made before this observation (prepare_next),
-            # and the objects' rows too if no object moved
+            # and the objects' rows too if no object moved and the same contacts are exempt
             close = frozenset(self._related())
-            if close == prepared.close and \
+            if close == prepared.close and exempt == prepared.exempt and \
                     _same_obstacles(prepared.obstacles, _capsule_key(obstacles)):
                 objects, report = prepared.object_rows, prepared.object_clearance
             else:
@@ -1802,7 +1812,8 @@ class Controller:
             prepared.rows, prepared.clearance = model.rows(
                 plan, prepared.bodies, [], exempt, active, steps=steps,
                 meeting=meeting, parts=frozenset({"agents", "table"}))
-            prepared.key = (frozenset(exempt), meeting, tuple(active.tolist()))
+            prepared.key = _rows_key(exempt, _carried(held), meeting, active)
+            prepared.exempt = frozenset(exempt)
             obstacles = model.obstacles(self.keypoints, _carried(held))
             prepared.close = frozenset(self._related())
             prepared.obstacles = _capsule_key(obstacles)
