@@ -457,9 +457,13 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             previous = {a: st.position.copy() for a, st in obs.agents.items()}
             progressed = any(e.kind in PROGRESS
                              for e in result.events)
-            # a dry run moves nothing on purpose
-            still = still + 1 if moved < settings.run.still and not progressed and not result.done and \
-                not getattr(backend, "dry_run", False) else 0
+            # a dry run moves nothing on purpose; agents standing because the plan for their
+            # next part has not arrived wait for slow planners, they are not stalled (on a
+            # loaded machine a planner took 1.6 s, and the waiting counted towards the stall
+            # that ended a pick-and-pour which the next plan would have finished)
+            if not result.waiting or progressed:
+                still = still + 1 if moved < settings.run.still and not progressed and \
+                    not result.done and not getattr(backend, "dry_run", False) else 0
             if still >= settings.run.stall_factor * settings.run.max_infeasible_cycles:
                 out.completion_time = obs.time - start
                 out.reason = _stall_reason(controller, goc, obs, still)

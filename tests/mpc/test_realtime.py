@@ -300,3 +300,28 @@ def test_a_planner_process_runs_below_the_trackers_priority(stacking):
             mine + PLANNER_NICENESS, 19)
     finally:
         worker.close()
+
+
+def test_agents_waiting_for_a_slow_planner_are_not_a_stall(stacking):
+    """Standing because the plan for the next part has not arrived is waiting, not a stall:
+    with the stall test at 20 cycles (1 s) and one planning pass slowed by 2.6 s, the arm
+    waits for longer than that and the run still finishes (the pause counted as a stall
+    before, and ended runs that the next plan would have finished)."""
+    run = dataclasses.replace(stacking.settings.run, stall_factor=1, max_infeasible_cycles=20)
+    goc = dataclasses.replace(stacking, settings=dataclasses.replace(stacking.settings, run=run))
+    calls = []
+
+    def slow_once():
+        calls.append(1)
+        if len(calls) == 3:
+            time.sleep(2.6)
+
+    waiting = []
+    r = run_episode(goc, KinematicWorld(), time_limit=30.0, clock="honest", planners="thread",
+                    plan_hook=slow_once, on_cycle=lambda o, c: waiting.append(bool(c.waiting)))
+    longest = current = 0
+    for w in waiting:
+        current = current + 1 if w else 0
+        longest = max(longest, current)
+    assert longest > 20  # the arm stood waiting for longer than the stall test allows
+    assert r.success, r.reason
