@@ -9,7 +9,8 @@ which nodes remain ``R`` (N,) in {0, 1} (N = all nodes of the graph, in ``Goc.no
 Cost (the paper's surrogate path length): for every agent, the length of the polyline from its
 current position through its *remaining* waypoints in order, plus
 ``settings.waypoints.angle_weight`` m/rad of rotation, plus, for every remaining waypoint
-relation with a tolerance band, a pull towards the band's middle (``settings.waypoints.centre``,
+relation with a tolerance band (and every such path relation, at both ends of its edge), a
+pull towards the band's middle (``settings.waypoints.centre``,
 the spec's ``weights.centre``: ``centre |aim|^2 / band``, m of path, with
 ``Constraint.aim`` and ``band``). Its slope, ``2 centre |aim| / band``, meets the path
 length's (at most 2: in to the waypoint and out again) a quarter of the band from the middle
@@ -327,7 +328,12 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
 
     separation = goc.settings.collision.min_agent_distance
     n_cuts = goc.settings.waypoints.cuts
-    pulls: list[tuple[str, ca.SX]] = []  # (node, |aim|^2 / band) of toleranced waypoints
+    pulls: list[tuple[str, ca.SX]] = []  # (node, |aim|^2 / band) of toleranced relations
+
+    def pull(c: Constraint, node: str) -> None:
+        if c.aim is not None and c.band > 0:
+            aim = ca.vec(evaluate(c.aim, lookup_at(node), CASADI))
+            pulls.append((node, ca.sumsqr(aim) / c.band))
     for v in order:
         together = node_agents(goc, v, assignment)
         for j in together:
@@ -358,15 +364,19 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         info = goc.node(v)
         for c in info.waypoint:
             add(c, v, v, (v,))
-            if c.aim is not None and c.band > 0:
-                aim = ca.vec(evaluate(c.aim, lookup_at(v), CASADI))
-                pulls.append((v, ca.sumsqr(aim) / c.band))
+            pull(c, v)
         for u in goc.graph.predecessors(v):
             path = goc.edge(u, v).path
             for c in path:
+                # A path band is pulled to its middle at both ends of the edge, like a
+                # waypoint's: left on the edge nearest the agent (a carried cup tilted to the
+                # edge of `path tilt(..., 0, 0.2)` to shorten the tool's path by 1 cm), the
+                # motion between the two ends swings past it and breaks the path relation.
                 add(c, v, f"{u}->{v}", (v,))
+                pull(c, v)
                 if u in scope:
                     add(c, u, f"{u}->{v} (start)", (u, v))
+                    pull(c, u)
 
     cost = ca.SX(0)
     for a, seq in orders.items():

@@ -89,3 +89,41 @@ def test_tilt_aims_at_its_angle(angle: float, tol: float) -> None:
     if angle > tol:  # the band's edges lie about one half-width (in cosines) from its middle
         assert abs(aim(lo)) == pytest.approx(c.band, rel=0.05)
         assert abs(aim(hi)) == pytest.approx(c.band, rel=0.05)
+
+
+PATH_SPEC = """
+task: aim_path
+agents:
+  a: {kind: point, dof: xyz, start: [0.3, 0.0, 0.3]}
+plan:
+  - {id: go, action: visit, args: [a]}
+actions:
+  - name: visit
+    params: ['?x: agent']
+    stages:
+      - name: first
+        agents: ['?x']
+        waypoint: ['at(?x.ee, [0.46, 0.0, 0.3])']
+      - name: there
+        agents: ['?x']
+        path: ['near(?x.ee, [0.5, 0.0, 0.3], 0.05)']
+        waypoint: ['height(?x.ee) >= 0.2']
+settings: {weights: {centre: WEIGHT}}
+"""
+
+
+@pytest.mark.parametrize("weight", [0.0, WEIGHT])
+def test_a_toleranced_path_relation_pulls_its_edge_end_to_the_middle(weight: float) -> None:
+    # `there` is free within the path band: without the pull it stays where `first` left the
+    # agent, 1 cm inside the band's edge, so any swing on the way out of it breaks the path
+    goc = compile_spec(parse_spec_text(PATH_SPEC.replace("WEIGHT", repr(weight)),
+                                       "aim_path.yaml", "yaml"))
+    q0 = np.array([[0.3, 0.0, 0.3, 0.0, 0.0, 0.0]])
+    res = WaypointSolver(goc).solve(frozenset(goc.nodes), {}, q0, np.zeros((0, 3)))
+    assert res.status == SolveStatus.SOLVED
+    there = np.asarray(res.waypoints[("go.there", "a")], float)[:3]
+    off = np.linalg.norm(there - [0.5, 0.0, 0.3])
+    if weight == 0.0:
+        assert off == pytest.approx(0.04, abs=2e-3)
+    else:
+        assert off < 0.05 / 4
