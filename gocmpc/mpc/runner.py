@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from gocmpc.errors import BackendError, GocmpcError
+from gocmpc.geometry.bodies import shape_capsules
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.ir.refs import object_of, step_of
 from gocmpc.mpc.controller import NO_ASSIGNMENT, NO_WAYPOINTS, Controller, CycleResult
@@ -546,7 +547,9 @@ def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: in
 def _closest_objects(controller: Controller, goc: Goc, most: int = 3) -> list[str]:
     """The objects the arms (and what they carry) stand closest to, within the collision
     margin and a centimetre (the rows that hold a stuck arm off), closest first: which
-    object is in the way."""
+    object is in the way, the clearance the rows keep from it, and, for a box or cylinder
+    whose capsule reaches well above its top face, how far (a gap to that capsule is not a
+    gap to the object)."""
     report = controller.clearance
     model = controller.collisions
     if report is None or model is None or not report.objects:
@@ -562,11 +565,38 @@ def _closest_objects(controller: Controller, goc: Goc, most: int = 3) -> list[st
         if (part, name) in seen:
             continue
         seen.add((part, name))
-        lines.append(f"{part} is {100 * gap:.1f} cm from {name} (collision avoidance keeps "
-                     f"{100 * model.settings.margin:.0f} cm clear)")
+        # the palm and fingers keep only close_margin from objects (they come down beside
+        # the one they grasp), links and held objects the full margin
+        gripper = not body.startswith("held:") and ("gripper" in body or "finger" in body)
+        keep = model.settings.close_margin if gripper else model.settings.margin
+        what = "the gripper" if gripper else "it"
+        line = (f"{part} is {100 * gap:.1f} cm from {name} (collision avoidance keeps "
+                f"{what} {100 * keep:.1f} cm clear")
+        over = _capsule_overreach(model.objects.get(name))
+        if over is not None:
+            line += (f"; {name} counts as the capsule around it, which reaches "
+                     f"{100 * over:.1f} cm above its top face")
+        lines.append(line + ")")
         if len(lines) == most:
             break
     return lines
+
+
+#: a capsule reaching less than this (m) above its object's top face is not worth naming
+#: (a 5 cm cube's: 1.45 cm)
+_OVERREACH_NOTED = 0.02
+
+
+def _capsule_overreach(info) -> float | None:
+    """How far (m) above the top face of an upright box or cylinder its collision capsules
+    reach, if more than ``_OVERREACH_NOTED``: a wide box (a tray, a platform) is one capsule
+    as thick as it is wide, and what stands on it is inside that capsule."""
+    if info is None or info.shape not in ("box", "cylinder") or \
+            any(abs(a) > 1e-6 for a in info.orientation[:2]):
+        return None
+    top = info.size[2] / 2 if info.shape == "box" else info.size[1] / 2
+    reach = max(max(a[2], b[2]) + r for a, b, r in shape_capsules(info.shape, info.size))
+    return reach - top if reach - top > _OVERREACH_NOTED else None
 
 
 def _bodies_reason(controller: Controller, obs: Observation) -> str:

@@ -1,0 +1,38 @@
+"""What a stall says about the objects collision avoidance holds an arm off: the clearance
+that applies to the part (the gripper keeps only ``close_margin``), and when the object's
+capsule reaches far above its top face (a platform, a tray)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from gocmpc.ir.scene import ObjectInfo
+from gocmpc.ir.settings import CollisionSettings
+from gocmpc.mpc.runner import _closest_objects
+from gocmpc.problem.collision import Clearance
+
+
+def _box(name: str, size: tuple[float, float, float]) -> ObjectInfo:
+    return ObjectInfo(name=name, shape="box", size=size, position=(0.5, 0.0, size[2] / 2),
+                      orientation=(0.0, 0.0, 0.0), keypoints={"center": (0.0, 0.0, 0.0)})
+
+
+def _lines(gaps: dict[tuple[int, str, str], float]) -> list[str]:
+    model = SimpleNamespace(settings=CollisionSettings(), objects={
+        "shelf": _box("shelf", (0.16, 0.16, 0.10)), "red": _box("red", (0.05, 0.05, 0.05))})
+    controller = SimpleNamespace(clearance=Clearance(objects=gaps), collisions=model)
+    return _closest_objects(controller, SimpleNamespace(agent_names=["right"]))
+
+
+def test_a_finger_held_off_a_platform_names_the_gripper_margin_and_the_capsule() -> None:
+    # the fingers stand at their 5 mm: "keeps 3 cm clear" sent the reader looking for a
+    # 3 cm gap, and the shelf's top face is 5 cm further down than its capsule's
+    (line,) = _lines({(0, "finger_right", "shelf"): 0.005})
+    assert line.startswith("right.finger_right is 0.5 cm from shelf")
+    assert "keeps the gripper 0.5 cm clear" in line
+    assert "reaches 5.5 cm above its top face" in line
+
+
+def test_a_held_block_keeps_the_full_margin_and_a_cube_needs_no_capsule_note() -> None:
+    (line,) = _lines({(0, "held:red", "red"): 0.031})
+    assert line == "right's red (held) is 3.1 cm from red (collision avoidance keeps it 3.0 cm clear)"
