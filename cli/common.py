@@ -51,6 +51,7 @@ from gocmpc.io import atomic_write
 from gocmpc.ir.compile import compile_spec
 from gocmpc.ir.goc import Goc
 from gocmpc.spec.ast import TaskSpec
+from gocmpc.spec.library import library_source
 from gocmpc.spec.loader import parse_spec_text, read_text, syntax_of
 
 # rich resolves sys.stdout/sys.stderr when printing, so test runners can capture both
@@ -179,7 +180,11 @@ def print_findings(findings, path: Path, warning: bool = False) -> None:
     except OSError:
         source = None
     for f in findings:
-        text = Text(Diagnostic(f.message(), f.span).render(source))
+        # a finding inside a library action (std's pick_place) points into the library:
+        # its line drawn from the spec file was whatever line of the spec had that number
+        here = source if f.span is None or f.span.file == str(path) else \
+            library_source(f.span.file)
+        text = Text(Diagnostic(f.message(), f.span).render(here))
         if warning:
             text = Text(text.plain.replace(": error: ", ": warning: ", 1))
         text.highlight_regex(r"(?m)(?<=: )(error|warning):", "bold red" if not warning

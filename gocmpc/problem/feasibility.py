@@ -214,13 +214,26 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
 
 def _out_of_reach(goc: Goc, node: str, c: Constraint, choice: Mapping[str, str],
                   where: Mapping[str, np.ndarray]) -> str:
-    """A note for each keypoint ``c`` relates to an agent's tool that lies beyond that
-    agent's reach from its base (a knocked block thrown to the other side of the table):
-    the residual alone does not say why the relation cannot hold."""
+    """A note for each keypoint ``c`` relates to an agent's tool, or to what the agent holds,
+    that lies beyond that agent's reach from its base (a knocked block thrown to the other
+    side of the table, a put into a bin on the far side): the residual alone does not say
+    why the relation cannot hold."""
     states = goc.keypoint_states.get(node, {})
     notes = []
-    agents = sorted({s.agent.resolve(choice) for s in c.symbols() if isinstance(s, AgentPos)
-                     and (not s.agent.slot or s.agent.name in choice)})
+
+    def known(ref) -> bool:
+        return not ref.slot or ref.name in choice
+
+    agents = {s.agent.resolve(choice) for s in c.symbols() if isinstance(s, AgentPos)
+              and known(s.agent)}
+    # a carry or put reads no tool, only the held keypoint riding in it
+    for key in c.keypoint_keys():
+        state = states.get(key)
+        if state is not None and state.kind == "held" and state.manipulation is not None:
+            holder = goc.manipulation(state.manipulation).agent
+            if known(holder):
+                agents.add(holder.resolve(choice))
+    agents = sorted(agents)
     for a in agents:
         info = goc.agent(a)
         base = np.asarray(info.base_position, float)

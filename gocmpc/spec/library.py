@@ -19,6 +19,15 @@ from gocmpc.spec.document import pydantic_diagnostic, stamp_spans
 LIBRARIES = ("std",)
 
 
+def library_source(file: str) -> str | None:
+    """The text of the shipped library a span's file names (``<std>``), None for any other
+    file: what a caret under a library line is drawn from."""
+    name = file[1:-1] if file.startswith("<") and file.endswith(">") else None
+    if name not in LIBRARIES:
+        return None
+    return resources.files("gocmpc.grammars").joinpath(f"{name}.goc").read_text()
+
+
 @cache
 def load_library(name: str) -> tuple[ActionSchema, ...]:
     """The schemas of a shipped library; raises :class:`SpecError` if it is unknown."""
@@ -28,7 +37,7 @@ def load_library(name: str) -> tuple[ActionSchema, ...]:
         raise SpecError([Diagnostic(f"unknown library '{name}'",
                                     hint="libraries: " + ", ".join(LIBRARIES))])
     file = f"<{name}>"
-    source = resources.files("gocmpc.grammars").joinpath(f"{name}.goc").read_text()
+    source = library_source(file)
     doc = read_goc(source, file)
     out = []
     diags = []

@@ -259,3 +259,28 @@ plan:
     near = compile_spec(parse_spec_text(text.replace("0.60, 0.025", "0.10, 0.025"),
                                         "near.yaml", "yaml"))
     assert not any("beyond its reach" in f.message() for f in check_feasibility(near))
+
+
+FAR_BIN = """task: far_bin
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+objects:
+  red: {shape: box, size: [0.05, 0.05, 0.05], position: [0.35, -0.25, 0.025]}
+  bin: {shape: box, size: [0.1, 0.1, 0.02], position: [0.35, 0.45, 0.01], fixed: true}
+plan:
+  - {id: move, action: pick_place, args: [left, red, 'bin.center + [0, 0, 0.035]']}
+""" + "#\n" * 40  # as long as std's pick_place is deep: its line 32 exists here too
+
+
+def test_a_carry_beyond_reach_says_so_and_shows_the_library_line(tmp_path):
+    """Red is in reach, the bin is not: the carry and the put read no tool, only the held
+    block, and said nothing of reach (a new user's sort task with a tray out of one arm's
+    reach, session 11); the caret was drawn under the spec's own line 32 (a comment here)."""
+    path = tmp_path / "far_bin.yaml"
+    path.write_text(FAR_BIN)
+    r = runner.invoke(app, ["validate", "--feasibility", str(path)])
+    assert r.exit_code == 1
+    carry = next(line for line in r.stderr.splitlines() if "move.carry (waypoint)" in line)
+    assert "bin.center is 1.01 m from left's base, beyond its reach (0.85 m)" in carry
+    assert "   32 |     waypoint offset(o.center, target, [0, 0, clearance])" in r.stderr
+    assert "   32 | #" not in r.stderr
