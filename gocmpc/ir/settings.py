@@ -65,6 +65,10 @@ class WaypointSettings:
     cuts: int = 2
     #: rad: the initial guess of every controlled angle (off zero, where a smooth norm is flat)
     angle_guess: float = 0.05
+    #: rad: the same guess after 1, 2, ... failed solves in a row of one problem (in turn): a
+    #: pour's joint problem stopped at the same local infeasibility from 0.05 every cycle,
+    #: and solved from 0.2 (session 11)
+    restart_angle_guesses: tuple[float, ...] = (0.2, -0.2, 0.4, -0.4)
     #: constraint violation (m or rad) a result may have and count as solved
     feasibility_tol: float = 1e-3
     #: built NLPs kept (least recently used dropped first)

@@ -5,7 +5,8 @@ whose agent orders are those of the whole graph, so that completing (or re-openi
 changes its parameters - and, for each, the last primal/dual solution to warm-start IPOPT
 from. A problem seen for the first time is initialised from the last solution of *any*
 problem for the same (node, agent) slots, else from a geometric guess (the first keypoint the
-node's constraints mention, or the agent's current position).
+node's constraints mention, or the agent's current position); after failed solves of a
+problem, the guess's angles change to the next restart angle each time.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ class WaypointSolver:
         self._full_orders: dict[tuple, dict[str, list[str]] | None] = {}
         self._warm: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._last_slot: dict[tuple[str, str], np.ndarray] = {}
-        self._retry: dict[tuple, np.ndarray] = {}  # where a failed cold solve stopped
+        self._failures: dict[tuple, int] = {}  # failed solves in a row, per problem
         self._memo_remaining: frozenset[str] | None = None
         self._memo: dict[tuple, dict[str, list[str]] | SolverError] = {}
         self.builds = 0
@@ -143,7 +144,7 @@ class WaypointSolver:
         if len(self._problems) > self.max_problems:
             old, gone = self._problems.popitem(last=False)
             self._warm.pop(old, None)
-            self._retry.pop(old, None)
+            self._failures.pop(old, None)
             self._by_assignment[gone.assignment].remove(old)
         return key, prob, sequences
 
@@ -168,7 +169,8 @@ class WaypointSolver:
         build_time = time.perf_counter() - t_build if self.builds > builds else 0.0
         params = prob.parameters(q0, p0, remaining, cuts)
         warm = key in self._warm and not relax_reach
-        x0, lam_g, lam_x = self._initial(key if warm else None, prob, q0, p0)
+        x0, lam_g, lam_x = self._initial(key if warm else None, prob, q0, p0,
+                                         self._failures.get(key, 0) if not relax_reach else 0)
         lbx, ubx, lbg, ubg = prob.bounds(remaining, x0, relax_reach, cuts, grasp_yaw)
         # multipliers of rows and variables that are off now carry no information
         lam_g = np.where(np.isfinite(lbg) | np.isfinite(ubg), lam_g, 0.0)
@@ -205,14 +207,16 @@ class WaypointSolver:
                                np.asarray(sol["lam_x"], float).ravel())
             for slot in live:
                 self._last_slot[slot] = x[prob.slots[slot]]
-            self._retry.pop(key, None)
+            self._failures.pop(key, None)
         elif not relax_reach:
-            # The next solve is a cold one from where this one stopped: retrying the same
-            # start fails the same way every cycle (a warm start with stale multipliers that
-            # ran out of iterations did so for 100 s), and the cold settings are the robust
-            # ones.
+            # The next solve is a cold one from another start: retrying the same start fails
+            # the same way every cycle (a warm start with stale multipliers that ran out of
+            # iterations did so for 100 s; a cold one from the guess stopped at the same
+            # local infeasibility for 20 cycles, a pour tipped the mirror way), and the cold
+            # settings are the robust ones. (Restarting from where the failed solve stopped,
+            # as this once meant to, stops there again.)
             self._warm.pop(key, None)
-            self._retry[key] = x.copy()
+            self._failures[key] = self._failures.get(key, 0) + 1
         waypoints = {slot: x[prob.slots[slot]].copy() for slot in live}
         lengths = {}
         for a, seq in sequences.items():
@@ -229,31 +233,34 @@ class WaypointSolver:
                               dict(assignment), float("inf"), 0, elapsed, build_time)
 
     def _initial(self, key: tuple | None, prob: WaypointProblem, q0: np.ndarray,
-                 p0: np.ndarray):
+                 p0: np.ndarray, failures: int = 0):
         warm = self._warm.get(key)
         if warm is not None:
             return warm
-        retry = self._retry.get(key)
-        if retry is not None:
-            return retry, np.zeros(prob.lbg.size), np.zeros(prob.n_x)
+        settings = self.goc.settings.waypoints
+        # after n failed solves in a row, the angles of the geometric guess are the n-th of
+        # the restart angles, in turn
+        restarts = settings.restart_angle_guesses
+        angle = restarts[(failures - 1) % len(restarts)] if failures and restarts \
+            else settings.angle_guess
         x0 = np.zeros(prob.n_x)
         for (v, a), sl in prob.slots.items():
             last = self._last_slot.get((v, a))
             if last is not None and last.size == sl.stop - sl.start:
                 x0[sl] = last
                 continue
-            guess = self._guess(v, a, q0, p0, prob)
+            guess = self._guess(v, a, q0, p0, prob, angle)
             x0[sl] = guess[: sl.stop - sl.start]
         # fresh multipliers: zero is IPOPT's own default
         return x0, np.zeros(prob.lbg.size), np.zeros(prob.n_x)
 
     def _guess(self, node: str, agent: str, q0: np.ndarray, p0: np.ndarray,
-               prob: WaypointProblem) -> np.ndarray:
+               prob: WaypointProblem, angle: float) -> np.ndarray:
         j = prob.agent_index[agent]
         out = np.zeros(prob.dims[agent])
         out[:3] = q0[j, :3]
         # angles start slightly off zero: tilt constraints have zero slope at exactly upright
-        out[3:] = self.goc.settings.waypoints.angle_guess
+        out[3:] = angle
         info = self.goc.node(node)
         asg = dict(prob.assignment)
         # a constraint on this agent's own position first: two agents that meet at a node
