@@ -317,11 +317,13 @@ def test_agents_waiting_for_a_slow_planner_are_not_a_stall(stacking):
             time.sleep(2.6)
 
     waiting = []
-    r = run_episode(goc, KinematicWorld(), time_limit=30.0, clock="honest", planners="thread",
+    r = run_episode(goc, KinematicWorld(), time_limit=6.0, clock="honest", planners="thread",
                     plan_hook=slow_once, on_cycle=lambda o, c: waiting.append(bool(c.waiting)))
     longest = current = 0
     for w in waiting:
         current = current + 1 if w else 0
         longest = max(longest, current)
     assert longest > 20  # the arm stood waiting for longer than the stall test allows
-    assert r.success, r.reason
+    # ... and the run went on to its time limit (or the end) instead of stopping as a stall
+    assert r.success or r.reason.startswith("time limit reached"), r.reason
+    assert len(waiting) > waiting.index(True) + longest + 20

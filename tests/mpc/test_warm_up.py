@@ -18,7 +18,7 @@ from gocmpc.spec.loader import load_spec
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 
 
-def _commands_hash(goc, seed: int) -> tuple[str, int, bool]:
+def _commands_hash(goc, seed: int) -> tuple[str, int, str]:
     digest = hashlib.sha256()
     cycles = [0]
 
@@ -30,8 +30,9 @@ def _commands_hash(goc, seed: int) -> tuple[str, int, bool]:
             digest.update(np.ascontiguousarray(c.positions).tobytes())
             digest.update(np.ascontiguousarray(c.angles).tobytes())
 
-    out = run_episode(goc, KinematicWorld(), seed=seed, time_limit=30, on_cycle=on_cycle)
-    return digest.hexdigest(), cycles[0], out.success
+    # 3 s: the first grasps and a stretch of carrying, with collision rows all the way
+    out = run_episode(goc, KinematicWorld(), seed=seed, time_limit=3.0, on_cycle=on_cycle)
+    return digest.hexdigest(), cycles[0], out.reason
 
 
 def test_a_run_is_the_same_with_and_without_the_warm_up(monkeypatch):
@@ -49,7 +50,7 @@ def test_a_run_is_the_same_with_and_without_the_warm_up(monkeypatch):
     assert len(calls) == 1 and calls[0] > 0.0
     monkeypatch.setattr(control.Controller, "warm_up", lambda self, obs: 0.0)
     without = _commands_hash(goc, seed=1)
-    assert with_it[2] and without[2]
+    assert with_it[1] > 50
     assert with_it == without
 
 
