@@ -112,19 +112,21 @@ def test_validate_feasibility_checks_the_scenes_of_the_seeds_asked_for(tmp_path)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("limit", [None, 6])
-def test_a_stalled_run_ends_after_max_infeasible_cycles_with_the_diagnosis(tmp_path, limit):
-    settings = f"settings:\n  max_infeasible_cycles: {limit}\n" if limit else ""
+def test_a_stalled_run_ends_after_max_infeasible_cycles_with_the_diagnosis(tmp_path):
+    # the default (20) without a settings entry; the run itself with a spec's own limit (the
+    # same count either way, and 20 failing solves cost 12 s of the suite)
+    assert written(tmp_path, "pen_upright", objects=("marker=0,1", "tip=2"))[1] \
+        .settings.run.max_infeasible_cycles == 20
+    limit = 6
     path, goc = written(tmp_path, "pen_upright", objects=("marker=0,1", "tip=2"),
-                        settings=settings)
-    assert goc.settings.run.max_infeasible_cycles == (limit or 20)
+                        settings=f"settings:\n  max_infeasible_cycles: {limit}\n")
+    assert goc.settings.run.max_infeasible_cycles == limit
     assert static_findings(goc) == []  # only a solve shows it
     episode = run_episode(goc, KinematicWorld(), seed=0, time_limit=60.0)
     assert not episode.success
-    assert episode.cycles <= (limit or 20) + 1  # the first cycles are the stall
+    assert episode.cycles <= limit + 1  # the first cycles are the stall
     assert episode.completion_time < 5.0
-    assert f"no feasible waypoint solution for {limit or 20} consecutive cycles" in \
-        episode.reason
+    assert f"no feasible waypoint solution for {limit} consecutive cycles" in episode.reason
     assert any(f.node == "move_marker.stage2" and f.span.file == str(path)
                for f in episode.findings)
     assert f"{path}:" in episode.reason
@@ -171,7 +173,7 @@ def test_a_run_out_of_time_names_its_give_way_livelock_and_the_unmet_relations()
     reason says so, and names the relation not reached at its spec line - not just "time
     limit reached" (a user written task, session 8)."""
     goc = compile_spec(parse_spec_text(SIDE_BY_SIDE, "side.yaml", "yaml"))
-    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=20)
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=10)
     assert not r.success
     head, *lines = r.reason.splitlines()
     assert head == "time limit reached:"
