@@ -392,9 +392,7 @@ class Controller:
         self._angle_rates: dict[str, np.ndarray] = {}
         self._timing_structure: tuple = ()
         self._last_angles: tuple[float, dict[str, np.ndarray]] | None = None
-        self.collisions = CollisionModel(
-            self.goc.agents, self.goc.objects, s.collision, s.scene.table_height
-        ) if s.collision.avoidance else None
+        self.collisions = self._new_collision_model() if s.collision.avoidance else None
         self.clearance = Clearance()  # what the last cycle's collision rows saw
         self._released: dict[str, set[str]] = {}  # agent -> objects it let go of just now
         self._grasp_yaw: dict[str, float] = {}  # grasp node -> the yaw its grasp turned to
@@ -459,8 +457,7 @@ class Controller:
             return 0.0
         separation = None
         if self.collisions is not None:
-            model = CollisionModel(self.goc.agents, self.goc.objects, s.collision,
-                                   s.scene.table_height)
+            model = self._new_collision_model()
             plan = np.repeat(x0[:, None], h, 1)[:, s.collision.evaluated(h)]
             bodies = list(model.samples_all(
                 [(a, plan[i, :, :3], plan[i, :, 3:6], obs.agents[a].joints, [])
@@ -478,14 +475,7 @@ class Controller:
         ref[:, :, :3] += (2.0 * fixed["radii"][:, None] * out)[:, None] * \
             np.linspace(0.1, 1.0, h)[None, :, None]
         ref[:, :, 3:] += 1.0
-        limits = HorizonLimits(max_speed=fixed["speed"], max_accel=fixed["accel"],
-                               lower=fixed["lower"], upper=fixed["upper"],
-                               reach_centres=fixed["centres"], reach_radii=fixed["radii"],
-                               min_distance=s.collision.min_agent_distance,
-                               max_angular_speed=fixed["angular_speed"],
-                               max_angular_accel=fixed["angular_accel"],
-                               separation=separation)
-        weights = HorizonWeights(tracking=s.horizon.tracking, smoothness=s.horizon.smoothness)
+        limits, weights = self._horizon_limits(separation)
         horizon = HorizonProblem(m, 6, h, s.dt, s.horizon)
         v0 = np.zeros((m, 6))
         with np.errstate(all="ignore"):
@@ -1323,6 +1313,26 @@ class Controller:
         dims = self._agent_dims(agent)
         return np.array([1.0 if d < 3 else k for d in dims])
 
+    def _horizon_limits(self, separation: SeparationRows | None
+                        ) -> tuple[HorizonLimits, HorizonWeights]:
+        """The horizon's limits (the fixed ones with this cycle's separation rows) and cost
+        weights."""
+        s, fixed = self.settings, self._fixed_limits
+        limits = HorizonLimits(max_speed=fixed["speed"], max_accel=fixed["accel"],
+                               lower=fixed["lower"], upper=fixed["upper"],
+                               reach_centres=fixed["centres"], reach_radii=fixed["radii"],
+                               min_distance=s.collision.min_agent_distance,
+                               max_angular_speed=fixed["angular_speed"],
+                               max_angular_accel=fixed["angular_accel"],
+                               separation=separation)
+        return limits, HorizonWeights(tracking=s.horizon.tracking,
+                                      smoothness=s.horizon.smoothness)
+
+    def _new_collision_model(self) -> CollisionModel:
+        s = self.settings
+        return CollisionModel(self.goc.agents, self.goc.objects, s.collision,
+                              s.scene.table_height)
+
     @functools.cached_property
     def _fixed_limits(self) -> dict[str, np.ndarray]:
         """The horizon's per-agent limits that never change (M,) / (M, 3), and each agent's
@@ -1498,14 +1508,7 @@ class Controller:
         if self.collisions:
             self._give_way(obs, x0, ref)
             separation = self._collision_rows(obs, x0, active)
-        limits = HorizonLimits(max_speed=fixed["speed"], max_accel=fixed["accel"],
-                               lower=fixed["lower"], upper=fixed["upper"],
-                               reach_centres=fixed["centres"], reach_radii=fixed["radii"],
-                               min_distance=s.collision.min_agent_distance,
-                               max_angular_speed=fixed["angular_speed"],
-                               max_angular_accel=fixed["angular_accel"],
-                               separation=separation)
-        weights = HorizonWeights(tracking=s.horizon.tracking, smoothness=s.horizon.smoothness)
+        limits, weights = self._horizon_limits(separation)
         result = self.horizon.solve(x0, v0, ref, limits, weights, active)
         commands = {}
         for i, a in enumerate(agents):
