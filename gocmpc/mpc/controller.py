@@ -356,6 +356,7 @@ class Controller:
         self._latencies: list[float] = []
         self._sent: dict[str, tuple[float, object, AgentCommand]] = {}
         self._seen_angles: dict[str, np.ndarray] = {}  # last observed angles, continuous
+        self._seen: Observation | None = None  # this cycle's observation, before any prediction
         self._rigid = frozenset(o.name for o in goc.objects if not o.deformable)
         self._held_since: dict[str, float] = {}  # node -> time its relations began to hold
         self._plan: Plan | None = None
@@ -514,6 +515,7 @@ class Controller:
         self._cycle += 1
         obs = self._continuous(obs)
         self._seen_angles = {a: st.angles for a, st in obs.agents.items()}
+        self._seen = obs
         events, self._pending = self._pending, []
         self._observe_keypoints(obs)
         self._estimate_angle_rates(obs)
@@ -1740,7 +1742,11 @@ class Controller:
         if prepared is not None and not np.array_equal(prepared.plan, plan):
             prepared = None
         self._joints = {a: st.joints for a, st in obs.agents.items()}
-        held = self._held_objects(obs)
+        # the held objects' offsets in the tool frame from the observed poses, which the
+        # keypoint estimates belong to: against the predicted poses of the honest clock
+        # (``obs`` here) they lagged by the lead's travel (1-2 mm at 0.2 m/s), so the
+        # rows prepared for the next cycle never matched while an arm carried something
+        held = self._held_objects(self._seen if self._seen is not None else obs)
         obstacles = model.obstacles(self.keypoints, _carried(held))
         steps, meeting = self.settings.horizon.steps, self._meeting_pairs()
         if prepared is not None and prepared.bodies is not None and \

@@ -56,3 +56,42 @@ def test_prepared_rows_are_the_rows_the_cycle_would_make(spec, monkeypatch):
         obs = world.observe()
     assert len(compared) > 60  # most cycles used the preparation
     assert sum(compared) > 0  # with rows in them
+
+
+def test_rows_prepared_for_a_carrying_arm_are_used_when_the_tracker_plans_ahead(monkeypatch):
+    """On the honest clock the tracker plans from the poses the arms will have when its
+    command lands (a latency lead). The held block's offset in the tool is measured at the
+    observed pose, where the keypoint estimates are: measured at the predicted one it moved
+    with the arm's speed, and the rows prepared before each observation were thrown away in
+    most cycles of a carry."""
+    goc = compile_spec(load_spec(SPECS / "block_stacking.yaml"))
+    lead = 0.02  # s, as if every cycle took 20 ms: the honest clock's charge, made fixed
+    monkeypatch.setattr(control.Controller, "_expected_latency", lambda self: lead)
+    made = control.Controller._collision_rows
+    carrying = []
+
+    def counted(self, obs, x0, active):
+        prepared = self._prepared
+        ready = prepared is not None and prepared.rows is not None and \
+            np.array_equal(prepared.plan, self._linearisation_plan(x0))
+        rows = made(self, obs, x0, active)
+        held = self._last_rows_inputs[0]
+        if ready and held and prepared.held and held.keys() == prepared.held.keys():
+            carrying.append(control._same_held(prepared.held, held))
+        return rows
+
+    monkeypatch.setattr(control.Controller, "_collision_rows", counted)
+    world = KinematicWorld()
+    obs = world.start(goc.sample_scene(0))
+    controller = control.Controller(goc)
+    controller.compensate = True
+    controller.prepare(obs)
+    for _ in range(100):
+        result = controller.step(obs)
+        world.advance(lead)  # the last command runs on while the cycle computes
+        world.command(result.commands)
+        controller.prepare_next()
+        world.advance(goc.settings.dt - lead)
+        obs = world.observe()
+    assert len(carrying) > 20  # cycles with a block in the hand and rows prepared for it
+    assert np.mean(carrying) > 0.9
