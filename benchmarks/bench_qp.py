@@ -20,6 +20,12 @@ the horizon's choice of back end for its relaxed QPs.
 (seed 0, frozen clock) and replays them, in order and through workspaces as the solver uses
 them, with each of proxsuite's dense factorisations (automatic, primal-dual, primal):
 CPU time, iterations, QPs rejected and the largest difference between the answers.
+
+``--solvers SPEC`` (``--seed N``) records every dense horizon QP of one kinematic closed-loop
+episode (frozen clock) and replays them in order, warm-started as recorded, with proxsuite
+(through workspaces, primal-dual) and with DAQP: per block size the mean and slowest CPU
+time, iterations, QPs rejected and the largest difference between the two answers: the
+measurement behind ``HorizonSettings.dense_solver``.
 """
 
 from __future__ import annotations
@@ -213,6 +219,41 @@ def bench_factorisation(spec: str, seed: int = 0) -> None:
               f"rejected {rejected:3d}  max |x - automatic| {diff:.1e}")
 
 
+def bench_solvers(spec: str, seed: int = 0) -> None:
+    """proxsuite and DAQP on the dense horizon QPs of an episode, per block size."""
+    import dataclasses
+
+    from gocmpc.solvers.qp import QpProblem, QpWorkspaces
+
+    caught = [(key, self._qp_settings(key[0] == "relaxed", cap),
+               QpProblem(hess, grad, rows, lo, hi, box_lo=box_lo, box_hi=box_hi), start)
+              for self, key, hess, grad, rows, lo, hi, box_lo, box_hi, start, is_sparse, cap
+              in _horizon_qps(spec, seed) if not is_sparse]
+    print(f"{spec} seed {seed}: {len(caught)} dense horizon QPs")
+    runs = {}
+    for solver in ("proxsuite", "daqp"):
+        spaces, rows = QpWorkspaces(), []
+        for key, settings, problem, start in caught:
+            chosen = dataclasses.replace(settings, solver=solver)
+            t = time.thread_time()
+            result = spaces.solve(key, problem, chosen, start)
+            rows.append((problem.grad.size, time.thread_time() - t, result.iterations,
+                         result.x))
+        runs[solver] = rows
+    for n in sorted({r[0] for r in runs["daqp"]}):
+        line = f"  {n:4d} variables x{sum(r[0] == n for r in runs['daqp']):4d}:"
+        for solver, rows in runs.items():
+            mine = [r for r in rows if r[0] == n]
+            ms = 1e3 * np.array([r[1] for r in mine])
+            line += (f" | {solver} {ms.mean():6.3f} ms mean {ms.max():7.3f} max "
+                     f"{np.mean([r[2] for r in mine]):5.1f} it "
+                     f"{sum(r[3] is None for r in mine):3d} rejected")
+        pairs = [(a[3], b[3]) for a, b in zip(runs["proxsuite"], runs["daqp"], strict=True)
+                 if a[0] == n and a[3] is not None and b[3] is not None]
+        diff = max((float(np.abs(a - b).max()) for a, b in pairs), default=0.0)
+        print(line + f" | max |x difference| {diff:.1e} m")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer cycles")
@@ -221,7 +262,15 @@ def main() -> None:
     parser.add_argument("--factorisation", metavar="SPEC", action="append",
                         help="proxsuite's dense factorisations on an episode's horizon QPs "
                              "(repeatable)")
+    parser.add_argument("--solvers", metavar="SPEC", action="append",
+                        help="proxsuite and DAQP on an episode's dense horizon QPs (repeatable)")
+    parser.add_argument("--seed", type=int, default=0, help="the episode's seed (--solvers)")
     args = parser.parse_args()
+    if args.solvers:
+        print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+        for spec in args.solvers:
+            bench_solvers(spec, args.seed)
+        return
     if args.factorisation:
         for spec in args.factorisation:
             bench_factorisation(spec)

@@ -212,6 +212,15 @@ class HorizonSettings:
     #: proxsuite's factorisation of the dense blocks: "primal_dual", "automatic" or
     #: "primal" (:meth:`HorizonProblem._qp_settings` says why primal-dual)
     dense_backend: str = "primal_dual"
+    #: the solver of the dense blocks: "daqp" (an active-set solver, warm-started from the
+    #: same guess) or "proxsuite". On the dense QPs of kinematic block stacking, seed 3
+    #: (234 QPs recorded and replayed in order, helpers stopped), DAQP took 0.06 ms per
+    #: 10-variable column QP against proxsuite's 0.20, and 0.33 ms per two-arm 60-variable
+    #: block against 2.26 (slowest 0.73 against 14.8), answers within 8e-6 m: proxsuite
+    #: stops at eps_abs, DAQP's active set is exact (``python benchmarks/bench_qp.py
+    #: --solvers block_stacking --solvers pick_and_pour --seed 3``). Blocks above
+    #: ``dense_max`` go to proxsuite's sparse back end either way.
+    dense_solver: str = "daqp"
     #: s: with plans from planners beside the tracker (an honest or real clock), the gap
     #: between the state and where the followed plan is now is closed over this time
     #: constant instead of in the first step (0: in the first step)
@@ -224,6 +233,9 @@ class HorizonSettings:
             raise SolverError("horizon needs pair_margin >= 0 and dense_max >= 0")
         if not self.catch_up >= 0.0:
             raise SolverError(f"horizon needs catch_up >= 0 s, got {self.catch_up}")
+        if self.dense_solver not in ("daqp", "proxsuite"):
+            raise SolverError(f"horizon dense_solver must be 'daqp' or 'proxsuite', "
+                              f"got {self.dense_solver!r}")
 
 
 @dataclass(frozen=True)

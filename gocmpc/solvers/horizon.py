@@ -316,6 +316,7 @@ class HorizonProblem:
                 eps_primal_inf=(self.settings.relaxed_eps_primal_inf if relaxed
                                 else self.settings.eps_primal_inf), duality_gap=True,
                 accept_tol=self.settings.accept_tol, dense_backend=self.settings.dense_backend,
+                solver=self.settings.dense_solver,
             )  # fmt: skip
             self._qp_settings_made[key] = settings
         return settings

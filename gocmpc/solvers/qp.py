@@ -1,4 +1,4 @@
-"""One proxsuite layer for the cycle's two QP families: the horizon blocks and the timing steps.
+"""One QP layer for the cycle's two QP families: the horizon blocks and the timing steps.
 
 :meth:`QpWorkspaces.solve` solves
 
@@ -23,6 +23,12 @@ acceptance check.
   ``init``/``update`` clear them). A dense QP with a box takes no guess for the box duals.
 - **Acceptance.** proxsuite's status SOLVED (unless ``require_solved`` is off), a finite
   solution, and every equality, row and box bound met within a tolerance.
+- **Active set.** With ``QpSettings.solver`` ``"daqp"`` a dense QP goes to DAQP, a dual
+  active-set solver made for the small dense QPs of MPC, warm-started from the same primal
+  guess (its first active set is the bounds that guess meets), with no workspace to keep;
+  a sparse QP still goes to proxsuite. Same acceptance check, status mapped as
+  proxsuite's (its "iterations" are active-set changes). Why the horizon uses it:
+  :class:`gocmpc.ir.settings.HorizonSettings`.
 
 Numerical failure never raises: an unaccepted solve returns ``x = None`` and the caller
 decides (the horizon relaxes or brakes, the timing SQP stops its rounds).
@@ -34,6 +40,7 @@ from collections.abc import Hashable
 from dataclasses import dataclass
 from typing import Any
 
+import daqp
 import numpy as np
 import proxsuite
 import scipy.sparse as sparse
@@ -47,6 +54,12 @@ _DENSE_BACKENDS = {
     "primal_dual": _PROXQP.dense.DenseBackend.PrimalDualLDLT,
     "primal": _PROXQP.dense.DenseBackend.PrimalLDLT,
 }
+_SOLVERS = ("proxsuite", "daqp")
+#: DAQP's exit flags: 1 optimal, 2 optimal with soft constraints broken (none are soft
+#: here), -1 primal infeasible, -4 its iteration limit; anything else is a failure
+_FROM_DAQP = {1: SolveStatus.SOLVED, 2: SolveStatus.SOLVED_INACCURATE,
+              -1: SolveStatus.INFEASIBLE, -4: SolveStatus.MAX_ITER}
+_DAQP_EQUALITY = 5  # DAQP's "sense" code of an equality row
 
 
 @dataclass(frozen=True)
@@ -63,7 +76,9 @@ class QpSettings:
     ``dense_backend`` is the factorisation of a dense QP (fixed when its workspace is made):
     ``"automatic"`` (proxsuite's choice by size), ``"primal_dual"`` (the LDLT of the KKT
     matrix over primal and dual variables) or ``"primal"`` (of the primal Hessian with the
-    constraints folded in).
+    constraints folded in). ``solver`` ``"daqp"`` solves dense QPs with DAQP instead (module
+    docstring), its primal tolerance ``eps_abs``, at most ``active_set_max_iter`` active-set
+    changes; the proxsuite fields then apply to the sparse ones only.
     """
 
     eps_abs: float
@@ -76,6 +91,8 @@ class QpSettings:
     accept_tol: float = 1e-6
     require_solved: bool = True
     dense_backend: str = "automatic"
+    solver: str = "proxsuite"
+    active_set_max_iter: int = 2000
 
     def __post_init__(self) -> None:
         if not (self.eps_abs > 0.0 and self.eps_rel >= 0.0 and self.eps_primal_inf > 0.0):
@@ -85,6 +102,10 @@ class QpSettings:
         if self.dense_backend not in _DENSE_BACKENDS:
             raise SolverError(f"QP dense_backend must be one of {sorted(_DENSE_BACKENDS)}, "
                               f"got {self.dense_backend!r}")
+        if self.solver not in _SOLVERS:
+            raise SolverError(f"QP solver must be one of {list(_SOLVERS)}, got {self.solver!r}")
+        if self.active_set_max_iter < 1:
+            raise SolverError("QP settings need active_set_max_iter >= 1")
 
     def apply(self, qp: Any) -> None:
         """Write these settings into a proxsuite QP object."""
@@ -212,6 +233,9 @@ class QpWorkspaces:
         """Solve ``problem`` in the workspace of ``key`` from the primal guess ``start``
         (n,); ``tol`` overrides ``settings.accept_tol`` for this solve (a caller whose
         bounds set the scale)."""
+        limit = settings.accept_tol if tol is None else tol
+        if settings.solver == "daqp" and not problem.is_sparse:
+            return self._accept(problem, settings, limit, *_solve_daqp(problem, settings, start))
         if problem.is_sparse:
             problem = problem.with_box_as_rows()  # checked as rows below, exactly (1.0 x)
         ws = self._workspace(key, problem, settings)
@@ -219,18 +243,22 @@ class QpWorkspaces:
         y0, z0 = _dual_guess(ws, problem, settings)
         ws.qp.solve(start, y0, z0)
         out = ws.qp.results
-        status, iters = from_proxqp(out.info.status), int(out.info.iter)
+        result = self._accept(problem, settings, limit, from_proxqp(out.info.status),
+                              int(out.info.iter), np.asarray(out.x, dtype=float))
+        if result.x is not None and settings.warm_duals:
+            ws.y = np.asarray(out.y, dtype=float).copy()
+            ws.z = np.asarray(out.z, dtype=float).copy()
+        return result
+
+    def _accept(self, problem: QpProblem, settings: QpSettings, limit: float,
+                status: SolveStatus, iters: int, x: np.ndarray) -> QpResult:
+        """Count the solve and check its answer (module docstring: acceptance)."""
         self.solves += 1
         self.iterations += iters
-        x = np.asarray(out.x, dtype=float)
         violation = problem.violation(x)
-        limit = settings.accept_tol if tol is None else tol
         ok = (status is SolveStatus.SOLVED or not settings.require_solved) and violation <= limit
         if not ok:
             return QpResult(status, None, iters, violation)
-        if settings.warm_duals:
-            ws.y = np.asarray(out.y, dtype=float).copy()
-            ws.z = np.asarray(out.z, dtype=float).copy()
         return QpResult(status, x.copy(), iters, violation)
 
     def _workspace(self, key: Hashable, problem: QpProblem, settings: QpSettings) -> _Workspace:
@@ -273,6 +301,35 @@ def _dual_guess(ws: _Workspace, p: QpProblem, settings: QpSettings
         return None, None
     return (ws.y if ws.y is not None else np.zeros(n_eq),
             ws.z if ws.z is not None else np.zeros(n_in))
+
+
+def _solve_daqp(p: QpProblem, settings: QpSettings, start: np.ndarray
+                ) -> tuple[SolveStatus, int, np.ndarray]:
+    """One dense QP by DAQP: its box as simple bounds, then the rows, then the equalities
+    (``lo = hi``, sense "equality"); returns status, active-set iterations and x (n,)."""
+    n = p.grad.size
+    blocks = [p.rows]
+    upper = [p.hi]
+    lower = [p.lo]
+    if p.eq is not None and p.eq.shape[0]:
+        rhs = np.zeros(p.eq.shape[0]) if p.eq_rhs is None else p.eq_rhs
+        blocks.append(p.eq)
+        upper.append(rhs)
+        lower.append(rhs)
+    box_hi = np.full(n, np.inf) if p.box_hi is None else p.box_hi
+    box_lo = np.full(n, -np.inf) if p.box_lo is None else p.box_lo
+    rows = np.ascontiguousarray(np.vstack(blocks), dtype=float)
+    upper = np.concatenate([box_hi, *upper])
+    lower = np.concatenate([box_lo, *lower])
+    sense = np.zeros(upper.size, dtype=np.intc)
+    if len(blocks) > 1:
+        sense[upper.size - blocks[1].shape[0]:] = _DAQP_EQUALITY
+    x, _, flag, info = daqp.solve(
+        np.ascontiguousarray(p.hess, dtype=float), np.asarray(p.grad, dtype=float), rows,
+        upper, lower, sense, primal_tol=settings.eps_abs,
+        iter_limit=settings.active_set_max_iter, primal_start=np.asarray(start, dtype=float))
+    return _FROM_DAQP.get(int(flag), SolveStatus.FAILED), int(info["iterations"]), \
+        np.asarray(x, dtype=float)
 
 
 def _load(ws: _Workspace, p: QpProblem) -> None:

@@ -1,6 +1,8 @@
-"""The proxsuite layer: workspaces by key, dense and sparse, warm starts, acceptance."""
+"""The QP layer: proxsuite workspaces by key, dense and sparse, warm starts, acceptance; DAQP."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -128,3 +130,45 @@ def test_each_dense_factorisation_gives_the_same_answer(backend: str):
     assert again.accepted and len(qps) == 1
     assert qps._spaces["a"].settings.dense_backend == "automatic"
     np.testing.assert_allclose(again.x, reference.x, atol=1e-6)
+
+
+DAQP = dataclasses.replace(SETTINGS, solver="daqp")
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_daqp_answers_as_proxsuite_and_keeps_no_workspace(seed):
+    p = _problem(seed)
+    ref = QpWorkspaces().solve("a", p, SETTINGS, np.zeros(12))
+    qps = QpWorkspaces()
+    r = qps.solve("a", p, DAQP, np.zeros(12))
+    assert r.accepted and r.status is SolveStatus.SOLVED and r.violation <= 1e-7
+    np.testing.assert_allclose(r.x, ref.x, atol=1e-6)
+    assert (qps.solves, len(qps)) == (1, 0)
+    # warm from its own answer the active set is right at once
+    again = qps.solve("a", p, DAQP, r.x)
+    assert again.iterations <= 1 and np.allclose(again.x, r.x, atol=1e-9)
+
+
+def test_daqp_holds_equalities_and_reports_an_infeasible_qp():
+    p = _problem(5)
+    eq = np.ones((1, 12))
+    r = QpWorkspaces().solve("a", dataclasses.replace(p, eq=eq, eq_rhs=np.array([0.4])),
+                             DAQP, np.zeros(12))
+    assert r.accepted and float((eq @ r.x)[0]) == pytest.approx(0.4, abs=1e-9)
+    # the first row forced above 2 inside a box that keeps it below 0.3 * sum |row|
+    bad = dataclasses.replace(p, lo=np.concatenate([[10.0], p.lo[1:]]),
+                              hi=np.concatenate([[np.inf], p.hi[1:]]))
+    r = QpWorkspaces().solve("a", bad, DAQP, np.zeros(12))
+    assert not r.accepted and r.status is SolveStatus.INFEASIBLE
+
+
+def test_a_sparse_qp_goes_to_proxsuite_whatever_the_dense_solver():
+    p = _as_sparse(_problem(6))
+    qps = QpWorkspaces()
+    r = qps.solve("a", p, DAQP, np.zeros(12))
+    assert r.accepted and len(qps) == 1  # a proxsuite workspace was made
+
+
+def test_an_unknown_solver_is_refused():
+    with pytest.raises(SolverError, match="solver"):
+        QpSettings(eps_abs=1e-9, max_iter=10, solver="osqp")
