@@ -193,11 +193,18 @@ class HorizonSettings:
     decompose: bool = True
     #: m: pair rows within this of their bound join the QP
     pair_margin: float = 0.0
-    #: blocks with more variables than this use proxsuite's sparse backend. 60 keeps a
-    #: two-arm block (60 variables) dense, where the two back ends cost the same; a three-arm
-    #: one (90) took 17.4 ms dense and 8.0 ms sparse (38 QPs recorded in a 20-block, 6-arm
-    #: stacking episode, replayed both ways; answers within 4e-6 m)
-    dense_max: int = 60
+    #: blocks with more variables than this use proxsuite's sparse back end, the others
+    #: ``dense_solver``. With DAQP, dense up to 120 (four arms): on the QPs recorded in a
+    #: 20-block, 6-arm stacking episode and replayed (an ad-hoc measurement, helpers
+    #: stopped), DAQP dense took 1.9 ms per three-arm 90-variable block against 7.4 ms
+    #: with proxsuite sparse, and 4.0 against 10.2 ms at 120 variables, answers within
+    #: 1.4e-5 m. (With proxsuite dense, sparse won from three arms up: 17.4 against 8.0 ms.)
+    dense_max: int = 120
+    #: the same threshold for the relaxed QPs (the block's variables and its slacks): their
+    #: slacks are diagonal, which the sparse back end exploits; on the 13 relaxed 250-variable
+    #: QPs of kinematic swap_blocks seed 0 (ad hoc, under load) proxsuite sparse took 3.6 ms
+    #: and DAQP dense 14.2
+    relaxed_dense_max: int = 60
     #: a closed-form (unconstrained) block is accepted when no row is off by more than this
     free_tol: float = 1e-9
     #: m: a left-out pair row counts as violated (and is added to the QP) beyond this
@@ -229,8 +236,9 @@ class HorizonSettings:
     def __post_init__(self) -> None:
         if self.steps < 1:
             raise SolverError(f"horizon needs steps >= 1, got {self.steps}")
-        if not self.pair_margin >= 0.0 or self.dense_max < 0:
-            raise SolverError("horizon needs pair_margin >= 0 and dense_max >= 0")
+        if not self.pair_margin >= 0.0 or self.dense_max < 0 or self.relaxed_dense_max < 0:
+            raise SolverError("horizon needs pair_margin >= 0, dense_max >= 0 and "
+                              "relaxed_dense_max >= 0")
         if not self.catch_up >= 0.0:
             raise SolverError(f"horizon needs catch_up >= 0 s, got {self.catch_up}")
         if self.dense_solver not in ("daqp", "proxsuite"):

@@ -15,9 +15,9 @@ problem module's docstring). Solving it:
    5 cm margin pulled in rows that stayed slack, merged the two arms of block stacking into
    one 60-variable block, and doubled the QP time per cycle (1.49 against 0.72 ms, same
    plans: ``benchmarks/avoidance_cost.py``); step 4 adds whatever a solve then violates;
-3. the remaining blocks are small proxsuite QPs (dense, or sparse above ``dense_max``
-   variables; :mod:`gocmpc.solvers.qp`), warm-started from the shifted previous plan (the
-   primal only, see ``HorizonProblem._run_qp``);
+3. the remaining blocks are small QPs (dense by ``dense_solver``, DAQP by default, or
+   proxsuite sparse above ``dense_max`` variables; :mod:`gocmpc.solvers.qp`), warm-started
+   from the shifted previous plan (the primal only, see ``HorizonProblem._run_qp``);
 4. every left-out pair row is checked on the combined plan; a violated one is added (its
    blocks merge) and only the changed blocks are solved again. The final plan is optimal
    for a relaxation (fewer pair rows) and feasible for the full QP, hence optimal for it.
@@ -390,7 +390,7 @@ class HorizonProblem:
         # the slacks more than double a block's size, and what they add is diagonal: the
         # size rule is the relaxed QP's own (a 250-variable relaxed QP of the swap task took
         # 30-140 ms dense, 3-9 ms sparse: benchmarks/bench_qp.py --relaxed)
-        is_sparse = built.is_sparse or n + n_s > self.settings.dense_max
+        is_sparse = built.is_sparse or n + n_s > self.settings.relaxed_dense_max
         if not is_sparse:
             hess, rows = hess.toarray(), rows.toarray()
         else:
