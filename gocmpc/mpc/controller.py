@@ -386,6 +386,10 @@ class Controller:
         self._prepared: _Prepared | None = None
         # (held objects, exempt contacts, active agents) of the last collision rows
         self._last_rows_inputs: tuple | None = None
+        # a grasp or release was made this cycle (the rows for it wait for the preparation),
+        # and the active agents of the rows that waited
+        self._effected = False
+        self._rows_pending: np.ndarray | None = None
         self._joints: dict[str, np.ndarray | None] = {}  # last observed joints per agent
         self._preparation = 0.0  # s the last preparation took (reported by the next cycle)
         self._slot_of_node = self._slots_by_node()
@@ -516,6 +520,7 @@ class Controller:
         obs = self._continuous(obs)
         self._seen_angles = {a: st.angles for a, st in obs.agents.items()}
         self._seen = obs
+        self._effected = False
         events, self._pending = self._pending, []
         self._observe_keypoints(obs)
         self._estimate_angle_rates(obs)
@@ -1135,6 +1140,7 @@ class Controller:
 
     def _apply_effects(self, node: str, obs: Observation, events: list[Event]) -> None:
         info = self.goc.node(node)
+        self._effected = self._effected or bool(info.releases or info.grasps)
         for e in info.releases:
             agent = e.agent.resolve(self.assignment)
             for k in e.keypoints:
@@ -1742,6 +1748,19 @@ class Controller:
         if prepared is not None and not np.array_equal(prepared.plan, plan):
             prepared = None
         self._joints = {a: st.joints for a, st in obs.agents.items()}
+        if self._effected and prepared is not None and prepared.rows is not None and \
+                prepared.object_rows is not None:
+            # A grasp or release made in this cycle goes out with this cycle's command: at
+            # the observation the gripper had not closed (or opened) yet, and the rows made
+            # before it, for the bodies and contacts as they were, serve this cycle. The
+            # preparation after the command makes the rows of the new holds; made here, they
+            # were the slowest part of the slowest cycles (2-3.5 ms of ~10).
+            self._rows_pending = active.copy()
+            self.clearance = Clearance(pairs=prepared.clearance.pairs,
+                                       objects=prepared.object_clearance.objects)
+            return SeparationRows.concatenate([prepared.rows, prepared.object_rows],
+                                              self.settings.horizon.steps)
+        self._rows_pending = None
         # the held objects' offsets in the tool frame from the observed poses, which the
         # keypoint estimates belong to: against the predicted poses of the honest clock
         # (``obs`` here) they lagged by the lead's travel (1-2 mm at 0.2 m/s), so the
@@ -1804,18 +1823,26 @@ class Controller:
         linearised = model.linearise([(a, plan[i, :, :3], plan[i, :, 3:6], self._joints.get(a))
                                       for i, a in enumerate(agents)])
         prepared = _Prepared(plan, linearised)
-        if self._last_rows_inputs is not None:
+        if self._last_rows_inputs is not None or self._rows_pending is not None:
             # The agent-pair and table rows need only the plan and the bodies: made now with
             # the objects held at the last observation, they serve the next cycle if it
             # holds the same (a held object's centre in the tool within 1 mm), exempts the
             # same contacts and has the same agents meeting and moving; the rows against
             # the objects, made where the last observation put them, serve it if no object
-            # moved either.
-            held, exempt, active = self._last_rows_inputs
+            # moved either. After a cycle that grasped or released, they are made for its
+            # new holds and contacts (that cycle used the ones of before: _collision_rows).
+            if self._rows_pending is not None:  # the rows of this cycle's grasp or release
+                held, exempt, active = self._held_objects(self._seen), None, self._rows_pending
+            else:
+                held, exempt, active = self._last_rows_inputs
             prepared.held = held
             prepared.bodies = list(model.samples_all(
                 [(a, plan[i, :, :3], plan[i, :, 3:6], None, held.get(a, []))
                  for i, a in enumerate(agents)], linearised))
+            obstacles = model.obstacles(self.keypoints, _carried(held))
+            if exempt is None:
+                exempt = self._exempt(obstacles, prepared.bodies)
+                self._last_rows_inputs, self._rows_pending = (held, exempt, active), None
             meeting = self._meeting_pairs()
             steps = self.settings.horizon.steps
             prepared.rows, prepared.clearance = model.rows(
@@ -1823,7 +1850,6 @@ class Controller:
                 meeting=meeting, parts=frozenset({"agents", "table"}))
             prepared.key = _rows_key(exempt, _carried(held), meeting, active)
             prepared.exempt = frozenset(exempt)
-            obstacles = model.obstacles(self.keypoints, _carried(held))
             prepared.close = frozenset(self._related())
             prepared.obstacles = _capsule_key(obstacles)
             prepared.object_rows, prepared.object_clearance = model.rows(

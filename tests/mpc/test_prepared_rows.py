@@ -4,6 +4,7 @@ objects are still made from the new observation."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,8 @@ def test_prepared_rows_are_the_rows_the_cycle_would_make(spec, monkeypatch):
 
     def both(self, obs, x0, active):
         prepared = self._prepared
-        used = prepared is not None and prepared.rows is not None
+        # (a cycle that grasps or releases uses the rows of before by design: the next test)
+        used = prepared is not None and prepared.rows is not None and not self._effected
         rows = made(self, obs, x0, active)
         if used:
             self._prepared = None  # the same cycle without the preparation
@@ -95,3 +97,52 @@ def test_rows_prepared_for_a_carrying_arm_are_used_when_the_tracker_plans_ahead(
         obs = world.observe()
     assert len(carrying) > 20  # cycles with a block in the hand and rows prepared for it
     assert np.mean(carrying) > 0.9
+
+
+def test_a_grasp_or_release_enters_the_rows_at_the_next_preparation(monkeypatch):
+    """The cycle that closes or opens a gripper uses the rows prepared before it (at the
+    observation nothing was held differently yet); the preparation after its command makes
+    the rows of the new holds, which the next cycle then uses without making any."""
+    from gocmpc.problem.collision import CollisionModel
+
+    goc = compile_spec(load_spec(SPECS / "block_stacking.yaml"))
+    made = CollisionModel.rows
+    calls = []
+    def counted(self, *args, **kwargs):
+        calls.append(kwargs.get("parts", frozenset({"agents", "objects", "table"})))
+        return made(self, *args, **kwargs)
+
+    monkeypatch.setattr(CollisionModel, "rows", counted)
+    world = KinematicWorld()
+    obs = world.start(goc.sample_scene(0))
+    controller = control.Controller(goc)
+    controller.prepare(obs)
+    effects, after = [], []
+    previous_effect = False
+    for _ in range(130):
+        calls.clear()
+        result = controller.step(obs)
+        in_step = len(calls)
+        agent_rows = sum("agents" in parts for parts in calls)
+        effect = any(e.kind in (control.EventKind.GRASP, control.EventKind.RELEASE)
+                     for e in result.events)
+        if effect:
+            effects.append(in_step)
+        elif previous_effect:
+            after.append(agent_rows)
+        world.command({a: c if c.time is not None else dataclasses.replace(c, time=obs.time)
+                       for a, c in result.commands.items()})
+        calls.clear()
+        controller.prepare_next()
+        if effect:
+            held = controller._prepared.held
+            holders = {h.agent for h in controller.holds.values()}
+            assert set(held) == {a for a in holders if controller.gripper[a]}
+        previous_effect = effect
+        world.advance(goc.settings.dt)
+        obs = world.observe()
+    assert len(effects) >= 3  # grasps and releases of the first blocks
+    assert effects == [0] * len(effects)  # no rows made inside an effect's cycle
+    # nor, for the agents and the table, in the next one: the preparation's rows fit (the
+    # objects' may be made again, as a released block settles)
+    assert after == [0] * len(after)
