@@ -260,7 +260,7 @@ class HorizonQp:
         arr = np.asarray(value, dtype=float)
         if arr.shape != shape:
             raise SolverError(f"horizon {name} has shape {arr.shape}, expected {shape}")
-        if np.any(np.isnan(arr)):
+        if np.isnan(arr).any():  # (the method: np.any's dispatch costs more than the test)
             raise SolverError(f"horizon {name} contains NaN")
         return arr
 
@@ -303,8 +303,9 @@ class HorizonQp:
     @staticmethod
     def _unit(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
         """Row-normalise (..., 3); rows shorter than 1e-9 take the fallback row instead."""
-        norm = np.linalg.norm(vectors, axis=-1, keepdims=True)
-        fb_norm = np.linalg.norm(fallback, axis=-1, keepdims=True)
+        # (the sum np.linalg.norm computes, without its dispatch: same bits)
+        norm = np.sqrt((vectors * vectors).sum(axis=-1, keepdims=True))
+        fb_norm = np.sqrt((fallback * fallback).sum(axis=-1, keepdims=True))
         fb = np.where(fb_norm > 1e-9, fallback / np.maximum(fb_norm, 1e-300), 0.0)
         return np.where(norm > 1e-9, vectors / np.maximum(norm, 1e-300), fb)
 
@@ -442,15 +443,15 @@ class HorizonQp:
         agent_j = np.asarray(rows.agent_j, dtype=int).reshape(-1)
         if agent_i.shape != (r,) or agent_j.shape != (r,):
             raise SolverError("horizon separation rows: agent_i and agent_j must be (R,)")
-        if np.any((agent_i < 0) | (agent_i >= m) | (agent_j < -1) | (agent_j >= m)) or \
-                np.any(agent_i == agent_j):
+        if ((agent_i < 0) | (agent_i >= m) | (agent_j < -1) | (agent_j >= m)).any() or \
+                (agent_i == agent_j).any():
             raise SolverError("horizon separation rows name agents out of range or twice")
         coef_i = self.check("separation coef_i", rows.coef_i, (r, h, 3))
         coef_j = self.check("separation coef_j", rows.coef_j, (r, h, 3))
         lower = np.asarray(rows.lower, dtype=float)
-        if lower.shape != (r, h) or np.any(np.isnan(lower)) or np.any(lower == np.inf):
+        if lower.shape != (r, h) or np.isnan(lower).any() or (lower == np.inf).any():
             raise SolverError("horizon separation lower must be (R, H), finite or -inf")
-        if not (np.all(np.isfinite(coef_i)) and np.all(np.isfinite(coef_j))):
+        if not (np.isfinite(coef_i).all() and np.isfinite(coef_j).all()):
             raise SolverError("horizon separation coefficients must be finite")
         coef_j = np.where((agent_j >= 0)[:, None, None], coef_j, 0.0)
         return SeparationRows(agent_i, agent_j, coef_i, coef_j, lower)

@@ -34,9 +34,12 @@ exactly. Results are always finite.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sparse
@@ -67,17 +70,23 @@ log = logging.getLogger(__name__)
 class HorizonResult:
     """Plan for steps 1..H: positions (M, H, d) at t = k dt and velocities (M, H, d) over
     ``[(k-1) dt, k dt]``; ``max_violation`` is the largest position-type constraint
-    violation of the plan (m, > 0 only when relaxed or failed). ``qp_solves`` counts the
-    proxsuite QPs solved (blocks whose unconstrained optimum was feasible need none)."""
+    violation of the plan (m, > 0 only when relaxed or failed), measured when first read
+    (the controller does not: the measurement is for tests and tools, not the cycle).
+    ``qp_solves`` counts the QPs solved (blocks whose unconstrained optimum was feasible
+    need none)."""
 
     status: SolveStatus
     positions: np.ndarray
     velocities: np.ndarray
     solve_time: float
     iterations: int
-    max_violation: float = 0.0
     message: str = ""
     qp_solves: int = 0
+    _violation: Callable[[], float] | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def max_violation(self) -> float:
+        return 0.0 if self._violation is None else self._violation()
 
 
 class HorizonProblem:
@@ -195,7 +204,7 @@ class HorizonProblem:
             velocities=velocities,
             solve_time=time.perf_counter() - t_start,
             iterations=iters,
-            max_violation=self.qp.violation(data, positions),
+            _violation=functools.partial(self.qp.violation, data, positions),
             message=message,
             qp_solves=solves,
         )
