@@ -104,3 +104,18 @@ def nearest_rpy(r: np.ndarray, near: np.ndarray) -> np.ndarray:
         if best is None or np.abs(c - near).max() < np.abs(best - near).max():
             best = c
     return best
+
+
+def shortest_turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rotation (3, 3) of least angle that takes unit vector ``a`` (3,) to unit vector
+    ``b`` (3,): about ``a x b``; for opposite vectors a half turn about an axis normal to
+    ``a`` (the one nearest x, else y)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    v, c = np.cross(a, b), float(a @ b)
+    if c <= -1.0 + 1e-12:
+        ref = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        axis = np.cross(a, ref)
+        axis /= np.linalg.norm(axis)
+        return 2.0 * np.outer(axis, axis) - np.eye(3)
+    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + k + k @ k / (1.0 + c)

@@ -44,6 +44,7 @@ from gocmpc.ir.scene import AgentInfo, ObjectInfo
 from gocmpc.ir.settings import CollisionSettings
 from gocmpc.problem.horizon import SeparationRows
 from gocmpc.problem.waypoints import Cut
+from gocmpc.rotation import shortest_turn
 
 #: capsule groups: a link of the arm, the gripper, an object held by the agent
 ARM, GRIPPER, HELD = 0, 1, 2
@@ -102,8 +103,12 @@ def _local_capsules(info: ObjectInfo) -> list[tuple[np.ndarray, np.ndarray, floa
 def object_pose(info: ObjectInfo, keypoints: dict[str, np.ndarray]
                 ) -> tuple[np.ndarray, np.ndarray] | None:
     """The object's centre (3,) and rotation (3, 3) from its observed keypoints (Kabsch on
-    the keypoints it declares; one keypoint or collinear ones leave the rotation about their
-    line as identity would); None if none is observed."""
+    the keypoints it declares); None if none is observed. One keypoint gives no rotation;
+    collinear ones (a cup's rim and base) give the shortest turn of their declared line onto
+    the observed one, so the rotation about that line is identity's. (Kabsch leaves that
+    turn to the SVD of a rank-one matrix: in PyBullet a standing cup's cage spun between
+    cycles by up to its diameter, and the rows against it were made again in 75 of 205
+    cycles of pick-and-pour.)"""
     local, world = [], []
     for k, v in info.keypoints.items():
         key = f"{info.name}.{k}"
@@ -116,7 +121,14 @@ def object_pose(info: ObjectInfo, keypoints: dict[str, np.ndarray]
     lc, wc = local_a.mean(axis=0), world_a.mean(axis=0)
     rot = np.eye(3)
     if len(world) >= 2:
-        u, _, vt = np.linalg.svd((local_a - lc).T @ (world_a - wc))
+        spread = local_a - lc
+        _, sv, line = np.linalg.svd(spread)
+        if sv[0] > 0.0 and (len(sv) < 2 or sv[1] <= 1e-9 * sv[0]):
+            seen = (world_a - wc).T @ (spread @ line[0])  # (3,) the observed line, scaled
+            if np.linalg.norm(seen) > 0.0:
+                rot = shortest_turn(line[0], seen / np.linalg.norm(seen))
+            return wc - rot @ lc, rot
+        u, _, vt = np.linalg.svd(spread.T @ (world_a - wc))
         d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
         candidate = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
         if np.all(np.isfinite(candidate)):

@@ -86,3 +86,28 @@ def test_standing_objects_follow_their_keypoints(model):
     for x, y in zip(first, second, strict=True):
         np.testing.assert_allclose(y.a - x.a, [0.0, 0.1, 0.0], atol=1e-12)
     assert model.obstacles(moved, carried={"target"}) == []
+
+
+def test_a_pose_from_collinear_keypoints_does_not_spin_about_their_line():
+    """A cup's rim and base fix its axis, not its turn about it: the pose takes the shortest
+    turn (identity's about the axis), the same under tracker noise every cycle, where Kabsch
+    left that turn to the SVD of a rank-one matrix and a standing cup's cage spun."""
+    from gocmpc.ir.scene import ObjectInfo
+    from gocmpc.problem.collision import object_pose
+    from gocmpc.rotation import shortest_turn
+
+    cup = ObjectInfo("cup", "cup", (0.04, 0.1), (0.4, 0.0, 0.05), (0.0, 0.0, 0.0),
+                     {"base": (0.0, 0.0, -0.05), "rim": (0.0, 0.0, 0.05)})
+    rng = np.random.default_rng(3)
+    centre = np.array([0.4, 0.0, 0.05])
+    for _ in range(20):
+        noise = rng.normal(0.0, 2e-4, (2, 3))
+        seen = {"cup.base": centre + [0, 0, -0.05] + noise[0],
+                "cup.rim": centre + [0, 0, 0.05] + noise[1]}
+        _, rot = object_pose(cup, seen)
+        assert np.allclose(rot, np.eye(3), atol=2e-2)  # 0.2 mm of noise tilts a few mrad
+        assert abs(rot[0, 1]) < 1e-4 and abs(rot[1, 0]) < 1e-4  # and turns it about z not at all
+    tilted = {"cup.base": centre - [0.05, 0, 0], "cup.rim": centre + [0.05, 0, 0]}
+    found, rot = object_pose(cup, tilted)
+    np.testing.assert_allclose(rot, shortest_turn(np.array([0, 0, 1.0]), np.array([1.0, 0, 0])))
+    np.testing.assert_allclose(found, centre, atol=1e-12)
