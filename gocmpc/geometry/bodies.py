@@ -156,6 +156,10 @@ def shape_capsule(shape: str, size: tuple[float, ...] | list[float],
     return np.zeros(3), np.zeros(3), r
 
 
+#: a cup's wall and bottom thickness, m (the simulated cup's, and the floor a block let go
+#: into it rests on in the kinematic world)
+CUP_WALL = 0.004
+
 #: a cup is a cage of thin capsules: this many wall lines and as many rim segments, and two
 #: diameters across its bottom; their radius is the wall's half thickness plus this, m
 CUP_SEGMENTS = 8

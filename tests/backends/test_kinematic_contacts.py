@@ -147,3 +147,26 @@ def test_the_gripper_below_the_table_is_reported_at_its_exact_depth():
     depth = {(c.a, c.b): c.depth for c in report.contacts}
     # finger tips 2 cm below the TCP: 15 mm into the table (their capsules: 22 mm)
     assert depth[("left.gripper", "table")] == pytest.approx(0.015, abs=1e-9)
+
+
+def test_a_block_let_go_over_an_upright_cup_it_fits_in_drops_to_its_bottom():
+    """An open cup (a bin) holds a released block at its bottom, not on its rim; a block
+    too wide for it rests on the rim."""
+    import dataclasses
+
+    from gocmpc.backends.kinematic.world import _cup_floor
+    from gocmpc.geometry.bodies import CUP_WALL
+    from gocmpc.ir.scene import ObjectInfo
+
+    cup = ObjectInfo("bin", "cup", (0.06, 0.08), (0.4, 0.0, 0.04), (0.0, 0.0, 0.0),
+                     {"center": (0.0, 0.0, 0.0)})
+    pose = np.eye(4)
+    pose[:3, 3] = [0.4, 0.0, 0.04]
+    small, wide = np.full(3, 0.025), np.full(3, 0.07)
+    assert _cup_floor(cup, pose, np.array([0.41, 0.0, 0.2]), small) == pytest.approx(CUP_WALL)
+    assert _cup_floor(cup, pose, np.array([0.4, 0.0, 0.2]), wide) is None
+    tipped = pose.copy()
+    tipped[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+    assert _cup_floor(cup, tipped, np.array([0.4, 0.0, 0.2]), small) is None
+    assert _cup_floor(dataclasses.replace(cup, shape="box", size=(0.12, 0.12, 0.08)), pose,
+                      np.array([0.4, 0.0, 0.2]), small) is None

@@ -5,8 +5,8 @@ objects by the shared keypoint-grasp model (:class:`gocmpc.backends.grasps.Keypo
 a closing gripper attaches every object with a keypoint within ``grasp_radius`` of the
 end-effector, the nearest keypoint only for cloth; attached keypoints move rigidly with the
 agent, rotation included). A released rigid object settles: it drops straight down onto the
-highest support whose top face its centre is over (another free object, else the table at
-z = 0), so a block let go off its base's centre falls past it as it would in PyBullet (it
+highest support whose top face its centre is over (another free object, the bottom of an
+upright cup it fits in, else the table at z = 0), so a block let go off its base's centre falls past it as it would in PyBullet (it
 does not tip or slide; cloth and ``point`` objects stay where they are let go). Disturbances move
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
 seconds; everything is deterministic given the scene.
@@ -38,7 +38,7 @@ from gocmpc.backends.kinematic.contacts import (
     part_name,
 )
 from gocmpc.errors import BackendError
-from gocmpc.geometry.bodies import UR5eBody, gripper_lowest, make_body, tool_floor
+from gocmpc.geometry.bodies import CUP_WALL, UR5eBody, gripper_lowest, make_body, tool_floor
 from gocmpc.geometry.ur5e import pose_matrix, tool_rotation
 from gocmpc.ir.scene import ObjectInfo, Scene, rotation_matrix
 from gocmpc.mpc.interface import (
@@ -297,6 +297,9 @@ class KinematicWorld:
             half = _half_extents(self._info[other], op[:3, :3])
             top = op[2, 3] + half[2]
             over = np.all(np.abs(centre[:2] - op[:2, 3]) <= half[:2])
+            floor = _cup_floor(self._info[other], op, centre, _half_extents(info, pose[:3, :3]))
+            if floor is not None:
+                top = floor  # into an upright cup it fits in: onto its bottom, not its rim
             if over and top <= bottom + _SETTLE_SLACK and top > support:
                 support = top
         drop = bottom - support
@@ -362,6 +365,18 @@ class KinematicWorld:
 #: a support's top may be this far above a released object's bottom (m): a block let go
 #: slightly into the one under it still rests on it, not on the table
 _SETTLE_SLACK = 0.01
+
+
+def _cup_floor(cup: ObjectInfo, pose: np.ndarray, centre: np.ndarray,
+               half: np.ndarray) -> float | None:
+    """The height of an upright cup's bottom (inside) if an object centred at ``centre``
+    (3,) with world half extents ``half`` (3,) fits inside its wall there, else None."""
+    if cup.shape != "cup" or abs(pose[2, 2]) < 0.95:
+        return None
+    inner = float(cup.size[0]) - CUP_WALL
+    if np.linalg.norm(centre[:2] - pose[:2, 3]) + float(np.max(half[:2])) > inner:
+        return None
+    return float(pose[2, 3] - float(cup.size[1]) / 2 + CUP_WALL)
 
 
 def _half_extents(info: ObjectInfo, rot: np.ndarray) -> np.ndarray:

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from gocmpc.errors import BackendError
+from gocmpc.geometry.bodies import CUP_WALL  # noqa: F401 (liquid.py imports it from here)
 from gocmpc.ir.scene import ObjectInfo, SceneObject
 
 CUP_WALLS = 12
-CUP_WALL = 0.004  # wall and bottom thickness, m
 POINT_RADIUS = 0.01  # a ``point`` object is a small sphere of this radius unless sized, m
 
 COLORS: dict[str, tuple[float, float, float, float]] = {
