@@ -321,6 +321,11 @@ class GraspSettings:
     push_distance: float = 0.01
     #: times one grasp backs off a push before its agent stops at the approach
     push_retries: int = 2
+    #: m/s: a node with a grasp or release completes only once each agent of its effects is
+    #: slower than this (its spline ends at rest there): completed on tolerance alone, cups
+    #: were grasped 1.4 cm off their centre at 0.17 m/s, the arm carrying on downwards with
+    #: the cup in hand, and released while still descending
+    effect_speed: float = 0.05
 
 
 @dataclass(frozen=True)

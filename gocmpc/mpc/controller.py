@@ -54,7 +54,7 @@ import numpy as np
 
 from gocmpc.errors import SolverError
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
-from gocmpc.ir.goc import EdgeInfo, Goc
+from gocmpc.ir.goc import EdgeInfo, Goc, NodeInfo
 from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import DOF_ANGLES
 from gocmpc.ir.settings import EstimatorSettings
@@ -1051,7 +1051,9 @@ class Controller:
             self._dwell_misses.pop(node, None)
             since = self._held_since.setdefault(node, obs.time)
             # reached, but held for less than its dwell so far?
-            return obs.time - since >= info.dwell - 1e-9
+            if obs.time - since < info.dwell - 1e-9:
+                return False
+            return self._at_rest_for_effects(info, obs)
 
         done: list[str] = []
         for node in ready:
@@ -1073,6 +1075,18 @@ class Controller:
             events.append(Event(obs.time, EventKind.COMPLETE, node, ",".join(sorted(needed))))
             self._apply_effects(node, obs, events)
         self._left_behind(wp, obs, events)
+
+    def _at_rest_for_effects(self, info: NodeInfo, obs: Observation) -> bool:
+        """Whether every agent that grasps or releases at node ``info`` is slower than
+        ``settings.grasp.effect_speed`` (a node without effects: always). A gripper closing or
+        opening on the move grasps off where it should and carries the object on with the
+        arm's momentum, or drops it where the cycle happens to fall."""
+        limit = self.settings.grasp.effect_speed
+        for e in info.effects:
+            agent = e.agent.resolve(self.assignment)
+            if float(np.linalg.norm(obs.agents[agent].velocity)) > limit:
+                return False
+        return True
 
     def _left_behind(self, wp: WaypointResult, obs: Observation, events: list[Event]) -> None:
         """Do a stage again that one of its agents left to serve other steps before going on.
