@@ -4,6 +4,9 @@ Hermite splines.
 Each agent j starts at ``x0_j`` with velocity ``v0_j`` and passes through its ordered waypoints
 ``W_j(0..n_j-1)``; segment i (from the previous point to waypoint i) lasts ``delta_j(i)`` s and
 the spline has velocity ``V_j(i)`` at waypoint i (``V_j(n_j - 1) = 0``: every agent ends at rest).
+A waypoint may also be a *rest* knot in some coordinates (``AgentPath.rest``): the velocity is
+zero there in those, as at the last one (a grasp is made at rest; a rotation stops where a
+path relation that the rotation moves starts to hold, so that it does not swing through it).
 The problem (paper, "Agent Splines Problem") is
 
     min  time_weight * sum(delta) + accel_weight * sum_j integral |xi_j''|^2 dt
@@ -17,14 +20,14 @@ from p0 to p1 (``dp = p1 - p0``) with end velocities a, b,
 
 which is quadratic in the velocities but has 1/h^3 terms, so the problem is not one QP. Its
 *reduced* cost ``g(delta) = min_V cost`` is what a solver works on: for fixed deltas the
-optimal velocities solve a block-tridiagonal linear system (:func:`knot_velocities`; the
-velocity QP has only equality constraints), the envelope theorem gives the gradient of g,
+optimal velocities solve a tridiagonal linear system per coordinate (:func:`knot_velocities`;
+the velocity QP has only equality constraints; a rest knot splits its coordinate's system), the envelope theorem gives the gradient of g,
 and the Schur complement gives its Hessian (:meth:`SegmentBatch.derivatives`). The arrival
 constraints are linear rows on the stacked deltas (:func:`constraint_rows`).
 
 The lower bounds on delta (:func:`lower_bounds`) are necessary conditions only
-(``|dp| / v_max`` always, and ``sqrt(2 |dp| / a_max)`` on segments that start or end at
-rest); the exact per-segment speed and acceleration maxima are the solver's check
+(``|dp| / v_max`` always, and ``sqrt(2 |dp_R| / a_max)`` over the coordinates R in which a
+segment starts or ends at rest); the exact per-segment speed and acceleration maxima are the solver's check
 (:mod:`gocmpc.solvers.timing`).
 """
 
@@ -47,7 +50,9 @@ from gocmpc.ir.traversal import node_agents
 class AgentPath:
     """One agent's current state, ordered waypoints (n, d) and limits (m/s, m/s^2).
 
-    ``n = 0`` is allowed: that agent brakes to a stop along its current velocity.
+    ``n = 0`` is allowed: that agent brakes to a stop along its current velocity. ``rest``
+    (n, d) or (n,) bool, optional: the coordinates in which the spline is at rest at each
+    waypoint (the last waypoint is at rest in all of them whatever it says).
     """
 
     agent: str
@@ -56,6 +61,7 @@ class AgentPath:
     waypoints: np.ndarray
     max_speed: float
     max_accel: float
+    rest: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -81,6 +87,15 @@ class TimingAgent:
     vmax: float
     amax: float
     offset: int
+    rest: np.ndarray | None = None  # (n, d) bool, the last row all True; None: the last only
+
+    def rest_mask(self) -> np.ndarray:
+        """(n, d) bool: the coordinates at rest at each waypoint."""
+        if self.rest is not None:
+            return self.rest
+        mask = np.zeros(self.dp.shape, dtype=bool)
+        mask[-1:] = True
+        return mask
 
     @property
     def n(self) -> int:
@@ -91,27 +106,48 @@ class TimingAgent:
         return slice(self.offset, self.offset + self.n)
 
 
-def knot_velocities(ag: TimingAgent, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """Acceleration-optimal knot velocities (n+1, d) for durations h (n,), and the system T.
+def _solve_knots(inv: np.ndarray, dp: np.ndarray, v0: np.ndarray, free: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The inner knot velocities (M, N - 1, D) of padded inverse durations inv (M, N),
+    segments dp (M, N, D) and start velocities v0 (M, D), with ``free`` (M, N - 1, D) the
+    knots' free coordinates, and the systems (M, D, N - 1, N - 1), one per coordinate.
 
-    Stationarity in the free velocities V_1..V_{n-1} gives, per axis, the tridiagonal system
-    ``4/h_{i-1} V_{i-1} + (8/h_{i-1} + 8/h_i) V_i + 4/h_i V_{i+1}
-    = 12 dp_{i-1}/h_{i-1}^2 + 12 dp_i/h_i^2``; V_0 = v0 and V_n = 0 are fixed.
+    Stationarity in a free V_i gives ``4/h_{i-1} V_{i-1} + (8/h_{i-1} + 8/h_i) V_i + 4/h_i
+    V_{i+1} = 12 dp_{i-1}/h_{i-1}^2 + 12 dp_i/h_i^2``; a fixed one (a rest coordinate, a
+    padding knot) has an identity row and V_i = 0, which is also why its column can be
+    zeroed: it adds nothing to its neighbours' rows."""
+    m, n, d = dp.shape
+    fr = free.transpose(0, 2, 1)  # (M, D, N - 1)
+    both = fr[:, :, :-1] & fr[:, :, 1:]
+    system = np.zeros((m, d, n - 1, n - 1))
+    k = np.arange(n - 1)
+    system[:, :, k, k] = np.where(fr, (8.0 * (inv[:, :-1] + inv[:, 1:]))[:, None, :], 1.0)
+    off = np.where(both, 4.0 * inv[:, None, 1:-1], 0.0)
+    system[:, :, k[:-1], k[1:]] = off
+    system[:, :, k[1:], k[:-1]] = off
+    rhs = 12.0 * (dp[:, :-1] * inv[:, :-1, None] ** 2 + dp[:, 1:] * inv[:, 1:, None] ** 2)
+    rhs[:, 0] -= 4.0 * inv[:, :1] * v0
+    rhs = np.where(free, rhs, 0.0)
+    vel = np.linalg.solve(system, rhs.transpose(0, 2, 1)[..., None])[..., 0]
+    return vel.transpose(0, 2, 1), system
+
+
+def knot_velocities(ag: TimingAgent, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Acceleration-optimal knot velocities (n+1, d) for durations h (n,), and the systems
+    (d, n-1, n-1), one per coordinate (None without inner knots).
+
+    V_0 = v0 and the rest coordinates (the last knot's all) are fixed; the free ones solve
+    the tridiagonal system of :func:`_solve_knots`.
     """
     n, d = ag.dp.shape
     vel = np.zeros((n + 1, d))
     vel[0] = ag.v0
     if n < 2:
         return vel, None
-    inv = 1.0 / h
-    system = np.diag(8.0 * (inv[:-1] + inv[1:]))
-    off = 4.0 * inv[1:-1]
-    system[np.arange(n - 2), np.arange(1, n - 1)] = off
-    system[np.arange(1, n - 1), np.arange(n - 2)] = off
-    rhs = 12.0 * (ag.dp[:-1] * inv[:-1, None] ** 2 + ag.dp[1:] * inv[1:, None] ** 2)
-    rhs[0] -= 4.0 * inv[0] * ag.v0
-    vel[1:n] = np.linalg.solve(system, rhs)
-    return vel, system
+    free = ~ag.rest_mask()[:-1]
+    inner, system = _solve_knots((1.0 / h)[None], ag.dp[None], ag.v0[None], free[None])
+    vel[1:n] = inner[0]
+    return vel, system[0]
 
 
 class SegmentBatch:
@@ -119,7 +155,8 @@ class SegmentBatch:
 
     Padding segments have dp = 0, h = 1 and zero knot velocities, so they add nothing to the
     cost or its derivatives; padding knots get identity rows in the velocity system.
-    ``valid`` (M, N) marks real segments, ``free`` (M, N - 1) real free knots V_1..V_{n-1};
+    ``valid`` (M, N) marks real segments, ``free`` (M, N - 1, D) the free coordinates of the
+    real inner knots V_1..V_{n-1} (a rest coordinate is not free);
     ``rows, cols = np.nonzero(valid)`` map the stacked delta vector (agent-major, as the
     agents' offsets) to padded positions.
     """
@@ -131,12 +168,14 @@ class SegmentBatch:
         d = max((ag.dp.shape[1] for ag in agents), default=0)
         self.size = (m, n, d)
         self.valid = np.arange(n)[None, :] < self.counts[:, None]
-        self.free = np.arange(max(n - 1, 0))[None, :] < (self.counts - 1)[:, None]
+        self.free = np.zeros((m, max(n - 1, 0), d), dtype=bool)
         self.dp = np.zeros((m, n, d))
         self.v0 = np.zeros((m, d))
         for j, ag in enumerate(agents):
             self.dp[j, : ag.n, : ag.dp.shape[1]] = ag.dp
             self.v0[j, : ag.v0.size] = ag.v0
+            if ag.n > 1:
+                self.free[j, : ag.n - 1, : ag.dp.shape[1]] = ~ag.rest_mask()[:-1]
         self.rows, self.cols = np.nonzero(self.valid)
         self.offsets = np.concatenate([[0], np.cumsum(self.counts)[:-1]]).astype(int)
         self.s3 = np.sum(self.dp * self.dp, axis=2)  # (M, N)
@@ -151,27 +190,14 @@ class SegmentBatch:
 
     def velocities(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Knot velocities (M, N + 1, D) for padded durations h (M, N), and the systems T
-        (M, N - 1, N - 1) (None when no agent has a free knot); see ``knot_velocities``."""
+        (M, D, N - 1, N - 1), one per coordinate (None when no agent has a free knot); see
+        ``knot_velocities``."""
         m, n, d = self.size
         vel = np.zeros((m, n + 1, d))
         vel[:, 0] = self.v0
         if n < 2 or not np.any(self.free):
             return vel, None
-        inv = 1.0 / h
-        free = self.free
-        diag = np.where(free, 8.0 * (inv[:, :-1] + inv[:, 1:]), 1.0)
-        off = np.where(free[:, :-1] & free[:, 1:], 4.0 * inv[:, 1:-1], 0.0)
-        system = np.zeros((m, n - 1, n - 1))
-        k = np.arange(n - 1)
-        system[:, k, k] = diag
-        system[:, k[:-1], k[1:]] = off
-        system[:, k[1:], k[:-1]] = off
-        rhs = 12.0 * (
-            self.dp[:, :-1] * inv[:, :-1, None] ** 2 + self.dp[:, 1:] * inv[:, 1:, None] ** 2
-        )
-        rhs[:, 0] -= 4.0 * inv[:, :1] * self.v0
-        rhs = np.where(free[:, :, None], rhs, 0.0)
-        vel[:, 1:n] = np.linalg.solve(system, rhs)
+        vel[:, 1:n], system = _solve_knots(1.0 / h, self.dp, self.v0, self.free)
         return vel, system
 
     def _terms(self, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -203,13 +229,13 @@ class SegmentBatch:
             f_hb = -4.0 * (a + 2.0 * b) / h2 + 24.0 * self.dp / h3  # d2/dh_k dV_{k+1}
             cross = np.zeros((m, n, n - 1, d))
             k = np.arange(1, n)
-            cross[:, k, k - 1] = np.where(self.free[:, :, None], f_ha[:, 1:], 0.0)
+            cross[:, k, k - 1] = np.where(self.free, f_ha[:, 1:], 0.0)
             k = np.arange(0, n - 1)
-            cross[:, k, k] = np.where(self.free[:, :, None], f_hb[:, :-1], 0.0)
-            # The velocity Hessian is T (x) I_d, so its inverse acts per axis with T^-1.
-            solved = np.linalg.solve(system, cross.transpose(0, 2, 1, 3).reshape(m, n - 1, -1))
-            solved = solved.reshape(m, n - 1, n, d)
-            hess = hess - np.einsum("mkia,mila->mkl", cross, solved)
+            cross[:, k, k] = np.where(self.free, f_hb[:, :-1], 0.0)
+            # The velocity Hessian is block diagonal per coordinate, so its inverse acts on
+            # each coordinate with that coordinate's T^-1.
+            solved = np.linalg.solve(system, cross.transpose(0, 3, 2, 1))  # (M, D, N-1, N)
+            hess = hess - np.einsum("mkia,mail->mkl", cross, solved)
         return grad, hess
 
 
@@ -242,8 +268,20 @@ def timing_agents(paths: Sequence[AgentPath]) -> list[TimingAgent]:
             raise SolverError(f"agent {path.agent!r}: max_speed and max_accel must be > 0")
         points = np.vstack([x0[None], wps])
         dp = np.diff(points, axis=0)
+        rest = None
+        if path.rest is not None:
+            given = np.asarray(path.rest, dtype=bool)
+            if given.ndim == 1:
+                given = given[:, None]
+            try:
+                rest = np.broadcast_to(given, dp.shape).copy()
+            except ValueError:
+                raise SolverError(f"agent {path.agent!r}: rest {given.shape} does not fit "
+                                  f"waypoints {wps.shape}") from None
+            rest[-1:] = True
         agents.append(
-            TimingAgent(path.agent, points, dp, np.linalg.norm(dp, axis=1), v0, vmax, amax, offset)
+            TimingAgent(path.agent, points, dp, np.linalg.norm(dp, axis=1), v0, vmax, amax, offset,
+                        rest)
         )
         offset += dp.shape[0]
     return agents
@@ -287,11 +325,14 @@ def lower_bounds(agents: list[TimingAgent], settings: TimingSettings) -> np.ndar
     parts = []
     for ag in agents:
         lb = np.maximum(s.min_delta, ag.dist / ag.vmax)
-        rest_end = np.zeros(ag.n, dtype=bool)
         if ag.n:
-            rest_end[-1] = True
-            rest_end[0] |= bool(np.linalg.norm(ag.v0) <= 1e-9)
-        lb = np.where(rest_end, np.maximum(lb, np.sqrt(2.0 * ag.dist / ag.amax)), lb)
+            # over the coordinates at rest at one end, |dp| <= a_max h^2 / 2 (from or to rest)
+            end = ag.rest_mask()
+            start = np.vstack([np.full((1, ag.dp.shape[1]), bool(np.linalg.norm(ag.v0) <= 1e-9)),
+                               end[:-1]])
+            reach = np.maximum(np.linalg.norm(np.where(end, ag.dp, 0.0), axis=1),
+                               np.linalg.norm(np.where(start, ag.dp, 0.0), axis=1))
+            lb = np.maximum(lb, np.sqrt(2.0 * reach / ag.amax))
         parts.append(lb)
     lb = np.concatenate(parts) if parts else np.zeros(0)
     return np.minimum(lb, s.max_delta)

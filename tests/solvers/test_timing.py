@@ -278,3 +278,88 @@ def test_only_agents_without_waypoints_is_not_an_error():
     result = TimingSolver().solve(paths, [])
     assert result.status is SolveStatus.SOLVED
     _assert_finite(result)
+
+
+# ------------------------------------------------------------------ rest knots
+
+def _through(rest=None) -> list[AgentPath]:
+    """One agent through three waypoints in a row, optionally at rest at some of them."""
+    wps = np.array([[0.3, 0.0, 0.1], [0.6, 0.1, 0.1], [0.9, 0.1, 0.0]])
+    return [AgentPath("a", ZERO, np.array([0.2, 0.0, 0.0]), wps, 1.0, 2.0, rest)]
+
+
+def test_a_rest_waypoint_gets_zero_velocity_and_the_others_stay_free():
+    free = TimingSolver().solve(_through())
+    assert np.linalg.norm(free.velocities["a"][0]) > 0.1  # passing through, not stopping
+    result = TimingSolver().solve(_through(np.array([True, False, False])))
+    assert result.status is SolveStatus.SOLVED
+    np.testing.assert_array_equal(result.velocities["a"][0], 0.0)
+    np.testing.assert_array_equal(result.velocities["a"][2], 0.0)  # the last, as always
+    assert np.linalg.norm(result.velocities["a"][1]) > 0.1
+    # the spline itself stops there, and still meets its limits
+    spline = result.splines["a"]
+    np.testing.assert_allclose(spline.sample(np.array([result.arrival["a"][0]]))[0],
+                               [0.3, 0.0, 0.1], atol=1e-9)
+    _assert_limits(result, _through())
+    # stopping costs time
+    assert result.arrival["a"][-1] > free.arrival["a"][-1]
+
+
+def test_rest_in_some_coordinates_only_zeroes_those():
+    rest = np.array([[False, False, True], [False, False, False], [False, False, False]])
+    result = TimingSolver().solve(_through(rest))
+    v = result.velocities["a"][0]
+    assert v[2] == 0.0 and abs(v[0]) > 0.1
+
+
+def test_reduced_derivatives_match_finite_differences_with_rest_knots():
+    from gocmpc.problem.timing import SegmentBatch, timing_agents
+
+    paths = _mixed_paths()
+    w = paths[1]  # the wrist: 4 waypoints in 4 coordinates
+    rest = np.zeros(w.waypoints.shape, dtype=bool)
+    rest[0] = True
+    rest[1, 3] = True
+    paths[1] = AgentPath(w.agent, w.start_position, w.start_velocity, w.waypoints, w.max_speed,
+                         w.max_accel, rest)
+    solver = TimingSolver(TimingSettings(time_weight=0.0, accel_weight=1.0))
+    batch = SegmentBatch(timing_agents(paths))
+    h = np.random.default_rng(5).uniform(0.5, 1.5, int(batch.counts.sum()))
+    grad, hess = solver._model(batch, h)
+    eps = 1e-6
+    exact = np.zeros((h.size, h.size))
+    for k in range(h.size):
+        step = np.zeros(h.size)
+        step[k] = eps
+        numeric = (solver._objective(batch, h + step) - solver._objective(batch, h - step)) / (
+            2 * eps
+        )
+        assert grad[k] == pytest.approx(numeric, rel=1e-5, abs=1e-7)
+        exact[:, k] = (solver._model(batch, h + step)[0] - solver._model(batch, h - step)[0]) / (
+            2 * eps
+        )
+    if np.all(np.linalg.eigvalsh(0.5 * (exact + exact.T)) > 0):
+        np.testing.assert_allclose(hess, exact, rtol=1e-4, atol=1e-5)
+    # the batched velocities are the single agent's, rest coordinates zero
+    from gocmpc.problem.timing import knot_velocities
+
+    ag = timing_agents(paths)[1]
+    vel, _ = batch.velocities(batch.pad(h))
+    single, _ = knot_velocities(ag, h[ag.slice])
+    np.testing.assert_allclose(vel[1, : ag.n + 1, :4], single, atol=1e-12)
+    np.testing.assert_array_equal(single[1], 0.0)
+    assert single[2, 3] == 0.0 and np.all(single[2, :3] != 0.0)
+
+
+def test_a_segment_into_a_rest_knot_is_bounded_by_the_stopping_distance():
+    from gocmpc.problem.timing import lower_bounds, timing_agents
+
+    rest = np.array([True, False, False])
+    s = TimingSettings()
+    moving = lower_bounds(timing_agents(_through()), s)
+    stopping = lower_bounds(timing_agents(_through(rest)), s)
+    dist = np.linalg.norm([0.3, 0.0, 0.1])
+    assert stopping[0] == pytest.approx(math.sqrt(2.0 * dist / 2.0))
+    assert moving[0] < stopping[0]
+    # the segment out of it starts at rest too
+    assert stopping[1] > moving[1]
