@@ -424,6 +424,11 @@ class ControllerSettings:
     track_slack: float = 0.005
     #: s a path relation may stay broken beyond its tolerance before it is a violation (spec)
     path_grace: float = 0.5
+    #: rad/s: a node at an end of an edge with a path relation that an agent's rotation moves
+    #: (a held cup's tilt) completes once that agent turns slower than this in every angle it
+    #: controls; its spline stops turning there (the timing problem's rest knots). Over a
+    #: ~1 s segment a start rate w swings a rest-ended cubic ~0.15 w rad past its end
+    turn_rate: float = 0.2
     #: times a broken path relation may re-open its source node (spec ``max_reopens``)
     max_reopens: int = 3
     #: recent cycles whose median latency a command plans ahead for

@@ -1053,7 +1053,7 @@ class Controller:
             # reached, but held for less than its dwell so far?
             if obs.time - since < info.dwell - 1e-9:
                 return False
-            return self._at_rest_for_effects(info, obs)
+            return self._at_rest_for_effects(info, obs) and self._turn_settled(node)
 
         done: list[str] = []
         for node in ready:
@@ -1385,13 +1385,16 @@ class Controller:
             scale = self._timing_scale(a)
             prev = full[dims] * scale
             knots: list[np.ndarray] = []
+            rest: list[np.ndarray] = []
             index: dict[int, int] = {}
             for i, n in enumerate(seqs[a]):
                 point = np.asarray(wp.waypoints[(n, a)], float) * scale
                 if self._waits(n, a):
                     knots.append(prev)
+                    rest.append(np.zeros(len(dims), dtype=bool))
                 index[i] = len(knots)
                 knots.append(point)
+                rest.append(self._knot_rest(n, a, dims))
                 prev = point
             if not knots and a not in self.disabled:
                 if self._waits_on_path(a, wp):
@@ -1402,10 +1405,12 @@ class Controller:
                 else:
                     # an agent without work goes back to its start, out of the others' way
                     knots.append(np.concatenate([info.start, np.zeros(3)])[dims] * scale)
+                rest.append(np.ones(len(dims), dtype=bool))
             knot_of[a] = index
             pts = np.array(knots, float).reshape(-1, len(dims))
             paths.append(AgentPath(a, full[dims] * scale, vel[dims] * scale, pts, info.max_speed,
-                                   info.max_accel))
+                                   info.max_accel,
+                                   np.array(rest, dtype=bool).reshape(-1, len(dims))))
         arrivals = arrival_constraints(self.goc, frozenset(self.remaining), self.assignment, seqs)
         cons = [TimingConstraint(c.kind, c.agent_a, knot_of[c.agent_a][c.index_a], c.agent_b,
                                  knot_of[c.agent_b][c.index_b]) for c in arrivals]
@@ -1423,6 +1428,73 @@ class Controller:
             self._last_timing = result
         self._knot_of = knot_of
         return result
+
+    def _knot_rest(self, node: str, agent: str, dims: list[int]) -> np.ndarray:
+        """The planned coordinates (``dims``) in which ``agent``'s spline is at rest at
+        ``node``'s waypoint: all of them at a grasp, release or dwell (a gripper closes and
+        opens at rest; the plan also ends there, :meth:`_until_effect`), and the angles at
+        either end of an edge with a path relation that the agent's rotation moves
+        (:meth:`_turn_bound`)."""
+        info = self.goc.node(node)
+        if info.effects or info.dwell > 0.0:
+            return np.ones(len(dims), dtype=bool)
+        angles = np.array([d >= 3 for d in dims])
+        if angles.any() and self._stops_turning(node, agent):
+            return angles
+        return np.zeros(len(dims), dtype=bool)
+
+    def _stops_turning(self, node: str, agent: str) -> bool:
+        """Whether ``node`` is an end of an edge with a path relation that ``agent``'s
+        rotation moves (:meth:`_turn_bound`)."""
+        edges = [self.goc.edge(p, node) for p in self.goc.graph.predecessors(node)]
+        edges += [self.goc.edge(node, q) for q in self.goc.graph.successors(node)]
+        return any(self._turn_bound(e, agent) for e in edges)
+
+    def _turn_settled(self, node: str) -> bool:
+        """Whether every agent of ``node`` whose spline stops turning there
+        (:meth:`_stops_turning`) turns slower than ``settings.turn_rate`` in each angle it
+        controls. Completed on its tolerance band alone, a cup stood up out of a pour left
+        ``upright`` still turning at 1.1 rad/s 0.12 rad from vertical, and the next plan,
+        starting at that rate, swung it 0.16 rad past vertical (pour_coaster, seed 3)."""
+        for agent in node_agents(self.goc, node, self.assignment):
+            axes = DOF_ANGLES[self.goc.agent(agent).dof]
+            if not axes or not self._stops_turning(node, agent):
+                continue
+            rates = self._angle_rates.get(agent, np.zeros(3))
+            if max(abs(float(rates[AXES.index(a)])) for a in axes) > self.settings.turn_rate:
+                return False
+        return True
+
+    def _turn_bound(self, edge: EdgeInfo, agent: str) -> bool:
+        """Whether ``edge`` has a numeric path relation that ``agent``'s rotation moves: one
+        on its angles or on keypoints it holds along the edge (a cup's tilt).
+
+        Between two knots a free knot velocity swings such a relation out of its band: a cup
+        stood up out of a pour at ~1.8 rad/s came out of ``upright`` still turning, and the
+        acceleration-optimal spline carried its pitch 0.23 rad past vertical on a carry that
+        allowed 0.2 (pour_coaster, kinematic seed 3). At rest in the angles at both ends,
+        the angles of a segment move along the straight line between its knots, which both
+        satisfy the relation (the waypoint problem puts a path relation at its edge's ends)."""
+        held: set[str] = set()
+        for c in edge.path:
+            if c.kind == "holding" and c.agent is not None and \
+                    self._resolves_to(c.agent, agent):
+                held.update(c.keypoints)
+        for c in edge.path:
+            if c.residual is None:
+                continue
+            if held & c.keypoint_keys():
+                return True
+            if any(isinstance(e, AgentAngle) and self._resolves_to(e.agent, agent)
+                   for e in c.symbols()):
+                return True
+        return False
+
+    def _resolves_to(self, ref, agent: str) -> bool:
+        try:
+            return ref.resolve(self.assignment) == agent
+        except KeyError:
+            return False
 
     def _waits_on_path(self, agent: str, wp: WaypointResult) -> bool:
         """Whether ``agent``'s next node (which :meth:`_planned` held back: it waits for
