@@ -341,6 +341,11 @@ class GraspSettings:
     push_distance: float = 0.01
     #: times one grasp backs off a push before its agent stops at the approach
     push_retries: int = 2
+    #: m/s: a node with a grasp or release completes only once each agent of its effects is
+    #: slower than this (its spline ends at rest there): completed on tolerance alone, cups
+    #: were grasped 1.4 cm off their centre at 0.17 m/s, the arm carrying on downwards with
+    #: the cup in hand, and released while still descending
+    effect_speed: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -439,6 +444,11 @@ class ControllerSettings:
     track_slack: float = 0.005
     #: s a path relation may stay broken beyond its tolerance before it is a violation (spec)
     path_grace: float = 0.5
+    #: rad/s: a node at an end of an edge with a path relation that an agent's rotation moves
+    #: (a held cup's tilt) completes once that agent turns slower than this in every angle it
+    #: controls; its spline stops turning there (the timing problem's rest knots). Over a
+    #: ~1 s segment a start rate w swings a rest-ended cubic ~0.15 w rad past its end
+    turn_rate: float = 0.2
     #: times a broken path relation may re-open its source node (spec ``max_reopens``)
     max_reopens: int = 3
     #: recent cycles whose median latency a command plans ahead for
