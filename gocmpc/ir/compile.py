@@ -1020,9 +1020,18 @@ class _Compiler:
                         continue
                 elif kind == "complete":
                     if name not in g.nodes:
-                        self.error(f"event '{d.on}': no node '{name}'", d.field_span("on"),
-                                   hint="nodes are step.stage")
-                        continue
+                        # a whole step: its last stage (the one no other stage of it follows)
+                        stages = [n for n in g.nodes if n.startswith(f"{name}.")]
+                        last = [n for n in stages
+                                if not any(m.startswith(f"{name}.") for m in g.successors(n))]
+                        if len(last) != 1:
+                            self.error(f"event '{d.on}': no node or step '{name}'"
+                                       if not stages else
+                                       f"event '{d.on}': step '{name}' ends in several "
+                                       f"stages ({', '.join(sorted(last))}); name one",
+                                       d.field_span("on"), hint="nodes are step.stage")
+                            continue
+                        name = last[0]
                 else:
                     self.error(f"unknown event '{d.on}'", d.field_span("on"),
                                hint="events: 'grasp OBJ', 'release OBJ', 'complete STEP.STAGE'")
