@@ -945,9 +945,10 @@ class _Compiler:
                     b_before_a = b_end is not None and (b_end == a.grasp or before(b_end, a.grasp))
                     if not (a_before_b or b_before_a):
                         self._step_error(f"'{obj}' would be held by {a.agent} (from {a.grasp}) and "
-                                         f"{b.agent} (from {b.grasp}) at once; a rigid object held "
-                                         "by two agents needs one synchronised stage where both "
-                                         "grasp it", b.grasp)
+                                         f"{b.agent} (from {b.grasp}) at once; two agents cannot "
+                                         "carry one rigid object together (a hand-over passes it "
+                                         "in one synchronised stage: the giver releases, the "
+                                         "taker grasps)", b.grasp)
 
     def _all_keys(self) -> list[str]:
         return [k for o in self.objects for k in o.keypoint_keys()]
