@@ -97,7 +97,7 @@ class AssignmentSettings:
     hysteresis: float = 0.1
     #: times the longest agent path is added to the total path length (spec
     #: ``weights.makespan``)
-    makespan: float = 0.0
+    makespan: float = 1.0
     #: cycles between challenger solves when nothing else changed
     reassess_every: int = 10
     #: new (unbuilt) assignment NLPs tried per cycle

@@ -241,9 +241,10 @@ class Weights(Node):
     pull to the middle of tolerance bands (its cost is otherwise the path length itself),
     and of the assignment's makespan."""
 
-    makespan: float = Field(0.0, ge=0, description=(
+    makespan: float = Field(1.0, ge=0, description=(
         "assignment: the longest agent path, added to the total path length this many "
-        "times (0: the paper's total path length alone; > 0 spreads work over agents)"))
+        "times (0: the paper's total path length alone, which can give every step to one "
+        "arm; 1, the default, spreads work over agents)"))
     centre: float = Field(4.0, ge=0, description=(
         "waypoints: pull of a relation with a tolerance band (at/offset with tol, near, "
         "align, tilt) towards the band's middle, |aim|^2 / half-width times this, m of path "
