@@ -160,6 +160,81 @@ def shape_capsule(shape: str, size: tuple[float, ...] | list[float],
 #: diameters across its bottom; their radius is the wall's half thickness plus this, m
 CUP_SEGMENTS = 8
 CUP_SKIN = 0.006
+#: a box whose one capsule (:func:`box_capsule`) reaches at most this far (m) past each of its
+#: faces keeps it: a 5 cm cube's reaches 2.2 cm, and more capsules would cost rows for ~1 cm
+BOX_KEEP_REACH = 0.025
+#: otherwise it is tiled until its capsules reach at most this far (m) past every face ...
+BOX_REACH = 0.015
+#: ... with at most this many capsules (beyond: the tiling of this many that reaches least)
+BOX_MAX_CAPSULES = 32
+
+
+def _reach_past_faces(half: np.ndarray, cells: tuple[int, int, int],
+                      capsule) -> tuple[float, list]:
+    """The capsules of a box |x| <= ``half`` cut into ``cells`` (3,) equal cells, one
+    ``capsule(cell half extents)`` each, and how far (m) their union reaches past the box's
+    faces (each cell's capsule lies in the cell's bounding box grown by its reach)."""
+    n = np.asarray(cells)
+    cell = half / n
+    a, b, r = capsule(cell)
+    reach = float(np.max(np.maximum(np.abs(a), np.abs(b)) + r - cell))
+    out = []
+    for idx in np.ndindex(*cells):
+        centre = -half + cell * (2 * np.asarray(idx) + 1)
+        out.append((centre + a, centre + b, float(r)))
+    return reach, out
+
+
+def cell_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """A capsule containing a box |x| <= h (one cell of a tiled box): endpoints (3,), radius.
+
+    As :func:`box_capsule` along the longest axis, but the segment stops ``e = min(L, t)``
+    short of each end face, ``t`` the smaller half extent of the cross section: the radius
+    ``sqrt(c^2 + e^2)`` then reaches as far past the end faces as past the flat sides ``t``
+    apart, where :func:`box_capsule`'s ``e = c/2`` reaches 0.62 c past the end faces.
+    """
+    h = np.asarray(half_extents, dtype=float)
+    axis = int(np.argmax(h))
+    rest = [i for i in range(3) if i != axis]
+    c = float(math.hypot(h[rest[0]], h[rest[1]]))
+    length = float(h[axis])
+    e = min(length, float(min(h[rest[0]], h[rest[1]])))
+    end = np.zeros(3)
+    end[axis] = length - e
+    return -end, end, math.hypot(c, e)
+
+
+def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """The capsules (endpoints (3,), (3,), radius) whose union contains a box of full sizes
+    ``size`` (3,) centred at the origin, reaching little past its faces.
+
+    Rule: the one capsule of :func:`box_capsule` if it reaches at most ``BOX_KEEP_REACH`` past
+    every face (small near-cubic blocks: every capsule is rows in the horizon QP). Otherwise
+    the box is cut into n1 x n2 equal cells along its two largest dimensions, each cell as
+    thick as the box and covered by its :func:`cell_capsule`; the grid chosen is the one of
+    fewest cells whose capsules reach at most ``BOX_REACH`` past every face (ties: the one
+    reaching least), within ``BOX_MAX_CAPSULES`` (none: the one of at most that many that
+    reaches least). Each cell lies inside its capsule, so the union contains the box
+    exactly. A 16 x 16 x 10 cm platform is 16 upright capsules reaching 1.46 cm past its top
+    (its one capsule: 5.5 cm), a 30 x 16 x 1 cm tray 6 capsules along its length (one: 8.5
+    cm); tests/geometry/test_bodies.py measures these.
+    """
+    half = np.asarray(size, dtype=float) / 2
+    a, b, r = box_capsule(half)
+    one = float(np.max(np.maximum(np.abs(a), np.abs(b)) + r - half))
+    if one <= BOX_KEEP_REACH:
+        return [(a, b, float(r))]
+    big, mid = (int(i) for i in np.argsort(-half, kind="stable")[:2])
+    best = None
+    for n1 in range(1, BOX_MAX_CAPSULES + 1):
+        for n2 in range(1, BOX_MAX_CAPSULES // n1 + 1):
+            cells = [1, 1, 1]
+            cells[big], cells[mid] = n1, n2
+            reach, caps = _reach_past_faces(half, tuple(cells), cell_capsule)
+            key = (len(caps) if reach <= BOX_REACH else BOX_MAX_CAPSULES + 1, reach)
+            if best is None or key < best[0]:
+                best = (key, caps)
+    return best[1]
 
 
 def shape_capsules(shape: str, size: tuple[float, ...] | list[float],
@@ -169,6 +244,8 @@ def shape_capsules(shape: str, size: tuple[float, ...] | list[float],
     fingers come down beside its wall, where the one capsule around the whole cup would reach
     ~3 cm past the rim), every other shape as :func:`shape_capsule`."""
     a, b, radius = shape_capsule(shape, size, what)  # also checks the size
+    if shape == "box":
+        return box_capsules(np.array([float(v) for v in size[:3]]))
     if shape != "cup":
         return [(np.asarray(a, float), np.asarray(b, float), float(radius))]
     r, half = float(size[0]), float(size[1]) / 2

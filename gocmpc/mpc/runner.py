@@ -594,8 +594,10 @@ _OVERREACH_NOTED = 0.02
 
 def _capsule_overreach(info) -> float | None:
     """How far (m) above the top face of an upright box or cylinder its collision capsules
-    reach, if more than ``_OVERREACH_NOTED``: a wide box (a tray, a platform) is one capsule
-    as thick as it is wide, and what stands on it is inside that capsule."""
+    reach, if more than ``_OVERREACH_NOTED``: a wide cylinder (a coaster) is one capsule as
+    thick as it is wide, a tall box (a post) one reaching 2.2 cm above its top face or more,
+    and what stands on it may be inside that capsule (a wide box is tiled: at most 1.5 cm,
+    :func:`gocmpc.geometry.bodies.box_capsules`)."""
     if info is None or info.shape not in ("box", "cylinder") or \
             any(abs(a) > 1e-6 for a in info.orientation[:2]):
         return None

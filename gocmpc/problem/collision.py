@@ -20,7 +20,7 @@ has just released, and the object a held one is being put on (a hand-over: the t
 object the giver holds); a held object and the table; the gripper and the table (the backends
 keep the finger tips above it), and the links mounted on it. The exemption is per (agent,
 object): the gripper passing a neighbouring block is still kept ``margin`` away from it. What is not modelled: self-collision of one arm (its IK keeps to one
-branch), the cloth (deformable), and an object's exact shape (a capsule around it).
+branch), the cloth (deformable), and an object's exact shape (capsules around it).
 
 Units: metres; rows are in the horizon's position coordinates.
 """

@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 
 from gocmpc.geometry.bodies import (
+    BOX_KEEP_REACH,
+    BOX_MAX_CAPSULES,
+    BOX_REACH,
     FINGER_OPEN,
     GeometryError,
     PointBody,
@@ -19,6 +22,7 @@ from gocmpc.geometry.bodies import (
     linearise_all,
     make_body,
     shape_capsule,
+    shape_capsules,
     with_held,
 )
 from gocmpc.geometry.distance import segment_closest
@@ -308,6 +312,70 @@ def test_held_capsules_contain_their_shapes():
         # and not much bigger: its farthest reach is under 1.25x the shape's half diagonal
         reach = max(np.linalg.norm(a), np.linalg.norm(b)) + r
         assert reach <= 1.25 * np.linalg.norm(pts, axis=1).max(), shape
+
+
+#: boxes of several shapes (full sizes, m): a 5 cm block, a cube, the shelf_pick platform, a
+#: tray, a slab, a tall post, a thick plank, a table-sized board
+BOXES = ((0.05, 0.05, 0.05), (0.1, 0.1, 0.1), (0.16, 0.16, 0.10), (0.30, 0.16, 0.01),
+         (0.10, 0.10, 0.02), (0.05, 0.05, 0.30), (0.20, 0.10, 0.05), (1.0, 0.6, 0.02))
+
+
+def _box_interior(size: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Surface points (corners, edges, faces) and interior points (M, 3) of a centred box."""
+    h = size / 2
+    pts = [_surface_points("box", size, rng), rng.uniform(-h, h, (400, 3))]
+    for axis in range(3):  # points on every edge
+        e = rng.choice([-1.0, 1.0], (200, 3)) * h
+        e[:, axis] = rng.uniform(-h[axis], h[axis], 200)
+        pts.append(e)
+    return np.vstack(pts)
+
+
+def test_box_capsules_contain_their_box():
+    rng = np.random.default_rng(11)
+    for size in BOXES:
+        size = np.array(size)
+        caps = shape_capsules("box", size)
+        assert 1 <= len(caps) <= BOX_MAX_CAPSULES, size
+        pts = _box_interior(size, rng)
+        inside = np.zeros(len(pts), dtype=bool)
+        for a, b, r in caps:
+            inside |= _inside(pts, a, b, r)
+        assert inside.all(), (size, pts[~inside][:3])
+
+
+def _reach(caps: list, size: np.ndarray) -> np.ndarray:
+    """How far (m) the union of capsules reaches past the box's faces, per axis (3,)."""
+    ext = np.max([np.maximum(np.abs(a), np.abs(b)) + r for a, b, r in caps], axis=0)
+    return ext - size / 2
+
+
+def test_box_capsules_reach_little_past_the_faces():
+    for size in BOXES:
+        size = np.array(size)
+        caps = shape_capsules("box", size)
+        reach = _reach(caps, size)
+        one = _reach([shape_capsule("box", size)], size)
+        if len(caps) == 1:
+            # kept whole only where the one capsule is already close
+            assert one.max() <= BOX_KEEP_REACH, size
+        else:
+            assert reach.max() <= BOX_REACH + 1e-12, (size, reach)
+    # the numbers docs/collisions.md quotes: a 5 cm block stays one capsule (2.2 cm past two
+    # faces, 1.45 cm past the top), the shelf_pick platform and a tray are tiled
+    block = np.array([0.05, 0.05, 0.05])
+    assert len(shape_capsules("box", block)) == 1
+    assert _reach(shape_capsules("box", block), block)[2] == pytest.approx(0.0145, abs=5e-4)
+    platform = np.array([0.16, 0.16, 0.10])
+    assert _reach([shape_capsule("box", platform)], platform)[2] == pytest.approx(0.055,
+                                                                                 abs=1e-3)
+    assert len(shape_capsules("box", platform)) == 16
+    assert _reach(shape_capsules("box", platform), platform)[2] == pytest.approx(0.0146,
+                                                                                 abs=5e-4)
+    tray = np.array([0.30, 0.16, 0.01])
+    assert _reach([shape_capsule("box", tray)], tray)[2] == pytest.approx(0.085, abs=1e-3)
+    assert len(shape_capsules("box", tray)) == 5
+    assert _reach(shape_capsules("box", tray), tray)[2] == pytest.approx(0.0125, abs=5e-4)
 
 
 def test_bad_kinds_and_shapes_are_named():

@@ -1,6 +1,6 @@
 """What a stall says about the objects collision avoidance holds an arm off: the clearance
 that applies to the part (the gripper keeps only ``close_margin``), and when the object's
-capsule reaches far above its top face (a platform, a tray)."""
+capsule reaches far above its top face (a coaster, a tall post)."""
 
 from __future__ import annotations
 
@@ -12,25 +12,33 @@ from gocmpc.mpc.runner import _closest_objects
 from gocmpc.problem.collision import Clearance
 
 
-def _box(name: str, size: tuple[float, float, float]) -> ObjectInfo:
-    return ObjectInfo(name=name, shape="box", size=size, position=(0.5, 0.0, size[2] / 2),
+def _box(name: str, size: tuple[float, ...], shape: str = "box") -> ObjectInfo:
+    return ObjectInfo(name=name, shape=shape, size=size, position=(0.5, 0.0, size[-1] / 2),
                       orientation=(0.0, 0.0, 0.0), keypoints={"center": (0.0, 0.0, 0.0)})
 
 
 def _lines(gaps: dict[tuple[int, str, str], float]) -> list[str]:
     model = SimpleNamespace(settings=CollisionSettings(), objects={
-        "shelf": _box("shelf", (0.16, 0.16, 0.10)), "red": _box("red", (0.05, 0.05, 0.05))})
+        "shelf": _box("shelf", (0.16, 0.16, 0.10)), "red": _box("red", (0.05, 0.05, 0.05)),
+        "coaster": _box("coaster", (0.08, 0.02), "cylinder")})
     controller = SimpleNamespace(clearance=Clearance(objects=gaps), collisions=model)
     return _closest_objects(controller, SimpleNamespace(agent_names=["right"]))
 
 
-def test_a_finger_held_off_a_platform_names_the_gripper_margin_and_the_capsule() -> None:
+def test_a_finger_held_off_a_coaster_names_the_gripper_margin_and_the_capsule() -> None:
     # the fingers stand at their 5 mm: "keeps 3 cm clear" sent the reader looking for a
-    # 3 cm gap, and the shelf's top face is 5 cm further down than its capsule's
-    (line,) = _lines({(0, "finger_right", "shelf"): 0.005})
-    assert line.startswith("right.finger_right is 0.5 cm from shelf")
+    # 3 cm gap, and the coaster's top face is 7 cm further down than its capsule's
+    (line,) = _lines({(0, "finger_right", "coaster"): 0.005})
+    assert line.startswith("right.finger_right is 0.5 cm from coaster")
     assert "keeps the gripper 0.5 cm clear" in line
-    assert "reaches 5.5 cm above its top face" in line
+    assert "reaches 7.1 cm above its top face" in line
+
+
+def test_a_platform_is_tiled_so_its_capsules_need_no_note() -> None:
+    # a 16 x 16 x 10 cm box's one capsule reached 5.5 cm above its top; its tiling 1.5 cm
+    (line,) = _lines({(0, "finger_right", "shelf"): 0.005})
+    assert line == ("right.finger_right is 0.5 cm from shelf (collision avoidance keeps the "
+                    "gripper 0.5 cm clear)")
 
 
 def test_a_held_block_keeps_the_full_margin_and_a_cube_needs_no_capsule_note() -> None:
