@@ -375,6 +375,9 @@ class Controller:
         self.timing = TimingSolver(s.timing)
         self.horizon = HorizonProblem(len(self.goc.agents), 6, s.horizon.steps, s.dt, s.horizon)
         self._last_wp: WaypointResult | None = None
+        #: the solves of the last cycle that found no usable waypoints (each with the row of
+        #: its largest residual where IPOPT stopped): what a run that stops on them names
+        self.failed_solves: tuple[WaypointResult, ...] = ()
         self._pending: list[Event] = []  # events of prepare(), reported by the first cycle
         self._unreached: dict[tuple[str, str], np.ndarray] = {}  # waypoints without reach
         self._last_timing = None
@@ -1260,6 +1263,7 @@ class Controller:
         inc_result: WaypointResult | None = None
         makespan = self.settings.assignment.makespan
         cold = 0
+        failed: list[WaypointResult] = []
         complete = len(incumbent) == len(needed)
         inc_bound = score(problem, {**fixed, **incumbent}) if complete and free else np.inf
         cuts = self._body_cuts(obs)
@@ -1281,9 +1285,12 @@ class Controller:
             r = self.waypoints.solve(remaining, whole, q0, p0, cuts=cuts, grasp_yaw=grasp_yaw)
             if asg == incumbent:
                 inc_result = r
-            if r.status.usable and (best is None or r.score(makespan) <
-                                    best.score(makespan)):
+            if not r.status.usable:
+                failed.append(r)
+            elif best is None or r.score(makespan) < best.score(makespan):
                 best = r
+        if best is None and failed:
+            self.failed_solves = tuple(failed)
         return best, inc_result
 
     def _place_without_reach(self, remaining, free, fixed, eligible, positions, q0, p0) -> None:

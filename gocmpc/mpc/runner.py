@@ -483,7 +483,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                                  "each remaining node's constraints hold on their own from "
                                  "the current scene, so they conflict between nodes "
                                  "(remaining: " + ", ".join(sorted(controller.remaining))
-                                 + ")" + _bodies_reason(controller, obs)))
+                                 + ")" + _bodies_reason(controller, obs))
+                              + _stopped_on(controller))
                 break
             if result.done:
                 out.completion_time = obs.time - start
@@ -604,6 +605,24 @@ def _capsule_overreach(info) -> float | None:
     top = info.size[2] / 2 if info.shape == "box" else info.size[1] / 2
     reach = max(max(a[2], b[2]) + r for a, b, r in shape_capsules(info.shape, info.size))
     return reach - top if reach - top > _OVERREACH_NOTED else None
+
+
+def _stopped_on(controller: Controller, most: int = 3) -> str:
+    """The relations the waypoint solver stopped on in the last cycle that found no
+    waypoints: per solve tried (one per candidate assignment, in the order tried), the row of
+    the largest residual at IPOPT's last iterate, where the spec wrote it, and by how much it
+    is off (in the row's units: the relation's, m or rad; the squared distance for the reach
+    and separation rows the problem adds itself); "" if no solve got that far."""
+    seen, lines = set(), []
+    for r in controller.failed_solves:
+        if not r.worst or not np.isfinite(r.violation) or (r.worst, r.worst_at) in seen:
+            continue
+        seen.add((r.worst, r.worst_at))
+        lines.append(f"{r.worst_at or '<waypoint problem>'}: note: the waypoint solver stopped on "
+                     f"`{r.worst}`, beyond its bounds by {r.violation:.4g}")
+        if len(lines) == most:
+            break
+    return "\nwhere it stopped (the largest residual):\n" + "\n".join(lines) if lines else ""
 
 
 def _bodies_reason(controller: Controller, obs: Observation) -> str:

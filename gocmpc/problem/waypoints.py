@@ -96,6 +96,9 @@ class WaypointProblem:
     keypoint_index: dict[str, int]
     build_time: float
     constraint_labels: list[str] = field(default_factory=list)
+    #: (n_g,) where the spec wrote each row's relation (``file:line:col``; None for the rows
+    #: the problem adds itself: reach, separation, body cuts)
+    constraint_locations: list[str | None] = field(default_factory=list)
     #: (node, agent a, agent b) -> the indices of its cut rows in g and of their 6 per cut
     #: coefficients (g_a, g_b per cut) in C
     cut_rows: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = \
@@ -303,17 +306,19 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
     lbg: list[float] = []
     ubg: list[float] = []
     labels: list[str] = []
+    locations: list[str | None] = []
     rows: list[tuple[int, int]] = []
     is_reach: list[bool] = []
 
     def row(expr: ca.SX, lo: float, hi: float, label: str, nodes: tuple[str, ...],
-            reach: bool = False) -> None:
+            reach: bool = False, location: str | None = None) -> None:
         n = expr.numel()
         is_reach.extend([reach] * n)
         g.append(expr)
         lbg.extend([lo] * n)
         ubg.extend([hi] * n)
         labels.extend([label] * n)
+        locations.extend([location] * n)
         ids = [node_index[v] for v in nodes] + [NO_NODE] * (2 - len(nodes))
         rows.extend([tuple(ids)] * n)
 
@@ -321,10 +326,11 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         if c.residual is None:
             return  # holding/gripper: structural here, checked from observations by the MPC
         r = ca.vec(evaluate(c.residual, lookup_at(node), CASADI))
+        at = c.span.location() if c.span is not None else None
         if c.kind == "le":
-            row(r, -np.inf, 0.0, f"{where}: {c.label}", nodes)
+            row(r, -np.inf, 0.0, f"{where}: {c.label}", nodes, location=at)
         else:
-            row(r, -c.tol, c.tol, f"{where}: {c.label}", nodes)
+            row(r, -c.tol, c.tol, f"{where}: {c.label}", nodes, location=at)
 
     separation = goc.settings.collision.min_agent_distance
     n_cuts = goc.settings.waypoints.cuts
@@ -464,6 +470,7 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         slot_nodes=slot_nodes, reach_rows=np.array(is_reach, dtype=bool),
         position_vars=position_vars, node_index=dict(node_index), solver=solver,
         agent_index=agent_index, keypoint_index=keypoint_index,
-        build_time=time.perf_counter() - t0, constraint_labels=labels, nlp=nlp,
+        build_time=time.perf_counter() - t0, constraint_labels=labels,
+        constraint_locations=locations, nlp=nlp,
         cold_options=cold, cut_rows=cut_rows, n_cut_params=6 * len(cut_syms),
         grasp_yaw_vars=grasp_yaw_vars)

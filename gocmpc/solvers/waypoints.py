@@ -50,8 +50,11 @@ class WaypointResult:
     iterations: int
     solve_time: float
     build_time: float = 0.0
+    #: the row of the largest residual (``violation``) where IPOPT stopped ("" if none)
     worst: str = field(default="")
     lengths: dict[str, float] = field(default_factory=dict)  # agent -> polyline length, m
+    #: where the spec wrote ``worst``'s relation (None: a row the problem adds itself)
+    worst_at: str | None = None
 
     def score(self, makespan_weight: float) -> float:
         """Total path length plus ``makespan_weight`` times the longest agent's: comparable
@@ -194,7 +197,10 @@ class WaypointSolver:
         viol_hi = np.maximum(gval - ubg, 0.0) if gval.size else np.zeros(0)
         viol = np.maximum(viol_lo, viol_hi)
         violation = float(viol.max()) if viol.size else 0.0
-        worst = prob.constraint_labels[int(np.argmax(viol))] if viol.size and violation > 0 else ""
+        at = int(np.argmax(viol)) if viol.size and violation > 0 else None
+        worst = prob.constraint_labels[at] if at is not None else ""
+        worst_at = prob.constraint_locations[at] if at is not None and \
+            at < len(prob.constraint_locations) else None
         status = _IPOPT_STATUS.get(stats.get("return_status", ""), SolveStatus.FAILED)
         tol = self.goc.settings.waypoints.feasibility_tol
         if violation <= tol and status in (SolveStatus.MAX_ITER, SolveStatus.FAILED):
@@ -225,7 +231,7 @@ class WaypointSolver:
                 if len(pts) > 1 else 0.0
         return WaypointResult(status, cost, waypoints, sequences, dict(assignment),
                               violation, int(stats.get("iter_count", 0)), elapsed, build_time,
-                              worst, lengths)
+                              worst, lengths, worst_at)
 
     def _failed(self, sequences: dict[str, list[str]], assignment: Mapping[str, str],
                 elapsed: float, build_time: float) -> WaypointResult:
