@@ -76,11 +76,33 @@ def _precedes(g: nx.DiGraph, a: str, b: str) -> bool:
 def agent_sequences(goc: Goc, remaining: Iterable[str], assignment: Mapping[str, str]
                     ) -> dict[str, list[str]]:
     """For every agent, the remaining nodes it visits, in a topological order of
-    :func:`ordering_graph` (so it never needs two grippers)."""
+    :func:`ordering_graph` (so it never needs two grippers).
+
+    Ties follow the plan, except that a stage directly after a release of its own step, by
+    an agent of that release (a retreat), comes as soon as it may, at once if the release
+    is done: an arm that went on to an earlier subtask of the plan first left the object it
+    had let go of sideways, its fingers still beside it, and dragged it off a tray in
+    PyBullet (specs/examples/sort4_bins.yaml, once the tray's capsules no longer reached
+    8.5 cm above it and pushed the gripper up)."""
     seqs: dict[str, list[str]] = {a: [] for a in goc.agent_names}
     g = ordering_graph(goc, remaining, assignment)
     index = {n: i for i, n in enumerate(goc.graph.nodes)}  # ties follow the plan
-    for n in nx.lexicographical_topological_sort(g, key=index.__getitem__):
+    first = _after_release(goc, g, assignment)
+    for n in nx.lexicographical_topological_sort(g, key=lambda v: (v not in first, index[v])):
         for a in node_agents(goc, n, assignment):
             seqs[a].append(n)
     return seqs
+
+
+def _after_release(goc: Goc, g: nx.DiGraph, assignment: Mapping[str, str]) -> set[str]:
+    """The nodes of ``g`` that directly follow a release node of the same step (remaining
+    or done) and share an agent with it."""
+    out = set()
+    for u in goc.graph:
+        info = goc.node(u)
+        if not info.releases:
+            continue
+        agents = set(node_agents(goc, u, assignment))
+        out |= {v for v in goc.graph.successors(u) if v in g and goc.node(v).step == info.step
+                and agents & set(node_agents(goc, v, assignment))}
+    return out
