@@ -8,6 +8,11 @@
 # its base) - the report named blue1_in.carry/put "cannot hold" but not the reach (fixed in
 # this session: it now says "blue_tray.center is 0.90 m from left's base, beyond its reach").
 # Results: kinematic seeds 0-4 (done 13.35-13.4 s) and PyBullet seeds 0-4 (13.45-13.65 s) all
+# success, no path violation, no contact. With the trays tiled into thin capsules (commit
+# 41ae044) PyBullet failed at every seed: left put blue1, then went on to red1's plan-earlier
+# stages before its retreat and dragged blue1 off the tray sideways (the one fat tray capsule
+# had pushed the gripper up first). Since the stage after a release comes first (commit
+# ca5c257): kinematic seeds 0-4 (done 12.1-12.3 s) and PyBullet seeds 0-4 (12.0-12.3 s) all
 # success, no path violation, no contact.
 task: sort4_bins
 description: Two red blocks into the red tray (left arm only), two blue blocks into the blue tray (one per arm).
