@@ -27,8 +27,9 @@ def stacking():
 
 @pytest.fixture(scope="module")
 def shared(stacking):
-    """Block stacking with a makespan weight: seed 0 then gives blocks to both arms (the
-    behaviour tests below need two arms at work)."""
+    """Block stacking with a makespan weight (the default since session 12, set here all the
+    same): seed 0 then gives blocks to both arms (the behaviour tests below need two arms at
+    work)."""
     assignment = dataclasses.replace(stacking.settings.assignment, makespan=1.0)
     return dataclasses.replace(
         stacking, settings=dataclasses.replace(stacking.settings, assignment=assignment))
@@ -41,8 +42,12 @@ def cloth():
 
 @pytest.mark.slow
 def test_block_stacking_succeeds_and_a_makespan_weight_shares_the_work(stacking, shared):
-    # seed 0: the shortest total path gives all three blocks to the left arm
-    r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=60)
+    # seed 0: the shortest total path alone (makespan 0, the paper's cost) gives all three
+    # blocks to the left arm
+    alone = dataclasses.replace(stacking.settings.assignment, makespan=0.0)
+    paper = dataclasses.replace(stacking,
+                                settings=dataclasses.replace(stacking.settings, assignment=alone))
+    r = run_episode(paper, KinematicWorld(), seed=0, time_limit=60)
     assert r.success, r.reason
     done = [e for e in r.events if e.kind == "complete"]
     assert len(done) == len(stacking.graph)

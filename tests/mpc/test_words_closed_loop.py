@@ -75,6 +75,7 @@ plan:
 success:
   - near(red.center, [0.30, -0.10, 0.025], 0.02)
   - near(blue.center, [0.45, 0.05, 0.025], 0.02)
+settings: {weights: {makespan: 0}}
 """
 
 
@@ -84,7 +85,8 @@ def test_distinct_gives_the_steps_to_two_agents_where_the_search_picks_one():
     obs = world.start(plain.sample_scene(0))
     c = Controller(plain)
     c.prepare(obs)
-    assert c.assignment["?a"] == c.assignment["?b"] == "left"  # both blocks are on its side
+    # on the total path alone (makespan 0) both blocks go to the arm on their side
+    assert c.assignment["?a"] == c.assignment["?b"] == "left"
     goc = compile_text(DISTINCT + "distinct: ['?a', '?b']\n")
     r = run_episode(goc, KinematicWorld(), seed=0, time_limit=40)
     assert r.success, r.reason
