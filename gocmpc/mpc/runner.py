@@ -479,11 +479,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 out.reason = (f"no feasible waypoint solution for {infeasible} consecutive "
                               "cycles; "
                               + ("constraints that cannot hold:\n" + diagnosis(findings)
-                                 if findings else
-                                 "each remaining node's constraints hold on their own from "
-                                 "the current scene, so they conflict between nodes "
-                                 "(remaining: " + ", ".join(sorted(controller.remaining))
-                                 + ")" + _bodies_reason(controller, obs))
+                                 if findings else _unexplained(controller)
+                                 + _bodies_reason(controller, obs))
                               + _stopped_on(controller))
                 break
             if result.done:
@@ -623,6 +620,19 @@ def _stopped_on(controller: Controller, most: int = 3) -> str:
         if len(lines) == most:
             break
     return "\nwhere it stopped (the largest residual):\n" + "\n".join(lines) if lines else ""
+
+
+def _unexplained(controller: Controller) -> str:
+    """The waypoint stop's reason when no constraint is infeasible on its own: several nodes
+    left conflict between them; one left holds on its own only without what the solver adds
+    (the agents' reach and bodies, the path from where they are)."""
+    remaining = sorted(controller.remaining)
+    if len(remaining) == 1:
+        return (f"the constraints of {remaining[0]}, the only node left, hold on their own "
+                "from the current scene, yet the waypoint solver found no point meeting them "
+                "from where the agents are (a local infeasibility: see where it stopped)")
+    return ("each remaining node's constraints hold on their own from the current scene, so "
+            "they conflict between nodes (remaining: " + ", ".join(remaining) + ")")
 
 
 def _bodies_reason(controller: Controller, obs: Observation) -> str:

@@ -68,3 +68,14 @@ def test_the_stop_names_where_the_waypoint_solver_stopped(tmp_path):
     assert first.startswith(f"{path}:") and ": note: " in first
     assert "the waypoint solver stopped on `go.there: " in first
     assert "beyond its bounds by" in first
+
+
+def test_an_unexplained_stop_with_one_node_left_does_not_speak_of_a_conflict_between_nodes():
+    from types import SimpleNamespace
+
+    from gocmpc.mpc.runner import _unexplained
+
+    one = _unexplained(SimpleNamespace(remaining={"c_out.retreat"}))
+    assert "c_out.retreat, the only node left" in one and "between nodes" not in one
+    two = _unexplained(SimpleNamespace(remaining={"b.put", "a.put"}))
+    assert "conflict between nodes (remaining: a.put, b.put)" in two
