@@ -245,15 +245,18 @@ def test_sparse_qp_backend_matches_dense():
     assert abs(sparse_.arrival["two"][1] - sparse_.arrival["wrist"][3]) < 1e-6
 
 
-def test_reduced_gradient_and_hessian_match_finite_differences():
+def _assert_derivatives_match_finite_differences(paths: list[AgentPath], seed: int):
+    """The reduced gradient at random deltas is the central difference of the objective, and
+    the model Hessian the exact one wherever that is positive definite; returns the batch
+    and the deltas."""
     from gocmpc.problem.timing import SegmentBatch, timing_agents
 
     solver = TimingSolver(TimingSettings(time_weight=0.0, accel_weight=1.0))
-    batch = SegmentBatch(timing_agents(_mixed_paths()))
-    rng = np.random.default_rng(3)
-    h = rng.uniform(0.5, 1.5, int(batch.counts.sum()))
+    batch = SegmentBatch(timing_agents(paths))
+    h = np.random.default_rng(seed).uniform(0.5, 1.5, int(batch.counts.sum()))
     grad, hess = solver._model(batch, h)
     eps = 1e-6
+    exact = np.zeros((h.size, h.size))
     for k in range(h.size):
         step = np.zeros(h.size)
         step[k] = eps
@@ -261,16 +264,16 @@ def test_reduced_gradient_and_hessian_match_finite_differences():
             2 * eps
         )
         assert grad[k] == pytest.approx(numeric, rel=1e-5, abs=1e-7)
-    # The model Hessian is the exact one wherever that is positive definite.
-    exact = np.zeros((h.size, h.size))
-    for k in range(h.size):
-        step = np.zeros(h.size)
-        step[k] = eps
         exact[:, k] = (solver._model(batch, h + step)[0] - solver._model(batch, h - step)[0]) / (
             2 * eps
         )
     if np.all(np.linalg.eigvalsh(0.5 * (exact + exact.T)) > 0):
         np.testing.assert_allclose(hess, exact, rtol=1e-4, atol=1e-5)
+    return batch, h
+
+
+def test_reduced_gradient_and_hessian_match_finite_differences():
+    _assert_derivatives_match_finite_differences(_mixed_paths(), seed=3)
 
 
 def test_only_agents_without_waypoints_is_not_an_error():
@@ -313,7 +316,7 @@ def test_rest_in_some_coordinates_only_zeroes_those():
 
 
 def test_reduced_derivatives_match_finite_differences_with_rest_knots():
-    from gocmpc.problem.timing import SegmentBatch, timing_agents
+    from gocmpc.problem.timing import timing_agents
 
     paths = _mixed_paths()
     w = paths[1]  # the wrist: 4 waypoints in 4 coordinates
@@ -322,24 +325,7 @@ def test_reduced_derivatives_match_finite_differences_with_rest_knots():
     rest[1, 3] = True
     paths[1] = AgentPath(w.agent, w.start_position, w.start_velocity, w.waypoints, w.max_speed,
                          w.max_accel, rest)
-    solver = TimingSolver(TimingSettings(time_weight=0.0, accel_weight=1.0))
-    batch = SegmentBatch(timing_agents(paths))
-    h = np.random.default_rng(5).uniform(0.5, 1.5, int(batch.counts.sum()))
-    grad, hess = solver._model(batch, h)
-    eps = 1e-6
-    exact = np.zeros((h.size, h.size))
-    for k in range(h.size):
-        step = np.zeros(h.size)
-        step[k] = eps
-        numeric = (solver._objective(batch, h + step) - solver._objective(batch, h - step)) / (
-            2 * eps
-        )
-        assert grad[k] == pytest.approx(numeric, rel=1e-5, abs=1e-7)
-        exact[:, k] = (solver._model(batch, h + step)[0] - solver._model(batch, h - step)[0]) / (
-            2 * eps
-        )
-    if np.all(np.linalg.eigvalsh(0.5 * (exact + exact.T)) > 0):
-        np.testing.assert_allclose(hess, exact, rtol=1e-4, atol=1e-5)
+    batch, h = _assert_derivatives_match_finite_differences(paths, seed=5)
     # the batched velocities are the single agent's, rest coordinates zero
     from gocmpc.problem.timing import knot_velocities
 
