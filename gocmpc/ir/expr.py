@@ -36,6 +36,10 @@ class AgentRef:
         """The concrete agent under ``assignment`` (subtask id -> agent name)."""
         return assignment[self.name] if self.slot else self.name
 
+    def resolved(self, assignment: Mapping[str, str]) -> str | None:
+        """:meth:`resolve`, or None while ``assignment`` leaves this slot open."""
+        return assignment.get(self.name) if self.slot else self.name
+
 
 @dataclass(frozen=True)
 class Expr:

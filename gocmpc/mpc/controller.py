@@ -1491,23 +1491,17 @@ class Controller:
         held: set[str] = set()
         for c in edge.path:
             if c.kind == "holding" and c.agent is not None and \
-                    self._resolves_to(c.agent, agent):
+                    c.agent.resolved(self.assignment) == agent:
                 held.update(c.keypoints)
         for c in edge.path:
             if c.residual is None:
                 continue
             if held & c.keypoint_keys():
                 return True
-            if any(isinstance(e, AgentAngle) and self._resolves_to(e.agent, agent)
+            if any(isinstance(e, AgentAngle) and e.agent.resolved(self.assignment) == agent
                    for e in c.symbols()):
                 return True
         return False
-
-    def _resolves_to(self, ref, agent: str) -> bool:
-        try:
-            return ref.resolve(self.assignment) == agent
-        except KeyError:
-            return False
 
     def _waits_on_path(self, agent: str, wp: WaypointResult) -> bool:
         """Whether ``agent``'s next node (which :meth:`_planned` held back: it waits for

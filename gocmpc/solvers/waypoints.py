@@ -273,7 +273,7 @@ class WaypointSolver:
         # would otherwise both start at its first keypoint, where their separation row has
         # no gradient
         mine = [c for c in info.waypoint if c.keypoint_keys() and any(
-            _resolves(ref, asg) == agent for ref in c.agents())]
+            ref.resolved(asg) == agent for ref in c.agents())]
         for c in mine + [c for c in info.waypoint if c not in mine]:
             keys = sorted(c.keypoint_keys())
             if keys:
@@ -282,8 +282,3 @@ class WaypointSolver:
         return out
 
 
-def _resolves(ref, assignment: Mapping[str, str]) -> str | None:
-    try:
-        return ref.resolve(assignment)
-    except KeyError:
-        return None
