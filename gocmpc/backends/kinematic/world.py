@@ -6,8 +6,9 @@ a closing gripper attaches every object with a keypoint within ``grasp_radius`` 
 end-effector, the nearest keypoint only for cloth; attached keypoints move rigidly with the
 agent, rotation included). A released rigid object settles: it drops straight down onto the
 highest support whose top face its centre is over (another free object, the bottom of an
-upright cup it fits in, else the table at z = 0), so a block let go off its base's centre falls past it as it would in PyBullet (it
-does not tip or slide; cloth and ``point`` objects stay where they are let go). Disturbances move
+upright cup it fits in, else the table at z = 0), so a block let go off its base's centre
+falls past it as it would in PyBullet (it does not tip or slide; cloth and ``point`` objects
+stay where they are let go). Disturbances move
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
 seconds; everything is deterministic given the scene.
 
@@ -289,7 +290,8 @@ class KinematicWorld:
             return
         pose = self._poses[obj]
         centre = pose[:3, 3]
-        bottom = centre[2] - _half_extents(info, pose[:3, :3])[2]
+        half_own = _half_extents(info, pose[:3, :3])
+        bottom = centre[2] - half_own[2]
         support = 0.0
         for other, op in self._poses.items():
             if other == obj or other in self._in_tool or self._info[other].shape == "point":
@@ -297,7 +299,7 @@ class KinematicWorld:
             half = _half_extents(self._info[other], op[:3, :3])
             top = op[2, 3] + half[2]
             over = np.all(np.abs(centre[:2] - op[:2, 3]) <= half[:2])
-            floor = _cup_floor(self._info[other], op, centre, _half_extents(info, pose[:3, :3]))
+            floor = _cup_floor(self._info[other], op, centre, half_own)
             if floor is not None:
                 top = floor  # into an upright cup it fits in: onto its bottom, not its rim
             if over and top <= bottom + _SETTLE_SLACK and top > support:
