@@ -224,10 +224,9 @@ def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]
     cm); tests/geometry/test_bodies.py measures these.
     """
     half = np.asarray(size, dtype=float) / 2
-    a, b, r = box_capsule(half)
-    one = float(np.max(np.maximum(np.abs(a), np.abs(b)) + r - half))
+    one, caps = _reach_past_faces(half, (1, 1, 1), box_capsule)
     if one <= BOX_KEEP_REACH:
-        return [(a, b, float(r))]
+        return caps
     big, mid = (int(i) for i in np.argsort(-half, kind="stable")[:2])
     best = None
     for n1 in range(1, BOX_MAX_CAPSULES + 1):
