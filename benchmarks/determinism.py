@@ -33,7 +33,7 @@ def pair(spec: str, planner: str, seed: int, world: str, work: Path) -> dict:
         procs.append(subprocess.Popen(
             [sys.executable, "-c", "from gocmpc_cli.main import app; app()", "run",
              str(ROOT / "specs" / f"{spec}.yaml"), "--world", world, "--planner", planner,
-             "--seed", str(seed), "--out", str(work / name), "--quiet"],
+             "--seed", str(seed), "--clock", "frozen", "--out", str(work / name), "--quiet"],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT))
     codes = [p.wait() for p in procs]
     a, b = ((work / n / "log.jsonl").read_bytes() for n in ("a", "b"))

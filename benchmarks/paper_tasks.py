@@ -4,17 +4,18 @@
     python benchmarks/paper_tasks.py --family 11x4 --seeds 0-4 --planner goc
     python benchmarks/paper_tasks.py --world pybullet --disturbed --seeds 0-9
     python benchmarks/paper_tasks.py --world pybullet --no-collisions --spec swap_blocks
-    python benchmarks/paper_tasks.py --clock honest   # the world runs on while it computes
+    python benchmarks/paper_tasks.py --clock frozen   # the world waits for every cycle
 
 By default it runs the three paper tasks and the three interaction tasks of issue 10
 (``swap_blocks``, ``handover``, ``shared_tower``: the arms work in the same place).
 
-Runs stop the world for every cycle by default (``--clock frozen``): success, path and
-completion then do not depend on the machine. ``--clock honest`` lets the world run on while
-the tracker computes, the planners working beside it in a worker process (see
-:mod:`gocmpc.mpc.runner`); it is not the default yet because a tracker cycle with the
-whole-body collision rows takes 15-30 ms, so honest results still depend on the machine's
-load. ``--realtime`` runs the world in wall-clock time.
+Runs are on the honest clock by default: the world runs on while the tracker computes, the
+planners working beside it in a worker process (see :mod:`gocmpc.mpc.runner`), so the
+latency columns are what a real cell would see; run with nothing else on the machine when
+they are to be published. ``--clock frozen`` stops the world for every cycle instead:
+success, path and completion are then the same on any machine (the older tables in
+docs/benchmarks.md, and comparisons of behaviour). ``--realtime`` runs the world in
+wall-clock time.
 
 Prints a markdown table in the paper's columns (success, max and mean cycle time, total
 end-effector path length) plus completion time, command latency (observation to command,
@@ -97,7 +98,8 @@ def main() -> None:
     ap.add_argument("--no-collisions", action="store_true",
                     help="PyBullet, for debugging: agents pass through each other")
     ap.add_argument("--time-limit", type=float, default=60.0)
-    ap.add_argument("--clock", default="frozen", choices=["honest", "frozen"])
+    ap.add_argument("--clock", default=os.environ.get("GOCMPC_CLOCK") or "honest",
+                    choices=["honest", "frozen"], help="default: honest ($GOCMPC_CLOCK)")
     ap.add_argument("--realtime", action="store_true", help="the world in wall-clock time")
     ap.add_argument("--planners", choices=["sync", "thread", "process"],
                     help="default: sync with --clock frozen, else process")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import time
 from pathlib import Path
 from typing import Annotated
@@ -115,9 +116,14 @@ class _EventPrinter:
 
 def _clock(clock: str | None, realtime: bool, planners: str | None) -> tuple[str, str]:
     """The runner's clock and planner mode from the CLI options (usage errors named)."""
-    clock = clock or ("honest" if realtime else "frozen")
+    source = "--clock"
+    if clock is None:
+        # a real arm is on the honest clock whatever the environment's default says
+        clock = None if realtime else os.environ.get(CLOCK_ENV) or None
+        source = f"${CLOCK_ENV}" if clock else source
+        clock = clock or "honest"
     if clock not in ("honest", "frozen"):
-        raise CliError(f"unknown clock '{clock}'", hint="honest or frozen",
+        raise CliError(f"unknown clock '{clock}' (from {source})", hint="honest or frozen",
                        code=ExitCode.USAGE)
     if realtime and clock == "frozen":
         raise CliError("--realtime runs the world in wall-clock time; it cannot be frozen",
@@ -128,12 +134,15 @@ def _clock(clock: str | None, realtime: bool, planners: str | None) -> tuple[str
         raise CliError(str(e), code=ExitCode.USAGE) from None
 
 
-CLOCK_HELP = ("frozen (default): the world waits for every cycle, so results do not depend on the "
-              "machine; honest: the world runs on while the controller computes (the "
-              "tracker is not yet fast enough for that to be the default: docs/benchmarks.md).")
+#: environment variable for the default clock: the test suite sets it to frozen, so that no
+#: test depends on how fast the machine is
+CLOCK_ENV = "GOCMPC_CLOCK"
+CLOCK_HELP = ("honest (default): the world runs on while the controller computes, as a real "
+              "cell does; frozen: the world waits for every cycle, so a seed gives the same "
+              "run on any machine (debugging, the old tables). Default from $GOCMPC_CLOCK.")
 REALTIME_HELP = "Run the world in wall-clock time (what the UR5e backend always does)."
-PLANNERS_HELP = ("sync: planners inside each cycle, deterministic (default with --clock "
-                 "frozen); process (default otherwise) or thread: beside the tracker.")
+PLANNERS_HELP = ("process (default) or thread: the planners beside the tracker; sync: inside "
+                 "each cycle, deterministic (the default with --clock frozen).")
 
 
 def _collision_lines(r: EpisodeResult) -> list[str]:

@@ -13,6 +13,10 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+# the CLI's and benchmarks' default clock is the honest one, on which a run depends on how
+# fast the machine is; the suite runs frozen unless a test asks for a clock itself
+os.environ["GOCMPC_CLOCK"] = "frozen"
+
 import pytest  # noqa: E402
 
 # Closed-loop episodes, PyBullet runs and long randomized searches (fuzzing, round trips of

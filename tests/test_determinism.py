@@ -31,7 +31,8 @@ def _run(spec: str, planner: str, limit: str, out: Path, hashseed: str) -> subpr
     code = "from gocmpc_cli.main import app; app()"
     return subprocess.Popen(
         [sys.executable, "-c", code, "run", str(ROOT / "specs" / f"{spec}.yaml"), "--world",
-         "kinematic", "--planner", planner, "--seed", "1", "--time-limit", limit, "--out",
+         "kinematic", "--planner", planner, "--seed", "1", "--clock", "frozen", "--time-limit",
+         limit, "--out",
          str(out), "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 
 

@@ -8,8 +8,8 @@ unplanned contacts and the smallest arm-to-arm clearance (:class:`CollisionSumma
 with a contact deeper than ``settings.run.max_penetration`` is not a success). ``on_cycle`` receives every cycle's record so
 a caller can log it as it happens (the CLI flushes a JSON-lines log).
 
-**Clocks.** ``clock="frozen"`` (the library default, and the old tables) stops the world
-while the controller thinks: each cycle the world advances ``dt`` however long the cycle took.
+**Clocks.** ``clock="frozen"`` (the library default; the CLI and benchmarks default to
+honest) stops the world while the controller thinks: each cycle the world advances ``dt`` however long the cycle took.
 ``clock="honest"`` charges compute time as a real cell would see it: the world first runs on
 for the cycle's latency (observation to command, wall clock) under the *previous* command,
 which the agents execute as a servo does (along its H targets, holding at the last), then

@@ -58,3 +58,19 @@ def test_bench_runs_on_the_honest_clock(tmp_path):
     r = CliRunner().invoke(app, ["bench", str(SPEC), "--world", "kinematic", "--seeds", "0",
                                  "--clock", "fast"])
     assert r.exit_code == 2 and "unknown clock" in r.output
+
+
+def test_the_default_clock_is_honest_and_the_environment_may_change_it(monkeypatch):
+    from gocmpc_cli.run_commands import _clock
+
+    monkeypatch.delenv("GOCMPC_CLOCK", raising=False)
+    assert _clock(None, False, None) == ("honest", "process")
+    assert _clock("frozen", False, None) == ("frozen", "sync")
+    monkeypatch.setenv("GOCMPC_CLOCK", "frozen")
+    assert _clock(None, False, None) == ("frozen", "sync")
+    assert _clock("honest", False, "thread") == ("honest", "thread")
+    # a real arm (or --realtime) ignores a frozen default instead of refusing to run
+    assert _clock(None, True, None) == ("realtime", "process")
+    monkeypatch.setenv("GOCMPC_CLOCK", "fast")
+    with pytest.raises(Exception, match=r"unknown clock 'fast' \(from \$GOCMPC_CLOCK\)"):
+        _clock(None, False, None)
