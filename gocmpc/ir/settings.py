@@ -401,11 +401,14 @@ class RunSettings:
     settle_step: float = 0.25
     #: m/s: a command whose last target velocity is below this meant to stop there
     at_rest: float = 1e-3
-    #: m: an agent that moved less than this in a cycle stood still
-    still: float = 1e-4
-    #: a run in which no agent moves and no node completes for this many times
-    #: ``max_infeasible_cycles`` cycles has stalled
+    #: a run in which no node completes for this many times ``max_infeasible_cycles``
+    #: cycles (cycles spent waiting for a plan not counted), while no agent gets further than
+    #: ``still`` m or ``still_turn`` rad from where it was at their start, has stalled ...
     stall_factor: int = 2
+    still: float = 0.01
+    still_turn: float = 0.05
+    #: ... if, with planners beside the tracker, this many new plans came within them
+    stall_plans: int = 3
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ from gocmpc.errors import BackendError, GocmpcError
 from gocmpc.geometry.bodies import shape_capsules
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.ir.refs import object_of, step_of
+from gocmpc.ir.settings import RunSettings
 from gocmpc.mpc.controller import NO_ASSIGNMENT, NO_WAYPOINTS, Controller, CycleResult
 from gocmpc.mpc.events import PROGRESS, Event, EventKind
 from gocmpc.mpc.interface import (
@@ -282,6 +283,67 @@ def clock_and_planners(clock: str, planners: str | None = None) -> tuple[str, st
     return clock, mode
 
 
+class _Standing:
+    """The stretch of cycles, since a node was last done (cycles spent waiting for a plan
+    left out), over which no agent got further than ``run.still`` (m) or ``run.still_turn``
+    (rad) from where it stood at the stretch's start: its length in ``cycles`` and the new
+    plans adopted within it in ``plans``. Measured from the stretch's start, not per cycle: an
+    arm held off its goal by a disabled one crept 0.15 mm per cycle, above any per-cycle
+    threshold, for 110 s. The plans matter with planners beside the tracker: a starved
+    planner (two busy processes beside the run) took longer than the stall's cycles to
+    replace a plan that ended short of its node, and a run is not stalled before its planners
+    have had their say."""
+
+    def __init__(self, run: RunSettings):
+        self.run = run
+        self.clear()
+
+    def clear(self) -> None:
+        self._poses: list[dict[str, tuple[np.ndarray, np.ndarray]]] = []
+        self._adopted = [0]  # running count: plans adopted before each cycle of the list
+        self._start = 0
+
+    def add(self, obs: Observation, adopted: bool) -> None:
+        self._poses.append(_poses(obs))
+        self._adopted.append(self._adopted[-1] + adopted)
+        while self._start < len(self._poses) - 1:
+            dist, turn = _moved(self._poses[self._start], obs)
+            if dist < self.run.still and turn < self.run.still_turn:
+                break
+            self._start += 1
+        if self._start > 256:  # what came before the stretch is never looked at again
+            del self._poses[:self._start]
+            del self._adopted[:self._start]
+            self._start = 0
+
+    @property
+    def cycles(self) -> int:
+        return len(self._poses) - self._start
+
+    @property
+    def plans(self) -> int:
+        return self._adopted[-1] - self._adopted[self._start]
+
+
+def _poses(obs: Observation) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Each agent's position (3,) and angles (3,), copied."""
+    return {a: (st.position.copy(), np.array(st.angles, float)) for a, st in obs.agents.items()}
+
+
+def _moved(since: dict[str, tuple[np.ndarray, np.ndarray]], obs: Observation
+           ) -> tuple[float, float]:
+    """The largest distance (m) and turn (rad, per angle, wrapped) of any agent from its pose
+    in ``since``."""
+    dist = turn = 0.0
+    for a, st in obs.agents.items():
+        if a in since:
+            p, q = since[a]
+            dist = max(dist, float(np.linalg.norm(st.position - p)))
+            d = np.mod(np.asarray(st.angles, float) - q + np.pi, 2 * np.pi) - np.pi
+            turn = max(turn, float(np.max(np.abs(d), initial=0.0)))
+    return dist, turn
+
+
 def _expired(last: dict[str, tuple[float, AgentCommand]], now: float, until: float,
              at_rest: float) -> dict[str, float]:
     """Seconds of [now, until] each agent spends holding at the end of its last command
@@ -368,8 +430,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     last: dict[str, tuple[float, AgentCommand]] = {}
     reports = []  # CollisionReport of every cycle's observation, if the world measures them
     infeasible = 0
-    still = 0  # consecutive cycles in which no agent moved and no node completed
-    previous = None
+    window = settings.run.stall_factor * settings.run.max_infeasible_cycles
+    standing = _Standing(settings.run)
     try:
         t0 = time.perf_counter()
         # the backend first: a worker interpreter loading beside a real arm's start-up (on a
@@ -452,22 +514,20 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 e.kind == EventKind.SOLVER_FAILURE and e.detail in (NO_ASSIGNMENT, NO_WAYPOINTS)
                 for e in result.events) \
                 else 0
-            moved = 0.0 if previous is None else max(
-                (float(np.linalg.norm(st.position - previous[a])) for a, st in obs.agents.items()
-                 if a in previous), default=0.0)
-            previous = {a: st.position.copy() for a, st in obs.agents.items()}
             progressed = any(e.kind in PROGRESS
                              for e in result.events)
             # a dry run moves nothing on purpose; agents standing because the plan for their
             # next part has not arrived wait for slow planners, they are not stalled (on a
             # loaded machine a planner took 1.6 s, and the waiting counted towards the stall
             # that ended a pick-and-pour which the next plan would have finished)
-            if not result.waiting or progressed:
-                still = still + 1 if moved < settings.run.still and not progressed and \
-                    not result.done and not getattr(backend, "dry_run", False) else 0
-            if still >= settings.run.stall_factor * settings.run.max_infeasible_cycles:
+            if progressed or result.done or getattr(backend, "dry_run", False):
+                standing.clear()
+            elif not result.waiting:
+                standing.add(obs, bool(result.adopted))
+            if standing.cycles >= window and (worker is None or
+                                              standing.plans >= settings.run.stall_plans):
                 out.completion_time = obs.time - start
-                out.reason = _stall_reason(controller, goc, obs, still)
+                out.reason = _stall_reason(controller, goc, obs, window)
                 break
             if infeasible >= settings.run.max_infeasible_cycles and not result.done:
                 findings = tuple(check_feasibility(

@@ -1,0 +1,92 @@
+"""When a run has stalled: agents that get nowhere (even creeping), for long enough, and, with
+planners beside the tracker, across enough new plans. Counted in cycles and plans, never in
+seconds of the machine."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gocmpc.backends.kinematic import KinematicWorld
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.runner import run_episode
+from gocmpc.spec.loader import load_spec
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+CREEP = 1.5e-4  # m per cycle: what an arm held off its goal by a disabled one moved
+
+
+class CreepingWorld(KinematicWorld):
+    """Arms that are jammed: between two commands (one cycle, however long it lasts) an
+    agent moves at most ``creep`` m towards where it is sent, and never turns."""
+
+    def __init__(self, creep: float = CREEP):
+        super().__init__()
+        self.creep = creep
+
+    def start(self, scene):
+        obs = super().start(scene)
+        self._hold()
+        return obs
+
+    def command(self, commands) -> None:
+        self._hold()
+        super().command(commands)
+
+    def _hold(self) -> None:
+        self._anchor = {n: (a.position.copy(), a.angles.copy()) for n, a in self.agents.items()}
+
+    def advance(self, duration: float) -> None:
+        super().advance(duration)
+        for n, a in self.agents.items():
+            p, q = self._anchor[n]
+            step = a.position - p
+            dist = float(np.linalg.norm(step))
+            if dist > self.creep:
+                a.position = p + step * (self.creep / dist)
+            a.angles = q.copy()
+
+
+@pytest.fixture(scope="module")
+def stacking():
+    goc = compile_spec(load_spec(SPECS / "block_stacking.yaml"))
+    run = dataclasses.replace(goc.settings.run, stall_factor=2, max_infeasible_cycles=20)
+    return dataclasses.replace(goc, settings=dataclasses.replace(goc.settings, run=run))
+
+
+@pytest.mark.slow
+def test_arms_that_creep_without_getting_anywhere_stall(stacking):
+    # every cycle moves each arm 0.15 mm: above a per-cycle "no motion" threshold, yet the
+    # run got nowhere for 110 s in a user's trial; it must stall after the 40 cycles
+    cycles = []
+    r = run_episode(stacking, CreepingWorld(), time_limit=20.0,
+                    on_cycle=lambda o, c: cycles.append(o.time))
+    assert not r.success
+    assert r.reason.startswith("no progress for 40 cycles"), r.reason
+    assert len(cycles) <= 45
+
+
+@pytest.mark.slow
+def test_a_stall_waits_for_new_plans_when_the_planners_are_slow(stacking):
+    # the planners starved (a loaded machine): a jammed run still stalls, but only after
+    # `stall_plans` new plans came and none helped, not after 40 cycles of a plan that a
+    # planner has not had time to replace (a slowed pass takes 3 s: 40 cycles of the honest
+    # clock hold one or two of them, and the two fast passes of the start)
+    def slow():
+        slow.calls += 1
+        if slow.calls > 2:
+            time.sleep(3.0)
+    slow.calls = 0
+    run = dataclasses.replace(stacking.settings.run, stall_plans=5)
+    goc = dataclasses.replace(stacking, settings=dataclasses.replace(stacking.settings, run=run))
+    adopted = []
+    r = run_episode(goc, CreepingWorld(creep=0.0), time_limit=40.0, clock="honest",
+                    planners="thread", plan_hook=slow,
+                    on_cycle=lambda o, c: adopted.append(bool(c.adopted)))
+    assert r.reason.startswith("no progress for 40 cycles"), r.reason
+    # nothing ever completes, and the arms never move: the stretch is the run
+    assert sum(adopted) >= 5
