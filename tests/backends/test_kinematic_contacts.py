@@ -170,3 +170,19 @@ def test_a_block_let_go_over_an_upright_cup_it_fits_in_drops_to_its_bottom():
     assert _cup_floor(cup, tipped, np.array([0.4, 0.0, 0.2]), small) is None
     assert _cup_floor(dataclasses.replace(cup, shape="box", size=(0.12, 0.12, 0.08)), pose,
                       np.array([0.4, 0.0, 0.2]), small) is None
+
+
+def test_a_block_let_go_into_the_one_under_it_rests_on_it():
+    """A put completes within settings.epsilon (2 cm) of its waypoint, so a block may be let
+    go up to 2 cm into the block it is put on: it stays on that block (a physics engine
+    pushes it out upwards); one let go with its centre below that block's top falls past it
+    onto the table."""
+    world = KinematicWorld()
+    world.start(two_agents("point", [block("base", (0.4, 0.0, 0.025)),
+                                     block("low", (0.4, 0.0, 0.062)),
+                                     block("past", (0.4, 0.2, 0.025)),
+                                     block("under", (0.4, 0.2, 0.045))]))
+    world._settle("low")  # bottom 13 mm into base
+    world._settle("under")  # centre 5 mm below past's top
+    assert world._poses["low"][2, 3] == pytest.approx(0.062)
+    assert world._poses["under"][2, 3] == pytest.approx(0.025)

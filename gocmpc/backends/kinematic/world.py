@@ -302,7 +302,13 @@ class KinematicWorld:
             floor = _cup_floor(self._info[other], op, centre, half_own)
             if floor is not None:
                 top = floor  # into an upright cup it fits in: onto its bottom, not its rim
-            if over and top <= bottom + _SETTLE_SLACK and top > support:
+            # a support whose top is below the object's centre: let go into it, the object
+            # rests on it, as a physics engine pushes an interpenetrating pair apart the short
+            # way (up, for less than half the object's height). A node completes within
+            # settings.epsilon (2 cm) of its waypoint, so a put may let go a block up to 2 cm
+            # low; with a fixed 1 cm allowance such a block fell through the one under it onto
+            # the table (stacking_11x4 seed 1: block10 let go 11 mm into block9)
+            if over and top <= bottom + max(_SETTLE_SLACK, half_own[2]) and top > support:
                 support = top
         drop = bottom - support
         if drop <= 0.0:
@@ -364,8 +370,9 @@ class KinematicWorld:
         self.grasps.carry(name, a.position, rotation_matrix(a.angles))
 
 
-#: a support's top may be this far above a released object's bottom (m): a block let go
-#: slightly into the one under it still rests on it, not on the table
+#: a support's top may be this far above a released object's bottom (m) at least (more for an
+#: object taller than twice this, see _settle): a block let go slightly into the one under
+#: it still rests on it, not on the table
 _SETTLE_SLACK = 0.01
 
 
