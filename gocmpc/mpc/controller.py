@@ -416,6 +416,9 @@ class Controller:
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
         self._futile: dict[str, int] = {}  # agent giving way -> cycles it did not help (at home)
+        # (agent that gave way, agent it let pass, that one's node) -> give-ways that ended
+        # without the node done: the pair's order is turned round after yielding.tries
+        self._fruitless: dict[tuple[str, str, str | None], int] = {}
         #: path relations broken beyond tolerance for longer than ``path_grace``: a run with
         #: any is not a success (gocmpc.mpc.runner)
         self.path_violations: list[PathViolation] = []
@@ -1637,13 +1640,27 @@ class Controller:
         for (or ``yielding.duration`` s pass). A give-way that stops helping
         (:meth:`_yield_futile`) ends early: if the start pose blocks the other as well, the
         other is taken off that node's subtask; if the other waits for something else, the
-        agent goes back to work. ``ref`` (M, H, 6) is changed in place."""
+        agent goes back to work. ``ref`` (M, H, 6) is changed in place.
+
+        The other can only be taken off a subtask that is not under way: one that already
+        holds its block cannot, and the agent of lower priority then gave way to it again and
+        again - parked, back to work when parking did not help, blocked again six cycles
+        later (33 times at one put in stacking_11x4). So a pair's order is turned round once
+        ``yielding.tries`` of one agent's give-ways to the other at one node ended without
+        that node done, while the other cannot be taken off it (:meth:`_turned`): the agent
+        that kept being let pass gives way instead, so that the other's node gets done and
+        what stood in the way of both (often the other's own work area) clears. The count
+        stays for the rest of the run, so the pair does not flip back at the next encounter;
+        if the turned order is fruitless as often, the graph's order holds again."""
         agents = self.goc.agent_names
         y = self.settings.yielding
         near = self.settings.collision.margin + y.near
         for a, (other, node, since) in list(self._yielding.items()):
             if node is None or node not in self.remaining or other in self.disabled or \
                     obs.time - since > y.duration:
+                if node is not None and node in self.remaining and other not in self.disabled:
+                    self._fruitless[(a, other, node)] = \
+                        self._fruitless.get((a, other, node), 0) + 1
                 del self._yielding[a]
                 self._futile.pop(a, None)
             else:
@@ -1651,6 +1668,9 @@ class Controller:
                 # blocked by where a waits: the task level chooses; waiting for something
                 # else (perhaps a itself): a goes back to work
                 if futile == "waiting" or (futile == "blocked" and self._bar(other, node, obs)):
+                    if futile == "waiting":
+                        self._fruitless[(a, other, node)] = \
+                            self._fruitless.get((a, other, node), 0) + 1
                     del self._yielding[a]
                     self._futile.pop(a, None)
         for (i, j), d in self.clearance.pairs.items():
@@ -1667,14 +1687,28 @@ class Controller:
             self._blocked[(i, j)] = 0
             tries = self._yields.get((first, node), 0) + 1
             self._yields[(first, node)] = tries
-            if tries > y.tries and self._bar(first, node, obs):
-                continue
+            if tries > y.tries:
+                if self._bar(first, node, obs):
+                    continue
+                if self._turned(first, second, node):
+                    first, second = second, first
+                    node = self._next_node(first)
             self._yielding[second] = (first, node, obs.time)
             self._pending.append(Event(obs.time, EventKind.YIELD, node, second,
                                        f"gives way to {first}"))
         for a in self._yielding:
             i = agents.index(a)
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
+
+    def _turned(self, first: str, second: str, node: str | None) -> bool:
+        """Whether ``second`` should not give way to ``first`` at ``node`` again: its last
+        ``yielding.tries`` give-ways there ended with the node still open, and ``first``'s
+        give-ways to ``second`` at ``second``'s next node have not been as fruitless."""
+        tries = self.settings.yielding.tries
+        own = self._next_node(second)
+        if own is None or self._fruitless.get((second, first, node), 0) < tries:
+            return False  # with nothing of its own to do, giving way costs second nothing
+        return self._fruitless.get((first, second, own), 0) < tries
 
     def _yield_futile(self, a: str, other: str, obs: Observation, x0: np.ndarray,
                       ref: np.ndarray, near: float) -> str | None:

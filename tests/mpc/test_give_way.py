@@ -1,0 +1,97 @@
+"""Give-ways between two arms that block each other (Controller._give_way), cycle by cycle
+on a synthetic deadlock: both arms stand touching at the collision margin, each with a
+reference that leads somewhere, and the one let pass never gets its node done. Counted in
+cycles of the controller's ``dt``; no episode is run."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from gocmpc.backends.kinematic import KinematicWorld
+from gocmpc.ir.compile import compile_spec
+from gocmpc.mpc.controller import Controller
+from gocmpc.mpc.interface import Observation
+from gocmpc.problem.collision import Clearance
+from gocmpc.spec.loader import parse_spec_text
+
+#: each arm has its own block (fixed agents: neither can be taken off its subtask)
+TWO_ARMS = """
+task: two_arms
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  red:  {shape: box, size: [0.05, 0.05, 0.05], position: [0.37, -0.26, 0.025]}
+  blue: {shape: box, size: [0.05, 0.05, 0.05], position: [0.37, 0.26, 0.025]}
+plan:
+  - {id: red_down, action: pick_place, args: [left, red, [0.42, -0.07, 0.025]]}
+  - {id: blue_down, action: pick_place, args: [right, blue, [0.42, 0.07, 0.025]]}
+"""
+
+
+def _deadlocked():
+    """A controller after one cycle, a still observation of both arms at their start poses
+    and the stand-still state; both arms' references lead 10 cm on."""
+    goc = compile_spec(parse_spec_text(TWO_ARMS, "two_arms.yaml", "yaml"))
+    obs = KinematicWorld().start(goc.sample_scene(0))
+    c = Controller(goc)
+    c.step(obs)
+    c._pending.clear()
+    names = goc.agent_names
+    x0 = np.array([[*obs.agents[a].position, *obs.agents[a].angles] for a in names])
+    still = Observation(obs.time, {a: dataclasses.replace(s, velocity=np.zeros(3))
+                                   for a, s in obs.agents.items()}, obs.keypoints)
+    c.clearance = Clearance({(0, 1): c.settings.collision.margin})
+    return c, still, x0
+
+
+def _cycles(c: Controller, obs: Observation, x0: np.ndarray, n: int,
+            done: tuple[str, ...] = ()) -> Observation:
+    """``n`` cycles of ``_give_way`` on the deadlock, the clock running on by ``dt``; the
+    nodes ``done`` are taken off the remaining ones first."""
+    c.remaining.difference_update(done)
+    for _ in range(n):
+        ref = np.repeat(x0[:, None, :], c.settings.horizon.steps, axis=1)
+        ref[:, -1, 1] += 0.1
+        c._give_way(obs, x0, ref)
+        obs = dataclasses.replace(obs, time=obs.time + c.settings.dt)
+    return obs
+
+
+def _yields(c: Controller) -> list[tuple[str, str, str]]:
+    return [(e.agent, e.detail, e.node) for e in c._pending if e.kind == "yield"]
+
+
+def test_an_arm_that_keeps_giving_way_in_vain_is_let_pass_in_turn():
+    """Left's node comes first, so right gives way - but left's node never gets done. After
+    ``yielding.tries`` such give-ways, and left cannot be taken off its subtask, left gives
+    way to right instead (the old order had right park in vain until the time limit). Once
+    left's give-ways are as fruitless, the graph's order holds again: no flip-flop per
+    encounter."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    per_give_way = int(np.ceil(y.duration / c.settings.dt)) + 1
+    _cycles(c, obs, x0, y.after + 6 * per_give_way)
+    order = _yields(c)
+    assert len(order) >= 6
+    right_first = ("right", "gives way to left", "red_down.approach")
+    left_turned = ("left", "gives way to right", "blue_down.approach")
+    assert order[:6] == [right_first] * y.tries + [left_turned] * y.tries + [right_first] * 2
+    assert c._fruitless[("right", "left", "red_down.approach")] >= y.tries
+    assert c._fruitless[("left", "right", "blue_down.approach")] == y.tries
+
+
+def test_a_turned_give_way_that_helps_keeps_the_turned_order():
+    """Right, let pass after its own give-ways were in vain, gets its node done: left's
+    give-way ends as having helped, and at the next encounter (right at its next node) left
+    gives way again rather than right parking once more in vain."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    per_give_way = int(np.ceil(y.duration / c.settings.dt)) + 1
+    obs = _cycles(c, obs, x0, y.after + y.tries * per_give_way + 1)
+    assert _yields(c)[-1] == ("left", "gives way to right", "blue_down.approach")
+    obs = _cycles(c, obs, x0, y.after + 1, done=("blue_down.approach",))
+    assert c._fruitless.get(("left", "right", "blue_down.approach"), 0) == 0
+    assert _yields(c)[-1] == ("left", "gives way to right", "blue_down.grasp")
