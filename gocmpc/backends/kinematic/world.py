@@ -6,7 +6,8 @@ a closing gripper attaches every object with a keypoint within ``grasp_radius`` 
 end-effector, the nearest keypoint only for cloth; attached keypoints move rigidly with the
 agent, rotation included). A released rigid object settles: it drops straight down onto the
 highest support whose top face its centre is over (another free object, the bottom of an
-upright cup it fits in, else the table at z = 0), so a block let go off its base's centre
+upright cup it fits in, else the table at z = 0; one let go partly into a support, its centre
+still above the support's top, rests on it), so a block let go off its base's centre
 falls past it as it would in PyBullet (it does not tip or slide; cloth and ``point`` objects
 stay where they are let go). Disturbances move
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
