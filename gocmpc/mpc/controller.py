@@ -1645,13 +1645,14 @@ class Controller:
         The other can only be taken off a subtask that is not under way: one that already
         holds its block cannot, and the agent of lower priority then gave way to it again and
         again - parked, back to work when parking did not help, blocked again six cycles
-        later (33 times at one put in stacking_11x4). So a pair's order is turned round once
-        ``yielding.tries`` of one agent's give-ways to the other at one node ended without
-        that node done, while the other cannot be taken off it (:meth:`_turned`): the agent
-        that kept being let pass gives way instead, so that the other's node gets done and
-        what stood in the way of both (often the other's own work area) clears. The count
-        stays for the rest of the run, so the pair does not flip back at the next encounter;
-        if the turned order is fruitless as often, the graph's order holds again."""
+        later (33 times at one put in stacking_11x4 on the honest clock). So a pair's order is
+        turned round once ``yielding.tries`` of one agent's give-ways to the other at one node
+        ended without that node done, while the other cannot be taken off it
+        (:meth:`_turned`): the agent that kept being let pass in vain gives way instead, so
+        that at least the other's node gets done rather than neither. The counts stay for
+        the rest of the run, so the pair keeps the turned order at its next encounters
+        instead of flipping back; once the turned order has been as fruitless, the graph's
+        order holds again (a livelock that the run's time-limit reason then names)."""
         agents = self.goc.agent_names
         y = self.settings.yielding
         near = self.settings.collision.margin + y.near
@@ -1701,9 +1702,9 @@ class Controller:
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
 
     def _turned(self, first: str, second: str, node: str | None) -> bool:
-        """Whether ``second`` should not give way to ``first`` at ``node`` again: its last
-        ``yielding.tries`` give-ways there ended with the node still open, and ``first``'s
-        give-ways to ``second`` at ``second``'s next node have not been as fruitless."""
+        """Whether ``second`` should not give way to ``first`` at ``node`` again: at least
+        ``yielding.tries`` of its give-ways there ended with the node still open, and fewer
+        of ``first``'s give-ways to ``second`` at ``second``'s next node did."""
         tries = self.settings.yielding.tries
         own = self._next_node(second)
         if own is None or self._fruitless.get((second, first, node), 0) < tries:
