@@ -364,6 +364,12 @@ class YieldSettings:
     still_speed: float = 0.03
     #: m: an agent whose reference ends farther than this from it still wants to move
     pending: float = 0.03
+    #: m: two agents that touch and stand count as blocked while each one's reference ends
+    #: farther than this from it: below the node tolerance (``epsilon``, 2 cm), since an
+    #: agent held short of its node by less than ``pending`` cannot complete it either
+    #: (stacking_5x4 seed 4: two arms held 2.1 and 4.6 cm short of their puts stood 10 s
+    #: without a give-way until the stall diagnosis)
+    short: float = 0.015
 
 
 @dataclass(frozen=True)

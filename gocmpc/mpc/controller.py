@@ -1677,7 +1677,7 @@ class Controller:
         for (i, j), d in self.clearance.pairs.items():
             stuck = d < near and all(
                 np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed and
-                np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > y.pending for k in (i, j))
+                np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > y.short for k in (i, j))
             count = self._blocked.get((i, j), 0) + 1 if stuck else 0
             self._blocked[(i, j)] = count
             a, b = agents[i], agents[j]
