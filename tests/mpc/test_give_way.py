@@ -48,13 +48,14 @@ def _deadlocked():
 
 
 def _cycles(c: Controller, obs: Observation, x0: np.ndarray, n: int,
-            done: tuple[str, ...] = ()) -> Observation:
+            done: tuple[str, ...] = (), lead: float = 0.1) -> Observation:
     """``n`` cycles of ``_give_way`` on the deadlock, the clock running on by ``dt``; the
-    nodes ``done`` are taken off the remaining ones first."""
+    nodes ``done`` are taken off the remaining ones first; both references end ``lead`` (m)
+    from the arms."""
     c.remaining.difference_update(done)
     for _ in range(n):
         ref = np.repeat(x0[:, None, :], c.settings.horizon.steps, axis=1)
-        ref[:, -1, 1] += 0.1
+        ref[:, -1, 1] += lead
         c._give_way(obs, x0, ref)
         obs = dataclasses.replace(obs, time=obs.time + c.settings.dt)
     return obs
@@ -95,3 +96,17 @@ def test_a_turned_give_way_that_helps_keeps_the_turned_order():
     obs = _cycles(c, obs, x0, y.after + 1, done=("blue_down.approach",))
     assert c._fruitless.get(("left", "right", "blue_down.approach"), 0) == 0
     assert _yields(c)[-1] == ("left", "gives way to right", "blue_down.grasp")
+
+
+def test_arms_held_short_of_their_nodes_by_less_than_pending_give_way():
+    """Each reference ends 2.1 cm from its arm: more than the 2 cm node tolerance, so
+    neither node can complete there, but less than ``yielding.pending`` (3 cm), which the
+    blocked test used to ask for (stacking_5x4 seed 4 stood so for 10 s until the stall
+    diagnosis). Now the arm of lower priority gives way after ``yielding.after`` cycles."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    assert y.short < c.settings.epsilon < 0.021 < y.pending
+    _cycles(c, obs, x0, y.after - 1, lead=0.021)
+    assert _yields(c) == []
+    _cycles(c, obs, x0, 1, lead=0.021)
+    assert _yields(c) == [("right", "gives way to left", "red_down.approach")]
