@@ -416,6 +416,9 @@ class Controller:
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
         self._futile: dict[str, int] = {}  # agent giving way -> cycles it did not help (at home)
+        # (agent that gave way, agent it let pass, that one's node) -> give-ways that ended
+        # without the node done: the pair's order is turned round after yielding.tries
+        self._fruitless: dict[tuple[str, str, str | None], int] = {}
         #: path relations broken beyond tolerance for longer than ``path_grace``: a run with
         #: any is not a success (gocmpc.mpc.runner)
         self.path_violations: list[PathViolation] = []
@@ -1637,13 +1640,28 @@ class Controller:
         for (or ``yielding.duration`` s pass). A give-way that stops helping
         (:meth:`_yield_futile`) ends early: if the start pose blocks the other as well, the
         other is taken off that node's subtask; if the other waits for something else, the
-        agent goes back to work. ``ref`` (M, H, 6) is changed in place."""
+        agent goes back to work. ``ref`` (M, H, 6) is changed in place.
+
+        The other can only be taken off a subtask that is not under way: one that already
+        holds its block cannot, and the agent of lower priority then gave way to it again and
+        again - parked, back to work when parking did not help, blocked again six cycles
+        later (33 times at one put in stacking_11x4 on the honest clock). So a pair's order is
+        turned round once ``yielding.tries`` of one agent's give-ways to the other at one node
+        ended without that node done, while the other cannot be taken off it
+        (:meth:`_turned`): the agent that kept being let pass in vain gives way instead, so
+        that at least the other's node gets done rather than neither. The counts stay for
+        the rest of the run, so the pair keeps the turned order at its next encounters
+        instead of flipping back; once the turned order has been as fruitless, the graph's
+        order holds again (a livelock that the run's time-limit reason then names)."""
         agents = self.goc.agent_names
         y = self.settings.yielding
         near = self.settings.collision.margin + y.near
         for a, (other, node, since) in list(self._yielding.items()):
             if node is None or node not in self.remaining or other in self.disabled or \
                     obs.time - since > y.duration:
+                if node is not None and node in self.remaining and other not in self.disabled:
+                    self._fruitless[(a, other, node)] = \
+                        self._fruitless.get((a, other, node), 0) + 1
                 del self._yielding[a]
                 self._futile.pop(a, None)
             else:
@@ -1651,12 +1669,15 @@ class Controller:
                 # blocked by where a waits: the task level chooses; waiting for something
                 # else (perhaps a itself): a goes back to work
                 if futile == "waiting" or (futile == "blocked" and self._bar(other, node, obs)):
+                    if futile == "waiting":
+                        self._fruitless[(a, other, node)] = \
+                            self._fruitless.get((a, other, node), 0) + 1
                     del self._yielding[a]
                     self._futile.pop(a, None)
         for (i, j), d in self.clearance.pairs.items():
             stuck = d < near and all(
                 np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed and
-                np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > y.pending for k in (i, j))
+                np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > y.short for k in (i, j))
             count = self._blocked.get((i, j), 0) + 1 if stuck else 0
             self._blocked[(i, j)] = count
             a, b = agents[i], agents[j]
@@ -1667,14 +1688,28 @@ class Controller:
             self._blocked[(i, j)] = 0
             tries = self._yields.get((first, node), 0) + 1
             self._yields[(first, node)] = tries
-            if tries > y.tries and self._bar(first, node, obs):
-                continue
+            if tries > y.tries:
+                if self._bar(first, node, obs):
+                    continue
+                if self._turned(first, second, node):
+                    first, second = second, first
+                    node = self._next_node(first)
             self._yielding[second] = (first, node, obs.time)
             self._pending.append(Event(obs.time, EventKind.YIELD, node, second,
                                        f"gives way to {first}"))
         for a in self._yielding:
             i = agents.index(a)
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
+
+    def _turned(self, first: str, second: str, node: str | None) -> bool:
+        """Whether ``second`` should not give way to ``first`` at ``node`` again: at least
+        ``yielding.tries`` of its give-ways there ended with the node still open, and fewer
+        of ``first``'s give-ways to ``second`` at ``second``'s next node did."""
+        tries = self.settings.yielding.tries
+        own = self._next_node(second)
+        if own is None or self._fruitless.get((second, first, node), 0) < tries:
+            return False  # with nothing of its own to do, giving way costs second nothing
+        return self._fruitless.get((first, second, own), 0) < tries
 
     def _yield_futile(self, a: str, other: str, obs: Observation, x0: np.ndarray,
                       ref: np.ndarray, near: float) -> str | None:

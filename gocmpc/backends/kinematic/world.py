@@ -6,7 +6,8 @@ a closing gripper attaches every object with a keypoint within ``grasp_radius`` 
 end-effector, the nearest keypoint only for cloth; attached keypoints move rigidly with the
 agent, rotation included). A released rigid object settles: it drops straight down onto the
 highest support whose top face its centre is over (another free object, the bottom of an
-upright cup it fits in, else the table at z = 0), so a block let go off its base's centre
+upright cup it fits in, else the table at z = 0; one let go partly into a support, its centre
+still above the support's top, rests on it), so a block let go off its base's centre
 falls past it as it would in PyBullet (it does not tip or slide; cloth and ``point`` objects
 stay where they are let go). Disturbances move
 objects, knock them out of a gripper, or disable an agent. Integration runs at ``substep``
@@ -302,7 +303,13 @@ class KinematicWorld:
             floor = _cup_floor(self._info[other], op, centre, half_own)
             if floor is not None:
                 top = floor  # into an upright cup it fits in: onto its bottom, not its rim
-            if over and top <= bottom + _SETTLE_SLACK and top > support:
+            # a support whose top is below the object's centre: let go into it, the object
+            # rests on it, as a physics engine pushes an interpenetrating pair apart the short
+            # way (up, for less than half the object's height). A node completes within
+            # settings.epsilon (2 cm) of its waypoint, so a put may let go a block up to 2 cm
+            # low; with a fixed 1 cm allowance such a block fell through the one under it onto
+            # the table (stacking_11x4 seed 1: block10 let go 11 mm into block9)
+            if over and top <= bottom + max(_SETTLE_SLACK, half_own[2]) and top > support:
                 support = top
         drop = bottom - support
         if drop <= 0.0:
@@ -364,8 +371,9 @@ class KinematicWorld:
         self.grasps.carry(name, a.position, rotation_matrix(a.angles))
 
 
-#: a support's top may be this far above a released object's bottom (m): a block let go
-#: slightly into the one under it still rests on it, not on the table
+#: a support's top may be this far above a released object's bottom (m) at least (more for an
+#: object taller than twice this, see _settle): a block let go slightly into the one under
+#: it still rests on it, not on the table
 _SETTLE_SLACK = 0.01
 
 
