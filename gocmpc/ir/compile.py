@@ -592,7 +592,9 @@ class _Compiler:
                     effects.append(eff)
         return NodeInfo(nid, s.step.id, st.name, s.schema.name, tuple(agents), tuple(waypoint),
                         tuple(effects), st.span, float(st.dwell),
-                        bound=_bound_text(s.bindings))
+                        bound=_bound_text(s.bindings),
+                        step_span=s.step.field_span("args") if "args" in s.step.model_fields_set
+                        else s.step.span)
 
     def _effect(self, kind: str, item: str, agents: list[AgentRef], st: StageDecl, scope: Scope,
                 span: Span | None, index: int, count: int) -> Effect | None:

@@ -62,6 +62,9 @@ class NodeInfo:
     dwell: float = 0.0  # s the waypoint relations must hold before the node is done
     #: (parameter, bound argument as written) of the step, for pictures: ``o`` -> ``red``
     bound: tuple[tuple[str, str], ...] = field(default=(), compare=False, repr=False)
+    #: the plan step that bound the action: where a finding about a library stage's
+    #: relation is located for the spec's author (``span`` is the library's line)
+    step_span: Span | None = field(default=None, compare=False, repr=False)
 
     @property
     def synchronised(self) -> bool:

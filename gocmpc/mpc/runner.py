@@ -159,7 +159,7 @@ class EpisodeResult:
             "path_length_m": self.path_length, "completion_time_s": self.completion_time,
             "setup_s": self.setup_time,
             **(self.collisions.to_json() if self.collisions is not None else _UNMEASURED),
-            "findings": [{"location": f.span.location() if f.span else None, "node": f.node,
+            "findings": [{"location": f.location.location() if f.location else None, "node": f.node,
                           "relation": f.label, "residual": f.residual, "static": f.static,
                           "message": f.message()} for f in self.findings],
             "success_failures": [f.to_json() for f in self.failed_success],

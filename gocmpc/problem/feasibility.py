@@ -9,8 +9,8 @@ it, two ways:
   has in the start scene; if that value violates it, it can never hold;
 * **node by node**: each node's waypoint constraints (and the path constraints of its
   incoming edges, which must hold there too) are solved on their own, in topological order,
-  from the start scene: variables are the configurations of the node's agents (each eligible
-  agent is tried for an assignable one), keypoints follow the graph's transition model (a
+  from the start scene: variables are the configurations of the node's agents (a plan
+  variable is one agent for all its step's stages; each eligible one is tried), keypoints follow the graph's transition model (a
   held keypoint rides rigidly with its holder, rotation included, from where the grasp node's
   own solution put the gripper; a released one stays where its release node's solution left
   it). A node none of whose agent choices satisfies its constraints is reported with each
@@ -77,6 +77,9 @@ class Finding:
     origin: str = "the start scene"
     #: what else is known to stand in the way (a keypoint beyond the reach of its agent)
     note: str = ""
+    #: the plan step of the node, where a relation written in a library (``<std>``) is
+    #: reported: the spec's author cannot edit the library's line
+    step_span: Span | None = None
 
     def message(self) -> str:
         what = "can never hold" if self.static else (
@@ -89,9 +92,22 @@ class Finding:
                 f"{self.residual:.3g}; {how}); depends on {deps}"
                 + (f"; {self.note}" if self.note else ""))
 
+    @property
+    def location(self) -> Span | None:
+        """Where the finding is shown: the relation's line, or the plan step's when the
+        relation comes from another file (a library action)."""
+        if self.step_span is not None and (self.span is None
+                                           or self.span.file != self.step_span.file):
+            return self.step_span
+        return self.span
+
     def render(self) -> str:
-        where = self.span.location() if self.span is not None else "<spec>"
-        return f"{where}: error: {self.message()}"
+        at = self.location
+        where = at.location() if at is not None else "<spec>"
+        text = self.message()
+        if at is not self.span and self.span is not None:
+            text += f" (relation at {self.span.location()})"
+        return f"{where}: error: {text}"
 
 
 def diagnosis(findings: tuple[Finding, ...] | list[Finding]) -> str:
@@ -165,7 +181,68 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
     With ``nodes`` only those (the remaining ones of a run) are checked, from ``keypoints``
     (key -> (3,) m, observed now) and the agents' ``poses`` now (agent -> (position (3,),
     rpy (3,))): what a finished grasp holds rides from where its holder (under
-    ``assignment``) is now."""
+    ``assignment``) is now.
+
+    A plan variable is one agent for all the stages of its steps: the first stage that
+    reads it picks the first eligible agent that satisfies it, and the later stages keep
+    that agent (a block grasped by the left arm is carried by the left arm). When a later
+    stage then fails, the check is done again with the variables the failing stage reads
+    bound to each of their other eligible agents, so a step that some eligible agent can
+    do in all its stages is never reported because another agent did its first stage."""
+    given = dict(assignment or {})
+    best = _pass(goc, scene, nodes, keypoints, poses, given)
+    order = {v: i for i, v in enumerate(goc.nodes)}
+
+    def rank(result):  # no finding, then the first finding as late as possible
+        findings = result[0]
+        return (not findings, min((order[f.node] for f in findings), default=len(order)),
+                -len(findings))
+
+    limit = goc.settings.feasibility.max_choices
+    while best[0]:
+        first = min(best[0], key=lambda f: order[f.node]).node
+        free = sorted(s for s in _slots_read(goc, first) if s not in given)
+        if not free:
+            break
+        chosen = best[1]
+        combos = [dict(zip(free, combo, strict=True)) for combo in
+                  itertools.product(*(goc.subtask(s).eligible for s in free))]
+        combos = [c for c in combos if any(c[s] != chosen.get(s) for s in free)
+                  and _allowed(goc, {**given, **c})][:limit]
+        tries = [(_pass(goc, scene, nodes, keypoints, poses, {**given, **c}), c)
+                 for c in combos]
+        better = [(r, c) for r, c in tries if rank(r) > rank(best)]
+        if not better:
+            break
+        best, pinned = max(better, key=lambda rc: rank(rc[0]))
+        given.update(pinned)
+    return best[0]
+
+
+def _slots_read(goc: Goc, node: str) -> set[str]:
+    """The plan variables a node's constraints depend on: its own agents' and the holders'
+    of what it reads held."""
+    out = {a.name for a in goc.node(node).agents if a.slot}
+    for state in goc.keypoint_states.get(node, {}).values():
+        if state.kind == "held" and state.manipulation is not None:
+            holder = goc.manipulation(state.manipulation).agent
+            if holder.slot:
+                out.add(holder.name)
+    return out
+
+
+def _allowed(goc: Goc, choice: Mapping[str, str]) -> bool:
+    """Whether ``choice`` keeps every ``distinct`` pair of variables on different agents."""
+    return all(a not in choice or b not in choice or choice[a] != choice[b]
+               for a, b in goc.distinct)
+
+
+def _pass(goc: Goc, scene: Scene | None, nodes: set[str] | None,
+          keypoints: Mapping[str, np.ndarray] | None,
+          poses: Mapping[str, tuple[np.ndarray, np.ndarray]] | None,
+          assignment: Mapping[str, str]) -> tuple[list[Finding], dict[str, str]]:
+    """One node-by-node check with the variables in ``assignment`` bound and each other one
+    bound where it is first read; the findings and the variables' agents."""
     scene = scene or goc.sample_scene(0)
     p0 = {k: np.asarray(v, float) for k, v in scene.keypoints().items()}
     origin = "the start scene"
@@ -180,14 +257,13 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
                              for a, (p, r) in poses.items()}
         for m in goc.manipulations:
             if m.grasp not in nodes and (m.release is None or m.release in nodes):
-                holder = m.agent.resolve(assignment or {}) if not m.agent.slot or \
-                    m.agent.name in (assignment or {}) else None
+                holder = m.agent.resolved(assignment)
                 if holder in poses:
                     pos, rpy = poses[holder]
                     grasps[(m.grasp, holder)] = (np.asarray(pos, float),
                                                  np.asarray(rpy, float),
                                                  {k: where[k].copy() for k in m.keypoints})
-    fixed_choice = dict(assignment or {})
+    fixed_choice = dict(assignment)
     for v in goc.nodes:
         if nodes is not None and v not in nodes:
             continue
@@ -199,7 +275,8 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
             bad = _violation(c, r)
             if bad > goc.settings.feasibility.tolerance:
                 findings.append(Finding(v, w, c.label, c.span, bad, dependencies(goc, v, c),
-                                        True, origin=origin))
+                                        True, origin=origin,
+                                        step_span=goc.node(v).step_span))
         live = [(w, c) for w, c in cons if id(c) not in fixed]
         result = _solve_node(goc, v, live, scene, where, grasps, fixed_choice)
         if result is None:
@@ -208,8 +285,9 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
         for (w, c), resid in bad_rows:
             findings.append(Finding(v, w, c.label, c.span, resid, dependencies(goc, v, c),
                                     False, alone_fail.get(id(c), True), origin,
-                                    _out_of_reach(goc, v, c, choice, where)))
-    return findings
+                                    _out_of_reach(goc, v, c, choice, where),
+                                    step_span=goc.node(v).step_span))
+    return findings, fixed_choice
 
 
 def _out_of_reach(goc: Goc, node: str, c: Constraint, choice: Mapping[str, str],
@@ -256,14 +334,15 @@ def _choices(goc: Goc, node: str, fixed: Mapping[str, str] | None = None
     out = []
     for combo in itertools.islice(itertools.product(*eligible),
                                   goc.settings.feasibility.max_choices):
-        if len(set(combo)) == len(combo):
-            out.append(dict(zip(slots, combo, strict=True)))
+        choice = dict(zip(slots, combo, strict=True))
+        if len(set(combo)) == len(combo) and _allowed(goc, {**fixed, **choice}):
+            out.append(choice)
     return out or [{}]
 
 
 def _solve_node(goc: Goc, v: str, cons: list[tuple[str, Constraint]], scene: Scene,
                 where: dict[str, np.ndarray], grasps: dict,
-                fixed: Mapping[str, str] | None = None) -> tuple | None:
+                fixed: dict[str, str] | None = None) -> tuple | None:
     """Solve node ``v``'s constraints for each agent choice; update ``where``/``grasps``
     with the best solution. Returns None when some choice satisfies them, else the violated
     constraints with residuals, per constraint whether it fails alone, and the agent choice
@@ -277,6 +356,9 @@ def _solve_node(goc: Goc, v: str, cons: list[tuple[str, Constraint]], scene: Sce
         if out["total"] <= goc.settings.feasibility.tolerance:
             break
     assert best is not None
+    if fixed is not None:
+        # the variables this node bound stay bound for the later stages of their steps
+        fixed.update(best["choice"])
     # what the node's solution does to what its agents carry, for the nodes after it
     for key, value in best["moved"].items():
         where[key] = value

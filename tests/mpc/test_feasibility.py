@@ -286,3 +286,40 @@ def test_a_carry_beyond_reach_says_so_and_shows_the_library_line(tmp_path):
     assert "bin.center is 1.01 m from left's base, beyond its reach (0.85 m)" in carry
     assert "   32 |     waypoint offset(o.center, target, [0, 0, clearance])" in r.stderr
     assert "   32 | #" not in r.stderr
+
+
+FAR_TRAY = """task: far_tray
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  tray:   {shape: box, size: [0.30, 0.12, 0.01], position: [0.42, 0.28, 0.005], fixed: true}
+  yellow: {shape: box, size: [0.05, 0.05, 0.05], position: [0.45, -0.08, 0.025]}
+plan:
+  - {id: y, action: pick_place, args: ['?y', yellow, 'tray.center + [-0.07, 0, 0.03]']}
+"""
+
+
+def test_a_variable_is_one_agent_for_all_its_stages_and_every_eligible_one_is_tried():
+    # left, the first eligible arm, reaches the block but not the tray; right does both.
+    # Keeping left for the carry because it did the grasp reported a false error
+    goc = compile_spec(parse_spec_text(FAR_TRAY, "far_tray.yaml", "yaml"))
+    assert check_feasibility(goc) == []
+    # with right pinned to the grasp by the run's assignment, the tray is out of no one's
+    # reach either
+    assert check_feasibility(goc, assignment={"?y": "right"}) == []
+
+
+def test_a_step_no_eligible_agent_can_do_is_reported_at_the_plan_step(tmp_path):
+    text = FAR_TRAY.replace("[0.42, 0.28, 0.005]", "[0.42, 1.50, 0.005]")
+    path = tmp_path / "far_tray.yaml"
+    path.write_text(text)
+    goc = compile_spec(parse_spec_text(text, str(path), "yaml"))
+    findings = check_feasibility(goc)
+    assert findings and {f.node for f in findings} >= {"y.put"}
+    step_line = next(i for i, line in enumerate(text.splitlines(), 1) if "id: y," in line)
+    for f in findings:
+        # the relation is std's; the step that bound it is the author's
+        assert f.span is not None and f.span.file == "<std>"
+        assert f.render().startswith(f"{path}:{step_line}:"), f.render()
+        assert f"(relation at <std>:{f.span.line}:" in f.render()
