@@ -784,7 +784,9 @@ def _fire(backend, pending: list[Disturbance], now: float,
             backend.disturb(DisturbanceAction(
                 d.kind, d.target, np.array(d.delta) if d.delta else None,
                 np.array(d.to) if d.to else None))
-            amount = (f" by {list(d.delta)} m" if d.delta else "") + (
+            # a knock's delta is a velocity (PyBullet's throw), a push's a displacement
+            amount = ((f" at {list(d.delta)} m/s" if d.kind == "knock" else
+                       f" by {list(d.delta)} m") if d.delta else "") + (
                 f" to {list(d.to)} m" if d.to else "")
             events.append(Event(now, EventKind.DISTURBANCE,
                                 detail=f"{d.kind} {d.target}{amount}"))

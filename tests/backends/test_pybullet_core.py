@@ -243,6 +243,25 @@ def test_knock_detaches_and_drops_the_block(backend):
     assert np.linalg.norm(top[:2] - [0.0, 0.05]) > 0.03  # and away from under the gripper
 
 
+def test_a_hand_a_disturbance_emptied_does_not_close_on_the_object_again_until_opened(
+        backend):
+    # the controller learns of the loss cycles later and keeps commanding "close"; closing
+    # at once welded the object back, a centimetre from where it was taken
+    backend.start(Scene((agent("ur5e"),), (block(),), 0))
+    move(backend, "a", [0.0, 0.05, 0.03])
+    move(backend, "a", [0.0, 0.05, 0.03], 0.3, gripper="close")
+    assert backend.holder("b1") == "a"
+    backend.disturb(DisturbanceAction("push", "b1", delta=np.array([0.01, 0.0, 0.0])))
+    assert backend.holder("b1") is None
+    move(backend, "a", [0.0, 0.05, 0.03], 0.3, gripper="close")
+    assert backend.holder("b1") is None
+    assert not backend.observe().agents["a"].gripper_closed
+    # told to open, the hand grasps again as any hand does
+    move(backend, "a", [0.01, 0.05, 0.03], 0.3, gripper="open")
+    move(backend, "a", [0.01, 0.05, 0.03], 0.3, gripper="close")
+    assert backend.holder("b1") == "a"
+
+
 def test_push_and_move_displace_the_block(backend):
     backend.start(Scene((agent("point", start=(0.4, 0.4, 0.3)),), (block(),), 0))
     backend.disturb(DisturbanceAction("push", "b1", delta=np.array([0.1, 0.0, 0.0])))

@@ -75,6 +75,20 @@ def test_knocked_out_block_is_grasped_again(pick_place):
     assert np.linalg.norm(backend.final - TARGET) < 0.02
 
 
+def test_a_knock_along_the_carry_takes_the_block_out_of_the_hand():
+    # the carry runs along +x, away from the base, which is where the default knock throws:
+    # the block flew beside the fingers, the still-closing hand welded it back the next
+    # cycle, and the run went on with it 2 cm off-centre as if nothing had happened
+    spec = PICK_PLACE.replace("[0.35, -0.25, 0.025]", "[0.33, -0.27, 0.025]") \
+        .replace("[0.35, 0.0, 0.025]", "[0.52, -0.11, 0.025]")
+    goc = compile_spec(parse_spec_text(spec, "carry_knock.yaml", "yaml"))
+    knock = Disturbance("knock", "red", None, ("grasp", "red"), 0.4, None, None)
+    r = run_episode(goc, PyBulletBackend(), time_limit=30.0, extra_disturbances=(knock,))
+    assert [e.node for e in r.events if e.kind == "reopen"][:1] == ["move.grasp"], r.events
+    assert len([e for e in r.events if e.kind == "grasp" and e.detail == "red"]) >= 2
+    assert r.success, r.reason
+
+
 def _arm(dof: str = "xyz") -> AgentInfo:
     return AgentInfo("a", "ur5e", (0.0, -0.5, 0.0), dof, (0.35, -0.25, 0.2), 0.5, 2.0, 0.85)
 

@@ -77,6 +77,12 @@ def test_a_disturbance_is_recorded_when_it_hits_the_world(stacking):
     (fired,) = [e for e in r.events if e.kind == "disturbance"]
     assert fired.detail == "push green by [0.05, 0.0, 0.0] m"
     assert 0.3 <= fired.time < 0.3 + 2 * stacking.settings.dt
+    # a knock's delta is the velocity PyBullet throws at, not a displacement
+    knock = Disturbance("knock", "green", 0.3, None, 0.0, (-0.8, 0.0, 0.2), None)
+    r = run_episode(stacking, KinematicWorld(), seed=0, time_limit=0.6,
+                    extra_disturbances=(knock,))
+    (fired,) = [e for e in r.events if e.kind == "disturbance"]
+    assert fired.detail == "knock green at [-0.8, 0.0, 0.2] m/s"
 
 
 @pytest.mark.slow

@@ -210,6 +210,9 @@ class PyBulletBackend:
         self._agents: dict[str, SimAgent] = {}
         self._objects: dict[str, SimObject] = {}
         self._grasps: dict[str, Grasp] = {}
+        #: agents a disturbance took the object from: their fingers stay open, whatever
+        #: is commanded, until they are commanded open (the controller has seen the loss)
+        self._sprung: set[str] = set()
         self._parts: dict[str, dict[int, str]] = {}  # agent -> link index -> body part
         self._camera: CameraTracker | None = None
         self._time = 0.0
@@ -229,6 +232,7 @@ class PyBulletBackend:
         self._rng = np.random.default_rng(self.seed)
         self._time = 0.0
         self._grasps = {}
+        self._sprung = set()
         self._table = self._make_table(pb)
         self._agents = {}
         for info in scene.agents:
@@ -298,9 +302,15 @@ class PyBulletBackend:
                 cmd = commands.get(name)
                 if cmd is None or not agent.enabled or cmd.gripper != want:
                     continue
-                if want == "open" and agent.gripper_closed:
-                    self._open_gripper(name)
-                elif want == "close" and not agent.gripper_closed:
+                if want == "open":
+                    self._sprung.discard(name)
+                    if agent.gripper_closed:
+                        self._open_gripper(name)
+                # a hand whose object was knocked out is still told to close by a
+                # controller that has not yet seen the loss; closing would weld the object
+                # again, centimetres from the fingers (a knock along the hand's own motion
+                # was caught the next cycle and carried on as if nothing had happened)
+                elif not agent.gripper_closed and name not in self._sprung:
                     self._close_gripper(name)
 
     def advance(self, duration: float) -> None:
@@ -335,6 +345,7 @@ class PyBulletBackend:
             # friction between closed fingers would keep holding it
             self._release(holder)
             self._agents[holder].open_fingers_now()
+            self._sprung.add(holder)
         if action.kind == "knock":
             self._knock(obj, holder, action.delta)
             return
