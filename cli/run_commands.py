@@ -160,6 +160,16 @@ def _collision_lines(r: EpisodeResult) -> list[str]:
     return out
 
 
+def _pour_lines(r: EpisodeResult) -> list[str]:
+    """How many of a liquid's particles ended in the target cup, success or not."""
+    p = r.poured
+    if p is None:
+        return []
+    share = p["inside"] / p["total"] if p["total"] else 0.0
+    need = f"; the pour needs {p['needed']:.0%}" if p.get("needed") is not None else ""
+    return [f"poured: {p['inside']}/{p['total']} particles ({share:.0%}) in {p['target']}{need}"]
+
+
 @handle_errors
 def run(
     spec: Annotated[Path, typer.Argument(help="Task spec (.yaml or .goc).")],
@@ -290,7 +300,7 @@ def run(
         console.print_json(json.dumps(summary))
     elif not quiet:
         console.print(_summary_table([result]))
-        for line in _collision_lines(result):
+        for line in _collision_lines(result) + _pour_lines(result):
             console.print(line)
         console.print(f"run directory: {run_dir}")
     if dry_run and not result.success:  # nothing moved, so the task cannot progress

@@ -134,6 +134,9 @@ class EpisodeResult:
     #: path relations broken beyond tolerance for longer than settings.path_grace (JSON
     #: records of :class:`gocmpc.mpc.controller.PathViolation`); any makes the run fail
     path_violations: list[dict] = field(default_factory=list)
+    #: where a liquid's particles ended when the run was judged (``target``, ``inside``,
+    #: ``total``, ``needed``: the fraction the pour needs); None without a liquid
+    poured: dict[str, Any] | None = None
 
     @property
     def cycle_mean(self) -> float:
@@ -164,6 +167,7 @@ class EpisodeResult:
                           "message": f.message()} for f in self.findings],
             "success_failures": [f.to_json() for f in self.failed_success],
             "path_violations": self.path_violations,
+            "poured": self.poured,
             **{f"{k}_mean_s": float(np.mean(v)) if v else 0.0
                for k, v in self.subproblem_times.items()},
             "clock": self.clock, "planners": self.planners, "stopped": self.stopped,
@@ -525,6 +529,10 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         if worker is not None:
             worker.close()
         backend.close()
+    count = getattr(backend, "last_pour", None)  # recorded when the run was judged
+    if count is not None:
+        out.poured = {"target": count.target, "inside": count.inside, "total": count.total,
+                      "needed": getattr(backend, "pour_fraction", None)}
     if stop.requested and not out.success:
         out.stopped = True
         out.reason = stop.reason or "stopped"
@@ -741,12 +749,13 @@ def _judge_task(controller: Controller, goc: Goc, backend, obs: Observation
             waited += run.settle_step
         controller.keypoints.update(obs.keypoints)
     failed = failed_relations(controller, goc.success, obs)
+    # judged whatever else failed: the pour count it records is reported either way
+    failure = backend.physical_failure() if simulated else None
     if failed:
         return False, ("graph done but the success test fails:\n"
                        + "\n".join(f.message() for f in failed)), failed
     if simulated and not backend.at_rest():
         return False, "objects still moving after the run settled", ()
-    failure = backend.physical_failure() if simulated else None
     if failure is not None:
         return False, failure, ()
     return True, "success", ()

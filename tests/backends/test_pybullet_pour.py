@@ -225,3 +225,7 @@ def test_pick_and_pour_episode_pours_into_the_target():
     assert r.success, r.reason
     assert backend.last_pour is not None and backend.last_pour.fraction >= 0.8
     assert backend.unreachable_count == {"left": 0, "right": 0}
+    # a successful pour says how much it poured too, not only a failed one
+    count = backend.last_pour
+    assert r.summary()["poured"] == {"target": count.target, "inside": count.inside,
+                                     "total": count.total, "needed": backend.pour_fraction}

@@ -233,6 +233,7 @@ class PyBulletBackend:
         self._time = 0.0
         self._grasps = {}
         self._sprung = set()
+        self.last_pour = None  # a reused backend does not report the last run's pour
         self._table = self._make_table(pb)
         self._agents = {}
         for info in scene.agents:
