@@ -15,11 +15,12 @@ from rich.text import Text
 from gocmpc.errors import SpecError
 from gocmpc.ir.goc import Goc
 from gocmpc.problem.feasibility import check_feasibility
-from gocmpc.spec.format import to_goc, to_yaml
+from gocmpc.spec.format import comment_lines, to_goc, to_yaml
 from gocmpc.spec.loader import syntax_of
 from gocmpc.spec.schema import json_schema
 
 from .common import (
+    CliError,
     Debug,
     ExitCode,
     check_output_file,
@@ -192,9 +193,14 @@ def fmt(
     output: Output = None,
     check: Annotated[bool, typer.Option(
         "--check", help="Only check: exit 1 if SPEC is not in canonical form.")] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Overwrite an --output file that has comments (the canonical form "
+                        "keeps none).")] = False,
     debug: Debug = False,
 ) -> None:
-    """Print a spec in canonical form, or convert it between YAML and .goc."""
+    """Print a spec in canonical form, or convert it between YAML and .goc. The canonical
+    form has no comments: an --output file that has some is not overwritten without
+    --force."""
     source = syntax_of(spec)
     target = to.value if to is not None else (syntax_of(output) if output else source)
     if output is not None and to is not None:
@@ -214,12 +220,34 @@ def fmt(
     canonical = to_yaml(parsed) if target == "yaml" else to_goc(parsed)
     if check:
         if text != canonical:
-            err_console.print(Text(f"{spec}: not in canonical form "
-                                   f"(run 'gocmpc fmt {spec} -o {spec}')"), soft_wrap=True)
+            lost = comment_lines(text, source)
+            fix = f"gocmpc fmt {spec} -o {spec}" + (" --force" if lost else "")
+            warn = f"; that deletes its comments ({_lines(lost)})" if lost else ""
+            err_console.print(Text(f"{spec}: not in canonical form (run '{fix}'{warn})"),
+                              soft_wrap=True)
             raise typer.Exit(int(ExitCode.SPEC))
         console.print(Text(f"{spec}: canonical"), soft_wrap=True)
         return
+    if output is not None and output.is_file() and not force:
+        lost = comment_lines(text if _same(output, spec) else output.read_text(), target)
+        if lost:
+            raise CliError(f"{output} has comments ({_lines(lost)}), and the canonical form "
+                           "keeps none: not overwritten",
+                           hint="--force overwrites it anyway; without --output the "
+                                "canonical form is printed")
     emit(canonical, output)
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return a.samefile(b)
+    except OSError:
+        return False
+
+
+def _lines(numbers: list[int]) -> str:
+    shown = ", ".join(map(str, numbers[:5])) + (", ..." if len(numbers) > 5 else "")
+    return ("line " if len(numbers) == 1 else "lines ") + shown
 
 
 # ---------------------------------------------------------------------- schema, compile

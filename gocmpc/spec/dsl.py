@@ -82,6 +82,16 @@ def _parser() -> Lark:
                 maybe_placeholders=False, import_paths=[_load_import])
 
 
+def comment_lines(source: str) -> list[int]:
+    """The lines (1-based) of ``.goc`` text with a comment, as the grammar's lexer finds
+    them (a '#' in a string is not one); [] for text that does not lex."""
+    try:
+        return sorted({t.line for t in _parser().lex(source, dont_ignore=True)
+                       if t.type == "SH_COMMENT"})
+    except LarkError:
+        return []
+
+
 def read_goc(source: str, file: str) -> Document:
     """Parse ``.goc`` text into a positioned document; syntax errors become :class:`SpecError`."""
     try:

@@ -507,3 +507,25 @@ def _goc_relation(text: str, node: Node) -> str:
                                     f".goc: {e.first.message}", node.span)]) from None
     return text
 
+
+def comment_lines(text: str, syntax: str) -> list[int]:
+    """The lines (1-based) of ``text`` with a comment: the canonical form keeps none, so
+    writing it over its source would delete them. ``syntax``: "yaml" or "goc"."""
+    if syntax == "goc":
+        from gocmpc.spec.dsl import comment_lines as goc_comments
+
+        return goc_comments(text)
+    # a '#' starts a YAML comment at a line's start or after blanks, outside any scalar
+    # (quoted strings and block scalars may hold one)
+    scalars = []
+    try:
+        for tok in yaml.scan(text):
+            if isinstance(tok, yaml.ScalarToken):
+                scalars.append((tok.start_mark.index, tok.end_mark.index))
+    except yaml.YAMLError:
+        return []
+    out = []
+    for m in re.finditer(r"(?:^|(?<=[ \t]))#", text, re.MULTILINE):
+        if not any(a <= m.start() < b for a, b in scalars):
+            out.append(text.count("\n", 0, m.start()) + 1)
+    return sorted(set(out))

@@ -271,6 +271,37 @@ def test_fmt_check(tmp_path: Path) -> None:
     assert run("fmt", messy, "--check", "--to", "goc").exit_code == 2
 
 
+@pytest.mark.parametrize("syntax", ["yaml", "goc"])
+def test_fmt_does_not_overwrite_comments_without_force(tmp_path: Path, syntax: str) -> None:
+    # the canonical form keeps no comment: `fmt X -o X`, as --check suggests, deleted them
+    canonical = tmp_path / f"c.{syntax}"
+    assert run("fmt", spec("block_stacking"), "-o", canonical).exit_code == 0
+    body = canonical.read_text()
+    commented = tmp_path / f"commented.{syntax}"
+    commented.write_text("# why the blocks stand so\n" + body)
+    check = run("fmt", commented, "--check")
+    assert check.exit_code == 1 and "--force" in check.stderr and "line 1" in check.stderr
+    result = run("fmt", commented, "-o", commented)
+    assert result.exit_code == 1 and "has comments (line 1)" in result.stderr
+    assert commented.read_text().startswith("# why")
+    # a converted file written over one with comments is refused the same way
+    other = tmp_path / ("other.goc" if syntax == "yaml" else "other.yaml")
+    assert run("fmt", canonical, "-o", other).exit_code == 0
+    other.write_text(other.read_text() + "# kept by hand\n")
+    assert run("fmt", canonical, "-o", other).exit_code == 1
+    assert run("fmt", commented, "-o", commented, "--force").exit_code == 0
+    assert commented.read_text() == body
+    # a '#' inside a string is no comment
+    goc = tmp_path / "hashed.goc"
+    assert run("fmt", spec("block_stacking"), "-o", goc).exit_code == 0
+    assert "Stack three" in goc.read_text()
+    goc.write_text(goc.read_text().replace("Stack three", "Stack # three"))
+    hashed = tmp_path / f"hashed.{syntax}"
+    assert run("fmt", goc, "-o", hashed, "--force").exit_code == 0
+    assert "# three" in hashed.read_text()
+    assert run("fmt", hashed, "-o", hashed).exit_code == 0
+
+
 def test_fmt_stdout_keeps_syntax() -> None:
     result = run("fmt", spec("pick_and_pour"))
     assert result.exit_code == 0
