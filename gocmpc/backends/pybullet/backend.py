@@ -13,7 +13,8 @@ not collide, as PyBullet's cloth crumples when pinched); "open" removes the weld
 takes over. Within one command the grippers that open act before those that close, so an
 object can pass from one agent to another in one cycle (std's one-stage handover).
 Disturbances on a held object take it out of the hand (weld removed, fingers
-snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
+snapped open; they stay open, whatever is commanded, until the hand is commanded open, as the
+kinematic world's hand stays closed on nothing): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
 ``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
 gripper; ``disable`` freezes an agent, which then ignores commands.
 
