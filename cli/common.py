@@ -180,11 +180,12 @@ def print_findings(findings, path: Path, warning: bool = False) -> None:
     except OSError:
         source = None
     for f in findings:
-        # a finding inside a library action (std's pick_place) points into the library:
-        # its line drawn from the spec file was whatever line of the spec had that number
-        here = source if f.span is None or f.span.file == str(path) else \
-            library_source(f.span.file)
-        text = Text(Diagnostic(f.message(), f.span).render(here))
+        # a finding about a library action's relation (std's pick_place) is shown at the
+        # plan step; one with no step to show points into the library, whose line drawn
+        # from the spec file was whatever line of the spec had that number
+        at, message = f.shown()
+        here = source if at is None or at.file == str(path) else library_source(at.file)
+        text = Text(Diagnostic(message, at).render(here))
         if warning:
             text = Text(text.plain.replace(": error: ", ": warning: ", 1))
         text.highlight_regex(r"(?m)(?<=: )(error|warning):", "bold red" if not warning

@@ -25,6 +25,7 @@ flag a node the joint problem could satisfy; static findings are exact.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -101,12 +102,18 @@ class Finding:
             return self.step_span
         return self.span
 
-    def render(self) -> str:
+    def shown(self) -> tuple[Span | None, str]:
+        """Where the finding is shown and its message there (naming the library's line
+        when it is shown at the plan step)."""
         at = self.location
-        where = at.location() if at is not None else "<spec>"
         text = self.message()
         if at is not self.span and self.span is not None:
             text += f" (relation at {self.span.location()})"
+        return at, text
+
+    def render(self) -> str:
+        at, text = self.shown()
+        where = at.location() if at is not None else "<spec>"
         return f"{where}: error: {text}"
 
 
@@ -213,6 +220,12 @@ def check_feasibility(goc: Goc, scene: Scene | None = None,
                  for c in combos]
         better = [(r, c) for r, c in tries if rank(r) > rank(best)]
         if not better:
+            if combos:  # say so: the note names only the agent the finding was solved with
+                tried = "also tried with " + ", ".join(
+                    f"{s} = " + " | ".join(sorted({c[s] for c in combos})) for s in free)
+                best = ([dataclasses.replace(f, note="; ".join(
+                    x for x in (f.note, tried + ": no better") if x))
+                    if _slots_read(goc, f.node) & set(free) else f for f in best[0]], best[1])
             break
         best, pinned = max(better, key=lambda rc: rank(rc[0]))
         given.update(pinned)

@@ -277,14 +277,18 @@ plan:
 def test_a_carry_beyond_reach_says_so_and_shows_the_library_line(tmp_path):
     """Red is in reach, the bin is not: the carry and the put read no tool, only the held
     block, and said nothing of reach (a new user's sort task with a tray out of one arm's
-    reach, session 11); the caret was drawn under the spec's own line 32 (a comment here)."""
+    reach, session 11); the caret was drawn under the spec's own line 32 (a comment here).
+    The finding is shown at the plan step that bound std's action, std's line named after
+    the message."""
     path = tmp_path / "far_bin.yaml"
     path.write_text(FAR_BIN)
     r = runner.invoke(app, ["validate", "--feasibility", str(path)])
     assert r.exit_code == 1
     carry = next(line for line in r.stderr.splitlines() if "move.carry (waypoint)" in line)
     assert "bin.center is 1.01 m from left's base, beyond its reach (0.85 m)" in carry
-    assert "   32 |     waypoint offset(o.center, target, [0, 0, clearance])" in r.stderr
+    step = next(i for i, line in enumerate(FAR_BIN.splitlines(), 1) if "id: move" in line)
+    assert carry.startswith(f"{path}:{step}:") and carry.endswith("(relation at <std>:32:14)")
+    assert f"{step:>5} |   - {{id: move, action: pick_place" in r.stderr
     assert "   32 | #" not in r.stderr
 
 
@@ -323,3 +327,5 @@ def test_a_step_no_eligible_agent_can_do_is_reported_at_the_plan_step(tmp_path):
         assert f.span is not None and f.span.file == "<std>"
         assert f.render().startswith(f"{path}:{step_line}:"), f.render()
         assert f"(relation at <std>:{f.span.line}:" in f.render()
+        # the note names the agent it was solved with, and says the other was tried too
+        assert "also tried with ?y = right: no better" in f.message(), f.message()
