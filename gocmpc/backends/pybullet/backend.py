@@ -13,7 +13,8 @@ not collide, as PyBullet's cloth crumples when pinched); "open" removes the weld
 takes over. Within one command the grippers that open act before those that close, so an
 object can pass from one agent to another in one cycle (std's one-stage handover).
 Disturbances on a held object take it out of the hand (weld removed, fingers
-snapped open): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
+snapped open; they stay open, whatever is commanded, until the hand is commanded open, as the
+kinematic world's hand stays closed on nothing): ``push`` shifts it by ``delta`` (m), ``move`` puts its centre at ``to``,
 ``knock`` throws it at ``delta`` (m/s) or, by default, out through the open side of the
 gripper; ``disable`` freezes an agent, which then ignores commands.
 
@@ -210,6 +211,9 @@ class PyBulletBackend:
         self._agents: dict[str, SimAgent] = {}
         self._objects: dict[str, SimObject] = {}
         self._grasps: dict[str, Grasp] = {}
+        #: agents a disturbance took the object from: their fingers stay open, whatever
+        #: is commanded, until they are commanded open (the controller has seen the loss)
+        self._sprung: set[str] = set()
         self._parts: dict[str, dict[int, str]] = {}  # agent -> link index -> body part
         self._camera: CameraTracker | None = None
         self._time = 0.0
@@ -229,6 +233,8 @@ class PyBulletBackend:
         self._rng = np.random.default_rng(self.seed)
         self._time = 0.0
         self._grasps = {}
+        self._sprung = set()
+        self.last_pour = None  # a reused backend does not report the last run's pour
         self._table = self._make_table(pb)
         self._agents = {}
         for info in scene.agents:
@@ -298,9 +304,15 @@ class PyBulletBackend:
                 cmd = commands.get(name)
                 if cmd is None or not agent.enabled or cmd.gripper != want:
                     continue
-                if want == "open" and agent.gripper_closed:
-                    self._open_gripper(name)
-                elif want == "close" and not agent.gripper_closed:
+                if want == "open":
+                    self._sprung.discard(name)
+                    if agent.gripper_closed:
+                        self._open_gripper(name)
+                # a hand whose object was knocked out is still told to close by a
+                # controller that has not yet seen the loss; closing would weld the object
+                # again, centimetres from the fingers (a knock along the hand's own motion
+                # was caught the next cycle and carried on as if nothing had happened)
+                elif not agent.gripper_closed and name not in self._sprung:
                     self._close_gripper(name)
 
     def advance(self, duration: float) -> None:
@@ -335,6 +347,7 @@ class PyBulletBackend:
             # friction between closed fingers would keep holding it
             self._release(holder)
             self._agents[holder].open_fingers_now()
+            self._sprung.add(holder)
         if action.kind == "knock":
             self._knock(obj, holder, action.delta)
             return
