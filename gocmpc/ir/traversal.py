@@ -78,16 +78,19 @@ def agent_sequences(goc: Goc, remaining: Iterable[str], assignment: Mapping[str,
     """For every agent, the remaining nodes it visits, in a topological order of
     :func:`ordering_graph` (so it never needs two grippers).
 
-    Ties follow the plan, except that a stage directly after a release of its own step, by
-    an agent of that release (a retreat), comes as soon as it may, at once if the release
-    is done: an arm that went on to an earlier subtask of the plan first left the object it
-    had let go of sideways, its fingers still beside it, and dragged it off a tray in
-    PyBullet (specs/examples/sort4_bins.yaml, once the tray's capsules no longer reached
-    8.5 cm above it and pushed the gripper up)."""
+    Ties follow the plan, except that an agent finishes what it is doing first: a stage
+    directly after a release of its own step, by an agent of that release (a retreat), comes
+    as soon as it may, at once if the release is done: an arm that went on to an earlier
+    subtask of the plan first left the object it had let go of sideways, its fingers still
+    beside it, and dragged it off a tray in PyBullet (specs/examples/sort4_bins.yaml, once
+    the tray's capsules no longer reached 8.5 cm above it and pushed the gripper up). So do
+    the stages up to the release of an object it holds now: an arm given an earlier subtask
+    of the plan mid-carry (its agent disabled) went to that subtask's approach with the
+    object still in its hand."""
     seqs: dict[str, list[str]] = {a: [] for a in goc.agent_names}
     g = ordering_graph(goc, remaining, assignment)
     index = {n: i for i, n in enumerate(goc.graph.nodes)}  # ties follow the plan
-    first = _after_release(goc, g, assignment)
+    first = _after_release(goc, g, assignment) | _until_release(goc, g, assignment)
     for n in nx.lexicographical_topological_sort(g, key=lambda v: (v not in first, index[v])):
         for a in node_agents(goc, n, assignment):
             seqs[a].append(n)
@@ -102,7 +105,21 @@ def _after_release(goc: Goc, g: nx.DiGraph, assignment: Mapping[str, str]) -> se
         info = goc.node(u)
         if not info.releases:
             continue
-        agents = set(node_agents(goc, u, assignment))
+        # a done step's slot may be out of the assignment (its agent disabled: abandoned)
+        agents = {a.resolved(assignment) for a in info.agents} - {None}
         out |= {v for v in goc.graph.successors(u) if v in g and goc.node(v).step == info.step
                 and agents & set(node_agents(goc, v, assignment))}
+    return out
+
+
+def _until_release(goc: Goc, g: nx.DiGraph, assignment: Mapping[str, str]) -> set[str]:
+    """The nodes of ``g`` up to and including the remaining release of a grasp interval whose
+    grasp is done (the object is held now) that share the holding agent."""
+    out = set()
+    for m in goc.manipulations:
+        if m.release is None or m.release not in g or m.grasp in g:
+            continue
+        agent = m.agent.resolved(assignment)
+        out |= {v for v in nx.ancestors(g, m.release) | {m.release}
+                if agent in node_agents(goc, v, assignment)}
     return out

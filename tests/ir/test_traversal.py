@@ -37,3 +37,16 @@ def test_a_retreat_comes_right_after_its_release_even_before_earlier_subtasks():
     done -= {"blue1_in.put"}
     left = agent_sequences(goc, set(goc.nodes) - done, ASSIGNMENT)["left"]
     assert left[left.index("blue1_in.put") + 1] == "blue1_in.retreat"
+
+
+def test_an_arm_holding_an_object_puts_it_before_an_earlier_subtask_of_the_plan():
+    goc = compile_spec(load_spec(SORT))
+    # left holds blue1 (grasped) and is also to do red1, which the plan lists first: red1's
+    # approach must wait until blue1 is put and left has backed off (it once went to a newly
+    # given subtask's approach with the object still in its hand)
+    done = _stages("blue2_in", "approach", "grasp", "carry", "put", "retreat") | \
+        _stages("blue1_in", "approach", "grasp") | _stages("red2_in", "approach", "grasp",
+                                                            "carry", "put", "retreat")
+    left = agent_sequences(goc, set(goc.nodes) - done, ASSIGNMENT)["left"]
+    assert left == ["blue1_in.carry", "blue1_in.put", "blue1_in.retreat", "red1_in.approach",
+                    "red1_in.grasp", "red1_in.carry", "red1_in.put", "red1_in.retreat"]
