@@ -369,6 +369,7 @@ class Controller:
         self.assignment: dict[str, str] = {}
         self.locked: set[str] = set()
         self.disabled: set[str] = set()
+        self.abandoned: set[str] = set()  # nodes dropped because only disabled agents may do them
         self.holds: dict[str, _Hold] = {}
         self.gripper: dict[str, bool] = {a: False for a in self.goc.agent_names}
         self.keypoints: dict[str, np.ndarray] = {}
@@ -910,6 +911,26 @@ class Controller:
                 for k in [k for k, h in self.holds.items() if h.agent == name]:
                     del self.holds[k]
                 self._changed = True
+        if self.disabled:  # every cycle: a done stage of theirs may have been re-opened since
+            self._abandon_orphans(obs, events)
+
+    def _abandon_orphans(self, obs: Observation, events: list[Event]) -> None:
+        """Drop the remaining nodes that only disabled agents may do: a stage of a step bound to
+        a disabled agent by name (its retreat after a put), or of a subtask none of whose
+        eligible agents is left. Nobody can do them, and an order on them (``retreat <
+        approach``) would otherwise hold every later stage back for the rest of the run; the
+        success test says whether the task got done without them."""
+        gone = self.disabled
+        may = {s.id: set(s.eligible) for s in self.goc.subtasks}
+        for n in sorted(self.remaining):
+            who = [set(may[r.name]) if r.slot else {r.name} for r in self.goc.node(n).agents]
+            stuck = [w for w in who if w <= gone]
+            if stuck:
+                self.remaining.discard(n)
+                self.abandoned.add(n)
+                self._changed = True
+                events.append(Event(obs.time, EventKind.ABANDON, n, ",".join(sorted(set().union(*stuck))),
+                                    "only disabled agents may do it"))
 
     def _reopen_subtask(self, sid: str, obs: Observation, events: list[Event]) -> None:
         """A subtask changes hands: every node of its unfinished steps is to be done again."""
@@ -971,7 +992,7 @@ class Controller:
                             between = nx.descendants(self.goc.graph, grasp) & \
                                 nx.ancestors(self.goc.graph, b)
                             for n in sorted(between, key=self.goc.node_index.get):
-                                if n not in self.remaining:
+                                if n not in self.remaining and n not in self.abandoned:
                                     reopen.setdefault(n, why)
             if not reopen:
                 break

@@ -22,7 +22,8 @@ class EventKind(StrEnum):
     ASSIGN = "assign"  # an assignable subtask's slot ``detail`` given to ``agent``
     DISABLED = "disabled"  # ``agent`` is out of the task (a fault, a disturbance)
     SOLVER_FAILURE = "solver_failure"  # a subproblem failed; ``detail`` names the failure
-    DONE = "done"  # every node is complete
+    ABANDON = "abandon"  # ``node`` is dropped: only disabled agents (``agent``) may do it
+    DONE = "done"  # every node is complete (or abandoned)
     YIELD = "yield"  # ``agent`` gives way to another at ``node`` (``detail`` says to whom)
     REASSIGN = "reassign"  # ``agent`` is barred from the subtask it kept yielding at ``node``
     PLAN_EXPIRED = "plan_expired"  # the runner executed past the end of ``agent``'s plan
@@ -33,13 +34,15 @@ class EventKind(StrEnum):
 
 
 #: kinds that count as progress when the runner looks for a stuck episode
-PROGRESS = frozenset({EventKind.COMPLETE, EventKind.REOPEN, EventKind.GRASP, EventKind.RELEASE})
+PROGRESS = frozenset({EventKind.COMPLETE, EventKind.REOPEN, EventKind.GRASP, EventKind.RELEASE,
+                      EventKind.ABANDON})
 #: kinds a reader shows as warnings (rerun's WARN level, MCAP's log level 30)
 WARNINGS = frozenset({EventKind.REOPEN, EventKind.SOLVER_FAILURE, EventKind.DISABLED,
-                      EventKind.PUSH})
+                      EventKind.PUSH, EventKind.ABANDON})
 #: kinds the plain ``gocmpc run`` output prints, one line each
 PRINTED = frozenset({EventKind.COMPLETE, EventKind.REOPEN, EventKind.ASSIGN, EventKind.DISABLED,
-                     EventKind.SOLVER_FAILURE, EventKind.PUSH, EventKind.DISTURBANCE})
+                     EventKind.SOLVER_FAILURE, EventKind.PUSH, EventKind.DISTURBANCE,
+                     EventKind.ABANDON})
 #: kinds the live view lists: the printed ones plus grasps and releases
 SHOWN_LIVE = PRINTED | {EventKind.GRASP, EventKind.RELEASE}
 #: kinds a viewer recording logs as text: everything about the task, not the runner's timing

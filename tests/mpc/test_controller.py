@@ -316,3 +316,42 @@ def test_a_braking_plan_is_an_event_not_a_log_line(stacking, monkeypatch, caplog
     assert not [rec for rec in caplog.records if rec.name.startswith("gocmpc.solvers")]
     for cmd in r.commands.values():
         assert np.all(np.isfinite(cmd.positions))
+
+
+BOUND_AND_FREE = """
+task: bound_and_free
+agents:
+  left:  {kind: point, base: [0.0, -0.5, 0.0], start: [0.3, -0.35, 0.3]}
+  right: {kind: point, base: [0.0, 0.5, 0.0], start: [0.3, 0.35, 0.3]}
+objects:
+  red: {position: [0.4, 0.3, 0.025]}
+  blue: {position: [0.4, 0.2, 0.025]}
+  green: {position: [0.4, -0.3, 0.025]}
+plan:
+  - {id: mine, action: pick_place, args: [right, red, [0.4, 0.1, 0.025]]}
+  - {id: only, action: pick_place, args: ['?o', blue, [0.5, 0.1, 0.025]], agents: [right]}
+  - {id: either, action: pick_place, args: ['?e', green, [0.4, 0.0, 0.025]]}
+order:
+  - mine.retreat < either.approach
+"""
+
+
+def test_a_disabled_agents_own_stages_are_abandoned_not_left_to_wait_for():
+    from gocmpc.spec.loader import parse_spec_text
+
+    goc = compile_spec(parse_spec_text(BOUND_AND_FREE, "bound.yaml", "yaml"))
+    obs = KinematicWorld().start(goc.sample_scene(0))
+    c = Controller(goc)
+    c.step(obs)
+    off = dict(obs.agents)
+    off["right"] = dataclasses.replace(off["right"], enabled=False)
+    events = c.step(Observation(obs.time + 0.05, off, obs.keypoints)).events
+    # right's step bound by name, and the subtask only right may do, are dropped (the order
+    # on mine.retreat no longer holds either.approach back); the free subtask is not
+    mine = {n for n in goc.nodes if n.startswith(("mine.", "only."))}
+    assert mine & c.remaining == set()
+    assert {e.node for e in events if e.kind == "abandon"} == mine
+    assert all(e.agent == "right" for e in events if e.kind == "abandon")
+    assert {n for n in goc.nodes if n.startswith("either.")} <= c.remaining
+    assert c.assignment["?e"] == "left" or c.step(
+        Observation(obs.time + 0.1, off, obs.keypoints)).assignment["?e"] == "left"
