@@ -540,11 +540,33 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
 def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: int) -> str:
     """Why a run that stopped moving is stuck: the unmet waypoint constraints of the nodes
     it is working towards (no remaining predecessor), each at its spec location."""
-    lines = _unmet_frontier(controller, goc, obs) + _closest_objects(controller, goc)
+    lines = _unmet_frontier(controller, goc, obs) + _closest_agents(controller, goc) + \
+        _closest_objects(controller, goc)
     head = (f"no progress for {cycles} cycles: no agent moved and no node completed, though "
             "the waypoint problem is solved (the tracking does not get there: e.g. collision "
             "avoidance keeps the arm or what it carries out)")
     return head + (":\n" + "\n".join(lines) if lines else "")
+
+
+def _closest_agents(controller: Controller, goc: Goc) -> list[str]:
+    """The pairs of agents within the collision margin and a centimetre of each other (the
+    rows that hold an arm off another), closest first, naming a disabled one: its frozen
+    body stays where it stopped, and nothing will move it out of the way."""
+    report = controller.clearance
+    model = controller.collisions
+    if report is None or model is None or not report.pairs:
+        return []
+    names = goc.agent_names
+    lines = []
+    for (i, j), gap in sorted(report.pairs.items(), key=lambda kv: kv[1]):
+        if gap >= model.settings.margin + 0.01:
+            break
+        off = [names[k] for k in (i, j) if names[k] in controller.disabled]
+        line = (f"{names[i]} is {100 * gap:.1f} cm from {names[j]} (collision avoidance keeps "
+                f"arms {100 * model.settings.margin:.1f} cm apart")
+        line += "".join(f"; {a} is disabled: its body stays where it stopped" for a in off)
+        lines.append(line + ")")
+    return lines
 
 
 def _closest_objects(controller: Controller, goc: Goc, most: int = 3) -> list[str]:

@@ -44,3 +44,19 @@ def test_a_platform_is_tiled_so_its_capsules_need_no_note() -> None:
 def test_a_held_block_keeps_the_full_margin_and_a_cube_needs_no_capsule_note() -> None:
     (line,) = _lines({(0, "held:red", "red"): 0.031})
     assert line == "right's red (held) is 3.1 cm from red (collision avoidance keeps it 3.0 cm clear)"
+
+
+def test_an_arm_held_off_a_disabled_one_is_named_with_it() -> None:
+    from gocmpc.mpc.runner import _closest_agents
+
+    # three_arm_disable (trial 12): left stood 2.9 cm from the frozen far arm, and the stall
+    # named neither; a pair further apart than margin + 1 cm is not what holds anyone off
+    controller = SimpleNamespace(
+        clearance=Clearance(pairs={(0, 2): 0.029, (0, 1): 0.30, (1, 2): 0.035}),
+        collisions=SimpleNamespace(settings=CollisionSettings()), disabled={"far"})
+    lines = _closest_agents(controller, SimpleNamespace(agent_names=["left", "right", "far"]))
+    assert lines == [
+        "left is 2.9 cm from far (collision avoidance keeps arms 3.0 cm apart; far is "
+        "disabled: its body stays where it stopped)",
+        "right is 3.5 cm from far (collision avoidance keeps arms 3.0 cm apart; far is "
+        "disabled: its body stays where it stopped)"]
