@@ -21,6 +21,7 @@ Jacobian), the links behind the wrist do not.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -171,6 +172,9 @@ BOX_KEEP_REACH = 0.025
 BOX_REACH = 0.015
 #: ... with at most this many capsules (beyond: the tiling of this many that reaches least)
 BOX_MAX_CAPSULES = 32
+#: a cylinder's tiles, at most (its disc needs more cells than a box's rectangle for the same
+#: reach: a round table 24 cm across and 8 cm high takes 36 for 1.46 cm)
+CYLINDER_MAX_CAPSULES = 48
 
 
 def _reach_past_faces(half: np.ndarray, cells: tuple[int, int, int],
@@ -240,6 +244,72 @@ def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]
     return best[1]
 
 
+def _disc_cells(radius: float, n1: int, n2: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The n1 x n2 equal cells of the square around a disc of ``radius`` (about the origin),
+    each cut to the bounding rectangle of its part of the disc: corners lo, hi (n1 n2, 2)
+    (xy) and whether the cell meets the disc (n1 n2,)."""
+    step = 2 * radius / np.array([n1, n2])
+    idx = np.stack(np.meshgrid(np.arange(n1), np.arange(n2), indexing="ij"), -1).reshape(-1, 2)
+    lo = -radius + step * idx
+    hi = lo + step
+    inside = np.ones(len(lo), dtype=bool)
+    for _ in range(2):  # x cut by the y range, then y by the cut x range, twice
+        for k in (0, 1):
+            o = 1 - k
+            near = np.where((lo[:, o] <= 0.0) & (hi[:, o] >= 0.0), 0.0,
+                            np.minimum(np.abs(lo[:, o]), np.abs(hi[:, o])))
+            inside &= near < radius
+            half = np.sqrt(np.maximum(radius * radius - near * near, 0.0))
+            lo[:, k], hi[:, k] = np.maximum(lo[:, k], -half), np.minimum(hi[:, k], half)
+            inside &= lo[:, k] < hi[:, k]
+    return lo, hi, inside
+
+
+def cylinder_capsules(radius: float, height: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """The capsules (endpoints (3,), (3,), radius) whose union contains an upright cylinder
+    (axis z, centred) of ``radius`` and full ``height``, reaching little past its faces.
+
+    As :func:`box_capsules`: the one capsule of :func:`cylinder_capsule` if it reaches at
+    most ``BOX_KEEP_REACH`` past the cylinder's top, bottom and wall (a can); otherwise the
+    square around the disc is cut into n1 x n2 equal cells, each cell cut to the bounding
+    box of its part of the disc (cells outside the disc dropped), as tall as the cylinder and
+    covered by its :func:`cell_capsule`; the grid of fewest capsules reaching at most
+    ``BOX_REACH`` past their boxes, within ``CYLINDER_MAX_CAPSULES``. The boxes contain the
+    cylinder, so the union does; past the curved wall a box reaches at most its cell's size.
+    A round side table 24 cm across and 8 cm high is 36 capsules reaching 1.46 cm above its
+    top and 2.45 cm past its wall (its one capsule: 8.6 cm above), a coaster 16 cm across and
+    2 cm thick 4 strips reaching 1.45 cm above (one: 7.1 cm); a can stays one capsule.
+    """
+    return [(a.copy(), b.copy(), r) for a, b, r in _cylinder_tiles(float(radius), float(height))]
+
+
+@functools.lru_cache(maxsize=256)
+def _cylinder_tiles(radius: float, height: float) -> tuple[tuple[np.ndarray, np.ndarray, float], ...]:
+    """:func:`cylinder_capsules`, made once per size (the search takes ~0.1 s)."""
+    half = height / 2
+    a, b, r = cylinder_capsule(radius, half)
+    if max(b[2] + r - half, r - radius) <= BOX_KEEP_REACH:
+        return ((a, b, r),)
+    best = None
+    for n1 in range(1, CYLINDER_MAX_CAPSULES + 1):
+        # a grid of more than 4/pi times the cap's cells has more than the cap inside the disc
+        for n2 in range(1, int(CYLINDER_MAX_CAPSULES * 4 / math.pi) // n1 + 2):
+            lo, hi, inside = _disc_cells(radius, n1, n2)
+            if int(inside.sum()) > CYLINDER_MAX_CAPSULES:
+                break
+            lo, hi = lo[inside], hi[inside]
+            cells = np.column_stack([(hi - lo) / 2, np.full(len(lo), half)])
+            caps = [cell_capsule(c) for c in cells]
+            # a cell's capsule reaches r - t past its box, t its smallest half-extent
+            reach = max(r - float(c.min()) for (_, _, r), c in zip(caps, cells, strict=True))
+            key = (len(caps) if reach <= BOX_REACH else CYLINDER_MAX_CAPSULES + 1, reach)
+            if best is None or key < best[0]:
+                centres = np.column_stack([(hi + lo) / 2, np.zeros(len(lo))])
+                best = (key, tuple((m + a, m + b, float(r)) for m, (a, b, r)
+                                   in zip(centres, caps, strict=True)))
+    return best[1]
+
+
 def shape_capsules(shape: str, size: tuple[float, ...] | list[float],
                    what: str = "object") -> list[tuple[np.ndarray, np.ndarray, float]]:
     """The capsules (object-frame endpoints (3,), (3,), radius) that stand for an object in
@@ -249,6 +319,8 @@ def shape_capsules(shape: str, size: tuple[float, ...] | list[float],
     a, b, radius = shape_capsule(shape, size, what)  # also checks the size
     if shape == "box":
         return box_capsules(np.array([float(v) for v in size[:3]]))
+    if shape == "cylinder":
+        return cylinder_capsules(float(size[0]), float(size[1]))
     if shape != "cup":
         return [(np.asarray(a, float), np.asarray(b, float), float(radius))]
     r, half = float(size[0]), float(size[1]) / 2

@@ -614,10 +614,10 @@ _OVERREACH_NOTED = 0.02
 
 def _capsule_overreach(info) -> float | None:
     """How far (m) above the top face of an upright box or cylinder its collision capsules
-    reach, if more than ``_OVERREACH_NOTED``: a wide cylinder (a coaster) is one capsule as
-    thick as it is wide, a tall box (a post) one reaching 2.2 cm above its top face or more,
-    and what stands on it may be inside that capsule (a wide box is tiled: at most 1.5 cm,
-    :func:`gocmpc.geometry.bodies.box_capsules`)."""
+    reach, if more than ``_OVERREACH_NOTED``: a tall box (a post) is one capsule reaching
+    2.2 cm above its top face or more, and what stands on it may be inside that capsule (a
+    wide box or cylinder is tiled: about 1.5 cm,
+    :func:`gocmpc.geometry.bodies.box_capsules`, :func:`~gocmpc.geometry.bodies.cylinder_capsules`)."""
     if info is None or info.shape not in ("box", "cylinder") or \
             any(abs(a) > 1e-6 for a in info.orientation[:2]):
         return None

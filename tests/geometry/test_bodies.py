@@ -13,6 +13,7 @@ from gocmpc.geometry.bodies import (
     BOX_KEEP_REACH,
     BOX_MAX_CAPSULES,
     BOX_REACH,
+    CYLINDER_MAX_CAPSULES,
     FINGER_OPEN,
     GeometryError,
     PointBody,
@@ -376,6 +377,56 @@ def test_box_capsules_reach_little_past_the_faces():
     assert _reach([shape_capsule("box", tray)], tray)[2] == pytest.approx(0.085, abs=1e-3)
     assert len(shape_capsules("box", tray)) == 5
     assert _reach(shape_capsules("box", tray), tray)[2] == pytest.approx(0.0125, abs=5e-4)
+
+
+#: cylinders (radius, full height, m): a can, a cup-sized cylinder, a coaster, a round side
+#: table, a thin disc, a round table top, a tall drum
+CYLINDERS = ((0.03, 0.10), (0.04, 0.10), (0.08, 0.02), (0.12, 0.08), (0.04, 0.01),
+             (0.30, 0.02), (0.20, 0.70))
+
+
+def _cylinder_interior(radius: float, height: float, rng: np.random.Generator) -> np.ndarray:
+    """Rim, wall, cap and interior points (M, 3) of an upright centred cylinder."""
+    ang = rng.uniform(0, 2 * np.pi, 600)
+    rad = radius * np.sqrt(rng.uniform(0, 1, 600))
+    rad[:300] = radius  # the wall and both rims
+    z = rng.uniform(-height / 2, height / 2, 600)
+    z[:100], z[100:200] = height / 2, -height / 2
+    z[300:400], z[400:500] = height / 2, -height / 2  # the caps
+    return np.stack([rad * np.cos(ang), rad * np.sin(ang), z], axis=1)
+
+
+def test_cylinder_capsules_contain_their_cylinder_and_reach_little_above_it():
+    rng = np.random.default_rng(5)
+    for radius, height in CYLINDERS:
+        caps = shape_capsules("cylinder", (radius, height))
+        assert 1 <= len(caps) <= CYLINDER_MAX_CAPSULES, (radius, height)
+        pts = _cylinder_interior(radius, height, rng)
+        inside = np.zeros(len(pts), dtype=bool)
+        for a, b, r in caps:
+            inside |= _inside(pts, a, b, r)
+        assert inside.all(), (radius, height, pts[~inside][:3])
+        top = max(max(a[2], b[2]) + r for a, b, r in caps) - height / 2
+        wall = max(np.hypot(*p[:2]) + r for a, b, r in caps for p in (a, b)) - radius
+        if len(caps) == 1:
+            assert max(top, wall) <= BOX_KEEP_REACH, (radius, height)
+        else:
+            # a tile reaches BOX_REACH past its box, and the box past the disc at most a cell
+            assert top <= 0.03 and wall <= 0.045, (radius, height, top, wall)
+    # the figures of the docstring and docs/collisions.md: a coaster 16 cm across was one
+    # capsule reaching 7.1 cm above its top face (a block on it was inside), now 4 strips
+    coaster = shape_capsules("cylinder", (0.08, 0.02))
+    assert shape_capsule("cylinder", (0.08, 0.02))[2] - 0.01 == pytest.approx(0.0706, abs=1e-3)
+    assert len(coaster) == 4
+    assert max(max(a[2], b[2]) + r for a, b, r in coaster) - 0.01 == pytest.approx(0.0145,
+                                                                                  abs=5e-4)
+    side = shape_capsules("cylinder", (0.12, 0.08))
+    # 24 cm across, 8 cm high: 30 capsules reached 1.7 cm above its top, and the fingers,
+    # coming down beside a block standing on it, stopped 0.4 cm short of the grasp
+    assert len(side) == 36
+    assert max(max(a[2], b[2]) + r for a, b, r in side) - 0.04 == pytest.approx(0.0146,
+                                                                                abs=5e-4)
+    assert len(shape_capsules("cylinder", (0.03, 0.10))) == 1  # a can
 
 
 def test_bad_kinds_and_shapes_are_named():

@@ -20,18 +20,26 @@ def _box(name: str, size: tuple[float, ...], shape: str = "box") -> ObjectInfo:
 def _lines(gaps: dict[tuple[int, str, str], float]) -> list[str]:
     model = SimpleNamespace(settings=CollisionSettings(), objects={
         "shelf": _box("shelf", (0.16, 0.16, 0.10)), "red": _box("red", (0.05, 0.05, 0.05)),
-        "coaster": _box("coaster", (0.08, 0.02), "cylinder")})
+        "coaster": _box("coaster", (0.08, 0.02), "cylinder"),
+        "post": _box("post", (0.05, 0.05, 0.30))})
     controller = SimpleNamespace(clearance=Clearance(objects=gaps), collisions=model)
     return _closest_objects(controller, SimpleNamespace(agent_names=["right"]))
 
 
-def test_a_finger_held_off_a_coaster_names_the_gripper_margin_and_the_capsule() -> None:
+def test_a_finger_held_off_a_post_names_the_gripper_margin_and_the_capsule() -> None:
     # the fingers stand at their 5 mm: "keeps 3 cm clear" sent the reader looking for a
-    # 3 cm gap, and the coaster's top face is 7 cm further down than its capsule's
-    (line,) = _lines({(0, "finger_right", "coaster"): 0.005})
-    assert line.startswith("right.finger_right is 0.5 cm from coaster")
+    # 3 cm gap, and the post's top face is 2.2 cm further down than its capsule's
+    (line,) = _lines({(0, "finger_right", "post"): 0.005})
+    assert line.startswith("right.finger_right is 0.5 cm from post")
     assert "keeps the gripper 0.5 cm clear" in line
-    assert "reaches 7.1 cm above its top face" in line
+    assert "reaches 2.2 cm above its top face" in line
+
+
+def test_a_coaster_is_tiled_so_its_capsules_need_no_note() -> None:
+    # a coaster 16 cm across was one capsule reaching 7.1 cm above its top; tiled, 1.45 cm
+    (line,) = _lines({(0, "finger_right", "coaster"): 0.005})
+    assert line == ("right.finger_right is 0.5 cm from coaster (collision avoidance keeps the "
+                    "gripper 0.5 cm clear)")
 
 
 def test_a_platform_is_tiled_so_its_capsules_need_no_note() -> None:
