@@ -1127,16 +1127,18 @@ class Controller:
         other step; when that agent's plan then turns to the successor and the stage's
         waypoint no longer holds (by epsilon more than it completed at), the stage re-opens,
         once per leaving: the plan comes back through the approach. A stage of several agents
-        (a hand-over's ``meet``) re-opens for all of them; those that stayed still hold it."""
+        (a hand-over's ``meet``) re-opens for all of them; those that stayed still hold it.
+        An agent that gives way (a ``yield`` event) leaves its stages too, for its start pose:
+        they are checked once it has stopped giving way (clear_row, trial 12: right went back
+        from its start straight down to a block it had approached before, and its fingers hit
+        the block 6.4 mm deep in PyBullet)."""
+        for e in events:
+            if e.kind == EventKind.YIELD and e.agent in self._awaiting:
+                self._left_behind_by(e.agent, None)
         done_now = [e for e in events if e.kind == EventKind.COMPLETE and e.time == obs.time]
         for e in done_now:
-            info = self.goc.node(e.node)
             for agent in e.agent.split(","):
-                for p in list(self._awaiting.get(agent, ())):
-                    if p == e.node or self.goc.node(p).step == info.step:
-                        continue
-                    self._awaiting[agent].discard(p)
-                    self._left.setdefault(p, set()).add(agent)
+                self._left_behind_by(agent, e.node)
             if self._later(e.node):
                 for agent in node_agents(self.goc, e.node, self.assignment):
                     self._awaiting.setdefault(agent, set()).add(e.node)
@@ -1149,7 +1151,8 @@ class Controller:
                 del self._left[p]
                 continue
             nexts = {a: self._next_node(a, wp) for a in leavers}
-            back = next((a for a in leavers if nexts[a] in later), None)
+            back = next((a for a in leavers if nexts[a] in later and a not in self._yielding),
+                        None)
             if back is None:
                 continue
             nxt = nexts[back]
@@ -1164,6 +1167,16 @@ class Controller:
                 self._changed = True
                 events.append(Event(obs.time, EventKind.REOPEN, p, back,
                                     f"left for other steps before {nxt}"))
+
+    def _left_behind_by(self, agent: str, node: str | None) -> None:
+        """``agent`` goes to serve ``node`` (None: its start pose, giving way): the stages it
+        awaits a successor of, in other steps than ``node``'s, are left."""
+        step = self.goc.node(node).step if node is not None else None
+        for p in list(self._awaiting.get(agent, ())):
+            if p == node or self.goc.node(p).step == step:
+                continue
+            self._awaiting[agent].discard(p)
+            self._left.setdefault(p, set()).add(agent)
 
     def _later(self, p: str) -> list[str]:
         """The remaining successors, in p's own step and sharing one of p's agents, of a

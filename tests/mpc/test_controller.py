@@ -355,3 +355,30 @@ def test_a_disabled_agents_own_stages_are_abandoned_not_left_to_wait_for():
     assert {n for n in goc.nodes if n.startswith("either.")} <= c.remaining
     assert c.assignment["?e"] == "left" or c.step(
         Observation(obs.time + 0.1, off, obs.keypoints)).assignment["?e"] == "left"
+
+
+def test_an_approach_left_to_give_way_is_done_again_once_the_way_is_clear():
+    from types import SimpleNamespace
+
+    from gocmpc.mpc.events import Event, EventKind
+    from gocmpc.spec.loader import parse_spec_text
+
+    goc = compile_spec(parse_spec_text(ONE_BLOCK, "one_block.yaml", "yaml"))
+    obs = KinematicWorld().start(goc.sample_scene(0))
+    c = Controller(goc)
+    c.step(obs)
+    agent = c.assignment["?x"]
+    # its approach done, the agent gives way (to its start, where it stands now): coming back
+    # it must not go straight down from there to the grasp
+    c.remaining.discard("move.approach")
+    c._awaiting = {agent: {"move.approach"}}
+    wp = SimpleNamespace(sequences={agent: ["move.grasp", "move.carry"]})
+    c._yielding = {agent: ("other", "elsewhere", obs.time)}
+    events = [Event(obs.time, EventKind.YIELD, "elsewhere", agent, "gives way to other")]
+    c._left_behind(wp, obs, events)
+    assert "move.approach" not in c.remaining  # not while it still gives way
+    c._yielding = {}
+    events = []
+    c._left_behind(wp, obs, events)
+    assert "move.approach" in c.remaining
+    assert [(e.kind, e.node) for e in events] == [(EventKind.REOPEN, "move.approach")]
