@@ -369,6 +369,7 @@ class Controller:
         self.assignment: dict[str, str] = {}
         self.locked: set[str] = set()
         self.disabled: set[str] = set()
+        self.abandoned: set[str] = set()  # nodes dropped because only disabled agents may do them
         self.holds: dict[str, _Hold] = {}
         self.gripper: dict[str, bool] = {a: False for a in self.goc.agent_names}
         self.keypoints: dict[str, np.ndarray] = {}
@@ -913,6 +914,26 @@ class Controller:
                 for k in [k for k, h in self.holds.items() if h.agent == name]:
                     del self.holds[k]
                 self._changed = True
+        if self.disabled:  # every cycle: a done stage of theirs may have been re-opened since
+            self._abandon_orphans(obs, events)
+
+    def _abandon_orphans(self, obs: Observation, events: list[Event]) -> None:
+        """Drop the remaining nodes that only disabled agents may do: a stage of a step bound to
+        a disabled agent by name (its retreat after a put), or of a subtask none of whose
+        eligible agents is left. Nobody can do them, and an order on them (``retreat <
+        approach``) would otherwise hold every later stage back for the rest of the run; the
+        success test says whether the task got done without them."""
+        gone = self.disabled
+        may = {s.id: set(s.eligible) for s in self.goc.subtasks}
+        for n in sorted(self.remaining):
+            who = [set(may[r.name]) if r.slot else {r.name} for r in self.goc.node(n).agents]
+            stuck = [w for w in who if w <= gone]
+            if stuck:
+                self.remaining.discard(n)
+                self.abandoned.add(n)
+                self._changed = True
+                events.append(Event(obs.time, EventKind.ABANDON, n, ",".join(sorted(set().union(*stuck))),
+                                    "only disabled agents may do it"))
 
     def _reopen_subtask(self, sid: str, obs: Observation, events: list[Event]) -> None:
         """A subtask changes hands: every node of its unfinished steps is to be done again."""
@@ -974,7 +995,7 @@ class Controller:
                             between = nx.descendants(self.goc.graph, grasp) & \
                                 nx.ancestors(self.goc.graph, b)
                             for n in sorted(between, key=self.goc.node_index.get):
-                                if n not in self.remaining:
+                                if n not in self.remaining and n not in self.abandoned:
                                     reopen.setdefault(n, why)
             if not reopen:
                 break
@@ -1109,16 +1130,18 @@ class Controller:
         other step; when that agent's plan then turns to the successor and the stage's
         waypoint no longer holds (by epsilon more than it completed at), the stage re-opens,
         once per leaving: the plan comes back through the approach. A stage of several agents
-        (a hand-over's ``meet``) re-opens for all of them; those that stayed still hold it."""
+        (a hand-over's ``meet``) re-opens for all of them; those that stayed still hold it.
+        An agent that gives way (a ``yield`` event) leaves its stages too, for its start pose:
+        they are checked once it has stopped giving way (clear_row, trial 12: right went back
+        from its start straight down to a block it had approached before, and its fingers hit
+        the block 6.4 mm deep in PyBullet)."""
+        for e in events:
+            if e.kind == EventKind.YIELD and e.agent in self._awaiting:
+                self._left_behind_by(e.agent, None)
         done_now = [e for e in events if e.kind == EventKind.COMPLETE and e.time == obs.time]
         for e in done_now:
-            info = self.goc.node(e.node)
             for agent in e.agent.split(","):
-                for p in list(self._awaiting.get(agent, ())):
-                    if p == e.node or self.goc.node(p).step == info.step:
-                        continue
-                    self._awaiting[agent].discard(p)
-                    self._left.setdefault(p, set()).add(agent)
+                self._left_behind_by(agent, e.node)
             if self._later(e.node):
                 for agent in node_agents(self.goc, e.node, self.assignment):
                     self._awaiting.setdefault(agent, set()).add(e.node)
@@ -1131,7 +1154,8 @@ class Controller:
                 del self._left[p]
                 continue
             nexts = {a: self._next_node(a, wp) for a in leavers}
-            back = next((a for a in leavers if nexts[a] in later), None)
+            back = next((a for a in leavers if nexts[a] in later and a not in self._yielding),
+                        None)
             if back is None:
                 continue
             nxt = nexts[back]
@@ -1146,6 +1170,16 @@ class Controller:
                 self._changed = True
                 events.append(Event(obs.time, EventKind.REOPEN, p, back,
                                     f"left for other steps before {nxt}"))
+
+    def _left_behind_by(self, agent: str, node: str | None) -> None:
+        """``agent`` goes to serve ``node`` (None: its start pose, giving way): the stages it
+        awaits a successor of, in other steps than ``node``'s, are left."""
+        step = self.goc.node(node).step if node is not None else None
+        for p in list(self._awaiting.get(agent, ())):
+            if p == node or self.goc.node(p).step == step:
+                continue
+            self._awaiting[agent].discard(p)
+            self._left.setdefault(p, set()).add(agent)
 
     def _later(self, p: str) -> list[str]:
         """The remaining successors, in p's own step and sharing one of p's agents, of a
