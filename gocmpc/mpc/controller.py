@@ -1789,6 +1789,13 @@ class Controller:
             return True
         return False
 
+    @property
+    def dwelling(self) -> bool:
+        """Whether an open node with a ``dwell`` holds and is being held for it (a pour's
+        tipped cup while the liquid runs out): its agents stand still on purpose."""
+        return any(n in self.remaining and self.goc.node(n).dwell > 0.0
+                   for n in self._held_since)
+
     def body_conflict(self, obs: Observation) -> tuple[str, ...]:
         """The nodes where meeting arms' body cuts make the waypoint problem infeasible: the
         ones with cuts, if it is feasible without them under the current assignment; () if

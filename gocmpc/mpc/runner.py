@@ -526,7 +526,9 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
             # that ended a pick-and-pour which the next plan would have finished)
             if progressed or result.done or getattr(backend, "dry_run", False):
                 standing.clear()
-            elif not result.waiting:
+            elif not result.waiting and not controller.dwelling:
+                # ... nor is a node held for its dwell (in PyBullet a 2 s pour's tip counted
+                # as standing from the cycles before its dwell began, and stalled)
                 standing.add(obs, bool(result.adopted))
             if standing.cycles >= window and (worker is None or
                                               standing.plans >= settings.run.stall_plans):

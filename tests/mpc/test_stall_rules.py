@@ -90,3 +90,18 @@ def test_a_stall_waits_for_new_plans_when_the_planners_are_slow(stacking):
     assert r.reason.startswith("no progress for 40 cycles"), r.reason
     # nothing ever completes, and the arms never move: the stretch is the run
     assert sum(adopted) >= 5
+
+
+@pytest.mark.slow
+def test_a_dwell_longer_than_the_stall_window_is_not_a_stall(tmp_path):
+    # a pour held tipped for 3 s stands still for 60 cycles on purpose: the stall test's 40
+    # cycles ended it (in PyBullet a 2 s dwell already, with the cycles before it began)
+    text = (SPECS / "pick_and_pour.yaml").read_text()
+    assert "dwell: 2.0" in text
+    path = tmp_path / "long_pour.yaml"
+    path.write_text(text.replace("dwell: 2.0", "dwell: 3.0"))
+    goc = compile_spec(load_spec(path))
+    run = dataclasses.replace(goc.settings.run, stall_factor=2, max_infeasible_cycles=20)
+    goc = dataclasses.replace(goc, settings=dataclasses.replace(goc.settings, run=run))
+    r = run_episode(goc, KinematicWorld(), time_limit=30.0)
+    assert r.success, r.reason
