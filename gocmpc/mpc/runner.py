@@ -288,64 +288,40 @@ def clock_and_planners(clock: str, planners: str | None = None) -> tuple[str, st
 
 
 class _Standing:
-    """The stretch of cycles, since a node was last done (cycles spent waiting for a plan
-    left out), over which no agent got further than ``run.still`` (m) or ``run.still_turn``
-    (rad) from where it stood at the stretch's start: its length in ``cycles`` and the new
-    plans adopted within it in ``plans``. Measured from the stretch's start, not per cycle: an
-    arm held off its goal by a disabled one crept 0.15 mm per cycle, above any per-cycle
-    threshold, for 110 s. The plans matter with planners beside the tracker: a starved
-    planner (two busy processes beside the run) took longer than the stall's cycles to
-    replace a plan that ended short of its node, and a run is not stalled before its planners
-    have had their say."""
+    """The stretch of cycles, since a node was last done (cycles spent waiting for a plan or
+    holding a node for its dwell left out), in each of which no agent moved more than
+    ``run.still`` m: its length in ``cycles`` and the new plans adopted within it in
+    ``plans``. The plans matter with planners beside the tracker: a starved planner (two
+    busy processes beside the run) took longer than the stall's cycles to replace a plan that
+    ended short of its node, and a run is not stalled before its planners have had their
+    say. (Measured per cycle: over a stretch, 1 cm in 40 cycles, a wipe held up by a ridge
+    and creeping along its stroke to the end counted as a stall.)"""
 
     def __init__(self, run: RunSettings):
         self.run = run
         self.clear()
 
     def clear(self) -> None:
-        self._poses: list[dict[str, tuple[np.ndarray, np.ndarray]]] = []
-        self._adopted = [0]  # running count: plans adopted before each cycle of the list
-        self._start = 0
+        self._last: dict[str, np.ndarray] | None = None
+        self.cycles = 0
+        self.plans = 0
 
     def add(self, obs: Observation, adopted: bool) -> None:
-        self._poses.append(_poses(obs))
-        self._adopted.append(self._adopted[-1] + adopted)
-        while self._start < len(self._poses) - 1:
-            dist, turn = _moved(self._poses[self._start], obs)
-            if dist < self.run.still and turn < self.run.still_turn:
-                break
-            self._start += 1
-        if self._start > 256:  # what came before the stretch is never looked at again
-            del self._poses[:self._start]
-            del self._adopted[:self._start]
-            self._start = 0
-
-    @property
-    def cycles(self) -> int:
-        return len(self._poses) - self._start
-
-    @property
-    def plans(self) -> int:
-        return self._adopted[-1] - self._adopted[self._start]
+        moved = _moved(self._last, obs) >= self.run.still
+        self._last = {a: st.position.copy() for a, st in obs.agents.items()}
+        if moved:
+            self.cycles = self.plans = 0
+        else:
+            self.cycles += 1
+            self.plans += adopted
 
 
-def _poses(obs: Observation) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Each agent's position (3,) and angles (3,), copied."""
-    return {a: (st.position.copy(), np.array(st.angles, float)) for a, st in obs.agents.items()}
-
-
-def _moved(since: dict[str, tuple[np.ndarray, np.ndarray]], obs: Observation
-           ) -> tuple[float, float]:
-    """The largest distance (m) and turn (rad, per angle, wrapped) of any agent from its pose
-    in ``since``."""
-    dist = turn = 0.0
-    for a, st in obs.agents.items():
-        if a in since:
-            p, q = since[a]
-            dist = max(dist, float(np.linalg.norm(st.position - p)))
-            d = np.mod(np.asarray(st.angles, float) - q + np.pi, 2 * np.pi) - np.pi
-            turn = max(turn, float(np.max(np.abs(d), initial=0.0)))
-    return dist, turn
+def _moved(since: dict[str, np.ndarray] | None, obs: Observation) -> float:
+    """The largest distance (m) of any agent from its position in ``since``."""
+    if since is None:
+        return 0.0
+    return max((float(np.linalg.norm(st.position - since[a])) for a, st in obs.agents.items()
+                if a in since), default=0.0)
 
 
 def _expired(last: dict[str, tuple[float, AgentCommand]], now: float, until: float,

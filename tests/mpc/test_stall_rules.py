@@ -1,4 +1,4 @@
-"""When a run has stalled: agents that get nowhere (even creeping), for long enough, and, with
+"""When a run has stalled: agents that stand, for long enough, not holding a dwell, and, with
 planners beside the tracker, across enough new plans. Counted in cycles and plans, never in
 seconds of the machine."""
 
@@ -17,14 +17,13 @@ from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.loader import load_spec
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
-CREEP = 1.5e-4  # m per cycle: what an arm held off its goal by a disabled one moved
 
 
 class CreepingWorld(KinematicWorld):
     """Arms that are jammed: between two commands (one cycle, however long it lasts) an
     agent moves at most ``creep`` m towards where it is sent, and never turns."""
 
-    def __init__(self, creep: float = CREEP):
+    def __init__(self, creep: float = 0.0):
         super().__init__()
         self.creep = creep
 
@@ -59,18 +58,6 @@ def stacking():
 
 
 @pytest.mark.slow
-def test_arms_that_creep_without_getting_anywhere_stall(stacking):
-    # every cycle moves each arm 0.15 mm: above a per-cycle "no motion" threshold, yet the
-    # run got nowhere for 110 s in a user's trial; it must stall after the 40 cycles
-    cycles = []
-    r = run_episode(stacking, CreepingWorld(), time_limit=20.0,
-                    on_cycle=lambda o, c: cycles.append(o.time))
-    assert not r.success
-    assert r.reason.startswith("no progress for 40 cycles"), r.reason
-    assert len(cycles) <= 45
-
-
-@pytest.mark.slow
 def test_a_stall_waits_for_new_plans_when_the_planners_are_slow(stacking):
     # the planners starved (a loaded machine): a jammed run still stalls, but only after
     # `stall_plans` new plans came and none helped, not after 40 cycles of a plan that a
@@ -84,7 +71,7 @@ def test_a_stall_waits_for_new_plans_when_the_planners_are_slow(stacking):
     run = dataclasses.replace(stacking.settings.run, stall_plans=5)
     goc = dataclasses.replace(stacking, settings=dataclasses.replace(stacking.settings, run=run))
     adopted = []
-    r = run_episode(goc, CreepingWorld(creep=0.0), time_limit=40.0, clock="honest",
+    r = run_episode(goc, CreepingWorld(), time_limit=40.0, clock="honest",
                     planners="thread", plan_hook=slow,
                     on_cycle=lambda o, c: adopted.append(bool(c.adopted)))
     assert r.reason.startswith("no progress for 40 cycles"), r.reason
