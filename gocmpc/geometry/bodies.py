@@ -227,10 +227,18 @@ def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]
     (its one capsule: 5.5 cm), a 30 x 16 x 1 cm tray 6 capsules along its length (one: 8.5
     cm); tests/geometry/test_bodies.py measures these.
     """
+    key = tuple(float(v) for v in np.asarray(size, dtype=float).reshape(3))
+    return [(a.copy(), b.copy(), r) for a, b, r in _box_tiles(key)]
+
+
+@functools.lru_cache(maxsize=256)
+def _box_tiles(size: tuple[float, float, float]) -> tuple[tuple[np.ndarray, np.ndarray, float], ...]:
+    """:func:`box_capsules`, made once per size: the search takes ~14 ms for a tray, and the
+    kinematic world asks for a held object's capsules at every observation."""
     half = np.asarray(size, dtype=float) / 2
     one, caps = _reach_past_faces(half, (1, 1, 1), box_capsule)
     if one <= BOX_KEEP_REACH:
-        return caps
+        return tuple(caps)
     big, mid = (int(i) for i in np.argsort(-half, kind="stable")[:2])
     best = None
     for n1 in range(1, BOX_MAX_CAPSULES + 1):
@@ -240,7 +248,7 @@ def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]
             reach, caps = _reach_past_faces(half, tuple(cells), cell_capsule)
             key = (len(caps) if reach <= BOX_REACH else BOX_MAX_CAPSULES + 1, reach)
             if best is None or key < best[0]:
-                best = (key, caps)
+                best = (key, tuple(caps))
     return best[1]
 
 
