@@ -54,7 +54,7 @@ from gocmpc.backends import registry  # noqa: E402
 from gocmpc.backends.registry import BackendOptions  # noqa: E402
 from gocmpc.ir.compile import compile_spec  # noqa: E402
 from gocmpc.ir.goc import Disturbance  # noqa: E402
-from gocmpc.mpc.runner import run_episode  # noqa: E402
+from gocmpc.mpc.runner import CLOCK_ENV, run_episode  # noqa: E402
 from gocmpc.spec.families import family_spec  # noqa: E402
 from gocmpc.spec.loader import load_spec  # noqa: E402
 from gocmpc.sweep.grid import parse_seeds  # noqa: E402
@@ -98,13 +98,15 @@ def main() -> None:
     ap.add_argument("--no-collisions", action="store_true",
                     help="PyBullet, for debugging: agents pass through each other")
     ap.add_argument("--time-limit", type=float, default=60.0)
-    ap.add_argument("--clock", default=os.environ.get("GOCMPC_CLOCK") or "honest",
-                    choices=["honest", "frozen"], help="default: honest ($GOCMPC_CLOCK)")
+    ap.add_argument("--clock", default=os.environ.get(CLOCK_ENV) or "honest",
+                    choices=["honest", "frozen"], help=f"default: honest (${CLOCK_ENV})")
     ap.add_argument("--realtime", action="store_true", help="the world in wall-clock time")
     ap.add_argument("--planners", choices=["sync", "thread", "process"],
                     help="default: sync with --clock frozen, else process")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
+    if args.clock not in ("honest", "frozen"):  # argparse does not check a default
+        ap.error(f"${CLOCK_ENV} is {args.clock!r}: use honest or frozen")
     if args.no_collisions and args.world not in registry.supporting("agent_collisions"):
         ap.error("--no-collisions is for --world "
                  + ", ".join(registry.supporting("agent_collisions")))

@@ -19,6 +19,7 @@ from gocmpc.errors import GocmpcError
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.events import PRINTED
 from gocmpc.mpc.runner import (
+    CLOCK_ENV,
     EpisodeResult,
     clock_and_planners,
     record,
@@ -117,11 +118,10 @@ class _EventPrinter:
 def _clock(clock: str | None, realtime: bool, planners: str | None) -> tuple[str, str]:
     """The runner's clock and planner mode from the CLI options (usage errors named)."""
     source = "--clock"
-    if clock is None:
-        # a real arm is on the honest clock whatever the environment's default says
-        clock = None if realtime else os.environ.get(CLOCK_ENV) or None
-        source = f"${CLOCK_ENV}" if clock else source
-        clock = clock or "honest"
+    # a real arm is on the honest clock whatever the environment's default says
+    if clock is None and not realtime and os.environ.get(CLOCK_ENV):
+        clock, source = os.environ[CLOCK_ENV], f"${CLOCK_ENV}"
+    clock = clock or "honest"
     if clock not in ("honest", "frozen"):
         raise CliError(f"unknown clock '{clock}' (from {source})", hint="honest or frozen",
                        code=ExitCode.USAGE)
@@ -134,9 +134,6 @@ def _clock(clock: str | None, realtime: bool, planners: str | None) -> tuple[str
         raise CliError(str(e), code=ExitCode.USAGE) from None
 
 
-#: environment variable for the default clock: the test suite sets it to frozen, so that no
-#: test depends on how fast the machine is
-CLOCK_ENV = "GOCMPC_CLOCK"
 CLOCK_HELP = ("honest (default): the world runs on while the controller computes, as a real "
               "cell does; frozen: the world waits for every cycle, so a seed gives the same "
               "run on any machine (debugging, the old tables). Default from $GOCMPC_CLOCK.")

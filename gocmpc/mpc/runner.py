@@ -9,7 +9,8 @@ with a contact deeper than ``settings.run.max_penetration`` is not a success). `
 a caller can log it as it happens (the CLI flushes a JSON-lines log).
 
 **Clocks.** ``clock="frozen"`` (the library default; the CLI and benchmarks default to
-honest) stops the world while the controller thinks: each cycle the world advances ``dt`` however long the cycle took.
+honest, or to ``$GOCMPC_CLOCK``) stops the world while the controller thinks: each cycle the
+world advances ``dt`` however long the cycle took.
 ``clock="honest"`` charges compute time as a real cell would see it: the world first runs on
 for the cycle's latency (observation to command, wall clock) under the *previous* command,
 which the agents execute as a servo does (along its H targets, holding at the last), then
@@ -47,7 +48,6 @@ from gocmpc.errors import BackendError, GocmpcError
 from gocmpc.geometry.bodies import shape_capsules
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.ir.refs import object_of, step_of
-from gocmpc.ir.settings import RunSettings
 from gocmpc.mpc.controller import NO_ASSIGNMENT, NO_WAYPOINTS, Controller, CycleResult
 from gocmpc.mpc.events import PROGRESS, Event, EventKind
 from gocmpc.mpc.interface import (
@@ -66,6 +66,10 @@ log = logging.getLogger(__name__)
 
 CLOCKS = ("frozen", "honest", "realtime")
 PLANNERS = ("sync", "thread", "process")
+#: environment variable for the clock of the CLI and the benchmarks when none is given
+#: (honest without it); the test suite sets it to frozen, so no test depends on how fast
+#: the machine is
+CLOCK_ENV = "GOCMPC_CLOCK"
 #: longest single wait (s) for a planner or the wall clock between looks at the stop request
 STOP_POLL = 0.02
 
@@ -290,15 +294,15 @@ def clock_and_planners(clock: str, planners: str | None = None) -> tuple[str, st
 class _Standing:
     """The stretch of cycles, since a node was last done (cycles spent waiting for a plan or
     holding a node for its dwell left out), in each of which no agent moved more than
-    ``run.still`` m: its length in ``cycles`` and the new plans adopted within it in
+    ``still`` m: its length in ``cycles`` and the new plans adopted within it in
     ``plans``. The plans matter with planners beside the tracker: a starved planner (two
     busy processes beside the run) took longer than the stall's cycles to replace a plan that
     ended short of its node, and a run is not stalled before its planners have had their
     say. (Measured per cycle: over a stretch, 1 cm in 40 cycles, a wipe held up by a ridge
     and creeping along its stroke to the end counted as a stall.)"""
 
-    def __init__(self, run: RunSettings):
-        self.run = run
+    def __init__(self, still: float):
+        self.still = still
         self.clear()
 
     def clear(self) -> None:
@@ -307,7 +311,7 @@ class _Standing:
         self.plans = 0
 
     def add(self, obs: Observation, adopted: bool) -> None:
-        moved = _moved(self._last, obs) >= self.run.still
+        moved = _moved(self._last, obs) >= self.still
         self._last = {a: st.position.copy() for a, st in obs.agents.items()}
         if moved:
             self.cycles = self.plans = 0
@@ -411,7 +415,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     reports = []  # CollisionReport of every cycle's observation, if the world measures them
     infeasible = 0
     window = settings.run.stall_factor * settings.run.max_infeasible_cycles
-    standing = _Standing(settings.run)
+    standing = _Standing(settings.run.still)
     try:
         t0 = time.perf_counter()
         # the backend first: a worker interpreter loading beside a real arm's start-up (on a
