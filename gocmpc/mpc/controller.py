@@ -923,11 +923,10 @@ class Controller:
         eligible agents is left. Nobody can do them, and an order on them (``retreat <
         approach``) would otherwise hold every later stage back for the rest of the run; the
         success test says whether the task got done without them."""
-        gone = self.disabled
-        may = {s.id: set(s.eligible) for s in self.goc.subtasks}
         for n in sorted(self.remaining):
-            who = [set(may[r.name]) if r.slot else {r.name} for r in self.goc.node(n).agents]
-            stuck = [w for w in who if w <= gone]
+            who = [set(self.goc.subtask(r.name).eligible) if r.slot else {r.name}
+                   for r in self.goc.node(n).agents]
+            stuck = [w for w in who if w <= self.disabled]
             if stuck:
                 self.remaining.discard(n)
                 self.abandoned.add(n)
