@@ -46,7 +46,8 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class SafetyEvent:
     """One intervention: ``kind`` in refused, clamped_workspace, clamped_tilt, clamped_speed,
-    limited_motion, stopped_stale_plan, stopped_stale_keypoints, stopped_workspace, resumed,
+    limited_motion, stopped_stale_plan, stopped_stale_keypoints, stopped_workspace,
+    stopped_clearance (every arm held after a refused plan), resumed,
     fault, emergency_stop, handover (a giver's open held back until the taker holds)."""
 
     arm: str
@@ -157,6 +158,7 @@ class MotionLimiter:
         self.angles = np.zeros(3)
         self.limited_ticks = 0
         self._last_target: np.ndarray | None = None
+        self._last_target_time = 0.0
 
     def reset(self, position: np.ndarray, angles: np.ndarray) -> None:
         """Start from rest at a measured pose (after a stop, or at start-up)."""
@@ -172,17 +174,25 @@ class MotionLimiter:
         a_t = self.max_accel * period
         return a_t * (np.sqrt(0.25 + 2.0 * np.asarray(distance) / (a_t * period)) - 0.5)
 
-    def step(self, target: np.ndarray, target_angles: np.ndarray,
-             period: float) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, target: np.ndarray, target_angles: np.ndarray, period: float,
+             at: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Advance one tick of ``period`` s towards the target; returns (position, angles).
 
         The wanted velocity is the target's own velocity (feed-forward, from consecutive
         targets) plus a correction towards it that is capped so ``max_accel`` can still brake
-        at the target; the sum is then limited in speed and acceleration.
+        at the target; the sum is then limited in speed and acceleration. ``at`` (s, any
+        clock): when the target is due; the feed-forward divides by the time between two
+        targets' ``at``, which is not ``period`` when ticks come late and unevenly (None:
+        every target ``period`` after the last).
         """
         target = np.clip(np.asarray(target, dtype=float), self.lower, self.upper)
-        feed = np.zeros(3) if self._last_target is None else (target - self._last_target) / period
-        self._last_target = target
+        at = self._last_target_time + period if at is None else float(at)
+        feed = np.zeros(3)
+        if self._last_target is not None and at - self._last_target_time > 1e-6:
+            # a late tick steps over more of the plan, and the tick after it over less:
+            # per tick period that was 1.7x, then a negative feed, and the arm fell cm behind
+            feed = (target - self._last_target) / (at - self._last_target_time)
+        self._last_target, self._last_target_time = target, at
         error = target - self.position
         dist = float(np.linalg.norm(error))
         correction = np.zeros(3)
