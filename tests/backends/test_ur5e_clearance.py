@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from test_ur5e_backend import Publisher, line_plan  # same directory (pytest puts it on sys.path)
@@ -37,12 +39,14 @@ agents:
     servo: {{frequency: 125}}
 keypoints: {{host: 127.0.0.1, port: 0, max_age: 1.0, startup_timeout: 1.0}}
 safety: {{plan_deadline: 0.5, max_servo_gap: 0.5, watchdog_frequency: 2.0,
-         min_clearance: {clearance}}}
+         min_clearance: {clearance}, on_clearance_violation: {policy},
+         max_refusals: {refusals}}}
 """
 
 
-def make_config(clearance: str = "0.02"):
-    return parse_robots(LAB.format(clearance=clearance), "lab.yaml")
+def make_config(clearance: str = "0.02", policy: str = "hold", refusals: int = 20):
+    return parse_robots(LAB.format(clearance=clearance, policy=policy, refusals=refusals),
+                        "lab.yaml")
 
 
 def make_scene():
@@ -55,8 +59,9 @@ def make_scene():
 
 
 class Rig:
-    def __init__(self, dry_run: bool = False, clearance: str = "0.02"):
-        self.config = make_config(clearance)
+    def __init__(self, dry_run: bool = False, clearance: str = "0.02", policy: str = "hold",
+                 refusals: int = 20):
+        self.config = make_config(clearance, policy, refusals)
         self.lab = FakeLab.for_config(self.config)
         self.backend = UR5eBackend(self.config, factory=FakeRTDEFactory(self.lab),
                                    dry_run=dry_run)
@@ -206,5 +211,54 @@ def test_arms_left_too_close_may_move_apart_but_not_closer(rig):
     assert 0.0 < check.now.distance < 0.02 and check.violation is None
     r.backend.advance(0.05)
     obs = r.backend.observe()
+    r.backend.command(_plans(obs, {"left": np.array([0.0, -0.05, 0.225])}))  # closer: held
+    assert r.backend.last_clearance.violation is not None
+    refused = [e for e in r.backend.events.events() if e.kind == "refused"]
+    assert len(refused) == 1 and "holding every arm" in refused[0].detail
+    for name in ("left", "right"):
+        assert r.arm(name).motion_calls()[-1] == "servoStop"
+        assert r.backend.arms[name].plan is None  # nothing left to resume
+    before = {n: obs.agents[n].position for n in ("left", "right")}
+    time.sleep(0.1)  # the servo threads tick ~12 times meanwhile and send nothing
+    obs = r.backend.observe()
+    for name in ("left", "right"):
+        assert r.arm(name).motion_calls()[-1] == "servoStop"
+    gap = np.linalg.norm(obs.agents["left"].position - obs.agents["right"].position)
+    assert gap >= np.linalg.norm(before["left"] - before["right"]) - 1e-3
+    r.backend.command(_plans(obs, apart))  # opening the gap again is accepted, and resumes
+    assert r.backend.last_clearance.violation is None
+    deadline = time.monotonic() + 5.0  # the next servo tick, however late it comes
+    while r.arm("left").motion_calls()[-1] != "servoL" and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert r.arm("left").motion_calls()[-1] == "servoL"
+    assert not r.backend.events.events(kind="fault")
+
+
+def test_persistent_refusals_halt_every_arm_and_the_run(rig):
+    r = rig(refusals=3)
+    obs = r.backend.start(make_scene())
+    goals = {"left": np.array([0.0, 0.02, 0.225]), "right": np.array([0.0, -0.02, 0.225])}
+    refused = 0
     with pytest.raises(ClearanceError, match="left.*right.*would be"):
-        r.backend.command(_plans(obs, {"left": np.array([0.0, -0.05, 0.225])}))  # closer
+        for _ in range(40):
+            r.backend.command(_plans(obs, goals))
+            refused += r.backend.last_clearance.violation is not None
+            r.backend.advance(0.05)
+            obs = r.backend.observe()
+    assert refused == 2  # two held, the third halts
+    kinds = [e.kind for e in r.backend.events.events()]
+    assert kinds.count("refused") == 3 and "fault" in kinds
+    with pytest.raises(BackendError):
+        r.backend.observe()
+
+
+def test_halt_policy_halts_at_the_first_refusal(rig):
+    r = rig(policy="halt")
+    obs = r.backend.start(make_scene())
+    goals = {"left": np.array([0.0, 0.02, 0.225]), "right": np.array([0.0, -0.02, 0.225])}
+    with pytest.raises(ClearanceError):
+        for _ in range(40):
+            r.backend.command(_plans(obs, goals))
+            r.backend.advance(0.05)
+            obs = r.backend.observe()
+    assert [e.kind for e in r.backend.events.events()].count("refused") == 1

@@ -411,7 +411,7 @@ class _Arm:
         self.last_step = now
         target, target_angles = plan.sample(now + step)
         with self.lock:
-            position, angles = self.limiter.step(target, target_angles, step)
+            position, angles = self.limiter.step(target, target_angles, step, at=now + step)
         pose = self.frame.world_to_base_pose(position, angles)
         self._send(pose, step)
 
@@ -425,7 +425,7 @@ class _Arm:
                          [round(x, 4) for x in pose])
             return
         with self.motion_lock:
-            if self.halted:
+            if self.halted or self.state != "servo":  # stopped meanwhile (clearance hold)
                 return
             ok = self.control.servoL(pose, self.config.max_speed, self.config.max_accel,
                                      step, servo.lookahead, servo.gain)
@@ -433,9 +433,18 @@ class _Arm:
         if ok is False:
             raise BackendError("servoL was refused by the controller")
 
-    def _stop_motion(self, reason: str) -> None:
-        kind = "stopped_stale_keypoints" if reason.startswith("stale keypoints") \
-            else "stopped_stale_plan"
+    def stop_for_clearance(self, reason: str) -> None:
+        """Stop where the arm is and drop its plan, so that the servo thread waits (stopped)
+        until :meth:`install` brings one the clearance guard accepted."""
+        with self.lock:
+            self.plan, self.plan_time = None, None
+        if self.state == "servo":
+            self._stop_motion(reason, "stopped_clearance")
+
+    def _stop_motion(self, reason: str, kind: str | None = None) -> None:
+        if kind is None:
+            kind = "stopped_stale_keypoints" if reason.startswith("stale keypoints") \
+                else "stopped_stale_plan"
         self.backend.events.add(self.name, kind, reason)
         if self.control is not None:
             with self.motion_lock:
@@ -552,6 +561,7 @@ class UR5eBackend:
         self._deadline: float | None = None
         self._closed = False
         self._started = False
+        self._refusals = 0  # clearance refusals in a row (on_clearance_violation: hold)
 
     # --- Backend protocol ------------------------------------------------------------------
     def start(self, scene: Scene) -> Observation:
@@ -628,7 +638,9 @@ class UR5eBackend:
             except SafetyError as e:
                 self._on_fault(name, str(e).removeprefix(f"arm '{name}': "), error=e)
                 raise
-        self._check_clearance(checked)
+        if not self._check_clearance(checked):
+            self._set_grippers(checked)  # a gripper moves no link towards another arm
+            return
         self._set_grippers(checked)
         for name, arm in self.arms.items():
             cmd = checked.get(name)
@@ -800,11 +812,20 @@ class UR5eBackend:
         raise self._fault or error
 
     # --- helpers -----------------------------------------------------------------------------
-    def _check_clearance(self, plans: dict[str, AgentCommand]) -> None:
-        """Refuse plans that bring two arms closer than ``safety.min_clearance``: every arm
-        halts and :class:`ClearanceError` names both. A dry run logs the clearance instead."""
+    def _check_clearance(self, plans: dict[str, AgentCommand]) -> bool:
+        """Whether ``plans`` keep ``safety.min_clearance`` between the arms. Refused plans
+        are never installed: under ``on_clearance_violation: hold`` every arm stops where it
+        is (False), until ``max_refusals`` refusals in a row, or the first under ``halt``,
+        halt every arm and raise :class:`ClearanceError` naming both. A dry run logs the
+        clearance instead (True).
+
+        Holding is what keeps a cell running: the controller keeps its margin (3 cm) in its
+        own model, but the arms follow their plans only to within about a centimetre when
+        the computer is busy (late servo ticks), which brings a pair passing close below the
+        2 cm limit now and then; stopping both and re-planning from where they stand opens
+        the gap again, where a halt ended the run."""
         if self.guard is None:
-            return
+            return True
         joints, poses = {}, {}
         for name, arm in self.arms.items():
             with arm.lock:
@@ -822,11 +843,22 @@ class UR5eBackend:
                       f"{c.describe()} at +{result.at:.2f} s")
             self.events.add(c.first[0] or next(iter(self.arms)), "clearance", detail,
                             logging.WARNING if error is not None else logging.INFO)
-            return
-        if error is not None:
-            self.events.add(error.arms[0], "refused", str(error), logging.ERROR)
-            self._on_fault(error.arms[0], str(error), error=error)
-            raise error
+            return True
+        if error is None:
+            self._refusals = 0
+            return True
+        self._refusals += 1
+        safety = self.config.safety
+        if safety.on_clearance_violation == "hold" and self._refusals < safety.max_refusals:
+            self.events.add(error.arms[0], "refused",
+                            f"{error}; holding every arm ({self._refusals} in a row, "
+                            f"max_refusals {safety.max_refusals})", logging.WARNING)
+            for arm in self.arms.values():
+                arm.stop_for_clearance(str(error))
+            return False
+        self.events.add(error.arms[0], "refused", str(error), logging.ERROR)
+        self._on_fault(error.arms[0], str(error), error=error)
+        raise error
 
     @property
     def keypoint_port(self) -> int:

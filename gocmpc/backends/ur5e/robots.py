@@ -157,8 +157,12 @@ class SafetyConfig(_Strict):
     ``on_workspace_violation``: ``clamp`` moves offending plan points onto the box,
     ``stop`` refuses the plan, stops the arm and raises :class:`~gocmpc.errors.SafetyError`.
     ``min_clearance`` (m): the closest two arms' bodies (the capsule model of
-    :mod:`gocmpc.geometry.bodies`) may come along the commanded plans; a plan that would go
-    closer is refused and every arm halts (:class:`~gocmpc.backends.ur5e.safety.ClearanceError`).
+    :mod:`gocmpc.geometry.bodies`) may come along the commanded plans; plans that would go
+    closer are refused. ``on_clearance_violation``: ``hold`` (default) stops every arm where
+    it is and waits for plans that keep the clearance (motion resumes from the measured pose),
+    and halts the run only after ``max_refusals`` refused commands in a row; ``halt`` halts
+    every arm and the run at the first refusal. Either way ends with
+    :class:`~gocmpc.backends.ur5e.safety.ClearanceError`.
     ``null`` switches the check off (a rig whose arms cannot reach each other, test rigs).
     """
 
@@ -168,6 +172,8 @@ class SafetyConfig(_Strict):
     max_servo_gap: float = Field(0.1, gt=0.0)
     watchdog_frequency: float = Field(10.0, gt=0.0)
     min_clearance: float | None = Field(0.02, ge=0.0, le=0.5)
+    on_clearance_violation: Literal["hold", "halt"] = "hold"
+    max_refusals: int = Field(20, ge=1)
 
 
 class RobotsConfig(_Strict):
