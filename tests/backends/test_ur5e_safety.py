@@ -98,6 +98,27 @@ def test_limiter_respects_speed_and_accel_and_does_not_overshoot():
     assert xs[-1] == pytest.approx(0.5, abs=1e-6)
 
 
+def test_limiter_follows_a_moving_target_through_uneven_ticks():
+    """Ticks 8 ms and then 24 ms apart, as a busy process makes them, each aiming one tick
+    ahead on a target moving at 0.2 m/s (as the servo thread samples its plan): the arm stays
+    within a centimetre of the target. It leads the target by about one tick's travel (1.6 mm
+    with even 8 ms ticks, up to 7.8 mm here); a feed-forward per tick period ran 17-21 mm
+    ahead."""
+    arm, _ = config()
+    lim = MotionLimiter("left", arm, EventLog())
+    lim.reset(np.array([0.4, -0.4, 0.3]), np.zeros(3))
+    now, gaps = 0.0, []
+    for k in range(200):
+        step = 0.008 if k % 2 == 0 else 0.024
+        now += step  # this tick comes `step` after the last
+        due = now + step
+        target = np.array([0.4, -0.4 + 0.2 * due, 0.3])
+        p, _ = lim.step(target, np.zeros(3), step, at=due)
+        if k > 100:  # once it has come up to speed
+            gaps.append(abs(target[1] - p[1]))
+    assert max(gaps) < 0.01
+
+
 def test_limiter_brakes_before_the_box_wall():
     arm, _ = config()
     lim = MotionLimiter("left", arm, EventLog())
