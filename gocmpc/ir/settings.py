@@ -407,11 +407,11 @@ class RunSettings:
     settle_step: float = 0.25
     #: m/s: a command whose last target velocity is below this meant to stop there
     at_rest: float = 1e-3
-    #: a run in which no node completes and no agent moves more than ``still`` m in a cycle
-    #: for this many times ``max_infeasible_cycles`` cycles (cycles spent waiting for a plan
-    #: or holding a node for its dwell not counted) has stalled ...
+    #: a run in which no node completes and no agent gets ``still`` m from where it last
+    #: counted as moving for this many times ``max_infeasible_cycles`` cycles (cycles spent
+    #: waiting for a plan or holding a node for its dwell not counted) has stalled ...
     stall_factor: int = 2
-    still: float = 1e-4
+    still: float = 1e-3
     #: ... if, with planners beside the tracker, this many new plans came within them
     stall_plans: int = 3
 

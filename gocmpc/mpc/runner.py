@@ -293,39 +293,40 @@ def clock_and_planners(clock: str, planners: str | None = None) -> tuple[str, st
 
 class _Standing:
     """The stretch of cycles, since a node was last done (cycles spent waiting for a plan or
-    holding a node for its dwell left out), in each of which no agent moved more than
-    ``still`` m: its length in ``cycles`` and the new plans adopted within it in
-    ``plans``. The plans matter with planners beside the tracker: a starved planner (two
-    busy processes beside the run) took longer than the stall's cycles to replace a plan that
+    holding a node for its dwell left out), in which no agent got ``still`` m from where it
+    last counted as moving: its length in ``cycles`` and the new plans adopted within it in
+    ``plans``.
+
+    Distance from an anchor, not motion per cycle: an arm held off by a disabled one dithered
+    0.03-0.15 mm a cycle around one point for 110 s, and each cycle above 0.1 mm counted as
+    moving (trial 13, F5); a wipe held up by a ridge that creeps along its stroke leaves its
+    anchor by a millimetre now and then and goes on (a window of 1 cm in 40 cycles stopped
+    it). The plans matter with planners beside the tracker: a starved planner (two busy
+    processes beside the run) took longer than the stall's cycles to replace a plan that
     ended short of its node, and a run is not stalled before its planners have had their
-    say. (Measured per cycle: over a stretch, 1 cm in 40 cycles, a wipe held up by a ridge
-    and creeping along its stroke to the end counted as a stall.)"""
+    say."""
 
     def __init__(self, still: float):
         self.still = still
+        self._anchor: dict[str, np.ndarray] = {}
         self.clear()
 
     def clear(self) -> None:
-        self._last: dict[str, np.ndarray] | None = None
         self.cycles = 0
         self.plans = 0
 
     def add(self, obs: Observation, adopted: bool) -> None:
-        moved = _moved(self._last, obs) >= self.still
-        self._last = {a: st.position.copy() for a, st in obs.agents.items()}
+        moved = False
+        for agent, st in obs.agents.items():
+            anchor = self._anchor.get(agent)
+            if anchor is None or float(np.linalg.norm(st.position - anchor)) >= self.still:
+                self._anchor[agent] = st.position.copy()
+                moved = moved or anchor is not None
         if moved:
             self.cycles = self.plans = 0
         else:
             self.cycles += 1
             self.plans += adopted
-
-
-def _moved(since: dict[str, np.ndarray] | None, obs: Observation) -> float:
-    """The largest distance (m) of any agent from its position in ``since``."""
-    if since is None:
-        return 0.0
-    return max((float(np.linalg.norm(st.position - since[a])) for a, st in obs.agents.items()
-                if a in since), default=0.0)
 
 
 def _expired(last: dict[str, tuple[float, AgentCommand]], now: float, until: float,

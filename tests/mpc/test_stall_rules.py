@@ -92,3 +92,60 @@ def test_a_dwell_longer_than_the_stall_window_is_not_a_stall(tmp_path):
     goc = dataclasses.replace(goc, settings=dataclasses.replace(goc.settings, run=run))
     r = run_episode(goc, KinematicWorld(), time_limit=30.0)
     assert r.success, r.reason
+
+
+# Trial 13's probe p2c: far is disabled 1 s in, with its TCP over blue, and stays there; the
+# arm that takes its block over is held off far's wrist by collision avoidance, and dithered
+# on the spot until the time limit.
+BLOCKED_BY_DISABLED = """
+task: tower_blocked_by_a_disabled_arm
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+  far:   {kind: ur5e, base: [1.0, 0.0, 0.0, 0.0, 0.0, 3.14159], start: [0.75, 0.0, 0.30]}
+objects:
+  red:   {shape: box, size: [0.05, 0.05, 0.05], position: [[0.36, 0.42], [-0.32, -0.26], 0.025]}
+  green: {shape: box, size: [0.05, 0.05, 0.05], position: [[0.36, 0.42], [0.26, 0.32], 0.025]}
+  blue:  {shape: box, size: [0.05, 0.05, 0.05], position: [[0.60, 0.62], [-0.04, 0.04], 0.025]}
+plan:
+  - {id: bottom, action: pick_place, args: ['?a', red, [0.52, 0.0, 0.025]]}
+  - {id: middle, action: stack, args: ['?b', green, red]}
+  - {id: top,    action: stack, args: ['?c', blue, green]}
+order:
+  - bottom.retreat < middle.carry
+  - middle.retreat < top.carry
+disturbances:
+  - {kind: disable, target: far, at: 1.0}
+"""
+
+
+@pytest.mark.slow
+def test_an_arm_held_off_by_a_disabled_one_stalls_naming_it(tmp_path):
+    path = tmp_path / "blocked.yaml"
+    path.write_text(BLOCKED_BY_DISABLED)
+    r = run_episode(compile_spec(load_spec(path)), KinematicWorld(), time_limit=60.0)
+    assert r.reason.startswith("no progress for 40 cycles"), r.reason
+    assert "far is disabled" in r.reason
+    assert r.completion_time < 30.0  # it dithered until the 120 s limit
+
+
+def _obs(positions: dict[str, np.ndarray]):
+    from gocmpc.mpc.interface import AgentState, Observation
+    return Observation(0.0, {a: AgentState(p, np.zeros(3)) for a, p in positions.items()}, {})
+
+
+def test_dither_around_one_point_is_standing_and_a_slow_creep_is_not():
+    """An arm held off another dithered 0.03-0.15 mm a cycle around one point (trial 13, F5)
+    and each cycle above 0.1 mm counted as moving; a wipe held up by a ridge creeps on."""
+    from gocmpc.ir.settings import RunSettings
+    from gocmpc.mpc.runner import _Standing
+
+    rng = np.random.default_rng(0)
+    still = RunSettings().still
+    dither, creep = _Standing(still), _Standing(still)
+    for k in range(200):
+        at = np.array([0.5, 0.0, 0.13])
+        dither.add(_obs({"right": at + rng.uniform(-1.5e-4, 1.5e-4, 3)}), adopted=True)
+        creep.add(_obs({"right": at + [5e-5 * k, 0.0, 0.0]}), adopted=True)
+    assert dither.cycles == 200 and dither.plans == 200
+    assert creep.cycles < 40  # it left its anchor by a millimetre every 20 cycles
