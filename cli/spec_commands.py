@@ -15,7 +15,7 @@ from rich.text import Text
 from gocmpc.errors import SpecError
 from gocmpc.ir.goc import Goc
 from gocmpc.problem.feasibility import check_feasibility
-from gocmpc.spec.format import comment_lines, to_goc, to_yaml
+from gocmpc.spec.format import comment_lines, comments, to_goc, to_yaml
 from gocmpc.spec.loader import syntax_of
 from gocmpc.spec.schema import json_schema
 
@@ -194,13 +194,13 @@ def fmt(
     check: Annotated[bool, typer.Option(
         "--check", help="Only check: exit 1 if SPEC is not in canonical form.")] = False,
     force: Annotated[bool, typer.Option(
-        "--force", help="Overwrite an --output file that has comments (the canonical form "
-                        "keeps none).")] = False,
+        "--force", help="Overwrite an --output file other than SPEC that has comments of "
+                        "its own.")] = False,
     debug: Debug = False,
 ) -> None:
-    """Print a spec in canonical form, or convert it between YAML and .goc. The canonical
-    form has no comments: an --output file that has some is not overwritten without
-    --force."""
+    """Print a spec in canonical form, or convert it between YAML and .goc. Comments are
+    kept: each goes before the entry it preceded, or stays at the end of its line. An
+    --output file other than SPEC that has comments is not overwritten without --force."""
     source = syntax_of(spec)
     target = to.value if to is not None else (syntax_of(output) if output else source)
     if output is not None and to is not None:
@@ -217,22 +217,26 @@ def fmt(
                                  param_hint="--check")
     check_output_file(output)
     parsed, text = load(spec)
-    canonical = to_yaml(parsed) if target == "yaml" else to_goc(parsed)
+    kept = comments(text, source)
+    canonical = to_yaml(parsed, kept) if target == "yaml" else to_goc(parsed, kept)
+    written = comment_lines(canonical, target)
+    if len(written) < len({c.line for c in kept}):  # never silently: a bug of the writer
+        raise CliError(f"{spec}: the canonical form would lose comments "
+                       f"({len({c.line for c in kept}) - len(written)} of "
+                       f"{len({c.line for c in kept})} lines): nothing written",
+                       hint="please report it; --check and printing are unaffected")
     if check:
         if text != canonical:
-            lost = comment_lines(text, source)
-            fix = f"gocmpc fmt {spec} -o {spec}" + (" --force" if lost else "")
-            warn = f"; that deletes its comments ({_lines(lost)})" if lost else ""
-            err_console.print(Text(f"{spec}: not in canonical form (run '{fix}'{warn})"),
-                              soft_wrap=True)
+            err_console.print(Text(f"{spec}: not in canonical form "
+                                   f"(run 'gocmpc fmt {spec} -o {spec}')"), soft_wrap=True)
             raise typer.Exit(int(ExitCode.SPEC))
         console.print(Text(f"{spec}: canonical"), soft_wrap=True)
         return
-    if output is not None and output.is_file() and not force:
-        lost = comment_lines(text if _same(output, spec) else output.read_text(), target)
+    if output is not None and output.is_file() and not force and not _same(output, spec):
+        lost = comment_lines(output.read_text(), target)
         if lost:
-            raise CliError(f"{output} has comments ({_lines(lost)}), and the canonical form "
-                           "keeps none: not overwritten",
+            raise CliError(f"{output} has comments of its own ({_lines(lost)}): not "
+                           "overwritten",
                            hint="--force overwrites it anyway; without --output the "
                                 "canonical form is printed")
     emit(canonical, output)

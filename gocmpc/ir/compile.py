@@ -191,7 +191,7 @@ class _Compiler:
                 else a.max_angular_accel))
             if name.startswith("?"):
                 self.error(f"agent name '{name}' may not start with '?'",
-                           self.spec.field_span(("agents", name, "key")))
+                           self.spec.key_span(("agents", name)))
         return tuple(out)
 
     def _objects(self) -> tuple[ObjectInfo, ...]:
@@ -199,7 +199,7 @@ class _Compiler:
         for name, o in self.spec.objects.items():
             if name in self.spec.agents:
                 self.error(f"'{name}' names both an agent and an object",
-                           self.spec.field_span(("objects", name, "key")))
+                           self.spec.key_span(("objects", name)))
             pos = tuple(tuple(c) if isinstance(c, list) else float(c) for c in o.position)
             out.append(ObjectInfo(name, o.shape, tuple(o.size), pos, tuple(o.orientation),
                                   {k: tuple(v) for k, v in o.keypoints.items()}, o.mass,
@@ -310,7 +310,7 @@ class _Compiler:
                 key = k if k in names else (f"?{k}" if f"?{k}" in names else k)
                 if key not in names:
                     self.error(f"{schema.name}() has no parameter '{k}'",
-                               ps.field_span(("args", k, "key")), hint=_signature(schema))
+                               ps.key_span(("args", k)), hint=_signature(schema))
                     ok = False
                     continue
                 given[key] = (v, ps.field_span(("args", k)))

@@ -27,6 +27,10 @@ Planner = Literal["goc", "sequence"]
 Coordinate = float | Annotated[list[float], Field(min_length=2, max_length=2)]
 
 
+#: tags the key spans in :attr:`Node._field_spans`
+KEY_SPAN = "\0key"
+
+
 class Node(BaseModel):
     """Base of every AST model: strict (unknown keys are errors), immutable, with a span."""
 
@@ -40,6 +44,14 @@ class Node(BaseModel):
     def field_span(self, key: Any) -> Span | None:
         """Span of one field or list entry, falling back to the node's own span."""
         return self._field_spans.get(key, self.span)
+
+    def key_span(self, key: Any) -> Span | None:
+        """Span of the key of one field (``name``) or mapping entry (``(name, key)``), else
+        of its value. A block's key is on the line before its
+        value in YAML: comments between them belong inside. Falls back to the node's own
+        span, as :meth:`field_span` does."""
+        mark = (KEY_SPAN, key) if isinstance(key, str) else (*key, KEY_SPAN)
+        return self._field_spans.get(mark) or self._field_spans.get(key, self.span)
 
 
 class AgentDecl(Node):

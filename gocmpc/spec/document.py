@@ -16,7 +16,7 @@ from pydantic import BaseModel, ValidationError
 
 from gocmpc.errors import Diagnostic, SpecError
 from gocmpc.source import Span
-from gocmpc.spec.ast import Node, TaskSpec
+from gocmpc.spec.ast import KEY_SPAN, Node, TaskSpec
 
 Path = tuple[Any, ...]
 
@@ -176,10 +176,11 @@ def stamp_spans(value: Any, path: Path, doc: Document) -> None:
 def _record_field_spans(node: Node, name: str, child: Any, path: Path, doc: Document) -> None:
     spans = node._field_spans
     spans[name] = doc.span_at(path)
+    spans[(KEY_SPAN, name)] = doc.key_span_at(path)
     if isinstance(child, list):
         for i in range(len(child)):
             spans[(name, i)] = doc.span_at(path + (i,))
     elif isinstance(child, dict):
         for k in child:
             spans[(name, k)] = doc.span_at(path + (k,))
-            spans[(name, k, "key")] = doc.key_span_at(path + (k,))
+            spans[(name, k, KEY_SPAN)] = doc.key_span_at(path + (k,))

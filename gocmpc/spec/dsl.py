@@ -82,12 +82,12 @@ def _parser() -> Lark:
                 maybe_placeholders=False, import_paths=[_load_import])
 
 
-def comment_lines(source: str) -> list[int]:
-    """The lines (1-based) of ``.goc`` text with a comment, as the grammar's lexer finds
-    them (a '#' in a string is not one); [] for text that does not lex."""
+def comment_tokens(source: str) -> list[tuple[int, int, str]]:
+    """The comments of ``.goc`` text as the grammar's lexer finds them (a '#' in a string is
+    not one): (line, column, text from the '#'), 1-based; [] for text that does not lex."""
     try:
-        return sorted({t.line for t in _parser().lex(source, dont_ignore=True)
-                       if t.type == "SH_COMMENT"})
+        return [(t.line, t.column, str(t).rstrip("\r\n"))
+                for t in _parser().lex(source, dont_ignore=True) if t.type == "SH_COMMENT"]
     except LarkError:
         return []
 

@@ -6,6 +6,12 @@ without ``.0`` and short lists of scalars in flow style (``[0, -0.6, 0]``). Rela
 written verbatim (only surrounding whitespace is dropped in ``.goc``), so for every spec
 ``S`` the syntax can express, loading ``to_yaml(S)`` or ``to_goc(S)`` gives back ``S``.
 
+Comments are kept when the source text is given (``comments=``): a comment on a line of
+its own goes before the entry that followed it in the source, with that entry's
+indentation; one after code stays at the end of that entry's line (or, if the entry is no
+longer a line of its own, goes before it). Fields that equal their defaults are left out,
+and their comments move to the next entry written.
+
 A few specs cannot be written in ``.goc`` (an empty ``uses`` list, an empty plan-step
 ``agents`` list, ``null`` or mapping values inside plan arguments, names that are not
 identifiers where the syntax needs one); :func:`to_goc` raises :class:`SpecError` for them
@@ -17,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import dataclass
 from typing import Any
 
 import yaml
@@ -53,6 +60,67 @@ _STR_TAG = "tag:yaml.org,2002:str"
 
 
 # ---- shared ----------------------------------------------------------------------------
+
+class _Lines(list):
+    """Output lines (str), each with ``at``: the source line of the entry that wrote it
+    (None: none known), where comments are put back."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.at: list[int | None] = []
+
+    def append(self, text: str, at: int | None = None) -> None:  # type: ignore[override]
+        super().append(text)
+        self.at.append(at)
+
+
+def _line_of(span: Span | None) -> int | None:
+    return span.line if span is not None else None
+
+
+@dataclass(frozen=True)
+class Comment:
+    """A comment of a spec's source: its ``line`` (1-based), ``text`` (from the '#'), and
+    whether code comes before it on its line (``trailing``)."""
+
+    line: int
+    text: str
+    trailing: bool
+
+
+def _merged(lines: _Lines, comments: list[Comment]) -> str:
+    """``lines`` with ``comments`` put back (module docstring), as text."""
+    anchors = sorted({a for a in lines.at if a is not None})
+    before: dict[int, list[str]] = {}  # output line index -> comment lines before it
+    after: dict[int, str] = {}  # output line index -> trailing comment
+    end: list[str] = []
+    first = {}  # anchor -> its first output line, last: -> its last
+    last = {}
+    for i, a in enumerate(lines.at):
+        if a is not None:
+            first.setdefault(a, i)
+            last[a] = i
+    for c in comments:
+        if c.trailing and c.line in first and first[c.line] not in after:
+            after[first[c.line]] = c.text
+            continue
+        nxt = next((a for a in anchors if a > c.line or (c.trailing and a == c.line)), None)
+        if nxt is None:
+            end.append(c.text)
+        else:
+            before.setdefault(first[nxt], []).append(c.text)
+    out = []
+    for i, text in enumerate(lines):
+        pad = text[:len(text) - len(text.lstrip(" "))]
+        pad = pad.removesuffix("- ") if text.lstrip().startswith("- ") else pad
+        out += [f"{pad}{c}" for c in before.get(i, [])]
+        out.append(f"{text}  {after[i]}" if i in after else text)
+    if end:
+        if out and out[-1]:
+            out.append("")
+        out += end
+    return "\n".join(out) + "\n"
+
 
 def _is_default(info: FieldInfo, value: Any) -> bool:
     if info.is_required():
@@ -103,33 +171,57 @@ def _unwritable(message: str, node: Node | None = None) -> SpecError:
 class _Block(list):
     """A list always written one entry per line."""
 
+    at: dict[Any, int | None] = {}
+
 
 class _Flow(dict):
     """A mapping written on one line: ``{name: "?a", type: agent}``."""
 
 
-def to_yaml(spec: TaskSpec) -> str:
-    """The spec as canonical YAML text."""
-    lines: list[str] = []
+def to_yaml(spec: TaskSpec, comments: list[Comment] | None = None) -> str:
+    """The spec as canonical YAML text, with ``comments`` of its source put back."""
+    lines = _Lines()
     data = _yaml_data(spec)
     first = True
     for key, value in data.items():
         if not first and not _is_scalar(value):
             lines.append("")
         first = False
-        _yaml_entry(key, value, 0, lines)
-    return "\n".join(lines) + "\n"
+        _yaml_entry(key, value, 0, lines, data.at.get(key))
+    return _merged(lines, comments or [])
+
+
+class _Map(dict):
+    """A node's fields as a mapping, with ``at``: key -> the source line of its entry."""
+
+    at: dict[Any, int | None]
+
+
+class _Seq(list):
+    """A list with ``at``: index -> the source line of its entry."""
+
+    at: dict[Any, int | None]
 
 
 def _yaml_data(node: Node) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+    out = _Map()
+    out.at = {}
     for name, value in _fields(node):
+        out.at[name] = _line_of(node.key_span(name))
         if isinstance(node, ActionSchema) and name == "params":
             out[name] = [_param_yaml(p) for p in value]
         elif (type(node), name) in _RELATION_FIELDS:
             out[name] = _Block(value)
         else:
             out[name] = _yaml_value(value)
+        item = out[name]
+        if isinstance(item, list):
+            if not isinstance(item, _Block):
+                item = out[name] = _Seq(item)
+            item.at = {i: _line_of(node.field_span((name, i))) for i in range(len(item))}
+        elif isinstance(value, dict) and not isinstance(value, Node):
+            item = out[name] = _Map(item)
+            item.at = {k: _line_of(node.key_span((name, k))) for k in item}
     return out
 
 
@@ -171,44 +263,52 @@ def _is_scalar(v: Any) -> bool:
     return not isinstance(v, (list, dict))
 
 
-def _yaml_entry(key: str, value: Any, indent: int, lines: list[str]) -> None:
+def _at(container: Any, key: Any, default: int | None) -> int | None:
+    at = getattr(container, "at", None)
+    line = at.get(key) if at else None
+    return line if line is not None else default
+
+
+def _yaml_entry(key: str, value: Any, indent: int, lines: _Lines, at: int | None) -> None:
     pad = " " * indent
     k = _yaml_key(key)
     if _is_scalar(value):
-        lines.append(f"{pad}{k}: {_yaml_scalar(value, flow=False)}")
+        lines.append(f"{pad}{k}: {_yaml_scalar(value, flow=False)}", at)
     elif isinstance(value, _Flow) or (isinstance(value, dict) and not value):
-        lines.append(f"{pad}{k}: {_yaml_flow(value)}")
+        lines.append(f"{pad}{k}: {_yaml_flow(value)}", at)
     elif isinstance(value, dict):
-        lines.append(f"{pad}{k}:")
+        lines.append(f"{pad}{k}:", at)
         for kk, vv in value.items():
-            _yaml_entry(kk, vv, indent + 2, lines)
+            _yaml_entry(kk, vv, indent + 2, lines, _at(value, kk, None))
     else:
         flow = _yaml_flow_list(value, len(pad) + len(k) + 2)
         if flow is not None:
-            lines.append(f"{pad}{k}: {flow}")
+            lines.append(f"{pad}{k}: {flow}", at)
         else:
-            lines.append(f"{pad}{k}:")
+            lines.append(f"{pad}{k}:", at)
             _yaml_items(value, indent + 2, lines)
 
 
-def _yaml_items(items: list[Any], indent: int, lines: list[str]) -> None:
+def _yaml_items(items: list[Any], indent: int, lines: _Lines) -> None:
     pad = " " * indent
-    for item in items:
+    for i, item in enumerate(items):
+        at = _at(items, i, None)
         if _is_scalar(item):
-            lines.append(f"{pad}- {_yaml_scalar(item, flow=False)}")
+            lines.append(f"{pad}- {_yaml_scalar(item, flow=False)}", at)
         elif isinstance(item, _Flow) or not item:
-            lines.append(f"{pad}- {_yaml_flow(item)}")
+            lines.append(f"{pad}- {_yaml_flow(item)}", at)
         elif isinstance(item, dict):
             start = len(lines)
             for kk, vv in item.items():
-                _yaml_entry(kk, vv, indent + 2, lines)
+                _yaml_entry(kk, vv, indent + 2, lines, _at(item, kk, None))
             lines[start] = f"{pad}- {lines[start][indent + 2:]}"
+            lines.at[start] = at if at is not None else lines.at[start]
         else:
             flow = _yaml_flow_list(item, indent + 2)
             if flow is not None:
-                lines.append(f"{pad}- {flow}")
+                lines.append(f"{pad}- {flow}", at)
             else:
-                lines.append(f"{pad}-")
+                lines.append(f"{pad}-", at)
                 _yaml_items(item, indent + 2, lines)
 
 
@@ -289,19 +389,20 @@ def _yaml_quote(s: str) -> str:
 
 # ---- .goc ------------------------------------------------------------------------------
 
-def to_goc(spec: TaskSpec) -> str:
-    """The spec as canonical ``.goc`` text; :class:`SpecError` if it cannot be written."""
+def to_goc(spec: TaskSpec, comments: list[Comment] | None = None) -> str:
+    """The spec as canonical ``.goc`` text, with ``comments`` of its source put back;
+    :class:`SpecError` if it cannot be written."""
     w = _GocWriter()
     w.spec(spec)
-    return "\n".join(w.lines) + "\n"
+    return _merged(w.lines, comments or [])
 
 
 class _GocWriter:
     def __init__(self) -> None:
-        self.lines: list[str] = []
+        self.lines = _Lines()
 
-    def line(self, indent: int, text: str) -> None:
-        self.lines.append("  " * indent + text)
+    def line(self, indent: int, text: str, at: Span | None = None) -> None:
+        self.lines.append("  " * indent + text, _line_of(at))
 
     def gap(self) -> None:
         if self.lines and self.lines[-1]:
@@ -309,86 +410,92 @@ class _GocWriter:
 
     def spec(self, spec: TaskSpec) -> None:
         fields = dict(_fields(spec))
-        self.line(0, f"task {_goc_word(spec.task)}")
+        self.line(0, f"task {_goc_word(spec.task)}", spec.key_span("task"))
         if "description" in fields:
-            self.line(0, f"description {_goc_string(spec.description or '')}")
+            self.line(0, f"description {_goc_string(spec.description or '')}",
+                      spec.key_span("description"))
         if "uses" in fields:
             if not spec.uses:
                 raise _unwritable("an empty 'uses' list cannot be written in .goc", spec)
-            self.line(0, "use " + ", ".join(_goc_name_item(u) for u in spec.uses))
+            self.line(0, "use " + ", ".join(_goc_name_item(u) for u in spec.uses),
+                      spec.key_span("uses"))
         for name, agent in spec.agents.items():
             self.gap()
-            self.block(0, f"agent {_goc_word(name)}", agent)
+            self.block(0, f"agent {_goc_word(name)}", agent, spec.key_span(("agents", name)))
         for name, obj in spec.objects.items():
             self.gap()
-            self.block(0, f"object {_goc_word(name)}", obj)
+            self.block(0, f"object {_goc_word(name)}", obj, spec.key_span(("objects", name)))
         for action in spec.actions:
             self.gap()
             self.action(action)
         self.gap()
-        self.line(0, "plan {")
+        self.line(0, "plan {", spec.key_span("plan"))
         for step in spec.plan:
-            self.line(1, self.step(step))
+            self.line(1, self.step(step), step.span)
         self.line(0, "}")
         if spec.order or spec.distinct:
             self.gap()
-        for rel in spec.order:
-            self.line(0, f"order {_goc_order(rel, spec)}")
-        for group in spec.distinct:
+        for i, rel in enumerate(spec.order):
+            self.line(0, f"order {_goc_order(rel, spec)}", spec.field_span(("order", i)))
+        for i, group in enumerate(spec.distinct):
             if not group:
                 raise _unwritable("an empty 'distinct' group cannot be written in .goc", spec)
-            self.line(0, "distinct " + ", ".join(_goc_name_item(v) for v in group))
+            self.line(0, "distinct " + ", ".join(_goc_name_item(v) for v in group),
+                      spec.field_span(("distinct", i)))
         if spec.success:
             self.gap()
-            self.line(0, "success {")
-            self.relations(1, spec.success, spec)
+            self.line(0, "success {", spec.key_span("success"))
+            self.relations(1, spec.success, spec, "success")
             self.line(0, "}")
         if spec.disturbances:
             self.gap()
         for d in spec.disturbances:
-            self.line(0, self.disturbance(d))
+            self.line(0, self.disturbance(d), d.span)
         if "settings" in fields:
             self.gap()
-            self.block(0, "settings", spec.settings)
+            self.block(0, "settings", spec.settings, spec.key_span("settings"))
 
-    def relations(self, indent: int, relations: list[str], node: Node) -> None:
+    def relations(self, indent: int, relations: list[str], node: Node, name: str) -> None:
         texts = [_goc_relation(r, node) for r in relations]
         for i, text in enumerate(texts):
             # a relation starting with '-', '(' or '[' would continue the one before it
             sep = "," if i + 1 < len(texts) and texts[i + 1][0] in "-([" else ""
-            self.line(indent, text + sep)
+            self.line(indent, text + sep, node.field_span((name, i)))
 
-    def block(self, indent: int, head: str, node: Node) -> None:
-        self.line(indent, head + " {")
+    def block(self, indent: int, head: str, node: Node, at: Span | None = None) -> None:
+        self.line(indent, head + " {", at if at is not None else node.span)
         for name, value in _fields(node):
             self.field(indent + 1, node, name, value)
         self.line(indent, "}")
 
     def field(self, indent: int, node: Node, name: str, value: Any) -> None:
+        at = node.key_span(name)
         if isinstance(node, ObjectDecl) and name == "keypoints":
             for kp, point in value.items():
-                self.line(indent, f"keypoint {_goc_word(kp)} {_goc_literal(point)}")
+                self.line(indent, f"keypoint {_goc_word(kp)} {_goc_literal(point)}",
+                          node.key_span((name, kp)))
         elif isinstance(node, ObjectDecl) and name == "position":
             coords = [f"{_number(c[0], False)}..{_number(c[1], False)}"
                       if isinstance(c, list) else _number(c, False) for c in value]
-            self.line(indent, f"position [{', '.join(coords)}]")
+            self.line(indent, f"position [{', '.join(coords)}]", at)
         elif isinstance(node, StageDecl) and name in ("waypoint", "path"):
-            for rel in value:
-                self.line(indent, f"{name} {_goc_relation(rel, node)}")
+            for i, rel in enumerate(value):
+                self.line(indent, f"{name} {_goc_relation(rel, node)}",
+                          node.field_span((name, i)))
         elif isinstance(node, StageDecl) and name in ("agents", "grasp", "release"):
-            self.line(indent, f"{name} " + ", ".join(_goc_name_item(v) for v in value))
+            self.line(indent, f"{name} " + ", ".join(_goc_name_item(v) for v in value), at)
         elif isinstance(value, Node):
-            self.block(indent, _goc_key(name, node), value)
+            self.block(indent, _goc_key(name, node), value, at)
         elif isinstance(node, ActionSchema) and name == "doc":
-            self.line(indent, f"doc {_goc_string(value)}")
+            self.line(indent, f"doc {_goc_string(value)}", at)
         else:
-            self.line(indent, f"{_goc_key(name, node)} {_goc_literal(value, node)}")
+            self.line(indent, f"{_goc_key(name, node)} {_goc_literal(value, node)}", at)
 
     def action(self, action: ActionSchema) -> None:
         head = f"action {_goc_name(action.name, action)}"
         if action.params:
             head += "(" + ", ".join(_goc_param(p) for p in action.params) + ")"
-        self.line(0, head + " {")
+        self.line(0, head + " {", action.span)
         for name, value in _fields(action):
             if name == "stages":
                 for stage in value:
@@ -398,7 +505,7 @@ class _GocWriter:
         self.line(0, "}")
 
     def stage(self, stage: StageDecl) -> None:
-        self.line(1, f"stage {_goc_name(stage.name, stage)} {{")
+        self.line(1, f"stage {_goc_name(stage.name, stage)} {{", stage.span)
         for name, value in _fields(stage):
             if name != "name":
                 self.field(2, stage, name, value)
@@ -508,24 +615,34 @@ def _goc_relation(text: str, node: Node) -> str:
     return text
 
 
-def comment_lines(text: str, syntax: str) -> list[int]:
-    """The lines (1-based) of ``text`` with a comment: the canonical form keeps none, so
-    writing it over its source would delete them. ``syntax``: "yaml" or "goc"."""
+def comments(text: str, syntax: str) -> list[Comment]:
+    """The comments of a spec's source ``text`` in order; ``syntax``: "yaml" or "goc"
+    (text that does not scan has none)."""
+    rows = text.split("\n")
+    found: list[tuple[int, int, str]] = []  # (line, column, text), 1-based
     if syntax == "goc":
-        from gocmpc.spec.dsl import comment_lines as goc_comments
+        from gocmpc.spec.dsl import comment_tokens
 
-        return goc_comments(text)
-    # a '#' starts a YAML comment at a line's start or after blanks, outside any scalar
-    # (quoted strings and block scalars may hold one)
-    scalars = []
-    try:
-        for tok in yaml.scan(text):
-            if isinstance(tok, yaml.ScalarToken):
-                scalars.append((tok.start_mark.index, tok.end_mark.index))
-    except yaml.YAMLError:
-        return []
-    out = []
-    for m in re.finditer(r"(?:^|(?<=[ \t]))#", text, re.MULTILINE):
-        if not any(a <= m.start() < b for a, b in scalars):
-            out.append(text.count("\n", 0, m.start()) + 1)
-    return sorted(set(out))
+        found = comment_tokens(text)
+    else:
+        # a '#' starts a YAML comment at a line's start or after blanks, outside any scalar
+        # (quoted strings and block scalars may hold one)
+        scalars = []
+        try:
+            for tok in yaml.scan(text):
+                if isinstance(tok, yaml.ScalarToken):
+                    scalars.append((tok.start_mark.index, tok.end_mark.index))
+        except yaml.YAMLError:
+            return []
+        for m in re.finditer(r"(?:^|(?<=[ \t]))#[^\n]*", text, re.MULTILINE):
+            if not any(a <= m.start() < b for a, b in scalars):
+                line = text.count("\n", 0, m.start()) + 1
+                column = m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
+                found.append((line, column, m.group().rstrip("\r")))
+    return [Comment(line, body.rstrip(), bool(rows[line - 1][:column - 1].strip()))
+            for line, column, body in found]
+
+
+def comment_lines(text: str, syntax: str) -> list[int]:
+    """The lines (1-based) of ``text`` that have a comment."""
+    return sorted({c.line for c in comments(text, syntax)})

@@ -248,7 +248,9 @@ def test_graph_render_broken_spec_writes_nothing(broken: tuple[Path, int, int],
 def test_fmt_round_trip(tmp_path: Path) -> None:
     goc_file, yaml_file = tmp_path / "bs.goc", tmp_path / "bs.yaml"
     assert run("fmt", spec("block_stacking"), "-o", goc_file).exit_code == 0  # --to from -o
-    assert goc_file.read_text().startswith("task block_stacking")
+    text = goc_file.read_text()
+    assert text.startswith("# Block stacking (the paper's first task)")  # comments kept
+    assert "\ntask block_stacking\n" in text
     result = run("fmt", goc_file, "--to", "yaml")
     assert result.exit_code == 0
     yaml_file.write_text(result.stdout)
@@ -263,49 +265,60 @@ def test_fmt_check(tmp_path: Path) -> None:
     assert run("fmt", spec("cloth_folding"), "-o", canonical).exit_code == 0
     assert run("fmt", canonical, "--check").exit_code == 0
     messy = tmp_path / "messy.yaml"
-    messy.write_text("# a comment\n" + canonical.read_text())
+    messy.write_text("# a comment\n" + canonical.read_text().replace("\ntask: ", "\ntask:   "))
     result = run("fmt", messy, "--check")
     assert result.exit_code == 1
     assert "not in canonical form" in result.stderr
-    assert messy.read_text().startswith("# a comment")  # --check never writes
+    assert ":   " in messy.read_text()  # --check never writes
     assert run("fmt", messy, "--check", "--to", "goc").exit_code == 2
 
 
 @pytest.mark.parametrize("syntax", ["yaml", "goc"])
-def test_fmt_does_not_overwrite_comments_without_force(tmp_path: Path, syntax: str) -> None:
-    # the canonical form keeps no comment: `fmt X -o X`, as --check suggests, deleted them
+def test_fmt_keeps_comments_and_guards_other_files(tmp_path: Path, syntax: str) -> None:
+    # the canonical form kept no comment: `fmt X -o X`, as --check suggests, deleted them
     canonical = tmp_path / f"c.{syntax}"
     assert run("fmt", spec("block_stacking"), "-o", canonical).exit_code == 0
     body = canonical.read_text()
+    assert run("fmt", canonical, "--check").exit_code == 0  # with the comments it kept
     commented = tmp_path / f"commented.{syntax}"
-    commented.write_text("# why the blocks stand so\n" + body)
+    lines = body.split("\n")
+    at = next(i for i, line in enumerate(lines) if line.startswith(("plan", "agent")))
+    lines.insert(at, "# why the arms stand so")
+    task = next(i for i, line in enumerate(lines) if line.startswith("task"))
+    lines[task] += "   # trailing, badly spaced"
+    commented.write_text("\n".join(lines))
     check = run("fmt", commented, "--check")
-    assert check.exit_code == 1 and "--force" in check.stderr and "line 1" in check.stderr
-    result = run("fmt", commented, "-o", commented)
-    assert result.exit_code == 1 and "has comments (line 1)" in result.stderr
-    assert commented.read_text().startswith("# why")
-    # a converted file written over one with comments is refused the same way
+    assert check.exit_code == 1 and f"gocmpc fmt {commented} -o {commented}" in check.stderr
+    assert run("fmt", commented, "-o", commented).exit_code == 0
+    out = commented.read_text()
+    assert "\n# why the arms stand so\n" in out and "  # trailing, badly spaced" in out
+    assert run("fmt", commented, "--check").exit_code == 0  # the result is canonical
+    assert compile_spec(load_spec(commented)).to_dict() == \
+        compile_spec(load_spec(canonical)).to_dict()
+    # another file's own comments are not written over without --force
     other = tmp_path / ("other.goc" if syntax == "yaml" else "other.yaml")
     assert run("fmt", canonical, "-o", other).exit_code == 0
     other.write_text(other.read_text() + "# kept by hand\n")
-    assert run("fmt", canonical, "-o", other).exit_code == 1
-    assert run("fmt", commented, "-o", commented, "--force").exit_code == 0
-    assert commented.read_text() == body
+    refused = run("fmt", commented, "-o", other)
+    assert refused.exit_code == 1 and "has comments of its own" in refused.stderr
+    assert other.read_text().endswith("# kept by hand\n")
+    assert run("fmt", commented, "-o", other, "--force").exit_code == 0
+    assert "# why the arms stand so" in other.read_text()  # converted with the comments
     # a '#' inside a string is no comment
     goc = tmp_path / "hashed.goc"
     assert run("fmt", spec("block_stacking"), "-o", goc).exit_code == 0
     assert "Stack three" in goc.read_text()
     goc.write_text(goc.read_text().replace("Stack three", "Stack # three"))
     hashed = tmp_path / f"hashed.{syntax}"
-    assert run("fmt", goc, "-o", hashed, "--force").exit_code == 0
-    assert "# three" in hashed.read_text()
+    assert run("fmt", goc, "-o", hashed).exit_code == 0
+    assert "Stack # three" in hashed.read_text()
     assert run("fmt", hashed, "-o", hashed).exit_code == 0
 
 
 def test_fmt_stdout_keeps_syntax() -> None:
     result = run("fmt", spec("pick_and_pour"))
     assert result.exit_code == 0
-    assert result.stdout.startswith("task: pick_and_pour")
+    assert "\ntask: pick_and_pour\n" in result.stdout
 
 
 def test_fmt_broken_spec(tmp_path: Path) -> None:

@@ -304,3 +304,53 @@ def test_schema_accepts_the_one_string_parameter_form_only_with_a_known_type():
     bad = {**base, "actions": [{"name": "n", "params": ["h: colour"], "stages": [{"name": "s"}]}]}
     assert not list(validator.iter_errors(good))
     assert list(validator.iter_errors(bad))
+
+
+ALL_SPECS = sorted({*CORPUS, *(Path(__file__).parents[2] / "specs").rglob("*.yaml"),
+                    *(Path(__file__).parents[2] / "specs").rglob("*.goc")})
+
+
+@pytest.mark.parametrize("path", ALL_SPECS, ids=lambda p: str(p.relative_to(p.parents[1])))
+def test_comments_are_kept_in_place_and_the_result_is_stable(path):
+    from gocmpc.spec.format import comments
+    from gocmpc.spec.loader import syntax_of
+
+    text, syntax = path.read_text(), syntax_of(path)
+    kept = comments(text, syntax)
+    for target, write in (("yaml", to_yaml), ("goc", to_goc)):
+        out = write(load_spec(path), kept)
+        again = parse_spec_text(out, f"w.{target}", target)
+        assert again.model_dump() == load_spec(path).model_dump()
+        written = comments(out, target)
+        # all of them (entries may move, a spec's success before its disturbances: their
+        # comments move with them)
+        assert sorted(c.text for c in written) == sorted(c.text for c in kept)
+        assert write(again, written) == out  # canonical: formatting it again changes nothing
+
+
+def test_comments_go_before_the_entry_they_preceded():
+    from gocmpc.spec.format import comments
+
+    text = """# header
+task t  # the name
+agent a {
+  # where it starts
+  start [0.3, 0.0, 0.3]
+  kind point  # the default: left out, its comment moves on
+}
+plan {
+  # first
+  s: pick(a, o)
+}
+object o { shape box }
+# at the end
+"""
+    spec = parse_spec_text(text, "w.goc", "goc")
+    out = to_goc(spec, comments(text, "goc"))
+    assert out.startswith("# header\ntask t  # the name\n")
+    assert "agent a {\n  # where it starts\n  start [0.3, 0, 0.3]\n" in out
+    assert "plan {\n  # first\n  s: pick(a, o)\n}" in out
+    assert out.rstrip().endswith("# at the end")
+    as_yaml = to_yaml(spec, comments(text, "goc"))
+    assert "agents:\n  a:\n    # where it starts\n    start: [0.3, 0, 0.3]\n" in as_yaml
+    assert "plan:\n  # first\n  - id: s\n" in as_yaml
