@@ -81,5 +81,8 @@ safety:
   on_workspace_violation: clamp     # clamp: move plan points onto the box; stop: refuse and halt
   max_servo_gap: 0.1                # s; a servo tick (or reply) later than this halts the run
   watchdog_frequency: 10.0          # Hz; the controller stops the arm if we go quiet longer
-  min_clearance: 0.02               # m; a plan bringing two arms' bodies closer halts every arm
+  min_clearance: 0.02               # m; a plan bringing two arms' bodies closer is refused
                                     # (null: no arm-to-arm check, for arms that cannot meet)
+  on_clearance_violation: hold      # hold: every arm stops and resumes with the next plan that
+                                    # keeps the clearance; halt: the first refusal halts the run
+  max_refusals: 20                  # refused commands in a row that halt the run under hold
