@@ -81,6 +81,12 @@ FROM_SETTINGS = "settings"
 #: without (every agent is given: the waypoints themselves cannot hold)
 NO_ASSIGNMENT = "waypoint problem: no feasible assignment"
 NO_WAYPOINTS = "waypoint problem: no feasible waypoints"
+
+
+def waypoints_failed(events) -> bool:
+    """Whether ``events`` report a waypoint solve that found no waypoints."""
+    return any(e.kind == EventKind.SOLVER_FAILURE and e.detail in (NO_ASSIGNMENT, NO_WAYPOINTS)
+               for e in events)
 #: the horizon's failure (a braking plan is sent; the runner does not count it)
 HORIZON_BRAKING = "horizon QP: no plan within the limits, even relaxed; the arms brake"
 
@@ -155,6 +161,11 @@ class Plan:
     cpu: dict[str, float]
     iterations: dict[str, int]
     finished: float = 0.0
+
+    @property
+    def failed(self) -> bool:
+        """Whether the planner found no waypoints (``waypoints`` are then the last ones)."""
+        return waypoints_failed(self.events)
 
 
 @dataclass(frozen=True)
@@ -587,8 +598,12 @@ class Controller:
         times["total"] = step_time + times["prepare"]
         if not self.remaining:
             events.append(Event(obs.time, EventKind.DONE))
+        # a failed solve leaves the last waypoints to follow; the status is the solve's
+        failed = (plan is not None and plan.failed) if self.external else waypoints_failed(events)
         return CycleResult(commands, events, times, frozenset(self.remaining),
-                           dict(self.assignment), wp.status if wp else SolveStatus.FAILED,
+                           dict(self.assignment),
+                           SolveStatus.INFEASIBLE if failed else
+                           wp.status if wp else SolveStatus.FAILED,
                            timing.status if timing else None, hstatus, iters,
                            not self.remaining, waiting=waiting, paths=self._paths(wp, timing),
                            **extra)

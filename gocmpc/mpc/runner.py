@@ -48,7 +48,7 @@ from gocmpc.errors import BackendError, GocmpcError
 from gocmpc.geometry.bodies import shape_capsules
 from gocmpc.ir.goc import Disturbance, Goc
 from gocmpc.ir.refs import object_of, step_of
-from gocmpc.mpc.controller import NO_ASSIGNMENT, NO_WAYPOINTS, Controller, CycleResult
+from gocmpc.mpc.controller import Controller, CycleResult, waypoints_failed
 from gocmpc.mpc.events import PROGRESS, Event, EventKind
 from gocmpc.mpc.interface import (
     AgentCommand,
@@ -495,10 +495,12 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                     fired_events.append((obs.time, EventKind.COMPLETE, e.node))
             if on_cycle is not None:
                 on_cycle(obs, result)
-            infeasible = infeasible + 1 if any(
-                e.kind == EventKind.SOLVER_FAILURE and e.detail in (NO_ASSIGNMENT, NO_WAYPOINTS)
-                for e in result.events) \
-                else 0
+            # with planners beside the tracker a waypoint failure comes with the plan that
+            # reports it, and the cycles between plans say nothing: count plans, not cycles
+            # (counted per cycle, the count fell back to 0 at the next cycle and an infeasible
+            # spec ran to its time limit on the honest clock; trial 14, F2)
+            if worker is None or result.adopted:
+                infeasible = infeasible + 1 if waypoints_failed(result.events) else 0
             progressed = any(e.kind in PROGRESS
                              for e in result.events)
             # a dry run moves nothing on purpose; agents standing because the plan for their
@@ -511,12 +513,14 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 # ... nor is a node held for its dwell (in PyBullet a 2 s pour's tip counted
                 # as standing from the cycles before its dwell began, and stalled)
                 standing.add(obs, bool(result.adopted))
-            if standing.cycles >= window and (worker is None or
-                                              standing.plans >= settings.run.stall_plans):
+            stalled = standing.cycles >= window and (worker is None or
+                                                     standing.plans >= settings.run.stall_plans)
+            if stalled and not infeasible:
                 out.completion_time = obs.time - start
                 out.reason = _stall_reason(controller, goc, obs, window)
                 break
-            if infeasible >= settings.run.max_infeasible_cycles and not result.done:
+            # standing while the last plans found no waypoints is that, not a tracking stall
+            if (infeasible >= settings.run.max_infeasible_cycles or stalled) and not result.done:
                 findings = tuple(check_feasibility(
                     goc, scene, set(controller.remaining), keypoints=controller.keypoints,
                     poses={a: (st.position, st.angles) for a, st in obs.agents.items()},
@@ -524,7 +528,7 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 out.findings = findings
                 out.completion_time = obs.time - start
                 out.reason = (f"no feasible waypoint solution for {infeasible} consecutive "
-                              "cycles; "
+                              + ("cycles; " if worker is None else "plans; ")
                               + ("constraints that cannot hold:\n" + diagnosis(findings)
                                  if findings else _unexplained(controller)
                                  + _bodies_reason(controller, obs))

@@ -5,6 +5,7 @@ waypoint problem stays infeasible ends after ``settings.max_infeasible_cycles`` 
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,7 @@ from gocmpc.importers.rekep import import_rekep
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
 from gocmpc.problem.feasibility import check_feasibility, static_findings
+from gocmpc.solvers.status import SolveStatus
 from gocmpc.spec.format import to_yaml
 from gocmpc.spec.loader import parse_spec_text
 from gocmpc_cli.main import app
@@ -130,6 +132,26 @@ def test_a_stalled_run_ends_after_max_infeasible_cycles_with_the_diagnosis(tmp_p
     assert any(f.node == "move_marker.stage2" and f.span.file == str(path)
                for f in episode.findings)
     assert f"{path}:" in episode.reason
+
+
+@pytest.mark.slow
+def test_with_planners_beside_the_tracker_failed_plans_are_counted_and_diagnosed(tmp_path):
+    # the cycles between two plans say nothing about the waypoints: counted per cycle, the
+    # count fell back to 0 and an infeasible spec ran to its limit (trial 14, F2); and each
+    # cycle's waypoint status is that of the plan it follows, not of its last waypoints
+    limit = 6
+    path, goc = written(tmp_path, "pen_upright", objects=("marker=0,1", "tip=2"),
+                        settings=f"settings:\n  max_infeasible_cycles: {limit}\n")
+    statuses = []
+    episode = run_episode(goc, KinematicWorld(), seed=0, time_limit=60.0, clock="honest",
+                          planners="thread",
+                          on_cycle=lambda o, c: statuses.append(c.waypoint_status))
+    # after `limit` failed plans, or sooner when the arms stood still for the stall's 40
+    # cycles meanwhile (then too the plans' failure is the reason, not the tracking)
+    assert re.search(r"no feasible waypoint solution for \d+ consecutive plans", episode.reason)
+    assert "the waypoint problem is solved" not in episode.reason
+    assert any(f.node == "move_marker.stage2" for f in episode.findings)
+    assert statuses and SolveStatus.SOLVED not in statuses
 
 
 class _Stuck(KinematicWorld):
