@@ -336,3 +336,14 @@ def test_start_again_rebuilds_the_world(backend):
     assert set(obs.keypoints) == {"b9.top", "b9.corner"}
     assert obs.time == 0.0
     assert np.linalg.norm(obs.agents["a"].position - [0.2, 0.2, 0.2]) < 1e-3
+
+
+def test_importing_the_backend_prints_no_pybullet_banner():
+    # `gocmpc run --quiet` promises only an exit code; pybullet's first import printed its
+    # build time on fd 2 (trial 14, F8)
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", "import gocmpc.backends.pybullet"],
+                          capture_output=True, text=True, check=True)
+    assert done.stdout == "" and done.stderr == ""

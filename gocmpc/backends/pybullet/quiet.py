@@ -1,8 +1,8 @@
-"""Keep PyBullet's native "argv[0]=" banner (printed when connecting) off our stdout.
-
-It is printed with printf on file descriptor 1, so Python's sys.stdout cannot catch it; it
-would break ``--json`` output and clutter the live view. (The "pybullet build time" line goes
-to stderr at exit and is left alone.)
+"""Keep PyBullet's native banners off our output: "argv[0]=" (printed on file descriptor 1
+when connecting) would break ``--json`` output and clutter the live view, and "pybullet build
+time: ..." (fd 2, when the module is first imported) came out of ``gocmpc run --quiet``,
+which promises only an exit code. Both are printed by C code, so Python's sys.stdout and
+sys.stderr cannot catch them: the file descriptor itself is pointed at /dev/null.
 """
 
 from __future__ import annotations
@@ -24,22 +24,24 @@ def _flush_c_stdout() -> None:
 
 
 @contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Point fd 1 at /dev/null for the duration (restored even on error)."""
+def quiet_stdout(fd: int = 1) -> Iterator[None]:
+    """Point ``fd`` (1: stdout, 2: stderr) at /dev/null for the duration (restored even on
+    error)."""
+    stream = sys.stdout if fd == 1 else sys.stderr
     try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError):  # no real stdout (e.g. captured): nothing to protect
+        stream.flush()
+        saved = os.dup(fd)
+    except (OSError, ValueError):  # no real file behind it (e.g. captured): nothing to protect
         yield
         return
     try:
         with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), fd)
             try:
                 yield
             finally:
                 _flush_c_stdout()
-                os.dup2(saved, 1)
+                os.dup2(saved, fd)
     finally:
         os.close(saved)
 
