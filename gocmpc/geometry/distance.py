@@ -190,41 +190,15 @@ def _box_value(p: tuple[np.ndarray, ...], h: tuple[np.ndarray, ...]) -> np.ndarr
     return np.sqrt(m0 * m0 + m1 * m1 + m2 * m2) + inside
 
 
-def capsule_box_distance(a: np.ndarray, b: np.ndarray, r: np.ndarray | float,
-                         box_pose: np.ndarray, half_extents: np.ndarray) -> ShapeDistance:
-    """Signed distance of capsules (a, b (..., 3), r) to boxes (negative inside).
-
-    ``box_pose`` (4, 4) or (..., 4, 4) is the box centre's world transform, ``half_extents``
-    (3,) or (..., 3) its half sizes. The box's signed distance is convex in space, hence along
-    the segment, so its minimum over ``s`` is found by a golden-section search
-    (``_GOLDEN_ITERATIONS`` steps; the ends are compared explicitly), all pairs at once. When the segment passes through the box the value is minus the depth of its deepest
-    point (the box-side penetration, not a minimum translation distance). The normal (world,
-    unit) points from the box to the capsule.
-    """
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    pose = np.asarray(box_pose, dtype=float)
-    h = np.asarray(half_extents, dtype=float)
-    rot = pose[..., :3, :3]
-    centre = pose[..., :3, 3]
-    # into the box frame: p_local = R^T (p - c)
-    la = np.einsum("...ji,...j->...i", rot, a - centre)
-    lb = np.einsum("...ji,...j->...i", rot, b - centre)
-    la, lb = np.broadcast_arrays(la, lb)
-    d = lb - la
-
-    a3 = tuple(la[..., i] for i in range(3))
-    d3 = tuple(d[..., i] for i in range(3))
-    h3 = tuple(h[..., i] for i in range(3))
-
-    def f(t: np.ndarray) -> np.ndarray:
-        return _box_value(tuple(a3[i] + t * d3[i] for i in range(3)), h3)
-
-    # golden-section search; convexity: f1 <= f2 puts a minimiser in [lo, x2], else in
-    # [x1, hi]; the surviving inner point is reused, so one new evaluation per step
+def _convex_argmin(f, shape: tuple[int, ...]) -> np.ndarray:
+    """The minimiser s (``shape``) in [0, 1] of a function ``f`` of s that is convex (a
+    convex shape's signed distance along a segment): a golden-section search
+    (``_GOLDEN_ITERATIONS`` steps), all at once, with the ends compared explicitly."""
+    # convexity: f1 <= f2 puts a minimiser in [lo, x2], else in [x1, hi]; the surviving
+    # inner point is reused, so one new evaluation per step
     golden = (np.sqrt(5.0) - 1.0) / 2.0
-    lo = np.zeros(la.shape[:-1])
-    hi = np.ones(la.shape[:-1])
+    lo = np.zeros(shape)
+    hi = np.ones(shape)
     x1, x2 = hi - golden, lo + golden
     f1, f2 = f(x1), f(x2)
     for _ in range(_GOLDEN_ITERATIONS):
@@ -238,8 +212,79 @@ def capsule_box_distance(a: np.ndarray, b: np.ndarray, r: np.ndarray | float,
     s = (lo + hi) / 2.0
     # a monotone f has its minimum at an end, which the open search only approaches
     f0, fs, fe = f(np.zeros_like(s)), f(s), f(np.ones_like(s))
-    s = np.where(f0 <= np.minimum(fs, fe), 0.0, np.where(fe < fs, 1.0, s))
+    return np.where(f0 <= np.minimum(fs, fe), 0.0, np.where(fe < fs, 1.0, s))
+
+
+def _local(a: np.ndarray, b: np.ndarray, pose: np.ndarray):
+    """Segments a, b (..., 3) in the frame of ``pose`` (4, 4) or (..., 4, 4): start, direction
+    (..., 3) each, and the frame's rotation (..., 3, 3)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    pose = np.asarray(pose, dtype=float)
+    rot = pose[..., :3, :3]
+    centre = pose[..., :3, 3]
+    la = np.einsum("...ji,...j->...i", rot, a - centre)  # p_local = R^T (p - c)
+    lb = np.einsum("...ji,...j->...i", rot, b - centre)
+    la, lb = np.broadcast_arrays(la, lb)
+    return la, lb - la, rot
+
+
+def capsule_box_distance(a: np.ndarray, b: np.ndarray, r: np.ndarray | float,
+                         box_pose: np.ndarray, half_extents: np.ndarray) -> ShapeDistance:
+    """Signed distance of capsules (a, b (..., 3), r) to boxes (negative inside).
+
+    ``box_pose`` (4, 4) or (..., 4, 4) is the box centre's world transform, ``half_extents``
+    (3,) or (..., 3) its half sizes. The box's signed distance is convex in space, hence along
+    the segment, so its minimum over ``s`` is found by :func:`_convex_argmin`. When the
+    segment passes through the box the value is minus the depth of its deepest point (the
+    box-side penetration, not a minimum translation distance). The normal (world, unit)
+    points from the box to the capsule.
+    """
+    la, d, rot = _local(a, b, box_pose)
+    h = np.asarray(half_extents, dtype=float)
+    a3 = tuple(la[..., i] for i in range(3))
+    d3 = tuple(d[..., i] for i in range(3))
+    h3 = tuple(h[..., i] for i in range(3))
+    s = _convex_argmin(lambda t: _box_value(tuple(a3[i] + t * d3[i] for i in range(3)), h3),
+                       la.shape[:-1])
     sd, grad = _box_signed(la + s[..., None] * d, h)
+    normal = np.einsum("...ij,...j->...i", rot, grad)
+    return ShapeDistance(sd - np.asarray(r, dtype=float), normal, s)
+
+
+def _cylinder_signed(p: np.ndarray, radius: float, half: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (...) of cylinder-frame points p (..., 3) to the upright cylinder
+    (axis z) of ``radius`` and half height ``half``, and its gradient (..., 3)."""
+    rho = np.hypot(p[..., 0], p[..., 1])
+    q0, q1 = rho - radius, np.abs(p[..., 2]) - half
+    m0, m1 = np.maximum(q0, 0.0), np.maximum(q1, 0.0)
+    out = np.hypot(m0, m1)
+    value = out + np.minimum(np.maximum(q0, q1), 0.0)
+    safe = np.where(rho > 1e-12, rho, 1.0)
+    er = np.stack([np.where(rho > 1e-12, p[..., 0] / safe, 1.0),
+                   np.where(rho > 1e-12, p[..., 1] / safe, 0.0), np.zeros_like(rho)], axis=-1)
+    ez = np.zeros_like(p)
+    ez[..., 2] = np.where(p[..., 2] < 0.0, -1.0, 1.0)
+    ok = out > 1e-15
+    w = np.where(ok, out, 1.0)
+    grad_out = (m0 / w)[..., None] * er + (m1 / w)[..., None] * ez
+    grad_in = np.where((q0 > q1)[..., None], er, ez)
+    return value, np.where(ok[..., None], grad_out, grad_in)
+
+
+def capsule_cylinder_distance(a: np.ndarray, b: np.ndarray, r: np.ndarray | float,
+                              pose: np.ndarray, radius: float, height: float) -> ShapeDistance:
+    """Signed distance of capsules (a, b (..., 3), r) to a solid cylinder of ``radius`` and
+    full ``height``, axis along the z of ``pose`` (4, 4), centred at its origin; as
+    :func:`capsule_box_distance` (the cylinder's signed distance is convex too)."""
+    la, d, rot = _local(a, b, pose)
+
+    def f(t: np.ndarray) -> np.ndarray:
+        return _cylinder_signed(la + t[..., None] * d, radius, height / 2)[0]
+
+    s = _convex_argmin(f, la.shape[:-1])
+    sd, grad = _cylinder_signed(la + s[..., None] * d, radius, height / 2)
     normal = np.einsum("...ij,...j->...i", rot, grad)
     return ShapeDistance(sd - np.asarray(r, dtype=float), normal, s)
 

@@ -5,8 +5,10 @@ through what, with the same rules and names as the PyBullet backend's contact re
 module docstring), so a test sees a collision without a simulator. Agents are their
 :mod:`gocmpc.geometry.bodies` capsules (a UR5e at the joints of its closed-form IK), held
 objects the capsules of their shape rigid with the tool (a cup the cage of thin capsules the
-controller uses, :func:`gocmpc.geometry.bodies.shape_capsules`), free boxes exact boxes,
-other free rigid shapes the same capsules, the table the plane z = 0.
+controller uses, :func:`gocmpc.geometry.bodies.shape_capsules`), free boxes and cylinders
+exact (a can's capsules reach 1.5-2.5 cm past its top, so the wrist of an arm grasping it
+counted as a 1 cm contact), other free rigid shapes the same capsules, the table the plane
+z = 0.
 
 Capsules *contain* the bodies they stand for, so the figures are conservative: a 5 cm cube
 held in a gripper is a capsule reaching 1.45 to 2.2 cm past its faces, and a palm reaches
@@ -31,6 +33,7 @@ import numpy as np
 from gocmpc.geometry.bodies import shape_capsule, shape_capsules
 from gocmpc.geometry.distance import (
     capsule_box_distance,
+    capsule_cylinder_distance,
     capsule_distance,
     capsule_plane_distance,
 )
@@ -94,6 +97,9 @@ class FreeObject:
         if self.shape == "box":
             d = capsule_box_distance(a, b, r, self.pose, np.asarray(self.size[:3]) / 2)
             return d.distance, d.normal
+        if self.shape == "cylinder":
+            d = capsule_cylinder_distance(a, b, r, self.pose, self.size[0], self.size[1])
+            return d.distance, d.normal
         caps = shape_capsules(self.shape, self.size, f"object {self.name!r}")
         rot, pos = self.pose[:3, :3], self.pose[:3, 3]
         la = np.array([c[0] for c in caps]) @ rot.T + pos  # (C, 3)
@@ -106,7 +112,8 @@ class FreeObject:
         return d.distance[rows, pick], d.normal[rows, pick]
 
     def point_distance(self, point: np.ndarray) -> float:
-        """Distance (m; < 0 inside) of a point (3,) to the object (a box exactly)."""
+        """Distance (m; < 0 inside) of a point (3,) to the object (a box or a cylinder
+        exactly)."""
         if self.shape == "box":
             q = np.abs(self.pose[:3, :3].T @ (point - self.pose[:3, 3])) - np.asarray(
                 self.size[:3]) / 2
