@@ -172,6 +172,14 @@ BOX_KEEP_REACH = 0.025
 BOX_REACH = 0.015
 #: ... with at most this many capsules (beyond: the tiling of this many that reaches least)
 BOX_MAX_CAPSULES = 32
+#: a thin box (a tray, a plate, a board: thinner than ``2 * BOX_REACH``) is cut into strips
+#: whose capsules reach at most this far (m) past its two large faces, if at most
+#: ``THIN_MAX_CAPSULES`` do: the open fingers come down over a tray beside a block resting
+#: against it with only ~2.5 mm to spare between the top face and the grasp's tolerance (the
+#: fingers' capsules reach 7.5 mm past their tips, plus ``close_margin``), where the grid's
+#: capsules reached 1.4 cm above a 1 cm tray and held the fingers 7 mm short (trial 13, t6)
+THIN_REACH = 0.0015
+THIN_MAX_CAPSULES = 24
 #: a cylinder's tiles, at most (its disc needs more cells than a box's rectangle for the same
 #: reach: a round table 24 cm across and 8 cm high takes 36 for 1.46 cm)
 CYLINDER_MAX_CAPSULES = 48
@@ -182,10 +190,17 @@ def _reach_past_faces(half: np.ndarray, cells: tuple[int, int, int],
     """The capsules of a box |x| <= ``half`` cut into ``cells`` (3,) equal cells, one
     ``capsule(cell half extents)`` each, and how far (m) their union reaches past the box's
     faces (each cell's capsule lies in the cell's bounding box grown by its reach)."""
+    reach, out = _reach_per_axis(half, cells, capsule)
+    return float(np.max(reach)), out
+
+
+def _reach_per_axis(half: np.ndarray, cells: tuple[int, int, int],
+                    capsule) -> tuple[np.ndarray, list]:
+    """:func:`_reach_past_faces` with the reach past the faces normal to each axis (3,)."""
     n = np.asarray(cells)
     cell = half / n
     a, b, r = capsule(cell)
-    reach = float(np.max(np.maximum(np.abs(a), np.abs(b)) + r - cell))
+    reach = np.maximum(np.abs(a), np.abs(b)) + r - cell
     out = []
     for idx in np.ndindex(*cells):
         centre = -half + cell * (2 * np.asarray(idx) + 1)
@@ -212,20 +227,62 @@ def cell_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, floa
     return -end, end, math.hypot(c, e)
 
 
+def strip_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """A capsule containing a box |x| <= h (a strip of a thin box): the segment along the
+    longest axis from end face to end face, the radius the cross section's half diagonal.
+
+    It reaches ``r - t`` past the cross section's faces ``t`` from the axis (a strip 8 mm wide
+    of a 1 cm tray: 1.5 mm above and below it) and ``r`` past the end faces, where
+    :func:`cell_capsule`'s shorter segment and larger radius reach further past the flat
+    sides (4 mm more for that strip).
+    """
+    h = np.asarray(half_extents, dtype=float)
+    axis = int(np.argmax(h))
+    rest = [i for i in range(3) if i != axis]
+    end = np.zeros(3)
+    end[axis] = h[axis]
+    return -end, end, float(math.hypot(h[rest[0]], h[rest[1]]))
+
+
+def _thin_strips(half: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, float], ...] | None:
+    """A thin box's strips (:func:`box_capsules`), or None if it is not thin enough: the
+    fewest strips along its longest axis, side by side across its middle one, reaching at
+    most ``THIN_REACH`` past its two large faces and ``BOX_REACH`` past the others."""
+    thin, big = int(np.argmin(half)), int(np.argmax(half))
+    mid = 3 - thin - big
+    if thin == big or half[thin] + THIN_REACH > BOX_REACH:
+        return None
+    # a strip's radius is hypot(w, t) for half width w: the fewest that keep it within reach
+    w = math.sqrt((half[thin] + THIN_REACH) ** 2 - half[thin] ** 2)
+    n = max(1, math.ceil(half[mid] / w - 1e-9))
+    if n > THIN_MAX_CAPSULES:
+        return None
+    cells = [1, 1, 1]
+    cells[mid] = n
+    reach, caps = _reach_per_axis(half, tuple(cells), strip_capsule)
+    if reach[thin] > THIN_REACH + 1e-12 or reach.max() > BOX_REACH + 1e-12:
+        return None
+    return tuple(caps)
+
+
 def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """The capsules (endpoints (3,), (3,), radius) whose union contains a box of full sizes
     ``size`` (3,) centred at the origin, reaching little past its faces.
 
     Rule: the one capsule of :func:`box_capsule` if it reaches at most ``BOX_KEEP_REACH`` past
-    every face (small near-cubic blocks: every capsule is rows in the horizon QP). Otherwise
-    the box is cut into n1 x n2 equal cells along its two largest dimensions, each cell as
-    thick as the box and covered by its :func:`cell_capsule`; the grid chosen is the one of
-    fewest cells whose capsules reach at most ``BOX_REACH`` past every face (ties: the one
-    reaching least), within ``BOX_MAX_CAPSULES`` (none: the one of at most that many that
-    reaches least). Each cell lies inside its capsule, so the union contains the box
-    exactly. A 16 x 16 x 10 cm platform is 16 upright capsules reaching 1.46 cm past its top
-    (its one capsule: 5.5 cm), a 30 x 16 x 1 cm tray 6 capsules along its length (one: 8.5
-    cm); tests/geometry/test_bodies.py measures these.
+    every face (small near-cubic blocks: every capsule is rows in the horizon QP). Otherwise,
+    if the box is thin (a tray, a plate, a board), the fewest equal strips along its longest
+    dimension, side by side across the middle one, each covered by its :func:`strip_capsule`,
+    that reach at most ``THIN_REACH`` past its two large faces and ``BOX_REACH`` past the
+    others, within ``THIN_MAX_CAPSULES``. Otherwise the box is cut into n1 x n2 equal cells
+    along its two largest dimensions, each cell as thick as the box and covered by its
+    :func:`cell_capsule`; the grid chosen is the one of fewest cells whose capsules reach at
+    most ``BOX_REACH`` past every face (ties: the one reaching least), within
+    ``BOX_MAX_CAPSULES`` (none: the one of at most that many that reaches least). Each cell
+    lies inside its capsule, so the union contains the box exactly. A 16 x 16 x 10 cm
+    platform is 16 upright capsules reaching 1.46 cm past its top (its one capsule: 5.5 cm),
+    a 30 x 16 x 1 cm tray 20 strips along its length reaching 1.4 mm above it (one capsule:
+    8.5 cm; the grid's 5: 1.25 cm); tests/geometry/test_bodies.py measures these.
     """
     key = tuple(float(v) for v in np.asarray(size, dtype=float).reshape(3))
     return [(a.copy(), b.copy(), r) for a, b, r in _box_tiles(key)]
@@ -239,6 +296,9 @@ def _box_tiles(size: tuple[float, float, float]) -> tuple[tuple[np.ndarray, np.n
     one, caps = _reach_past_faces(half, (1, 1, 1), box_capsule)
     if one <= BOX_KEEP_REACH:
         return tuple(caps)
+    strips = _thin_strips(half)
+    if strips is not None:
+        return strips
     big, mid = (int(i) for i in np.argsort(-half, kind="stable")[:2])
     best = None
     for n1 in range(1, BOX_MAX_CAPSULES + 1):

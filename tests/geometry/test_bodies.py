@@ -15,6 +15,8 @@ from gocmpc.geometry.bodies import (
     BOX_REACH,
     CYLINDER_MAX_CAPSULES,
     FINGER_OPEN,
+    THIN_MAX_CAPSULES,
+    THIN_REACH,
     GeometryError,
     PointBody,
     UR5eBody,
@@ -375,8 +377,45 @@ def test_box_capsules_reach_little_past_the_faces():
                                                                                  abs=5e-4)
     tray = np.array([0.30, 0.16, 0.01])
     assert _reach([shape_capsule("box", tray)], tray)[2] == pytest.approx(0.085, abs=1e-3)
-    assert len(shape_capsules("box", tray)) == 5
-    assert _reach(shape_capsules("box", tray), tray)[2] == pytest.approx(0.0125, abs=5e-4)
+    assert len(shape_capsules("box", tray)) == 20
+    assert _reach(shape_capsules("box", tray), tray)[2] == pytest.approx(0.0014, abs=1e-4)
+
+
+#: thin boxes: trial 13's trays (t6: 14 x 36 cm, t1, t2), specs/'s (tray_pair, the docs' 30 x
+#: 16 cm), a square plate, a 2 cm board, an upright divider 1 cm thick
+THIN = ((0.14, 0.36, 0.01), (0.36, 0.12, 0.01), (0.30, 0.12, 0.01), (0.24, 0.14, 0.01),
+        (0.30, 0.16, 0.01), (0.12, 0.12, 0.01), (0.20, 0.10, 0.02), (0.01, 0.30, 0.10))
+
+
+@pytest.mark.parametrize("size", THIN)
+def test_a_thin_box_is_strips_that_contain_it_and_hug_its_large_faces(size):
+    # the fingers come down over a tray beside a block resting against it: a 1 cm tray's
+    # grid reached 1.4 cm above its top face, and the fingers stopped 7 mm short of the
+    # grasp's tolerance (trial 13, t6); tests/mpc/test_grasp_clearance.py runs that grasp
+    size = np.array(size)
+    caps = shape_capsules("box", size)
+    assert 1 < len(caps) <= THIN_MAX_CAPSULES
+    pts = _box_interior(size, np.random.default_rng(7))
+    inside = np.zeros(len(pts), dtype=bool)
+    for a, b, r in caps:
+        inside |= _inside(pts, a, b, r)
+    assert inside.all(), (size, pts[~inside][:3])
+    reach = _reach(caps, size)
+    thin = int(np.argmin(size))
+    assert reach[thin] <= THIN_REACH + 1e-12, reach
+    assert reach.max() <= BOX_REACH + 1e-12, reach
+
+
+def test_thin_tiling_counts():
+    # what the rows pay for a tray (docs/collisions.md): t6's tray 17 strips (the grid: 4,
+    # reaching 1.39 cm above it), a 1 cm tray 12 cm wide 15; too wide a board for
+    # THIN_MAX_CAPSULES strips and a plank too thick for BOX_REACH keep the grid
+    assert len(shape_capsules("box", (0.14, 0.36, 0.01))) == 17
+    assert len(shape_capsules("box", (0.36, 0.12, 0.01))) == 15
+    board = np.array([1.0, 0.6, 0.02])
+    assert _reach(shape_capsules("box", board), board)[2] > THIN_REACH
+    plank = np.array([0.30, 0.10, 0.03])
+    assert _reach(shape_capsules("box", plank), plank)[2] > THIN_REACH
 
 
 #: cylinders (radius, full height, m): a can, a cup-sized cylinder, a coaster, a round side

@@ -147,3 +147,29 @@ def test_a_target_that_moves_with_the_touching_tool_is_a_push(with_tool):
     else:  # red moved on its own (a disturbance): not a push
         assert not pushes
         assert "move_red.approach" not in c.remaining
+
+
+#: blue resting 3 mm off the end of a 1 cm tray, where trial 13's t6 knock left it: at yaw 0
+#: the fingers close along y, so the open finger_left (6.8 cm from the TCP) comes down over
+#: the tray, and the grasp's tolerance has it 1.5 cm above the top face at most
+BESIDE_TRAY = """
+task: pick_beside_tray
+agents:
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  tray: {shape: box, size: [0.14, 0.36, 0.01], position: [0.52, 0.0, 0.005], fixed: true}
+  blue: {shape: box, size: [0.05, 0.05, 0.05], position: [0.48, 0.208, 0.025]}
+plan:
+  - {id: lift, action: pick, args: [right, blue]}
+"""
+
+
+def test_fingers_come_down_over_a_thin_tray_to_grasp_a_block_beside_it():
+    # the tray's grid of 4 capsules reached 1.4 cm above its top face: collision avoidance
+    # held finger_left 7 mm above the grasp's tolerance and the run stalled (83 cycles);
+    # its strips reach 1.5 mm and the grasp completes in 30 cycles
+    goc = compile_spec(parse_spec_text(BESIDE_TRAY, "beside_tray.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=4.0)
+    assert r.success, r.reason
+    assert r.cycles <= 40
+    assert [e.node for e in r.events if e.kind == "complete"] == ["lift.approach", "lift.grasp"]
