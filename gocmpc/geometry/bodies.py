@@ -172,14 +172,15 @@ BOX_KEEP_REACH = 0.025
 BOX_REACH = 0.015
 #: ... with at most this many capsules (beyond: the tiling of this many that reaches least)
 BOX_MAX_CAPSULES = 32
-#: a thin box (a tray, a plate, a board: thinner than ``2 * BOX_REACH``) is cut into strips
-#: whose capsules reach at most this far (m) past its two large faces, if at most
-#: ``THIN_MAX_CAPSULES`` do: the open fingers come down over a tray beside a block resting
+#: a thin box or cylinder (a tray, a plate, a board, a coaster: thinner than
+#: ``2 * (BOX_REACH - THIN_REACH)``) is cut into strips whose capsules reach at most this far
+#: (m) past its two large faces: open fingers come down over a tray beside a block resting
 #: against it with only ~2.5 mm to spare between the top face and the grasp's tolerance (the
 #: fingers' capsules reach 7.5 mm past their tips, plus ``close_margin``), where the grid's
 #: capsules reached 1.4 cm above a 1 cm tray and held the fingers 7 mm short (trial 13, t6)
 THIN_REACH = 0.0015
-THIN_MAX_CAPSULES = 24
+#: ... with at most this many strips (beyond: this many, which reach least)
+THIN_MAX_CAPSULES = 32
 #: a cylinder's tiles, at most (its disc needs more cells than a box's rectangle for the same
 #: reach: a round table 24 cm across and 8 cm high takes 36 for 1.46 cm)
 CYLINDER_MAX_CAPSULES = 48
@@ -245,24 +246,28 @@ def strip_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, flo
 
 
 def _thin_strips(half: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, float], ...] | None:
-    """A thin box's strips (:func:`box_capsules`), or None if it is not thin enough: the
-    fewest strips along its longest axis, side by side across its middle one, reaching at
-    most ``THIN_REACH`` past its two large faces and ``BOX_REACH`` past the others."""
+    """A thin box's strips (:func:`box_capsules`), or None if it is not thin (its strips
+    could not reach ``THIN_REACH`` past its large faces within ``BOX_REACH`` past the
+    others): n equal strips along its longest axis, side by side across its middle one, n <=
+    ``THIN_MAX_CAPSULES``, reaching at most ``BOX_REACH`` past every face; the fewest that
+    reach at most ``THIN_REACH`` past its two large faces (none: those that reach least)."""
     thin, big = int(np.argmin(half)), int(np.argmax(half))
     mid = 3 - thin - big
     if thin == big or half[thin] + THIN_REACH > BOX_REACH:
         return None
-    # a strip's radius is hypot(w, t) for half width w: the fewest that keep it within reach
-    w = math.sqrt((half[thin] + THIN_REACH) ** 2 - half[thin] ** 2)
-    n = max(1, math.ceil(half[mid] / w - 1e-9))
-    if n > THIN_MAX_CAPSULES:
-        return None
-    cells = [1, 1, 1]
-    cells[mid] = n
-    reach, caps = _reach_per_axis(half, tuple(cells), strip_capsule)
-    if reach[thin] > THIN_REACH + 1e-12 or reach.max() > BOX_REACH + 1e-12:
-        return None
-    return tuple(caps)
+    best = None
+    for n in range(1, THIN_MAX_CAPSULES + 1):
+        cells = [1, 1, 1]
+        cells[mid] = n
+        reach, caps = _reach_per_axis(half, tuple(cells), strip_capsule)
+        if reach.max() > BOX_REACH + 1e-12:
+            continue
+        key = (n if reach[thin] <= THIN_REACH + 1e-12 else THIN_MAX_CAPSULES + 1, reach[thin])
+        if best is None or key < best[0]:
+            best = (key, tuple(caps))
+        if key[0] == n:
+            break
+    return None if best is None else best[1]
 
 
 def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -338,15 +343,17 @@ def cylinder_capsules(radius: float, height: float) -> list[tuple[np.ndarray, np
     (axis z, centred) of ``radius`` and full ``height``, reaching little past its faces.
 
     As :func:`box_capsules`: the one capsule of :func:`cylinder_capsule` if it reaches at
-    most ``BOX_KEEP_REACH`` past the cylinder's top, bottom and wall (a can); otherwise the
-    square around the disc is cut into n1 x n2 equal cells, each cell cut to the bounding
+    most ``BOX_KEEP_REACH`` past the cylinder's top, bottom and wall (a can); a thin one (a
+    coaster, a plate) in strips across its disc, as a thin box's, if at most
+    ``THIN_MAX_CAPSULES`` reach ``THIN_REACH``; otherwise the square around the disc is cut into n1 x n2 equal cells, each cell cut to the bounding
     box of its part of the disc (cells outside the disc dropped), as tall as the cylinder and
     covered by its :func:`cell_capsule`; the grid of fewest capsules reaching at most
     ``BOX_REACH`` past their boxes, within ``CYLINDER_MAX_CAPSULES``. The boxes contain the
     cylinder, so the union does; past the curved wall a box reaches at most its cell's size.
     A round side table 24 cm across and 8 cm high is 36 capsules reaching 1.46 cm above its
     top and 2.45 cm past its wall (its one capsule: 8.6 cm above), a coaster 16 cm across and
-    2 cm thick 4 strips reaching 1.45 cm above (one: 7.1 cm); a can stays one capsule.
+    2 cm thick 15 strips reaching 1.5 mm above (one: 7.1 cm; the grid's 4: 1.45 cm); a can
+    stays one capsule.
     """
     return [(a.copy(), b.copy(), r) for a, b, r in _cylinder_tiles(float(radius), float(height))]
 
@@ -358,6 +365,9 @@ def _cylinder_tiles(radius: float, height: float) -> tuple[tuple[np.ndarray, np.
     a, b, r = cylinder_capsule(radius, half)
     if max(b[2] + r - half, r - radius) <= BOX_KEEP_REACH:
         return ((a, b, r),)
+    strips = _thin_disc_strips(radius, half)
+    if strips is not None:
+        return strips
     best = None
     for n1 in range(1, CYLINDER_MAX_CAPSULES + 1):
         # a grid of more than 4/pi times the cap's cells has more than the cap inside the disc
@@ -376,6 +386,33 @@ def _cylinder_tiles(radius: float, height: float) -> tuple[tuple[np.ndarray, np.
                 best = (key, tuple((m + a, m + b, float(r)) for m, (a, b, r)
                                    in zip(centres, caps, strict=True)))
     return best[1]
+
+
+def _thin_disc_strips(radius: float, half: float
+                      ) -> tuple[tuple[np.ndarray, np.ndarray, float], ...] | None:
+    """A thin cylinder's strips (:func:`cylinder_capsules`), or None if it is not thin: n
+    equal strips across its disc, each cut to the bounding box of its part of the disc and
+    covered by its :func:`strip_capsule`, as :func:`_thin_strips` chooses a box's."""
+    if half + THIN_REACH > BOX_REACH:
+        return None
+    best = None
+    for n in range(1, THIN_MAX_CAPSULES + 1):
+        lo, hi, inside = _disc_cells(radius, n, 1)
+        cells = np.column_stack([(hi - lo)[inside] / 2, np.full(int(inside.sum()), half)])
+        caps = [strip_capsule(c) for c in cells]
+        # a strip's capsule reaches r - half above and below its box, r past its ends
+        radii = np.array([r for _, _, r in caps])
+        if radii.max() > BOX_REACH + 1e-12:
+            continue
+        top = float(radii.max()) - half
+        key = (n if top <= THIN_REACH + 1e-12 else THIN_MAX_CAPSULES + 1, top)
+        if best is None or key < best[0]:
+            centres = np.column_stack([(hi + lo)[inside] / 2, np.zeros(len(cells))])
+            best = (key, tuple((m + a, m + b, float(r)) for m, (a, b, r)
+                               in zip(centres, caps, strict=True)))
+        if key[0] == n:
+            break
+    return None if best is None else best[1]
 
 
 def shape_capsules(shape: str, size: tuple[float, ...] | list[float],

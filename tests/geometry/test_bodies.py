@@ -408,14 +408,19 @@ def test_a_thin_box_is_strips_that_contain_it_and_hug_its_large_faces(size):
 
 def test_thin_tiling_counts():
     # what the rows pay for a tray (docs/collisions.md): t6's tray 17 strips (the grid: 4,
-    # reaching 1.39 cm above it), a 1 cm tray 12 cm wide 15; too wide a board for
-    # THIN_MAX_CAPSULES strips and a plank too thick for BOX_REACH keep the grid
+    # reaching 1.39 cm above it), a 1 cm tray 12 cm wide 15
     assert len(shape_capsules("box", (0.14, 0.36, 0.01))) == 17
     assert len(shape_capsules("box", (0.36, 0.12, 0.01))) == 15
+    # a board too wide for THIN_MAX_CAPSULES strips of THIN_REACH gets that many, which reach
+    # least (the grid's 15 reached 1.45 cm above it)
     board = np.array([1.0, 0.6, 0.02])
-    assert _reach(shape_capsules("box", board), board)[2] > THIN_REACH
-    plank = np.array([0.30, 0.10, 0.03])
-    assert _reach(shape_capsules("box", plank), plank)[2] > THIN_REACH
+    caps = shape_capsules("box", board)
+    assert len(caps) == THIN_MAX_CAPSULES
+    assert _reach(caps, board)[2] == pytest.approx(0.0037, abs=1e-4)
+    assert _reach(caps, board).max() <= BOX_REACH
+    # a slab too thick for strips of THIN_REACH within BOX_REACH keeps the grid
+    slab = np.array([0.30, 0.10, 0.03])
+    assert len(shape_capsules("box", slab)) == 3
 
 
 #: cylinders (radius, full height, m): a can, a cup-sized cylinder, a coaster, a round side
@@ -453,12 +458,17 @@ def test_cylinder_capsules_contain_their_cylinder_and_reach_little_above_it():
             # a tile reaches BOX_REACH past its box, and the box past the disc at most a cell
             assert top <= 0.03 and wall <= 0.045, (radius, height, top, wall)
     # the figures of the docstring and docs/collisions.md: a coaster 16 cm across was one
-    # capsule reaching 7.1 cm above its top face (a block on it was inside), now 4 strips
+    # capsule reaching 7.1 cm above its top face (a block on it was inside), then 4 strips
+    # of the grid reaching 1.45 cm, now 15 thin strips
     coaster = shape_capsules("cylinder", (0.08, 0.02))
     assert shape_capsule("cylinder", (0.08, 0.02))[2] - 0.01 == pytest.approx(0.0706, abs=1e-3)
-    assert len(coaster) == 4
-    assert max(max(a[2], b[2]) + r for a, b, r in coaster) - 0.01 == pytest.approx(0.0145,
-                                                                                  abs=5e-4)
+    assert len(coaster) == 15
+    assert max(max(a[2], b[2]) + r for a, b, r in coaster) - 0.01 == pytest.approx(0.0013,
+                                                                                  abs=1e-4)
+    for radius, height in ((0.08, 0.02), (0.04, 0.01), (0.10, 0.01)):  # thin: strips
+        caps = shape_capsules("cylinder", (radius, height))
+        top = max(max(a[2], b[2]) + r for a, b, r in caps) - height / 2
+        assert top <= THIN_REACH + 1e-12 and len(caps) <= THIN_MAX_CAPSULES, (radius, height)
     side = shape_capsules("cylinder", (0.12, 0.08))
     # 24 cm across, 8 cm high: 30 capsules reached 1.7 cm above its top, and the fingers,
     # coming down beside a block standing on it, stopped 0.4 cm short of the grasp
