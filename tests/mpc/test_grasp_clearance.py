@@ -173,3 +173,26 @@ def test_fingers_come_down_over_a_thin_tray_to_grasp_a_block_beside_it():
     assert r.success, r.reason
     assert r.cycles <= 40
     assert [e.node for e in r.events if e.kind == "complete"] == ["lift.approach", "lift.grasp"]
+
+
+#: blue standing on a board 40 x 60 cm and 2 cm thick (32 strips, the most a thin box gets)
+ON_BOARD = """
+task: pick_on_board
+agents:
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  board: {shape: box, size: [0.40, 0.60, 0.02], position: [0.50, 0.0, 0.01], fixed: true}
+  blue: {shape: box, size: [0.05, 0.05, 0.05], position: [0.40, 0.15, 0.045]}
+plan:
+  - {id: lift, action: pick, args: [right, blue]}
+"""
+
+
+def test_fingers_straddle_a_block_standing_on_a_board():
+    # the board's grid of 10 capsules reached 1.45 cm above its top face; the fingers'
+    # capsules, 2.75 cm under the TCP, come to 1.75 cm above it at the grasp's tolerance, and
+    # keep close_margin (5 mm) from it: the run stalled (77 cycles)
+    goc = compile_spec(parse_spec_text(ON_BOARD, "on_board.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=4.0)
+    assert r.success, r.reason
+    assert r.cycles <= 40
