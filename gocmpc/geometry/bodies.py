@@ -279,7 +279,7 @@ def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]
     if the box is thin (a tray, a plate, a board), the fewest equal strips along its longest
     dimension, side by side across the middle one, each covered by its :func:`strip_capsule`,
     that reach at most ``THIN_REACH`` past its two large faces and ``BOX_REACH`` past the
-    others, within ``THIN_MAX_CAPSULES``. Otherwise the box is cut into n1 x n2 equal cells
+    others, within ``THIN_MAX_CAPSULES`` (none: that many, which reach least). Otherwise the box is cut into n1 x n2 equal cells
     along its two largest dimensions, each cell as thick as the box and covered by its
     :func:`cell_capsule`; the grid chosen is the one of fewest cells whose capsules reach at
     most ``BOX_REACH`` past every face (ties: the one reaching least), within
@@ -344,15 +344,15 @@ def cylinder_capsules(radius: float, height: float) -> list[tuple[np.ndarray, np
 
     As :func:`box_capsules`: the one capsule of :func:`cylinder_capsule` if it reaches at
     most ``BOX_KEEP_REACH`` past the cylinder's top, bottom and wall (a can); a thin one (a
-    coaster, a plate) in strips across its disc, as a thin box's, if at most
-    ``THIN_MAX_CAPSULES`` reach ``THIN_REACH``; otherwise the square around the disc is cut into n1 x n2 equal cells, each cell cut to the bounding
+    coaster, a plate) in strips across its disc, chosen as a thin box's; otherwise the
+    square around the disc is cut into n1 x n2 equal cells, each cell cut to the bounding
     box of its part of the disc (cells outside the disc dropped), as tall as the cylinder and
     covered by its :func:`cell_capsule`; the grid of fewest capsules reaching at most
     ``BOX_REACH`` past their boxes, within ``CYLINDER_MAX_CAPSULES``. The boxes contain the
     cylinder, so the union does; past the curved wall a box reaches at most its cell's size.
     A round side table 24 cm across and 8 cm high is 36 capsules reaching 1.46 cm above its
     top and 2.45 cm past its wall (its one capsule: 8.6 cm above), a coaster 16 cm across and
-    2 cm thick 15 strips reaching 1.5 mm above (one: 7.1 cm; the grid's 4: 1.45 cm); a can
+    2 cm thick 15 strips reaching 1.3 mm above (one: 7.1 cm; the grid's 4: 1.45 cm); a can
     stays one capsule.
     """
     return [(a.copy(), b.copy(), r) for a, b, r in _cylinder_tiles(float(radius), float(height))]
