@@ -667,7 +667,7 @@ def _capsule_overreach(info) -> float | None:
     """How far (m) above the top face of an upright box or cylinder its collision capsules
     reach, if more than ``_OVERREACH_NOTED``: a tall box (a post) is one capsule reaching
     2.2 cm above its top face or more, and what stands on it may be inside that capsule (a
-    wide box or cylinder is tiled: about 1.5 cm,
+    wide box or cylinder is tiled: about 1.5 cm, a thin one (a tray) 1.5 mm,
     :func:`gocmpc.geometry.bodies.box_capsules`, :func:`~gocmpc.geometry.bodies.cylinder_capsules`)."""
     if info is None or info.shape not in ("box", "cylinder") or \
             any(abs(a) > 1e-6 for a in info.orientation[:2]):
