@@ -172,6 +172,15 @@ BOX_KEEP_REACH = 0.025
 BOX_REACH = 0.015
 #: ... with at most this many capsules (beyond: the tiling of this many that reaches least)
 BOX_MAX_CAPSULES = 32
+#: a thin box or cylinder (a tray, a plate, a board, a coaster: thinner than
+#: ``2 * (BOX_REACH - THIN_REACH)``) is cut into strips whose capsules reach at most this far
+#: (m) past its two large faces: open fingers come down over a tray beside a block resting
+#: against it with only ~2.5 mm to spare between the top face and the grasp's tolerance (the
+#: fingers' capsules reach 7.5 mm past their tips, plus ``close_margin``), where the grid's
+#: capsules reached 1.4 cm above a 1 cm tray and held the fingers 7 mm short (trial 13, t6)
+THIN_REACH = 0.0015
+#: ... with at most this many strips (beyond: this many, which reach least)
+THIN_MAX_CAPSULES = 32
 #: a cylinder's tiles, at most (its disc needs more cells than a box's rectangle for the same
 #: reach: a round table 24 cm across and 8 cm high takes 36 for 1.46 cm)
 CYLINDER_MAX_CAPSULES = 48
@@ -182,10 +191,17 @@ def _reach_past_faces(half: np.ndarray, cells: tuple[int, int, int],
     """The capsules of a box |x| <= ``half`` cut into ``cells`` (3,) equal cells, one
     ``capsule(cell half extents)`` each, and how far (m) their union reaches past the box's
     faces (each cell's capsule lies in the cell's bounding box grown by its reach)."""
+    reach, out = _reach_per_axis(half, cells, capsule)
+    return float(np.max(reach)), out
+
+
+def _reach_per_axis(half: np.ndarray, cells: tuple[int, int, int],
+                    capsule) -> tuple[np.ndarray, list]:
+    """:func:`_reach_past_faces` with the reach past the faces normal to each axis (3,)."""
     n = np.asarray(cells)
     cell = half / n
     a, b, r = capsule(cell)
-    reach = float(np.max(np.maximum(np.abs(a), np.abs(b)) + r - cell))
+    reach = np.maximum(np.abs(a), np.abs(b)) + r - cell
     out = []
     for idx in np.ndindex(*cells):
         centre = -half + cell * (2 * np.asarray(idx) + 1)
@@ -212,20 +228,66 @@ def cell_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, floa
     return -end, end, math.hypot(c, e)
 
 
+def strip_capsule(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """A capsule containing a box |x| <= h (a strip of a thin box): the segment along the
+    longest axis from end face to end face, the radius the cross section's half diagonal.
+
+    It reaches ``r - t`` past the cross section's faces ``t`` from the axis (a strip 8 mm wide
+    of a 1 cm tray: 1.5 mm above and below it) and ``r`` past the end faces, where
+    :func:`cell_capsule`'s shorter segment and larger radius reach further past the flat
+    sides (4 mm more for that strip).
+    """
+    h = np.asarray(half_extents, dtype=float)
+    axis = int(np.argmax(h))
+    rest = [i for i in range(3) if i != axis]
+    end = np.zeros(3)
+    end[axis] = h[axis]
+    return -end, end, float(math.hypot(h[rest[0]], h[rest[1]]))
+
+
+def _thin_strips(half: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, float], ...] | None:
+    """A thin box's strips (:func:`box_capsules`), or None if it is not thin (its strips
+    could not reach ``THIN_REACH`` past its large faces within ``BOX_REACH`` past the
+    others): n equal strips along its longest axis, side by side across its middle one, n <=
+    ``THIN_MAX_CAPSULES``, reaching at most ``BOX_REACH`` past every face; the fewest that
+    reach at most ``THIN_REACH`` past its two large faces (none: those that reach least)."""
+    thin, big = int(np.argmin(half)), int(np.argmax(half))
+    mid = 3 - thin - big
+    if thin == big or half[thin] + THIN_REACH > BOX_REACH:
+        return None
+    best = None
+    for n in range(1, THIN_MAX_CAPSULES + 1):
+        cells = [1, 1, 1]
+        cells[mid] = n
+        reach, caps = _reach_per_axis(half, tuple(cells), strip_capsule)
+        if reach.max() > BOX_REACH + 1e-12:
+            continue
+        key = (n if reach[thin] <= THIN_REACH + 1e-12 else THIN_MAX_CAPSULES + 1, reach[thin])
+        if best is None or key < best[0]:
+            best = (key, tuple(caps))
+        if key[0] == n:
+            break
+    return None if best is None else best[1]
+
+
 def box_capsules(size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """The capsules (endpoints (3,), (3,), radius) whose union contains a box of full sizes
     ``size`` (3,) centred at the origin, reaching little past its faces.
 
     Rule: the one capsule of :func:`box_capsule` if it reaches at most ``BOX_KEEP_REACH`` past
-    every face (small near-cubic blocks: every capsule is rows in the horizon QP). Otherwise
-    the box is cut into n1 x n2 equal cells along its two largest dimensions, each cell as
-    thick as the box and covered by its :func:`cell_capsule`; the grid chosen is the one of
-    fewest cells whose capsules reach at most ``BOX_REACH`` past every face (ties: the one
-    reaching least), within ``BOX_MAX_CAPSULES`` (none: the one of at most that many that
-    reaches least). Each cell lies inside its capsule, so the union contains the box
-    exactly. A 16 x 16 x 10 cm platform is 16 upright capsules reaching 1.46 cm past its top
-    (its one capsule: 5.5 cm), a 30 x 16 x 1 cm tray 6 capsules along its length (one: 8.5
-    cm); tests/geometry/test_bodies.py measures these.
+    every face (small near-cubic blocks: every capsule is rows in the horizon QP). Otherwise,
+    if the box is thin (a tray, a plate, a board), the fewest equal strips along its longest
+    dimension, side by side across the middle one, each covered by its :func:`strip_capsule`,
+    that reach at most ``THIN_REACH`` past its two large faces and ``BOX_REACH`` past the
+    others, within ``THIN_MAX_CAPSULES`` (none: that many, which reach least). Otherwise the box is cut into n1 x n2 equal cells
+    along its two largest dimensions, each cell as thick as the box and covered by its
+    :func:`cell_capsule`; the grid chosen is the one of fewest cells whose capsules reach at
+    most ``BOX_REACH`` past every face (ties: the one reaching least), within
+    ``BOX_MAX_CAPSULES`` (none: the one of at most that many that reaches least). Each cell
+    lies inside its capsule, so the union contains the box exactly. A 16 x 16 x 10 cm
+    platform is 16 upright capsules reaching 1.46 cm past its top (its one capsule: 5.5 cm),
+    a 30 x 16 x 1 cm tray 20 strips along its length reaching 1.4 mm above it (one capsule:
+    8.5 cm; the grid's 5: 1.25 cm); tests/geometry/test_bodies.py measures these.
     """
     key = tuple(float(v) for v in np.asarray(size, dtype=float).reshape(3))
     return [(a.copy(), b.copy(), r) for a, b, r in _box_tiles(key)]
@@ -239,6 +301,9 @@ def _box_tiles(size: tuple[float, float, float]) -> tuple[tuple[np.ndarray, np.n
     one, caps = _reach_past_faces(half, (1, 1, 1), box_capsule)
     if one <= BOX_KEEP_REACH:
         return tuple(caps)
+    strips = _thin_strips(half)
+    if strips is not None:
+        return strips
     big, mid = (int(i) for i in np.argsort(-half, kind="stable")[:2])
     best = None
     for n1 in range(1, BOX_MAX_CAPSULES + 1):
@@ -278,7 +343,8 @@ def cylinder_capsules(radius: float, height: float) -> list[tuple[np.ndarray, np
     (axis z, centred) of ``radius`` and full ``height``, reaching little past its faces.
 
     As :func:`box_capsules`: the one capsule of :func:`cylinder_capsule` if it reaches at
-    most ``BOX_KEEP_REACH`` past the cylinder's top, bottom and wall (a can); otherwise the
+    most ``BOX_KEEP_REACH`` past the cylinder's top, bottom and wall (a can); a thin one (a
+    coaster, a plate) in strips across its disc, chosen as a thin box's; otherwise the
     square around the disc is cut into n1 x n2 equal cells, each cell cut to the bounding
     box of its part of the disc (cells outside the disc dropped), as tall as the cylinder and
     covered by its :func:`cell_capsule`; the grid of fewest capsules reaching at most
@@ -286,7 +352,8 @@ def cylinder_capsules(radius: float, height: float) -> list[tuple[np.ndarray, np
     cylinder, so the union does; past the curved wall a box reaches at most its cell's size.
     A round side table 24 cm across and 8 cm high is 36 capsules reaching 1.46 cm above its
     top and 2.45 cm past its wall (its one capsule: 8.6 cm above), a coaster 16 cm across and
-    2 cm thick 4 strips reaching 1.45 cm above (one: 7.1 cm); a can stays one capsule.
+    2 cm thick 15 strips reaching 1.3 mm above (one: 7.1 cm; the grid's 4: 1.45 cm); a can
+    stays one capsule.
     """
     return [(a.copy(), b.copy(), r) for a, b, r in _cylinder_tiles(float(radius), float(height))]
 
@@ -298,6 +365,9 @@ def _cylinder_tiles(radius: float, height: float) -> tuple[tuple[np.ndarray, np.
     a, b, r = cylinder_capsule(radius, half)
     if max(b[2] + r - half, r - radius) <= BOX_KEEP_REACH:
         return ((a, b, r),)
+    strips = _thin_disc_strips(radius, half)
+    if strips is not None:
+        return strips
     best = None
     for n1 in range(1, CYLINDER_MAX_CAPSULES + 1):
         # a grid of more than 4/pi times the cap's cells has more than the cap inside the disc
@@ -316,6 +386,33 @@ def _cylinder_tiles(radius: float, height: float) -> tuple[tuple[np.ndarray, np.
                 best = (key, tuple((m + a, m + b, float(r)) for m, (a, b, r)
                                    in zip(centres, caps, strict=True)))
     return best[1]
+
+
+def _thin_disc_strips(radius: float, half: float
+                      ) -> tuple[tuple[np.ndarray, np.ndarray, float], ...] | None:
+    """A thin cylinder's strips (:func:`cylinder_capsules`), or None if it is not thin: n
+    equal strips across its disc, each cut to the bounding box of its part of the disc and
+    covered by its :func:`strip_capsule`, as :func:`_thin_strips` chooses a box's."""
+    if half + THIN_REACH > BOX_REACH:
+        return None
+    best = None
+    for n in range(1, THIN_MAX_CAPSULES + 1):
+        lo, hi, inside = _disc_cells(radius, n, 1)
+        cells = np.column_stack([(hi - lo)[inside] / 2, np.full(int(inside.sum()), half)])
+        caps = [strip_capsule(c) for c in cells]
+        # a strip's capsule reaches r - half above and below its box, r past its ends
+        radii = np.array([r for _, _, r in caps])
+        if radii.max() > BOX_REACH + 1e-12:
+            continue
+        top = float(radii.max()) - half
+        key = (n if top <= THIN_REACH + 1e-12 else THIN_MAX_CAPSULES + 1, top)
+        if best is None or key < best[0]:
+            centres = np.column_stack([(hi + lo)[inside] / 2, np.zeros(len(cells))])
+            best = (key, tuple((m + a, m + b, float(r)) for m, (a, b, r)
+                               in zip(centres, caps, strict=True)))
+        if key[0] == n:
+            break
+    return None if best is None else best[1]
 
 
 def shape_capsules(shape: str, size: tuple[float, ...] | list[float],
