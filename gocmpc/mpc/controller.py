@@ -1811,20 +1811,32 @@ class Controller:
                    for n in self._held_since)
 
     def body_conflict(self, obs: Observation) -> tuple[str, ...]:
-        """The nodes where meeting arms' body cuts make the waypoint problem infeasible: the
-        ones with cuts, if it is feasible without them under the current assignment; () if
-        it is not (something else is the conflict) or there are no cuts. One diagnostic
-        solve, for the report of a run that found no waypoints."""
+        """The nodes where meeting arms' body cuts make the waypoint problem infeasible, if it
+        is feasible without any cuts under the current assignment: the nodes whose own cuts
+        alone make it infeasible, or, when none does on its own, every node with cuts; () if
+        it is infeasible without cuts too (something else is the conflict) or there are no
+        cuts. Diagnostic solves (one, and one per node with cuts), for the report of a run
+        that found no waypoints: a chain of two hand-overs named all four meeting nodes, and
+        the user could not tell which hand-over to change (trial 14, F1)."""
         cuts = self._body_cuts(obs)
         if not cuts:
             return ()
         q0, p0 = self._parameters(obs)
-        try:
-            r = self.waypoints.solve(frozenset(self.remaining), dict(self.assignment), q0, p0,
-                                     cuts={}, grasp_yaw=self._grasp_yaws())
-        except SolverError:
+        remaining, assignment = frozenset(self.remaining), dict(self.assignment)
+
+        def feasible(kept: dict) -> bool:
+            try:
+                return self.waypoints.solve(remaining, assignment, q0, p0, cuts=kept,
+                                            grasp_yaw=self._grasp_yaws()).status.usable
+            except SolverError:
+                return False
+
+        if not feasible({}):
             return ()
-        return tuple(dict.fromkeys(n for n, _, _ in cuts)) if r.status.usable else ()
+        nodes = tuple(dict.fromkeys(n for n, _, _ in cuts))
+        alone = tuple(n for n in nodes
+                      if not feasible({k: c for k, c in cuts.items() if k[0] == n}))
+        return alone or nodes
 
     def _body_cuts(self, obs: Observation) -> dict[tuple[str, str, str], list]:
         """Body cuts for the waypoint problem (:mod:`gocmpc.problem.waypoints`): for every

@@ -224,6 +224,56 @@ def test_arms_whose_bodies_would_collide_at_a_meeting_are_named_as_the_conflict(
     assert "arms cannot both be where give.exchange, give.meet put them" in r.reason, r.reason
 
 
+# Trial 14's bucket brigade: three arms in a row on one side of the table pass a bar down
+# the row. The first hand-over cannot be done by these arms' bodies (the taker's wrist comes
+# down over the giver's); the second, on its own, can.
+BRIGADE = """
+task: brigade3
+agents:
+  a1: {kind: ur5e, base: [0.0, -0.6, 0.0], start: [0.30, -0.45, 0.30]}
+  a2: {kind: ur5e, base: [0.0, 0.0, 0.0], start: [0.30, 0.0, 0.30]}
+  a3: {kind: ur5e, base: [0.0, 0.6, 0.0], start: [0.30, 0.45, 0.30]}
+objects:
+  bar:
+    shape: box
+    size: [0.30, 0.04, 0.04]
+    position: [0.42, -0.40, 0.02]
+    keypoints: {center: [0, 0, 0], near_end: [-0.12, 0, 0], far_end: [0.12, 0, 0]}
+actions:
+  - name: hand_on
+    params: ['?a: agent', '?b: agent', 'o: object', 'meet: vector', 'take: keypoint']
+    stages:
+      - name: meet
+        agents: ['?a', '?b']
+        path: ['holding(?a, o)']
+        waypoint: ['at(o.center, meet)', 'offset(?b.ee, take, [0, 0, 0.08])']
+      - name: exchange
+        agents: ['?a', '?b']
+        path: ['holding(?a, o)']
+        waypoint: ['at(o.center, meet)', 'at(?b.ee, take)']
+        release: ['?a: o']
+        grasp: ['?b: o']
+plan:
+  - {id: h1, action: handover,
+     args: [a1, a2, bar, [0.45, -0.30, 0.20], bar.near_end, bar.far_end]}
+  - {id: h2, action: hand_on, args: [a2, a3, bar, [0.45, 0.30, 0.20], bar.near_end],
+     after: [h1]}
+  - {id: down, action: place, args: [a3, bar, [0.40, 0.45, 0.02]], after: [h2]}
+settings:
+  min_agent_distance: 0.09
+"""
+
+
+@pytest.mark.slow
+def test_of_two_meetings_the_one_whose_bodies_conflict_is_named():
+    goc = compile_spec(parse_spec_text(BRIGADE, "brigade.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=10)
+    assert not r.success
+    named = re.search(r"arms cannot both be where (.*?) put them", r.reason)
+    assert named, r.reason
+    assert "h1." in named.group(1) and "h2." not in named.group(1), r.reason
+
+
 def test_a_run_out_of_time_names_a_node_that_kept_reopening():
     """A grasp that keeps losing its object (a hand-over that drops the bar in PyBullet
     re-grasped 39 times until the time limit): the reason counts the re-openings and gives
