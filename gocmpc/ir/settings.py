@@ -362,6 +362,11 @@ class YieldSettings:
     near: float = 0.01
     #: m/s: an agent slower than this stands
     still_speed: float = 0.03
+    #: m: an agent that comes no nearer than this to its next node's waypoint than it has
+    #: been (while touching another) is held as well as one that stands: on the honest
+    #: clock two arms pressed together rock or slide along each other at 2-20 cm/s without
+    #: getting anywhere (stacking_8x4 seed 0 for 74 s, until the time limit)
+    progress: float = 0.005
     #: m: an agent whose reference ends farther than this from it still wants to move
     pending: float = 0.03
     #: m: two agents that touch and stand count as blocked while each one's reference ends

@@ -417,6 +417,9 @@ class Controller:
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
         self._futile: dict[str, int] = {}  # agent giving way -> cycles it did not help (at home)
+        # agent -> (its next node, the nearest it came to that node's waypoint so far (m)):
+        # an agent that comes no nearer is held, moving or not (_advancing)
+        self._approach: dict[str, tuple[str, float]] = {}
         # (agent that gave way, agent it let pass, that one's node) -> give-ways that ended
         # without the node done: the pair's order is turned round after yielding.tries
         self._fruitless: dict[tuple[str, str, str | None], int] = {}
@@ -1707,9 +1710,11 @@ class Controller:
                             self._fruitless.get((a, other, node), 0) + 1
                     del self._yielding[a]
                     self._futile.pop(a, None)
+        advancing = self._advancing(x0)
         for (i, j), d in self.clearance.pairs.items():
             stuck = d < near and all(
-                np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed and
+                (np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed
+                 or not advancing[k]) and
                 np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > y.short for k in (i, j))
             count = self._blocked.get((i, j), 0) + 1 if stuck else 0
             self._blocked[(i, j)] = count
@@ -1733,6 +1738,35 @@ class Controller:
         for a in self._yielding:
             i = agents.index(a)
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
+
+    def _advancing(self, x0: np.ndarray) -> list[bool]:
+        """Per agent, whether it came nearer to its next node's waypoint in this cycle, by
+        ``yielding.progress`` beyond the nearest it had been (True for an agent without one:
+        then only its speed tells whether it is held).
+
+        Standing still is not the only way to be held: on the honest clock, arms pressed
+        together by the separation rows rock or slide along each other at 2-20 cm/s (each
+        cycle's rows are made for where the arms were a latency ago), so the speed test
+        never saw them stand, and neither gave way - stacking_8x4 seed 0 had three arms at the
+        middle tower rocking for 12 s, then two sliding 1 cm into each other until the time
+        limit."""
+        out = []
+        wp = self._last_wp.waypoints if self._last_wp is not None else {}
+        for i, a in enumerate(self.goc.agent_names):
+            node = self._next_node(a)
+            target = wp.get((node, a)) if node is not None else None
+            if target is None:
+                self._approach.pop(a, None)
+                out.append(True)
+                continue
+            dist = float(np.linalg.norm(x0[i, :3] - np.asarray(target, float)[:3]))
+            last = self._approach.get(a)
+            nearer = last is None or last[0] != node or \
+                dist < last[1] - self.settings.yielding.progress
+            if nearer:
+                self._approach[a] = (node, dist)
+            out.append(nearer)
+        return out
 
     def _turned(self, first: str, second: str, node: str | None) -> bool:
         """Whether ``second`` should not give way to ``first`` at ``node`` again: at least

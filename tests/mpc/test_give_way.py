@@ -110,3 +110,41 @@ def test_arms_held_short_of_their_nodes_by_less_than_pending_give_way():
     assert _yields(c) == []
     _cycles(c, obs, x0, 1, lead=0.021)
     assert _yields(c) == [("right", "gives way to left", "red_down.approach")]
+
+
+def test_arms_rocking_against_each_other_without_getting_nearer_give_way():
+    """Pressed together on the honest clock, two arms rock at 4-12 cm/s (the separation
+    rows of each cycle are made for where they were a latency ago) and neither gets nearer
+    to its next node: they are as blocked as standing ones. The speed test alone never saw
+    them stand, and neither gave way (stacking_8x4 seed 0: three arms rocking at the middle
+    tower for 12 s, then two sliding along each other until the time limit); now the one of
+    lower priority gives way after ``yielding.after`` cycles."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    speeds = [0.04, 0.12, 0.08]  # every one above still_speed
+    for n in range(y.after):
+        rocking = Observation(obs.time, {a: dataclasses.replace(
+            s, velocity=np.array([0.0, 0.0, speeds[n % 3] * (-1) ** n]))
+            for a, s in obs.agents.items()}, obs.keypoints)
+        assert min(speeds) > y.still_speed
+        obs = _cycles(c, rocking, x0, 1)
+        assert _yields(c) == ([] if n < y.after - 1 else
+                              [("right", "gives way to left", "red_down.approach")])
+
+
+def test_arms_touching_but_getting_nearer_their_nodes_do_not_give_way():
+    """Two touching arms that move on and come nearer their nodes, however slowly (a third
+    of ``yielding.progress`` a cycle), are not held: no give-way, as before."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    moving = Observation(obs.time, {a: dataclasses.replace(s, velocity=np.array([0, 0, 0.1]))
+                                    for a, s in obs.agents.items()}, obs.keypoints)
+    wp = c._last_wp.waypoints
+    step = np.zeros_like(x0)
+    for i, a in enumerate(c.goc.agent_names):
+        to = np.asarray(wp[(c._next_node(a), a)], float)[:3] - x0[i, :3]
+        step[i, :3] = to / np.linalg.norm(to) * y.progress / 3
+    for n in range(4 * y.after):
+        obs = _cycles(c, moving, x0 + n * step, 1)
+    assert _yields(c) == []
+
