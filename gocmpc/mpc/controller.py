@@ -129,6 +129,8 @@ class PlanRequest:
     changed: bool
     holds: dict[str, _Hold] = field(default_factory=dict)  # what is held (body cuts)
     gripper: dict[str, bool] = field(default_factory=dict)
+    #: subtask -> agents the tracker took off it (its give-ways could not end a deadlock)
+    barred: dict[str, frozenset[str]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -625,7 +627,8 @@ class Controller:
                            dict(self.assignment), frozenset(self.locked),
                            frozenset(self.disabled), dict(self.keypoints),
                            dict(self._angle_rates), changed, dict(self.holds),
-                           dict(self.gripper))
+                           dict(self.gripper),
+                           {sid: frozenset(a) for sid, a in self._barred.items()})
 
     def plan(self, request: PlanRequest) -> Plan:
         """The planners' pass (waypoints and assignment, then timing) for ``request``, on this
@@ -643,6 +646,10 @@ class Controller:
         self._angle_rates = dict(request.angle_rates)
         self.holds = dict(request.holds)
         self.gripper.update(request.gripper)
+        # the tracker decides whom to take off a subtask (_bar, in its give-ways): without
+        # its word a planner beside it gave the subtask back to the barred agent in every
+        # plan, and the tracker barred it again every yielding.after cycles
+        self._barred = {sid: set(a) for sid, a in request.barred.items()}
         self._changed = self._changed or request.changed
         self._cycle += 1
         events, self._pending = self._pending, []
@@ -1271,7 +1278,10 @@ class Controller:
                      if s in needed and s not in self.locked and not static)
         fixed = {s: a for s, a in self.assignment.items() if s not in free}
         positions = {a: q0[i, :3] for i, a in enumerate(self.goc.agent_names)}
-        incumbent = {s: self.assignment[s] for s in needed if s in self.assignment}
+        # not an agent taken off its subtask (_bar): kept as the incumbent, the hysteresis
+        # gave the subtask straight back to it, and the bar never took effect
+        incumbent = {s: self.assignment[s] for s in needed if s in self.assignment and
+                     (s not in free or self.assignment[s] in eligible[s])}
         reassess = self._changed or self._cycle % self.settings.assignment.reassess_every == 1 or \
             len(incumbent) < len(needed)
         count = self.settings.assignment.candidates if reassess else 1

@@ -148,3 +148,37 @@ def test_arms_touching_but_getting_nearer_their_nodes_do_not_give_way():
         obs = _cycles(c, moving, x0 + n * step, 1)
     assert _yields(c) == []
 
+
+#: one block between the arms that either may put down: the tracker can take one off it
+EITHER_ARM = """
+task: either_arm
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  red:  {shape: box, size: [0.05, 0.05, 0.05], position: [0.37, -0.05, 0.025]}
+plan:
+  - {id: red_down, action: pick_place, args: ["?a", red, [0.42, 0.05, 0.025]]}
+"""
+
+
+def test_an_agent_the_tracker_takes_off_a_subtask_is_off_it_in_the_planners_plans():
+    """With the planners beside the tracker (the honest clock), the tracker takes an agent
+    off a subtask (``_bar``: its give-ways did not end a deadlock) and the next plan gives
+    the subtask to the other agent. The bar stayed in the tracker before: every plan gave the
+    subtask back, and the tracker barred the same agent again every ``yielding.after``
+    cycles, with neither giving way."""
+    goc = compile_spec(parse_spec_text(EITHER_ARM, "either_arm.yaml", "yaml"))
+    world = KinematicWorld()
+    obs = world.start(goc.sample_scene(0))
+    tracker = Controller(goc, external=True)
+    planner = Controller(goc)
+    planner.prepare(obs)
+    plan = planner.plan(tracker.request(obs))
+    assert tracker.adopt(plan)
+    tracker.step(obs)
+    first = plan.assignment["?a"]
+    assert tracker._bar(first, "red_down.approach", obs)
+    again = planner.plan(tracker.request(world.observe()))
+    assert again.assignment["?a"] != first
+    assert tracker.adopt(again) and tracker.assignment["?a"] != first
