@@ -67,6 +67,7 @@ from gocmpc.problem.collision import BodySamples, Clearance, CollisionModel
 from gocmpc.problem.timing import arrival_constraints
 from gocmpc.rotation import AXES, nearest_rpy, rotation_matrix
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights, SeparationRows
+from gocmpc.solvers.spline import CubicHermiteSpline
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingResult, TimingSolver
 from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
@@ -572,6 +573,8 @@ class Controller:
                 iters["timing"] = timing.iterations
         if timing is not None:
             self._progress(wp, timing, obs, events)
+            if self.external:
+                timing = self._held_at_open_nodes(wp, timing)
         t0 = time.perf_counter()
         # plan from where the agents will be when the command lands (see compensate)
         lead = self._expected_latency() if self.compensate else 0.0
@@ -708,6 +711,38 @@ class Controller:
         """``plan``'s timing seen from ``now``: every spline and arrival time shifted by the
         plan's age, so that t = 0 is now (splines hold their end once it is past)."""
         return self._shifted(plan.timing, now - plan.time)
+
+    def _held_at_open_nodes(self, wp: WaypointResult | None,
+                            timing: TimingResult) -> TimingResult:
+        """``timing`` (seen from now) with each agent's spline ending at its first node not
+        yet done, held there, where that node's knot is more than ``horizon.catch_up`` + dt
+        in the past: the plan came too late for the agent to pass through it.
+
+        A plan older than an agent's next leg is past that leg's node: the reference runs on
+        towards the one after, the catch-up joins it there, and the agent cuts the corner and
+        never reaches the node, plan after plan (stacking_8x4 seed 0 on a loaded machine:
+        with plans 0.5-0.9 s old, three arms rose 3-5 cm of the 8 cm to their carries and
+        sank back towards the puts for 25 s). Held, the reference leads to the node, and the
+        rest of the plan follows once it is done."""
+        if wp is None:
+            return timing
+        late = self.settings.horizon.catch_up + self.settings.dt
+        splines = None
+        for a, sp in timing.splines.items():
+            seq = wp.sequences.get(a, [])
+            i = next((j for j, n in enumerate(seq) if n in self.remaining), None)
+            arrival = timing.arrival.get(a)
+            k = self._knot_of.get(a, {}).get(i, 0 if i == 0 else None) if i is not None else None
+            if k is None or arrival is None or len(arrival) <= k or arrival[k] >= -late or \
+                    sp.times.size < k + 3:
+                continue
+            # the knots up to the node's (spline knot k + 1: knot 0 is the start), at rest
+            end = k + 2
+            vel = sp.velocities[:end].copy()
+            vel[-1] = 0.0
+            splines = splines if splines is not None else dict(timing.splines)
+            splines[a] = CubicHermiteSpline(sp.times[:end], sp.positions[:end], vel)
+        return timing if splines is None else dataclasses.replace(timing, splines=splines)
 
     def _expected_latency(self) -> float:
         """The latency to plan ahead for, s: the median of the recent cycles (at most half
