@@ -422,7 +422,7 @@ class Controller:
         self._futile: dict[str, int] = {}  # agent giving way -> cycles it did not help (at home)
         # agent -> (its next node, the nearest it came to that node's waypoint so far (m)):
         # an agent that comes no nearer is held, moving or not (_advancing)
-        self._approach: dict[str, tuple[str, float]] = {}
+        self._approach: dict[str, tuple[str | None, float]] = {}
         # (agent that gave way, agent it let pass, that one's node) -> give-ways that ended
         # without the node done: the pair's order is turned round after yielding.tries
         self._fruitless: dict[tuple[str, str, str | None], int] = {}
@@ -1715,7 +1715,8 @@ class Controller:
         """Resolve a deadlock between two agents whose bodies block each other.
 
         Each agent's reference runs through the other, the separation rows hold both, and
-        neither moves: after ``yielding.after`` such cycles the agent of lower priority (whose
+        neither moves or comes nearer its next node (:meth:`_advancing`): after
+        ``yielding.after`` such cycles the agent of lower priority (whose
         next node comes later in the graph's order) gives way - its reference becomes its
         start pose, out of the work area - until the other has done the node it was heading
         for (or ``yielding.duration`` s pass). A give-way that stops helping
@@ -1737,6 +1738,7 @@ class Controller:
         agents = self.goc.agent_names
         y = self.settings.yielding
         near = self.settings.collision.margin + y.near
+        advancing = self._advancing(x0)
         for a, (other, node, since) in list(self._yielding.items()):
             if node is None or node not in self.remaining or other in self.disabled or \
                     obs.time - since > y.duration:
@@ -1746,7 +1748,7 @@ class Controller:
                 del self._yielding[a]
                 self._futile.pop(a, None)
             else:
-                futile = self._yield_futile(a, other, obs, x0, ref, near)
+                futile = self._yield_futile(a, other, obs, x0, ref, near, advancing)
                 # blocked by where a waits: the task level chooses; waiting for something
                 # else (perhaps a itself): a goes back to work
                 if futile == "waiting" or (futile == "blocked" and self._bar(other, node, obs)):
@@ -1755,7 +1757,6 @@ class Controller:
                             self._fruitless.get((a, other, node), 0) + 1
                     del self._yielding[a]
                     self._futile.pop(a, None)
-        advancing = self._advancing(x0)
         for (i, j), d in self.clearance.pairs.items():
             stuck = d < near and all(
                 (np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed
@@ -1786,8 +1787,11 @@ class Controller:
 
     def _advancing(self, x0: np.ndarray) -> list[bool]:
         """Per agent, whether it came nearer to its next node's waypoint in this cycle, by
-        ``yielding.progress`` beyond the nearest it had been (True for an agent without one:
-        then only its speed tells whether it is held).
+        ``yielding.progress`` beyond the nearest it had been; for an agent with nothing left
+        to do, nearer to its start pose, where its plan takes it (stacking_8x4 seed 0: idle
+        arm0 rocked by its start, 3 cm from arm1 held under block5's approach, for 50 s).
+        An agent giving way counts as advancing, and starts afresh once it is back at work
+        (else held for being farther from its node than before it gave way).
 
         Standing still is not the only way to be held: on the honest clock, arms pressed
         together by the separation rows rock or slide along each other at 2-20 cm/s (each
@@ -1799,8 +1803,8 @@ class Controller:
         wp = self._last_wp.waypoints if self._last_wp is not None else {}
         for i, a in enumerate(self.goc.agent_names):
             node = self._next_node(a)
-            target = wp.get((node, a)) if node is not None else None
-            if target is None:
+            target = wp.get((node, a)) if node is not None else self.goc.agent(a).start
+            if target is None or a in self._yielding:
                 self._approach.pop(a, None)
                 out.append(True)
                 continue
@@ -1824,9 +1828,10 @@ class Controller:
         return self._fruitless.get((first, second, own), 0) < tries
 
     def _yield_futile(self, a: str, other: str, obs: Observation, x0: np.ndarray,
-                      ref: np.ndarray, near: float) -> str | None:
+                      ref: np.ndarray, near: float, advancing: list[bool]) -> str | None:
         """Whether agent ``a``'s give-way to ``other`` has stopped helping: ``a`` has stood at
-        its start pose and ``other`` has stood still for ``yielding.after`` cycles. Then
+        its start pose and ``other`` has stood still, or come no nearer its next node
+        (``advancing``, :meth:`_advancing`), for ``yielding.after`` cycles. Then
         ``"blocked"`` if ``other`` still wants to move and is within reach of ``a``'s body
         (the start pose is in the way itself: a tower next to ``a``'s base), else
         ``"waiting"`` (``other`` waits for something else, perhaps for ``a``: keeping ``a``
@@ -1836,9 +1841,11 @@ class Controller:
         agents = self.goc.agent_names
         i, j = agents.index(a), agents.index(other)
         home = np.asarray(self.goc.agent(a).start, float)
+        # other held as in the blocked test: standing, or rocking without getting nearer
         still = (np.linalg.norm(x0[i, :3] - home) < y.pending
-                 and all(np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed
-                         for k in (i, j)))
+                 and np.linalg.norm(obs.agents[a].velocity) < y.still_speed
+                 and (np.linalg.norm(obs.agents[other].velocity) < y.still_speed
+                      or not advancing[j]))
         self._futile[a] = self._futile.get(a, 0) + 1 if still else 0
         if self._futile[a] < y.after:
             return None

@@ -182,3 +182,21 @@ def test_an_agent_the_tracker_takes_off_a_subtask_is_off_it_in_the_planners_plan
     again = planner.plan(tracker.request(world.observe()))
     assert again.assignment["?a"] != first
     assert tracker.adopt(again) and tracker.assignment["?a"] != first
+
+
+def test_an_idle_arm_rocking_by_its_start_gives_way_to_one_it_holds_up():
+    """Left has nothing left to do and rocks by its start pose, touching right, whose node
+    it holds up (stacking_8x4 seed 0: idle arm0 by its start, 3 cm from arm1 held under
+    block5's approach, for 50 s). Left comes no nearer its start either: it is held like
+    right, and gives way (the one with nothing left to do gives way first)."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    c.remaining.difference_update({n for n in c.remaining if n.startswith("red_down")})
+    assert c._next_node("left") is None
+    # one cycle more than after: the first one sets left's start as the mark to beat
+    for n in range(y.after + 1):
+        rocking = Observation(obs.time, {a: dataclasses.replace(
+            s, velocity=np.array([0.0, 0.0, 0.08 * (-1) ** n]))
+            for a, s in obs.agents.items()}, obs.keypoints)
+        obs = _cycles(c, rocking, x0, 1)
+    assert _yields(c) == [("left", "gives way to right", "blue_down.approach")]
