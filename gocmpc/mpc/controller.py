@@ -1820,11 +1820,17 @@ class Controller:
     def _turned(self, first: str, second: str, node: str | None) -> bool:
         """Whether ``second`` should not give way to ``first`` at ``node`` again: at least
         ``yielding.tries`` of its give-ways there ended with the node still open, and fewer
-        of ``first``'s give-ways to ``second`` at ``second``'s next node did."""
+        of ``first``'s give-ways to ``second`` at ``second``'s next node did. Never while
+        ``second``'s next node waits for one still open (often ``first``'s own: a block
+        stacked on the one ``first`` has just put and must retreat from): let pass, second
+        could not get it done (stacking_8x4 seed 1 on the honest clock: arm1 gave way to
+        arm0 at block2's carry, which waited for arm1's retreat from block1)."""
         tries = self.settings.yielding.tries
         own = self._next_node(second)
         if own is None or self._fruitless.get((second, first, node), 0) < tries:
             return False  # with nothing of its own to do, giving way costs second nothing
+        if any(p in self.remaining for p in self.goc.graph.predecessors(own)):
+            return False
         return self._fruitless.get((first, second, own), 0) < tries
 
     def _yield_futile(self, a: str, other: str, obs: Observation, x0: np.ndarray,

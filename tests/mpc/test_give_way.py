@@ -31,10 +31,10 @@ plan:
 """
 
 
-def _deadlocked():
+def _deadlocked(spec: str = TWO_ARMS):
     """A controller after one cycle, a still observation of both arms at their start poses
     and the stand-still state; both arms' references lead 10 cm on."""
-    goc = compile_spec(parse_spec_text(TWO_ARMS, "two_arms.yaml", "yaml"))
+    goc = compile_spec(parse_spec_text(spec, "two_arms.yaml", "yaml"))
     obs = KinematicWorld().start(goc.sample_scene(0))
     c = Controller(goc)
     c.step(obs)
@@ -200,3 +200,17 @@ def test_an_idle_arm_rocking_by_its_start_gives_way_to_one_it_holds_up():
             for a, s in obs.agents.items()}, obs.keypoints)
         obs = _cycles(c, rocking, x0, 1)
     assert _yields(c) == [("left", "gives way to right", "blue_down.approach")]
+
+
+def test_the_order_is_not_turned_for_an_agent_whose_node_waits_for_the_other():
+    """Right's block goes on after left's put (an ``order``): however fruitless right's
+    give-ways to left, left never gives way to right, whose approach could not be done
+    before left's put (stacking_8x4 seed 1 on the honest clock: arm1 gave way to arm0 at
+    block2's carry, which waited for arm1's retreat from block1)."""
+    c, obs, x0 = _deadlocked(TWO_ARMS + "order:\n  - red_down.put < blue_down.approach\n")
+    y = c.settings.yielding
+    per_give_way = int(np.ceil(y.duration / c.settings.dt)) + 1
+    _cycles(c, obs, x0, y.after + 6 * per_give_way)
+    order = _yields(c)
+    assert len(order) >= 4
+    assert set(order) == {("right", "gives way to left", "red_down.approach")}
