@@ -67,6 +67,7 @@ from gocmpc.problem.collision import BodySamples, Clearance, CollisionModel
 from gocmpc.problem.timing import arrival_constraints
 from gocmpc.rotation import AXES, nearest_rpy, rotation_matrix
 from gocmpc.solvers.horizon import HorizonLimits, HorizonProblem, HorizonWeights, SeparationRows
+from gocmpc.solvers.spline import CubicHermiteSpline
 from gocmpc.solvers.status import SolveStatus
 from gocmpc.solvers.timing import AgentPath, TimingConstraint, TimingResult, TimingSolver
 from gocmpc.solvers.waypoints import WaypointResult, WaypointSolver
@@ -135,6 +136,8 @@ class PlanRequest:
     changed: bool
     holds: dict[str, _Hold] = field(default_factory=dict)  # what is held (body cuts)
     gripper: dict[str, bool] = field(default_factory=dict)
+    #: subtask -> agents the tracker took off it (its give-ways could not end a deadlock)
+    barred: dict[str, frozenset[str]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -428,6 +431,9 @@ class Controller:
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
         self._futile: dict[str, int] = {}  # agent giving way -> cycles it did not help (at home)
+        # agent -> (its next node, the nearest it came to that node's waypoint so far (m)):
+        # an agent that comes no nearer is held, moving or not (_advancing)
+        self._approach: dict[str, tuple[str | None, float]] = {}
         # (agent that gave way, agent it let pass, that one's node) -> give-ways that ended
         # without the node done: the pair's order is turned round after yielding.tries
         self._fruitless: dict[tuple[str, str, str | None], int] = {}
@@ -578,6 +584,8 @@ class Controller:
                 iters["timing"] = timing.iterations
         if timing is not None:
             self._progress(wp, timing, obs, events)
+            if self.external:
+                timing = self._held_at_open_nodes(wp, timing)
         t0 = time.perf_counter()
         # plan from where the agents will be when the command lands (see compensate)
         lead = self._expected_latency() if self.compensate else 0.0
@@ -637,7 +645,8 @@ class Controller:
                            dict(self.assignment), frozenset(self.locked),
                            frozenset(self.disabled), dict(self.keypoints),
                            dict(self._angle_rates), changed, dict(self.holds),
-                           dict(self.gripper))
+                           dict(self.gripper),
+                           {sid: frozenset(a) for sid, a in self._barred.items()})
 
     def plan(self, request: PlanRequest) -> Plan:
         """The planners' pass (waypoints and assignment, then timing) for ``request``, on this
@@ -655,6 +664,10 @@ class Controller:
         self._angle_rates = dict(request.angle_rates)
         self.holds = dict(request.holds)
         self.gripper.update(request.gripper)
+        # the tracker decides whom to take off a subtask (_bar, in its give-ways): without
+        # its word a planner beside it gave the subtask back to the barred agent in every
+        # plan, and the tracker barred it again every yielding.after cycles
+        self._barred = {sid: set(a) for sid, a in request.barred.items()}
         self._changed = self._changed or request.changed
         self._cycle += 1
         events, self._pending = self._pending, []
@@ -713,6 +726,38 @@ class Controller:
         """``plan``'s timing seen from ``now``: every spline and arrival time shifted by the
         plan's age, so that t = 0 is now (splines hold their end once it is past)."""
         return self._shifted(plan.timing, now - plan.time)
+
+    def _held_at_open_nodes(self, wp: WaypointResult | None,
+                            timing: TimingResult) -> TimingResult:
+        """``timing`` (seen from now) with each agent's spline ending at its first node not
+        yet done, held there, where that node's knot is more than ``horizon.catch_up`` + dt
+        in the past: the plan came too late for the agent to pass through it.
+
+        A plan older than an agent's next leg is past that leg's node: the reference runs on
+        towards the one after, the catch-up joins it there, and the agent cuts the corner and
+        never reaches the node, plan after plan (stacking_8x4 seed 0 on a loaded machine:
+        with plans 0.5-0.9 s old, three arms rose 3-5 cm of the 8 cm to their carries and
+        sank back towards the puts for 25 s). Held, the reference leads to the node, and the
+        rest of the plan follows once it is done."""
+        if wp is None:
+            return timing
+        late = self.settings.horizon.catch_up + self.settings.dt
+        splines = None
+        for a, sp in timing.splines.items():
+            seq = wp.sequences.get(a, [])
+            i = next((j for j, n in enumerate(seq) if n in self.remaining), None)
+            arrival = timing.arrival.get(a)
+            k = self._knot_of.get(a, {}).get(i, 0 if i == 0 else None) if i is not None else None
+            if k is None or arrival is None or len(arrival) <= k or arrival[k] >= -late or \
+                    sp.times.size < k + 3:
+                continue
+            # the knots up to the node's (spline knot k + 1: knot 0 is the start), at rest
+            end = k + 2
+            vel = sp.velocities[:end].copy()
+            vel[-1] = 0.0
+            splines = splines if splines is not None else dict(timing.splines)
+            splines[a] = CubicHermiteSpline(sp.times[:end], sp.positions[:end], vel)
+        return timing if splines is None else dataclasses.replace(timing, splines=splines)
 
     def _expected_latency(self) -> float:
         """The latency to plan ahead for, s: the median of the recent cycles (at most half
@@ -1283,7 +1328,10 @@ class Controller:
                      if s in needed and s not in self.locked and not static)
         fixed = {s: a for s, a in self.assignment.items() if s not in free}
         positions = {a: q0[i, :3] for i, a in enumerate(self.goc.agent_names)}
-        incumbent = {s: self.assignment[s] for s in needed if s in self.assignment}
+        # not an agent taken off its subtask (_bar): kept as the incumbent, the hysteresis
+        # gave the subtask straight back to it, and the bar never took effect
+        incumbent = {s: self.assignment[s] for s in needed if s in self.assignment and
+                     (s not in free or self.assignment[s] in eligible[s])}
         reassess = self._changed or self._cycle % self.settings.assignment.reassess_every == 1 or \
             len(incumbent) < len(needed)
         count = self.settings.assignment.candidates if reassess else 1
@@ -1682,7 +1730,8 @@ class Controller:
         """Resolve a deadlock between two agents whose bodies block each other.
 
         Each agent's reference runs through the other, the separation rows hold both, and
-        neither moves: after ``yielding.after`` such cycles the agent of lower priority (whose
+        neither moves or comes nearer its next node (:meth:`_advancing`): after
+        ``yielding.after`` such cycles the agent of lower priority (whose
         next node comes later in the graph's order) gives way - its reference becomes its
         start pose, out of the work area - until the other has done the node it was heading
         for (or ``yielding.duration`` s pass). A give-way that stops helping
@@ -1704,6 +1753,7 @@ class Controller:
         agents = self.goc.agent_names
         y = self.settings.yielding
         near = self.settings.collision.margin + y.near
+        advancing = self._advancing(x0)
         for a, (other, node, since) in list(self._yielding.items()):
             if node is None or node not in self.remaining or other in self.disabled or \
                     obs.time - since > y.duration:
@@ -1713,7 +1763,7 @@ class Controller:
                 del self._yielding[a]
                 self._futile.pop(a, None)
             else:
-                futile = self._yield_futile(a, other, obs, x0, ref, near)
+                futile = self._yield_futile(a, other, obs, x0, ref, near, advancing)
                 # blocked by where a waits: the task level chooses; waiting for something
                 # else (perhaps a itself): a goes back to work
                 if futile == "waiting" or (futile == "blocked" and self._bar(other, node, obs)):
@@ -1724,7 +1774,8 @@ class Controller:
                     self._futile.pop(a, None)
         for (i, j), d in self.clearance.pairs.items():
             stuck = d < near and all(
-                np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed and
+                (np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed
+                 or not advancing[k]) and
                 np.linalg.norm(ref[k, -1, :3] - x0[k, :3]) > y.short for k in (i, j))
             count = self._blocked.get((i, j), 0) + 1 if stuck else 0
             self._blocked[(i, j)] = count
@@ -1749,20 +1800,59 @@ class Controller:
             i = agents.index(a)
             ref[i, :, :3] = np.asarray(self.goc.agent(a).start, float)
 
+    def _advancing(self, x0: np.ndarray) -> list[bool]:
+        """Per agent, whether it came nearer to its next node's waypoint in this cycle, by
+        ``yielding.progress`` beyond the nearest it had been; for an agent with nothing left
+        to do, nearer to its start pose, where its plan takes it (stacking_8x4 seed 0: idle
+        arm0 rocked by its start, 3 cm from arm1 held under block5's approach, for 50 s).
+        An agent giving way counts as advancing, and starts afresh once it is back at work
+        (else held for being farther from its node than before it gave way).
+
+        Standing still is not the only way to be held: on the honest clock, arms pressed
+        together by the separation rows rock or slide along each other at 2-20 cm/s (each
+        cycle's rows are made for where the arms were a latency ago), so the speed test
+        never saw them stand, and neither gave way - stacking_8x4 seed 0 had three arms at the
+        middle tower rocking for 12 s, then two sliding 1 cm into each other until the time
+        limit."""
+        out = []
+        wp = self._last_wp.waypoints if self._last_wp is not None else {}
+        for i, a in enumerate(self.goc.agent_names):
+            node = self._next_node(a)
+            target = wp.get((node, a)) if node is not None else self.goc.agent(a).start
+            if target is None or a in self._yielding:
+                self._approach.pop(a, None)
+                out.append(True)
+                continue
+            dist = float(np.linalg.norm(x0[i, :3] - np.asarray(target, float)[:3]))
+            last = self._approach.get(a)
+            nearer = last is None or last[0] != node or \
+                dist < last[1] - self.settings.yielding.progress
+            if nearer:
+                self._approach[a] = (node, dist)
+            out.append(nearer)
+        return out
+
     def _turned(self, first: str, second: str, node: str | None) -> bool:
         """Whether ``second`` should not give way to ``first`` at ``node`` again: at least
         ``yielding.tries`` of its give-ways there ended with the node still open, and fewer
-        of ``first``'s give-ways to ``second`` at ``second``'s next node did."""
+        of ``first``'s give-ways to ``second`` at ``second``'s next node did. Never while
+        ``second``'s next node waits for one still open (often ``first``'s own: a block
+        stacked on the one ``first`` has just put and must retreat from): let pass, second
+        could not get it done (stacking_8x4 seed 1 on the honest clock: arm1 gave way to
+        arm0 at block2's carry, which waited for arm1's retreat from block1)."""
         tries = self.settings.yielding.tries
         own = self._next_node(second)
         if own is None or self._fruitless.get((second, first, node), 0) < tries:
             return False  # with nothing of its own to do, giving way costs second nothing
+        if any(p in self.remaining for p in self.goc.graph.predecessors(own)):
+            return False
         return self._fruitless.get((first, second, own), 0) < tries
 
     def _yield_futile(self, a: str, other: str, obs: Observation, x0: np.ndarray,
-                      ref: np.ndarray, near: float) -> str | None:
+                      ref: np.ndarray, near: float, advancing: list[bool]) -> str | None:
         """Whether agent ``a``'s give-way to ``other`` has stopped helping: ``a`` has stood at
-        its start pose and ``other`` has stood still for ``yielding.after`` cycles. Then
+        its start pose and ``other`` has stood still, or come no nearer its next node
+        (``advancing``, :meth:`_advancing`), for ``yielding.after`` cycles. Then
         ``"blocked"`` if ``other`` still wants to move and is within reach of ``a``'s body
         (the start pose is in the way itself: a tower next to ``a``'s base), else
         ``"waiting"`` (``other`` waits for something else, perhaps for ``a``: keeping ``a``
@@ -1772,9 +1862,11 @@ class Controller:
         agents = self.goc.agent_names
         i, j = agents.index(a), agents.index(other)
         home = np.asarray(self.goc.agent(a).start, float)
+        # other held as in the blocked test: standing, or rocking without getting nearer
         still = (np.linalg.norm(x0[i, :3] - home) < y.pending
-                 and all(np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed
-                         for k in (i, j)))
+                 and np.linalg.norm(obs.agents[a].velocity) < y.still_speed
+                 and (np.linalg.norm(obs.agents[other].velocity) < y.still_speed
+                      or not advancing[j]))
         self._futile[a] = self._futile.get(a, 0) + 1 if still else 0
         if self._futile[a] < y.after:
             return None

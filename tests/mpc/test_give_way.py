@@ -31,10 +31,10 @@ plan:
 """
 
 
-def _deadlocked():
+def _deadlocked(spec: str = TWO_ARMS):
     """A controller after one cycle, a still observation of both arms at their start poses
     and the stand-still state; both arms' references lead 10 cm on."""
-    goc = compile_spec(parse_spec_text(TWO_ARMS, "two_arms.yaml", "yaml"))
+    goc = compile_spec(parse_spec_text(spec, "two_arms.yaml", "yaml"))
     obs = KinematicWorld().start(goc.sample_scene(0))
     c = Controller(goc)
     c.step(obs)
@@ -110,3 +110,107 @@ def test_arms_held_short_of_their_nodes_by_less_than_pending_give_way():
     assert _yields(c) == []
     _cycles(c, obs, x0, 1, lead=0.021)
     assert _yields(c) == [("right", "gives way to left", "red_down.approach")]
+
+
+def test_arms_rocking_against_each_other_without_getting_nearer_give_way():
+    """Pressed together on the honest clock, two arms rock at 4-12 cm/s (the separation
+    rows of each cycle are made for where they were a latency ago) and neither gets nearer
+    to its next node: they are as blocked as standing ones. The speed test alone never saw
+    them stand, and neither gave way (stacking_8x4 seed 0: three arms rocking at the middle
+    tower for 12 s, then two sliding along each other until the time limit); now the one of
+    lower priority gives way after ``yielding.after`` cycles."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    speeds = [0.04, 0.12, 0.08]  # every one above still_speed
+    for n in range(y.after):
+        rocking = Observation(obs.time, {a: dataclasses.replace(
+            s, velocity=np.array([0.0, 0.0, speeds[n % 3] * (-1) ** n]))
+            for a, s in obs.agents.items()}, obs.keypoints)
+        assert min(speeds) > y.still_speed
+        obs = _cycles(c, rocking, x0, 1)
+        assert _yields(c) == ([] if n < y.after - 1 else
+                              [("right", "gives way to left", "red_down.approach")])
+
+
+def test_arms_touching_but_getting_nearer_their_nodes_do_not_give_way():
+    """Two touching arms that move on and come nearer their nodes, however slowly (a third
+    of ``yielding.progress`` a cycle), are not held: no give-way, as before."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    moving = Observation(obs.time, {a: dataclasses.replace(s, velocity=np.array([0, 0, 0.1]))
+                                    for a, s in obs.agents.items()}, obs.keypoints)
+    wp = c._last_wp.waypoints
+    step = np.zeros_like(x0)
+    for i, a in enumerate(c.goc.agent_names):
+        to = np.asarray(wp[(c._next_node(a), a)], float)[:3] - x0[i, :3]
+        step[i, :3] = to / np.linalg.norm(to) * y.progress / 3
+    for n in range(4 * y.after):
+        obs = _cycles(c, moving, x0 + n * step, 1)
+    assert _yields(c) == []
+
+
+#: one block between the arms that either may put down: the tracker can take one off it
+EITHER_ARM = """
+task: either_arm
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  red:  {shape: box, size: [0.05, 0.05, 0.05], position: [0.37, -0.05, 0.025]}
+plan:
+  - {id: red_down, action: pick_place, args: ["?a", red, [0.42, 0.05, 0.025]]}
+"""
+
+
+def test_an_agent_the_tracker_takes_off_a_subtask_is_off_it_in_the_planners_plans():
+    """With the planners beside the tracker (the honest clock), the tracker takes an agent
+    off a subtask (``_bar``: its give-ways did not end a deadlock) and the next plan gives
+    the subtask to the other agent. The bar stayed in the tracker before: every plan gave the
+    subtask back, and the tracker barred the same agent again every ``yielding.after``
+    cycles, with neither giving way."""
+    goc = compile_spec(parse_spec_text(EITHER_ARM, "either_arm.yaml", "yaml"))
+    world = KinematicWorld()
+    obs = world.start(goc.sample_scene(0))
+    tracker = Controller(goc, external=True)
+    planner = Controller(goc)
+    planner.prepare(obs)
+    plan = planner.plan(tracker.request(obs))
+    assert tracker.adopt(plan)
+    tracker.step(obs)
+    first = plan.assignment["?a"]
+    assert tracker._bar(first, "red_down.approach", obs)
+    again = planner.plan(tracker.request(world.observe()))
+    assert again.assignment["?a"] != first
+    assert tracker.adopt(again) and tracker.assignment["?a"] != first
+
+
+def test_an_idle_arm_rocking_by_its_start_gives_way_to_one_it_holds_up():
+    """Left has nothing left to do and rocks by its start pose, touching right, whose node
+    it holds up (stacking_8x4 seed 0: idle arm0 by its start, 3 cm from arm1 held under
+    block5's approach, for 50 s). Left comes no nearer its start either: it is held like
+    right, and gives way (the one with nothing left to do gives way first)."""
+    c, obs, x0 = _deadlocked()
+    y = c.settings.yielding
+    c.remaining.difference_update({n for n in c.remaining if n.startswith("red_down")})
+    assert c._next_node("left") is None
+    # one cycle more than after: the first one sets left's start as the mark to beat
+    for n in range(y.after + 1):
+        rocking = Observation(obs.time, {a: dataclasses.replace(
+            s, velocity=np.array([0.0, 0.0, 0.08 * (-1) ** n]))
+            for a, s in obs.agents.items()}, obs.keypoints)
+        obs = _cycles(c, rocking, x0, 1)
+    assert _yields(c) == [("left", "gives way to right", "blue_down.approach")]
+
+
+def test_the_order_is_not_turned_for_an_agent_whose_node_waits_for_the_other():
+    """Right's block goes on after left's put (an ``order``): however fruitless right's
+    give-ways to left, left never gives way to right, whose approach could not be done
+    before left's put (stacking_8x4 seed 1 on the honest clock: arm1 gave way to arm0 at
+    block2's carry, which waited for arm1's retreat from block1)."""
+    c, obs, x0 = _deadlocked(TWO_ARMS + "order:\n  - red_down.put < blue_down.approach\n")
+    y = c.settings.yielding
+    per_give_way = int(np.ceil(y.duration / c.settings.dt)) + 1
+    _cycles(c, obs, x0, y.after + 6 * per_give_way)
+    order = _yields(c)
+    assert len(order) >= 4
+    assert set(order) == {("right", "gives way to left", "red_down.approach")}
