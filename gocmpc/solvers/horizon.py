@@ -363,29 +363,11 @@ class HorizonProblem:
         box_idx = np.flatnonzero(built.position)
         n_box, n_r, n_p = box_idx.size, built.n_reach, built.n_pair
         n_s = n_box + n_r + n_p
-        n_vel = 2 * n
-        n_rows = built.lo.size
-        rows_idx = np.arange(n_rows)
-        # Rows: speed and accel (hard), reach + s, pair + s, then workspace box + s.
-        s_rows = np.concatenate([rows_idx[n_vel : n_vel + n_r], rows_idx[n_vel + n_r :]])
-        s_cols = n + n_box + np.arange(n_r + n_p)
-        box_rows = n_rows + np.arange(n_box)
-        slack = sparse.csc_matrix(
-            (
-                np.ones(n_r + n_p + 2 * n_box),
-                (
-                    np.concatenate([s_rows, box_rows, box_rows]),
-                    np.concatenate([s_cols, box_idx, n + np.arange(n_box)]),
-                ),
-            ),
-            shape=(n_rows + n_box, n + n_s),
-        )
-        hess = sparse.block_diag(
-            [sparse.csc_matrix(built.hess), self.settings.slack_weight * sparse.eye(n_s)],
-            format="csc"
-        )
-        padded = sparse.hstack([sparse.csc_matrix(built.rows), sparse.csc_matrix((n_rows, n_s))])
-        rows = sparse.vstack([padded, sparse.csc_matrix((n_box, n + n_s))], format="csc") + slack
+        # the slacks more than double a block's size, and what they add is diagonal: the
+        # size rule is the relaxed QP's own (a 250-variable relaxed QP of the swap task took
+        # 30-140 ms dense, 3-9 ms sparse: benchmarks/bench_qp.py --relaxed)
+        is_sparse = built.is_sparse or n + n_s > self.settings.relaxed_dense_max
+        hess, rows = _relaxed_matrices(built, box_idx, self.settings.slack_weight, is_sparse)
         lo = np.concatenate([built.lo, built.box_lo[box_idx]])
         hi = np.concatenate([built.hi, built.box_hi[box_idx]])
         v_lo = np.concatenate(
@@ -396,14 +378,6 @@ class HorizonProblem:
         )
         grad = np.concatenate([built.grad, np.zeros(n_s)])
         start = np.concatenate([warm, np.zeros(n_s)])
-        # the slacks more than double a block's size, and what they add is diagonal: the
-        # size rule is the relaxed QP's own (a 250-variable relaxed QP of the swap task took
-        # 30-140 ms dense, 3-9 ms sparse: benchmarks/bench_qp.py --relaxed)
-        is_sparse = built.is_sparse or n + n_s > self.settings.relaxed_dense_max
-        if not is_sparse:
-            hess, rows = hess.toarray(), rows.toarray()
-        else:
-            hess = sparse.csc_matrix(sparse.triu(hess))
         key = ("relaxed",) + built.key
         x, iters = self._run_qp(
             key, hess, grad, rows, lo, hi, v_lo, v_hi, start, is_sparse,
@@ -435,3 +409,64 @@ class HorizonProblem:
         velocities[~active] = 0.0
         positions = x0[:, None, :] + np.cumsum(velocities, axis=1) * self.dt
         return positions, velocities
+
+
+def _relaxed_matrices(built: BuiltBlock, box_idx: np.ndarray, slack_weight: float,
+                      is_sparse: bool) -> tuple:
+    """The relaxed QP's Hessian and rows for ``built`` with slacks on the box of the
+    positions ``box_idx`` (n_box,) and on the reach and pair rows: variables (x, box slacks,
+    row slacks); rows (speed, accel, reach + s, pairs + s, x[box_idx] + s in the box).
+    Sparse: CSC, the Hessian its upper triangle, only the nonzero entries, indices sorted;
+    dense: full arrays. Assembled from the entries directly: through scipy's block_diag,
+    hstack, vstack and a sum the same matrices took ~2.5 ms of a 7 ms relaxed solve of a
+    three-arm block (11-block four-arm stacking), in the cycles that make the tail."""
+    n = built.var.size
+    n_box, n_r, n_p = box_idx.size, built.n_reach, built.n_pair
+    n_s = n_box + n_r + n_p
+    n_rows = built.lo.size
+    n_vel = 2 * n
+    # slack columns: the box slacks, then one per reach and pair row
+    s_rows = np.arange(n_vel, n_rows)
+    box_rows = n_rows + np.arange(n_box)
+    shape_r, shape_h = (n_rows + n_box, n + n_s), (n + n_s, n + n_s)
+    if not is_sparse:
+        hess = np.zeros(shape_h)
+        hess[:n, :n] = built.hess
+        diag = np.arange(n, n + n_s)
+        hess[diag, diag] = slack_weight
+        rows = np.zeros(shape_r)
+        rows[:n_rows, :n] = built.rows
+        rows[box_rows, box_idx] = 1.0
+        rows[box_rows, n + np.arange(n_box)] = 1.0
+        rows[s_rows, n + n_box + np.arange(n_r + n_p)] = 1.0
+        return hess + 0.0, rows + 0.0  # (no negative zeros: the sparse sum had none)
+    if built.is_sparse:
+        b = built.rows.tocoo()
+        br, bc, bv = b.row, b.col, b.data
+        h = built.hess.tocoo()  # already the upper triangle
+        hr, hc, hv = h.row, h.col, h.data
+    else:
+        br, bc = np.nonzero(built.rows)
+        bv = built.rows[br, bc]
+        hr, hc = np.nonzero(np.triu(built.hess))
+        hv = built.hess[hr, hc]
+    keep = bv != 0.0
+    r = np.concatenate([br[keep], box_rows, box_rows, s_rows])
+    c = np.concatenate([bc[keep], box_idx, n + np.arange(n_box), n + n_box + np.arange(n_r + n_p)])
+    v = np.concatenate([bv[keep], np.ones(2 * n_box + n_r + n_p)])
+    keep = hv != 0.0
+    diag = np.arange(n, n + n_s)
+    hr = np.concatenate([hr[keep], diag])
+    hc = np.concatenate([hc[keep], diag])
+    hv = np.concatenate([hv[keep], np.full(n_s, float(slack_weight))])
+    return _csc(hr, hc, hv, shape_h), _csc(r, c, v, shape_r)
+
+
+def _csc(r: np.ndarray, c: np.ndarray, v: np.ndarray, shape: tuple[int, int]
+         ) -> sparse.csc_matrix:
+    """A CSC matrix of distinct entries, row indices sorted within each column."""
+    order = np.lexsort((r, c))
+    r, c, v = r[order], c[order], v[order]
+    indptr = np.zeros(shape[1] + 1, dtype=np.int32)
+    np.cumsum(np.bincount(c, minlength=shape[1]), out=indptr[1:])
+    return sparse.csc_matrix((v, r.astype(np.int32), indptr), shape=shape)

@@ -399,3 +399,67 @@ def test_a_recorded_relaxed_qp_is_not_called_infeasible():
     # iterations and the cycle braked.
     x, _ = _solve_recorded("relaxed_called_infeasible", "relaxed", "relaxed_max_iter")
     assert x is not None
+
+
+def _relaxed_reference(built, box_idx, slack_weight, is_sparse):
+    """The relaxed QP's matrices as scipy's block_diag, hstack, vstack and a sum made them
+    (before :func:`gocmpc.solvers.horizon._relaxed_matrices` assembled them directly)."""
+    import scipy.sparse as sp
+
+    n = built.var.size
+    n_box, n_r, n_p = box_idx.size, built.n_reach, built.n_pair
+    n_s = n_box + n_r + n_p
+    n_vel, n_rows = 2 * n, built.lo.size
+    rows_idx = np.arange(n_rows)
+    s_rows = np.concatenate([rows_idx[n_vel: n_vel + n_r], rows_idx[n_vel + n_r:]])
+    s_cols = n + n_box + np.arange(n_r + n_p)
+    box_rows = n_rows + np.arange(n_box)
+    slack = sp.csc_matrix((np.ones(n_r + n_p + 2 * n_box),
+                           (np.concatenate([s_rows, box_rows, box_rows]),
+                            np.concatenate([s_cols, box_idx, n + np.arange(n_box)]))),
+                          shape=(n_rows + n_box, n + n_s))
+    hess = sp.block_diag([sp.csc_matrix(built.hess), slack_weight * sp.eye(n_s)], format="csc")
+    padded = sp.hstack([sp.csc_matrix(built.rows), sp.csc_matrix((n_rows, n_s))])
+    rows = sp.vstack([padded, sp.csc_matrix((n_box, n + n_s))], format="csc") + slack
+    if not is_sparse:
+        return hess.toarray(), rows.toarray()
+    return sp.csc_matrix(sp.triu(hess)), rows
+
+
+@pytest.mark.parametrize("dense_max", [0, 120])
+def test_relaxed_matrices_are_the_ones_scipy_assembled(dense_max):
+    # bit for bit, as proxsuite and DAQP read them: same entries, same order, same dtypes
+    from gocmpc.problem.horizon import Block, SeparationRows
+    from gocmpc.solvers.horizon import _relaxed_matrices
+
+    rng = np.random.default_rng(3)
+    m, r = 3, 7
+    problem = HorizonProblem(m, 3, H, DT, HorizonSettings(dense_max=dense_max))
+    coef = rng.normal(size=(r, H, 3))
+    coef[:, :, 2] = 0.0  # exact zeros in the rows, as a horizontal normal has
+    lower = rng.normal(size=(r, H))
+    lower[:, ::3] = -np.inf  # steps without a bound
+    rows = SeparationRows(np.array([0, 0, 1, 0, 1, 2, 0]), np.array([1, 2, 2, -1, -1, 0, 1]),
+                          coef, -coef, lower)
+    limits = _limits(m, dmin=0.2, reach_centres=np.zeros((m, 3)),
+                     reach_radii=np.full(m, 0.9), separation=rows)
+    x0 = rng.uniform(-0.5, 0.5, size=(m, 3))
+    ref = np.repeat(x0[::-1, None], H, axis=1)
+    for active in (np.ones(m, dtype=bool), np.array([True, True, False])):
+        data = problem.qp.prepare(x0, np.zeros((m, 3)), ref, limits, HorizonWeights(), active)
+        for agents in ((0, 1), (0, 1, 2)):
+            block = Block(agents, (0, 1, 2), pairs=tuple(range(3)), obstacles=(3, 4, 5, 6))
+            built = problem.qp.build(data, block)
+            box_idx = np.flatnonzero(built.position)
+            for is_sparse in ((True,) if built.is_sparse else (False, True)):
+                got = _relaxed_matrices(built, box_idx, 1e4, is_sparse)
+                want = _relaxed_reference(built, box_idx, 1e4, is_sparse)
+                for g, w in zip(got, want, strict=True):
+                    if is_sparse:
+                        assert g.shape == w.shape and g.format == w.format == "csc"
+                        for f in ("indptr", "indices", "data"):
+                            a, b = getattr(g, f), getattr(w, f)
+                            assert a.dtype == b.dtype and np.array_equal(a, b), f
+                    else:
+                        assert g.dtype == w.dtype and np.array_equal(g, w)
+                        assert not np.any(np.signbit(g) & (g == 0.0))
