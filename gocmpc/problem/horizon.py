@@ -685,25 +685,28 @@ class HorizonQp:
         hi.append(data.reach_upper[agents].reshape(-1))
         n_reach = n_a * h
         base += n_reach
-        slot = {a: s for s, a in enumerate(agents)}
-        n_pair = 0
-        for p in list(block.pairs) + list(block.obstacles):
-            rows = base + np.arange(h)
-            bound = data.row_lower[p].copy()
-            for agent, coef in ((data.row_i[p], data.coef_i[p]),
-                                (data.row_j[p], data.coef_j[p])):  # coef (H, 3)
-                if agent < 0:
-                    continue
-                if agent in slot:
-                    r_rows.append(np.repeat(rows, 3))
-                    r_cols.append(local[slot[agent], :, :3].reshape(-1))
-                    r_vals.append(coef.reshape(-1))
-                else:  # pinned agent: its part of the row is a constant
-                    bound = bound - coef @ data.x0[agent, :3]
-            lo.append(bound)
-            hi.append(np.full(h, np.inf))
-            base += h
-            n_pair += h
+        # the pair and obstacle rows, h per separation row, all at once (a loop over them
+        # made this the larger part of a block's build: ~30 rows in four-arm stacking)
+        picked = np.array(list(block.pairs) + list(block.obstacles), dtype=int)
+        n_pair = picked.size * h
+        if n_pair:
+            slot_of = np.full(self.n_agents, -1)
+            slot_of[agents] = np.arange(n_a)
+            rows = base + np.arange(n_pair).reshape(picked.size, h)
+            bound = data.row_lower[picked]  # (P, H), a copy
+            for side, coef in ((data.row_i[picked], data.coef_i[picked]),
+                               (data.row_j[picked], data.coef_j[picked])):  # coef (P, H, 3)
+                slot = np.where(side >= 0, slot_of[np.maximum(side, 0)], -1)
+                inside = slot >= 0
+                r_rows.append(np.repeat(rows[inside], 3, axis=-1))
+                r_cols.append(local[slot[inside], :, :3])
+                r_vals.append(coef[inside])
+                # a pinned agent's part of the row is a constant (the same product per row
+                # as before, bit for bit)
+                for q in np.flatnonzero((side >= 0) & ~inside):
+                    bound[q] = bound[q] - coef[q] @ data.x0[side[q], :3]
+            lo.append(bound.reshape(-1))
+            hi.append(np.full(n_pair, np.inf))
         return (np.concatenate([np.reshape(r, -1) for r in r_rows]),
                 np.concatenate([np.reshape(c, -1) for c in r_cols]),
                 np.concatenate([np.reshape(v, -1) for v in r_vals]), n_reach, n_pair)

@@ -463,3 +463,82 @@ def test_relaxed_matrices_are_the_ones_scipy_assembled(dense_max):
                     else:
                         assert g.dtype == w.dtype and np.array_equal(g, w)
                         assert not np.any(np.signbit(g) & (g == 0.0))
+
+
+def _position_rows_reference(self, data, block, local, base, lo, hi):
+    """HorizonQp._position_rows as a loop over the separation rows (before it made them at
+    once): the reference the built blocks must equal."""
+    if not block.has_positions:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0), 0, 0
+    h, agents = self.steps, list(block.agents)
+    n_a = len(agents)
+    rows = base + np.arange(n_a * h).reshape(n_a, h)
+    on = data.reach_on[agents]
+    cols = local[:, :, :3]
+    r_rows = [np.broadcast_to(rows[:, :, None], cols.shape)[on]]
+    r_cols = [cols[on]]
+    r_vals = [data.reach_normal[agents][on]]
+    lo.append(np.full(n_a * h, -np.inf))
+    hi.append(data.reach_upper[agents].reshape(-1))
+    n_reach = n_a * h
+    base += n_reach
+    slot = {a: s for s, a in enumerate(agents)}
+    n_pair = 0
+    for p in list(block.pairs) + list(block.obstacles):
+        rows = base + np.arange(h)
+        bound = data.row_lower[p].copy()
+        for agent, coef in ((data.row_i[p], data.coef_i[p]), (data.row_j[p], data.coef_j[p])):
+            if agent < 0:
+                continue
+            if agent in slot:
+                r_rows.append(np.repeat(rows, 3))
+                r_cols.append(local[slot[agent], :, :3].reshape(-1))
+                r_vals.append(coef.reshape(-1))
+            else:
+                bound = bound - coef @ data.x0[agent, :3]
+        lo.append(bound)
+        hi.append(np.full(h, np.inf))
+        base += h
+        n_pair += h
+    return (np.concatenate([np.reshape(r, -1) for r in r_rows]),
+            np.concatenate([np.reshape(c, -1) for c in r_cols]),
+            np.concatenate([np.reshape(v, -1) for v in r_vals]), n_reach, n_pair)
+
+
+@pytest.mark.parametrize("dense_max", [0, 120])
+def test_built_blocks_equal_the_ones_made_row_by_row(dense_max, monkeypatch):
+    from gocmpc.problem.horizon import Block, HorizonQp, SeparationRows
+
+    rng = np.random.default_rng(5)
+    m, r = 4, 11
+    qp = HorizonQp(m, 3, H, DT, HorizonSettings(dense_max=dense_max))
+    coef = rng.normal(size=(r, H, 3))
+    lower = rng.normal(size=(r, H))
+    lower[:, 1::4] = -np.inf
+    agent_i = rng.integers(0, m, size=r)
+    agent_j = np.where(rng.random(r) < 0.3, -1, (agent_i + rng.integers(1, m, size=r)) % m)
+    rows = SeparationRows(agent_i, agent_j, coef, -coef, lower)
+    limits = _limits(m, dmin=0.2, reach_centres=np.zeros((m, 3)),
+                     reach_radii=np.full(m, 0.9), separation=rows)
+    x0 = rng.uniform(-0.5, 0.5, size=(m, 3))
+    ref = np.repeat(x0[::-1, None], H, axis=1)
+    every = tuple(range(len(qp.pairs) + r))
+    for active in (np.ones(m, dtype=bool), np.array([True, False, True, True])):
+        data = qp.prepare(x0, np.zeros((m, 3)), ref, limits, HorizonWeights(), active)
+        for agents in ((0,), (0, 2), (1, 2, 3), (0, 1, 2, 3)):
+            inside = [p for p in every if data.row_i[p] in agents and
+                      (data.row_j[p] in agents)]
+            touching = [p for p in every if p not in inside and
+                        (data.row_i[p] in agents or data.row_j[p] in agents)]
+            block = Block(agents, (0, 1, 2), tuple(inside), tuple(touching))
+            got = qp.build(data, block)
+            with monkeypatch.context() as patch:
+                patch.setattr(HorizonQp, "_position_rows", _position_rows_reference)
+                want = qp.build(data, block)
+            assert got.n_pair == want.n_pair and got.n_reach == want.n_reach
+            assert np.array_equal(got.lo, want.lo) and np.array_equal(got.hi, want.hi)
+            if got.is_sparse:
+                for f in ("indptr", "indices", "data"):
+                    assert np.array_equal(getattr(got.rows, f), getattr(want.rows, f)), f
+            else:
+                assert np.array_equal(got.rows, want.rows)
