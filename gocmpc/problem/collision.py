@@ -312,6 +312,7 @@ class CollisionModel:
         report = Clearance()
         m = len(bodies)
         spheres = [None if b is None else _swept_spheres(b.a, b.b, b.radius) for b in bodies]
+        hulls = [None if sp is None else _enclosing(*sp) for sp in spheres]
         if obstacles:
             oa = np.array([ob.a for ob in obstacles])
             ob_ = np.array([ob.b for ob in obstacles])
@@ -330,6 +331,13 @@ class CollisionModel:
             for j in range(i + 1, m) if "agents" in parts else ():
                 bj = bodies[j]
                 if bj is None or not (active[i] or active[j]):
+                    continue
+                gap = _hull_gap(hulls[i], hulls[j])
+                if gap > rows.limit:
+                    # the two bodies' balls are apart by more than the band: so is every
+                    # capsule pair (their spheres lie inside), no row, and the gap is the
+                    # report's lower bound (6 arms: 15 pairs, most of them across the table)
+                    report.pairs[(i, j)] = gap
                     continue
                 keep = self._pair_mask(bi, bj, name_i, self.agents[j].name, exempt)
                 bound = _sphere_gap(spheres[i], spheres[j])  # (Ki, Kj) <= the distance
@@ -518,6 +526,21 @@ def _swept_spheres(a: np.ndarray, b: np.ndarray, radius: np.ndarray
     centre = 0.5 * (ends.min(axis=0) + ends.max(axis=0))
     reach = np.sqrt(((ends - centre) ** 2).sum(axis=-1)).max(axis=0)
     return centre, reach + radius
+
+
+def _enclosing(centre: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, float]:
+    """A ball (centre (3,), radius m) holding the spheres ``centre`` (K, 3), ``radius``
+    (K,): one body's swept capsules at once."""
+    middle = 0.5 * ((centre - radius[:, None]).min(axis=0) + (centre + radius[:, None]).max(axis=0))
+    return middle, float(np.max(np.sqrt(((centre - middle) ** 2).sum(axis=-1)) + radius))
+
+
+def _hull_gap(one: tuple[np.ndarray, float], two: tuple[np.ndarray, float]) -> float:
+    """A lower bound of the distance between what two :func:`_enclosing` balls hold, m,
+    less 1e-9 m so that rounding cannot make it exceed any sphere pair's
+    :func:`_sphere_gap`."""
+    d = one[0] - two[0]
+    return float(np.sqrt(d @ d)) - one[1] - two[1] - 1e-9
 
 
 def _sphere_gap(one: tuple[np.ndarray, np.ndarray], two: tuple[np.ndarray, np.ndarray]

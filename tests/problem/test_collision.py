@@ -111,3 +111,68 @@ def test_a_pose_from_collinear_keypoints_does_not_spin_about_their_line():
     found, rot = object_pose(cup, tilted)
     np.testing.assert_allclose(rot, shortest_turn(np.array([0, 0, 1.0]), np.array([1.0, 0, 0])))
     np.testing.assert_allclose(found, centre, atol=1e-12)
+
+
+def _spread_plan(seed: int, h: int = 5) -> np.ndarray:
+    """Two tool paths (2, h, 6) from touching to 1.5 m apart (then out of reach: the
+    gripper alone stands for the arm), turned tools."""
+    rng = np.random.default_rng(100 + seed)
+    plan = np.zeros((2, h, 6))
+    left = np.array([0.35, -0.3, 0.2]) + rng.uniform(-0.15, 0.15, 3)
+    right = left + np.array([rng.uniform(-0.2, 0.2), rng.uniform(0.0, 1.5),
+                             rng.uniform(-0.1, 0.2)])
+    steps = np.linspace(0.0, 1.0, h)[:, None] * rng.uniform(-0.1, 0.1, 3)
+    plan[0, :, :3], plan[1, :, :3] = left + steps, right - steps
+    plan[:, :, 3:] = rng.uniform(-0.3, 0.3, (2, 1, 3))
+    return plan
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_bodies_skipped_as_far_apart_are_beyond_the_band_and_change_no_row(model, seed,
+                                                                         monkeypatch):
+    # the whole-body bound (collision._hull_gap) may leave a pair out only if brute force
+    # finds every capsule pair at every step beyond margin + band; the rows are the ones
+    # made without it, bit for bit
+    from gocmpc.problem import collision
+
+    plan = _spread_plan(seed)
+    bodies = _bodies(model, plan, np.zeros(3) if seed % 2 else None)
+    skipped = []
+    real = collision._hull_gap
+
+    def spy(one, two):
+        gap = real(one, two)
+        skipped.append(gap > model.settings.margin + model.settings.band)
+        return gap
+
+    monkeypatch.setattr(collision, "_hull_gap", spy)
+    rows, report = model.rows(plan, bodies, [], set(), np.array([True, True]), scene=False)
+    monkeypatch.setattr(collision, "_hull_gap", lambda one, two: -np.inf)
+    want, want_report = model.rows(plan, bodies, [], set(), np.array([True, True]),
+                                   scene=False)
+    for f in ("agent_i", "agent_j", "coef_i", "coef_j", "lower"):
+        assert np.array_equal(getattr(rows, f), getattr(want, f))
+    a, b = bodies
+    d = capsule_distance(a.a[:, :, None], a.b[:, :, None], a.radius[:, None],
+                         b.a[:, None], b.b[:, None], b.radius[None]).distance
+    limit = model.settings.margin + model.settings.band
+    assert skipped == [bool(skipped[0])]
+    if skipped[0]:
+        assert d.min() > limit
+        assert limit < report.pairs[(0, 1)] <= want_report.pairs[(0, 1)] <= d[0].min() + 1e-12
+    else:
+        assert report.pairs == want_report.pairs
+
+
+def test_the_whole_body_bound_skips_far_pairs_and_keeps_near_ones(model):
+    # of the configurations above, both kinds occur (else the test above proves nothing)
+    from gocmpc.problem import collision
+
+    outcomes = set()
+    for seed in range(24):
+        plan = _spread_plan(seed)
+        a, b = _bodies(model, plan)
+        gap = collision._hull_gap(collision._enclosing(*collision._swept_spheres(a.a, a.b, a.radius)),
+                                  collision._enclosing(*collision._swept_spheres(b.a, b.b, b.radius)))
+        outcomes.add(bool(gap > model.settings.margin + model.settings.band))
+    assert outcomes == {True, False}
