@@ -167,6 +167,7 @@ class HorizonData:
     row_inside: np.ndarray  # (R,) rows the start violates (their bounds recover, _recovering)
     free_columns: np.ndarray | None = None  # (M, d) column rows hold on the free optimum
     free_reach: np.ndarray | None = None  # (M,) reach rows hold on the free optimum
+    held_values: np.ndarray | None = None  # (R, H) pair_values with every agent held at x0
 
 
 @dataclass(frozen=True)
@@ -492,11 +493,18 @@ class HorizonQp:
         on the unconstrained optimum."""
         if not np.any(data.row_on):
             return np.zeros(len(data.row_i), dtype=bool)
-        held = np.repeat(data.x0[:, None], self.steps, 1)
-        close = np.zeros(len(data.row_i), dtype=bool)
-        for plan in (held, data.warm, data.free):
+        close = np.any(self.held_values(data) < self.settings.pair_margin, axis=1)
+        for plan in (data.warm, data.free):
             close |= np.any(self.pair_values(data, plan) < self.settings.pair_margin, axis=1)
         return close & data.row_on
+
+    def held_values(self, data: HorizonData) -> np.ndarray:
+        """:meth:`pair_values` (R, H) with every agent held at x0, made once per solve:
+        the screen above and every block's :meth:`start_feasible` read it (each made it
+        again: with four to six arms, three to five times a cycle over ~30 rows)."""
+        if data.held_values is None:
+            data.held_values = self.pair_values(data, np.repeat(data.x0[:, None], self.steps, 1))
+        return data.held_values
 
     def position_blocks(
         self, data: HorizonData, included: np.ndarray, coupled: np.ndarray
@@ -582,8 +590,7 @@ class HorizonQp:
                 if not data.row_inside[r]]
         if not rows:
             return True
-        held = np.repeat(data.x0[:, None, :], self.steps, 1)
-        values = self.pair_values(data, held)[rows, 0]
+        values = self.held_values(data)[rows, 0]
         return not np.any(values < -tol)
 
     # ------------------------------------------------------------------ block matrices

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -542,3 +543,25 @@ def test_built_blocks_equal_the_ones_made_row_by_row(dense_max, monkeypatch):
                     assert np.array_equal(getattr(got.rows, f), getattr(want.rows, f)), f
             else:
                 assert np.array_equal(got.rows, want.rows)
+
+
+def test_the_held_plan_values_are_made_once_and_are_the_plain_ones():
+    from gocmpc.problem.horizon import Block, HorizonQp, SeparationRows
+
+    rng = np.random.default_rng(9)
+    m, r = 3, 6
+    qp = HorizonQp(m, 3, H, DT)
+    coef = rng.normal(size=(r, H, 3))
+    rows = SeparationRows(np.array([0, 0, 1, 2, 1, 0]), np.array([1, 2, 2, -1, -1, 1]),
+                          coef, -coef, rng.normal(size=(r, H)) - 1.0)
+    x0 = rng.uniform(-0.5, 0.5, size=(m, 3))
+    data = qp.prepare(x0, np.zeros((m, 3)), np.repeat(x0[:, None], H, 1),
+                      _limits(m, dmin=0.1, separation=rows), HorizonWeights(), np.ones(m, bool))
+    qp.close_pairs(data)
+    made = data.held_values
+    assert np.array_equal(made, qp.pair_values(data, np.repeat(x0[:, None], H, 1)))
+    block = Block((0, 1, 2), (0, 1, 2), tuple(range(len(qp.pairs) + r)))
+    assert qp.start_feasible(data, block, qp.build(data, block)) is \
+        qp.start_feasible(dataclasses.replace(data, held_values=None), block,
+                          qp.build(data, block))
+    assert data.held_values is made
