@@ -312,7 +312,9 @@ class CollisionModel:
         report = Clearance()
         m = len(bodies)
         spheres = [None if b is None else _swept_spheres(b.a, b.b, b.radius) for b in bodies]
-        hulls = [None if sp is None else _enclosing(*sp) for sp in spheres]
+        # one ball per body, for the agent pairs only (most cycles make just the object rows)
+        hulls = [None if sp is None or "agents" not in parts else _enclosing(*sp)
+                 for sp in spheres]
         if obstacles:
             oa = np.array([ob.a for ob in obstacles])
             ob_ = np.array([ob.b for ob in obstacles])
