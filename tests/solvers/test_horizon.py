@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -399,3 +400,168 @@ def test_a_recorded_relaxed_qp_is_not_called_infeasible():
     # iterations and the cycle braked.
     x, _ = _solve_recorded("relaxed_called_infeasible", "relaxed", "relaxed_max_iter")
     assert x is not None
+
+
+def _relaxed_reference(built, box_idx, slack_weight, is_sparse):
+    """The relaxed QP's matrices as scipy's block_diag, hstack, vstack and a sum made them
+    (before :func:`gocmpc.solvers.horizon._relaxed_matrices` assembled them directly)."""
+    import scipy.sparse as sp
+
+    n = built.var.size
+    n_box, n_r, n_p = box_idx.size, built.n_reach, built.n_pair
+    n_s = n_box + n_r + n_p
+    n_vel, n_rows = 2 * n, built.lo.size
+    rows_idx = np.arange(n_rows)
+    s_rows = np.concatenate([rows_idx[n_vel: n_vel + n_r], rows_idx[n_vel + n_r:]])
+    s_cols = n + n_box + np.arange(n_r + n_p)
+    box_rows = n_rows + np.arange(n_box)
+    slack = sp.csc_matrix((np.ones(n_r + n_p + 2 * n_box),
+                           (np.concatenate([s_rows, box_rows, box_rows]),
+                            np.concatenate([s_cols, box_idx, n + np.arange(n_box)]))),
+                          shape=(n_rows + n_box, n + n_s))
+    hess = sp.block_diag([sp.csc_matrix(built.hess), slack_weight * sp.eye(n_s)], format="csc")
+    padded = sp.hstack([sp.csc_matrix(built.rows), sp.csc_matrix((n_rows, n_s))])
+    rows = sp.vstack([padded, sp.csc_matrix((n_box, n + n_s))], format="csc") + slack
+    if not is_sparse:
+        return hess.toarray(), rows.toarray()
+    return sp.csc_matrix(sp.triu(hess)), rows
+
+
+@pytest.mark.parametrize("dense_max", [0, 120])
+def test_relaxed_matrices_are_the_ones_scipy_assembled(dense_max):
+    # bit for bit, as proxsuite and DAQP read them: same entries, same order, same dtypes
+    from gocmpc.problem.horizon import Block, SeparationRows
+    from gocmpc.solvers.horizon import _relaxed_matrices
+
+    rng = np.random.default_rng(3)
+    m, r = 3, 7
+    problem = HorizonProblem(m, 3, H, DT, HorizonSettings(dense_max=dense_max))
+    coef = rng.normal(size=(r, H, 3))
+    coef[:, :, 2] = 0.0  # exact zeros in the rows, as a horizontal normal has
+    lower = rng.normal(size=(r, H))
+    lower[:, ::3] = -np.inf  # steps without a bound
+    rows = SeparationRows(np.array([0, 0, 1, 0, 1, 2, 0]), np.array([1, 2, 2, -1, -1, 0, 1]),
+                          coef, -coef, lower)
+    limits = _limits(m, dmin=0.2, reach_centres=np.zeros((m, 3)),
+                     reach_radii=np.full(m, 0.9), separation=rows)
+    x0 = rng.uniform(-0.5, 0.5, size=(m, 3))
+    ref = np.repeat(x0[::-1, None], H, axis=1)
+    for active in (np.ones(m, dtype=bool), np.array([True, True, False])):
+        data = problem.qp.prepare(x0, np.zeros((m, 3)), ref, limits, HorizonWeights(), active)
+        for agents in ((0, 1), (0, 1, 2)):
+            block = Block(agents, (0, 1, 2), pairs=tuple(range(3)), obstacles=(3, 4, 5, 6))
+            built = problem.qp.build(data, block)
+            box_idx = np.flatnonzero(built.position)
+            for is_sparse in ((True,) if built.is_sparse else (False, True)):
+                got = _relaxed_matrices(built, box_idx, 1e4, is_sparse)
+                want = _relaxed_reference(built, box_idx, 1e4, is_sparse)
+                for g, w in zip(got, want, strict=True):
+                    if is_sparse:
+                        assert g.shape == w.shape and g.format == w.format == "csc"
+                        for f in ("indptr", "indices", "data"):
+                            a, b = getattr(g, f), getattr(w, f)
+                            assert a.dtype == b.dtype and np.array_equal(a, b), f
+                    else:
+                        assert g.dtype == w.dtype and np.array_equal(g, w)
+                        assert not np.any(np.signbit(g) & (g == 0.0))
+
+
+def _position_rows_reference(self, data, block, local, base, lo, hi):
+    """HorizonQp._position_rows as a loop over the separation rows (before it made them at
+    once): the reference the built blocks must equal."""
+    if not block.has_positions:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0), 0, 0
+    h, agents = self.steps, list(block.agents)
+    n_a = len(agents)
+    rows = base + np.arange(n_a * h).reshape(n_a, h)
+    on = data.reach_on[agents]
+    cols = local[:, :, :3]
+    r_rows = [np.broadcast_to(rows[:, :, None], cols.shape)[on]]
+    r_cols = [cols[on]]
+    r_vals = [data.reach_normal[agents][on]]
+    lo.append(np.full(n_a * h, -np.inf))
+    hi.append(data.reach_upper[agents].reshape(-1))
+    n_reach = n_a * h
+    base += n_reach
+    slot = {a: s for s, a in enumerate(agents)}
+    n_pair = 0
+    for p in list(block.pairs) + list(block.obstacles):
+        rows = base + np.arange(h)
+        bound = data.row_lower[p].copy()
+        for agent, coef in ((data.row_i[p], data.coef_i[p]), (data.row_j[p], data.coef_j[p])):
+            if agent < 0:
+                continue
+            if agent in slot:
+                r_rows.append(np.repeat(rows, 3))
+                r_cols.append(local[slot[agent], :, :3].reshape(-1))
+                r_vals.append(coef.reshape(-1))
+            else:
+                bound = bound - coef @ data.x0[agent, :3]
+        lo.append(bound)
+        hi.append(np.full(h, np.inf))
+        base += h
+        n_pair += h
+    return (np.concatenate([np.reshape(r, -1) for r in r_rows]),
+            np.concatenate([np.reshape(c, -1) for c in r_cols]),
+            np.concatenate([np.reshape(v, -1) for v in r_vals]), n_reach, n_pair)
+
+
+@pytest.mark.parametrize("dense_max", [0, 120])
+def test_built_blocks_equal_the_ones_made_row_by_row(dense_max, monkeypatch):
+    from gocmpc.problem.horizon import Block, HorizonQp, SeparationRows
+
+    rng = np.random.default_rng(5)
+    m, r = 4, 11
+    qp = HorizonQp(m, 3, H, DT, HorizonSettings(dense_max=dense_max))
+    coef = rng.normal(size=(r, H, 3))
+    lower = rng.normal(size=(r, H))
+    lower[:, 1::4] = -np.inf
+    agent_i = rng.integers(0, m, size=r)
+    agent_j = np.where(rng.random(r) < 0.3, -1, (agent_i + rng.integers(1, m, size=r)) % m)
+    rows = SeparationRows(agent_i, agent_j, coef, -coef, lower)
+    limits = _limits(m, dmin=0.2, reach_centres=np.zeros((m, 3)),
+                     reach_radii=np.full(m, 0.9), separation=rows)
+    x0 = rng.uniform(-0.5, 0.5, size=(m, 3))
+    ref = np.repeat(x0[::-1, None], H, axis=1)
+    every = tuple(range(len(qp.pairs) + r))
+    for active in (np.ones(m, dtype=bool), np.array([True, False, True, True])):
+        data = qp.prepare(x0, np.zeros((m, 3)), ref, limits, HorizonWeights(), active)
+        for agents in ((0,), (0, 2), (1, 2, 3), (0, 1, 2, 3)):
+            inside = [p for p in every if data.row_i[p] in agents and
+                      (data.row_j[p] in agents)]
+            touching = [p for p in every if p not in inside and
+                        (data.row_i[p] in agents or data.row_j[p] in agents)]
+            block = Block(agents, (0, 1, 2), tuple(inside), tuple(touching))
+            got = qp.build(data, block)
+            with monkeypatch.context() as patch:
+                patch.setattr(HorizonQp, "_position_rows", _position_rows_reference)
+                want = qp.build(data, block)
+            assert got.n_pair == want.n_pair and got.n_reach == want.n_reach
+            assert np.array_equal(got.lo, want.lo) and np.array_equal(got.hi, want.hi)
+            if got.is_sparse:
+                for f in ("indptr", "indices", "data"):
+                    assert np.array_equal(getattr(got.rows, f), getattr(want.rows, f)), f
+            else:
+                assert np.array_equal(got.rows, want.rows)
+
+
+def test_the_held_plan_values_are_made_once_and_are_the_plain_ones():
+    from gocmpc.problem.horizon import Block, HorizonQp, SeparationRows
+
+    rng = np.random.default_rng(9)
+    m, r = 3, 6
+    qp = HorizonQp(m, 3, H, DT)
+    coef = rng.normal(size=(r, H, 3))
+    rows = SeparationRows(np.array([0, 0, 1, 2, 1, 0]), np.array([1, 2, 2, -1, -1, 1]),
+                          coef, -coef, rng.normal(size=(r, H)) - 1.0)
+    x0 = rng.uniform(-0.5, 0.5, size=(m, 3))
+    data = qp.prepare(x0, np.zeros((m, 3)), np.repeat(x0[:, None], H, 1),
+                      _limits(m, dmin=0.1, separation=rows), HorizonWeights(), np.ones(m, bool))
+    qp.close_pairs(data)
+    made = data.held_values
+    assert np.array_equal(made, qp.pair_values(data, np.repeat(x0[:, None], H, 1)))
+    block = Block((0, 1, 2), (0, 1, 2), tuple(range(len(qp.pairs) + r)))
+    assert qp.start_feasible(data, block, qp.build(data, block)) is \
+        qp.start_feasible(dataclasses.replace(data, held_values=None), block,
+                          qp.build(data, block))
+    assert data.held_values is made
