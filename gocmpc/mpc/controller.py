@@ -1763,7 +1763,7 @@ class Controller:
                 del self._yielding[a]
                 self._futile.pop(a, None)
             else:
-                futile = self._yield_futile(a, other, obs, x0, ref, near, advancing)
+                futile = self._yield_futile(a, other, obs, x0, ref, near)
                 # blocked by where a waits: the task level chooses; waiting for something
                 # else (perhaps a itself): a goes back to work
                 if futile == "waiting" or (futile == "blocked" and self._bar(other, node, obs)):
@@ -1849,10 +1849,9 @@ class Controller:
         return self._fruitless.get((first, second, own), 0) < tries
 
     def _yield_futile(self, a: str, other: str, obs: Observation, x0: np.ndarray,
-                      ref: np.ndarray, near: float, advancing: list[bool]) -> str | None:
+                      ref: np.ndarray, near: float) -> str | None:
         """Whether agent ``a``'s give-way to ``other`` has stopped helping: ``a`` has stood at
-        its start pose and ``other`` has stood still, or come no nearer its next node
-        (``advancing``, :meth:`_advancing`), for ``yielding.after`` cycles. Then
+        its start pose and ``other`` has stood still for ``yielding.after`` cycles. Then
         ``"blocked"`` if ``other`` still wants to move and is within reach of ``a``'s body
         (the start pose is in the way itself: a tower next to ``a``'s base), else
         ``"waiting"`` (``other`` waits for something else, perhaps for ``a``: keeping ``a``
@@ -1862,11 +1861,12 @@ class Controller:
         agents = self.goc.agent_names
         i, j = agents.index(a), agents.index(other)
         home = np.asarray(self.goc.agent(a).start, float)
-        # other held as in the blocked test: standing, or rocking without getting nearer
+        # both standing: counting the other as held also when it rocks without getting
+        # nearer (as the blocked test does) ended give-ways that were still helping, and
+        # frozen stacking_11x4 seed 0 stalled (it succeeds without; honest 8x4 stays 5/5)
         still = (np.linalg.norm(x0[i, :3] - home) < y.pending
-                 and np.linalg.norm(obs.agents[a].velocity) < y.still_speed
-                 and (np.linalg.norm(obs.agents[other].velocity) < y.still_speed
-                      or not advancing[j]))
+                 and all(np.linalg.norm(obs.agents[agents[k]].velocity) < y.still_speed
+                         for k in (i, j)))
         self._futile[a] = self._futile.get(a, 0) + 1 if still else 0
         if self._futile[a] < y.after:
             return None
