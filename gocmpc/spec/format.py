@@ -94,12 +94,10 @@ def _merged(lines: _Lines, comments: list[Comment]) -> str:
     before: dict[int, list[str]] = {}  # output line index -> comment lines before it
     after: dict[int, str] = {}  # output line index -> trailing comment
     end: list[str] = []
-    first = {}  # anchor -> its first output line, last: -> its last
-    last = {}
+    first: dict[int, int] = {}  # anchor -> its first output line
     for i, a in enumerate(lines.at):
         if a is not None:
             first.setdefault(a, i)
-            last[a] = i
     for c in comments:
         if c.trailing and c.line in first and first[c.line] not in after:
             after[first[c.line]] = c.text
