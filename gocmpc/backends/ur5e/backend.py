@@ -638,10 +638,10 @@ class UR5eBackend:
             except SafetyError as e:
                 self._on_fault(name, str(e).removeprefix(f"arm '{name}': "), error=e)
                 raise
-        if not self._check_clearance(checked):
-            self._set_grippers(checked)  # a gripper moves no link towards another arm
+        accepted = self._check_clearance(checked)
+        self._set_grippers(checked)  # also when refused: a gripper moves no link towards an arm
+        if not accepted:
             return
-        self._set_grippers(checked)
         for name, arm in self.arms.items():
             cmd = checked.get(name)
             if cmd is None:
