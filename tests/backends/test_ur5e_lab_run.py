@@ -322,7 +322,14 @@ def test_std_handover_waits_for_the_taker_to_hold_through_the_ur5e_backend(task,
     # exchange fired.
     window = list(itertools.takewhile(lambda o: not o.agents[taker].gripper_closed,
                                       [obs for n, obs in backend.seen if n > close]))
-    assert len(window) >= (ROBOTIQ_POLLS if taker == "right" else 10)
+    if taker == "right":  # one poll per observation
+        assert len(window) >= ROBOTIQ_POLLS
+    else:  # the close takes close_time of the fake lab's clock, however many cycles fit in
+        # it on this machine: the window spans it but for the cycle before and after it
+        times = [o.time for _, o in backend.seen]
+        gap = max(b - a for a, b in itertools.pairwise(times))
+        close_time = config.agents[taker].gripper.close_time
+        assert len(window) >= 3 and window[-1].time - window[0].time >= close_time - 2 * gap
     for arm in (giver, taker):
         start = window[0].agents[arm].position
         moved = max(float(np.linalg.norm(o.agents[arm].position - start)) for o in window)
