@@ -7,6 +7,7 @@ Golden files (tests/golden/*.json) are regenerated only through this flag, never
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 # single-threaded BLAS, as the CLI runs it (gocmpc_cli/__init__.py): closed-loop runs are
 # then bit-for-bit reproducible
@@ -50,3 +51,29 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 def update_golden(request: pytest.FixtureRequest) -> bool:
     """True when the run was asked to rewrite golden files."""
     return bool(request.config.getoption("--update-golden"))
+
+
+_EPISODES: dict[tuple[str, int, float], object] = {}
+
+
+@pytest.fixture(scope="session")
+def kinematic_episode():
+    """``episode(spec, seed, time_limit=40.0)``: the run of the spec file ``spec`` in a fresh
+    kinematic world (frozen clock, synchronous planners, the spec's own settings), made once
+    per session. Several files check different things of the same run (a paper task's
+    success and its completions, a std action alone and its one-stage hand-over); each
+    such run costs 2-10 s. The result is shared: read it, never change it."""
+    from gocmpc.backends.kinematic import KinematicWorld
+    from gocmpc.ir.compile import compile_spec
+    from gocmpc.mpc.runner import run_episode
+    from gocmpc.spec.loader import load_spec
+
+    def episode(spec: Path, seed: int, time_limit: float = 40.0):
+        key = (str(Path(spec).resolve()), seed, time_limit)
+        if key not in _EPISODES:
+            goc = compile_spec(load_spec(Path(spec)))
+            _EPISODES[key] = (goc, run_episode(goc, KinematicWorld(), seed=seed,
+                                               time_limit=time_limit))
+        return _EPISODES[key]
+
+    return episode

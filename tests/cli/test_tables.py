@@ -90,12 +90,12 @@ def test_sweep_tables_fit_and_json(tmp_path):
     sweep = tmp_path / "s.yaml"
     sweep.write_text(f"name: t\nseeds: 0\nplanners: [goc, sequence]\n"
                      f"specs: [{SPECS / 'cloth_folding.yaml'}]\n")
-    r = cli("sweep", sweep, "--executor", "inline", "--trials")
+    records = tmp_path / "records.json"
+    r = cli("sweep", sweep, "--executor", "inline", "--trials", "--json", records)
     assert r.exit_code == 0, r.output
     assert_fits(r.output)
     assert "1/1" in r.output and "planner" in r.output
-    r = cli("sweep", sweep, "--executor", "inline", "--json", "-")
-    assert [x["planner"] for x in json.loads(r.output)] == ["goc", "sequence"]
+    assert [x["planner"] for x in json.loads(records.read_text())] == ["goc", "sequence"]
 
 
 def test_validate_and_check_robots_fit():

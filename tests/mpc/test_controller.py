@@ -41,7 +41,8 @@ def cloth():
 
 
 @pytest.mark.slow
-def test_block_stacking_succeeds_and_a_makespan_weight_shares_the_work(stacking, shared):
+def test_block_stacking_succeeds_and_a_makespan_weight_shares_the_work(stacking, shared,
+                                                                    kinematic_episode):
     # seed 0: the shortest total path alone (makespan 0, the paper's cost) gives all three
     # blocks to the left arm
     alone = dataclasses.replace(stacking.settings.assignment, makespan=0.0)
@@ -52,15 +53,17 @@ def test_block_stacking_succeeds_and_a_makespan_weight_shares_the_work(stacking,
     done = [e for e in r.events if e.kind == "complete"]
     assert len(done) == len(stacking.graph)
     assert all(np.isfinite(r.cycle_times))
-    s = run_episode(shared, KinematicWorld(), seed=0, time_limit=60)
+    # `shared` is the spec as written, whose run tests/mpc/test_task_families.py checks too
+    assert shared.settings == stacking.settings
+    _, s = kinematic_episode(SPECS / "block_stacking.yaml", 0)
     assert s.success, s.reason
     assert {e.agent for e in s.events if e.kind == "complete"} == {"left", "right"}
     assert s.completion_time < r.completion_time  # sharing finishes sooner
     assert s.path_length > r.path_length  # and walks more
 
 
-def test_cloth_fold_nodes_complete_for_both_agents_at_once(cloth):
-    r = run_episode(cloth, KinematicWorld(), seed=1, time_limit=40)
+def test_cloth_fold_nodes_complete_for_both_agents_at_once(kinematic_episode):
+    _, r = kinematic_episode(SPECS / "cloth_folding.yaml", 1)
     assert r.success, r.reason
     done = [e for e in r.events if e.kind == "complete"]
     assert [e.node for e in done] == ["fold.grasp", "fold.lift", "fold.lay"]

@@ -36,11 +36,16 @@ TASKS = sorted(p.stem for p in STD.glob("*.yaml"))
 _GOCS: dict[str, object] = {}
 
 
+def path_of(name: str) -> Path:
+    """specs/std/``name``.yaml, or specs/``name``.yaml."""
+    path = STD / f"{name}.yaml"
+    return path if path.exists() else SPECS / f"{name}.yaml"
+
+
 def goc_of(name: str):
-    """The compiled task specs/std/``name``.yaml (or specs/``name``.yaml)."""
+    """The compiled task :func:`path_of` ``name``."""
     if name not in _GOCS:
-        path = STD / f"{name}.yaml"
-        _GOCS[name] = compile_spec(load_spec(path if path.exists() else SPECS / f"{name}.yaml"))
+        _GOCS[name] = compile_spec(load_spec(path_of(name)))
     return _GOCS[name]
 
 
@@ -50,10 +55,9 @@ def completed(r, node: str) -> int:
 
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("task", [*TASKS, "cloth_folding"])  # cloth_folding: std's fold
-def test_std_action_closed_loop_kinematic(task: str, seed: int):
+def test_std_action_closed_loop_kinematic(task: str, seed: int, kinematic_episode):
     assert len(TASKS) >= 8
-    goc = goc_of(task)
-    r = run_episode(goc, KinematicWorld(), seed=seed, time_limit=40)
+    goc, r = kinematic_episode(path_of(task), seed)
     assert r.success, f"{task} seed {seed}: {r.reason}"
     assert r.path_violations == []
     for n in goc.graph.nodes:
@@ -62,10 +66,11 @@ def test_std_action_closed_loop_kinematic(task: str, seed: int):
 
 @pytest.mark.parametrize(("task", "giver", "taker"), [("handover", "left", "right"),
                                                       ("handover_mirrored", "right", "left")])
-def test_one_stage_handover_exchanges_in_one_completion(task: str, giver: str, taker: str):
+def test_one_stage_handover_exchanges_in_one_completion(task: str, giver: str, taker: str,
+                                                       kinematic_episode):
     """The exchange stage completes once, with the giver's release and the taker's grasp at
     that instant, and the bar never touches the table between them."""
-    r = run_episode(goc_of(task), KinematicWorld(), seed=0, time_limit=40)
+    _, r = kinematic_episode(path_of(task), 0)
     assert r.success, r.reason
     done = [e.time for e in r.events if e.kind == "complete" and e.node == "give.exchange"]
     assert len(done) == 1

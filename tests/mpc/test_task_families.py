@@ -13,7 +13,6 @@ from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.ir.compile import compile_spec
 from gocmpc.mpc.runner import run_episode
 from gocmpc.spec.families import family_spec
-from gocmpc.spec.loader import load_spec
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 SEEDS = range(2)
@@ -22,10 +21,7 @@ _GOCS: dict[str, object] = {}
 
 def _goc(name: str):
     if name not in _GOCS:
-        if name == "stacking_4x2":
-            _GOCS[name] = compile_spec(family_spec("stacking", {"blocks": 4, "arms": 2}))
-        else:
-            _GOCS[name] = compile_spec(load_spec(SPECS / f"{name}.yaml"))
+        _GOCS[name] = compile_spec(family_spec("stacking", {"blocks": 4, "arms": 2}))
     return _GOCS[name]
 
 
@@ -35,8 +31,11 @@ CASES = [(task, seed) for task in ("block_stacking", "pick_and_pour", "cloth_fol
 
 
 @pytest.mark.parametrize(("task", "seed"), CASES)
-def test_task_succeeds(task: str, seed: int):
-    goc = _goc(task)
-    r = run_episode(goc, KinematicWorld(), seed=seed, time_limit=40)
+def test_task_succeeds(task: str, seed: int, kinematic_episode):
+    if task == "stacking_4x2":
+        goc = _goc(task)
+        r = run_episode(goc, KinematicWorld(), seed=seed, time_limit=40)
+    else:  # the same runs as other files' (tests/conftest.py)
+        goc, r = kinematic_episode(SPECS / f"{task}.yaml", seed)
     assert r.success, f"{task} seed {seed}: {r.reason}"
     assert sum(e.kind == "complete" for e in r.events) >= len(goc.graph)

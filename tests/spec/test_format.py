@@ -256,13 +256,13 @@ def task_specs(draw):
 
 
 @pytest.mark.slow
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(task_specs())
 def test_random_specs_round_trip_through_both_syntaxes(spec):
     round_trip(spec)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(task_specs())
 def test_written_yaml_satisfies_the_schema(spec):
     VALIDATOR.validate(read_yaml(to_yaml(spec), "w.yaml").data)

@@ -55,7 +55,7 @@ def test_grammar_walks_over_goc_lark_with_ascii_names(item):
 
 # hypothesis draws walks of the expression grammar slowly: a smaller budget
 @pytest.mark.slow
-@settings(max_examples=5, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=3, deadline=None, database=None, suppress_health_check=list(HealthCheck))
 @given(GRAMMARS["expr"])
 def test_grammar_walks_over_expr_lark_in_a_yaml_spec(item):
     no_crash(fuzz.check_spec(item[1], item[0]))

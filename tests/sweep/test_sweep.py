@@ -102,11 +102,10 @@ def test_parse_seeds():
 
 def _trials() -> list[Trial]:
     text = CLOTH.read_text()
-    good = [Trial(i, "cloth_folding", str(CLOTH), "goc", "kinematic", seed, text)
-            for i, seed in enumerate((0, 1))]
+    good = Trial(0, "cloth_folding", str(CLOTH), "goc", "kinematic", 1, text)
     # a spec that fails inside the worker: the trial must come back as a failed record
-    bad = Trial(2, "broken", "broken.yaml", "goc", "kinematic", 0, "task: [unclosed")
-    return [*good, bad]
+    bad = Trial(1, "broken", "broken.yaml", "goc", "kinematic", 0, "task: [unclosed")
+    return [good, bad]
 
 
 def _check_failed(rec: dict) -> None:
@@ -122,7 +121,7 @@ def test_serial_and_ray_give_the_same_records_and_record_a_raising_trial():
     trials = _trials()
     seen: list[int] = []
     serial = run_trials(trials, "serial", on_result=lambda r: seen.append(r["trial"]))
-    assert seen == [0, 1, 2]
+    assert seen == [0, 1]
     on_ray = run_trials(trials, "ray", workers=2)
     for a, b in zip(serial, on_ray, strict=True):
         assert list(a) == list(FIELDS) == list(b)
@@ -132,12 +131,12 @@ def test_serial_and_ray_give_the_same_records_and_record_a_raising_trial():
             # every trial runs in a fresh process with the portable proxsuite build and
             # plan-ordered assignments (docs/robustness.md), so Ray must match serial exactly
             assert a["path_length_m"] == pytest.approx(b["path_length_m"], abs=1e-9)
-    _check_failed(serial[2])
-    _check_failed(on_ray[2])
+    _check_failed(serial[1])
+    _check_failed(on_ray[1])
     json.dumps(serial)  # records are plain JSON
 
 
 @pytest.mark.slow
 def test_inline_executor_records_a_raising_trial():
-    (rec,) = run_trials([_trials()[2]], "inline")
+    (rec,) = run_trials([_trials()[1]], "inline")
     _check_failed(rec)

@@ -23,12 +23,16 @@ def cli(*args):
 
 @pytest.fixture(scope="module")
 def kinematic_run(tmp_path_factory) -> tuple[Path, Path]:
-    """Block stacking in the kinematic world, logged to an .rrd file as it runs."""
+    """Block stacking in the kinematic world, logged to an .rrd file as it runs: its first
+    3 s (60 cycles: every kind of entity is drawn by then, and nodes complete), because
+    recording does not change with the run's length and the whole run costs 4x as long."""
     base = tmp_path_factory.mktemp("run")
     run_dir, rrd = base / "run", base / "live.rrd"
     result = cli("run", SPECS / "block_stacking.yaml", "--world", "kinematic", "--out",
-                 run_dir, "--rerun-save", rrd, "--quiet")
-    assert result.exit_code == 0, result.output
+                 run_dir, "--rerun-save", rrd, "--time-limit", 3, "--quiet")
+    assert result.exit_code == 3, result.output  # 3: the time limit ended it
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["reason"].startswith("time limit")
     return run_dir, rrd
 
 
@@ -209,8 +213,8 @@ def test_pybullet_run_records_the_urdf_arms_headless(tmp_path):
 
     run_dir, rrd = tmp_path / "run", tmp_path / "pb.rrd"
     result = cli("run", SPECS / "cloth_folding.yaml", "--world", "pybullet", "--out", run_dir,
-                 "--rerun-save", rrd, "--quiet")
-    assert result.exit_code == 0, result.output
+                 "--rerun-save", rrd, "--time-limit", 1.5, "--quiet")
+    assert result.exit_code == 3, result.output  # the first 30 cycles are enough here
     recs = records(run_dir)
     assert set(recs[0]["joints"]) == {"left", "right"} and len(recs[0]["joints"]["left"]) == 6
     entities, cycles, rows = read_rrd(rrd)
