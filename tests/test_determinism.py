@@ -25,28 +25,42 @@ CASES = [
 ]
 
 
-def _run(spec: str, planner: str, limit: str, out: Path, hashseed: str) -> subprocess.Popen:
+#: each process runs the cases one after the other (importing the tool once: a third of a
+#: short run's cost), so the second process's cases run beside the first's
+_DRIVER = """
+import sys
+from gocmpc_cli.main import app
+out, cases = sys.argv[1], sys.argv[2:]
+for case in cases:
+    spec, planner, limit = case.split(":")
+    code = app(["run", spec, "--world", "kinematic", "--planner", planner, "--seed", "1",
+                "--clock", "frozen", "--time-limit", limit, "--out",
+                f"{out}/{spec.rsplit('/', 1)[-1]}-{planner}", "--quiet"],
+               standalone_mode=False)
+    if code not in (None, 0, 3):  # 3: the time limit came first
+        sys.exit(f"{case}: exit {code}")
+"""
+
+
+def _run(out: Path, hashseed: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONHASHSEED": hashseed}
     env.pop("GOCMPC_PROXSUITE", None)
-    code = "from gocmpc_cli.main import app; app()"
-    return subprocess.Popen(
-        [sys.executable, "-c", code, "run", str(ROOT / "specs" / f"{spec}.yaml"), "--world",
-         "kinematic", "--planner", planner, "--seed", "1", "--clock", "frozen", "--time-limit",
-         limit, "--out",
-         str(out), "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    cases = [f"{ROOT / 'specs' / spec}.yaml:{planner}:{limit}" for spec, planner, limit in CASES]
+    return subprocess.Popen([sys.executable, "-c", _DRIVER, str(out), *cases], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("spec, planner, limit", CASES, ids=[f"{s}-{p}" for s, p, _ in CASES])
-def test_same_seed_same_log_in_two_processes(tmp_path, spec, planner, limit):
-    procs = [_run(spec, planner, limit, tmp_path / name, seed)
-             for name, seed in (("a", "1"), ("b", "2"))]
+def test_same_seed_same_log_in_two_processes(tmp_path):
+    procs = [_run(tmp_path / name, seed) for name, seed in (("a", "1"), ("b", "2"))]
     for p in procs:
-        out, _ = p.communicate(timeout=300)
-        assert p.returncode in (0, 3), out.decode()  # 3: the time limit came first
-    a, b = ((tmp_path / n / "log.jsonl").read_bytes() for n in ("a", "b"))
-    assert a.count(b"\n") > 20  # enough cycles to have diverged before the fix
-    assert a == b
-    # the wall-clock side differs (it measures this run), and is kept apart
-    assert (tmp_path / "a" / "timing.jsonl").read_bytes() != (tmp_path / "b" / "timing.jsonl"
-                                                               ).read_bytes()
+        out, _ = p.communicate(timeout=600)
+        assert p.returncode == 0, out.decode()
+    for spec, planner, _ in CASES:
+        run = f"{spec}.yaml-{planner}"
+        a, b = ((tmp_path / n / run / "log.jsonl").read_bytes() for n in ("a", "b"))
+        assert a.count(b"\n") > 20, run  # enough cycles to have diverged before the fix
+        assert a == b, run
+        # the wall-clock side differs (it measures this run), and is kept apart
+        assert (tmp_path / "a" / run / "timing.jsonl").read_bytes() != (
+            tmp_path / "b" / run / "timing.jsonl").read_bytes()
