@@ -194,16 +194,18 @@ def test_capsule_cylinder_distance_matches_a_dense_search_along_the_segment():
     radius, height = 0.03, 0.08
 
     def signed(p):
-        q = pose[:3, :3].T @ (p - pose[:3, 3])
-        q0, q1 = np.hypot(q[0], q[1]) - radius, abs(q[2]) - height / 2
-        return np.hypot(max(q0, 0.0), max(q1, 0.0)) + min(max(q0, q1), 0.0)
+        """The cylinder's signed distance of points ``p`` (..., 3)."""
+        q = (p - pose[:3, 3]) @ pose[:3, :3]
+        q0, q1 = np.hypot(q[..., 0], q[..., 1]) - radius, np.abs(q[..., 2]) - height / 2
+        return (np.hypot(np.maximum(q0, 0.0), np.maximum(q1, 0.0))
+                + np.minimum(np.maximum(q0, q1), 0.0))
 
     a = pose[:3, 3] + rng.normal(0.0, 0.06, (200, 3))
     b = pose[:3, 3] + rng.normal(0.0, 0.06, (200, 3))
     res = capsule_cylinder_distance(a, b, 0.01, pose, radius, height)
     ts = np.linspace(0.0, 1.0, 4001)
     for k in range(len(a)):
-        dense = min(signed(a[k] + t * (b[k] - a[k])) for t in ts) - 0.01
+        dense = float(signed(a[k] + ts[:, None] * (b[k] - a[k])).min()) - 0.01
         assert res.distance[k] == pytest.approx(dense, abs=5e-5)
         assert np.linalg.norm(res.normal[k]) == pytest.approx(1.0)
     # a point over the top, inside the rim: straight up from the top face
