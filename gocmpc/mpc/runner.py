@@ -585,11 +585,25 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
         out.reason = stop.reason or "stopped"
     elif out.reason == "time limit reached" and cycle_times:
         out.reason = _time_limit_reason(controller, goc, obs, events)
+    if not out.success and not out.stopped and out.plan_expired:
+        out.reason += _fell_behind(out)
     out.cycles = len(cycle_times)
     out.path_violations = [v.to_json() for v in controller.path_violations]
     out.collisions = CollisionSummary.of(reports) if reports else None
     return out
 
+
+
+def _fell_behind(out: EpisodeResult) -> str:
+    """A failed run's note that agents ran out of plan: the planners fell behind the world
+    (a loaded machine on the honest clock), which can be the cause (an arm left standing
+    by a part it let go of, pushing it as the world moved on) that the reason above does
+    not name."""
+    waited = max(out.expired.values(), default=0.0)
+    return (f"\nnote: the planners fell behind the world: {out.plan_expired} time(s) an agent"
+            f" ran out of plan (up to {waited:.1f} s stopped; plans up to "
+            f"{max(out.plan_ages, default=0.0):.1f} s old); the machine may be loaded: "
+            "`--clock frozen` runs the task without the planners' delay")
 
 
 def _stall_reason(controller: Controller, goc: Goc, obs: Observation, cycles: int) -> str:

@@ -203,6 +203,9 @@ def test_a_plan_that_runs_out_stops_the_agent_and_is_reported(stacking):
     assert r.plan_expired == len(expired)
     assert sum(r.expired.values()) > 0.2  # at least 0.8 - 0.5 s for some agent
     assert r.summary()["plan_expired"] == len(expired)
+    # the run ends at its time limit, and its reason says the planners fell behind
+    assert not r.success and r.reason.startswith("time limit")
+    assert f"{len(expired)} time(s) an agent ran out of plan" in r.reason
 
 
 @pytest.mark.slow
