@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -24,6 +25,18 @@ from gocmpc.ir.expr import AgentRef, Constraint, to_text
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, Scene, sample_scene
 from gocmpc.ir.settings import ControllerSettings
 from gocmpc.source import Span
+
+_NAME = re.compile(r"(?<![\w.?])\??[A-Za-z_]\w*(?![\w(])")
+
+
+def bound_text(text: str, bound: tuple[tuple[str, str], ...]) -> str:
+    """``text`` (a relation as the action wrote it) with the step's bound arguments in place
+    of the action's parameters: ``at(?a.ee, o.center)`` -> ``at(?b.ee, red.center)``. A name
+    after a dot (a keypoint) or before ``(`` (a function) is left alone."""
+    names = dict(bound)
+    if not names:
+        return text
+    return _NAME.sub(lambda m: names.get(m.group(0), m.group(0)), text)
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,7 @@ import numpy as np
 
 from gocmpc.errors import SolverError
 from gocmpc.ir.expr import AgentAngle, AgentPos, Constraint, Expr, KeypointPos, evaluate
-from gocmpc.ir.goc import EdgeInfo, Goc, NodeInfo
+from gocmpc.ir.goc import EdgeInfo, Goc, NodeInfo, bound_text
 from gocmpc.ir.refs import object_of
 from gocmpc.ir.scene import DOF_ANGLES
 from gocmpc.ir.settings import EstimatorSettings
@@ -1027,6 +1027,12 @@ class Controller:
             for a, b in self.goc.graph.edges:
                 if a in self.remaining or b not in self.remaining:
                     continue
+
+                def said(c, b=b) -> str:
+                    # with the step's arguments, as the graph picture writes it: a library
+                    # action's `holding(?a, o)` is `holding(?b, shaft)` in its step
+                    return bound_text(c.label, self.goc.node(b).bound) if c.label else str(c.label)
+
                 for c in self.goc.edge(a, b).path:
                     if c.kind != "holding":
                         # hysteresis: a node completes with the relation held strictly, and
@@ -1037,7 +1043,7 @@ class Controller:
                         if self.reopen_counts.get(a, 0) < self.settings.max_reopens and \
                                 self.violation(c, obs) > 0.5 * self.settings.epsilon and \
                                 broken((a, f"{b}: {c.label}")):
-                            reopen.setdefault(a, f"edge {a}->{b}: {c.label}")
+                            reopen.setdefault(a, f"edge {a}->{b}: {said(c)}")
                         continue
                     for k in c.keypoints:
                         state = self.goc.keypoint_states.get(b, {}).get(k)
@@ -1046,7 +1052,7 @@ class Controller:
                         if grasp in self.remaining:
                             continue  # that hold is not established yet
                         if self.violation(c, obs, (k,)) > 0.0 and broken((grasp, k)):
-                            why = f"edge {a}->{b}: {c.label} ({k})"
+                            why = f"edge {a}->{b}: {said(c)} ({k})"
                             reopen.setdefault(grasp, why)
                             # and what was done since the grasp on the way to b (a carry):
                             # otherwise nothing orders the grasp before b again, and the

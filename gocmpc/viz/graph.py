@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import colorsys
 import logging
-import re
 import shutil
 import subprocess
 import textwrap
@@ -34,7 +33,7 @@ import networkx as nx
 from gocmpc.errors import GocmpcError
 from gocmpc.io import atomic_write
 from gocmpc.ir.expr import Constraint, to_text
-from gocmpc.ir.goc import Goc
+from gocmpc.ir.goc import Goc, bound_text
 
 log = logging.getLogger(__name__)
 
@@ -124,19 +123,6 @@ def constraint_text(c: Constraint) -> str:
     if c.residual is not None:
         return f"{c.kind} {to_text(c.residual)}"
     return f"{c.kind} {c.agent} {', '.join(c.keypoints)}".strip()
-
-
-_NAME = re.compile(r"(?<![\w.?])\??[A-Za-z_]\w*(?![\w(])")
-
-
-def bound_text(text: str, bound: tuple[tuple[str, str], ...]) -> str:
-    """``text`` (a relation as the action wrote it) with the step's bound arguments in place
-    of the action's parameters: ``at(?a.ee, o.center)`` -> ``at(?b.ee, red.center)``. A name
-    after a dot (a keypoint) or before ``(`` (a function) is left alone."""
-    names = dict(bound)
-    if not names:
-        return text
-    return _NAME.sub(lambda m: names.get(m.group(0), m.group(0)), text)
 
 
 def _wrap(text: str) -> list[str]:

@@ -96,6 +96,9 @@ def test_knocked_block_reopens_only_that_arms_grasp(shared):
     assert r.success, r.reason
     reopened = [e for e in r.events if e.kind == "reopen"]
     assert reopened and all(e.node == "red_on_blue.grasp" for e in reopened)
+    # the broken relation with the step's arguments (stack's `holding(?a, o)`)
+    assert reopened[0].detail == "edge red_on_blue.grasp->red_on_blue.carry: holding(?r, red) " \
+                                 "(red.center)"
     grasps = [e for e in r.events if e.kind == "grasp" and e.detail == "red"]
     assert len(grasps) >= 2  # grasped, knocked out, grasped again
     # the other arm was not sent back: none of its nodes re-opened, and it went on working
