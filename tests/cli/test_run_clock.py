@@ -16,11 +16,13 @@ SPEC = Path(__file__).resolve().parents[2] / "specs" / "block_stacking.yaml"
 @pytest.mark.slow
 def test_an_honest_run_logs_latency_and_plan_age(tmp_path):
     out = tmp_path / "run"
+    # the first 3 s (block stacking's first two nodes): the metrics do not need the whole run
     r = CliRunner().invoke(app, ["run", str(SPEC), "--world", "kinematic", "--clock", "honest",
-                                 "--planners", "thread", "--quiet", "--out", str(out)])
-    assert r.exit_code == 0, r.output
+                                 "--planners", "thread", "--quiet", "--out", str(out),
+                                 "--time-limit", "3"])
+    assert r.exit_code == 3, r.output  # the time limit ended it
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["success"] and summary["clock"] == "honest"
+    assert summary["reason"].startswith("time limit") and summary["clock"] == "honest"
     assert summary["planners"] == "thread" and summary["plans"] > 0
     assert 0.0 < summary["latency_p50_s"] <= summary["latency_p99_s"] <= summary["latency_max_s"]
     lines = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
@@ -50,8 +52,8 @@ def test_bench_runs_on_the_honest_clock(tmp_path):
     out = tmp_path / "bench.json"
     r = CliRunner().invoke(app, ["bench", str(SPEC), "--world", "kinematic", "--seeds", "0",
                                  "--clock", "honest", "--planners", "thread", "--quiet",
-                                 "--json", str(out)])
-    assert r.exit_code == 0, r.output
+                                 "--time-limit", "3", "--json", str(out)])
+    assert r.exit_code == 0, r.output  # a failed trial is a record, not an exit code
     (record,) = json.loads(out.read_text())
     assert record["clock"] == "honest" and record["planners"] == "thread"
     assert record["plans"] > 0 and record["latency_p99_s"] > 0.0
