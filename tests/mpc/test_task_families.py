@@ -1,4 +1,5 @@
-"""Every task family runs to success in the kinematic world, seeds 0-1 (seeds 0-9 of the
+"""Every task family runs to success in the kinematic world, seeds 0-1 (the generated
+stacking family seed 0; seeds 0-9 of the
 paper's tasks are the benchmark's: `benchmarks/paper_tasks.py --world kinematic --seeds 0-9`,
 and `benchmarks/compare_commits.py` checks them run for run; two here keep the suite within
 its ten minutes: it took 11.3 min with five (session 9) and 12 with three (session 10))."""
@@ -25,9 +26,9 @@ def _goc(name: str):
     return _GOCS[name]
 
 
-CASES = [(task, seed) for task in ("block_stacking", "pick_and_pour", "cloth_folding",
-                                  "stacking_4x2")
-         for seed in SEEDS]
+# the generated family at one seed: benchmarks/paper_tasks.py --family runs its sizes at 0-4
+CASES = [(task, seed) for task in ("block_stacking", "pick_and_pour", "cloth_folding")
+         for seed in SEEDS] + [("stacking_4x2", 0)]
 
 
 @pytest.mark.parametrize(("task", "seed"), CASES)
