@@ -24,15 +24,16 @@ import logging
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from gocmpc.errors import GocmpcError
 from gocmpc.ir.refs import NodeRef, step_of
 from gocmpc.mpc.events import EventKind
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +98,17 @@ def _agents(records: Sequence[dict[str, Any]]) -> list[str]:
     return list(names)
 
 
+def _figure(**kwargs: Any) -> Figure:
+    # matplotlib takes ~0.6 s to import: only a command that draws pays for it, not every
+    # start of the CLI (`gocmpc validate`, `--help`)
+    from matplotlib.figure import Figure
+
+    return Figure(**kwargs)
+
+
 def _save(fig: Figure, path: Path) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     FigureCanvasAgg(fig)
     try:
         fig.savefig(path, dpi=DPI)
@@ -108,7 +119,7 @@ def _save(fig: Figure, path: Path) -> Path:
 
 def plot_paths(records: Sequence[dict[str, Any]], path: Path) -> Path:
     """End-effector paths from above and heights over time (see the module docstring)."""
-    fig = Figure(figsize=(10, 4.5))
+    fig = _figure(figsize=(10, 4.5))
     top, side = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1.4]})
     times = np.array([r["t"] for r in records])
     for agent in _agents(records):
@@ -145,7 +156,7 @@ def plot_timeline(records: Sequence[dict[str, Any]], path: Path) -> Path:
     agents = _agents(records) or sorted({b.agent for b in bars})
     steps = list(dict.fromkeys(step_of(b.node) for b in bars))
     colours = {s: f"C{i % 10}" for i, s in enumerate(steps)}
-    fig = Figure(figsize=(10, 1.0 + 0.8 * max(len(agents), 1)))
+    fig = _figure(figsize=(10, 1.0 + 0.8 * max(len(agents), 1)))
     ax = fig.subplots()
     row = {a: i for i, a in enumerate(agents)}
     for b in bars:
@@ -178,7 +189,7 @@ def plot_cycle_times(records: Sequence[dict[str, Any]], path: Path) -> Path:
     """Histogram of cycle times in ms, with the mean and the maximum."""
     total = np.array([r["times"]["total"] for r in records if "total" in r.get("times", {})])
     ms = 1e3 * total
-    fig = Figure(figsize=(7, 4))
+    fig = _figure(figsize=(7, 4))
     ax = fig.subplots()
     if ms.size:
         ax.hist(ms, bins=min(60, max(10, ms.size // 20)), color="C0", alpha=0.85)
@@ -240,7 +251,7 @@ def save_frames(frames: Iterable[np.ndarray], path: Path, fps: float = 10.0) -> 
     folder = path.with_suffix("")
     folder.mkdir(parents=True, exist_ok=True)
     for i, f in enumerate(frames):
-        fig = Figure(figsize=(f.shape[1] / DPI, f.shape[0] / DPI))
+        fig = _figure(figsize=(f.shape[1] / DPI, f.shape[0] / DPI))
         fig.figimage(f)
         _save(fig, folder / f"frame_{i:05d}.png")
     return folder
