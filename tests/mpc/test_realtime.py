@@ -307,19 +307,23 @@ def test_a_planner_process_runs_below_the_trackers_priority(stacking):
 
 def test_agents_waiting_for_a_slow_planner_are_not_a_stall(stacking):
     """Standing because the plan for the next part has not arrived is waiting, not a stall:
-    with the stall test at 20 cycles (1 s) and one planning pass slowed by 2.6 s, the arm
-    waits for longer than that and the run still finishes (the pause counted as a stall
-    before, and ended runs that the next plan would have finished)."""
+    with the stall test at 20 cycles (1 s) and one planning pass held for 45 of the
+    tracker's cycles, the arm waits for longer than that and the run still finishes (the
+    pause counted as a stall before, and ended runs that the next plan would have
+    finished). The pass is held for cycles, not seconds: on a loaded machine 2.6 s were
+    fewer than the stall test's 20 cycles."""
     run = dataclasses.replace(stacking.settings.run, stall_factor=1, max_infeasible_cycles=20)
     goc = dataclasses.replace(stacking, settings=dataclasses.replace(stacking.settings, run=run))
     calls = []
+    waiting = []
 
     def slow_once():
         calls.append(1)
         if len(calls) == 3:
-            time.sleep(2.6)
+            start, until = len(waiting), time.monotonic() + 60.0
+            while len(waiting) < start + 45 and time.monotonic() < until:
+                time.sleep(0.005)
 
-    waiting = []
     r = run_episode(goc, KinematicWorld(), time_limit=6.0, clock="honest", planners="thread",
                     plan_hook=slow_once, on_cycle=lambda o, c: waiting.append(bool(c.waiting)))
     longest = current = 0
