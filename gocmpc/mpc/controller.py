@@ -1877,23 +1877,41 @@ class Controller:
     def _bar(self, agent: str, node: str | None, obs: Observation) -> bool:
         """The task level's answer to a deadlock that giving way did not end: ``agent`` is
         taken off the subtask of ``node`` (if the subtask is not under way and another agent
-        may do it) and the assignment is solved again. True if it was."""
+        may do it) and the assignment is solved again. True if it was.
+
+        Under way means that a grasp or release of the subtask is done (:meth:`_under_way`),
+        not merely a node: a subtask whose approach is done is locked to its agent, but
+        nothing is in hand yet, and its done nodes are opened again for the next agent.
+        Counting it as under way left a livelock: stacking_11x4 seed 3 on the honest clock,
+        arm1's approach to a block in front of idle arm0's start pose, done once and then
+        left, was held off by arm0 standing at that start pose; arm0 gave way to it 19 times,
+        parking where it already stood, until the time limit."""
         if node is None:
             return False
         for sid in self._slot_of_node.get(node, ()):
-            if sid in self.locked or self.assignment.get(sid) != agent:
+            if self.assignment.get(sid) != agent or self._under_way(sid):
                 continue
             others = [a for a in self.goc.subtask(sid).eligible
                       if a != agent and a not in self.disabled
                       and a not in self._barred.get(sid, set())]
             if not others:
                 continue
+            if sid in self.locked:
+                self.locked.discard(sid)
+                self._reopen_subtask(sid, obs, self._pending)
             self._barred.setdefault(sid, set()).add(agent)
             self._changed = True
             self._pending.append(Event(obs.time, EventKind.REASSIGN, node, agent,
                                        f"blocked at {node} after {self.settings.yielding.tries} give-ways"))
             return True
         return False
+
+    def _under_way(self, sid: str) -> bool:
+        """Whether a node of subtask ``sid`` with a grasp or release is done: its agent holds,
+        or has put, what the subtask is about, and cannot hand the subtask on."""
+        steps = set(self.goc.subtask(sid).steps)
+        return any(self.goc.node(n).effects and n not in self.remaining
+                   for n in self.goc.nodes if self.goc.node(n).step in steps)
 
     @property
     def dwelling(self) -> bool:

@@ -214,3 +214,42 @@ def test_the_order_is_not_turned_for_an_agent_whose_node_waits_for_the_other():
     order = _yields(c)
     assert len(order) >= 4
     assert set(order) == {("right", "gives way to left", "red_down.approach")}
+
+
+def test_an_agent_whose_approach_is_done_is_taken_off_its_subtask_by_the_give_ways():
+    """The idle arm rocks at its start pose, in the way of the other, whose approach to the
+    block between them was done once (its subtask is locked to it) and whose grasp never
+    gets done: parking the idle arm where it stands cannot help, and rocking, it never
+    counts as standing (no futile give-way). Nothing is in hand, so at the encounter after
+    ``yielding.tries`` give-ways the other is taken off the subtask and its approach is to
+    be done again by whoever gets it; the lock made that impossible, and the idle arm gave
+    way 19 times until the time limit (stacking_11x4 seed 3 on the honest clock)."""
+    c, obs, x0 = _deadlocked(EITHER_ARM)
+    y = c.settings.yielding
+    doer = c.assignment["?a"]
+    idle = next(a for a in c.goc.agent_names if a != doer)
+    c._last_wp.sequences[idle] = []
+    c.remaining.discard("red_down.approach")
+    c.locked.add("?a")
+    per_give_way = int(np.ceil(y.duration / c.settings.dt)) + 1
+    for n in range((y.tries + 1) * (per_give_way + y.after + 1)):
+        rocking = Observation(obs.time, {a: dataclasses.replace(
+            s, velocity=np.array([0.0, 0.0, 0.08 * (-1) ** n]))
+            for a, s in obs.agents.items()}, obs.keypoints)
+        obs = _cycles(c, rocking, x0, 1)
+    # (no planner runs here: the doer stays assigned, and is barred again at its approach)
+    kinds = [(e.kind, e.agent, e.node) for e in c._pending if e.kind in ("yield", "reassign")]
+    assert kinds[:y.tries + 1] == [("yield", idle, "red_down.grasp")] * y.tries + \
+        [("reassign", doer, "red_down.grasp")]
+    assert "?a" not in c.locked and "red_down.approach" in c.remaining
+    assert c._eligible()["?a"] == (idle,)
+
+
+def test_an_agent_holding_its_block_is_not_taken_off_its_subtask():
+    """Once the grasp is done the subtask is under way: no reassign, the lock stays."""
+    c, obs, x0 = _deadlocked(EITHER_ARM)
+    doer = c.assignment["?a"]
+    c.remaining.difference_update({"red_down.approach", "red_down.grasp"})
+    c.locked.add("?a")
+    assert not c._bar(doer, "red_down.carry", obs)
+    assert "?a" in c.locked and c._eligible()["?a"] == ("left", "right")
