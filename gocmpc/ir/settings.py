@@ -375,6 +375,9 @@ class YieldSettings:
     #: (stacking_5x4 seed 4: two arms held 2.1 and 4.6 cm short of their puts stood 10 s
     #: without a give-way until the stall diagnosis)
     short: float = 0.015
+    #: plans without a feasible assignment, made after an agent was taken off a subtask,
+    #: before it is put back on it (the others may be unable to do it)
+    bar_plans: int = 2
 
 
 @dataclass(frozen=True)

@@ -428,6 +428,11 @@ class Controller:
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
         self._yields: dict[tuple[str, str | None], int] = {}  # (agent, node) -> give-ways
         self._barred: dict[str, set[str]] = {}  # subtask -> agents taken off it (_bar)
+        # subtask -> (agent taken off it, requests made before, plans since that found no
+        # assignment): a bar no plan made with it has found waypoints for yet (_weigh_bars)
+        self._on_trial: dict[str, tuple[str, int, int]] = {}
+        # (subtask, agent) put back on it: without that agent no assignment was feasible
+        self._unbarrable: set[tuple[str, str]] = set()
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
         self._futile: dict[str, int] = {}  # agent giving way -> cycles it did not help (at home)
@@ -575,6 +580,7 @@ class Controller:
             q0, p0 = self._parameters(obs)
             t0 = time.perf_counter()
             wp = self._waypoints(q0, p0, obs, events)
+            self._weigh_bars(waypoints_failed(events), None, obs.time)
             times["waypoints"] = time.perf_counter() - t0
             iters["waypoints"] = wp.iterations if wp else 0
             t0 = time.perf_counter()
@@ -706,6 +712,7 @@ class Controller:
                 return False
             if sid in self.locked and self.assignment.get(sid, agent) != agent:
                 return False
+        self._weigh_bars(waypoints_failed(plan.events), plan.seq, plan.time)
         self.assignment.update(plan.assignment)
         self._plan = plan
         self._knot_of = plan.knot_of
@@ -1889,7 +1896,8 @@ class Controller:
         if node is None:
             return False
         for sid in self._slot_of_node.get(node, ()):
-            if self.assignment.get(sid) != agent or self._under_way(sid):
+            if self.assignment.get(sid) != agent or self._under_way(sid) or \
+                    (sid, agent) in self._unbarrable:
                 continue
             others = [a for a in self.goc.subtask(sid).eligible
                       if a != agent and a not in self.disabled
@@ -1900,11 +1908,39 @@ class Controller:
                 self.locked.discard(sid)
                 self._reopen_subtask(sid, obs, self._pending)
             self._barred.setdefault(sid, set()).add(agent)
+            self._on_trial[sid] = (agent, self._requests, 0)
             self._changed = True
             self._pending.append(Event(obs.time, EventKind.REASSIGN, node, agent,
                                        f"blocked at {node} after {self.settings.yielding.tries} give-ways"))
             return True
         return False
+
+    def _weigh_bars(self, failed: bool, seq: int | None, now: float) -> None:
+        """Judge the bars (:meth:`_bar`) by the plans made with them: ``failed`` tells whether
+        a plan (request ``seq``; None: planned in this cycle, after every bar so far) found
+        no feasible assignment. A bar is kept once a plan made with it finds waypoints; after
+        ``yielding.bar_plans`` that found none it is lifted and the agent is not taken off
+        that subtask again. The other agents the spec allows may all be unable to do it
+        (out of their reach): stacking_20x6 seed 3 on the honest clock, arm3 taken off the
+        block in front of it, ended after 20 plans without a feasible assignment."""
+        for sid, (agent, since, fails) in list(self._on_trial.items()):
+            if seq is not None and seq <= since:
+                continue  # requested before the bar
+            if not failed:
+                del self._on_trial[sid]
+                continue
+            if fails + 1 < self.settings.yielding.bar_plans:
+                self._on_trial[sid] = (agent, since, fails + 1)
+                continue
+            del self._on_trial[sid]
+            barred = self._barred.get(sid, set())
+            barred.discard(agent)
+            if not barred:
+                self._barred.pop(sid, None)
+            self._unbarrable.add((sid, agent))
+            self._changed = True
+            self._pending.append(Event(now, EventKind.REASSIGN, None, agent,
+                                       f"back on {sid}: no feasible assignment without it"))
 
     def _under_way(self, sid: str) -> bool:
         """Whether a node of subtask ``sid`` with a grasp or release is done: its agent holds,

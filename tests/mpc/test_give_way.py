@@ -253,3 +253,55 @@ def test_an_agent_holding_its_block_is_not_taken_off_its_subtask():
     c.locked.add("?a")
     assert not c._bar(doer, "red_down.carry", obs)
     assert "?a" in c.locked and c._eligible()["?a"] == ("left", "right")
+
+
+#: a block only left reaches, though the spec lets either arm put it down
+LEFT_ONLY = """
+task: left_only
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  red:  {shape: box, size: [0.05, 0.05, 0.05], position: [0.45, -0.75, 0.025]}
+plan:
+  - {id: red_down, action: pick_place, args: ["?a", red, [0.35, -0.65, 0.025]]}
+"""
+
+
+def test_an_agent_taken_off_a_subtask_no_other_can_do_is_put_back_on_it():
+    """Left is taken off the block's subtask (its give-ways did not end a deadlock), but
+    right cannot reach the block: every plan finds no feasible assignment. After
+    ``yielding.bar_plans`` such plans left is put back on it, the next plan finds
+    waypoints, and left is not taken off it again (stacking_20x6 seed 3 on the honest
+    clock: 20 plans without an assignment ended the run)."""
+    goc = compile_spec(parse_spec_text(LEFT_ONLY, "left_only.yaml", "yaml"))
+    obs = KinematicWorld().start(goc.sample_scene(0))
+    c = Controller(goc)
+    r = c.step(obs)
+    assert c.assignment["?a"] == "left" and r.waypoint_status.usable
+    assert c._bar("left", "red_down.approach", obs)
+    failed = 0
+    for _ in range(c.settings.yielding.bar_plans + 2):
+        r = c.step(obs)
+        if not r.waypoint_status or not r.waypoint_status.usable:
+            failed += 1
+    assert failed == c.settings.yielding.bar_plans
+    assert r.waypoint_status.usable and c.assignment["?a"] == "left"
+    assert c._eligible()["?a"] == ("left", "right")
+    assert not c._bar("left", "red_down.approach", obs)
+
+
+def test_a_bar_a_plan_found_waypoints_with_stays():
+    """Once a plan made with the bar finds waypoints, later failures do not lift it; a plan
+    requested before the bar says nothing about it."""
+    c, obs, _ = _deadlocked(EITHER_ARM)
+    doer = c.assignment["?a"]
+    since = c._requests
+    assert c._bar(doer, "red_down.approach", obs)
+    for _ in range(3):
+        c._weigh_bars(True, since, obs.time)
+    assert c._on_trial
+    c._weigh_bars(False, since + 1, obs.time)
+    for _ in range(3):
+        c._weigh_bars(True, since + 2, obs.time)
+    assert doer in c._barred["?a"] and not c._on_trial
