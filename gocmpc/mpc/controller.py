@@ -1899,14 +1899,19 @@ class Controller:
             if self.assignment.get(sid) != agent or self._under_way(sid) or \
                     (sid, agent) in self._unbarrable:
                 continue
+            barred = agent in self._barred.get(sid, ())
             others = [a for a in self.goc.subtask(sid).eligible
                       if a != agent and a not in self.disabled
                       and a not in self._barred.get(sid, set())]
-            if not others:
+            if not (others or barred):
                 continue
             if sid in self.locked:
                 self.locked.discard(sid)
                 self._reopen_subtask(sid, obs, self._pending)
+            if barred:
+                # the plan without it is on its way (20 s at 20 blocks on a busy machine):
+                # no new event at every encounter meanwhile, and its trial goes on
+                return True
             self._barred.setdefault(sid, set()).add(agent)
             self._on_trial[sid] = (agent, self._requests, 0)
             self._changed = True

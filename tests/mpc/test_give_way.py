@@ -237,10 +237,12 @@ def test_an_agent_whose_approach_is_done_is_taken_off_its_subtask_by_the_give_wa
             s, velocity=np.array([0.0, 0.0, 0.08 * (-1) ** n]))
             for a, s in obs.agents.items()}, obs.keypoints)
         obs = _cycles(c, rocking, x0, 1)
-    # (no planner runs here: the doer stays assigned, and is barred again at its approach)
+    # no planner runs here, so the doer stays assigned: at the encounters that follow it
+    # is barred already, with no new event
     kinds = [(e.kind, e.agent, e.node) for e in c._pending if e.kind in ("yield", "reassign")]
     assert kinds[:y.tries + 1] == [("yield", idle, "red_down.grasp")] * y.tries + \
         [("reassign", doer, "red_down.grasp")]
+    assert [k for k in kinds if k[0] == "reassign"] == [("reassign", doer, "red_down.grasp")]
     assert "?a" not in c.locked and "red_down.approach" in c.remaining
     assert c._eligible()["?a"] == (idle,)
 
