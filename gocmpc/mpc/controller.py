@@ -428,6 +428,11 @@ class Controller:
         self._blocked: dict[tuple[int, int], int] = {}  # agent pair -> cycles stuck together
         self._yields: dict[tuple[str, str | None], int] = {}  # (agent, node) -> give-ways
         self._barred: dict[str, set[str]] = {}  # subtask -> agents taken off it (_bar)
+        # subtask -> (agent taken off it, requests made before, plans since that found no
+        # assignment): a bar no plan made with it has found waypoints for yet (_weigh_bars)
+        self._on_trial: dict[str, tuple[str, int, int]] = {}
+        # (subtask, agent) put back on it: without that agent no assignment was feasible
+        self._unbarrable: set[tuple[str, str]] = set()
         # agent giving way -> (the agent it lets pass, that agent's node, since when)
         self._yielding: dict[str, tuple[str, str | None, float]] = {}
         self._futile: dict[str, int] = {}  # agent giving way -> cycles it did not help (at home)
@@ -575,6 +580,7 @@ class Controller:
             q0, p0 = self._parameters(obs)
             t0 = time.perf_counter()
             wp = self._waypoints(q0, p0, obs, events)
+            self._weigh_bars(waypoints_failed(events), None, obs.time)
             times["waypoints"] = time.perf_counter() - t0
             iters["waypoints"] = wp.iterations if wp else 0
             t0 = time.perf_counter()
@@ -706,6 +712,7 @@ class Controller:
                 return False
             if sid in self.locked and self.assignment.get(sid, agent) != agent:
                 return False
+        self._weigh_bars(waypoints_failed(plan.events), plan.seq, plan.time)
         self.assignment.update(plan.assignment)
         self._plan = plan
         self._knot_of = plan.knot_of
@@ -1883,23 +1890,75 @@ class Controller:
     def _bar(self, agent: str, node: str | None, obs: Observation) -> bool:
         """The task level's answer to a deadlock that giving way did not end: ``agent`` is
         taken off the subtask of ``node`` (if the subtask is not under way and another agent
-        may do it) and the assignment is solved again. True if it was."""
+        may do it) and the assignment is solved again. True if it was.
+
+        Under way means that a grasp or release of the subtask is done (:meth:`_under_way`),
+        not merely a node: a subtask whose approach is done is locked to its agent, but
+        nothing is in hand yet, and its done nodes are opened again for the next agent.
+        Counting it as under way left a livelock: stacking_11x4 seed 3 on the honest clock,
+        arm1's approach to a block in front of idle arm0's start pose, done once and then
+        left, was held off by arm0 standing at that start pose; arm0 gave way to it 19 times,
+        parking where it already stood, until the time limit."""
         if node is None:
             return False
         for sid in self._slot_of_node.get(node, ()):
-            if sid in self.locked or self.assignment.get(sid) != agent:
+            if self.assignment.get(sid) != agent or self._under_way(sid) or \
+                    (sid, agent) in self._unbarrable:
                 continue
+            barred = agent in self._barred.get(sid, ())
             others = [a for a in self.goc.subtask(sid).eligible
                       if a != agent and a not in self.disabled
                       and a not in self._barred.get(sid, set())]
-            if not others:
+            if not (others or barred):
                 continue
+            if sid in self.locked:
+                self.locked.discard(sid)
+                self._reopen_subtask(sid, obs, self._pending)
+            if barred:
+                # the plan without it is on its way (20 s at 20 blocks on a busy machine):
+                # no new event at every encounter meanwhile, and its trial goes on
+                return True
             self._barred.setdefault(sid, set()).add(agent)
+            self._on_trial[sid] = (agent, self._requests, 0)
             self._changed = True
             self._pending.append(Event(obs.time, EventKind.REASSIGN, node, agent,
                                        f"blocked at {node} after {self.settings.yielding.tries} give-ways"))
             return True
         return False
+
+    def _weigh_bars(self, failed: bool, seq: int | None, now: float) -> None:
+        """Judge the bars (:meth:`_bar`) by the plans made with them: ``failed`` tells whether
+        a plan (request ``seq``; None: planned in this cycle, after every bar so far) found
+        no feasible assignment. A bar is kept once a plan made with it finds waypoints; after
+        ``yielding.bar_plans`` that found none it is lifted and the agent is not taken off
+        that subtask again. The other agents the spec allows may all be unable to do it
+        (out of their reach): stacking_20x6 seed 3 on the honest clock, arm3 taken off the
+        block in front of it, ended after 20 plans without a feasible assignment."""
+        for sid, (agent, since, fails) in list(self._on_trial.items()):
+            if seq is not None and seq <= since:
+                continue  # requested before the bar
+            if not failed:
+                del self._on_trial[sid]
+                continue
+            if fails + 1 < self.settings.yielding.bar_plans:
+                self._on_trial[sid] = (agent, since, fails + 1)
+                continue
+            del self._on_trial[sid]
+            barred = self._barred.get(sid, set())
+            barred.discard(agent)
+            if not barred:
+                self._barred.pop(sid, None)
+            self._unbarrable.add((sid, agent))
+            self._changed = True
+            self._pending.append(Event(now, EventKind.REASSIGN, None, agent,
+                                       f"back on {sid}: no feasible assignment without it"))
+
+    def _under_way(self, sid: str) -> bool:
+        """Whether a node of subtask ``sid`` with a grasp or release is done: its agent holds,
+        or has put, what the subtask is about, and cannot hand the subtask on."""
+        steps = set(self.goc.subtask(sid).steps)
+        return any(self.goc.node(n).effects and n not in self.remaining
+                   for n in self.goc.nodes if self.goc.node(n).step in steps)
 
     @property
     def dwelling(self) -> bool:

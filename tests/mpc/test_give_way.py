@@ -214,3 +214,96 @@ def test_the_order_is_not_turned_for_an_agent_whose_node_waits_for_the_other():
     order = _yields(c)
     assert len(order) >= 4
     assert set(order) == {("right", "gives way to left", "red_down.approach")}
+
+
+def test_an_agent_whose_approach_is_done_is_taken_off_its_subtask_by_the_give_ways():
+    """The idle arm rocks at its start pose, in the way of the other, whose approach to the
+    block between them was done once (its subtask is locked to it) and whose grasp never
+    gets done: parking the idle arm where it stands cannot help, and rocking, it never
+    counts as standing (no futile give-way). Nothing is in hand, so at the encounter after
+    ``yielding.tries`` give-ways the other is taken off the subtask and its approach is to
+    be done again by whoever gets it; the lock made that impossible, and the idle arm gave
+    way 19 times until the time limit (stacking_11x4 seed 3 on the honest clock)."""
+    c, obs, x0 = _deadlocked(EITHER_ARM)
+    y = c.settings.yielding
+    doer = c.assignment["?a"]
+    idle = next(a for a in c.goc.agent_names if a != doer)
+    c._last_wp.sequences[idle] = []
+    c.remaining.discard("red_down.approach")
+    c.locked.add("?a")
+    per_give_way = int(np.ceil(y.duration / c.settings.dt)) + 1
+    for n in range((y.tries + 1) * (per_give_way + y.after + 1)):
+        rocking = Observation(obs.time, {a: dataclasses.replace(
+            s, velocity=np.array([0.0, 0.0, 0.08 * (-1) ** n]))
+            for a, s in obs.agents.items()}, obs.keypoints)
+        obs = _cycles(c, rocking, x0, 1)
+    # no planner runs here, so the doer stays assigned: at the encounters that follow it
+    # is barred already, with no new event
+    kinds = [(e.kind, e.agent, e.node) for e in c._pending if e.kind in ("yield", "reassign")]
+    assert kinds[:y.tries + 1] == [("yield", idle, "red_down.grasp")] * y.tries + \
+        [("reassign", doer, "red_down.grasp")]
+    assert [k for k in kinds if k[0] == "reassign"] == [("reassign", doer, "red_down.grasp")]
+    assert "?a" not in c.locked and "red_down.approach" in c.remaining
+    assert c._eligible()["?a"] == (idle,)
+
+
+def test_an_agent_holding_its_block_is_not_taken_off_its_subtask():
+    """Once the grasp is done the subtask is under way: no reassign, the lock stays."""
+    c, obs, x0 = _deadlocked(EITHER_ARM)
+    doer = c.assignment["?a"]
+    c.remaining.difference_update({"red_down.approach", "red_down.grasp"})
+    c.locked.add("?a")
+    assert not c._bar(doer, "red_down.carry", obs)
+    assert "?a" in c.locked and c._eligible()["?a"] == ("left", "right")
+
+
+#: a block only left reaches, though the spec lets either arm put it down
+LEFT_ONLY = """
+task: left_only
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  red:  {shape: box, size: [0.05, 0.05, 0.05], position: [0.45, -0.75, 0.025]}
+plan:
+  - {id: red_down, action: pick_place, args: ["?a", red, [0.35, -0.65, 0.025]]}
+"""
+
+
+def test_an_agent_taken_off_a_subtask_no_other_can_do_is_put_back_on_it():
+    """Left is taken off the block's subtask (its give-ways did not end a deadlock), but
+    right cannot reach the block: every plan finds no feasible assignment. After
+    ``yielding.bar_plans`` such plans left is put back on it, the next plan finds
+    waypoints, and left is not taken off it again (stacking_20x6 seed 3 on the honest
+    clock: 20 plans without an assignment ended the run)."""
+    goc = compile_spec(parse_spec_text(LEFT_ONLY, "left_only.yaml", "yaml"))
+    obs = KinematicWorld().start(goc.sample_scene(0))
+    c = Controller(goc)
+    r = c.step(obs)
+    assert c.assignment["?a"] == "left" and r.waypoint_status.usable
+    assert c._bar("left", "red_down.approach", obs)
+    failed = 0
+    for _ in range(c.settings.yielding.bar_plans + 2):
+        r = c.step(obs)
+        if not r.waypoint_status or not r.waypoint_status.usable:
+            failed += 1
+    assert failed == c.settings.yielding.bar_plans
+    assert r.waypoint_status.usable and c.assignment["?a"] == "left"
+    assert c._eligible()["?a"] == ("left", "right")
+    assert not c._bar("left", "red_down.approach", obs)
+
+
+def test_a_bar_a_plan_found_waypoints_with_stays():
+    """Once a plan made with the bar finds waypoints, later failures do not lift it; a plan
+    requested before the bar says nothing about it."""
+    c, obs, _ = _deadlocked(EITHER_ARM)
+    doer = c.assignment["?a"]
+    since = c._requests
+    assert c._bar(doer, "red_down.approach", obs)
+    for _ in range(3):
+        c._weigh_bars(True, since, obs.time)
+    assert c._on_trial
+    c._weigh_bars(False, since + 1, obs.time)
+    for _ in range(3):
+        c._weigh_bars(True, since + 2, obs.time)
+    assert doer in c._barred["?a"] and not c._on_trial
