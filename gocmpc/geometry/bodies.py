@@ -481,16 +481,64 @@ def gripper_lowest(tool: np.ndarray, opening: float = FINGER_OPEN,
     return float(np.min(flange[2] + corners @ rot[2]))
 
 
+#: the finger's tip: the lowest this much (m) of a finger box is covered by strips across it
+#: (along its width), as tall as the finger is thick, so the round ends of no capsule hang
+#: below the tip (one capsule round the whole finger reached 7.2 mm past it)
+FINGER_TIP_SLAB = 0.012
+#: ... and that many strips side by side across its thickness (the closing axis)
+FINGER_TIP_STRIPS = 2
+
+
+def finger_capsules(centre: np.ndarray, half: np.ndarray
+                    ) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
+    """Capsules (name suffix, a (3,), b (3,), radius) whose union contains one finger box
+    (centre, half extents (3,); its length along z, the tip at ``centre + half[2]``).
+
+    A capsule ends round, so one that contains a box's end face reaches past it (the box
+    rule's finger capsule: 7.2 mm past the tip, where a finger comes down over a plate beside
+    the block it grasps). So the tip is ``FINGER_TIP_SLAB`` of the finger cut into
+    ``FINGER_TIP_STRIPS`` strips along the finger's width (x), side by side across its
+    thickness (y), each covered by its :func:`strip_capsule`; the rest of the finger, above
+    them, by the :func:`strip_capsule` of its length, whose round lower end stays above the
+    tip. For the shipped 2 x 1.2 x 9 cm fingers: 0.7 mm past the tip, 5.7 mm past the inner
+    and outer faces (3.7 mm at the tip), 1.7 mm past the sides (6.7 mm at the tip's ends).
+    """
+    centre, half = np.asarray(centre, float), np.asarray(half, float)
+    slab = min(FINGER_TIP_SLAB, 2 * half[2])
+    tip = centre[2] + half[2]
+    out: list[tuple[str, np.ndarray, np.ndarray, float]] = []
+    upper = half[2] - slab / 2
+    if upper > 0:
+        a, b, r = strip_capsule(np.array([half[0], half[1], upper]))
+        mid = centre - np.array([0.0, 0.0, slab / 2])
+        out.append(("", mid + a, mid + b, r))
+    n = FINGER_TIP_STRIPS
+    cell = np.array([half[0], half[1] / n, slab / 2])
+    a, b, r = strip_capsule(cell)
+    for k in range(n):
+        y = centre[1] - half[1] + cell[1] * (2 * k + 1)
+        mid = np.array([centre[0], y, tip - slab / 2])
+        out.append((f"_tip{k}", mid + a, mid + b, r))
+    return out
+
+
 def _gripper_local(opening: float) -> tuple[list[str], np.ndarray, np.ndarray, list[float]]:
     """Palm and finger capsules in the flange frame (tool along +z): names, a (K,3), b, r,
-    each containing its box of :func:`gripper_boxes`."""
+    whose union contains the boxes of :func:`gripper_boxes` (the palm one capsule, each
+    finger those of :func:`finger_capsules`, named ``finger_left``, ``finger_left_tip0``,
+    ...)."""
     names, aa, bb, rr = [], [], [], []
     for name, centre, half in gripper_boxes(opening):
-        ca, cb, cr = box_capsule(half)
-        names.append(name)
-        aa.append(centre + ca)
-        bb.append(centre + cb)
-        rr.append(cr)
+        if name.startswith("finger"):
+            parts = [(name + suffix, a, b, r) for suffix, a, b, r in finger_capsules(centre, half)]
+        else:
+            ca, cb, cr = box_capsule(half)
+            parts = [(name, centre + ca, centre + cb, cr)]
+        for n, a, b, r in parts:
+            names.append(n)
+            aa.append(a)
+            bb.append(b)
+            rr.append(r)
     return names, np.array(aa), np.array(bb), rr
 
 

@@ -20,7 +20,9 @@ from gocmpc.geometry.bodies import (
     GeometryError,
     PointBody,
     UR5eBody,
+    _gripper_local,
     grasp_pose_in_tool,
+    gripper_boxes,
     held_jacobians,
     linearise_all,
     make_body,
@@ -36,12 +38,15 @@ BASE = (0.1, -0.45, 0.0, 0.0, 0.0, 0.6)
 ARM_INFO = AgentInfo("left", "ur5e", BASE, "pose", (0.4, -0.1, 0.2), 0.5, 1.0, 0.85)
 POINT_INFO = AgentInfo("p", "point", (0.0, 0.0, 0.0), "pose", (0.0, 0.0, 0.3), 0.5, 1.0, 1.0)
 ARM = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
-#: which capsule must contain each URDF link's collision primitives
-LINK_CAPSULE = {"base_link": "base", "shoulder_link": "shoulder", "upper_arm_link": "upper_arm",
-                "forearm_link": "forearm", "wrist_1_link": "wrist_1",
-                "wrist_2_link": "wrist_2", "wrist_3_link": "wrist_3",
-                "gripper_palm": "gripper", "finger_left_link": "finger_left",
-                "finger_right_link": "finger_right"}
+#: which capsules' union must contain each URDF link's collision primitives (a finger is a
+#: capsule along it and two strips across its tip)
+LINK_CAPSULE = {"base_link": ("base",), "shoulder_link": ("shoulder",),
+                "upper_arm_link": ("upper_arm",), "forearm_link": ("forearm",),
+                "wrist_1_link": ("wrist_1",), "wrist_2_link": ("wrist_2",),
+                "wrist_3_link": ("wrist_3",), "gripper_palm": ("gripper",),
+                "finger_left_link": ("finger_left", "finger_left_tip0", "finger_left_tip1"),
+                "finger_right_link": ("finger_right", "finger_right_tip0",
+                                      "finger_right_tip1")}
 
 
 def _urdf_primitives(name: str) -> dict[str, list[tuple[str, np.ndarray, np.ndarray]]]:
@@ -88,6 +93,16 @@ def _surface_points(kind: str, dims: np.ndarray, rng: np.random.Generator) -> np
 def _inside(points: np.ndarray, a: np.ndarray, b: np.ndarray, r: float) -> np.ndarray:
     d = segment_closest(points, points, a, b).distance
     return d <= r + 1e-6  # PyBullet works in float32
+
+
+def _inside_union(points: np.ndarray, caps, names: tuple[str, ...], row: int = 0) -> np.ndarray:
+    """Whether each point lies in at least one of the capsules ``names`` (configuration
+    ``row``)."""
+    out = np.zeros(len(points), dtype=bool)
+    for name in names:
+        k = caps.index(name)
+        out |= _inside(points, caps.a[row, k], caps.b[row, k], caps.radius[k])
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -139,12 +154,12 @@ def test_ur5e_capsules_contain_urdf_collision_primitives(bullet):
             caps = model.at_joints(q[None])
             for link, shapes in prims.items():
                 frame = _link_pose(pybullet, client, body, links.get(link, -1))
-                k = caps.index(LINK_CAPSULE[link])
+                names = LINK_CAPSULE[link]
                 for kind, dims, local in shapes:
                     pts = _surface_points(kind, dims, rng)
                     world = (frame @ local @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
-                    inside = _inside(world, caps.a[0, k], caps.b[0, k], caps.radius[k])
-                    assert inside.all(), f"{link} {kind} sticks out of capsule {caps.names[k]}"
+                    inside = _inside_union(world, caps, names)
+                    assert inside.all(), f"{link} {kind} sticks out of capsules {names}"
 
 
 def test_capsules_are_not_needlessly_fat():
@@ -173,11 +188,26 @@ def test_point_body_contains_point_gripper_primitives(bullet):
     rng = np.random.default_rng(1)
     for link, shapes in _urdf_primitives("point_gripper.urdf").items():
         frame = _link_pose(pybullet, client, body, links.get(link, -1))
-        k = caps.index(LINK_CAPSULE[link])
         for kind, dims, local in shapes:
             pts = _surface_points(kind, dims, rng)
             world = (frame @ local @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
-            assert _inside(world, caps.a[0, k], caps.b[0, k], caps.radius[k]).all(), link
+            assert _inside_union(world, caps, LINK_CAPSULE[link]).all(), link
+
+
+def test_finger_capsules_end_at_the_tip():
+    # one capsule round a finger box reached 7.2 mm past its tip: fingers over a plate beside
+    # the block they grasp were held that much (plus close_margin) too high (trial 14's
+    # tri_gather, the brick knocked next to the plate)
+    names, a, b, r = _gripper_local(FINGER_OPEN)
+    for finger, centre, half in gripper_boxes(FINGER_OPEN)[1:]:
+        ks = [i for i, n in enumerate(names) if n.startswith(finger)]
+        lo = np.min(np.minimum(a[ks], b[ks]) - np.array(r)[ks, None], axis=0)
+        hi = np.max(np.maximum(a[ks], b[ks]) + np.array(r)[ks, None], axis=0)
+        past_tip = hi[2] - (centre[2] + half[2])
+        assert 0.0 < past_tip < 0.001
+        past_faces = np.maximum(centre - half - lo, hi - centre - half)
+        assert past_faces[1] < 0.006  # the inner and outer faces
+        assert past_faces[0] < 0.007  # the sides, at the tip's strips' ends
 
 
 def _quat(r: np.ndarray) -> tuple[float, float, float, float]:
@@ -195,7 +225,9 @@ def test_point_body_matches_arm_gripper_at_same_tcp():
     arm_caps = arm.at_joints(q)
     angles = np.array([relative_angles(t[:3, :3]) for t in tool])
     point_caps, _ = PointBody(POINT_INFO).at_pose(tool[:, :3, 3], angles)
-    for name in ("gripper", "finger_left", "finger_right"):
+    gripper = [n for n in point_caps.names if n == "gripper" or n.startswith("finger")]
+    assert len(gripper) == 7
+    for name in gripper:
         i, j = arm_caps.index(name), point_caps.index(name)
         np.testing.assert_allclose(point_caps.a[:, j], arm_caps.a[:, i], atol=1e-12)
         np.testing.assert_allclose(point_caps.b[:, j], arm_caps.b[:, i], atol=1e-12)
@@ -499,15 +531,17 @@ def test_linearise_is_joints_capsules_and_jacobians_in_one_call():
     q = body.joints_for(positions, angles, seed)
     np.testing.assert_array_equal(lin.joints, q)
     caps = body.at_joints(q)
-    np.testing.assert_array_equal(lin.capsules.a, caps.a)
-    np.testing.assert_array_equal(lin.capsules.b, caps.b)
+    # two einsum paths: equal up to the order of the sums
+    np.testing.assert_allclose(lin.capsules.a, caps.a, atol=1e-15)
+    np.testing.assert_allclose(lin.capsules.b, caps.b, atol=1e-15)
     da, db = body.endpoint_jacobians(q, angles)
-    np.testing.assert_allclose(lin.da, da)
-    np.testing.assert_allclose(lin.db, db)
+    np.testing.assert_allclose(lin.da, da, atol=1e-14)
+    np.testing.assert_allclose(lin.db, db, atol=1e-14)
     assert np.isnan(lin.da[3]).all() and np.isnan(lin.capsules.a[3]).all()
     point = PointBody(POINT_INFO).linearise(positions, angles)
-    assert point.joints is None and point.capsules.a.shape == (6, 3, 3)
-    np.testing.assert_array_equal(point.da, np.broadcast_to(np.eye(3), (6, 3, 3, 3)))
+    k = len(PointBody(POINT_INFO).names)  # palm and fingers
+    assert point.joints is None and point.capsules.a.shape == (6, k, 3)
+    np.testing.assert_array_equal(point.da, np.broadcast_to(np.eye(3), (6, k, 3, 3)))
 
 
 def test_with_opening_moves_only_the_fingers():

@@ -196,3 +196,29 @@ def test_fingers_straddle_a_block_standing_on_a_board():
     r = run_episode(goc, KinematicWorld(), seed=0, time_limit=4.0)
     assert r.success, r.reason
     assert r.cycles <= 40
+
+
+#: a brick lying 2.3 cm off the edge of a fixed 1 cm plate, where trial 14's tri_gather knock
+#: left it: at yaw 0 the open finger_left (6.2-7.4 cm from the TCP) comes down over the plate,
+#: and the grasp's tolerance has the TCP at most 4 cm high (brick centre 2 cm + 2 cm)
+BESIDE_PLATE = """
+task: pick_beside_plate
+agents:
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  plate: {shape: box, size: [0.30, 0.30, 0.01], position: [0.50, 0.0, 0.005], fixed: true}
+  brick: {shape: box, size: [0.10, 0.05, 0.04], position: [0.45, 0.198, 0.02]}
+plan:
+  - {id: lift, action: pick, args: [right, brick]}
+"""
+
+
+def test_fingers_come_down_over_a_plate_to_grasp_a_brick_beside_it():
+    # one capsule round each finger reached 7.2 mm past its tip: with close_margin it held
+    # the TCP 3.6 mm above the grasp's tolerance and the run stalled (73 cycles); the tip's
+    # strips reach 0.7 mm past it and the grasp completes in about 30 cycles
+    goc = compile_spec(parse_spec_text(BESIDE_PLATE, "beside_plate.yaml", "yaml"))
+    r = run_episode(goc, KinematicWorld(), seed=0, time_limit=4.0)
+    assert r.success, r.reason
+    assert r.cycles <= 40
+    assert [e.node for e in r.events if e.kind == "complete"] == ["lift.approach", "lift.grasp"]

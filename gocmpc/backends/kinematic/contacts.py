@@ -20,7 +20,7 @@ agent holding nothing with the free object nearest its TCP within ``GRASP_ZONE``
 object resting on a free object (normal within 45 degrees of vertical) and a held object
 with the table; an arm's base and shoulder with the table; free objects with each other and
 the table; cloth. The gripper meets the table as its exact boxes (a backend keeps the finger
-tips 1 mm above it; the capsules reach 7 mm past them).
+tips 1 mm above it; the capsules reach 0.7 mm past them).
 """
 
 from __future__ import annotations
@@ -45,8 +45,6 @@ GRASP_ZONE = 0.05
 CLEARANCE_RANGE = 1.0
 #: a held object touching a free one along a normal this close to vertical rests on it
 RESTING_NORMAL_Z = math.cos(math.radians(45.0))
-#: capsule names of the body model -> the part a report names (PyBullet's names)
-PARTS = {"finger_left": "gripper", "finger_right": "gripper"}
 #: the parts of an arm that stand on the table
 MOUNTED_PARTS = ("base", "shoulder")
 
@@ -206,4 +204,5 @@ def part_name(agent: str, capsule: str) -> str:
     """The report name of one of an agent's capsules (``held:red`` -> ``held red``)."""
     if capsule.startswith("held:"):
         return f"held {capsule[5:]}"
-    return f"{agent}.{PARTS.get(capsule, capsule)}"
+    # PyBullet names palm and fingers one part; a finger is several capsules (its tip strips)
+    return f"{agent}.{'gripper' if capsule.startswith('finger_') else capsule}"
