@@ -454,6 +454,8 @@ def gripper_boxes(opening: float = FINGER_OPEN) -> list[tuple[str, np.ndarray, n
     return out
 
 
+#: the name of the capsule round a real arm's tool (flange to TCP, ``AgentInfo.tool_radius``)
+TOOL = "tool"
 #: how far the finger tips reach below the TCP, m
 FINGER_TIP_DEPTH = 0.02  # the finger boxes end at z = 0.11 in the flange frame, TCP_OFFSET = 0.09
 #: clearance the backends keep between whatever the tool carries and the table top, m
@@ -595,7 +597,13 @@ class UR5eBody:
     * ``upper_arm``, ``forearm``, ``wrist_1``, ``wrist_2``, ``wrist_3``: each DH origin to the
       next, radius max(link cylinder, joint sphere): 0.0567, 0.04725, 0.042, 0.042, 0.0399;
     * ``gripper``: the palm box by :func:`box_capsule`; ``finger_left``/``finger_right``: each
-      finger box at the given ``opening`` (default fully open, ``FINGER_OPEN``).
+      finger box at the given ``opening`` (default fully open, ``FINGER_OPEN``). With a TCP
+      offset other than the simulated gripper's (``info.tcp_offset``, a real arm's tool),
+      palm and fingers stand where the simulated gripper would at that TCP (the finger
+      tips ``FINGER_TIP_DEPTH`` past it), so grasps see the same gripper;
+    * ``tool`` (only with ``info.tool_radius``): flange -> TCP, that radius: the real
+      gripper, as the UR5e backend's clearance guard checks it between arms
+      (:class:`gocmpc.problem.collision.CollisionModel` keeps it from other agents only).
 
     The URDF is UR's DH chain with no lateral link offsets; the real UR5e's upper arm and
     forearm sit 0.138 m / 0.131 m beside that line (see docs/collisions.md).
@@ -604,11 +612,15 @@ class UR5eBody:
     articulated = True
 
     def __init__(self, info: AgentInfo, opening: float = FINGER_OPEN,
-                 tcp_offset: float = TCP_OFFSET):
+                 tcp_offset: float | None = None):
+        if tcp_offset is None:
+            tcp_offset = TCP_OFFSET if info.tcp_offset is None else float(info.tcp_offset)
         self.name = info.name
         self.kinematics = UR5eKinematics(info.base, tcp_offset)
         self.tcp_offset = tcp_offset
         self.opening = float(opening)
+        #: palm and fingers from the flange frame to where they stand at this TCP
+        self._gripper_shift = np.array([0.0, 0.0, tcp_offset - TCP_OFFSET])
         names = [c[0] for c in _ARM]
         fa = [c[1][0] for c in _ARM]
         fb = [c[2][0] for c in _ARM]
@@ -619,9 +631,16 @@ class UR5eBody:
         names += gnames
         fa += [6] * len(gnames)
         fb += [6] * len(gnames)
-        la += list(ga)
-        lb += list(gb)
+        la += list(ga + self._gripper_shift)
+        lb += list(gb + self._gripper_shift)
         radius += gr
+        if info.tool_radius is not None:
+            names.append(TOOL)
+            fa.append(6)
+            fb.append(6)
+            la.append((0.0, 0.0, 0.0))
+            lb.append((0.0, 0.0, tcp_offset))
+            radius.append(float(info.tool_radius))
         self.names: tuple[str, ...] = tuple(names)
         self.radius = np.array(radius)
         self._frame_a = np.array(fa)
@@ -635,7 +654,7 @@ class UR5eBody:
     def with_opening(self, opening: float) -> UR5eBody:
         """The same arm with its fingers at ``opening`` (m, 0 closed .. ``FINGER_LIMIT``), e.g.
         the held object's half width once the gripper has closed on it."""
-        return _reopened(self, opening, np.zeros(3))
+        return _reopened(self, opening, self._gripper_shift)
 
     # -- forward --------------------------------------------------------------------------
 

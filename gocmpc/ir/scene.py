@@ -39,6 +39,12 @@ class AgentInfo:
     ``base`` is ``(6,)`` [x, y, z, roll, pitch, yaw]; ``start`` the initial end-effector
     position ``(3,)``; linear limits in m/s and m/s^2, angular ones (each of roll, pitch,
     yaw the agent controls) in rad/s and rad/s^2; ``reach`` in m around the base.
+
+    The body a world really has, when it is not the simulated one (a world tells it, see
+    :class:`gocmpc.mpc.interface.DescribesAgents`): ``tcp_offset`` m from the flange to the
+    TCP along the tool axis (None: the simulated gripper's); ``tool_radius`` m, a capsule of
+    that radius from the flange to the TCP standing for the real gripper between arms (None:
+    none).
     """
 
     name: str
@@ -52,6 +58,8 @@ class AgentInfo:
     gripper: str = "parallel"
     max_angular_speed: float = _DEFAULTS.max_angular_speed
     max_angular_accel: float = _DEFAULTS.max_angular_accel
+    tcp_offset: float | None = None
+    tool_radius: float | None = None
 
     @property
     def angles(self) -> tuple[Axis, ...]:

@@ -19,7 +19,7 @@ from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
-from gocmpc.ir.scene import Scene
+from gocmpc.ir.scene import AgentInfo, Scene
 
 
 @dataclass(frozen=True)
@@ -214,4 +214,20 @@ class SimulatedBackend(Backend, Protocol):
 
     def physical_failure(self) -> str | None:
         """Why the run failed physically (where poured liquid went), or None."""
+        ...
+
+
+@runtime_checkable
+class DescribesAgents(Backend, Protocol):
+    """A world whose agents are not the spec's simulated ones (real arms): it says what they
+    are, and the controller models them so (its bodies come from the agents' infos:
+    :func:`gocmpc.geometry.bodies.make_body`).
+
+    The runner asks once, before it builds the controller and its planners; nothing in the
+    controller knows which world answered.
+    """
+
+    def describe_agents(self, agents: tuple[AgentInfo, ...]) -> tuple[AgentInfo, ...]:
+        """``agents`` (the spec's) as this world has them: the same names and order, with
+        their real base, TCP offset and tool (``AgentInfo.tcp_offset``, ``tool_radius``)."""
         ...

@@ -53,6 +53,7 @@ from gocmpc.mpc.events import PROGRESS, Event, EventKind
 from gocmpc.mpc.interface import (
     AgentCommand,
     CollisionSummary,
+    DescribesAgents,
     DisturbanceAction,
     Observation,
     SimulatedBackend,
@@ -393,6 +394,9 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
     clock, mode = clock_and_planners(clock, planners)
     stop = stop if stop is not None else StopRequest()
     external = mode != "sync"
+    if isinstance(backend, DescribesAgents):
+        # the controller, its planners and the scene model the agents the world really has
+        goc = dataclasses.replace(goc, agents=backend.describe_agents(goc.agents))
     controller = Controller(goc, planner, external=external,
                             plan_hook=None if external else plan_hook)
     controller.stop = stop

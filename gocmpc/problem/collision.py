@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gocmpc.geometry.bodies import TOOL as TOOL_CAPSULE
 from gocmpc.geometry.bodies import (
     BodyLinearisation,
     PointBody,
@@ -46,8 +47,12 @@ from gocmpc.problem.horizon import SeparationRows
 from gocmpc.problem.waypoints import Cut
 from gocmpc.rotation import shortest_turn
 
-#: capsule groups: a link of the arm, the gripper, an object held by the agent
-ARM, GRIPPER, HELD = 0, 1, 2
+#: capsule groups: a link of the arm, the gripper, an object held by the agent, and a real
+#: arm's tool capsule (``bodies.TOOL``: the gripper as the UR5e backend's clearance guard
+#: checks it between arms; kept from other agents only: round the TCP, it would keep the
+#: gripper off the table and off the neighbours of what it grasps, which the palm and finger
+#: capsules do)
+ARM, GRIPPER, HELD, TOOL = 0, 1, 2, 3
 #: links the table plane does not constrain: those mounted on it, and the upper arm, which
 #: reaches the table only in an elbow-down posture - one the IK chain can pass through in the
 #: model while the tool turns far (a 1.95 rad pour), pinning the arm to a table row it
@@ -252,7 +257,8 @@ class CollisionModel:
         names = tuple(caps.names)
         group = self._groups.get(names)
         if group is None:
-            group = np.array([GRIPPER if ("gripper" in n or "finger" in n) else ARM
+            group = np.array([TOOL if n == TOOL_CAPSULE else
+                              GRIPPER if ("gripper" in n or "finger" in n) else ARM
                               for n in names])
             self._groups[names] = group
         a, b, radius = np.asarray(caps.a, float), np.asarray(caps.b, float), \
@@ -362,7 +368,7 @@ class CollisionModel:
             if obstacles and "objects" in parts:
                 # objects nobody holds, and never an object against the capsules holding it
                 bound = _sphere_gap(spheres[i], (ocentre, oreach))
-                near = bound < rows.limit
+                near = (bound < rows.limit) & (bi.group != TOOL)[:, None]
                 if np.any(near):
                     allowed = np.array([(name_i, n) not in exempt for n in onames])
                     owners = np.array([ocode.get(w, -1) for w in bi.owner])
@@ -447,7 +453,7 @@ class CollisionModel:
         """Whether the gripper (and what it holds) is farther than the margin plus half the
         broad-phase band from an object's ``capsules`` at the first step: a released object
         stops being exempt."""
-        mask = body.group != ARM
+        mask = (body.group == GRIPPER) | (body.group == HELD)
         if not np.any(mask):
             return True
         oa = np.array([ob.a for ob in capsules])

@@ -2,20 +2,27 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 from test_ur5e_backend import Publisher, line_plan  # same directory (pytest puts it on sys.path)
 
+from gocmpc.backends.kinematic import KinematicWorld
 from gocmpc.backends.ur5e import UR5eBackend, parse_robots
 from gocmpc.backends.ur5e.fake import FakeLab, FakeRTDEFactory
-from gocmpc.backends.ur5e.safety import ClearanceError, ClearanceGuard
+from gocmpc.backends.ur5e.safety import ClearanceError, ClearanceGuard, lab_agent
 from gocmpc.errors import BackendError
-from gocmpc.geometry.bodies import UR5eBody
+from gocmpc.geometry.bodies import PointBody, UR5eBody, make_body
 from gocmpc.geometry.clearance import pairwise_clearance
+from gocmpc.geometry.ur5e import relative_angles
 from gocmpc.ir.scene import AgentInfo, ObjectInfo, sample_scene
 from gocmpc.mpc.interface import AgentCommand
+from gocmpc.mpc.runner import run_episode
+
+ROOT = Path(__file__).resolve().parents[2]
 
 # Two arms facing each other across the table (as in specs/block_stacking.yaml), with
 # workspace boxes that meet in the middle: they start 0.3 m apart and can be driven together.
@@ -262,3 +269,106 @@ def test_halt_policy_halts_at_the_first_refusal(rig):
             r.backend.advance(0.05)
             obs = r.backend.observe()
     assert [e.kind for e in r.backend.events.events()].count("refused") == 1
+
+
+# robots/lab.yaml's tools: TCPs 0.15 m and 0.16 m from the flange (a Hand-E, a Robotiq 2F),
+# 5 cm tool capsules; bases as specs/swap_blocks.yaml's
+LAB_TOOLS = """
+agents:
+  left:
+    ip: 10.0.0.1
+    base: [0.0, -0.5, 0.0, 0.0, 0.0, 0.0]
+    tcp_offset: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]
+    tool_radius: 0.05
+    workspace: {lower: [-0.85, -1.35, 0.0], upper: [0.85, 0.35, 0.85]}
+  right:
+    ip: 10.0.0.2
+    base: [0.0, 0.5, 0.0, 0.0, 0.0, 0.0]
+    tcp_offset: [0.0, 0.0, 0.16, 0.0, 0.0, 0.0]
+    tool_radius: 0.05
+    workspace: {lower: [-0.85, -0.35, 0.0], upper: [0.85, 1.35, 0.85]}
+keypoints: {host: 127.0.0.1, port: 0}
+"""
+
+
+def test_the_backend_describes_the_bodies_its_guard_checks():
+    config = parse_robots(LAB_TOOLS, "lab.yaml")
+    backend = UR5eBackend(config, factory=FakeRTDEFactory(FakeLab.for_config(config)))
+    spec_agents = make_scene().agents  # the spec's bases differ from the lab's
+    described = backend.describe_agents(spec_agents)
+    assert [a.name for a in described] == ["left", "right"]
+    guard = ClearanceGuard(dict(config.agents), 0.02)
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-2.0, 2.0, (4, 6))
+    for info in described:
+        cfg = config.agents[info.name]
+        assert info.base == tuple(cfg.base) and info.tcp_offset == cfg.tcp_offset[2]
+        ours = make_body(info).at_joints(q)  # what the controller's collision model builds
+        theirs = guard.capsules(info.name, q)
+        assert ours.names == theirs.names and ours.names[-1] == "tool"
+        np.testing.assert_array_equal(ours.a, theirs.a)
+        np.testing.assert_array_equal(ours.b, theirs.b)
+        np.testing.assert_array_equal(ours.radius, theirs.radius)
+        # the tool capsule runs from the flange to the lab's TCP
+        tcp = make_body(info).tool_poses(q)[:, :3, 3]
+        np.testing.assert_allclose(ours.b[:, -1], tcp, atol=1e-12)
+        assert ours.radius[-1] == cfg.tool_radius
+    # the palm and fingers stand at the TCP as on the simulated arm (the floating gripper
+    # at the same TCP pose): a grasp sees the same gripper
+    body = make_body(described[0])
+    tool = body.tool_poses(q)
+    angles = np.array([relative_angles(t[:3, :3]) for t in tool])
+    sim, _ = PointBody(described[0]).at_pose(tool[:, :3, 3], angles)
+    lab = body.at_joints(q)
+    for name in sim.names:
+        i, j = lab.index(name), sim.index(name)
+        np.testing.assert_allclose(lab.a[:, i], sim.a[:, j], atol=1e-12)
+        np.testing.assert_allclose(lab.b[:, i], sim.b[:, j], atol=1e-12)
+
+
+class _LabWorld(KinematicWorld):
+    """The kinematic world with the lab's arms (LAB_TOOLS): its joints are those of arms with
+    the lab's TCPs, as the fake lab's getActualQ; the controller is not told of them."""
+
+    config = parse_robots(LAB_TOOLS, "lab.yaml")
+
+    def start(self, scene):
+        agents = tuple(lab_agent(a, self.config.agents[a.name]) for a in scene.agents)
+        return super().start(dataclasses.replace(scene, agents=agents))
+
+
+class _DescribedLabWorld(_LabWorld):
+    """... and the controller is told (as by UR5eBackend.describe_agents)."""
+
+    def describe_agents(self, agents):
+        return tuple(lab_agent(a, self.config.agents[a.name]) for a in agents)
+
+
+@pytest.mark.slow
+def test_crossing_carries_are_planned_clear_of_the_guard_with_the_lab_bodies():
+    """swap_blocks' two carries cross in the middle of the table. Planned with the simulated
+    gripper (TCP 9 cm from the flange, no tool capsule), the plans the guard checks on the
+    lab's arms come within min_clearance of a 5 cm tool capsule in most cycles of the
+    crossing; planned with the bodies the backend describes, never. (Frozen clock, sync
+    planners: the same run every time; the guard checks every cycle's commands at the
+    measured joints, as the backend would before sending them.)"""
+    from gocmpc_cli.common import load_goc
+
+    _, goc = load_goc(ROOT / "specs" / "swap_blocks.yaml")
+    refused: dict[str, list[str]] = {}
+    for world in (_LabWorld(), _DescribedLabWorld()):
+        guard = ClearanceGuard(dict(world.config.agents), 0.02)
+        out = refused.setdefault(type(world).__name__, [])
+
+        def on_cycle(obs, result, guard=guard, out=out):
+            check = guard.check(result.commands, {a: s.joints for a, s in obs.agents.items()},
+                                {a: (s.position, s.angles) for a, s in obs.agents.items()})
+            if (err := guard.refusal(check)) is not None:
+                out.append(str(err))
+
+        r = run_episode(goc, world, seed=0, on_cycle=on_cycle, time_limit=30.0)
+        assert r.success, r.reason
+        out.append(f"cycles {r.cycles}")
+    old, new = refused["_LabWorld"], refused["_DescribedLabWorld"]
+    assert len(old) > 20 and sum("/tool " in e for e in old) > 20, old[:3]
+    assert not any("/tool " in e for e in new), new

@@ -30,12 +30,17 @@ ROOT = Path(__file__).resolve().parents[2]
 # controller's own (reach 0.85 m around the base, z >= 0): the controller does not know the
 # lab's boxes, and a smaller box clamps its plans, which it then chases round the walls
 # (docs/real-robot.md, known limitations). Servo watchdogs loose enough for a loaded 2-core
-# CI machine (the controller shares the interpreter with the servo threads).
+# CI machine (the controller shares the interpreter with the servo threads). TCP offsets and
+# tool capsules as robots/lab.yaml's (a Hand-E 0.15 m, a Robotiq 2F 0.16 m, 5 cm capsules):
+# the controller plans with them (UR5eBackend.describe_agents), and a TCP on the flange
+# would put the wrist at the table at every grasp.
 LAB = """
 agents:
   left:
     ip: 10.0.0.1
     base: [0.0, -0.5, 0.0, 0.0, 0.0, 0.0]
+    tcp_offset: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]
+    tool_radius: 0.05
     gripper: {kind: digital_output, close_pins: [0], open_pins: [1]}
     max_speed: 0.5
     max_accel: 2.0
@@ -44,6 +49,8 @@ agents:
   right:
     ip: 10.0.0.2
     base: [0.0, 0.5, 0.0, 0.0, 0.0, 0.0]
+    tcp_offset: [0.0, 0.0, 0.16, 0.0, 0.0, 0.0]
+    tool_radius: 0.05
     gripper: {kind: robotiq}
     max_speed: 0.5
     max_accel: 2.0
@@ -227,6 +234,8 @@ def test_block_stacking_succeeds_through_the_ur5e_backend():
     assert world.attached == {}  # every block released
     assert backend.receiver.received > 100  # keypoints arrived over the UDP stream
     assert not backend.events.events(kind="fault")
+    # planned with the guard's bodies, no plan comes within its min_clearance
+    assert not backend.events.events(kind="refused")
     for arm in lab.arms.values():
         assert arm.call_names().count("stopScript") == 1  # closed cleanly at the end
 
@@ -300,6 +309,7 @@ def test_std_handover_waits_for_the_taker_to_hold_through_the_ur5e_backend(task,
         result = run_episode(goc, backend, seed=0, time_limit=40.0)
     assert result.success, result.reason
     assert not backend.events.events(kind="fault")
+    assert not backend.events.events(kind="refused")
     assert world.grasps == [(giver, "bar"), (taker, "bar")]  # taken once, never dropped
     calls = backend.gripper_calls
     close = calls.index((taker, "close", None))

@@ -59,10 +59,12 @@ from gocmpc.backends.ur5e.safety import (
     MotionLimiter,
     Watchdog,
     check_plan,
+    lab_agent,
+    off_axis,
 )
 from gocmpc.backends.ur5e.stream import KeypointReceiver
 from gocmpc.errors import BackendError, SafetyError
-from gocmpc.ir.scene import Scene
+from gocmpc.ir.scene import AgentInfo, Scene
 from gocmpc.mpc.interface import AgentCommand, AgentState, DisturbanceAction, Observation
 
 log = logging.getLogger(__name__)
@@ -564,6 +566,32 @@ class UR5eBackend:
         self._refusals = 0  # clearance refusals in a row (on_clearance_violation: hold)
 
     # --- Backend protocol ------------------------------------------------------------------
+    def describe_agents(self, agents: tuple[AgentInfo, ...]) -> tuple[AgentInfo, ...]:
+        """The spec's agents as the lab file has them (:func:`lab_agent`: calibrated base,
+        TCP offset, the tool capsule the clearance guard checks), so the controller plans
+        with the bodies the guard sees (:class:`gocmpc.mpc.interface.DescribesAgents`).
+        Agents the lab file does not have are left as they are (:meth:`start` refuses them)."""
+        out = []
+        for agent in agents:
+            cfg = self.config.agents.get(agent.name)
+            if cfg is None:
+                out.append(agent)
+                continue
+            self._warn_base(agent, cfg)
+            if off_axis(cfg):
+                log.warning("agent '%s': tcp_offset %s in %s is off the flange's z axis; the "
+                            "controller models the tool along that axis, %.3f m deep, where "
+                            "the clearance check ends it at the TCP", agent.name,
+                            list(cfg.tcp_offset), self.config.source, cfg.tcp_offset[2])
+            out.append(lab_agent(agent, cfg))
+        return tuple(out)
+
+    def _warn_base(self, agent: AgentInfo, cfg: ArmConfig) -> None:
+        if np.linalg.norm(np.asarray(agent.base[:3]) - np.asarray(cfg.base[:3])) > 0.01:
+            log.warning("agent '%s': the spec's base %s differs from the calibrated base "
+                        "%s in %s; using the calibrated one", agent.name,
+                        list(agent.base), list(cfg.base), self.config.source)
+
     def start(self, scene: Scene) -> Observation:
         """Connect to every arm the scene uses, wait for its keypoints, start servoing."""
         if self._started:
@@ -582,10 +610,7 @@ class UR5eBackend:
             self.receiver.start()
             for agent in scene.agents:
                 cfg = self.config.agents[agent.name]
-                if np.linalg.norm(np.asarray(agent.base[:3]) - np.asarray(cfg.base[:3])) > 0.01:
-                    log.warning("agent '%s': the spec's base %s differs from the calibrated base "
-                                "%s in %s; using the calibrated one", agent.name,
-                                list(agent.base), list(cfg.base), self.config.source)
+                self._warn_base(agent, cfg)
                 arm = _Arm(agent.name, cfg, self)
                 self.arms[agent.name] = arm
                 arm.connect(self.factory, self.dry_run, self.config.safety.watchdog_frequency)

@@ -34,7 +34,7 @@ import numpy as np
 from gocmpc.backends.ur5e.frames import BaseFrame, rotvec_to_matrix
 from gocmpc.backends.ur5e.robots import ArmConfig, SafetyConfig
 from gocmpc.errors import SafetyError
-from gocmpc.geometry.bodies import Capsules, UR5eBody
+from gocmpc.geometry.bodies import TOOL, Capsules, UR5eBody
 from gocmpc.geometry.clearance import Clearance, pair_distances, pairwise_clearance
 from gocmpc.geometry.ur5e import pose_matrices, pose_matrix, rotation_matrices
 from gocmpc.ir.scene import AgentInfo
@@ -285,11 +285,38 @@ class ClearanceCheck:
     unreachable: tuple[tuple[str, float], ...] = ()
 
 
+#: a lab TCP offset this far (m, rad) off the flange's z axis is not one the controller's
+#: body model can take (its TCP lies on that axis)
+_OFF_AXIS = 1e-3
+
+
+def lab_agent(info: AgentInfo, cfg: ArmConfig) -> AgentInfo:
+    """Agent ``info`` as arm ``cfg`` of the lab file really is: its calibrated base, its
+    ``tcp_offset`` (m along the flange z) and its ``tool_radius`` (the capsule from the
+    flange to the TCP standing for the real gripper, :class:`ClearanceGuard`). The body
+    :func:`gocmpc.geometry.bodies.make_body` makes of it is the one the guard checks.
+
+    A TCP off the flange's z axis (x, y or a rotation) is taken as its depth along that axis
+    (the body model's TCP lies on it); :func:`off_axis` says whether that is the case."""
+    off = np.asarray(cfg.tcp_offset, dtype=float)
+    return replace(info, base=tuple(float(v) for v in cfg.base), tcp_offset=float(off[2]),
+                   tool_radius=float(cfg.tool_radius))
+
+
+def off_axis(cfg: ArmConfig) -> bool:
+    """Whether the lab's TCP is off the flange's z axis (:func:`lab_agent`)."""
+    off = np.asarray(cfg.tcp_offset, dtype=float)
+    return bool(np.any(np.abs(off[[0, 1, 3, 4, 5]]) > _OFF_AXIS))
+
+
 class ClearanceGuard:
     """Arm-to-arm clearance of commanded plans, from the measured joints and the lab file.
 
-    Each arm is a :class:`~gocmpc.geometry.bodies.UR5eBody` at its lab-file base plus a
-    ``tool`` capsule from the flange to its TCP (radius ``tool_radius``) for the real gripper.
+    Each arm is the :class:`~gocmpc.geometry.bodies.UR5eBody` of :func:`lab_agent` (its
+    lab-file base, TCP offset and ``tool`` capsule from the flange to the TCP, radius
+    ``tool_radius``, for the real gripper): the body the controller plans with through this
+    backend (:meth:`UR5eBackend.describe_agents`). A TCP off the flange's axis
+    (:func:`off_axis`) has its tool capsule end at the TCP itself here.
     Plans are sampled at ``substeps`` points per plan step (linear in position and angles, as
     the servo thread interpolates them) from now (the measured joints) to the longest plan's
     end; an arm without a plan this cycle holds its measured posture. Joints along a plan come
@@ -302,30 +329,29 @@ class ClearanceGuard:
         self.bodies: dict[str, UR5eBody] = {}
         self.frames: dict[str, BaseFrame] = {}
         self._tcp_to_flange: dict[str, np.ndarray] = {}
-        self._tool_local: dict[str, np.ndarray] = {}
-        self._tool_radius: dict[str, float] = {}
+        self._tool_local: dict[str, np.ndarray] = {}  # only TCPs off the flange's axis
         for name, cfg in arms.items():
-            info = AgentInfo(name, "ur5e", tuple(cfg.base), "pose", (0.0, 0.0, 0.0),
-                             cfg.max_speed, cfg.max_accel, 1.0)
+            info = lab_agent(AgentInfo(name, "ur5e", tuple(cfg.base), "pose", (0.0, 0.0, 0.0),
+                                       cfg.max_speed, cfg.max_accel, 1.0), cfg)
             self.bodies[name] = UR5eBody(info)
             self.frames[name] = BaseFrame.from_pose(cfg.base, cfg.neutral)
             off = np.asarray(cfg.tcp_offset, dtype=float)
             flange_to_tcp = pose_matrix(off[:3], rotvec_to_matrix(off[3:]))
             self._tcp_to_flange[name] = np.linalg.inv(flange_to_tcp)
-            self._tool_local[name] = off[:3]
-            self._tool_radius[name] = float(cfg.tool_radius)
+            if off_axis(cfg):
+                self._tool_local[name] = off[:3]
 
     def capsules(self, name: str, q: np.ndarray) -> Capsules:
-        """Arm ``name``'s capsules (N, K + 1, 3) at joints q (N, 6), the tool capsule last."""
+        """Arm ``name``'s capsules (N, K, 3) at joints q (N, 6), the tool capsule last."""
         body = self.bodies[name]
         caps = body.at_joints(q)
-        flange = body.kinematics.joint_frames(np.nan_to_num(q))[:, 6]
-        tip = np.einsum("nij,j->ni", flange[:, :3, :3], self._tool_local[name]) \
-            + flange[:, :3, 3]
-        tip[~np.isfinite(q).all(axis=1)] = np.nan
-        tool = Capsules(caps.b[:, caps.index("wrist_3"), None, :], tip[:, None, :],
-                        np.array([self._tool_radius[name]]), ("tool",))
-        return caps.concat(tool)
+        local = self._tool_local.get(name)
+        if local is not None:  # the TCP off the flange's axis: the tool capsule ends at it
+            flange = body.kinematics.joint_frames(np.nan_to_num(q))[:, 6]
+            tip = np.einsum("nij,j->ni", flange[:, :3, :3], local) + flange[:, :3, 3]
+            tip[~np.isfinite(q).all(axis=1)] = np.nan
+            caps.b[:, caps.index(TOOL)] = tip
+        return caps
 
     def joints_along(self, name: str, positions: np.ndarray, angles: np.ndarray,
                      seed: np.ndarray) -> np.ndarray:
