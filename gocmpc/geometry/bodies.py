@@ -176,7 +176,8 @@ BOX_MAX_CAPSULES = 32
 #: ``2 * (BOX_REACH - THIN_REACH)``) is cut into strips whose capsules reach at most this far
 #: (m) past its two large faces: open fingers come down over a tray beside a block resting
 #: against it with only ~2.5 mm to spare between the top face and the grasp's tolerance (the
-#: fingers' capsules reach 7.5 mm past their tips, plus ``close_margin``), where the grid's
+#: fingers' capsules reached 7.2 mm past their tips then, plus ``close_margin``; 0.7 mm now,
+#: :func:`finger_capsules`), where the grid's
 #: capsules reached 1.4 cm above a 1 cm tray and held the fingers 7 mm short (trial 13, t6)
 THIN_REACH = 0.0015
 #: ... with at most this many strips (beyond: this many, which reach least)
@@ -474,7 +475,8 @@ def tool_floor(tcp_height: float = 0.0, lowest: float | None = None) -> float:
 def gripper_lowest(tool: np.ndarray, opening: float = FINGER_OPEN,
                    tcp_offset: float = TCP_OFFSET) -> float:
     """Height (m) of the lowest corner of the gripper's boxes for the TCP pose ``tool``
-    (4, 4; tool axis = its z): exact, where the capsules reach up to 7 mm past the tips."""
+    (4, 4; tool axis = its z): exact, where the capsules reach up to 0.7 mm past the tips
+    (and the palm's 2 cm past its faces)."""
     rot, tcp = tool[:3, :3], tool[:3, 3]
     flange = tcp - tcp_offset * rot[:, 2]
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)

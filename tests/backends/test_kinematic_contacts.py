@@ -71,8 +71,9 @@ def test_held_block_moves_with_the_tool_and_its_grasp_is_not_a_contact():
     seen += go(world, {"left": (0.30, -0.20, 0.025)})
     seen += go(world, {"left": (0.30, -0.20, 0.20)}, gripper={"left": "close"})
     contacts = [c for o in seen for c in o.collisions.contacts]
-    # the planned grasp contact is not reported; the finger capsules, 7 mm longer than the
-    # fingers, reach 2 mm into the table with the tool at a block's centre (docs)
+    # the planned grasp contact is not reported; the gripper meets the table as its exact
+    # boxes (the finger capsules reach 0.7 mm past the tips; they reached 7 mm, 2 mm into
+    # the table with the tool at a block's centre)
     assert {c.bodies for c in contacts} <= {"left.gripper vs table"}
     assert max((c.depth for c in contacts), default=0.0) < 0.003
     assert seen[-1].attached == {"red.center": "left"}

@@ -56,7 +56,7 @@ class AgentCapsules:
     capsule is a held object), ``gripper`` (K,) bool (palm or finger), ``mounted`` (K,)
     bool (stands on the table); ``tcp`` (3,) and whether it holds anything;
     ``gripper_low``: the height of the gripper's lowest point (m, exact: its boxes, for the
-    table, which the capsules would touch 7 mm early), None for the capsules' own."""
+    table, which the capsules would touch 0.7 mm early), None for the capsules' own."""
 
     name: str
     a: np.ndarray
