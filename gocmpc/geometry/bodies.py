@@ -176,7 +176,8 @@ BOX_MAX_CAPSULES = 32
 #: ``2 * (BOX_REACH - THIN_REACH)``) is cut into strips whose capsules reach at most this far
 #: (m) past its two large faces: open fingers come down over a tray beside a block resting
 #: against it with only ~2.5 mm to spare between the top face and the grasp's tolerance (the
-#: fingers' capsules reach 7.5 mm past their tips, plus ``close_margin``), where the grid's
+#: fingers' capsules reached 7.2 mm past their tips then, plus ``close_margin``; 0.7 mm now,
+#: :func:`finger_capsules`), where the grid's
 #: capsules reached 1.4 cm above a 1 cm tray and held the fingers 7 mm short (trial 13, t6)
 THIN_REACH = 0.0015
 #: ... with at most this many strips (beyond: this many, which reach least)
@@ -454,6 +455,8 @@ def gripper_boxes(opening: float = FINGER_OPEN) -> list[tuple[str, np.ndarray, n
     return out
 
 
+#: the name of the capsule round a real arm's tool (flange to TCP, ``AgentInfo.tool_radius``)
+TOOL = "tool"
 #: how far the finger tips reach below the TCP, m
 FINGER_TIP_DEPTH = 0.02  # the finger boxes end at z = 0.11 in the flange frame, TCP_OFFSET = 0.09
 #: clearance the backends keep between whatever the tool carries and the table top, m
@@ -472,7 +475,8 @@ def tool_floor(tcp_height: float = 0.0, lowest: float | None = None) -> float:
 def gripper_lowest(tool: np.ndarray, opening: float = FINGER_OPEN,
                    tcp_offset: float = TCP_OFFSET) -> float:
     """Height (m) of the lowest corner of the gripper's boxes for the TCP pose ``tool``
-    (4, 4; tool axis = its z): exact, where the capsules reach up to 7 mm past the tips."""
+    (4, 4; tool axis = its z): exact, where the capsules reach up to 0.7 mm past the tips
+    (and the palm's 2 cm past its faces)."""
     rot, tcp = tool[:3, :3], tool[:3, 3]
     flange = tcp - tcp_offset * rot[:, 2]
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
@@ -481,16 +485,64 @@ def gripper_lowest(tool: np.ndarray, opening: float = FINGER_OPEN,
     return float(np.min(flange[2] + corners @ rot[2]))
 
 
+#: the finger's tip: the lowest this much (m) of a finger box is covered by strips across it
+#: (along its width), as tall as the finger is thick, so the round ends of no capsule hang
+#: below the tip (one capsule round the whole finger reached 7.2 mm past it)
+FINGER_TIP_SLAB = 0.012
+#: ... and that many strips side by side across its thickness (the closing axis)
+FINGER_TIP_STRIPS = 2
+
+
+def finger_capsules(centre: np.ndarray, half: np.ndarray
+                    ) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
+    """Capsules (name suffix, a (3,), b (3,), radius) whose union contains one finger box
+    (centre, half extents (3,); its length along z, the tip at ``centre + half[2]``).
+
+    A capsule ends round, so one that contains a box's end face reaches past it (the box
+    rule's finger capsule: 7.2 mm past the tip, where a finger comes down over a plate beside
+    the block it grasps). So the tip is ``FINGER_TIP_SLAB`` of the finger cut into
+    ``FINGER_TIP_STRIPS`` strips along the finger's width (x), side by side across its
+    thickness (y), each covered by its :func:`strip_capsule`; the rest of the finger, above
+    them, by the :func:`strip_capsule` of its length, whose round lower end stays above the
+    tip. For the shipped 2 x 1.2 x 9 cm fingers: 0.7 mm past the tip, 5.7 mm past the inner
+    and outer faces (3.7 mm at the tip), 1.7 mm past the sides (6.7 mm at the tip's ends).
+    """
+    centre, half = np.asarray(centre, float), np.asarray(half, float)
+    slab = min(FINGER_TIP_SLAB, 2 * half[2])
+    tip = centre[2] + half[2]
+    out: list[tuple[str, np.ndarray, np.ndarray, float]] = []
+    upper = half[2] - slab / 2
+    if upper > 0:
+        a, b, r = strip_capsule(np.array([half[0], half[1], upper]))
+        mid = centre - np.array([0.0, 0.0, slab / 2])
+        out.append(("", mid + a, mid + b, r))
+    n = FINGER_TIP_STRIPS
+    cell = np.array([half[0], half[1] / n, slab / 2])
+    a, b, r = strip_capsule(cell)
+    for k in range(n):
+        y = centre[1] - half[1] + cell[1] * (2 * k + 1)
+        mid = np.array([centre[0], y, tip - slab / 2])
+        out.append((f"_tip{k}", mid + a, mid + b, r))
+    return out
+
+
 def _gripper_local(opening: float) -> tuple[list[str], np.ndarray, np.ndarray, list[float]]:
     """Palm and finger capsules in the flange frame (tool along +z): names, a (K,3), b, r,
-    each containing its box of :func:`gripper_boxes`."""
+    whose union contains the boxes of :func:`gripper_boxes` (the palm one capsule, each
+    finger those of :func:`finger_capsules`, named ``finger_left``, ``finger_left_tip0``,
+    ...)."""
     names, aa, bb, rr = [], [], [], []
     for name, centre, half in gripper_boxes(opening):
-        ca, cb, cr = box_capsule(half)
-        names.append(name)
-        aa.append(centre + ca)
-        bb.append(centre + cb)
-        rr.append(cr)
+        if name.startswith("finger"):
+            parts = [(name + suffix, a, b, r) for suffix, a, b, r in finger_capsules(centre, half)]
+        else:
+            ca, cb, cr = box_capsule(half)
+            parts = [(name, centre + ca, centre + cb, cr)]
+        for n, a, b, r in parts:
+            names.append(n)
+            aa.append(a)
+            bb.append(b)
+            rr.append(r)
     return names, np.array(aa), np.array(bb), rr
 
 
@@ -547,7 +599,13 @@ class UR5eBody:
     * ``upper_arm``, ``forearm``, ``wrist_1``, ``wrist_2``, ``wrist_3``: each DH origin to the
       next, radius max(link cylinder, joint sphere): 0.0567, 0.04725, 0.042, 0.042, 0.0399;
     * ``gripper``: the palm box by :func:`box_capsule`; ``finger_left``/``finger_right``: each
-      finger box at the given ``opening`` (default fully open, ``FINGER_OPEN``).
+      finger box at the given ``opening`` (default fully open, ``FINGER_OPEN``). With a TCP
+      offset other than the simulated gripper's (``info.tcp_offset``, a real arm's tool),
+      palm and fingers stand where the simulated gripper would at that TCP (the finger
+      tips ``FINGER_TIP_DEPTH`` past it), so grasps see the same gripper;
+    * ``tool`` (only with ``info.tool_radius``): flange -> TCP, that radius: the real
+      gripper, as the UR5e backend's clearance guard checks it between arms
+      (:class:`gocmpc.problem.collision.CollisionModel` keeps it from other agents only).
 
     The URDF is UR's DH chain with no lateral link offsets; the real UR5e's upper arm and
     forearm sit 0.138 m / 0.131 m beside that line (see docs/collisions.md).
@@ -556,11 +614,15 @@ class UR5eBody:
     articulated = True
 
     def __init__(self, info: AgentInfo, opening: float = FINGER_OPEN,
-                 tcp_offset: float = TCP_OFFSET):
+                 tcp_offset: float | None = None):
+        if tcp_offset is None:
+            tcp_offset = TCP_OFFSET if info.tcp_offset is None else float(info.tcp_offset)
         self.name = info.name
         self.kinematics = UR5eKinematics(info.base, tcp_offset)
         self.tcp_offset = tcp_offset
         self.opening = float(opening)
+        #: palm and fingers from the flange frame to where they stand at this TCP
+        self._gripper_shift = np.array([0.0, 0.0, tcp_offset - TCP_OFFSET])
         names = [c[0] for c in _ARM]
         fa = [c[1][0] for c in _ARM]
         fb = [c[2][0] for c in _ARM]
@@ -571,9 +633,16 @@ class UR5eBody:
         names += gnames
         fa += [6] * len(gnames)
         fb += [6] * len(gnames)
-        la += list(ga)
-        lb += list(gb)
+        la += list(ga + self._gripper_shift)
+        lb += list(gb + self._gripper_shift)
         radius += gr
+        if info.tool_radius is not None:
+            names.append(TOOL)
+            fa.append(6)
+            fb.append(6)
+            la.append((0.0, 0.0, 0.0))
+            lb.append((0.0, 0.0, tcp_offset))
+            radius.append(float(info.tool_radius))
         self.names: tuple[str, ...] = tuple(names)
         self.radius = np.array(radius)
         self._frame_a = np.array(fa)
@@ -587,7 +656,7 @@ class UR5eBody:
     def with_opening(self, opening: float) -> UR5eBody:
         """The same arm with its fingers at ``opening`` (m, 0 closed .. ``FINGER_LIMIT``), e.g.
         the held object's half width once the gripper has closed on it."""
-        return _reopened(self, opening, np.zeros(3))
+        return _reopened(self, opening, self._gripper_shift)
 
     # -- forward --------------------------------------------------------------------------
 
