@@ -363,7 +363,8 @@ def _rows(residual: Expr) -> list[Expr]:
     smooth where the original has a kink or an unbounded slope inside its set:
     ``max(a, b) + k`` one row per argument; ``|x| - R`` the rows ``x - R`` and ``-x - R``;
     ``norm(v) - R`` and ``sqrt(e) - R`` (R > 0) their squared forms ``(|v|^2 - R^2) / 2R``
-    and ``(e - R^2) / 2R``, equal to them to first order at the boundary (metres there);
+    and ``(e - R^2) / 2R``, equal to them to first order at the boundary (metres there), and
+    ``R - norm(v)``, ``R - sqrt(e)`` (``>=``) likewise;
     angle bounds in cosines (:func:`_in_cosines`). Other residuals are one row as they are.
     Why: the waypoint solver (IPOPT, an interior-point method) keeps its iterates strictly
     inside a constraint and is drawn towards its middle, where a norm or abs has no gradient
@@ -371,7 +372,14 @@ def _rows(residual: Expr) -> list[Expr]:
     0.0125`` stopped it at its iteration cap (the ReKep importer writes whole-cost balls in
     the squared form itself; this covers what it cannot, and specs written by hand)."""
     sign, core, offset = _peel(residual)
-    if sign < 0.0:  # -max, -|x|, -norm <= c: a disjunction or a kink outside the set
+    if sign < 0.0 and offset > 0.0 and isinstance(core, ir.Op) and \
+            core.name in ("norm", "sqrt"):
+        # R - |v| <= 0 (R > 0) as (R^2 - |v|^2) / 2R: the same set, but defined with a
+        # gradient everywhere. The norm's kink lies outside the set, yet the solver evaluates
+        # it where it starts: two held keypoints that both start at one guess made the
+        # derivative of |p - q| 0/0 and every solve NaN (trial 15, `distance(p, q) >= 0.28`)
+        return [_squared(core, offset, -1.0)]
+    if sign < 0.0:  # -max, -|x| <= c: a disjunction, or a kink outside the set
         return [_in_cosines(residual)]
     if isinstance(core, ir.Op) and core.shape == () and core.name == "max":
         a, b = core.args
@@ -381,12 +389,19 @@ def _rows(residual: Expr) -> list[Expr]:
         (x,) = core.args
         return [_shifted(x, offset), _shifted(ir.op("neg", x), offset)]
     if isinstance(core, ir.Op) and core.name in ("norm", "sqrt") and radius > 0.0:
-        (v,) = core.args
-        square = v if core.name == "sqrt" else \
-            ir.op("sumsq", v) if v.shape != () else ir.op("mul", v, v)
-        return [ir.op("mul", ir.const(1.0 / (2.0 * radius)),
-                      ir.op("sub", square, ir.const(radius * radius)))]
+        return [_squared(core, radius, 1.0)]
     return [_in_cosines(residual)]
+
+
+def _squared(core: ir.Op, radius: float, sign: float) -> Expr:
+    """``sign * (|v| - R)`` for ``core`` = norm(v) or sqrt(e) (R > 0) in its squared form
+    ``sign * (|v|^2 - R^2) / 2R``: zero on the same sphere, the same sign everywhere, and
+    equal to first order at the boundary (m there)."""
+    (v,) = core.args
+    square = v if core.name == "sqrt" else \
+        ir.op("sumsq", v) if v.shape != () else ir.op("mul", v, v)
+    return ir.op("mul", ir.const(sign / (2.0 * radius)),
+                 ir.op("sub", square, ir.const(radius * radius)))
 
 
 def _shifted(e: Expr, offset: float) -> Expr:

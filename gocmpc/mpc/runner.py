@@ -534,8 +534,8 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                 out.reason = (f"no feasible waypoint solution for {infeasible} consecutive "
                               + ("cycles; " if worker is None else "plans; ")
                               + ("constraints that cannot hold:\n" + diagnosis(findings)
-                                 if findings else _unexplained(controller)
-                                 + _bodies_reason(controller, obs))
+                                 if findings else _not_a_number(controller)
+                                 or _unexplained(controller) + _bodies_reason(controller, obs))
                               + _stopped_on(controller))
                 break
             if result.done:
@@ -707,14 +707,31 @@ def _stopped_on(controller: Controller, most: int = 3) -> str:
     and separation rows the problem adds itself); "" if no solve got that far."""
     seen, lines = set(), []
     for r in controller.failed_solves:
-        if not r.worst or not np.isfinite(r.violation) or (r.worst, r.worst_at) in seen:
+        if not r.worst or (r.worst, r.worst_at) in seen or \
+                not (r.not_a_number or np.isfinite(r.violation)):
             continue
         seen.add((r.worst, r.worst_at))
-        lines.append(f"{r.worst_at or '<waypoint problem>'}: note: the waypoint solver stopped on "
-                     f"`{r.worst}`, beyond its bounds by {r.violation:.4g}")
+        where = r.worst_at or '<waypoint problem>'
+        lines.append(f"{where}: note: the waypoint solver stopped on `{r.worst}`, "
+                     + ("whose value or derivative is not a number (NaN) there"
+                        if r.not_a_number else f"beyond its bounds by {r.violation:.4g}"))
         if len(lines) == most:
             break
     return "\nwhere it stopped (the largest residual):\n" + "\n".join(lines) if lines else ""
+
+
+def _not_a_number(controller: Controller) -> str:
+    """The waypoint stop's reason when the last solves failed on a NaN ("" if not): the
+    problem has no derivative where the solver evaluated it, whatever is feasible (trial
+    15: a norm at zero was blamed on the arms' bodies)."""
+    solves = controller.failed_solves
+    if not solves or not all(r.not_a_number for r in solves):
+        return ""
+    rows = sorted({f"`{r.worst}`" for r in solves})
+    return ("the waypoint solver met a value that is not a number (NaN) in "
+            + ", ".join(rows) + ": a relation without a derivative where the solver "
+            "evaluated it (e.g. sqrt(x) at x = 0, or a division by zero); write it in a form "
+            "defined everywhere (a squared distance instead of its root)")
 
 
 def _unexplained(controller: Controller) -> str:

@@ -43,8 +43,10 @@ from gocmpc.source import Span
 
 def _ipopt(goc: Goc) -> dict:
     f = goc.settings.feasibility
+    # quiet like the waypoint solver's (gocmpc.problem.waypoints): no CasADi warnings on
+    # the user's terminal
     return {"expand": True, "print_time": False, "error_on_fail": False,
-            "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": f.max_iter,
+            "show_eval_warnings": False, "calc_lam_p": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": f.max_iter,
             "ipopt.tol": f.tol, "ipopt.constr_viol_tol": f.constr_viol_tol}
 
 

@@ -15,9 +15,17 @@ def _stack(xs: list) -> ca.SX:
     return ca.vertcat(*xs)
 
 
+#: m: how far a relation's norm may be off in the solver. |v| has no derivative at v = 0
+#: (CasADi's is 0/0, NaN), and the solver evaluates a norm there whenever two points start
+#: at one guess, inside a sum, a max or anything else that cannot be squared
+#: (:func:`gocmpc.ir.lower._rows` squares the bounds). sqrt(|v|^2 + e^2) - e is within e of
+#: |v| (e^2 / 2|v| off at |v|), a micrometre against millimetre tolerances, and its
+#: curvature, at most 1/e, only that large within micrometres of zero.
+NORM_EPS = 1e-6
+
 CASADI = MathNamespace(
     const=_const,
-    norm=lambda x: ca.sqrt(ca.sumsqr(x)),
+    norm=lambda x: smooth_norm(x, NORM_EPS),
     dot=ca.dot,
     cross=ca.cross,
     minimum=ca.fmin,

@@ -110,6 +110,23 @@ class WaypointProblem:
     nlp: dict | None = field(default=None, repr=False)
     cold_options: dict | None = field(default=None, repr=False)
     _cold: ca.Function | None = field(default=None, repr=False)
+    _nan_check: ca.Function | None = field(default=None, repr=False)
+
+    def not_a_number(self, x: np.ndarray, params: np.ndarray) -> int | None:
+        """The first row of g whose value or derivative is not a number at ``x`` (-1: the
+        cost's), None if every one is finite: where a solve that IPOPT ended with
+        ``Invalid_Number_Detected`` met it (built on first use)."""
+        if self._nan_check is None:
+            assert self.nlp is not None
+            nlp = self.nlp
+            self._nan_check = ca.Function("waypoints_nan", [nlp["x"], nlp["p"]], [
+                nlp["g"], ca.jacobian(nlp["g"], nlp["x"]), ca.gradient(nlp["f"], nlp["x"])])
+        g, jac, grad = (ca.DM(v).full() for v in self._nan_check(np.nan_to_num(x), params))
+        bad = ~np.isfinite(g.ravel()) | ~np.all(np.isfinite(jac), axis=1) if g.size \
+            else np.zeros(0, bool)
+        if bad.any():
+            return int(np.argmax(bad))
+        return None if np.all(np.isfinite(grad)) else -1
 
     def cold_solver(self) -> ca.Function:
         """IPOPT set up for a start without multipliers (default barrier, no warm init),
@@ -440,6 +457,12 @@ def build_waypoint_problem(goc: Goc, assignment: Mapping[str, str],
         "expand": True,
         "print_time": False,
         "error_on_fail": False,
+        # CasADi writes its evaluation warnings (a NaN in a derivative) to the user's
+        # terminal, a hundred a run; the solver reports them as its status instead
+        # (:meth:`WaypointProblem.not_a_number` finds the row). The multipliers of the
+        # parameters are never used, and computing them printed one more warning each.
+        "show_eval_warnings": False,
+        "calc_lam_p": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.max_iter": ws.max_iter,

@@ -21,7 +21,7 @@ import numpy as np
 
 from gocmpc.errors import SolverError
 from gocmpc.ir.goc import Goc
-from gocmpc.ir.traversal import agent_sequences
+from gocmpc.ir.traversal import agent_sequences, node_agents
 from gocmpc.problem.waypoints import Cut, WaypointProblem, build_waypoint_problem, restricts
 from gocmpc.solvers.status import SolveStatus
 
@@ -55,6 +55,9 @@ class WaypointResult:
     lengths: dict[str, float] = field(default_factory=dict)  # agent -> polyline length, m
     #: where the spec wrote ``worst``'s relation (None: a row the problem adds itself)
     worst_at: str | None = None
+    #: the solve met a value or derivative that is not a number (NaN; ``worst`` is its row,
+    #: ``violation`` is NaN): a failure of the problem's formulation, not an infeasibility
+    not_a_number: bool = False
 
     def score(self, makespan_weight: float) -> float:
         """Total path length plus ``makespan_weight`` times the longest agent's: comparable
@@ -191,8 +194,10 @@ class WaypointSolver:
         x = np.asarray(sol["x"], float).ravel()
         gval = np.asarray(sol["g"], float).ravel()
         cost = float(sol["f"])
-        if not (np.all(np.isfinite(x)) and np.isfinite(cost)):
-            return self._failed(sequences, assignment, elapsed, build_time)
+        if stats.get("return_status") == "Invalid_Number_Detected" or \
+                not (np.all(np.isfinite(x)) and np.isfinite(cost)):
+            return self._not_a_number(prob, key, x, params, sequences, assignment, elapsed,
+                                      build_time, relax_reach)
         viol_lo = np.maximum(lbg - gval, 0.0) if gval.size else np.zeros(0)
         viol_hi = np.maximum(gval - ubg, 0.0) if gval.size else np.zeros(0)
         viol = np.maximum(viol_lo, viol_hi)
@@ -233,6 +238,25 @@ class WaypointSolver:
                               violation, int(stats.get("iter_count", 0)), elapsed, build_time,
                               worst, lengths, worst_at)
 
+    def _not_a_number(self, prob: WaypointProblem, key: tuple, x: np.ndarray,
+                      params: np.ndarray, sequences: dict[str, list[str]],
+                      assignment: Mapping[str, str], elapsed: float, build_time: float,
+                      relax_reach: bool) -> WaypointResult:
+        """A failed solve that met a NaN, with the row it met it at: the next one starts
+        cold from another guess, like any failure."""
+        row = prob.not_a_number(x, params)
+        if row is None or row < 0:
+            worst, at = "the path-length cost", None
+        else:
+            worst, at = prob.constraint_labels[row], prob.constraint_locations[row]
+        log.debug("waypoint solve: not a number at %s (%s)", worst, at)
+        if not relax_reach:
+            self._warm.pop(key, None)
+            self._failures[key] = self._failures.get(key, 0) + 1
+        return WaypointResult(SolveStatus.FAILED, float("inf"), {}, sequences,
+                              dict(assignment), float("nan"), 0, elapsed, build_time, worst,
+                              {}, at, not_a_number=True)
+
     def _failed(self, sequences: dict[str, list[str]], assignment: Mapping[str, str],
                 elapsed: float, build_time: float) -> WaypointResult:
         return WaypointResult(SolveStatus.FAILED, float("inf"), {}, sequences,
@@ -269,13 +293,18 @@ class WaypointSolver:
         out[3:] = angle
         info = self.goc.node(node)
         asg = dict(prob.assignment)
-        # a constraint on this agent's own position first: two agents that meet at a node
-        # would otherwise both start at its first keypoint, where their separation row has
-        # no gradient
-        mine = [c for c in info.waypoint if c.keypoint_keys() and any(
-            ref.resolved(asg) == agent for ref in c.agents())]
+        # a constraint on this agent's own position, or on what it carries, first: two
+        # agents that meet at a node would otherwise both start at its first keypoint, where
+        # their separation row has no gradient (two arms carrying a mat by its ends both
+        # started over its left end)
+        held = {k for k, st in self.goc.keypoint_states.get(node, {}).items()
+                if st.kind == "held" and
+                self.goc.manipulation(st.manipulation).agent.resolve(asg) == agent} \
+            if len(node_agents(self.goc, node, asg)) > 1 else set()
+        mine = [c for c in info.waypoint if c.keypoint_keys() and (any(
+            ref.resolved(asg) == agent for ref in c.agents()) or c.keypoint_keys() & held)]
         for c in mine + [c for c in info.waypoint if c not in mine]:
-            keys = sorted(c.keypoint_keys())
+            keys = sorted(c.keypoint_keys() & held) or sorted(c.keypoint_keys())
             if keys:
                 out[:3] = p0[prob.keypoint_index[keys[0]]] + np.array([0.0, 0.0, 0.05])
                 break

@@ -1,5 +1,5 @@
 """Comparisons held in smooth rows (``gocmpc.ir.lower._rows``): ``max(a, b) + k <= 0`` one
-row per argument, ``|x| <= R`` two half-spaces, ``norm(v) <= R`` squared; the rows hold
+row per argument, ``|x| <= R`` two half-spaces, ``norm(v) <= R`` and ``>= R`` squared; the rows hold
 exactly when the comparison does (max and abs: their largest row *is* the residual; norms:
 equal to first order at the boundary), and none has a kink or a point without a gradient
 inside its set, where the waypoint solver (interior point) is drawn to."""
@@ -27,8 +27,10 @@ CASES = {  # relation -> (rows, the residual as a function of d = c3 - c1, exact
     f"norm({D}) <= 0.1": (1, lambda d: np.linalg.norm(d) - 0.1, False),
     f"sqrt(dot({D}, {D})) - 0.02 <= 0.08": (1, lambda d: np.linalg.norm(d) - 0.1, False),
     "distance(cloth.c1, cloth.c3) <= 0.1": (1, lambda d: np.linalg.norm(d) - 0.1, False),
-    # left as they are: norm >= R (its kink is outside the set), min (a disjunction)
-    f"norm({D}) >= 0.1": (1, lambda d: 0.1 - np.linalg.norm(d), True),
+    # norm >= R squared too: its kink is outside the set, but the solver starts there
+    f"norm({D}) >= 0.1": (1, lambda d: 0.1 - np.linalg.norm(d), False),
+    "distance(cloth.c1, cloth.c3) >= 0.1": (1, lambda d: 0.1 - np.linalg.norm(d), False),
+    # left as it is: min (a disjunction)
     f"min({D}[0], {D}[1]) <= 0.02": (1, lambda d: min(d[0], d[1]) - 0.02, True),
 }
 
