@@ -805,6 +805,10 @@ class _Compiler:
                 for k in e.keypoints:
                     events[k].append((n, e))
         by_key: dict[str, list[Manipulation]] = defaultdict(list)
+        rigid = {o.name for o in self.objects if not o.deformable}
+        # (keypoint, agent) of a second hold refused on a rigid object: its release is no
+        # error of its own (it would say "nobody holds it", pointing at the wrong line)
+        refused: set[tuple[str, AgentRef]] = set()
         for k, evs in events.items():
             for (n1, e1), (n2, e2) in zip(evs, evs[1:], strict=False):
                 if not ordered(n1, n2):
@@ -820,9 +824,23 @@ class _Compiler:
                         continue
                     if open_grasp is None:
                         open_grasp = (n, [e])
+                    elif object_of(k) in rigid and \
+                            e.agent not in [x.agent for x in open_grasp[1]]:
+                        self._effect_error(
+                            f"'{object_of(k)}' would be held by "
+                            f"{', '.join(str(x.agent) for x in open_grasp[1])} and {e.agent} "
+                            f"at once (both grasp it at {n}): two agents cannot carry one "
+                            "rigid object together", e, n,
+                            hint="a hand-over passes it in one synchronised stage: the giver "
+                                 "releases, the taker grasps; to carry a long part with two "
+                                 "arms, make it `shape: cloth` (its keypoints move apart) or "
+                                 "let one arm carry it")
+                        refused.add((k, e.agent))
                     else:
                         open_grasp[1].append(e)
                 else:
+                    if (k, e.agent) in refused:
+                        continue
                     if open_grasp is None:
                         self._effect_error(f"release of {e.target} at {n}, but nobody holds "
                                            "it then", e, n)

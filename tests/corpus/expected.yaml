@@ -138,6 +138,11 @@
   line: 9
   column: 11
   message: "pick_place() takes 4 arguments, got 5"
+- file: rigid_grasped_by_two.yaml
+  covers: "two agents grasping one rigid object in one synchronised stage (no release error after it)"
+  line: 17
+  column: 27
+  message: "'bar' would be held by <?a> and <?b> at once (both grasp it at carry.grab): two agents cannot carry one rigid object"
 - file: two_agents_hold.yaml
   covers: "two agents holding one rigid object without a sync stage"
   line: 17

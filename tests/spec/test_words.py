@@ -363,7 +363,6 @@ actions:
       - name: grasp
         agents: ['?a', '?b']
         waypoint: ['at(?a.ee, o.l)', 'at(?b.ee, o.r)']
-        grasp: ['?a: o', '?b: o']
 plan:
   - {id: s, action: lift, args: ['?a', '?b', bar]}
 """
@@ -373,8 +372,7 @@ plan:
     # the same stages reached together by `order: =` are checked as well
     split = text.replace("HALF", "0.03").replace("""      - name: grasp
         agents: ['?a', '?b']
-        waypoint: ['at(?a.ee, o.l)', 'at(?b.ee, o.r)']
-        grasp: ['?a: o', '?b: o']""", """      - name: at_l
+        waypoint: ['at(?a.ee, o.l)', 'at(?b.ee, o.r)']""", """      - name: at_l
         agents: ['?a']
         waypoint: ['at(?a.ee, o.l)']
       - name: at_r

@@ -1,0 +1,81 @@
+"""What validate says to the mistakes of trial 15's user, each once, at its own line: a
+rigid object grasped by two agents in one stage (refused at the second grasp, with no
+release error after it; a cloth's keypoints may be), and no error that only follows from
+an earlier one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gocmpc.errors import SpecError
+from gocmpc.ir.compile import compile_spec
+from gocmpc.spec.loader import parse_spec_text
+
+ROOT = Path(__file__).resolve().parents[2]
+
+BEAM = """\
+task: beam
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+objects:
+  beam:
+    shape: SHAPE
+    size: [0.04, 0.40, 0.04]
+    position: [0.40, 0.0, 0.02]
+    keypoints: {center: [0, 0, 0], end_l: [0, -0.16, 0], end_r: [0, 0.16, 0]}
+actions:
+  - name: co_carry
+    params: ['?a: agent', '?b: agent', 'o: object', 'ka: keypoint', 'kb: keypoint']
+    stages:
+      - name: grasp
+        agents: ['?a', '?b']
+        waypoint: ['at(?a.ee, ka)', 'at(?b.ee, kb)']
+        grasp: GRASP
+      - name: put
+        agents: ['?a', '?b']
+        waypoint: ['offset(o.center, [0.55, 0, 0.02], [0, 0, 0], 0.01)']
+        release: RELEASE
+plan:
+  - {id: carry, action: co_carry, args: [left, right, beam, beam.end_l, beam.end_r]}
+"""
+
+
+def _beam(grasp: str, release: str, shape: str = "box") -> str:
+    return BEAM.replace("GRASP", grasp).replace("RELEASE", release).replace("SHAPE", shape)
+
+
+def errors(text: str, name: str = "b.yaml") -> list[tuple[str, int, int, str | None]]:
+    syntax = "goc" if name.endswith(".goc") else "yaml"
+    with pytest.raises(SpecError) as info:
+        compile_spec(parse_spec_text(text, name, syntax), sources={name: text})
+    return [(d.message, d.span.line, d.span.column, d.hint) for d in info.value.diagnostics]
+
+
+@pytest.mark.parametrize("release", ["['?a: o', '?b: o']", "['?a: o']", "['?b: o']"])
+def test_a_rigid_object_grasped_by_two_agents_is_refused_at_the_second_grasp(release):
+    text = _beam("['?a: o', '?b: o']", release)
+    errs = errors(text)
+    assert len(errs) == 1, errs
+    message, line, column, hint = errs[0]
+    assert "'beam' would be held by left and right at once" in message
+    assert "two agents cannot carry one rigid object together" in message
+    grasp = text.splitlines()[line - 1]
+    assert "grasp:" in grasp and grasp[column - 1:].startswith("?b: o")
+    assert "hand-over passes it in one synchronised stage" in hint
+
+
+def test_two_agents_may_hold_two_keypoints_of_one_cloth():
+    text = _beam("['?a: ka', '?b: kb']", "['?a: ka', '?b: kb']", shape="cloth") \
+        .replace("size: [0.04, 0.40, 0.04]", "size: [0.04, 0.40]")
+    goc = compile_spec(parse_spec_text(text, "b.yaml", "yaml"))
+    assert {m.agents[0].name for m in goc.manipulations} == {"left", "right"}
+
+
+@pytest.mark.parametrize("spec", ["specs/cloth_folding.yaml", "trial/specs/mat_carry.yaml",
+                                  "specs/handover.yaml", "specs/examples/relay3.yaml"])
+def test_cloth_held_by_two_agents_and_one_stage_hand_overs_stay_valid(spec):
+    path = ROOT / spec
+    compile_spec(parse_spec_text(path.read_text(), str(path), "yaml"))
