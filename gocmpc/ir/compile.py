@@ -102,7 +102,9 @@ class _Compiler:
 
     # ------------------------------------------------------------------ helpers
     def error(self, message: str, span: Span | None, hint: str | None = None) -> None:
-        self.diags.append(self._local(Diagnostic(message, span, hint)))
+        d = self._local(Diagnostic(message, span, hint))
+        if d not in self.diags:  # an own action's mistake, once, not once per step using it
+            self.diags.append(d)
 
     def _local(self, d: Diagnostic, step: PlanStep | None = None) -> Diagnostic:
         """Move a diagnostic that points into a library (``<std>``) to the plan step using
@@ -591,10 +593,32 @@ class _Compiler:
                 if eff is not None:
                     effects.append(eff)
         return NodeInfo(nid, s.step.id, st.name, s.schema.name, tuple(agents), tuple(waypoint),
-                        tuple(effects), st.span, float(st.dwell),
+                        tuple(effects), st.span, self._dwell(s, st),
                         bound=_bound_text(s.bindings),
                         step_span=s.step.field_span("args") if "args" in s.step.model_fields_set
                         else s.step.span)
+
+    def _dwell(self, s: _Step, st: StageDecl) -> float:
+        """The stage's dwell in seconds: a number, or what the step binds the action's number
+        parameter of that name to (0 after an error, reported at the stage's ``dwell``)."""
+        if not isinstance(st.dwell, str):
+            return float(st.dwell)
+        span = st.field_span("dwell")
+        b = s.bindings.get(st.dwell)
+        if b is None or b.kind != "number" or b.value is None:
+            numbers = [p.name for p in s.schema.params if p.type == "number"]
+            self.error(f"dwell {st.dwell}: {s.schema.name}() has no number parameter "
+                       f"'{st.dwell}'", span,
+                       hint=(f"its number parameters: {', '.join(numbers)}; " if numbers
+                             else "") + f"declare one ({st.dwell}: number = 0.5) or write "
+                            "the seconds (dwell 0.5)")
+            return 0.0
+        value = b.value[0]
+        if not 0.0 <= value <= 600.0:
+            self.error(f"dwell {st.dwell} = {value:g} s in step {s.step.id}: a dwell is a "
+                       "time within 0..600 s", span)
+            return 0.0
+        return value
 
     def _effect(self, kind: str, item: str, agents: list[AgentRef], st: StageDecl, scope: Scope,
                 span: Span | None, index: int, count: int) -> Effect | None:

@@ -196,7 +196,8 @@ class StageDecl(Node):
     several agents make a synchronised stage. ``grasp``/``release`` name objects (``o``) or
     single keypoints (``cloth.corner``) attached to / detached from the stage's agent.
     ``dwell`` (s): how long the waypoint relations must hold, without a break, before the
-    stage counts as done (a pour held tipped while the liquid runs out).
+    stage counts as done (a pour held tipped while the liquid runs out); a number, or the
+    name of one of the action's ``number`` parameters.
     """
 
     name: str
@@ -205,9 +206,23 @@ class StageDecl(Node):
     path: list[str] = Field(default_factory=list)
     grasp: list[str] = Field(default_factory=list)
     release: list[str] = Field(default_factory=list)
-    dwell: float = Field(default=0.0, ge=0.0, le=600.0,
-                         description="seconds the waypoint relations must hold before the "
-                                     "stage is done")
+    dwell: float | str = Field(default=0.0,
+                               description="seconds the waypoint relations must hold before "
+                                           "the stage is done: a number (0..600), or the name "
+                                           "of a number parameter of the action")
+
+    @field_validator("dwell")
+    @classmethod
+    def _dwell(cls, v: float | str) -> float | str:
+        # a name is checked against the action's parameters when a step binds them
+        if isinstance(v, str):
+            if not v.isidentifier():
+                raise ValueError(f"dwell takes seconds: a number, or the name of a number "
+                                 f"parameter of the action, got {v!r}")
+            return v
+        if not 0.0 <= v <= 600.0:
+            raise ValueError(f"dwell must be a time within 0..600 s, got {v:g}")
+        return v
 
 
 class ActionSchema(Node):

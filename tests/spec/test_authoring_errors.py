@@ -79,3 +79,54 @@ def test_two_agents_may_hold_two_keypoints_of_one_cloth():
 def test_cloth_held_by_two_agents_and_one_stage_hand_overs_stay_valid(spec):
     path = ROOT / spec
     compile_spec(parse_spec_text(path.read_text(), str(path), "yaml"))
+
+
+LOOK_GOC = """\
+task look
+agent left {kind ur5e base [0, -0.5, 0] start [0.3, -0.35, 0.3]}
+object part {position [0.45, 0, 0.02] keypoint top [0, 0, 0.03]}
+action inspect(?a: agent, k: keypoint, hold: number = 0.5) {
+  stage look {
+    agents ?a
+    waypoint offset(?a.ee, k, [0, 0, 0.1])
+    dwell DWELL
+  }
+}
+plan {
+  first: inspect(?a, part.top)
+  second: inspect(?a, part.top, HOLD) after first
+}
+"""
+
+
+def _look(dwell: str, hold: str = "1.5", syntax: str = "goc") -> str:
+    text = LOOK_GOC.replace("DWELL", dwell).replace("HOLD", hold)
+    if syntax == "yaml":
+        from gocmpc.spec.format import to_yaml
+        text = to_yaml(parse_spec_text(text, "l.goc", "goc"))
+    return text
+
+
+@pytest.mark.parametrize("syntax", ["goc", "yaml"])
+def test_a_dwell_may_be_a_number_parameter_of_the_action(syntax):
+    name = f"l.{syntax}"
+    goc = compile_spec(parse_spec_text(_look("hold", syntax=syntax), name, syntax))
+    assert goc.node("first.look").dwell == 0.5  # the default
+    assert goc.node("second.look").dwell == 1.5  # what the step binds
+
+
+@pytest.mark.parametrize("syntax", ["goc", "yaml"])
+def test_a_dwell_naming_no_number_parameter_is_refused_at_the_dwell_once(syntax):
+    text = _look("pause", syntax=syntax)
+    errs = errors(text, f"l.{syntax}")
+    assert len(errs) == 1, errs  # two steps use the action: one error
+    message, line, column, hint = errs[0]
+    assert message == "dwell pause: inspect() has no number parameter 'pause'"
+    assert text.splitlines()[line - 1][column - 1:].startswith("pause")
+    assert "its number parameters: hold" in hint
+
+
+def test_a_dwell_parameter_bound_out_of_range_is_refused():
+    errs = errors(_look("hold", hold="-1"), "l.goc")
+    assert [m for m, *_ in errs] == ["dwell hold = -1 s in step second: a dwell is a time "
+                                     "within 0..600 s"]
