@@ -63,6 +63,9 @@ def summary(goc: Goc) -> dict[str, Any]:
         "distinct": [list(p) for p in goc.distinct],
         "synchronised": [n for n in goc.nodes if goc.node(n).synchronised],
         "reached_together": [list(g) for g in goc.synchronise],
+        # each `=` of `order:` (a chain a = b = c is two): no edge of the graph, which only
+        # points forward, but drawn and counted beside its edges
+        "synchronisations": sum(len(g) - 1 for g in goc.synchronise),
         "grasp_intervals": [{"id": m.id, "agents": [str(a) for a in m.agents],
                              "keypoints": list(m.keypoints), "grasp": m.grasp,
                              "release": m.release} for m in goc.manipulations],
@@ -103,7 +106,9 @@ def _summary_table(path: Path, info: dict[str, Any]) -> Table:
     row("objects", ", ".join(info["objects"]) or "none")
     row("nodes", str(info["nodes"]))
     kinds = ", ".join(f"{n} {k}" for k, n in info["edge_kinds"].items())
-    row("edges", f"{info['edges']}" + (f" ({kinds})" if kinds else ""))
+    syncs = info["synchronisations"]
+    row("edges", f"{info['edges']}" + (f" ({kinds})" if kinds else "")
+        + (f"; {syncs} synchronisation{'s' if syncs > 1 else ''} (=)" if syncs else ""))
     subtasks = [f"<{s['id']}> -> {' | '.join(s['eligible'])}   ({', '.join(s['steps'])})"
                 for s in info["subtasks"]]
     if info["distinct"]:

@@ -8,7 +8,10 @@ Every renderer draws the same picture, built once by :func:`graph_view`:
 - nodes visited by assignable subtasks filled with one colour per subtask (striped when
   several subtasks meet), explained by a legend that lists each subtask's eligible agents;
 - synchronised nodes (several agents arrive together) with a double, bold border;
-- edges labelled with their path constraints; ``order``/``after`` edges dashed.
+- edges labelled with their path constraints; ``order``/``after`` edges dashed;
+- stages reached together (``order: a = b``) joined by a double line without an arrow,
+  labelled ``=`` (in DOT also drawn side by side): not an edge of the graph, whose edges
+  only ever point forward.
 
 :func:`render_image` uses Graphviz's ``dot`` program when it is on ``PATH`` and otherwise a
 pure-Python matplotlib drawing (a layered layout over topological generations), so an
@@ -105,6 +108,8 @@ class GraphView:
     nodes: tuple[NodeView, ...]
     edges: tuple[EdgeView, ...]
     legend: tuple[LegendEntry, ...]
+    #: pairs of stages reached together (``order: a = b``; a chain a = b = c gives a-b, b-c)
+    together: tuple[tuple[str, str], ...] = ()
 
 
 def subtask_colour(index: int) -> str:
@@ -156,7 +161,8 @@ def graph_view(goc: Goc) -> GraphView:
         bound = goc.node(b).bound
         edges.append(EdgeView(a, b, e.kind, tuple(
             line for c in e.path for line in _wrap(bound_text(constraint_text(c), bound)))))
-    return GraphView(goc.name, tuple(nodes), tuple(edges), legend)
+    together = tuple((g[i], g[i + 1]) for g in goc.synchronise for i in range(len(g) - 1))
+    return GraphView(goc.name, tuple(nodes), tuple(edges), legend, together)
 
 
 # ---------------------------------------------------------------------- DOT
@@ -212,6 +218,9 @@ def to_dot(goc: Goc) -> str:
             attrs["tooltip"] = _dot_str(edge.kind)
         tail = f" {_dot_attrs(attrs)}" if attrs else ""
         out.append(f"  {_dot_str(edge.source)} -> {_dot_str(edge.target)}{tail};")
+    for a, b in view.together:
+        out.append(f"  {_dot_str(a)} -> {_dot_str(b)} {_dot_attrs(_TOGETHER)};")
+        out.append(f"  {{rank=same; {_dot_str(a)}; {_dot_str(b)};}}")
     out += ["", "  subgraph cluster_legend {",
             '    label="legend"; style="rounded,dashed"; fontname="Helvetica"; fontsize=10;',
             '    node [shape=box, style="rounded,filled", fontsize=9];']
@@ -224,11 +233,22 @@ def to_dot(goc: Goc) -> str:
         keys.append('"legend:fixed"')
         out.append(f'    "legend:fixed" [label="fixed agents", fillcolor={_dot_str(FIXED_FILL)}];')
     keys += ['"legend:sync"', '"legend:from"', '"legend:to"']
+    if view.together:
+        keys += ['"legend:eq_a"', '"legend:eq_b"']
     out += [
         f'    "legend:sync" [label="synchronised: agents arrive together", '
         f"fillcolor={_dot_str(FIXED_FILL)}, peripheries=2, penwidth=2];",
         '    "legend:from" [shape=point, width=0.05]; "legend:to" [shape=point, width=0.05];',
         '    "legend:from" -> "legend:to" [style=dashed, label="order / after", minlen=2];',
+    ]
+    if view.together:
+        out += [
+            '    "legend:eq_a" [shape=point, width=0.05]; "legend:eq_b" [shape=point, '
+            'width=0.05];',
+            f'    "legend:eq_a" -> "legend:eq_b" '
+            f'{_dot_attrs({**_TOGETHER, "label": _dot_str(TOGETHER_LEGEND), "minlen": "2"})};',
+        ]
+    out += [
         # one row, in this order: same rank plus invisible edges between neighbours
         f"    {{rank=same; {'; '.join(keys)};}}",
         f"    {' -> '.join(keys[:-1])} [style=invis];",
@@ -237,6 +257,13 @@ def to_dot(goc: Goc) -> str:
         "",
     ]
     return "\n".join(out)
+
+
+#: DOT attributes of a pair of stages reached together: a double line, no arrow, outside the
+#: ranking (it is no precedence)
+_TOGETHER = {"dir": "none", "color": '"#444444:invis:#444444"', "constraint": "false",
+             "label": '"="', "tooltip": '"reached together (order: a = b)"'}
+TOGETHER_LEGEND = "= : reached together (order a = b)"
 
 
 # ---------------------------------------------------------------------- Mermaid
@@ -285,11 +312,15 @@ def to_mermaid(goc: Goc) -> str:
             out.append(f'  {ids[edge.source]} {arrow}|"{text}"| {ids[edge.target]}')
         else:
             out.append(f"  {ids[edge.source]} {arrow} {ids[edge.target]}")
+    for a, b in view.together:
+        out.append(f'  {ids[a]} ===|"="| {ids[b]}')
     out.append('  subgraph legend["legend"]')
     for i, entry in enumerate(view.legend):
         text = _mmd_text(f"{entry.slot}: subtask, any of " + ", ".join(entry.eligible))
         out.append(f'    legend_{i}["{text}"]')
     out.append('    legend_sync[["synchronised: agents arrive together"]]')
+    if view.together:
+        out.append(f'    legend_eq["{_mmd_text(TOGETHER_LEGEND)}"]')
     has_fixed = any(not n.fills for n in view.nodes)
     if has_fixed:
         out.append('    legend_fixed["fixed agents"]')
@@ -505,6 +536,8 @@ def _draw_matplotlib(view: GraphView, layer: dict[str, int], fmt: ImageFormat) -
     if any(not n.fills for n in view.nodes):
         legend_lines.append("fixed agents")
     legend_lines += ["synchronised: agents arrive together", "order / after"]
+    if view.together:
+        legend_lines.append(TOGETHER_LEGEND)
     legend_step = 2.1 * _LABEL_LINE_H
     legend_h = 1.6 * _LINE_H + len(legend_lines) * legend_step
     legend_w = 0.5 + max(len(t) for t in legend_lines) * _LABEL_CHAR_W
@@ -545,11 +578,16 @@ def _draw_matplotlib(view: GraphView, layer: dict[str, int], fmt: ImageFormat) -
     if any(not n.fills for n in view.nodes):
         swatches.append((FIXED_FILL, {}))
     swatches.append((FIXED_FILL, {"sync": True}))
-    for text, (fill, how) in zip(legend_lines, swatches + [("", {"line": True})], strict=True):
+    swatches.append(("", {"line": True}))
+    if view.together:
+        swatches.append(("", {"together": True}))
+    for text, (fill, how) in zip(legend_lines, swatches, strict=True):
         cy = ly - legend_step / 2
         if how.get("line"):
             ax.add_line(Line2D([_MARGIN, _MARGIN + 0.32], [cy, cy], color="#444444",
                                linestyle="--", linewidth=1.0))
+        elif how.get("together"):
+            _double_line(ax, (_MARGIN, cy), (_MARGIN + 0.32, cy))
         else:
             sw = Rectangle((_MARGIN, cy - 0.055), 0.32, 0.11, facecolor=fill,
                            edgecolor="#333333", linewidth=1.8 if how.get("sync") else 0.8)
@@ -607,11 +645,31 @@ def _draw_matplotlib(view: GraphView, layer: dict[str, int], fmt: ImageFormat) -
                     bbox={"boxstyle": "round,pad=0.15", "facecolor": "white",
                           "edgecolor": "none", "alpha": 0.85})
 
+    # stages reached together: a double line between the boxes' facing sides, labelled "="
+    for a, b in view.together:
+        s, t = sorted((boxes[a], boxes[b]), key=lambda box: box.x)
+        start = (s.x + s.width / 2, s.top - s.height / 2)
+        end = (t.x - t.width / 2, t.top - t.height / 2)
+        _double_line(ax, start, end)
+        ax.text((start[0] + end[0]) / 2, (start[1] + end[1]) / 2, "=", ha="center",
+                va="bottom", family="monospace", fontsize=_FONT, fontweight="bold",
+                color="#222222", zorder=4)
+
     buf = io.BytesIO()
     dpi = min(150.0, _MAX_PIXELS / max(width, height))
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "gocmpc"}):
         fig.savefig(buf, format=fmt, dpi=dpi, metadata=_metadata(fmt))
     return buf.getvalue()
+
+
+def _double_line(ax, start: tuple[float, float], end: tuple[float, float]) -> None:
+    """Two parallel lines (a wide dark one with a thin white one inside), under the boxes."""
+    from matplotlib.lines import Line2D
+
+    xs, ys = [start[0], end[0]], [start[1], end[1]]
+    ax.add_line(Line2D(xs, ys, color="#444444", linewidth=3.2, zorder=1,
+                       solid_capstyle="butt"))
+    ax.add_line(Line2D(xs, ys, color="white", linewidth=1.2, zorder=1, solid_capstyle="butt"))
 
 
 def _metadata(fmt: ImageFormat) -> dict[str, str | None]:

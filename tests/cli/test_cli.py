@@ -369,3 +369,11 @@ def test_entry_point_in_a_fresh_process(broken: tuple[Path, int, int]) -> None:
     assert done.returncode == 1
     assert f"{broken[0]}:{broken[1]}:{broken[2]}: error:" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_validate_counts_each_synchronisation_beside_the_edges() -> None:
+    out = run("validate", SPECS / "examples" / "sync_lift.yaml").stdout
+    assert "12 (4 order, 8 stage); 2 synchronisations (=)" in out
+    data = json.loads(run("validate", "--json", SPECS / "examples" / "sync_lift.yaml").stdout)
+    assert data["results"][0]["synchronisations"] == 2
+    assert "synchronisation" not in run("validate", spec("block_stacking")).stdout

@@ -251,3 +251,40 @@ def test_bound_text_leaves_keypoints_and_functions_alone() -> None:
     bound = (("o", "red"), ("?a", "left"), ("center", "X"), ("norm", "Y"))
     assert graph.bound_text("norm(o.center - ?a.ee) <= 0.1", bound) == \
         "norm(red.center - left.ee) <= 0.1"
+
+
+TOGETHER = """\
+task: together
+agents:
+  left:  {kind: point, base: [0.0, -0.5, 0.0], start: [0.30, -0.35, 0.30]}
+  right: {kind: point, base: [0.0, 0.5, 0.0], start: [0.30, 0.35, 0.30]}
+actions:
+  - name: look
+    params: ['?a: agent', 'at: vector']
+    stages:
+      - {name: look, agents: ['?a'], waypoint: ['near(?a.ee, at, 0.01)']}
+      - {name: away, agents: ['?a'], waypoint: ['height(?a.ee) >= 0.3']}
+plan:
+  - {id: a, action: look, args: ['?a', [0.4, -0.1, 0.2]]}
+  - {id: b, action: look, args: ['?b', [0.4, 0.1, 0.2]]}
+order:
+  - a.look = b.look
+"""
+
+
+def test_stages_reached_together_are_joined_in_every_picture(tmp_path: Path) -> None:
+    # the two stages follow the same (no) stages: `=` adds no order edge, yet is drawn
+    goc = compile_spec(parse_spec_text(TOGETHER, "t.yaml", "yaml"))
+    assert goc.synchronise == (("a.look", "b.look"),)
+    assert not any(goc.edge(*e).kind == "order" for e in goc.graph.edges)
+    dot = graph.to_dot(goc)
+    assert re.search(r'^  "a.look" -> "b.look" \[dir=none, .*label="="', dot, re.M)
+    assert '{rank=same; "a.look"; "b.look";}' in dot
+    assert graph.TOGETHER_LEGEND in dot
+    mermaid = graph.to_mermaid(goc)
+    assert '  n_a_look ===|"="| n_b_look' in mermaid and graph.TOGETHER_LEGEND in mermaid
+    graph.render_image(goc, tmp_path / "g.svg", engine="matplotlib")
+    text = " ".join(t.text or "" for t in ET.parse(tmp_path / "g.svg").getroot().iter())
+    assert graph.TOGETHER_LEGEND in text
+    # and the legend explains it only where there is one
+    assert graph.TOGETHER_LEGEND not in graph.to_dot(_compile("block_stacking"))
