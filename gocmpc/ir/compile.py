@@ -155,6 +155,7 @@ class _Compiler:
         self.object_kps = {o.name: dict(o.keypoints) for o in self.objects}
         self.schemas = self._schemas()
         self._unbound: set[str] = set()  # steps whose arguments did not bind
+        self._unbound_vars: set[str] = set()  # the plan variables those steps name
         steps = self._bind_steps()
         graph, node_path = self._graph(steps)
         subtasks, distinct = self._subtasks(steps)
@@ -293,6 +294,10 @@ class _Compiler:
                 steps.append(_Step(ps, schema, bindings, []))
             else:
                 self._unbound.add(ps.id)  # its error is out: orderings naming it stay quiet
+                args = ps.args.values() if isinstance(ps.args, dict) else ps.args
+                # ... and so do distinct groups naming a variable only it binds
+                self._unbound_vars |= {a for a in args if isinstance(a, str)
+                                       and a.startswith("?")}
         return steps
 
     def _bind(self, ps: PlanStep, schema: ActionSchema) -> dict[str, Binding] | None:
@@ -739,6 +744,8 @@ class _Compiler:
             for name in group:
                 span = self.spec.field_span(("distinct", gi))
                 if name.startswith("?"):
+                    if name not in variables and name in self._unbound_vars:
+                        continue  # its step did not bind: that error is out already
                     if name not in variables:
                         self.error(f"distinct: '{name}' is not a plan variable", span,
                                    hint="plan variables: " + ", ".join(

@@ -130,3 +130,36 @@ def test_a_dwell_parameter_bound_out_of_range_is_refused():
     errs = errors(_look("hold", hold="-1"), "l.goc")
     assert [m for m, *_ in errs] == ["dwell hold = -1 s in step second: a dwell is a time "
                                      "within 0..600 s"]
+
+
+TOWER = """\
+task: tower
+agents:
+  left:  {kind: ur5e, base: [0.0, -0.5, 0.0]}
+  right: {kind: ur5e, base: [0.0, 0.5, 0.0]}
+objects:
+  blue:  {position: [0.40, 0.2, 0.025]}
+  green: {position: [0.40, -0.2, 0.025]}
+plan:
+  - {id: floor1, action: pick_place, args: ['?x', blue, TARGET]}
+  - {id: floor2, action: stack, args: ['?y', green, blue]}
+order:
+  - floor1.retreat < floor2.carry
+distinct: [['?x', '?y']]
+disturbances:
+  - {kind: push, target: blue, "on": complete floor1.put, delay: 0.2, delta: [0.03, 0, 0]}
+"""
+
+
+def test_a_step_that_fails_to_bind_leaves_no_error_about_its_variable():
+    # trial 15, finding 6: a range inside a target vector (the user's mistake), and then a
+    # false "distinct: '?x' is not a plan variable" because ?x left with the failed step
+    text = TOWER.replace("TARGET", "[[0.40, 0.44], [0.18, 0.22], 0.025]")
+    errs = errors(text)
+    assert [m.split(",")[0] for m, *_ in errs] == ["parameter target takes a vector [x"]
+    assert errs[0][1] == text.splitlines().index(
+        next(line for line in text.splitlines() if "floor1, action" in line)) + 1
+    # a variable no step names at all is still an error
+    errs = errors(TOWER.replace("TARGET", "[0.4, 0.0, 0.025]").replace("'?x', '?y'",
+                                                                         "'?q', '?y'"))
+    assert [m for m, *_ in errs] == ["distinct: '?q' is not a plan variable"]
