@@ -531,8 +531,14 @@ def run_episode(goc: Goc, backend, seed: int = 0, planner: str | None = None,
                     assignment=controller.assignment))
                 out.findings = findings
                 out.completion_time = obs.time - start
-                out.reason = (f"no feasible waypoint solution for {infeasible} consecutive "
-                              + ("cycles; " if worker is None else "plans; ")
+                unit = "cycles" if worker is None else "plans"
+                # stopped standing before the count was full: say so, not "for 11 plans"
+                # as if that were the limit (trial 15, finding 4)
+                head = f"no feasible waypoint solution for {infeasible} consecutive {unit}; " \
+                    if infeasible >= settings.run.max_infeasible_cycles else \
+                    (f"no agent moved and no node completed for {standing.cycles} cycles, and "
+                     f"the last {infeasible} {unit} found no feasible waypoint solution; ")
+                out.reason = (head
                               + ("constraints that cannot hold:\n" + diagnosis(findings)
                                  if findings else _not_a_number(controller)
                                  or _unexplained(controller) + _bodies_reason(controller, obs))

@@ -148,7 +148,9 @@ def test_with_planners_beside_the_tracker_failed_plans_are_counted_and_diagnosed
                           on_cycle=lambda o, c: statuses.append(c.waypoint_status))
     # after `limit` failed plans, or sooner when the arms stood still for the stall's 40
     # cycles meanwhile (then too the plans' failure is the reason, not the tracking)
-    assert re.search(r"no feasible waypoint solution for \d+ consecutive plans", episode.reason)
+    assert re.search(r"no feasible waypoint solution for \d+ consecutive plans|no agent moved "
+                     r"and no node completed for \d+ cycles, and the last \d+ plans found no "
+                     r"feasible waypoint solution", episode.reason)
     assert "the waypoint problem is solved" not in episode.reason
     assert any(f.node == "move_marker.stage2" for f in episode.findings)
     assert statuses and SolveStatus.SOLVED not in statuses
