@@ -74,7 +74,7 @@ def test_two_agents_may_hold_two_keypoints_of_one_cloth():
     assert {m.agents[0].name for m in goc.manipulations} == {"left", "right"}
 
 
-@pytest.mark.parametrize("spec", ["specs/cloth_folding.yaml", "trial/specs/mat_carry.yaml",
+@pytest.mark.parametrize("spec", ["specs/cloth_folding.yaml", "specs/examples/mat_carry.yaml",
                                   "specs/handover.yaml", "specs/examples/relay3.yaml"])
 def test_cloth_held_by_two_agents_and_one_stage_hand_overs_stay_valid(spec):
     path = ROOT / spec
