@@ -228,6 +228,13 @@ class HorizonSettings:
     #: --solvers block_stacking --solvers pick_and_pour --seed 3``). Blocks above
     #: ``dense_max`` go to proxsuite's sparse back end either way.
     dense_solver: str = "daqp"
+    #: a DAQP block starts from the active set of its last accepted solve (same block, same
+    #: sizes) instead of the constraints the shifted plan meets. On the hard QPs recorded
+    #: in four-arm stacking (11x4, seed 0, kinematic) it took 0.39 instead of 0.55 ms per
+    #: two-arm 60-variable block, 1.09 instead of 1.63 at 90 and 3.3 instead of 5.9 at 120
+    #: (thread CPU time; from each QP's own optimal active set: 0.35, 1.02, 3.3), the
+    #: answers the same to 1e-14 m (docs/benchmarks.md, session 15)
+    warm_active_set: bool = True
     #: s: with plans from planners beside the tracker (an honest or real clock), the gap
     #: between the state and where the followed plan is now is closed over this time
     #: constant instead of in the first step (0: in the first step)

@@ -326,6 +326,7 @@ class HorizonProblem:
                                 else self.settings.eps_primal_inf), duality_gap=True,
                 accept_tol=self.settings.accept_tol, dense_backend=self.settings.dense_backend,
                 solver=self.settings.dense_solver,
+                warm_active_set=self.settings.warm_active_set,
             )  # fmt: skip
             self._qp_settings_made[key] = settings
         return settings

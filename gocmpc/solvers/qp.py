@@ -28,7 +28,10 @@ acceptance check.
   guess (its first active set is the bounds that guess meets), with no workspace to keep;
   a sparse QP still goes to proxsuite. Same acceptance check, status mapped as
   proxsuite's (its "iterations" are active-set changes). Why the horizon uses it:
-  :class:`gocmpc.ir.settings.HorizonSettings`.
+  :class:`gocmpc.ir.settings.HorizonSettings`. With ``QpSettings.warm_active_set`` a key's
+  next DAQP solve of the same sizes starts instead from the active set of its last accepted
+  one (the horizon's blocks change little from one cycle to the next), and again from the
+  primal guess if that start ends neither solved nor infeasible or is not accepted.
 
 Numerical failure never raises: an unaccepted solve returns ``x = None`` and the caller
 decides (the horizon relaxes or brakes, the timing SQP stops its rounds).
@@ -60,6 +63,7 @@ _SOLVERS = ("proxsuite", "daqp")
 _FROM_DAQP = {1: SolveStatus.SOLVED, 2: SolveStatus.SOLVED_INACCURATE,
               -1: SolveStatus.INFEASIBLE, -4: SolveStatus.MAX_ITER}
 _DAQP_EQUALITY = 5  # DAQP's "sense" code of an equality row
+_DAQP_ACTIVE, _DAQP_LOWER = 1, 2  # its state bits: in the working set, at the lower bound
 
 
 @dataclass(frozen=True)
@@ -78,7 +82,8 @@ class QpSettings:
     matrix over primal and dual variables) or ``"primal"`` (of the primal Hessian with the
     constraints folded in). ``solver`` ``"daqp"`` solves dense QPs with DAQP instead (module
     docstring), its primal tolerance ``eps_abs``, at most ``active_set_max_iter`` active-set
-    changes; the proxsuite fields then apply to the sparse ones only.
+    changes; the proxsuite fields then apply to the sparse ones only. ``warm_active_set``
+    starts a DAQP solve from the key's last accepted active set (module docstring).
     """
 
     eps_abs: float
@@ -93,6 +98,7 @@ class QpSettings:
     dense_backend: str = "automatic"
     solver: str = "proxsuite"
     active_set_max_iter: int = 2000
+    warm_active_set: bool = False
 
     def __post_init__(self) -> None:
         if not (self.eps_abs > 0.0 and self.eps_rel >= 0.0 and self.eps_primal_inf > 0.0):
@@ -218,6 +224,8 @@ class QpWorkspaces:
             raise SolverError(f"max_workspaces must be >= 1, got {max_workspaces}")
         self.max_workspaces = max_workspaces
         self._spaces: dict[Hashable, _Workspace] = {}
+        # DAQP's last accepted constraint states by key (its "sense" codes: module docstring)
+        self._active_sets: dict[Hashable, np.ndarray] = {}
         self.solves = 0
         self.iterations = 0
 
@@ -225,8 +233,9 @@ class QpWorkspaces:
         return len(self._spaces)
 
     def clear(self) -> None:
-        """Drop every workspace (the next solve of each key starts afresh)."""
+        """Drop every workspace and active set (the next solve of each key starts afresh)."""
         self._spaces.clear()
+        self._active_sets.clear()
 
     def solve(self, key: Hashable, problem: QpProblem, settings: QpSettings,
               start: np.ndarray, *, tol: float | None = None) -> QpResult:
@@ -235,7 +244,7 @@ class QpWorkspaces:
         bounds set the scale)."""
         limit = settings.accept_tol if tol is None else tol
         if settings.solver == "daqp" and not problem.is_sparse:
-            return self._accept(problem, settings, limit, *_solve_daqp(problem, settings, start))
+            return self._solve_daqp(key, problem, settings, start, limit)
         if problem.is_sparse:
             problem = problem.with_box_as_rows()  # checked as rows below, exactly (1.0 x)
         ws = self._workspace(key, problem, settings)
@@ -248,6 +257,30 @@ class QpWorkspaces:
         if result.x is not None and settings.warm_duals:
             ws.y = np.asarray(out.y, dtype=float).copy()
             ws.z = np.asarray(out.z, dtype=float).copy()
+        return result
+
+    def _solve_daqp(self, key: Hashable, problem: QpProblem, settings: QpSettings,
+                    start: np.ndarray, limit: float) -> QpResult:
+        """One DAQP solve, from the key's last active set if it has one of these sizes
+        (and ``settings.warm_active_set``), else, or if that start fails, from ``start``."""
+        last = self._active_sets.get(key) if settings.warm_active_set else None
+        result = None
+        if last is not None and last.size == _daqp_size(problem):
+            status, iters, x, lam = _solve_daqp(problem, settings, None, last)
+            result = self._accept(problem, settings, limit, status, iters, x)
+            if not (result.accepted or status is SolveStatus.INFEASIBLE):
+                result = None  # counted, and its iterations too: they were spent
+        if result is None:
+            status, iters, x, lam = _solve_daqp(problem, settings, start, None)
+            result = self._accept(problem, settings, limit, status, iters, x)
+        if settings.warm_active_set:
+            if result.accepted:
+                if key not in self._active_sets and \
+                        len(self._active_sets) >= self.max_workspaces:
+                    self._active_sets.clear()
+                self._active_sets[key] = _active_sense(problem, lam)
+            else:
+                self._active_sets.pop(key, None)
         return result
 
     def _accept(self, problem: QpProblem, settings: QpSettings, limit: float,
@@ -303,10 +336,31 @@ def _dual_guess(ws: _Workspace, p: QpProblem, settings: QpSettings
             ws.z if ws.z is not None else np.zeros(n_in))
 
 
-def _solve_daqp(p: QpProblem, settings: QpSettings, start: np.ndarray
-                ) -> tuple[SolveStatus, int, np.ndarray]:
+def _daqp_size(p: QpProblem) -> int:
+    """DAQP's number of constraints for ``p``: the simple bounds, the rows, the equalities."""
+    n_eq = 0 if p.eq is None else p.eq.shape[0]
+    return p.grad.size + p.lo.size + n_eq
+
+
+def _active_sense(p: QpProblem, lam: np.ndarray) -> np.ndarray:
+    """DAQP's constraint states that start a solve from the active set of multipliers
+    ``lam`` (one per constraint): active where nonzero, at the lower bound where negative,
+    the equalities as such."""
+    sense = np.zeros(lam.size, dtype=np.intc)
+    on = lam != 0.0
+    sense[on] = _DAQP_ACTIVE | np.where(lam[on] < 0.0, _DAQP_LOWER, 0)
+    n_eq = 0 if p.eq is None else p.eq.shape[0]
+    if n_eq:
+        sense[lam.size - n_eq:] = _DAQP_EQUALITY
+    return sense
+
+
+def _solve_daqp(p: QpProblem, settings: QpSettings, start: np.ndarray | None,
+                sense: np.ndarray | None) -> tuple[SolveStatus, int, np.ndarray, np.ndarray]:
     """One dense QP by DAQP: its box as simple bounds, then the rows, then the equalities
-    (``lo = hi``, sense "equality"); returns status, active-set iterations and x (n,)."""
+    (``lo = hi``, sense "equality"), from the primal guess ``start`` (the constraints it
+    meets) or from the constraint states ``sense`` (:func:`_active_sense`); returns status,
+    active-set iterations, x (n,) and the multipliers (one per constraint)."""
     n = p.grad.size
     blocks = [p.rows]
     upper = [p.hi]
@@ -321,15 +375,19 @@ def _solve_daqp(p: QpProblem, settings: QpSettings, start: np.ndarray
     rows = np.ascontiguousarray(np.vstack(blocks), dtype=float)
     upper = np.concatenate([box_hi, *upper])
     lower = np.concatenate([box_lo, *lower])
-    sense = np.zeros(upper.size, dtype=np.intc)
-    if len(blocks) > 1:
-        sense[upper.size - blocks[1].shape[0]:] = _DAQP_EQUALITY
+    if sense is None:
+        sense = np.zeros(upper.size, dtype=np.intc)
+        if len(blocks) > 1:
+            sense[upper.size - blocks[1].shape[0]:] = _DAQP_EQUALITY
+    else:
+        sense = sense.copy()  # DAQP writes its final states into it
+    guess = None if start is None else np.asarray(start, dtype=float)
     x, _, flag, info = daqp.solve(
         np.ascontiguousarray(p.hess, dtype=float), np.asarray(p.grad, dtype=float), rows,
         upper, lower, sense, primal_tol=settings.eps_abs,
-        iter_limit=settings.active_set_max_iter, primal_start=np.asarray(start, dtype=float))
+        iter_limit=settings.active_set_max_iter, primal_start=guess)
     return _FROM_DAQP.get(int(flag), SolveStatus.FAILED), int(info["iterations"]), \
-        np.asarray(x, dtype=float)
+        np.asarray(x, dtype=float), np.asarray(info["lam"], dtype=float)
 
 
 def _load(ws: _Workspace, p: QpProblem) -> None:

@@ -172,3 +172,97 @@ def test_a_sparse_qp_goes_to_proxsuite_whatever_the_dense_solver():
 def test_an_unknown_solver_is_refused():
     with pytest.raises(SolverError, match="solver"):
         QpSettings(eps_abs=1e-9, max_iter=10, solver="osqp")
+
+
+WARM = dataclasses.replace(DAQP, warm_active_set=True)
+
+
+def _nearby(p: QpProblem, seed: int, scale: float = 0.02) -> QpProblem:
+    """``p`` with its gradient and row bounds moved a little, as from one cycle to the next."""
+    rng = np.random.default_rng(seed)
+    return dataclasses.replace(p, grad=p.grad + scale * rng.standard_normal(p.grad.size),
+                               lo=p.lo + scale * rng.standard_normal(p.lo.size),
+                               hi=p.hi + scale * rng.standard_normal(p.hi.size))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_warm_active_set_gives_the_cold_answer_in_fewer_iterations(seed):
+    p = _problem(seed, n=20, m=60, box=0.2)  # many active bounds and rows
+    qps = QpWorkspaces()
+    first = qps.solve("a", p, WARM, np.zeros(20))
+    assert first.accepted
+    nxt = _nearby(p, seed + 10)
+    cold = QpWorkspaces().solve("a", nxt, WARM, np.zeros(20))  # no active set for "a" yet
+    warm = qps.solve("a", nxt, WARM, np.zeros(20))
+    assert cold.accepted and warm.accepted
+    np.testing.assert_allclose(warm.x, cold.x, atol=1e-10)
+    assert warm.iterations < cold.iterations
+    # without the setting the same workspaces solve it from the guess, as the cold one
+    again = qps.solve("a", nxt, DAQP, np.zeros(20))
+    assert again.iterations == cold.iterations
+
+
+def test_a_warm_active_set_is_kept_by_key_and_sizes():
+    p = _problem(1, n=20, m=60, box=0.2)
+    qps = QpWorkspaces()
+    assert qps.solve("a", p, WARM, np.zeros(20)).accepted
+    assert len(qps) == 0 and set(qps._active_sets) == {"a"}  # no proxsuite workspace
+    # another key, or other sizes under the same key, start from the guess
+    cold = QpWorkspaces().solve("b", p, WARM, np.zeros(20))
+    assert qps.solve("b", p, WARM, np.zeros(20)).iterations == cold.iterations
+    bigger = _problem(1, n=20, m=61, box=0.2)
+    fresh = QpWorkspaces().solve("a", bigger, WARM, np.zeros(20))
+    assert qps.solve("a", bigger, WARM, np.zeros(20)).iterations == fresh.iterations
+    qps.clear()
+    assert not qps._active_sets
+
+
+def test_an_infeasible_solve_forgets_the_active_set():
+    p = _problem(5)
+    qps = QpWorkspaces()
+    assert qps.solve("a", p, WARM, np.zeros(12)).accepted
+    bad = dataclasses.replace(p, lo=np.concatenate([[10.0], p.lo[1:]]),
+                              hi=np.concatenate([[np.inf], p.hi[1:]]))
+    r = qps.solve("a", bad, WARM, np.zeros(12))
+    assert not r.accepted and r.status is SolveStatus.INFEASIBLE and "a" not in qps._active_sets
+
+
+def test_equalities_stay_equalities_in_a_warm_start():
+    p = dataclasses.replace(_problem(5, n=20, m=60, box=0.2), eq=np.ones((1, 20)),
+                            eq_rhs=np.array([0.4]))
+    qps = QpWorkspaces()
+    assert qps.solve("a", p, WARM, np.zeros(20)).accepted
+    nxt = dataclasses.replace(_nearby(p, 3), eq_rhs=np.array([-0.3]))
+    r = qps.solve("a", nxt, WARM, np.zeros(20))
+    assert r.accepted and float(np.sum(r.x)) == pytest.approx(-0.3, abs=1e-9)
+    np.testing.assert_allclose(r.x, QpWorkspaces().solve("a", nxt, DAQP, np.zeros(20)).x,
+                               atol=1e-10)
+
+
+def _recorded(data, tag: str) -> tuple[QpProblem, np.ndarray]:
+    shape = tuple(data[f"{tag}_shape"])
+    rows = np.zeros(shape)
+    rows[data[f"{tag}_rows_r"], data[f"{tag}_rows_c"]] = data[f"{tag}_rows_v"]
+    p = QpProblem(data[f"{tag}_hess"], data[f"{tag}_grad"], rows, data[f"{tag}_lo"],
+                  data[f"{tag}_hi"], box_lo=data[f"{tag}_box_lo"], box_hi=data[f"{tag}_box_hi"])
+    return p, data[f"{tag}_start"]
+
+
+def test_a_recorded_horizon_block_warm_from_the_last_cycle_gives_the_cold_answer():
+    """Two consecutive cycles' QPs of one three-arm block (90 variables, 430 rows) of
+    kinematic 11-block four-arm stacking, seed 0: from the first's active set the second
+    takes 13 DAQP iterations instead of 104, to the same plan."""
+    from pathlib import Path
+
+    data = np.load(Path(__file__).parent / "data" / "stacking_11x4_block_pair.npz")
+    first, start_1 = _recorded(data, "first")
+    second, start_2 = _recorded(data, "second")
+    settings = dataclasses.replace(DAQP, eps_abs=float(data["eps_abs"]),
+                                   accept_tol=float(data["accept_tol"]), warm_active_set=True)
+    cold = QpWorkspaces().solve("block", second, settings, start_2)
+    qps = QpWorkspaces()
+    assert qps.solve("block", first, settings, start_1).accepted
+    warm = qps.solve("block", second, settings, start_2)
+    assert cold.accepted and warm.accepted
+    np.testing.assert_allclose(warm.x, cold.x, atol=1e-12)
+    assert warm.iterations < cold.iterations / 4
