@@ -18,7 +18,8 @@ identical pairs, and the mean controller cycle time of each commit with their ra
 clock: the only number that may differ), and the mean and p99 of the tracker's CPU time
 per cycle (the controller step's thread CPU time less the waypoint and timing solves: what
 the honest clock's latency is made of, here on the same cycles for both commits and much
-less sensitive to the machine's load than wall time). ``--new`` defaults to the working tree
+less sensitive to the machine's load than wall time); each run's line gives that CPU time's
+p50, p99 and max. ``--new`` defaults to the working tree
 as it is.
 Exits 1 if any pair differs. ``--clock honest`` compares successes and latencies instead
 (timing then decides each run, so runs are not expected to be identical).
@@ -103,7 +104,9 @@ print(json.dumps({"success": bool(r.success), "reason": r.reason, "cycles": r.cy
                   "latency_p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))],
                   "latency_max": lat[-1], "hash": h.hexdigest(),
                   "tracker_mean": float(sum(tracker) / max(1, len(tracker))),
-                  "tracker_p99": sorted(tracker)[int(0.99 * (len(tracker) - 1))] if tracker else 0.0}))
+                  "tracker_p99": sorted(tracker)[int(0.99 * (len(tracker) - 1))] if tracker else 0.0,
+                  "tracker_p50": sorted(tracker)[int(0.5 * (len(tracker) - 1))] if tracker else 0.0,
+                  "tracker_max": max(tracker, default=0.0)}))
 """
 
 
@@ -218,7 +221,9 @@ def _brief(r: dict) -> str:
     if "error" in r:
         return f"error ({r['error']})"
     return (f"{'ok' if r['success'] else 'FAIL'} {r['cycles']} cycles "
-            f"{1e3 * r['cycle_mean']:.1f} ms")
+            f"{1e3 * r['cycle_mean']:.1f} ms, tracker CPU p50/p99/max "
+            f"{1e3 * r['tracker_p50']:.2f}/{1e3 * r['tracker_p99']:.2f}/"
+            f"{1e3 * r['tracker_max']:.2f} ms")
 
 
 if __name__ == "__main__":
