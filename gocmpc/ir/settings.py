@@ -235,6 +235,12 @@ class HorizonSettings:
     #: (thread CPU time; from each QP's own optimal active set: 0.35, 1.02, 3.3), the
     #: answers the same to 1e-14 m (docs/benchmarks.md, session 15)
     warm_active_set: bool = True
+    #: with DAQP, a dense block's relaxed QP is its hard QP with the relaxed bounds soft
+    #: (priced by ``slack_weight`` as the slacks are) instead of a QP with a slack variable
+    #: per bound, which is three times the block's size and went to proxsuite sparse above
+    #: ``relaxed_dense_max``: 8-30 ms for the three- and four-arm blocks of six-arm
+    #: stacking, against about a hard solve (docs/benchmarks.md, session 15)
+    soft_relaxed: bool = True
     #: s: with plans from planners beside the tracker (an honest or real clock), the gap
     #: between the state and where the followed plan is now is closed over this time
     #: constant instead of in the first step (0: in the first step)

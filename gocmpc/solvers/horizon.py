@@ -360,6 +360,9 @@ class HorizonProblem:
 
     def _solve_relaxed(self, built: BuiltBlock, warm: np.ndarray) -> tuple[np.ndarray | None, int]:
         """Slacks on the box of the active positions and on the reach and pair rows."""
+        if not built.is_sparse and self.settings.dense_solver == "daqp" and \
+                self.settings.soft_relaxed:
+            return self._solve_soft(built, warm)
         n = built.var.size
         box_idx = np.flatnonzero(built.position)
         n_box, n_r, n_p = box_idx.size, built.n_reach, built.n_pair
@@ -385,6 +388,19 @@ class HorizonProblem:
             self.settings.relaxed_max_iter,
         )  # fmt: skip
         return (None if x is None else x[:n]), iters
+
+    def _solve_soft(self, built: BuiltBlock, warm: np.ndarray) -> tuple[np.ndarray | None, int]:
+        """The relaxed QP of a dense block as the hard QP with those bounds soft (DAQP):
+        the same optimum as with a slack variable per bound, in the hard QP's size (a
+        three-arm block: 90 variables instead of ~300, which went to proxsuite sparse)."""
+        soft_rows = np.zeros(built.lo.size, dtype=bool)
+        soft_rows[2 * built.var.size:] = True  # the reach and pair rows: not speed, accel
+        problem = QpProblem(built.hess, built.grad, built.rows, built.lo, built.hi,
+                            box_lo=built.box_lo, box_hi=built.box_hi, soft_box=built.position,
+                            soft_rows=soft_rows, soft_weight=self.settings.slack_weight)
+        settings = self._qp_settings(True, self.settings.relaxed_max_iter)
+        result = self._qps.solve(("soft",) + built.key, problem, settings, warm)
+        return result.x, result.iterations
 
     # ------------------------------------------------------------------ outputs
     def _velocities(self, x0: np.ndarray, positions: np.ndarray) -> np.ndarray:

@@ -64,6 +64,7 @@ _FROM_DAQP = {1: SolveStatus.SOLVED, 2: SolveStatus.SOLVED_INACCURATE,
               -1: SolveStatus.INFEASIBLE, -4: SolveStatus.MAX_ITER}
 _DAQP_EQUALITY = 5  # DAQP's "sense" code of an equality row
 _DAQP_ACTIVE, _DAQP_LOWER = 1, 2  # its state bits: in the working set, at the lower bound
+_DAQP_SOFT = 8  # and: may be broken at a price
 
 
 @dataclass(frozen=True)
@@ -131,7 +132,10 @@ class QpProblem:
     """One QP's data (module docstring). Shapes: hess (n, n), grad (n,), rows (n_in, n),
     lo, hi (n_in,), eq (n_eq, n), eq_rhs (n_eq,), box_lo, box_hi (n,); ``eq``/``box_*`` may
     be None (none). Dense: NumPy arrays; ``is_sparse``: scipy sparse matrices, ``hess`` its
-    upper triangle."""
+    upper triangle. ``soft_box`` (n,) and ``soft_rows`` (n_in,) bool mark bounds that may be
+    broken at a cost of ``0.5 soft_weight s^2`` for a breach ``s`` (dense DAQP only: the
+    same QP as one with a slack per soft bound, without the slack variables); the
+    acceptance check leaves them out."""
 
     hess: Any
     grad: np.ndarray
@@ -143,6 +147,17 @@ class QpProblem:
     box_lo: np.ndarray | None = None
     box_hi: np.ndarray | None = None
     is_sparse: bool = False
+    soft_box: np.ndarray | None = None
+    soft_rows: np.ndarray | None = None
+    soft_weight: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.is_soft and not self.soft_weight > 0.0:
+            raise SolverError(f"soft bounds need soft_weight > 0, got {self.soft_weight}")
+
+    @property
+    def is_soft(self) -> bool:
+        return self.soft_box is not None or self.soft_rows is not None
 
     @property
     def sizes(self) -> tuple[int, int, int, bool, bool]:
@@ -177,9 +192,14 @@ class QpProblem:
             rhs = 0.0 if self.eq_rhs is None else self.eq_rhs
             worst = float(np.max(np.abs(self.eq @ x - rhs)))
         cx = self.rows @ x
-        worst = max(worst, float(np.max(np.maximum(self.lo - cx, cx - self.hi), initial=0.0)))
+        off = np.maximum(self.lo - cx, cx - self.hi)
+        if self.soft_rows is not None:
+            off = off[~self.soft_rows]
+        worst = max(worst, float(np.max(off, initial=0.0)))
         if self.box_lo is not None:
             box = np.maximum(self.box_lo - x, x - self.box_hi)
+            if self.soft_box is not None:
+                box = box[~self.soft_box]
             worst = max(worst, float(np.max(box, initial=0.0)))
         return worst
 
@@ -245,6 +265,8 @@ class QpWorkspaces:
         limit = settings.accept_tol if tol is None else tol
         if settings.solver == "daqp" and not problem.is_sparse:
             return self._solve_daqp(key, problem, settings, start, limit)
+        if problem.is_soft:
+            raise SolverError("soft bounds need a dense QP and the DAQP solver")
         if problem.is_sparse:
             problem = problem.with_box_as_rows()  # checked as rows below, exactly (1.0 x)
         ws = self._workspace(key, problem, settings)
@@ -346,12 +368,21 @@ def _active_sense(p: QpProblem, lam: np.ndarray) -> np.ndarray:
     """DAQP's constraint states that start a solve from the active set of multipliers
     ``lam`` (one per constraint): active where nonzero, at the lower bound where negative,
     the equalities as such."""
-    sense = np.zeros(lam.size, dtype=np.intc)
-    on = lam != 0.0
-    sense[on] = _DAQP_ACTIVE | np.where(lam[on] < 0.0, _DAQP_LOWER, 0)
-    n_eq = 0 if p.eq is None else p.eq.shape[0]
-    if n_eq:
-        sense[lam.size - n_eq:] = _DAQP_EQUALITY
+    sense = _base_sense(p)
+    on = (lam != 0.0) & (sense != _DAQP_EQUALITY)
+    sense[on] |= _DAQP_ACTIVE | np.where(lam[on] < 0.0, _DAQP_LOWER, 0)
+    return sense
+
+
+def _base_sense(p: QpProblem) -> np.ndarray:
+    """DAQP's constraint states of ``p`` before a solve: inequality, soft or equality."""
+    n, n_in = p.grad.size, p.lo.size
+    sense = np.zeros(_daqp_size(p), dtype=np.intc)
+    if p.soft_box is not None:
+        sense[:n][p.soft_box] = _DAQP_SOFT
+    if p.soft_rows is not None:
+        sense[n:n + n_in][p.soft_rows] = _DAQP_SOFT
+    sense[n + n_in:] = _DAQP_EQUALITY
     return sense
 
 
@@ -375,19 +406,29 @@ def _solve_daqp(p: QpProblem, settings: QpSettings, start: np.ndarray | None,
     rows = np.ascontiguousarray(np.vstack(blocks), dtype=float)
     upper = np.concatenate([box_hi, *upper])
     lower = np.concatenate([box_lo, *lower])
-    if sense is None:
-        sense = np.zeros(upper.size, dtype=np.intc)
-        if len(blocks) > 1:
-            sense[upper.size - blocks[1].shape[0]:] = _DAQP_EQUALITY
-    else:
-        sense = sense.copy()  # DAQP writes its final states into it
+    sense = _base_sense(p) if sense is None else sense.copy()  # DAQP writes into it
     guess = None if start is None else np.asarray(start, dtype=float)
-    x, _, flag, info = daqp.solve(
-        np.ascontiguousarray(p.hess, dtype=float), np.asarray(p.grad, dtype=float), rows,
-        upper, lower, sense, primal_tol=settings.eps_abs,
-        iter_limit=settings.active_set_max_iter, primal_start=guess)
-    return _FROM_DAQP.get(int(flag), SolveStatus.FAILED), int(info["iterations"]), \
-        np.asarray(x, dtype=float), np.asarray(info["lam"], dtype=float)
+    hess, grad = np.ascontiguousarray(p.hess, dtype=float), np.asarray(p.grad, dtype=float)
+    if not p.is_soft:
+        x, _, flag, info = daqp.solve(
+            hess, grad, rows, upper, lower, sense, primal_tol=settings.eps_abs,
+            iter_limit=settings.active_set_max_iter, primal_start=guess)
+        status = _FROM_DAQP.get(int(flag), SolveStatus.FAILED)
+    else:
+        # The model's own weights per bound act on the bound as given; daqp.solve's one
+        # rho_soft acts on DAQP's normalised rows, so a breach would cost by its row's scale
+        model = daqp.Model()
+        model.setup(hess, grad, rows, upper, lower, sense, primal_start=guess)
+        model.settings = {"primal_tol": settings.eps_abs,
+                          "iter_limit": settings.active_set_max_iter}
+        rho = np.full(upper.size, 1.0 / p.soft_weight)
+        model.soft_weights(rho_l=rho, rho_u=rho)
+        x, _, flag, info = model.solve()
+        # 2: optimal with soft bounds broken, what a soft QP is for
+        status = SolveStatus.SOLVED if int(flag) == 2 else \
+            _FROM_DAQP.get(int(flag), SolveStatus.FAILED)
+    return status, int(info["iterations"]), np.asarray(x, dtype=float), \
+        np.asarray(info["lam"], dtype=float)
 
 
 def _load(ws: _Workspace, p: QpProblem) -> None:

@@ -565,3 +565,30 @@ def test_the_held_plan_values_are_made_once_and_are_the_plain_ones():
         qp.start_feasible(dataclasses.replace(data, held_values=None), block,
                           qp.build(data, block))
     assert data.held_values is made
+
+
+@pytest.mark.parametrize("case", ["outside_box", "cannot_brake"])
+def test_the_soft_relaxed_qp_plans_as_the_one_with_slack_variables(case):
+    # the same relaxed QP, its bounds soft in DAQP or a slack variable each (proxsuite)
+    if case == "outside_box":
+        m, x0, v0 = 2, np.array([[2.5, 0.0, 0.0], [1.0, 0.0, 0.0]]), np.zeros((2, 3))
+    else:
+        m, x0, v0 = 1, np.array([[1.9, 0.0, 0.0]]), np.array([[3.0, 0.0, 0.0]])
+    plans = {}
+    for soft in (True, False):
+        problem = HorizonProblem(m, 3, H, DT, HorizonSettings(soft_relaxed=soft))
+        calls = []
+        for name in ("_solve_soft", "_run_qp"):
+            method = getattr(problem, name)
+
+            def spy(*a, _method=method, _name=name, _calls=calls, **k):
+                _calls.append(_name if _name == "_solve_soft" or a[0][0] != "relaxed"
+                              else "slack")
+                return _method(*a, **k)
+            setattr(problem, name, spy)
+        result = problem.solve(x0, v0, np.zeros((m, H, 3)), _limits(m, vmax=1.0))
+        assert result.status is SolveStatus.SOLVED_INACCURATE
+        assert ("_solve_soft" if soft else "slack") in calls
+        assert ("slack" if soft else "_solve_soft") not in calls
+        plans[soft] = result.positions
+    np.testing.assert_allclose(plans[True], plans[False], atol=1e-5)

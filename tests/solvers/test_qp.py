@@ -266,3 +266,48 @@ def test_a_recorded_horizon_block_warm_from_the_last_cycle_gives_the_cold_answer
     assert cold.accepted and warm.accepted
     np.testing.assert_allclose(warm.x, cold.x, atol=1e-12)
     assert warm.iterations < cold.iterations / 4
+
+
+def test_soft_bounds_give_the_optimum_of_the_qp_with_a_slack_per_bound():
+    rng = np.random.default_rng(1)
+    n, m, w = 20, 40, 1e4
+    a = rng.standard_normal((n, n))
+    hess, grad, rows = a @ a.T + np.eye(n), 5.0 * rng.standard_normal(n), \
+        rng.standard_normal((m, n))
+    lo, hi = rng.standard_normal(m) + 1.5, np.full(m, np.inf)  # no x meets them all
+    lo[:5] = -5.0
+    soft_rows = np.arange(m) >= 5
+    soft_box = np.arange(n) < 12
+    box = np.full(n, 0.3)
+    soft = QpProblem(hess, grad, rows, lo, hi, box_lo=-box, box_hi=box, soft_box=soft_box,
+                     soft_rows=soft_rows, soft_weight=w)
+    # the same with the slacks as variables: x, box slacks, row slacks
+    nb, nr = int(soft_box.sum()), int(soft_rows.sum())
+    big = np.zeros((n + nb + nr, n + nb + nr))
+    big[:n, :n] = hess
+    big[n:, n:] = w * np.eye(nb + nr)
+    cons = np.zeros((m + nb, n + nb + nr))
+    cons[:m, :n] = rows
+    cons[np.flatnonzero(soft_rows), n + nb + np.arange(nr)] = 1.0
+    cons[m + np.arange(nb), np.flatnonzero(soft_box)] = 1.0
+    cons[m + np.arange(nb), n + np.arange(nb)] = 1.0
+    free = np.full(nb + nr, np.inf)
+    v_hi = np.concatenate([np.where(soft_box, np.inf, box), free])
+    slack = QpProblem(big, np.concatenate([grad, np.zeros(nb + nr)]), cons,
+                      np.concatenate([lo, -box[soft_box]]), np.concatenate([hi, box[soft_box]]),
+                      box_lo=-v_hi, box_hi=v_hi)
+    ref = QpWorkspaces().solve("a", slack, DAQP, np.zeros(n + nb + nr))
+    qps = QpWorkspaces()
+    r = qps.solve("a", soft, WARM, np.zeros(n))
+    assert ref.accepted and r.accepted and r.status is SolveStatus.SOLVED
+    np.testing.assert_allclose(r.x, ref.x[:n], atol=1e-9)
+    assert np.max(np.abs(r.x[~soft_box])) <= 0.3 + 1e-9  # the hard bounds hold
+    assert np.any(rows[soft_rows] @ r.x < lo[soft_rows] - 1e-3)  # soft ones are broken
+    # warm from its own active set (soft states kept) the same answer at once
+    again = qps.solve("a", soft, WARM, np.zeros(n))
+    assert again.iterations <= 1
+    np.testing.assert_allclose(again.x, r.x, atol=1e-10)
+    with pytest.raises(SolverError, match="DAQP"):
+        QpWorkspaces().solve("a", soft, SETTINGS, np.zeros(n))
+    with pytest.raises(SolverError, match="soft_weight"):
+        dataclasses.replace(soft, soft_weight=0.0)
