@@ -229,12 +229,15 @@ class HorizonSettings:
     #: ``dense_max`` go to proxsuite's sparse back end either way.
     dense_solver: str = "daqp"
     #: a DAQP block starts from the active set of its last accepted solve (same block, same
-    #: sizes) instead of the constraints the shifted plan meets. On the hard QPs recorded
-    #: in four-arm stacking (11x4, seed 0, kinematic) it took 0.39 instead of 0.55 ms per
-    #: two-arm 60-variable block, 1.09 instead of 1.63 at 90 and 3.3 instead of 5.9 at 120
-    #: (thread CPU time; from each QP's own optimal active set: 0.35, 1.02, 3.3), the
-    #: answers the same to 1e-14 m (docs/benchmarks.md, session 15)
-    warm_active_set: bool = True
+    #: sizes) instead of the constraints the shifted plan meets. Off: a block's key names
+    #: its pair rows, which change from cycle to cycle, so on the hard QPs recorded in
+    #: 11-block four-arm stacking (seed 0, kinematic) only 14 of the 148 three-arm solves
+    #: found a previous active set (on those, 33 % less CPU), 62 against 65 iterations over
+    #: all, while the bookkeeping cost the 10- and 30-variable columns 20 us a solve (90
+    #: against 67); started from the last cycle's states of its speed, acceleration, reach
+    #: rows and box (kept by agents and axes, shifted by one step or not) a block took as
+    #: many iterations as from the plan (docs/benchmarks.md, session 15)
+    warm_active_set: bool = False
     #: with DAQP, a dense block's relaxed QP is its hard QP with the relaxed bounds soft
     #: (priced by ``slack_weight`` as the slacks are) instead of a QP with a slack variable
     #: per bound, which is three times the block's size and went to proxsuite sparse above
