@@ -200,7 +200,8 @@ class HorizonSettings:
     #: with proxsuite sparse, and 4.0 against 10.2 ms at 120 variables, answers within
     #: 1.4e-5 m. (With proxsuite dense, sparse won from three arms up: 17.4 against 8.0 ms.)
     dense_max: int = 120
-    #: the same threshold for the relaxed QPs (the block's variables and its slacks): their
+    #: the same threshold for the relaxed QPs with slack variables (the block's variables
+    #: and its slacks; DAQP's blocks have soft bounds instead, ``soft_relaxed``): their
     #: slacks are diagonal, which the sparse back end exploits; on the 13 relaxed 250-variable
     #: QPs of kinematic swap_blocks seed 0 (ad hoc, under load) proxsuite sparse took 3.6 ms
     #: and DAQP dense 14.2

@@ -27,7 +27,9 @@ problem module's docstring). Solving it:
 If a block's hard QP is infeasible (a start outside the box, rows whose recoveries pull one
 agent apart; the problem lowers the bounds of rows the start already violates, so those alone
 do not make it so), a second QP with heavily penalised slacks on that block's position-type
-constraints (box, reach, pairs) is solved and the plan is reported as SOLVED_INACCURATE; if
+constraints (box, reach, pairs) is solved (for a dense block with DAQP: the same QP with
+those bounds soft, ``HorizonSettings.soft_relaxed``) and the plan is reported as
+SOLVED_INACCURATE; if
 that fails too, a braking plan is returned with status FAILED. Inactive agents are held at x0
 exactly. Results are always finite.
 """
