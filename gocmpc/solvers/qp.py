@@ -264,6 +264,9 @@ class QpWorkspaces:
         bounds set the scale)."""
         limit = settings.accept_tol if tol is None else tol
         if settings.solver == "daqp" and not problem.is_sparse:
+            if not settings.warm_active_set:  # (the horizon's every column: kept lean)
+                status, iters, x, _ = _solve_daqp(problem, settings, start, None)
+                return self._accept(problem, settings, limit, status, iters, x)
             return self._solve_daqp(key, problem, settings, start, limit)
         if problem.is_soft:
             raise SolverError("soft bounds need a dense QP and the DAQP solver")
@@ -406,7 +409,14 @@ def _solve_daqp(p: QpProblem, settings: QpSettings, start: np.ndarray | None,
     rows = np.ascontiguousarray(np.vstack(blocks), dtype=float)
     upper = np.concatenate([box_hi, *upper])
     lower = np.concatenate([box_lo, *lower])
-    sense = _base_sense(p) if sense is None else sense.copy()  # DAQP writes into it
+    if sense is not None:
+        sense = sense.copy()  # DAQP writes its final states into it
+    elif p.is_soft:
+        sense = _base_sense(p)
+    else:
+        sense = np.zeros(upper.size, dtype=np.intc)
+        if len(blocks) > 1:
+            sense[upper.size - blocks[1].shape[0]:] = _DAQP_EQUALITY
     guess = None if start is None else np.asarray(start, dtype=float)
     hess, grad = np.ascontiguousarray(p.hess, dtype=float), np.asarray(p.grad, dtype=float)
     if not p.is_soft:
