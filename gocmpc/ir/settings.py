@@ -233,8 +233,7 @@ class HorizonSettings:
     #: sizes) instead of the constraints the shifted plan meets. Off: a block's key names
     #: its pair rows, which change from cycle to cycle, so on the hard QPs recorded in
     #: 11-block four-arm stacking (seed 0, kinematic) only 14 of the 148 three-arm solves
-    #: found a previous active set (on those, 33 % less CPU), 62 against 65 iterations over
-    #: all, while the bookkeeping cost the 10- and 30-variable columns 20 us a solve (90
+    #: found a previous active set, 62 against 65 iterations over all, while the bookkeeping cost the 10- and 30-variable columns 20 us a solve (90
     #: against 67); started from the last cycle's states of its speed, acceleration, reach
     #: rows and box (kept by agents and axes, shifted by one step or not) a block took as
     #: many iterations as from the plan (docs/benchmarks.md, session 15)
@@ -242,8 +241,9 @@ class HorizonSettings:
     #: with DAQP, a dense block's relaxed QP is its hard QP with the relaxed bounds soft
     #: (priced by ``slack_weight`` as the slacks are) instead of a QP with a slack variable
     #: per bound, which is three times the block's size and went to proxsuite sparse above
-    #: ``relaxed_dense_max``: 8-30 ms for the three- and four-arm blocks of six-arm
-    #: stacking, against about a hard solve (docs/benchmarks.md, session 15)
+    #: ``relaxed_dense_max``: on the relaxed QPs of six-arm stacking (seed 0, kinematic)
+    #: 3.5 and 6.4 ms per 90- and 120-variable block instead of 8.9 and 18.7, plans within
+    #: 1e-6 m (docs/benchmarks.md, session 15)
     soft_relaxed: bool = True
     #: s: with plans from planners beside the tracker (an honest or real clock), the gap
     #: between the state and where the followed plan is now is closed over this time
