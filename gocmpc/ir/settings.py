@@ -200,7 +200,8 @@ class HorizonSettings:
     #: with proxsuite sparse, and 4.0 against 10.2 ms at 120 variables, answers within
     #: 1.4e-5 m. (With proxsuite dense, sparse won from three arms up: 17.4 against 8.0 ms.)
     dense_max: int = 120
-    #: the same threshold for the relaxed QPs (the block's variables and its slacks): their
+    #: the same threshold for the relaxed QPs with slack variables (the block's variables
+    #: and its slacks; DAQP's blocks have soft bounds instead, ``soft_relaxed``): their
     #: slacks are diagonal, which the sparse back end exploits; on the 13 relaxed 250-variable
     #: QPs of kinematic swap_blocks seed 0 (ad hoc, under load) proxsuite sparse took 3.6 ms
     #: and DAQP dense 14.2
@@ -228,6 +229,22 @@ class HorizonSettings:
     #: --solvers block_stacking --solvers pick_and_pour --seed 3``). Blocks above
     #: ``dense_max`` go to proxsuite's sparse back end either way.
     dense_solver: str = "daqp"
+    #: a DAQP block starts from the active set of its last accepted solve (same block, same
+    #: sizes) instead of the constraints the shifted plan meets. Off: a block's key names
+    #: its pair rows, which change from cycle to cycle, so on the hard QPs recorded in
+    #: 11-block four-arm stacking (seed 0, kinematic) only 14 of the 148 three-arm solves
+    #: found a previous active set, 62 against 65 iterations over all, while the bookkeeping cost the 10- and 30-variable columns 20 us a solve (90
+    #: against 67); started from the last cycle's states of its speed, acceleration, reach
+    #: rows and box (kept by agents and axes, shifted by one step or not) a block took as
+    #: many iterations as from the plan (docs/benchmarks.md, session 15)
+    warm_active_set: bool = False
+    #: with DAQP, a dense block's relaxed QP is its hard QP with the relaxed bounds soft
+    #: (priced by ``slack_weight`` as the slacks are) instead of a QP with a slack variable
+    #: per bound, which is three times the block's size and went to proxsuite sparse above
+    #: ``relaxed_dense_max``: on the relaxed QPs of six-arm stacking (seed 0, kinematic)
+    #: 3.5 and 6.4 ms per 90- and 120-variable block instead of 8.9 and 18.7, plans within
+    #: 1e-6 m (docs/benchmarks.md, session 15)
+    soft_relaxed: bool = True
     #: s: with plans from planners beside the tracker (an honest or real clock), the gap
     #: between the state and where the followed plan is now is closed over this time
     #: constant instead of in the first step (0: in the first step)
