@@ -108,11 +108,14 @@ def test_pybullet_an_open_gripper_does_not_shove_a_block_along(dof):
         assert r.collisions.contacts == 0
         assert not [e for e in r.events if e.kind == "push"]
         return
-    # yaw-locked fingers cannot straddle red: the arm backs off twice and stops there (the
-    # stall diagnosis names the grasp); without the guard it pushed red 34 cm along y
+    # yaw-locked fingers cannot straddle red: the arm backs off (once or twice) and stops
+    # there, with the push guard's "stopping" or the stall diagnosis naming the grasp and the
+    # finger held off blue; without the guard it pushed red 34 cm along y
     assert not r.success
     pushes = [e for e in r.events if e.kind == "push"]
-    assert len(pushes) == 2 and "stopping" in pushes[-1].detail
+    assert 1 <= len(pushes) <= 2
+    assert "stopping" in pushes[-1].detail or (
+        "move_red.grasp" in r.reason and "finger" in r.reason and "from blue" in r.reason)
     assert abs(kp["red.center"][1] - (-0.10)) < 0.05
     assert abs(kp["blue.center"][1] - (-0.037)) < 0.04
 

@@ -220,7 +220,7 @@ actions:
         waypoint: ['at(?a.ee, from)']
       - name: cross
         agents: ['?a']
-        path: ['distance(?a.ee, keep_out) >= 0.06']
+        path: ['distance(?a.ee, keep_out) >= 0.08']
         waypoint: ['at(?a.ee, to)']
 plan:
   - {id: p, action: pass, args: [arm, [0.40, -0.25, 0.15], [0.40, 0.10, 0.15],
@@ -232,7 +232,9 @@ settings: {path_grace: 0.0, max_reopens: 3}
 def test_reopening_a_node_is_bounded_no_livelock():
     """The straight stroke cuts the keep-out sphere the path relation forbids, so
     every attempt breaks it and re-opens ``start``: at most ``max_reopens`` times, then the
-    run finishes and reports the broken relation instead of looping."""
+    run finishes and reports the broken relation instead of looping. (An 8 cm sphere: since
+    the tracker's rows of a `distance >= R` relation are exact, a 6 cm one is broken by only
+    2 cm, too little to re-open the node, and the run fails on the recorded breach alone.)"""
     goc = compile_spec(parse_spec_text(DETOUR, "detour.yaml", "yaml"))
     r = run_episode(goc, KinematicWorld(), seed=0, time_limit=30)
     reopens = [e for e in r.events if e.kind == "reopen" and e.node == "p.start"]
@@ -240,7 +242,7 @@ def test_reopening_a_node_is_bounded_no_livelock():
     assert completed(r, "p.cross") == 1
     assert not r.success
     assert r.completion_time < 30
-    assert any("distance(?a.ee, keep_out) >= 0.06" in v["relation"] for v in r.path_violations)
+    assert any("distance(?a.ee, keep_out) >= 0.08" in v["relation"] for v in r.path_violations)
 
 
 def test_a_left_approach_is_done_again():
