@@ -1029,17 +1029,16 @@ class Controller:
                 counted[key] = self._broken.get(key, 0) + 1
             return counted[key] >= self._persist
 
+        def said(c: Constraint, b: str) -> str:
+            # with the step's arguments, as the graph picture writes it: a library action's
+            # `holding(?a, o)` is `holding(?b, shaft)` in its step
+            return bound_text(c.label, self.goc.node(b).bound) if c.label else str(c.label)
+
         for _ in range(len(self.goc.graph) + 1):
             reopen: dict[str, str] = {}
             for a, b in self.goc.graph.edges:
                 if a in self.remaining or b not in self.remaining:
                     continue
-
-                def said(c, b=b) -> str:
-                    # with the step's arguments, as the graph picture writes it: a library
-                    # action's `holding(?a, o)` is `holding(?b, shaft)` in its step
-                    return bound_text(c.label, self.goc.node(b).bound) if c.label else str(c.label)
-
                 for c in self.goc.edge(a, b).path:
                     if c.kind != "holding":
                         # hysteresis: a node completes with the relation held strictly, and
@@ -1050,7 +1049,7 @@ class Controller:
                         if self.reopen_counts.get(a, 0) < self.settings.max_reopens and \
                                 self.violation(c, obs) > 0.5 * self.settings.epsilon and \
                                 broken((a, f"{b}: {c.label}")):
-                            reopen.setdefault(a, f"edge {a}->{b}: {said(c)}")
+                            reopen.setdefault(a, f"edge {a}->{b}: {said(c, b)}")
                         continue
                     for k in c.keypoints:
                         state = self.goc.keypoint_states.get(b, {}).get(k)
@@ -1059,7 +1058,7 @@ class Controller:
                         if grasp in self.remaining:
                             continue  # that hold is not established yet
                         if self.violation(c, obs, (k,)) > 0.0 and broken((grasp, k)):
-                            why = f"edge {a}->{b}: {said(c)} ({k})"
+                            why = f"edge {a}->{b}: {said(c, b)} ({k})"
                             reopen.setdefault(grasp, why)
                             # and what was done since the grasp on the way to b (a carry):
                             # otherwise nothing orders the grasp before b again, and the

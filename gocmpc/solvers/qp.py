@@ -409,14 +409,8 @@ def _solve_daqp(p: QpProblem, settings: QpSettings, start: np.ndarray | None,
     rows = np.ascontiguousarray(np.vstack(blocks), dtype=float)
     upper = np.concatenate([box_hi, *upper])
     lower = np.concatenate([box_lo, *lower])
-    if sense is not None:
-        sense = sense.copy()  # DAQP writes its final states into it
-    elif p.is_soft:
-        sense = _base_sense(p)
-    else:
-        sense = np.zeros(upper.size, dtype=np.intc)
-        if len(blocks) > 1:
-            sense[upper.size - blocks[1].shape[0]:] = _DAQP_EQUALITY
+    # (a given one is copied: DAQP writes its final states into it)
+    sense = sense.copy() if sense is not None else _base_sense(p)
     guess = None if start is None else np.asarray(start, dtype=float)
     hess, grad = np.ascontiguousarray(p.hess, dtype=float), np.asarray(p.grad, dtype=float)
     if not p.is_soft:
